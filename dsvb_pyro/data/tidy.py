@@ -1,0 +1,519 @@
+"""Tidy tables (CSV or Parquet) for any soft robot: one row per sample.
+
+A tidy table has a column naming the configuration (domain), optionally a
+column naming the split (``Train`` / ``Test``) and a time column, then one
+column per measurement and one per state. Which column is which is said by a
+:class:`ColumnMapping` (in code or in a TOML file, see
+``docs/examples/columns.toml``); :data:`PSF_COLUMNS` is the mapping of the PSF
+tidy layout written by :func:`write_tidy` and the simulator.
+
+Conventions of :func:`read_tidy`:
+
+* Missing state values (empty / NaN, or ``0`` in an explicit mask column
+  ``<state><mask_suffix>``) mean "no label here": mask False, not an error.
+* Measurements must be finite; a NaN or inf is an error naming the column,
+  configuration and row.
+* Split values are ``Train`` / ``Test`` (case-insensitive). Without a split
+  column, each configuration is split **chronologically**: its samples sorted by
+  time, the last ``round(test_share * n)`` of them are ``Test`` and the rest
+  ``Train`` (no shuffling: neighbouring samples are strongly correlated).
+* Without a time column, time is ``dt * arange(n)`` in file order within each
+  (configuration, split). With one, rows are sorted by time (stably) within
+  each (configuration, split).
+* The default column names (``configuration`` aside) are optional: a default
+  ``split`` or ``time`` column that is absent triggers the fallback above; a
+  column you name explicitly must exist.
+* Parquet files written by :func:`write_tidy` carry the data set's names,
+  units, state groups and ``meta`` as JSON in the Parquet schema metadata
+  (key ``dsvb_pyro``); they are read back so that the round trip is lossless
+  (up to JSON types: tuples come back as lists). CSV carries only the columns.
+"""
+
+from __future__ import annotations
+
+import csv
+import io as _io
+import json
+import os
+import tempfile
+import tomllib
+from dataclasses import MISSING, asdict, dataclass, fields, is_dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .schema import (
+    PSF_MEASUREMENT_UNITS,
+    PSF_MEASUREMENTS,
+    PSF_STATE_GROUPS,
+    PSF_STATE_UNITS,
+    PSF_STATES,
+    SPLITS,
+    DataError,
+    Recording,
+    RobotDataset,
+)
+
+PARQUET_SUFFIXES = (".parquet", ".pq")
+CSV_SUFFIXES = (".csv",)
+METADATA_KEY = b"dsvb_pyro"
+
+
+@dataclass(frozen=True)
+class ColumnMapping:
+    """Which column of a tidy table is which.
+
+    measurements / states: column names, in the order of the data set's dims.
+    configuration: column naming the configuration (domain) of each row.
+    split: column with ``Train`` / ``Test``; ``None`` (or a default ``"split"``
+        column absent from the file): chronological split, the last
+        ``test_share`` of each configuration's samples is ``Test``.
+    time: column with sample times in seconds; ``None`` (or a default ``"time"``
+        column absent from the file): ``dt * arange(n)``.
+    mask_suffix: if set, each state has an explicit 0/1 column
+        ``<state><mask_suffix>`` (1 = labelled); NaN states are unlabelled anyway.
+    state_groups: group name -> state names (e.g. ``{"force": ("fx", "fz")}``);
+        ``None``: one group ``all``.
+    measurement_units / state_units: one unit string per column, or ``None``.
+    """
+
+    measurements: tuple[str, ...]
+    states: tuple[str, ...]
+    configuration: str = "configuration"
+    split: str | None = "split"
+    time: str | None = "time"
+    mask_suffix: str | None = None
+    test_share: float = 0.2
+    state_groups: dict[str, tuple[str, ...]] | None = None
+    measurement_units: tuple[str, ...] | None = None
+    state_units: tuple[str, ...] | None = None
+    dt: float = 0.1
+
+    def __post_init__(self):
+        def names(value, what):
+            if isinstance(value, str):
+                value = (value,)
+            value = tuple(str(v) for v in value)
+            if not value:
+                raise DataError(f"column mapping: {what} must name at least one column")
+            dup = sorted({v for v in value if value.count(v) > 1})
+            if dup:
+                raise DataError(f"column mapping: {what} names columns more than once: {dup}")
+            return value
+
+        object.__setattr__(self, "measurements", names(self.measurements, "measurements"))
+        object.__setattr__(self, "states", names(self.states, "states"))
+        both = sorted(set(self.measurements) & set(self.states))
+        if both:
+            raise DataError(f"column mapping: columns {both} are both measurements and states")
+        for what, units, cols in (
+            ("measurement_units", self.measurement_units, self.measurements),
+            ("state_units", self.state_units, self.states),
+        ):
+            if units is not None:
+                units = tuple(str(u) for u in units)
+                if len(units) != len(cols):
+                    raise DataError(f"column mapping: {what} has {len(units)} entries for {len(cols)} columns")
+                object.__setattr__(self, what, units)
+        if self.state_groups is not None:
+            groups = {str(k): tuple(str(s) for s in ([v] if isinstance(v, str) else v)) for k, v in self.state_groups.items()}
+            for g, members in groups.items():
+                unknown = [s for s in members if s not in self.states]
+                if unknown:
+                    raise DataError(f"column mapping: state group {g!r} names unknown states {unknown}; states: {list(self.states)}")
+            object.__setattr__(self, "state_groups", groups)
+        if not (0.0 <= float(self.test_share) < 1.0):
+            raise DataError(f"column mapping: test_share must be in [0, 1); got {self.test_share}")
+        if not float(self.dt) > 0:
+            raise DataError(f"column mapping: dt must be positive; got {self.dt}")
+
+    @classmethod
+    def from_toml(cls, path) -> "ColumnMapping":
+        """Read a mapping from a TOML file whose keys are named like the fields.
+
+        Scalars at the top level, ``state_groups`` as a table; see
+        ``docs/examples/columns.toml``. ``split = ""`` / ``time = ""`` /
+        ``mask_suffix = ""`` mean None (TOML has no null).
+        """
+        path = Path(path)
+        try:
+            with open(path, "rb") as fh:
+                raw = tomllib.load(fh)
+        except FileNotFoundError:
+            raise DataError(f"column mapping file {str(path)!r} does not exist") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise DataError(f"column mapping file {str(path)!r} is not valid TOML: {exc}") from exc
+        if "columns" in raw and isinstance(raw["columns"], dict) and "measurements" not in raw:
+            raw = raw["columns"]  # allow the keys under a [columns] table
+        return cls.from_dict(raw, source=str(path))
+
+    @classmethod
+    def from_dict(cls, raw: dict, source: str = "column mapping") -> "ColumnMapping":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(raw) - known)
+        if unknown:
+            raise DataError(f"{source}: unknown keys {unknown}; known keys: {sorted(known)}")
+        required = [f.name for f in fields(cls) if f.default is MISSING and f.name not in raw]
+        if required:
+            raise DataError(f"{source}: missing required keys {required}")
+        kw = dict(raw)
+        for key in ("split", "time", "mask_suffix"):
+            if kw.get(key, None) == "":
+                kw[key] = None
+        for key in ("measurements", "states", "measurement_units", "state_units"):
+            if kw.get(key) is not None:
+                kw[key] = tuple(kw[key])
+        return cls(**kw)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+
+#: The PSF tidy layout: what :func:`write_tidy` writes for PSF data and the simulator's ``psf.parquet``.
+PSF_COLUMNS = ColumnMapping(
+    measurements=PSF_MEASUREMENTS,
+    states=PSF_STATES,
+    measurement_units=PSF_MEASUREMENT_UNITS,
+    state_units=PSF_STATE_UNITS,
+    state_groups={g: tuple(PSF_STATES[i] for i in idx) for g, idx in PSF_STATE_GROUPS.items()},
+)
+
+_DEFAULTS = {f.name: f.default for f in fields(ColumnMapping)}
+
+
+# ---------------------------------------------------------------------------------------------- reading
+
+
+def _suffix(path: Path) -> str:
+    s = path.suffix.lower()
+    if s not in PARQUET_SUFFIXES + CSV_SUFFIXES:
+        raise DataError(
+            f"{str(path)!r}: unknown tidy-table suffix {path.suffix!r}; expected one of {PARQUET_SUFFIXES + CSV_SUFFIXES}"
+        )
+    return s
+
+
+def _read_parquet(path: Path) -> tuple[pd.DataFrame, dict | None]:
+    import pyarrow.parquet as pq
+
+    try:
+        table = pq.read_table(path)
+        frame = table.to_pandas()
+    except Exception as exc:  # ArrowInvalid, OSError, ... on truncated or corrupted files
+        raise DataError(
+            f"cannot read Parquet file {str(path)!r}: the file is truncated or corrupted ({type(exc).__name__}: {exc})"
+        ) from exc
+    stored = None
+    md = table.schema.metadata or {}
+    if METADATA_KEY in md:
+        try:
+            stored = json.loads(md[METADATA_KEY].decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise DataError(f"Parquet file {str(path)!r}: unreadable dsvb_pyro metadata ({exc})") from exc
+    return frame, stored
+
+
+def _read_csv(path: Path) -> pd.DataFrame:
+    try:
+        frame = pd.read_csv(path)
+    except pd.errors.EmptyDataError as exc:
+        raise DataError(f"CSV file {str(path)!r} is empty") from exc
+    except Exception as exc:  # ParserError, UnicodeDecodeError, ...
+        raise DataError(f"cannot read CSV file {str(path)!r}: truncated or corrupted ({type(exc).__name__}: {exc})") from exc
+    # A truncated CSV usually ends in a partial row, which pandas pads with NaN silently
+    # (and a NaN state would read as "no label"): compare the last line's field count.
+    n_header = len(frame.columns)
+    last = _last_line(path)
+    if last is not None and len(frame) > 0:
+        try:
+            n_last = len(next(csv.reader(_io.StringIO(last))))
+        except (csv.Error, StopIteration):
+            n_last = n_header
+        if n_last < n_header:
+            raise DataError(
+                f"CSV file {str(path)!r} looks truncated: its last line has {n_last} of {n_header} fields"
+            )
+    return frame
+
+
+def _last_line(path: Path) -> str | None:
+    with open(path, "rb") as fh:
+        fh.seek(0, os.SEEK_END)
+        size = fh.tell()
+        fh.seek(max(0, size - 65536))
+        tail = fh.read().decode("utf-8", errors="replace")
+    lines = [ln for ln in tail.splitlines() if ln.strip()]
+    return lines[-1] if lines else None
+
+
+def _numeric(frame: pd.DataFrame, column: str, path: Path) -> np.ndarray:
+    values = frame[column]
+    if pd.api.types.is_bool_dtype(values):
+        return values.to_numpy(dtype=np.float64)
+    if pd.api.types.is_numeric_dtype(values):
+        return values.to_numpy(dtype=np.float64, na_value=np.nan)
+    coerced = pd.to_numeric(values, errors="coerce")
+    bad = coerced.isna() & values.notna()
+    if bad.any():
+        row = int(np.flatnonzero(bad.to_numpy())[0])
+        raise DataError(
+            f"{str(path)!r}: column {column!r} is not numeric (dtype {values.dtype}; "
+            f"row {row} holds {values.iloc[row]!r})"
+        )
+    return coerced.to_numpy(dtype=np.float64, na_value=np.nan)
+
+
+def _require(frame: pd.DataFrame, column: str, path: Path, what: str):
+    if column not in frame.columns:
+        available = ", ".join(map(str, frame.columns))
+        raise DataError(f"{str(path)!r}: {what} column {column!r} missing; available columns: {available}")
+
+
+def _optional(frame, mapping: ColumnMapping, key: str, path: Path) -> str | None:
+    """The column for `key` ('split' / 'time') if it is to be used; None for the fallback."""
+    name = getattr(mapping, key)
+    if name is None:
+        return None
+    if name in frame.columns:
+        return name
+    if name == _DEFAULTS[key]:
+        return None  # the default name is optional
+    _require(frame, name, path, key)
+
+
+def _normalise_split(values: pd.Series, configs: np.ndarray, path: Path) -> np.ndarray:
+    lookup = {s.lower(): s for s in SPLITS}
+    raw = values.astype("string")
+    out = raw.str.strip().str.lower().map(lambda v: lookup.get(v) if isinstance(v, str) else None)
+    bad = out.isna().to_numpy()
+    if bad.any():
+        found = sorted({repr(v) for v in values[bad].unique()})
+        row = int(np.flatnonzero(bad)[0])
+        raise DataError(
+            f"{str(path)!r}: unknown split values {', '.join(found)} (first at row {row}, configuration "
+            f"{configs[row]!r}); expected one of {SPLITS}"
+        )
+    return out.to_numpy(dtype=object)
+
+
+def read_tidy(path, mapping: ColumnMapping | None = None) -> RobotDataset:
+    """Read a tidy CSV / Parquet table (suffix ``.csv``, ``.parquet``, ``.pq``) into a :class:`RobotDataset`.
+
+    ``mapping=None``: the names stored in a Parquet file written by :func:`write_tidy`
+    if any, else :data:`PSF_COLUMNS`. See the module docstring for the conventions
+    (missing labels, chronological split, time, metadata).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise DataError(f"tidy table {str(path)!r} does not exist")
+    suffix = _suffix(path)
+    stored = None
+    if suffix in PARQUET_SUFFIXES:
+        frame, stored = _read_parquet(path)
+    else:
+        frame = _read_csv(path)
+    stored = stored or {}
+    if mapping is None:
+        if stored.get("columns"):
+            mapping = ColumnMapping.from_dict(stored["columns"], source=f"{str(path)!r} metadata")
+        else:
+            mapping = PSF_COLUMNS
+    elif not isinstance(mapping, ColumnMapping):
+        raise DataError(f"mapping must be a ColumnMapping or None; got {type(mapping).__name__}")
+    if len(frame) == 0:
+        raise DataError(f"tidy table {str(path)!r} has no rows")
+
+    _require(frame, mapping.configuration, path, "configuration")
+    for c in mapping.measurements:
+        _require(frame, c, path, "measurement")
+    for c in mapping.states:
+        _require(frame, c, path, "state")
+    mask_cols = None
+    if mapping.mask_suffix:
+        mask_cols = [s + mapping.mask_suffix for s in mapping.states]
+        for c in mask_cols:
+            _require(frame, c, path, "label-mask")
+    split_col = _optional(frame, mapping, "split", path)
+    time_col = _optional(frame, mapping, "time", path)
+
+    cfg_values = frame[mapping.configuration]
+    if cfg_values.isna().any():
+        row = int(np.flatnonzero(cfg_values.isna().to_numpy())[0])
+        raise DataError(f"{str(path)!r}: column {mapping.configuration!r} is empty at row {row}")
+    configs = cfg_values.astype(str).to_numpy(dtype=object)
+    y = np.stack([_numeric(frame, c, path) for c in mapping.measurements], axis=1)
+    x = np.stack([_numeric(frame, c, path) for c in mapping.states], axis=1)
+    bad = ~np.isfinite(y)
+    if bad.any():
+        row, j = np.argwhere(bad)[0]
+        raise DataError(
+            f"{str(path)!r}: measurement column {mapping.measurements[j]!r} holds {y[row, j]} (NaN or inf) in "
+            f"configuration {configs[row]!r}, row {row}; measurements must be finite"
+        )
+    mask = np.isfinite(x)
+    if mask_cols is not None:
+        m = np.stack([_numeric(frame, c, path) for c in mask_cols], axis=1)
+        invalid = ~np.isin(m, (0.0, 1.0))
+        if invalid.any():
+            row, j = np.argwhere(invalid)[0]
+            raise DataError(f"{str(path)!r}: label-mask column {mask_cols[j]!r} holds {m[row, j]} at row {row}; expected 0 or 1")
+        marked = m == 1.0
+        contradiction = marked & ~mask
+        if contradiction.any():
+            row, j = np.argwhere(contradiction)[0]
+            raise DataError(
+                f"{str(path)!r}: label-mask column {mask_cols[j]!r} marks row {row} as labelled but state "
+                f"{mapping.states[j]!r} is {x[row, j]}"
+            )
+        mask = marked
+    time = None
+    if time_col is not None:
+        time = _numeric(frame, time_col, path)
+        if not np.all(np.isfinite(time)):
+            row = int(np.flatnonzero(~np.isfinite(time))[0])
+            raise DataError(f"{str(path)!r}: time column {time_col!r} holds {time[row]} at row {row}")
+    splits = _normalise_split(frame[split_col], configs, path) if split_col is not None else None
+
+    recordings: dict[tuple[str, str], Recording] = {}
+    order = list(dict.fromkeys(configs))
+    for cfg in order:
+        rows = np.flatnonzero(configs == cfg)
+        if splits is None:
+            if time is not None:
+                rows = rows[np.argsort(time[rows], kind="stable")]
+            n_test = min(int(round(mapping.test_share * len(rows))), len(rows) - 1)
+            parts = {"Train": rows[: len(rows) - n_test], "Test": rows[len(rows) - n_test :]}
+        else:
+            parts = {s: rows[splits[rows] == s] for s in SPLITS}
+        for split in SPLITS:
+            r = parts[split]
+            if len(r) == 0:
+                continue
+            if time is not None:
+                r = r[np.argsort(time[r], kind="stable")]
+                t = time[r]
+            else:
+                t = mapping.dt * np.arange(len(r))
+            try:
+                recordings[(cfg, split)] = Recording(y=y[r], x=np.where(mask[r], x[r], np.nan), mask=mask[r], time=t)
+            except DataError as exc:
+                raise DataError(f"{str(path)!r}, configuration {cfg!r} ({split}): {exc}") from exc
+
+    # Units and groups: the mapping's if given, else those stored with the same columns.
+    stored_cols = stored.get("columns") or {}
+    same = tuple(stored_cols.get("measurements") or ()) == mapping.measurements and tuple(
+        stored_cols.get("states") or ()
+    ) == mapping.states
+    meas_units = mapping.measurement_units or (tuple(stored.get("measurement_units") or ()) if same else ())
+    state_units = mapping.state_units or (tuple(stored.get("state_units") or ()) if same else ())
+    if mapping.state_groups is not None:
+        groups = {g: tuple(mapping.states.index(s) for s in members) for g, members in mapping.state_groups.items()}
+    elif same and stored.get("state_groups"):
+        groups = {g: tuple(int(i) for i in idx) for g, idx in stored["state_groups"].items()}
+    else:
+        groups = {}
+    meta = dict(stored.get("meta") or {})
+    meta.update(
+        {
+            "source": str(path),
+            "format": "parquet" if suffix in PARQUET_SUFFIXES else "csv",
+            "column_mapping": mapping.to_dict(),
+            "split_from": "column" if splits is not None else f"chronological (test_share={mapping.test_share})",
+        }
+    )
+    return RobotDataset(
+        recordings=recordings,
+        measurement_names=mapping.measurements,
+        state_names=mapping.states,
+        measurement_units=meas_units,
+        state_units=state_units,
+        state_groups=groups,
+        meta=meta,
+    )
+
+
+# ---------------------------------------------------------------------------------------------- writing
+
+
+def _json_default(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if is_dataclass(obj) and not isinstance(obj, type):
+        return asdict(obj)
+    if isinstance(obj, (Path, os.PathLike)):
+        return str(obj)
+    if isinstance(obj, (set, frozenset)):
+        return sorted(obj)
+    raise TypeError(f"meta value of type {type(obj).__name__} is not JSON-serialisable")
+
+
+def tidy_frame(dataset: RobotDataset) -> pd.DataFrame:
+    """The data set as one tidy DataFrame: configuration, split, time, measurements, states (NaN = no label)."""
+    clash = {"configuration", "split", "time"} & set(dataset.measurement_names + dataset.state_names)
+    if clash:
+        raise DataError(f"measurement/state names {sorted(clash)} clash with the tidy table's own columns")
+    parts = []
+    for (cfg, split), rec in dataset.recordings.items():
+        part = {"configuration": np.full(rec.length, cfg, dtype=object), "split": np.full(rec.length, split, dtype=object), "time": rec.time}
+        for j, name in enumerate(dataset.measurement_names):
+            part[name] = rec.y[:, j]
+        for j, name in enumerate(dataset.state_names):
+            part[name] = rec.x[:, j]
+        parts.append(pd.DataFrame(part))
+    return pd.concat(parts, ignore_index=True)
+
+
+def write_tidy(dataset: RobotDataset, path) -> Path:
+    """Write the data set as a tidy table, Parquet (``.parquet``/``.pq``) or CSV (``.csv``), by suffix.
+
+    Columns: ``configuration, split, time, <measurement names>, <state names>``,
+    one row per sample; unlabelled states are empty / NaN. Parquet additionally
+    stores names, units, state groups and ``meta`` (JSON) in the schema metadata.
+    Written atomically. Returns the path written.
+    """
+    path = Path(path)
+    suffix = _suffix(path)
+    frame = tidy_frame(dataset)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        if suffix in PARQUET_SUFFIXES:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+
+            table = pa.Table.from_pandas(frame, preserve_index=False)
+            info = {
+                "columns": ColumnMapping(
+                    measurements=dataset.measurement_names,
+                    states=dataset.state_names,
+                    measurement_units=dataset.measurement_units,
+                    state_units=dataset.state_units,
+                ).to_dict(),
+                "measurement_units": list(dataset.measurement_units),
+                "state_units": list(dataset.state_units),
+                "state_groups": {g: list(idx) for g, idx in dataset.state_groups.items()},
+                "meta": dataset.meta,
+            }
+            try:
+                blob = json.dumps(info, default=_json_default, allow_nan=True).encode("utf-8")
+            except TypeError as exc:
+                raise DataError(f"cannot store the data set's meta in {str(path)!r}: {exc}") from exc
+            md = dict(table.schema.metadata or {})
+            md[METADATA_KEY] = blob
+            pq.write_table(table.replace_schema_metadata(md), tmp)
+        else:
+            frame.to_csv(tmp, index=False)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+__all__ = ["ColumnMapping", "PSF_COLUMNS", "read_tidy", "write_tidy", "tidy_frame"]

@@ -1,0 +1,260 @@
+"""Scaling, windows, batches, validation split and stitching."""
+
+import numpy as np
+import pytest
+import sklearn.preprocessing
+import torch
+
+from dsvb_pyro.data import (
+    DataError,
+    DomainMixBatchSampler,
+    MinMaxScaler,
+    Recording,
+    RobotDataset,
+    WindowDataset,
+    WindowSet,
+    build_windows,
+    custom_scenario,
+    fit_scalers,
+    get_scenario,
+    make_windows,
+    scale_recording,
+    stitch_windows,
+    validation_split,
+)
+from dsvb_pyro.data.schema import PSF_MEASUREMENTS, PSF_STATES
+
+CONFIGS = ("osc_tip_30", "osc_rand_30", "rand_tip_30", "rand_rand_60")
+
+
+def small_dataset(T=(60, 30), seed=0) -> RobotDataset:
+    rng = np.random.default_rng(seed)
+    recs = {}
+    for k, cfg in enumerate(CONFIGS):
+        for split, n in zip(("Train", "Test"), T):
+            y = rng.normal(size=(n, 2)) * (k + 1) + k
+            x = rng.normal(size=(n, 22)) + k
+            x[rng.random(x.shape) < 0.2] = np.nan
+            recs[(cfg, split)] = Recording(y=y, x=x, mask=np.isfinite(x), time=0.1 * np.arange(n))
+    return RobotDataset(recs, PSF_MEASUREMENTS, PSF_STATES)
+
+
+# ------------------------------------------------------------------------------------ scaler
+
+
+@pytest.mark.parametrize("clip", [False, True])
+@pytest.mark.parametrize("feature_range", [(0.0, 1.0), (-1.0, 2.0)])
+def test_scaler_equals_sklearn(clip, feature_range):
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(50, 4)) * [1, 10, 100, 0]  # last feature constant
+    X[:, 3] = 7.0
+    X[rng.random(X.shape) < 0.1] = np.nan
+    X_new = rng.normal(size=(20, 4)) * 200  # outside the fitted range: clipping matters
+    ours = MinMaxScaler(feature_range, clip=clip).fit(X)
+    ref = sklearn.preprocessing.MinMaxScaler(feature_range=feature_range, clip=clip).fit(X)
+    for attr in ("data_min_", "data_max_", "data_range_", "scale_", "min_"):
+        np.testing.assert_allclose(getattr(ours, attr), getattr(ref, attr), rtol=1e-12)
+    np.testing.assert_allclose(ours.transform(X_new), ref.transform(X_new), rtol=1e-12)
+    np.testing.assert_allclose(ours.transform(X), ref.transform(X), rtol=1e-12)  # NaN passed through
+    np.testing.assert_allclose(ours.inverse_transform(X_new), ref.inverse_transform(X_new), rtol=1e-12)
+    assert ours.scale_[3] == 1.0 / 1.0 * (feature_range[1] - feature_range[0])  # constant feature: range 1
+    # NaNs are ignored in the fit.
+    np.testing.assert_allclose(ours.data_min_, np.nanmin(X, 0))
+    # Any leading dims.
+    np.testing.assert_allclose(ours.transform(X_new.reshape(4, 5, 4)).reshape(20, 4), ref.transform(X_new))
+    back = MinMaxScaler.from_dict(ours.to_dict())
+    np.testing.assert_allclose(back.transform(X_new), ours.transform(X_new))
+
+
+def test_scaler_errors():
+    with pytest.raises(DataError, match="no finite value for features \\['b'\\]"):
+        MinMaxScaler().fit(np.array([[1.0, np.nan], [2.0, np.nan]]), names=["a", "b"])
+    with pytest.raises(DataError, match="not fitted"):
+        MinMaxScaler().transform(np.zeros((2, 2)))
+
+
+def test_fit_scalers_first_and_all_source():
+    ds = small_dataset()
+    sc = get_scenario(3)  # source osc_tip_30, osc_rand_30
+    y_s, x_s = fit_scalers(ds, sc)
+    first = ds.get("osc_tip_30", "Train")
+    np.testing.assert_allclose(y_s.data_min_, first.y.min(0))
+    np.testing.assert_allclose(x_s.data_max_, np.nanmax(first.x, 0))
+    assert y_s.clip and x_s.clip
+    both = np.concatenate([first.y, ds.get("osc_rand_30", "Train").y])
+    y_all, _ = fit_scalers(ds, sc, fit_on="all_source", clip=False)
+    np.testing.assert_allclose(y_all.data_max_, both.max(0))
+    assert not y_all.clip
+    with pytest.raises(DataError, match="fit_on"):
+        fit_scalers(ds, sc, fit_on="everything")
+
+
+# ------------------------------------------------------------------------------------ windows
+
+
+@pytest.mark.parametrize("stride", [1, 3])
+def test_windows_equal_slicing_and_stitch_inverts(stride):
+    a = np.arange(40 * 3, dtype=float).reshape(40, 3)
+    L = 7
+    w = make_windows(a, L, stride)
+    W = (40 - L) // stride + 1
+    assert w.shape == (W, L, 3) and w.flags.writeable
+    for i in range(W):
+        np.testing.assert_array_equal(w[i], a[i * stride : i * stride + L])
+    w[0, 0, 0] = -1  # a copy
+    assert a[0, 0] == 0
+    w[0, 0, 0] = 0
+    s = stitch_windows(w, stride)
+    T = L + (W - 1) * stride
+    assert s.shape == (T, 3)
+    np.testing.assert_array_equal(s, a[:T])
+    if stride == 1:
+        assert T == L + W - 1 == 40
+
+
+def test_stitch_uses_first_window_then_last_steps():
+    pred = np.stack([np.full((4, 1), i, float) for i in range(3)])  # window i is all i
+    np.testing.assert_array_equal(stitch_windows(pred)[:, 0], [0, 0, 0, 0, 1, 2])
+    np.testing.assert_array_equal(stitch_windows(pred, stride=2)[:, 0], [0, 0, 0, 0, 1, 1, 2, 2])
+
+
+def test_build_windows_masks_target_and_scales():
+    ds = small_dataset()
+    sc = get_scenario(1)
+    scalers = fit_scalers(ds, sc)
+    ws = build_windows(ds, sc, scalers, length=10, stride=2)
+    assert ws.configurations == sc.source + sc.target
+    n_per = (60 - 10) // 2 + 1
+    assert len(ws) == 4 * n_per and ws.n_source == 2 * n_per == ws.n_target
+    assert ws.y.dtype == np.float32 and ws.x.dtype == np.float32 and ws.mask.dtype == bool
+    assert not ws.mask[ws.domain == 0].any()
+    assert ws.mask[ws.domain == 1].any()
+    assert np.isfinite(ws.x).all() and (ws.x[~ws.mask] == 0).all()
+    # Source windows equal slices of the scaled recording.
+    k = ws.configurations.index("rand_tip_30")
+    sub = ws.of_configuration("rand_tip_30")
+    y, x, m = scale_recording(ds.get("rand_tip_30", "Train"), scalers)
+    np.testing.assert_array_equal(sub.y[5], y[10:20])
+    np.testing.assert_array_equal(sub.mask[5], m[10:20])
+    np.testing.assert_array_equal(sub.x[5], x[10:20])
+    assert (sub.config == k).all() and (sub.domain == 1).all()
+    np.testing.assert_array_equal(sub.start, 2 * np.arange(n_per))
+    # Clipped to [0, 1].
+    assert ws.y.min() >= 0 and ws.y.max() <= 1
+    # The oracle keeps target labels; domain selection.
+    oracle = build_windows(ds, sc, scalers, length=10, domains="target", label_target=True)
+    assert oracle.configurations == sc.target and (oracle.domain == 0).all() and oracle.mask.any()
+    src = build_windows(ds, sc, scalers, split="Test", length=10, domains=("source",))
+    assert len(src) == 2 * 21 and (src.domain == 1).all()
+
+
+def test_build_windows_absent_configuration():
+    ds = small_dataset()
+    sc = custom_scenario(["osc_tip_30"], ["nowhere_30"])
+    with pytest.raises(DataError, match="'nowhere_30', absent"):
+        build_windows(ds, sc, fit_scalers(ds, sc), length=10)
+
+
+def test_windowset_subset_concat():
+    ds = small_dataset()
+    sc = get_scenario(2)
+    scalers = fit_scalers(ds, sc)
+    a = build_windows(ds, sc, scalers, length=10, domains="source")
+    b = build_windows(ds, sc, scalers, length=10, domains="target")
+    both = WindowSet.concat(b, a)
+    assert both.configurations == sc.target + sc.source and len(both) == len(a) + len(b)
+    np.testing.assert_array_equal(both.subset(np.arange(len(b), len(both))).y, a.y)
+    back = both.of_configuration(sc.source[1])
+    np.testing.assert_array_equal(back.x, a.of_configuration(sc.source[1]).x)
+    assert len(a.subset([])) == 0
+
+
+# ------------------------------------------------------------------------------------ validation split
+
+
+def test_validation_split_source_only_disjoint():
+    ds = small_dataset(T=(120, 30))
+    sc = get_scenario(1)
+    ws = build_windows(ds, sc, fit_scalers(ds, sc), length=10)
+    train, val = validation_split(ws, share=0.1)
+    assert (val.domain == 1).all() and len(val) == 2 * round(0.1 * 111)
+    assert train.n_target == ws.n_target  # targets untouched
+    for k, cfg in enumerate(sc.source):
+        vs = val.start[val.config == k]
+        ts = train.start[train.config == k]
+        assert vs.min() == ts.max() + 10  # contiguous block at the end, overlapping windows dropped
+        assert np.all(ts + 10 <= vs.min())  # no sample shared
+        # The validation block is the chronological end of the configuration.
+        assert vs.max() == ws.start[ws.config == k].max()
+    allsplit, val2 = validation_split(ws, share=0.1, only_source=False)
+    assert val2.n_target > 0
+    tr0, v0 = validation_split(ws, share=0.0)
+    assert len(v0) == 0 and len(tr0) == len(ws)
+    with pytest.raises(DataError, match="too few windows"):
+        validation_split(build_windows(ds, sc, fit_scalers(ds, sc), length=100), share=0.5)
+
+
+# ------------------------------------------------------------------------------------ torch glue
+
+
+def test_window_dataset_items():
+    ds = small_dataset()
+    ws = build_windows(ds, 1, fit_scalers(ds, 1), length=10)
+    td = WindowDataset(ws)
+    item = td[3]
+    assert set(item) == {"y", "x", "mask", "domain"}
+    assert all(v.dtype == torch.float32 for v in item.values())
+    assert item["y"].shape == (10, 2) and item["domain"].shape == ()
+    batch = td.batch([0, 5, 7])
+    assert batch["mask"].shape == (3, 10, 22)
+    loader = torch.utils.data.DataLoader(td, batch_sampler=DomainMixBatchSampler(ws.domain, 16, seed=1))
+    first = next(iter(loader))
+    assert first["y"].shape == (16, 10, 2) and first["domain"].sum() == 8
+
+
+def test_sampler_shares_and_epoch_length():
+    domain = np.array([1.0] * 100 + [0.0] * 37)
+    s = DomainMixBatchSampler(domain, batch_size=20, target_share=0.25, seed=3)
+    assert s.n_target_per_batch == 5 and s.n_source_per_batch == 15
+    batches = list(s)
+    assert len(batches) == len(s) == 7  # ceil(100 / 15)
+    for b in batches:
+        assert len(b) == 20 and (domain[b] == 0).sum() == 5
+    src = np.concatenate([[i for i in b if domain[i] == 1] for b in batches])
+    assert set(src) == set(range(100))  # every source window each epoch
+    tgt = np.concatenate([[i for i in b if domain[i] == 0] for b in batches])
+    assert len(tgt) == 35 and len(set(tgt)) == 35  # without replacement (35 draws from a pool of 37)
+    # A smaller target pool is cycled: each pass over it is a permutation.
+    small = np.array([1.0] * 100 + [0.0] * 10)
+    tgt = [i for b in DomainMixBatchSampler(small, 20, target_share=0.25) for i in b if small[i] == 0]
+    assert len(tgt) == 35
+    for k in range(3):
+        assert sorted(tgt[10 * k : 10 * k + 10]) == list(range(100, 110))
+    short = DomainMixBatchSampler(domain, batch_size=20, target_share=0.25, seed=3, drop_last=False)
+    bs = list(short)
+    assert len(bs) == 7 and all(len(b) == 20 for b in bs[:-1])
+    last = np.asarray(bs[-1])
+    assert (domain[last] == 1).sum() == 10 and (domain[last] == 0).sum() == round(5 * 10 / 15)
+    src_short = np.concatenate([[i for i in b if domain[i] == 1] for b in bs])
+    assert sorted(src_short) == list(range(100))
+
+
+def test_sampler_source_only_and_determinism():
+    domain = np.array([1.0] * 50 + [0.0] * 10)
+    plain = DomainMixBatchSampler(domain, 8, target_share=0.0, seed=0)
+    assert all((domain[b] == 1).all() for b in plain)
+    no_target = DomainMixBatchSampler(np.ones(30), 8, target_share=0.5)
+    assert no_target.n_target_per_batch == 0 and len(no_target) == 4
+    a = DomainMixBatchSampler(domain, 8, seed=5)
+    b = DomainMixBatchSampler(domain, 8, seed=5)
+    e0, e1 = list(a), list(a)
+    assert e0 == list(b) and e1 == list(b)  # same seed, same epochs
+    assert e0 != e1  # reshuffled each epoch
+    b.set_epoch(0)
+    assert list(b) == e0
+    c = DomainMixBatchSampler(domain, 8, seed=6)
+    assert list(c) != e0
+    with pytest.raises(DataError, match="no source windows"):
+        DomainMixBatchSampler(np.zeros(10), 4)
+    with pytest.raises(DataError, match="target_share"):
+        DomainMixBatchSampler(domain, 4, target_share=1.0)
