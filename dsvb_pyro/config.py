@@ -1,0 +1,141 @@
+"""Configuration: frozen dataclasses and the named presets `paper`, `fast`, `smoke`.
+
+`paper` holds the paper's hyperparameters (Section III-B); `fast` keeps the paper's
+network sizes but trains on strided windows for fewer epochs so that a run takes
+minutes on two CPU cores; `smoke` is tiny and exists for tests.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+
+class ConfigError(ValueError):
+    """A bad hyperparameter or preset name; the message names the field and the value."""
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Network sizes (paper, Section III-B). Tuples are hidden-layer widths."""
+
+    rnn: str = "gru"  # "gru" or "lstm": the VRNN memory
+    hidden: int = 128  # RNN hidden state h_n
+    y_encoding: tuple[int, ...] = (22,)  # measurement encoding phi_y
+    x_encoding: tuple[int, ...] = (32,)  # state encoding phi_x
+    prior: tuple[int, ...] = (128,)  # f_prior(h_n)
+    encoder: tuple[int, ...] = (128, 128)  # f_enc(phi_y(y_n), h_n)
+    decoder: tuple[int, ...] = (128, 64)  # f_dec(phi_x(x_n), h_n)
+    disc_hidden: int = 128  # discriminator GRU over the latent sequence
+    disc_fnn: tuple[int, ...] = (128,)  # then FNN {128, 1}
+    baseline_fnn: tuple[int, ...] = (128,)  # baselines: RNN(128) then FNN {128} to the states
+    min_scale: float = 1e-3  # floor on every predicted standard deviation (scaled units)
+
+    def __post_init__(self):
+        if self.rnn not in ("gru", "lstm"):
+            raise ConfigError(f"rnn must be 'gru' or 'lstm', got {self.rnn!r}")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation and data-windowing settings."""
+
+    seq_len: int = 100  # window length L
+    stride: int = 1  # training-window stride s
+    batch_size: int = 128
+    lr: float = 1e-3  # Adam, VRNN and baselines
+    epochs: int = 50
+    clip_norm: float = 5.0  # global gradient-norm clipping (the public code's value)
+    adv_weight: float = 1.0  # weight of the adversarial BCE factor (per time step, see docs/model.md)
+    disc_lr: float = 1e-3  # the discriminator's own Adam
+    target_share: float = 0.5  # share of target windows in each DSVB batch
+    num_particles: int = 1  # particles N of the ELBO's Monte Carlo estimate
+    val_share: float = 0.0  # held-out share of *source* training windows for early stopping
+    patience: int = 0  # early-stopping patience in epochs (0 = off)
+    scaler_fit: str = "first_source"  # or "all_source"
+    eval_stride: int = 1  # stride of test windows (stitched back, paper's convention)
+    max_steps_per_epoch: int = 0  # 0 = a full pass over the source windows
+
+    def __post_init__(self):
+        for name in ("seq_len", "stride", "batch_size", "epochs", "eval_stride"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 0.0 <= self.target_share < 1.0:
+            raise ConfigError(f"target_share must be in [0, 1), got {self.target_share}")
+        if self.adv_weight < 0:
+            raise ConfigError(f"adv_weight must be >= 0, got {self.adv_weight}")
+        if self.scaler_fit not in ("first_source", "all_source"):
+            raise ConfigError(f"scaler_fit must be 'first_source' or 'all_source', got {self.scaler_fit!r}")
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Size of the simulated default data set a preset uses when none is given."""
+
+    train_len: int = 15000
+    test_len: int = 3000
+    sim_seed: int = 0
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+
+
+PRESETS: dict[str, Preset] = {
+    "paper": Preset("paper"),
+    "fast": Preset(
+        "fast",
+        train=TrainConfig(stride=10, epochs=25, eval_stride=1),
+    ),
+    "smoke": Preset(
+        "smoke",
+        model=ModelConfig(
+            hidden=16, y_encoding=(8,), x_encoding=(8,), prior=(16,), encoder=(16,), decoder=(16,),
+            disc_hidden=16, disc_fnn=(16,), baseline_fnn=(16,),
+        ),
+        train=TrainConfig(seq_len=20, stride=20, batch_size=32, epochs=2, eval_stride=5),
+        data=DataConfig(train_len=600, test_len=200),
+    ),
+}
+
+
+def get_preset(name: str) -> Preset:
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ConfigError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}") from None
+
+
+def with_overrides(preset: Preset, *, model: dict | None = None, train: dict | None = None, data: dict | None = None) -> Preset:
+    """A copy of `preset` with some fields replaced (unknown field names raise)."""
+    return dataclasses.replace(
+        preset,
+        model=dataclasses.replace(preset.model, **(model or {})),
+        train=dataclasses.replace(preset.train, **(train or {})),
+        data=dataclasses.replace(preset.data, **(data or {})),
+    )
+
+
+def to_dict(preset: Preset) -> dict:
+    return dataclasses.asdict(preset)
+
+
+def from_dict(d: dict) -> Preset:
+    def tuples(cls, values):
+        kw = {}
+        for f in dataclasses.fields(cls):
+            if f.name in values:
+                v = values[f.name]
+                kw[f.name] = tuple(v) if isinstance(v, list) else v
+        return cls(**kw)
+
+    return Preset(
+        d["name"],
+        model=tuples(ModelConfig, d.get("model", {})),
+        train=tuples(TrainConfig, d.get("train", {})),
+        data=tuples(DataConfig, d.get("data", {})),
+    )

@@ -1,0 +1,98 @@
+"""Predictions on test recordings and metrics per domain and state group.
+
+Metrics are plain functions of (prediction, truth, mask), in the spirit of
+``pyro.contrib.forecast``'s ``eval_rmse``. Test predictions follow the paper's
+convention: windows of the training length, stitched back to a series (the whole
+first window, then the last `stride` steps of each later window).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import torch
+
+from .data.preprocessing import make_windows, stitch_windows
+from .data.scenarios import Scenario
+from .data.schema import Recording, RobotDataset
+
+Predictor = Callable[[torch.Tensor], torch.Tensor]  # scaled y [B, T, n_y] -> scaled x [B, T, n_x]
+
+
+def rmse(pred: np.ndarray, truth: np.ndarray, mask: np.ndarray | None = None) -> float:
+    """Root mean squared error over the elements where `mask` is True (all if None)."""
+    err2 = (np.asarray(pred, dtype=np.float64) - np.asarray(truth, dtype=np.float64)) ** 2
+    if mask is None:
+        return float(np.sqrt(err2.mean()))
+    mask = np.asarray(mask, dtype=bool)
+    if not mask.any():
+        return float("nan")
+    return float(np.sqrt(err2[mask].mean()))
+
+
+@torch.no_grad()
+def predict_windows(predict: Predictor, y_windows: np.ndarray, batch: int = 1024) -> np.ndarray:
+    out = [predict(torch.as_tensor(y_windows[i : i + batch], dtype=torch.float32)).cpu().numpy() for i in range(0, len(y_windows), batch)]
+    return np.concatenate(out, axis=0)
+
+
+def predict_series(predict: Predictor, y_scaled: np.ndarray, seq_len: int, stride: int = 1, whole: bool = False) -> np.ndarray:
+    """Scaled state predictions [T', n_x] for a scaled measurement series [T, n_y].
+
+    `whole=False` (the paper's): windows of `seq_len`, stitched; T' = seq_len + (W - 1) * stride.
+    `whole=True`: one pass over the whole sequence (the memory is never reset); T' = T.
+    """
+    if whole:
+        return predict_windows(predict, y_scaled[None])[0]
+    windows = make_windows(y_scaled, seq_len, stride)
+    return stitch_windows(predict_windows(predict, windows), stride=stride)
+
+
+def evaluate(
+    predict: Predictor,
+    dataset: RobotDataset,
+    scenario: Scenario,
+    scalers,
+    seq_len: int,
+    stride: int = 1,
+    split: str = "Test",
+    whole: bool = False,
+) -> dict:
+    """RMSE on scaled states (all, per group) and in physical units per group, for source and target.
+
+    Returns {"source": {...}, "target": {...}, "configurations": {cfg: {...}}}; each
+    holds `rmse` (scaled, all states), `rmse_<group>` (scaled) and
+    `rmse_<group>_phys` with `unit_<group>` (physical units, where the group's
+    states share one unit). Elements without a label are left out.
+    """
+    y_scaler, x_scaler = scalers
+    per_cfg: dict[str, dict] = {}
+    pooled: dict[str, list] = {"source": [], "target": []}
+    for domain, cfgs in (("source", scenario.source), ("target", scenario.target)):
+        for cfg in cfgs:
+            rec: Recording = dataset.get(cfg, split)
+            y_s = y_scaler.transform(rec.y)
+            pred_s = predict_series(predict, y_s, seq_len, stride, whole=whole)
+            n = len(pred_s)
+            truth = rec.x[:n]
+            mask = rec.mask[:n]
+            truth_s = x_scaler.transform(np.where(mask, truth, 0.0))
+            pred_phys = x_scaler.inverse_transform(pred_s)
+            item = (pred_s, truth_s, pred_phys, np.where(mask, truth, 0.0), mask)
+            pooled[domain].append(item)
+            per_cfg[cfg] = {"domain": domain, "samples": n, **_metrics([item], dataset)}
+    return {d: _metrics(items, dataset) for d, items in pooled.items()} | {"configurations": per_cfg}
+
+
+def _metrics(items: list, dataset: RobotDataset) -> dict:
+    pred_s, truth_s, pred_p, truth_p, mask = (np.concatenate(parts, axis=0) for parts in zip(*items))
+    out = {"rmse": rmse(pred_s, truth_s, mask)}
+    for group, idx in dataset.state_groups.items():
+        idx = list(idx)
+        out[f"rmse_{group}"] = rmse(pred_s[:, idx], truth_s[:, idx], mask[:, idx])
+        units = {dataset.state_units[i] for i in idx}
+        if len(units) == 1:
+            out[f"rmse_{group}_phys"] = rmse(pred_p[:, idx], truth_p[:, idx], mask[:, idx])
+            out[f"unit_{group}"] = units.pop()
+    return out

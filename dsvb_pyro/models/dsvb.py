@@ -1,0 +1,130 @@
+"""DSVB as a Pyro model and guide (paper, Section II), side by side.
+
+model: the generative story. Sequential prior over the latent *physical state*
+  x_1:T, measurement likelihood y_n ~ N(f_dec(phi_x(x_n), h_n)), the prior
+  supervised by state labels where they exist (a masked observed site), and the
+  domain-adversarial binary cross-entropy entering through ``pyro.factor``.
+guide: the posterior q(x_n | y_<=n, x_<n), drawn step by step.
+
+Trained with ``TraceMeanField_ELBO`` (analytic KL, see distributions.py); the
+discriminator is a separate torch module trained on its own (train.py).
+Inputs are scaled windows: y [B, T, n_y], labels [B, T, n_x], mask [B, T, n_x]
+(True = labelled), domain [B] (1 = source, 0 = target).
+"""
+
+from __future__ import annotations
+
+import pyro
+import pyro.distributions as dist
+import torch
+import torch.nn as nn
+from pyro import poutine
+from torch.distributions.kl import _kl_normal_normal
+
+from ..config import ModelConfig
+from .distributions import PathNormal, SequentialPrior
+from .networks import VRNN, Discriminator, domain_bce
+
+
+class DSVB(nn.Module):
+    def __init__(self, n_y: int, n_x: int, cfg: ModelConfig = ModelConfig(), adv_weight: float = 1.0):
+        super().__init__()
+        self.cfg = cfg
+        self.vrnn = VRNN(n_y, n_x, cfg)
+        self.discriminator = Discriminator(n_x, cfg)
+        self.adv_weight = float(adv_weight)
+        # Side channels for training (detached): the guide's last path, for the
+        # discriminator step, and the model's last terms, for the progress bar.
+        self.last_path: torch.Tensor | None = None
+        self.last_terms: dict[str, float] = {}
+
+    # ------------------------------------------------------------------ model
+    def model(self, y, labels=None, mask=None, domain=None, scale: float = 1.0, observe_y: bool = True,
+              batch: int = 1, steps: int = 100):
+        """p(y, x) with label supervision and the adversarial factor.
+
+        y: [B, T, n_y] measurements, or None to generate `batch` windows of `steps`
+        steps of both x and y ancestrally (prior predictive). With `observe_y=False` the
+        measurement site is sampled instead of observed (replicated measurements
+        for posterior predictive checks); the memory still sees the observed y_<n.
+        """
+        pyro.module("vrnn", self.vrnn)
+        if y is None:
+            return self._generate(batch, steps)
+        B, T, _ = y.shape
+        with pyro.plate("windows", B), poutine.scale(scale=scale):
+            prior = SequentialPrior(self.vrnn, y)
+            x = pyro.sample("x", prior)  # eq. 7b / 10b: x_n ~ N(f_prior(h_n))
+            x_loc, x_scale, h = prior.along(x)
+            y_loc, y_scale = self.vrnn.likelihood_along(x, h)  # eq. 7a / 10a
+            y_site = pyro.sample("y", dist.Normal(y_loc, y_scale).to_event(2), obs=y if observe_y else None)
+            with torch.no_grad():
+                terms = {"loglik": dist.Normal(y_loc, y_scale).log_prob(y).sum() * scale}
+            if labels is not None and mask is not None:
+                # eq. 12: log N(x*_n; mu^x_n, sigma^x_n) of the prior where a label exists, nothing elsewhere.
+                filled = torch.where(mask, labels, torch.zeros_like(labels))
+                label_dist = dist.Normal(x_loc, x_scale).mask(mask).to_event(2)
+                pyro.sample("labels", label_dist, obs=filled)
+                terms["label_nll"] = -label_dist.log_prob(filled).sum().detach() * scale
+            if domain is not None and self.adv_weight > 0:
+                # eqs. 13-14: the VRNN maximises the discriminator's BCE on its posterior samples.
+                bce = domain_bce(self.discriminator(x), domain)
+                pyro.factor("adversarial", self.adv_weight * bce)
+                terms["bce"] = bce.sum().detach() * scale
+        self.last_terms = {k: float(v) for k, v in terms.items()}
+        return y_site
+
+    def _generate(self, batch: int, steps: int):
+        with pyro.plate("windows", batch):
+            s = self.vrnn.generate(None, batch, steps)
+            pyro.sample("x", PathNormal(s["x_loc"], s["x_scale"], s["x"]))
+            return pyro.sample("y", PathNormal(s["y_loc"], s["y_scale"], s["y"]))
+
+    # ------------------------------------------------------------------ guide
+    def guide(self, y, labels=None, mask=None, domain=None, scale: float = 1.0, observe_y: bool = True,
+              batch: int = 1, steps: int = 100):
+        """q(x_1:T | y): x_n ~ N(f_enc(phi_y(y_n), h_n)) drawn step by step (eq. 7c / 10c)."""
+        pyro.module("vrnn", self.vrnn)
+        B = y.shape[0]
+        with pyro.plate("windows", B), poutine.scale(scale=scale):
+            loc, sd, path, _ = self.vrnn.filter(y, sample=True)
+            x = pyro.sample("x", PathNormal(loc, sd, path))
+        self.last_path = x.detach()
+        return x
+
+    # -------------------------------------------------------------- inference
+    @torch.no_grad()
+    def posterior_mean(self, y: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The paper's test-time rule: the encoder mean fed back as x_n. Returns loc, scale [B, T, n_x]."""
+        loc, sd, _, _ = self.vrnn.filter(y, sample=False)
+        return {"loc": loc, "scale": sd}
+
+    @torch.no_grad()
+    def posterior_samples(self, y: torch.Tensor, num_samples: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        """`num_samples` posterior paths per window: [S, B, T, n_x]."""
+        B = y.shape[0]
+        rep = y.repeat(num_samples, 1, 1)
+        _, _, path, _ = self.vrnn.filter(rep, sample=True, generator=generator)
+        return path.reshape(num_samples, B, *path.shape[1:])
+
+
+def reference_loss(dsvb: DSVB, y, labels=None, mask=None, domain=None, scale: float = 1.0) -> torch.Tensor:
+    """The negative DSVB objective (paper eq. 9) written in plain torch, one particle.
+
+    Same math as ``TraceMeanField_ELBO`` on (model, guide); used to test the Pyro
+    wiring and as the speed baseline of benchmarks/step_time.py.
+    """
+    vrnn = dsvb.vrnn
+    q_loc, q_scale, path, h = vrnn.filter(y, sample=True)
+    x_loc, x_scale = vrnn.prior_along(h)
+    y_loc, y_scale = vrnn.likelihood_along(path, h)
+    objective = torch.distributions.Normal(y_loc, y_scale).log_prob(y).sum()
+    objective = objective - _kl_normal_normal(
+        torch.distributions.Normal(q_loc, q_scale), torch.distributions.Normal(x_loc, x_scale)
+    ).sum()
+    if labels is not None and mask is not None:
+        lp = torch.distributions.Normal(x_loc, x_scale).log_prob(torch.where(mask, labels, torch.zeros_like(labels)))
+        objective = objective + torch.where(mask, lp, torch.zeros_like(lp)).sum()
+    if domain is not None and dsvb.adv_weight > 0:
+        objective = objective + dsvb.adv_weight * domain_bce(dsvb.discriminator(path), domain).sum()
+    return -objective * scale

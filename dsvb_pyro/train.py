@@ -1,0 +1,278 @@
+"""Training: the SVI loop of DSVB with its adversarial step, the baselines' MSE loop,
+atomic checkpoints every epoch, resume, early stopping on *source* validation.
+
+One loop (:func:`fit`) serves every method; a method is a small object with
+`modules`, `optimizers`, `train_step(batch) -> dict` and `predict(y) -> x`.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyro
+import torch
+from pyro.infer import TraceMeanField_ELBO
+from tqdm.auto import tqdm
+
+from .config import ConfigError, ModelConfig, TrainConfig
+from .data.preprocessing import DomainMixBatchSampler, WindowSet
+from .models.dsvb import DSVB
+from .models.networks import RecurrentRegressor, domain_bce
+
+METHODS = ("dsvb", "gru", "lstm", "oracle")
+
+
+def seed_everything(seed: int) -> None:
+    """One seed for numpy, torch, Python's random and Pyro."""
+    pyro.set_rng_seed(seed)  # seeds random, numpy and torch
+
+
+def _batch_tensors(windows: WindowSet, idx, device) -> dict[str, torch.Tensor]:
+    idx = np.asarray(idx)
+    return {
+        "y": torch.as_tensor(windows.y[idx], device=device),
+        "x": torch.as_tensor(windows.x[idx], device=device),
+        "mask": torch.as_tensor(windows.mask[idx], device=device),
+        "domain": torch.as_tensor(windows.domain[idx], device=device),
+    }
+
+
+# ---------------------------------------------------------------------------- methods
+class DSVBMethod:
+    """Alternating steps (paper eq. 14): an SVI step on the VRNN, then a discriminator step."""
+
+    name = "dsvb"
+
+    def __init__(self, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig):
+        self.cfg = train_cfg
+        self.net = DSVB(n_y, n_x, model_cfg, adv_weight=train_cfg.adv_weight)
+        self.elbo = TraceMeanField_ELBO(num_particles=train_cfg.num_particles)
+        self.opt = torch.optim.Adam(self.net.vrnn.parameters(), lr=train_cfg.lr)
+        self.disc_opt = torch.optim.Adam(self.net.discriminator.parameters(), lr=train_cfg.disc_lr)
+        self.modules = {"net": self.net}
+        self.optimizers = {"opt": self.opt, "disc_opt": self.disc_opt}
+
+    def train_step(self, b: dict) -> dict[str, float]:
+        B, T, _ = b["y"].shape
+        scale = 1.0 / (B * T)  # per window-step, so clipping at 5 means the same at any batch size
+        domain = b["domain"] if self.net.adv_weight > 0 else None
+        loss = self.elbo.differentiable_loss(
+            self.net.model, self.net.guide, b["y"], b["x"], b["mask"], domain, scale=scale
+        )
+        self.opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.net.vrnn.parameters(), self.cfg.clip_norm)
+        self.opt.step()
+        terms = dict(self.net.last_terms)
+        # The discriminator learns on detached posterior samples of the same batch.
+        logits = self.net.discriminator(self.net.last_path)
+        disc_loss = domain_bce(logits, b["domain"]).mean() / T
+        self.disc_opt.zero_grad()
+        disc_loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.net.discriminator.parameters(), self.cfg.clip_norm)
+        self.disc_opt.step()
+        bce = terms.get("bce", float("nan"))
+        loglik, label_nll = terms["loglik"], terms.get("label_nll", 0.0)
+        adv = self.net.adv_weight * bce if domain is not None else 0.0
+        # loss = -(loglik - kl - label_nll + adv) * scale, all terms already scaled
+        kl = float(loss) + loglik - label_nll + adv
+        acc = ((logits.detach() > 0).float() == b["domain"][:, None]).float().mean()
+        return {
+            "loss": float(loss), "elbo": loglik - kl, "kl": kl, "nll_label": label_nll,
+            "bce": float(disc_loss), "disc_acc": float(acc),
+        }
+
+    def predict(self, y: torch.Tensor) -> torch.Tensor:
+        return self.net.posterior_mean(y)["loc"]
+
+
+class BaselineMethod:
+    """GRU/LSTM trained with MSE on the labelled elements only (paper III-B)."""
+
+    def __init__(self, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig, kind: str = "gru"):
+        self.name = kind
+        self.cfg = train_cfg
+        self.net = RecurrentRegressor(n_y, n_x, model_cfg, kind=kind)
+        self.opt = torch.optim.Adam(self.net.parameters(), lr=train_cfg.lr)
+        self.modules = {"net": self.net}
+        self.optimizers = {"opt": self.opt}
+
+    def train_step(self, b: dict) -> dict[str, float]:
+        pred = self.net(b["y"])
+        m = b["mask"].float()
+        loss = ((pred - b["x"]) ** 2 * m).sum() / m.sum().clamp_min(1.0)
+        self.opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.net.parameters(), self.cfg.clip_norm)
+        self.opt.step()
+        return {"loss": float(loss), "mse": float(loss)}
+
+    @torch.no_grad()
+    def predict(self, y: torch.Tensor) -> torch.Tensor:
+        return self.net(y)
+
+
+def make_method(method: str, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig, rnn: str = "gru"):
+    """`dsvb` (memory `rnn`), `gru`, `lstm`, or `oracle` (a GRU; the caller gives it target labels)."""
+    if method == "dsvb":
+        import dataclasses
+
+        return DSVBMethod(n_y, n_x, dataclasses.replace(model_cfg, rnn=rnn), train_cfg)
+    if method in ("gru", "lstm"):
+        return BaselineMethod(n_y, n_x, model_cfg, train_cfg, kind=method)
+    if method == "oracle":
+        m = BaselineMethod(n_y, n_x, model_cfg, train_cfg, kind="gru")
+        m.name = "oracle"
+        return m
+    raise ConfigError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+
+
+# ---------------------------------------------------------------------------- checkpoints
+def _rng_state() -> dict:
+    np_state = np.random.get_state()
+    return {
+        "torch": torch.get_rng_state(),
+        "numpy": (np_state[0], torch.from_numpy(np_state[1].astype(np.int64)), int(np_state[2]), int(np_state[3]), float(np_state[4])),
+        "python": random.getstate(),
+    }
+
+
+def _set_rng_state(s: dict) -> None:
+    torch.set_rng_state(s["torch"])
+    name, keys, pos, has_gauss, cached = s["numpy"]
+    np.random.set_state((name, keys.numpy().astype(np.uint32), pos, has_gauss, cached))
+    random.setstate(tuple(tuple(x) if isinstance(x, list) else x for x in s["python"]))
+
+
+def save_atomic(obj, path: Path) -> None:
+    """torch.save to a temporary file, then rename: a crash never leaves half a checkpoint."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def load_checkpoint(path: Path) -> dict:
+    return torch.load(path, map_location="cpu", weights_only=True)
+
+
+# ---------------------------------------------------------------------------- the loop
+@dataclass
+class FitState:
+    epoch: int = 0  # epochs completed
+    history: list = field(default_factory=list)
+    best_val: float = float("inf")
+    best_epoch: int = -1
+    best_weights: dict | None = None
+    stale: int = 0
+
+
+@torch.no_grad()
+def validation_rmse(method, windows: WindowSet, batch: int = 512) -> float:
+    """RMSE on the labelled elements of (source) validation windows, scaled units."""
+    err2, count = 0.0, 0.0
+    for i in range(0, len(windows), batch):
+        y = torch.as_tensor(windows.y[i : i + batch])
+        pred = method.predict(y).numpy()
+        m = windows.mask[i : i + batch]
+        err2 += float((((pred - windows.x[i : i + batch]) ** 2) * m).sum())
+        count += float(m.sum())
+    return float(np.sqrt(err2 / max(count, 1.0)))
+
+
+def fit(
+    method,
+    windows: WindowSet,
+    train_cfg: TrainConfig,
+    seed: int = 0,
+    checkpoint: Path | None = None,
+    resume: bool = False,
+    val_windows: WindowSet | None = None,
+    extra: dict | None = None,
+    progress: bool = True,
+    stop_after_steps: int | None = None,
+) -> FitState:
+    """Train `method` on `windows` for `train_cfg.epochs` epochs.
+
+    DSVB batches mix source and target windows (`target_share`); baselines get
+    only windows with labels (the caller passes source windows, or source +
+    labelled target windows for the oracle). A checkpoint is written atomically
+    after every epoch; with `resume=True` training continues from it, so that a
+    run killed mid-epoch loses at most that epoch and ends as an uninterrupted
+    run with the same seed would. `stop_after_steps` simulates a kill (tests).
+    """
+    seed_everything(seed)
+    share = train_cfg.target_share if method.name == "dsvb" else 0.0
+    domain = windows.domain if method.name == "dsvb" else np.ones(len(windows), dtype=np.float32)
+    sampler = DomainMixBatchSampler(domain, train_cfg.batch_size, target_share=share, seed=seed, drop_last=False)
+    state = FitState()
+    if resume and checkpoint is not None and Path(checkpoint).exists():
+        ck = load_checkpoint(checkpoint)
+        for k, mod in method.modules.items():
+            mod.load_state_dict(ck["modules"][k])
+        for k, opt in method.optimizers.items():
+            opt.load_state_dict(ck["optimizers"][k])
+        s = ck["state"]
+        state = FitState(s["epoch"], list(s["history"]), s["best_val"], s["best_epoch"], s["best_weights"], s["stale"])
+        _set_rng_state(ck["rng"])
+    steps_done = 0
+    for epoch in range(state.epoch, train_cfg.epochs):
+        sampler.set_epoch(epoch)
+        batches = list(sampler)
+        if train_cfg.max_steps_per_epoch:
+            batches = batches[: train_cfg.max_steps_per_epoch]
+        sums: dict[str, float] = {}
+        bar = tqdm(batches, desc=f"{method.name} epoch {epoch + 1}/{train_cfg.epochs}", disable=not progress, leave=False)
+        for idx in bar:
+            metrics = method.train_step(_batch_tensors(windows, idx, "cpu"))
+            for k, v in metrics.items():
+                if not np.isfinite(v) and k != "bce":
+                    raise FloatingPointError(f"{method.name}: non-finite {k} at epoch {epoch + 1}")
+                sums[k] = sums.get(k, 0.0) + v
+            bar.set_postfix({k: f"{v:.3g}" for k, v in metrics.items() if k != "loss"}, refresh=False)
+            steps_done += 1
+            if stop_after_steps is not None and steps_done >= stop_after_steps:
+                raise KeyboardInterrupt(f"stopped after {steps_done} steps (simulated interruption)")
+        record = {"epoch": epoch + 1, **{k: v / max(len(batches), 1) for k, v in sums.items()}}
+        if val_windows is not None and len(val_windows):
+            record["val_rmse"] = validation_rmse(method, val_windows)
+            if record["val_rmse"] < state.best_val:
+                state.best_val, state.best_epoch, state.stale = record["val_rmse"], epoch + 1, 0
+                state.best_weights = {k: {n: t.clone() for n, t in m.state_dict().items()} for k, m in method.modules.items()}
+            else:
+                state.stale += 1
+        state.history.append(record)
+        state.epoch = epoch + 1
+        if progress:
+            shown = ", ".join(f"{k} {v:.4g}" for k, v in record.items() if k not in ("epoch", "loss"))
+            tqdm.write(f"{method.name} epoch {epoch + 1}/{train_cfg.epochs}: {shown}")
+        if checkpoint is not None:
+            save_atomic(
+                {
+                    "modules": {k: m.state_dict() for k, m in method.modules.items()},
+                    "optimizers": {k: o.state_dict() for k, o in method.optimizers.items()},
+                    "state": state.__dict__,
+                    "rng": _rng_state(),
+                    "extra": extra or {},
+                },
+                checkpoint,
+            )
+        if train_cfg.patience and state.stale >= train_cfg.patience:
+            if progress:
+                tqdm.write(f"{method.name}: early stop at epoch {epoch + 1} (best source validation at {state.best_epoch})")
+            break
+    if state.best_weights is not None:
+        for k, m in method.modules.items():
+            m.load_state_dict(state.best_weights[k])
+    return state
