@@ -92,7 +92,7 @@ def test_fit_scalers_first_and_all_source():
 # ------------------------------------------------------------------------------------ windows
 
 
-@pytest.mark.parametrize("stride", [1, 3])
+@pytest.mark.parametrize("stride", [1, 3, 7])  # 7 == L: windows tile the sequence
 def test_windows_equal_slicing_and_stitch_inverts(stride):
     a = np.arange(40 * 3, dtype=float).reshape(40, 3)
     L = 7

@@ -184,7 +184,8 @@ def make_windows(array, length: int, stride: int = 1, name: str | None = None) -
         what = f"configuration {name!r}" if name else "sequence"
         raise DataError(f"{what}: sequence of length {a.shape[0]} is shorter than the window length {length}")
     w = sliding_window_view(a, length, axis=0)[::stride]  # [W, d, L]
-    return np.ascontiguousarray(w.transpose(0, 2, 1))
+    # np.array copies (ascontiguousarray would return the read-only view when stride == length).
+    return np.array(w.transpose(0, 2, 1), order="C", copy=True)
 
 
 @dataclass
