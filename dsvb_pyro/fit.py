@@ -132,6 +132,7 @@ def run(args) -> dict:
     scenario = _scenario(args)
     t0 = time.perf_counter()
     dataset, data_path = _load_data(args, preset)
+    mapping_dict = dataset.meta.get("column_mapping")
     prep = prepare(dataset, scenario, preset)
     out = args.out or Path("runs") / f"{scenario.name}-{preset.name}-seed{args.seed}"
     out.mkdir(parents=True, exist_ok=True)
@@ -146,6 +147,8 @@ def run(args) -> dict:
     for method in args.method:
         mdir = out / (f"dsvb-{args.rnn}" if method == "dsvb" else method)
         model = train_method(prep, method, seed=args.seed, rnn=args.rnn, out_dir=mdir, resume=args.resume, progress=progress)
+        # Where the data came from, so that `python -m dsvb_pyro.ppc --checkpoint DIR` finds them again.
+        model.meta.update(data=str(data_path), columns=mapping_dict)
         metrics = evaluate_model(model)
         save_model(model, mdir)
         (mdir / "metrics.json").write_text(json.dumps(metrics, indent=2))

@@ -80,11 +80,11 @@ class DSVBMethod:
         loglik, label_nll = terms["loglik"], terms.get("label_nll", 0.0)
         adv = self.net.adv_weight * bce if domain is not None else 0.0
         # loss = -(loglik - kl - label_nll + adv) * scale, all terms already scaled
-        kl = float(loss) + loglik - label_nll + adv
+        kl = float(loss.detach()) + loglik - label_nll + adv
         acc = ((logits.detach() > 0).float() == b["domain"][:, None]).float().mean()
         return {
-            "loss": float(loss), "elbo": loglik - kl, "kl": kl, "nll_label": label_nll,
-            "bce": float(disc_loss), "disc_acc": float(acc),
+            "loss": float(loss.detach()), "elbo": loglik - kl, "kl": kl, "nll_label": label_nll,
+            "bce": float(disc_loss.detach()), "disc_acc": float(acc),
         }
 
     def predict(self, y: torch.Tensor) -> torch.Tensor:
@@ -110,7 +110,8 @@ class BaselineMethod:
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.net.parameters(), self.cfg.clip_norm)
         self.opt.step()
-        return {"loss": float(loss), "mse": float(loss)}
+        mse = float(loss.detach())
+        return {"loss": mse, "mse": mse}
 
     @torch.no_grad()
     def predict(self, y: torch.Tensor) -> torch.Tensor:
@@ -244,7 +245,7 @@ def fit(
             steps_done += 1
             if stop_after_steps is not None and steps_done >= stop_after_steps:
                 raise KeyboardInterrupt(f"stopped after {steps_done} steps (simulated interruption)")
-        record = {"epoch": epoch + 1, **{k: v / max(len(batches), 1) for k, v in sums.items()}}
+        record = {"epoch": epoch + 1, "steps": len(batches), **{k: v / max(len(batches), 1) for k, v in sums.items()}}
         if val_windows is not None and len(val_windows):
             record["val_rmse"] = validation_rmse(method, val_windows)
             if record["val_rmse"] < state.best_val:
@@ -255,7 +256,7 @@ def fit(
         state.history.append(record)
         state.epoch = epoch + 1
         if progress:
-            shown = ", ".join(f"{k} {v:.4g}" for k, v in record.items() if k not in ("epoch", "loss"))
+            shown = ", ".join(f"{k} {v:.4g}" for k, v in record.items() if k not in ("epoch", "steps", "loss"))
             tqdm.write(f"{method.name} epoch {epoch + 1}/{train_cfg.epochs}: {shown}")
         if checkpoint is not None:
             save_atomic(

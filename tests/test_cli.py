@@ -1,0 +1,103 @@
+"""End-to-end runs of `python -m dsvb_pyro.fit` on tiny presets, and its errors."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+
+def run_fit(args, cwd, timeout=300):
+    return subprocess.run(
+        [sys.executable, "-m", "dsvb_pyro.fit", *args], cwd=cwd, capture_output=True, text=True, timeout=timeout,
+        env={"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin", "HOME": str(cwd)},
+    )
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    cwd = tmp_path_factory.mktemp("cli")
+    out = cwd / "run"
+    r = run_fit(["--preset", "smoke", "--out", str(out), "--no-progress"], cwd)
+    return r, out, cwd
+
+
+def test_smoke_run_writes_models_config_and_metrics(smoke_run):
+    r, out, cwd = smoke_run
+    assert r.returncode == 0, r.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["results"]) == {"dsvb-gru", "gru"}
+    for label in ("dsvb-gru", "gru"):
+        for domain in ("source", "target"):
+            assert np.isfinite(metrics["results"][label][domain]["rmse"])
+        assert (out / label / "model.pt").exists()
+    config = json.loads((out / "config.json").read_text())
+    assert config["preset"]["name"] == "smoke" and config["seed"] == 0
+    assert config["data_meta"]["seed"] == 0  # provenance of the simulated data
+    assert (cwd / "data" / "psf_sim_600_200" / "psf.parquet").exists()
+    # the table and where things went
+    assert "dsvb-gru" in r.stdout and "target" in r.stdout and "metrics.json" in r.stdout
+
+
+def test_resume_of_a_finished_run_gives_the_same_metrics(smoke_run):
+    r, out, cwd = smoke_run
+    before = json.loads((out / "metrics.json").read_text())["results"]
+    r2 = run_fit(["--preset", "smoke", "--out", str(out), "--no-progress", "--resume"], cwd)
+    assert r2.returncode == 0, r2.stderr
+    after = json.loads((out / "metrics.json").read_text())["results"]
+    assert before == after
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--scenario", "9"], "scenario"),
+        (["--data", "does_not_exist.csv"], "does_not_exist.csv"),
+        (["--epochs", "0"], "epochs"),
+        (["--source", "osc_tip_30", "--target", "no_such_config"], "no_such_config"),
+        (["--source", "osc_tip_30"], "--target"),
+    ],
+)
+def test_bad_input_gives_one_clear_line(smoke_run, args, needle):
+    _, _, cwd = smoke_run
+    r = run_fit(["--preset", "smoke", "--no-progress", "--out", str(cwd / "bad"), *args], cwd)
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    lines = [line for line in r.stderr.strip().splitlines() if line.strip()]
+    assert len(lines) == 1 and needle in lines[0], r.stderr
+
+
+def test_bad_flag_is_an_argparse_error(tmp_path):
+    r = run_fit(["--preset", "nope"], tmp_path)
+    assert r.returncode == 2 and "invalid choice" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_tidy_table_of_another_robot_runs_end_to_end_without_python(tmp_path):
+    """A 3-measurement, 2-state robot in a CSV with a TOML column mapping, labels missing in one configuration."""
+    rng = np.random.default_rng(0)
+    rows = []
+    for cfg, gain in (("a", 1.0), ("b", 1.2), ("c", 0.8)):
+        t = np.arange(400) * 0.05
+        u = np.sin(t * rng.uniform(0.5, 1.5)) + 0.1 * rng.normal(size=t.size)
+        s1 = np.convolve(u, np.ones(5) / 5, mode="same") * gain
+        s2 = np.cumsum(u) * 0.01
+        frame = pd.DataFrame({"robot_cfg": cfg, "t": t, "u": u, "m1": s1 + 0.01 * rng.normal(size=t.size), "m2": u**2, "s1": s1, "s2": s2})
+        if cfg == "c":
+            frame[["s1", "s2"]] = np.nan  # never labelled
+        rows.append(frame)
+    pd.concat(rows).to_csv(tmp_path / "robot.csv", index=False)
+    (tmp_path / "robot.toml").write_text(
+        'measurements = ["u", "m1", "m2"]\nstates = ["s1", "s2"]\nconfiguration = "robot_cfg"\ntime = "t"\nsplit = ""\ntest_share = 0.25\n'
+    )
+    r = run_fit(
+        ["--data", "robot.csv", "--columns", "robot.toml", "--source", "a", "b", "--target", "c", "--preset", "smoke",
+         "--method", "dsvb", "gru", "--out", "out", "--no-progress"],
+        tmp_path,
+    )
+    assert r.returncode == 0, r.stderr
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())["results"]
+    assert np.isfinite(metrics["gru"]["source"]["rmse"])
+    # target c has no labels at all: its RMSE is undefined, and says so (NaN), not a made-up number
+    assert np.isnan(metrics["gru"]["target"]["rmse"])

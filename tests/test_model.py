@@ -1,0 +1,254 @@
+"""The equations of the paper, checked on the Pyro model and guide."""
+
+import copy
+
+import numpy as np
+import pyro
+import pytest
+import torch
+from pyro import poutine
+from pyro.infer import Predictive, TraceMeanField_ELBO
+from torch.distributions import kl_divergence
+
+from dsvb_pyro.config import ModelConfig, TrainConfig
+from dsvb_pyro.models.distributions import PathNormal, SequentialPrior
+from dsvb_pyro.models.dsvb import DSVB, reference_loss
+from dsvb_pyro.models.networks import domain_bce
+from dsvb_pyro.train import DSVBMethod
+
+SMALL = ModelConfig(hidden=16, y_encoding=(8,), x_encoding=(8,), prior=(16,), encoder=(16, 16), decoder=(16, 8), disc_hidden=16, disc_fnn=(16,))
+N_Y, N_X, B, T = 2, 5, 6, 12
+
+
+@pytest.fixture
+def batch():
+    g = torch.Generator().manual_seed(3)
+    y = torch.rand(B, T, N_Y, generator=g)
+    labels = torch.rand(B, T, N_X, generator=g)
+    mask = torch.rand(B, T, N_X, generator=g) > 0.4
+    domain = (torch.arange(B) % 2).float()
+    return y, labels, mask, domain
+
+
+def paper_eq8_neg_kl(mu_q, sd_q, mu_p, sd_p):
+    """Paper eq. (8): -KL = 1/2 sum_j [log(sq^2/sp^2) - sq^2/sp^2 - (mq-mp)^2/sp^2 + 1]."""
+    r = sd_q**2 / sd_p**2
+    return 0.5 * (torch.log(r) - r - (mu_q - mu_p) ** 2 / sd_p**2 + 1)
+
+
+def test_kl_is_paper_eq8_on_random_tensors():
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL)
+    y = torch.rand(B, T, N_Y)
+    mu_q, sd_q = torch.randn(B, T, N_X), torch.rand(B, T, N_X) + 0.1
+    path = mu_q + sd_q * torch.randn(B, T, N_X)
+    q = PathNormal(mu_q, sd_q, path)
+    p = SequentialPrior(net.vrnn, y)
+    mu_p, sd_p, _ = p.along(path)
+    expected = -paper_eq8_neg_kl(mu_q, sd_q, mu_p, sd_p).sum((-2, -1))
+    assert torch.allclose(kl_divergence(q, p), expected, rtol=1e-5, atol=1e-5)
+    assert (kl_divergence(q, p) >= 0).all()
+
+
+def test_trace_mean_field_elbo_is_the_paper_objective(batch):
+    """TraceMeanField_ELBO on (model, guide) equals eq. (9) written out by hand with eq. (8)."""
+    torch.set_default_dtype(torch.float64)
+    try:
+        torch.manual_seed(0)
+        net = DSVB(N_Y, N_X, SMALL, adv_weight=0.7)
+        y, labels, mask, domain = (t.double() if t.is_floating_point() else t for t in batch)
+        torch.manual_seed(11)
+        loss = TraceMeanField_ELBO().differentiable_loss(net.model, net.guide, y, labels, mask, domain)
+        torch.manual_seed(11)  # the same posterior path
+        mu_q, sd_q, path, h = net.vrnn.filter(y)
+        mu_p, sd_p = net.vrnn.prior(h)
+        mu_y, sd_y = net.vrnn.likelihood_along(path, h)
+        loglik = (-0.5 * (torch.log(2 * np.pi * sd_y**2) + (y - mu_y) ** 2 / sd_y**2)).sum()
+        neg_kl = paper_eq8_neg_kl(mu_q, sd_q, mu_p, sd_p).sum()
+        label_ll = torch.where(mask, -0.5 * (torch.log(2 * np.pi * sd_p**2) + (labels - mu_p) ** 2 / sd_p**2), 0.0).sum()
+        bce = domain_bce(net.discriminator(path), domain).sum()
+        expected = -(loglik + neg_kl + label_ll + 0.7 * bce)
+        assert torch.allclose(loss, expected, rtol=1e-9)
+        torch.manual_seed(11)
+        assert torch.allclose(reference_loss(net, y, labels, mask, domain), expected, rtol=1e-9)
+    finally:
+        torch.set_default_dtype(torch.float32)
+
+
+def _loss_and_grads(net, *args):
+    net.zero_grad()
+    torch.manual_seed(5)
+    loss = TraceMeanField_ELBO().differentiable_loss(net.model, net.guide, *args)
+    loss.backward()
+    return loss.detach(), [p.grad.clone() for p in net.vrnn.parameters()]
+
+
+def test_masked_label_adds_zero_loss_and_zero_gradient(batch):
+    y, labels, mask, _ = batch
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL, adv_weight=0.0)
+    # All masked: the same as no labels at all.
+    l_none, g_none = _loss_and_grads(net, y)
+    l_masked, g_masked = _loss_and_grads(net, y, labels, torch.zeros_like(mask))
+    assert torch.equal(l_none, l_masked)
+    assert all(torch.equal(a, b) for a, b in zip(g_none, g_masked))
+    # Changing only masked-out label values (even to absurd ones or NaN) changes nothing.
+    l1, g1 = _loss_and_grads(net, y, labels, mask)
+    wild = torch.where(mask, labels, torch.full_like(labels, float("nan")))
+    l2, g2 = _loss_and_grads(net, y, wild, mask)
+    assert torch.equal(l1, l2)
+    assert all(torch.equal(a, b) for a, b in zip(g1, g2))
+    # And an unmasked label does contribute.
+    assert not torch.equal(l1, l_none)
+
+
+def _method(adv_weight, seed=0, lr=1e-3):
+    torch.manual_seed(seed)
+    return DSVBMethod(N_Y, N_X, SMALL, TrainConfig(adv_weight=adv_weight, lr=lr, disc_lr=1e-2))
+
+
+def _disc_bce(m, y, domain, seed=21):
+    """The discriminator's BCE on posterior samples drawn with a fixed seed (the same noise each time)."""
+    torch.manual_seed(seed)
+    with torch.no_grad():
+        _, _, path, _ = m.net.vrnn.filter(y)
+        return float(domain_bce(m.net.discriminator(path), domain).mean())
+
+
+def test_discriminator_step_lowers_and_vrnn_step_raises_bce(batch):
+    y, labels, mask, domain = batch
+    y = y + 0.5 * (1 - domain)[:, None, None]  # target measurements differ: something to discriminate
+    m = _method(adv_weight=1000.0, lr=1e-2)
+    for _ in range(2):  # each round: one discriminator step, then one VRNN step
+        before = _disc_bce(m, y, domain)
+        torch.manual_seed(21)  # the posterior samples _disc_bce scores, detached
+        with torch.no_grad():
+            path = m.net.vrnn.filter(y)[2]
+        d_loss = domain_bce(m.net.discriminator(path), domain).mean()
+        m.disc_opt.zero_grad()
+        d_loss.backward()
+        m.disc_opt.step()
+        after_disc = _disc_bce(m, y, domain)
+        assert after_disc < before
+        disc_state = copy.deepcopy(m.net.discriminator.state_dict())
+        torch.manual_seed(21)
+        loss = m.elbo.differentiable_loss(m.net.model, m.net.guide, y, labels, mask, domain, scale=1.0 / (B * T))
+        m.opt.zero_grad()
+        loss.backward()
+        m.opt.step()
+        assert all(torch.equal(v, m.net.discriminator.state_dict()[k]) for k, v in disc_state.items())
+        assert _disc_bce(m, y, domain) > after_disc
+
+
+def test_adversarial_weight_zero_leaves_vrnn_independent_of_discriminator(batch):
+    y, labels, mask, domain = batch
+    b = {"y": y, "x": labels, "mask": mask, "domain": domain}
+    a, c = _method(0.0), _method(0.0)
+    torch.manual_seed(99)
+    for p in c.net.discriminator.parameters():  # a very different discriminator
+        p.data.normal_(0, 3.0)
+    for m in (a, c):
+        torch.manual_seed(1)
+        for _ in range(3):
+            m.train_step(b)
+    for pa, pc in zip(a.net.vrnn.parameters(), c.net.vrnn.parameters()):
+        assert torch.equal(pa, pc)
+    # With a positive weight the discriminator does reach the VRNN.
+    a, c = _method(5.0), _method(5.0)
+    for p in c.net.discriminator.parameters():
+        p.data.normal_(0, 3.0)
+    for m in (a, c):
+        torch.manual_seed(1)
+        m.train_step(b)
+    assert any(not torch.equal(pa, pc) for pa, pc in zip(a.net.vrnn.parameters(), c.net.vrnn.parameters()))
+
+
+def test_model_runs_without_guide_as_prior_predictive():
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL)
+    tr = poutine.trace(net.model).get_trace(None, batch=3, steps=7)
+    assert tr.nodes["x"]["value"].shape == (3, 7, N_X)
+    assert tr.nodes["y"]["value"].shape == (3, 7, N_Y)
+    assert not tr.nodes["y"]["is_observed"]
+    samples = Predictive(net.model, num_samples=4)(None, batch=2, steps=5)
+    assert samples["x"].shape == (4, 2, 5, N_X) and samples["y"].shape == (4, 2, 5, N_Y)
+    # Conditioned on measurements, the prior samples x step by step with the observed past fed in.
+    y = torch.rand(2, 5, N_Y)
+    tr = poutine.trace(net.model).get_trace(y)
+    assert tr.nodes["x"]["value"].shape == (2, 5, N_X)
+    assert torch.isfinite(tr.log_prob_sum())
+
+
+def test_posterior_predictive_replicates_measurements(batch):
+    y = batch[0]
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL)
+    pp = Predictive(net.model, guide=net.guide, num_samples=3, return_sites=("x", "y"))(y, observe_y=False)
+    assert pp["y"].shape == (3, B, T, N_Y) and pp["x"].shape == (3, B, T, N_X)
+    assert not torch.equal(pp["y"][0], pp["y"][1])
+
+
+def test_posterior_mean_is_deterministic_and_samples_spread(batch):
+    y = batch[0]
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL)
+    a, b_ = net.posterior_mean(y)["loc"], net.posterior_mean(y)["loc"]
+    assert torch.equal(a, b_)
+    s = net.posterior_samples(y, 50, generator=torch.Generator().manual_seed(0))
+    assert s.shape == (50, B, T, N_X)
+    assert (s.std(0) > 0).all()
+
+
+def _linear_gaussian(n_seq, T, a=0.9, c=1.5, q=0.3, r=0.3, seed=0):
+    rng = np.random.default_rng(seed)
+    x = np.zeros((n_seq, T))
+    x[:, 0] = rng.normal(0, q / np.sqrt(1 - a * a), n_seq)
+    for t in range(1, T):
+        x[:, t] = a * x[:, t - 1] + rng.normal(0, q, n_seq)
+    y = c * x + rng.normal(0, r, (n_seq, T))
+    return x, y
+
+
+def _kalman_rmse(x, y, a=0.9, c=1.5, q=0.3, r=0.3):
+    """RMSE of the Kalman filter (E[x_n | y_<=n]) and of its one-step predictor (E[x_n | y_<n])."""
+    m = np.zeros(x.shape[0])
+    P = np.full(x.shape[0], q * q / (1 - a * a))
+    filt, pred = np.zeros_like(x), np.zeros_like(x)
+    for t in range(x.shape[1]):
+        if t:
+            m, P = a * m, a * a * P + q * q
+        pred[:, t] = m
+        K = P * c / (c * c * P + r * r)
+        m, P = m + K * (y[:, t] - c * m), (1 - K * c) * P
+        filt[:, t] = m
+    rmse = lambda e: float(np.sqrt(((e - x) ** 2).mean()))  # noqa: E731
+    return rmse(filt), rmse(pred)
+
+
+def test_recovers_state_of_linear_gaussian_system():
+    """Fully labelled 1-D linear-Gaussian system x_n = 0.9 x_{n-1} + w, y_n = 1.5 x_n + v.
+
+    Bound: the trained posterior mean is within 1.25x of the RMSE of the Kalman
+    one-step predictor E[x_n | y_<n], and well below the state's own spread.
+    Why the predictor and not the filter: the paper's decoder sees h_n, which
+    already summarises y_<n, and labels supervise the *prior*; the objective then
+    has no reason to route y_n through x_n (see docs/model.md, "What the
+    posterior mean estimates"), and in practice it does not.
+    """
+    pyro.set_rng_seed(0)
+    T = 25
+    x_tr, y_tr = _linear_gaussian(512, T, seed=1)
+    x_te, y_te = _linear_gaussian(256, T, seed=2)
+    cfg = ModelConfig(hidden=16, y_encoding=(8,), x_encoding=(8,), prior=(16,), encoder=(16,), decoder=(16,), disc_hidden=8, disc_fnn=(8,))
+    m = DSVBMethod(1, 1, cfg, TrainConfig(adv_weight=0.0, lr=1e-2))
+    tensors = lambda a: torch.as_tensor(a[..., None], dtype=torch.float32)  # noqa: E731
+    Y, X = tensors(y_tr), tensors(x_tr)
+    for step in range(250):
+        idx = torch.randint(0, 512, (64,))
+        m.train_step({"y": Y[idx], "x": X[idx], "mask": torch.ones_like(X[idx], dtype=torch.bool), "domain": torch.ones(64)})
+    est = m.predict(tensors(y_te))[..., 0].numpy()
+    rmse = float(np.sqrt(((est - x_te) ** 2).mean()))
+    _, kf_pred = _kalman_rmse(x_te, y_te)
+    spread = float(x_te.std())
+    assert rmse < 1.25 * kf_pred, (rmse, kf_pred)
+    assert rmse < 0.6 * spread, (rmse, spread)

@@ -1,0 +1,102 @@
+"""Training: determinism, checkpoints and resume, early stopping, finite gradients, baselines."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from dsvb_pyro.config import get_preset, with_overrides
+from dsvb_pyro.data.scenarios import get_scenario
+from dsvb_pyro.data.simulator import ensure_simulated
+from dsvb_pyro.pipeline import evaluate_model, load_model, prepare, save_model, train_method, training_windows
+from dsvb_pyro.train import load_checkpoint
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    ds = ensure_simulated(tmp_path_factory.mktemp("psf"), seed=0, train_len=600, test_len=200, progress=False)
+    return prepare(ds, get_scenario(1), get_preset("smoke"))
+
+
+def _params(model):
+    return {k: v.clone() for k, v in model.method.net.state_dict().items()}
+
+
+def test_same_seed_same_result_and_other_seed_differs(smoke):
+    a = _params(train_method(smoke, "dsvb", seed=3, progress=False))
+    b = _params(train_method(smoke, "dsvb", seed=3, progress=False))
+    c = _params(train_method(smoke, "dsvb", seed=4, progress=False))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert any(not torch.equal(a[k], c[k]) for k in a)
+
+
+@pytest.mark.parametrize("method", ["dsvb", "gru"])
+def test_killed_mid_epoch_and_resumed_equals_uninterrupted(smoke, tmp_path, method):
+    full = train_method(smoke, method, seed=1, out_dir=tmp_path / "full", progress=False)
+    n_batches = full.fit_state.history[0]["steps"]
+    with pytest.raises(KeyboardInterrupt):
+        # dies in the second epoch, after the first epoch's checkpoint was written
+        train_method(smoke, method, seed=1, out_dir=tmp_path / "cut", progress=False, stop_after_steps=n_batches + 1)
+    ck = load_checkpoint(tmp_path / "cut" / "checkpoint.pt")
+    assert ck["state"]["epoch"] == 1
+    resumed = train_method(smoke, method, seed=1, out_dir=tmp_path / "cut", resume=True, progress=False)
+    a, b = _params(full), _params(resumed)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert [h["loss"] for h in full.fit_state.history] == [h["loss"] for h in resumed.fit_state.history]
+
+
+def test_checkpoint_is_written_atomically_and_loads_weights_only(smoke, tmp_path):
+    train_method(smoke, "dsvb", seed=0, out_dir=tmp_path, progress=False)
+    assert (tmp_path / "checkpoint.pt").exists()
+    assert not list(tmp_path.glob("*.tmp"))
+    ck = load_checkpoint(tmp_path / "checkpoint.pt")  # torch.load(weights_only=True) inside
+    assert ck["state"]["epoch"] == smoke.preset.train.epochs
+
+
+def test_finite_losses_and_gradients_over_a_smoke_run(smoke):
+    m = train_method(smoke, "dsvb", seed=0, progress=False)
+    for record in m.fit_state.history:
+        assert all(np.isfinite(v) for v in record.values())
+    for p in m.method.net.vrnn.parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all()
+    for p in m.method.net.discriminator.parameters():
+        assert torch.isfinite(p).all()
+
+
+def test_early_stopping_uses_source_validation_only(smoke, tmp_path):
+    preset = with_overrides(smoke.preset, train={"val_share": 0.2, "patience": 1, "epochs": 6, "stride": 5})
+    prep = prepare(smoke.dataset, smoke.scenario, preset)
+    assert prep.val_windows is not None and (prep.val_windows.domain == 1).all()
+    m = train_method(prep, "gru", seed=0, progress=False)
+    vals = [h["val_rmse"] for h in m.fit_state.history]
+    assert m.fit_state.best_epoch == int(np.argmin(vals)) + 1
+    assert len(vals) <= 6
+
+
+def test_baseline_and_oracle_windows(smoke):
+    src = training_windows(smoke, "gru")
+    assert (src.domain == 1).all() and src.mask.any()
+    oracle = training_windows(smoke, "oracle")
+    assert len(oracle) == len(smoke.windows)
+    assert oracle.mask.all()  # the oracle sees target labels (simulated data are fully labelled)
+    dsvb = training_windows(smoke, "dsvb")
+    assert not dsvb.mask[dsvb.domain == 0].any()  # DSVB never sees a target label
+
+
+def test_save_load_round_trip_predicts_the_same(smoke, tmp_path):
+    m = train_method(smoke, "dsvb", seed=0, progress=False)
+    save_model(m, tmp_path)
+    loaded = load_model(tmp_path)
+    y = torch.as_tensor(smoke.windows.y[:4])
+    assert torch.equal(m.predict(y), loaded.predict(y))
+    assert loaded.state_names == smoke.dataset.state_names
+    before = evaluate_model(m)
+    assert before["target"]["rmse"] > 0 and np.isfinite(before["source"]["rmse"])
+    assert set(before["source"]) >= {"rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys"}
+
+
+def test_lstm_variants_train(smoke):
+    for method, rnn in (("dsvb", "lstm"), ("lstm", "gru")):
+        m = train_method(smoke, method, seed=0, rnn=rnn, progress=False)
+        assert np.isfinite(m.fit_state.history[-1]["loss"])
