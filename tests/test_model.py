@@ -50,6 +50,19 @@ def test_kl_is_paper_eq8_on_random_tensors():
     assert (kl_divergence(q, p) >= 0).all()
 
 
+def test_memory_shared_by_guide_equals_a_fresh_pass(batch):
+    """The model reuses the guide's h_n along the sampled path: it must equal running the RNN again."""
+    y = batch[0]
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL)
+    tr = poutine.trace(net.guide).get_trace(y)
+    path = tr.nodes["x"]["value"]
+    shared = SequentialPrior(net.vrnn, y).along(path)
+    fresh = SequentialPrior(net.vrnn, y).along(path.detach().clone())
+    for a, b in zip(shared, fresh):
+        assert torch.allclose(a, b, atol=1e-6)
+
+
 def test_trace_mean_field_elbo_is_the_paper_objective(batch):
     """TraceMeanField_ELBO on (model, guide) equals eq. (9) written out by hand with eq. (8)."""
     torch.set_default_dtype(torch.float64)

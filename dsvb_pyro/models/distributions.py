@@ -87,7 +87,14 @@ class SequentialPrior(_SequenceDistribution):
 
     def along(self, path: torch.Tensor):
         if path is not self._cached_path:
-            h = self.vrnn.hidden_along(self.y, path)
+            # The VRNN's prior and posterior share one memory h_n. The guide computed
+            # it along its own path (same network, same inputs) and left it on the
+            # path tensor; reuse it rather than run the RNN a second time.
+            memo = getattr(path, "vrnn_memory", None)
+            if memo is not None and memo[0] is self.y:
+                h = memo[1]
+            else:
+                h = self.vrnn.hidden_along(self.y, path)
             loc, scale = self.vrnn.prior_along(h)
             self._cached_path, self._cached = path, (loc, scale, h)
         return self._cached

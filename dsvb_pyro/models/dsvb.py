@@ -87,7 +87,8 @@ class DSVB(nn.Module):
         pyro.module("vrnn", self.vrnn)
         B = y.shape[0]
         with pyro.plate("windows", B), poutine.scale(scale=scale):
-            loc, sd, path, _ = self.vrnn.filter(y, sample=True)
+            loc, sd, path, h = self.vrnn.filter(y, sample=True)
+            path.vrnn_memory = (y, h)  # h_n along this path, for the model's prior (see SequentialPrior.along)
             x = pyro.sample("x", PathNormal(loc, sd, path))
         self.last_path = x.detach()
         return x
