@@ -1,0 +1,68 @@
+"""Per-sample latency of the streaming estimator (dsvb_pyro.streaming.StateEstimator).
+
+    python benchmarks/streaming.py [--checkpoint DIR] [--steps 3000] [--particles N]
+
+Without --checkpoint: a DSVB-GRU with the paper's sizes (hidden 128, ModelConfig())
+and random weights, on the PSF layout (2 measurements, 22 states); latency does
+not depend on the weights. One CPU thread (torch.set_num_threads(1)). Prints the
+median, 90th and 99th percentile of the wall time of one `step` call (raw
+measurement in, physical mean and std out), against the 100 ms sample period.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+
+import numpy as np
+import torch
+
+
+def build_estimator(args):
+    from dsvb_pyro.streaming import StateEstimator
+
+    if args.checkpoint:
+        return StateEstimator(args.checkpoint, particles=args.particles), "checkpoint " + str(args.checkpoint)
+    from dsvb_pyro.config import ModelConfig
+    from dsvb_pyro.data.preprocessing import MinMaxScaler, Scalers
+    from dsvb_pyro.models.dsvb import DSVB
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(rnn=args.rnn)
+    net = DSVB(2, 22, cfg)
+    rng = np.random.default_rng(0)
+    scalers = Scalers(MinMaxScaler(clip=True).fit(rng.uniform(0, 100, (50, 2))), MinMaxScaler(clip=True).fit(rng.uniform(-5, 5, (50, 22))))
+    return StateEstimator.from_network(net.vrnn, scalers, particles=args.particles), f"random DSVB-{args.rnn.upper()}, paper sizes (hidden {cfg.hidden})"
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--checkpoint", help="a DSVB model folder (default: random weights at the paper's sizes)")
+    p.add_argument("--steps", type=int, default=3000, help="timed steps (default 3000, 5 minutes of robot time)")
+    p.add_argument("--warmup", type=int, default=200)
+    p.add_argument("--particles", type=int, default=None, help="particle mode with N sampled paths (default: mean path)")
+    p.add_argument("--rnn", choices=("gru", "lstm"), default="gru")
+    p.add_argument("--threads", type=int, default=1)
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    est, what = build_estimator(args)
+    rng = np.random.default_rng(1)
+    lo, hi = est.y_scaler.data_min_, est.y_scaler.data_max_
+    ys = lo + (hi - lo) * rng.uniform(size=(args.warmup + args.steps, est.n_y))
+    for y in ys[: args.warmup]:
+        est.step(y)
+    times = np.empty(args.steps)
+    for i, y in enumerate(ys[args.warmup :]):
+        t0 = time.perf_counter()
+        est.step(y)
+        times[i] = time.perf_counter() - t0
+    ms = times * 1e3
+    mode = "mean path" if args.particles is None else f"{args.particles} particles"
+    print(f"{what}; {mode}; torch {torch.__version__}, {args.threads} thread(s), {platform.processor() or platform.machine()}")
+    print(f"per-sample latency over {args.steps} steps: median {np.median(ms):.3f} ms, p90 {np.quantile(ms, 0.9):.3f} ms, "
+          f"p99 {np.quantile(ms, 0.99):.3f} ms, max {ms.max():.3f} ms (sample period 100 ms; goal < 1 ms)")
+
+
+if __name__ == "__main__":
+    main()

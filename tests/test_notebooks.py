@@ -1,0 +1,44 @@
+"""The notebooks run end to end on the smoke preset (small simulated data in a temp dir), so they cannot rot."""
+
+import os
+import time
+from pathlib import Path
+
+import pytest
+
+nbformat = pytest.importorskip("nbformat")
+nbclient = pytest.importorskip("nbclient")
+
+NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
+ORDER = ("01_simulated_finger.ipynb", "02_fit_dsvb.ipynb", "03_posterior_predictive_checks.ipynb")
+
+
+@pytest.fixture(scope="module")
+def notebook_env(tmp_path_factory):
+    work = tmp_path_factory.mktemp("notebooks")
+    old = {k: os.environ.get(k) for k in ("DSVB_NOTEBOOK_PRESET", "DSVB_NOTEBOOK_DIR", "OMP_NUM_THREADS", "MPLBACKEND")}
+    os.environ.update(DSVB_NOTEBOOK_PRESET="smoke", DSVB_NOTEBOOK_DIR=str(work), OMP_NUM_THREADS="1", MPLBACKEND="Agg")
+    yield work
+    for k, v in old.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
+
+def test_notebooks_are_committed_without_outputs():
+    for name in ORDER:
+        nb = nbformat.read(NOTEBOOKS / name, as_version=4)
+        for cell in nb.cells:
+            if cell.cell_type == "code":
+                assert not cell.get("outputs") and cell.get("execution_count") is None, f"{name}: strip outputs before committing"
+
+
+@pytest.mark.parametrize("name", ORDER)  # in order: 03 reuses the models 02 saved
+def test_notebook_runs_on_smoke_preset(name, notebook_env):
+    nb = nbformat.read(NOTEBOOKS / name, as_version=4)
+    t0 = time.perf_counter()
+    nbclient.NotebookClient(nb, timeout=120, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOKS)}}).execute()
+    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if o.get("output_type") == "error"]
+    assert not errors
+    assert time.perf_counter() - t0 < 60, f"{name} took too long on the smoke preset"
