@@ -1,0 +1,119 @@
+"""The experiment grid (`python -m dsvb_pyro.experiment`) on the smoke preset: CSV, resume, failures, summary, figures."""
+
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from dsvb_pyro import experiment
+from dsvb_pyro.data.simulator import ensure_simulated
+
+EXPECTED = {"scenario", "method", "seed", "domain", "rmse", "rmse_force", "rmse_markers", "rmse_force_phys",
+            "rmse_markers_phys", "preset", "wall_s", "epochs"}
+
+
+@pytest.fixture(scope="module")
+def grid(tmp_path_factory):
+    root = tmp_path_factory.mktemp("experiment")
+    data = root / "data"
+    ensure_simulated(data, train_len=600, test_len=200, progress=False)
+    paths = {"root": root, "data": data, "csv": root / "results" / "runs.csv", "out": root / "runs", "fig": root / "figures"}
+    argv = ["--scenarios", "1", "--methods", "gru", "dsvb-gru", "--seeds", "0", "--preset", "smoke", "--workers", "1",
+            "--csv", str(paths["csv"]), "--out", str(paths["out"]), "--figures", str(paths["fig"]), "--data", str(data),
+            "--no-progress", "--tsne-points", "60"]
+    paths["argv"] = argv
+    paths["rc"] = experiment.main(argv)
+    return paths
+
+
+def test_grid_writes_rows_histories_models_and_figures(grid):
+    assert grid["rc"] == 0
+    df = pd.read_csv(grid["csv"])
+    assert EXPECTED <= set(df.columns)
+    assert len(df) == 4
+    assert set(zip(df.method, df.domain)) == {(m, d) for m in ("gru", "dsvb-gru") for d in ("source", "target")}
+    assert (df.scenario == 1).all() and (df.seed == 0).all() and (df.preset == "smoke").all() and (df.epochs == 2).all()
+    assert np.isfinite(df[["rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys", "wall_s"]].to_numpy()).all()
+    for m in ("gru", "dsvb-gru"):
+        d = experiment.run_dir(grid["out"], "smoke", 1, m, 0)
+        hist = json.loads((d / "history.json").read_text())
+        assert len(hist) == 2 and (d / "model.pt").exists()
+        if m == "dsvb-gru":
+            assert {"elbo", "kl", "nll_label", "bce", "disc_acc"} <= set(hist[0])
+        # the CSV holds what the saved run's metrics say
+        metrics = json.loads((d / "metrics.json").read_text())
+        row = df[(df.method == m) & (df.domain == "target")].iloc[0]
+        assert row.rmse == pytest.approx(metrics["target"]["rmse"])
+    for name in ("fig3_force_tip_smoke.png", "fig4_tsne_smoke.png", "training_curves_smoke.png"):
+        assert (grid["fig"] / name).stat().st_size > 1000
+    md = (grid["csv"].parent / "table1.md").read_text()
+    assert "| dsvb-gru" in md and "S1 target/GRU" in md
+    assert "\\begin{tabular}" in (grid["csv"].parent / "table1.tex").read_text()
+
+
+def test_second_invocation_skips_finished_runs(grid, capsys):
+    before = grid["csv"].read_text()
+    assert experiment.main(grid["argv"] + ["--no-figures"]) == 0
+    assert grid["csv"].read_text() == before
+    assert "0 runs to do, 2 already in" in capsys.readouterr().out
+
+
+def test_failed_run_is_reported_and_the_grid_goes_on(grid, capsys):
+    csv = grid["root"] / "fail" / "runs.csv"
+    out = grid["root"] / "fail_runs"
+    res = experiment.run_grid([1], ["no-such-method", "gru"], [3], preset="smoke", workers=1, csv_path=csv, out=out,
+                              data=grid["data"], progress=False)
+    assert res["failed"] == ["S1 no-such-method seed 3"] and res["done"] == 1
+    df = pd.read_csv(csv)
+    assert set(df.method) == {"gru"} and len(df) == 2
+    assert "unknown method 'no-such-method'" in (out / "failures.log").read_text()
+    assert "FAILED S1 no-such-method seed 3" in capsys.readouterr().out
+    # the CLI refuses unknown methods up front, with argparse's one-line error
+    with pytest.raises(SystemExit):
+        experiment.main(["--methods", "no-such-method"])
+
+
+def test_summary_mean_std_and_ratios_match_hand_computation(tmp_path):
+    vals = {  # (method, domain) -> rmse per seed
+        ("gru", "source"): [0.10, 0.12, 0.14],
+        ("gru", "target"): [0.30, 0.20, 0.40],
+        ("dsvb-gru", "source"): [0.11, 0.13, 0.15],
+        ("dsvb-gru", "target"): [0.15, 0.18, 0.12],
+    }
+    rows = [{"scenario": 2, "method": m, "seed": s, "domain": d, "rmse": v, "rmse_force": v / 2, "rmse_markers": v,
+             "preset": "fast", "wall_s": 10.0, "epochs": 25}
+            for (m, d), vs in vals.items() for s, v in enumerate(vs)]
+    csv = tmp_path / "runs.csv"
+    experiment.append_rows(csv, rows)
+    s = experiment.write_summary(csv)
+    long = s["long"]
+    for (m, d), vs in vals.items():
+        r = long[(long.method == m) & (long.domain == d)].iloc[0]
+        mean = sum(vs) / 3
+        std = math.sqrt(sum((v - mean) ** 2 for v in vs) / 2)
+        assert r.n == 3 and r.rmse_mean == pytest.approx(mean) and r.rmse_std == pytest.approx(std)
+    t1 = experiment.paper_table(long, "fast")
+    assert t1.loc["gru", "S2 target"] == "0.3000 ± 0.1000"
+    assert t1.loc["dsvb-gru", "S2 source"] == "0.1300 ± 0.0200"
+    rt = experiment.ratio_table(long, "fast")
+    assert rt.loc["dsvb-gru", "S2 target/GRU"] == pytest.approx(0.15 / 0.30, abs=1e-3)
+    assert rt.loc["gru", "S2 target/source"] == pytest.approx(0.30 / 0.12, abs=1e-3)
+    assert rt.loc["dsvb-gru", "S2 source/GRU"] == pytest.approx(0.13 / 0.12, abs=1e-3)
+    md = s["md"].read_text()
+    assert "0.3000 ± 0.1000" in md and "S2: DSVB-GRU target/GRU 0.500" in md and ": met" in md
+    assert "0.3000 $\\pm$ 0.1000" in s["tex"].read_text()
+    # resumability keys come from the CSV
+    assert experiment.done_keys(csv) == {(2, m, k, "fast") for m in ("gru", "dsvb-gru") for k in range(3)}
+
+
+def test_training_overrides_name_the_preset_column(capsys):
+    label = experiment.preset_label("fast", experiment.parse_overrides(["target_share=0.3", "adv_weight=10"]))
+    assert label == "fast+adv_weight=10.0+target_share=0.3"
+    p = experiment.resolve_preset(label)
+    assert p.train.adv_weight == 10.0 and p.train.target_share == 0.3 and p.train.stride == 10
+    assert experiment.main(["--set", "no_such=1", "--summary-only"]) == 2
+    assert "not a training setting" in capsys.readouterr().err
+    assert experiment.main(["--set", "target_share=2", "--summary-only"]) == 2
+    assert "target_share must be in [0, 1)" in capsys.readouterr().err
