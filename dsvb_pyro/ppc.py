@@ -746,7 +746,7 @@ def run_ppc(
     if figures:
         from . import plots
 
-        plt = plots._pyplot()
+        plt = plots._ppc_pyplot()
 
         figs = {
             "ppc_kde": plots.plot_ppc_density(idata),
