@@ -495,6 +495,14 @@ def reliability_curve(samples, truth, mask, levels=RELIABILITY_LEVELS) -> np.nda
     return np.array([coverage(samples, truth, lv, mask) for lv in levels])
 
 
+UNCERTAINTY = {
+    "": "posterior samples",
+    " recalibrated": "posterior samples, recalibrated",
+    " mean path": "encoder Gaussian",
+    " mean path recalibrated": "encoder Gaussian, recalibrated",
+}
+
+
 @dataclass
 class CalibrationResult:
     table: "object"  # pandas DataFrame
@@ -504,6 +512,7 @@ class CalibrationResult:
     held_out: bool
     stride: int
     whole: bool
+    factor_needed: dict = field(default_factory=dict)  # diagnostic: {domain: {group: std factor for 90% coverage on Test}}
 
 
 def calibration_table(
@@ -558,10 +567,12 @@ def calibration_table(
                 pred = x_scaler.inverse_transform(predict_series(bm.predict, ys, t.seq_len, stride, whole=whole))[:n]
                 base_pooled[lbl][domain].append(pred)
                 series[cfg][lbl] = pred
-    rows, reliability = [], {}
+    rows, reliability, needed = [], {}, {}
     label = f"dsvb-{loaded.rnn}"
     for domain in ("source", "target"):
         p = {k: np.concatenate(v, axis=1 if k in ("samples", "recal") else 0) for k, v in pooled[domain].items()}
+        # Diagnostic only (uses the Test labels, never applied): the factor that would give 90% coverage here.
+        needed[domain] = StdRecalibration(0.9).fit(p["samples"], p["truth"], p["mask"], groups).factors_
         variants = [
             (label, "posterior samples", score_samples(p["samples"], p["truth"], p["mask"], groups, units)),
             (f"{label} recalibrated", "samples spread by the per-group factor fitted on source validation",
@@ -576,14 +587,15 @@ def calibration_table(
             variants.append((lbl, "point estimate: no uncertainty (coverage and NLL undefined; CRPS = mean absolute error)",
                              score_point(pred, p["truth"], p["mask"], groups, units)))
         for method, note, grows in variants:
+            kind = UNCERTAINTY.get(method.removeprefix(label), "none (point estimate)")
             for r in grows:
-                rows.append({"method": method, "domain": domain, **r, "note": note})
+                rows.append({"method": method, "domain": domain, "uncertainty": kind, **r, "note": note})
         for g, idx in groups.items():
             idx = list(idx)
             for variant, key in (("samples", "samples"), ("recalibrated", "recal")):
                 reliability[(domain, variant, g)] = reliability_curve(p[key][..., idx], p["truth"][..., idx], p["mask"][..., idx])
     table = pd.DataFrame(rows)
-    return CalibrationResult(table, recal, reliability, series, held_out, stride, whole)
+    return CalibrationResult(table, recal, reliability, series, held_out, stride, whole, needed)
 
 
 def ppc_summary(idata, level: float = 0.9) -> "object":
@@ -612,14 +624,12 @@ def ppc_summary(idata, level: float = 0.9) -> "object":
 
 # ============================================================================ loading
 def _markdown(frame, floatfmt=".3f") -> str:
-    try:
-        return frame.to_markdown(index=False, floatfmt=floatfmt)
-    except ImportError:  # tabulate not installed
-        cols = list(frame.columns)
-        fmt = lambda v: (f"{v:{floatfmt}}" if isinstance(v, float) and not math.isnan(v) else ("n/a" if isinstance(v, float) else str(v)))  # noqa: E731
-        lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
-        lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in frame.itertuples(index=False)]
-        return "\n".join(lines)
+    """A markdown table; floats with `floatfmt`, NaN (undefined, e.g. a point estimate's coverage) as n/a."""
+    fmt = lambda v: (("n/a" if math.isnan(v) else f"{v:{floatfmt}}") if isinstance(v, float) else str(v))  # noqa: E731
+    cols = list(frame.columns)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---:" if frame[c].dtype.kind == "f" else ":---" for c in cols) + "|"]
+    lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in frame.itertuples(index=False)]
+    return "\n".join(lines)
 
 
 def find_model_dirs(checkpoint: Path) -> tuple[Path, dict[str, Path]]:
@@ -762,7 +772,8 @@ def run_ppc(
     (out / "ppc.json").write_text(json.dumps({
         "checkpoint": str(dsvb_dir), "data": data_path, "samples": num_samples, "windows_per_configuration": windows, "seed": seed,
         "stride": cal.stride, "whole": whole, "recalibration": cal.recalibration.to_dict(),
-        "recalibration_held_out": cal.held_out, "seconds": round(_time.perf_counter() - t0, 1),
+        "recalibration_held_out": cal.held_out,
+        "diagnostic_factor_for_90pct_on_test": cal.factor_needed, "seconds": round(_time.perf_counter() - t0, 1),
         "files": {k: str(v) for k, v in paths.items()},
     }, indent=2))
     return {"paths": paths, "idata": idata, "summary": summary, "calibration": cal, "loaded": loaded}
@@ -797,7 +808,9 @@ def main(argv=None) -> int:
     print(res["summary"].to_string(index=False, **pd_opts))
     print()
     print(f"calibration on the Test split (recalibration fitted on {cal.recalibration.fitted_on_}; factors {json.dumps({k: round(v, 3) for k, v in cal.recalibration.factors_.items()})})")
-    cols = ["method", "domain", "group", "unit", "cover50", "cover90", "cover95", "crps", "nll", "rmse"]
+    print("diagnostic (Test labels, not applied): std factor that would give 90% coverage: "
+          + "; ".join(f"{d} {json.dumps({k: round(v, 2) for k, v in f.items()})}" for d, f in cal.factor_needed.items()))
+    cols = ["method", "domain", "group", "unit", "cover50", "cover90", "cover95", "crps", "nll", "rmse", "uncertainty"]
     print(cal.table[cols].to_string(index=False, na_rep="n/a", **pd_opts))
     print()
     for k, v in res["paths"].items():

@@ -126,7 +126,8 @@ def test_cli_tables_and_figures(cli_out):
     assert (dsvb["cover50"] <= dsvb["cover90"]).all() and (dsvb["cover90"] <= dsvb["cover95"]).all()
     gru = cal[cal["method"] == "gru"]
     assert len(gru) == 4 and gru["cover90"].isna().all() and gru["note"].str.contains("no uncertainty").all()
-    assert "no uncertainty" in (cli_out / "calibration.md").read_text()
+    md = (cli_out / "calibration.md").read_text()
+    assert "no uncertainty" in md and "none (point estimate)" in md and "n/a" in md
     summary = pd.read_csv(cli_out / "ppc_summary.csv")
     for c in ("p_mean", "p_std", "p_lag1_autocorr", "in_90pct_interval"):
         assert summary[c].between(0, 1).all()
