@@ -68,6 +68,25 @@ def main() -> None:
     for k in ("pyro", "torch"):
         q = sorted(times[k])
         print(f"{k:>5} step: median {med[k]:.3f} s (min {q[0]:.3f}, max {q[-1]:.3f})")
+    # A whole DSVB training step as train.py runs it: the SVI step above plus the discriminator step.
+    from dsvb_pyro.config import TrainConfig
+    from dsvb_pyro.train import DSVBMethod
+
+    method = DSVBMethod(2, 22, ModelConfig(rnn=a.rnn), TrainConfig())
+    batch = {"y": y, "x": labels, "mask": mask, "domain": domain}
+    full = []
+    for i in range(a.repeats // 2 + 2):
+        t0 = time.perf_counter()
+        method.train_step(batch)
+        if i >= 2:
+            full.append(time.perf_counter() - t0)
+    full_med = statistics.median(full)
+    # Paper preset on the default data (2 source configurations x 15000 samples, windows of 100,
+    # stride 1, half of each batch of 128 from the target): ceil(2 * 14901 / 64) steps per epoch.
+    steps = -(-2 * (15000 - T + 1) // (B // 2))
+    print(f"full DSVB training step (SVI + discriminator): median {full_med:.3f} s")
+    print(f"paper preset: {steps} steps per epoch -> about {steps * full_med / 60:.1f} min per epoch, "
+          f"{50 * steps * full_med / 3600:.1f} h for 50 epochs")
     print(f"ratio pyro/torch: {med['pyro'] / med['torch']:.2f}")
 
 
