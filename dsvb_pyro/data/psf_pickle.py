@@ -30,15 +30,13 @@ import pandas as pd
 
 from .schema import (
     N_MARKERS,
-    PSF_MEASUREMENT_UNITS,
     PSF_MEASUREMENTS,
-    PSF_STATE_GROUPS,
-    PSF_STATE_UNITS,
     PSF_STATES,
     SPLITS,
     DataError,
     Recording,
     RobotDataset,
+    psf_dataset,
 )
 
 #: Fields of the original layout and the number of 1-D arrays in each cell.
@@ -176,15 +174,7 @@ def read_psf_pickle(path, configurations=None) -> RobotDataset:
     stored = table.attrs.get(ATTRS_KEY, {}) if isinstance(table.attrs, dict) else {}
     meta = dict(stored.get("meta", {})) if isinstance(stored, dict) else {}
     meta.update({"source": str(path), "format": "psf_pickle"})
-    return RobotDataset(
-        recordings=recordings,
-        measurement_names=PSF_MEASUREMENTS,
-        state_names=PSF_STATES,
-        measurement_units=PSF_MEASUREMENT_UNITS,
-        state_units=PSF_STATE_UNITS,
-        state_groups=dict(PSF_STATE_GROUPS),
-        meta=meta,
-    )
+    return psf_dataset(recordings, meta)
 
 
 def psf_table(dataset: RobotDataset) -> pd.DataFrame:

@@ -156,3 +156,16 @@ class RobotDataset:
 
     def has(self, configuration: str, split: str) -> bool:
         return (configuration, split) in self.recordings
+
+
+def psf_dataset(recordings: dict[tuple[str, str], Recording], meta: dict | None = None) -> RobotDataset:
+    """A data set in the PSF layout: 2 measurements, 22 states, their units and groups."""
+    return RobotDataset(
+        recordings=recordings,
+        measurement_names=PSF_MEASUREMENTS,
+        state_names=PSF_STATES,
+        measurement_units=PSF_MEASUREMENT_UNITS,
+        state_units=PSF_STATE_UNITS,
+        state_groups=dict(PSF_STATE_GROUPS),
+        meta=dict(meta or {}),
+    )
