@@ -650,6 +650,29 @@ def find_model_dirs(checkpoint: Path) -> tuple[Path, dict[str, Path]]:
     return dsvb_dir, baselines
 
 
+PROVENANCE_KEYS = ("simulator_version", "seed", "train_len", "test_len", "configurations", "params")
+
+
+def data_mismatch(dataset: RobotDataset, model_dir: Path) -> list[str]:
+    """How `dataset` differs from the data the run was trained on, per the run's config.json (simulated data: version, seed, lengths, parameters)."""
+    config = Path(model_dir).parent / "config.json"
+    if not config.is_file():
+        return []
+    try:
+        trained = json.loads(config.read_text()).get("data_meta") or {}
+    except ValueError:
+        return []
+    out = []
+    for k in PROVENANCE_KEYS:
+        if k in trained and k in dataset.meta and json.dumps(trained[k], sort_keys=True) != json.dumps(dataset.meta[k], sort_keys=True):
+            if k == "params":
+                diff = sorted(n for n in set(trained[k]) | set(dataset.meta[k]) if trained[k].get(n) != dataset.meta[k].get(n))
+                out.append(f"simulator parameters differ: {', '.join(diff[:5])}{' ...' if len(diff) > 5 else ''}")
+            else:
+                out.append(f"{k} {dataset.meta[k]!r}, trained on {trained[k]!r}")
+    return out
+
+
 def resolve_dataset(loaded, model_dir: Path, data: Path | None = None, progress: bool = False) -> tuple[RobotDataset, str]:
     """The data a checkpoint was trained on: `data` if given, else the path in its meta.
 
@@ -663,7 +686,10 @@ def resolve_dataset(loaded, model_dir: Path, data: Path | None = None, progress:
     cols = loaded.meta.get("columns")
     mapping = ColumnMapping.from_dict(cols) if cols else None
     if data is not None:
-        return load_dataset(data, mapping), str(data)
+        ds = load_dataset(data, mapping)
+        for problem in data_mismatch(ds, model_dir):
+            print(f"warning: {data}: {problem}", file=sys.stderr)
+        return ds, str(data)
     raw = loaded.meta.get("data")
     if not raw:
         raise DataError(f"the checkpoint in {model_dir} does not say which data it was trained on; pass --data PATH")
@@ -671,7 +697,12 @@ def resolve_dataset(loaded, model_dir: Path, data: Path | None = None, progress:
     candidates = [p] if p.is_absolute() else [p] + [parent / p for parent in Path(model_dir).resolve().parents]
     for c in candidates:
         if c.exists():
-            return load_dataset(c, mapping), str(c)
+            ds = load_dataset(c, mapping)
+            problems = data_mismatch(ds, model_dir)
+            if problems:
+                raise DataError(f"the data at {c} are not those the model was trained on ({'; '.join(problems)}); "
+                                "pass --data PATH to use these (or other) data anyway")
+            return ds, str(c)
     config = Path(model_dir).parent / "config.json"
     simulated = p.name.startswith("psf_sim")
     if config.is_file():
@@ -680,7 +711,12 @@ def resolve_dataset(loaded, model_dir: Path, data: Path | None = None, progress:
         from .data.simulator import ensure_simulated
 
         d = loaded.preset.data
-        return ensure_simulated(p, seed=d.sim_seed, train_len=d.train_len, test_len=d.test_len, progress=progress), str(p)
+        ds = ensure_simulated(p, seed=d.sim_seed, train_len=d.train_len, test_len=d.test_len, progress=progress)
+        problems = data_mismatch(ds, model_dir)
+        if problems:
+            raise DataError(f"data {raw!r} not found, and simulating them again gives other data ({'; '.join(problems)}); "
+                            "pass --data PATH")
+        return ds, str(p)
     raise DataError(f"data {raw!r} named by the checkpoint not found (looked in the working directory and above {model_dir}); pass --data PATH")
 
 

@@ -180,3 +180,15 @@ def test_predictive_through_pyro(run_dir):
     assert s["samples"].shape == (5, 20 + 6 * 5, 22) and s["loc"].shape == (50, 22)
     w = ppc.series_posterior(net, torch.rand(50, 2).numpy(), 5, seq_len=20, whole=True)
     assert w["samples"].shape == (5, 50, 22)
+
+
+def test_cli_refuses_data_that_changed_since_training(run_dir, tmp_path, capsys):
+    import shutil
+
+    copy = run_dir.parent / "run_changed"  # next to the original: the relative data path is still found above it
+    shutil.copytree(run_dir, copy, dirs_exist_ok=True)
+    cfg = json.loads((copy / "config.json").read_text())
+    cfg["data_meta"]["simulator_version"] = "0.0.1"
+    (copy / "config.json").write_text(json.dumps(cfg))
+    assert ppc.main(["--checkpoint", str(copy), "--out", str(tmp_path / "o"), "--samples", "5", "--no-figures"]) == 2
+    assert "not those the model was trained on" in capsys.readouterr().err
