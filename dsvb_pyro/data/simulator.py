@@ -60,7 +60,7 @@ from .schema import (
     RobotDataset,
 )
 
-SIMULATOR_VERSION = "1.0.0"
+SIMULATOR_VERSION = "1.1.0"
 """Bumped whenever the simulated data change for a given seed and parameter set."""
 
 OUTPUT_DT_S = 0.1
@@ -137,8 +137,10 @@ class PSFParams:
     flex_curve_rad: float = 2.5  # saturation scale of the resistance curve (monotone)
     flex_divider_kohm: float = 47.0  # fixed divider resistor; ADC reads R / (R + R_div)
     adc_bits: int = 10
-    flex_creep_fraction: float = 0.05  # share of a bend the reading reaches only after creep
-    flex_creep_time_s: float = 3.0
+    flex_creep_fraction: float = 0.15  # share of a bend the reading reaches only after the fast creep
+    flex_creep_time_s: float = 0.8  # its time constant
+    flex_creep_slow_fraction: float = 0.10  # share reached only after the slow creep
+    flex_creep_slow_time_s: float = 5.0  # its time constant
     flex_contact_sensitivity_per_n: float = 0.02  # relative resistance change per N of contact on the sensor
     flex_noise_counts: float = 1.0  # std of white ADC noise (before rounding)
     flex_drift_counts: float = 3.0  # amplitude of the slow drift within a recording
@@ -194,6 +196,8 @@ class PSFParams:
             "flex_divider_kohm": (1.0, 1000.0),
             "flex_creep_fraction": (0.0, 0.5),
             "flex_creep_time_s": (0.1, 60.0),
+            "flex_creep_slow_fraction": (0.0, 0.5),
+            "flex_creep_slow_time_s": (0.1, 60.0),
             "flex_contact_sensitivity_per_n": (0.0, 0.5),
             "flex_noise_counts": (0.0, 50.0),
             "flex_drift_counts": (0.0, 100.0),
@@ -388,6 +392,7 @@ def _integrate(p_cmd: np.ndarray, bulb_x: np.ndarray, bulb_z: np.ndarray, params
     a_in = 1.0 - np.exp(-dt / P.lag_inflate_s)
     a_out = 1.0 - np.exp(-dt / P.lag_deflate_s)
     a_f = 1.0 - np.exp(-dt / P.flex_creep_time_s)
+    a_f2 = 1.0 - np.exp(-dt / P.flex_creep_slow_time_s)
     tau_ch = P.channel_lag_tip_s * np.arange(N) / (N - 1)  # chamber j fills through j-1 narrow channels
     a_ch = np.where(tau_ch > 0, 1.0 - np.exp(-dt / np.maximum(tau_ch, 1e-12)), 1.0)
     kH = P.hertz_stiffness_n_per_mm15
@@ -405,7 +410,8 @@ def _integrate(p_cmd: np.ndarray, bulb_x: np.ndarray, bulb_z: np.ndarray, params
     theta_2 = np.zeros((B, N))
     p = np.zeros(B)  # inlet chamber pressure (what the sensor reads)
     p_j = np.zeros((B, N))  # pressure in the chamber at each joint
-    u = np.zeros(B)  # creep-filtered flex bend
+    u = np.zeros(B)  # creep-filtered flex bend (fast creep)
+    u2 = np.zeros(B)  # ... slow creep
     delta_prev = np.full((B, N), -1.0)
     Px = np.zeros((B, N + 1))
     Pz = np.zeros((B, N + 1))
@@ -419,6 +425,7 @@ def _integrate(p_cmd: np.ndarray, bulb_x: np.ndarray, bulb_z: np.ndarray, params
     out_force = np.zeros((B, n_out, 2))
     out_bend = np.empty((B, n_out))
     out_u = np.empty((B, n_out))
+    out_u2 = np.empty((B, n_out))
     out_fsens = np.zeros((B, n_out))
     any_bulb = bool(np.any(bulb_x < _FAR / 2))
 
@@ -494,6 +501,7 @@ def _integrate(p_cmd: np.ndarray, bulb_x: np.ndarray, bulb_z: np.ndarray, params
             out_theta[:, j] = theta
             out_bend[:, j] = theta @ w_flex
             out_u[:, j] = u
+            out_u2[:, j] = u2
             if contact:
                 out_force[:, j, 0] = np.sum(f_rep * nx, axis=1)
                 out_force[:, j, 1] = np.sum(f_rep * nz, axis=1)
@@ -502,9 +510,11 @@ def _integrate(p_cmd: np.ndarray, bulb_x: np.ndarray, bulb_z: np.ndarray, params
         theta = theta + dtheta
         theta_1 = theta_1 + a_1 * (theta - theta_1)
         theta_2 = theta_2 + a_2 * (theta - theta_2)
-        u = u + a_f * (theta @ w_flex - u)
+        bend_new = theta @ w_flex
+        u = u + a_f * (bend_new - u)
+        u2 = u2 + a_f2 * (bend_new - u2)
         p = p_new
-    return {"pressure": out_p, "theta": out_theta, "force": out_force, "bend": out_bend, "bend_slow": out_u, "f_sensor": out_fsens}
+    return {"pressure": out_p, "theta": out_theta, "force": out_force, "bend": out_bend, "bend_slow": out_u, "bend_slow2": out_u2, "f_sensor": out_fsens}
 
 
 def markers_from_angles(theta: np.ndarray, params: PSFParams = PSFParams()) -> np.ndarray:
@@ -517,14 +527,17 @@ def markers_from_angles(theta: np.ndarray, params: PSFParams = PSFParams()) -> n
     return np.stack([np.cumsum(seg * np.sin(phi), axis=-1), np.cumsum(seg * np.cos(phi), axis=-1)], axis=-1)
 
 
-def flex_adc(bend: np.ndarray, bend_slow: np.ndarray, f_sensor: np.ndarray, params: PSFParams = PSFParams()) -> np.ndarray:
+def flex_adc(bend: np.ndarray, bend_slow: np.ndarray, f_sensor: np.ndarray, params: PSFParams = PSFParams(), bend_slow2=None) -> np.ndarray:
     """Noise-free flex-sensor reading in ADC counts (before noise, drift and rounding).
 
     ``bend`` is the summed joint angle under the sensor (rad), ``bend_slow`` its
-    creep-filtered copy; ``f_sensor`` the contact force pressing on the sensor (N).
+    creep-filtered copy (fast creep) and ``bend_slow2`` the slow-creep copy
+    (``bend_slow`` if not given); ``f_sensor`` the contact force pressing on the sensor (N).
     """
     P = params
-    s_eff = bend - P.flex_creep_fraction * (bend - bend_slow)
+    if bend_slow2 is None:
+        bend_slow2 = bend_slow
+    s_eff = bend - P.flex_creep_fraction * (bend - bend_slow) - P.flex_creep_slow_fraction * (bend - bend_slow2)
     c = P.flex_curve_rad
     shape = (1.0 - np.exp(-s_eff / c)) / (1.0 - np.exp(-np.pi / c))  # monotone, 1 at 180 degrees
     r = P.flex_r_flat_kohm + (P.flex_r_bent_kohm - P.flex_r_flat_kohm) * shape
@@ -596,7 +609,7 @@ def simulate_response(
         "markers": markers_from_angles(theta, P),
         "tip_angle_deg": np.degrees(theta.sum(-1)),
         "force": raw["force"],
-        "flex": flex_adc(raw["bend"], raw["bend_slow"], raw["f_sensor"], P),
+        "flex": flex_adc(raw["bend"], raw["bend_slow"], raw["f_sensor"], P, raw["bend_slow2"]),
     }
 
 
@@ -674,7 +687,7 @@ def simulate_psf(
         t_out = OUTPUT_DT_S * np.arange(T)
         n_knots = int(np.ceil(t_out[-1] / P.flex_drift_time_s)) + 2
         drift = _piecewise_cosine(t_out, P.flex_drift_time_s * np.arange(n_knots), P.flex_drift_counts * g_d.uniform(-1.0, 1.0, n_knots))
-        flex = flex_adc(raw["bend"][b, sl], raw["bend_slow"][b, sl], raw["f_sensor"][b, sl], P)
+        flex = flex_adc(raw["bend"][b, sl], raw["bend_slow"][b, sl], raw["f_sensor"][b, sl], P, raw["bend_slow2"][b, sl])
         flex = np.clip(np.round(flex + drift + P.flex_noise_counts * g_f.standard_normal(T)), 0, full)
         y = np.stack([flex, pressure], axis=1)
         x = np.concatenate([force, markers[:, :, 0], markers[:, :, 1]], axis=1)
