@@ -97,36 +97,3 @@ def _metrics(items: list, dataset: RobotDataset) -> dict:
             out[f"unit_{group}"] = units.pop()
     return out
 
-
-@torch.no_grad()
-def posterior_summary(
-    dsvb,
-    y_scaled: np.ndarray,
-    num_samples: int = 100,
-    seq_len: int | None = None,
-    stride: int = 1,
-    whole: bool = False,
-    interval: float = 0.9,
-    seed: int = 0,
-    batch: int = 256,
-) -> dict[str, np.ndarray]:
-    """N-particle posterior of the states along a scaled measurement series [T, n_y].
-
-    `dsvb` is a `models.dsvb.DSVB`. Windows of `seq_len` (stitched, the paper's
-    convention) or the whole sequence (`whole=True`). Returns, in scaled units,
-    `samples` [S, T', n_x], `mean`, `std`, and the central `interval` bounds `lo`, `hi`.
-    """
-    g = torch.Generator().manual_seed(seed)
-    if whole:
-        s = dsvb.posterior_samples(torch.as_tensor(y_scaled[None], dtype=torch.float32), num_samples, generator=g)[:, 0]
-        samples = s.numpy()
-    else:
-        windows = make_windows(y_scaled, seq_len, stride)
-        parts = []
-        for i in range(0, len(windows), batch):
-            yw = torch.as_tensor(windows[i : i + batch], dtype=torch.float32)
-            parts.append(dsvb.posterior_samples(yw, num_samples, generator=g).numpy())  # [S, b, L, n_x]
-        per_window = np.concatenate(parts, axis=1)
-        samples = np.stack([stitch_windows(w, stride=stride) for w in per_window])
-    lo, hi = np.quantile(samples, [(1 - interval) / 2, (1 + interval) / 2], axis=0)
-    return {"samples": samples, "mean": samples.mean(0), "std": samples.std(0), "lo": lo, "hi": hi}

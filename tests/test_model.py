@@ -265,3 +265,20 @@ def test_recovers_state_of_linear_gaussian_system():
     spread = float(x_te.std())
     assert rmse < 1.25 * kf_pred, (rmse, kf_pred)
     assert rmse < 0.6 * spread, (rmse, spread)
+
+
+def test_particle_posterior_on_windows_and_whole_sequences():
+    from dsvb_pyro.ppc import series_posterior, summarize_samples
+
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL)
+    y = np.random.default_rng(0).random((40, N_Y)).astype(np.float32)
+    stitched = series_posterior(net, y, num_samples=30, seq_len=10, stride=1)
+    whole = series_posterior(net, y, num_samples=30, seq_len=10, whole=True)
+    assert stitched["samples"].shape == whole["samples"].shape == (30, 40, N_X)
+    # the first window is whole sequence's start: same posterior-mean path there
+    assert np.allclose(stitched["loc"][:10], whole["loc"][:10], atol=1e-6)
+    s = summarize_samples(whole["samples"], interval=0.9)
+    assert (s["lo"] <= s["mean"]).all() and (s["mean"] <= s["hi"]).all() and (s["std"] > 0).all()
+    inside = ((whole["samples"] >= s["lo"]) & (whole["samples"] <= s["hi"])).mean()
+    assert 0.85 <= inside <= 0.95
