@@ -48,17 +48,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from .schema import (
-    N_MARKERS,
-    PSF_CONFIGURATIONS,
-    PSF_MEASUREMENT_UNITS,
-    PSF_MEASUREMENTS,
-    PSF_STATE_GROUPS,
-    PSF_STATE_UNITS,
-    PSF_STATES,
-    Recording,
-    RobotDataset,
-)
+from .schema import N_MARKERS, PSF_CONFIGURATIONS, Recording, RobotDataset, psf_dataset
 
 SIMULATOR_VERSION = "1.1.0"
 """Bumped whenever the simulated data change for a given seed and parameter set."""
@@ -692,13 +682,8 @@ def simulate_psf(
         y = np.stack([flex, pressure], axis=1)
         x = np.concatenate([force, markers[:, :, 0], markers[:, :, 1]], axis=1)
         recordings[(cfg, split)] = Recording(y=y, x=x, mask=np.ones_like(x, dtype=bool), time=t_out)
-    return RobotDataset(
-        recordings=recordings,
-        measurement_names=PSF_MEASUREMENTS,
-        state_names=PSF_STATES,
-        measurement_units=PSF_MEASUREMENT_UNITS,
-        state_units=PSF_STATE_UNITS,
-        state_groups=PSF_STATE_GROUPS,
+    return psf_dataset(
+        recordings,
         meta={
             "source": "simulator",
             "simulator_version": SIMULATOR_VERSION,
