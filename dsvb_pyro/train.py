@@ -7,6 +7,7 @@ One loop (:func:`fit`) serves every method; a method is a small object with
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import random
 import tempfile
@@ -121,8 +122,6 @@ class BaselineMethod:
 def make_method(method: str, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig, rnn: str = "gru"):
     """`dsvb` (memory `rnn`), `gru`, `lstm`, or `oracle` (a GRU; the caller gives it target labels)."""
     if method == "dsvb":
-        import dataclasses
-
         return DSVBMethod(n_y, n_x, dataclasses.replace(model_cfg, rnn=rnn), train_cfg)
     if method in ("gru", "lstm"):
         return BaselineMethod(n_y, n_x, model_cfg, train_cfg, kind=method)
