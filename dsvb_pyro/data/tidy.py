@@ -35,7 +35,6 @@ import csv
 import io as _io
 import json
 import os
-import tempfile
 import tomllib
 from dataclasses import MISSING, asdict, dataclass, fields, is_dataclass
 from pathlib import Path
@@ -43,6 +42,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..atomic import atomic_write
 from .schema import (
     PSF_MEASUREMENT_UNITS,
     PSF_MEASUREMENTS,
@@ -478,10 +478,7 @@ def write_tidy(dataset: RobotDataset, path) -> Path:
     path = Path(path)
     suffix = _suffix(path)
     frame = tidy_frame(dataset)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_write(path) as tmp:
         if suffix in PARQUET_SUFFIXES:
             import pyarrow as pa
             import pyarrow.parquet as pq
@@ -508,11 +505,6 @@ def write_tidy(dataset: RobotDataset, path) -> Path:
             pq.write_table(table.replace_schema_metadata(md), tmp)
         else:
             frame.to_csv(tmp, index=False)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path
 
 
