@@ -47,6 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-col", default="time", help="column with time in seconds (default time)")
     p.add_argument("--epochs", type=int, help="override the preset's number of epochs")
     p.add_argument("--adv-weight", type=float, help="override the adversarial weight")
+    p.add_argument("--val-share", type=float, help="hold out this share of *source* training windows for early stopping")
+    p.add_argument("--patience", type=int, help="early-stopping patience in epochs on the source validation RMSE (needs --val-share)")
     p.add_argument("--seed", type=int, default=0, help="seed for numpy, torch and Pyro (default 0)")
     p.add_argument("--out", type=Path, help="output folder (default runs/<scenario>-<preset>-seed<seed>)")
     p.add_argument("--device", default="cpu", help="torch device (only cpu is supported by this version)")
@@ -128,6 +130,14 @@ def run(args) -> dict:
         train_over["epochs"] = args.epochs
     if args.adv_weight is not None:
         train_over["adv_weight"] = args.adv_weight
+    if args.val_share is not None:
+        if not 0.0 < args.val_share < 0.5:
+            raise DataError(f"--val-share must be in (0, 0.5), got {args.val_share}")
+        train_over["val_share"] = args.val_share
+    if args.patience is not None:
+        if args.patience < 1 or args.val_share is None:
+            raise DataError("--patience needs a value >= 1 and --val-share (early stopping uses source validation only)")
+        train_over["patience"] = args.patience
     preset = with_overrides(preset, train=train_over)
     scenario = _scenario(args)
     t0 = time.perf_counter()

@@ -41,6 +41,15 @@ def test_smoke_run_writes_models_config_and_metrics(smoke_run):
     assert "dsvb-gru" in r.stdout and "target" in r.stdout and "metrics.json" in r.stdout
 
 
+def test_early_stopping_flags_run(smoke_run):
+    _, _, cwd = smoke_run
+    out = cwd / "es"
+    r = run_fit(["--preset", "smoke", "--method", "gru", "--val-share", "0.2", "--patience", "1", "--epochs", "4", "--out", str(out), "--no-progress"], cwd)
+    assert r.returncode == 0, r.stderr
+    config = json.loads((out / "config.json").read_text())
+    assert config["preset"]["train"]["val_share"] == 0.2 and config["preset"]["train"]["patience"] == 1
+
+
 def test_resume_of_a_finished_run_gives_the_same_metrics(smoke_run):
     r, out, cwd = smoke_run
     before = json.loads((out / "metrics.json").read_text())["results"]
@@ -58,6 +67,7 @@ def test_resume_of_a_finished_run_gives_the_same_metrics(smoke_run):
         (["--epochs", "0"], "epochs"),
         (["--source", "osc_tip_30", "--target", "no_such_config"], "no_such_config"),
         (["--source", "osc_tip_30"], "--target"),
+        (["--patience", "2"], "--val-share"),
     ],
 )
 def test_bad_input_gives_one_clear_line(smoke_run, args, needle):
