@@ -294,3 +294,18 @@ def test_stable_at_range_edges():
     for rec in d.recordings.values():
         assert np.isfinite(rec.x).all()
         assert np.linalg.norm(_force(rec), axis=1).max() < 10.0
+
+
+def test_simulate_cli_writes_the_three_files_and_rejects_bad_lengths(tmp_path):
+    import subprocess
+    import sys
+
+    r = subprocess.run(
+        [sys.executable, "-m", "dsvb_pyro.simulate", "--out", str(tmp_path), "--train-len", "300", "--test-len", "120", "--seed", "2"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert r.returncode == 0, r.stderr
+    assert {p.name for p in tmp_path.iterdir()} >= {"new_soro_all.pkl", "psf.parquet", "simulation.json"}
+    for bad in (["--train-len", "-3"], ["--seed", "abc"], ["--test-len", "0"]):
+        r = subprocess.run([sys.executable, "-m", "dsvb_pyro.simulate", "--out", str(tmp_path), *bad], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.strip().splitlines()[-1].startswith("python -m dsvb_pyro.simulate: error:")
