@@ -63,6 +63,44 @@ def test_memory_shared_by_guide_equals_a_fresh_pass(batch):
         assert torch.allclose(a, b, atol=1e-6)
 
 
+def naive_filter(vrnn, y, eps):
+    """The posterior recursion written plainly: memory.step (torch's cells), then the encoder, per step."""
+    state = vrnn.memory.initial_state(y.shape[0], y)
+    x_prev, y_prev = torch.zeros(y.shape[0], vrnn.n_x, dtype=y.dtype), torch.zeros_like(y[:, 0])
+    out = []
+    for n in range(y.shape[1]):
+        state = vrnn.memory.step(torch.cat([vrnn.phi_y(y_prev), vrnn.phi_x(x_prev)], -1), state)
+        h = vrnn.memory.hidden(state)
+        loc, scale = vrnn.encoder(torch.cat([vrnn.phi_y(y[:, n]), h], -1))
+        x_prev, y_prev = (loc if eps is None else loc + scale * eps[:, n]), y[:, n]
+        out.append((loc, scale, x_prev, h))
+    return [torch.stack(v, 1) for v in zip(*out)]
+
+
+@pytest.mark.parametrize("rnn", ["gru", "lstm"])
+@pytest.mark.parametrize("encoder", [(16, 16), ()])
+@pytest.mark.parametrize("sample", [True, False])
+def test_fast_filter_equals_the_plain_recursion(batch, rnn, encoder, sample):
+    """VRNN.filter's rearranged loop (precomputed y-parts, merged products) is the same function, to float64 rounding."""
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, ModelConfig(**{**SMALL.__dict__, "rnn": rnn, "encoder": encoder})).double()
+    y = batch[0].double()
+    fast = net.vrnn.filter(y, sample=sample, generator=torch.Generator().manual_seed(5))
+    eps = torch.randn(B, T, N_X, dtype=torch.float64, generator=torch.Generator().manual_seed(5)) if sample else None
+    for a, b in zip(fast, naive_filter(net.vrnn, y, eps)):
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)
+
+
+def test_vrnn_step_leaves_discriminator_gradients_untouched(batch):
+    """The adversarial factor reaches the VRNN through x only; the discriminator learns in its own step."""
+    y, labels, mask, domain = batch
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL, adv_weight=1.0)
+    TraceMeanField_ELBO().differentiable_loss(net.model, net.guide, y, labels, mask, domain).backward()
+    assert all(p.grad is None for p in net.discriminator.parameters())
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in net.vrnn.phi_x.parameters())
+
+
 def test_trace_mean_field_elbo_is_the_paper_objective(batch):
     """TraceMeanField_ELBO on (model, guide) equals eq. (9) written out by hand with eq. (8)."""
     torch.set_default_dtype(torch.float64)

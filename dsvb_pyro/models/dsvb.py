@@ -20,6 +20,7 @@ import torch
 import torch.nn as nn
 from pyro import poutine
 from torch.distributions.kl import _kl_normal_normal
+from torch.func import functional_call
 
 from ..config import ModelConfig
 from .distributions import PathNormal, SequentialPrior
@@ -68,11 +69,18 @@ class DSVB(nn.Module):
                 terms["label_nll"] = -label_dist.log_prob(filled).sum().detach() * scale
             if domain is not None and self.adv_weight > 0:
                 # eqs. 13-14: the VRNN maximises the discriminator's BCE on its posterior samples.
-                bce = domain_bce(self.discriminator(x), domain)
+                bce = domain_bce(self._frozen_discriminator(x), domain)
                 pyro.factor("adversarial", self.adv_weight * bce)
                 terms["bce"] = bce.sum().detach() * scale
         self.last_terms = {k: float(v) for k, v in terms.items()}
         return y_site
+
+    def _frozen_discriminator(self, x: torch.Tensor) -> torch.Tensor:
+        """The discriminator's logits with its weights detached: the VRNN step needs the
+        gradient w.r.t. x only (the discriminator learns in its own step), and skipping
+        the weight gradients saves a tenth of the step (docs/benchmarks.md)."""
+        weights = {k: v.detach() for k, v in self.discriminator.named_parameters()}
+        return functional_call(self.discriminator, weights, (x,))
 
     def _generate(self, batch: int, steps: int):
         with pyro.plate("windows", batch):
@@ -127,5 +135,5 @@ def reference_loss(dsvb: DSVB, y, labels=None, mask=None, domain=None, scale: fl
         lp = torch.distributions.Normal(x_loc, x_scale).log_prob(torch.where(mask, labels, torch.zeros_like(labels)))
         objective = objective + torch.where(mask, lp, torch.zeros_like(lp)).sum()
     if domain is not None and dsvb.adv_weight > 0:
-        objective = objective + dsvb.adv_weight * domain_bce(dsvb.discriminator(path), domain).sum()
+        objective = objective + dsvb.adv_weight * domain_bce(dsvb._frozen_discriminator(path), domain).sum()
     return -objective * scale

@@ -38,6 +38,17 @@ class GaussianHead(nn.Module):
         z = self.body(inputs)
         return self.loc(z), F.softplus(self.raw_scale(z)) + self.min_scale
 
+    def affine_layers(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """(weight, bias) of every layer, ReLU between them; the loc and scale outputs merged into the last."""
+        hidden = [(m.weight, m.bias) for m in self.body if isinstance(m, nn.Linear)]
+        out = (torch.cat([self.loc.weight, self.raw_scale.weight]), torch.cat([self.loc.bias, self.raw_scale.bias]))
+        return [*hidden, out]
+
+    def split_output(self, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(mean, std) from the merged last layer of `affine_layers`."""
+        loc, raw = out.chunk(2, dim=-1)
+        return loc, F.softplus(raw) + self.min_scale
+
 
 class Memory(nn.Module):
     """phi_rnn (paper eq. 11): h_n = RNN([phi_y(y_{n-1}), phi_x(x_{n-1})], h_{n-1}), GRU or LSTM.
@@ -68,6 +79,22 @@ class Memory(nn.Module):
         if self.kind == "gru":
             return torch.gru_cell(inputs, state, r.weight_ih_l0, r.weight_hh_l0, r.bias_ih_l0, r.bias_hh_l0)
         return torch.lstm_cell(inputs, state, r.weight_ih_l0, r.weight_hh_l0, r.bias_ih_l0, r.bias_hh_l0)
+
+    def cell(self, gi: torch.Tensor, gh: torch.Tensor, state):
+        """One step from pre-activations: gi = W_ih u + b_ih and gh = W_hh h + b_hh, [B, gates * hidden].
+
+        The same gate equations as ``step`` (torch's GRU/LSTM cells), for callers that
+        compute the two products themselves (``VRNN.filter``).
+        """
+        if self.kind == "gru":
+            ir, iz, i_n = gi.chunk(3, dim=1)
+            hr, hz, h_n = gh.chunk(3, dim=1)
+            r, z = torch.sigmoid(ir + hr), torch.sigmoid(iz + hz)
+            n = torch.tanh(i_n + r * h_n)
+            return n + z * (state - n)  # (1 - z) n + z h
+        i, f, g, o = (gi + gh).chunk(4, dim=1)
+        c = torch.sigmoid(f) * state[1] + torch.sigmoid(i) * torch.tanh(g)
+        return torch.sigmoid(o) * torch.tanh(c), c
 
     def sequence(self, inputs: torch.Tensor) -> torch.Tensor:
         """Hidden states h_0..h_{T-1} for inputs [B, T, in_dim], starting from zeros."""
@@ -114,20 +141,40 @@ class VRNN(nn.Module):
         Each x_n is drawn by reparameterisation (`sample=True`) or set to the encoder
         mean (`sample=False`: the paper's test-time rule) and fed back into the memory.
         Returns (loc, scale, path, h), each [B, T, .].
+
+        Same function as stepping ``memory.step`` and ``encoder`` (tests/test_model.py),
+        arranged for speed: the parts of the memory's and the encoder's first layers
+        that read only measurements are computed for all steps at once, the two
+        products with h_n share one matrix multiply, and sequences are unbound
+        along time once (indexing [:, n] would cost a full-size gradient per step).
         """
         B, T, _ = y.shape
-        ey = self.phi_y(y)
-        ey_prev = self.phi_y(self.shift(y))  # y_{-1} = 0, as in hidden_along
+        dy = self.cfg.y_encoding[-1]
+        rnn = self.memory.rnn
+        w_ih, w_hh, b_ih, b_hh = rnn.weight_ih_l0, rnn.weight_hh_l0, rnn.bias_ih_l0, rnn.bias_hh_l0
+        (w_enc, b_enc), *enc_rest = self.encoder.affine_layers()
+        width = w_enc.shape[0]
+        # Memory input is [phi_y(y_{n-1}), phi_x(x_{n-1})]; encoder input is [phi_y(y_n), h_n].
+        gi_y = F.linear(self.phi_y(self.shift(y)), w_ih[:, :dy], b_ih).unbind(1)  # y_{-1} = 0, as in hidden_along
+        enc_y = F.linear(self.phi_y(y), w_enc[:, :dy], b_enc).unbind(1)
+        w_ih_x = w_ih[:, dy:]
+        w_from_h = torch.cat([w_enc[:, dy:], w_hh])  # h_n feeds the encoder at n and the memory at n+1
+        b_from_h = torch.cat([torch.zeros_like(b_enc), b_hh])
+        eps = torch.randn(B, T, self.n_x, dtype=y.dtype, device=y.device, generator=generator).unbind(1) if sample else None
         state = self.memory.initial_state(B, y)
+        gh = b_hh.expand(B, -1)  # W_hh h_{-1} + b_hh with h_{-1} = 0
         x_prev = y.new_zeros(B, self.n_x)
-        if sample:
-            eps = torch.randn(B, T, self.n_x, dtype=y.dtype, device=y.device, generator=generator)
         locs, scales, path, hs = [], [], [], []
         for n in range(T):
-            state = self.memory.step(torch.cat([ey_prev[:, n], self.phi_x(x_prev)], dim=-1), state)
+            state = self.memory.cell(gi_y[n] + F.linear(self.phi_x(x_prev), w_ih_x), gh, state)
             h = self.memory.hidden(state)
-            loc, scale = self.encoder(torch.cat([ey[:, n], h], dim=-1))
-            x_prev = loc + scale * eps[:, n] if sample else loc
+            from_h = torch.addmm(b_from_h, h, w_from_h.t())
+            gh = from_h[:, width:]
+            z = enc_y[n] + from_h[:, :width]
+            for w, b in enc_rest:
+                z = F.linear(torch.relu(z), w, b)
+            loc, scale = self.encoder.split_output(z)
+            x_prev = loc + scale * eps[n] if sample else loc
             locs.append(loc)
             scales.append(scale)
             path.append(x_prev)
