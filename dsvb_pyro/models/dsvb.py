@@ -78,7 +78,7 @@ class DSVB(nn.Module):
     def _frozen_discriminator(self, x: torch.Tensor) -> torch.Tensor:
         """The discriminator's logits with its weights detached: the VRNN step needs the
         gradient w.r.t. x only (the discriminator learns in its own step), and skipping
-        the weight gradients saves a tenth of the step (docs/benchmarks.md)."""
+        the weight gradients saves about 5 % of the step (docs/benchmarks.md)."""
         weights = {k: v.detach() for k, v in self.discriminator.named_parameters()}
         return functional_call(self.discriminator, weights, (x,))
 
