@@ -62,6 +62,10 @@ class TrainConfig:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not 0.0 <= self.target_share < 1.0:
             raise ConfigError(f"target_share must be in [0, 1), got {self.target_share}")
+        if self.patience < 0:
+            raise ConfigError(f"patience must be >= 0, got {self.patience}")
+        if self.patience and not self.val_share > 0:
+            raise ConfigError("patience needs val_share > 0 (--val-share): early stopping uses source validation only")
         if self.adv_weight < 0:
             raise ConfigError(f"adv_weight must be >= 0, got {self.adv_weight}")
         if self.scaler_fit not in ("first_source", "all_source"):

@@ -135,8 +135,8 @@ def run(args) -> dict:
             raise DataError(f"--val-share must be in (0, 0.5), got {args.val_share}")
         train_over["val_share"] = args.val_share
     if args.patience is not None:
-        if args.patience < 1 or args.val_share is None:
-            raise DataError("--patience needs a value >= 1 and --val-share (early stopping uses source validation only)")
+        if args.patience < 1:
+            raise DataError(f"--patience must be >= 1, got {args.patience}")
         train_over["patience"] = args.patience
     preset = with_overrides(preset, train=train_over)
     scenario = _scenario(args)

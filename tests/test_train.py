@@ -74,6 +74,14 @@ def test_early_stopping_uses_source_validation_only(smoke, tmp_path):
     assert len(vals) <= 6
 
 
+def test_patience_without_source_validation_is_refused(smoke):
+    """Early stopping has nothing to watch without a validation split: refused at every entry point."""
+    from dsvb_pyro.config import ConfigError
+
+    with pytest.raises(ConfigError, match="val_share"):
+        with_overrides(smoke.preset, train={"patience": 2})
+
+
 def test_baseline_and_oracle_windows(smoke):
     src = training_windows(smoke, "gru")
     assert (src.domain == 1).all() and src.mask.any()
