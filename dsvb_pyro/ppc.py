@@ -242,11 +242,11 @@ def series_posterior(
     return {"samples": torch.cat(samples, 1).numpy(), "loc": torch.cat(locs).numpy(), "scale": torch.cat(scales).numpy()}
 
 
-
 def summarize_samples(samples: np.ndarray, interval: float = 0.9) -> dict[str, np.ndarray]:
     """Mean, std and the central `interval` bounds (`lo`, `hi`) over the sample axis 0."""
     lo, hi = np.quantile(samples, [(1 - interval) / 2, (1 + interval) / 2], axis=0)
     return {"mean": samples.mean(0), "std": samples.std(0), "lo": lo, "hi": hi}
+
 
 # ============================================================================ windows for the PPC
 @dataclass
