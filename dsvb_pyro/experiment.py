@@ -14,7 +14,8 @@ last-epoch checkpoint in ``<out>/<preset>/<scenario>/<method>/seed<k>/``, so a
 killed run resumes from its last finished epoch and figures can be redrawn
 without retraining (``--summary-only``).
 
-The summary (``table1.md``, ``table1.tex`` next to the CSV) gives the scaled RMSE
+The summary (``table1.md``, ``table1.tex`` next to ``table1_runs.csv``; in
+general named after the CSV, see :func:`summary_stem`) gives the scaled RMSE
 of all states as mean +- std (sample std, ddof=1) over seeds per scenario, method
 and domain, and the ratios target/source and method/GRU.
 """
@@ -460,11 +461,24 @@ def goal_lines(long, preset: str) -> list[str]:
     return out
 
 
-def write_summary(csv_path: Path, md_path: Path | None = None, tex_path: Path | None = None) -> dict:
-    """Write table1.md and table1.tex (next to the CSV by default) from the CSV; returns {"long": df, "md": path, "tex": path}."""
+def summary_stem(csv_path: Path) -> Path:
+    """Where a CSV's summary goes, without suffix: ``table1_runs.csv`` -> ``table1``, ``dev.csv`` -> ``dev_summary``.
+
+    Named after the CSV, so a development CSV kept next to the evaluation one
+    (``docs/results/dev_runs.csv``) cannot overwrite ``table1.md``.
+    """
     csv_path = Path(csv_path)
-    md_path = Path(md_path) if md_path else csv_path.with_name("table1.md")
-    tex_path = Path(tex_path) if tex_path else csv_path.with_name("table1.tex")
+    stem = csv_path.stem
+    base = stem[: -len("_runs")] if stem.endswith("_runs") and len(stem) > len("_runs") else f"{stem}_summary"
+    return csv_path.with_name(base)
+
+
+def write_summary(csv_path: Path, md_path: Path | None = None, tex_path: Path | None = None) -> dict:
+    """Write <stem>.md and <stem>.tex (next to the CSV by default, see :func:`summary_stem`); returns {"long": df, "md": path, "tex": path}."""
+    csv_path = Path(csv_path)
+    stem = summary_stem(csv_path)
+    md_path = Path(md_path) if md_path else stem.with_suffix(".md")
+    tex_path = Path(tex_path) if tex_path else stem.with_suffix(".tex")
     df = read_runs(csv_path)
     long = summarize(df)
     md = [

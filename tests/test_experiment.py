@@ -48,9 +48,9 @@ def test_grid_writes_rows_histories_models_and_figures(grid):
         assert row.rmse == pytest.approx(metrics["target"]["rmse"])
     for name in ("fig3_force_tip_smoke.png", "fig4_tsne_smoke.png", "training_curves_smoke.png"):
         assert (grid["fig"] / name).stat().st_size > 1000
-    md = (grid["csv"].parent / "table1.md").read_text()
+    md = (grid["csv"].parent / "runs_summary.md").read_text()
     assert "| dsvb-gru" in md and "S1 target/GRU" in md
-    assert "\\begin{tabular}" in (grid["csv"].parent / "table1.tex").read_text()
+    assert "\\begin{tabular}" in (grid["csv"].parent / "runs_summary.tex").read_text()
 
 
 def test_second_invocation_skips_finished_runs(grid, capsys):
@@ -88,6 +88,7 @@ def test_summary_mean_std_and_ratios_match_hand_computation(tmp_path):
     csv = tmp_path / "runs.csv"
     experiment.append_rows(csv, rows)
     s = experiment.write_summary(csv)
+    assert s["md"] == tmp_path / "runs_summary.md"
     long = s["long"]
     for (m, d), vs in vals.items():
         r = long[(long.method == m) & (long.domain == d)].iloc[0]
@@ -117,3 +118,11 @@ def test_training_overrides_name_the_preset_column(capsys):
     assert "not a training setting" in capsys.readouterr().err
     assert experiment.main(["--set", "target_share=2", "--summary-only"]) == 2
     assert "target_share must be in [0, 1)" in capsys.readouterr().err
+
+
+def test_summary_is_named_after_its_csv(tmp_path):
+    """A development CSV next to the evaluation one must not overwrite table1.md."""
+    assert experiment.summary_stem(tmp_path / "table1_runs.csv") == tmp_path / "table1"
+    assert experiment.summary_stem(tmp_path / "dev_runs.csv") == tmp_path / "dev"
+    assert experiment.summary_stem(tmp_path / "dev.csv") == tmp_path / "dev_summary"
+    assert experiment.summary_stem(tmp_path / "_runs.csv") == tmp_path / "_runs_summary"
