@@ -71,26 +71,51 @@ def preset_label(name: str, overrides: dict | None = None) -> str:
     return "+".join([name, *(f"{k}={v}" for k, v in sorted((overrides or {}).items()))])
 
 
-def parse_overrides(items) -> dict:
-    """`["adv_weight=10", "target_share=0.3"]` -> {"adv_weight": 10.0, "target_share": 0.3}, typed as TrainConfig's fields."""
+def _override_fields() -> dict:
+    """Settings `--set` may change: name -> (section, default). `rnn` is the method's, not a setting."""
     import dataclasses
 
-    from .config import TrainConfig
+    from .config import ModelConfig, TrainConfig
 
-    defaults = TrainConfig()
-    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    fields = {}
+    for section, cls in (("model", ModelConfig), ("train", TrainConfig)):
+        defaults = cls()
+        for f in dataclasses.fields(cls):
+            if f.name != "rnn" and not isinstance(getattr(defaults, f.name), tuple):
+                fields[f.name] = (section, getattr(defaults, f.name))
+    return fields
+
+
+def parse_overrides(items) -> dict:
+    """`["adv_weight=10", "decoder_memory=false"]` -> {"adv_weight": 10.0, "decoder_memory": False},
+    typed as the TrainConfig / ModelConfig fields they name."""
+    fields = _override_fields()
     out = {}
     for item in items or ():
         if "=" not in item:
             raise ExperimentError(f"--set expects NAME=VALUE, got {item!r}")
         k, v = (t.strip() for t in item.split("=", 1))
-        if k not in names:
-            raise ExperimentError(f"--set {k}: not a training setting; choose from {', '.join(sorted(names))}")
-        kind = type(getattr(defaults, k))
+        if k not in fields:
+            raise ExperimentError(f"--set {k}: not a training or model setting; choose from {', '.join(sorted(fields))}")
+        kind = type(fields[k][1])
+        if kind is bool:
+            if v.lower() not in ("1", "true", "yes", "0", "false", "no"):
+                raise ExperimentError(f"--set {k}={v}: expected true or false")
+            out[k] = v.lower() in ("1", "true", "yes")
+            continue
         try:
-            out[k] = kind(v) if kind is not bool else v.lower() in ("1", "true", "yes")
+            out[k] = kind(v)
         except ValueError:
             raise ExperimentError(f"--set {k}={v}: expected a {kind.__name__}") from None
+    return out
+
+
+def split_overrides(over: dict) -> dict:
+    """{"adv_weight": 10.0, "decoder_memory": False} -> {"train": {...}, "model": {...}} for config.with_overrides."""
+    fields = _override_fields()
+    out = {"model": {}, "train": {}}
+    for k, v in over.items():
+        out[fields[k][0]][k] = v
     return out
 
 
@@ -101,7 +126,7 @@ def resolve_preset(label: str):
     name, *items = label.split("+")
     base = get_preset(name)
     over = parse_overrides(items)
-    return with_overrides(base, train=over) if over else base
+    return with_overrides(base, **split_overrides(over)) if over else base
 
 
 def run_dir(out: Path, preset: str, scenario: int, method: str, seed: int) -> Path:
@@ -633,7 +658,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4], help="seeds (default 0 1 2 3 4)")
     p.add_argument("--preset", default="fast", help="hyperparameter preset: paper, fast, smoke (default fast)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE", default=[],
-                   help="override a training setting (repeatable), e.g. --set adv_weight=10; the preset column becomes fast+adv_weight=10.0")
+                   help="override a training or model setting (repeatable), e.g. --set adv_weight=10 or --set decoder_memory=false; the preset column becomes fast+adv_weight=10.0")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help=f"parallel worker processes, one torch thread each (default {os.cpu_count()})")
     p.add_argument("--csv", type=Path, default=Path("docs/results/table1_runs.csv"), help="per-run CSV, appended to (default docs/results/table1_runs.csv)")
     p.add_argument("--out", type=Path, default=Path("runs/experiment"), help="runs: <out>/<preset>/<scenario>/<method>/seed<k> (default runs/experiment)")

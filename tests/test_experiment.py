@@ -115,7 +115,7 @@ def test_training_overrides_name_the_preset_column(capsys):
     p = experiment.resolve_preset(label)
     assert p.train.adv_weight == 10.0 and p.train.target_share == 0.3 and p.train.stride == 10
     assert experiment.main(["--set", "no_such=1", "--summary-only"]) == 2
-    assert "not a training setting" in capsys.readouterr().err
+    assert "not a training or model setting" in capsys.readouterr().err
     assert experiment.main(["--set", "target_share=2", "--summary-only"]) == 2
     assert "target_share must be in [0, 1)" in capsys.readouterr().err
 
@@ -126,3 +126,15 @@ def test_summary_is_named_after_its_csv(tmp_path):
     assert experiment.summary_stem(tmp_path / "dev_runs.csv") == tmp_path / "dev"
     assert experiment.summary_stem(tmp_path / "dev.csv") == tmp_path / "dev_summary"
     assert experiment.summary_stem(tmp_path / "_runs.csv") == tmp_path / "_runs_summary"
+
+
+def test_set_overrides_training_and_model_settings():
+    over = experiment.parse_overrides(["adv_weight=10", "decoder_memory=false"])
+    assert over == {"adv_weight": 10.0, "decoder_memory": False}
+    label = experiment.preset_label("fast", over)
+    assert label == "fast+adv_weight=10.0+decoder_memory=False"
+    preset = experiment.resolve_preset(label)  # the CSV's preset column names the settings it ran with
+    assert preset.train.adv_weight == 10.0 and preset.model.decoder_memory is False
+    for bad in ("rnn=lstm", "decoder_memory=maybe", "adv_weight=ten", "nosuch=1"):
+        with pytest.raises(experiment.ExperimentError, match=bad.split("=")[0]):
+            experiment.parse_overrides([bad])

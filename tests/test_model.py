@@ -1,6 +1,7 @@
 """The equations of the paper, checked on the Pyro model and guide."""
 
 import copy
+import dataclasses
 
 import numpy as np
 import pyro
@@ -101,12 +102,13 @@ def test_vrnn_step_leaves_discriminator_gradients_untouched(batch):
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in net.vrnn.phi_x.parameters())
 
 
-def test_trace_mean_field_elbo_is_the_paper_objective(batch):
+@pytest.mark.parametrize("decoder_memory", [True, False])
+def test_trace_mean_field_elbo_is_the_paper_objective(batch, decoder_memory):
     """TraceMeanField_ELBO on (model, guide) equals eq. (9) written out by hand with eq. (8)."""
     torch.set_default_dtype(torch.float64)
     try:
         torch.manual_seed(0)
-        net = DSVB(N_Y, N_X, SMALL, adv_weight=0.7)
+        net = DSVB(N_Y, N_X, dataclasses.replace(SMALL, decoder_memory=decoder_memory), adv_weight=0.7)
         y, labels, mask, domain = (t.double() if t.is_floating_point() else t for t in batch)
         torch.manual_seed(11)
         loss = TraceMeanField_ELBO().differentiable_loss(net.model, net.guide, y, labels, mask, domain)
@@ -124,6 +126,21 @@ def test_trace_mean_field_elbo_is_the_paper_objective(batch):
         assert torch.allclose(reference_loss(net, y, labels, mask, domain), expected, rtol=1e-9)
     finally:
         torch.set_default_dtype(torch.float32)
+
+
+def test_decoder_without_memory_depends_on_the_state_only(batch):
+    """decoder_memory=False: p(y_n | x_n), the same for any memory h_n; the paper's decoder sees h_n."""
+    y, *_ = batch
+    x = torch.rand(B, T, N_X, generator=torch.Generator().manual_seed(5))
+    h1, h2 = torch.zeros(B, T, SMALL.hidden), torch.randn(B, T, SMALL.hidden)
+    torch.manual_seed(0)
+    sensor = DSVB(N_Y, N_X, dataclasses.replace(SMALL, decoder_memory=False)).vrnn
+    assert all(torch.equal(a, b) for a, b in zip(sensor.likelihood_along(x, h1), sensor.likelihood_along(x, h2)))
+    torch.manual_seed(0)
+    paper = DSVB(N_Y, N_X, SMALL).vrnn
+    assert not torch.allclose(paper.likelihood_along(x, h1)[0], paper.likelihood_along(x, h2)[0])
+    gen = sensor.generate(y, B, T, generator=torch.Generator().manual_seed(1))  # ancestral sampling uses the same decoder
+    assert torch.allclose(gen["y_loc"], sensor.likelihood_along(gen["x"], h2)[0])
 
 
 def _loss_and_grads(net, *args):

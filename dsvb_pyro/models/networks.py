@@ -117,7 +117,7 @@ class VRNN(nn.Module):
         self.memory = Memory(cfg.rnn, dy + dx, cfg.hidden)
         self.prior = GaussianHead(cfg.hidden, cfg.prior, n_x, cfg.min_scale)  # eq. 10b
         self.encoder = GaussianHead(dy + cfg.hidden, cfg.encoder, n_x, cfg.min_scale)  # eq. 10c
-        self.decoder = GaussianHead(dx + cfg.hidden, cfg.decoder, n_y, cfg.min_scale)  # eq. 10a
+        self.decoder = GaussianHead(dx + (cfg.hidden if cfg.decoder_memory else 0), cfg.decoder, n_y, cfg.min_scale)  # eq. 10a
 
     @staticmethod
     def shift(seq: torch.Tensor) -> torch.Tensor:
@@ -133,7 +133,9 @@ class VRNN(nn.Module):
         return self.prior(h)
 
     def likelihood_along(self, x: torch.Tensor, h: torch.Tensor):
-        return self.decoder(torch.cat([self.phi_x(x), h], dim=-1))
+        """p(y_n | x_n, h_n) (eq. 10a); with ``decoder_memory=False``, p(y_n | x_n): h is not used."""
+        enc = self.phi_x(x)
+        return self.decoder(torch.cat([enc, h], dim=-1) if self.cfg.decoder_memory else enc)
 
     def filter(self, y: torch.Tensor, sample: bool = True, generator: torch.Generator | None = None):
         """Run the posterior q(x_n | y_<=n, x_<n) (paper eq. 10c) step by step along y [B, T, n_y].
@@ -201,7 +203,7 @@ class VRNN(nn.Module):
             h = self.memory.hidden(state)
             x_loc, x_scale = self.prior(h)
             x_n = x_loc + x_scale * torch.randn(x_loc.shape, generator=generator, dtype=like.dtype)
-            y_loc, y_scale = self.decoder(torch.cat([self.phi_x(x_n), h], dim=-1))
+            y_loc, y_scale = self.likelihood_along(x_n, h)
             if y is None:
                 y_n = y_loc + y_scale * torch.randn(y_loc.shape, generator=generator, dtype=like.dtype)
             else:
