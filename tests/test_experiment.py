@@ -138,3 +138,20 @@ def test_set_overrides_training_and_model_settings():
     for bad in ("rnn=lstm", "decoder_memory=maybe", "adv_weight=ten", "nosuch=1"):
         with pytest.raises(experiment.ExperimentError, match=bad.split("=")[0]):
             experiment.parse_overrides([bad])
+
+
+def test_decoder_check_reads_a_grid_run(grid, capsys):
+    """benchmarks/decoder_check.py on a saved smoke DSVB run: one line per domain, finite numbers."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "decoder_check.py"
+    spec = importlib.util.spec_from_file_location("decoder_check", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    run = experiment.run_dir(grid["out"], "smoke", 1, "dsvb-gru", 0)
+    rows = mod.check(str(run), str(grid["data"]), stride=20)
+    assert [r["domain"] for r in rows] == ["source", "target"]
+    assert all(np.isfinite([r[k] for k in ("posterior", "truth", "shuffled", "constant")]).all() for r in rows)
+    with pytest.raises(SystemExit, match="needs a DSVB run"):
+        mod.check(str(experiment.run_dir(grid["out"], "smoke", 1, "gru", 0)), str(grid["data"]))
