@@ -15,6 +15,10 @@ ignores x (the measurements then tell the encoder nothing about the state). If
 the source does not hold for the target's true states, and the measurement
 likelihood pulls the target posterior away from them.
 
+It also prints the scaled RMSE (on these windows, not stitched) of the encoder
+mean (the paper's test-time rule) and of the label-supervised prior mean
+p(x_n | h_n) along the same path, for all states and the force states.
+
     python benchmarks/decoder_check.py RUN [RUN ...] [--data data/psf_sim]
 
 RUN: a run folder with model.pt (e.g. runs/experiment/fast/1/dsvb-gru/seed0).
@@ -52,8 +56,13 @@ def check(run: str, data: str, stride: int = 50) -> list[dict]:
             loc, _, _, h = vrnn.filter(y, sample=False)
             other = loc[torch.randperm(len(y), generator=torch.Generator().manual_seed(0))]
             paths = {"posterior": loc, "truth": truth, "shuffled": other, "constant": torch.full_like(loc, 0.5)}
+            prior_loc = vrnn.prior(h)[0]
+            fi = list(model.state_groups.get("force", ())) or slice(None)  # indices of the force states
+            rmse = lambda est, idx=slice(None): ((est[..., idx] - truth[..., idx]) ** 2).mean().sqrt().item()
             rows.append({"domain": domain, "windows": len(y),
-                         **{k: loglik_per_step(vrnn, y, x, h) for k, x in paths.items()}})
+                         **{k: loglik_per_step(vrnn, y, x, h) for k, x in paths.items()},
+                         "rmse_encoder": rmse(loc), "rmse_prior": rmse(prior_loc),
+                         "rmse_force_encoder": rmse(loc, fi), "rmse_force_prior": rmse(prior_loc, fi)})
     return rows
 
 
@@ -65,10 +74,12 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     print("mean log p(y_n | x_n, h_n) per step on Test windows (stride 50), x from:")
-    print(f"{'run':60s} {'domain':7s} {'posterior':>9s} {'truth':>9s} {'shuffled':>9s} {'constant':>9s}")
+    print(f"{'run':60s} {'domain':7s} {'posterior':>9s} {'truth':>9s} {'shuffled':>9s} {'constant':>9s}"
+          f" | RMSE enc / prior: {'all':>15s} {'force':>15s}")
     for run in args.runs:
         for r in check(run, args.data):
-            print(f"{run:60s} {r['domain']:7s} {r['posterior']:9.3f} {r['truth']:9.3f} {r['shuffled']:9.3f} {r['constant']:9.3f}")
+            print(f"{run:60s} {r['domain']:7s} {r['posterior']:9.3f} {r['truth']:9.3f} {r['shuffled']:9.3f} {r['constant']:9.3f}"
+                  f" | {'':17s} {r['rmse_encoder']:.4f} / {r['rmse_prior']:.4f} {r['rmse_force_encoder']:.4f} / {r['rmse_force_prior']:.4f}")
     return 0
 
 
