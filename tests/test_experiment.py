@@ -155,3 +155,21 @@ def test_decoder_check_reads_a_grid_run(grid, capsys):
     assert all(np.isfinite([r[k] for k in ("posterior", "truth", "shuffled", "constant")]).all() for r in rows)
     with pytest.raises(SystemExit, match="needs a DSVB run"):
         mod.check(str(experiment.run_dir(grid["out"], "smoke", 1, "gru", 0)), str(grid["data"]))
+
+
+def test_per_configuration_reads_the_grid(grid, capsys):
+    """benchmarks/per_configuration.py: one line per scenario x method found, every configuration named."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "per_configuration.py"
+    spec = importlib.util.spec_from_file_location("per_configuration", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    values = mod.collect(grid["out"], "smoke", 1, "gru")
+    assert set(values) == {"osc_tip_30", "rand_tip_30", "osc_rand_30", "rand_rand_60"}
+    assert all(len(v) == 1 and np.isfinite(v).all() for v in values.values())
+    assert mod.main(["--out", str(grid["out"]), "--preset", "smoke", "--scenarios", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "S1 gru" in out and "S1 dsvb-gru" in out and "rand_rand_60" in out
+    assert mod.main(["--out", str(grid["out"]), "--preset", "nosuch"]) == 1
