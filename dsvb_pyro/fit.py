@@ -47,6 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-col", default="time", help="column with time in seconds (default time)")
     p.add_argument("--epochs", type=int, help="override the preset's number of epochs")
     p.add_argument("--adv-weight", type=float, help="override the adversarial weight")
+    p.add_argument("--decoder-without-memory", action="store_true",
+                   help="DSVB's decoder sees the state only, p(y_n | x_n), not the paper's p(y_n | x_n, h_n) (docs/model.md)")
     p.add_argument("--val-share", type=float, help="hold out this share of *source* training windows for early stopping")
     p.add_argument("--patience", type=int, help="early-stopping patience in epochs on the source validation RMSE (needs --val-share)")
     p.add_argument("--seed", type=int, default=0, help="seed for numpy, torch and Pyro (default 0)")
@@ -138,7 +140,8 @@ def run(args) -> dict:
         if args.patience < 1:
             raise DataError(f"--patience must be >= 1, got {args.patience}")
         train_over["patience"] = args.patience
-    preset = with_overrides(preset, train=train_over)
+    model_over = {"decoder_memory": False} if args.decoder_without_memory else {}
+    preset = with_overrides(preset, train=train_over, model=model_over)
     scenario = _scenario(args)
     t0 = time.perf_counter()
     dataset, data_path = _load_data(args, preset)

@@ -50,6 +50,18 @@ def test_early_stopping_flags_run(smoke_run):
     assert config["preset"]["train"]["val_share"] == 0.2 and config["preset"]["train"]["patience"] == 1
 
 
+def test_decoder_without_memory_flag_reaches_the_saved_model(smoke_run):
+    _, _, cwd = smoke_run
+    out = cwd / "nomem"
+    r = run_fit(["--preset", "smoke", "--method", "dsvb", "--decoder-without-memory", "--epochs", "1", "--out", str(out), "--no-progress"], cwd)
+    assert r.returncode == 0, r.stderr
+    assert json.loads((out / "config.json").read_text())["preset"]["model"]["decoder_memory"] is False
+    from dsvb_pyro.pipeline import load_model
+
+    vrnn = load_model(out / "dsvb-gru").method.net.vrnn
+    assert vrnn.decoder.affine_layers()[0][0].shape[1] == vrnn.cfg.x_encoding[-1]  # the decoder reads phi_x(x) only
+
+
 def test_resume_of_a_finished_run_gives_the_same_metrics(smoke_run):
     r, out, cwd = smoke_run
     before = json.loads((out / "metrics.json").read_text())["results"]
