@@ -32,6 +32,7 @@ import torch
 
 from dsvb_pyro.data.io import load_dataset
 from dsvb_pyro.data.preprocessing import build_windows
+from dsvb_pyro.evaluate import rmse
 from dsvb_pyro.pipeline import load_model
 
 
@@ -47,6 +48,7 @@ def check(run: str, data: str, stride: int = 50) -> list[dict]:
     dataset = load_dataset(data)
     vrnn = model.method.net.vrnn
     seq_len = model.preset.train.seq_len
+    force = list(model.state_groups.get("force", ())) or slice(None)  # indices of the force states
     rows = []
     for domain in ("source", "target"):
         w = build_windows(dataset, model.scenario, model.scalers, split="Test", length=seq_len, stride=stride,
@@ -56,13 +58,12 @@ def check(run: str, data: str, stride: int = 50) -> list[dict]:
             loc, _, _, h = vrnn.filter(y, sample=False)
             other = loc[torch.randperm(len(y), generator=torch.Generator().manual_seed(0))]
             paths = {"posterior": loc, "truth": truth, "shuffled": other, "constant": torch.full_like(loc, 0.5)}
-            prior_loc = vrnn.prior(h)[0]
-            fi = list(model.state_groups.get("force", ())) or slice(None)  # indices of the force states
-            rmse = lambda est, idx=slice(None): ((est[..., idx] - truth[..., idx]) ** 2).mean().sqrt().item()
-            rows.append({"domain": domain, "windows": len(y),
-                         **{k: loglik_per_step(vrnn, y, x, h) for k, x in paths.items()},
-                         "rmse_encoder": rmse(loc), "rmse_prior": rmse(prior_loc),
-                         "rmse_force_encoder": rmse(loc, fi), "rmse_force_prior": rmse(prior_loc, fi)})
+            loglik = {k: loglik_per_step(vrnn, y, x, h) for k, x in paths.items()}
+            enc_loc, prior_loc = loc.numpy(), vrnn.prior(h)[0].numpy()
+        rows.append({"domain": domain, "windows": len(y), **loglik,
+                     "rmse_encoder": rmse(enc_loc, w.x), "rmse_prior": rmse(prior_loc, w.x),
+                     "rmse_force_encoder": rmse(enc_loc[..., force], w.x[..., force]),
+                     "rmse_force_prior": rmse(prior_loc[..., force], w.x[..., force])})
     return rows
 
 

@@ -140,15 +140,21 @@ def test_set_overrides_training_and_model_settings():
             experiment.parse_overrides([bad])
 
 
-def test_decoder_check_reads_a_grid_run(grid, capsys):
-    """benchmarks/decoder_check.py on a saved smoke DSVB run: one line per domain, finite numbers."""
+def _benchmark(name: str):
+    """Import benchmarks/<name>.py (the folder is not a package)."""
     import importlib.util
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "decoder_check.py"
-    spec = importlib.util.spec_from_file_location("decoder_check", path)
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
+    return mod
+
+
+def test_decoder_check_reads_a_grid_run(grid, capsys):
+    """benchmarks/decoder_check.py on a saved smoke DSVB run: one line per domain, finite numbers."""
+    mod = _benchmark("decoder_check")
     run = experiment.run_dir(grid["out"], "smoke", 1, "dsvb-gru", 0)
     rows = mod.check(str(run), str(grid["data"]), stride=20)
     assert [r["domain"] for r in rows] == ["source", "target"]
@@ -159,13 +165,7 @@ def test_decoder_check_reads_a_grid_run(grid, capsys):
 
 def test_per_configuration_reads_the_grid(grid, capsys):
     """benchmarks/per_configuration.py: one line per scenario x method found, every configuration named."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "per_configuration.py"
-    spec = importlib.util.spec_from_file_location("per_configuration", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _benchmark("per_configuration")
     values = mod.collect(grid["out"], "smoke", 1, "gru")
     assert set(values) == {"osc_tip_30", "rand_tip_30", "osc_rand_30", "rand_rand_60"}
     assert all(len(v) == 1 and np.isfinite(v).all() for v in values.values())
