@@ -1,10 +1,12 @@
 """Simulate the PSF benchmark data set and write it to disk.
 
-    python -m dsvb_pyro.simulate --out DIR [--seed N] [--train-len N] [--test-len N]
+    python -m dsvb_pyro.simulate --out DIR [--seed N] [--train-len N] [--test-len N] [--set NAME=VALUE ...]
 
 writes ``DIR/new_soro_all.pkl`` (the original pickle layout), ``DIR/psf.parquet``
 (tidy table) and ``DIR/simulation.json`` (parameters, seed, lengths, simulator
-version, wall time). See ``docs/data.md`` for the model.
+version, wall time). ``--set`` changes a physical parameter of ``PSFParams``
+(e.g. ``--set channel_orifice_kpa=10``), for simulator variants; the parameters
+used are recorded in ``simulation.json``. See ``docs/data.md`` for the model.
 """
 
 from __future__ import annotations
@@ -42,7 +44,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
     p.add_argument("--train-len", type=_positive_int, default=15000, metavar="N", help="training samples per configuration (default 15000)")
     p.add_argument("--test-len", type=_positive_int, default=3000, metavar="N", help="test samples per configuration (default 3000)")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="NAME=VALUE", dest="overrides",
+        help="change a PSFParams field (repeatable), e.g. --set channel_orifice_kpa=10; docs/data.md lists them",
+    )
     return p
+
+
+def parse_params(overrides):
+    """PSFParams with ``NAME=VALUE`` overrides; ValueError with one clear line on a bad one."""
+    import dataclasses
+    import difflib
+
+    from .data.simulator import PSFParams
+
+    fields = {f.name: f for f in dataclasses.fields(PSFParams)}
+    changes = {}
+    for item in overrides:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise ValueError(f"--set expects NAME=VALUE, got {item!r}")
+        if name not in fields:
+            close = difflib.get_close_matches(name, fields, n=1)
+            raise ValueError(f"--set: PSFParams has no parameter {name!r}" + (f"; did you mean {close[0]!r}?" if close else ""))
+        kind = int if fields[name].type in (int, "int") else float
+        try:
+            changes[name] = kind(text)
+        except ValueError:
+            raise ValueError(f"--set {name}: expected {'an integer' if kind is int else 'a number'}, got {text!r}") from None
+    return dataclasses.replace(PSFParams(), **changes)  # validate() names a value outside its range
 
 
 def main(argv=None) -> int:
@@ -50,8 +81,12 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     from .data.simulator import SIMULATOR_VERSION, simulate_psf, write_simulation
 
+    try:
+        params = parse_params(args.overrides)
+    except ValueError as exc:
+        parser.error(str(exc))
     t0 = time.perf_counter()
-    dataset = simulate_psf(seed=args.seed, train_len=args.train_len, test_len=args.test_len)
+    dataset = simulate_psf(seed=args.seed, train_len=args.train_len, test_len=args.test_len, params=params)
     sim_s = time.perf_counter() - t0
     try:
         paths = write_simulation(dataset, args.out, wall_time_s=sim_s)
@@ -62,6 +97,7 @@ def main(argv=None) -> int:
     print(
         f"simulated {len(dataset.configurations)} configurations ({n} recordings, "
         f"{args.train_len} train + {args.test_len} test samples each; seed {args.seed}; simulator {SIMULATOR_VERSION})"
+        + (f"; changed: {', '.join(args.overrides)}" if args.overrides else "")
     )
     for path in paths:
         print(f"wrote {path}")

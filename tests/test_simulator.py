@@ -16,6 +16,7 @@ from dsvb_pyro.data.simulator import (
     OUTPUT_DT_S,
     SIMULATOR_VERSION,
     PSFParams,
+    channel_step,
     markers_from_angles,
     simulate_psf,
     simulate_response,
@@ -296,6 +297,68 @@ def test_stable_at_range_edges():
         assert np.linalg.norm(_force(rec), axis=1).max() < 10.0
 
 
+def _held_gap(gap0, steps, tau=0.5, p_ref=None, dt=0.01):
+    """Gap inlet - chamber after `steps` internal steps with the inlet held `gap0` above the chamber."""
+    p_j = np.zeros((1, 1))
+    inlet = np.array([float(gap0)])
+    a_ch = np.array([1.0 - np.exp(-dt / tau)])
+    k_or = None if p_ref is None else np.array([np.sqrt(p_ref) * dt / (2 * tau)])
+    for _ in range(steps):
+        p_j = channel_step(p_j, inlet, a_ch, k_or)
+    return float(inlet[0] - p_j[0, 0])
+
+
+def test_laminar_channel_is_the_exact_first_order_lag():
+    tau, dt = 0.5, 0.01
+    assert _held_gap(20.0, 100, tau) == pytest.approx(20.0 * np.exp(-100 * dt / tau), rel=1e-12)
+
+
+def test_orifice_channel_follows_the_square_root_law():
+    """d|D|/dt = -sqrt(|D| p_ref) / tau: sqrt|D| falls linearly and the gap closes in 2 tau sqrt(D0 / p_ref)."""
+    tau, p_ref, dt = 0.5, 10.0, 0.01
+    for gap0 in (40.0, -40.0):  # filling and venting
+        after = _held_gap(gap0, 50, tau, p_ref)
+        expect = np.sign(gap0) * (np.sqrt(abs(gap0)) - 50 * np.sqrt(p_ref) * dt / (2 * tau)) ** 2
+        assert after == pytest.approx(expect, rel=1e-9)
+    close_s = 2 * tau * np.sqrt(40.0 / p_ref)  # 2.0 s
+    assert _held_gap(40.0, int(round(close_s / dt)) + 1, tau, p_ref) == 0.0
+    assert _held_gap(40.0, int(round(close_s / dt)) - 10, tau, p_ref) > 0.0
+    # at D = p_ref both laws give the same flow; below it the orifice is faster, above it slower
+    one = lambda g, p: g - _held_gap(g, 1, tau, p)  # noqa: E731 - flow over one step
+    assert one(p_ref, p_ref) == pytest.approx(one(p_ref, None), rel=0.02)
+    assert one(1.0, p_ref) > one(1.0, None) and one(40.0, p_ref) < one(40.0, None)
+
+
+def test_orifice_channels_make_the_lag_along_the_finger_rate_dependent():
+    """A slow ramp leaves a smaller distal lag than laminar channels, a fast step a larger one."""
+    dt, tau, p_ref = 0.01, 0.5, 10.0
+    a_ch = np.array([1.0 - np.exp(-dt / tau)])
+    k_or = np.array([np.sqrt(p_ref) * dt / (2 * tau)])
+
+    def lag(inlet, k):
+        p_j = np.zeros((1, 1))
+        out = []
+        for v in inlet:
+            p_j = channel_step(p_j, np.array([v]), a_ch, k)
+            out.append(v - p_j[0, 0])
+        return np.array(out)
+
+    slow = np.linspace(0.0, 20.0, 1001)  # 2 kPa/s for 10 s: steady lag tau r = 1 kPa laminar, (tau r)^2 / p_ref = 0.1 kPa orifice
+    assert lag(slow, k_or)[-1] < 0.2 < 0.9 < lag(slow, None)[-1]
+    step = np.full(50, 40.0)  # 0.5 s after a 40 kPa step
+    assert lag(step, k_or)[-1] > 1.2 * lag(step, None)[-1]
+
+
+def test_orifice_channels_simulate_stably():
+    P = dataclasses.replace(PSFParams(), channel_orifice_kpa=0.5, channel_lag_tip_s=1.0, relaxation_time_s=0.05, lag_inflate_s=0.02, rand_ramp_s=0.0)
+    d = simulate_psf(seed=1, train_len=300, test_len=10, params=P, configurations=["rand_tip_30", "osc_rand_30"])
+    base = simulate_psf(seed=1, train_len=300, test_len=10, configurations=["rand_tip_30"])
+    for rec in d.recordings.values():
+        assert np.isfinite(rec.x).all() and np.isfinite(rec.y).all()
+    key = next(k for k in d.recordings if k[0] == "rand_tip_30")
+    assert not np.allclose(d.recordings[key].x, base.recordings[key].x)  # the option changes the physics
+
+
 def test_simulate_cli_writes_the_three_files_and_rejects_bad_lengths(tmp_path):
     import subprocess
     import sys
@@ -309,3 +372,23 @@ def test_simulate_cli_writes_the_three_files_and_rejects_bad_lengths(tmp_path):
     for bad in (["--train-len", "-3"], ["--seed", "abc"], ["--test-len", "0"]):
         r = subprocess.run([sys.executable, "-m", "dsvb_pyro.simulate", "--out", str(tmp_path), *bad], capture_output=True, text=True, timeout=60)
         assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.strip().splitlines()[-1].startswith("python -m dsvb_pyro.simulate: error:")
+
+
+def test_simulate_cli_set_changes_and_records_a_parameter(tmp_path):
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "dsvb_pyro.simulate", "--out", str(tmp_path), "--train-len", "200", "--test-len", "50"]
+    r = subprocess.run([*cmd, "--set", "channel_orifice_kpa=10", "--set", "channel_lag_tip_s=0.5"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    params = json.loads((tmp_path / "simulation.json").read_text())["params"]
+    assert params["channel_orifice_kpa"] == 10.0 and params["channel_lag_tip_s"] == 0.5
+    for bad, says in (
+        ("chanel_orifice_kpa=3", "did you mean 'channel_orifice_kpa'"),
+        ("channel_orifice_kpa=300", "channel_orifice_kpa = 300.0 is outside"),
+        ("adc_bits=1.5", "expected an integer"),
+        ("adc_bits", "NAME=VALUE"),
+    ):
+        r = subprocess.run([*cmd, "--set", bad], capture_output=True, text=True, timeout=60)
+        last = r.stderr.strip().splitlines()[-1]
+        assert r.returncode == 2 and "Traceback" not in r.stderr and says in last, r.stderr

@@ -93,6 +93,9 @@ class PSFParams:
     lag_deflate_s: float = 0.22  # ... and when venting (slower: exhaust through the valve)
     pressure_noise_kpa: float = 0.25  # std of the pressure sensor's white noise
     channel_lag_tip_s: float = 0.25  # extra lag of the distal chamber behind the inlet chamber (linear along the finger)
+    # 0: laminar channels, flow ~ pressure difference D (a linear lag); > 0: orifice (turbulent) channels,
+    # flow ~ sqrt(|D| p_ref), equal to the laminar flow at D = p_ref = this value
+    channel_orifice_kpa: float = 0.0
 
     # --- contact ----------------------------------------------------------
     bulb_radius_mm: float = 10.0
@@ -164,6 +167,7 @@ class PSFParams:
             "lag_deflate_s": (0.02, 1.0),
             "pressure_noise_kpa": (0.0, 5.0),
             "channel_lag_tip_s": (0.0, 1.0),
+            "channel_orifice_kpa": (0.0, 100.0),
             "bulb_radius_mm": (2.0, 30.0),
             "hertz_stiffness_n_per_mm15": (0.05, 20.0),
             "hertz_damping_ns_per_mm15": (0.0, 1.0),
@@ -349,6 +353,22 @@ def _contact_of(configuration: str) -> str:
 _FAR = 1.0e6  # bulb position for free recordings: never reached, so the force is exactly 0
 
 
+def channel_step(p_j: np.ndarray, p_inlet: np.ndarray, a_ch: np.ndarray, k_or: np.ndarray | None) -> np.ndarray:
+    """Chamber pressures [B, N] after one internal step, the inlet pressure [B] held over the step.
+
+    Laminar channels (``k_or`` None): the exact first-order lag, D <- (1 - a_ch) D for
+    the gap D = p_inlet - p_j. Orifice channels: d|D|/dt = -sqrt(|D| p_ref) / tau, whose
+    exact solution lowers sqrt|D| by ``k_or`` = sqrt(p_ref) dt / (2 tau) per step and
+    stops at zero. Small gaps close faster than a linear lag, large ones (fast steps)
+    slower, so the lag along the finger grows with how fast the pressure moves.
+    """
+    gap = p_inlet[:, None] - p_j
+    if k_or is None:
+        return p_j + a_ch * gap
+    root = np.maximum(np.sqrt(np.abs(gap)) - k_or, 0.0)
+    return p_inlet[:, None] - np.sign(gap) * root * root
+
+
 def _integrate(p_cmd: np.ndarray, bulb_x: np.ndarray, bulb_z: np.ndarray, params: PSFParams, n_sub: int) -> dict:
     """Integrate a batch of B recordings.
 
@@ -384,6 +404,7 @@ def _integrate(p_cmd: np.ndarray, bulb_x: np.ndarray, bulb_z: np.ndarray, params
     a_f = 1.0 - np.exp(-dt / P.flex_creep_time_s)
     a_f2 = 1.0 - np.exp(-dt / P.flex_creep_slow_time_s)
     tau_ch = P.channel_lag_tip_s * np.arange(N) / (N - 1)  # chamber j fills through j-1 narrow channels
+    k_or = np.sqrt(P.channel_orifice_kpa) * dt / (2.0 * np.maximum(tau_ch, 1e-12)) if P.channel_orifice_kpa > 0 else None
     a_ch = np.where(tau_ch > 0, 1.0 - np.exp(-dt / np.maximum(tau_ch, 1e-12)), 1.0)
     kH = P.hertz_stiffness_n_per_mm15
     cH = P.hertz_damping_ns_per_mm15
@@ -432,7 +453,7 @@ def _integrate(p_cmd: np.ndarray, bulb_x: np.ndarray, bulb_z: np.ndarray, params
         th2 = theta * theta
         tau_el = k_inf * theta * (1.0 + beta * th2) + k_1e * (theta - theta_1) + k_2e * (theta - theta_2)
         diag = diag_base + k_inf * (1.0 + 3.0 * beta * th2) + k_1e + k_2e
-        p_j = p_j + a_ch * (p_new[:, None] - p_j)
+        p_j = channel_step(p_j, p_new, a_ch, k_or)
         rhs = m_sat * p_j / (1.0 + p_j * inv_psat) * m_w - tau_el
         contact = False
         if any_bulb:
