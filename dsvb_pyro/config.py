@@ -127,6 +127,37 @@ def with_overrides(preset: Preset, *, model: dict | None = None, train: dict | N
     )
 
 
+def parse_assignments(items, defaults: dict, what: str, list_choices: bool = True) -> dict:
+    """`--set NAME=VALUE` items -> {name: value}, each typed as its default in `defaults` (bool, int, float).
+
+    Raises ConfigError with one line naming the item at fault; `what` names the kind of
+    setting for an unknown name ("a training or model setting"). Ranges are the caller's.
+    """
+    import difflib
+
+    out = {}
+    for item in items or ():
+        if "=" not in item:
+            raise ConfigError(f"--set expects NAME=VALUE, got {item!r}")
+        k, v = (t.strip() for t in item.split("=", 1))
+        if k not in defaults:
+            close = difflib.get_close_matches(k, defaults, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            choices = f"; choose from {', '.join(sorted(defaults))}" if list_choices else ""
+            raise ConfigError(f"--set {k}: not {what}{hint}{choices}")
+        kind = type(defaults[k])
+        if kind is bool:
+            if v.lower() not in ("1", "true", "yes", "0", "false", "no"):
+                raise ConfigError(f"--set {k}={v}: expected true or false")
+            out[k] = v.lower() in ("1", "true", "yes")
+            continue
+        try:
+            out[k] = kind(v)
+        except ValueError:
+            raise ConfigError(f"--set {k}={v}: expected {'an integer' if kind is int else 'a number'}") from None
+    return out
+
+
 def to_dict(preset: Preset) -> dict:
     return dataclasses.asdict(preset)
 

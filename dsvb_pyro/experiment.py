@@ -89,25 +89,13 @@ def _override_fields() -> dict:
 def parse_overrides(items) -> dict:
     """`["adv_weight=10", "decoder_memory=false"]` -> {"adv_weight": 10.0, "decoder_memory": False},
     typed as the TrainConfig / ModelConfig fields they name."""
-    fields = _override_fields()
-    out = {}
-    for item in items or ():
-        if "=" not in item:
-            raise ExperimentError(f"--set expects NAME=VALUE, got {item!r}")
-        k, v = (t.strip() for t in item.split("=", 1))
-        if k not in fields:
-            raise ExperimentError(f"--set {k}: not a training or model setting; choose from {', '.join(sorted(fields))}")
-        kind = type(fields[k][1])
-        if kind is bool:
-            if v.lower() not in ("1", "true", "yes", "0", "false", "no"):
-                raise ExperimentError(f"--set {k}={v}: expected true or false")
-            out[k] = v.lower() in ("1", "true", "yes")
-            continue
-        try:
-            out[k] = kind(v)
-        except ValueError:
-            raise ExperimentError(f"--set {k}={v}: expected a {kind.__name__}") from None
-    return out
+    from .config import ConfigError, parse_assignments
+
+    defaults = {k: default for k, (_, default) in _override_fields().items()}
+    try:
+        return parse_assignments(items, defaults, "a training or model setting")
+    except ConfigError as exc:
+        raise ExperimentError(str(exc)) from None
 
 
 def split_overrides(over: dict) -> dict:

@@ -54,25 +54,12 @@ def build_parser() -> argparse.ArgumentParser:
 def parse_params(overrides):
     """PSFParams with ``NAME=VALUE`` overrides; ValueError with one clear line on a bad one."""
     import dataclasses
-    import difflib
 
+    from .config import parse_assignments
     from .data.simulator import PSFParams
 
-    fields = {f.name: f for f in dataclasses.fields(PSFParams)}
-    changes = {}
-    for item in overrides:
-        name, sep, text = item.partition("=")
-        name = name.strip()
-        if not sep or not name:
-            raise ValueError(f"--set expects NAME=VALUE, got {item!r}")
-        if name not in fields:
-            close = difflib.get_close_matches(name, fields, n=1)
-            raise ValueError(f"--set: PSFParams has no parameter {name!r}" + (f"; did you mean {close[0]!r}?" if close else ""))
-        kind = int if fields[name].type in (int, "int") else float
-        try:
-            changes[name] = kind(text)
-        except ValueError:
-            raise ValueError(f"--set {name}: expected {'an integer' if kind is int else 'a number'}, got {text!r}") from None
+    defaults = dataclasses.asdict(PSFParams())
+    changes = parse_assignments(overrides, defaults, "a PSFParams parameter", list_choices=False)
     return dataclasses.replace(PSFParams(), **changes)  # validate() names a value outside its range
 
 
