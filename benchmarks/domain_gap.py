@@ -6,7 +6,11 @@ RMSE of the source-only GRU (the domain gap: want >= 1.5 in scenarios 1-2 and
 >= 1.2 in 3-4) and oracle/source-only on the target (want clearly below 1: the
 gap is learnable structure, not noise).
 
-    python benchmarks/domain_gap.py [--preset fast] [--seed 0] [--data PATH] [--scenarios 1 2 3 4]
+    python benchmarks/domain_gap.py [--preset fast] [--seeds 0 1 2] [--data PATH] [--scenarios 1 2 3 4]
+
+With several seeds, each seed trains both GRUs afresh (same data); the verdict
+is on the mean over seeds of the per-seed ratios, and the spread is printed,
+because a single seed can land either side of a threshold.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ WANT = {1: 1.5, 2: 1.5, 3: 1.2, 4: 1.2}
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--preset", default="fast")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seeds", "--seed", nargs="+", type=int, default=[0], help="training seeds (data stay those of the preset)")
     p.add_argument("--epochs", type=int)
     p.add_argument("--data", type=Path)
     p.add_argument("--scenarios", nargs="+", type=int, default=[1, 2, 3, 4])
@@ -43,36 +47,48 @@ def main() -> None:
     if a.epochs:
         preset = with_overrides(preset, train={"epochs": a.epochs})
     d = preset.data
-    ds = load_dataset(a.data) if a.data else ensure_simulated(default_data_dir(), seed=d.sim_seed, train_len=d.train_len, test_len=d.test_len)
+    ds = load_dataset(a.data) if a.data else ensure_simulated(default_data_dir(d.train_len, d.test_len), seed=d.sim_seed, train_len=d.train_len, test_len=d.test_len)
     rows = []
     t0 = time.perf_counter()
     for number in a.scenarios:
         sc = get_scenario(number)
         prep = prepare(ds, sc, preset)
-        gru = evaluate_model(train_method(prep, "gru", seed=a.seed, progress=False))
-        oracle = evaluate_model(train_method(prep, "oracle", seed=a.seed, progress=False))
-        row = {
-            "scenario": number,
-            "gru_source": gru["source"]["rmse"],
-            "gru_target": gru["target"]["rmse"],
-            "oracle_target": oracle["target"]["rmse"],
-        }
-        row["gap"] = row["gru_target"] / row["gru_source"]
-        row["oracle_over_gru_target"] = row["oracle_target"] / row["gru_target"]
-        rows.append(row)
+        for seed in a.seeds:
+            gru = evaluate_model(train_method(prep, "gru", seed=seed, progress=False))
+            oracle = evaluate_model(train_method(prep, "oracle", seed=seed, progress=False))
+            row = {
+                "scenario": number,
+                "seed": seed,
+                "gru_source": gru["source"]["rmse"],
+                "gru_target": gru["target"]["rmse"],
+                "oracle_target": oracle["target"]["rmse"],
+            }
+            row["gap"] = row["gru_target"] / row["gru_source"]
+            row["oracle_over_gru_target"] = row["oracle_target"] / row["gru_target"]
+            rows.append(row)
+            print(
+                f"scenario {number}, seed {seed}: GRU source {row['gru_source']:.4f}, target {row['gru_target']:.4f}, "
+                f"oracle target {row['oracle_target']:.4f} | target/source {row['gap']:.2f} (want >= {WANT[number]}), "
+                f"oracle/GRU on target {row['oracle_over_gru_target']:.2f} (want < 1)",
+                flush=True,
+            )
+    print(f"preset {preset.name}, seeds {' '.join(map(str, a.seeds))}, {time.perf_counter() - t0:.0f} s")
+    summary = []
+    for number in a.scenarios:
+        mine = [r for r in rows if r["scenario"] == number]
+        gaps = [r["gap"] for r in mine]
+        oracle = [r["oracle_over_gru_target"] for r in mine]
+        s = {"scenario": number, "seeds": len(mine), "gap_mean": sum(gaps) / len(gaps), "gap_min": min(gaps), "gap_max": max(gaps),
+             "oracle_over_gru_target_mean": sum(oracle) / len(oracle)}
+        s["ok"] = s["gap_mean"] >= WANT[number] and s["oracle_over_gru_target_mean"] < 0.9
+        summary.append(s)
+        spread = f" (seeds {s['gap_min']:.2f} to {s['gap_max']:.2f})" if len(mine) > 1 else ""
         print(
-            f"scenario {number}: GRU source {row['gru_source']:.4f}, target {row['gru_target']:.4f}, "
-            f"oracle target {row['oracle_target']:.4f} | target/source {row['gap']:.2f} (want >= {WANT[number]}), "
-            f"oracle/GRU on target {row['oracle_over_gru_target']:.2f} (want < 1)",
-            flush=True,
+            f"ratio scenario {number}: target/source {s['gap_mean']:.2f}{spread}, "
+            f"oracle/source-only {s['oracle_over_gru_target_mean']:.2f} {'ok' if s['ok'] else 'SHORT'}"
         )
-    print(f"preset {preset.name}, seed {a.seed}, {time.perf_counter() - t0:.0f} s")
-    for r in rows:
-        ok = r["gap"] >= WANT[r["scenario"]] and r["oracle_over_gru_target"] < 0.9
-        print(f"ratio scenario {r['scenario']}: target/source {r['gap']:.2f}, oracle/source-only {r['oracle_over_gru_target']:.2f} {'ok' if ok else 'SHORT'}")
     if a.json:
-        a.json.write_text(json.dumps({"preset": preset.name, "seed": a.seed, "rows": rows}, indent=2))
-
+        a.json.write_text(json.dumps({"preset": preset.name, "seeds": a.seeds, "rows": rows, "summary": summary}, indent=2))
 
 if __name__ == "__main__":
     main()

@@ -48,7 +48,7 @@ METHOD_ORDER = ("lstm", "dsvb-lstm", "gru", "dsvb-gru", "dsvb-gru-nodat", "oracl
 METRICS = ("rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys")
 COLUMNS = (
     "scenario", "method", "seed", "domain", *METRICS, "preset", "wall_s", "train_s", "epochs",
-    "scenario_name", "samples", "data", "date", "host", "cpu", "cpus", "workers", "torch", "version",
+    "scenario_name", "samples", "data", "simulator", "date", "host", "cpu", "cpus", "workers", "torch", "version",
 )
 KEY = ("scenario", "method", "seed", "preset")
 
@@ -126,8 +126,7 @@ def default_data_path(preset_name: str) -> Path:
     from .data.simulator import default_data_dir
 
     d = resolve_preset(preset_name).data
-    base = default_data_dir()
-    return base if (d.train_len, d.test_len) == (15000, 3000) else base.with_name(f"psf_sim_{d.train_len}_{d.test_len}")
+    return default_data_dir(d.train_len, d.test_len)
 
 
 def ensure_data(data: Path | None, preset_name: str, progress: bool = True) -> Path:
@@ -161,6 +160,32 @@ def done_keys(csv_path: Path) -> set:
     if df.empty:
         return set()
     return {(int(r.scenario), str(r.method), int(r.seed), str(r.preset)) for r in df[list(KEY)].itertuples(index=False)}
+
+
+def data_simulator(data_path: Path) -> str:
+    """The simulator version of a simulated data folder (its simulation.json), "" for other data."""
+    meta = Path(data_path) / "simulation.json"
+    if Path(data_path).is_dir() and meta.is_file():
+        try:
+            return str(json.loads(meta.read_text()).get("simulator_version", ""))
+        except ValueError:
+            return ""
+    return ""
+
+
+def check_same_data(csv_path: Path, simulator: str) -> None:
+    """Refuse to add runs on other data to a CSV: its means would mix two data sets (e.g. simulator 1.1.0 and 1.2.0)."""
+    df = read_runs(csv_path)
+    if df.empty:
+        return
+    have = set(df["simulator"].fillna("unknown").astype(str)) if "simulator" in df.columns else {"unknown"}
+    have = {"unknown (rows written before dsvb_pyro 0.3.0)" if h == "unknown" else (h or "none (not simulated)") for h in have}
+    now = simulator or "none (not simulated)"
+    if have != {now}:
+        raise ExperimentError(
+            f"{csv_path} holds runs on data of simulator {', '.join(sorted(have))}; these data are simulator {now}: "
+            "pass another --csv and --out, or move them aside"
+        )
 
 
 def append_rows(csv_path: Path, rows: list[dict]) -> None:
@@ -251,7 +276,7 @@ def run_one(spec: dict) -> dict:
         common = {
             "scenario": spec["scenario"], "method": method, "seed": spec["seed"], "preset": spec["preset"],
             "wall_s": round(wall, 2), "train_s": round(model.meta["train_seconds"], 2), "epochs": model.meta["epochs_completed"],
-            "scenario_name": prep.scenario.name, "data": spec["data"],
+            "scenario_name": prep.scenario.name, "data": spec["data"], "simulator": prep.dataset.meta.get("simulator_version", ""),
             "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "host": platform.node(), "cpu": _cpu_name(), "cpus": os.cpu_count(), "workers": spec.get("workers"),
             "torch": torch.__version__, "version": __version__,
@@ -298,6 +323,7 @@ def run_grid(
 
     resolve_preset(preset)  # a clear error for a bad preset name or override before anything starts
     data_path = ensure_data(data, preset, progress=progress)
+    check_same_data(csv_path, data_simulator(data_path))
     workers = max(1, int(workers or os.cpu_count() or 1))
     done = done_keys(csv_path)
     specs, skipped = [], 0
@@ -507,7 +533,10 @@ def write_summary(csv_path: Path, md_path: Path | None = None, tex_path: Path | 
         sub = df[df["preset"] == preset]
         t1, rt = paper_table(long, preset), ratio_table(long, preset)
         seeds = sorted(int(s) for s in sub["seed"].unique())
-        md += [f"## preset `{preset}`", "", f"Seeds: {', '.join(map(str, seeds))}; {len(sub) // 2} runs; "
+        sims = sorted(str(v) for v in sub["simulator"].dropna().unique()) if "simulator" in sub.columns else []
+        seeds_text = f"seeds {', '.join(map(str, seeds))}"
+        seeds_text = f"Data of simulator {', '.join(sims)}; {seeds_text}" if sims else seeds_text[:1].upper() + seeds_text[1:]
+        md += [f"## preset `{preset}`", "", f"{seeds_text}; {len(sub) // 2} runs; "
                f"summed run wall time {sub.drop_duplicates(subset=list(KEY))['wall_s'].astype(float).sum() / 3600:.2f} h.", ""]
         md += ["### Scaled RMSE (all states)", "", t1.to_markdown(), ""]
         for metric, title in (("rmse_force", "force states"), ("rmse_markers", "marker states")):

@@ -68,7 +68,7 @@ def _load_data(args, preset):
         if args.columns or args.measurements or args.states:
             raise DataError("--columns/--measurements/--states describe a table given with --data")
         d = preset.data
-        out = default_data_dir() if (d.train_len, d.test_len) == (15000, 3000) else default_data_dir().with_name(f"psf_sim_{d.train_len}_{d.test_len}")
+        out = default_data_dir(d.train_len, d.test_len)
         return ensure_simulated(out, seed=d.sim_seed, train_len=d.train_len, test_len=d.test_len, progress=not args.no_progress), out
     mapping = None
     if args.columns is not None:

@@ -21,7 +21,7 @@ from . import __version__
 from .config import Preset, from_dict, to_dict
 from .data.preprocessing import MinMaxScaler, Scalers, WindowSet, build_windows, fit_scalers, validation_split
 from .data.scenarios import Scenario
-from .data.schema import RobotDataset
+from .data.schema import RobotDataset, provenance
 from .evaluate import evaluate
 from .train import FitState, fit, make_method, save_atomic, seed_everything
 
@@ -102,6 +102,7 @@ def train_method(
     state = fit(
         m, training_windows(prep, method), prep.preset.train, seed=seed, checkpoint=ck, resume=resume,
         val_windows=prep.val_windows, progress=progress, stop_after_steps=stop_after_steps,
+        data_provenance=provenance(ds.meta),
     )
     meta = {"seed": seed, "train_seconds": time.perf_counter() - t0, "epochs_completed": state.epoch, "best_epoch": state.best_epoch}
     return TrainedModel(method, rnn, m, prep, state, meta)

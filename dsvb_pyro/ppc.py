@@ -44,7 +44,7 @@ from pyro.infer import Predictive
 from pyro.ops.stats import crps_empirical
 
 from .data.preprocessing import build_windows, make_windows, validation_split
-from .data.schema import DataError, RobotDataset
+from .data.schema import DataError, RobotDataset, provenance_differences
 
 LEVELS = (0.5, 0.9, 0.95)
 RELIABILITY_LEVELS = tuple(np.round(np.arange(0.05, 1.0, 0.05), 2)) + (0.99,)
@@ -656,9 +656,6 @@ def find_model_dirs(checkpoint: Path) -> tuple[Path, dict[str, Path]]:
     return dsvb_dir, baselines
 
 
-PROVENANCE_KEYS = ("simulator_version", "seed", "train_len", "test_len", "configurations", "params")
-
-
 def data_mismatch(dataset: RobotDataset, model_dir: Path) -> list[str]:
     """How `dataset` differs from the data the run was trained on, per the run's config.json (simulated data: version, seed, lengths, parameters)."""
     config = Path(model_dir).parent / "config.json"
@@ -668,15 +665,7 @@ def data_mismatch(dataset: RobotDataset, model_dir: Path) -> list[str]:
         trained = json.loads(config.read_text()).get("data_meta") or {}
     except ValueError:
         return []
-    out = []
-    for k in PROVENANCE_KEYS:
-        if k in trained and k in dataset.meta and json.dumps(trained[k], sort_keys=True) != json.dumps(dataset.meta[k], sort_keys=True):
-            if k == "params":
-                diff = sorted(n for n in set(trained[k]) | set(dataset.meta[k]) if trained[k].get(n) != dataset.meta[k].get(n))
-                out.append(f"simulator parameters differ: {', '.join(diff[:5])}{' ...' if len(diff) > 5 else ''}")
-            else:
-                out.append(f"{k} {dataset.meta[k]!r}, trained on {trained[k]!r}")
-    return out
+    return provenance_differences(trained, dataset.meta)
 
 
 def resolve_dataset(loaded, model_dir: Path, data: Path | None = None, progress: bool = False) -> tuple[RobotDataset, str]:

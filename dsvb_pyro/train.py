@@ -21,6 +21,7 @@ from tqdm.auto import tqdm
 from .atomic import atomic_write
 from .config import ConfigError, ModelConfig, TrainConfig
 from .data.preprocessing import DomainMixBatchSampler, WindowSet
+from .data.schema import provenance_differences
 from .models.dsvb import DSVB
 from .models.networks import RecurrentRegressor, domain_bce
 
@@ -193,6 +194,7 @@ def fit(
     extra: dict | None = None,
     progress: bool = True,
     stop_after_steps: int | None = None,
+    data_provenance: dict | None = None,
 ) -> FitState:
     """Train `method` on `windows` for `train_cfg.epochs` epochs.
 
@@ -202,6 +204,9 @@ def fit(
     after every epoch; with `resume=True` training continues from it, so that a
     run killed mid-epoch loses at most that epoch and ends as an uninterrupted
     run with the same seed would. `stop_after_steps` simulates a kill (tests).
+    `data_provenance` (``schema.provenance`` of the data) is stored in the
+    checkpoint; resuming on data that differ from it is refused, so a changed
+    simulator or seed never continues, or silently reuses, a model of other data.
     """
     seed_everything(seed)
     share = train_cfg.target_share if method.name == "dsvb" else 0.0
@@ -210,6 +215,13 @@ def fit(
     state = FitState()
     if resume and checkpoint is not None and Path(checkpoint).exists():
         ck = load_checkpoint(checkpoint)
+        if "data" not in ck and data_provenance:
+            problem = "does not record which data it was trained on (written by dsvb_pyro < 0.3.0)"
+        else:
+            differences = provenance_differences(ck.get("data") or {}, data_provenance or {})
+            problem = f"was trained on other data ({'; '.join(differences)})" if differences else ""
+        if problem:
+            raise ConfigError(f"checkpoint {checkpoint} {problem}: delete it or train into another folder")
         for k, mod in method.modules.items():
             mod.load_state_dict(ck["modules"][k])
         for k, opt in method.optimizers.items():
@@ -256,6 +268,7 @@ def fit(
                     "state": state.__dict__,
                     "rng": _rng_state(),
                     "extra": extra or {},
+                    "data": data_provenance or {},
                 },
                 checkpoint,
             )

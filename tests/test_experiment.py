@@ -60,6 +60,24 @@ def test_second_invocation_skips_finished_runs(grid, capsys):
     assert "0 runs to do, 2 already in" in capsys.readouterr().out
 
 
+def test_runs_on_other_data_are_not_added_to_the_csv(grid, tmp_path, capsys):
+    """One CSV, one data set: the rows say which simulator made their data, and a grid on other data is refused."""
+    df = pd.read_csv(grid["csv"])
+    from dsvb_pyro.data.simulator import SIMULATOR_VERSION
+
+    assert set(df.simulator.astype(str)) == {SIMULATOR_VERSION}
+    assert f"Data of simulator {SIMULATOR_VERSION}; seeds 0;" in (grid["csv"].parent / "runs_summary.md").read_text()
+    older = tmp_path / "older.csv"
+    df.assign(simulator="1.1.0").to_csv(older, index=False)
+    argv = [a if a != str(grid["csv"]) else str(older) for a in grid["argv"]] + ["--no-figures"]
+    assert experiment.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"holds runs on data of simulator 1.1.0; these data are simulator {SIMULATOR_VERSION}" in err[0]
+    df.drop(columns="simulator").to_csv(older, index=False)  # a CSV of dsvb_pyro < 0.3.0 cannot tell
+    assert experiment.main(argv) == 2
+    assert "unknown (rows written before dsvb_pyro 0.3.0)" in capsys.readouterr().err
+
+
 def test_failed_run_is_reported_and_the_grid_goes_on(grid, capsys):
     csv = grid["root"] / "fail" / "runs.csv"
     out = grid["root"] / "fail_runs"

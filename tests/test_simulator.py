@@ -379,10 +379,12 @@ def test_simulate_cli_set_changes_and_records_a_parameter(tmp_path):
     import sys
 
     cmd = [sys.executable, "-m", "dsvb_pyro.simulate", "--out", str(tmp_path), "--train-len", "200", "--test-len", "50"]
-    r = subprocess.run([*cmd, "--set", "channel_orifice_kpa=10", "--set", "channel_lag_tip_s=0.5"], capture_output=True, text=True, timeout=120)
+    # values other than the defaults (1.2.0: orifice 10 kPa, distal lag 0.5 s), so the test sees the change
+    assert (PSFParams().channel_orifice_kpa, PSFParams().channel_lag_tip_s) != (0.0, 0.25)
+    r = subprocess.run([*cmd, "--set", "channel_orifice_kpa=0", "--set", "channel_lag_tip_s=0.25"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     params = json.loads((tmp_path / "simulation.json").read_text())["params"]
-    assert params["channel_orifice_kpa"] == 10.0 and params["channel_lag_tip_s"] == 0.5
+    assert params["channel_orifice_kpa"] == 0.0 and params["channel_lag_tip_s"] == 0.25
     for bad, says in (
         ("chanel_orifice_kpa=3", "did you mean 'channel_orifice_kpa'"),
         ("channel_orifice_kpa=300", "channel_orifice_kpa = 300.0 is outside"),

@@ -46,6 +46,19 @@ def test_killed_mid_epoch_and_resumed_equals_uninterrupted(smoke, tmp_path, meth
     assert [h["loss"] for h in full.fit_state.history] == [h["loss"] for h in resumed.fit_state.history]
 
 
+def test_resume_on_other_data_is_refused(smoke, tmp_path):
+    """A checkpoint remembers which simulated data it was trained on: other data (here another seed) cannot continue it."""
+    from dsvb_pyro.config import ConfigError
+
+    train_method(smoke, "gru", seed=0, out_dir=tmp_path, progress=False)
+    assert load_checkpoint(tmp_path / "checkpoint.pt")["data"]["simulator_version"] == smoke.dataset.meta["simulator_version"]
+    train_method(smoke, "gru", seed=0, out_dir=tmp_path, resume=True, progress=False)  # same data: resumes
+    other = ensure_simulated(tmp_path / "other", seed=1, train_len=600, test_len=200, progress=False)
+    prep = prepare(other, smoke.scenario, smoke.preset)
+    with pytest.raises(ConfigError, match=r"trained on other data \(seed 1, trained on 0\)"):
+        train_method(prep, "gru", seed=0, out_dir=tmp_path, resume=True, progress=False)
+
+
 def test_checkpoint_is_written_atomically_and_loads_weights_only(smoke, tmp_path):
     train_method(smoke, "dsvb", seed=0, out_dir=tmp_path, progress=False)
     assert (tmp_path / "checkpoint.pt").exists()

@@ -11,6 +11,7 @@ Everything here is plain numpy; nothing imports torch.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from typing import Mapping
 
@@ -156,6 +157,28 @@ class RobotDataset:
 
     def has(self, configuration: str, split: str) -> bool:
         return (configuration, split) in self.recordings
+
+
+PROVENANCE_KEYS = ("simulator_version", "seed", "train_len", "test_len", "configurations", "params")
+"""The entries of a data set's ``meta`` that identify simulated data (see ``simulator.ensure_simulated``)."""
+
+
+def provenance(meta: dict) -> dict:
+    """The identifying part of a data set's ``meta``: empty for data that carry none (a user's table)."""
+    return {k: meta[k] for k in PROVENANCE_KEYS if k in meta}
+
+
+def provenance_differences(trained: dict, now: dict) -> list[str]:
+    """How the data `now` differ from the data a model was `trained` on, one phrase per entry both record."""
+    out = []
+    for k in PROVENANCE_KEYS:
+        if k in trained and k in now and json.dumps(trained[k], sort_keys=True) != json.dumps(now[k], sort_keys=True):
+            if k == "params":
+                diff = sorted(n for n in set(trained[k]) | set(now[k]) if trained[k].get(n) != now[k].get(n))
+                out.append(f"simulator parameters differ: {', '.join(diff[:5])}{' ...' if len(diff) > 5 else ''}")
+            else:
+                out.append(f"{k} {now[k]!r}, trained on {trained[k]!r}")
+    return out
 
 
 def psf_dataset(recordings: dict[tuple[str, str], Recording], meta: dict | None = None) -> RobotDataset:

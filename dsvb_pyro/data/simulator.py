@@ -10,10 +10,13 @@ every parameter value). In short:
   stiffening torsional spring (stiffer toward the base) in parallel with a
   Maxwell element (a standard linear solid), and a viscous damper. The chain
   is overdamped: it relaxes toward the minimum of elastic energy minus
-  pressure work plus contact energy with a time constant of ~0.2 s.
+  pressure work plus contact energy with a time constant of ~0.1 s.
 * **Pneumatics** -- the chamber pressure follows the commanded pressure with
-  a first-order lag (faster inflating than deflating) and produces a bending
-  moment at every joint that saturates in ``p``.
+  a first-order lag (faster inflating than deflating); the chambers along the
+  finger fill in series through orifice channels (flow ~ sqrt of the pressure
+  difference), so the distal chambers lag after fast steps but hardly under
+  slow oscillation. Pressure produces a bending moment at every joint that
+  saturates in ``p``.
 * **Contact** -- a rigid circular bulb on a load cell; the finger's front
   surface (a capsule of radius ``front_thickness_mm`` around the base layer)
   touches it through a Hertz penalty law ``F = k * delta**1.5`` plus
@@ -50,7 +53,7 @@ import numpy as np
 
 from .schema import N_MARKERS, PSF_CONFIGURATIONS, Recording, RobotDataset, psf_dataset
 
-SIMULATOR_VERSION = "1.1.0"
+SIMULATOR_VERSION = "1.2.0"
 """Bumped whenever the simulated data change for a given seed and parameter set."""
 
 OUTPUT_DT_S = 0.1
@@ -80,7 +83,7 @@ class PSFParams:
     creep_fast_s: float = 0.4  # eta_1 / k_1: its relaxation time
     maxwell_slow_ratio: float = 0.35  # k_2 / k_inf: slow viscoelastic arm (elastomer creep)
     creep_slow_s: float = 2.5  # eta_2 / k_2
-    relaxation_time_s: float = 0.2  # c / (k_inf + k_1 + k_2): overdamped chain relaxation time
+    relaxation_time_s: float = 0.1  # c / (k_inf + k_1 + k_2): overdamped chain relaxation time
 
     # --- pressure moment: M(p) = m p / (1 + p / p_sat), same at every joint ---
     moment_nmm_per_kpa: float = 3.6  # initial slope m
@@ -89,13 +92,13 @@ class PSFParams:
 
     # --- pneumatics -------------------------------------------------------
     pressure_max_kpa: float = 60.0  # range of every actuation pattern: [0, pressure_max]
-    lag_inflate_s: float = 0.12  # first-order lag of the chamber when filling
-    lag_deflate_s: float = 0.22  # ... and when venting (slower: exhaust through the valve)
+    lag_inflate_s: float = 0.10  # first-order lag of the chamber when filling
+    lag_deflate_s: float = 0.12  # ... and when venting (slower: exhaust through the valve)
     pressure_noise_kpa: float = 0.25  # std of the pressure sensor's white noise
-    channel_lag_tip_s: float = 0.25  # extra lag of the distal chamber behind the inlet chamber (linear along the finger)
+    channel_lag_tip_s: float = 0.5  # extra lag of the distal chamber behind the inlet chamber (linear along the finger)
     # 0: laminar channels, flow ~ pressure difference D (a linear lag); > 0: orifice (turbulent) channels,
     # flow ~ sqrt(|D| p_ref), equal to the laminar flow at D = p_ref = this value
-    channel_orifice_kpa: float = 0.0
+    channel_orifice_kpa: float = 10.0
 
     # --- contact ----------------------------------------------------------
     bulb_radius_mm: float = 10.0
@@ -722,9 +725,14 @@ def simulate_psf(
 # ----------------------------------------------------------------------------
 
 
-def default_data_dir() -> Path:
-    """Where simulated data go by default: ``data/psf_sim`` relative to the working directory."""
-    return Path("data") / "psf_sim"
+def default_data_dir(train_len: int = 15000, test_len: int = 3000) -> Path:
+    """Where simulated data go by default, relative to the working directory.
+
+    ``data/psf_sim`` at the default lengths, ``data/psf_sim_<train>_<test>``
+    otherwise, so that a small preset never overwrites the full-size data.
+    """
+    base = Path("data") / "psf_sim"
+    return base if (train_len, test_len) == (15000, 3000) else base.with_name(f"psf_sim_{train_len}_{test_len}")
 
 
 def _simulation_record(seed: int, train_len: int, test_len: int, params: PSFParams) -> dict:
