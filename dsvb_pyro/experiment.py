@@ -178,7 +178,8 @@ def check_same_data(csv_path: Path, simulator: str) -> None:
     df = read_runs(csv_path)
     if df.empty:
         return
-    have = set(df["simulator"].fillna("unknown").astype(str)) if "simulator" in df.columns else {"unknown"}
+    # no column: written before 0.3.0; an empty cell (read as NaN): data that were not simulated
+    have = set(df["simulator"].fillna("").astype(str)) if "simulator" in df.columns else {"unknown"}
     have = {"unknown (rows written before dsvb_pyro 0.3.0)" if h == "unknown" else (h or "none (not simulated)") for h in have}
     now = simulator or "none (not simulated)"
     if have != {now}:

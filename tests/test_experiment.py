@@ -76,6 +76,12 @@ def test_runs_on_other_data_are_not_added_to_the_csv(grid, tmp_path, capsys):
     df.drop(columns="simulator").to_csv(older, index=False)  # a CSV of dsvb_pyro < 0.3.0 cannot tell
     assert experiment.main(argv) == 2
     assert "unknown (rows written before dsvb_pyro 0.3.0)" in capsys.readouterr().err
+    # rows on a user's table (no simulator: an empty cell) accept more runs on such data, not on simulated data
+    user = tmp_path / "user.csv"
+    df.assign(simulator="").to_csv(user, index=False)
+    experiment.check_same_data(user, "")
+    with pytest.raises(experiment.ExperimentError, match="holds runs on data of simulator none \\(not simulated\\)"):
+        experiment.check_same_data(user, SIMULATOR_VERSION)
 
 
 def test_failed_run_is_reported_and_the_grid_goes_on(grid, capsys):
