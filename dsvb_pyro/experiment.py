@@ -164,13 +164,10 @@ def done_keys(csv_path: Path) -> set:
 
 def data_simulator(data_path: Path) -> str:
     """The simulator version of a simulated data folder (its simulation.json), "" for other data."""
-    meta = Path(data_path) / "simulation.json"
-    if Path(data_path).is_dir() and meta.is_file():
-        try:
-            return str(json.loads(meta.read_text()).get("simulator_version", ""))
-        except ValueError:
-            return ""
-    return ""
+    from .data.simulator import read_simulation_record
+
+    record = read_simulation_record(data_path) if Path(data_path).is_dir() else None
+    return str(record.get("simulator_version", "")) if record else ""
 
 
 def check_same_data(csv_path: Path, simulator: str) -> None:
@@ -178,9 +175,10 @@ def check_same_data(csv_path: Path, simulator: str) -> None:
     df = read_runs(csv_path)
     if df.empty:
         return
-    # no column: written before 0.3.0; an empty cell (read as NaN): data that were not simulated
-    have = set(df["simulator"].fillna("").astype(str)) if "simulator" in df.columns else {"unknown"}
-    have = {"unknown (rows written before dsvb_pyro 0.3.0)" if h == "unknown" else (h or "none (not simulated)") for h in have}
+    if "simulator" not in df.columns:  # written before 0.3.0
+        have = {"unknown (rows written before dsvb_pyro 0.3.0)"}
+    else:  # an empty cell (read as NaN): data that were not simulated
+        have = {v or "none (not simulated)" for v in df["simulator"].fillna("").astype(str)}
     now = simulator or "none (not simulated)"
     if have != {now}:
         raise ExperimentError(
@@ -535,9 +533,9 @@ def write_summary(csv_path: Path, md_path: Path | None = None, tex_path: Path | 
         t1, rt = paper_table(long, preset), ratio_table(long, preset)
         seeds = sorted(int(s) for s in sub["seed"].unique())
         sims = sorted(str(v) for v in sub["simulator"].dropna().unique()) if "simulator" in sub.columns else []
-        seeds_text = f"seeds {', '.join(map(str, seeds))}"
-        seeds_text = f"Data of simulator {', '.join(sims)}; {seeds_text}" if sims else seeds_text[:1].upper() + seeds_text[1:]
-        md += [f"## preset `{preset}`", "", f"{seeds_text}; {len(sub) // 2} runs; "
+        seed_list = ", ".join(map(str, seeds))
+        lead = f"Data of simulator {', '.join(sims)}; seeds {seed_list}" if sims else f"Seeds: {seed_list}"
+        md += [f"## preset `{preset}`", "", f"{lead}; {len(sub) // 2} runs; "
                f"summed run wall time {sub.drop_duplicates(subset=list(KEY))['wall_s'].astype(float).sum() / 3600:.2f} h.", ""]
         md += ["### Scaled RMSE (all states)", "", t1.to_markdown(), ""]
         for metric, title in (("rmse_force", "force states"), ("rmse_markers", "marker states")):

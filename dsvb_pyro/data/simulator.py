@@ -764,6 +764,18 @@ def write_simulation(dataset: RobotDataset, out_dir, wall_time_s: float | None =
     return paths
 
 
+def read_simulation_record(out_dir) -> dict | None:
+    """The ``simulation.json`` of a simulated data folder (seed, lengths, parameters, version), or None."""
+    path = Path(out_dir) / "simulation.json"
+    if not path.is_file():
+        return None
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) else None
+
+
 def ensure_simulated(
     out_dir=None,
     seed: int = 0,
@@ -779,14 +791,11 @@ def ensure_simulated(
     simulated and all three files are (re)written.
     """
     out = Path(out_dir) if out_dir is not None else default_data_dir()
-    parquet, meta_path = out / "psf.parquet", out / "simulation.json"
+    parquet = out / "psf.parquet"
     wanted = _simulation_record(seed, train_len, test_len, params)
-    if parquet.is_file() and meta_path.is_file():
-        try:
-            have = json.loads(meta_path.read_text())
-        except (OSError, ValueError):
-            have = None
-        if isinstance(have, dict) and all(have.get(k) == v for k, v in json.loads(json.dumps(wanted)).items()):
+    if parquet.is_file():
+        have = read_simulation_record(out)
+        if have is not None and all(have.get(k) == v for k, v in json.loads(json.dumps(wanted)).items()):
             from .tidy import read_tidy
 
             if progress:
@@ -817,5 +826,6 @@ __all__: Iterable[str] = [
     "surface_bulb_z",
     "default_data_dir",
     "ensure_simulated",
+    "read_simulation_record",
     "write_simulation",
 ]
