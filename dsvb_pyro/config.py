@@ -15,6 +15,10 @@ class ConfigError(ValueError):
     """A bad hyperparameter or preset name; the message names the field and the value."""
 
 
+#: Scaling conventions: name -> (configurations the scalers are fitted on, clip to [0, 1]).
+SCALINGS = {"source": ("all_source", False), "paper": ("first_source", True)}
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """Network sizes (paper, Section III-B). Tuples are hidden-layer widths."""
@@ -55,7 +59,10 @@ class TrainConfig:
     num_particles: int = 1  # particles N of the ELBO's Monte Carlo estimate
     val_share: float = 0.0  # held-out share of *source* training windows for early stopping
     patience: int = 0  # early-stopping patience in epochs (0 = off)
-    scaler_fit: str = "first_source"  # or "all_source"
+    # "source": min-max fitted on all source Train data, never clipped (right for any data);
+    # "paper": fitted on the first source configuration's Train split and clipped to [0, 1],
+    # the paper's published convention (used by the Table I grid). See data/preprocessing.py.
+    scaling: str = "source"
     eval_stride: int = 1  # stride of test windows (stitched back, paper's convention)
     max_steps_per_epoch: int = 0  # 0 = a full pass over the source windows
 
@@ -71,8 +78,8 @@ class TrainConfig:
             raise ConfigError("patience needs val_share > 0 (--val-share): early stopping uses source validation only")
         if self.adv_weight < 0:
             raise ConfigError(f"adv_weight must be >= 0, got {self.adv_weight}")
-        if self.scaler_fit not in ("first_source", "all_source"):
-            raise ConfigError(f"scaler_fit must be 'first_source' or 'all_source', got {self.scaler_fit!r}")
+        if self.scaling not in SCALINGS:
+            raise ConfigError(f"scaling must be one of {', '.join(SCALINGS)}, got {self.scaling!r}")
 
 
 @dataclass(frozen=True)
@@ -171,9 +178,13 @@ def from_dict(d: dict) -> Preset:
                 kw[f.name] = tuple(v) if isinstance(v, list) else v
         return cls(**kw)
 
+    train = dict(d.get("train", {}))
+    if "scaler_fit" in train and "scaling" not in train:
+        # Saved before `scaling` existed: scalers were always clipped, fitted on the first source or all of them.
+        train["scaling"] = "paper" if train.pop("scaler_fit") == "first_source" else "source"
     return Preset(
         d["name"],
         model=tuples(ModelConfig, d.get("model", {})),
-        train=tuples(TrainConfig, d.get("train", {})),
+        train=tuples(TrainConfig, train),
         data=tuples(DataConfig, d.get("data", {})),
     )

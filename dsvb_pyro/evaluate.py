@@ -85,6 +85,41 @@ def evaluate(
     return {d: _metrics(items, dataset) for d, items in pooled.items()} | {"configurations": per_cfg}
 
 
+def outside_ranges(dataset: RobotDataset, scenario: Scenario, scalers, split: str = "Test") -> dict:
+    """Per domain, the share of each measurement's values and each state's labelled values that lie
+    outside the range its scaler was fitted on: ``{domain: {"measurements": {name: share}, "states": {...}}}``.
+
+    These values are clipped by a clipping scaler and extrapolated by one that does not clip.
+    A share is None where a state has no label in that domain.
+    """
+    y_scaler, x_scaler = scalers
+    out = {}
+    for domain, cfgs in (("source", scenario.source), ("target", scenario.target)):
+        recs = [dataset.get(c, split) for c in cfgs]
+        y = np.concatenate([r.y for r in recs])
+        x = np.concatenate([r.x for r in recs])
+        mask = np.concatenate([r.mask for r in recs])
+        shares = {
+            "measurements": zip(dataset.measurement_names, y_scaler.outside_share(y)),
+            "states": zip(dataset.state_names, x_scaler.outside_share(x, mask)),
+        }
+        out[domain] = {kind: {n: (None if np.isnan(v) else float(v)) for n, v in pairs} for kind, pairs in shares.items()}
+    return out
+
+
+def range_warnings(ranges: dict, clip: bool, threshold: float = 0.01, split: str = "Test") -> list[str]:
+    """One line per domain and kind (measurements, states) naming each one with more than `threshold`
+    of its values outside the range the scaler was fitted on, with that share."""
+    fate = "clipped to it" if clip else "extrapolated beyond [0, 1] in scaled units"
+    lines = []
+    for domain, kinds in ranges.items():
+        for kind, shares in kinds.items():
+            over = [f"{name} {100 * share:.1f} %" for name, share in shares.items() if share is not None and share > threshold]
+            if over:
+                lines.append(f"{domain} {split}: {kind} outside the range the scaler was fitted on ({fate}): {', '.join(over)}")
+    return lines
+
+
 def _metrics(items: list, dataset: RobotDataset) -> dict:
     pred_s, truth_s, pred_p, truth_p, mask = (np.concatenate(parts, axis=0) for parts in zip(*items))
     out = {"rmse": rmse(pred_s, truth_s, mask)}

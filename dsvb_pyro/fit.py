@@ -8,7 +8,12 @@ metrics.json were written.
 Any tidy table works too (no Python needed):
 
     python -m dsvb_pyro.fit --data my_robot.csv --columns my_robot.toml \\
-        --source cfgA cfgB --target cfgC
+        --source cfgA cfgB --target cfgC --window 8s --stride 1s
+
+The table leads with physical units. Scaling defaults to min-max on all source
+Train data without clipping; `--scaling paper` is the paper's convention (first
+source configuration, clipped), and a warning names every state or measurement
+of which more than 1 % of the Test values lie outside the scaler's range.
 """
 
 from __future__ import annotations
@@ -21,8 +26,17 @@ import time
 from pathlib import Path
 
 from . import __version__
-from .config import PRESETS, ConfigError, get_preset, to_dict, with_overrides
+from .config import PRESETS, SCALINGS, ConfigError, get_preset, to_dict, with_overrides
 from .data.schema import DataError
+from .data_options import (
+    add_data_options,
+    add_scenario_options,
+    add_window_options,
+    load_data,
+    sampling_warnings,
+    scenario_from,
+    window_overrides,
+)
 
 METHOD_CHOICES = ("dsvb", "gru", "lstm", "oracle")
 
@@ -32,19 +46,16 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m dsvb_pyro.fit",
         description="Train DSVB (Pyro) and RNN baselines for cross-configuration soft-robot state inference.",
     )
-    p.add_argument("--scenario", default="1", help="paper scenario: 1-4 or tip_to_surface, surface_to_tip, osc_to_rand, rand_to_osc (default 1)")
-    p.add_argument("--source", nargs="+", metavar="CFG", help="source (labelled) configurations of a custom scenario")
-    p.add_argument("--target", nargs="+", metavar="CFG", help="target (unlabelled) configurations of a custom scenario")
+    add_scenario_options(p)
     p.add_argument("--method", nargs="+", choices=METHOD_CHOICES, default=["dsvb", "gru"], help="methods to train (default: dsvb gru)")
     p.add_argument("--rnn", choices=("gru", "lstm"), default="gru", help="DSVB's memory cell (default gru)")
     p.add_argument("--preset", choices=tuple(PRESETS), default="fast", help="hyperparameter preset (default fast)")
-    p.add_argument("--data", type=Path, help="data: PSF pickle, Parquet or CSV table, or a folder (default: simulated PSF data)")
-    p.add_argument("--columns", type=Path, help="TOML column mapping of a tidy table (see docs/examples/columns.toml)")
-    p.add_argument("--measurements", nargs="+", metavar="COL", help="measurement columns of a tidy table")
-    p.add_argument("--states", nargs="+", metavar="COL", help="state columns of a tidy table")
-    p.add_argument("--config-col", default="configuration", help="column naming the configuration (default configuration)")
-    p.add_argument("--split-col", default="split", help="column with Train/Test (default split; absent: chronological split)")
-    p.add_argument("--time-col", default="time", help="column with time in seconds (default time)")
+    add_data_options(p)
+    p.add_argument("--scaling", choices=tuple(SCALINGS), default="source",
+                   help="state and measurement scaling: source = min-max on all source Train data, never clipped "
+                   "(default); paper = min-max on the first source configuration's Train split, clipped to [0, 1] "
+                   "(the paper's convention)")
+    add_window_options(p)
     p.add_argument("--epochs", type=int, help="override the preset's number of epochs")
     p.add_argument("--adv-weight", type=float, help="override the adversarial weight")
     p.add_argument("--decoder-without-memory", action="store_true",
@@ -60,72 +71,46 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _load_data(args, preset):
-    from .data.io import load_dataset
-    from .data.simulator import default_data_dir, ensure_simulated
-
-    if args.data is None:
-        if args.columns or args.measurements or args.states:
-            raise DataError("--columns/--measurements/--states describe a table given with --data")
-        d = preset.data
-        out = default_data_dir(d.train_len, d.test_len)
-        return ensure_simulated(out, seed=d.sim_seed, train_len=d.train_len, test_len=d.test_len, progress=not args.no_progress), out
-    mapping = None
-    if args.columns is not None:
-        from .data.tidy import ColumnMapping
-
-        if not args.columns.exists():
-            raise DataError(f"column mapping file not found: {args.columns}")
-        mapping = ColumnMapping.from_toml(args.columns)
-    elif args.measurements or args.states:
-        from .data.tidy import ColumnMapping
-
-        if not (args.measurements and args.states):
-            raise DataError("a tidy table needs both --measurements and --states (or a --columns TOML file)")
-        mapping = ColumnMapping(
-            measurements=tuple(args.measurements), states=tuple(args.states), configuration=args.config_col,
-            split=args.split_col, time=args.time_col,
-        )
-    return load_dataset(args.data, mapping), args.data
-
-
-def _scenario(args):
-    from .data.scenarios import custom_scenario, get_scenario
-
-    if args.source or args.target:
-        if not (args.source and args.target):
-            raise DataError("a custom scenario needs both --source and --target")
-        return custom_scenario(args.source, args.target)
-    return get_scenario(args.scenario)
-
-
 def _table(results: dict) -> str:
+    """One row per method and domain: RMSE in physical units per state group first, then in scaled units."""
     import pandas as pd
 
     rows = []
     for label, m in results.items():
         for domain in ("source", "target"):
             r = m[domain]
-            row = {"method": label, "domain": domain, "rmse (scaled)": r["rmse"]}
-            for k, v in r.items():
-                if k.startswith("rmse_") and not k.endswith("_phys"):
-                    row[f"{k[5:]} (scaled)"] = v
+            row = {"method": label, "domain": domain}
             for k, v in r.items():
                 if k.endswith("_phys"):
                     g = k[5:-5]
                     row[f"{g} ({r.get('unit_' + g, '')})"] = v
+            row["all (scaled)"] = r["rmse"]
+            for k, v in r.items():
+                if k.startswith("rmse_") and not k.endswith("_phys"):
+                    row[f"{k[5:]} (scaled)"] = v
             rows.append(row)
     frame = pd.DataFrame(rows)
     return frame.to_string(index=False, float_format=lambda v: f"{v:.4f}")
 
 
+def _samples_and_seconds(n: int, interval: float | None) -> str:
+    return f"{n} samples" + (f" = {n * interval:.3g} s" if interval else "")
+
+
+def warn(message: str) -> None:
+    print(f"warning: {message}", file=sys.stderr, flush=True)
+
+
 def run(args) -> dict:
+    from .data.preprocessing import describe_scaling
+    from .data.timing import dataset_interval
+    from .evaluate import outside_ranges, range_warnings
     from .pipeline import evaluate_model, prepare, save_model, train_method
 
     if args.device != "cpu":
         raise DataError(f"--device {args.device}: this version trains on the CPU only")
     preset = get_preset(args.preset)
-    train_over = {}
+    train_over = {"scaling": args.scaling}
     if args.epochs is not None:
         if args.epochs < 1:
             raise DataError(f"--epochs must be >= 1, got {args.epochs}")
@@ -141,21 +126,40 @@ def run(args) -> dict:
             raise DataError(f"--patience must be >= 1, got {args.patience}")
         train_over["patience"] = args.patience
     model_over = {"decoder_memory": False} if args.decoder_without_memory else {}
-    preset = with_overrides(preset, train=train_over, model=model_over)
-    scenario = _scenario(args)
+    scenario = scenario_from(args)
     t0 = time.perf_counter()
-    dataset, data_path = _load_data(args, preset)
+    progress = not args.no_progress
+    dataset, data_path = load_data(args, preset.data, progress=progress)
+    scenario.validate(dataset)
+    train_over.update(window_overrides(args, dataset, scenario.configurations))
+    preset = with_overrides(preset, train=train_over, model=model_over)
+    for line in sampling_warnings(dataset, scenario.configurations):
+        warn(line)
     mapping_dict = dataset.meta.get("column_mapping")
     prep = prepare(dataset, scenario, preset)
     out = args.out or Path("runs") / f"{scenario.name}-{preset.name}-seed{args.seed}"
     out.mkdir(parents=True, exist_ok=True)
-    progress = not args.no_progress
+    scaling = describe_scaling(preset.train.scaling, scenario)
+    t = preset.train
+    try:
+        interval = dataset_interval(dataset, scenario.configurations)
+    except DataError:
+        interval = None
     print(
         f"data: {data_path} ({len(dataset.configurations)} configurations); scenario {scenario.name}: "
         f"source {'+'.join(scenario.source)} -> target {'+'.join(scenario.target)}; preset {preset.name}; seed {args.seed}",
         flush=True,
     )
-    print(f"training windows: {prep.windows.n_source} source, {prep.windows.n_target} target (length {preset.train.seq_len}, stride {preset.train.stride})", flush=True)
+    print(f"scaling: {scaling}", flush=True)
+    print(
+        f"training windows: {prep.windows.n_source} source, {prep.windows.n_target} target "
+        f"(length {_samples_and_seconds(t.seq_len, interval)}, stride {_samples_and_seconds(t.stride, interval)}; "
+        f"test windows stitched at stride {_samples_and_seconds(t.eval_stride, interval)})",
+        flush=True,
+    )
+    ranges = outside_ranges(dataset, scenario, prep.scalers)
+    for line in range_warnings(ranges, clip=prep.scalers.x.clip):
+        warn(line)
     results, summary = {}, {}
     for method in args.method:
         mdir = out / (f"dsvb-{args.rnn}" if method == "dsvb" else method)
@@ -179,9 +183,9 @@ def run(args) -> dict:
         "command": " ".join(["python -m dsvb_pyro.fit", *sys.argv[1:]]),
     }
     (out / "config.json").write_text(json.dumps(config, indent=2, default=str))
-    (out / "metrics.json").write_text(json.dumps({"results": results, "runs": summary}, indent=2))
+    (out / "metrics.json").write_text(json.dumps({"results": results, "runs": summary, "scaling": scaling, "outside_scaler_range": ranges}, indent=2))
     print()
-    print(f"RMSE on the Test split (scaled states: min-max fitted on {scenario.source[0]} Train; physical units per group)")
+    print(f"RMSE on the Test split, in physical units per state group; scaled columns: {scaling}")
     print(_table(results))
     print()
     print(f"wall time {time.perf_counter() - t0:.0f} s")

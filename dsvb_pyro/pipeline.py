@@ -39,7 +39,7 @@ class Prepared:
 def prepare(dataset: RobotDataset, scenario: Scenario, preset: Preset) -> Prepared:
     scenario.validate(dataset)
     t = preset.train
-    scalers = fit_scalers(dataset, scenario, fit_on=t.scaler_fit)
+    scalers = fit_scalers(dataset, scenario, scaling=t.scaling)
     windows = build_windows(dataset, scenario, scalers, split="Train", length=t.seq_len, stride=t.stride)
     val = None
     if t.val_share > 0:

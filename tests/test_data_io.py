@@ -254,8 +254,7 @@ def test_tidy_explicit_mask_column(tmp_path):
 
 def test_tidy_chronological_split_without_split_column(tmp_path):
     frame = tidy_frame_for(T=50)
-    shuffled = frame.sample(frac=1.0, random_state=0)  # file order is not time order
-    shuffled.to_csv(tmp_path / "r.csv", index=False)
+    frame.to_csv(tmp_path / "r.csv", index=False)
     m = ColumnMapping(measurements=("bend", "p"), states=("fx", "tipx"), configuration="setup", time="t",
                       test_share=0.2)
     ds = read_tidy(tmp_path / "r.csv", m)
@@ -266,6 +265,9 @@ def test_tidy_chronological_split_without_split_column(tmp_path):
     expected = frame[frame.setup == "a"].sort_values("t")["bend"].to_numpy()[40:]
     np.testing.assert_array_equal(test.y[:, 0], expected)
     assert "chronological" in ds.meta["split_from"]
+    # Configurations may interleave; within one, time must increase row by row.
+    frame.iloc[np.r_[0:30, 50:80, 30:50, 80:100]].to_csv(tmp_path / "interleaved.csv", index=False)
+    np.testing.assert_array_equal(read_tidy(tmp_path / "interleaved.csv", m).get("a", "Test").y, test.y)
     # No time column at all: file order, dt spacing.
     m2 = ColumnMapping(measurements=("bend", "p"), states=("fx", "tipx"), configuration="setup", time=None,
                        split=None, dt=0.5, test_share=0.3)
@@ -273,6 +275,28 @@ def test_tidy_chronological_split_without_split_column(tmp_path):
     ds2 = read_tidy(tmp_path / "r2.csv", m2)
     assert ds2.get("b", "Test").length == 15
     np.testing.assert_allclose(ds2.get("b", "Train").time, 0.5 * np.arange(35))
+
+
+@pytest.mark.parametrize("fault, needle", [
+    ("shuffled", r"time column 't' runs backwards in configuration '(a|b)': row \d+ has t="),
+    ("duplicate", r"time column 't' repeats in configuration 'a': row 6 has t=0.25 after row 5 with t=0.25"),
+    ("backwards", r"time column 't' runs backwards in configuration 'a': row 6 has t=0.2 after row 5 with t=0.25"),
+])
+@pytest.mark.parametrize("split", [None, "split"])
+def test_tidy_time_must_increase_within_a_configuration(tmp_path, fault, needle, split):
+    frame = tidy_frame_for(T=50)
+    if split:
+        frame["split"] = np.where(frame.t < 2.0, "Train", "Test")
+    if fault == "shuffled":
+        frame = frame.sample(frac=1.0, random_state=0)
+    elif fault == "duplicate":
+        frame.loc[6, "t"] = frame.loc[5, "t"]
+    else:
+        frame.loc[6, "t"] = frame.loc[4, "t"]
+    frame.to_csv(tmp_path / "r.csv", index=False)
+    m = ColumnMapping(measurements=("bend", "p"), states=("fx", "tipx"), configuration="setup", time="t", split=split)
+    with pytest.raises(DataError, match=needle):
+        read_tidy(tmp_path / "r.csv", m)
 
 
 def test_toml_mapping(tmp_path):

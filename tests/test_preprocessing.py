@@ -73,20 +73,31 @@ def test_scaler_errors():
         MinMaxScaler().transform(np.zeros((2, 2)))
 
 
-def test_fit_scalers_first_and_all_source():
+def test_fit_scalers_source_default_and_paper_convention():
     ds = small_dataset()
     sc = get_scenario(3)  # source osc_tip_30, osc_rand_30
-    y_s, x_s = fit_scalers(ds, sc)
     first = ds.get("osc_tip_30", "Train")
-    np.testing.assert_allclose(y_s.data_min_, first.y.min(0))
-    np.testing.assert_allclose(x_s.data_max_, np.nanmax(first.x, 0))
-    assert y_s.clip and x_s.clip
+    y_p, x_p = fit_scalers(ds, sc, scaling="paper")
+    np.testing.assert_allclose(y_p.data_min_, first.y.min(0))
+    np.testing.assert_allclose(x_p.data_max_, np.nanmax(first.x, 0))
+    assert y_p.clip and x_p.clip
     both = np.concatenate([first.y, ds.get("osc_rand_30", "Train").y])
-    y_all, _ = fit_scalers(ds, sc, fit_on="all_source", clip=False)
+    y_all, x_all = fit_scalers(ds, sc)  # the default: all source Train data, never clipped
     np.testing.assert_allclose(y_all.data_max_, both.max(0))
-    assert not y_all.clip
-    with pytest.raises(DataError, match="fit_on"):
-        fit_scalers(ds, sc, fit_on="everything")
+    assert not y_all.clip and not x_all.clip
+    with pytest.raises(DataError, match="scaling"):
+        fit_scalers(ds, sc, scaling="everything")
+
+
+def test_outside_share_counts_what_clipping_would_change():
+    s = MinMaxScaler(clip=True).fit(np.array([[0.0, 10.0], [1.0, 20.0]]))
+    X = np.array([[0.5, 5.0], [1.5, 15.0], [-0.1, 25.0], [0.2, np.nan]])
+    share = s.outside_share(X)
+    np.testing.assert_allclose(share, [2 / 4, 2 / 3])  # NaN is not a value
+    changed = (s.transform(X) != MinMaxScaler().fit(np.array([[0.0, 10.0], [1.0, 20.0]])).transform(X)) & np.isfinite(X)
+    np.testing.assert_allclose(share, changed.sum(0) / np.isfinite(X).sum(0))
+    mask = np.array([[True, True], [False, True], [True, False], [True, True]])
+    np.testing.assert_allclose(s.outside_share(X, mask), [1 / 3, 1 / 2])
 
 
 # ------------------------------------------------------------------------------------ windows
@@ -139,8 +150,12 @@ def test_build_windows_masks_target_and_scales():
     np.testing.assert_array_equal(sub.x[5], x[10:20])
     assert (sub.config == k).all() and (sub.domain == 1).all()
     np.testing.assert_array_equal(sub.start, 2 * np.arange(n_per))
-    # Clipped to [0, 1].
-    assert ws.y.min() >= 0 and ws.y.max() <= 1
+    # The default scaler is fitted on the source Train windows: they lie in [0, 1]; the target's may not.
+    src_y = ws.y[ws.domain == 1]
+    assert src_y.min() >= 0 and src_y.max() <= 1 + 1e-6
+    # The paper's scaler clips every window to [0, 1].
+    paper = build_windows(ds, sc, fit_scalers(ds, sc, scaling="paper"), length=10, stride=2)
+    assert paper.y.min() >= 0 and paper.y.max() <= 1
     # The oracle keeps target labels; domain selection.
     oracle = build_windows(ds, sc, scalers, length=10, domains="target", label_target=True)
     assert oracle.configurations == sc.target and (oracle.domain == 0).all() and oracle.mask.any()

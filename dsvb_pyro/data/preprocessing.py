@@ -1,9 +1,10 @@
 """Scaling, windows, domain-mixed batches and stitching, as in the paper's public code.
 
 * :class:`MinMaxScaler`: scikit-learn's semantics (tested against it), NaN-ignoring fit.
-* :func:`fit_scalers`: one scaler for measurements, one for states, fitted on the
-  ``Train`` split of the *first source configuration* (the published convention)
-  or on all source ``Train`` data; clipping to [0, 1] by default.
+* :func:`fit_scalers`: one scaler for measurements, one for states. By default
+  fitted on all source ``Train`` data and never clipped (``scaling="source"``);
+  ``scaling="paper"`` is the published convention: the ``Train`` split of the
+  *first source configuration*, clipped to [0, 1].
 * :func:`make_windows` / :func:`build_windows`: windows ``[W, L, d]`` (length 100,
   stride 1 by default) of every configuration of a scenario.
 * :class:`WindowSet`: the windows plus per-window domain label
@@ -28,6 +29,7 @@ import numpy as np
 import torch
 from numpy.lib.stride_tricks import sliding_window_view
 
+from ..config import SCALINGS
 from .scenarios import get_scenario
 from .schema import DataError, Recording, RobotDataset
 
@@ -97,6 +99,21 @@ class MinMaxScaler:
         X, dtype = self._check(X)
         return (X / self.scale_).astype(dtype, copy=False)
 
+    def outside_share(self, X, mask=None) -> np.ndarray:
+        """Per feature, the share of values (finite, and where ``mask`` is True) outside the fitted range.
+
+        These are the values that ``clip=True`` clips, and that an unclipped scaler maps
+        outside ``feature_range`` (extrapolation). NaN for a feature with no value.
+        """
+        X, _ = self._check(X)
+        X = X.reshape(-1, X.shape[-1])
+        ok = np.isfinite(X) if mask is None else (np.asarray(mask, bool).reshape(X.shape) & np.isfinite(X))
+        tol = 1e-9 * np.maximum(np.abs(self.data_range_), 1.0)
+        out = (X < self.data_min_ - tol) | (X > self.data_max_ + tol)
+        n = ok.sum(axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(n > 0, (out & ok).sum(axis=0) / n, np.nan)
+
     def to_dict(self) -> dict:
         """Plain lists, for JSON or a checkpoint; :meth:`from_dict` restores the fitted scaler."""
         d = {"feature_range": list(self.feature_range), "clip": self.clip}
@@ -122,21 +139,19 @@ class Scalers(NamedTuple):
     x: MinMaxScaler
 
 
-def fit_scalers(dataset: RobotDataset, scenario, fit_on: str = "first_source", clip: bool = True) -> Scalers:
+def fit_scalers(dataset: RobotDataset, scenario, scaling: str = "source") -> Scalers:
     """Fit ``(y_scaler, x_scaler)`` on the source ``Train`` data of a scenario.
 
-    ``fit_on="first_source"``: the first source configuration only (the paper's
-    public code); ``"all_source"``: all source configurations pooled. State
-    values without a label (NaN) are ignored. ``clip=True`` clips scaled values
-    to [0, 1] as the public code does.
+    ``scaling="source"`` (the default): all source configurations pooled, no
+    clipping, so a state outside the fitted range is still seen, and scored, as
+    it is. ``"paper"``: the first source configuration only, clipped to [0, 1]
+    (the paper's published code). State values without a label (NaN) are ignored.
     """
+    if scaling not in SCALINGS:
+        raise DataError(f"scaling must be one of {', '.join(SCALINGS)}; got {scaling!r}")
+    fit_on, clip = SCALINGS[scaling]
     scenario = get_scenario(scenario)
-    if fit_on == "first_source":
-        configs = scenario.source[:1]
-    elif fit_on == "all_source":
-        configs = scenario.source
-    else:
-        raise DataError(f"fit_on must be 'first_source' or 'all_source'; got {fit_on!r}")
+    configs = scenario.source[:1] if fit_on == "first_source" else scenario.source
     scenario.check_present(dataset, splits=("Train",), domains=("source",))
     recs = [dataset.get(c, "Train") for c in configs]
     y = np.concatenate([r.y for r in recs])
@@ -144,10 +159,18 @@ def fit_scalers(dataset: RobotDataset, scenario, fit_on: str = "first_source", c
     try:
         x_scaler = MinMaxScaler(clip=clip).fit(x, names=dataset.state_names)
     except DataError as exc:
-        hint = " (try fit_on='all_source')" if fit_on == "first_source" and len(scenario.source) > 1 else ""
+        hint = " (try --scaling source, which pools all source configurations)" if fit_on == "first_source" and len(scenario.source) > 1 else ""
         raise DataError(f"Train split of {list(configs)}: {exc}: these states have no label{hint}") from None
     y_scaler = MinMaxScaler(clip=clip).fit(y, names=dataset.measurement_names)
     return Scalers(y_scaler, x_scaler)
+
+
+def describe_scaling(scaling: str, scenario) -> str:
+    """One phrase naming the scaler, for tables and logs: what it was fitted on and whether it clips."""
+    scenario = get_scenario(scenario)
+    if scaling == "paper":
+        return f"min-max fitted on {scenario.source[0]} Train, clipped to [0, 1] (--scaling paper)"
+    return f"min-max fitted on all source Train data ({'+'.join(scenario.source)}), not clipped (--scaling source)"
 
 
 def scale_recording(rec: Recording, scalers, fill: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -14,12 +14,14 @@ Conventions of :func:`read_tidy`:
 * Measurements must be finite; a NaN or inf is an error naming the column,
   configuration and row.
 * Split values are ``Train`` / ``Test`` (case-insensitive). Without a split
-  column, each configuration is split **chronologically**: its samples sorted by
-  time, the last ``round(test_share * n)`` of them are ``Test`` and the rest
+  column, each configuration is split **chronologically**: its samples in time order,
+  the last ``round(test_share * n)`` of them are ``Test`` and the rest
   ``Train`` (no shuffling: neighbouring samples are strongly correlated).
 * Without a time column, time is ``dt * arange(n)`` in file order within each
-  (configuration, split). With one, rows are sorted by time (stably) within
-  each (configuration, split).
+  (configuration, split). With one, time must increase strictly in file order
+  within each (configuration, split): a repeated or backward time stamp is an
+  error naming the configuration and the row (a merge fault, not something to
+  re-sort silently).
 * The default column names (``configuration`` aside) are optional: a default
   ``split`` or ``time`` column that is absent triggers the fallback above; a
   column you name explicitly must exist.
@@ -298,6 +300,26 @@ def _normalise_split(values: pd.Series, configs: np.ndarray, path: Path) -> np.n
     return out.to_numpy(dtype=object)
 
 
+def _check_time_order(time: np.ndarray, rows: np.ndarray, cfg: str, column: str, path: Path) -> None:
+    """Within a configuration (and split), time must increase strictly in file order.
+
+    A repeated or backward time stamp is a merge or logging fault that re-sorting would hide.
+    """
+    if len(rows) < 2:
+        return
+    dt = np.diff(time[rows])
+    bad = np.flatnonzero(dt <= 0)
+    if len(bad) == 0:
+        return
+    i = int(bad[0])
+    a, b = int(rows[i]), int(rows[i + 1])
+    what = "repeats" if dt[i] == 0 else "runs backwards"
+    raise DataError(
+        f"{str(path)!r}: time column {column!r} {what} in configuration {cfg!r}: row {b} has t={time[b]:g} "
+        f"after row {a} with t={time[a]:g}; times must increase within a configuration ({len(bad)} such rows)"
+    )
+
+
 def read_tidy(path, mapping: ColumnMapping | None = None) -> RobotDataset:
     """Read a tidy CSV / Parquet table (suffix ``.csv``, ``.parquet``, ``.pq``) into a :class:`RobotDataset`.
 
@@ -380,9 +402,10 @@ def read_tidy(path, mapping: ColumnMapping | None = None) -> RobotDataset:
     order = list(dict.fromkeys(configs))
     for cfg in order:
         rows = np.flatnonzero(configs == cfg)
+        if time is not None:
+            for s in (SPLITS if splits is not None else (None,)):
+                _check_time_order(time, rows if s is None else rows[splits[rows] == s], cfg, time_col, path)
         if splits is None:
-            if time is not None:
-                rows = rows[np.argsort(time[rows], kind="stable")]
             n_test = min(int(round(mapping.test_share * len(rows))), len(rows) - 1)
             parts = {"Train": rows[: len(rows) - n_test], "Test": rows[len(rows) - n_test :]}
         else:
@@ -392,7 +415,6 @@ def read_tidy(path, mapping: ColumnMapping | None = None) -> RobotDataset:
             if len(r) == 0:
                 continue
             if time is not None:
-                r = r[np.argsort(time[r], kind="stable")]
                 t = time[r]
             else:
                 t = mapping.dt * np.arange(len(r))

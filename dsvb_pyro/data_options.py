@@ -1,0 +1,119 @@
+"""Command-line options shared by `fit`, `describe` and `experiment`: which data, which scenario, which windows.
+
+One place turns ``--data/--columns/--measurements/--states``, ``--source/--target/--scenario``
+and ``--window/--stride/--eval-stride`` into a data set, a scenario and window lengths
+in samples, so that every command reads a table the same way.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from .data.schema import DataError
+
+
+def add_data_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", type=Path, help="data: PSF pickle, Parquet or CSV table, or a folder (default: simulated PSF data)")
+    p.add_argument("--columns", type=Path, help="TOML column mapping of a tidy table (see docs/examples/columns.toml)")
+    p.add_argument("--measurements", nargs="+", metavar="COL", help="measurement columns of a tidy table")
+    p.add_argument("--states", nargs="+", metavar="COL", help="state columns of a tidy table")
+    p.add_argument("--config-col", default="configuration", help="column naming the configuration (default configuration)")
+    p.add_argument("--split-col", default="split", help="column with Train/Test (default split; absent: chronological split)")
+    p.add_argument("--time-col", default="time", help="column with time in seconds (default time)")
+
+
+def add_scenario_options(p: argparse.ArgumentParser, default: str | None = "1") -> None:
+    p.add_argument("--scenario", default=default,
+                   help="paper scenario: 1-4 or tip_to_surface, surface_to_tip, osc_to_rand, rand_to_osc"
+                   + (f" (default {default})" if default else ""))
+    p.add_argument("--source", nargs="+", metavar="CFG", help="source (labelled) configurations of a custom scenario")
+    p.add_argument("--target", nargs="+", metavar="CFG", help="target (unlabelled) configurations of a custom scenario")
+
+
+def add_window_options(p: argparse.ArgumentParser) -> None:
+    lengths = "in samples (100) or seconds (8s)"
+    p.add_argument("--window", metavar="N|Ns", help=f"training and test window length, {lengths} (default: the preset's)")
+    p.add_argument("--stride", metavar="N|Ns", help=f"stride of the training windows, {lengths} (default: the preset's)")
+    p.add_argument("--eval-stride", metavar="N|Ns", help=f"stride of the stitched test windows, {lengths} (default: the preset's)")
+
+
+def load_data(args, data_config, progress: bool = True):
+    """(data set, the path it came from): the table given with --data, or the simulated PSF data of `data_config`."""
+    from .data.io import load_dataset
+    from .data.simulator import default_data_dir, ensure_simulated
+
+    if args.data is None:
+        if args.columns or args.measurements or args.states:
+            raise DataError("--columns/--measurements/--states describe a table given with --data")
+        d = data_config
+        out = default_data_dir(d.train_len, d.test_len)
+        return ensure_simulated(out, seed=d.sim_seed, train_len=d.train_len, test_len=d.test_len, progress=progress), out
+    mapping = None
+    if args.columns is not None:
+        from .data.tidy import ColumnMapping
+
+        if not args.columns.exists():
+            raise DataError(f"column mapping file not found: {args.columns}")
+        mapping = ColumnMapping.from_toml(args.columns)
+    elif args.measurements or args.states:
+        from .data.tidy import ColumnMapping
+
+        if not (args.measurements and args.states):
+            raise DataError("a tidy table needs both --measurements and --states (or a --columns TOML file)")
+        mapping = ColumnMapping(
+            measurements=tuple(args.measurements), states=tuple(args.states), configuration=args.config_col,
+            split=args.split_col, time=args.time_col,
+        )
+    return load_dataset(args.data, mapping), args.data
+
+
+def scenario_from(args):
+    """The scenario of --source/--target, else of --scenario; None when neither is given."""
+    from .data.scenarios import custom_scenario, get_scenario
+
+    if args.source or args.target:
+        if not (args.source and args.target):
+            raise DataError("a custom scenario needs both --source and --target")
+        return custom_scenario(args.source, args.target)
+    return get_scenario(args.scenario) if args.scenario is not None else None
+
+
+def window_overrides(args, dataset, configurations=None) -> dict:
+    """TrainConfig overrides (seq_len, stride, eval_stride) in samples from --window/--stride/--eval-stride.
+
+    Seconds are converted with the median sampling interval of the Train recordings of
+    `configurations` (all if None).
+    """
+    from .data.timing import dataset_interval, parse_length, to_samples
+
+    flags = {"seq_len": "--window", "stride": "--stride", "eval_stride": "--eval-stride"}
+    given = {k: v for k, v in (("seq_len", args.window), ("stride", args.stride), ("eval_stride", args.eval_stride)) if v}
+    seconds = any(parse_length(v, flags[k])[1] == "s" for k, v in given.items())
+    interval = dataset_interval(dataset, configurations) if seconds else None
+    return {k: to_samples(v, interval, flags[k]) for k, v in given.items()}
+
+
+def sampling_warnings(dataset, configurations) -> list[str]:
+    """Warnings about the time axis of `configurations`: irregular sampling, or rates that differ between them."""
+    from .data.timing import IRREGULAR_TOLERANCE, sampling
+
+    lines, rates = [], {}
+    for cfg in configurations:
+        for split in ("Train", "Test"):
+            if not dataset.has(cfg, split):
+                continue
+            s = sampling(dataset.get(cfg, split))
+            if split == "Train":
+                rates[cfg] = s.rate
+            if not s.regular:
+                lines.append(
+                    f"{cfg} ({split}): irregular sampling: {100 * s.irregular_share:.1f} % of intervals are more than "
+                    f"{100 * IRREGULAR_TOLERANCE:.0f} % off the median {s.interval:.4g} s (min {s.min_interval:.4g} s, "
+                    f"max {s.max_interval:.4g} s); windows count samples, not seconds"
+                )
+    known = {c: r for c, r in rates.items() if r == r}
+    if known and max(known.values()) > 1.01 * min(known.values()):
+        listing = ", ".join(f"{c} {r:.3g} Hz" for c, r in known.items())
+        lines.append(f"configurations are sampled at different rates ({listing}): a window of N samples spans different times")
+    return lines
