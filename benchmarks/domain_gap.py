@@ -6,7 +6,11 @@ RMSE of the source-only GRU (the domain gap: want >= 1.5 in scenarios 1-2 and
 >= 1.2 in 3-4) and oracle/source-only on the target (want clearly below 1: the
 gap is learnable structure, not noise).
 
-    python benchmarks/domain_gap.py [--preset fast] [--seeds 0 1 2] [--data PATH] [--scenarios 1 2 3 4]
+    python benchmarks/domain_gap.py [--preset fast] [--seeds 0 1 2] [--data PATH] [--scenarios 1 2 3 4] [--scaling paper]
+
+The check is defined on the paper's protocol, so it scales as the paper does by
+default (first source configuration, clipped; `--scaling source` for the default
+of `python -m dsvb_pyro.fit`).
 
 With several seeds, each seed trains both GRUs afresh (same data); the verdict
 is on the mean over seeds of the per-seed ratios, and the spread is printed,
@@ -36,6 +40,7 @@ def main() -> None:
     p.add_argument("--preset", default="fast")
     p.add_argument("--seeds", "--seed", nargs="+", type=int, default=[0], help="training seeds (data stay those of the preset)")
     p.add_argument("--epochs", type=int)
+    p.add_argument("--scaling", choices=("paper", "source"), default="paper")
     p.add_argument("--data", type=Path)
     p.add_argument("--scenarios", nargs="+", type=int, default=[1, 2, 3, 4])
     p.add_argument("--threads", type=int, default=0)
@@ -43,9 +48,7 @@ def main() -> None:
     a = p.parse_args()
     if a.threads:
         torch.set_num_threads(a.threads)
-    preset = get_preset(a.preset)
-    if a.epochs:
-        preset = with_overrides(preset, train={"epochs": a.epochs})
+    preset = with_overrides(get_preset(a.preset), train={"scaling": a.scaling, **({"epochs": a.epochs} if a.epochs else {})})
     d = preset.data
     ds = load_dataset(a.data) if a.data else ensure_simulated(default_data_dir(d.train_len, d.test_len), seed=d.sim_seed, train_len=d.train_len, test_len=d.test_len)
     rows = []
@@ -72,7 +75,7 @@ def main() -> None:
                 f"oracle/GRU on target {row['oracle_over_gru_target']:.2f} (want < 1)",
                 flush=True,
             )
-    print(f"preset {preset.name}, seeds {' '.join(map(str, a.seeds))}, {time.perf_counter() - t0:.0f} s")
+    print(f"preset {preset.name}, scaling {a.scaling}, seeds {' '.join(map(str, a.seeds))}, {time.perf_counter() - t0:.0f} s")
     summary = []
     for number in a.scenarios:
         mine = [r for r in rows if r["scenario"] == number]

@@ -6,7 +6,7 @@ those files (nothing is trained) and prints, per scenario and method, the scaled
 RMSE of each configuration over the seeds found, so that a domain's error can be
 traced to the configurations that make it.
 
-    python benchmarks/per_configuration.py [--out runs/experiment] [--preset fast] \
+    python benchmarks/per_configuration.py [--out runs/experiment] [--preset fast+scaling=paper] \
         [--scenarios 3 4] [--methods gru oracle-gru]
 """
 
@@ -31,7 +31,7 @@ def collect(out: Path, preset: str, scenario: int, method: str) -> dict[str, lis
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=Path("runs/experiment"), help="the grid's run folder (default runs/experiment)")
-    p.add_argument("--preset", default="fast")
+    p.add_argument("--preset", default="fast+scaling=paper", help="the preset column of the grid (default fast+scaling=paper)")
     p.add_argument("--scenarios", nargs="+", type=int, default=[1, 2, 3, 4])
     p.add_argument("--methods", nargs="+", default=["gru", "oracle-gru", "dsvb-gru"])
     args = p.parse_args(argv)

@@ -34,10 +34,10 @@ def test_grid_writes_rows_histories_models_and_figures(grid):
     assert EXPECTED <= set(df.columns)
     assert len(df) == 4
     assert set(zip(df.method, df.domain)) == {(m, d) for m in ("gru", "dsvb-gru") for d in ("source", "target")}
-    assert (df.scenario == 1).all() and (df.seed == 0).all() and (df.preset == "smoke").all() and (df.epochs == 2).all()
+    assert (df.scenario == 1).all() and (df.seed == 0).all() and (df.preset == "smoke+scaling=paper").all() and (df.epochs == 2).all()
     assert np.isfinite(df[["rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys", "wall_s"]].to_numpy()).all()
     for m in ("gru", "dsvb-gru"):
-        d = experiment.run_dir(grid["out"], "smoke", 1, m, 0)
+        d = experiment.run_dir(grid["out"], "smoke+scaling=paper", 1, m, 0)
         hist = json.loads((d / "history.json").read_text())
         assert len(hist) == 2 and (d / "model.pt").exists()
         if m == "dsvb-gru":
@@ -152,6 +152,21 @@ def test_summary_is_named_after_its_csv(tmp_path):
     assert experiment.summary_stem(tmp_path / "_runs.csv") == tmp_path / "_runs_summary"
 
 
+def test_grid_scaling_and_windows_name_the_preset_column(tmp_path):
+    """The grid scales as the paper does unless told otherwise, and windows in seconds are recorded in samples."""
+    from dsvb_pyro.experiment import _window_settings, build_parser
+
+    args = build_parser().parse_args([])
+    assert args.scaling == "paper"
+    assert experiment.resolve_preset("fast+scaling=paper").train.scaling == "paper"
+    assert experiment.resolve_preset("fast").train.scaling == "source"  # the preset alone: fit's default
+    args = build_parser().parse_args(["--window", "50", "--stride", "5", "--eval-stride", "2"])
+    assert _window_settings(args) == {"seq_len": 50, "stride": 5, "eval_stride": 2}
+    ensure_simulated(tmp_path / "d", train_len=300, test_len=100, progress=False)
+    args = build_parser().parse_args(["--window", "8s", "--stride", "1s", "--data", str(tmp_path / "d"), "--no-progress"])
+    assert _window_settings(args) == {"seq_len": 80, "stride": 10}  # the PSF is sampled at 10 Hz
+
+
 def test_set_overrides_training_and_model_settings():
     over = experiment.parse_overrides(["adv_weight=10", "decoder_memory=false"])
     assert over == {"adv_weight": 10.0, "decoder_memory": False}
@@ -179,21 +194,21 @@ def _benchmark(name: str):
 def test_decoder_check_reads_a_grid_run(grid, capsys):
     """benchmarks/decoder_check.py on a saved smoke DSVB run: one line per domain, finite numbers."""
     mod = _benchmark("decoder_check")
-    run = experiment.run_dir(grid["out"], "smoke", 1, "dsvb-gru", 0)
+    run = experiment.run_dir(grid["out"], "smoke+scaling=paper", 1, "dsvb-gru", 0)
     rows = mod.check(str(run), str(grid["data"]), stride=20)
     assert [r["domain"] for r in rows] == ["source", "target"]
     assert all(np.isfinite([r[k] for k in ("posterior", "truth", "shuffled", "constant")]).all() for r in rows)
     with pytest.raises(SystemExit, match="needs a DSVB run"):
-        mod.check(str(experiment.run_dir(grid["out"], "smoke", 1, "gru", 0)), str(grid["data"]))
+        mod.check(str(experiment.run_dir(grid["out"], "smoke+scaling=paper", 1, "gru", 0)), str(grid["data"]))
 
 
 def test_per_configuration_reads_the_grid(grid, capsys):
     """benchmarks/per_configuration.py: one line per scenario x method found, every configuration named."""
     mod = _benchmark("per_configuration")
-    values = mod.collect(grid["out"], "smoke", 1, "gru")
+    values = mod.collect(grid["out"], "smoke+scaling=paper", 1, "gru")
     assert set(values) == {"osc_tip_30", "rand_tip_30", "osc_rand_30", "rand_rand_60"}
     assert all(len(v) == 1 and np.isfinite(v).all() for v in values.values())
-    assert mod.main(["--out", str(grid["out"]), "--preset", "smoke", "--scenarios", "1"]) == 0
+    assert mod.main(["--out", str(grid["out"]), "--preset", "smoke+scaling=paper", "--scenarios", "1"]) == 0
     out = capsys.readouterr().out
     assert "S1 gru" in out and "S1 dsvb-gru" in out and "rand_rand_60" in out
     assert mod.main(["--out", str(grid["out"]), "--preset", "nosuch"]) == 1
