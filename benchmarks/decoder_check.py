@@ -7,7 +7,7 @@ paths, all with the memory h_n of the posterior-mean path:
 * ``posterior``: the posterior-mean path itself (what training optimises);
 * ``truth``: the true states (labels; on the target these are never seen in training);
 * ``shuffled``: the posterior path of another window (does the decoder use x at all?);
-* ``constant``: every state at 0.5 (the middle of the scaled range).
+* ``constant``: every state at the middle of its scaled source range.
 
 If ``shuffled`` is close to ``posterior``, the decoder explains y from h_n and
 ignores x (the measurements then tell the encoder nothing about the state). If
@@ -48,6 +48,8 @@ def check(run: str, data: str, stride: int = 50) -> list[dict]:
     dataset = load_dataset(data)
     vrnn = model.method.net.vrnn
     seq_len = model.preset.train.seq_len
+    xs = model.scalers.x
+    mid = xs.transform(((xs.data_min_ + xs.data_max_) / 2)[None])[0]  # 0.5 under min-max, near 0 when standardised
     force = list(model.state_groups.get("force", ())) or slice(None)  # indices of the force states
     rows = []
     for domain in ("source", "target"):
@@ -57,7 +59,7 @@ def check(run: str, data: str, stride: int = 50) -> list[dict]:
         with torch.no_grad():
             loc, _, _, h = vrnn.filter(y, sample=False)
             other = loc[torch.randperm(len(y), generator=torch.Generator().manual_seed(0))]
-            paths = {"posterior": loc, "truth": truth, "shuffled": other, "constant": torch.full_like(loc, 0.5)}
+            paths = {"posterior": loc, "truth": truth, "shuffled": other, "constant": torch.as_tensor(mid, dtype=loc.dtype).expand_as(loc)}
             loglik = {k: loglik_per_step(vrnn, y, x, h) for k, x in paths.items()}
             enc_loc, prior_loc = loc.numpy(), vrnn.prior(h)[0].numpy()
         rows.append({"domain": domain, "windows": len(y), **loglik,

@@ -9,7 +9,7 @@ gap is learnable structure, not noise).
     python benchmarks/domain_gap.py [--preset fast] [--seeds 0 1 2] [--data PATH] [--scenarios 1 2 3 4] [--scaling paper]
 
 The check is defined on the paper's protocol, so it scales as the paper does by
-default (first source configuration, clipped; `--scaling source` for the default
+default (first source configuration, clipped; `--scaling standard` for the default
 of `python -m dsvb_pyro.fit`).
 
 With several seeds, each seed trains both GRUs afresh (same data); the verdict
@@ -40,7 +40,7 @@ def main() -> None:
     p.add_argument("--preset", default="fast")
     p.add_argument("--seeds", "--seed", nargs="+", type=int, default=[0], help="training seeds (data stay those of the preset)")
     p.add_argument("--epochs", type=int)
-    p.add_argument("--scaling", choices=("paper", "source"), default="paper")
+    p.add_argument("--scaling", choices=("paper", "standard", "minmax"), default="paper")
     p.add_argument("--data", type=Path)
     p.add_argument("--scenarios", nargs="+", type=int, default=[1, 2, 3, 4])
     p.add_argument("--threads", type=int, default=0)

@@ -15,8 +15,12 @@ class ConfigError(ValueError):
     """A bad hyperparameter or preset name; the message names the field and the value."""
 
 
-#: Scaling conventions: name -> (configurations the scalers are fitted on, clip to [0, 1]).
-SCALINGS = {"source": ("all_source", False), "paper": ("first_source", True)}
+#: Scaling conventions: name -> (scaler, configurations it is fitted on, clip to [0, 1]).
+SCALINGS = {
+    "standard": ("standard", "all_source", False),
+    "minmax": ("minmax", "all_source", False),
+    "paper": ("minmax", "first_source", True),
+}
 
 
 @dataclass(frozen=True)
@@ -59,10 +63,11 @@ class TrainConfig:
     num_particles: int = 1  # particles N of the ELBO's Monte Carlo estimate
     val_share: float = 0.0  # held-out share of *source* training windows for early stopping
     patience: int = 0  # early-stopping patience in epochs (0 = off)
-    # "source": min-max fitted on all source Train data, never clipped (right for any data);
-    # "paper": fitted on the first source configuration's Train split and clipped to [0, 1],
-    # the paper's published convention (used by the Table I grid). See data/preprocessing.py.
-    scaling: str = "source"
+    # "standard": standardised on all source Train data, never clipped (right for any data);
+    # "minmax": min-max on the same data, not clipped; "paper": min-max on the first source
+    # configuration's Train split, clipped to [0, 1], the paper's published convention
+    # (used by the Table I grid). See data/preprocessing.py.
+    scaling: str = "standard"
     eval_stride: int = 1  # stride of test windows (stitched back, paper's convention)
     max_steps_per_epoch: int = 0  # 0 = a full pass over the source windows
 
@@ -181,7 +186,7 @@ def from_dict(d: dict) -> Preset:
     train = dict(d.get("train", {}))
     if "scaler_fit" in train and "scaling" not in train:
         # Saved before `scaling` existed: scalers were always clipped, fitted on the first source or all of them.
-        train["scaling"] = "paper" if train.pop("scaler_fit") == "first_source" else "source"
+        train["scaling"] = "paper" if train.pop("scaler_fit") == "first_source" else "minmax"
     return Preset(
         d["name"],
         model=tuples(ModelConfig, d.get("model", {})),

@@ -110,7 +110,7 @@ def outside_ranges(dataset: RobotDataset, scenario: Scenario, scalers, split: st
 def range_warnings(ranges: dict, clip: bool, threshold: float = 0.01, split: str = "Test") -> list[str]:
     """One line per domain and kind (measurements, states) naming each one with more than `threshold`
     of its values outside the range the scaler was fitted on, with that share."""
-    fate = "clipped to it" if clip else "extrapolated beyond [0, 1] in scaled units"
+    fate = "clipped to it" if clip else "extrapolated"
     lines = []
     for domain, kinds in ranges.items():
         for kind, shares in kinds.items():

@@ -10,10 +10,11 @@ Any tidy table works too (no Python needed):
     python -m dsvb_pyro.fit --data my_robot.csv --columns my_robot.toml \\
         --source cfgA cfgB --target cfgC --window 8s --stride 1s
 
-The table leads with physical units. Scaling defaults to min-max on all source
-Train data without clipping; `--scaling paper` is the paper's convention (first
-source configuration, clipped), and a warning names every state or measurement
-of which more than 1 % of the Test values lie outside the scaler's range.
+The table leads with physical units. Scaling defaults to standardisation on all
+source Train data, never clipped; `--scaling paper` is the paper's convention
+(min-max on the first source configuration, clipped), and a warning names every
+state or measurement of which more than 1 % of the Test values lie outside the
+range the scaler was fitted on.
 """
 
 from __future__ import annotations
@@ -51,10 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rnn", choices=("gru", "lstm"), default="gru", help="DSVB's memory cell (default gru)")
     p.add_argument("--preset", choices=tuple(PRESETS), default="fast", help="hyperparameter preset (default fast)")
     add_data_options(p)
-    p.add_argument("--scaling", choices=tuple(SCALINGS), default="source",
-                   help="state and measurement scaling: source = min-max on all source Train data, never clipped "
-                   "(default); paper = min-max on the first source configuration's Train split, clipped to [0, 1] "
-                   "(the paper's convention)")
+    p.add_argument("--scaling", choices=tuple(SCALINGS), default="standard",
+                   help="state and measurement scaling: standard = standardised on all source Train data (default); "
+                   "minmax = min-max on the same data; neither clips; paper = min-max on the first source "
+                   "configuration's Train split, clipped to [0, 1] (the paper's convention)")
     add_window_options(p)
     p.add_argument("--epochs", type=int, help="override the preset's number of epochs")
     p.add_argument("--adv-weight", type=float, help="override the adversarial weight")
@@ -94,7 +95,7 @@ def _table(results: dict) -> str:
 
 
 def _samples_and_seconds(n: int, interval: float | None) -> str:
-    return f"{n} samples" + (f" = {n * interval:.3g} s" if interval else "")
+    return f"{n} sample{'s' if n != 1 else ''}" + (f" = {n * interval:.3g} s" if interval else "")
 
 
 def warn(message: str) -> None:

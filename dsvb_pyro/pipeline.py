@@ -19,9 +19,9 @@ import torch
 
 from . import __version__
 from .config import Preset, from_dict, to_dict
-from .data.preprocessing import MinMaxScaler, Scalers, WindowSet, build_windows, fit_scalers, validation_split
+from .data.preprocessing import Scalers, WindowSet, build_windows, fit_scalers, scaler_from_dict, validation_split
 from .data.scenarios import Scenario
-from .data.schema import RobotDataset, provenance
+from .data.schema import DataError, RobotDataset, provenance
 from .evaluate import evaluate
 from .train import FitState, fit, make_method, save_atomic, seed_everything
 
@@ -39,12 +39,26 @@ class Prepared:
 def prepare(dataset: RobotDataset, scenario: Scenario, preset: Preset) -> Prepared:
     scenario.validate(dataset)
     t = preset.train
+    check_window_fits(dataset, scenario, t.seq_len)
     scalers = fit_scalers(dataset, scenario, scaling=t.scaling)
     windows = build_windows(dataset, scenario, scalers, split="Train", length=t.seq_len, stride=t.stride)
     val = None
     if t.val_share > 0:
         windows, val = validation_split(windows, share=t.val_share)
     return Prepared(dataset, scenario, preset, scalers, windows, val)
+
+
+def check_window_fits(dataset: RobotDataset, scenario: Scenario, seq_len: int) -> None:
+    """Refuse, before anything trains, a window longer than a split of a configuration of the scenario."""
+    for cfg in scenario.configurations:
+        for split in ("Train", "Test"):
+            rec = dataset.get(cfg, split)
+            if rec.length < seq_len:
+                seconds = f" ({rec.time[-1] - rec.time[0]:.3g} s)" if rec.length > 1 else ""
+                raise DataError(
+                    f"configuration {cfg!r} ({split}): {rec.length} samples{seconds} is shorter than the window "
+                    f"length {seq_len}; choose a shorter --window"
+                )
 
 
 def training_windows(prep: Prepared, method: str) -> WindowSet:
@@ -176,7 +190,7 @@ def load_model(path: Path) -> LoadedModel:
         mod.load_state_dict(d["modules"][k])
         mod.eval()
     return LoadedModel(
-        d["method"], d["rnn"], m, preset, scenario, Scalers(MinMaxScaler.from_dict(d["scalers"]["y"]), MinMaxScaler.from_dict(d["scalers"]["x"])),
+        d["method"], d["rnn"], m, preset, scenario, Scalers(scaler_from_dict(d["scalers"]["y"]), scaler_from_dict(d["scalers"]["x"])),
         tuple(d["measurement_names"]), tuple(d["state_names"]), tuple(d["state_units"]),
         {k: tuple(v) for k, v in json.loads(d["state_groups"]).items()}, json.loads(d["meta"]),
     )

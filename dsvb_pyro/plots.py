@@ -169,6 +169,56 @@ def plot_hysteresis(periods_s: Sequence[float] = (40.0, 12.0, 4.0), params=None,
     return fig
 
 
+DOMAIN_COLOURS = {"source": "tab:blue", "target": "tab:orange", None: "tab:grey"}
+
+
+def plot_data_ranges(dataset, scenario=None, ncols: int = 4):
+    """One panel per measurement and state: its distribution in each configuration (both splits),
+    boxes from the 25th to the 75th percentile, whiskers from the 1st to the 99th; source blue,
+    target orange, other configurations grey. Where the target's boxes leave the source's,
+    a scaler fitted on the source extrapolates (or clips)."""
+    plt = _pyplot()
+    from matplotlib.patches import Patch
+
+    import matplotlib
+
+    # `vert` is deprecated from matplotlib 3.10 on, where `orientation` replaces it
+    new_api = tuple(int(v) for v in matplotlib.__version__.split(".")[:2]) >= (3, 10)
+    horizontal = {"orientation": "horizontal"} if new_api else {"vert": False}
+    configs = dataset.configurations
+    domain = {c: (scenario.domain(c) if scenario is not None and c in scenario.configurations else None) for c in configs}
+    panels = [("y", j, n, u) for j, (n, u) in enumerate(zip(dataset.measurement_names, dataset.measurement_units))]
+    panels += [("x", j, n, u) for j, (n, u) in enumerate(zip(dataset.state_names, dataset.state_units))]
+    ncols = min(ncols, len(panels))
+    nrows = int(np.ceil(len(panels) / ncols))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.2 * ncols, 0.35 * len(configs) * nrows + 1.2 * nrows), squeeze=False)
+    for a, (attr, j, name, unit) in zip(axes.flat, panels):
+        data, labels = [], []
+        for c in configs:
+            v = np.concatenate([getattr(dataset.get(c, s), attr)[:, j] for s in ("Train", "Test") if dataset.has(c, s)])
+            data.append(v[np.isfinite(v)])
+            labels.append(c)
+        drawn = [k for k, d in enumerate(data) if len(d)]
+        box = a.boxplot([data[k] for k in drawn], positions=drawn, whis=(1, 99), showfliers=False, widths=0.6,
+                        patch_artist=True, medianprops={"color": "black"}, **horizontal)
+        for k, patch in zip(drawn, box["boxes"]):
+            patch.set_facecolor(DOMAIN_COLOURS[domain[configs[k]]])
+            patch.set_alpha(0.7)
+        a.set_yticks(range(len(configs)), labels if a in axes[:, 0] else [""] * len(configs), fontsize=7)
+        a.set_ylim(-0.7, len(configs) - 0.3)
+        a.invert_yaxis()
+        a.set_title(f"{'measurement' if attr == 'y' else 'state'} {name}" + (f" [{unit}]" if unit else ""), fontsize=8)
+        a.tick_params(axis="x", labelsize=7)
+        a.grid(alpha=0.3, axis="x")
+    for a in list(axes.flat)[len(panels):]:
+        a.set_visible(False)
+    if scenario is not None:
+        handles = [Patch(color=DOMAIN_COLOURS[d], alpha=0.7, label=d or "other") for d in ("source", "target", None)]
+        fig.legend(handles=handles, loc="upper right", fontsize=8, ncols=3)
+    fig.tight_layout(rect=(0, 0, 1, 0.97) if scenario is not None else None)
+    return fig
+
+
 # ============================================================================ experiment grid (python -m dsvb_pyro.experiment)
 def _experiment_pyplot():
     import matplotlib.pyplot as plt

@@ -253,7 +253,7 @@ def summarize_samples(samples: np.ndarray, interval: float = 0.9) -> dict[str, n
 class PPCWindows:
     """Test windows for the predictive checks: scaled and physical y, true states, where they come from."""
 
-    y_scaled: np.ndarray  # [W, T, n_y] as the model sees them (scaled, clipped)
+    y_scaled: np.ndarray  # [W, T, n_y] as the model sees them (scaled; clipped where the scaler clips)
     y: np.ndarray  # [W, T, n_y] the same in physical units
     x_true: np.ndarray  # [W, T, n_x] physical, NaN where unknown
     configuration: np.ndarray  # [W] str
@@ -435,7 +435,7 @@ def fit_recalibration(loaded, dataset: RobotDataset, num_samples: int = 100, see
     vs = net.posterior_samples(y, num_samples, generator=torch.Generator().manual_seed(seed)).numpy()
     vm = net.posterior_mean(y)
     L = val.length
-    # raw physical truth (the windows' scaled x are clipped to the scaler's range)
+    # raw physical truth (a clipping scaler clips the windows' scaled x)
     truth_val = np.stack([dataset.get(val.configurations[c], "Train").x[s : s + L] for c, s in zip(val.config, val.start)])
     truth_val = np.where(val.mask, truth_val, np.nan)
     recal = StdRecalibration(level).fit(
@@ -767,7 +767,7 @@ def run_ppc(
     prior = prior_predictive(net, num_samples, len(win.y), win.y.shape[1], seed=seed + 1)
     idata = to_inference_data(loaded, win, post, prior)
     idata.attrs.update({"checkpoint": str(dsvb_dir), "data": data_path, "seed": seed, "scenario": loaded.scenario.name,
-                        "note": "physical units; observed y are the measurements as the model sees them (scaled, clipped to the source range, mapped back)"})
+                        "note": "physical units; observed y are the measurements as the model sees them (scaled, clipped to the source range where the scaler clips, mapped back)"})
     nc = out / "ppc.nc"
     idata.to_netcdf(str(nc))
     summary = ppc_summary(idata)

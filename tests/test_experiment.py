@@ -159,7 +159,7 @@ def test_grid_scaling_and_windows_name_the_preset_column(tmp_path):
     args = build_parser().parse_args([])
     assert args.scaling == "paper"
     assert experiment.resolve_preset("fast+scaling=paper").train.scaling == "paper"
-    assert experiment.resolve_preset("fast").train.scaling == "source"  # the preset alone: fit's default
+    assert experiment.resolve_preset("fast").train.scaling == "standard"  # the preset alone: fit's default
     args = build_parser().parse_args(["--window", "50", "--stride", "5", "--eval-stride", "2"])
     assert _window_settings(args) == {"seq_len": 50, "stride": 5, "eval_stride": 2}
     ensure_simulated(tmp_path / "d", train_len=300, test_len=100, progress=False)

@@ -10,6 +10,7 @@ from dsvb_pyro.data import (
     DomainMixBatchSampler,
     MinMaxScaler,
     Recording,
+    StandardScaler,
     RobotDataset,
     WindowDataset,
     WindowSet,
@@ -22,6 +23,7 @@ from dsvb_pyro.data import (
     stitch_windows,
     validation_split,
 )
+from dsvb_pyro.data.preprocessing import scaler_from_dict
 from dsvb_pyro.data.schema import PSF_MEASUREMENTS, PSF_STATES
 
 CONFIGS = ("osc_tip_30", "osc_rand_30", "rand_tip_30", "rand_rand_60")
@@ -82,11 +84,31 @@ def test_fit_scalers_source_default_and_paper_convention():
     np.testing.assert_allclose(x_p.data_max_, np.nanmax(first.x, 0))
     assert y_p.clip and x_p.clip
     both = np.concatenate([first.y, ds.get("osc_rand_30", "Train").y])
-    y_all, x_all = fit_scalers(ds, sc)  # the default: all source Train data, never clipped
+    y_all, x_all = fit_scalers(ds, sc, scaling="minmax")  # all source Train data, not clipped
     np.testing.assert_allclose(y_all.data_max_, both.max(0))
-    assert not y_all.clip and not x_all.clip
+    assert not y_all.clip and not x_all.clip and type(y_all) is MinMaxScaler
+    y_std, x_std = fit_scalers(ds, sc)  # the default: standardised on all source Train data
+    assert isinstance(y_std, StandardScaler) and not y_std.clip
+    np.testing.assert_allclose(y_std.transform(both).mean(0), 0.0, atol=1e-9)
+    np.testing.assert_allclose(y_std.transform(both).std(0), 1.0, atol=1e-9)
     with pytest.raises(DataError, match="scaling"):
         fit_scalers(ds, sc, scaling="everything")
+
+
+def test_standard_scaler_equals_sklearn_and_round_trips():
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(50, 4)) * [1.0, 10.0, 1e-3, 5.0] + [0.0, -3.0, 2.0, 7.0]
+    X[:, 3] = 7.0  # a constant feature gets scale 1, as in scikit-learn
+    ours = StandardScaler().fit(X)
+    ref = sklearn.preprocessing.StandardScaler().fit(X)
+    X_new = rng.normal(size=(20, 4)) * 30
+    np.testing.assert_allclose(ours.transform(X_new), ref.transform(X_new), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(ours.inverse_transform(ours.transform(X_new)), X_new, rtol=1e-10, atol=1e-9)
+    back = scaler_from_dict(ours.to_dict())
+    assert isinstance(back, StandardScaler)
+    np.testing.assert_allclose(back.transform(X_new), ours.transform(X_new))
+    np.testing.assert_allclose(back.outside_share(X_new), ours.outside_share(X_new))
+    assert isinstance(scaler_from_dict(MinMaxScaler().fit(X).to_dict()), MinMaxScaler)
 
 
 def test_outside_share_counts_what_clipping_would_change():
@@ -150,9 +172,8 @@ def test_build_windows_masks_target_and_scales():
     np.testing.assert_array_equal(sub.x[5], x[10:20])
     assert (sub.config == k).all() and (sub.domain == 1).all()
     np.testing.assert_array_equal(sub.start, 2 * np.arange(n_per))
-    # The default scaler is fitted on the source Train windows: they lie in [0, 1]; the target's may not.
-    src_y = ws.y[ws.domain == 1]
-    assert src_y.min() >= 0 and src_y.max() <= 1 + 1e-6
+    # The default scaler standardises the source Train data, unclipped: the source windows have mean ~0.
+    assert abs(ws.y[ws.domain == 1].mean()) < 0.2 and ws.y.min() < 0
     # The paper's scaler clips every window to [0, 1].
     paper = build_windows(ds, sc, fit_scalers(ds, sc, scaling="paper"), length=10, stride=2)
     assert paper.y.min() >= 0 and paper.y.max() <= 1

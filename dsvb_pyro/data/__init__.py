@@ -19,6 +19,7 @@ from .preprocessing import (  # noqa: F401
     DomainMixBatchSampler,
     MinMaxScaler,
     Scalers,
+    StandardScaler,
     WindowDataset,
     WindowSet,
     build_windows,

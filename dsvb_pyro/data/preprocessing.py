@@ -1,10 +1,12 @@
 """Scaling, windows, domain-mixed batches and stitching, as in the paper's public code.
 
 * :class:`MinMaxScaler`: scikit-learn's semantics (tested against it), NaN-ignoring fit.
+* :class:`StandardScaler`: standardisation in the same affine form.
 * :func:`fit_scalers`: one scaler for measurements, one for states. By default
-  fitted on all source ``Train`` data and never clipped (``scaling="source"``);
-  ``scaling="paper"`` is the published convention: the ``Train`` split of the
-  *first source configuration*, clipped to [0, 1].
+  standardisation fitted on all source ``Train`` data, never clipped
+  (``scaling="standard"``); ``"minmax"`` is min-max on the same data;
+  ``"paper"`` is the published convention: min-max on the ``Train`` split of
+  the *first source configuration*, clipped to [0, 1].
 * :func:`make_windows` / :func:`build_windows`: windows ``[W, L, d]`` (length 100,
   stride 1 by default) of every configuration of a scenario.
 * :class:`WindowSet`: the windows plus per-window domain label
@@ -132,6 +134,56 @@ class MinMaxScaler:
         return f"MinMaxScaler(feature_range={self.feature_range}, clip={self.clip})"
 
 
+class StandardScaler(MinMaxScaler):
+    """Standardisation, scikit-learn's semantics: ``(X - mean_) / scale``, as ``X * scale_ + min_``.
+
+    The same affine form as :class:`MinMaxScaler` (so every consumer of ``scale_`` and
+    ``min_`` works with either); constant features get scale 1; NaNs are ignored in
+    ``fit``. It never clips; the fitted range (``data_min_``, ``data_max_``) is kept
+    for :meth:`outside_share`.
+    """
+
+    def __init__(self):
+        super().__init__(feature_range=(0.0, 1.0), clip=False)
+
+    def fit(self, X, names: Sequence[str] | None = None) -> "StandardScaler":
+        super().fit(X, names)  # checks, the fitted range, n_features_in_
+        X = np.asarray(X, dtype=np.float64)
+        X = X.reshape(-1, X.shape[-1]) if X.ndim != 2 else X
+        self.mean_ = np.nanmean(X, axis=0)
+        self.std_ = np.nanstd(X, axis=0)
+        std = np.where(self.std_ < 10 * np.finfo(np.float64).eps, 1.0, self.std_)
+        self.scale_ = 1.0 / std
+        self.min_ = -self.mean_ * self.scale_
+        return self
+
+    def to_dict(self) -> dict:
+        d = {"kind": "standard"}
+        if hasattr(self, "scale_"):
+            d.update({"mean": self.mean_.tolist(), "std": self.std_.tolist(),
+                      "data_min": self.data_min_.tolist(), "data_max": self.data_max_.tolist()})
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "StandardScaler":
+        s = cls()
+        if "mean" in d:
+            lo, hi = np.asarray(d["data_min"], float), np.asarray(d["data_max"], float)
+            MinMaxScaler.fit(s, np.stack([lo, hi]))
+            s.mean_, s.std_ = np.asarray(d["mean"], float), np.asarray(d["std"], float)
+            s.scale_ = 1.0 / np.where(s.std_ < 10 * np.finfo(np.float64).eps, 1.0, s.std_)
+            s.min_ = -s.mean_ * s.scale_
+        return s
+
+    def __repr__(self):
+        return "StandardScaler()"
+
+
+def scaler_from_dict(d: dict) -> MinMaxScaler:
+    """The fitted scaler a ``to_dict()`` describes (min-max or standard)."""
+    return (StandardScaler if d.get("kind") == "standard" else MinMaxScaler).from_dict(d)
+
+
 class Scalers(NamedTuple):
     """``(y, x)``: the measurement scaler and the state scaler."""
 
@@ -139,38 +191,42 @@ class Scalers(NamedTuple):
     x: MinMaxScaler
 
 
-def fit_scalers(dataset: RobotDataset, scenario, scaling: str = "source") -> Scalers:
+def fit_scalers(dataset: RobotDataset, scenario, scaling: str = "standard") -> Scalers:
     """Fit ``(y_scaler, x_scaler)`` on the source ``Train`` data of a scenario.
 
-    ``scaling="source"`` (the default): all source configurations pooled, no
-    clipping, so a state outside the fitted range is still seen, and scored, as
-    it is. ``"paper"``: the first source configuration only, clipped to [0, 1]
-    (the paper's published code). State values without a label (NaN) are ignored.
+    ``scaling="standard"`` (the default): standardisation on all source
+    configurations pooled; ``"minmax"``: min-max on all of them, not clipped;
+    ``"paper"``: min-max on the first source configuration only, clipped to
+    [0, 1] (the paper's published code). Without clipping, a value outside the
+    fitted range is seen, and scored, as it is. State values without a label
+    (NaN) are ignored.
     """
     if scaling not in SCALINGS:
         raise DataError(f"scaling must be one of {', '.join(SCALINGS)}; got {scaling!r}")
-    fit_on, clip = SCALINGS[scaling]
+    kind, fit_on, clip = SCALINGS[scaling]
     scenario = get_scenario(scenario)
     configs = scenario.source[:1] if fit_on == "first_source" else scenario.source
     scenario.check_present(dataset, splits=("Train",), domains=("source",))
     recs = [dataset.get(c, "Train") for c in configs]
     y = np.concatenate([r.y for r in recs])
     x = np.concatenate([r.x for r in recs])
+    new = StandardScaler if kind == "standard" else (lambda: MinMaxScaler(clip=clip))
     try:
-        x_scaler = MinMaxScaler(clip=clip).fit(x, names=dataset.state_names)
+        x_scaler = new().fit(x, names=dataset.state_names)
     except DataError as exc:
-        hint = " (try --scaling source, which pools all source configurations)" if fit_on == "first_source" and len(scenario.source) > 1 else ""
+        hint = " (try --scaling standard, which pools all source configurations)" if fit_on == "first_source" and len(scenario.source) > 1 else ""
         raise DataError(f"Train split of {list(configs)}: {exc}: these states have no label{hint}") from None
-    y_scaler = MinMaxScaler(clip=clip).fit(y, names=dataset.measurement_names)
+    y_scaler = new().fit(y, names=dataset.measurement_names)
     return Scalers(y_scaler, x_scaler)
 
 
 def describe_scaling(scaling: str, scenario) -> str:
     """One phrase naming the scaler, for tables and logs: what it was fitted on and whether it clips."""
     scenario = get_scenario(scenario)
-    if scaling == "paper":
-        return f"min-max fitted on {scenario.source[0]} Train, clipped to [0, 1] (--scaling paper)"
-    return f"min-max fitted on all source Train data ({'+'.join(scenario.source)}), not clipped (--scaling source)"
+    kind, fit_on, clip = SCALINGS[scaling]
+    on = f"{scenario.source[0]} Train" if fit_on == "first_source" else f"all source Train data ({'+'.join(scenario.source)})"
+    what = "standardised (mean 0, std 1)" if kind == "standard" else "min-max"
+    return f"{what} on {on}, {'clipped to [0, 1]' if clip else 'not clipped'} (--scaling {scaling})"
 
 
 def scale_recording(rec: Recording, scalers, fill: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -1,0 +1,103 @@
+"""What is in a data set, before anything is trained: sampling, label coverage, ranges, overlap.
+
+Plain pandas tables, one function each, for ``python -m dsvb_pyro.describe`` and notebooks:
+
+* :func:`sampling_table`: per configuration and split, samples, duration, rate, regularity.
+* :func:`coverage_table`: per state and configuration, the share of samples with a label.
+* :func:`range_table`: per measurement and state, min and max in each configuration.
+* :func:`outside_table`: for a scenario, the share of each target measurement and labelled
+  state outside the source range, against what each scaling is fitted on.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from ..config import SCALINGS
+from .scenarios import Scenario
+from .schema import SPLITS, RobotDataset
+from .timing import sampling
+
+
+def _recordings(dataset: RobotDataset, cfg: str):
+    return [dataset.get(cfg, s) for s in SPLITS if dataset.has(cfg, s)]
+
+
+def sampling_table(dataset: RobotDataset) -> pd.DataFrame:
+    rows = []
+    for (cfg, split), rec in dataset.recordings.items():
+        s = sampling(rec)
+        rows.append({
+            "configuration": cfg, "split": split, "samples": s.samples, "duration (s)": s.duration,
+            "rate (Hz)": s.rate, "interval min..max (s)": f"{s.min_interval:.4g}..{s.max_interval:.4g}",
+            "regular": "yes" if s.regular else f"no ({100 * s.irregular_share:.1f} % off)",
+            "labelled": float(rec.mask.mean()) if rec.mask.size else float("nan"),
+        })
+    return pd.DataFrame(rows)
+
+
+def coverage_table(dataset: RobotDataset) -> pd.DataFrame:
+    """Rows: states; columns: configurations; values: share of the configuration's samples labelled (both splits)."""
+    out = {}
+    for cfg in dataset.configurations:
+        mask = np.concatenate([r.mask for r in _recordings(dataset, cfg)])
+        out[cfg] = mask.mean(axis=0)
+    return pd.DataFrame(out, index=pd.Index(dataset.state_names, name="state"))
+
+
+def _with_unit(name: str, unit: str) -> str:
+    return f"{name} [{unit}]" if unit else name
+
+
+def range_table(dataset: RobotDataset) -> pd.DataFrame:
+    """Rows: measurements then states (with units); columns: configurations; values ``min..max`` (both splits)."""
+    rows, index = [], []
+    kinds = (("measurement", dataset.measurement_names, dataset.measurement_units, "y"),
+             ("state", dataset.state_names, dataset.state_units, "x"))
+    for kind, names, units, attr in kinds:
+        for j, (name, unit) in enumerate(zip(names, units)):
+            row = {}
+            for cfg in dataset.configurations:
+                v = np.concatenate([getattr(r, attr)[:, j] for r in _recordings(dataset, cfg)])
+                v = v[np.isfinite(v)]
+                row[cfg] = f"{v.min():.4g}..{v.max():.4g}" if len(v) else "no label"
+            rows.append(row)
+            index.append((kind, _with_unit(name, unit)))
+    return pd.DataFrame(rows, index=pd.MultiIndex.from_tuples(index, names=("kind", "name")))
+
+
+def _share_outside(values: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    ok = np.isfinite(values)
+    out = ok & ((values < lo) | (values > hi))
+    n = ok.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where((n > 0) & np.isfinite(lo), out.sum(axis=0) / np.maximum(n, 1), np.nan)
+
+
+def outside_table(dataset: RobotDataset, scenario: Scenario) -> pd.DataFrame:
+    """Share of the target's values (Train and Test, labelled states only) outside the source Train range.
+
+    One column per scaling: the range that scaling is fitted on (all source
+    configurations, or the first one only). Rows: measurements then states.
+    """
+    def pooled(cfgs, splits, attr):
+        return np.concatenate([getattr(dataset.get(c, s), attr) for c in cfgs for s in splits if dataset.has(c, s)])
+
+    by_fit = {}  # configurations fitted on -> the scalings fitted on them
+    for scaling, (_, fit_on, _) in SCALINGS.items():
+        by_fit.setdefault(fit_on, []).append(scaling)
+    cols = {}
+    for fit_on, scalings in by_fit.items():
+        src = scenario.source[:1] if fit_on == "first_source" else scenario.source
+        label = f"outside {'+'.join(src)} Train (--scaling {', '.join(scalings)})"
+        shares = []
+        for attr in ("y", "x"):
+            ref = pooled(src, ("Train",), attr)
+            with np.errstate(all="ignore"):
+                lo, hi = np.nanmin(ref, axis=0), np.nanmax(ref, axis=0)
+            shares.append(_share_outside(pooled(scenario.target, SPLITS, attr), lo, hi))
+        cols[label] = np.concatenate(shares)
+    index = [("measurement", _with_unit(n, u)) for n, u in zip(dataset.measurement_names, dataset.measurement_units)]
+    index += [("state", _with_unit(n, u)) for n, u in zip(dataset.state_names, dataset.state_units)]
+    return pd.DataFrame(cols, index=pd.MultiIndex.from_tuples(index, names=("kind", "name")))
