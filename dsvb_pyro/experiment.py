@@ -61,7 +61,7 @@ COLUMNS = (
 )
 KEY = ("scenario", "method", "seed", "preset")
 
-# The paper's Table I (mean, std over five runs; its RMSE scale is not stated, see reference-facts.md).
+# The paper's Table I (mean, std over five runs; the paper does not state on what scale its RMSE is).
 PAPER_TABLE1 = {
     "lstm": [(0.952, 0.024, 2.678, 0.074), (0.448, 0.014, 1.087, 0.026), (0.939, 0.032, 1.564, 0.028), (0.883, 0.009, 1.522, 0.022)],
     "dsvb-lstm": [(1.237, 0.053, 0.961, 0.017), (0.594, 0.034, 0.680, 0.049), (1.187, 0.021, 1.005, 0.014), (0.925, 0.046, 1.058, 0.038)],

@@ -72,3 +72,11 @@ def test_paper_scaling_warns_about_clipping_and_costs_accuracy(arm, default_run)
     assert "min-max on free_12 Train, clipped to [0, 1] (--scaling paper)" in r.stdout
     # the first trial spans part of the workspace: clipped labels cost far more than seed noise
     assert results["gru"]["source"]["rmse_tip_phys"] > 3 * default_run[1]["gru"]["source"]["rmse_tip_phys"]
+
+
+def test_the_worked_example_table_is_the_generator_output():
+    """docs/data.md's worked example reads docs/examples/arm.csv: it must be what the generator makes."""
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "docs" / "examples" / "arm.csv"
+    pd.testing.assert_frame_equal(pd.read_csv(path), toy_arm_frame(n_samples=1200, seed=0), check_dtype=False)

@@ -1,6 +1,6 @@
 """Reader and writer for the original PSF pickle layout (``new_soro_all.pkl``).
 
-The layout (see ``docs/reference-facts.md`` in the shared docs) is one pandas
+The layout of the paper's published data is one pandas
 ``DataFrame``:
 
 * rows: a MultiIndex ``(field, split)`` with fields ``Flex``, ``Pressure``,

@@ -86,6 +86,7 @@ def simulate_trial(name: str, n_samples: int, seed: int) -> pd.DataFrame:
     r = ARM_LENGTH_CM * (1.0 - np.cos(theta)) / np.maximum(theta, 1e-9)
     tip = np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1) + rng.normal(0.0, 0.03, (n_samples, 2))  # mocap noise
     measured = pressure + rng.normal(0.0, 0.4, pressure.shape)
+    measured, tip = np.round(measured, 2), np.round(tip, 3)  # sensor resolution: 0.01 kPa, 0.01 mm
     return pd.DataFrame({
         "trial": name, "t": np.round(t, 4),
         "p1": measured[:, 0], "p2": measured[:, 1], "p3": measured[:, 2],
