@@ -1,17 +1,26 @@
-"""Time one DSVB training step at the paper's sizes: Pyro SVI vs the same math in plain torch.
+"""Time one DSVB training step at the paper's sizes: the training path vs the same math in plain torch.
 
-    python benchmarks/step_time.py [--batch 128] [--seq 100] [--repeats 20] [--threads N]
+    python benchmarks/step_time.py [--batch 128] [--seq 100] [--repeats 20] [--threads N] [--rnn gru]
 
-Both steps do: loss (one particle), backward, global-norm clipping at 5, Adam.
-The Pyro step is `TraceMeanField_ELBO.differentiable_loss(model, guide)`, the torch
-step `models.dsvb.reference_loss` (tests/test_model.py checks they are equal).
-They alternate in one process so that machine noise hits both alike; medians are
-printed, and the last line is `ratio pyro/torch: X.XX`.
+Every step does: loss (one particle), backward, global-norm clipping at 5, Adam.
+
+* reference: `models.dsvb.reference_loss`, the plain eager recursion (Python loop over
+  time in `VRNN.filter(fused=False)`, `nn.GRU` in the discriminator);
+* pyro: the SVI step, `TraceMeanField_ELBO.differentiable_loss(model, guide)`, on the
+  training path (the fused recurrences unless `DSVB_FUSED=0`);
+* whole: `train.DSVBMethod.train_step`, the SVI step plus the discriminator step as
+  training runs them.
+
+The three alternate in one process so that machine noise hits them alike; medians are
+printed. Before the last line: the time spent compiling (the fused path compiles
+nothing, so this is the first call's extra time over the median), and the load average.
+The last line is `ratio whole-step/eager-reference: X.XX`.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import statistics
 import time
@@ -19,8 +28,10 @@ import time
 import torch
 from pyro.infer import TraceMeanField_ELBO
 
-from dsvb_pyro.config import ModelConfig
+from dsvb_pyro.config import ModelConfig, TrainConfig
 from dsvb_pyro.models.dsvb import DSVB, reference_loss
+from dsvb_pyro.models.networks import fused_enabled
+from dsvb_pyro.train import DSVBMethod
 
 
 def main() -> None:
@@ -33,10 +44,14 @@ def main() -> None:
     a = p.parse_args()
     if a.threads:
         torch.set_num_threads(a.threads)
+    load_before = os.getloadavg()
     torch.manual_seed(0)
-    net = DSVB(2, 22, ModelConfig(rnn=a.rnn), adv_weight=1.0)
+    cfg = ModelConfig(rnn=a.rnn)
+    net = DSVB(2, 22, cfg, adv_weight=1.0)
     opt = torch.optim.Adam(net.vrnn.parameters(), lr=1e-3)
     elbo = TraceMeanField_ELBO()
+    torch.manual_seed(0)
+    method = DSVBMethod(2, 22, cfg, TrainConfig())
     B, T = a.batch, a.seq
     y = torch.rand(B, T, 2)
     labels = torch.rand(B, T, 22)
@@ -44,6 +59,7 @@ def main() -> None:
     mask[B // 2 :] = False  # half the batch is target: unlabelled
     domain = (torch.arange(B) < B // 2).float()
     scale = 1.0 / (B * T)
+    batch = {"y": y, "x": labels, "mask": mask, "domain": domain}
 
     def step(loss_fn):
         t0 = time.perf_counter()
@@ -54,40 +70,44 @@ def main() -> None:
         opt.step()
         return time.perf_counter() - t0
 
-    pyro_step = lambda: elbo.differentiable_loss(net.model, net.guide, y, labels, mask, domain, scale=scale)  # noqa: E731
-    torch_step = lambda: reference_loss(net, y, labels, mask, domain, scale=scale)  # noqa: E731
-    for _ in range(3):  # warm-up
-        step(pyro_step), step(torch_step)
-    times = {"pyro": [], "torch": []}
-    for _ in range(a.repeats):
-        times["pyro"].append(step(pyro_step))
-        times["torch"].append(step(torch_step))
-    med = {k: statistics.median(v) for k, v in times.items()}
-    print(f"machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, threads {torch.get_num_threads()}")
-    print(f"batch {B}, sequence {T}, rnn {a.rnn}, paper sizes; {a.repeats} alternating repeats")
-    for k in ("pyro", "torch"):
-        q = sorted(times[k])
-        print(f"{k:>5} step: median {med[k]:.3f} s (min {q[0]:.3f}, max {q[-1]:.3f})")
-    # A whole DSVB training step as train.py runs it: the SVI step above plus the discriminator step.
-    from dsvb_pyro.config import TrainConfig
-    from dsvb_pyro.train import DSVBMethod
-
-    method = DSVBMethod(2, 22, ModelConfig(rnn=a.rnn), TrainConfig())
-    batch = {"y": y, "x": labels, "mask": mask, "domain": domain}
-    full = []
-    for i in range(a.repeats // 2 + 2):
+    def whole():
         t0 = time.perf_counter()
         method.train_step(batch)
-        if i >= 2:
-            full.append(time.perf_counter() - t0)
-    full_med = statistics.median(full)
+        return time.perf_counter() - t0
+
+    steps = {
+        "reference": lambda: step(lambda: reference_loss(net, y, labels, mask, domain, scale=scale)),
+        "pyro": lambda: step(lambda: elbo.differentiable_loss(net.model, net.guide, y, labels, mask, domain, scale=scale)),
+        "whole": whole,
+    }
+    first = {k: f() for k, f in steps.items()}  # includes any compilation
+    for _ in range(2):  # warm-up
+        for f in steps.values():
+            f()
+    times = {k: [] for k in steps}
+    for _ in range(a.repeats):
+        for k, f in steps.items():
+            times[k].append(f())
+    med = {k: statistics.median(v) for k, v in times.items()}
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
+          f"threads {torch.get_num_threads()}, fused path {'on' if fused_enabled() else 'off (DSVB_FUSED=0)'}")
+    print(f"batch {B}, sequence {T}, rnn {a.rnn}, paper sizes; {a.repeats} alternating repeats")
+    names = {"reference": "eager reference step (reference_loss)", "pyro": "SVI step (model, guide)",
+             "whole": "whole DSVB step (SVI + discriminator)"}
+    for k in steps:
+        q = sorted(times[k])
+        print(f"{names[k]:>38}: median {med[k]:.3f} s (min {q[0]:.3f}, max {q[-1]:.3f})")
     # Paper preset on the default data (2 source configurations x 15000 samples, windows of 100,
     # stride 1, half of each batch of 128 from the target): ceil(2 * 14901 / 64) steps per epoch.
-    steps = -(-2 * (15000 - T + 1) // (B // 2))
-    print(f"full DSVB training step (SVI + discriminator): median {full_med:.3f} s")
-    print(f"paper preset: {steps} steps per epoch -> about {steps * full_med / 60:.1f} min per epoch, "
-          f"{50 * steps * full_med / 3600:.1f} h for 50 epochs")
-    print(f"ratio pyro/torch: {med['pyro'] / med['torch']:.2f}")
+    n_steps = -(-2 * (15000 - T + 1) // (B // 2))
+    print(f"paper preset: {n_steps} steps per epoch -> about {n_steps * med['whole'] / 60:.1f} min per epoch, "
+          f"{50 * n_steps * med['whole'] / 3600:.1f} h for 50 epochs")
+    print(f"ratio pyro/reference: {med['pyro'] / med['reference']:.2f}")
+    compile_s = max(0.0, first["whole"] - med["whole"])
+    print(f"compile time: 0.0 s (the fused path compiles nothing); first whole step {first['whole']:.3f} s "
+          f"({compile_s:.3f} s over the median)")
+    print("load average (1, 5, 15 min): before {:.2f} {:.2f} {:.2f}, after {:.2f} {:.2f} {:.2f}".format(*load_before, *os.getloadavg()))
+    print(f"ratio whole-step/eager-reference: {med['whole'] / med['reference']:.2f}")
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ from .config import ConfigError, ModelConfig, TrainConfig
 from .data.preprocessing import DomainMixBatchSampler, WindowSet
 from .data.schema import provenance_differences
 from .models.dsvb import DSVB
-from .models.networks import RecurrentRegressor, domain_bce
+from .models.networks import RecurrentRegressor, domain_bce, fused_enabled
 
 METHODS = ("dsvb", "gru", "lstm", "oracle")
 
@@ -48,6 +48,7 @@ class DSVBMethod:
     """Alternating steps (paper eq. 14): an SVI step on the VRNN, then a discriminator step."""
 
     name = "dsvb"
+    reuse_adversarial_gradients = True  # False: always run the discriminator again in its own step
 
     def __init__(self, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig):
         self.cfg = train_cfg
@@ -62,6 +63,12 @@ class DSVBMethod:
         B, T, _ = b["y"].shape
         scale = 1.0 / (B * T)  # per window-step, so clipping at 5 means the same at any batch size
         domain = b["domain"] if self.net.adv_weight > 0 else None
+        # One particle: the adversarial factor scored the guide's path with the discriminator's
+        # current weights, which is what the discriminator step below learns on, so its
+        # gradient is reused (see DSVB.keep_adversarial_gradients) instead of recomputed.
+        reuse = domain is not None and self.cfg.num_particles == 1 and self.reuse_adversarial_gradients and fused_enabled()
+        self.net.keep_adversarial_gradients = reuse
+        self.net.last_adversarial = None
         loss = self.elbo.differentiable_loss(
             self.net.model, self.net.guide, b["y"], b["x"], b["mask"], domain, scale=scale
         )
@@ -71,10 +78,21 @@ class DSVBMethod:
         self.opt.step()
         terms = dict(self.net.last_terms)
         # The discriminator learns on detached posterior samples of the same batch.
-        logits = self.net.discriminator(self.net.last_path)
-        disc_loss = domain_bce(logits, b["domain"]).mean() / T
         self.disc_opt.zero_grad()
-        disc_loss.backward()
+        if reuse and self.net.last_adversarial is not None:
+            # d(VRNN loss)/dw = -adv_weight * scale * d(sum of BCE)/dw; the discriminator's loss is sum of BCE / (B T).
+            leaves, logits = self.net.last_adversarial
+            factor = -1.0 / (self.net.adv_weight * scale * B * T)
+            for name, p in self.net.discriminator.named_parameters():
+                g = leaves[name].grad
+                p.grad = None if g is None else g * factor
+            with torch.no_grad():
+                disc_loss = domain_bce(logits, b["domain"]).mean() / T
+        else:
+            logits = self.net.discriminator(self.net.last_path)
+            disc_loss = domain_bce(logits, b["domain"]).mean() / T
+            disc_loss.backward()
+        self.net.keep_adversarial_gradients, self.net.last_adversarial = False, None
         torch.nn.utils.clip_grad_norm_(self.net.discriminator.parameters(), self.cfg.clip_norm)
         self.disc_opt.step()
         bce = terms.get("bce", float("nan"))

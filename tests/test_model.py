@@ -337,3 +337,93 @@ def test_particle_posterior_on_windows_and_whole_sequences():
     assert (s["lo"] <= s["mean"]).all() and (s["mean"] <= s["hi"]).all() and (s["std"] > 0).all()
     inside = ((whole["samples"] >= s["lo"]) & (whole["samples"] <= s["hi"])).mean()
     assert 0.85 <= inside <= 0.95
+
+
+# ------------------------------------------------------------------ fused training path
+
+
+def _values_and_grads(net, params, fn, *grad_weights):
+    """fn() -> tuple of tensors; returns their values and the gradients of sum(out * weight) w.r.t. params."""
+    for p in params:
+        p.grad = None
+    out = fn()
+    sum((o * w).sum() for o, w in zip(out, grad_weights)).backward()
+    return [o.detach() for o in out], [torch.zeros_like(p) if p.grad is None else p.grad.clone() for p in params]
+
+
+@pytest.mark.parametrize("rnn", ["gru", "lstm"])
+@pytest.mark.parametrize("encoder,x_encoding", [((16, 16), (8,)), ((), (8, 6)), ((16,), (8,))])
+@pytest.mark.parametrize("sample", [True, False])
+def test_fused_filter_equals_the_plain_filter_values_and_gradients(batch, rnn, encoder, x_encoding, sample):
+    """_FusedFilter (hand-written backward) against the plain autograd loop, float64: outputs and every gradient."""
+    torch.manual_seed(0)
+    cfg = dataclasses.replace(SMALL, rnn=rnn, encoder=encoder, x_encoding=x_encoding)
+    net = DSVB(N_Y, N_X, cfg).double()
+    y = batch[0].double().requires_grad_()
+    g = torch.Generator().manual_seed(7)
+    weights = [torch.randn(B, T, d, dtype=torch.float64, generator=g) for d in (N_X, N_X, N_X, SMALL.hidden)]
+    params = [*net.vrnn.parameters(), y]
+    results = [
+        _values_and_grads(net, params, lambda f=f: net.vrnn.filter(y, sample, torch.Generator().manual_seed(5), fused=f), *weights)
+        for f in (True, False)
+    ]
+    (v_fused, g_fused), (v_plain, g_plain) = results
+    for a, b in zip(v_fused + g_fused, v_plain + g_plain):
+        torch.testing.assert_close(a, b, rtol=1e-11, atol=1e-12)
+    assert any(p.abs().sum() > 0 for p in g_fused)
+
+
+def test_fused_discriminator_equals_nn_gru_values_and_gradients():
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL).double()
+    x = torch.rand(B, T, N_X, dtype=torch.float64, requires_grad=True)
+    w = torch.randn(B, T, dtype=torch.float64)
+    params = [*net.discriminator.parameters(), x]
+    (v1, g1), (v2, g2) = (_values_and_grads(net, params, lambda f=f: (net.discriminator(x, fused=f),), w) for f in (True, False))
+    for a, b in zip(v1 + g1, v2 + g2):
+        torch.testing.assert_close(a, b, rtol=1e-11, atol=1e-12)
+
+
+def test_fused_path_is_used_by_default_and_dsvb_fused_0_falls_back(batch, monkeypatch):
+    """DSVB_FUSED=0 forces the plain autograd recursions; both give the same SVI loss and gradients."""
+    y, labels, mask, domain = batch
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL).double()
+    args = [t.double() if t.is_floating_point() else t for t in (y, labels, mask, domain)]
+    runs = {}
+    for env in ("1", "0"):
+        monkeypatch.setenv("DSVB_FUSED", env)
+        out = net.vrnn.filter(args[0])
+        names = {type(o.grad_fn).__name__ for o in out} | {type(o.grad_fn.next_functions[0][0]).__name__ for o in out}
+        assert ("_FusedFilterBackward" in names) == (env == "1"), names
+        runs[env] = _loss_and_grads(net, *args)
+    torch.testing.assert_close(runs["1"][0], runs["0"][0], rtol=1e-11, atol=0)
+    for a, b in zip(runs["1"][1], runs["0"][1]):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+
+
+def test_discriminator_step_reusing_the_adversarial_gradient_equals_a_separate_step(batch):
+    """The discriminator's gradient taken from the VRNN step's adversarial factor (rescaled) is the one
+    a separate discriminator pass gives: same parameters and metrics after a few steps, float64."""
+    y, labels, mask, domain = batch
+    b = {"y": y.double(), "x": labels.double(), "mask": mask, "domain": domain.double()}
+    runs = []
+    for reuse in (True, False):
+        torch.manual_seed(0)
+        m = DSVBMethod(N_Y, N_X, SMALL, TrainConfig(adv_weight=0.7, lr=1e-2, disc_lr=1e-2))
+        m.net.double()
+        m.reuse_adversarial_gradients = reuse
+        calls = []
+        m.net.discriminator.register_forward_hook(lambda *_: calls.append(1))
+        logs = []
+        for i in range(3):
+            torch.manual_seed(10 + i)
+            logs.append(m.train_step(b))
+        assert len(calls) == (3 if reuse else 6)  # reused: the discriminator runs once per step
+        runs.append((logs, [p.detach().clone() for p in m.net.parameters()]))
+    (logs_a, params_a), (logs_b, params_b) = runs
+    for la, lb in zip(logs_a, logs_b):
+        assert la.keys() == lb.keys()
+        assert all(abs(la[k] - lb[k]) <= 1e-10 * (1 + abs(lb[k])) for k in la), (la, lb)
+    for a, c in zip(params_a, params_b):
+        torch.testing.assert_close(a, c, rtol=1e-10, atol=1e-12)

@@ -38,6 +38,13 @@ class DSVB(nn.Module):
         # discriminator step, and the model's last terms, for the progress bar.
         self.last_path: torch.Tensor | None = None
         self.last_terms: dict[str, float] = {}
+        # With `keep_adversarial_gradients` on, the model's adversarial factor runs the
+        # discriminator on detached copies of its weights that require grad (leaves
+        # outside the discriminator): the VRNN step's backward leaves in them the
+        # gradient of the adversarial term, which DSVBMethod rescales into the
+        # discriminator's own gradient instead of running the discriminator again.
+        self.keep_adversarial_gradients = False
+        self.last_adversarial: tuple[dict[str, torch.Tensor], torch.Tensor] | None = None  # (weight leaves, logits)
 
     # ------------------------------------------------------------------ model
     def model(self, y, labels=None, mask=None, domain=None, scale: float = 1.0, observe_y: bool = True,
@@ -69,18 +76,23 @@ class DSVB(nn.Module):
                 terms["label_nll"] = -label_dist.log_prob(filled).sum().detach() * scale
             if domain is not None and self.adv_weight > 0:
                 # eqs. 13-14: the VRNN maximises the discriminator's BCE on its posterior samples.
-                bce = domain_bce(self._frozen_discriminator(x), domain)
+                logits = self._frozen_discriminator(x)
+                bce = domain_bce(logits, domain)
                 pyro.factor("adversarial", self.adv_weight * bce)
                 terms["bce"] = bce.sum().detach() * scale
         self.last_terms = {k: float(v) for k, v in terms.items()}
         return y_site
 
-    def _frozen_discriminator(self, x: torch.Tensor) -> torch.Tensor:
+    def _frozen_discriminator(self, x: torch.Tensor, fused: bool | None = None) -> torch.Tensor:
         """The discriminator's logits with its weights detached: the VRNN step needs the
         gradient w.r.t. x only (the discriminator learns in its own step), and skipping
         the weight gradients saves about 5 % of the step (docs/benchmarks.md)."""
         weights = {k: v.detach() for k, v in self.discriminator.named_parameters()}
-        return functional_call(self.discriminator, weights, (x,))
+        if self.keep_adversarial_gradients:
+            weights = {k: v.requires_grad_() for k, v in weights.items()}
+        logits = functional_call(self.discriminator, weights, (x,), {"fused": fused})
+        self.last_adversarial = (weights, logits.detach()) if self.keep_adversarial_gradients else None
+        return logits
 
     def _generate(self, batch: int, steps: int):
         with pyro.plate("windows", batch):
@@ -121,10 +133,12 @@ def reference_loss(dsvb: DSVB, y, labels=None, mask=None, domain=None, scale: fl
     """The negative DSVB objective (paper eq. 9) written in plain torch, one particle.
 
     Same math as ``TraceMeanField_ELBO`` on (model, guide); used to test the Pyro
-    wiring and as the speed baseline of benchmarks/step_time.py.
+    wiring and as the speed baseline of benchmarks/step_time.py. It always runs the
+    plain autograd recursions (``fused=False``: ``VRNN.filter``'s Python loop and
+    ``nn.GRU`` in the discriminator), whatever ``DSVB_FUSED`` says.
     """
     vrnn = dsvb.vrnn
-    q_loc, q_scale, path, h = vrnn.filter(y, sample=True)
+    q_loc, q_scale, path, h = vrnn.filter(y, sample=True, fused=False)
     x_loc, x_scale = vrnn.prior_along(h)
     y_loc, y_scale = vrnn.likelihood_along(path, h)
     objective = torch.distributions.Normal(y_loc, y_scale).log_prob(y).sum()
@@ -135,5 +149,5 @@ def reference_loss(dsvb: DSVB, y, labels=None, mask=None, domain=None, scale: fl
         lp = torch.distributions.Normal(x_loc, x_scale).log_prob(torch.where(mask, labels, torch.zeros_like(labels)))
         objective = objective + torch.where(mask, lp, torch.zeros_like(lp)).sum()
     if domain is not None and dsvb.adv_weight > 0:
-        objective = objective + dsvb.adv_weight * domain_bce(dsvb._frozen_discriminator(path), domain).sum()
+        objective = objective + dsvb.adv_weight * domain_bce(dsvb._frozen_discriminator(path, fused=False), domain).sum()
     return -objective * scale
