@@ -26,3 +26,39 @@ def atomic_write(path) -> Iterator[Path]:
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def strict_json(obj):
+    """`obj` with every NaN and infinity replaced by None, numpy scalars and arrays as Python values,
+    tuples as lists and other objects (paths, ...) as their ``str``: what :func:`json.dumps` writes with
+    ``allow_nan=False``."""
+    import math
+
+    if isinstance(obj, dict):
+        return {(k if isinstance(k, (str, int, bool)) else str(k)): strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_json(v) for v in obj]
+    if isinstance(obj, bool) or obj is None or isinstance(obj, (str, int)):
+        return obj
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    tolist = getattr(obj, "tolist", None)  # numpy scalars and arrays, torch tensors
+    if callable(tolist):
+        return strict_json(tolist())
+    return str(obj)
+
+
+def json_text(obj, indent: int | None = 2) -> str:
+    """Strict JSON text of `obj` (NaN and infinities as null, see :func:`strict_json`)."""
+    import json
+
+    return json.dumps(strict_json(obj), indent=indent, allow_nan=False)
+
+
+def write_json(path, obj, indent: int | None = 2) -> Path:
+    """Write `obj` as strict JSON to `path`, atomically: NaN and infinities become ``null``."""
+    text = json_text(obj, indent=indent) + "\n"
+    path = Path(path)
+    with atomic_write(path) as tmp:
+        tmp.write_text(text)
+    return path

@@ -8,6 +8,7 @@ minutes on two CPU cores; `smoke` is tiny and exists for tests.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 
@@ -72,6 +73,13 @@ class TrainConfig:
     max_steps_per_epoch: int = 0  # 0 = a full pass over the source windows
 
     def __post_init__(self):
+        for name in ("lr", "clip_norm", "adv_weight", "disc_lr", "target_share", "val_share"):
+            if not math.isfinite(getattr(self, name)):
+                raise ConfigError(f"{name} must be a finite number, got {getattr(self, name)}")
+        if not self.lr > 0 or not self.disc_lr > 0 or not self.clip_norm > 0:
+            raise ConfigError(f"lr, disc_lr and clip_norm must be > 0, got {self.lr}, {self.disc_lr}, {self.clip_norm}")
+        if not 0.0 <= self.val_share < 1.0:
+            raise ConfigError(f"val_share must be in [0, 1), got {self.val_share}")
         for name in ("seq_len", "stride", "batch_size", "epochs", "eval_stride"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -167,6 +175,8 @@ def parse_assignments(items, defaults: dict, what: str, list_choices: bool = Tru
             out[k] = kind(v)
         except ValueError:
             raise ConfigError(f"--set {k}={v}: expected {'an integer' if kind is int else 'a number'}") from None
+        if kind is float and not math.isfinite(out[k]):
+            raise ConfigError(f"--set {k}={v}: expected a finite number")
     return out
 
 

@@ -21,6 +21,36 @@ def add_data_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config-col", default="configuration", help="column naming the configuration (default configuration)")
     p.add_argument("--split-col", default="split", help="column with Train/Test (default split; absent: chronological split)")
     p.add_argument("--time-col", default="time", help="column with time in seconds (default time)")
+    add_trust_option(p)
+
+
+def add_trust_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--trust-pickle", action="store_true",
+                   help="open a pickle given as data (.pkl, or a folder's new_soro_all.pkl): a pickle runs the code it "
+                   "holds, so only for files you trust (also: environment DSVB_TRUST_PICKLE=1)")
+
+
+def data_file(path: Path, trust_pickle: bool | None = None) -> Path:
+    """The file `path` names (a folder: the file in it that is read), after a note on stderr when a folder
+    falls back to its pickle; DataError for an untrusted pickle, before anything is read."""
+    import sys
+
+    from .data.io import PICKLE_SUFFIXES, TRUST_ENV, pickle_trusted, resolve_directory
+
+    path = Path(path)
+    if not path.exists():
+        raise DataError(f"data file {str(path)!r} does not exist")
+    file = resolve_directory(path) if path.is_dir() else path
+    if file.suffix.lower() in PICKLE_SUFFIXES:
+        if path.is_dir():
+            print(f"note: {path} holds no psf.parquet: reading its pickle {file}", file=sys.stderr, flush=True)
+        if not pickle_trusted(trust_pickle):
+            where = f"folder {str(path)!r} holds no psf.parquet, only the pickle {str(file)!r}" if path.is_dir() else f"{str(file)!r} is a pickle"
+            raise DataError(
+                f"{where}, and opening a pickle runs the code it holds: refused unless you trust the file; "
+                f"pass --trust-pickle (or set {TRUST_ENV}=1), or convert it once to a Parquet table"
+            )
+    return file
 
 
 def add_scenario_options(p: argparse.ArgumentParser, default: str | None = "1") -> None:
@@ -65,7 +95,9 @@ def load_data(args, data_config, progress: bool = True):
             measurements=tuple(args.measurements), states=tuple(args.states), configuration=args.config_col,
             split=args.split_col, time=args.time_col,
         )
-    return load_dataset(args.data, mapping), args.data
+    trust = True if getattr(args, "trust_pickle", False) else None
+    data_file(args.data, trust)
+    return load_dataset(args.data, mapping, trust_pickle=trust), args.data
 
 
 def scenario_from(args):

@@ -19,13 +19,14 @@ import sys
 from pathlib import Path
 
 from . import __version__
-from .config import ConfigError, get_preset
-from .data.schema import DataError
+from .config import get_preset
+from .exits import Parser, EPILOG, guarded
 from .data_options import add_data_options, add_scenario_options, load_data, sampling_warnings, scenario_from
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m dsvb_pyro.describe", description=__doc__.split("\n\n")[0].split(": ", 1)[1])
+    p = Parser(prog="python -m dsvb_pyro.describe", description=__doc__.split("\n\n")[0].split(": ", 1)[1],
+                                epilog=EPILOG)
     p.add_argument("file", nargs="?", type=Path, help="data file or folder (default: the simulated PSF data)")
     add_data_options(p)
     add_scenario_options(p, default=None)
@@ -71,24 +72,23 @@ def report(dataset, data_path, scenario=None) -> str:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     args.data = args.file if args.file is not None else args.data
-    try:
-        scenario = scenario_from(args)
-        dataset, data_path = load_data(args, get_preset("fast").data, progress=not args.no_progress)
-        if scenario is not None:
-            scenario.validate(dataset)
-        print(report(dataset, data_path, scenario))
-        for line in sampling_warnings(dataset, dataset.configurations):
-            print(f"warning: {line}", file=sys.stderr)
-        if args.plot is not None:
-            from .plots import plot_data_ranges
+    return guarded(lambda: _describe(args))
 
-            args.plot.parent.mkdir(parents=True, exist_ok=True)
-            plot_data_ranges(dataset, scenario).savefig(args.plot, dpi=110)
-            print(f"figure: {args.plot}")
-    except (DataError, ConfigError, FileNotFoundError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    return 0
+
+def _describe(args) -> None:
+    scenario = scenario_from(args)
+    dataset, data_path = load_data(args, get_preset("fast").data, progress=not args.no_progress)
+    if scenario is not None:
+        scenario.validate(dataset)
+    print(report(dataset, data_path, scenario))
+    for line in sampling_warnings(dataset, dataset.configurations):
+        print(f"warning: {line}", file=sys.stderr)
+    if args.plot is not None:
+        from .plots import plot_data_ranges
+
+        args.plot.parent.mkdir(parents=True, exist_ok=True)
+        plot_data_ranges(dataset, scenario).savefig(args.plot, dpi=110)
+        print(f"figure: {args.plot}")
 
 
 if __name__ == "__main__":

@@ -40,7 +40,9 @@ import time
 import traceback
 from pathlib import Path
 
-from .data_options import add_window_options
+from .atomic import write_json
+from .data_options import add_trust_option, add_window_options
+from .exits import Parser, EXPERIMENT_EPILOG, RUNS_FAILED, guarded, int_range, positive_int, seed_type
 
 METHODS = ("gru", "lstm", "dsvb-gru", "dsvb-lstm", "dsvb-gru-nodat", "oracle-gru")
 # method label -> (pipeline method, rnn, preset.train overrides)
@@ -242,7 +244,7 @@ def _worker_init() -> None:
 _PREP_CACHE: dict = {}
 
 
-def _prepared(data: str, scenario: int, preset_name: str):
+def _prepared(data: str, scenario: int, preset_name: str, trust_pickle: bool | None = None):
     """Scaled windows per (data, scenario, preset), cached in the worker (the last one only)."""
     from .data.io import load_dataset
     from .data.scenarios import get_scenario
@@ -251,7 +253,7 @@ def _prepared(data: str, scenario: int, preset_name: str):
     key = (data, scenario, preset_name)
     if key not in _PREP_CACHE:
         _PREP_CACHE.clear()
-        _PREP_CACHE[key] = prepare(load_dataset(data), get_scenario(scenario), resolve_preset(preset_name))
+        _PREP_CACHE[key] = prepare(load_dataset(data, trust_pickle=trust_pickle), get_scenario(scenario), resolve_preset(preset_name))
     return _PREP_CACHE[key]
 
 
@@ -274,7 +276,7 @@ def run_one(spec: dict) -> dict:
         if method not in METHOD_SPECS:
             raise ExperimentError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
         name, rnn, over = METHOD_SPECS[method]
-        prep = _prepared(spec["data"], spec["scenario"], spec["preset"])
+        prep = _prepared(spec["data"], spec["scenario"], spec["preset"], spec.get("trust_pickle"))
         if over:
             prep = dataclasses.replace(prep, preset=with_overrides(prep.preset, train=over))
         out = Path(spec["dir"])
@@ -283,8 +285,8 @@ def run_one(spec: dict) -> dict:
         model.meta.update(data=spec["data"], experiment_method=method)
         metrics = evaluate_model(model)
         save_model(model, out)
-        (out / "history.json").write_text(json.dumps(model.fit_state.history, indent=1))
-        (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+        write_json(out / "history.json", model.fit_state.history, indent=1)
+        write_json(out / "metrics.json", metrics)
         wall = time.perf_counter() - t0
         common = {
             "scenario": spec["scenario"], "method": method, "seed": spec["seed"], "preset": spec["preset"],
@@ -327,8 +329,14 @@ def run_grid(
     out: Path = Path("runs/experiment"),
     data: Path | None = None,
     progress: bool = True,
+    trust_pickle: bool | None = None,
 ) -> dict:
-    """Run the missing runs of the grid; returns {"done": n, "skipped": n, "failed": [labels]}."""
+    """Run the missing runs of the grid; returns {"done": n, "skipped": n, "failed": [labels]}.
+
+    A pickle as `data` is read only when trusted (`trust_pickle`, or DSVB_TRUST_PICKLE=1), checked here
+    before any worker starts."""
+    from .data_options import data_file
+
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     import multiprocessing as mp
 
@@ -336,6 +344,7 @@ def run_grid(
 
     resolve_preset(preset)  # a clear error for a bad preset name or override before anything starts
     data_path = ensure_data(data, preset, progress=progress)
+    data_file(data_path, trust_pickle)
     check_same_data(csv_path, data_simulator(data_path))
     workers = max(1, int(workers or os.cpu_count() or 1))
     done = done_keys(csv_path)
@@ -348,7 +357,7 @@ def run_grid(
                     continue
                 specs.append({
                     "scenario": int(sc), "method": m, "seed": int(s), "preset": preset, "data": str(data_path),
-                    "dir": str(run_dir(out, preset, sc, m, s)), "workers": workers,
+                    "dir": str(run_dir(out, preset, sc, m, s)), "workers": workers, "trust_pickle": trust_pickle,
                 })
     # Longest first, so the slow DSVB runs do not end up alone at the tail of the grid.
     specs.sort(key=lambda sp: (not sp["method"].startswith("dsvb"), sp["scenario"], sp["seed"]))
@@ -595,7 +604,7 @@ def _series(model, rec):
 
 
 def make_figures(out: Path, figures: Path, preset: str, scenarios, data: Path, tsne_points: int = 1500, seconds: float = 120.0,
-                 say=print) -> list[Path]:
+                 say=print, trust_pickle: bool | None = None) -> list[Path]:
     """Fig. 3 (force and tip distance on target test), Fig. 4 (t-SNE), training curves; returns the files written."""
     import matplotlib
 
@@ -613,7 +622,7 @@ def make_figures(out: Path, figures: Path, preset: str, scenarios, data: Path, t
     figures = Path(figures)
     figures.mkdir(parents=True, exist_ok=True)
     written = []
-    dataset = load_dataset(data)
+    dataset = load_dataset(data, trust_pickle=trust_pickle)
     names = list(dataset.state_names)
     fig3_rows, tsne_rows = [], []
     for sc in scenarios:
@@ -681,13 +690,14 @@ def _save(fig, path: Path) -> Path:
 
 # ============================================================================ CLI
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="python -m dsvb_pyro.experiment",
         description="Table I of the paper over scenarios x methods x seeds, in parallel local processes; resumable from the CSV.",
+        epilog=EXPERIMENT_EPILOG,
     )
     p.add_argument("--scenarios", nargs="+", type=int, choices=(1, 2, 3, 4), default=[1, 2, 3, 4], help="paper scenarios (default 1 2 3 4)")
     p.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS), help=f"methods (default: {' '.join(METHODS)})")
-    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4], help="seeds (default 0 1 2 3 4)")
+    p.add_argument("--seeds", nargs="+", type=seed_type, default=[0, 1, 2, 3, 4], help="seeds (default 0 1 2 3 4)")
     p.add_argument("--preset", default="fast", help="hyperparameter preset: paper, fast, smoke (default fast)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE", default=[],
                    help="override a training or model setting (repeatable), e.g. --set adv_weight=10 or --set decoder_memory=false; the preset column becomes fast+adv_weight=10.0")
@@ -695,15 +705,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="scaling convention (default paper: the first source configuration, clipped, as in the paper's "
                    "Table I; standard or minmax: fitted on all source Train data, not clipped); recorded in the preset column as +scaling=...")
     add_window_options(p)
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help=f"parallel worker processes, one torch thread each (default {os.cpu_count()})")
+    p.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1, help=f"parallel worker processes, one torch thread each (default {os.cpu_count()})")
     p.add_argument("--csv", type=Path, default=Path("docs/results/table1_runs.csv"), help="per-run CSV, appended to (default docs/results/table1_runs.csv)")
     p.add_argument("--out", type=Path, default=Path("runs/experiment"), help="runs: <out>/<preset>/<scenario>/<method>/seed<k> (default runs/experiment)")
     p.add_argument("--figures", type=Path, default=Path("docs/figures"), help="figure folder (default docs/figures)")
     p.add_argument("--data", type=Path, help="data set (file or folder, see python -m dsvb_pyro.fit); default: the preset's simulated data")
     p.add_argument("--summary-only", action="store_true", help="train nothing: regenerate the tables and figures from the CSV and saved runs")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
-    p.add_argument("--tsne-points", type=int, default=1500, help="t-SNE points per domain (default 1500)")
+    p.add_argument("--tsne-points", type=int_range(10), default=1500, help="t-SNE points per domain (default 1500)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (one line per finished run)")
+    add_trust_option(p)
     return p
 
 
@@ -715,55 +726,49 @@ def _window_settings(args) -> dict:
 
     data = None
     if any(parse_length(v)[1] == "s" for v in (args.window, args.stride, args.eval_stride) if v):
-        data = load_dataset(ensure_data(args.data, args.preset, progress=not args.no_progress))
+        data = load_dataset(ensure_data(args.data, args.preset, progress=not args.no_progress),
+                            trust_pickle=True if args.trust_pickle else None)
     return window_overrides(args, data)
 
 
 def main(argv=None) -> int:
-    from .config import ConfigError
-    from .data.schema import DataError
-
     args = build_parser().parse_args(argv)
-    progress = not args.no_progress
-    try:
-        overrides = parse_overrides(args.set)
-        overrides.setdefault("scaling", args.scaling)
-        if args.window or args.stride or args.eval_stride:
-            overrides.update(_window_settings(args))
-        args.preset = preset_label(args.preset, overrides)
-        resolve_preset(args.preset)
-        if args.workers < 1:
-            raise ExperimentError(f"--workers must be >= 1, got {args.workers}")
-        if any(s < 0 for s in args.seeds):
-            raise ExperimentError(f"seeds must be >= 0, got {args.seeds}")
-        if args.tsne_points < 10:
-            raise ExperimentError(f"--tsne-points must be >= 10, got {args.tsne_points}")
-        failed = []
-        if not args.summary_only:
-            res = run_grid(args.scenarios, args.methods, args.seeds, preset=args.preset, workers=args.workers,
-                           csv_path=args.csv, out=args.out, data=args.data, progress=progress)
-            failed = res["failed"]
-        if not args.csv.is_file():
-            raise ExperimentError(f"no runs CSV at {args.csv}: run the grid first")
-        s = write_summary(args.csv)
-        print(f"summary: {s['md']}, {s['tex']}")
-        if not args.no_figures:
-            data = args.data if args.data is not None else default_data_path(args.preset)
-            if not Path(data).exists():
-                print(f"figures skipped: no data at {data}", file=sys.stderr)
-            else:
-                make_figures(args.out, args.figures, args.preset, args.scenarios, data, tsne_points=args.tsne_points)
-        if failed:
-            print(f"{len(failed)} runs failed: {', '.join(failed)} (see {args.out / 'failures.log'})", file=sys.stderr)
-            return 1
-    except (ExperimentError, ConfigError, DataError, FileNotFoundError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("\ninterrupted: finished runs are in the CSV; rerun the same command to continue", file=sys.stderr)
-        return 130
-    return 0
+    return guarded(lambda: _main(args), extra_errors=(ExperimentError,),
+                   interrupted="interrupted: finished runs are in the CSV; rerun the same command to continue")
 
+
+def _main(args) -> int:
+    progress = not args.no_progress
+    trust = True if args.trust_pickle else None
+    overrides = parse_overrides(args.set)
+    overrides.setdefault("scaling", args.scaling)
+    if args.window or args.stride or args.eval_stride:
+        overrides.update(_window_settings(args))
+    args.preset = preset_label(args.preset, overrides)
+    resolve_preset(args.preset)
+    if args.csv.exists() and not args.csv.is_file():
+        raise ExperimentError(f"--csv {args.csv}: is a folder, not a CSV file")
+    if args.out.exists() and not args.out.is_dir():
+        raise ExperimentError(f"--out {args.out}: is a file, not a folder")
+    failed = []
+    if not args.summary_only:
+        res = run_grid(args.scenarios, args.methods, args.seeds, preset=args.preset, workers=args.workers,
+                       csv_path=args.csv, out=args.out, data=args.data, progress=progress, trust_pickle=trust)
+        failed = res["failed"]
+    if not args.csv.is_file():
+        raise ExperimentError(f"no runs CSV at {args.csv}: run the grid first")
+    s = write_summary(args.csv)
+    print(f"summary: {s['md']}, {s['tex']}")
+    if not args.no_figures:
+        data = args.data if args.data is not None else default_data_path(args.preset)
+        if not Path(data).exists():
+            print(f"figures skipped: no data at {data}", file=sys.stderr)
+        else:
+            make_figures(args.out, args.figures, args.preset, args.scenarios, data, tsne_points=args.tsne_points, trust_pickle=trust)
+    if failed:
+        print(f"error: {len(failed)} runs failed: {', '.join(failed)} (see {args.out / 'failures.log'})", file=sys.stderr)
+        return RUNS_FAILED
+    return 0
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -21,14 +21,17 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
+import math
 import sys
 import time
 from pathlib import Path
 
 from . import __version__
-from .config import PRESETS, SCALINGS, ConfigError, get_preset, to_dict, with_overrides
+from . import fingerprint
+from .atomic import write_json
+from .config import PRESETS, SCALINGS, get_preset, to_dict, with_overrides
 from .data.schema import DataError
+from .exits import Parser, EPILOG, RefusedError, float_range, guarded, positive_int, seed_type
 from .data_options import (
     add_data_options,
     add_scenario_options,
@@ -43,9 +46,10 @@ METHOD_CHOICES = ("dsvb", "gru", "lstm", "oracle")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="python -m dsvb_pyro.fit",
         description="Train DSVB (Pyro) and RNN baselines for cross-configuration soft-robot state inference.",
+        epilog=EPILOG,
     )
     add_scenario_options(p)
     p.add_argument("--method", nargs="+", choices=METHOD_CHOICES, default=["dsvb", "gru"], help="methods to train (default: dsvb gru)")
@@ -57,23 +61,27 @@ def build_parser() -> argparse.ArgumentParser:
                    "minmax = min-max on the same data; neither clips; paper = min-max on the first source "
                    "configuration's Train split, clipped to [0, 1] (the paper's convention)")
     add_window_options(p)
-    p.add_argument("--epochs", type=int, help="override the preset's number of epochs")
-    p.add_argument("--adv-weight", type=float, help="override the adversarial weight")
+    p.add_argument("--epochs", type=positive_int, help="override the preset's number of epochs (>= 1)")
+    p.add_argument("--adv-weight", type=float_range(0.0), help="override the adversarial weight (finite, >= 0)")
     p.add_argument("--decoder-without-memory", action="store_true",
                    help="DSVB's decoder sees the state only, p(y_n | x_n), not the paper's p(y_n | x_n, h_n) (docs/model.md)")
-    p.add_argument("--val-share", type=float, help="hold out this share of *source* training windows for early stopping")
-    p.add_argument("--patience", type=int, help="early-stopping patience in epochs on the source validation RMSE (needs --val-share)")
-    p.add_argument("--seed", type=int, default=0, help="seed for numpy, torch and Pyro (default 0)")
+    p.add_argument("--val-share", type=float_range(0.0, 0.5, lo_open=True, hi_open=True),
+                   help="hold out this share, in (0, 0.5), of *source* training windows for early stopping")
+    p.add_argument("--patience", type=positive_int, help="early-stopping patience in epochs on the source validation RMSE (needs --val-share)")
+    p.add_argument("--seed", type=seed_type, default=0, help="seed for numpy, torch and Pyro, 0 to 2**32-1 (default 0)")
     p.add_argument("--out", type=Path, help="output folder (default runs/<scenario>-<preset>-seed<seed>)")
     p.add_argument("--device", default="cpu", help="torch device (only cpu is supported by this version)")
-    p.add_argument("--resume", action="store_true", help="continue from the checkpoints in --out")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from the checkpoints in --out; refused when --out was trained on other data or settings")
+    p.add_argument("--overwrite", action="store_true", help="replace a finished or partial run in --out (refused without it)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--version", action="version", version=f"dsvb_pyro {__version__}")
     return p
 
 
 def _table(results: dict) -> str:
-    """One row per method and domain: RMSE in physical units per state group first, then in scaled units."""
+    """One row per method and domain: RMSE in physical units per state group first, then in scaled units.
+    A metric that is not defined (no labels) is shown as n/a."""
     import pandas as pd
 
     rows = []
@@ -91,7 +99,30 @@ def _table(results: dict) -> str:
                     row[f"{k[5:]} (scaled)"] = v
             rows.append(row)
     frame = pd.DataFrame(rows)
-    return frame.to_string(index=False, float_format=lambda v: f"{v:.4f}")
+    return frame.to_string(index=False, float_format=lambda v: f"{v:.4f}", na_rep="n/a")
+
+
+def _undefined(v) -> bool:
+    return v is None or (isinstance(v, float) and not math.isfinite(v))
+
+
+def metric_notes(results: dict, dataset, scenario, split: str = "Test") -> list[str]:
+    """Why a metric of the table is not defined: one line per domain (and state group) without labels."""
+    import numpy as np
+
+    notes = []
+    for domain, cfgs in (("source", scenario.source), ("target", scenario.target)):
+        undefined = {k for m in results.values() for k, v in m[domain].items() if k.startswith("rmse") and _undefined(v)}
+        if not undefined:
+            continue
+        mask = np.concatenate([dataset.get(c, split).mask for c in cfgs])
+        if not mask.any():
+            notes.append(f"{domain}: no labelled state in the {split} split ({'+'.join(cfgs)}), RMSE not defined")
+            continue
+        for group, idx in dataset.state_groups.items():
+            if not mask[:, list(idx)].any():
+                notes.append(f"{domain}: no labelled {group} state in the {split} split ({'+'.join(cfgs)}), its RMSE not defined")
+    return notes
 
 
 def _samples_and_seconds(n: int, interval: float | None) -> str:
@@ -102,32 +133,57 @@ def warn(message: str) -> None:
     print(f"warning: {message}", file=sys.stderr, flush=True)
 
 
+def method_dir(out: Path, method: str, rnn: str) -> Path:
+    return out / (f"dsvb-{rnn}" if method == "dsvb" else method)
+
+
+def check_run_folder(out: Path, methods, rnn: str, resume: bool, overwrite: bool) -> None:
+    """Before anything is read or trained: --out must be a folder; --resume needs a checkpoint there;
+    a fresh start into a folder that holds a run needs --overwrite (whose run files are then removed)."""
+    if out.exists() and not out.is_dir():
+        raise RefusedError(f"--out {out}: is a file, not a folder; give a folder for the run")
+    if resume and overwrite:
+        raise RefusedError("--resume and --overwrite contradict each other: choose one")
+    if resume:
+        cks = [method_dir(out, m, rnn) / "checkpoint.pt" for m in methods]
+        if not any(c.is_file() for c in cks):
+            raise RefusedError(f"--resume: {out} holds no checkpoint ({', '.join(str(c.relative_to(out)) for c in cks)} missing); "
+                               "start without --resume")
+        return
+    found = fingerprint.run_files(out)
+    if found and not overwrite:
+        shown = ", ".join(str(f.relative_to(out)) for f in found[:3]) + (" ..." if len(found) > 3 else "")
+        raise RefusedError(f"--out {out} holds a run ({shown}): pass --resume to continue it, --overwrite to replace it, "
+                           "or choose another --out")
+    for f in found + ([out / "config.json"] if (out / "config.json").is_file() else []):
+        f.unlink()
+
+
 def run(args) -> dict:
     from .data.preprocessing import describe_scaling
     from .data.timing import dataset_interval
     from .evaluate import outside_ranges, range_warnings
-    from .pipeline import evaluate_model, prepare, save_model, train_method
+    from .pipeline import check_resumable, evaluate_model, prepare, save_model, train_method
 
     if args.device != "cpu":
         raise DataError(f"--device {args.device}: this version trains on the CPU only")
     preset = get_preset(args.preset)
     train_over = {"scaling": args.scaling}
     if args.epochs is not None:
-        if args.epochs < 1:
-            raise DataError(f"--epochs must be >= 1, got {args.epochs}")
         train_over["epochs"] = args.epochs
     if args.adv_weight is not None:
         train_over["adv_weight"] = args.adv_weight
     if args.val_share is not None:
-        if not 0.0 < args.val_share < 0.5:
-            raise DataError(f"--val-share must be in (0, 0.5), got {args.val_share}")
         train_over["val_share"] = args.val_share
     if args.patience is not None:
-        if args.patience < 1:
-            raise DataError(f"--patience must be >= 1, got {args.patience}")
+        if args.val_share is None:
+            raise DataError("--patience needs --val-share: early stopping uses held-out source windows")
         train_over["patience"] = args.patience
     model_over = {"decoder_memory": False} if args.decoder_without_memory else {}
     scenario = scenario_from(args)
+    methods = list(dict.fromkeys(args.method))
+    out = args.out or Path("runs") / f"{scenario.name}-{preset.name}-seed{args.seed}"
+    check_run_folder(out, methods, args.rnn, args.resume, getattr(args, "overwrite", False))
     t0 = time.perf_counter()
     progress = not args.no_progress
     dataset, data_path = load_data(args, preset.data, progress=progress)
@@ -138,8 +194,20 @@ def run(args) -> dict:
         warn(line)
     mapping_dict = dataset.meta.get("column_mapping")
     prep = prepare(dataset, scenario, preset)
-    out = args.out or Path("runs") / f"{scenario.name}-{preset.name}-seed{args.seed}"
-    out.mkdir(parents=True, exist_ok=True)
+    fp = fingerprint.make(dataset, scenario, preset, methods, args.rnn, args.seed)
+    if args.resume:
+        trained = fingerprint.read(out)
+        if trained is None:
+            warn(f"{out} records no {fingerprint.FILE} (a run of an older version): resuming on the checkpoints' own data check only")
+        else:
+            diffs = fingerprint.differences(trained, fp)
+            if diffs:
+                raise RefusedError(f"--resume: {out} was trained on other data or settings: {'; '.join(diffs)}; "
+                                   "start without --resume in another --out")
+    if args.resume:
+        for method in methods:
+            check_resumable(prep, method, args.rnn, method_dir(out, method, args.rnn))
+    fingerprint.write(out, fp)
     scaling = describe_scaling(preset.train.scaling, scenario)
     t = preset.train
     try:
@@ -162,32 +230,37 @@ def run(args) -> dict:
     for line in range_warnings(ranges, clip=prep.scalers.x.clip):
         warn(line)
     results, summary = {}, {}
-    for method in args.method:
-        mdir = out / (f"dsvb-{args.rnn}" if method == "dsvb" else method)
+    for method in methods:
+        mdir = method_dir(out, method, args.rnn)
         model = train_method(prep, method, seed=args.seed, rnn=args.rnn, out_dir=mdir, resume=args.resume, progress=progress)
         # Where the data came from, so that `python -m dsvb_pyro.ppc --checkpoint DIR` finds them again.
         model.meta.update(data=str(data_path), columns=mapping_dict)
         metrics = evaluate_model(model)
         save_model(model, mdir)
-        (mdir / "metrics.json").write_text(json.dumps(metrics, indent=2))
+        write_json(mdir / "metrics.json", metrics)
         results[model.label] = metrics
         summary[model.label] = {"dir": str(mdir), **model.meta}
+    notes = metric_notes(results, dataset, scenario)
     config = {
         "version": __version__,
         "preset": to_dict(preset),
         "scenario": dataclasses.asdict(scenario),
         "seed": args.seed,
-        "methods": args.method,
+        "methods": methods,
         "rnn": args.rnn,
         "data": str(data_path),
+        "data_hash": fp["data_hash"],
         "data_meta": dataset.meta,
         "command": " ".join(["python -m dsvb_pyro.fit", *sys.argv[1:]]),
     }
-    (out / "config.json").write_text(json.dumps(config, indent=2, default=str))
-    (out / "metrics.json").write_text(json.dumps({"results": results, "runs": summary, "scaling": scaling, "outside_scaler_range": ranges}, indent=2))
+    write_json(out / "config.json", config)
+    write_json(out / "metrics.json", {"results": results, "runs": summary, "scaling": scaling, "outside_scaler_range": ranges,
+                                      "notes": notes})
     print()
     print(f"RMSE on the Test split, in physical units per state group; scaled columns: {scaling}")
     print(_table(results))
+    for note in notes:
+        print(f"note: {note}")
     print()
     print(f"wall time {time.perf_counter() - t0:.0f} s")
     print(f"models: {', '.join(s['dir'] + '/model.pt' for s in summary.values())}")
@@ -197,17 +270,13 @@ def run(args) -> dict:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
+    args = build_parser().parse_args(argv)
+
+    def body() -> None:
         run(args)
-    except (DataError, ConfigError, FileNotFoundError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("\ninterrupted: the last finished epoch is in the checkpoint; rerun with --resume to continue", file=sys.stderr)
-        return 130
-    return 0
+
+    return guarded(body,
+                   interrupted="interrupted: the last finished epoch is in the checkpoint; rerun with --resume to continue")
 
 
 if __name__ == "__main__":

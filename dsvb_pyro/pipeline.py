@@ -112,6 +112,8 @@ def train_method(
     ds = prep.dataset
     m = make_method(method, ds.n_y, ds.n_x, prep.preset.model, prep.preset.train, rnn=rnn)
     ck = Path(out_dir) / "checkpoint.pt" if out_dir is not None else None
+    if resume and ck is not None and ck.exists():
+        check_checkpoint(ck, m)
     t0 = time.perf_counter()
     state = fit(
         m, training_windows(prep, method), prep.preset.train, seed=seed, checkpoint=ck, resume=resume,
@@ -122,6 +124,89 @@ def train_method(
     return TrainedModel(method, rnn, m, prep, state, meta)
 
 
+#: Entries of a training checkpoint (train.fit writes them every epoch).
+CHECKPOINT_KEYS = ("modules", "optimizers", "state", "rng")
+STATE_KEYS = ("epoch", "history", "best_val", "best_epoch", "best_weights", "stale")
+
+
+def _short(exc: BaseException) -> str:
+    """`Type: message`, on one line, up to its first sentence and at most 120 characters."""
+    text = " ".join(f"{type(exc).__name__}: {exc}".split())
+    if len(text) > 120 and ". " in text:
+        text = text.split(". ")[0]
+    return text if len(text) <= 120 else text[:117] + "..."
+
+
+def check_resumable(prep: Prepared, method: str, rnn: str, out_dir: Path) -> None:
+    """Before anything trains: the checkpoint in `out_dir` (if any) can resume `method` (see :func:`check_checkpoint`)."""
+    ck = Path(out_dir) / "checkpoint.pt"
+    if ck.exists():
+        ds = prep.dataset
+        check_checkpoint(ck, make_method(method, ds.n_y, ds.n_x, prep.preset.model, prep.preset.train, rnn=rnn))
+
+
+def _read_torch_file(path: Path, what: str) -> dict:
+    """torch.load(weights_only=True) of `path`; DataError naming the file for anything that is not a readable dict."""
+    try:
+        if path.stat().st_size == 0:
+            raise DataError(f"{path}: empty file (0 bytes), not a {what}")
+        d = torch.load(path, map_location="cpu", weights_only=True)
+    except DataError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - EOFError, UnpicklingError, RuntimeError, OSError, KeyError, ... of a bad file
+        detail = _short(exc)
+        raise DataError(f"{path}: not a readable {what}: truncated, corrupted or foreign file ({detail})") from None
+    if not isinstance(d, dict):
+        raise DataError(f"{path}: not a {what}: it holds a {type(d).__name__}, not a dict")
+    return d
+
+
+def _check_shapes(path: Path, saved: dict, method, what: str, fix: str) -> None:
+    """Every module of `method` is in `saved` with the same entries and shapes."""
+    if not isinstance(saved, dict) or set(saved) != set(method.modules):
+        found = sorted(saved) if isinstance(saved, dict) else type(saved).__name__
+        raise DataError(f"{path}: {what} of another method (modules {found}, expected {sorted(method.modules)}); {fix}")
+    for k, mod in method.modules.items():
+        want, have = mod.state_dict(), saved[k]
+        if not isinstance(have, dict):
+            raise DataError(f"{path}: {what}: module {k!r} holds a {type(have).__name__}, not weights; {fix}")
+        missing, extra = sorted(set(want) - set(have)), sorted(set(have) - set(want))
+        if missing or extra:
+            name = (missing or extra)[0]
+            raise DataError(f"{path}: {what} of another model: {k}.{name} is {'missing' if missing else 'unexpected'} "
+                            f"({len(missing)} missing, {len(extra)} unexpected entries); {fix}")
+        for name, t in want.items():
+            h = have[name]
+            if not isinstance(h, torch.Tensor) or tuple(h.shape) != tuple(t.shape):
+                shape = list(h.shape) if isinstance(h, torch.Tensor) else type(h).__name__
+                raise DataError(f"{path}: {what} of another model: {k}.{name} has shape {shape} there, {list(t.shape)} here "
+                                f"(other measurements, states or model settings); {fix}")
+
+
+def check_checkpoint(path: Path, method) -> dict:
+    """Read the training checkpoint `path` once and check that `train.fit` can resume `method` from it.
+
+    Raises :class:`DataError` with one line naming the file for an empty, truncated,
+    corrupted or foreign file, missing entries, or weights of other shapes (a model
+    of other data or settings). Returns the checkpoint.
+    """
+    path = Path(path)
+    fix = "delete it or train into another folder"
+    ck = _read_torch_file(path, "training checkpoint")
+    missing = [k for k in CHECKPOINT_KEYS if k not in ck]
+    if missing:
+        raise DataError(f"{path}: not a training checkpoint of dsvb_pyro: no {', '.join(repr(k) for k in missing)} entry; {fix}")
+    state = ck["state"]
+    if not isinstance(state, dict) or any(k not in state for k in STATE_KEYS):
+        raise DataError(f"{path}: incomplete training checkpoint: its 'state' lacks {[k for k in STATE_KEYS if not isinstance(state, dict) or k not in state]}; {fix}")
+    _check_shapes(path, ck["modules"], method, "checkpoint", fix)
+    opts = ck["optimizers"]
+    if not isinstance(opts, dict) or set(opts) != set(method.optimizers):
+        raise DataError(f"{path}: checkpoint of another method: optimizers {sorted(opts) if isinstance(opts, dict) else opts!r}, "
+                        f"expected {sorted(method.optimizers)}; {fix}")
+    return ck
+
+
 def evaluate_model(model: TrainedModel, dataset: RobotDataset | None = None, whole: bool = False) -> dict:
     prep = model.prep
     t = prep.preset.train
@@ -129,11 +214,14 @@ def evaluate_model(model: TrainedModel, dataset: RobotDataset | None = None, who
 
 
 # ---------------------------------------------------------------------------- persistence
+MODEL_FORMAT = "dsvb_pyro.model/1"
+
+
 def save_model(model: TrainedModel, out_dir: Path) -> Path:
     """`out_dir/model.pt`: weights, scalers, names, resolved config; loadable with weights_only=True."""
     prep, ds = model.prep, model.prep.dataset
     payload = {
-        "format": "dsvb_pyro.model/1",
+        "format": MODEL_FORMAT,
         "version": __version__,
         "method": model.method_name,
         "rnn": model.rnn,
@@ -181,16 +269,27 @@ def load_model(path: Path) -> LoadedModel:
         path = path / "model.pt"
     if not path.exists():
         raise FileNotFoundError(f"no saved model at {path}")
-    d = torch.load(path, map_location="cpu", weights_only=True)
-    preset = from_dict(json.loads(d["preset"]))
-    sc = json.loads(d["scenario"])
-    scenario = Scenario(sc["name"], tuple(sc["source"]), tuple(sc["target"]), sc.get("number"))
-    m = make_method(d["method"], d["n_y"], d["n_x"], preset.model, preset.train, rnn=d["rnn"])
-    for k, mod in m.modules.items():
-        mod.load_state_dict(d["modules"][k])
-        mod.eval()
-    return LoadedModel(
-        d["method"], d["rnn"], m, preset, scenario, Scalers(scaler_from_dict(d["scalers"]["y"]), scaler_from_dict(d["scalers"]["x"])),
-        tuple(d["measurement_names"]), tuple(d["state_names"]), tuple(d["state_units"]),
-        {k: tuple(v) for k, v in json.loads(d["state_groups"]).items()}, json.loads(d["meta"]),
-    )
+    d = _read_torch_file(path, "dsvb_pyro model file")
+    if d.get("format") != MODEL_FORMAT:
+        found = f"format {d['format']!r}" if "format" in d else f"no 'format' entry; keys {sorted(map(str, d))[:6]}"
+        raise DataError(f"{path}: not a dsvb_pyro model file ({found}, expected format {MODEL_FORMAT!r})")
+    try:
+        preset = from_dict(json.loads(d["preset"]))
+        sc = json.loads(d["scenario"])
+        scenario = Scenario(sc["name"], tuple(sc["source"]), tuple(sc["target"]), sc.get("number"))
+        m = make_method(d["method"], d["n_y"], d["n_x"], preset.model, preset.train, rnn=d["rnn"])
+        _check_shapes(path, d["modules"], m, "model file", "train it again")
+        for k, mod in m.modules.items():
+            mod.load_state_dict(d["modules"][k])
+            mod.eval()
+        return LoadedModel(
+            d["method"], d["rnn"], m, preset, scenario, Scalers(scaler_from_dict(d["scalers"]["y"]), scaler_from_dict(d["scalers"]["x"])),
+            tuple(d["measurement_names"]), tuple(d["state_names"]), tuple(d["state_units"]),
+            {k: tuple(v) for k, v in json.loads(d["state_groups"]).items()}, json.loads(d["meta"]),
+        )
+    except DataError:
+        raise
+    except KeyError as exc:
+        raise DataError(f"{path}: incomplete dsvb_pyro model file: no {exc} entry") from None
+    except Exception as exc:  # noqa: BLE001 - bad JSON, wrong types, an unknown method or settings in a damaged file
+        raise DataError(f"{path}: damaged dsvb_pyro model file ({' '.join(f'{type(exc).__name__}: {exc}'.split())[:160]})") from None

@@ -44,7 +44,10 @@ from pyro.infer import Predictive
 from pyro.ops.stats import crps_empirical
 
 from .data.preprocessing import build_windows, make_windows, validation_split
+from .atomic import write_json
 from .data.schema import DataError, RobotDataset, provenance_differences
+from .data_options import add_trust_option
+from .exits import Parser, EPILOG, guarded, int_range, positive_int, seed_type
 
 LEVELS = (0.5, 0.9, 0.95)
 RELIABILITY_LEVELS = tuple(np.round(np.arange(0.05, 1.0, 0.05), 2)) + (0.99,)
@@ -656,19 +659,28 @@ def find_model_dirs(checkpoint: Path) -> tuple[Path, dict[str, Path]]:
     return dsvb_dir, baselines
 
 
-def data_mismatch(dataset: RobotDataset, model_dir: Path) -> list[str]:
-    """How `dataset` differs from the data the run was trained on, per the run's config.json (simulated data: version, seed, lengths, parameters)."""
+def run_config(model_dir: Path) -> dict:
+    """The run's config.json beside `model_dir` ({} if there is none); DataError naming it if it is unreadable."""
     config = Path(model_dir).parent / "config.json"
     if not config.is_file():
-        return []
+        return {}
     try:
-        trained = json.loads(config.read_text()).get("data_meta") or {}
-    except ValueError:
-        return []
+        d = json.loads(config.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise DataError(f"{config}: not readable JSON ({type(exc).__name__}: {exc})") from None
+    if not isinstance(d, dict):
+        raise DataError(f"{config}: holds a {type(d).__name__}, not the run's configuration")
+    return d
+
+
+def data_mismatch(dataset: RobotDataset, model_dir: Path) -> list[str]:
+    """How `dataset` differs from the data the run was trained on, per the run's config.json (simulated data: version, seed, lengths, parameters)."""
+    trained = run_config(model_dir).get("data_meta") or {}
     return provenance_differences(trained, dataset.meta)
 
 
-def resolve_dataset(loaded, model_dir: Path, data: Path | None = None, progress: bool = False) -> tuple[RobotDataset, str]:
+def resolve_dataset(loaded, model_dir: Path, data: Path | None = None, progress: bool = False,
+                    trust_pickle: bool | None = None) -> tuple[RobotDataset, str]:
     """The data a checkpoint was trained on: `data` if given, else the path in its meta.
 
     A relative path is looked up from the working directory, then from the run
@@ -681,7 +693,7 @@ def resolve_dataset(loaded, model_dir: Path, data: Path | None = None, progress:
     cols = loaded.meta.get("columns")
     mapping = ColumnMapping.from_dict(cols) if cols else None
     if data is not None:
-        ds = load_dataset(data, mapping)
+        ds = load_dataset(data, mapping, trust_pickle=trust_pickle)
         for problem in data_mismatch(ds, model_dir):
             print(f"warning: {data}: {problem}", file=sys.stderr)
         return ds, str(data)
@@ -692,16 +704,13 @@ def resolve_dataset(loaded, model_dir: Path, data: Path | None = None, progress:
     candidates = [p] if p.is_absolute() else [p] + [parent / p for parent in Path(model_dir).resolve().parents]
     for c in candidates:
         if c.exists():
-            ds = load_dataset(c, mapping)
+            ds = load_dataset(c, mapping, trust_pickle=trust_pickle)
             problems = data_mismatch(ds, model_dir)
             if problems:
                 raise DataError(f"the data at {c} are not those the model was trained on ({'; '.join(problems)}); "
                                 "pass --data PATH to use these (or other) data anyway")
             return ds, str(c)
-    config = Path(model_dir).parent / "config.json"
-    simulated = p.name.startswith("psf_sim")
-    if config.is_file():
-        simulated = json.loads(config.read_text()).get("data_meta", {}).get("source") == "simulator" or simulated
+    simulated = (run_config(model_dir).get("data_meta") or {}).get("source") == "simulator" or p.name.startswith("psf_sim")
     if simulated and mapping is None:
         from .data.simulator import ensure_simulated
 
@@ -727,6 +736,7 @@ def run_ppc(
     whole: bool = False,
     figures: bool = True,
     progress: bool = False,
+    trust_pickle: bool | None = None,
 ) -> dict:
     """Everything the CLI writes: netCDF, PPC summary, calibration table, recalibration factors, figures.
 
@@ -745,7 +755,7 @@ def run_ppc(
     loaded = load_model(dsvb_dir)
     if loaded.method_name != "dsvb":
         raise DataError(f"{dsvb_dir} holds a {loaded.method_name!r} model; the predictive checks need a DSVB checkpoint")
-    dataset, data_path = resolve_dataset(loaded, dsvb_dir, data, progress=progress)
+    dataset, data_path = resolve_dataset(loaded, dsvb_dir, data, progress=progress, trust_pickle=trust_pickle)
     if tuple(dataset.state_names) != tuple(loaded.state_names) or tuple(dataset.measurement_names) != tuple(loaded.measurement_names):
         raise DataError(f"data {data_path} have states/measurements {dataset.state_names[:3]}.../{dataset.measurement_names}, "
                         f"the model {loaded.state_names[:3]}.../{loaded.measurement_names}")
@@ -756,14 +766,27 @@ def run_ppc(
         try:
             baselines[lbl] = load_model(d)
         except Exception as exc:  # a broken sibling should not stop the checks of the DSVB model
-            print(f"warning: skipping baseline {d}: {exc}", file=sys.stderr)
+            print(f"warning: skipping baseline {d.name}: {' '.join(str(exc).split())}", file=sys.stderr)
     out = Path(out)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     net = loaded.method.net
     net.eval()
 
+    from tqdm.auto import tqdm
+
+    stages = ["posterior predictive", "prior predictive", "calibration"] + (["figures"] if figures else [])
+    bar = tqdm(total=len(stages), desc="ppc", unit="stage", file=sys.stderr, disable=not progress, leave=False)
+
+    def stage(i: int) -> None:
+        if i:
+            bar.update(1)
+        if i < len(stages):
+            bar.set_description(f"ppc: {stages[i]} ({num_samples} draws)")
+
+    stage(0)
     win = ppc_windows(dataset, loaded, "Test", windows)
     post = posterior_predictive(net, win.y_scaled, num_samples, seed=seed)
+    stage(1)
     prior = prior_predictive(net, num_samples, len(win.y), win.y.shape[1], seed=seed + 1)
     idata = to_inference_data(loaded, win, post, prior)
     idata.attrs.update({"checkpoint": str(dsvb_dir), "data": data_path, "seed": seed, "scenario": loaded.scenario.name,
@@ -774,14 +797,16 @@ def run_ppc(
     summary.to_csv(out / "ppc_summary.csv", index=False)
     (out / "ppc_summary.md").write_text(_markdown(summary) + "\n")
 
+    stage(2)
     cal = calibration_table(loaded, dataset, num_samples, seed, stride=stride, whole=whole, baselines=baselines)
+    stage(3)
     cal.table.to_csv(out / "calibration.csv", index=False)
     scope = "whole sequences" if whole else f"windows of {loaded.preset.train.seq_len} at stride {cal.stride}, stitched"
     head = (f"Calibration of the state posterior on the Test split ({scope}; {num_samples} samples; seed {seed}); "
             f"checkpoint {dsvb_dir}; recalibration fitted on {cal.recalibration.fitted_on_}\n\n")
     (out / "calibration.md").write_text(head + _markdown(cal.table.drop(columns=["note"])) + "\n\nNotes:\n\n"
                                         + "\n".join(f"- {m}: {n}" for m, n in dict(zip(cal.table["method"], cal.table["note"])).items()) + "\n")
-    (out / "recalibration.json").write_text(json.dumps(cal.recalibration.to_dict(), indent=2))
+    write_json(out / "recalibration.json", cal.recalibration.to_dict())
     paths = {"netcdf": nc, "ppc_summary": out / "ppc_summary.csv", "calibration": out / "calibration.csv",
              "calibration_md": out / "calibration.md", "recalibration": out / "recalibration.json"}
     if figures:
@@ -800,27 +825,32 @@ def run_ppc(
             fig.savefig(p, dpi=110, bbox_inches="tight")
             plt.close(fig)
             paths[name] = p
-    (out / "ppc.json").write_text(json.dumps({
+        stage(4)
+    bar.close()
+    write_json(out / "ppc.json", {
         "checkpoint": str(dsvb_dir), "data": data_path, "samples": num_samples, "windows_per_configuration": windows, "seed": seed,
         "stride": cal.stride, "whole": whole, "recalibration": cal.recalibration.to_dict(),
         "recalibration_held_out": cal.held_out,
         "diagnostic_factor_for_90pct_on_test": cal.factor_needed, "seconds": round(_time.perf_counter() - t0, 1),
         "files": {k: str(v) for k, v in paths.items()},
-    }, indent=2))
+    })
     return {"paths": paths, "idata": idata, "summary": summary, "calibration": cal, "loaded": loaded}
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m dsvb_pyro.ppc", description="Posterior predictive checks and calibration of a trained DSVB model.")
+    p = Parser(prog="python -m dsvb_pyro.ppc", description="Posterior predictive checks and calibration of a trained DSVB model.",
+                                epilog=EPILOG)
     p.add_argument("--checkpoint", type=Path, required=True, help="a run folder of `python -m dsvb_pyro.fit` or its dsvb-gru/dsvb-lstm model folder")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--data", type=Path, help="data set (default: the one the checkpoint names; simulated PSF data are re-simulated if absent)")
-    p.add_argument("--samples", type=int, default=100, help="posterior / predictive draws (default 100)")
-    p.add_argument("--windows", type=int, default=8, help="test windows per configuration in the netCDF (default 8)")
-    p.add_argument("--stride", type=int, help="stride of the calibration test windows (default: the preset's eval_stride)")
+    p.add_argument("--samples", type=int_range(2), default=100, help="posterior / predictive draws, >= 2 (default 100)")
+    p.add_argument("--windows", type=positive_int, default=8, help="test windows per configuration in the netCDF (default 8)")
+    p.add_argument("--stride", type=positive_int, help="stride of the calibration test windows (default: the preset's eval_stride)")
     p.add_argument("--whole", action="store_true", help="calibrate on whole test sequences instead of stitched windows")
-    p.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
+    p.add_argument("--seed", type=seed_type, default=0, help="seed of the draws (default 0)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_trust_option(p)
     return p
 
 
@@ -828,11 +858,14 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if "OMP_NUM_THREADS" not in os.environ:
         torch.set_num_threads(1)  # small recurrent steps: one thread is faster than two on a busy 2-core CPU
-    try:
-        res = run_ppc(args.checkpoint, args.out, args.data, args.samples, args.windows, args.seed, args.stride, args.whole, figures=not args.no_figures, progress=True)
-    except (DataError, FileNotFoundError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    return guarded(lambda: _main(args))
+
+
+def _main(args) -> int:
+    if args.out.exists() and not args.out.is_dir():
+        raise DataError(f"--out {args.out}: is a file, not a folder")
+    res = run_ppc(args.checkpoint, args.out, args.data, args.samples, args.windows, args.seed, args.stride, args.whole,
+                  figures=not args.no_figures, progress=not args.no_progress, trust_pickle=True if args.trust_pickle else None)
     cal = res["calibration"]
     pd_opts = {"float_format": lambda v: f"{v:.3f}"}
     print(f"posterior predictive checks ({args.samples} draws) of {res['paths']['netcdf'].parent}:")

@@ -72,20 +72,20 @@ def test_resume_of_a_finished_run_gives_the_same_metrics(smoke_run):
 
 
 @pytest.mark.parametrize(
-    "args, needle",
+    "args, needle, code",
     [
-        (["--scenario", "9"], "scenario"),
-        (["--data", "does_not_exist.csv"], "does_not_exist.csv"),
-        (["--epochs", "0"], "epochs"),
-        (["--source", "osc_tip_30", "--target", "no_such_config"], "no_such_config"),
-        (["--source", "osc_tip_30"], "--target"),
-        (["--patience", "2"], "--val-share"),
+        (["--scenario", "9"], "scenario", 3),
+        (["--data", "does_not_exist.csv"], "does_not_exist.csv", 3),
+        (["--epochs", "0"], "epochs", 2),  # a flag value out of range is a usage error
+        (["--source", "osc_tip_30", "--target", "no_such_config"], "no_such_config", 3),
+        (["--source", "osc_tip_30"], "--target", 3),
+        (["--patience", "2"], "--val-share", 3),
     ],
 )
-def test_bad_input_gives_one_clear_line(smoke_run, args, needle):
+def test_bad_input_gives_one_clear_line(smoke_run, args, needle, code):
     _, _, cwd = smoke_run
     r = run_fit(["--preset", "smoke", "--no-progress", "--out", str(cwd / "bad"), *args], cwd)
-    assert r.returncode == 2
+    assert r.returncode == code
     assert "Traceback" not in r.stderr
     lines = [line for line in r.stderr.strip().splitlines() if line.strip()]
     assert len(lines) == 1 and needle in lines[0], r.stderr
@@ -121,5 +121,6 @@ def test_tidy_table_of_another_robot_runs_end_to_end_without_python(tmp_path):
     assert r.returncode == 0, r.stderr
     metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())["results"]
     assert np.isfinite(metrics["gru"]["source"]["rmse"])
-    # target c has no labels at all: its RMSE is undefined, and says so (NaN), not a made-up number
-    assert np.isnan(metrics["gru"]["target"]["rmse"])
+    # target c has no labels at all: its RMSE is undefined, and says so (null in strict JSON, a note under the table)
+    assert metrics["gru"]["target"]["rmse"] is None
+    assert "note: target: no labelled state in the Test split (c), RMSE not defined" in r.stdout

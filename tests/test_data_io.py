@@ -134,8 +134,8 @@ def test_truncated_pickle(tmp_path):
     with pytest.raises(DataError, match="cut.pkl"):
         read_psf_pickle(bad)
     (tmp_path / "garbage.pkl").write_bytes(b"not a pickle at all")
-    with pytest.raises(DataError, match="garbage.pkl"):
-        load_dataset(tmp_path / "garbage.pkl")
+    with pytest.raises(DataError, match="garbage.pkl.*truncated or corrupted"):
+        load_dataset(tmp_path / "garbage.pkl", trust_pickle=True)
 
 
 def test_pickle_missing_field_split_config(tmp_path):
@@ -404,13 +404,21 @@ def test_lengths_differ_and_state_dims_differ():
 # ------------------------------------------------------------------------------------ load_dataset
 
 
-def test_load_dataset_dispatch(tmp_path):
+def test_load_dataset_dispatch(tmp_path, monkeypatch):
+    monkeypatch.delenv("DSVB_TRUST_PICKLE", raising=False)
     ds = psf_dataset()
     write_psf_pickle(ds, tmp_path / "new_soro_all.pkl")
+    with pytest.raises(DataError, match="new_soro_all.pkl.* is a pickle.*--trust-pickle"):
+        load_dataset(tmp_path)  # a pickle is opened only when trusted
+    assert load_dataset(tmp_path, trust_pickle=True).meta["format"] == "psf_pickle"
+    monkeypatch.setenv("DSVB_TRUST_PICKLE", "1")
     assert load_dataset(tmp_path).meta["format"] == "psf_pickle"
+    with pytest.raises(DataError, match="is a pickle"):
+        load_dataset(tmp_path, trust_pickle=False)  # an explicit False wins over the environment
+    monkeypatch.delenv("DSVB_TRUST_PICKLE")
     write_tidy(ds, tmp_path / "psf.parquet")
-    assert load_dataset(tmp_path).meta["format"] == "parquet"  # psf.parquet preferred
-    assert_same_recordings(load_dataset(tmp_path / "psf.parquet"), load_dataset(tmp_path / "new_soro_all.pkl"))
+    assert load_dataset(tmp_path).meta["format"] == "parquet"  # psf.parquet preferred, no trust needed
+    assert_same_recordings(load_dataset(tmp_path / "psf.parquet"), load_dataset(tmp_path / "new_soro_all.pkl", trust_pickle=True))
     with pytest.raises(DataError, match="nothere.pkl"):
         load_dataset(tmp_path / "nothere.pkl")
     (tmp_path / "data.h5").write_bytes(b"")

@@ -57,7 +57,7 @@ def test_report_per_configuration_and_scenario(arm, capsys):
 
 
 def test_report_errors_are_one_line(tmp_path, capsys):
-    assert describe.main([str(tmp_path / "nothing.csv")]) == 2
+    assert describe.main([str(tmp_path / "nothing.csv")]) == 3
     err = capsys.readouterr().err.strip()
     assert err.startswith("error:") and "nothing.csv" in err and "\n" not in err
 
@@ -121,7 +121,7 @@ def test_windows_in_seconds_reach_the_config(arm, capsys):
     rc = fit.main(["--data", str(d / "arm.csv"), "--columns", str(d / "arm.toml"), "--source", *FREE, "--target", *LOADED,
                    "--method", "gru", "--preset", "smoke", "--window", "5s", "--out", str(d / "long"), "--no-progress"])
     err = capsys.readouterr().err
-    assert rc == 2 and "'free_12' (Test): 48 samples" in err and "shorter than the window length 60" in err
+    assert rc == 3 and "'free_12' (Test): 48 samples" in err and "shorter than the window length 60" in err
 
 
 def test_dataset_interval_is_the_median_over_train():

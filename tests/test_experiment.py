@@ -70,11 +70,11 @@ def test_runs_on_other_data_are_not_added_to_the_csv(grid, tmp_path, capsys):
     older = tmp_path / "older.csv"
     df.assign(simulator="1.1.0").to_csv(older, index=False)
     argv = [a if a != str(grid["csv"]) else str(older) for a in grid["argv"]] + ["--no-figures"]
-    assert experiment.main(argv) == 2
+    assert experiment.main(argv) == 3
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"holds runs on data of simulator 1.1.0; these data are simulator {SIMULATOR_VERSION}" in err[0]
     df.drop(columns="simulator").to_csv(older, index=False)  # a CSV of dsvb_pyro < 0.3.0 cannot tell
-    assert experiment.main(argv) == 2
+    assert experiment.main(argv) == 3
     assert "unknown (rows written before dsvb_pyro 0.3.0)" in capsys.readouterr().err
     # rows on a user's table (no simulator: an empty cell) accept more runs on such data, not on simulated data
     user = tmp_path / "user.csv"
@@ -138,9 +138,9 @@ def test_training_overrides_name_the_preset_column(capsys):
     assert label == "fast+adv_weight=10.0+target_share=0.3"
     p = experiment.resolve_preset(label)
     assert p.train.adv_weight == 10.0 and p.train.target_share == 0.3 and p.train.stride == 10
-    assert experiment.main(["--set", "no_such=1", "--summary-only"]) == 2
+    assert experiment.main(["--set", "no_such=1", "--summary-only"]) == 3
     assert "not a training or model setting" in capsys.readouterr().err
-    assert experiment.main(["--set", "target_share=2", "--summary-only"]) == 2
+    assert experiment.main(["--set", "target_share=2", "--summary-only"]) == 3
     assert "target_share must be in [0, 1)" in capsys.readouterr().err
 
 

@@ -137,14 +137,16 @@ def test_cli_tables_and_figures(cli_out):
     assert set(rec["factors"]) == {"force", "markers"} and all(v > 0 for v in rec["factors"].values())
 
 
-def test_cli_bad_input_exit_2(run_dir, tmp_path, capsys):
-    assert ppc.main(["--checkpoint", str(tmp_path / "nope"), "--out", str(tmp_path / "o")]) == 2
+def test_cli_bad_input_exit_codes(run_dir, tmp_path, capsys):
+    assert ppc.main(["--checkpoint", str(tmp_path / "nope"), "--out", str(tmp_path / "o")]) == 3
     assert "does not exist" in capsys.readouterr().err
-    assert ppc.main(["--checkpoint", str(run_dir / "gru"), "--out", str(tmp_path / "o")]) == 2
+    assert ppc.main(["--checkpoint", str(run_dir / "gru"), "--out", str(tmp_path / "o")]) == 3
     assert "DSVB checkpoint" in capsys.readouterr().err
-    assert ppc.main(["--checkpoint", str(run_dir), "--out", str(tmp_path / "o"), "--samples", "1"]) == 2
+    with pytest.raises(SystemExit) as e:  # a flag value out of range: argparse, usage error
+        ppc.main(["--checkpoint", str(run_dir), "--out", str(tmp_path / "o"), "--samples", "1"])
+    assert e.value.code == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("error:")
+    assert err.count("\n") == 1 and "--samples" in err
 
 
 def test_recalibration_fitted_only_on_source(run_dir, tmp_path_factory):
@@ -190,5 +192,5 @@ def test_cli_refuses_data_that_changed_since_training(run_dir, tmp_path, capsys)
     cfg = json.loads((copy / "config.json").read_text())
     cfg["data_meta"]["simulator_version"] = "0.0.1"
     (copy / "config.json").write_text(json.dumps(cfg))
-    assert ppc.main(["--checkpoint", str(copy), "--out", str(tmp_path / "o"), "--samples", "5", "--no-figures"]) == 2
+    assert ppc.main(["--checkpoint", str(copy), "--out", str(tmp_path / "o"), "--samples", "5", "--no-figures"]) == 3
     assert "not those the model was trained on" in capsys.readouterr().err

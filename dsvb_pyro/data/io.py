@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from .psf_pickle import read_psf_pickle, write_psf_pickle
@@ -11,29 +12,54 @@ from .tidy import CSV_SUFFIXES, PARQUET_SUFFIXES, ColumnMapping, read_tidy, writ
 PICKLE_SUFFIXES = (".pkl", ".pickle")
 #: Files looked for, in this order, when a directory is given.
 DIRECTORY_FILES = ("psf.parquet", "new_soro_all.pkl")
+#: Environment variable that, set to 1, trusts pickles as --trust-pickle does.
+TRUST_ENV = "DSVB_TRUST_PICKLE"
 
 
-def load_dataset(path, mapping: ColumnMapping | None = None) -> RobotDataset:
+def pickle_trusted(trust_pickle: bool | None = None) -> bool:
+    """`trust_pickle` if given, else whether the environment sets ``DSVB_TRUST_PICKLE=1``."""
+    if trust_pickle is not None:
+        return bool(trust_pickle)
+    return os.environ.get(TRUST_ENV, "").strip().lower() in ("1", "true", "yes")
+
+
+def resolve_directory(path) -> Path:
+    """The file :func:`load_dataset` reads for a directory: its ``psf.parquet``, else its ``new_soro_all.pkl``."""
+    path = Path(path)
+    for name in DIRECTORY_FILES:
+        if (path / name).is_file():
+            return path / name
+    raise DataError(f"directory {str(path)!r} holds none of {list(DIRECTORY_FILES)}")
+
+
+def load_dataset(path, mapping: ColumnMapping | None = None, trust_pickle: bool | None = None) -> RobotDataset:
     """Read a data set, dispatching on the suffix.
 
-    ``.pkl`` / ``.pickle``: the original PSF pickle layout (:func:`read_psf_pickle`;
-    a pickle is code, open only trusted files). ``.parquet`` / ``.pq`` / ``.csv``:
-    a tidy table (:func:`read_tidy` with ``mapping``). A directory: its
-    ``psf.parquet`` if present, else its ``new_soro_all.pkl`` (the simulator
-    writes both). Raises :class:`DataError` for a missing file or an unknown suffix.
+    ``.pkl`` / ``.pickle``: the original PSF pickle layout (:func:`read_psf_pickle`).
+    A pickle is code: unpickling runs whatever the file says, so a pickle is only
+    opened when the caller trusts it: ``trust_pickle=True``, or, with the default
+    ``trust_pickle=None``, the environment variable ``DSVB_TRUST_PICKLE=1``;
+    otherwise :class:`DataError` says why it is refused and how to allow it.
+    ``.parquet`` / ``.pq`` / ``.csv``: a tidy table (:func:`read_tidy` with
+    ``mapping``). A directory: its ``psf.parquet`` if present, else its
+    ``new_soro_all.pkl`` (the simulator writes both; the pickle needs the trust
+    too). Raises :class:`DataError` for a missing file or an unknown suffix.
     """
     path = Path(path)
     if path.is_dir():
-        for name in DIRECTORY_FILES:
-            if (path / name).is_file():
-                return load_dataset(path / name, mapping)
-        raise DataError(f"directory {str(path)!r} holds none of {list(DIRECTORY_FILES)}")
+        return load_dataset(resolve_directory(path), mapping, trust_pickle)
     if not path.exists():
         raise DataError(f"data file {str(path)!r} does not exist")
     suffix = path.suffix.lower()
     if suffix in PICKLE_SUFFIXES:
         if mapping is not None:
             raise DataError(f"{str(path)!r}: a column mapping applies to tidy tables, not to the PSF pickle layout")
+        if not pickle_trusted(trust_pickle):
+            raise DataError(
+                f"{str(path)!r} is a pickle, and opening a pickle runs the code it holds: refused unless you trust the "
+                f"file; pass --trust-pickle (or set {TRUST_ENV}=1; in Python load_dataset(path, trust_pickle=True)), "
+                "or convert it once to a Parquet table"
+            )
         return read_psf_pickle(path)
     if suffix in PARQUET_SUFFIXES + CSV_SUFFIXES:
         return read_tidy(path, mapping)

@@ -760,7 +760,9 @@ def write_simulation(dataset: RobotDataset, out_dir, wall_time_s: float | None =
     record = _simulation_record(meta["seed"], meta["train_len"], meta["test_len"], P)
     record["configurations"] = list(dataset.configurations)
     record["wall_time_s"] = None if wall_time_s is None else round(float(wall_time_s), 3)
-    paths[2].write_text(json.dumps(record, indent=2) + "\n")
+    from ..atomic import write_json
+
+    write_json(paths[2], record)
     return paths
 
 

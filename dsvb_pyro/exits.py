@@ -1,0 +1,118 @@
+"""Exit codes and error reporting shared by every command (`fit`, `ppc`, `experiment`, `describe`).
+
+=====  ===========================================================================
+code   meaning
+=====  ===========================================================================
+0      success
+1      internal error: an uncaught exception (a bug; the traceback is printed)
+2      usage error: unknown flag, missing argument, a flag value of the wrong type,
+       not finite or out of range (reported by argparse, with the usage line)
+3      data or configuration error: a missing, empty, truncated, corrupt, foreign
+       or incompatible file; bad values in the data; an unknown scenario or
+       configuration; a refused ``--resume`` or overwrite; an untrusted pickle
+4      ``experiment`` only: the grid ran, but some of its runs failed (see failures.log)
+130    interrupted (Ctrl-C): what finished is kept, rerun to continue
+=====  ===========================================================================
+
+Every error other than 1 is one line on stderr, ``error: ...``, naming the file,
+column, flag or value at fault.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import traceback
+
+OK = 0
+INTERNAL = 1
+USAGE = 2
+DATA = 3
+RUNS_FAILED = 4
+INTERRUPTED = 130
+
+EPILOG = (
+    "exit codes: 0 ok; 1 internal error (a bug: traceback printed); 2 usage error (bad flag or flag value); "
+    "3 data or configuration error (bad or missing file, bad data, refused --resume or overwrite, untrusted pickle); "
+    "130 interrupted"
+)
+EXPERIMENT_EPILOG = EPILOG.replace("; 130 interrupted", "; 4 some runs of the grid failed (see failures.log); 130 interrupted")
+
+
+class RefusedError(ValueError):
+    """A run folder that may not be written or resumed as asked (exit code 3)."""
+
+
+def data_errors() -> tuple[type[BaseException], ...]:
+    """The exceptions that are the user's data or configuration, not a bug: exit code 3."""
+    from .config import ConfigError
+    from .data.schema import DataError
+
+    return (DataError, ConfigError, RefusedError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError)
+
+
+def one_line(exc: BaseException) -> str:
+    text = str(exc) or type(exc).__name__
+    return " ".join(text.split())
+
+
+def guarded(body, interrupted: str = "interrupted", extra_errors: tuple = ()) -> int:
+    """Run `body()` (returning an exit code or None) and map what it raises to the exit codes above."""
+    try:
+        rc = body()
+        return OK if rc is None else rc
+    except data_errors() + tuple(extra_errors) as e:
+        print(f"error: {one_line(e)}", file=sys.stderr, flush=True)
+        return DATA
+    except KeyboardInterrupt:
+        print(f"\n{interrupted}", file=sys.stderr, flush=True)
+        return INTERRUPTED
+    except Exception as e:  # noqa: BLE001 - a bug: say so, with the traceback, and exit 1
+        traceback.print_exc(file=sys.stderr)
+        print(f"internal error: {type(e).__name__}: {one_line(e)}", file=sys.stderr, flush=True)
+        return INTERNAL
+
+
+# ---------------------------------------------------------------------------- argparse types
+def _number(kind, text: str, lo=None, hi=None, lo_open: bool = False, hi_open: bool = False):
+    try:
+        value = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {'an integer' if kind is int else 'a number'}, got {text!r}") from None
+    if kind is float and not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    below = lo is not None and (value <= lo if lo_open else value < lo)
+    above = hi is not None and (value >= hi if hi_open else value > hi)
+    if below or above:
+        left = "(" if lo_open else "["
+        right = ")" if hi_open else "]"
+        span = f"{left}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}{right}"
+        raise argparse.ArgumentTypeError(f"must be in {span}, got {text}")
+    return value
+
+
+def int_range(lo=None, hi=None):
+    """An argparse type: an integer in [lo, hi]."""
+    f = lambda text: _number(int, text, lo, hi)  # noqa: E731
+    f.__name__ = "int"
+    return f
+
+
+def float_range(lo=None, hi=None, lo_open: bool = False, hi_open: bool = False):
+    """An argparse type: a finite number in [lo, hi] (open ends with lo_open / hi_open)."""
+    f = lambda text: _number(float, text, lo, hi, lo_open, hi_open)  # noqa: E731
+    f.__name__ = "float"
+    return f
+
+
+MAX_SEED = 2**32 - 1
+seed_type = int_range(0, MAX_SEED)
+positive_int = int_range(1)
+
+
+class Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line on stderr (exit code 2), not the whole usage."""
+
+    def error(self, message: str):
+        self.exit(USAGE, f"{self.prog}: error: {' '.join(message.split())} (see --help)\n")
