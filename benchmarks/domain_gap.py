@@ -20,12 +20,12 @@ because a single seed can land either side of a threshold.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import torch
 
+from dsvb_pyro.atomic import write_json
 from dsvb_pyro.config import get_preset, with_overrides
 from dsvb_pyro.data.io import load_dataset
 from dsvb_pyro.data.scenarios import get_scenario
@@ -91,7 +91,7 @@ def main() -> None:
             f"oracle/source-only {s['oracle_over_gru_target_mean']:.2f} {'ok' if s['ok'] else 'SHORT'}"
         )
     if a.json:
-        a.json.write_text(json.dumps({"preset": preset.name, "seeds": a.seeds, "rows": rows, "summary": summary}, indent=2))
+        write_json(a.json, {"preset": preset.name, "seeds": a.seeds, "rows": rows, "summary": summary})
 
 if __name__ == "__main__":
     main()

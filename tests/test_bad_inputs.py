@@ -251,6 +251,17 @@ def test_ppc_bad_model_file(ctx, tmp_path, capsys, damage, needles):
     assert_one_line(err, "dsvb-gru", *needles)
 
 
+def test_ppc_skips_a_broken_baseline_with_one_warning(ctx, tmp_path, capsys):
+    run = _copy_run(ctx, tmp_path)
+    _shorten_file(run / "gru" / "model.pt")
+    rc, out, err = call(ppc.main, ["--checkpoint", run, "--out", tmp_path / "o", "--data", ctx["data"], "--samples", "2",
+                                   "--windows", "1", "--no-figures", "--no-progress"], capsys)
+    assert rc == 0, err
+    warnings = [line for line in err.splitlines() if line.startswith("warning: skipping baseline")]
+    assert len(warnings) == 1 and "gru/model.pt" in warnings[0] and "truncated" in warnings[0], err
+    assert "Traceback" not in err and "dsvb-gru" in out
+
+
 @pytest.mark.parametrize("argv, code, needles", [
     (["--samples", "1"], 2, ("argument --samples", "must be in [2, inf]")),
     (["--seed", "-3"], 2, ("argument --seed",)),
