@@ -1,0 +1,82 @@
+"""A few labelled seconds on the target (data/labelling.py): which samples keep their labels."""
+
+import numpy as np
+import pytest
+
+from dsvb_pyro.data.labelling import segment_bounds, with_target_labels
+from dsvb_pyro.data.scenarios import custom_scenario
+from dsvb_pyro.data.schema import DataError, Recording, RobotDataset
+
+
+def dataset(T=600, dt=0.1):
+    rng = np.random.default_rng(0)
+    recs = {}
+    for cfg in ("a", "b", "c"):
+        for split in ("Train", "Test"):
+            recs[(cfg, split)] = Recording.fully_labelled(rng.normal(size=(T, 2)), rng.normal(size=(T, 3)), dt=dt)
+    return RobotDataset(recs, ("y1", "y2"), ("x1", "x2", "x3"))
+
+
+SC = custom_scenario(["a"], ["b", "c"])
+
+
+def labelled_time(ds, cfg):
+    rec = ds.get(cfg, "Train")
+    return rec.time[rec.mask.any(axis=1)]
+
+
+def test_first_keeps_the_first_seconds_of_each_target_train_split_only():
+    ds = dataset()
+    out = with_target_labels(ds, SC, 12.0, "first")
+    for cfg in ("b", "c"):
+        t = labelled_time(out, cfg)
+        assert len(t) == 120 and t.max() < 12.0
+        rec = out.get(cfg, "Train")
+        assert np.isnan(rec.x[~rec.mask]).all() and (rec.mask.all(axis=1) | ~rec.mask.any(axis=1)).all()
+        np.testing.assert_array_equal(rec.y, ds.get(cfg, "Train").y)
+        assert out.get(cfg, "Test").mask.all()  # Test keeps its labels: it is the ground truth
+    assert out.get("a", "Train").mask.all()  # the source is untouched
+    assert out.meta["target_labels"]["segments"]["b"] == [(0.0, 11.9)]
+
+
+def test_random_segments_are_seeded_disjoint_and_add_up_to_the_budget():
+    ds = dataset()
+    out = with_target_labels(ds, SC, 30.0, "random", segment_s=10.0, seed=3)
+    again = with_target_labels(ds, SC, 30.0, "random", segment_s=10.0, seed=3)
+    other = with_target_labels(ds, SC, 30.0, "random", segment_s=10.0, seed=4)
+    for cfg in ("b", "c"):
+        m = out.get(cfg, "Train").mask[:, 0]
+        assert m.sum() == 300  # three whole 10-s segments of 100 samples
+        starts = np.flatnonzero(m & ~np.r_[False, m[:-1]])
+        assert np.all(starts % 100 == 0)
+        np.testing.assert_array_equal(m, again.get(cfg, "Train").mask[:, 0])
+    assert any(not np.array_equal(out.get(c, "Train").mask, other.get(c, "Train").mask) for c in ("b", "c"))
+
+
+def test_uncertain_picks_the_segments_of_largest_score():
+    ds = dataset()
+    score = {cfg: np.full(600, 0.1) for cfg in ("b", "c")}
+    score["b"][250:350] = 5.0  # segments 2 and 3 (samples 200-299, 300-399) share the peak ...
+    score["b"][520:560] = 9.0  # ... segment 5 has a higher mean (40 samples at 9 -> 3.66 > 2.55)
+    score["c"][0:100] = 2.0
+    out = with_target_labels(ds, SC, 20.0, "uncertain", segment_s=10.0, scores=score)
+    m = out.get("b", "Train").mask[:, 0]
+    assert m.sum() == 200 and m[500:600].all() and (m[200:300].all() or m[300:400].all())
+    assert out.get("c", "Train").mask[:100, 0].all()
+
+
+def test_segments_tile_the_recording():
+    rec = dataset(T=95).get("b", "Train")
+    bounds = segment_bounds(rec, 2.0)
+    assert bounds[0] == (0, 20) and bounds[-1] == (80, 95) and all(b == c for (_, b), (c, _) in zip(bounds, bounds[1:]))
+
+
+@pytest.mark.parametrize("kw, needle", [
+    ({"seconds": 0.0}, "positive number of seconds"), ({"seconds": float("nan")}, "positive number"),
+    ({"select": "best"}, "first, random, uncertain"), ({"select": "uncertain"}, "uncertainty score"),
+    ({"segment_s": -1.0}, "segment length"),
+])
+def test_bad_settings_are_refused(kw, needle):
+    args = {"seconds": 10.0, "select": "first", **kw}
+    with pytest.raises(DataError, match=needle):
+        with_target_labels(dataset(), SC, **args)
