@@ -12,9 +12,10 @@ Every step does: loss (one particle), backward, global-norm clipping at 5, Adam.
   training runs them.
 
 The three alternate in one process so that machine noise hits them alike; medians are
-printed. Before the last line: the time spent compiling (the fused path compiles
-nothing, so this is the first call's extra time over the median), and the load average.
-The last line is `ratio whole-step/eager-reference: X.XX`.
+printed. Before the last line: the compile time of the fused path's C++ step loops
+(`models.networks.native_loops`: a build on the first use on a machine, then a load
+from torch's extension cache), the first whole step's extra time over the median,
+and the load average. The last line is `ratio whole-step/eager-reference: X.XX`.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from pyro.infer import TraceMeanField_ELBO
 
 from dsvb_pyro.config import ModelConfig, TrainConfig
 from dsvb_pyro.models.dsvb import DSVB, reference_loss
-from dsvb_pyro.models.networks import fused_enabled
+from dsvb_pyro.models.networks import fused_enabled, native_loops, native_status
 from dsvb_pyro.train import DSVBMethod
 
 
@@ -45,6 +46,9 @@ def main() -> None:
     if a.threads:
         torch.set_num_threads(a.threads)
     load_before = os.getloadavg()
+    t0 = time.perf_counter()
+    native = native_loops() if fused_enabled() else None  # compiles (or loads) the C++ step loops
+    compile_s = time.perf_counter() - t0
     torch.manual_seed(0)
     cfg = ModelConfig(rnn=a.rnn)
     net = DSVB(2, 22, cfg, adv_weight=1.0)
@@ -90,7 +94,8 @@ def main() -> None:
             times[k].append(f())
     med = {k: statistics.median(v) for k, v in times.items()}
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
-          f"threads {torch.get_num_threads()}, fused path {'on' if fused_enabled() else 'off (DSVB_FUSED=0)'}")
+          f"threads {torch.get_num_threads()}, fused path {'on' if fused_enabled() else 'off (DSVB_FUSED=0)'}, "
+          f"C++ step loops {'on' if native is not None else 'off: Python loops'}")
     print(f"batch {B}, sequence {T}, rnn {a.rnn}, paper sizes; {a.repeats} alternating repeats")
     names = {"reference": "eager reference step (reference_loss)", "pyro": "SVI step (model, guide)",
              "whole": "whole DSVB step (SVI + discriminator)"}
@@ -103,9 +108,12 @@ def main() -> None:
     print(f"paper preset: {n_steps} steps per epoch -> about {n_steps * med['whole'] / 60:.1f} min per epoch, "
           f"{50 * n_steps * med['whole'] / 3600:.1f} h for 50 epochs")
     print(f"ratio pyro/reference: {med['pyro'] / med['reference']:.2f}")
-    compile_s = max(0.0, first["whole"] - med["whole"])
-    print(f"compile time: 0.0 s (the fused path compiles nothing); first whole step {first['whole']:.3f} s "
-          f"({compile_s:.3f} s over the median)")
+    status = native_status()
+    how = ("not compiled (DSVB_FUSED=0 or DSVB_NATIVE=0)" if status["seconds"] is None
+           else "failed: " + status["error"][:120] if not status["loaded"]
+           else "built now" if compile_s > 5 else "loaded from torch's extension cache")
+    print(f"compile time: {compile_s:.1f} s ({how}); first whole step {first['whole']:.3f} s "
+          f"({max(0.0, first['whole'] - med['whole']):.3f} s over the median)")
     print("load average (1, 5, 15 min): before {:.2f} {:.2f} {:.2f}, after {:.2f} {:.2f} {:.2f}".format(*load_before, *os.getloadavg()))
     print(f"ratio whole-step/eager-reference: {med['whole'] / med['reference']:.2f}")
 

@@ -14,6 +14,7 @@ from torch.distributions import kl_divergence
 from dsvb_pyro.config import ModelConfig, TrainConfig
 from dsvb_pyro.models.distributions import PathNormal, SequentialPrior
 from dsvb_pyro.models.dsvb import DSVB, reference_loss
+from dsvb_pyro.models import networks
 from dsvb_pyro.models.networks import domain_bce
 from dsvb_pyro.train import DSVBMethod
 
@@ -351,11 +352,20 @@ def _values_and_grads(net, params, fn, *grad_weights):
     return [o.detach() for o in out], [torch.zeros_like(p) if p.grad is None else p.grad.clone() for p in params]
 
 
+def _use_native(native, monkeypatch):
+    """DSVB_NATIVE=1: the compiled step loops (skip where they cannot be built); 0: their Python twins."""
+    monkeypatch.setenv("DSVB_NATIVE", native)
+    if native == "1" and networks.native_loops() is None:
+        pytest.skip(f"compiled loops unavailable: {networks.native_status()['error']}")
+
+
+@pytest.mark.parametrize("native", ["1", "0"])
 @pytest.mark.parametrize("rnn", ["gru", "lstm"])
 @pytest.mark.parametrize("encoder,x_encoding", [((16, 16), (8,)), ((), (8, 6)), ((16,), (8,))])
 @pytest.mark.parametrize("sample", [True, False])
-def test_fused_filter_equals_the_plain_filter_values_and_gradients(batch, rnn, encoder, x_encoding, sample):
+def test_fused_filter_equals_the_plain_filter_values_and_gradients(batch, rnn, encoder, x_encoding, sample, native, monkeypatch):
     """_FusedFilter (hand-written backward) against the plain autograd loop, float64: outputs and every gradient."""
+    _use_native(native, monkeypatch)
     torch.manual_seed(0)
     cfg = dataclasses.replace(SMALL, rnn=rnn, encoder=encoder, x_encoding=x_encoding)
     net = DSVB(N_Y, N_X, cfg).double()
@@ -373,7 +383,9 @@ def test_fused_filter_equals_the_plain_filter_values_and_gradients(batch, rnn, e
     assert any(p.abs().sum() > 0 for p in g_fused)
 
 
-def test_fused_discriminator_equals_nn_gru_values_and_gradients():
+@pytest.mark.parametrize("native", ["1", "0"])
+def test_fused_discriminator_equals_nn_gru_values_and_gradients(native, monkeypatch):
+    _use_native(native, monkeypatch)
     torch.manual_seed(0)
     net = DSVB(N_Y, N_X, SMALL).double()
     x = torch.rand(B, T, N_X, dtype=torch.float64, requires_grad=True)
@@ -427,3 +439,39 @@ def test_discriminator_step_reusing_the_adversarial_gradient_equals_a_separate_s
         assert all(abs(la[k] - lb[k]) <= 1e-10 * (1 + abs(lb[k])) for k in la), (la, lb)
     for a, c in zip(params_a, params_b):
         torch.testing.assert_close(a, c, rtol=1e-10, atol=1e-12)
+
+
+def test_compiled_loops_fall_back_to_python_loops_when_compiling_fails(batch, monkeypatch):
+    """No compiler (load_inline raises): a warning, then the Python loops, same values; DSVB_NATIVE=0 skips compiling."""
+    import torch.utils.cpp_extension as cpp
+
+    def no_compiler(*args, **kwargs):
+        raise RuntimeError("no C++ compiler")
+
+    monkeypatch.setenv("DSVB_NATIVE", "1")
+    monkeypatch.setattr(cpp, "load_inline", no_compiler)
+    for key, value in {"tried": False, "module": None, "seconds": None, "error": None}.items():
+        monkeypatch.setitem(networks._NATIVE, key, value)
+    with pytest.warns(UserWarning, match="compiled step loops are unavailable"):
+        assert networks.native_loops() is None
+    assert not networks.native_status()["loaded"] and "no C++ compiler" in networks.native_status()["error"]
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL).double()
+    y = batch[0].double()
+    out = net.vrnn.filter(y, generator=torch.Generator().manual_seed(5))
+    assert out[0].grad_fn.next_functions[0][0].native is None  # the Python loops ran
+    plain = net.vrnn.filter(y, generator=torch.Generator().manual_seed(5), fused=False)
+    for a, b in zip(out, plain):
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)
+    monkeypatch.setenv("DSVB_NATIVE", "0")
+    monkeypatch.setitem(networks._NATIVE, "tried", False)
+    assert networks.native_loops() is None and networks._NATIVE["tried"] is False  # not even tried
+
+
+def test_compiled_loops_are_used_for_the_gru_memory_where_available(batch, monkeypatch):
+    _use_native("1", monkeypatch)
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL)
+    out = net.vrnn.filter(batch[0])
+    assert out[0].grad_fn.next_functions[0][0].native is not None
+    assert net.discriminator.rnn is not None and networks.native_status()["loaded"]
