@@ -85,6 +85,8 @@ def load_data(args, data_config, progress: bool = True):
 
         if not args.columns.exists():
             raise DataError(f"column mapping file not found: {args.columns}")
+        if not args.columns.is_file():
+            raise DataError(f"--columns {args.columns}: is a folder, not a TOML column mapping file")
         mapping = ColumnMapping.from_toml(args.columns)
     elif args.measurements or args.states:
         from .data.tidy import ColumnMapping

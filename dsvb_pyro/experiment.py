@@ -671,7 +671,12 @@ def make_figures(out: Path, figures: Path, preset: str, scenarios, data: Path, t
     for sc in scenarios:
         for mdir in sorted((Path(out) / preset / str(sc)).glob("*/seed*/history.json")):
             method, seed = mdir.parent.parent.name, int(mdir.parent.name[4:])
-            histories[(int(sc), method, seed)] = json.loads(mdir.read_text())
+            try:
+                histories[(int(sc), method, seed)] = json.loads(mdir.read_text())
+            except (OSError, UnicodeDecodeError, ValueError) as exc:
+                from .data.schema import DataError
+
+                raise DataError(f"{mdir}: not readable JSON ({type(exc).__name__}: {exc}); delete it, or rerun that run") from None
     if histories:
         fig = plots.plot_training_curves(histories)
         written.append(_save(fig, figures / f"training_curves_{figure_tag(preset)}.png"))
