@@ -109,6 +109,12 @@ def _show(v) -> str:
 MAY_CHANGE = ("train.epochs",)
 
 
+def _preset_defaults() -> dict:
+    from .config import Preset, to_dict
+
+    return _flat(to_dict(Preset("defaults")))
+
+
 def differences(trained: dict, now: dict) -> list[str]:
     """One phrase per difference between the `trained` fingerprint and the one asked for `now`:
     ``data hash differs``, ``scaling standard, trained with paper``, ..."""
@@ -120,9 +126,12 @@ def differences(trained: dict, now: dict) -> list[str]:
         if list(a.get(k, ())) != list(b.get(k, ())):
             out.append(f"scenario {k} {_show(b.get(k))}, trained with {_show(a.get(k))}")
     pa, pb = _flat(trained.get("preset", {})), _flat(now.get("preset", {}))
+    defaults = _preset_defaults()
     for k in sorted(set(pa) | set(pb)):
         if k in MAY_CHANGE or k == "name":
             continue
+        if k not in pa and k in defaults and json.dumps(pb.get(k)) == json.dumps(defaults[k]):
+            continue  # a setting added since the run was made, at the default it was trained with
         va, vb = pa.get(k), pb.get(k)
         if json.dumps(va) != json.dumps(vb):
             out.append(f"{k.split('.')[-1]} {_show(vb)}, trained with {_show(va)}")
