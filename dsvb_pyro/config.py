@@ -16,6 +16,9 @@ class ConfigError(ValueError):
     """A bad hyperparameter or preset name; the message names the field and the value."""
 
 
+#: How the labelled target segments are chosen (data/labelling.py).
+LABEL_SELECTIONS = ("first", "random", "uncertain")
+
 #: Scaling conventions: name -> (scaler, configurations it is fitted on, clip to [0, 1]).
 SCALINGS = {
     "standard": ("standard", "all_source", False),
@@ -70,6 +73,10 @@ class TrainConfig:
     # (used by the Table I grid). See data/preprocessing.py.
     scaling: str = "standard"
     eval_stride: int = 1  # stride of test windows (stitched back, paper's convention)
+    # A few labelled seconds per target configuration's Train split (data/labelling.py): 0 = none (zero-shot).
+    target_label_s: float = 0.0
+    label_select: str = "first"  # first | random | uncertain (DSVB's posterior std after half the epochs)
+    label_segment_s: float = 10.0  # segment length of random and uncertain selection
     max_steps_per_epoch: int = 0  # 0 = a full pass over the source windows
 
     def __post_init__(self):
@@ -91,6 +98,12 @@ class TrainConfig:
             raise ConfigError("patience needs val_share > 0 (--val-share): early stopping uses source validation only")
         if self.adv_weight < 0:
             raise ConfigError(f"adv_weight must be >= 0, got {self.adv_weight}")
+        if not (math.isfinite(self.target_label_s) and self.target_label_s >= 0):
+            raise ConfigError(f"target_label_s must be a finite number of seconds >= 0, got {self.target_label_s}")
+        if self.label_select not in LABEL_SELECTIONS:
+            raise ConfigError(f"label_select must be one of {', '.join(LABEL_SELECTIONS)}, got {self.label_select!r}")
+        if not (math.isfinite(self.label_segment_s) and self.label_segment_s > 0):
+            raise ConfigError(f"label_segment_s must be positive, got {self.label_segment_s}")
         if self.scaling not in SCALINGS:
             raise ConfigError(f"scaling must be one of {', '.join(SCALINGS)}, got {self.scaling!r}")
 

@@ -29,7 +29,7 @@ from pathlib import Path
 from . import __version__
 from . import fingerprint
 from .atomic import write_json
-from .config import PRESETS, SCALINGS, get_preset, to_dict, with_overrides
+from .config import LABEL_SELECTIONS, PRESETS, SCALINGS, get_preset, to_dict, with_overrides
 from .data.schema import DataError
 from .exits import Parser, EPILOG, RefusedError, float_range, guarded, positive_int, seed_type
 from .data_options import (
@@ -61,6 +61,14 @@ def build_parser() -> argparse.ArgumentParser:
                    "minmax = min-max on the same data; neither clips; paper = min-max on the first source "
                    "configuration's Train split, clipped to [0, 1] (the paper's convention)")
     add_window_options(p)
+    p.add_argument("--target-labels", type=float_range(0.0), metavar="SECONDS",
+                   help="label this many seconds of each target configuration's Train split (default 0: zero-shot)")
+    p.add_argument("--label-select", choices=LABEL_SELECTIONS, default="first",
+                   help="which target seconds are labelled: first = the first SECONDS; random = segments at random "
+                   "places; uncertain = after half the epochs, the segments where DSVB's posterior state std is "
+                   "largest (train dsvb first: the other methods then get the same labels) (default first)")
+    p.add_argument("--label-segment", type=float_range(0.0, lo_open=True), metavar="SECONDS",
+                   help="segment length of random and uncertain label selection (default 10)")
     p.add_argument("--epochs", type=positive_int, help="override the preset's number of epochs (>= 1)")
     p.add_argument("--adv-weight", type=float_range(0.0), help="override the adversarial weight (finite, >= 0)")
     p.add_argument("--decoder-without-memory", action="store_true",
@@ -179,6 +187,10 @@ def run(args) -> dict:
         if args.val_share is None:
             raise DataError("--patience needs --val-share: early stopping uses held-out source windows")
         train_over["patience"] = args.patience
+    if args.target_labels:
+        train_over.update(target_label_s=args.target_labels, label_select=args.label_select)
+        if args.label_segment is not None:
+            train_over["label_segment_s"] = args.label_segment
     model_over = {"decoder_memory": False} if args.decoder_without_memory else {}
     scenario = scenario_from(args)
     methods = list(dict.fromkeys(args.method))
@@ -226,6 +238,10 @@ def run(args) -> dict:
         f"test windows stitched at stride {_samples_and_seconds(t.eval_stride, interval)})",
         flush=True,
     )
+    if t.target_label_s:
+        when = " (chosen after half the epochs)" if t.label_select == "uncertain" else ""
+        print(f"target labels: {t.target_label_s:g} s of each target configuration's Train split, "
+              f"{t.label_select}{when}; the rest unlabelled", flush=True)
     ranges = outside_ranges(dataset, scenario, prep.scalers)
     for line in range_warnings(ranges, clip=prep.scalers.x.clip):
         warn(line)

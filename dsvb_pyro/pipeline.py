@@ -19,10 +19,11 @@ import torch
 
 from . import __version__
 from .config import Preset, from_dict, to_dict
+from .data.labelling import with_target_labels
 from .data.preprocessing import Scalers, WindowSet, build_windows, fit_scalers, scaler_from_dict, validation_split
 from .data.scenarios import Scenario
 from .data.schema import DataError, RobotDataset, provenance
-from .evaluate import evaluate
+from .evaluate import evaluate, predict_series
 from .train import FitState, fit, make_method, save_atomic, seed_everything
 
 
@@ -32,8 +33,10 @@ class Prepared:
     scenario: Scenario
     preset: Preset
     scalers: Scalers
-    windows: WindowSet  # source (labelled) + target (labels withheld) training windows
+    windows: WindowSet  # source (labelled) + target (labels withheld, or a few seconds labelled) training windows
     val_windows: WindowSet | None  # held-out *source* windows, for early stopping
+    # Which target stretches are labelled ({"seconds", "select", "segments"}), once chosen; None: zero-shot.
+    target_labels: dict | None = None
 
 
 def prepare(dataset: RobotDataset, scenario: Scenario, preset: Preset) -> Prepared:
@@ -41,11 +44,40 @@ def prepare(dataset: RobotDataset, scenario: Scenario, preset: Preset) -> Prepar
     t = preset.train
     check_window_fits(dataset, scenario, t.seq_len)
     scalers = fit_scalers(dataset, scenario, scaling=t.scaling)
-    windows = build_windows(dataset, scenario, scalers, split="Train", length=t.seq_len, stride=t.stride)
+    prep = Prepared(dataset, scenario, preset, scalers, None, None)
+    if t.target_label_s > 0 and t.label_select != "uncertain":
+        return label_target(prep, with_target_labels(dataset, scenario, t.target_label_s, t.label_select, t.label_segment_s))
+    return _with_windows(prep, dataset, label_target=False)
+
+
+def _with_windows(prep: Prepared, dataset: RobotDataset, label_target: bool) -> Prepared:
+    """`prep` with training (and validation) windows of `dataset`; target windows keep its labels if `label_target`."""
+    t = prep.preset.train
+    windows = build_windows(dataset, prep.scenario, prep.scalers, split="Train", length=t.seq_len, stride=t.stride,
+                            label_target=label_target)
     val = None
     if t.val_share > 0:
         windows, val = validation_split(windows, share=t.val_share)
-    return Prepared(dataset, scenario, preset, scalers, windows, val)
+    return dataclasses.replace(prep, windows=windows, val_windows=val)
+
+
+def label_target(prep: Prepared, labelled: RobotDataset) -> Prepared:
+    """`prep` whose target training windows carry the labels `labelled` keeps (data/labelling.py)."""
+    return dataclasses.replace(_with_windows(prep, labelled, label_target=True), target_labels=labelled.meta["target_labels"])
+
+
+def posterior_std_scores(model, prep: Prepared) -> dict[str, np.ndarray]:
+    """Per target configuration, the DSVB posterior's standard deviation per Train sample (mean over states,
+    scaled units, windows stitched as at test time): where the model is least sure of the state."""
+    t = prep.preset.train
+    out = {}
+    for cfg in prep.scenario.target:
+        rec = prep.dataset.get(cfg, "Train")
+        y_s = prep.scalers.y.transform(rec.y)
+        sd = predict_series(lambda y: model.method.net.posterior_mean(y)["scale"], y_s, t.seq_len, t.eval_stride)
+        score = sd.mean(axis=1)
+        out[cfg] = np.concatenate([score, np.full(rec.length - len(score), score[-1])])
+    return out
 
 
 def check_window_fits(dataset: RobotDataset, scenario: Scenario, seq_len: int) -> None:
@@ -62,15 +94,15 @@ def check_window_fits(dataset: RobotDataset, scenario: Scenario, seq_len: int) -
 
 
 def training_windows(prep: Prepared, method: str) -> WindowSet:
-    """DSVB sees every window (target ones unlabelled); baselines the source windows;
-    the oracle the source windows and the target windows *with* their labels."""
+    """DSVB sees every window (target ones unlabelled but for the labelled seconds, if any); baselines
+    the windows with a label (source, and target windows that hold labelled seconds); the oracle the
+    source windows and every target window *with* its labels."""
     w = prep.windows
     if method == "dsvb":
         return w
-    source = w.subset(np.flatnonzero(w.domain == 1))
     if method == "oracle":
-        return source.concat(_labelled_target(prep))
-    return source
+        return w.subset(np.flatnonzero(w.domain == 1)).concat(_labelled_target(prep))
+    return w.subset(np.flatnonzero((w.domain == 1) | w.mask.any(axis=(1, 2))))
 
 
 def _labelled_target(prep: Prepared) -> WindowSet:
@@ -115,12 +147,31 @@ def train_method(
     if resume and ck is not None and ck.exists():
         check_checkpoint(ck, m)
     t0 = time.perf_counter()
-    state = fit(
-        m, training_windows(prep, method), prep.preset.train, seed=seed, checkpoint=ck, resume=resume,
-        val_windows=prep.val_windows, progress=progress, stop_after_steps=stop_after_steps,
-        data_provenance=provenance(ds.meta),
-    )
-    meta = {"seed": seed, "train_seconds": time.perf_counter() - t0, "epochs_completed": state.epoch, "best_epoch": state.best_epoch}
+    t = prep.preset.train
+    common = dict(seed=seed, resume=resume, progress=progress, stop_after_steps=stop_after_steps,
+                  data_provenance=provenance(ds.meta))
+    epochs_before = 0
+    if t.target_label_s > 0 and t.label_select == "uncertain" and prep.target_labels is None and method != "oracle":
+        if method != "dsvb":
+            raise DataError(f"--label-select uncertain picks the target seconds with DSVB's posterior: train dsvb "
+                            f"before {method} (fit --method dsvb {method}) so that {method} gets the same labels")
+        # Active labelling: half the epochs zero-shot, then label the most uncertain seconds and train on.
+        half = max(1, t.epochs // 2)
+        ck0 = ck.with_name("checkpoint_zero_shot.pt") if ck is not None else None
+        fit(m, prep.windows, dataclasses.replace(t, epochs=half), checkpoint=ck0, val_windows=prep.val_windows, **common)
+        zero_shot = TrainedModel(method, rnn, m, prep, None, {})
+        chosen = with_target_labels(ds, prep.scenario, t.target_label_s, "uncertain", t.label_segment_s,
+                                    scores=posterior_std_scores(zero_shot, prep))
+        prep.__dict__.update(label_target(prep, chosen).__dict__)  # baselines trained next get the same labels
+        epochs_before = half
+        state = fit(m, prep.windows, dataclasses.replace(t, epochs=max(1, t.epochs - half)), checkpoint=ck,
+                    val_windows=prep.val_windows, **common)
+    else:
+        state = fit(m, training_windows(prep, method), t, checkpoint=ck, val_windows=prep.val_windows, **common)
+    meta = {"seed": seed, "train_seconds": time.perf_counter() - t0, "epochs_completed": epochs_before + state.epoch,
+            "best_epoch": state.best_epoch if state.best_epoch < 0 else epochs_before + state.best_epoch}
+    if prep.target_labels is not None:
+        meta["target_labels"] = prep.target_labels
     return TrainedModel(method, rnn, m, prep, state, meta)
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from dsvb_pyro.data.labelling import segment_bounds, with_target_labels
-from dsvb_pyro.data.scenarios import custom_scenario
+from dsvb_pyro.data.scenarios import custom_scenario, get_scenario
 from dsvb_pyro.data.schema import DataError, Recording, RobotDataset
 
 
@@ -80,3 +80,71 @@ def test_bad_settings_are_refused(kw, needle):
     args = {"seconds": 10.0, "select": "first", **kw}
     with pytest.raises(DataError, match=needle):
         with_target_labels(dataset(), SC, **args)
+
+
+# ------------------------------------------------------------------------------ in training (pipeline)
+@pytest.fixture(scope="module")
+def smoke_data():
+    from dsvb_pyro.data.simulator import simulate_psf
+
+    return simulate_psf(seed=0, train_len=400, test_len=120)
+
+
+def _preset(**train):
+    from dsvb_pyro.config import get_preset, with_overrides
+
+    return with_overrides(get_preset("smoke"), train={"epochs": 2, **train})
+
+
+def test_labelled_seconds_reach_the_training_windows_and_nothing_else(smoke_data):
+    from dsvb_pyro.data.preprocessing import scale_recording
+    from dsvb_pyro.pipeline import prepare, training_windows
+
+    prep0 = prepare(smoke_data, get_scenario(1), _preset())
+    prep = prepare(smoke_data, get_scenario(1), _preset(target_label_s=6.0, label_select="first"))
+    w, L = prep.windows, prep.preset.train.seq_len
+    np.testing.assert_array_equal(w.y, prep0.windows.y)  # the measurements and the source are untouched
+    src = w.domain == 1
+    np.testing.assert_array_equal(w.mask[src], prep0.windows.mask[src])
+    assert not prep0.windows.mask[~src].any()
+    for cfg in prep.scenario.target:
+        sub = w.of_configuration(cfg)
+        rec = smoke_data.get(cfg, "Train")
+        _, x_s, _ = scale_recording(rec, prep.scalers)
+        for k, start in enumerate(sub.start):
+            t = rec.time[start : start + L] - rec.time[0]
+            assert (sub.mask[k].any(axis=1) == (t < 6.0)).all()  # labelled exactly where t < 6 s
+            np.testing.assert_allclose(sub.x[k][sub.mask[k]], x_s[start : start + L][sub.mask[k]], rtol=1e-6)
+    # the GRU trains on the source windows and the target windows that hold labelled seconds
+    gru = training_windows(prep, "gru")
+    assert gru.n_source == prep.windows.n_source and 0 < gru.n_target < prep.windows.n_target
+    assert all(m.any() for m in gru.mask[gru.domain == 0])
+    assert training_windows(prep0, "gru").n_target == 0
+    assert prep.target_labels["segments"]["osc_rand_30"] == [(0.0, 5.9)]
+
+
+def test_uncertain_labels_follow_the_posterior_std_after_half_the_epochs(smoke_data, monkeypatch, tmp_path):
+    import dsvb_pyro.pipeline as pipeline
+
+    prep = pipeline.prepare(smoke_data, get_scenario(1), _preset(epochs=2, target_label_s=5.0, label_select="uncertain", label_segment_s=5.0))
+    assert prep.target_labels is None and not prep.windows.mask[prep.windows.domain == 0].any()
+    seen, real = {}, pipeline.posterior_std_scores
+
+    def scores(model, p):  # the real scores, recorded, with a constructed peak in the 3rd segment of one target
+        out = real(model, p)
+        seen.update(out)
+        out = {k: v.copy() for k, v in out.items()}
+        out["osc_rand_30"][100:150] += 10.0
+        return out
+
+    monkeypatch.setattr(pipeline, "posterior_std_scores", scores)
+    with pytest.raises(DataError, match="train dsvb before gru"):
+        pipeline.train_method(prep, "gru", progress=False)
+    model = pipeline.train_method(prep, "dsvb", progress=False, out_dir=tmp_path)
+    assert model.meta["epochs_completed"] == 2 and (tmp_path / "checkpoint_zero_shot.pt").exists()
+    assert prep.target_labels["segments"]["osc_rand_30"] == [(10.0, 14.9)]
+    want = int(np.argmax([seen["rand_rand_60"][a : a + 50].mean() for a in range(0, 400, 50)]))
+    assert prep.target_labels["segments"]["rand_rand_60"] == [(5.0 * want, 5.0 * want + 4.9)]
+    assert set(seen) == set(prep.scenario.target) and all(np.all(v > 0) for v in seen.values())
+    gru = pipeline.train_method(prep, "gru", progress=False)  # now with the same labels
+    assert gru.meta["target_labels"] == model.meta["target_labels"]

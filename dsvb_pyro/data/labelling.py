@@ -21,10 +21,9 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..config import LABEL_SELECTIONS as SELECTIONS
 from .scenarios import get_scenario
 from .schema import DataError, Recording, RobotDataset
-
-SELECTIONS = ("first", "random", "uncertain")
 
 
 def segment_bounds(rec: Recording, segment_s: float) -> list[tuple[int, int]]:
