@@ -71,6 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="segment length of random and uncertain label selection (default 10)")
     p.add_argument("--epochs", type=positive_int, help="override the preset's number of epochs (>= 1)")
     p.add_argument("--adv-weight", type=float_range(0.0), help="override the adversarial weight (finite, >= 0)")
+    p.add_argument("--posterior-label-weight", type=float_range(0.0), metavar="ALPHA",
+                   help="labels supervise DSVB's encoder mean too: -ALPHA * sum(mask * (q_loc - x*)^2) joins the "
+                   "objective (default 0: the paper's objective; docs/model.md)")
     p.add_argument("--decoder-without-memory", action="store_true",
                    help="DSVB's decoder sees the state only, p(y_n | x_n), not the paper's p(y_n | x_n, h_n) (docs/model.md)")
     p.add_argument("--val-share", type=float_range(0.0, 0.5, lo_open=True, hi_open=True),
@@ -181,6 +184,8 @@ def run(args) -> dict:
         train_over["epochs"] = args.epochs
     if args.adv_weight is not None:
         train_over["adv_weight"] = args.adv_weight
+    if args.posterior_label_weight is not None:
+        train_over["posterior_label_weight"] = args.posterior_label_weight
     if args.val_share is not None:
         train_over["val_share"] = args.val_share
     if args.patience is not None:

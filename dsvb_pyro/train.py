@@ -52,7 +52,8 @@ class DSVBMethod:
 
     def __init__(self, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig):
         self.cfg = train_cfg
-        self.net = DSVB(n_y, n_x, model_cfg, adv_weight=train_cfg.adv_weight)
+        self.net = DSVB(n_y, n_x, model_cfg, adv_weight=train_cfg.adv_weight,
+                        posterior_label_weight=train_cfg.posterior_label_weight)
         self.elbo = TraceMeanField_ELBO(num_particles=train_cfg.num_particles)
         self.opt = torch.optim.Adam(self.net.vrnn.parameters(), lr=train_cfg.lr)
         self.disc_opt = torch.optim.Adam(self.net.discriminator.parameters(), lr=train_cfg.disc_lr)
@@ -98,11 +99,13 @@ class DSVBMethod:
         bce = terms.get("bce", float("nan"))
         loglik, label_nll = terms["loglik"], terms.get("label_nll", 0.0)
         adv = self.net.adv_weight * bce if domain is not None else 0.0
-        # loss = -(loglik - kl - label_nll + adv) * scale, all terms already scaled
-        kl = float(loss.detach()) + loglik - label_nll + adv
+        post = terms.get("posterior_label", 0.0)
+        # loss = -(loglik - kl - label_nll + adv - post) * scale, all terms already scaled
+        kl = float(loss.detach()) + loglik - label_nll + adv - post
         acc = ((logits.detach() > 0).float() == b["domain"][:, None]).float().mean()
         return {
             "loss": float(loss.detach()), "elbo": loglik - kl, "kl": kl, "nll_label": label_nll,
+            **({"posterior_label": post} if self.net.posterior_label_weight > 0 else {}),
             "bce": float(disc_loss.detach()), "disc_acc": float(acc),
         }
 

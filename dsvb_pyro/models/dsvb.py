@@ -28,12 +28,16 @@ from .networks import VRNN, Discriminator, domain_bce
 
 
 class DSVB(nn.Module):
-    def __init__(self, n_y: int, n_x: int, cfg: ModelConfig = ModelConfig(), adv_weight: float = 1.0):
+    def __init__(self, n_y: int, n_x: int, cfg: ModelConfig = ModelConfig(), adv_weight: float = 1.0,
+                 posterior_label_weight: float = 0.0):
         super().__init__()
         self.cfg = cfg
         self.vrnn = VRNN(n_y, n_x, cfg)
         self.discriminator = Discriminator(n_x, cfg)
         self.adv_weight = float(adv_weight)
+        # alpha of the labels' squared error on the encoder mean (0: the paper's objective). With it, labels
+        # supervise the posterior that the test-time rule reads, not only the prior (docs/model.md).
+        self.posterior_label_weight = float(posterior_label_weight)
         # Side channels for training (detached): the guide's last path, for the
         # discriminator step, and the model's last terms, for the progress bar.
         self.last_path: torch.Tensor | None = None
@@ -74,6 +78,11 @@ class DSVB(nn.Module):
                 label_dist = dist.Normal(x_loc, x_scale).mask(mask).to_event(2)
                 pyro.sample("labels", label_dist, obs=filled)
                 terms["label_nll"] = -label_dist.log_prob(filled).sum().detach() * scale
+                q_loc = getattr(x, "vrnn_posterior_loc", None)  # the guide's encoder means along this path
+                if self.posterior_label_weight > 0 and q_loc is not None:
+                    sq = torch.where(mask, (q_loc - filled) ** 2, torch.zeros_like(q_loc)).sum((-2, -1))
+                    pyro.factor("posterior_labels", -self.posterior_label_weight * sq)
+                    terms["posterior_label"] = self.posterior_label_weight * sq.sum().detach() * scale
             if domain is not None and self.adv_weight > 0:
                 # eqs. 13-14: the VRNN maximises the discriminator's BCE on its posterior samples.
                 logits = self._frozen_discriminator(x)
@@ -109,6 +118,7 @@ class DSVB(nn.Module):
         with pyro.plate("windows", B), poutine.scale(scale=scale):
             loc, sd, path, h = self.vrnn.filter(y, sample=True)
             path.vrnn_memory = (y, h)  # h_n along this path, for the model's prior (see SequentialPrior.along)
+            path.vrnn_posterior_loc = loc  # for the model's posterior label term (posterior_label_weight)
             x = pyro.sample("x", PathNormal(loc, sd, path))
         self.last_path = x.detach()
         return x
@@ -146,8 +156,12 @@ def reference_loss(dsvb: DSVB, y, labels=None, mask=None, domain=None, scale: fl
         torch.distributions.Normal(q_loc, q_scale), torch.distributions.Normal(x_loc, x_scale)
     ).sum()
     if labels is not None and mask is not None:
-        lp = torch.distributions.Normal(x_loc, x_scale).log_prob(torch.where(mask, labels, torch.zeros_like(labels)))
+        filled = torch.where(mask, labels, torch.zeros_like(labels))
+        lp = torch.distributions.Normal(x_loc, x_scale).log_prob(filled)
         objective = objective + torch.where(mask, lp, torch.zeros_like(lp)).sum()
+        if dsvb.posterior_label_weight > 0:
+            sq = torch.where(mask, (q_loc - filled) ** 2, torch.zeros_like(q_loc))
+            objective = objective - dsvb.posterior_label_weight * sq.sum()
     if domain is not None and dsvb.adv_weight > 0:
         objective = objective + dsvb.adv_weight * domain_bce(dsvb._frozen_discriminator(path, fused=False), domain).sum()
     return -objective * scale

@@ -1,0 +1,76 @@
+"""Labels supervising the posterior too (`posterior_label_weight`, alpha): the term its equation says, and nothing where masked."""
+
+import dataclasses
+
+import pytest
+import torch
+from pyro.infer import TraceMeanField_ELBO
+
+from dsvb_pyro.config import ModelConfig, TrainConfig
+from dsvb_pyro.models.dsvb import DSVB, reference_loss
+
+SMALL = ModelConfig(hidden=8, y_encoding=(4,), x_encoding=(4,), prior=(8,), encoder=(8,), decoder=(8,), disc_hidden=8, disc_fnn=(8,))
+B, T, N_Y, N_X = 6, 7, 2, 3
+
+
+def batch(mask_share=0.5):
+    g = torch.Generator().manual_seed(1)
+    y = torch.rand(B, T, N_Y, generator=g, dtype=torch.float64)
+    labels = torch.rand(B, T, N_X, generator=g, dtype=torch.float64)
+    mask = torch.rand(B, T, N_X, generator=g) < mask_share
+    domain = (torch.arange(B) < B // 2).double()
+    return y, labels, mask, domain
+
+
+def loss_of(net, y, labels, mask, domain, seed=11):
+    torch.manual_seed(seed)
+    return TraceMeanField_ELBO().differentiable_loss(net.model, net.guide, y, labels, mask, domain)
+
+
+@pytest.fixture
+def float64():
+    torch.set_default_dtype(torch.float64)
+    yield
+    torch.set_default_dtype(torch.float32)
+
+
+def test_the_term_is_alpha_times_the_masked_squared_error_of_the_encoder_mean(float64):
+    y, labels, mask, domain = batch()
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL, adv_weight=0.5, posterior_label_weight=3.0)
+    with_term = loss_of(net, y, labels, mask, domain)
+    net.posterior_label_weight = 0.0
+    without = loss_of(net, y, labels, mask, domain)
+    torch.manual_seed(11)  # the same posterior path
+    q_loc, _, _, _ = net.vrnn.filter(y, fused=False)
+    expected = 3.0 * torch.where(mask, (q_loc - labels) ** 2, 0.0).sum()
+    assert torch.allclose(with_term - without, expected, rtol=1e-8)
+    net.posterior_label_weight = 3.0
+    torch.manual_seed(11)
+    assert torch.allclose(reference_loss(net, y, labels, mask, domain), with_term, rtol=1e-8)
+
+
+def test_a_masked_label_adds_nothing_and_the_gradient_reaches_the_encoder(float64):
+    y, labels, _, domain = batch()
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL, posterior_label_weight=5.0)
+    none = torch.zeros(B, T, N_X, dtype=torch.bool)
+    a = loss_of(net, y, labels, none, domain)
+    b = loss_of(net, y, labels + 100.0, none, domain)  # label values where masked do not matter
+    net.posterior_label_weight = 0.0
+    assert torch.allclose(a, b) and torch.allclose(a, loss_of(net, y, labels, none, domain))
+    # with labels, the term pulls the encoder mean towards them
+    net.posterior_label_weight = 5.0
+    all_ = torch.ones(B, T, N_X, dtype=torch.bool)
+    loss_of(net, y, labels, all_, domain).backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in net.vrnn.encoder.parameters())
+
+
+def test_the_setting_is_validated_and_reaches_the_model():
+    from dsvb_pyro.config import ConfigError
+    from dsvb_pyro.train import DSVBMethod
+
+    with pytest.raises(ConfigError, match="posterior_label_weight"):
+        TrainConfig(posterior_label_weight=-1.0)
+    m = DSVBMethod(N_Y, N_X, SMALL, dataclasses.replace(TrainConfig(), posterior_label_weight=2.5))
+    assert m.net.posterior_label_weight == 2.5
