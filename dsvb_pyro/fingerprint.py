@@ -141,12 +141,17 @@ def differences(trained: dict, now: dict) -> list[str]:
     return out
 
 
+#: The method subfolders of a run folder (fit.method_dir).
+METHOD_DIRS = ("dsvb-gru", "dsvb-lstm", "gru", "lstm", "oracle")
+
+
 def run_files(folder: Path) -> list[Path]:
-    """The files of a finished or partial run in `folder` and its method subfolders."""
+    """The files of a finished or partial run in `folder` and its method subfolders (only those:
+    `--overwrite` removes what this returns, and nothing else)."""
     folder = Path(folder)
     if not folder.is_dir():
         return []
     found = [folder / n for n in RUN_FILES if (folder / n).is_file()]
-    for sub in sorted(p for p in folder.iterdir() if p.is_dir()):
-        found += [sub / n for n in RUN_FILES if (sub / n).is_file()]
+    for sub in METHOD_DIRS:
+        found += [folder / sub / n for n in RUN_FILES if (folder / sub / n).is_file()]
     return found
