@@ -475,3 +475,21 @@ def test_compiled_loops_are_used_for_the_gru_memory_where_available(batch, monke
     out = net.vrnn.filter(batch[0])
     assert out[0].grad_fn.next_functions[0][0].native is not None
     assert net.discriminator.rnn is not None and networks.native_status()["loaded"]
+
+
+def test_fused_path_with_two_particles_equals_the_plain_path(batch, monkeypatch):
+    """Two guide runs alive before one backward (num_particles=2): the reused buffers do not mix them up."""
+    y, labels, mask, domain = (t.double() if t.is_floating_point() else t for t in batch)
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL).double()
+    runs = {}
+    for env in ("1", "0"):
+        monkeypatch.setenv("DSVB_FUSED", env)
+        net.zero_grad()
+        torch.manual_seed(5)
+        loss = TraceMeanField_ELBO(num_particles=2).differentiable_loss(net.model, net.guide, y, labels, mask, domain)
+        loss.backward()
+        runs[env] = (loss.detach(), [p.grad.clone() for p in net.vrnn.parameters()])
+    torch.testing.assert_close(runs["1"][0], runs["0"][0], rtol=1e-11, atol=0)
+    for a, b in zip(runs["1"][1], runs["0"][1]):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)

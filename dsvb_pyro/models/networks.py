@@ -172,22 +172,33 @@ class _Scratch:
     A fresh buffer of several MiB costs a page fault per 4 KiB page on its first write
     (glibc maps it anew each time), which made the per-step writes several times
     slower than the arithmetic. Only buffers that never leave a Function are kept:
-    a backward gives back its forward's buffers when it is done with them.
+    a backward gives back its forward's buffers when it is done with them. At most
+    `per_shape` buffers of a shape and `max_bytes` in all are kept.
     """
 
-    def __init__(self, per_shape: int = 4):
-        self.per_shape = per_shape
+    def __init__(self, per_shape: int = 4, max_bytes: int = 1 << 30):
+        self.per_shape, self.max_bytes = per_shape, max_bytes
         self._free: dict[tuple, list[torch.Tensor]] = {}
+        self.bytes = 0
 
     def take(self, like: torch.Tensor, *shape: int) -> torch.Tensor:
         free = self._free.get((shape, like.dtype, like.device))
-        return free.pop() if free else like.new_empty(shape)
+        if not free:
+            return like.new_empty(shape)
+        t = free.pop()
+        self.bytes -= t.nbytes
+        return t
 
     def give(self, *tensors: torch.Tensor) -> None:
         for t in tensors:
             free = self._free.setdefault((tuple(t.shape), t.dtype, t.device), [])
-            if len(free) < self.per_shape:
+            if len(free) < self.per_shape and self.bytes + t.nbytes <= self.max_bytes:
                 free.append(t)
+                self.bytes += t.nbytes
+
+    def clear(self) -> None:
+        self._free.clear()
+        self.bytes = 0
 
 
 _SCRATCH = _Scratch()
@@ -371,8 +382,8 @@ class _FusedFilter(torch.autograd.Function):
         ctx.save_for_backward(py_prev, py, w_ih_y, w_enc_y, gh0, eps, w_ih_x, w_from_h, *layers)
         ctx.buffers = (gi_y, enc_y, phi_act, enc_act, from_h, raw, path)
         ctx.released = False
-        if not any(ctx.needs_input_grad):
-            _FusedFilter._release(ctx)
+        if not any(ctx.needs_input_grad):  # no backward to come (inference): nothing is kept
+            ctx.buffers, ctx.cell, ctx.released = None, None, True
         return loc, scale, path, cell.hidden()
 
     @staticmethod
@@ -475,13 +486,12 @@ class _FusedGRU(torch.autograd.Function):
         for t in range(T) if native is None else ():
             gh = gh_all[t] if t == 0 else torch.addmm(b_hh, h, w_t, out=gh_all[t])
             h = cell.forward(t, gi[t], gh, h)
+        ctx.released = not any(ctx.needs_input_grad)
+        if ctx.released:  # no backward to come (inference): nothing is kept
+            return cell.hidden()
         _SCRATCH.give(gi.view(T * B, G))
         ctx.cell, ctx.gh_all, ctx.native = cell, gh_all, native
         ctx.save_for_backward(x, w_ih, w_hh)
-        ctx.released = not any(ctx.needs_input_grad)
-        if ctx.released:
-            cell.release()
-            _SCRATCH.give(gh_all)
         return cell.hidden()
 
     @staticmethod
