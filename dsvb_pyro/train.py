@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import random
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -280,7 +281,7 @@ def fit(
         state.epoch = epoch + 1
         if progress:
             shown = ", ".join(f"{k} {v:.4g}" for k, v in record.items() if k not in ("epoch", "steps", "loss"))
-            tqdm.write(f"{method.name} epoch {epoch + 1}/{train_cfg.epochs}: {shown}")
+            tqdm.write(f"{method.name} epoch {epoch + 1}/{train_cfg.epochs}: {shown}", file=sys.stderr)
         if checkpoint is not None:
             save_atomic(
                 {
@@ -295,7 +296,7 @@ def fit(
             )
         if train_cfg.patience and state.stale >= train_cfg.patience:
             if progress:
-                tqdm.write(f"{method.name}: early stop at epoch {epoch + 1} (best source validation at {state.best_epoch})")
+                tqdm.write(f"{method.name}: early stop at epoch {epoch + 1} (best source validation at {state.best_epoch})", file=sys.stderr)
             break
     if state.best_weights is not None:
         for k, m in method.modules.items():

@@ -124,3 +124,20 @@ def test_tidy_table_of_another_robot_runs_end_to_end_without_python(tmp_path):
     # target c has no labels at all: its RMSE is undefined, and says so (null in strict JSON, a note under the table)
     assert metrics["gru"]["target"]["rmse"] is None
     assert "note: target: no labelled state in the Test split (c), RMSE not defined" in r.stdout
+
+
+def test_progress_and_epoch_lines_go_to_stderr_results_to_stdout(smoke_run, capsys):
+    from dsvb_pyro import fit
+
+    _, _, cwd = smoke_run
+    import os
+
+    old = os.getcwd()
+    os.chdir(cwd)
+    try:
+        assert fit.main(["--preset", "smoke", "--method", "gru", "--epochs", "1", "--out", str(cwd / "streams")]) == 0
+    finally:
+        os.chdir(old)
+    cap = capsys.readouterr()
+    assert "gru epoch 1/1:" in cap.err and "epoch 1/1" not in cap.out
+    assert "RMSE on the Test split" in cap.out and "RMSE on the Test split" not in cap.err
