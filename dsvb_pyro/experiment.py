@@ -42,7 +42,7 @@ from pathlib import Path
 
 from .atomic import write_json
 from .data_options import add_trust_option, add_window_options
-from .exits import Parser, EXPERIMENT_EPILOG, RUNS_FAILED, guarded, int_range, positive_int, seed_type
+from .exits import Parser, EXPERIMENT_EPILOG, RUNS_FAILED, float_range, guarded, int_range, positive_int, seed_type
 
 METHODS = ("gru", "lstm", "dsvb-gru", "dsvb-lstm", "dsvb-gru-nodat", "oracle-gru")
 # method label -> (pipeline method, rnn, preset.train overrides)
@@ -306,6 +306,79 @@ def run_one(spec: dict) -> dict:
         return {"error": traceback.format_exc(), "wall_s": time.perf_counter() - t0}
 
 
+def _local_results(specs: list[dict], workers: int):
+    """(spec, result) per run as it finishes, from a pool of local worker processes (one torch thread each)."""
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    import multiprocessing as mp
+
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(specs)), mp_context=mp.get_context("spawn"), initializer=_worker_init)
+    try:
+        pending = {pool.submit(run_one, sp): sp for sp in specs}
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                sp = pending.pop(fut)
+                try:
+                    res = fut.result()
+                except Exception:  # noqa: BLE001 - e.g. a worker killed by the OS (BrokenProcessPool)
+                    res = {"error": traceback.format_exc()}
+                yield sp, res
+    except BaseException:
+        # Stop at once (Ctrl-C): drop the queued runs and end the workers (their last finished epoch is checkpointed).
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            proc.terminate()
+        raise
+    pool.shutdown(wait=True)
+
+
+def _run_one_in_ray(spec: dict) -> dict:
+    """A Ray task: one run, one torch thread per CPU the task holds."""
+    import ray
+
+    cpus = max(1, int(round(ray.get_runtime_context().get_assigned_resources().get("CPU", 1))))
+    os.environ["OMP_NUM_THREADS"] = str(cpus)
+    import torch
+
+    torch.set_num_threads(cpus)
+    return run_one(spec)
+
+
+def _ray_results(specs: list[dict], workers: int, address: str | None = None, cpus_per_task: float = 1.0,
+                 gpus_per_task: float = 0.0, num_cpus: int | None = None):
+    """(spec, result) per run as it finishes, each run a Ray task on the cluster at `address`
+    (None: a local Ray with `num_cpus`, default `workers`). A task that fails is reported, and the grid goes on."""
+    try:
+        import ray
+    except ImportError:
+        raise ExperimentError("--executor ray needs Ray: pip install -e '.[ray]'") from None
+    started = not ray.is_initialized()
+    if started:
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=num_cpus or workers, log_to_driver=False, include_dashboard=False)
+    task = ray.remote(num_cpus=cpus_per_task, num_gpus=gpus_per_task, max_retries=0)(_run_one_in_ray)
+    pending = {task.remote(sp): sp for sp in specs}
+    try:
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            sp = pending.pop(ready[0])
+            try:
+                res = ray.get(ready[0])
+            except Exception:  # noqa: BLE001 - a worker that died, a task the cluster could not run
+                res = {"error": traceback.format_exc()}
+            yield sp, res
+    except BaseException:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        raise
+    finally:
+        if started:
+            ray.shutdown()
+
+
 def _log_failure(out: Path, spec: dict, text: str) -> Path:
     log = Path(out) / "failures.log"
     log.parent.mkdir(parents=True, exist_ok=True)
@@ -330,15 +403,17 @@ def run_grid(
     data: Path | None = None,
     progress: bool = True,
     trust_pickle: bool | None = None,
+    executor: str = "local",
+    ray_options: dict | None = None,
 ) -> dict:
     """Run the missing runs of the grid; returns {"done": n, "skipped": n, "failed": [labels]}.
+
+    `executor`: "local" (a pool of `workers` processes on this machine) or "ray" (one Ray task per
+    run; `ray_options`: address, cpus_per_task, gpus_per_task, num_cpus for a local Ray).
 
     A pickle as `data` is read only when trusted (`trust_pickle`, or DSVB_TRUST_PICKLE=1), checked here
     before any worker starts."""
     from .data_options import data_file
-
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-    import multiprocessing as mp
 
     from tqdm.auto import tqdm
 
@@ -363,48 +438,34 @@ def run_grid(
     specs.sort(key=lambda sp: (not sp["method"].startswith("dsvb"), sp["scenario"], sp["seed"]))
     result = {"done": 0, "skipped": skipped, "failed": []}
     say = tqdm.write if progress else print
-    say(f"grid: {len(specs)} runs to do, {skipped} already in {csv_path}; {min(workers, max(len(specs), 1))} workers; data {data_path}")
+    where = "Ray tasks" if executor == "ray" else f"{min(workers, max(len(specs), 1))} workers"
+    say(f"grid: {len(specs)} runs to do, {skipped} already in {csv_path}; {where}; data {data_path}")
     if not specs:
         return result
     t0 = time.perf_counter()
-    ctx = mp.get_context("spawn")
     bar = tqdm(total=len(specs), desc="runs", unit="run", disable=not progress, dynamic_ncols=True)
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(specs)), mp_context=ctx, initializer=_worker_init)
+    runner = _ray_results(specs, workers, **(ray_options or {})) if executor == "ray" else _local_results(specs, workers)
     try:
-        pending = {pool.submit(run_one, sp): sp for sp in specs}
-        while pending:
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in finished:
-                sp = pending.pop(fut)
-                try:
-                    res = fut.result()
-                except Exception:  # noqa: BLE001 - e.g. a worker killed by the OS (BrokenProcessPool)
-                    res = {"error": traceback.format_exc()}
-                if "error" in res:
-                    log = _log_failure(out, sp, res["error"])
-                    last = res["error"].strip().splitlines()[-1]
-                    say(f"FAILED {_label(sp)}: {last} (traceback in {log})")
-                    result["failed"].append(_label(sp))
-                    bar.set_postfix_str(f"{_label(sp)}: failed", refresh=False)
-                else:
-                    append_rows(csv_path, res["rows"])
-                    result["done"] += 1
-                    src, tgt = (r["rmse"] for r in res["rows"])
-                    post = f"{_label(sp)}: source {src:.4f} target {tgt:.4f} ({res['wall_s']:.0f} s)"
-                    bar.set_postfix_str(post, refresh=False)
-                    if not progress:
-                        print(post, flush=True)
-                bar.update(1)
-    except KeyboardInterrupt:
-        # Stop at once: drop the queued runs and end the workers (their last finished epoch is checkpointed).
-        procs = list((getattr(pool, "_processes", None) or {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for proc in procs:
-            proc.terminate()
+        # The driver alone writes the CSV, one run at a time as it finishes: resuming works the same for any executor.
+        for sp, res in runner:
+            if "error" in res:
+                log = _log_failure(out, sp, res["error"])
+                last = res["error"].strip().splitlines()[-1]
+                say(f"FAILED {_label(sp)}: {last} (traceback in {log})")
+                result["failed"].append(_label(sp))
+                bar.set_postfix_str(f"{_label(sp)}: failed", refresh=False)
+            else:
+                append_rows(csv_path, res["rows"])
+                result["done"] += 1
+                src, tgt = (r["rmse"] for r in res["rows"])
+                post = f"{_label(sp)}: source {src:.4f} target {tgt:.4f} ({res['wall_s']:.0f} s)"
+                bar.set_postfix_str(post, refresh=False)
+                if not progress:
+                    print(post, flush=True)
+            bar.update(1)
+    finally:
+        runner.close()  # ends the workers or cancels the Ray tasks still queued (Ctrl-C)
         bar.close()
-        raise
-    pool.shutdown(wait=True)
-    bar.close()
     result["wall_s"] = time.perf_counter() - t0
     say(f"grid: {result['done']} runs done, {len(result['failed'])} failed, {skipped} skipped, wall time {result['wall_s']:.0f} s")
     return result
@@ -710,7 +771,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="scaling convention (default paper: the first source configuration, clipped, as in the paper's "
                    "Table I; standard or minmax: fitted on all source Train data, not clipped); recorded in the preset column as +scaling=...")
     add_window_options(p)
-    p.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1, help=f"parallel worker processes, one torch thread each (default {os.cpu_count()})")
+    p.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1, help=f"parallel worker processes, one torch thread each (default {os.cpu_count()}); with --executor ray and no --address, the CPUs of the local Ray")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="local: a pool of worker processes on this machine (default); ray: one Ray task per run (pip install -e '.[ray]')")
+    p.add_argument("--address", help="Ray cluster address (e.g. 10.0.0.5:6379 or auto); default: start a local Ray")
+    p.add_argument("--cpus-per-task", type=float_range(0.0, lo_open=True), default=1.0, help="Ray: CPUs per run, also its torch threads (default 1)")
+    p.add_argument("--gpus-per-task", type=float_range(0.0), default=0.0, help="Ray: GPUs (or a fraction) per run (default 0)")
     p.add_argument("--csv", type=Path, default=Path("docs/results/table1_runs.csv"), help="per-run CSV, appended to (default docs/results/table1_runs.csv)")
     p.add_argument("--out", type=Path, default=Path("runs/experiment"), help="runs: <out>/<preset>/<scenario>/<method>/seed<k> (default runs/experiment)")
     p.add_argument("--figures", type=Path, default=Path("docs/figures"), help="figure folder (default docs/figures)")
@@ -757,8 +823,12 @@ def _main(args) -> int:
         raise ExperimentError(f"--out {args.out}: is a file, not a folder")
     failed = []
     if not args.summary_only:
+        if args.executor != "ray" and (args.address or args.gpus_per_task or args.cpus_per_task != 1.0):
+            raise ExperimentError("--address, --cpus-per-task and --gpus-per-task need --executor ray")
+        ray_options = {"address": args.address, "cpus_per_task": args.cpus_per_task, "gpus_per_task": args.gpus_per_task}
         res = run_grid(args.scenarios, args.methods, args.seeds, preset=args.preset, workers=args.workers,
-                       csv_path=args.csv, out=args.out, data=args.data, progress=progress, trust_pickle=trust)
+                       csv_path=args.csv, out=args.out, data=args.data, progress=progress, trust_pickle=trust,
+                       executor=args.executor, ray_options=ray_options)
         failed = res["failed"]
     if not args.csv.is_file():
         raise ExperimentError(f"no runs CSV at {args.csv}: run the grid first")

@@ -212,3 +212,29 @@ def test_per_configuration_reads_the_grid(grid, capsys):
     out = capsys.readouterr().out
     assert "S1 gru" in out and "S1 dsvb-gru" in out and "rand_rand_60" in out
     assert mod.main(["--out", str(grid["out"]), "--preset", "nosuch"]) == 1
+
+
+def test_ray_executor_gives_the_local_executors_rows(grid, tmp_path):
+    """--executor ray: each run a Ray task on a local Ray (2 CPUs); the driver writes the CSV; same rows as local."""
+    pytest.importorskip("ray", reason="the ray extra is not installed (pip install -e '.[ray]'); CI installs it")
+    csv = tmp_path / "ray_runs.csv"
+    res = experiment.run_grid([1], ["gru", "dsvb-gru"], [0], preset="smoke+scaling=paper", workers=2, csv_path=csv,
+                              out=tmp_path / "runs", data=grid["data"], progress=False, executor="ray",
+                              ray_options={"num_cpus": 2})
+    assert res["done"] == 2 and not res["failed"]
+    key = ["method", "domain"]
+    ours = pd.read_csv(csv).sort_values(key).reset_index(drop=True)
+    local = pd.read_csv(grid["csv"]).sort_values(key).reset_index(drop=True)
+    metrics = ["rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys"]
+    pd.testing.assert_frame_equal(ours[key + metrics + ["epochs"]], local[key + metrics + ["epochs"]])
+    # resuming skips what the CSV holds, whichever executor wrote it
+    again = experiment.run_grid([1], ["gru", "dsvb-gru"], [0], preset="smoke+scaling=paper", workers=2, csv_path=csv,
+                                out=tmp_path / "runs", data=grid["data"], progress=False, executor="ray",
+                                ray_options={"num_cpus": 2})
+    assert again["done"] == 0 and again["skipped"] == 2
+
+
+def test_ray_options_need_the_ray_executor(capsys):
+    rc = experiment.main(["--preset", "smoke", "--scenarios", "1", "--methods", "gru", "--seeds", "0", "--gpus-per-task", "1",
+                          "--csv", "/nonexistent/x.csv", "--no-figures"])
+    assert rc == 3 and "need --executor ray" in capsys.readouterr().err
