@@ -44,10 +44,13 @@ def test_smoke_run_writes_models_config_and_metrics(smoke_run):
 def test_early_stopping_flags_run(smoke_run):
     _, _, cwd = smoke_run
     out = cwd / "es"
-    r = run_fit(["--preset", "smoke", "--method", "gru", "--val-share", "0.2", "--patience", "1", "--epochs", "4", "--out", str(out), "--no-progress"], cwd)
+    r = run_fit(["--preset", "smoke", "--method", "gru", "--val-share", "0.2", "--patience", "1", "--epochs", "6", "--out", str(out), "--no-progress"], cwd)
     assert r.returncode == 0, r.stderr
     config = json.loads((out / "config.json").read_text())
     assert config["preset"]["train"]["val_share"] == 0.2 and config["preset"]["train"]["patience"] == 1
+    run = json.loads((out / "metrics.json").read_text())["runs"]["gru"]
+    # the source validation RMSE picked the weights (when to stop is tested in test_train.py)
+    assert 1 <= run["best_epoch"] <= run["epochs_completed"] <= 6
 
 
 def test_decoder_without_memory_flag_reaches_the_saved_model(smoke_run):

@@ -1,7 +1,6 @@
 """The notebooks run end to end on the smoke preset (small simulated data in a temp dir), so they cannot rot."""
 
 import os
-import time
 from pathlib import Path
 
 import pytest
@@ -37,8 +36,7 @@ def test_notebooks_are_committed_without_outputs():
 @pytest.mark.parametrize("name", ORDER)  # in order: 03 reuses the models 02 saved
 def test_notebook_runs_on_smoke_preset(name, notebook_env):
     nb = nbformat.read(NOTEBOOKS / name, as_version=4)
-    t0 = time.perf_counter()
+    # nbclient's per-cell timeout guards against a hang; a wall-clock limit would be flaky on a shared machine.
     nbclient.NotebookClient(nb, timeout=120, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOKS)}}).execute()
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if o.get("output_type") == "error"]
     assert not errors
-    assert time.perf_counter() - t0 < 60, f"{name} took too long on the smoke preset"

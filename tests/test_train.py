@@ -118,6 +118,60 @@ def test_save_load_round_trip_predicts_the_same(smoke, tmp_path):
 
 
 def test_lstm_variants_train(smoke):
-    for method, rnn in (("dsvb", "lstm"), ("lstm", "gru")):
-        m = train_method(smoke, method, seed=0, rnn=rnn, progress=False)
-        assert np.isfinite(m.fit_state.history[-1]["loss"])
+    """DSVB with an LSTM memory and the LSTM baseline: LSTM cells inside, the loss falls, and the states
+    are predicted better than by their training mean (0 in standardised units)."""
+    from dsvb_pyro.config import with_overrides
+
+    prep = prepare(smoke.dataset, smoke.scenario, with_overrides(smoke.preset, train={"epochs": 8, "stride": 2}))
+    for method, rnn, module in (("dsvb", "lstm", lambda m: m.net.vrnn.memory.rnn), ("lstm", "gru", lambda m: m.net.rnn)):
+        m = train_method(prep, method, seed=0, rnn=rnn, progress=False)
+        assert isinstance(module(m.method), torch.nn.LSTM)
+        losses = [h["loss"] for h in m.fit_state.history]
+        assert len(losses) == 8 and losses[-1] < losses[0]
+        src = evaluate_model(m)["source"]["rmse"]
+        constant = evaluate_model(type(m)(m.method_name, m.rnn, _Constant(smoke.dataset.n_x), prep, None, {}))["source"]["rmse"]
+        assert src < 0.7 * constant, (method, src, constant)
+
+
+def test_early_stopping_stops_after_patience_epochs_and_keeps_the_best_weights(smoke):
+    """A method whose source validation error is best at epoch 2 and worse after: with patience 2,
+    training stops at epoch 4 and ends with the weights of epoch 2."""
+    from dsvb_pyro.config import TrainConfig
+    from dsvb_pyro.train import fit
+
+    class Drifting:
+        name = "gru"
+
+        def __init__(self):
+            self.w = torch.nn.Linear(1, 1)
+            torch.nn.init.zeros_(self.w.weight)
+            torch.nn.init.zeros_(self.w.bias)
+            self.modules, self.optimizers = {"net": self.w}, {}
+
+        def train_step(self, b):
+            with torch.no_grad():
+                self.w.bias += 1.0  # one step per epoch: the batch holds every window
+            return {"loss": 0.0}
+
+        def predict(self, y):
+            offset = self.w.bias - 2.0  # exact at the end of epoch 2
+            return torch.zeros(*y.shape[:2], smoke.dataset.n_x) + offset.abs() + torch.as_tensor(val.x[: len(y)])
+
+    val = smoke.windows.subset(np.flatnonzero(smoke.windows.domain == 1)[:8])
+    train = smoke.windows.subset(np.flatnonzero(smoke.windows.domain == 1))
+    cfg = TrainConfig(epochs=20, batch_size=len(train), val_share=0.1, patience=2)
+    m = Drifting()
+    state = fit(m, train, cfg, val_windows=val, progress=False)
+    assert state.epoch == 4 and state.best_epoch == 2
+    assert [round(h["val_rmse"], 6) for h in state.history] == [1.0, 0.0, 1.0, 2.0]
+    assert float(m.w.bias.detach()) == pytest.approx(2.0)  # the best epoch's weights are restored
+
+
+class _Constant:
+    """A predictor of the standardised training mean, 0, for every state."""
+
+    def __init__(self, n_x):
+        self.n_x = n_x
+
+    def predict(self, y):
+        return torch.zeros(*y.shape[:2], self.n_x)
