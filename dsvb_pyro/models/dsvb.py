@@ -95,7 +95,12 @@ class DSVB(nn.Module):
     def _frozen_discriminator(self, x: torch.Tensor, fused: bool | None = None) -> torch.Tensor:
         """The discriminator's logits with its weights detached: the VRNN step needs the
         gradient w.r.t. x only (the discriminator learns in its own step), and skipping
-        the weight gradients saves about 5 % of the step (docs/benchmarks.md)."""
+        the weight gradients saves about 5 % of the step (docs/benchmarks.md).
+
+        With `keep_adversarial_gradients`, the detached weights are leaves that require
+        grad, so the VRNN step's backward also leaves the adversarial term's gradient in
+        them (``last_adversarial``), never in the discriminator's own parameters.
+        `fused`: see ``Discriminator.forward``."""
         weights = {k: v.detach() for k, v in self.discriminator.named_parameters()}
         if self.keep_adversarial_gradients:
             weights = {k: v.requires_grad_() for k, v in weights.items()}
