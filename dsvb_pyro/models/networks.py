@@ -391,6 +391,10 @@ class _FusedFilter(torch.autograd.Function):
         gi_y, enc_y, phi_act, enc_act, from_h, raw, _ = ctx.buffers
         ctx.cell.release()
         _SCRATCH.give(gi_y, enc_y, *phi_act, *enc_act, from_h, raw)
+        # Drop what ctx holds beyond save_for_backward: `path` and the cell's hidden states are outputs of
+        # this Function, and an output held by its own ctx is a reference cycle through autograd that
+        # Python's collector cannot see (the memory of every step would stay allocated).
+        ctx.buffers, ctx.cell = None, None
         ctx.released = True
 
     @staticmethod
@@ -520,6 +524,7 @@ class _FusedGRU(torch.autograd.Function):
         d_b_hh = d_gh.sum((0, 1)) if need[4] else None
         cell.release()
         _SCRATCH.give(gh_all, d_gi, d_gh)
+        ctx.cell, ctx.gh_all = None, None  # the cell holds this Function's output: no cycle through ctx (see _FusedFilter._release)
         ctx.released = True
         return d_x, d_w_ih, d_w_hh, d_b_ih, d_b_hh
 

@@ -1,0 +1,27 @@
+"""The fused training path frees each step's memory: no output kept alive by its own autograd node."""
+
+import gc
+import weakref
+
+import torch
+
+from dsvb_pyro.config import ModelConfig
+from dsvb_pyro.models.networks import VRNN, Discriminator
+
+SMALL = ModelConfig(hidden=8, y_encoding=(4,), x_encoding=(4,), prior=(8,), encoder=(8,), decoder=(8,), disc_hidden=8, disc_fnn=(8,))
+
+
+def test_filter_and_discriminator_outputs_are_freed_after_backward():
+    torch.manual_seed(0)
+    vrnn, disc = VRNN(2, 3, SMALL), Discriminator(3, SMALL)
+    y = torch.rand(4, 6, 2)
+    loc, sd, path, h = vrnn.filter(y, sample=True, fused=True)
+    logits = disc(path, fused=True)
+    (loc.sum() + sd.sum() + h.sum() + logits.sum()).backward()
+    refs = [weakref.ref(t) for t in (loc, sd, path, h, logits)]
+    gc.disable()  # freed by reference counting alone: a cycle would wait for the collector, which big
+    try:  # tensors hardly ever trigger, so each training step's buffers piled up (GBs per epoch)
+        del loc, sd, path, h, logits
+        assert all(r() is None for r in refs)
+    finally:
+        gc.enable()
