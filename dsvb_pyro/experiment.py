@@ -346,9 +346,11 @@ def _run_one_in_ray(spec: dict) -> dict:
 
 
 def _ray_results(specs: list[dict], workers: int, address: str | None = None, cpus_per_task: float = 1.0,
-                 gpus_per_task: float = 0.0, num_cpus: int | None = None):
+                 gpus_per_task: float = 0.0, num_cpus: int | None = None, object_store_memory: int | None = None):
     """(spec, result) per run as it finishes, each run a Ray task on the cluster at `address`
-    (None: a local Ray with `num_cpus`, default `workers`). A task that fails is reported, and the grid goes on."""
+    (None: a local Ray with `num_cpus`, default `workers`, and `object_store_memory` bytes, default Ray's).
+    A task that fails is reported, and the grid goes on. Runs pass only small dicts, so the object store
+    can be small."""
     try:
         import ray
     except ImportError:
@@ -358,7 +360,8 @@ def _ray_results(specs: list[dict], workers: int, address: str | None = None, cp
         if address:
             ray.init(address=address, log_to_driver=False)
         else:
-            ray.init(num_cpus=num_cpus or workers, log_to_driver=False, include_dashboard=False)
+            ray.init(num_cpus=num_cpus or workers, object_store_memory=object_store_memory, log_to_driver=False,
+                     include_dashboard=False)
     task = ray.remote(num_cpus=cpus_per_task, num_gpus=gpus_per_task, max_retries=0)(_run_one_in_ray)
     pending = {task.remote(sp): sp for sp in specs}
     try:

@@ -220,7 +220,7 @@ def test_ray_executor_gives_the_local_executors_rows(grid, tmp_path):
     csv = tmp_path / "ray_runs.csv"
     res = experiment.run_grid([1], ["gru", "dsvb-gru"], [0], preset="smoke+scaling=paper", workers=2, csv_path=csv,
                               out=tmp_path / "runs", data=grid["data"], progress=False, executor="ray",
-                              ray_options={"num_cpus": 2})
+                              ray_options={"num_cpus": 2, "object_store_memory": 100 * 2**20})
     assert res["done"] == 2 and not res["failed"]
     key = ["method", "domain"]
     ours = pd.read_csv(csv).sort_values(key).reset_index(drop=True)
@@ -230,7 +230,7 @@ def test_ray_executor_gives_the_local_executors_rows(grid, tmp_path):
     # resuming skips what the CSV holds, whichever executor wrote it
     again = experiment.run_grid([1], ["gru", "dsvb-gru"], [0], preset="smoke+scaling=paper", workers=2, csv_path=csv,
                                 out=tmp_path / "runs", data=grid["data"], progress=False, executor="ray",
-                                ray_options={"num_cpus": 2})
+                                ray_options={"num_cpus": 2, "object_store_memory": 100 * 2**20})
     assert again["done"] == 0 and again["skipped"] == 2
 
 
