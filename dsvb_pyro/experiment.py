@@ -42,6 +42,7 @@ from pathlib import Path
 
 from .atomic import write_json
 from .data_options import add_trust_option, add_window_options
+from .device import device_arg
 from .exits import Parser, EXPERIMENT_EPILOG, RUNS_FAILED, float_range, guarded, int_range, positive_int, seed_type
 
 METHODS = ("gru", "lstm", "dsvb-gru", "dsvb-lstm", "dsvb-gru-nodat", "oracle-gru")
@@ -59,7 +60,7 @@ METHOD_ORDER = ("lstm", "dsvb-lstm", "gru", "dsvb-gru", "dsvb-gru-nodat", "oracl
 METRICS = ("rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys")
 COLUMNS = (
     "scenario", "method", "seed", "domain", *METRICS, "preset", "wall_s", "train_s", "epochs",
-    "scenario_name", "samples", "data", "simulator", "date", "host", "cpu", "cpus", "workers", "torch", "version",
+    "scenario_name", "samples", "data", "simulator", "date", "host", "cpu", "cpus", "workers", "torch", "version", "device",
 )
 KEY = ("scenario", "method", "seed", "preset")
 
@@ -281,7 +282,10 @@ def run_one(spec: dict) -> dict:
             prep = dataclasses.replace(prep, preset=with_overrides(prep.preset, train=over))
         out = Path(spec["dir"])
         out.mkdir(parents=True, exist_ok=True)
-        model = train_method(prep, name, seed=spec["seed"], rnn=rnn, out_dir=out, resume=True, progress=False)
+        from .device import resolve_device
+
+        device = resolve_device(spec.get("device", "cpu"))
+        model = train_method(prep, name, seed=spec["seed"], rnn=rnn, out_dir=out, resume=True, progress=False, device=device)
         model.meta.update(data=spec["data"], experiment_method=method)
         metrics = evaluate_model(model)
         save_model(model, out)
@@ -294,7 +298,7 @@ def run_one(spec: dict) -> dict:
             "scenario_name": prep.scenario.name, "data": spec["data"], "simulator": prep.dataset.meta.get("simulator_version", ""),
             "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "host": platform.node(), "cpu": _cpu_name(), "cpus": os.cpu_count(), "workers": spec.get("workers"),
-            "torch": torch.__version__, "version": __version__,
+            "torch": torch.__version__, "version": __version__, "device": str(device),
         }
         rows = []
         for domain in ("source", "target"):
@@ -408,6 +412,7 @@ def run_grid(
     trust_pickle: bool | None = None,
     executor: str = "local",
     ray_options: dict | None = None,
+    device: str = "cpu",
 ) -> dict:
     """Run the missing runs of the grid; returns {"done": n, "skipped": n, "failed": [labels]}.
 
@@ -436,6 +441,7 @@ def run_grid(
                 specs.append({
                     "scenario": int(sc), "method": m, "seed": int(s), "preset": preset, "data": str(data_path),
                     "dir": str(run_dir(out, preset, sc, m, s)), "workers": workers, "trust_pickle": trust_pickle,
+                    "device": device,
                 })
     # Longest first, so the slow DSVB runs do not end up alone at the tail of the grid.
     specs.sort(key=lambda sp: (not sp["method"].startswith("dsvb"), sp["scenario"], sp["seed"]))
@@ -775,6 +781,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "Table I; standard or minmax: fitted on all source Train data, not clipped); recorded in the preset column as +scaling=...")
     add_window_options(p)
     p.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1, help=f"parallel worker processes, one torch thread each (default {os.cpu_count()}); with --executor ray and no --address, the CPUs of the local Ray")
+    p.add_argument("--device", type=device_arg, default="cpu",
+                   help="torch device of each run: cpu (default), cuda, cuda:N or auto; with --executor ray, give "
+                   "the tasks GPUs with --gpus-per-task")
     p.add_argument("--executor", choices=("local", "ray"), default="local",
                    help="local: a pool of worker processes on this machine (default); ray: one Ray task per run (pip install -e '.[ray]')")
     p.add_argument("--address", help="Ray cluster address (e.g. 10.0.0.5:6379 or auto); default: start a local Ray")
@@ -831,7 +840,7 @@ def _main(args) -> int:
         ray_options = {"address": args.address, "cpus_per_task": args.cpus_per_task, "gpus_per_task": args.gpus_per_task}
         res = run_grid(args.scenarios, args.methods, args.seeds, preset=args.preset, workers=args.workers,
                        csv_path=args.csv, out=args.out, data=args.data, progress=progress, trust_pickle=trust,
-                       executor=args.executor, ray_options=ray_options)
+                       executor=args.executor, ray_options=ray_options, device=args.device)
         failed = res["failed"]
     if not args.csv.is_file():
         raise ExperimentError(f"no runs CSV at {args.csv}: run the grid first")

@@ -32,6 +32,7 @@ from .atomic import write_json
 from .config import LABEL_SELECTIONS, PRESETS, SCALINGS, get_preset, to_dict, with_overrides
 from .data.schema import DataError
 from .exits import Parser, EPILOG, RefusedError, float_range, guarded, positive_int, seed_type
+from .device import device_arg, resolve_device
 from .data_options import (
     add_data_options,
     add_scenario_options,
@@ -81,7 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--patience", type=positive_int, help="early-stopping patience in epochs on the source validation RMSE (needs --val-share)")
     p.add_argument("--seed", type=seed_type, default=0, help="seed for numpy, torch and Pyro, 0 to 2**32-1 (default 0)")
     p.add_argument("--out", type=Path, help="output folder (default runs/<scenario>-<preset>-seed<seed>)")
-    p.add_argument("--device", default="cpu", help="torch device (only cpu is supported by this version)")
+    p.add_argument("--device", type=device_arg, default="auto",
+                   help="torch device: auto (CUDA when torch sees it, else cpu; default), cpu, cuda or cuda:N")
     p.add_argument("--resume", action="store_true",
                    help="continue from the checkpoints in --out; refused when --out was trained on other data or settings")
     p.add_argument("--overwrite", action="store_true", help="replace a finished or partial run in --out (refused without it)")
@@ -176,8 +178,7 @@ def run(args) -> dict:
     from .evaluate import outside_ranges, range_warnings
     from .pipeline import check_resumable, evaluate_model, prepare, save_model, train_method
 
-    if args.device != "cpu":
-        raise DataError(f"--device {args.device}: this version trains on the CPU only")
+    device = resolve_device(args.device)
     preset = get_preset(args.preset)
     train_over = {"scaling": args.scaling}
     if args.epochs is not None:
@@ -237,6 +238,8 @@ def run(args) -> dict:
         flush=True,
     )
     print(f"scaling: {scaling}", flush=True)
+    if device.type != "cpu":
+        print(f"device: {device} (the fused CPU loops give way to the plain autograd recursions there)", flush=True)
     print(
         f"training windows: {prep.windows.n_source} source, {prep.windows.n_target} target "
         f"(length {_samples_and_seconds(t.seq_len, interval)}, stride {_samples_and_seconds(t.stride, interval)}; "
@@ -253,7 +256,8 @@ def run(args) -> dict:
     results, summary = {}, {}
     for method in methods:
         mdir = method_dir(out, method, args.rnn)
-        model = train_method(prep, method, seed=args.seed, rnn=args.rnn, out_dir=mdir, resume=args.resume, progress=progress)
+        model = train_method(prep, method, seed=args.seed, rnn=args.rnn, out_dir=mdir, resume=args.resume, progress=progress,
+                             device=device)
         # Where the data came from, so that `python -m dsvb_pyro.ppc --checkpoint DIR` finds them again.
         model.meta.update(data=str(data_path), columns=mapping_dict)
         metrics = evaluate_model(model)

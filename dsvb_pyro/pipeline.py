@@ -23,6 +23,7 @@ from .data.labelling import with_target_labels
 from .data.preprocessing import Scalers, WindowSet, build_windows, fit_scalers, scaler_from_dict, validation_split
 from .data.scenarios import Scenario
 from .data.schema import DataError, RobotDataset, provenance
+from .device import resolve_device
 from .evaluate import evaluate, predict_series
 from .train import FitState, fit, make_method, save_atomic, seed_everything
 
@@ -139,10 +140,11 @@ def train_method(
     resume: bool = False,
     progress: bool = True,
     stop_after_steps: int | None = None,
+    device="cpu",
 ) -> TrainedModel:
     seed_everything(seed)  # the same seed gives every method the same initial weights where shapes allow
     ds = prep.dataset
-    m = make_method(method, ds.n_y, ds.n_x, prep.preset.model, prep.preset.train, rnn=rnn)
+    m = make_method(method, ds.n_y, ds.n_x, prep.preset.model, prep.preset.train, rnn=rnn, device=resolve_device(device))
     ck = Path(out_dir) / "checkpoint.pt" if out_dir is not None else None
     if resume and ck is not None and ck.exists():
         check_checkpoint(ck, m)
@@ -314,7 +316,8 @@ class LoadedModel:
         return self.method.predict(y_scaled)
 
 
-def load_model(path: Path) -> LoadedModel:
+def load_model(path: Path, device="cpu") -> LoadedModel:
+    """A saved model (`model.pt` or its folder) ready to predict on `device`, whatever device it was trained on."""
     path = Path(path)
     if path.is_dir():
         path = path / "model.pt"
@@ -328,7 +331,8 @@ def load_model(path: Path) -> LoadedModel:
         preset = from_dict(json.loads(d["preset"]))
         sc = json.loads(d["scenario"])
         scenario = Scenario(sc["name"], tuple(sc["source"]), tuple(sc["target"]), sc.get("number"))
-        m = make_method(d["method"], d["n_y"], d["n_x"], preset.model, preset.train, rnn=d["rnn"])
+        m = make_method(d["method"], d["n_y"], d["n_x"], preset.model, preset.train, rnn=d["rnn"],
+                        device=resolve_device(device))
         _check_shapes(path, d["modules"], m, "model file", "train it again")
         for k, mod in m.modules.items():
             mod.load_state_dict(d["modules"][k])

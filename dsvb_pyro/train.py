@@ -51,10 +51,11 @@ class DSVBMethod:
     name = "dsvb"
     reuse_adversarial_gradients = True  # False: always run the discriminator again in its own step
 
-    def __init__(self, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig):
+    def __init__(self, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig, device="cpu"):
         self.cfg = train_cfg
+        self.device = torch.device(device)
         self.net = DSVB(n_y, n_x, model_cfg, adv_weight=train_cfg.adv_weight,
-                        posterior_label_weight=train_cfg.posterior_label_weight)
+                        posterior_label_weight=train_cfg.posterior_label_weight).to(self.device)
         self.elbo = TraceMeanField_ELBO(num_particles=train_cfg.num_particles)
         self.opt = torch.optim.Adam(self.net.vrnn.parameters(), lr=train_cfg.lr)
         self.disc_opt = torch.optim.Adam(self.net.discriminator.parameters(), lr=train_cfg.disc_lr)
@@ -68,7 +69,8 @@ class DSVBMethod:
         # One particle: the adversarial factor scored the guide's path with the discriminator's
         # current weights, which is what the discriminator step below learns on, so its
         # gradient is reused (see DSVB.keep_adversarial_gradients) instead of recomputed.
-        reuse = domain is not None and self.cfg.num_particles == 1 and self.reuse_adversarial_gradients and fused_enabled()
+        reuse = (domain is not None and self.cfg.num_particles == 1 and self.reuse_adversarial_gradients
+                 and fused_enabled(self.device))
         self.net.keep_adversarial_gradients = reuse
         self.net.last_adversarial = None
         loss = self.elbo.differentiable_loss(
@@ -111,16 +113,17 @@ class DSVBMethod:
         }
 
     def predict(self, y: torch.Tensor) -> torch.Tensor:
-        return self.net.posterior_mean(y)["loc"]
+        return self.net.posterior_mean(y.to(self.device))["loc"]
 
 
 class BaselineMethod:
     """GRU/LSTM trained with MSE on the labelled elements only (paper III-B)."""
 
-    def __init__(self, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig, kind: str = "gru"):
+    def __init__(self, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig, kind: str = "gru", device="cpu"):
         self.name = kind
         self.cfg = train_cfg
-        self.net = RecurrentRegressor(n_y, n_x, model_cfg, kind=kind)
+        self.device = torch.device(device)
+        self.net = RecurrentRegressor(n_y, n_x, model_cfg, kind=kind).to(self.device)
         self.opt = torch.optim.Adam(self.net.parameters(), lr=train_cfg.lr)
         self.modules = {"net": self.net}
         self.optimizers = {"opt": self.opt}
@@ -138,17 +141,18 @@ class BaselineMethod:
 
     @torch.no_grad()
     def predict(self, y: torch.Tensor) -> torch.Tensor:
-        return self.net(y)
+        return self.net(y.to(self.device))
 
 
-def make_method(method: str, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig, rnn: str = "gru"):
-    """`dsvb` (memory `rnn`), `gru`, `lstm`, or `oracle` (a GRU; the caller gives it target labels)."""
+def make_method(method: str, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig, rnn: str = "gru",
+                device="cpu"):
+    """`dsvb` (memory `rnn`), `gru`, `lstm`, or `oracle` (a GRU; the caller gives it target labels), on `device`."""
     if method == "dsvb":
-        return DSVBMethod(n_y, n_x, dataclasses.replace(model_cfg, rnn=rnn), train_cfg)
+        return DSVBMethod(n_y, n_x, dataclasses.replace(model_cfg, rnn=rnn), train_cfg, device=device)
     if method in ("gru", "lstm"):
-        return BaselineMethod(n_y, n_x, model_cfg, train_cfg, kind=method)
+        return BaselineMethod(n_y, n_x, model_cfg, train_cfg, kind=method, device=device)
     if method == "oracle":
-        m = BaselineMethod(n_y, n_x, model_cfg, train_cfg, kind="gru")
+        m = BaselineMethod(n_y, n_x, model_cfg, train_cfg, kind="gru", device=device)
         m.name = "oracle"
         return m
     raise ConfigError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
@@ -198,7 +202,7 @@ def validation_rmse(method, windows: WindowSet, batch: int = 512) -> float:
     err2, count = 0.0, 0.0
     for i in range(0, len(windows), batch):
         y = torch.as_tensor(windows.y[i : i + batch])
-        pred = method.predict(y).numpy()
+        pred = method.predict(y).cpu().numpy()
         m = windows.mask[i : i + batch]
         err2 += float((((pred - windows.x[i : i + batch]) ** 2) * m).sum())
         count += float(m.sum())
@@ -260,7 +264,7 @@ def fit(
         sums: dict[str, float] = {}
         bar = tqdm(batches, desc=f"{method.name} epoch {epoch + 1}/{train_cfg.epochs}", disable=not progress, leave=False)
         for idx in bar:
-            metrics = method.train_step(_batch_tensors(windows, idx, "cpu"))
+            metrics = method.train_step(_batch_tensors(windows, idx, getattr(method, "device", "cpu")))
             for k, v in metrics.items():
                 if not np.isfinite(v) and k != "bce":
                     raise FloatingPointError(f"{method.name}: non-finite {k} at epoch {epoch + 1}")

@@ -120,8 +120,11 @@ FUSED_ENV = "DSVB_FUSED"
 _aten = torch.ops.aten
 
 
-def fused_enabled() -> bool:
-    """False where ``DSVB_FUSED`` is 0/false/no/off: the plain autograd recursions are used then."""
+def fused_enabled(device: torch.device | str | None = None) -> bool:
+    """False where ``DSVB_FUSED`` is 0/false/no/off, or for tensors on another device than the CPU
+    (the fused loops are CPU kernels): the plain autograd recursions are used then."""
+    if device is not None and torch.device(device).type != "cpu":
+        return False
     return os.environ.get(FUSED_ENV, "1").strip().lower() not in ("0", "false", "no", "off")
 
 
@@ -584,7 +587,7 @@ class VRNN(nn.Module):
         the same noise, so they give the same path for the same generator state.
         """
         if fused is None:
-            fused = fused_enabled()
+            fused = fused_enabled(y.device)
         if fused:
             return self._filter_fused(y, sample, generator)
         B, T, _ = y.shape
@@ -683,7 +686,7 @@ class Discriminator(nn.Module):
     def forward(self, x: torch.Tensor, fused: bool | None = None) -> torch.Tensor:
         """`fused` (default: on unless ``DSVB_FUSED=0``): the GRU as ``_FusedGRU``, else ``nn.GRU``."""
         if fused is None:
-            fused = fused_enabled()
+            fused = fused_enabled(x.device)
         if fused:
             r = self.rnn
             xt = x.transpose(0, 1).contiguous()

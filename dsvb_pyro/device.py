@@ -1,0 +1,43 @@
+"""Which torch device a command trains and predicts on: ``--device auto|cpu|cuda|cuda:N``.
+
+``auto`` takes the first CUDA device when torch sees one, else the CPU. The fused
+training loops are CPU kernels, so on a GPU the plain autograd recursions run
+(the same math, tested equal). Results always come back to the CPU before numpy.
+"""
+
+from __future__ import annotations
+
+import re
+
+import torch
+
+from .data.schema import DataError
+
+_SPEC = re.compile(r"^(auto|cpu|cuda(:\d+)?)$")
+
+
+def device_arg(text: str) -> str:
+    """argparse type: the spelling of a device, checked for form (availability is checked when it is used)."""
+    import argparse
+
+    if not _SPEC.match(str(text).strip()):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected auto, cpu, cuda or cuda:N")
+    return str(text).strip()
+
+
+def resolve_device(text: str | torch.device = "auto") -> torch.device:
+    """The torch.device `text` names; a CUDA device that is not there is a one-line DataError."""
+    if isinstance(text, torch.device):
+        text = str(text)
+    text = str(text).strip()
+    if not _SPEC.match(text):
+        raise DataError(f"--device {text!r}: expected auto, cpu, cuda or cuda:N")
+    if text == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(text)
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise DataError(f"--device {text}: torch sees no CUDA device here (torch {torch.__version__}); use --device cpu or auto")
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise DataError(f"--device {text}: only {torch.cuda.device_count()} CUDA device(s) here")
+    return device

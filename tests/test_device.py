@@ -1,0 +1,50 @@
+"""The device path on a CPU-only machine: device names, fallbacks, and models saved and loaded across device strings."""
+
+import pytest
+import torch
+
+from dsvb_pyro.data.schema import DataError
+from dsvb_pyro.device import resolve_device
+from dsvb_pyro.models.networks import fused_enabled
+
+
+def test_device_names():
+    assert resolve_device("cpu") == torch.device("cpu")
+    assert resolve_device("auto") == torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    for bad in ("gpu", "cuda:x", "tpu"):
+        with pytest.raises(DataError, match="expected auto, cpu, cuda or cuda:N"):
+            resolve_device(bad)
+    if not torch.cuda.is_available():
+        with pytest.raises(DataError, match="no CUDA device"):
+            resolve_device("cuda:0")
+
+
+def test_the_fused_cpu_loops_give_way_off_the_cpu(monkeypatch):
+    monkeypatch.delenv("DSVB_FUSED", raising=False)
+    assert fused_enabled("cpu") and fused_enabled() and not fused_enabled("cuda") and not fused_enabled(torch.device("cuda:1"))
+
+
+def test_a_model_saved_with_one_device_string_loads_with_another(tmp_path):
+    from dsvb_pyro.config import get_preset
+    from dsvb_pyro.data.scenarios import get_scenario
+    from dsvb_pyro.data.simulator import simulate_psf
+    from dsvb_pyro.pipeline import load_model, prepare, save_model, train_method
+
+    prep = prepare(simulate_psf(seed=0, train_len=300, test_len=100), get_scenario(1), get_preset("smoke"))
+    y = torch.as_tensor(prep.windows.y[:3])
+    for method in ("dsvb", "gru"):
+        m = train_method(prep, method, seed=0, progress=False, device="cpu")
+        save_model(m, tmp_path / method)
+        loaded = load_model(tmp_path / method, device="auto")
+        assert next(loaded.method.net.parameters()).device == resolve_device("auto")
+        assert torch.allclose(m.predict(y).cpu(), loaded.predict(y).cpu())
+
+
+def test_fit_refuses_a_device_that_is_not_there(tmp_path, capsys):
+    from dsvb_pyro import fit
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA: the refusal is for machines without it")
+    assert fit.main(["--preset", "smoke", "--device", "cuda", "--out", str(tmp_path / "r")]) == 3
+    err = capsys.readouterr().err
+    assert "--device cuda: torch sees no CUDA device" in err and len(err.strip().splitlines()) == 1
