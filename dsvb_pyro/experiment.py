@@ -45,7 +45,10 @@ from .data_options import add_trust_option, add_window_options
 from .device import device_arg
 from .exits import Parser, EXPERIMENT_EPILOG, RUNS_FAILED, float_range, guarded, int_range, positive_int, seed_type
 
-METHODS = ("gru", "lstm", "dsvb-gru", "dsvb-lstm", "dsvb-gru-nodat", "oracle-gru")
+METHODS = ("gru", "lstm", "dsvb-gru", "dsvb-lstm", "dsvb-gru-nodat", "oracle-gru", "dsvb+-gru")
+#: alpha of DSVB+ (labels supervise the encoder mean too, docs/model.md), chosen on the development data:
+#: scenario 1, data seed 1, `fast`, standard scaling: DSVB/GRU source force RMSE 2.9x at alpha 0, 0.99x at 10.
+DSVB_PLUS_ALPHA = 10.0
 # method label -> (pipeline method, rnn, preset.train overrides)
 METHOD_SPECS = {
     "gru": ("gru", "gru", {}),
@@ -54,9 +57,12 @@ METHOD_SPECS = {
     "dsvb-lstm": ("dsvb", "lstm", {}),
     "dsvb-gru-nodat": ("dsvb", "gru", {"adv_weight": 0.0}),
     "oracle-gru": ("oracle", "gru", {}),
+    "dsvb+-gru": ("dsvb", "gru", {"posterior_label_weight": DSVB_PLUS_ALPHA}),
 }
 # Display order of the tables: the paper's (LSTM, DSVB-LSTM, GRU, DSVB-GRU), then the ablations.
-METHOD_ORDER = ("lstm", "dsvb-lstm", "gru", "dsvb-gru", "dsvb-gru-nodat", "oracle-gru")
+METHOD_ORDER = ("lstm", "dsvb-lstm", "gru", "dsvb-gru", "dsvb-gru-nodat", "oracle-gru", "dsvb+-gru")
+#: What the grid runs without --methods: the paper's Table I methods and the two ablations.
+TABLE1_METHODS = METHODS[:6]
 METRICS = ("rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys")
 COLUMNS = (
     "scenario", "method", "seed", "domain", *METRICS, "preset", "wall_s", "train_s", "epochs",
@@ -771,7 +777,8 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=EXPERIMENT_EPILOG,
     )
     p.add_argument("--scenarios", nargs="+", type=int, choices=(1, 2, 3, 4), default=[1, 2, 3, 4], help="paper scenarios (default 1 2 3 4)")
-    p.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS), help=f"methods (default: {' '.join(METHODS)})")
+    p.add_argument("--methods", nargs="+", choices=METHODS, default=list(TABLE1_METHODS),
+                   help=f"methods (default: {' '.join(TABLE1_METHODS)}; dsvb+-gru: labels supervise the encoder mean too)")
     p.add_argument("--seeds", nargs="+", type=seed_type, default=[0, 1, 2, 3, 4], help="seeds (default 0 1 2 3 4)")
     p.add_argument("--preset", default="fast", help="hyperparameter preset: paper, fast, smoke (default fast)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE", default=[],
