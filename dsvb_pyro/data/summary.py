@@ -16,7 +16,7 @@ import pandas as pd
 
 from ..config import SCALINGS
 from .scenarios import Scenario
-from .schema import SPLITS, RobotDataset
+from .schema import SPLITS, DataError, RobotDataset
 from .timing import sampling
 
 
@@ -67,23 +67,19 @@ def range_table(dataset: RobotDataset) -> pd.DataFrame:
     return pd.DataFrame(rows, index=pd.MultiIndex.from_tuples(index, names=("kind", "name")))
 
 
-def _share_outside(values: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    ok = np.isfinite(values)
-    out = ok & ((values < lo) | (values > hi))
-    n = ok.sum(axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where((n > 0) & np.isfinite(lo), out.sum(axis=0) / np.maximum(n, 1), np.nan)
-
-
 def outside_table(dataset: RobotDataset, scenario: Scenario) -> pd.DataFrame:
     """Share of the target's values (Train and Test, labelled states only) outside the source Train range.
 
-    One column per scaling: the range that scaling is fitted on (all source
-    configurations, or the first one only). Rows: measurements then states.
+    One column per set of configurations a scaling is fitted on (all source
+    configurations, or the first one only): the values that scaler would clip or
+    extrapolate (``outside_share`` of the scaler itself). Rows: measurements then states.
     """
-    def pooled(cfgs, splits, attr):
-        return np.concatenate([getattr(dataset.get(c, s), attr) for c in cfgs for s in splits if dataset.has(c, s)])
+    from .preprocessing import fit_scalers
 
+    def pooled(attr):
+        return np.concatenate([getattr(dataset.get(c, s), attr) for c in scenario.target for s in SPLITS if dataset.has(c, s)])
+
+    y, x, mask = pooled("y"), pooled("x"), pooled("mask")
     by_fit = {}  # configurations fitted on -> the scalings fitted on them
     for scaling, (_, fit_on, _) in SCALINGS.items():
         by_fit.setdefault(fit_on, []).append(scaling)
@@ -91,13 +87,12 @@ def outside_table(dataset: RobotDataset, scenario: Scenario) -> pd.DataFrame:
     for fit_on, scalings in by_fit.items():
         src = scenario.source[:1] if fit_on == "first_source" else scenario.source
         label = f"outside {'+'.join(src)} Train (--scaling {', '.join(scalings)})"
-        shares = []
-        for attr in ("y", "x"):
-            ref = pooled(src, ("Train",), attr)
-            with np.errstate(all="ignore"):
-                lo, hi = np.nanmin(ref, axis=0), np.nanmax(ref, axis=0)
-            shares.append(_share_outside(pooled(scenario.target, SPLITS, attr), lo, hi))
-        cols[label] = np.concatenate(shares)
+        try:
+            y_scaler, x_scaler = fit_scalers(dataset, scenario, scaling=scalings[0])
+        except DataError:  # a state without a label there: that scaling cannot be fitted at all
+            cols[label] = np.full(dataset.n_y + dataset.n_x, np.nan)
+            continue
+        cols[label] = np.concatenate([y_scaler.outside_share(y), x_scaler.outside_share(x, mask)])
     index = [("measurement", _with_unit(n, u)) for n, u in zip(dataset.measurement_names, dataset.measurement_units)]
     index += [("state", _with_unit(n, u)) for n, u in zip(dataset.state_names, dataset.state_units)]
     return pd.DataFrame(cols, index=pd.MultiIndex.from_tuples(index, names=("kind", "name")))
