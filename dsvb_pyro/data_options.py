@@ -35,7 +35,7 @@ def data_file(path: Path, trust_pickle: bool | None = None) -> Path:
     falls back to its pickle; DataError for an untrusted pickle, before anything is read."""
     import sys
 
-    from .data.io import PICKLE_SUFFIXES, TRUST_ENV, pickle_trusted, resolve_directory
+    from .data.io import PICKLE_SUFFIXES, refuse_untrusted_pickle, resolve_directory
 
     path = Path(path)
     if not path.exists():
@@ -44,12 +44,7 @@ def data_file(path: Path, trust_pickle: bool | None = None) -> Path:
     if file.suffix.lower() in PICKLE_SUFFIXES:
         if path.is_dir():
             print(f"note: {path} holds no psf.parquet: reading its pickle {file}", file=sys.stderr, flush=True)
-        if not pickle_trusted(trust_pickle):
-            where = f"folder {str(path)!r} holds no psf.parquet, only the pickle {str(file)!r}" if path.is_dir() else f"{str(file)!r} is a pickle"
-            raise DataError(
-                f"{where}, and opening a pickle runs the code it holds: refused unless you trust the file; "
-                f"pass --trust-pickle (or set {TRUST_ENV}=1), or convert it once to a Parquet table"
-            )
+        refuse_untrusted_pickle(file, trust_pickle, folder=path if path.is_dir() else None)
     return file
 
 

@@ -23,6 +23,20 @@ def pickle_trusted(trust_pickle: bool | None = None) -> bool:
     return os.environ.get(TRUST_ENV, "").strip().lower() in ("1", "true", "yes")
 
 
+def refuse_untrusted_pickle(file: Path, trust_pickle: bool | None = None, folder: Path | None = None) -> None:
+    """DataError unless the pickle `file` is trusted (see :func:`pickle_trusted`); `folder`: the folder given
+    for it, which held no psf.parquet."""
+    if pickle_trusted(trust_pickle):
+        return
+    where = (f"folder {str(folder)!r} holds no psf.parquet, only the pickle {str(file)!r}" if folder is not None
+             else f"{str(file)!r} is a pickle")
+    raise DataError(
+        f"{where}, and opening a pickle runs the code it holds: refused unless you trust the file; pass "
+        f"--trust-pickle (or set {TRUST_ENV}=1; in Python load_dataset(path, trust_pickle=True)), or convert it "
+        "once to a Parquet table"
+    )
+
+
 def resolve_directory(path) -> Path:
     """The file :func:`load_dataset` reads for a directory: its ``psf.parquet``, else its ``new_soro_all.pkl``."""
     path = Path(path)
@@ -54,12 +68,7 @@ def load_dataset(path, mapping: ColumnMapping | None = None, trust_pickle: bool 
     if suffix in PICKLE_SUFFIXES:
         if mapping is not None:
             raise DataError(f"{str(path)!r}: a column mapping applies to tidy tables, not to the PSF pickle layout")
-        if not pickle_trusted(trust_pickle):
-            raise DataError(
-                f"{str(path)!r} is a pickle, and opening a pickle runs the code it holds: refused unless you trust the "
-                f"file; pass --trust-pickle (or set {TRUST_ENV}=1; in Python load_dataset(path, trust_pickle=True)), "
-                "or convert it once to a Parquet table"
-            )
+        refuse_untrusted_pickle(path, trust_pickle)
         return read_psf_pickle(path)
     if suffix in PARQUET_SUFFIXES + CSV_SUFFIXES:
         return read_tidy(path, mapping)
