@@ -33,7 +33,7 @@ import torch
 from dsvb_pyro.data.io import load_dataset
 from dsvb_pyro.data.preprocessing import build_windows
 from dsvb_pyro.evaluate import rmse
-from dsvb_pyro.pipeline import load_model
+from dsvb_pyro.estimator import Estimator
 
 
 def loglik_per_step(vrnn, y: torch.Tensor, x: torch.Tensor, h: torch.Tensor) -> float:
@@ -42,9 +42,9 @@ def loglik_per_step(vrnn, y: torch.Tensor, x: torch.Tensor, h: torch.Tensor) -> 
 
 
 def check(run: str, data: str, stride: int = 50) -> list[dict]:
-    model = load_model(run)
-    if model.method_name != "dsvb":
-        raise SystemExit(f"error: {run} holds a {model.method_name!r} model; this check needs a DSVB run")
+    model = Estimator.load(run)
+    if not model.has_posterior:
+        raise SystemExit(f"error: {run} holds a {model.label!r} model; this check needs a DSVB run")
     dataset = load_dataset(data)
     vrnn = model.method.net.vrnn
     seq_len = model.preset.train.seq_len

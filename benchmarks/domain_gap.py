@@ -30,7 +30,8 @@ from dsvb_pyro.config import get_preset, with_overrides
 from dsvb_pyro.data.io import load_dataset
 from dsvb_pyro.data.scenarios import get_scenario
 from dsvb_pyro.data.simulator import default_data_dir, ensure_simulated
-from dsvb_pyro.pipeline import evaluate_model, prepare, train_method
+from dsvb_pyro.estimator import Estimator
+from dsvb_pyro.pipeline import prepare
 
 WANT = {1: 1.5, 2: 1.5, 3: 1.2, 4: 1.2}
 
@@ -57,8 +58,8 @@ def main() -> None:
         sc = get_scenario(number)
         prep = prepare(ds, sc, preset)
         for seed in a.seeds:
-            gru = evaluate_model(train_method(prep, "gru", seed=seed, progress=False))
-            oracle = evaluate_model(train_method(prep, "oracle", seed=seed, progress=False))
+            gru = Estimator("gru", seed=seed).fit_prepared(prep, progress=False).evaluate()
+            oracle = Estimator("oracle-gru", seed=seed).fit_prepared(prep, progress=False).evaluate()
             row = {
                 "scenario": number,
                 "seed": seed,

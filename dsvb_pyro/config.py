@@ -79,17 +79,21 @@ class TrainConfig:
     target_label_s: float = 0.0
     label_select: str = "first"  # first | random | uncertain (DSVB's posterior std after half the epochs)
     label_segment_s: float = 10.0  # segment length of random and uncertain selection
+    # gru-ft: after pretraining on the source, this many epochs on the labelled target windows at this step size
+    finetune_epochs: int = 25
+    finetune_lr: float = 3e-4
     max_steps_per_epoch: int = 0  # 0 = a full pass over the source windows
 
     def __post_init__(self):
-        for name in ("lr", "clip_norm", "adv_weight", "disc_lr", "target_share", "val_share"):
+        for name in ("lr", "clip_norm", "adv_weight", "disc_lr", "target_share", "val_share", "finetune_lr"):
             if not math.isfinite(getattr(self, name)):
                 raise ConfigError(f"{name} must be a finite number, got {getattr(self, name)}")
-        if not self.lr > 0 or not self.disc_lr > 0 or not self.clip_norm > 0:
-            raise ConfigError(f"lr, disc_lr and clip_norm must be > 0, got {self.lr}, {self.disc_lr}, {self.clip_norm}")
+        if not self.lr > 0 or not self.disc_lr > 0 or not self.clip_norm > 0 or not self.finetune_lr > 0:
+            raise ConfigError(f"lr, disc_lr, clip_norm and finetune_lr must be > 0, got {self.lr}, {self.disc_lr}, "
+                              f"{self.clip_norm}, {self.finetune_lr}")
         if not 0.0 <= self.val_share < 1.0:
             raise ConfigError(f"val_share must be in [0, 1), got {self.val_share}")
-        for name in ("seq_len", "stride", "batch_size", "epochs", "eval_stride"):
+        for name in ("seq_len", "stride", "batch_size", "epochs", "eval_stride", "finetune_epochs"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not 0.0 <= self.target_share < 1.0:

@@ -44,25 +44,9 @@ from .atomic import write_json
 from .data_options import add_trust_option, add_window_options
 from .device import device_arg
 from .exits import Parser, EXPERIMENT_EPILOG, RUNS_FAILED, float_range, guarded, int_range, positive_int, seed_type
+from .methods import DISPLAY_ORDER as METHOD_ORDER, DSVB_PLUS_ALPHA, LABELS, TABLE1_METHODS, get_spec
 
-METHODS = ("gru", "lstm", "dsvb-gru", "dsvb-lstm", "dsvb-gru-nodat", "oracle-gru", "dsvb+-gru")
-#: alpha of DSVB+ (labels supervise the encoder mean too, docs/model.md), chosen on the development data:
-#: scenario 1, data seed 1, `fast`, standard scaling: DSVB/GRU source force RMSE 2.9x at alpha 0, 0.99x at 10.
-DSVB_PLUS_ALPHA = 10.0
-# method label -> (pipeline method, rnn, preset.train overrides)
-METHOD_SPECS = {
-    "gru": ("gru", "gru", {}),
-    "lstm": ("lstm", "lstm", {}),
-    "dsvb-gru": ("dsvb", "gru", {}),
-    "dsvb-lstm": ("dsvb", "lstm", {}),
-    "dsvb-gru-nodat": ("dsvb", "gru", {"adv_weight": 0.0}),
-    "oracle-gru": ("oracle", "gru", {}),
-    "dsvb+-gru": ("dsvb", "gru", {"posterior_label_weight": DSVB_PLUS_ALPHA}),
-}
-# Display order of the tables: the paper's (LSTM, DSVB-LSTM, GRU, DSVB-GRU), then the ablations.
-METHOD_ORDER = ("lstm", "dsvb-lstm", "gru", "dsvb-gru", "dsvb-gru-nodat", "oracle-gru", "dsvb+-gru")
-#: What the grid runs without --methods: the paper's Table I methods and the two ablations.
-TABLE1_METHODS = METHODS[:6]
+METHODS = LABELS
 METRICS = ("rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys")
 COLUMNS = (
     "scenario", "method", "seed", "domain", *METRICS, "preset", "wall_s", "train_s", "epochs",
@@ -276,25 +260,20 @@ def run_one(spec: dict) -> dict:
         import torch
 
         from . import __version__
-        from .config import with_overrides
-        from .pipeline import evaluate_model, save_model, train_method
+        from .estimator import Estimator
 
         method = spec["method"]
-        if method not in METHOD_SPECS:
-            raise ExperimentError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
-        name, rnn, over = METHOD_SPECS[method]
-        prep = _prepared(spec["data"], spec["scenario"], spec["preset"], spec.get("trust_pickle"))
-        if over:
-            prep = dataclasses.replace(prep, preset=with_overrides(prep.preset, train=over))
+        get_spec(method)  # an unknown label fails here, naming the choices
+        # A copy: active labelling (label_select=uncertain) labels its own copy, never the worker's cache.
+        prep = dataclasses.replace(_prepared(spec["data"], spec["scenario"], spec["preset"], spec.get("trust_pickle")))
         out = Path(spec["dir"])
         out.mkdir(parents=True, exist_ok=True)
-        from .device import resolve_device
-
-        device = resolve_device(spec.get("device", "cpu"))
-        model = train_method(prep, name, seed=spec["seed"], rnn=rnn, out_dir=out, resume=True, progress=False, device=device)
+        model = Estimator(method, preset=prep.preset, seed=spec["seed"], device=spec.get("device", "cpu"))
+        model.fit_prepared(prep, out_dir=out, resume=True, progress=False)
+        device = model.device
         model.meta.update(data=spec["data"], experiment_method=method)
-        metrics = evaluate_model(model)
-        save_model(model, out)
+        metrics = model.evaluate()
+        model.save(out)
         write_json(out / "history.json", model.fit_state.history, indent=1)
         write_json(out / "metrics.json", metrics)
         wall = time.perf_counter() - t0
@@ -675,7 +654,7 @@ def _series(model, rec):
     from .evaluate import predict_series
 
     t = model.preset.train
-    pred_s = predict_series(model.predict, model.scalers.y.transform(rec.y), t.seq_len, t.eval_stride)
+    pred_s = predict_series(model.predict_scaled, model.scalers.y.transform(rec.y), t.seq_len, t.eval_stride)
     return pred_s, model.scalers.x.inverse_transform(pred_s)
 
 
@@ -693,7 +672,7 @@ def make_figures(out: Path, figures: Path, preset: str, scenarios, data: Path, t
     from . import plots
     from .data.io import load_dataset
     from .data.scenarios import get_scenario
-    from .pipeline import load_model
+    from .estimator import Estimator
 
     figures = Path(figures)
     figures.mkdir(parents=True, exist_ok=True)
@@ -706,7 +685,7 @@ def make_figures(out: Path, figures: Path, preset: str, scenarios, data: Path, t
         seed = _first_seed(out, preset, sc, ("gru", "dsvb-gru"))
         if seed is None:
             continue
-        models = {m: load_model(run_dir(out, preset, sc, m, seed)) for m in ("gru", "dsvb-gru")}
+        models = {m: Estimator.load(run_dir(out, preset, sc, m, seed)) for m in ("gru", "dsvb-gru")}
         cfg = scenario.target[0]
         rec = dataset.get(cfg, "Test")
         preds = {}

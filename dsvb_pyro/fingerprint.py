@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .methods import ALL_LABELS
+
 FILE = "fingerprint.json"
 FORMAT = "dsvb_pyro.fingerprint/1"
 #: Files whose presence means a folder holds a finished or partial run.
@@ -141,8 +143,8 @@ def differences(trained: dict, now: dict) -> list[str]:
     return out
 
 
-#: The method subfolders of a run folder (fit.method_dir).
-METHOD_DIRS = ("dsvb-gru", "dsvb-lstm", "gru", "lstm", "oracle")
+#: The method subfolders of a run folder: one per label (methods.py), and `oracle`, where older versions saved the oracle.
+METHOD_DIRS = (*ALL_LABELS, "oracle")
 
 
 def run_files(folder: Path) -> list[Path]:

@@ -32,6 +32,7 @@ from .atomic import write_json
 from .config import LABEL_SELECTIONS, PRESETS, SCALINGS, get_preset, to_dict, with_overrides
 from .data.schema import DataError
 from .exits import Parser, EPILOG, RefusedError, float_range, guarded, positive_int, seed_type
+from .methods import FIT_CHOICES, fit_label
 from .device import device_arg, resolve_device
 from .data_options import (
     add_data_options,
@@ -43,7 +44,6 @@ from .data_options import (
     window_overrides,
 )
 
-METHOD_CHOICES = ("dsvb", "gru", "lstm", "oracle")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -53,7 +53,11 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=EPILOG,
     )
     add_scenario_options(p)
-    p.add_argument("--method", nargs="+", choices=METHOD_CHOICES, default=["dsvb", "gru"], help="methods to train (default: dsvb gru)")
+    p.add_argument("--method", nargs="+", choices=FIT_CHOICES, default=["dsvb", "gru"],
+                   help="methods to train (default: dsvb gru): dsvb = the paper's DSVB; dsvb+ = labels supervise its "
+                   "encoder mean too (alpha 10 unless --posterior-label-weight); gru, lstm = regressors on the source "
+                   "labels; oracle = a GRU given every target label too; gru-ft = a GRU pretrained on the source and "
+                   "fine-tuned on the labelled target seconds (needs --target-labels)")
     p.add_argument("--rnn", choices=("gru", "lstm"), default="gru", help="DSVB's memory cell (default gru)")
     p.add_argument("--preset", choices=tuple(PRESETS), default="fast", help="hyperparameter preset (default fast)")
     add_data_options(p)
@@ -146,11 +150,7 @@ def warn(message: str) -> None:
     print(f"warning: {message}", file=sys.stderr, flush=True)
 
 
-def method_dir(out: Path, method: str, rnn: str) -> Path:
-    return out / (f"dsvb-{rnn}" if method == "dsvb" else method)
-
-
-def check_run_folder(out: Path, methods, rnn: str, resume: bool, overwrite: bool) -> None:
+def check_run_folder(out: Path, labels, resume: bool, overwrite: bool) -> None:
     """Before anything is read or trained: --out must be a folder; --resume needs a checkpoint there;
     a fresh start into a folder that holds a run needs --overwrite (whose run files are then removed)."""
     if out.exists() and not out.is_dir():
@@ -158,7 +158,7 @@ def check_run_folder(out: Path, methods, rnn: str, resume: bool, overwrite: bool
     if resume and overwrite:
         raise RefusedError("--resume and --overwrite contradict each other: choose one")
     if resume:
-        cks = [method_dir(out, m, rnn) / "checkpoint.pt" for m in methods]
+        cks = [out / label / "checkpoint.pt" for label in labels]
         if not any(c.is_file() for c in cks):
             raise RefusedError(f"--resume: {out} holds no checkpoint ({', '.join(str(c.relative_to(out)) for c in cks)} missing); "
                                "start without --resume")
@@ -176,7 +176,8 @@ def run(args) -> dict:
     from .data.preprocessing import describe_scaling
     from .data.timing import dataset_interval
     from .evaluate import outside_ranges, range_warnings
-    from .pipeline import check_resumable, evaluate_model, prepare, save_model, train_method
+    from .estimator import Estimator
+    from .pipeline import check_resumable, prepare
 
     device = resolve_device(args.device)
     preset = get_preset(args.preset)
@@ -199,9 +200,14 @@ def run(args) -> dict:
             train_over["label_segment_s"] = args.label_segment
     model_over = {"decoder_memory": False} if args.decoder_without_memory else {}
     scenario = scenario_from(args)
-    methods = list(dict.fromkeys(args.method))
+    # The user's settings beat a method's own (dsvb+ --posterior-label-weight 3 trains alpha 3).
+    estimators = [Estimator(fit_label(choice, args.rnn), preset=preset, seed=args.seed, device=device, train=dict(train_over))
+                  for choice in dict.fromkeys(args.method)]
+    labels = [e.label_for(with_overrides(preset, train=train_over)) for e in estimators]
+    if len(set(labels)) < len(labels):
+        raise RefusedError(f"--method {' '.join(args.method)} names one model twice ({', '.join(labels)}): give each once")
     out = args.out or Path("runs") / f"{scenario.name}-{preset.name}-seed{args.seed}"
-    check_run_folder(out, methods, args.rnn, args.resume, getattr(args, "overwrite", False))
+    check_run_folder(out, labels, args.resume, getattr(args, "overwrite", False))
     t0 = time.perf_counter()
     progress = not args.no_progress
     dataset, data_path = load_data(args, preset.data, progress=progress)
@@ -212,7 +218,7 @@ def run(args) -> dict:
         warn(line)
     mapping_dict = dataset.meta.get("column_mapping")
     prep = prepare(dataset, scenario, preset)
-    fp = fingerprint.make(dataset, scenario, preset, methods, args.rnn, args.seed)
+    fp = fingerprint.make(dataset, scenario, preset, labels, args.rnn, args.seed)
     if args.resume:
         trained = fingerprint.read(out)
         if trained is None:
@@ -223,8 +229,8 @@ def run(args) -> dict:
                 raise RefusedError(f"--resume: {out} was trained on other data or settings: {'; '.join(diffs)}; "
                                    "start without --resume in another --out")
     if args.resume:
-        for method in methods:
-            check_resumable(prep, method, args.rnn, method_dir(out, method, args.rnn))
+        for est, label in zip(estimators, labels):
+            check_resumable(prep, est.trainer, est.rnn, out / label)
     fingerprint.write(out, fp)
     scaling = describe_scaling(preset.train.scaling, scenario)
     t = preset.train
@@ -254,14 +260,13 @@ def run(args) -> dict:
     for line in range_warnings(ranges, clip=prep.scalers.x.clip):
         warn(line)
     results, summary = {}, {}
-    for method in methods:
-        mdir = method_dir(out, method, args.rnn)
-        model = train_method(prep, method, seed=args.seed, rnn=args.rnn, out_dir=mdir, resume=args.resume, progress=progress,
-                             device=device)
+    for model, label in zip(estimators, labels):
+        mdir = out / label
+        model.fit_prepared(prep, out_dir=mdir, resume=args.resume, progress=progress)
         # Where the data came from, so that `python -m dsvb_pyro.ppc --checkpoint DIR` finds them again.
         model.meta.update(data=str(data_path), columns=mapping_dict)
-        metrics = evaluate_model(model)
-        save_model(model, mdir)
+        metrics = model.evaluate()
+        model.save(mdir)
         write_json(mdir / "metrics.json", metrics)
         results[model.label] = metrics
         summary[model.label] = {"dir": str(mdir), **model.meta}
@@ -271,7 +276,7 @@ def run(args) -> dict:
         "preset": to_dict(preset),
         "scenario": dataclasses.asdict(scenario),
         "seed": args.seed,
-        "methods": methods,
+        "methods": labels,
         "rnn": args.rnn,
         "data": str(data_path),
         "data_hash": fp["data_hash"],

@@ -1,31 +1,28 @@
-"""From a data set and a scenario to trained, saved and evaluated models.
+"""From a data set and a scenario to the windows every method trains on, and the checks around them.
 
-The steps the CLI (`python -m dsvb_pyro.fit`), the experiment grid and the
-notebooks share: scale and window the data (:func:`prepare`), train one method
-(:func:`train_method`), save and load it with everything needed to use it
-(:func:`save_model`, :func:`load_model`), and evaluate it (`evaluate.evaluate`).
+:func:`prepare` scales and windows the data once (the CLI and the grid train several methods on
+one :class:`Prepared`); :func:`training_windows` picks what each trainer sees; :func:`label_target`
+gives the target windows a few labelled seconds; the checks refuse, before anything trains, a
+window longer than a recording and a checkpoint or model file that cannot be resumed or loaded.
+Training, prediction and persistence are the estimator's (estimator.py).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from . import __version__
-from .config import Preset, from_dict, to_dict
+from .config import Preset
 from .data.labelling import with_target_labels
-from .data.preprocessing import Scalers, WindowSet, build_windows, fit_scalers, scaler_from_dict, validation_split
+from .data.preprocessing import Scalers, WindowSet, build_windows, fit_scalers, validation_split
 from .data.scenarios import Scenario
-from .data.schema import DataError, RobotDataset, provenance
-from .device import resolve_device
-from .evaluate import evaluate, predict_series
-from .train import FitState, fit, make_method, save_atomic, seed_everything
+from .data.schema import DataError, RobotDataset
+from .evaluate import predict_series
+from .train import make_method
 
 
 @dataclass
@@ -114,69 +111,6 @@ def _labelled_target(prep: Prepared) -> WindowSet:
     )
 
 
-@dataclass
-class TrainedModel:
-    method_name: str  # dsvb, gru, lstm, oracle
-    rnn: str
-    method: object  # a train.DSVBMethod or train.BaselineMethod
-    prep: Prepared | None
-    fit_state: FitState | None
-    meta: dict
-
-    @property
-    def label(self) -> str:
-        return f"dsvb-{self.rnn}" if self.method_name == "dsvb" else ("oracle-gru" if self.method_name == "oracle" else self.method_name)
-
-    def predict(self, y_scaled: torch.Tensor) -> torch.Tensor:
-        return self.method.predict(y_scaled)
-
-
-def train_method(
-    prep: Prepared,
-    method: str,
-    seed: int = 0,
-    rnn: str = "gru",
-    out_dir: Path | None = None,
-    resume: bool = False,
-    progress: bool = True,
-    stop_after_steps: int | None = None,
-    device="cpu",
-) -> TrainedModel:
-    seed_everything(seed)  # the same seed gives every method the same initial weights where shapes allow
-    ds = prep.dataset
-    m = make_method(method, ds.n_y, ds.n_x, prep.preset.model, prep.preset.train, rnn=rnn, device=resolve_device(device))
-    ck = Path(out_dir) / "checkpoint.pt" if out_dir is not None else None
-    if resume and ck is not None and ck.exists():
-        check_checkpoint(ck, m)
-    t0 = time.perf_counter()
-    t = prep.preset.train
-    common = dict(seed=seed, resume=resume, progress=progress, stop_after_steps=stop_after_steps,
-                  data_provenance=provenance(ds.meta))
-    epochs_before = 0
-    if t.target_label_s > 0 and t.label_select == "uncertain" and prep.target_labels is None and method != "oracle":
-        if method != "dsvb":
-            raise DataError(f"--label-select uncertain picks the target seconds with DSVB's posterior: train dsvb "
-                            f"before {method} (fit --method dsvb {method}) so that {method} gets the same labels")
-        # Active labelling: half the epochs zero-shot, then label the most uncertain seconds and train on.
-        half = max(1, t.epochs // 2)
-        ck0 = ck.with_name("checkpoint_zero_shot.pt") if ck is not None else None
-        fit(m, prep.windows, dataclasses.replace(t, epochs=half), checkpoint=ck0, val_windows=prep.val_windows, **common)
-        zero_shot = TrainedModel(method, rnn, m, prep, None, {})
-        chosen = with_target_labels(ds, prep.scenario, t.target_label_s, "uncertain", t.label_segment_s,
-                                    scores=posterior_std_scores(zero_shot, prep))
-        prep.__dict__.update(label_target(prep, chosen).__dict__)  # baselines trained next get the same labels
-        epochs_before = half
-        state = fit(m, prep.windows, dataclasses.replace(t, epochs=max(1, t.epochs - half)), checkpoint=ck,
-                    val_windows=prep.val_windows, **common)
-    else:
-        state = fit(m, training_windows(prep, method), t, checkpoint=ck, val_windows=prep.val_windows, **common)
-    meta = {"seed": seed, "train_seconds": time.perf_counter() - t0, "epochs_completed": epochs_before + state.epoch,
-            "best_epoch": state.best_epoch if state.best_epoch < 0 else epochs_before + state.best_epoch}
-    if prep.target_labels is not None:
-        meta["target_labels"] = prep.target_labels
-    return TrainedModel(method, rnn, m, prep, state, meta)
-
-
 #: Entries of a training checkpoint (train.fit writes them every epoch).
 CHECKPOINT_KEYS = ("modules", "optimizers", "state", "rng")
 STATE_KEYS = ("epoch", "history", "best_val", "best_epoch", "best_weights", "stale")
@@ -198,7 +132,7 @@ def check_resumable(prep: Prepared, method: str, rnn: str, out_dir: Path) -> Non
         check_checkpoint(ck, make_method(method, ds.n_y, ds.n_x, prep.preset.model, prep.preset.train, rnn=rnn))
 
 
-def _read_torch_file(path: Path, what: str) -> dict:
+def read_torch_file(path: Path, what: str) -> dict:
     """torch.load(weights_only=True) of `path`; DataError naming the file for anything that is not a readable dict."""
     try:
         if path.stat().st_size == 0:
@@ -214,7 +148,7 @@ def _read_torch_file(path: Path, what: str) -> dict:
     return d
 
 
-def _check_shapes(path: Path, saved: dict, method, what: str, fix: str) -> None:
+def check_shapes(path: Path, saved: dict, method, what: str, fix: str) -> None:
     """Every module of `method` is in `saved` with the same entries and shapes."""
     if not isinstance(saved, dict) or set(saved) != set(method.modules):
         found = sorted(saved) if isinstance(saved, dict) else type(saved).__name__
@@ -245,106 +179,16 @@ def check_checkpoint(path: Path, method) -> dict:
     """
     path = Path(path)
     fix = "delete it or train into another folder"
-    ck = _read_torch_file(path, "training checkpoint")
+    ck = read_torch_file(path, "training checkpoint")
     missing = [k for k in CHECKPOINT_KEYS if k not in ck]
     if missing:
         raise DataError(f"{path}: not a training checkpoint of dsvb_pyro: no {', '.join(repr(k) for k in missing)} entry; {fix}")
     state = ck["state"]
     if not isinstance(state, dict) or any(k not in state for k in STATE_KEYS):
         raise DataError(f"{path}: incomplete training checkpoint: its 'state' lacks {[k for k in STATE_KEYS if not isinstance(state, dict) or k not in state]}; {fix}")
-    _check_shapes(path, ck["modules"], method, "checkpoint", fix)
+    check_shapes(path, ck["modules"], method, "checkpoint", fix)
     opts = ck["optimizers"]
     if not isinstance(opts, dict) or set(opts) != set(method.optimizers):
         raise DataError(f"{path}: checkpoint of another method: optimizers {sorted(opts) if isinstance(opts, dict) else opts!r}, "
                         f"expected {sorted(method.optimizers)}; {fix}")
     return ck
-
-
-def evaluate_model(model: TrainedModel, dataset: RobotDataset | None = None, whole: bool = False) -> dict:
-    prep = model.prep
-    t = prep.preset.train
-    return evaluate(model.predict, dataset or prep.dataset, prep.scenario, prep.scalers, t.seq_len, t.eval_stride, whole=whole)
-
-
-# ---------------------------------------------------------------------------- persistence
-MODEL_FORMAT = "dsvb_pyro.model/1"
-
-
-def save_model(model: TrainedModel, out_dir: Path) -> Path:
-    """`out_dir/model.pt`: weights, scalers, names, resolved config; loadable with weights_only=True."""
-    prep, ds = model.prep, model.prep.dataset
-    payload = {
-        "format": MODEL_FORMAT,
-        "version": __version__,
-        "method": model.method_name,
-        "rnn": model.rnn,
-        "n_y": ds.n_y,
-        "n_x": ds.n_x,
-        "preset": json.dumps(to_dict(prep.preset)),
-        "scenario": json.dumps(dataclasses.asdict(prep.scenario)),
-        "measurement_names": list(ds.measurement_names),
-        "state_names": list(ds.state_names),
-        "measurement_units": list(ds.measurement_units),
-        "state_units": list(ds.state_units),
-        "state_groups": json.dumps({k: list(v) for k, v in ds.state_groups.items()}),
-        "scalers": {"y": prep.scalers[0].to_dict(), "x": prep.scalers[1].to_dict()},
-        "modules": {k: m.state_dict() for k, m in model.method.modules.items()},
-        "meta": json.dumps(model.meta),
-    }
-    path = Path(out_dir) / "model.pt"
-    save_atomic(payload, path)
-    return path
-
-
-@dataclass
-class LoadedModel:
-    """A saved model ready to predict: the method, its scalers and the names of its dims."""
-
-    method_name: str
-    rnn: str
-    method: object
-    preset: Preset
-    scenario: Scenario
-    scalers: Scalers
-    measurement_names: tuple[str, ...]
-    state_names: tuple[str, ...]
-    state_units: tuple[str, ...]
-    state_groups: dict
-    meta: dict
-
-    def predict(self, y_scaled: torch.Tensor) -> torch.Tensor:
-        return self.method.predict(y_scaled)
-
-
-def load_model(path: Path, device="cpu") -> LoadedModel:
-    """A saved model (`model.pt` or its folder) ready to predict on `device`, whatever device it was trained on."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / "model.pt"
-    if not path.exists():
-        raise FileNotFoundError(f"no saved model at {path}")
-    d = _read_torch_file(path, "dsvb_pyro model file")
-    if d.get("format") != MODEL_FORMAT:
-        found = f"format {d['format']!r}" if "format" in d else f"no 'format' entry; keys {sorted(map(str, d))[:6]}"
-        raise DataError(f"{path}: not a dsvb_pyro model file ({found}, expected format {MODEL_FORMAT!r})")
-    try:
-        preset = from_dict(json.loads(d["preset"]))
-        sc = json.loads(d["scenario"])
-        scenario = Scenario(sc["name"], tuple(sc["source"]), tuple(sc["target"]), sc.get("number"))
-        m = make_method(d["method"], d["n_y"], d["n_x"], preset.model, preset.train, rnn=d["rnn"],
-                        device=resolve_device(device))
-        _check_shapes(path, d["modules"], m, "model file", "train it again")
-        for k, mod in m.modules.items():
-            mod.load_state_dict(d["modules"][k])
-            mod.eval()
-        return LoadedModel(
-            d["method"], d["rnn"], m, preset, scenario, Scalers(scaler_from_dict(d["scalers"]["y"]), scaler_from_dict(d["scalers"]["x"])),
-            tuple(d["measurement_names"]), tuple(d["state_names"]), tuple(d["state_units"]),
-            {k: tuple(v) for k, v in json.loads(d["state_groups"]).items()}, json.loads(d["meta"]),
-        )
-    except DataError:
-        raise
-    except KeyError as exc:
-        raise DataError(f"{path}: incomplete dsvb_pyro model file: no {exc} entry") from None
-    except Exception as exc:  # noqa: BLE001 - bad JSON, wrong types, an unknown method or settings in a damaged file
-        raise DataError(f"{path}: damaged dsvb_pyro model file ({' '.join(f'{type(exc).__name__}: {exc}'.split())[:160]})") from None

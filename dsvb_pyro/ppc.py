@@ -539,7 +539,7 @@ def calibration_table(
     Rows: DSVB's posterior samples (``posterior_samples``), the same after
     :class:`StdRecalibration` fitted on source validation windows, the mean path
     with the encoder std (the streaming estimate), and each baseline in
-    `baselines` ({label: LoadedModel}) as a point estimate without uncertainty.
+    `baselines` ({label: Estimator}) as a point estimate without uncertainty.
     """
     import pandas as pd
 
@@ -573,7 +573,7 @@ def calibration_table(
             for lbl, bm in (baselines or {}).items():
                 from .evaluate import predict_series
 
-                pred = x_scaler.inverse_transform(predict_series(bm.predict, ys, t.seq_len, stride, whole=whole))[:n]
+                pred = x_scaler.inverse_transform(predict_series(bm.predict_scaled, ys, t.seq_len, stride, whole=whole))[:n]
                 base_pooled[lbl][domain].append(pred)
                 series[cfg][lbl] = pred
     rows, reliability, needed = [], {}, {}
@@ -655,7 +655,7 @@ def find_model_dirs(checkpoint: Path) -> tuple[Path, dict[str, Path]]:
         if not found:
             raise FileNotFoundError(f"{checkpoint} holds no model.pt and no dsvb-*/model.pt (give a run folder of `python -m dsvb_pyro.fit` or its dsvb-gru folder)")
         dsvb_dir, run_dir = found[0], checkpoint
-    baselines = {p.parent.name: p.parent for p in sorted(run_dir.glob("*/model.pt")) if p.parent != dsvb_dir and not p.parent.name.startswith("dsvb-")}
+    baselines = {p.parent.name: p.parent for p in sorted(run_dir.glob("*/model.pt")) if p.parent != dsvb_dir and not p.parent.name.startswith("dsvb")}
     return dsvb_dir, baselines
 
 
@@ -742,7 +742,7 @@ def run_ppc(
 
     Returns a dict of paths and the tables (pandas).
     """
-    from .pipeline import load_model
+    from .estimator import Estimator
 
     if num_samples < 2:
         raise DataError(f"--samples must be >= 2, got {num_samples}")
@@ -752,19 +752,18 @@ def run_ppc(
         raise DataError(f"--stride must be >= 1, got {stride}")
     t0 = _time.perf_counter()
     dsvb_dir, baseline_dirs = find_model_dirs(Path(checkpoint))
-    loaded = load_model(dsvb_dir)
-    if loaded.method_name != "dsvb":
-        raise DataError(f"{dsvb_dir} holds a {loaded.method_name!r} model; the predictive checks need a DSVB checkpoint")
+    loaded = Estimator.load(dsvb_dir)
+    if not loaded.has_posterior:
+        raise DataError(f"{dsvb_dir} holds a {loaded.label!r} model; the predictive checks need a DSVB checkpoint")
     dataset, data_path = resolve_dataset(loaded, dsvb_dir, data, progress=progress, trust_pickle=trust_pickle)
     if tuple(dataset.state_names) != tuple(loaded.state_names) or tuple(dataset.measurement_names) != tuple(loaded.measurement_names):
         raise DataError(f"data {data_path} have states/measurements {dataset.state_names[:3]}.../{dataset.measurement_names}, "
                         f"the model {loaded.state_names[:3]}.../{loaded.measurement_names}")
     loaded.scenario.check_present(dataset)
-    loaded.measurement_units = tuple(dataset.measurement_units)
     baselines = {}
     for lbl, d in baseline_dirs.items():
         try:
-            baselines[lbl] = load_model(d)
+            baselines[lbl] = Estimator.load(d)
         except Exception as exc:  # a broken sibling should not stop the checks of the DSVB model
             print(f"warning: skipping baseline {d.name}: {' '.join(str(exc).split())}", file=sys.stderr)
     out = Path(out)

@@ -29,7 +29,7 @@ from .data.schema import DataError
 
 
 class StateEstimator:
-    """Per-sample DSVB state estimate from a checkpoint (a model folder with model.pt, or a LoadedModel).
+    """Per-sample DSVB state estimate from a checkpoint (a model folder with model.pt, or a fitted Estimator).
 
     particles: None for the mean path (deterministic), or N >= 1 sampled paths.
     seed: seed of the particles' draws (reset() restarts the same stream).
@@ -38,11 +38,11 @@ class StateEstimator:
     """
 
     def __init__(self, checkpoint=None, particles: int | None = None, seed: int = 0, recalibration: dict | None = None, *, model=None):
-        from .pipeline import load_model
+        from .estimator import Estimator
 
-        loaded = model if model is not None else load_model(Path(checkpoint))
-        if loaded.method_name != "dsvb":
-            raise DataError(f"StateEstimator needs a DSVB checkpoint; {checkpoint} holds a {loaded.method_name!r} model (no posterior)")
+        loaded = model if model is not None else Estimator.load(Path(checkpoint))
+        if not loaded.has_posterior:
+            raise DataError(f"StateEstimator needs a DSVB checkpoint; {checkpoint} holds a {loaded.label!r} model (no posterior)")
         self._setup(loaded.method.net.vrnn, loaded.scalers, loaded.state_names, loaded.measurement_names, loaded.state_groups, particles, seed, recalibration)
         self.loaded = loaded
 

@@ -24,9 +24,8 @@ from .config import ConfigError, ModelConfig, TrainConfig
 from .data.preprocessing import DomainMixBatchSampler, WindowSet
 from .data.schema import provenance_differences
 from .models.dsvb import DSVB
+from .methods import TRAINERS
 from .models.networks import RecurrentRegressor, domain_bce, fused_enabled
-
-METHODS = ("dsvb", "gru", "lstm", "oracle")
 
 
 def seed_everything(seed: int) -> None:
@@ -146,16 +145,17 @@ class BaselineMethod:
 
 def make_method(method: str, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig, rnn: str = "gru",
                 device="cpu"):
-    """`dsvb` (memory `rnn`), `gru`, `lstm`, or `oracle` (a GRU; the caller gives it target labels), on `device`."""
+    """The networks and optimisers of a trainer (methods.TRAINERS) on `device`: `dsvb` (memory `rnn`), `gru`,
+    `lstm`; `oracle` and `gru-ft` are GRUs (the caller gives them their target labels)."""
     if method == "dsvb":
         return DSVBMethod(n_y, n_x, dataclasses.replace(model_cfg, rnn=rnn), train_cfg, device=device)
     if method in ("gru", "lstm"):
         return BaselineMethod(n_y, n_x, model_cfg, train_cfg, kind=method, device=device)
-    if method == "oracle":
+    if method in ("oracle", "gru-ft"):
         m = BaselineMethod(n_y, n_x, model_cfg, train_cfg, kind="gru", device=device)
-        m.name = "oracle"
+        m.name = method
         return m
-    raise ConfigError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    raise ConfigError(f"unknown trainer {method!r}; choose one of {', '.join(TRAINERS)}")
 
 
 # ---------------------------------------------------------------------------- checkpoints

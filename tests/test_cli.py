@@ -59,9 +59,9 @@ def test_decoder_without_memory_flag_reaches_the_saved_model(smoke_run):
     r = run_fit(["--preset", "smoke", "--method", "dsvb", "--decoder-without-memory", "--epochs", "1", "--out", str(out), "--no-progress"], cwd)
     assert r.returncode == 0, r.stderr
     assert json.loads((out / "config.json").read_text())["preset"]["model"]["decoder_memory"] is False
-    from dsvb_pyro.pipeline import load_model
+    from dsvb_pyro.estimator import Estimator
 
-    vrnn = load_model(out / "dsvb-gru").method.net.vrnn
+    vrnn = Estimator.load(out / "dsvb-gru").method.net.vrnn
     assert vrnn.decoder.affine_layers()[0][0].shape[1] == vrnn.cfg.x_encoding[-1]  # the decoder reads phi_x(x) only
 
 

@@ -28,16 +28,17 @@ def test_a_model_saved_with_one_device_string_loads_with_another(tmp_path):
     from dsvb_pyro.config import get_preset
     from dsvb_pyro.data.scenarios import get_scenario
     from dsvb_pyro.data.simulator import simulate_psf
-    from dsvb_pyro.pipeline import load_model, prepare, save_model, train_method
+    from dsvb_pyro.estimator import Estimator
+    from dsvb_pyro.pipeline import prepare
 
     prep = prepare(simulate_psf(seed=0, train_len=300, test_len=100), get_scenario(1), get_preset("smoke"))
     y = torch.as_tensor(prep.windows.y[:3])
-    for method in ("dsvb", "gru"):
-        m = train_method(prep, method, seed=0, progress=False, device="cpu")
-        save_model(m, tmp_path / method)
-        loaded = load_model(tmp_path / method, device="auto")
+    for method in ("dsvb-gru", "gru"):
+        m = Estimator(method, seed=0, device="cpu").fit_prepared(prep, progress=False)
+        m.save(tmp_path / method)
+        loaded = Estimator.load(tmp_path / method, device="auto")
         assert next(loaded.method.net.parameters()).device == resolve_device("auto")
-        assert torch.allclose(m.predict(y).cpu(), loaded.predict(y).cpu())
+        assert torch.allclose(m.predict_scaled(y).cpu(), loaded.predict_scaled(y).cpu())
 
 
 def test_fit_refuses_a_device_that_is_not_there(tmp_path, capsys):

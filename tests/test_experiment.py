@@ -241,13 +241,13 @@ def test_ray_options_need_the_ray_executor(capsys):
 
 
 def test_dsvb_plus_is_dsvb_with_labels_on_the_encoder_mean(grid, tmp_path):
-    from dsvb_pyro.pipeline import load_model
+    from dsvb_pyro.estimator import Estimator
 
     spec = {"scenario": 1, "method": "dsvb+-gru", "seed": 0, "preset": "smoke+scaling=paper", "data": str(grid["data"]),
             "dir": str(tmp_path / "plus"), "workers": 1}
     res = experiment.run_one(spec)
     assert "rows" in res, res.get("error")
     assert [r["method"] for r in res["rows"]] == ["dsvb+-gru", "dsvb+-gru"]
-    loaded = load_model(tmp_path / "plus")
-    assert loaded.method_name == "dsvb" and loaded.method.net.posterior_label_weight == experiment.DSVB_PLUS_ALPHA
+    loaded = Estimator.load(tmp_path / "plus")
+    assert loaded.label == "dsvb+-gru" and loaded.method.net.posterior_label_weight == experiment.DSVB_PLUS_ALPHA
     assert "dsvb+-gru" not in experiment.build_parser().parse_args([]).methods  # opt-in: not in the Table I default

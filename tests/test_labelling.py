@@ -124,7 +124,9 @@ def test_labelled_seconds_reach_the_training_windows_and_nothing_else(smoke_data
 
 
 def test_uncertain_labels_follow_the_posterior_std_after_half_the_epochs(smoke_data, monkeypatch, tmp_path):
+    import dsvb_pyro.estimator as estimator
     import dsvb_pyro.pipeline as pipeline
+    from dsvb_pyro.estimator import Estimator
 
     prep = pipeline.prepare(smoke_data, get_scenario(1), _preset(epochs=2, target_label_s=5.0, label_select="uncertain", label_segment_s=5.0))
     assert prep.target_labels is None and not prep.windows.mask[prep.windows.domain == 0].any()
@@ -137,14 +139,14 @@ def test_uncertain_labels_follow_the_posterior_std_after_half_the_epochs(smoke_d
         out["osc_rand_30"][100:150] += 10.0
         return out
 
-    monkeypatch.setattr(pipeline, "posterior_std_scores", scores)
+    monkeypatch.setattr(estimator, "posterior_std_scores", scores)
     with pytest.raises(DataError, match="train dsvb before gru"):
-        pipeline.train_method(prep, "gru", progress=False)
-    model = pipeline.train_method(prep, "dsvb", progress=False, out_dir=tmp_path)
+        Estimator("gru").fit_prepared(prep, progress=False)
+    model = Estimator("dsvb-gru").fit_prepared(prep, progress=False, out_dir=tmp_path)
     assert model.meta["epochs_completed"] == 2 and (tmp_path / "checkpoint_zero_shot.pt").exists()
     assert prep.target_labels["segments"]["osc_rand_30"] == [(10.0, 14.9)]
     want = int(np.argmax([seen["rand_rand_60"][a : a + 50].mean() for a in range(0, 400, 50)]))
     assert prep.target_labels["segments"]["rand_rand_60"] == [(5.0 * want, 5.0 * want + 4.9)]
     assert set(seen) == set(prep.scenario.target) and all(np.all(v > 0) for v in seen.values())
-    gru = pipeline.train_method(prep, "gru", progress=False)  # now with the same labels
+    gru = Estimator("gru").fit_prepared(prep, progress=False)  # now with the same labels
     assert gru.meta["target_labels"] == model.meta["target_labels"]

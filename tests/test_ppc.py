@@ -11,7 +11,7 @@ from _smoke import smoke_data, smoke_run
 from dsvb_pyro import ppc
 from dsvb_pyro.data.io import load_dataset
 from dsvb_pyro.data.schema import Recording
-from dsvb_pyro.pipeline import load_model
+from dsvb_pyro.estimator import Estimator
 
 
 # ---------------------------------------------------------------------------- metrics on synthetic data
@@ -97,7 +97,7 @@ def test_cli_netcdf_opens_with_arviz_and_has_the_groups(cli_out, run_dir):
     idata = az.from_netcdf(str(cli_out / "ppc.nc"))
     for g in ("posterior", "posterior_predictive", "observed_data", "constant_data", "prior", "prior_predictive"):
         assert g in idata.groups(), g
-    loaded = load_model(run_dir / "dsvb-gru")
+    loaded = Estimator.load(run_dir / "dsvb-gru")
     x = idata.posterior["x"]
     assert x.dims == ("chain", "draw", "window", "time", "state")
     assert list(x["state"].values) == list(loaded.state_names)
@@ -150,7 +150,7 @@ def test_cli_bad_input_exit_codes(run_dir, tmp_path, capsys):
 
 
 def test_recalibration_fitted_only_on_source(run_dir, tmp_path_factory):
-    loaded = load_model(run_dir / "dsvb-gru")
+    loaded = Estimator.load(run_dir / "dsvb-gru")
     ds = load_dataset(smoke_data(tmp_path_factory))
     val, _ = ppc.source_validation_windows(ds, loaded)
     assert len(val) > 0 and (val.domain == 1).all()
@@ -168,7 +168,7 @@ def test_recalibration_fitted_only_on_source(run_dir, tmp_path_factory):
 
 
 def test_predictive_through_pyro(run_dir):
-    loaded = load_model(run_dir / "dsvb-gru")
+    loaded = Estimator.load(run_dir / "dsvb-gru")
     net = loaded.method.net
     y = torch.rand(3, 7, 2).numpy()
     post = ppc.posterior_predictive(net, y, num_samples=4, seed=0, max_batch=6)  # several Predictive calls

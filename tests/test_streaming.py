@@ -11,13 +11,13 @@ from dsvb_pyro.data.preprocessing import MinMaxScaler, Scalers
 from dsvb_pyro.data.schema import DataError
 from dsvb_pyro.evaluate import predict_series
 from dsvb_pyro.models.dsvb import DSVB
-from dsvb_pyro.pipeline import load_model
+from dsvb_pyro.estimator import Estimator
 from dsvb_pyro.streaming import StateEstimator
 
 
 @pytest.fixture(scope="module")
 def loaded(tmp_path_factory):
-    return load_model(smoke_run(tmp_path_factory) / "dsvb-gru")
+    return Estimator.load(smoke_run(tmp_path_factory) / "dsvb-gru")
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +30,7 @@ def test_streaming_equals_whole_sequence_inference(loaded, recording):
     est = StateEstimator(model=loaded)
     mean, std = est.run(recording.y)
     y_s = loaded.scalers.y.transform(recording.y).astype(np.float32)
-    whole = predict_series(loaded.predict, y_s, loaded.preset.train.seq_len, whole=True)
+    whole = predict_series(loaded.predict_scaled, y_s, loaded.preset.train.seq_len, whole=True)
     np.testing.assert_allclose(mean, loaded.scalers.x.inverse_transform(whole), rtol=1e-5, atol=1e-4)
     loc, scale, _, _ = loaded.method.net.vrnn.filter(torch.as_tensor(y_s[None]), sample=False)
     np.testing.assert_allclose(std, loaded.scalers.x.inverse_scale(scale[0].detach().numpy()), rtol=1e-5, atol=1e-6)

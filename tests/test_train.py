@@ -9,7 +9,8 @@ import torch
 from dsvb_pyro.config import get_preset, with_overrides
 from dsvb_pyro.data.scenarios import get_scenario
 from dsvb_pyro.data.simulator import ensure_simulated
-from dsvb_pyro.pipeline import evaluate_model, load_model, prepare, save_model, train_method, training_windows
+from dsvb_pyro.estimator import Estimator
+from dsvb_pyro.pipeline import prepare, training_windows
 from dsvb_pyro.train import load_checkpoint
 
 
@@ -24,23 +25,23 @@ def _params(model):
 
 
 def test_same_seed_same_result_and_other_seed_differs(smoke):
-    a = _params(train_method(smoke, "dsvb", seed=3, progress=False))
-    b = _params(train_method(smoke, "dsvb", seed=3, progress=False))
-    c = _params(train_method(smoke, "dsvb", seed=4, progress=False))
+    a = _params(Estimator("dsvb-gru", seed=3).fit_prepared(smoke, progress=False))
+    b = _params(Estimator("dsvb-gru", seed=3).fit_prepared(smoke, progress=False))
+    c = _params(Estimator("dsvb-gru", seed=4).fit_prepared(smoke, progress=False))
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert any(not torch.equal(a[k], c[k]) for k in a)
 
 
-@pytest.mark.parametrize("method", ["dsvb", "gru"])
+@pytest.mark.parametrize("method", ["dsvb-gru", "gru"])
 def test_killed_mid_epoch_and_resumed_equals_uninterrupted(smoke, tmp_path, method):
-    full = train_method(smoke, method, seed=1, out_dir=tmp_path / "full", progress=False)
+    full = Estimator(method, seed=1).fit_prepared(smoke, out_dir=tmp_path / "full", progress=False)
     n_batches = full.fit_state.history[0]["steps"]
     with pytest.raises(KeyboardInterrupt):
         # dies in the second epoch, after the first epoch's checkpoint was written
-        train_method(smoke, method, seed=1, out_dir=tmp_path / "cut", progress=False, stop_after_steps=n_batches + 1)
+        Estimator(method, seed=1).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False, stop_after_steps=n_batches + 1)
     ck = load_checkpoint(tmp_path / "cut" / "checkpoint.pt")
     assert ck["state"]["epoch"] == 1
-    resumed = train_method(smoke, method, seed=1, out_dir=tmp_path / "cut", resume=True, progress=False)
+    resumed = Estimator(method, seed=1).fit_prepared(smoke, out_dir=tmp_path / "cut", resume=True, progress=False)
     a, b = _params(full), _params(resumed)
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert [h["loss"] for h in full.fit_state.history] == [h["loss"] for h in resumed.fit_state.history]
@@ -50,17 +51,17 @@ def test_resume_on_other_data_is_refused(smoke, tmp_path):
     """A checkpoint remembers which simulated data it was trained on: other data (here another seed) cannot continue it."""
     from dsvb_pyro.config import ConfigError
 
-    train_method(smoke, "gru", seed=0, out_dir=tmp_path, progress=False)
+    Estimator("gru", seed=0).fit_prepared(smoke, out_dir=tmp_path, progress=False)
     assert load_checkpoint(tmp_path / "checkpoint.pt")["data"]["simulator_version"] == smoke.dataset.meta["simulator_version"]
-    train_method(smoke, "gru", seed=0, out_dir=tmp_path, resume=True, progress=False)  # same data: resumes
+    Estimator("gru", seed=0).fit_prepared(smoke, out_dir=tmp_path, resume=True, progress=False)  # same data: resumes
     other = ensure_simulated(tmp_path / "other", seed=1, train_len=600, test_len=200, progress=False)
     prep = prepare(other, smoke.scenario, smoke.preset)
     with pytest.raises(ConfigError, match=r"trained on other data \(seed 1, trained on 0\)"):
-        train_method(prep, "gru", seed=0, out_dir=tmp_path, resume=True, progress=False)
+        Estimator("gru", seed=0).fit_prepared(prep, out_dir=tmp_path, resume=True, progress=False)
 
 
 def test_checkpoint_is_written_atomically_and_loads_weights_only(smoke, tmp_path):
-    train_method(smoke, "dsvb", seed=0, out_dir=tmp_path, progress=False)
+    Estimator("dsvb-gru", seed=0).fit_prepared(smoke, out_dir=tmp_path, progress=False)
     assert (tmp_path / "checkpoint.pt").exists()
     assert not list(tmp_path.glob("*.tmp"))
     ck = load_checkpoint(tmp_path / "checkpoint.pt")  # torch.load(weights_only=True) inside
@@ -68,7 +69,7 @@ def test_checkpoint_is_written_atomically_and_loads_weights_only(smoke, tmp_path
 
 
 def test_finite_losses_and_gradients_over_a_smoke_run(smoke):
-    m = train_method(smoke, "dsvb", seed=0, progress=False)
+    m = Estimator("dsvb-gru", seed=0).fit_prepared(smoke, progress=False)
     for record in m.fit_state.history:
         assert all(np.isfinite(v) for v in record.values())
     for p in m.method.net.vrnn.parameters():
@@ -81,7 +82,7 @@ def test_early_stopping_uses_source_validation_only(smoke, tmp_path):
     preset = with_overrides(smoke.preset, train={"val_share": 0.2, "patience": 1, "epochs": 6, "stride": 5})
     prep = prepare(smoke.dataset, smoke.scenario, preset)
     assert prep.val_windows is not None and (prep.val_windows.domain == 1).all()
-    m = train_method(prep, "gru", seed=0, progress=False)
+    m = Estimator("gru", seed=0).fit_prepared(prep, progress=False)
     vals = [h["val_rmse"] for h in m.fit_state.history]
     assert m.fit_state.best_epoch == int(np.argmin(vals)) + 1
     assert len(vals) <= 6
@@ -106,13 +107,14 @@ def test_baseline_and_oracle_windows(smoke):
 
 
 def test_save_load_round_trip_predicts_the_same(smoke, tmp_path):
-    m = train_method(smoke, "dsvb", seed=0, progress=False)
-    save_model(m, tmp_path)
-    loaded = load_model(tmp_path)
+    m = Estimator("dsvb-gru", seed=0).fit_prepared(smoke, progress=False)
+    m.save(tmp_path)
+    loaded = Estimator.load(tmp_path)
     y = torch.as_tensor(smoke.windows.y[:4])
-    assert torch.equal(m.predict(y), loaded.predict(y))
+    assert torch.equal(m.predict_scaled(y), loaded.predict_scaled(y))
     assert loaded.state_names == smoke.dataset.state_names
-    before = evaluate_model(m)
+    assert loaded.measurement_units == smoke.dataset.measurement_units and loaded.label == m.label == "dsvb-gru"
+    before = m.evaluate()
     assert before["target"]["rmse"] > 0 and np.isfinite(before["source"]["rmse"])
     assert set(before["source"]) >= {"rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys"}
 
@@ -123,13 +125,14 @@ def test_lstm_variants_train(smoke):
     from dsvb_pyro.config import with_overrides
 
     prep = prepare(smoke.dataset, smoke.scenario, with_overrides(smoke.preset, train={"epochs": 8, "stride": 2}))
-    for method, rnn, module in (("dsvb", "lstm", lambda m: m.net.vrnn.memory.rnn), ("lstm", "gru", lambda m: m.net.rnn)):
-        m = train_method(prep, method, seed=0, rnn=rnn, progress=False)
+    for method, module in (("dsvb-lstm", lambda m: m.net.vrnn.memory.rnn), ("lstm", lambda m: m.net.rnn)):
+        m = Estimator(method, seed=0).fit_prepared(prep, progress=False)
         assert isinstance(module(m.method), torch.nn.LSTM)
         losses = [h["loss"] for h in m.fit_state.history]
         assert len(losses) == 8 and losses[-1] < losses[0]
-        src = evaluate_model(m)["source"]["rmse"]
-        constant = evaluate_model(type(m)(m.method_name, m.rnn, _Constant(smoke.dataset.n_x), prep, None, {}))["source"]["rmse"]
+        src = m.evaluate()["source"]["rmse"]
+        m.method = _Constant(smoke.dataset.n_x)
+        constant = m.evaluate()["source"]["rmse"]
         assert src < 0.7 * constant, (method, src, constant)
 
 

@@ -1,0 +1,97 @@
+"""The methods this package trains, in one registry: their labels, what trains them, and their settings.
+
+A *label* names a method everywhere: the `fit` run folder, the grid's CSV `method` column,
+the tables, the estimator (``Estimator("dsvb-gru")``). A label is made of
+
+- the *trainer*: ``dsvb`` (the VRNN with its discriminator, models/dsvb.py), ``gru`` / ``lstm``
+  (recurrent regressors trained with MSE on labelled elements), ``oracle`` (a GRU that also sees
+  every target label: the upper reference), ``gru-ft`` (a GRU pretrained on the source and
+  fine-tuned on the labelled target seconds);
+- the memory cell of DSVB (``rnn``), and
+- the training settings that make a variant (``train``: e.g. ``adv_weight=0`` for the ablation
+  without the adversarial term, ``posterior_label_weight`` for DSVB+).
+
+:func:`label_of` computes the label back from a trainer, a memory cell and the training settings,
+so that a model loaded from disk is named exactly as the one that was trained.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from .config import ConfigError, TrainConfig
+
+#: alpha of DSVB+ (labels supervise the encoder mean too, docs/model.md), chosen on the development data:
+#: scenario 1, data seed 1, `fast`, standard scaling: DSVB/GRU source force RMSE 2.9x at alpha 0, 0.99x at 10.
+DSVB_PLUS_ALPHA = 10.0
+
+TRAINERS = ("dsvb", "gru", "lstm", "oracle", "gru-ft")
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    label: str
+    trainer: str  # one of TRAINERS
+    rnn: str  # DSVB's memory cell; the baselines' own cell
+    train: dict = field(default_factory=dict)  # TrainConfig fields this method sets
+    summary: str = ""
+
+
+_SPECS = (
+    MethodSpec("gru", "gru", "gru", summary="GRU regressor, MSE on the source labels (paper III-B)"),
+    MethodSpec("lstm", "lstm", "lstm", summary="LSTM regressor, MSE on the source labels (paper III-B)"),
+    MethodSpec("dsvb-gru", "dsvb", "gru", summary="the paper's DSVB with a GRU memory"),
+    MethodSpec("dsvb-lstm", "dsvb", "lstm", summary="the paper's DSVB with an LSTM memory"),
+    MethodSpec("dsvb-gru-nodat", "dsvb", "gru", {"adv_weight": 0.0}, "DSVB-GRU without the adversarial term"),
+    MethodSpec("oracle-gru", "oracle", "gru", summary="GRU given every target label too: the upper reference"),
+    MethodSpec("dsvb+-gru", "dsvb", "gru", {"posterior_label_weight": DSVB_PLUS_ALPHA},
+               "DSVB-GRU whose labels supervise the encoder mean too"),
+    MethodSpec("dsvb+-lstm", "dsvb", "lstm", {"posterior_label_weight": DSVB_PLUS_ALPHA},
+               "DSVB-LSTM whose labels supervise the encoder mean too"),
+    MethodSpec("gru-ft", "gru-ft", "gru", summary="GRU pretrained on the source, then fine-tuned on the labelled target seconds"),
+)
+REGISTRY: dict[str, MethodSpec] = {s.label: s for s in _SPECS}
+LABELS = tuple(REGISTRY)
+#: Display order of the tables: the paper's (LSTM, DSVB-LSTM, GRU, DSVB-GRU), then the ablations and variants.
+DISPLAY_ORDER = ("lstm", "dsvb-lstm", "gru", "dsvb-gru", "dsvb-gru-nodat", "oracle-gru", "dsvb+-gru", "dsvb+-lstm", "gru-ft")
+#: What the Table I grid runs without --methods: the paper's methods and the two ablations.
+TABLE1_METHODS = ("gru", "lstm", "dsvb-gru", "dsvb-lstm", "dsvb-gru-nodat", "oracle-gru")
+
+#: Every label :func:`label_of` can give (the registry's and their -nodat / + variants): the run folders' names.
+ALL_LABELS = tuple(dict.fromkeys([*LABELS, *(f"dsvb{plus}-{rnn}{nodat}" for plus in ("", "+") for rnn in ("gru", "lstm")
+                                              for nodat in ("", "-nodat"))]))
+
+#: `python -m dsvb_pyro.fit --method` choices; with `--rnn` they name a label (:func:`fit_label`).
+FIT_CHOICES = ("dsvb", "dsvb+", "gru", "lstm", "oracle", "gru-ft")
+
+
+def get_spec(label: str) -> MethodSpec:
+    try:
+        return REGISTRY[label]
+    except KeyError:
+        raise ConfigError(f"unknown method {label!r}; choose from {', '.join(LABELS)}") from None
+
+
+def fit_label(choice: str, rnn: str = "gru") -> str:
+    """A `fit --method` choice and `--rnn` -> the label: dsvb -> dsvb-gru, dsvb+ -> dsvb+-lstm, oracle -> oracle-gru."""
+    if choice in ("dsvb", "dsvb+"):
+        return f"{choice}-{rnn}"
+    if choice == "oracle":
+        return "oracle-gru"
+    return get_spec(choice).label
+
+
+def label_of(trainer: str, rnn: str, train: TrainConfig) -> str:
+    """The label of a model trained by `trainer` with memory `rnn` and settings `train`.
+
+    DSVB is `dsvb+` when labels supervise its encoder mean (any alpha > 0) and `-nodat` without
+    the adversarial term; every other trainer is its own label (the oracle names its GRU).
+    """
+    if trainer == "dsvb":
+        plus = "+" if train.posterior_label_weight > 0 else ""
+        return f"dsvb{plus}-{rnn}" + ("-nodat" if train.adv_weight == 0 else "")
+    if trainer == "oracle":
+        return "oracle-gru"
+    if trainer not in TRAINERS:
+        raise ConfigError(f"unknown trainer {trainer!r}; choose from {', '.join(TRAINERS)}")
+    return trainer
