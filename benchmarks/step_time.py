@@ -13,7 +13,7 @@ Every step does: loss (one particle), backward, global-norm clipping at 5, Adam.
 
 The three alternate in one process so that machine noise hits them alike; medians are
 printed. Before the last line: the compile time of the fused path's C++ step loops
-(`models.networks.native_loops`: a build on the first use on a machine, then a load
+(`models.native.native_loops`: a build on the first use on a machine, then a load
 from torch's extension cache), the first whole step's extra time over the median,
 and the load average. The last line is `ratio whole-step/eager-reference: X.XX`.
 """
@@ -31,7 +31,8 @@ from pyro.infer import TraceMeanField_ELBO
 
 from dsvb_pyro.config import ModelConfig, TrainConfig
 from dsvb_pyro.models.dsvb import DSVB, reference_loss
-from dsvb_pyro.models.networks import fused_enabled, native_loops, native_status
+from dsvb_pyro.models.fused import fused_enabled
+from dsvb_pyro.models.native import native_loops, native_status
 from dsvb_pyro.train import DSVBMethod
 
 

@@ -5,7 +5,7 @@ import torch
 
 from dsvb_pyro.data.schema import DataError
 from dsvb_pyro.device import resolve_device
-from dsvb_pyro.models.networks import fused_enabled
+from dsvb_pyro.models.fused import fused_enabled
 
 
 def test_device_names():

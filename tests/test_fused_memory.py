@@ -6,7 +6,8 @@ import weakref
 import torch
 
 from dsvb_pyro.config import ModelConfig
-from dsvb_pyro.models.networks import VRNN, Discriminator
+from dsvb_pyro.models.discriminator import Discriminator
+from dsvb_pyro.models.vrnn import VRNN
 
 SMALL = ModelConfig(hidden=8, y_encoding=(4,), x_encoding=(4,), prior=(8,), encoder=(8,), decoder=(8,), disc_hidden=8, disc_fnn=(8,))
 

@@ -14,8 +14,8 @@ from torch.distributions import kl_divergence
 from dsvb_pyro.config import ModelConfig, TrainConfig
 from dsvb_pyro.models.distributions import PathNormal, SequentialPrior
 from dsvb_pyro.models.dsvb import DSVB, reference_loss
-from dsvb_pyro.models import networks
-from dsvb_pyro.models.networks import domain_bce
+from dsvb_pyro.models import native as native_loops_module
+from dsvb_pyro.models.discriminator import domain_bce
 from dsvb_pyro.train import DSVBMethod
 
 SMALL = ModelConfig(hidden=16, y_encoding=(8,), x_encoding=(8,), prior=(16,), encoder=(16, 16), decoder=(16, 8), disc_hidden=16, disc_fnn=(16,))
@@ -355,8 +355,8 @@ def _values_and_grads(net, params, fn, *grad_weights):
 def _use_native(native, monkeypatch):
     """DSVB_NATIVE=1: the compiled step loops (skip where they cannot be built); 0: their Python twins."""
     monkeypatch.setenv("DSVB_NATIVE", native)
-    if native == "1" and networks.native_loops() is None:
-        pytest.skip(f"compiled loops unavailable: {networks.native_status()['error']}")
+    if native == "1" and native_loops_module.native_loops() is None:
+        pytest.skip(f"compiled loops unavailable: {native_loops_module.native_status()['error']}")
 
 
 @pytest.mark.parametrize("native", ["1", "0"])
@@ -451,10 +451,10 @@ def test_compiled_loops_fall_back_to_python_loops_when_compiling_fails(batch, mo
     monkeypatch.setenv("DSVB_NATIVE", "1")
     monkeypatch.setattr(cpp, "load_inline", no_compiler)
     for key, value in {"tried": False, "module": None, "seconds": None, "error": None}.items():
-        monkeypatch.setitem(networks._NATIVE, key, value)
+        monkeypatch.setitem(native_loops_module._NATIVE, key, value)
     with pytest.warns(UserWarning, match="compiled step loops are unavailable"):
-        assert networks.native_loops() is None
-    assert not networks.native_status()["loaded"] and "no C++ compiler" in networks.native_status()["error"]
+        assert native_loops_module.native_loops() is None
+    assert not native_loops_module.native_status()["loaded"] and "no C++ compiler" in native_loops_module.native_status()["error"]
     torch.manual_seed(0)
     net = DSVB(N_Y, N_X, SMALL).double()
     y = batch[0].double()
@@ -464,8 +464,8 @@ def test_compiled_loops_fall_back_to_python_loops_when_compiling_fails(batch, mo
     for a, b in zip(out, plain):
         torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)
     monkeypatch.setenv("DSVB_NATIVE", "0")
-    monkeypatch.setitem(networks._NATIVE, "tried", False)
-    assert networks.native_loops() is None and networks._NATIVE["tried"] is False  # not even tried
+    monkeypatch.setitem(native_loops_module._NATIVE, "tried", False)
+    assert native_loops_module.native_loops() is None and native_loops_module._NATIVE["tried"] is False  # not even tried
 
 
 def test_compiled_loops_are_used_for_the_gru_memory_where_available(batch, monkeypatch):
@@ -474,7 +474,7 @@ def test_compiled_loops_are_used_for_the_gru_memory_where_available(batch, monke
     net = DSVB(N_Y, N_X, SMALL)
     out = net.vrnn.filter(batch[0])
     assert out[0].grad_fn.next_functions[0][0].native is not None
-    assert net.discriminator.rnn is not None and networks.native_status()["loaded"]
+    assert net.discriminator.rnn is not None and native_loops_module.native_status()["loaded"]
 
 
 def test_fused_path_with_two_particles_equals_the_plain_path(batch, monkeypatch):

@@ -24,7 +24,8 @@ from torch.func import functional_call
 
 from ..config import ModelConfig
 from .distributions import PathNormal, SequentialPrior
-from .networks import VRNN, Discriminator, domain_bce
+from .discriminator import Discriminator, domain_bce
+from .vrnn import VRNN
 
 
 class DSVB(nn.Module):

@@ -1,0 +1,133 @@
+"""The VRNN of DSVB (paper Section II-B): encodings, memory, prior, encoder and decoder, and its recursion."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from ..config import ModelConfig
+from .fused import fused_enabled, fused_filter
+from .layers import GaussianHead, Memory, mlp
+
+
+class VRNN(nn.Module):
+    """The VRNN of DSVB (paper eqs. 10-11): encodings, memory, prior, encoder, decoder.
+
+    Every distribution is over *scaled* quantities: states x in R^{n_x}, measurements y in R^{n_y}.
+    """
+
+    def __init__(self, n_y: int, n_x: int, cfg: ModelConfig):
+        super().__init__()
+        self.n_y, self.n_x, self.cfg = n_y, n_x, cfg
+        self.phi_y = mlp([n_y, *cfg.y_encoding])  # measurement encoding
+        self.phi_x = mlp([n_x, *cfg.x_encoding])  # state encoding
+        dy, dx = cfg.y_encoding[-1], cfg.x_encoding[-1]
+        self.memory = Memory(cfg.rnn, dy + dx, cfg.hidden)
+        self.prior = GaussianHead(cfg.hidden, cfg.prior, n_x, cfg.min_scale)  # eq. 10b
+        self.encoder = GaussianHead(dy + cfg.hidden, cfg.encoder, n_x, cfg.min_scale)  # eq. 10c
+        self.decoder = GaussianHead(dx + (cfg.hidden if cfg.decoder_memory else 0), cfg.decoder, n_y, cfg.min_scale)  # eq. 10a
+
+    @staticmethod
+    def shift(seq: torch.Tensor) -> torch.Tensor:
+        """[z_{-1}=0, z_0, ..., z_{T-2}]: the previous step's value at each step."""
+        return torch.cat([torch.zeros_like(seq[:, :1]), seq[:, :-1]], dim=1)
+
+    def hidden_along(self, y: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """h_n for n = 0..T-1 along a known state path x [B, T, n_x] (one fused RNN call)."""
+        inputs = torch.cat([self.phi_y(self.shift(y)), self.phi_x(self.shift(x))], dim=-1)
+        return self.memory.sequence(inputs)
+
+    def prior_along(self, h: torch.Tensor):
+        return self.prior(h)
+
+    def likelihood_along(self, x: torch.Tensor, h: torch.Tensor):
+        """p(y_n | x_n, h_n) (eq. 10a); with ``decoder_memory=False``, p(y_n | x_n): h is not used."""
+        enc = self.phi_x(x)
+        return self.decoder(torch.cat([enc, h], dim=-1) if self.cfg.decoder_memory else enc)
+
+    def filter(self, y: torch.Tensor, sample: bool = True, generator: torch.Generator | None = None,
+               fused: bool | None = None):
+        """Run the posterior q(x_n | y_<=n, x_<n) (paper eq. 10c) step by step along y [B, T, n_y].
+
+        Each x_n is drawn by reparameterisation (`sample=True`) or set to the encoder
+        mean (`sample=False`: the paper's test-time rule) and fed back into the memory.
+        Returns (loc, scale, path, h), each [B, T, .].
+
+        Same function as stepping ``memory.step`` and ``encoder`` (tests/test_model.py),
+        arranged for speed: the parts of the memory's and the encoder's first layers
+        that read only measurements are computed for all steps at once, the two
+        products with h_n share one matrix multiply, and sequences are unbound
+        along time once (indexing [:, n] would cost a full-size gradient per step).
+
+        `fused` (default: on unless ``DSVB_FUSED=0``) runs the loop as one autograd
+        Function with a hand-written backward (``_FusedFilter``); ``fused=False`` is the
+        plain autograd recursion below, which ``dsvb.reference_loss`` uses. Both draw
+        the same noise, so they give the same path for the same generator state.
+        """
+        if fused is None:
+            fused = fused_enabled(y.device)
+        if fused:
+            return fused_filter(self, y, sample, generator)
+        B, T, _ = y.shape
+        dy = self.cfg.y_encoding[-1]
+        rnn = self.memory.rnn
+        w_ih, w_hh, b_ih, b_hh = rnn.weight_ih_l0, rnn.weight_hh_l0, rnn.bias_ih_l0, rnn.bias_hh_l0
+        (w_enc, b_enc), *enc_rest = self.encoder.affine_layers()
+        width = w_enc.shape[0]
+        # Memory input is [phi_y(y_{n-1}), phi_x(x_{n-1})]; encoder input is [phi_y(y_n), h_n].
+        gi_y = F.linear(self.phi_y(self.shift(y)), w_ih[:, :dy], b_ih).unbind(1)  # y_{-1} = 0, as in hidden_along
+        enc_y = F.linear(self.phi_y(y), w_enc[:, :dy], b_enc).unbind(1)
+        w_ih_x = w_ih[:, dy:]
+        w_from_h = torch.cat([w_enc[:, dy:], w_hh])  # h_n feeds the encoder at n and the memory at n+1
+        b_from_h = torch.cat([torch.zeros_like(b_enc), b_hh])
+        eps = torch.randn(B, T, self.n_x, dtype=y.dtype, device=y.device, generator=generator).unbind(1) if sample else None
+        state = self.memory.initial_state(B, y)
+        gh = b_hh.expand(B, -1)  # W_hh h_{-1} + b_hh with h_{-1} = 0
+        x_prev = y.new_zeros(B, self.n_x)
+        locs, scales, path, hs = [], [], [], []
+        for n in range(T):
+            state = self.memory.cell(gi_y[n] + F.linear(self.phi_x(x_prev), w_ih_x), gh, state)
+            h = self.memory.hidden(state)
+            from_h = torch.addmm(b_from_h, h, w_from_h.t())
+            gh = from_h[:, width:]
+            z = enc_y[n] + from_h[:, :width]
+            for w, b in enc_rest:
+                z = F.linear(torch.relu(z), w, b)
+            loc, scale = self.encoder.split_output(z)
+            x_prev = loc + scale * eps[n] if sample else loc
+            locs.append(loc)
+            scales.append(scale)
+            path.append(x_prev)
+            hs.append(h)
+        stack = lambda seq: torch.stack(seq, dim=1)  # noqa: E731
+        return stack(locs), stack(scales), stack(path), stack(hs)
+
+    def generate(self, y: torch.Tensor | None, batch: int, steps: int, generator: torch.Generator | None = None):
+        """Ancestral sampling from the generative model, step by step.
+
+        With `y` given [B, T, n_y], x_n ~ p(x_n | x_<n, y_<n) is sampled with the
+        observed past measurements fed to the memory (the prior's one-step-ahead
+        predictive). With `y=None`, y_n ~ p(y_n | x_<=n, y_<n) is sampled too.
+        Returns dict of [B, T, .] tensors: x, y, prior loc/scale, likelihood loc/scale.
+        """
+        like = next(self.parameters())
+        B, T = (y.shape[0], y.shape[1]) if y is not None else (batch, steps)
+        state = self.memory.initial_state(B, like)
+        x_prev = like.new_zeros(B, self.n_x)
+        y_prev = like.new_zeros(B, self.n_y)
+        out = {k: [] for k in ("x", "y", "x_loc", "x_scale", "y_loc", "y_scale")}
+        for n in range(T):
+            state = self.memory.step(torch.cat([self.phi_y(y_prev), self.phi_x(x_prev)], dim=-1), state)
+            h = self.memory.hidden(state)
+            x_loc, x_scale = self.prior(h)
+            x_n = x_loc + x_scale * torch.randn(x_loc.shape, generator=generator, dtype=like.dtype)
+            y_loc, y_scale = self.likelihood_along(x_n, h)
+            if y is None:
+                y_n = y_loc + y_scale * torch.randn(y_loc.shape, generator=generator, dtype=like.dtype)
+            else:
+                y_n = y[:, n]
+            for k, v in zip(out, (x_n, y_n, x_loc, x_scale, y_loc, y_scale)):
+                out[k].append(v)
+            x_prev, y_prev = x_n, y_n
+        return {k: torch.stack(v, dim=1) for k, v in out.items()}
