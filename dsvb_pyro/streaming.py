@@ -1,7 +1,7 @@
 """Online state estimation, one measurement at a time (the robot samples every 100 ms).
 
 :class:`StateEstimator` loads a saved model and runs the DSVB posterior filter
-(paper eq. 10c) one step per call: raw measurement in, state mean and std out,
+(paper eqs. (7c), (8): ``VRNN.step``) one step per call: raw measurement in, state mean and std out,
 in physical units. The default is the paper's test-time rule: the encoder mean
 x_n fed back into the memory, the encoder std as the uncertainty. It computes
 exactly what ``VRNN.filter(y, sample=False)`` / ``predict_series(..., whole=True)``
@@ -93,22 +93,17 @@ class StateEstimator:
     def step_scaled(self, y_scaled: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """One filter step on a scaled measurement [n_y]: (mean, std) of x_n, scaled units, [n_x] tensors."""
         v = self.vrnn
+        rows = self.particles or 1
         with torch.inference_mode():
-            y = y_scaled.reshape(1, self.n_y)
-            ey = v.phi_y(y)
-            state = v.memory.step(torch.cat([self._ey_prev, self._ex_prev], dim=-1), self._state)
-            h = v.memory.hidden(state)
-            rows = h.shape[0]
-            loc, scale = v.encoder(torch.cat([ey.expand(rows, -1), h], dim=-1))
+            ey = v.phi_y(y_scaled.reshape(1, self.n_y)).expand(rows, -1)
+            eps = None if self.particles is None else torch.randn((rows, self.n_x), generator=self._generator, dtype=ey.dtype)
+            self._state, _, loc, scale, x = v.step(self._state, self._ey_prev, self._ex_prev, ey, eps)
             if self.particles is None:
-                x = loc
                 mean, std = loc[0], scale[0]
             else:
-                x = loc + scale * torch.randn(loc.shape, generator=self._generator, dtype=loc.dtype)
                 mean = x.mean(0)
                 std = x.std(0, unbiased=False) if rows > 1 else scale[0]
-            self._state, self._ex_prev = state, v.phi_x(x)
-            self._ey_prev = ey.expand(rows, -1) if rows > 1 else ey
+            self._ex_prev, self._ey_prev = v.phi_x(x), ey
         self.n_steps += 1
         return mean, std
 

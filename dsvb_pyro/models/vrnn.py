@@ -11,8 +11,13 @@ from .fused import fused_enabled, fused_filter
 from .layers import GaussianHead, Memory, mlp
 
 
+def reparameterise(loc: torch.Tensor, scale: torch.Tensor, eps: torch.Tensor | None) -> torch.Tensor:
+    """x = mu + sigma * eps (the reparameterisation trick below eq. (10)); the mean mu where `eps` is None."""
+    return loc if eps is None else loc + scale * eps
+
+
 class VRNN(nn.Module):
-    """The VRNN of DSVB (paper eqs. 10-11): encodings, memory, prior, encoder, decoder.
+    """The VRNN of DSVB (paper eqs. (7a)-(7c) and (8)): encodings, memory, prior, encoder, decoder.
 
     Every distribution is over *scaled* quantities: states x in R^{n_x}, measurements y in R^{n_y}.
     """
@@ -20,13 +25,13 @@ class VRNN(nn.Module):
     def __init__(self, n_y: int, n_x: int, cfg: ModelConfig):
         super().__init__()
         self.n_y, self.n_x, self.cfg = n_y, n_x, cfg
-        self.phi_y = mlp([n_y, *cfg.y_encoding])  # measurement encoding
-        self.phi_x = mlp([n_x, *cfg.x_encoding])  # state encoding
+        self.phi_y = mlp([n_y, *cfg.y_encoding])  # measurement encoding phi_y
+        self.phi_x = mlp([n_x, *cfg.x_encoding])  # state encoding phi_x
         dy, dx = cfg.y_encoding[-1], cfg.x_encoding[-1]
-        self.memory = Memory(cfg.rnn, dy + dx, cfg.hidden)
-        self.prior = GaussianHead(cfg.hidden, cfg.prior, n_x, cfg.min_scale)  # eq. 10b
-        self.encoder = GaussianHead(dy + cfg.hidden, cfg.encoder, n_x, cfg.min_scale)  # eq. 10c
-        self.decoder = GaussianHead(dx + (cfg.hidden if cfg.decoder_memory else 0), cfg.decoder, n_y, cfg.min_scale)  # eq. 10a
+        self.memory = Memory(cfg.rnn, dy + dx, cfg.hidden)  # eq. (8)
+        self.prior = GaussianHead(cfg.hidden, cfg.prior, n_x, cfg.min_scale)  # eq. (7b)
+        self.encoder = GaussianHead(dy + cfg.hidden, cfg.encoder, n_x, cfg.min_scale)  # eq. (7c)
+        self.decoder = GaussianHead(dx + (cfg.hidden if cfg.decoder_memory else 0), cfg.decoder, n_y, cfg.min_scale)  # eq. (7a)
 
     @staticmethod
     def shift(seq: torch.Tensor) -> torch.Tensor:
@@ -34,34 +39,56 @@ class VRNN(nn.Module):
         return torch.cat([torch.zeros_like(seq[:, :1]), seq[:, :-1]], dim=1)
 
     def hidden_along(self, y: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        """h_n for n = 0..T-1 along a known state path x [B, T, n_x] (one fused RNN call)."""
+        """h_n (eq. (8)) for n = 0..T-1 along a known state path x [B, T, n_x] (one fused RNN call)."""
         inputs = torch.cat([self.phi_y(self.shift(y)), self.phi_x(self.shift(x))], dim=-1)
         return self.memory.sequence(inputs)
 
     def prior_along(self, h: torch.Tensor):
+        """[mu^x_n, sigma^x_n] = phi_prior(h_n) (eq. (7b)) of p(x_n | x_<n, y_<n) (eq. (5b))."""
         return self.prior(h)
 
     def likelihood_along(self, x: torch.Tensor, h: torch.Tensor):
-        """p(y_n | x_n, h_n) (eq. 10a); with ``decoder_memory=False``, p(y_n | x_n): h is not used."""
+        """[mu^y_n, sigma^y_n] = phi_dec(phi_x(x_n), h_n) (eq. (7a)) of p(y_n | x_<=n, y_<n) (eq. (5a));
+        with ``decoder_memory=False``, p(y_n | x_n): h is not used."""
         enc = self.phi_x(x)
         return self.decoder(torch.cat([enc, h], dim=-1) if self.cfg.decoder_memory else enc)
 
+    def step(self, state, ey_prev: torch.Tensor, ex_prev: torch.Tensor, ey: torch.Tensor | None,
+             eps: torch.Tensor | None):
+        """One step of the recursion, from the encodings phi_y(y_{n-1}), phi_x(x_{n-1}) and, for the posterior, phi_y(y_n).
+
+        The memory update h_n, then the posterior q(x_n | y_<=n, x_<n) where `ey` is given
+        (the filter) or the prior p(x_n | x_<n, y_<n) where it is None (ancestral
+        sampling), then x_n drawn with the noise `eps` or, where `eps` is None, the mean.
+        Returns (state, h_n, loc, scale, x_n), [B, .] each. ``filter`` computes this step
+        over a whole sequence, ``generate`` and ``streaming.StateEstimator`` call it.
+        """
+        state = self.memory.step(torch.cat([ey_prev, ex_prev], dim=-1), state)  # eq. (8): h_n = phi_rnn(phi_y(y_{n-1}), phi_x(x_{n-1}), h_{n-1})
+        h = self.memory.hidden(state)
+        if ey is None:
+            loc, scale = self.prior(h)  # eq. (7b): [mu^x_n, sigma^x_n] = phi_prior(h_n)
+        else:
+            loc, scale = self.encoder(torch.cat([ey, h], dim=-1))  # eq. (7c): [mu^xy_n, sigma^xy_n] = phi_enc(phi_y(y_n), h_n)
+        return state, h, loc, scale, reparameterise(loc, scale, eps)  # x_n = mu_n + sigma_n * eps_n, or mu_n
+
     def filter(self, y: torch.Tensor, sample: bool = True, generator: torch.Generator | None = None,
                fused: bool | None = None):
-        """Run the posterior q(x_n | y_<=n, x_<n) (paper eq. 10c) step by step along y [B, T, n_y].
+        """Run the posterior q(x_n | y_<=n, x_<n) (paper eqs. (6), (7c)) step by step along y [B, T, n_y].
 
         Each x_n is drawn by reparameterisation (`sample=True`) or set to the encoder
         mean (`sample=False`: the paper's test-time rule) and fed back into the memory.
         Returns (loc, scale, path, h), each [B, T, .].
 
-        Same function as stepping ``memory.step`` and ``encoder`` (tests/test_model.py),
+        The same function as ``step`` repeated along y (tests/test_model.py checks it),
         arranged for speed: the parts of the memory's and the encoder's first layers
         that read only measurements are computed for all steps at once, the two
         products with h_n share one matrix multiply, and sequences are unbound
         along time once (indexing [:, n] would cost a full-size gradient per step).
+        The split products round differently from ``step``'s concatenated ones, which
+        is why the loop body spells the step out instead of calling it.
 
         `fused` (default: on unless ``DSVB_FUSED=0``) runs the loop as one autograd
-        Function with a hand-written backward (``_FusedFilter``); ``fused=False`` is the
+        Function with a hand-written backward (``fused.fused_filter``); ``fused=False`` is the
         plain autograd recursion below, which ``dsvb.reference_loss`` uses. Both draw
         the same noise, so they give the same path for the same generator state.
         """
@@ -87,15 +114,15 @@ class VRNN(nn.Module):
         x_prev = y.new_zeros(B, self.n_x)
         locs, scales, path, hs = [], [], [], []
         for n in range(T):
-            state = self.memory.cell(gi_y[n] + F.linear(self.phi_x(x_prev), w_ih_x), gh, state)
+            state = self.memory.cell(gi_y[n] + F.linear(self.phi_x(x_prev), w_ih_x), gh, state)  # eq. (8): h_n
             h = self.memory.hidden(state)
             from_h = torch.addmm(b_from_h, h, w_from_h.t())
-            gh = from_h[:, width:]
-            z = enc_y[n] + from_h[:, :width]
+            gh = from_h[:, width:]  # W_hh h_n + b_hh, the memory's input from h_n at step n+1
+            z = enc_y[n] + from_h[:, :width]  # the encoder's first layer on [phi_y(y_n), h_n]
             for w, b in enc_rest:
                 z = F.linear(torch.relu(z), w, b)
-            loc, scale = self.encoder.split_output(z)
-            x_prev = loc + scale * eps[n] if sample else loc
+            loc, scale = self.encoder.split_output(z)  # eq. (7c): [mu^xy_n, sigma^xy_n] = phi_enc(phi_y(y_n), h_n)
+            x_prev = reparameterise(loc, scale, eps[n] if sample else None)  # x_n = mu^xy_n + sigma^xy_n * eps_n, or mu^xy_n
             locs.append(loc)
             scales.append(scale)
             path.append(x_prev)
@@ -104,7 +131,7 @@ class VRNN(nn.Module):
         return stack(locs), stack(scales), stack(path), stack(hs)
 
     def generate(self, y: torch.Tensor | None, batch: int, steps: int, generator: torch.Generator | None = None):
-        """Ancestral sampling from the generative model, step by step.
+        """Ancestral sampling from the generative model (eqs. (2), (5a), (5b)), step by step.
 
         With `y` given [B, T, n_y], x_n ~ p(x_n | x_<n, y_<n) is sampled with the
         observed past measurements fed to the memory (the prior's one-step-ahead
@@ -118,13 +145,11 @@ class VRNN(nn.Module):
         y_prev = like.new_zeros(B, self.n_y)
         out = {k: [] for k in ("x", "y", "x_loc", "x_scale", "y_loc", "y_scale")}
         for n in range(T):
-            state = self.memory.step(torch.cat([self.phi_y(y_prev), self.phi_x(x_prev)], dim=-1), state)
-            h = self.memory.hidden(state)
-            x_loc, x_scale = self.prior(h)
-            x_n = x_loc + x_scale * torch.randn(x_loc.shape, generator=generator, dtype=like.dtype)
-            y_loc, y_scale = self.likelihood_along(x_n, h)
+            eps = torch.randn((B, self.n_x), generator=generator, dtype=like.dtype)
+            state, h, x_loc, x_scale, x_n = self.step(state, self.phi_y(y_prev), self.phi_x(x_prev), None, eps)  # h_n (8), x_n ~ (5b)
+            y_loc, y_scale = self.likelihood_along(x_n, h)  # eq. (7a)
             if y is None:
-                y_n = y_loc + y_scale * torch.randn(y_loc.shape, generator=generator, dtype=like.dtype)
+                y_n = reparameterise(y_loc, y_scale, torch.randn(y_loc.shape, generator=generator, dtype=like.dtype))  # y_n ~ (5a)
             else:
                 y_n = y[:, n]
             for k, v in zip(out, (x_n, y_n, x_loc, x_scale, y_loc, y_scale)):
