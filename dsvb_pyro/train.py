@@ -46,7 +46,7 @@ def _batch_tensors(windows: WindowSet, idx, device) -> dict[str, torch.Tensor]:
 
 # ---------------------------------------------------------------------------- methods
 class DSVBMethod:
-    """Alternating steps (paper eq. 14): an SVI step on the VRNN, then a discriminator step."""
+    """Alternating steps (paper eq. (13)): an SVI step on the VRNN, then a discriminator step."""
 
     name = "dsvb"
     reuse_adversarial_gradients = True  # False: always run the discriminator again in its own step

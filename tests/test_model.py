@@ -32,8 +32,8 @@ def batch():
     return y, labels, mask, domain
 
 
-def paper_eq8_neg_kl(mu_q, sd_q, mu_p, sd_p):
-    """Paper eq. (8): -KL = 1/2 sum_j [log(sq^2/sp^2) - sq^2/sp^2 - (mq-mp)^2/sp^2 + 1]."""
+def paper_eq9_neg_kl(mu_q, sd_q, mu_p, sd_p):
+    """Paper eq. (9): -KL = 1/2 sum_j [log(sq^2/sp^2) - sq^2/sp^2 - (mq-mp)^2/sp^2 + 1]."""
     r = sd_q**2 / sd_p**2
     return 0.5 * (torch.log(r) - r - (mu_q - mu_p) ** 2 / sd_p**2 + 1)
 
@@ -47,7 +47,7 @@ def test_kl_is_paper_eq8_on_random_tensors():
     q = PathNormal(mu_q, sd_q, path)
     p = SequentialPrior(net.vrnn, y)
     mu_p, sd_p, _ = p.along(path)
-    expected = -paper_eq8_neg_kl(mu_q, sd_q, mu_p, sd_p).sum((-2, -1))
+    expected = -paper_eq9_neg_kl(mu_q, sd_q, mu_p, sd_p).sum((-2, -1))
     assert torch.allclose(kl_divergence(q, p), expected, rtol=1e-5, atol=1e-5)
     assert (kl_divergence(q, p) >= 0).all()
 
@@ -66,15 +66,14 @@ def test_memory_shared_by_guide_equals_a_fresh_pass(batch):
 
 
 def naive_filter(vrnn, y, eps):
-    """The posterior recursion written plainly: memory.step (torch's cells), then the encoder, per step."""
+    """The posterior recursion written plainly: VRNN.step (torch's cells, then the encoder), per step."""
     state = vrnn.memory.initial_state(y.shape[0], y)
     x_prev, y_prev = torch.zeros(y.shape[0], vrnn.n_x, dtype=y.dtype), torch.zeros_like(y[:, 0])
     out = []
     for n in range(y.shape[1]):
-        state = vrnn.memory.step(torch.cat([vrnn.phi_y(y_prev), vrnn.phi_x(x_prev)], -1), state)
-        h = vrnn.memory.hidden(state)
-        loc, scale = vrnn.encoder(torch.cat([vrnn.phi_y(y[:, n]), h], -1))
-        x_prev, y_prev = (loc if eps is None else loc + scale * eps[:, n]), y[:, n]
+        state, h, loc, scale, x_prev = vrnn.step(state, vrnn.phi_y(y_prev), vrnn.phi_x(x_prev), vrnn.phi_y(y[:, n]),
+                                                 None if eps is None else eps[:, n])
+        y_prev = y[:, n]
         out.append((loc, scale, x_prev, h))
     return [torch.stack(v, 1) for v in zip(*out)]
 
@@ -105,7 +104,7 @@ def test_vrnn_step_leaves_discriminator_gradients_untouched(batch):
 
 @pytest.mark.parametrize("decoder_memory", [True, False])
 def test_trace_mean_field_elbo_is_the_paper_objective(batch, decoder_memory):
-    """TraceMeanField_ELBO on (model, guide) equals eq. (9) written out by hand with eq. (8)."""
+    """TraceMeanField_ELBO on (model, guide) equals eq. (4) written out by hand with eq. (9)."""
     torch.set_default_dtype(torch.float64)
     try:
         torch.manual_seed(0)
@@ -118,7 +117,7 @@ def test_trace_mean_field_elbo_is_the_paper_objective(batch, decoder_memory):
         mu_p, sd_p = net.vrnn.prior(h)
         mu_y, sd_y = net.vrnn.likelihood_along(path, h)
         loglik = (-0.5 * (torch.log(2 * np.pi * sd_y**2) + (y - mu_y) ** 2 / sd_y**2)).sum()
-        neg_kl = paper_eq8_neg_kl(mu_q, sd_q, mu_p, sd_p).sum()
+        neg_kl = paper_eq9_neg_kl(mu_q, sd_q, mu_p, sd_p).sum()
         label_ll = torch.where(mask, -0.5 * (torch.log(2 * np.pi * sd_p**2) + (labels - mu_p) ** 2 / sd_p**2), 0.0).sum()
         bce = domain_bce(net.discriminator(path), domain).sum()
         expected = -(loglik + neg_kl + label_ll + 0.7 * bce)

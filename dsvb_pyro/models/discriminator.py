@@ -1,4 +1,4 @@
-"""The domain discriminator of the adversarial term (paper eqs. 12-13) and its binary cross-entropy."""
+"""The domain discriminator of the adversarial term (paper eqs. (12)-(13)) and its binary cross-entropy."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from .layers import mlp
 
 
 class Discriminator(nn.Module):
-    """Domain classifier phi_disc (paper eq. 12): GRU over the latent sequence, then FNN {128, 1}.
+    """Domain classifier phi_disc (paper eq. (12)): GRU over the latent sequence, then FNN {128, 1}.
 
     Returns per-step logits [B, T] of P(source | x_<=n).
     """

@@ -12,9 +12,9 @@ p(x_n | x_<n, y_<n) depend on the sampled past. One sample site per time step
   computed along the path being scored (one fused RNN call). Sampling from it
   is ancestral, step by step (the model runs without a guide).
 * The KL between them, registered below, is the sum over steps of the paper's
-  analytic per-step KL (eq. 8) evaluated along the guide's path, which is what
+  analytic per-step KL (eq. (9)) evaluated along the guide's path, which is what
   `TraceMeanField_ELBO` subtracts. Its expectation over the path is the sELBO's
-  KL term (eq. 5), and it is exact for the sampled path.
+  KL term (eq. (3)), and it is exact for the sampled path.
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ class PathNormal(_SequenceDistribution):
 
 
 class SequentialPrior(_SequenceDistribution):
-    """The VRNN's sequential prior p(x_1:T | y) (paper eqs. 7b, 10b, 11), given measurements y [B, T, n_y].
+    """The VRNN's sequential prior p(x_1:T | y) (paper eqs. (5b), (7b), (8)), given measurements y [B, T, n_y].
 
     `along(path)` gives (loc, scale, h) of every step along a path, computed once
     per path (the model, its KL and its likelihood all use the same values).

@@ -67,14 +67,14 @@ class DSVB(nn.Module):
         B, T, _ = y.shape
         with pyro.plate("windows", B), poutine.scale(scale=scale):
             prior = SequentialPrior(self.vrnn, y)
-            x = pyro.sample("x", prior)  # eq. 7b / 10b: x_n ~ N(f_prior(h_n))
+            x = pyro.sample("x", prior)  # eqs. (5b), (7b): x_n ~ N(f_prior(h_n))
             x_loc, x_scale, h = prior.along(x)
-            y_loc, y_scale = self.vrnn.likelihood_along(x, h)  # eq. 7a / 10a
+            y_loc, y_scale = self.vrnn.likelihood_along(x, h)  # eqs. (5a), (7a)
             y_site = pyro.sample("y", dist.Normal(y_loc, y_scale).to_event(2), obs=y if observe_y else None)
             with torch.no_grad():
                 terms = {"loglik": dist.Normal(y_loc, y_scale).log_prob(y).sum() * scale}
             if labels is not None and mask is not None:
-                # eq. 12: log N(x*_n; mu^x_n, sigma^x_n) of the prior where a label exists, nothing elsewhere.
+                # eq. (11): log N(x*_n; mu^x_n, sigma^x_n) of the prior where a label exists, nothing elsewhere.
                 filled = torch.where(mask, labels, torch.zeros_like(labels))
                 label_dist = dist.Normal(x_loc, x_scale).mask(mask).to_event(2)
                 pyro.sample("labels", label_dist, obs=filled)
@@ -85,7 +85,7 @@ class DSVB(nn.Module):
                     pyro.factor("posterior_labels", -self.posterior_label_weight * sq)
                     terms["posterior_label"] = self.posterior_label_weight * sq.sum().detach() * scale
             if domain is not None and self.adv_weight > 0:
-                # eqs. 13-14: the VRNN maximises the discriminator's BCE on its posterior samples.
+                # eqs. (12)-(13): the VRNN maximises the discriminator's BCE on its posterior samples.
                 logits = self._frozen_discriminator(x)
                 bce = domain_bce(logits, domain)
                 pyro.factor("adversarial", self.adv_weight * bce)
@@ -118,7 +118,7 @@ class DSVB(nn.Module):
     # ------------------------------------------------------------------ guide
     def guide(self, y, labels=None, mask=None, domain=None, scale: float = 1.0, observe_y: bool = True,
               batch: int = 1, steps: int = 100):
-        """q(x_1:T | y): x_n ~ N(f_enc(phi_y(y_n), h_n)) drawn step by step (eq. 7c / 10c)."""
+        """q(x_1:T | y): x_n ~ N(f_enc(phi_y(y_n), h_n)) drawn step by step (eqs. (6), (7c))."""
         pyro.module("vrnn", self.vrnn)
         B = y.shape[0]
         with pyro.plate("windows", B), poutine.scale(scale=scale):
@@ -146,7 +146,7 @@ class DSVB(nn.Module):
 
 
 def reference_loss(dsvb: DSVB, y, labels=None, mask=None, domain=None, scale: float = 1.0) -> torch.Tensor:
-    """The negative DSVB objective (paper eq. 9) written in plain torch, one particle.
+    """The negative DSVB objective (paper eq. (4), with the sELBO as in eq. (10)) written in plain torch, one particle.
 
     Same math as ``TraceMeanField_ELBO`` on (model, guide); used to test the Pyro
     wiring and as the speed baseline of benchmarks/step_time.py. It always runs the

@@ -48,7 +48,7 @@ class GaussianHead(nn.Module):
 
 
 class Memory(nn.Module):
-    """phi_rnn (paper eq. 11): h_n = RNN([phi_y(y_{n-1}), phi_x(x_{n-1})], h_{n-1}), GRU or LSTM.
+    """phi_rnn (paper eq. (8)): h_n = RNN([phi_y(y_{n-1}), phi_x(x_{n-1})], h_{n-1}), GRU or LSTM.
 
     Holds one single-layer ``nn.GRU``/``nn.LSTM``: ``sequence`` runs it fused over a
     known input sequence; ``step`` applies the same weights to one step (the
