@@ -114,12 +114,12 @@ class VRNN(nn.Module):
         x_prev = y.new_zeros(B, self.n_x)
         locs, scales, path, hs = [], [], [], []
         for n in range(T):
-            state = self.memory.cell(gi_y[n] + F.linear(self.phi_x(x_prev), w_ih_x), gh, state)  # eq. (8): h_n
+            state = self.memory.cell(gi_y[n] + F.linear(self.phi_x(x_prev), w_ih_x), gh, state)  # eq. (8): h_n = phi_rnn(phi_y(y_{n-1}), phi_x(x_{n-1}), h_{n-1})
             h = self.memory.hidden(state)
-            from_h = torch.addmm(b_from_h, h, w_from_h.t())
+            from_h = torch.addmm(b_from_h, h, w_from_h.t())  # both products with h_n: for eq. (7c) now, for eq. (8) at n+1
             gh = from_h[:, width:]  # W_hh h_n + b_hh, the memory's input from h_n at step n+1
-            z = enc_y[n] + from_h[:, :width]  # the encoder's first layer on [phi_y(y_n), h_n]
-            for w, b in enc_rest:
+            z = enc_y[n] + from_h[:, :width]  # eq. (7c): phi_enc's first layer on [phi_y(y_n), h_n]
+            for w, b in enc_rest:  # eq. (7c): phi_enc's later layers
                 z = F.linear(torch.relu(z), w, b)
             loc, scale = self.encoder.split_output(z)  # eq. (7c): [mu^xy_n, sigma^xy_n] = phi_enc(phi_y(y_n), h_n)
             x_prev = reparameterise(loc, scale, eps[n] if sample else None)  # x_n = mu^xy_n + sigma^xy_n * eps_n, or mu^xy_n
