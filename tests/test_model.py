@@ -14,8 +14,8 @@ from torch.distributions import kl_divergence
 from dsvb_pyro.config import ModelConfig, TrainConfig
 from dsvb_pyro.models.distributions import PathNormal, SequentialPrior
 from dsvb_pyro.models.dsvb import DSVB, reference_loss
-from dsvb_pyro.models import networks
-from dsvb_pyro.models.networks import domain_bce
+from dsvb_pyro.models import native as native_loops_module
+from dsvb_pyro.models.discriminator import domain_bce
 from dsvb_pyro.train import DSVBMethod
 
 SMALL = ModelConfig(hidden=16, y_encoding=(8,), x_encoding=(8,), prior=(16,), encoder=(16, 16), decoder=(16, 8), disc_hidden=16, disc_fnn=(16,))
@@ -32,8 +32,8 @@ def batch():
     return y, labels, mask, domain
 
 
-def paper_eq8_neg_kl(mu_q, sd_q, mu_p, sd_p):
-    """Paper eq. (8): -KL = 1/2 sum_j [log(sq^2/sp^2) - sq^2/sp^2 - (mq-mp)^2/sp^2 + 1]."""
+def paper_eq9_neg_kl(mu_q, sd_q, mu_p, sd_p):
+    """Paper eq. (9): -KL = 1/2 sum_j [log(sq^2/sp^2) - sq^2/sp^2 - (mq-mp)^2/sp^2 + 1]."""
     r = sd_q**2 / sd_p**2
     return 0.5 * (torch.log(r) - r - (mu_q - mu_p) ** 2 / sd_p**2 + 1)
 
@@ -47,7 +47,7 @@ def test_kl_is_paper_eq8_on_random_tensors():
     q = PathNormal(mu_q, sd_q, path)
     p = SequentialPrior(net.vrnn, y)
     mu_p, sd_p, _ = p.along(path)
-    expected = -paper_eq8_neg_kl(mu_q, sd_q, mu_p, sd_p).sum((-2, -1))
+    expected = -paper_eq9_neg_kl(mu_q, sd_q, mu_p, sd_p).sum((-2, -1))
     assert torch.allclose(kl_divergence(q, p), expected, rtol=1e-5, atol=1e-5)
     assert (kl_divergence(q, p) >= 0).all()
 
@@ -66,15 +66,14 @@ def test_memory_shared_by_guide_equals_a_fresh_pass(batch):
 
 
 def naive_filter(vrnn, y, eps):
-    """The posterior recursion written plainly: memory.step (torch's cells), then the encoder, per step."""
+    """The posterior recursion written plainly: VRNN.step (torch's cells, then the encoder), per step."""
     state = vrnn.memory.initial_state(y.shape[0], y)
     x_prev, y_prev = torch.zeros(y.shape[0], vrnn.n_x, dtype=y.dtype), torch.zeros_like(y[:, 0])
     out = []
     for n in range(y.shape[1]):
-        state = vrnn.memory.step(torch.cat([vrnn.phi_y(y_prev), vrnn.phi_x(x_prev)], -1), state)
-        h = vrnn.memory.hidden(state)
-        loc, scale = vrnn.encoder(torch.cat([vrnn.phi_y(y[:, n]), h], -1))
-        x_prev, y_prev = (loc if eps is None else loc + scale * eps[:, n]), y[:, n]
+        state, h, loc, scale, x_prev = vrnn.step(state, vrnn.phi_y(y_prev), vrnn.phi_x(x_prev), vrnn.phi_y(y[:, n]),
+                                                 None if eps is None else eps[:, n])
+        y_prev = y[:, n]
         out.append((loc, scale, x_prev, h))
     return [torch.stack(v, 1) for v in zip(*out)]
 
@@ -105,7 +104,7 @@ def test_vrnn_step_leaves_discriminator_gradients_untouched(batch):
 
 @pytest.mark.parametrize("decoder_memory", [True, False])
 def test_trace_mean_field_elbo_is_the_paper_objective(batch, decoder_memory):
-    """TraceMeanField_ELBO on (model, guide) equals eq. (9) written out by hand with eq. (8)."""
+    """TraceMeanField_ELBO on (model, guide) equals eq. (4) written out by hand with eq. (9)."""
     torch.set_default_dtype(torch.float64)
     try:
         torch.manual_seed(0)
@@ -118,7 +117,7 @@ def test_trace_mean_field_elbo_is_the_paper_objective(batch, decoder_memory):
         mu_p, sd_p = net.vrnn.prior(h)
         mu_y, sd_y = net.vrnn.likelihood_along(path, h)
         loglik = (-0.5 * (torch.log(2 * np.pi * sd_y**2) + (y - mu_y) ** 2 / sd_y**2)).sum()
-        neg_kl = paper_eq8_neg_kl(mu_q, sd_q, mu_p, sd_p).sum()
+        neg_kl = paper_eq9_neg_kl(mu_q, sd_q, mu_p, sd_p).sum()
         label_ll = torch.where(mask, -0.5 * (torch.log(2 * np.pi * sd_p**2) + (labels - mu_p) ** 2 / sd_p**2), 0.0).sum()
         bce = domain_bce(net.discriminator(path), domain).sum()
         expected = -(loglik + neg_kl + label_ll + 0.7 * bce)
@@ -355,8 +354,8 @@ def _values_and_grads(net, params, fn, *grad_weights):
 def _use_native(native, monkeypatch):
     """DSVB_NATIVE=1: the compiled step loops (skip where they cannot be built); 0: their Python twins."""
     monkeypatch.setenv("DSVB_NATIVE", native)
-    if native == "1" and networks.native_loops() is None:
-        pytest.skip(f"compiled loops unavailable: {networks.native_status()['error']}")
+    if native == "1" and native_loops_module.native_loops() is None:
+        pytest.skip(f"compiled loops unavailable: {native_loops_module.native_status()['error']}")
 
 
 @pytest.mark.parametrize("native", ["1", "0"])
@@ -451,10 +450,10 @@ def test_compiled_loops_fall_back_to_python_loops_when_compiling_fails(batch, mo
     monkeypatch.setenv("DSVB_NATIVE", "1")
     monkeypatch.setattr(cpp, "load_inline", no_compiler)
     for key, value in {"tried": False, "module": None, "seconds": None, "error": None}.items():
-        monkeypatch.setitem(networks._NATIVE, key, value)
+        monkeypatch.setitem(native_loops_module._NATIVE, key, value)
     with pytest.warns(UserWarning, match="compiled step loops are unavailable"):
-        assert networks.native_loops() is None
-    assert not networks.native_status()["loaded"] and "no C++ compiler" in networks.native_status()["error"]
+        assert native_loops_module.native_loops() is None
+    assert not native_loops_module.native_status()["loaded"] and "no C++ compiler" in native_loops_module.native_status()["error"]
     torch.manual_seed(0)
     net = DSVB(N_Y, N_X, SMALL).double()
     y = batch[0].double()
@@ -464,8 +463,8 @@ def test_compiled_loops_fall_back_to_python_loops_when_compiling_fails(batch, mo
     for a, b in zip(out, plain):
         torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)
     monkeypatch.setenv("DSVB_NATIVE", "0")
-    monkeypatch.setitem(networks._NATIVE, "tried", False)
-    assert networks.native_loops() is None and networks._NATIVE["tried"] is False  # not even tried
+    monkeypatch.setitem(native_loops_module._NATIVE, "tried", False)
+    assert native_loops_module.native_loops() is None and native_loops_module._NATIVE["tried"] is False  # not even tried
 
 
 def test_compiled_loops_are_used_for_the_gru_memory_where_available(batch, monkeypatch):
@@ -474,7 +473,7 @@ def test_compiled_loops_are_used_for_the_gru_memory_where_available(batch, monke
     net = DSVB(N_Y, N_X, SMALL)
     out = net.vrnn.filter(batch[0])
     assert out[0].grad_fn.next_functions[0][0].native is not None
-    assert net.discriminator.rnn is not None and networks.native_status()["loaded"]
+    assert net.discriminator.rnn is not None and native_loops_module.native_status()["loaded"]
 
 
 def test_fused_path_with_two_particles_equals_the_plain_path(batch, monkeypatch):
