@@ -38,7 +38,7 @@ class ModelConfig:
     prior: tuple[int, ...] = (128,)  # f_prior(h_n)
     encoder: tuple[int, ...] = (128, 128)  # f_enc(phi_y(y_n), h_n)
     decoder: tuple[int, ...] = (128, 64)  # f_dec(phi_x(x_n), h_n)
-    # The paper's decoder sees h_n (eq. 10a). False: p(y_n | x_n) only, a sensor model of the state
+    # The paper's decoder sees h_n (eq. 7a). False: p(y_n | x_n) only, a sensor model of the state
     # alone, so unlabelled windows inform x through the measurements (docs/model.md, "Option: a decoder without memory").
     decoder_memory: bool = True
     disc_hidden: int = 128  # discriminator GRU over the latent sequence

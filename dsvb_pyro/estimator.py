@@ -97,7 +97,7 @@ class Estimator:
 
     @property
     def net(self) -> torch.nn.Module:
-        """The trained network (models.dsvb.DSVB, or models.networks.RecurrentRegressor)."""
+        """The trained network (models.dsvb.DSVB, or models.baselines.RecurrentRegressor)."""
         self._check_fitted()
         return self.method.net
 

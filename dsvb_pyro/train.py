@@ -25,7 +25,9 @@ from .data.preprocessing import DomainMixBatchSampler, WindowSet
 from .data.schema import provenance_differences
 from .models.dsvb import DSVB
 from .methods import TRAINERS
-from .models.networks import RecurrentRegressor, domain_bce, fused_enabled
+from .models.baselines import RecurrentRegressor
+from .models.discriminator import domain_bce
+from .models.fused import fused_enabled
 
 
 def seed_everything(seed: int) -> None:
