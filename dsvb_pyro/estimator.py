@@ -115,8 +115,8 @@ class Estimator:
         """Scale and window `dataset` for `scenario` (pipeline.prepare), then train (:meth:`fit_prepared`)."""
         return self.fit_prepared(prepare(dataset, scenario, self.settings(self.preset)), out_dir, resume, progress)
 
-    def fit_prepared(self, prep: Prepared, out_dir: Path | None = None, resume: bool = False, progress: bool = True,
-                     stop_after_steps: int | None = None) -> "Estimator":
+    def fit_prepared(self, prep: Prepared, out_dir: Path | None = None, resume: bool = False,
+                     progress: bool = True) -> "Estimator":
         """Train on windows prepared once for several methods (the CLI and the grid share them).
 
         With `out_dir`, every epoch is checkpointed there (``checkpoint.pt``) and `resume`
@@ -136,7 +136,7 @@ class Estimator:
         if resume and ck is not None and ck.exists():
             check_checkpoint(ck, m)
         t0 = time.perf_counter()
-        common = dict(seed=self.seed, resume=resume, progress=progress, stop_after_steps=stop_after_steps,
+        common = dict(seed=self.seed, resume=resume, progress=progress,
                       data_provenance=provenance(ds.meta))
         self.preset, self.scenario, self.scalers, self.method, self.prep = preset, prep.scenario, prep.scalers, m, prep_m
         self._names_from(ds)

@@ -219,9 +219,7 @@ def fit(
     checkpoint: Path | None = None,
     resume: bool = False,
     val_windows: WindowSet | None = None,
-    extra: dict | None = None,
     progress: bool = True,
-    stop_after_steps: int | None = None,
     data_provenance: dict | None = None,
 ) -> FitState:
     """Train `method` on `windows` for `train_cfg.epochs` epochs.
@@ -231,7 +229,7 @@ def fit(
     labelled target windows for the oracle). A checkpoint is written atomically
     after every epoch; with `resume=True` training continues from it, so that a
     run killed mid-epoch loses at most that epoch and ends as an uninterrupted
-    run with the same seed would. `stop_after_steps` simulates a kill (tests).
+    run with the same seed would.
     `data_provenance` (``schema.provenance`` of the data) is stored in the
     checkpoint; resuming on data that differ from it is refused, so a changed
     simulator or seed never continues, or silently reuses, a model of other data.
@@ -273,8 +271,6 @@ def fit(
                 sums[k] = sums.get(k, 0.0) + v
             bar.set_postfix({k: f"{v:.3g}" for k, v in metrics.items() if k != "loss"}, refresh=False)
             steps_done += 1
-            if stop_after_steps is not None and steps_done >= stop_after_steps:
-                raise KeyboardInterrupt(f"stopped after {steps_done} steps (simulated interruption)")
         record = {"epoch": epoch + 1, "steps": len(batches), **{k: v / max(len(batches), 1) for k, v in sums.items()}}
         if val_windows is not None and len(val_windows):
             record["val_rmse"] = validation_rmse(method, val_windows)
@@ -295,7 +291,6 @@ def fit(
                     "optimizers": {k: o.state_dict() for k, o in method.optimizers.items()},
                     "state": state.__dict__,
                     "rng": _rng_state(),
-                    "extra": extra or {},
                     "data": data_provenance or {},
                 },
                 checkpoint,

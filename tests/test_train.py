@@ -11,7 +11,7 @@ from dsvb_pyro.data.scenarios import get_scenario
 from dsvb_pyro.data.simulator import ensure_simulated
 from dsvb_pyro.estimator import Estimator
 from dsvb_pyro.pipeline import prepare, training_windows
-from dsvb_pyro.train import load_checkpoint
+from dsvb_pyro.train import BaselineMethod, DSVBMethod, load_checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -33,12 +33,22 @@ def test_same_seed_same_result_and_other_seed_differs(smoke):
 
 
 @pytest.mark.parametrize("method", ["dsvb-gru", "gru"])
-def test_killed_mid_epoch_and_resumed_equals_uninterrupted(smoke, tmp_path, method):
+def test_killed_mid_epoch_and_resumed_equals_uninterrupted(smoke, tmp_path, method, monkeypatch):
     full = Estimator(method, seed=1).fit_prepared(smoke, out_dir=tmp_path / "full", progress=False)
     n_batches = full.fit_state.history[0]["steps"]
+    cls = DSVBMethod if method.startswith("dsvb") else BaselineMethod
+    step, calls = cls.train_step, []
+
+    def killed_in_the_second_epoch(self, batch):  # after the first epoch's checkpoint was written
+        calls.append(1)
+        if len(calls) > n_batches:
+            raise KeyboardInterrupt("simulated interruption")
+        return step(self, batch)
+
+    monkeypatch.setattr(cls, "train_step", killed_in_the_second_epoch)
     with pytest.raises(KeyboardInterrupt):
-        # dies in the second epoch, after the first epoch's checkpoint was written
-        Estimator(method, seed=1).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False, stop_after_steps=n_batches + 1)
+        Estimator(method, seed=1).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False)
+    monkeypatch.setattr(cls, "train_step", step)
     ck = load_checkpoint(tmp_path / "cut" / "checkpoint.pt")
     assert ck["state"]["epoch"] == 1
     resumed = Estimator(method, seed=1).fit_prepared(smoke, out_dir=tmp_path / "cut", resume=True, progress=False)
