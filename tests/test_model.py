@@ -324,7 +324,7 @@ def test_recovers_state_of_linear_gaussian_system():
 
 
 def test_particle_posterior_on_windows_and_whole_sequences():
-    from dsvb_pyro.ppc import series_posterior, summarize_samples
+    from dsvb_pyro.evaluation.predictive import series_posterior, summarize_samples
 
     torch.manual_seed(0)
     net = DSVB(N_Y, N_X, SMALL)

@@ -1,4 +1,4 @@
-"""Posterior predictive checks, ArviZ export, calibration metrics, recalibration, the CLI."""
+"""Posterior predictive checks, ArviZ export, calibration and the CLI, on a smoke checkpoint."""
 
 import dataclasses
 import json
@@ -9,72 +9,11 @@ import torch
 
 from _smoke import smoke_data, smoke_run
 from dsvb_pyro import ppc
+from dsvb_pyro.evaluation import calibration, predictive
+from dsvb_pyro.evaluation.arviz_export import import_arviz
 from dsvb_pyro.data.io import load_dataset
 from dsvb_pyro.data.schema import Recording
 from dsvb_pyro.pipeline import load_model
-
-
-# ---------------------------------------------------------------------------- metrics on synthetic data
-def test_coverage_of_calibrated_gaussian():
-    rng = np.random.default_rng(0)
-    samples = rng.standard_normal((2000, 4000))
-    truth = rng.standard_normal(4000)
-    for level in (0.5, 0.9, 0.95):
-        assert ppc.coverage(samples, truth, level) == pytest.approx(level, abs=0.015)
-        assert ppc.gaussian_coverage(np.zeros(4000), np.ones(4000), truth, level) == pytest.approx(level, abs=0.015)
-    # too narrow a predictive under-covers; the mask selects elements
-    assert ppc.coverage(0.5 * samples, truth, 0.9) < 0.65
-    mask = np.zeros(4000, bool)
-    mask[:10] = True
-    inside = (np.abs(truth) <= 1.6448536) | ~mask
-    assert ppc.gaussian_coverage(np.zeros(4000), np.ones(4000), truth, 0.9, mask) == pytest.approx(inside[mask].mean())
-
-
-def test_crps_and_nll_known_values():
-    # two samples {0, 1}, truth 0: E|X - 0| - E|X - X'| / 2 = 0.5 - 0.25
-    assert ppc.crps(np.array([[0.0], [1.0]]), np.array([0.0])) == pytest.approx(0.25)
-    # one sample: the absolute error
-    assert ppc.crps(np.array([[2.5]]), np.array([1.0])) == pytest.approx(1.5)
-    # N(0, 1) at its mean: CRPS = 2 phi(0) - 1/sqrt(pi) = 0.23369
-    expected = 2 / np.sqrt(2 * np.pi) - 1 / np.sqrt(np.pi)
-    rng = np.random.default_rng(1)
-    assert ppc.crps(rng.standard_normal((20000, 1)), np.zeros(1)) == pytest.approx(expected, abs=0.01)
-    assert ppc.gaussian_crps(0.0, 1.0, 0.0) == pytest.approx(expected, rel=1e-6)
-    assert ppc.gaussian_crps(np.zeros(1), 2 * np.ones(1), np.zeros(1)) == pytest.approx(2 * expected, rel=1e-6)
-    assert ppc.gaussian_nll(0.0, 1.0, 0.0) == pytest.approx(0.5 * np.log(2 * np.pi))
-    assert ppc.gaussian_nll(1.0, 2.0, 3.0) == pytest.approx(0.5 + np.log(2.0) + 0.5 * np.log(2 * np.pi))
-
-
-def test_ppc_pvalues_in_unit_interval():
-    rng = np.random.default_rng(2)
-    y_obs = rng.standard_normal((5, 30, 2))
-    y_rep = rng.standard_normal((200, 5, 30, 2))
-    pv = ppc.ppc_pvalues(y_rep, y_obs)
-    assert set(pv) == {"mean", "std", "lag1_autocorr"}
-    for v in pv.values():
-        assert v.shape == (2,) and ((v >= 0) & (v <= 1)).all()
-    # replicates far above the data: p(mean) = 1; identical replicates: 0.5
-    assert (ppc.ppc_pvalues(y_rep + 10, y_obs)["mean"] == 1).all()
-    assert (ppc.ppc_pvalues(np.repeat(y_obs[None], 3, 0), y_obs)["std"] == 0.5).all()
-    ar = np.cumsum(rng.standard_normal((4, 200, 1)), axis=1)  # a random walk: autocorrelation near 1
-    assert ppc.lag1_autocorrelation(ar, axis=-2).min() > 0.8
-    share = ppc.predictive_interval_share(y_rep, y_obs, 0.9)
-    assert share.shape == (2,) and np.all(np.abs(share - 0.9) < 0.06)
-
-
-def test_std_recalibration_on_synthetic():
-    rng = np.random.default_rng(3)
-    samples = rng.standard_normal((500, 3000, 2))  # predictive N(0, 1) ...
-    truth = rng.standard_normal((3000, 2)) * np.array([2.0, 0.5])  # ... truth N(0, 2^2) and N(0, 0.5^2)
-    mask = np.ones_like(truth, bool)
-    groups = {"a": (0,), "b": (1,)}
-    r = ppc.StdRecalibration(0.9).fit(samples, truth, mask, groups)
-    assert r.factors_["a"] == pytest.approx(2.0, rel=0.08) and r.factors_["b"] == pytest.approx(0.5, rel=0.08)
-    fixed = r.apply(samples, groups)
-    for j in (0, 1):
-        assert ppc.coverage(fixed[..., j], truth[:, j], 0.9) == pytest.approx(0.9, abs=0.005)
-    with pytest.raises(ValueError, match="not fitted"):
-        ppc.StdRecalibration().apply(samples, groups)
 
 
 # ---------------------------------------------------------------------------- on a smoke checkpoint
@@ -93,7 +32,7 @@ def cli_out(run_dir, tmp_path_factory):
 
 
 def test_cli_netcdf_opens_with_arviz_and_has_the_groups(cli_out, run_dir):
-    az = ppc._arviz()
+    az = import_arviz()
     idata = az.from_netcdf(str(cli_out / "ppc.nc"))
     for g in ("posterior", "posterior_predictive", "observed_data", "constant_data", "prior", "prior_predictive"):
         assert g in idata.groups(), g
@@ -152,10 +91,10 @@ def test_cli_bad_input_exit_codes(run_dir, tmp_path, capsys):
 def test_recalibration_fitted_only_on_source(run_dir, tmp_path_factory):
     loaded = load_model(run_dir / "dsvb-gru")
     ds = load_dataset(smoke_data(tmp_path_factory))
-    val, _ = ppc.source_validation_windows(ds, loaded)
+    val, _ = calibration.source_validation_windows(ds, loaded)
     assert len(val) > 0 and (val.domain == 1).all()
     assert set(val.configurations) <= set(loaded.scenario.source)
-    r1, _ = ppc.fit_recalibration(loaded, ds, num_samples=10, seed=0)
+    r1, _ = calibration.fit_recalibration(loaded, ds, num_samples=10, seed=0)
     # remove every target label (and scramble target measurements): the factors do not move
     recs = dict(ds.recordings)
     for cfg in loaded.scenario.target:
@@ -163,7 +102,7 @@ def test_recalibration_fitted_only_on_source(run_dir, tmp_path_factory):
             r = recs[(cfg, split)]
             recs[(cfg, split)] = Recording(r.y[::-1].copy(), np.full_like(r.x, np.nan), np.zeros_like(r.mask), r.time)
     blind = dataclasses.replace(ds, recordings=recs)
-    r2, _ = ppc.fit_recalibration(loaded, blind, num_samples=10, seed=0)
+    r2, _ = calibration.fit_recalibration(loaded, blind, num_samples=10, seed=0)
     assert r1.factors_ == r2.factors_ and r1.gaussian_factors_ == r2.gaussian_factors_
 
 
@@ -171,16 +110,16 @@ def test_predictive_through_pyro(run_dir):
     loaded = load_model(run_dir / "dsvb-gru")
     net = loaded.method.net
     y = torch.rand(3, 7, 2).numpy()
-    post = ppc.posterior_predictive(net, y, num_samples=4, seed=0, max_batch=6)  # several Predictive calls
+    post = predictive.posterior_predictive(net, y, num_samples=4, seed=0, max_batch=6)  # several Predictive calls
     assert post["x"].shape == (4, 3, 7, 22) and post["y"].shape == (4, 3, 7, 2)
-    again = ppc.posterior_predictive(net, y, num_samples=4, seed=0, max_batch=6)
+    again = predictive.posterior_predictive(net, y, num_samples=4, seed=0, max_batch=6)
     np.testing.assert_array_equal(post["y"], again["y"])
-    prior = ppc.prior_predictive(net, num_samples=2, windows=3, steps=5, seed=0)
+    prior = predictive.prior_predictive(net, num_samples=2, windows=3, steps=5, seed=0)
     assert prior["x"].shape == (2, 3, 5, 22) and prior["y"].shape == (2, 3, 5, 2)
     # stitched windows keep the whole first window and the last `stride` steps of each later one
-    s = ppc.series_posterior(net, torch.rand(50, 2).numpy(), 5, seq_len=20, stride=5)
+    s = predictive.series_posterior(net, torch.rand(50, 2).numpy(), 5, seq_len=20, stride=5)
     assert s["samples"].shape == (5, 20 + 6 * 5, 22) and s["loc"].shape == (50, 22)
-    w = ppc.series_posterior(net, torch.rand(50, 2).numpy(), 5, seq_len=20, whole=True)
+    w = predictive.series_posterior(net, torch.rand(50, 2).numpy(), 5, seq_len=20, whole=True)
     assert w["samples"].shape == (5, 50, 22)
 
 
@@ -194,3 +133,57 @@ def test_cli_refuses_data_that_changed_since_training(run_dir, tmp_path, capsys)
     (copy / "config.json").write_text(json.dumps(cfg))
     assert ppc.main(["--checkpoint", str(copy), "--out", str(tmp_path / "o"), "--samples", "5", "--no-figures"]) == 3
     assert "not those the model was trained on" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def two_models_idata(run_dir, tmp_path_factory):
+    """InferenceData of the smoke DSVB-GRU and of a smoke DSVB-LSTM fitted on the same data, on the same test windows."""
+    from dsvb_pyro import fit
+    from dsvb_pyro.evaluation.arviz_export import to_inference_data
+
+    other = tmp_path_factory.mktemp("lstm_run") / "run"
+    data = smoke_data(tmp_path_factory)
+    assert fit.main(["--preset", "smoke", "--method", "dsvb", "--rnn", "lstm", "--data", str(data), "--out", str(other), "--no-progress"]) == 0
+    ds = load_dataset(data)
+    out = {}
+    for name, model_dir in (("gru", run_dir / "dsvb-gru"), ("lstm", other / "dsvb-lstm")):
+        loaded = load_model(model_dir)
+        win = predictive.ppc_windows(ds, loaded, "Test", 2)
+        post = predictive.posterior_predictive(loaded.method.net, win.y_scaled, num_samples=30, seed=0)
+        out[name] = to_inference_data(loaded, win, post)
+        if name == "gru":
+            out["gru_parts"] = (loaded, post)
+    return out
+
+
+def test_log_likelihood_group_for_loo_and_compare(two_models_idata, cli_out, tmp_path_factory):
+    az = import_arviz()
+    idata = two_models_idata["gru"]
+    ll, obs = idata.log_likelihood["y"], idata.observed_data["y"]
+    assert ll.dims == ("chain", "draw") + obs.dims and ll.sizes["draw"] == 30
+    for d in obs.dims:
+        assert (ll[d].values == obs[d].values).all()
+    assert (ll["domain"].values == obs["domain"].values).all() and np.isfinite(ll.values).all()
+    # the density of the physical y: the scaled density plus log |dy_scaled / dy| per measurement
+    loaded, post = two_models_idata["gru_parts"]
+    log_a = -np.log(loaded.scalers.y.inverse_scale(np.ones(len(loaded.measurement_names))))
+    np.testing.assert_allclose(ll.values[0], post["log_likelihood"] + log_a, rtol=1e-12)
+    # pointwise values sum to the likelihood site's log density of each window (draw 0)
+    from pyro import poutine
+
+    win = predictive.ppc_windows(load_dataset(smoke_data(tmp_path_factory)), loaded, "Test", 2)
+    y, x = torch.as_tensor(win.y_scaled), torch.as_tensor(post["x"][0])
+    tr = poutine.trace(poutine.condition(loaded.method.net.model, data={"x": x})).get_trace(y)
+    site = tr.nodes["y"]["fn"].log_prob(y).detach().double().numpy()
+    np.testing.assert_allclose(post["log_likelihood"][0].sum((-2, -1)), site, rtol=1e-5)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # few draws: Pareto k warnings
+        loo = az.loo(idata, pointwise=True)
+        assert np.isfinite(loo.elpd_loo) and loo.n_data_points == obs.size
+        table = az.compare({"a": two_models_idata["gru"], "b": two_models_idata["lstm"]})
+    assert set(table.index) == {"a", "b"} and np.isfinite(table["elpd_loo"]).all()
+    # the CLI's netCDF carries the group too
+    saved = az.from_netcdf(str(cli_out / "ppc.nc"))
+    assert "log_likelihood" in saved.groups() and saved.log_likelihood["y"].dims == ("chain", "draw", "window", "time", "measurement")

@@ -1,0 +1,98 @@
+"""Which model folders and which data a check of a trained run uses.
+
+A run folder of ``python -m dsvb_pyro.fit`` holds one DSVB model (``dsvb-*/``) and
+baselines beside it; its checkpoint names the data it was trained on, which are
+found again (or simulated again) and compared with the run's recorded provenance.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from ..data.schema import DataError, RobotDataset, provenance_differences
+
+
+def find_model_dirs(checkpoint: Path) -> tuple[Path, dict[str, Path]]:
+    """(the DSVB model folder, {label: baseline model folder}) for a run folder or a model folder."""
+    checkpoint = Path(checkpoint)
+    if not checkpoint.exists():
+        raise FileNotFoundError(f"checkpoint {checkpoint} does not exist")
+    if checkpoint.is_file():
+        checkpoint = checkpoint.parent
+    if (checkpoint / "model.pt").is_file():
+        dsvb_dir, run_dir = checkpoint, checkpoint.parent
+    else:
+        found = sorted(p.parent for p in checkpoint.glob("dsvb-*/model.pt"))
+        if not found:
+            raise FileNotFoundError(f"{checkpoint} holds no model.pt and no dsvb-*/model.pt (give a run folder of `python -m dsvb_pyro.fit` or its dsvb-gru folder)")
+        dsvb_dir, run_dir = found[0], checkpoint
+    baselines = {p.parent.name: p.parent for p in sorted(run_dir.glob("*/model.pt")) if p.parent != dsvb_dir and not p.parent.name.startswith("dsvb-")}
+    return dsvb_dir, baselines
+
+
+def run_config(model_dir: Path) -> dict:
+    """The run's config.json beside `model_dir` ({} if there is none); DataError naming it if it is unreadable."""
+    config = Path(model_dir).parent / "config.json"
+    if not config.is_file():
+        return {}
+    try:
+        d = json.loads(config.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise DataError(f"{config}: not readable JSON ({type(exc).__name__}: {exc})") from None
+    if not isinstance(d, dict):
+        raise DataError(f"{config}: holds a {type(d).__name__}, not the run's configuration")
+    return d
+
+
+def data_mismatch(dataset: RobotDataset, model_dir: Path) -> list[str]:
+    """How `dataset` differs from the data the run was trained on, per the run's config.json (simulated data: version, seed, lengths, parameters)."""
+    trained = run_config(model_dir).get("data_meta") or {}
+    return provenance_differences(trained, dataset.meta)
+
+
+def resolve_dataset(loaded, model_dir: Path, data: Path | None = None, progress: bool = False,
+                    trust_pickle: bool | None = None) -> tuple[RobotDataset, str]:
+    """The data a checkpoint was trained on: `data` if given, else the path in its meta.
+
+    A relative path is looked up from the working directory, then from the run
+    folder and its parents. Simulated PSF data that are absent are simulated
+    again with the preset's parameters (``ensure_simulated``, deterministic).
+    """
+    from ..data.io import load_dataset
+    from ..data.tidy import ColumnMapping
+
+    cols = loaded.meta.get("columns")
+    mapping = ColumnMapping.from_dict(cols) if cols else None
+    if data is not None:
+        ds = load_dataset(data, mapping, trust_pickle=trust_pickle)
+        for problem in data_mismatch(ds, model_dir):
+            print(f"warning: {data}: {problem}", file=sys.stderr)
+        return ds, str(data)
+    raw = loaded.meta.get("data")
+    if not raw:
+        raise DataError(f"the checkpoint in {model_dir} does not say which data it was trained on; pass --data PATH")
+    p = Path(raw)
+    candidates = [p] if p.is_absolute() else [p] + [parent / p for parent in Path(model_dir).resolve().parents]
+    for c in candidates:
+        if c.exists():
+            ds = load_dataset(c, mapping, trust_pickle=trust_pickle)
+            problems = data_mismatch(ds, model_dir)
+            if problems:
+                raise DataError(f"the data at {c} are not those the model was trained on ({'; '.join(problems)}); "
+                                "pass --data PATH to use these (or other) data anyway")
+            return ds, str(c)
+    simulated = (run_config(model_dir).get("data_meta") or {}).get("source") == "simulator" or p.name.startswith("psf_sim")
+    if simulated and mapping is None:
+        from ..data.simulator import ensure_simulated
+
+        d = loaded.preset.data
+        ds = ensure_simulated(p, seed=d.sim_seed, train_len=d.train_len, test_len=d.test_len, progress=progress)
+        problems = data_mismatch(ds, model_dir)
+        if problems:
+            raise DataError(f"data {raw!r} not found, and simulating them again gives other data ({'; '.join(problems)}); "
+                            "pass --data PATH")
+        return ds, str(p)
+    raise DataError(f"data {raw!r} named by the checkpoint not found (looked in the working directory and above {model_dir}); pass --data PATH")
+
