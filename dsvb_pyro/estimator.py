@@ -33,6 +33,7 @@ from .data.scenarios import Scenario
 from .data.schema import DataError, RobotDataset, provenance
 from .device import resolve_device
 from .evaluate import evaluate, predict_series, predict_windows
+from .evaluation.predictive import series_posterior
 from .methods import REGISTRY, MethodSpec, get_spec, label_of
 from .pipeline import (
     Prepared, check_checkpoint, check_shapes, label_target, posterior_std_scores, prepare, read_torch_file, training_windows,
@@ -230,8 +231,6 @@ class Estimator:
         self._check_fitted()
         if not self.has_posterior:
             raise DataError(f"{self.label} gives a point estimate, no posterior to sample; use a DSVB method")
-        from .ppc import series_posterior
-
         t = self.preset.train
         y_s = self._scaled_series(y)
         if y_s.ndim != 2:
