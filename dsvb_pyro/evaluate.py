@@ -120,15 +120,23 @@ def range_warnings(ranges: dict, clip: bool, threshold: float = 0.01, split: str
     return lines
 
 
+def metric_key(group: str | None = None, physical: bool = False) -> str:
+    """The key of an RMSE in :func:`evaluate`'s results: `rmse` (all states, scaled), `rmse_<group>`
+    (scaled), `rmse_<group>_phys` (physical units, unit in `unit_<group>`)."""
+    if group is None:
+        return "rmse"
+    return f"rmse_{group}_phys" if physical else f"rmse_{group}"
+
+
 def _metrics(items: list, dataset: RobotDataset) -> dict:
     pred_s, truth_s, pred_p, truth_p, mask = (np.concatenate(parts, axis=0) for parts in zip(*items))
-    out = {"rmse": rmse(pred_s, truth_s, mask)}
+    out = {metric_key(): rmse(pred_s, truth_s, mask)}
     for group, idx in dataset.state_groups.items():
         idx = list(idx)
-        out[f"rmse_{group}"] = rmse(pred_s[:, idx], truth_s[:, idx], mask[:, idx])
+        out[metric_key(group)] = rmse(pred_s[:, idx], truth_s[:, idx], mask[:, idx])
         units = {dataset.state_units[i] for i in idx}
         if len(units) == 1:
-            out[f"rmse_{group}_phys"] = rmse(pred_p[:, idx], truth_p[:, idx], mask[:, idx])
+            out[metric_key(group, physical=True)] = rmse(pred_p[:, idx], truth_p[:, idx], mask[:, idx])
             out[f"unit_{group}"] = units.pop()
     return out
 

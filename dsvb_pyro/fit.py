@@ -96,24 +96,24 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _table(results: dict) -> str:
+def _table(results: dict, groups) -> str:
     """One row per method and domain: RMSE in physical units per state group first, then in scaled units.
     A metric that is not defined (no labels) is shown as n/a."""
     import pandas as pd
+
+    from .evaluate import metric_key
 
     rows = []
     for label, m in results.items():
         for domain in ("source", "target"):
             r = m[domain]
             row = {"method": label, "domain": domain}
-            for k, v in r.items():
-                if k.endswith("_phys"):
-                    g = k[5:-5]
-                    row[f"{g} ({r.get('unit_' + g, '')})"] = v
-            row["all (scaled)"] = r["rmse"]
-            for k, v in r.items():
-                if k.startswith("rmse_") and not k.endswith("_phys"):
-                    row[f"{k[5:]} (scaled)"] = v
+            for g in groups:
+                if metric_key(g, physical=True) in r:  # only groups whose states share one unit
+                    row[f"{g} ({r[f'unit_{g}']})"] = r[metric_key(g, physical=True)]
+            row["all (scaled)"] = r[metric_key()]
+            for g in groups:
+                row[f"{g} (scaled)"] = r[metric_key(g)]
             rows.append(row)
     frame = pd.DataFrame(rows)
     return frame.to_string(index=False, float_format=lambda v: f"{v:.4f}", na_rep="n/a")
@@ -288,7 +288,7 @@ def run(args) -> dict:
                                       "notes": notes})
     print()
     print(f"RMSE on the Test split, in physical units per state group; scaled columns: {scaling}")
-    print(_table(results))
+    print(_table(results, dataset.state_groups))
     for note in notes:
         print(f"note: {note}")
     print()
