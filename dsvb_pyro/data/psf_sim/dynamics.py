@@ -294,7 +294,8 @@ def integrate(p_cmd: np.ndarray, bulb_x: np.ndarray, bulb_z: np.ndarray, params:
 
     for s in range(S):
         sn, cs = base_layer(state.theta, c.seg, Px, Pz)
-        p_new, state.p_j = pressure_step(state, 0.5 * (p_cmd[:, s] + p_cmd[:, min(s + 1, S - 1)]), c)
+        p_cmd_mid = 0.5 * (p_cmd[:, s] + p_cmd[:, min(s + 1, S - 1)])
+        p_new, state.p_j = pressure_step(state, p_cmd_mid, c)
         rhs, diag = joint_torques(state, state.p_j, c)
         contact = False
         if any_bulb:
@@ -306,12 +307,12 @@ def integrate(p_cmd: np.ndarray, bulb_x: np.ndarray, bulb_z: np.ndarray, params:
                 nx = dx / dist
                 nz = dz / dist
                 J = contact_jacobian(nx, nz, qx, qz, Px, Pz, nvec, Pmat)
-                dcz = (bulb_z[:, s + 1 : s + 2] - bz) if s + 1 < S else np.zeros((B, 1))
+                dcz = (bulb_z[:, s + 1 : s + 2] - bz) if s + 1 < S else np.zeros((B, 1))  # bulb motion over the step
                 dtheta = implicit_contact_step(rhs, diag, J, delta, act, f_el, stiff, nz, dcz, c.kH)
             state.delta_prev = delta
         if not contact:
             dtheta = rhs / diag
-        if s % n_sub == 0:
+        if s % n_sub == 0:  # an output sample: the state at the start of the step
             j = s // n_sub
             out_p[:, j] = state.p
             out_theta[:, j] = state.theta
