@@ -1,4 +1,4 @@
-"""Realism check of the simulated finger (docs/psf-simulator.md, last section).
+"""Realism check of the simulated finger (docs/data.md, "Realism check").
 
 For each of the paper's four scenarios, train the GRU baseline on source labels
 only, and an oracle GRU that also sees the target labels; print target/source

@@ -1,4 +1,4 @@
-"""Acceptance checks of the PSF simulator (docs: /shared/docs/psf-simulator.md, docs/data.md).
+"""Acceptance checks of the PSF simulator (docs/data.md, "Model" and "Realism check").
 
 Short recordings (600 training, 300 test samples) keep the whole file fast.
 """
