@@ -13,7 +13,7 @@ Python otherwise; both issue the same operations. tests/test_model.py checks the
 values and the gradients of both against the plain recursion in float64.
 ``DSVB_FUSED=0`` in the environment switches back to the plain code.
 
-This module is longer than the others because a forward and its hand-written
+This module is long because a forward and its hand-written
 backward share the layout of every buffer (which step writes what where, which
 buffer is given back when): each Function is kept whole, with the per-cell steps
 (GRU, LSTM) it is built from, so that the forward and the backward can be read
