@@ -150,3 +150,32 @@ def test_uncertain_labels_follow_the_posterior_std_after_half_the_epochs(smoke_d
     assert set(seen) == set(prep.scenario.target) and all(np.all(v > 0) for v in seen.values())
     gru = Estimator("gru").fit_prepared(prep, progress=False)  # now with the same labels
     assert gru.meta["target_labels"] == model.meta["target_labels"]
+
+
+def test_gru_ft_pretrains_on_the_source_alone_then_fine_tunes_on_the_labelled_target(smoke_data, tmp_path):
+    """gru-ft = the GRU of the same seed trained on the source windows only, then `finetune_epochs`
+    on the target windows that hold labels, at `finetune_lr`; it needs labelled target seconds."""
+    import torch
+
+    from dsvb_pyro.estimator import Estimator
+    from dsvb_pyro.pipeline import prepare
+    from dsvb_pyro.train import load_checkpoint
+
+    with pytest.raises(DataError, match="gru-ft fine-tunes on labelled target seconds"):
+        Estimator("gru-ft").fit_prepared(prepare(smoke_data, get_scenario(1), _preset()), progress=False)
+    prep = prepare(smoke_data, get_scenario(1), _preset(target_label_s=6.0, finetune_epochs=3, finetune_lr=5e-3))
+    ft = Estimator("gru-ft", seed=2).fit_prepared(prep, out_dir=tmp_path, progress=False)
+    assert ft.meta["epochs_completed"] == 2 + 3 and len(ft.fit_state.history) == 3
+    pre = load_checkpoint(tmp_path / "checkpoint_pretrain.pt")
+    source_only = Estimator("gru", seed=2).fit_prepared(prepare(smoke_data, get_scenario(1), _preset()), progress=False)
+    assert all(torch.equal(v, pre["modules"]["net"][k]) for k, v in source_only.net.state_dict().items())
+    assert load_checkpoint(tmp_path / "checkpoint.pt")["optimizers"]["opt"]["param_groups"][0]["lr"] == 5e-3
+    # it learned from the target labels: its error there is below the source-only GRU's
+    w = prep.windows
+    tgt = w.subset(np.flatnonzero((w.domain == 0) & w.mask.any(axis=(1, 2))))
+    y, x, m = (torch.as_tensor(a) for a in (tgt.y, tgt.x, tgt.mask))
+
+    def mse(est):
+        return float((((est.predict_scaled(y) - x) ** 2) * m).sum() / m.sum())
+
+    assert mse(ft) < mse(source_only)

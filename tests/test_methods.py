@@ -1,0 +1,36 @@
+"""The registry of methods: every label is computed back from its trainer and settings, and
+the command lines and the estimator name a model the same way."""
+
+import pytest
+
+from dsvb_pyro.config import ConfigError, TrainConfig
+from dsvb_pyro.estimator import Estimator, NotFittedError
+from dsvb_pyro.methods import ALL_LABELS, FIT_CHOICES, REGISTRY, fit_label, get_spec, label_of
+
+
+@pytest.mark.parametrize("label", list(REGISTRY))
+def test_each_label_is_given_back_by_its_trainer_and_settings(label):
+    spec = REGISTRY[label]
+    assert label_of(spec.trainer, spec.rnn, TrainConfig(**spec.train)) == label
+    assert Estimator(label).label == label
+
+
+def test_fit_choices_name_registered_labels():
+    for choice in FIT_CHOICES:
+        for rnn in ("gru", "lstm"):
+            assert fit_label(choice, rnn) in ALL_LABELS
+    assert fit_label("dsvb", "lstm") == "dsvb-lstm" and fit_label("oracle", "lstm") == "oracle-gru"
+
+
+def test_settings_given_by_the_user_name_the_model_they_make():
+    """`fit --method dsvb --posterior-label-weight 3` trains DSVB+; `dsvb+` with alpha 0 is the paper's DSVB."""
+    assert Estimator("dsvb-gru", train={"posterior_label_weight": 3.0}).label == "dsvb+-gru"
+    assert Estimator("dsvb+-gru", train={"posterior_label_weight": 0.0}).label == "dsvb-gru"
+    assert Estimator("dsvb-lstm", train={"adv_weight": 0.0}).label == "dsvb-lstm-nodat"
+
+
+def test_unknown_labels_and_unfitted_use_are_refused_with_the_choices():
+    with pytest.raises(ConfigError, match="unknown method 'dsvb-rnn'; choose from gru, lstm, dsvb-gru"):
+        get_spec("dsvb-rnn")
+    with pytest.raises(NotFittedError, match="not fitted: call fit"):
+        Estimator("gru").predict([[0.0]])
