@@ -1,0 +1,126 @@
+"""Target error against labelled target seconds, from a grid CSV: tables, goals and the figure.
+
+    python benchmarks/label_efficiency.py [--csv docs/results/labels_runs.csv] [--figure docs/figures/label_efficiency.png]
+
+The grid runs (python -m dsvb_pyro.experiment --set target_label_s=SECONDS ...) record the
+labelled seconds per target configuration in the preset column (`+target_label_s=30.0`;
+none: zero-shot) and the selection in `+label_select=...` (none: first). Per scenario, budget
+and method this prints the mean +- sd over seeds of the target RMSE per state group in
+physical units, the share of the gap from the source-only GRU (zero-shot) to the oracle GRU
+that each method closes, and each method's error relative to the best GRU given the same
+labels. The figure: target RMSE against labelled seconds (log axis), one panel per scenario
+and state group, mean +- sd over seeds, the zero-shot GRU and the oracle as horizontal lines.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+GROUPS = (("force", "N"), ("markers", "mm"))
+GRUS = ("gru", "gru-ft")
+
+
+def _setting(preset: str, name: str, default):
+    for part in preset.split("+")[1:]:
+        key, _, value = part.partition("=")
+        if key == name:
+            return type(default)(value)
+    return default
+
+
+def runs(csv: Path) -> pd.DataFrame:
+    """The target rows of the grid CSV with `seconds` and `select` columns parsed from the preset label."""
+    df = pd.read_csv(csv)
+    df = df[df.domain == "target"].copy()
+    df["seconds"] = [_setting(p, "target_label_s", 0.0) for p in df.preset]
+    df["select"] = [_setting(p, "label_select", "first") for p in df.preset]
+    return df
+
+
+def summary(df: pd.DataFrame) -> pd.DataFrame:
+    """Mean, sd and count over seeds per (scenario, select, seconds, method) of each group's target RMSE."""
+    cols = {f"{g}_{s}": (f"rmse_{g}_phys", s) for g, _ in GROUPS for s in ("mean", "std", "count")}
+    return df.groupby(["scenario", "select", "seconds", "method"]).agg(**cols).reset_index()
+
+
+def gap_table(s: pd.DataFrame) -> pd.DataFrame:
+    """Per scenario, budget and labelled method: the share of the zero-shot-GRU-to-oracle gap closed, and
+    the ratio to the best GRU (trained on source + labels, or fine-tuned) given the same labels."""
+    rows = []
+    for sc, sub in s.groupby("scenario"):
+        zs = sub[(sub.seconds == 0) & (sub.method == "gru")]
+        oracle = sub[(sub.seconds == 0) & (sub.method == "oracle-gru")]
+        for (select, secs), cell in sub[sub.seconds > 0].groupby(["select", "seconds"]):
+            for _, r in cell.iterrows():
+                row = {"scenario": sc, "select": select, "seconds": secs, "method": r.method, "seeds": int(r.force_count)}
+                for g, unit in GROUPS:
+                    row[f"{g} ({unit})"] = f"{r[f'{g}_mean']:.4f} ± {r[f'{g}_std']:.4f}"
+                    if len(zs) and len(oracle):
+                        z, o = zs[f"{g}_mean"].iloc[0], oracle[f"{g}_mean"].iloc[0]
+                        row[f"{g} gap closed"] = f"{100 * (z - r[f'{g}_mean']) / (z - o):.0f} %"
+                    grus = cell[cell.method.isin(GRUS)]
+                    if len(grus) and r.method not in GRUS:
+                        row[f"{g} / best GRU"] = f"{r[f'{g}_mean'] / grus[f'{g}_mean'].min():.2f}"
+                rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def figure(s: pd.DataFrame, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scenarios = sorted(s.scenario.unique())
+    fig, axes = plt.subplots(len(GROUPS), len(scenarios), figsize=(4.2 * len(scenarios), 3.4 * len(GROUPS)), squeeze=False)
+    first = s[s["select"] == "first"]
+    for j, sc in enumerate(scenarios):
+        sub = first[first.scenario == sc]
+        for i, (g, unit) in enumerate(GROUPS):
+            ax = axes[i, j]
+            for method in sorted(set(sub[sub.seconds > 0].method)):
+                m = sub[(sub.method == method) & (sub.seconds > 0)].sort_values("seconds")
+                ax.errorbar(m.seconds, m[f"{g}_mean"], yerr=m[f"{g}_std"].fillna(0), marker="o", capsize=3, label=method)
+            for method, style in (("gru", "--"), ("oracle-gru", ":")):
+                ref = sub[(sub.seconds == 0) & (sub.method == method)]
+                if len(ref):
+                    ax.axhline(ref[f"{g}_mean"].iloc[0], color="grey", linestyle=style,
+                               label="GRU zero-shot" if method == "gru" else "oracle GRU")
+            ax.set_xscale("log")
+            ax.set_title(f"scenario {sc}: {g}")
+            ax.set_xlabel("labelled seconds per target configuration")
+            ax.set_ylabel(f"target RMSE ({unit})")
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    return path
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--csv", type=Path, default=Path("docs/results/labels_runs.csv"))
+    p.add_argument("--figure", type=Path, default=Path("docs/figures/label_efficiency.png"))
+    args = p.parse_args(argv)
+    s = summary(runs(args.csv))
+    ref = s[s.seconds == 0]
+    print("zero-shot and oracle (target RMSE, mean ± sd over seeds):")
+    print(pd.DataFrame([{"scenario": r.scenario, "method": r.method, "seeds": int(r.force_count),
+                         **{f"{g} ({u})": f"{r[f'{g}_mean']:.4f} ± {r[f'{g}_std']:.4f}" for g, u in GROUPS}}
+                        for _, r in ref.iterrows()]).to_markdown(index=False))
+    print()
+    print("labelled target seconds:")
+    print(gap_table(s).to_markdown(index=False))
+    if not np.isnan(s.force_mean).all():
+        print(f"\nfigure: {figure(s, args.figure)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
