@@ -26,6 +26,7 @@ from .evaluation.calibration import RELIABILITY_LEVELS, calibration_table
 from .evaluation.checkpoint import find_model_dirs, resolve_dataset
 from .evaluation.predictive import posterior_predictive, ppc_windows, prior_predictive
 from .exits import Parser, EPILOG, guarded, int_range, positive_int, seed_type
+from .device import device_arg, resolve_device
 
 
 def markdown_table(frame) -> str:
@@ -46,9 +47,11 @@ def run_ppc(
     figures: bool = True,
     progress: bool = False,
     trust_pickle: bool | None = None,
+    device="cpu",
 ) -> dict:
     """Everything the CLI writes: netCDF, PPC summary, calibration table, recalibration factors, figures.
 
+    The draws are made on `device` (the models load there); results are moved to the CPU.
     Returns a dict of paths and the tables (pandas).
     """
     from .estimator import Estimator
@@ -61,7 +64,7 @@ def run_ppc(
         raise DataError(f"--stride must be >= 1, got {stride}")
     t0 = _time.perf_counter()
     dsvb_dir, baseline_dirs = find_model_dirs(Path(checkpoint))
-    loaded = Estimator.load(dsvb_dir)
+    loaded = Estimator.load(dsvb_dir, device=device)
     if not loaded.has_posterior:
         raise DataError(f"{dsvb_dir} holds a {loaded.label!r} model; the predictive checks need a DSVB checkpoint")
     dataset, data_path = resolve_dataset(loaded, dsvb_dir, data, progress=progress, trust_pickle=trust_pickle)
@@ -72,7 +75,7 @@ def run_ppc(
     baselines = {}
     for lbl, d in baseline_dirs.items():
         try:
-            baselines[lbl] = Estimator.load(d)
+            baselines[lbl] = Estimator.load(d, device=device)
         except Exception as exc:  # a broken sibling should not stop the checks of the DSVB model
             print(f"warning: skipping baseline {d.name}: {' '.join(str(exc).split())}", file=sys.stderr)
     out = Path(out)
@@ -156,6 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stride", type=positive_int, help="stride of the calibration test windows (default: the preset's eval_stride)")
     p.add_argument("--whole", action="store_true", help="calibrate on whole test sequences instead of stitched windows")
     p.add_argument("--seed", type=seed_type, default=0, help="seed of the draws (default 0)")
+    p.add_argument("--device", type=device_arg, default="auto",
+                   help="torch device of the draws: auto (CUDA when torch sees it, else cpu; default), cpu, cuda or cuda:N")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_trust_option(p)
@@ -173,7 +178,8 @@ def _main(args) -> int:
     if args.out.exists() and not args.out.is_dir():
         raise DataError(f"--out {args.out}: is a file, not a folder")
     res = run_ppc(args.checkpoint, args.out, args.data, args.samples, args.windows, args.seed, args.stride, args.whole,
-                  figures=not args.no_figures, progress=not args.no_progress, trust_pickle=True if args.trust_pickle else None)
+                  figures=not args.no_figures, progress=not args.no_progress, trust_pickle=True if args.trust_pickle else None,
+                  device=resolve_device(args.device))
     cal = res["calibration"]
     pd_opts = {"float_format": lambda v: f"{v:.3f}"}
     print(f"posterior predictive checks ({args.samples} draws) of {res['paths']['netcdf'].parent}:")

@@ -19,7 +19,7 @@ import torch
 
 from ..data.preprocessing import build_windows, validation_split
 from ..data.schema import DataError, RobotDataset
-from .predictive import series_posterior
+from .predictive import net_device, series_posterior
 from .scores import GaussianForecast, PointForecast, SampleForecast, central_interval, coverage, normal_quantile, score_groups
 
 RELIABILITY_LEVELS = tuple(np.round(np.arange(0.05, 1.0, 0.05), 2)) + (0.99,)
@@ -110,9 +110,10 @@ def fit_recalibration(loaded, dataset: RobotDataset, num_samples: int = 100, see
     net = loaded.method.net
     x_scaler = loaded.scalers.x
     val, held_out = source_validation_windows(dataset, loaded)
-    y = torch.as_tensor(val.y)
-    vs = net.posterior_samples(y, num_samples, generator=torch.Generator().manual_seed(seed)).numpy()
-    vm = net.posterior_mean(y)
+    dev = net_device(net)
+    y = torch.as_tensor(val.y, device=dev)
+    vs = net.posterior_samples(y, num_samples, generator=torch.Generator(device=dev).manual_seed(seed)).cpu().numpy()
+    vm = {k: v.cpu() for k, v in net.posterior_mean(y).items()}
     L = val.length
     # raw physical truth (a clipping scaler clips the windows' scaled x)
     truth_val = np.stack([dataset.get(val.configurations[c], "Train").x[s : s + L] for c, s in zip(val.config, val.start)])

@@ -29,6 +29,11 @@ from ..data.schema import DataError, RobotDataset
 from .scores import central_interval
 
 
+def net_device(net) -> torch.device:
+    """Where a network's weights are: the draws are made there and moved to the CPU for numpy."""
+    return next(net.parameters()).device
+
+
 def _chunks(total: int, size: int):
     for i in range(0, total, size):
         yield i, min(total, i + size)
@@ -43,7 +48,7 @@ def posterior_predictive(net, y_scaled: np.ndarray, num_samples: int, seed: int 
     and ``log_likelihood`` [S, W, T, n_y]: log p(y | x) of the observed y along the same
     paths (:func:`pointwise_log_likelihood`, computed after the draws, so they do not move).
     """
-    y = torch.as_tensor(np.asarray(y_scaled), dtype=torch.float32)
+    y = torch.as_tensor(np.asarray(y_scaled), dtype=torch.float32, device=net_device(net))
     W = y.shape[0]
     pyro.set_rng_seed(seed)
     predictive = Predictive(net.model, guide=net.guide, num_samples=1, return_sites=("x", "y"))
@@ -54,8 +59,8 @@ def posterior_predictive(net, y_scaled: np.ndarray, num_samples: int, seed: int 
         out = predictive(rep, observe_y=False)
         xs.append(out["x"][0].reshape(b - a, W, *out["x"].shape[2:]))
         ys.append(out["y"][0].reshape(b - a, W, *out["y"].shape[2:]))
-    x = torch.cat(xs).numpy()
-    return {"x": x, "y": torch.cat(ys).numpy(), "log_likelihood": pointwise_log_likelihood(net, y, x, max_batch)}
+    x = torch.cat(xs).cpu().numpy()
+    return {"x": x, "y": torch.cat(ys).cpu().numpy(), "log_likelihood": pointwise_log_likelihood(net, y.cpu(), x, max_batch)}
 
 
 
@@ -72,8 +77,9 @@ def pointwise_log_likelihood(net, y_scaled: np.ndarray, x_scaled: np.ndarray, ma
 
     The model's likelihood site, traced with ``x`` conditioned on each path (no randomness is drawn).
     """
-    y = torch.as_tensor(np.asarray(y_scaled), dtype=torch.float32)
-    x = torch.as_tensor(np.asarray(x_scaled), dtype=torch.float32)
+    dev = net_device(net)
+    y = torch.as_tensor(np.asarray(y_scaled), dtype=torch.float32, device=dev)
+    x = torch.as_tensor(np.asarray(x_scaled), dtype=torch.float32, device=dev)
     S, W = x.shape[:2]
     per = max(1, max_batch // max(W, 1))
     out = []
@@ -83,7 +89,7 @@ def pointwise_log_likelihood(net, y_scaled: np.ndarray, x_scaled: np.ndarray, ma
         tr = poutine.trace(poutine.condition(net.model, data={"x": paths})).get_trace(rep)
         node = tr.nodes["y"]
         out.append(_pointwise_log_prob(node["fn"], node["value"]).reshape(b - a, W, *y.shape[1:]))
-    return torch.cat(out).double().numpy()
+    return torch.cat(out).double().cpu().numpy()
 
 
 @torch.no_grad()
@@ -98,7 +104,8 @@ def prior_predictive(net, num_samples: int, windows: int, steps: int, seed: int 
         xs.append(out["x"][0])
         ys.append(out["y"][0])
     x, y = torch.cat(xs), torch.cat(ys)
-    return {"x": x.reshape(num_samples, windows, *x.shape[1:]).numpy(), "y": y.reshape(num_samples, windows, *y.shape[1:]).numpy()}
+    return {"x": x.reshape(num_samples, windows, *x.shape[1:]).cpu().numpy(),
+            "y": y.reshape(num_samples, windows, *y.shape[1:]).cpu().numpy()}
 
 
 @torch.no_grad()
@@ -122,19 +129,20 @@ def series_posterior(
     (``DSVB.posterior_samples``) and the mean path's ``loc``, ``scale`` [T', n_x]
     (``DSVB.posterior_mean``: the encoder mean fed back, and the encoder std).
     """
-    g = torch.Generator().manual_seed(int(seed))
+    dev = net_device(net)
+    g = torch.Generator(device=dev).manual_seed(int(seed))
     y_scaled = np.asarray(y_scaled, dtype=np.float32)
     if whole:
-        y = torch.as_tensor(y_scaled[None])
+        y = torch.as_tensor(y_scaled[None], device=dev)
         s = net.posterior_samples(y, num_samples, generator=g)[:, 0]
         pm = net.posterior_mean(y)
-        return {"samples": s.numpy(), "loc": pm["loc"][0].numpy(), "scale": pm["scale"][0].numpy()}
+        return {"samples": s.cpu().numpy(), "loc": pm["loc"][0].cpu().numpy(), "scale": pm["scale"][0].cpu().numpy()}
     windows = make_windows(y_scaled, seq_len, stride)
     W, L = windows.shape[:2]
     per = max(1, max_batch // num_samples)
     samples, locs, scales = [], [], []
     for a, b in _chunks(W, per):
-        yw = torch.as_tensor(windows[a:b])
+        yw = torch.as_tensor(windows[a:b], device=dev)
         s = net.posterior_samples(yw, num_samples, generator=g)  # [S, b, L, n_x]
         pm = net.posterior_mean(yw)
         for w in range(b - a):
@@ -142,7 +150,8 @@ def series_posterior(
             samples.append(s[:, w, keep])
             locs.append(pm["loc"][w, keep])
             scales.append(pm["scale"][w, keep])
-    return {"samples": torch.cat(samples, 1).numpy(), "loc": torch.cat(locs).numpy(), "scale": torch.cat(scales).numpy()}
+    return {"samples": torch.cat(samples, 1).cpu().numpy(), "loc": torch.cat(locs).cpu().numpy(),
+            "scale": torch.cat(scales).cpu().numpy()}
 
 
 def summarize_samples(samples: np.ndarray, interval: float = 0.9) -> dict[str, np.ndarray]:

@@ -145,11 +145,11 @@ class VRNN(nn.Module):
         y_prev = like.new_zeros(B, self.n_y)
         out = {k: [] for k in ("x", "y", "x_loc", "x_scale", "y_loc", "y_scale")}
         for n in range(T):
-            eps = torch.randn((B, self.n_x), generator=generator, dtype=like.dtype)
+            eps = torch.randn((B, self.n_x), generator=generator, dtype=like.dtype, device=like.device)
             state, h, x_loc, x_scale, x_n = self.step(state, self.phi_y(y_prev), self.phi_x(x_prev), None, eps)  # h_n (8), x_n ~ (5b)
             y_loc, y_scale = self.likelihood_along(x_n, h)  # eq. (7a)
             if y is None:
-                y_n = reparameterise(y_loc, y_scale, torch.randn(y_loc.shape, generator=generator, dtype=like.dtype))  # y_n ~ (5a)
+                y_n = reparameterise(y_loc, y_scale, torch.randn(y_loc.shape, generator=generator, dtype=like.dtype, device=like.device))  # y_n ~ (5a)
             else:
                 y_n = y[:, n]
             for k, v in zip(out, (x_n, y_n, x_loc, x_scale, y_loc, y_scale)):
