@@ -25,12 +25,16 @@ def notebook_env(tmp_path_factory):
             os.environ[k] = v
 
 
-def test_notebooks_are_committed_without_outputs():
+def test_notebooks_are_committed_with_the_outputs_of_a_run():
+    """A reader on the web sees what a run gives: every notebook holds figures, no error, and every
+    code cell ran, in order (python benchmarks/execute_notebooks.py stores them)."""
     for name in ORDER:
         nb = nbformat.read(NOTEBOOKS / name, as_version=4)
-        for cell in nb.cells:
-            if cell.cell_type == "code":
-                assert not cell.get("outputs") and cell.get("execution_count") is None, f"{name}: strip outputs before committing"
+        code = [c for c in nb.cells if c.cell_type == "code"]
+        outputs = [o for c in code for o in c.get("outputs", [])]
+        assert [c.get("execution_count") for c in code] == list(range(1, len(code) + 1)), f"{name}: not run top to bottom"
+        assert not [o for o in outputs if o.get("output_type") == "error"], f"{name}: stored with an error"
+        assert any("image/png" in o.get("data", {}) for o in outputs), f"{name}: no figure in the stored outputs"
 
 
 @pytest.mark.parametrize("name", ORDER)  # in order: 03 reuses the models 02 saved
