@@ -8,6 +8,13 @@ import pandas as pd
 import pytest
 
 from dsvb_pyro import experiment
+from dsvb_pyro.experiments import ExperimentError
+from dsvb_pyro.experiments.grid import run_grid
+from dsvb_pyro.experiments.presets import parse_overrides, preset_label, resolve_preset
+from dsvb_pyro.experiments.run import run_one
+from dsvb_pyro.experiments.store import append_rows, check_same_data, done_keys, run_dir
+from dsvb_pyro.experiments.tables import paper_table, ratio_table, summary_stem, write_summary
+from dsvb_pyro.methods import DSVB_PLUS_ALPHA
 from dsvb_pyro.data.simulator import ensure_simulated
 
 EXPECTED = {"scenario", "method", "seed", "domain", "rmse", "rmse_force", "rmse_markers", "rmse_force_phys",
@@ -37,7 +44,7 @@ def test_grid_writes_rows_histories_models_and_figures(grid):
     assert (df.scenario == 1).all() and (df.seed == 0).all() and (df.preset == "smoke+scaling=paper").all() and (df.epochs == 2).all()
     assert np.isfinite(df[["rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys", "wall_s"]].to_numpy()).all()
     for m in ("gru", "dsvb-gru"):
-        d = experiment.run_dir(grid["out"], "smoke+scaling=paper", 1, m, 0)
+        d = run_dir(grid["out"], "smoke+scaling=paper", 1, m, 0)
         hist = json.loads((d / "history.json").read_text())
         assert len(hist) == 2 and (d / "model.pt").exists()
         if m == "dsvb-gru":
@@ -79,15 +86,15 @@ def test_runs_on_other_data_are_not_added_to_the_csv(grid, tmp_path, capsys):
     # rows on a user's table (no simulator: an empty cell) accept more runs on such data, not on simulated data
     user = tmp_path / "user.csv"
     df.assign(simulator="").to_csv(user, index=False)
-    experiment.check_same_data(user, "")
-    with pytest.raises(experiment.ExperimentError, match="holds runs on data of simulator none \\(not simulated\\)"):
-        experiment.check_same_data(user, SIMULATOR_VERSION)
+    check_same_data(user, "")
+    with pytest.raises(ExperimentError, match="holds runs on data of simulator none \\(not simulated\\)"):
+        check_same_data(user, SIMULATOR_VERSION)
 
 
 def test_failed_run_is_reported_and_the_grid_goes_on(grid, capsys):
     csv = grid["root"] / "fail" / "runs.csv"
     out = grid["root"] / "fail_runs"
-    res = experiment.run_grid([1], ["no-such-method", "gru"], [3], preset="smoke", workers=1, csv_path=csv, out=out,
+    res = run_grid([1], ["no-such-method", "gru"], [3], preset="smoke", workers=1, csv_path=csv, out=out,
                               data=grid["data"], progress=False)
     assert res["failed"] == ["S1 no-such-method seed 3"] and res["done"] == 1
     df = pd.read_csv(csv)
@@ -110,8 +117,8 @@ def test_summary_mean_std_and_ratios_match_hand_computation(tmp_path):
              "preset": "fast", "wall_s": 10.0, "epochs": 25}
             for (m, d), vs in vals.items() for s, v in enumerate(vs)]
     csv = tmp_path / "runs.csv"
-    experiment.append_rows(csv, rows)
-    s = experiment.write_summary(csv)
+    append_rows(csv, rows)
+    s = write_summary(csv)
     assert s["md"] == tmp_path / "runs_summary.md"
     long = s["long"]
     for (m, d), vs in vals.items():
@@ -119,10 +126,10 @@ def test_summary_mean_std_and_ratios_match_hand_computation(tmp_path):
         mean = sum(vs) / 3
         std = math.sqrt(sum((v - mean) ** 2 for v in vs) / 2)
         assert r.n == 3 and r.rmse_mean == pytest.approx(mean) and r.rmse_std == pytest.approx(std)
-    t1 = experiment.paper_table(long, "fast")
+    t1 = paper_table(long, "fast")
     assert t1.loc["gru", "S2 target"] == "0.3000 ± 0.1000"
     assert t1.loc["dsvb-gru", "S2 source"] == "0.1300 ± 0.0200"
-    rt = experiment.ratio_table(long, "fast")
+    rt = ratio_table(long, "fast")
     assert rt.loc["dsvb-gru", "S2 target/GRU"] == pytest.approx(0.15 / 0.30, abs=1e-3)
     assert rt.loc["gru", "S2 target/source"] == pytest.approx(0.30 / 0.12, abs=1e-3)
     assert rt.loc["dsvb-gru", "S2 source/GRU"] == pytest.approx(0.13 / 0.12, abs=1e-3)
@@ -130,13 +137,13 @@ def test_summary_mean_std_and_ratios_match_hand_computation(tmp_path):
     assert "0.3000 ± 0.1000" in md and "S2: DSVB-GRU target/GRU 0.500" in md and ": met" in md
     assert "0.3000 $\\pm$ 0.1000" in s["tex"].read_text()
     # resumability keys come from the CSV
-    assert experiment.done_keys(csv) == {(2, m, k, "fast") for m in ("gru", "dsvb-gru") for k in range(3)}
+    assert done_keys(csv) == {(2, m, k, "fast") for m in ("gru", "dsvb-gru") for k in range(3)}
 
 
 def test_training_overrides_name_the_preset_column(capsys):
-    label = experiment.preset_label("fast", experiment.parse_overrides(["target_share=0.3", "adv_weight=10"]))
+    label = preset_label("fast", parse_overrides(["target_share=0.3", "adv_weight=10"]))
     assert label == "fast+adv_weight=10.0+target_share=0.3"
-    p = experiment.resolve_preset(label)
+    p = resolve_preset(label)
     assert p.train.adv_weight == 10.0 and p.train.target_share == 0.3 and p.train.stride == 10
     assert experiment.main(["--set", "no_such=1", "--summary-only"]) == 3
     assert "not a training or model setting" in capsys.readouterr().err
@@ -146,10 +153,10 @@ def test_training_overrides_name_the_preset_column(capsys):
 
 def test_summary_is_named_after_its_csv(tmp_path):
     """A development CSV next to the evaluation one must not overwrite table1.md."""
-    assert experiment.summary_stem(tmp_path / "table1_runs.csv") == tmp_path / "table1"
-    assert experiment.summary_stem(tmp_path / "dev_runs.csv") == tmp_path / "dev"
-    assert experiment.summary_stem(tmp_path / "dev.csv") == tmp_path / "dev_summary"
-    assert experiment.summary_stem(tmp_path / "_runs.csv") == tmp_path / "_runs_summary"
+    assert summary_stem(tmp_path / "table1_runs.csv") == tmp_path / "table1"
+    assert summary_stem(tmp_path / "dev_runs.csv") == tmp_path / "dev"
+    assert summary_stem(tmp_path / "dev.csv") == tmp_path / "dev_summary"
+    assert summary_stem(tmp_path / "_runs.csv") == tmp_path / "_runs_summary"
 
 
 def test_grid_scaling_and_windows_name_the_preset_column(tmp_path):
@@ -158,8 +165,8 @@ def test_grid_scaling_and_windows_name_the_preset_column(tmp_path):
 
     args = build_parser().parse_args([])
     assert args.scaling == "paper"
-    assert experiment.resolve_preset("fast+scaling=paper").train.scaling == "paper"
-    assert experiment.resolve_preset("fast").train.scaling == "standard"  # the preset alone: fit's default
+    assert resolve_preset("fast+scaling=paper").train.scaling == "paper"
+    assert resolve_preset("fast").train.scaling == "standard"  # the preset alone: fit's default
     args = build_parser().parse_args(["--window", "50", "--stride", "5", "--eval-stride", "2"])
     assert _window_settings(args) == {"seq_len": 50, "stride": 5, "eval_stride": 2}
     ensure_simulated(tmp_path / "d", train_len=300, test_len=100, progress=False)
@@ -168,15 +175,15 @@ def test_grid_scaling_and_windows_name_the_preset_column(tmp_path):
 
 
 def test_set_overrides_training_and_model_settings():
-    over = experiment.parse_overrides(["adv_weight=10", "decoder_memory=false"])
+    over = parse_overrides(["adv_weight=10", "decoder_memory=false"])
     assert over == {"adv_weight": 10.0, "decoder_memory": False}
-    label = experiment.preset_label("fast", over)
+    label = preset_label("fast", over)
     assert label == "fast+adv_weight=10.0+decoder_memory=False"
-    preset = experiment.resolve_preset(label)  # the CSV's preset column names the settings it ran with
+    preset = resolve_preset(label)  # the CSV's preset column names the settings it ran with
     assert preset.train.adv_weight == 10.0 and preset.model.decoder_memory is False
     for bad in ("rnn=lstm", "decoder_memory=maybe", "adv_weight=ten", "nosuch=1"):
-        with pytest.raises(experiment.ExperimentError, match=bad.split("=")[0]):
-            experiment.parse_overrides([bad])
+        with pytest.raises(ExperimentError, match=bad.split("=")[0]):
+            parse_overrides([bad])
 
 
 def _benchmark(name: str):
@@ -194,12 +201,12 @@ def _benchmark(name: str):
 def test_decoder_check_reads_a_grid_run(grid, capsys):
     """benchmarks/decoder_check.py on a saved smoke DSVB run: one line per domain, finite numbers."""
     mod = _benchmark("decoder_check")
-    run = experiment.run_dir(grid["out"], "smoke+scaling=paper", 1, "dsvb-gru", 0)
+    run = run_dir(grid["out"], "smoke+scaling=paper", 1, "dsvb-gru", 0)
     rows = mod.check(str(run), str(grid["data"]), stride=20)
     assert [r["domain"] for r in rows] == ["source", "target"]
     assert all(np.isfinite([r[k] for k in ("posterior", "truth", "shuffled", "constant")]).all() for r in rows)
     with pytest.raises(SystemExit, match="needs a DSVB run"):
-        mod.check(str(experiment.run_dir(grid["out"], "smoke+scaling=paper", 1, "gru", 0)), str(grid["data"]))
+        mod.check(str(run_dir(grid["out"], "smoke+scaling=paper", 1, "gru", 0)), str(grid["data"]))
 
 
 def test_per_configuration_reads_the_grid(grid, capsys):
@@ -218,7 +225,7 @@ def test_ray_executor_gives_the_local_executors_rows(grid, tmp_path):
     """--executor ray: each run a Ray task on a local Ray (2 CPUs); the driver writes the CSV; same rows as local."""
     pytest.importorskip("ray", reason="the ray extra is not installed (pip install -e '.[ray]'); CI installs it")
     csv = tmp_path / "ray_runs.csv"
-    res = experiment.run_grid([1], ["gru", "dsvb-gru"], [0], preset="smoke+scaling=paper", workers=2, csv_path=csv,
+    res = run_grid([1], ["gru", "dsvb-gru"], [0], preset="smoke+scaling=paper", workers=2, csv_path=csv,
                               out=tmp_path / "runs", data=grid["data"], progress=False, executor="ray",
                               ray_options={"num_cpus": 2, "object_store_memory": 100 * 2**20})
     assert res["done"] == 2 and not res["failed"]
@@ -228,7 +235,7 @@ def test_ray_executor_gives_the_local_executors_rows(grid, tmp_path):
     metrics = ["rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys"]
     pd.testing.assert_frame_equal(ours[key + metrics + ["epochs"]], local[key + metrics + ["epochs"]])
     # resuming skips what the CSV holds, whichever executor wrote it
-    again = experiment.run_grid([1], ["gru", "dsvb-gru"], [0], preset="smoke+scaling=paper", workers=2, csv_path=csv,
+    again = run_grid([1], ["gru", "dsvb-gru"], [0], preset="smoke+scaling=paper", workers=2, csv_path=csv,
                                 out=tmp_path / "runs", data=grid["data"], progress=False, executor="ray",
                                 ray_options={"num_cpus": 2, "object_store_memory": 100 * 2**20})
     assert again["done"] == 0 and again["skipped"] == 2
@@ -245,9 +252,9 @@ def test_dsvb_plus_is_dsvb_with_labels_on_the_encoder_mean(grid, tmp_path):
 
     spec = {"scenario": 1, "method": "dsvb+-gru", "seed": 0, "preset": "smoke+scaling=paper", "data": str(grid["data"]),
             "dir": str(tmp_path / "plus"), "workers": 1}
-    res = experiment.run_one(spec)
+    res = run_one(spec)
     assert "rows" in res, res.get("error")
     assert [r["method"] for r in res["rows"]] == ["dsvb+-gru", "dsvb+-gru"]
     loaded = Estimator.load(tmp_path / "plus")
-    assert loaded.label == "dsvb+-gru" and loaded.method.net.posterior_label_weight == experiment.DSVB_PLUS_ALPHA
+    assert loaded.label == "dsvb+-gru" and loaded.method.net.posterior_label_weight == DSVB_PLUS_ALPHA
     assert "dsvb+-gru" not in experiment.build_parser().parse_args([]).methods  # opt-in: not in the Table I default

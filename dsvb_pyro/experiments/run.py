@@ -1,0 +1,89 @@
+"""One run of the grid, (scenario, method, seed), as a worker process does it: train, save, evaluate.
+
+:func:`run_one` takes and returns small dicts (a spec; the CSV rows or a traceback), so any
+executor can carry it; it never raises.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import os
+import platform
+import time
+import traceback
+from pathlib import Path
+
+import torch
+
+from .. import __version__
+from ..atomic import write_json
+from ..data.io import load_dataset
+from ..data.scenarios import get_scenario
+from ..estimator import Estimator
+from ..methods import get_spec
+from ..pipeline import prepare
+from .presets import resolve_preset
+from .store import METRICS
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+_PREP_CACHE: dict = {}
+
+
+def _prepared(data: str, scenario: int, preset_name: str, trust_pickle: bool | None = None):
+    """Scaled windows per (data, scenario, preset), cached in the worker (the last one only)."""
+    key = (data, scenario, preset_name)
+    if key not in _PREP_CACHE:
+        _PREP_CACHE.clear()
+        _PREP_CACHE[key] = prepare(load_dataset(data, trust_pickle=trust_pickle), get_scenario(scenario), resolve_preset(preset_name))
+    return _PREP_CACHE[key]
+
+
+def run_one(spec: dict) -> dict:
+    """Train, save and evaluate one (scenario, method, seed); returns {"rows": [...]} or {"error": traceback}.
+
+    Runs in a worker process; never raises (the parent reports errors).
+    """
+    t0 = time.perf_counter()
+    try:
+        method = spec["method"]
+        get_spec(method)  # an unknown label fails here, naming the choices
+        # A copy: active labelling (label_select=uncertain) labels its own copy, never the worker's cache.
+        prep = dataclasses.replace(_prepared(spec["data"], spec["scenario"], spec["preset"], spec.get("trust_pickle")))
+        out = Path(spec["dir"])
+        out.mkdir(parents=True, exist_ok=True)
+        model = Estimator(method, preset=prep.preset, seed=spec["seed"], device=spec.get("device", "cpu"))
+        model.fit_prepared(prep, out_dir=out, resume=True, progress=False)
+        device = model.device
+        model.meta.update(data=spec["data"], experiment_method=method)
+        metrics = model.evaluate()
+        model.save(out)
+        write_json(out / "history.json", model.fit_state.history, indent=1)
+        write_json(out / "metrics.json", metrics)
+        wall = time.perf_counter() - t0
+        common = {
+            "scenario": spec["scenario"], "method": method, "seed": spec["seed"], "preset": spec["preset"],
+            "wall_s": round(wall, 2), "train_s": round(model.meta["train_seconds"], 2), "epochs": model.meta["epochs_completed"],
+            "scenario_name": prep.scenario.name, "data": spec["data"], "simulator": prep.dataset.meta.get("simulator_version", ""),
+            "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "host": platform.node(), "cpu": _cpu_name(), "cpus": os.cpu_count(), "workers": spec.get("workers"),
+            "torch": torch.__version__, "version": __version__, "device": str(device),
+        }
+        rows = []
+        for domain in ("source", "target"):
+            m = metrics[domain]
+            samples = sum(c["samples"] for c in metrics["configurations"].values() if c["domain"] == domain)
+            rows.append({**common, "domain": domain, "samples": samples, **{k: m.get(k) for k in METRICS}})
+        return {"rows": rows, "wall_s": wall}
+    except Exception:  # noqa: BLE001 - the parent reports it and the grid goes on
+        return {"error": traceback.format_exc(), "wall_s": time.perf_counter() - t0}

@@ -1,0 +1,90 @@
+"""The grid's results on disk: the per-run CSV and the run folders.
+
+The CSV holds one row per run and domain (source, target); a run is named by :data:`KEY`,
+so the grid resumes by skipping the keys it finds. Its run folder is :func:`run_dir`.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from pathlib import Path
+
+import pandas as pd
+
+from . import ExperimentError
+
+METRICS = ("rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys")
+COLUMNS = (
+    "scenario", "method", "seed", "domain", *METRICS, "preset", "wall_s", "train_s", "epochs",
+    "scenario_name", "samples", "data", "simulator", "date", "host", "cpu", "cpus", "workers", "torch", "version", "device",
+)
+KEY = ("scenario", "method", "seed", "preset")
+
+
+def run_dir(out: Path, preset: str, scenario: int, method: str, seed: int) -> Path:
+    return Path(out) / preset / str(scenario) / method / f"seed{seed}"
+
+
+def read_runs(csv_path: Path) -> pd.DataFrame:
+    """The CSV as a DataFrame (empty with the standard columns if absent)."""
+    p = Path(csv_path)
+    if not p.is_file() or p.stat().st_size == 0:
+        return pd.DataFrame(columns=list(COLUMNS))
+    return pd.read_csv(p)
+
+
+def done_keys(csv_path: Path) -> set:
+    df = read_runs(csv_path)
+    if df.empty:
+        return set()
+    return {(int(r.scenario), str(r.method), int(r.seed), str(r.preset)) for r in df[list(KEY)].itertuples(index=False)}
+
+
+def runs_of(df: pd.DataFrame, preset: str, scenario: int) -> dict[str, list[int]]:
+    """The runs a CSV holds of one preset and scenario: method -> its seeds, ascending."""
+    if df.empty:
+        return {}
+    sub = df[(df["preset"].astype(str) == preset) & (df["scenario"].astype(int) == int(scenario))]
+    out: dict[str, list[int]] = {}
+    for method, seed in sorted({(str(m), int(s)) for m, s in zip(sub["method"], sub["seed"])}):
+        out.setdefault(method, []).append(seed)
+    return out
+
+
+def check_same_data(csv_path: Path, simulator: str) -> None:
+    """Refuse to add runs on other data to a CSV: its means would mix two data sets (e.g. simulator 1.1.0 and 1.2.0)."""
+    df = read_runs(csv_path)
+    if df.empty:
+        return
+    if "simulator" not in df.columns:  # written before 0.3.0
+        have = {"unknown (rows written before dsvb_pyro 0.3.0)"}
+    else:  # an empty cell (read as NaN): data that were not simulated
+        have = {v or "none (not simulated)" for v in df["simulator"].fillna("").astype(str)}
+    now = simulator or "none (not simulated)"
+    if have != {now}:
+        raise ExperimentError(
+            f"{csv_path} holds runs on data of simulator {', '.join(sorted(have))}; these data are simulator {now}: "
+            "pass another --csv and --out, or move them aside"
+        )
+
+
+def append_rows(csv_path: Path, rows: list[dict]) -> None:
+    """Append rows (header first if the file is new), flushed and fsynced; existing header order wins."""
+    p = Path(csv_path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fields = list(COLUMNS)
+    new = not p.is_file() or p.stat().st_size == 0
+    if not new:
+        with p.open(newline="") as f:
+            header = next(csv.reader(f), None)
+        if header:
+            fields = header
+    with p.open("a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+        if new:
+            w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in fields})
+        f.flush()
+        os.fsync(f.fileno())
