@@ -9,10 +9,12 @@ import pytest
 
 from dsvb_pyro import experiment
 from dsvb_pyro.experiments import ExperimentError
+from dsvb_pyro.experiments.executors import local_results
+from dsvb_pyro.experiments.figures import make_figures
 from dsvb_pyro.experiments.grid import run_grid
 from dsvb_pyro.experiments.presets import parse_overrides, preset_label, resolve_preset
 from dsvb_pyro.experiments.run import run_one
-from dsvb_pyro.experiments.store import append_rows, check_same_data, done_keys, run_dir
+from dsvb_pyro.experiments.store import append_rows, check_same_data, done_keys, run_dir, runs_of
 from dsvb_pyro.experiments.tables import paper_table, ratio_table, summary_stem, write_summary
 from dsvb_pyro.methods import DSVB_PLUS_ALPHA
 from dsvb_pyro.data.simulator import ensure_simulated
@@ -104,6 +106,42 @@ def test_failed_run_is_reported_and_the_grid_goes_on(grid, capsys):
     # the CLI refuses unknown methods up front, with argparse's one-line error
     with pytest.raises(SystemExit):
         experiment.main(["--methods", "no-such-method"])
+
+
+def test_interrupting_the_local_pool_ends_its_workers(grid, tmp_path):
+    """Closing the local executor mid-grid (as Ctrl-C does) ends its workers at once: their runs do not finish."""
+    import multiprocessing as mp
+    import time
+
+    before = set(mp.active_children())
+    long = {"scenario": 1, "method": "dsvb-gru", "seed": 0, "preset": "smoke+epochs=500", "data": str(grid["data"]),
+            "dir": str(tmp_path / "long"), "workers": 2}
+    bad = {**long, "method": "no-such-method", "dir": str(tmp_path / "bad")}
+    runs = local_results([long, bad], 2)
+    sp, res = next(runs)  # the bad run fails at once, while the long one trains
+    assert sp["method"] == "no-such-method" and "unknown method" in res["error"]
+    runs.close()
+
+    def ours():
+        return [p for p in mp.active_children() if p not in before]
+
+    deadline = time.monotonic() + 30
+    while ours() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not ours()
+    assert not (tmp_path / "long" / "metrics.json").exists()
+
+
+def test_figures_draw_the_runs_the_csv_lists(grid, tmp_path):
+    """The figures' runs come from the CSV: its (method, seed) per scenario; saved runs it does not list are not drawn."""
+    df = pd.read_csv(grid["csv"])
+    assert runs_of(df, "smoke+scaling=paper", 1) == {"dsvb-gru": [0], "gru": [0]}
+    assert runs_of(df, "smoke+scaling=paper", 2) == {} and runs_of(df, "fast", 1) == {}
+    said = []
+    empty = tmp_path / "empty_runs.csv"
+    df.iloc[:0].to_csv(empty, index=False)
+    written = make_figures(empty, grid["out"], tmp_path / "fig", "smoke+scaling=paper", [1], grid["data"], say=said.append)
+    assert written == [] and "Fig. 3 and t-SNE skipped" in said[0]
 
 
 def test_summary_mean_std_and_ratios_match_hand_computation(tmp_path):
