@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from .data.io import data_file
 from .data.schema import DataError
 
 
@@ -28,24 +29,6 @@ def add_trust_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trust-pickle", action="store_true",
                    help="open a pickle given as data (.pkl, or a folder's new_soro_all.pkl): a pickle runs the code it "
                    "holds, so only for files you trust (also: environment DSVB_TRUST_PICKLE=1)")
-
-
-def data_file(path: Path, trust_pickle: bool | None = None) -> Path:
-    """The file `path` names (a folder: the file in it that is read), after a note on stderr when a folder
-    falls back to its pickle; DataError for an untrusted pickle, before anything is read."""
-    import sys
-
-    from .data.io import PICKLE_SUFFIXES, refuse_untrusted_pickle, resolve_directory
-
-    path = Path(path)
-    if not path.exists():
-        raise DataError(f"data file {str(path)!r} does not exist")
-    file = resolve_directory(path) if path.is_dir() else path
-    if file.suffix.lower() in PICKLE_SUFFIXES:
-        if path.is_dir():
-            print(f"note: {path} holds no psf.parquet: reading its pickle {file}", file=sys.stderr, flush=True)
-        refuse_untrusted_pickle(file, trust_pickle, folder=path if path.is_dir() else None)
-    return file
 
 
 def add_scenario_options(p: argparse.ArgumentParser, default: str | None = "1") -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 from .psf_pickle import read_psf_pickle, write_psf_pickle
@@ -90,3 +91,17 @@ def save_dataset(dataset: RobotDataset, path) -> Path:
         f"{str(path)!r}: unknown data file suffix {path.suffix!r}; expected one of "
         f"{PICKLE_SUFFIXES + PARQUET_SUFFIXES + CSV_SUFFIXES}"
     )
+
+
+def data_file(path: Path, trust_pickle: bool | None = None) -> Path:
+    """The file `path` names (a folder: the file in it that is read), after a note on stderr when a folder
+    falls back to its pickle; DataError for an untrusted pickle, before anything is read."""
+    path = Path(path)
+    if not path.exists():
+        raise DataError(f"data file {str(path)!r} does not exist")
+    file = resolve_directory(path) if path.is_dir() else path
+    if file.suffix.lower() in PICKLE_SUFFIXES:
+        if path.is_dir():
+            print(f"note: {path} holds no psf.parquet: reading its pickle {file}", file=sys.stderr, flush=True)
+        refuse_untrusted_pickle(file, trust_pickle, folder=path if path.is_dir() else None)
+    return file

@@ -14,9 +14,9 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
+from ..data.io import data_file
 from ..data.schema import DataError
 from ..data.simulator import default_data_dir, ensure_simulated, read_simulation_record
-from ..data_options import data_file
 from .executors import local_results, ray_results
 from .presets import resolve_preset
 from .store import append_rows, check_same_data, done_keys, run_dir
