@@ -31,7 +31,7 @@ import argparse
 import torch
 
 from dsvb_pyro.data.io import load_dataset
-from dsvb_pyro.data.preprocessing import build_windows
+from dsvb_pyro.data.windows import build_windows
 from dsvb_pyro.evaluate import rmse
 from dsvb_pyro.estimator import Estimator
 

@@ -25,7 +25,7 @@ def build_estimator(args):
     if args.checkpoint:
         return StateEstimator(args.checkpoint, particles=args.particles), "checkpoint " + str(args.checkpoint)
     from dsvb_pyro.config import ModelConfig
-    from dsvb_pyro.data.preprocessing import MinMaxScaler, Scalers
+    from dsvb_pyro.data.scaling import MinMaxScaler, Scalers
     from dsvb_pyro.models.dsvb import DSVB
 
     torch.manual_seed(0)

@@ -72,7 +72,7 @@ class TrainConfig:
     # "standard": standardised on all source Train data, never clipped (right for any data);
     # "minmax": min-max on the same data, not clipped; "paper": min-max on the first source
     # configuration's Train split, clipped to [0, 1], the paper's published convention
-    # (used by the Table I grid). See data/preprocessing.py.
+    # (used by the Table I grid). See data/scaling.py.
     scaling: str = "standard"
     eval_stride: int = 1  # stride of test windows (stitched back, paper's convention)
     # A few labelled seconds per target configuration's Train split (data/labelling.py): 0 = none (zero-shot).

@@ -28,7 +28,7 @@ import torch
 from . import __version__
 from .config import Preset, from_dict, get_preset, to_dict, with_overrides
 from .data.labelling import with_target_labels
-from .data.preprocessing import Scalers, scaler_from_dict
+from .data.scaling import Scalers, scaler_from_dict
 from .data.scenarios import Scenario
 from .data.schema import DataError, RobotDataset, provenance
 from .device import resolve_device

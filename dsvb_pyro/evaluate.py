@@ -13,7 +13,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from .data.preprocessing import make_windows, stitch_windows
+from .data.windows import make_windows, stitch_windows
 from .data.scenarios import Scenario
 from .data.schema import Recording, RobotDataset
 

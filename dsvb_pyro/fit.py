@@ -173,7 +173,7 @@ def check_run_folder(out: Path, labels, resume: bool, overwrite: bool) -> None:
 
 
 def run(args) -> dict:
-    from .data.preprocessing import describe_scaling
+    from .data.scaling import describe_scaling
     from .data.timing import dataset_interval
     from .evaluate import outside_ranges, range_warnings
     from .estimator import Estimator

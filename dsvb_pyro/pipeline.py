@@ -18,7 +18,8 @@ import torch
 
 from .config import Preset
 from .data.labelling import with_target_labels
-from .data.preprocessing import Scalers, WindowSet, build_windows, fit_scalers, validation_split
+from .data.scaling import Scalers, fit_scalers
+from .data.windows import WindowSet, build_windows, validation_split
 from .data.scenarios import Scenario
 from .data.schema import DataError, RobotDataset
 from .evaluate import predict_series

@@ -21,7 +21,8 @@ from tqdm.auto import tqdm
 
 from .atomic import atomic_write
 from .config import ConfigError, ModelConfig, TrainConfig
-from .data.preprocessing import DomainMixBatchSampler, WindowSet
+from .data.batches import DomainMixBatchSampler
+from .data.windows import WindowSet
 from .data.schema import provenance_differences
 from .models.dsvb import DSVB
 from .methods import TRAINERS

@@ -97,7 +97,7 @@ def _preset(**train):
 
 
 def test_labelled_seconds_reach_the_training_windows_and_nothing_else(smoke_data):
-    from dsvb_pyro.data.preprocessing import scale_recording
+    from dsvb_pyro.data.scaling import scale_recording
     from dsvb_pyro.pipeline import prepare, training_windows
 
     prep0 = prepare(smoke_data, get_scenario(1), _preset())

@@ -23,7 +23,7 @@ from dsvb_pyro.data import (
     stitch_windows,
     validation_split,
 )
-from dsvb_pyro.data.preprocessing import scaler_from_dict
+from dsvb_pyro.data.scaling import scaler_from_dict
 from dsvb_pyro.data.schema import PSF_MEASUREMENTS, PSF_STATES
 
 CONFIGS = ("osc_tip_30", "osc_rand_30", "rand_tip_30", "rand_rand_60")

@@ -7,7 +7,7 @@ import torch
 from _smoke import smoke_data, smoke_run
 from dsvb_pyro.config import ModelConfig
 from dsvb_pyro.data.io import load_dataset
-from dsvb_pyro.data.preprocessing import MinMaxScaler, Scalers
+from dsvb_pyro.data.scaling import MinMaxScaler, Scalers
 from dsvb_pyro.data.schema import DataError
 from dsvb_pyro.evaluate import predict_series
 from dsvb_pyro.models.dsvb import DSVB

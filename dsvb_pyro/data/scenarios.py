@@ -12,7 +12,7 @@ The paper's four (Section III-B):
 ==  ================  =================================  ================================
 
 Order matters: the scalers are fitted on the *first* source configuration
-(the published code's convention, see :func:`dsvb_pyro.data.preprocessing.fit_scalers`).
+(the published code's convention, see :func:`dsvb_pyro.data.scaling.fit_scalers`).
 """
 
 from __future__ import annotations

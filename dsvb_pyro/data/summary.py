@@ -74,7 +74,7 @@ def outside_table(dataset: RobotDataset, scenario: Scenario) -> pd.DataFrame:
     configurations, or the first one only): the values that scaler would clip or
     extrapolate (``outside_share`` of the scaler itself). Rows: measurements then states.
     """
-    from .preprocessing import fit_scalers
+    from .scaling import fit_scalers
 
     def pooled(attr):
         return np.concatenate([getattr(dataset.get(c, s), attr) for c in scenario.target for s in SPLITS if dataset.has(c, s)])

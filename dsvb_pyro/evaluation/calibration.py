@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from ..data.preprocessing import build_windows, validation_split
+from ..data.windows import build_windows, validation_split
 from ..data.schema import DataError, RobotDataset
 from .predictive import series_posterior
 from .scores import GaussianForecast, PointForecast, SampleForecast, central_interval, coverage, normal_quantile, score_groups

@@ -24,7 +24,7 @@ import torch
 from pyro import poutine
 from pyro.infer import Predictive
 
-from ..data.preprocessing import make_windows
+from ..data.windows import make_windows
 from ..data.schema import DataError, RobotDataset
 from .scores import central_interval
 

@@ -1,0 +1,223 @@
+"""Scalers of measurements and states, fitted on source training data.
+
+* :class:`MinMaxScaler`: scikit-learn's semantics (tested against it), NaN-ignoring fit.
+* :class:`StandardScaler`: standardisation in the same affine form, ``X * scale_ + min_``.
+* :func:`scaler_from_dict`: a fitted scaler back from its ``to_dict()`` (checkpoints, JSON).
+* :class:`Scalers` / :func:`fit_scalers`: one scaler for measurements, one for states.
+  By default standardisation fitted on all source ``Train`` data, never clipped
+  (``scaling="standard"``); ``"minmax"`` is min-max on the same data;
+  ``"paper"`` is the published convention: min-max on the ``Train`` split of
+  the *first source configuration*, clipped to [0, 1].
+* :func:`describe_scaling`: the phrase that names a scaling in tables and logs.
+* :func:`scale_recording`: a whole recording scaled, unlabelled states filled.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Sequence
+
+import numpy as np
+
+from ..config import SCALINGS
+from .scenarios import get_scenario
+from .schema import DataError, Recording, RobotDataset
+
+
+class MinMaxScaler:
+    """Min-max scaling with scikit-learn's semantics: ``X * scale_ + min_``.
+
+    ``scale_ = (hi - lo) / (data_max_ - data_min_)`` with constant features
+    (range below 10 eps) given range 1 as in scikit-learn; NaNs are ignored in
+    ``fit`` and passed through by ``transform``; ``clip=True`` clips transformed
+    values to ``feature_range``. Works on arrays ``[..., n_features]``.
+    """
+
+    def __init__(self, feature_range=(0.0, 1.0), clip: bool = False):
+        self.feature_range = tuple(float(v) for v in feature_range)
+        self.clip = bool(clip)
+
+    def fit(self, X, names: Sequence[str] | None = None) -> "MinMaxScaler":
+        lo, hi = self.feature_range
+        if not lo < hi:
+            raise DataError(f"feature_range minimum must be below its maximum; got {self.feature_range}")
+        X = np.asarray(X, dtype=np.float64)
+        X = X.reshape(-1, X.shape[-1]) if X.ndim != 2 else X
+        empty = ~np.any(np.isfinite(X), axis=0)
+        if empty.any():
+            which = [names[j] if names is not None else j for j in np.flatnonzero(empty)]
+            raise DataError(f"cannot fit the scaler: no finite value for features {which}")
+        self.n_features_in_ = X.shape[1]
+        self.data_min_ = np.nanmin(X, axis=0)
+        self.data_max_ = np.nanmax(X, axis=0)
+        self.data_range_ = self.data_max_ - self.data_min_
+        rng = np.where(self.data_range_ < 10 * np.finfo(np.float64).eps, 1.0, self.data_range_)
+        self.scale_ = (hi - lo) / rng
+        self.min_ = lo - self.data_min_ * self.scale_
+        return self
+
+    def _check(self, X):
+        if not hasattr(self, "scale_"):
+            raise DataError("this MinMaxScaler is not fitted yet; call fit first")
+        X = np.asarray(X)
+        if X.shape[-1] != self.n_features_in_:
+            raise DataError(f"scaler fitted on {self.n_features_in_} features, got an array of shape {X.shape}")
+        dtype = X.dtype if np.issubdtype(X.dtype, np.floating) else np.float64
+        return X.astype(np.float64, copy=False), dtype
+
+    def transform(self, X) -> np.ndarray:
+        X, dtype = self._check(X)
+        out = X * self.scale_ + self.min_
+        if self.clip:
+            out = np.clip(out, *self.feature_range)
+        return out.astype(dtype, copy=False)
+
+    def fit_transform(self, X) -> np.ndarray:
+        return self.fit(X).transform(X)
+
+    def inverse_transform(self, X) -> np.ndarray:
+        X, dtype = self._check(X)
+        return ((X - self.min_) / self.scale_).astype(dtype, copy=False)
+
+    def inverse_scale(self, X) -> np.ndarray:
+        """Scale a difference or standard deviation (no offset) back to data units."""
+        X, dtype = self._check(X)
+        return (X / self.scale_).astype(dtype, copy=False)
+
+    def outside_share(self, X, mask=None) -> np.ndarray:
+        """Per feature, the share of values (finite, and where ``mask`` is True) outside the fitted range.
+
+        These are the values that ``clip=True`` clips, and that an unclipped scaler maps
+        outside ``feature_range`` (extrapolation). NaN for a feature with no value.
+        """
+        X, _ = self._check(X)
+        X = X.reshape(-1, X.shape[-1])
+        ok = np.isfinite(X) if mask is None else (np.asarray(mask, bool).reshape(X.shape) & np.isfinite(X))
+        tol = 1e-9 * np.maximum(np.abs(self.data_range_), 1.0)
+        out = (X < self.data_min_ - tol) | (X > self.data_max_ + tol)
+        n = ok.sum(axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(n > 0, (out & ok).sum(axis=0) / n, np.nan)
+
+    def to_dict(self) -> dict:
+        """Plain lists, for JSON or a checkpoint; :meth:`from_dict` restores the fitted scaler."""
+        d = {"feature_range": list(self.feature_range), "clip": self.clip}
+        if hasattr(self, "scale_"):
+            d.update({"data_min": self.data_min_.tolist(), "data_max": self.data_max_.tolist()})
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "MinMaxScaler":
+        s = cls(d["feature_range"], d["clip"])
+        if "data_min" in d:
+            s.fit(np.stack([np.asarray(d["data_min"], float), np.asarray(d["data_max"], float)]))
+        return s
+
+    def __repr__(self):
+        return f"MinMaxScaler(feature_range={self.feature_range}, clip={self.clip})"
+
+
+class StandardScaler(MinMaxScaler):
+    """Standardisation, scikit-learn's semantics: ``(X - mean_) / scale``, as ``X * scale_ + min_``.
+
+    The same affine form as :class:`MinMaxScaler` (so every consumer of ``scale_`` and
+    ``min_`` works with either); constant features get scale 1; NaNs are ignored in
+    ``fit``. It never clips; the fitted range (``data_min_``, ``data_max_``) is kept
+    for :meth:`outside_share`.
+    """
+
+    def __init__(self):
+        super().__init__(feature_range=(0.0, 1.0), clip=False)
+
+    def fit(self, X, names: Sequence[str] | None = None) -> "StandardScaler":
+        super().fit(X, names)  # checks, the fitted range, n_features_in_
+        X = np.asarray(X, dtype=np.float64)
+        X = X.reshape(-1, X.shape[-1]) if X.ndim != 2 else X
+        self.mean_ = np.nanmean(X, axis=0)
+        self.std_ = np.nanstd(X, axis=0)
+        std = np.where(self.std_ < 10 * np.finfo(np.float64).eps, 1.0, self.std_)
+        self.scale_ = 1.0 / std
+        self.min_ = -self.mean_ * self.scale_
+        return self
+
+    def to_dict(self) -> dict:
+        d = {"kind": "standard"}
+        if hasattr(self, "scale_"):
+            d.update({"mean": self.mean_.tolist(), "std": self.std_.tolist(),
+                      "data_min": self.data_min_.tolist(), "data_max": self.data_max_.tolist()})
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "StandardScaler":
+        s = cls()
+        if "mean" in d:
+            lo, hi = np.asarray(d["data_min"], float), np.asarray(d["data_max"], float)
+            MinMaxScaler.fit(s, np.stack([lo, hi]))
+            s.mean_, s.std_ = np.asarray(d["mean"], float), np.asarray(d["std"], float)
+            s.scale_ = 1.0 / np.where(s.std_ < 10 * np.finfo(np.float64).eps, 1.0, s.std_)
+            s.min_ = -s.mean_ * s.scale_
+        return s
+
+    def __repr__(self):
+        return "StandardScaler()"
+
+
+def scaler_from_dict(d: dict) -> MinMaxScaler:
+    """The fitted scaler a ``to_dict()`` describes (min-max or standard)."""
+    return (StandardScaler if d.get("kind") == "standard" else MinMaxScaler).from_dict(d)
+
+
+class Scalers(NamedTuple):
+    """``(y, x)``: the measurement scaler and the state scaler."""
+
+    y: MinMaxScaler
+    x: MinMaxScaler
+
+
+def fit_scalers(dataset: RobotDataset, scenario, scaling: str = "standard") -> Scalers:
+    """Fit ``(y_scaler, x_scaler)`` on the source ``Train`` data of a scenario.
+
+    ``scaling="standard"`` (the default): standardisation on all source
+    configurations pooled; ``"minmax"``: min-max on all of them, not clipped;
+    ``"paper"``: min-max on the first source configuration only, clipped to
+    [0, 1] (the paper's published code). Without clipping, a value outside the
+    fitted range is seen, and scored, as it is. State values without a label
+    (NaN) are ignored.
+    """
+    if scaling not in SCALINGS:
+        raise DataError(f"scaling must be one of {', '.join(SCALINGS)}; got {scaling!r}")
+    kind, fit_on, clip = SCALINGS[scaling]
+    scenario = get_scenario(scenario)
+    configs = scenario.source[:1] if fit_on == "first_source" else scenario.source
+    scenario.check_present(dataset, splits=("Train",), domains=("source",))
+    recs = [dataset.get(c, "Train") for c in configs]
+    y = np.concatenate([r.y for r in recs])
+    x = np.concatenate([r.x for r in recs])
+    new = StandardScaler if kind == "standard" else (lambda: MinMaxScaler(clip=clip))
+    try:
+        x_scaler = new().fit(x, names=dataset.state_names)
+    except DataError as exc:
+        hint = " (try --scaling standard, which pools all source configurations)" if fit_on == "first_source" and len(scenario.source) > 1 else ""
+        raise DataError(f"Train split of {list(configs)}: {exc}: these states have no label{hint}") from None
+    y_scaler = new().fit(y, names=dataset.measurement_names)
+    return Scalers(y_scaler, x_scaler)
+
+
+def describe_scaling(scaling: str, scenario) -> str:
+    """One phrase naming the scaler, for tables and logs: what it was fitted on and whether it clips."""
+    scenario = get_scenario(scenario)
+    kind, fit_on, clip = SCALINGS[scaling]
+    on = f"{scenario.source[0]} Train" if fit_on == "first_source" else f"all source Train data ({'+'.join(scenario.source)})"
+    what = "standardised (mean 0, std 1)" if kind == "standard" else "min-max"
+    return f"{what} on {on}, {'clipped to [0, 1]' if clip else 'not clipped'} (--scaling {scaling})"
+
+
+def scale_recording(rec: Recording, scalers, fill: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Whole-sequence scaling: ``(y [T, n_y] float32, x [T, n_x] float32, mask [T, n_x] bool)``.
+
+    Unlabelled state values are set to ``fill`` (0, as in windows; pass ``np.nan`` to keep them NaN).
+    """
+    y_scaler, x_scaler = scalers
+    y = y_scaler.transform(rec.y).astype(np.float32)
+    x = x_scaler.transform(rec.x)
+    x = np.where(rec.mask, x, fill).astype(np.float32)
+    return y, x, rec.mask.copy()
