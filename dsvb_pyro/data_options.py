@@ -76,7 +76,7 @@ def load_data(args, data_config, progress: bool = True):
         return ensure_simulated(out, seed=d.sim_seed, train_len=d.train_len, test_len=d.test_len, progress=progress), out
     mapping = None
     if args.columns is not None:
-        from .data.tidy import ColumnMapping
+        from .data.columns import ColumnMapping
 
         if not args.columns.exists():
             raise DataError(f"column mapping file not found: {args.columns}")
@@ -84,7 +84,7 @@ def load_data(args, data_config, progress: bool = True):
             raise DataError(f"--columns {args.columns}: is a folder, not a TOML column mapping file")
         mapping = ColumnMapping.from_toml(args.columns)
     elif args.measurements or args.states:
-        from .data.tidy import ColumnMapping
+        from .data.columns import ColumnMapping
 
         if not (args.measurements and args.states):
             raise DataError("a tidy table needs both --measurements and --states (or a --columns TOML file)")

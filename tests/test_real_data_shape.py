@@ -12,7 +12,7 @@ import sys
 import pandas as pd
 import pytest
 
-from dsvb_pyro.data.tidy import ColumnMapping
+from dsvb_pyro.data.columns import ColumnMapping
 from dsvb_pyro.data.toy_arm import COLUMNS, FREE, LOADED, columns_toml, toy_arm_frame
 
 from _plain_gru import plain_gru_rmse

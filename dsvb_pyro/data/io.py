@@ -5,9 +5,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from .columns import ColumnMapping
 from .psf_pickle import read_psf_pickle, write_psf_pickle
 from .schema import DataError, RobotDataset
-from .tidy import CSV_SUFFIXES, PARQUET_SUFFIXES, ColumnMapping, read_tidy, write_tidy
+from .tidy import CSV_SUFFIXES, PARQUET_SUFFIXES, read_tidy, write_tidy
 
 PICKLE_SUFFIXES = (".pkl", ".pickle")
 #: Files looked for, in this order, when a directory is given.

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from .tidy import ColumnMapping
+from .columns import ColumnMapping
 
 RATE_HZ = 12.0
 ARM_LENGTH_CM = 20.0

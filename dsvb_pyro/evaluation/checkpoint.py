@@ -61,7 +61,7 @@ def resolve_dataset(loaded, model_dir: Path, data: Path | None = None, progress:
     again with the preset's parameters (``ensure_simulated``, deterministic).
     """
     from ..data.io import load_dataset
-    from ..data.tidy import ColumnMapping
+    from ..data.columns import ColumnMapping
 
     cols = loaded.meta.get("columns")
     mapping = ColumnMapping.from_dict(cols) if cols else None

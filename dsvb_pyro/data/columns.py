@@ -1,0 +1,150 @@
+"""Which column of a tidy table is which: :class:`ColumnMapping`, read from code or a TOML file.
+
+A tidy table has a column naming the configuration (domain), optionally a
+column naming the split (``Train`` / ``Test``) and a time column, then one
+column per measurement and one per state. A :class:`ColumnMapping` names them
+(in code, or in a TOML file: see ``docs/examples/columns.toml``);
+:data:`PSF_COLUMNS` is the mapping of the PSF tidy layout written by
+:func:`~dsvb_pyro.data.tidy.write_tidy` and the simulator. How the reader uses
+a mapping (optional default columns, chronological split, time) is described
+in :mod:`dsvb_pyro.data.tidy`.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import MISSING, asdict, dataclass, fields
+from pathlib import Path
+
+from .schema import (
+    PSF_MEASUREMENT_UNITS,
+    PSF_MEASUREMENTS,
+    PSF_STATE_GROUPS,
+    PSF_STATE_UNITS,
+    PSF_STATES,
+    DataError,
+)
+
+
+@dataclass(frozen=True)
+class ColumnMapping:
+    """Which column of a tidy table is which.
+
+    measurements / states: column names, in the order of the data set's dims.
+    configuration: column naming the configuration (domain) of each row.
+    split: column with ``Train`` / ``Test``; ``None`` (or a default ``"split"``
+        column absent from the file): chronological split, the last
+        ``test_share`` of each configuration's samples is ``Test``.
+    time: column with sample times in seconds; ``None`` (or a default ``"time"``
+        column absent from the file): ``dt * arange(n)``.
+    mask_suffix: if set, each state has an explicit 0/1 column
+        ``<state><mask_suffix>`` (1 = labelled); NaN states are unlabelled anyway.
+    state_groups: group name -> state names (e.g. ``{"force": ("fx", "fz")}``);
+        ``None``: one group ``all``.
+    measurement_units / state_units: one unit string per column, or ``None``.
+    """
+
+    measurements: tuple[str, ...]
+    states: tuple[str, ...]
+    configuration: str = "configuration"
+    split: str | None = "split"
+    time: str | None = "time"
+    mask_suffix: str | None = None
+    test_share: float = 0.2
+    state_groups: dict[str, tuple[str, ...]] | None = None
+    measurement_units: tuple[str, ...] | None = None
+    state_units: tuple[str, ...] | None = None
+    dt: float = 0.1
+
+    def __post_init__(self):
+        def names(value, what):
+            if isinstance(value, str):
+                value = (value,)
+            value = tuple(str(v) for v in value)
+            if not value:
+                raise DataError(f"column mapping: {what} must name at least one column")
+            dup = sorted({v for v in value if value.count(v) > 1})
+            if dup:
+                raise DataError(f"column mapping: {what} names columns more than once: {dup}")
+            return value
+
+        object.__setattr__(self, "measurements", names(self.measurements, "measurements"))
+        object.__setattr__(self, "states", names(self.states, "states"))
+        both = sorted(set(self.measurements) & set(self.states))
+        if both:
+            raise DataError(f"column mapping: columns {both} are both measurements and states")
+        for what, units, cols in (
+            ("measurement_units", self.measurement_units, self.measurements),
+            ("state_units", self.state_units, self.states),
+        ):
+            if units is not None:
+                units = tuple(str(u) for u in units)
+                if len(units) != len(cols):
+                    raise DataError(f"column mapping: {what} has {len(units)} entries for {len(cols)} columns")
+                object.__setattr__(self, what, units)
+        if self.state_groups is not None:
+            groups = {str(k): tuple(str(s) for s in ([v] if isinstance(v, str) else v)) for k, v in self.state_groups.items()}
+            for g, members in groups.items():
+                unknown = [s for s in members if s not in self.states]
+                if unknown:
+                    raise DataError(f"column mapping: state group {g!r} names unknown states {unknown}; states: {list(self.states)}")
+            object.__setattr__(self, "state_groups", groups)
+        if not (0.0 <= float(self.test_share) < 1.0):
+            raise DataError(f"column mapping: test_share must be in [0, 1); got {self.test_share}")
+        if not float(self.dt) > 0:
+            raise DataError(f"column mapping: dt must be positive; got {self.dt}")
+
+    @classmethod
+    def from_toml(cls, path) -> "ColumnMapping":
+        """Read a mapping from a TOML file whose keys are named like the fields.
+
+        Scalars at the top level, ``state_groups`` as a table; see
+        ``docs/examples/columns.toml``. ``split = ""`` / ``time = ""`` /
+        ``mask_suffix = ""`` mean None (TOML has no null).
+        """
+        path = Path(path)
+        try:
+            with open(path, "rb") as fh:
+                raw = tomllib.load(fh)
+        except FileNotFoundError:
+            raise DataError(f"column mapping file {str(path)!r} does not exist") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise DataError(f"column mapping file {str(path)!r} is not valid TOML: {exc}") from exc
+        if "columns" in raw and isinstance(raw["columns"], dict) and "measurements" not in raw:
+            raw = raw["columns"]  # allow the keys under a [columns] table
+        return cls.from_dict(raw, source=str(path))
+
+    @classmethod
+    def from_dict(cls, raw: dict, source: str = "column mapping") -> "ColumnMapping":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(raw) - known)
+        if unknown:
+            raise DataError(f"{source}: unknown keys {unknown}; known keys: {sorted(known)}")
+        required = [f.name for f in fields(cls) if f.default is MISSING and f.name not in raw]
+        if required:
+            raise DataError(f"{source}: missing required keys {required}")
+        kw = dict(raw)
+        for key in ("split", "time", "mask_suffix"):
+            if kw.get(key, None) == "":
+                kw[key] = None
+        for key in ("measurements", "states", "measurement_units", "state_units"):
+            if kw.get(key) is not None:
+                kw[key] = tuple(kw[key])
+        return cls(**kw)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+
+#: The PSF tidy layout: what :func:`~dsvb_pyro.data.tidy.write_tidy` writes for PSF data and the simulator's ``psf.parquet``.
+PSF_COLUMNS = ColumnMapping(
+    measurements=PSF_MEASUREMENTS,
+    states=PSF_STATES,
+    measurement_units=PSF_MEASUREMENT_UNITS,
+    state_units=PSF_STATE_UNITS,
+    state_groups={g: tuple(PSF_STATES[i] for i in idx) for g, idx in PSF_STATE_GROUPS.items()},
+)
+
+
+__all__ = ["ColumnMapping", "PSF_COLUMNS"]
