@@ -11,10 +11,9 @@ Conventions of :func:`read_tidy`:
   ``<state><mask_suffix>``) mean "no label here": mask False, not an error.
 * Measurements must be finite; a NaN or inf is an error naming the column,
   configuration and row.
-* Split values are ``Train`` / ``Test`` (case-insensitive). Without a split
-  column, each configuration is split **chronologically**: its samples in time order,
-  the last ``round(test_share * n)`` of them are ``Test`` and the rest
-  ``Train`` (no shuffling: neighbouring samples are strongly correlated).
+* Split values are ``Train`` / ``Test`` (case-insensitive). Without a split column, each
+  configuration is split **chronologically**: the last ``round(test_share * n)`` samples in
+  time order are ``Test`` (no shuffling: neighbouring samples are strongly correlated).
 * Without a time column, time is ``dt * arange(n)`` in file order within each
   (configuration, split). With one, time must increase strictly in file order
   within each (configuration, split): a repeated or backward time stamp is an
