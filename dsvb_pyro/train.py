@@ -8,13 +8,13 @@ One loop (:func:`fit`) serves every method; a method is a small object with
 from __future__ import annotations
 
 import dataclasses
-import random
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pyro
+import pyro.util
 import torch
 from pyro.infer import TraceMeanField_ELBO
 from tqdm.auto import tqdm
@@ -163,19 +163,21 @@ def make_method(method: str, n_y: int, n_x: int, model_cfg: ModelConfig, train_c
 
 # ---------------------------------------------------------------------------- checkpoints
 def _rng_state() -> dict:
-    np_state = np.random.get_state()
-    return {
-        "torch": torch.get_rng_state(),
-        "numpy": (np_state[0], torch.from_numpy(np_state[1].astype(np.int64)), int(np_state[2]), int(np_state[3]), float(np_state[4])),
-        "python": random.getstate(),
-    }
+    """Pyro's RNG state (torch, Python, numpy), with numpy's key array as a tensor so that the
+    checkpoint loads with ``torch.load(weights_only=True)``."""
+    s = pyro.util.get_rng_state()
+    name, keys, pos, has_gauss, cached = s["numpy"]
+    return {"torch": s["torch"], "numpy": (name, torch.from_numpy(keys.astype(np.int64)), int(pos), int(has_gauss), float(cached)),
+            "python": s["random"]}
 
 
 def _set_rng_state(s: dict) -> None:
-    torch.set_rng_state(s["torch"])
     name, keys, pos, has_gauss, cached = s["numpy"]
-    np.random.set_state((name, keys.numpy().astype(np.uint32), pos, has_gauss, cached))
-    random.setstate(tuple(tuple(x) if isinstance(x, list) else x for x in s["python"]))
+    pyro.util.set_rng_state({
+        "torch": s["torch"],
+        "random": tuple(tuple(x) if isinstance(x, list) else x for x in s["python"]),
+        "numpy": (name, keys.numpy().astype(np.uint32), pos, has_gauss, cached),
+    })
 
 
 def save_atomic(obj, path: Path) -> None:
