@@ -187,3 +187,20 @@ def test_log_likelihood_group_for_loo_and_compare(two_models_idata, cli_out, tmp
     # the CLI's netCDF carries the group too
     saved = az.from_netcdf(str(cli_out / "ppc.nc"))
     assert "log_likelihood" in saved.groups() and saved.log_likelihood["y"].dims == ("chain", "draw", "window", "time", "measurement")
+
+
+def test_model_folders_are_found_by_label_in_fit_and_grid_layouts(tmp_path):
+    """A fit run folder: the paper's DSVB first, then DSVB+, and the baselines named by their labels;
+    a grid's seed folder: its sibling seeds are other runs of the same method, not baselines."""
+    from dsvb_pyro.evaluation.checkpoint import find_model_dirs
+
+    for sub in ("run/dsvb+-gru", "run/gru", "run/oracle-gru", "run/notes", "grid/dsvb+-gru/seed0", "grid/dsvb+-gru/seed1"):
+        (tmp_path / sub).mkdir(parents=True)
+        (tmp_path / sub / "model.pt").write_bytes(b"")
+    dsvb, baselines = find_model_dirs(tmp_path / "run")
+    assert dsvb.name == "dsvb+-gru" and set(baselines) == {"gru", "oracle-gru"}
+    (tmp_path / "run" / "dsvb-gru").mkdir()
+    (tmp_path / "run" / "dsvb-gru" / "model.pt").write_bytes(b"")
+    assert find_model_dirs(tmp_path / "run")[0].name == "dsvb-gru"
+    dsvb, baselines = find_model_dirs(tmp_path / "grid" / "dsvb+-gru" / "seed0")
+    assert dsvb.name == "seed0" and baselines == {}

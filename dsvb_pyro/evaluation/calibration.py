@@ -204,7 +204,7 @@ def calibration_table(
                 base_pooled[lbl][domain].append(pred)
                 series[cfg][lbl] = pred
     rows, reliability, needed = [], {}, {}
-    label = f"dsvb-{loaded.rnn}"
+    label = loaded.label
     for domain in ("source", "target"):
         p = {k: np.concatenate(v, axis=1 if k in ("samples", "recal") else 0) for k, v in pooled[domain].items()}
         # Diagnostic only (uses the Test labels, never applied): the factor that would give 90% coverage here.

@@ -12,6 +12,10 @@ import sys
 from pathlib import Path
 
 from ..data.schema import DataError, RobotDataset, provenance_differences
+from ..methods import ALL_LABELS
+
+#: The run-folder names of point-estimate models: every non-DSVB label, and `oracle` (older versions' oracle folder).
+BASELINE_FOLDERS = frozenset([*(label for label in ALL_LABELS if not label.startswith("dsvb")), "oracle"])
 
 
 def find_model_dirs(checkpoint: Path) -> tuple[Path, dict[str, Path]]:
@@ -24,11 +28,14 @@ def find_model_dirs(checkpoint: Path) -> tuple[Path, dict[str, Path]]:
     if (checkpoint / "model.pt").is_file():
         dsvb_dir, run_dir = checkpoint, checkpoint.parent
     else:
-        found = sorted(p.parent for p in checkpoint.glob("dsvb-*/model.pt"))
+        # the paper's DSVB first, then DSVB+
+        found = sorted(p.parent for p in checkpoint.glob("dsvb-*/model.pt")) + sorted(p.parent for p in checkpoint.glob("dsvb+*/model.pt"))
         if not found:
             raise FileNotFoundError(f"{checkpoint} holds no model.pt and no dsvb-*/model.pt (give a run folder of `python -m dsvb_pyro.fit` or its dsvb-gru folder)")
         dsvb_dir, run_dir = found[0], checkpoint
-    baselines = {p.parent.name: p.parent for p in sorted(run_dir.glob("*/model.pt")) if p.parent != dsvb_dir and not p.parent.name.startswith("dsvb")}
+    # Baselines are the sibling folders named by a method label (a grid's seed folders are not).
+    baselines = {p.parent.name: p.parent for p in sorted(run_dir.glob("*/model.pt"))
+                 if p.parent.name in BASELINE_FOLDERS and p.parent != dsvb_dir}
     return dsvb_dir, baselines
 
 
