@@ -1,6 +1,6 @@
 """Run the notebooks in order and store their outputs in place, so that a reader on the web sees the figures.
 
-    python benchmarks/execute_notebooks.py [--preset fast] [--work runs/notebooks]
+    python benchmarks/execute_notebooks.py [--preset fast] [--work runs/notebooks] [NOTEBOOK ...]
 
 Each notebook runs in its own kernel from the notebooks/ folder, with the preset in
 DSVB_NOTEBOOK_PRESET (notebook 03 reuses the models notebook 02 saved under --work).
@@ -28,9 +28,13 @@ def main(argv=None) -> int:
     p.add_argument("--preset", default="fast", help="DSVB_NOTEBOOK_PRESET (default fast)")
     p.add_argument("--work", type=Path, default=Path("runs/notebooks"), help="data and models folder (default runs/notebooks)")
     p.add_argument("--timeout", type=int, default=3600, help="per-cell timeout in seconds (default 3600)")
+    p.add_argument("notebooks", nargs="*", metavar="NOTEBOOK", help=f"these only (default: all of {', '.join(ORDER)})")
     args = p.parse_args(argv)
+    unknown = sorted(set(args.notebooks) - set(ORDER))
+    if unknown:
+        p.error(f"unknown notebook {unknown[0]!r}; choose from {', '.join(ORDER)}")
     os.environ.update(DSVB_NOTEBOOK_PRESET=args.preset, DSVB_NOTEBOOK_DIR=str(args.work.resolve()), MPLBACKEND="Agg")
-    for name in ORDER:
+    for name in [n for n in ORDER if n in (args.notebooks or ORDER)]:
         path = NOTEBOOKS / name
         nb = nbformat.read(path, as_version=4)
         t0 = time.perf_counter()

@@ -26,3 +26,24 @@ def test_filter_and_discriminator_outputs_are_freed_after_backward():
         assert all(r() is None for r in refs)
     finally:
         gc.enable()
+
+
+def test_without_gradients_large_batches_run_in_chunks_with_the_same_draws(monkeypatch):
+    """Posterior sampling runs tens of thousands of rows without gradients: the fused filter runs them in
+    chunks (its backward's buffers would otherwise take tens of GB) and gives the rows, noise included,
+    that one call over the whole batch gives."""
+    from dsvb_pyro.models import fused
+
+    torch.manual_seed(0)
+    vrnn = VRNN(2, 3, SMALL)
+    y = torch.rand(10, 6, 2)
+    calls = []
+    inner = fused._fused_filter
+    monkeypatch.setattr(fused, "_fused_filter", lambda v, yy, eps: calls.append(len(yy)) or inner(v, yy, eps))
+    with torch.no_grad():
+        whole = vrnn.filter(y, sample=True, generator=torch.Generator().manual_seed(1), fused=True)
+        monkeypatch.setattr(fused, "NO_GRAD_CHUNK", 4)
+        chunked = vrnn.filter(y, sample=True, generator=torch.Generator().manual_seed(1), fused=True)
+    assert calls == [10, 4, 4, 2]
+    for a, b in zip(whole, chunked):
+        torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-6)

@@ -405,8 +405,24 @@ class _FusedGRU(torch.autograd.Function):
         return d_x, d_w_ih, d_w_hh, d_b_ih, d_b_hh
 
 
+#: Without gradients, batches are run in chunks of this many rows: the Function keeps its backward's
+#: buffers ([T, B, gates * H] each) whatever the grad mode, which for the tens of thousands of rows of
+#: posterior sampling would take tens of GB. Training and test batches are smaller and run whole.
+NO_GRAD_CHUNK = 1024
+
+
 def fused_filter(vrnn, y: torch.Tensor, sample: bool, generator: torch.Generator | None):
     """``VRNN.filter(y, sample, generator)`` as one ``_FusedFilter`` call: (loc, scale, path, h), each [B, T, .]."""
+    B, T, _ = y.shape
+    eps = torch.randn(B, T, vrnn.n_x, dtype=y.dtype, device=y.device, generator=generator) if sample else None
+    if torch.is_grad_enabled() or B <= NO_GRAD_CHUNK:
+        return _fused_filter(vrnn, y, eps)
+    parts = [_fused_filter(vrnn, y[a : a + NO_GRAD_CHUNK], None if eps is None else eps[a : a + NO_GRAD_CHUNK])
+             for a in range(0, B, NO_GRAD_CHUNK)]
+    return tuple(torch.cat(p) for p in zip(*parts))
+
+
+def _fused_filter(vrnn, y: torch.Tensor, eps: torch.Tensor | None):
     B, T, _ = y.shape
     dy = vrnn.cfg.y_encoding[-1]
     rnn = vrnn.memory.rnn
@@ -416,7 +432,7 @@ def fused_filter(vrnn, y: torch.Tensor, sample: bool, generator: torch.Generator
     y_prev = torch.cat([torch.zeros_like(yt[:1]), yt[:-1]])
     w_from_h = torch.cat([w_enc[:, dy:], w_hh])
     b_from_h = torch.cat([torch.zeros_like(b_enc), b_hh])
-    eps = torch.randn(B, T, vrnn.n_x, dtype=y.dtype, device=y.device, generator=generator).transpose(0, 1) if sample else None
+    eps = eps.transpose(0, 1) if eps is not None else None
     phi = [(m.weight, m.bias) for m in vrnn.phi_x if isinstance(m, nn.Linear)]
     flat = [t for layer in (*phi, *enc_rest) for t in layer]
     out = _FusedFilter.apply(vrnn.cfg.rnn, len(phi), len(enc_rest), vrnn.encoder.min_scale,
