@@ -67,7 +67,7 @@ def gap_table(s: pd.DataFrame) -> pd.DataFrame:
                     if len(grus) and r.method not in GRUS:
                         row[f"{g} / best GRU"] = f"{r[f'{g}_mean'] / grus[f'{g}_mean'].min():.2f}"
                 rows.append(row)
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows).fillna("")
 
 
 def figure(s: pd.DataFrame, path: Path) -> Path:
