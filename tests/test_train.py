@@ -188,3 +188,29 @@ class _Constant:
 
     def predict(self, y):
         return torch.zeros(*y.shape[:2], self.n_x)
+
+
+def test_estimator_predicts_in_physical_units_and_samples_only_a_posterior(smoke):
+    """predict(y) of a recording = the scaled test-time rule stitched as in evaluation, mapped back to
+    physical units, with the posterior std (DSVB) or None (a point estimate); sample_posterior draws
+    paths around it (DSVB) and is refused for a baseline."""
+    from dsvb_pyro.data.schema import DataError
+    from dsvb_pyro.evaluate import predict_series
+
+    dsvb = Estimator("dsvb-gru", seed=0).fit_prepared(smoke, progress=False)
+    gru = Estimator("gru", seed=0).fit_prepared(smoke, progress=False)
+    rec = smoke.dataset.get(smoke.scenario.target[0], "Test")
+    t, (ys, xs) = smoke.preset.train, smoke.scalers
+    for est in (dsvb, gru):
+        want = xs.inverse_transform(predict_series(est.predict_scaled, ys.transform(rec.y), t.seq_len, t.eval_stride))
+        np.testing.assert_allclose(est.predict(rec.y).loc, want, rtol=1e-5, atol=1e-6)
+    pred = dsvb.predict(rec.y)
+    assert pred.scale.shape == pred.loc.shape and (pred.scale > 0).all() and gru.predict(rec.y).scale is None
+    draws = dsvb.sample_posterior(rec.y, 50, seed=0)
+    assert draws.shape == (50, *pred.loc.shape)
+    inside = np.abs(draws.mean(0) - pred.loc) < 3 * pred.scale  # the draws' mean stays near the mean path
+    assert inside.mean() > 0.9
+    with pytest.raises(DataError, match="point estimate, no posterior"):
+        gru.sample_posterior(rec.y, 5)
+    with pytest.raises(DataError, match=r"expected \[T, 2\]"):
+        dsvb.predict(rec.y[:, :1])
