@@ -86,11 +86,11 @@ def figure(s: pd.DataFrame, path: Path) -> Path:
             for method in sorted(set(sub[sub.seconds > 0].method)):
                 m = sub[(sub.method == method) & (sub.seconds > 0)].sort_values("seconds")
                 ax.errorbar(m.seconds, m[f"{g}_mean"], yerr=m[f"{g}_std"].fillna(0), marker="o", capsize=3, label=method)
-            for method, style in (("gru", "--"), ("oracle-gru", ":")):
+            for method, style, name in (("gru", "--", "GRU zero-shot"), ("dsvb+-gru", "-.", "DSVB+ zero-shot"),
+                                        ("oracle-gru", ":", "oracle GRU")):
                 ref = sub[(sub.seconds == 0) & (sub.method == method)]
                 if len(ref):
-                    ax.axhline(ref[f"{g}_mean"].iloc[0], color="grey", linestyle=style,
-                               label="GRU zero-shot" if method == "gru" else "oracle GRU")
+                    ax.axhline(ref[f"{g}_mean"].iloc[0], color="grey", linestyle=style, label=name)
             ax.set_xscale("log")
             ax.set_title(f"scenario {sc}: {g}")
             ax.set_xlabel("labelled seconds per target configuration")
