@@ -33,7 +33,8 @@ def main(argv=None) -> int:
     unknown = sorted(set(args.notebooks) - set(ORDER))
     if unknown:
         p.error(f"unknown notebook {unknown[0]!r}; choose from {', '.join(ORDER)}")
-    os.environ.update(DSVB_NOTEBOOK_PRESET=args.preset, DSVB_NOTEBOOK_DIR=str(args.work.resolve()), MPLBACKEND="Agg")
+    os.environ.update(DSVB_NOTEBOOK_PRESET=args.preset, DSVB_NOTEBOOK_DIR=str(args.work.resolve()))
+    os.environ.pop("MPLBACKEND", None)  # the kernel's inline backend is what stores the figures in the notebook
     for name in [n for n in ORDER if n in (args.notebooks or ORDER)]:
         path = NOTEBOOKS / name
         nb = nbformat.read(path, as_version=4)
