@@ -34,3 +34,20 @@ def test_unknown_labels_and_unfitted_use_are_refused_with_the_choices():
         get_spec("dsvb-rnn")
     with pytest.raises(NotFittedError, match="not fitted: call fit"):
         Estimator("gru").predict([[0.0]])
+
+
+def test_fit_names_its_run_folders_by_label_and_refuses_one_model_twice(tmp_path, capsys):
+    import json
+
+    from dsvb_pyro import fit
+
+    out = tmp_path / "run"
+    args = ["--preset", "smoke", "--epochs", "1", "--target-labels", "3", "--no-progress", "--out", str(out)]
+    assert fit.main([*args, "--method", "dsvb+", "gru-ft", "oracle"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["results"]) == {"dsvb+-gru", "gru-ft", "oracle-gru"}
+    assert all((out / label / "model.pt").is_file() for label in metrics["results"])
+    assert Estimator.load(out / "dsvb+-gru").method.net.posterior_label_weight == 10.0
+    capsys.readouterr()
+    assert fit.main([*args, "--method", "dsvb", "dsvb+", "--posterior-label-weight", "3", "--overwrite"]) == 3
+    assert "names one model twice (dsvb+-gru, dsvb+-gru)" in capsys.readouterr().err
