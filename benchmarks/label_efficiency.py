@@ -48,6 +48,11 @@ def summary(df: pd.DataFrame) -> pd.DataFrame:
     return df.groupby(["scenario", "select", "seconds", "method"]).agg(**cols).reset_index()
 
 
+def _cell(r, g: str) -> str:
+    mean, std, n = r[f"{g}_mean"], r[f"{g}_std"], int(r[f"{g}_count"])
+    return f"{mean:.4f} ± {std:.4f}" if n > 1 else f"{mean:.4f} (n=1)"
+
+
 def gap_table(s: pd.DataFrame) -> pd.DataFrame:
     """Per scenario, budget and labelled method: the share of the zero-shot-GRU-to-oracle gap closed, and
     the ratio to the best GRU (trained on source + labels, or fine-tuned) given the same labels."""
@@ -59,7 +64,7 @@ def gap_table(s: pd.DataFrame) -> pd.DataFrame:
             for _, r in cell.iterrows():
                 row = {"scenario": sc, "select": select, "seconds": secs, "method": r.method, "seeds": int(r.force_count)}
                 for g, unit in GROUPS:
-                    row[f"{g} ({unit})"] = f"{r[f'{g}_mean']:.4f} ± {r[f'{g}_std']:.4f}"
+                    row[f"{g} ({unit})"] = _cell(r, g)
                     if len(zs) and len(oracle):
                         z, o = zs[f"{g}_mean"].iloc[0], oracle[f"{g}_mean"].iloc[0]
                         row[f"{g} gap closed"] = f"{100 * (z - r[f'{g}_mean']) / (z - o):.0f} %"
@@ -112,7 +117,7 @@ def main(argv=None) -> int:
     ref = s[s.seconds == 0]
     print("zero-shot and oracle (target RMSE, mean ± sd over seeds):")
     print(pd.DataFrame([{"scenario": r.scenario, "method": r.method, "seeds": int(r.force_count),
-                         **{f"{g} ({u})": f"{r[f'{g}_mean']:.4f} ± {r[f'{g}_std']:.4f}" for g, u in GROUPS}}
+                         **{f"{g} ({u})": _cell(r, g) for g, u in GROUPS}}
                         for _, r in ref.iterrows()]).to_markdown(index=False))
     print()
     print("labelled target seconds:")
