@@ -80,20 +80,38 @@ class _Scratch:
 _SCRATCH = _Scratch()
 
 
-class _GRUCellSteps:
-    """torch's GRU cell from pre-activations, forward and backward, one step at a time, over [T, B, .] buffers."""
+class _CellSteps:
+    """A recurrent cell run one step at a time over [T, B, .] buffers: `buffers` names the scratch
+    buffers (and their widths in units of H) the forward keeps for the backward; `h` is an output."""
 
-    gates = 3
+    gates: int
+    buffers: tuple[tuple[str, int], ...]
 
     def __init__(self, T: int, B: int, H: int, like: torch.Tensor):
         self.H = H
-        take = lambda d: _SCRATCH.take(like, T, B, d)  # noqa: E731
-        self.rz, self.n, self.diff = take(2 * H), take(H), take(H)
-        self.h = like.new_empty(T, B, H)  # an output
-        self._drz = like.new_empty(B, 2 * H)
+        for name, width in self.buffers:
+            setattr(self, name, _SCRATCH.take(like, T, B, width * H))
+        self.h = like.new_empty(T, B, H)
 
     def initial(self, B: int, like: torch.Tensor):
         return like.new_zeros(B, self.H)
+
+    def hidden(self):
+        return self.h
+
+    def release(self):
+        _SCRATCH.give(*(getattr(self, name) for name, _ in self.buffers))
+
+
+class _GRUCellSteps(_CellSteps):
+    """torch's GRU cell from pre-activations, forward and backward, one step at a time, over [T, B, .] buffers."""
+
+    gates = 3
+    buffers = (("rz", 2), ("n", 1), ("diff", 1))
+
+    def __init__(self, T: int, B: int, H: int, like: torch.Tensor):
+        super().__init__(T, B, H, like)
+        self._drz = like.new_empty(B, 2 * H)
 
     def forward(self, t: int, gi: torch.Tensor, gh: torch.Tensor, h_prev: torch.Tensor) -> torch.Tensor:
         H = self.H
@@ -118,29 +136,18 @@ class _GRUCellSteps:
         torch.mul(dnpre, rz[:, :H], out=d_gh[:, 2 * H :])
         return carry
 
-    def hidden(self):
-        return self.h
 
-    def release(self):
-        _SCRATCH.give(self.rz, self.n, self.diff)
-
-
-class _LSTMCellSteps:
+class _LSTMCellSteps(_CellSteps):
     """torch's LSTM cell from pre-activations (gates i, f, g, o), forward and backward, one step at a time."""
 
     gates = 4
+    buffers = (("act", 4), ("c", 1), ("tc", 1))
 
     def __init__(self, T: int, B: int, H: int, like: torch.Tensor):
-        self.H = H
-        take = lambda d: _SCRATCH.take(like, T, B, d)  # noqa: E731
-        self.act, self.c, self.tc = take(4 * H), take(H), take(H)
-        self.h = like.new_empty(T, B, H)  # an output
+        super().__init__(T, B, H, like)
         self.c0 = like.new_zeros(B, H)
         self.dc = None
         self._dact = like.new_empty(B, 4 * H)
-
-    def initial(self, B: int, like: torch.Tensor):
-        return like.new_zeros(B, self.H)
 
     def forward(self, t: int, gi: torch.Tensor, gh: torch.Tensor, h_prev: torch.Tensor) -> torch.Tensor:
         H = self.H
@@ -169,12 +176,6 @@ class _LSTMCellSteps:
         d_gh.copy_(d_gi)
         self.dc = dc * f
         return None
-
-    def hidden(self):
-        return self.h
-
-    def release(self):
-        _SCRATCH.give(self.act, self.c, self.tc)
 
 
 _CELLS = {"gru": _GRUCellSteps, "lstm": _LSTMCellSteps}
