@@ -97,6 +97,9 @@ def figure(s: pd.DataFrame, path: Path) -> Path:
                 if len(ref):
                     ax.axhline(ref[f"{g}_mean"].iloc[0], color="grey", linestyle=style, label=name)
             ax.set_xscale("log")
+            budgets = sorted(set(sub[sub.seconds > 0].seconds))
+            ax.set_xticks(budgets, [f"{b:g}" for b in budgets])
+            ax.minorticks_off()
             ax.set_title(f"scenario {sc}: {g}")
             ax.set_xlabel("labelled seconds per target configuration")
             ax.set_ylabel(f"target RMSE ({unit})")
