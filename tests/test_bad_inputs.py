@@ -24,7 +24,6 @@ import torch
 
 from dsvb_pyro import describe, experiment, fit, ppc
 from dsvb_pyro.atomic import write_json
-from dsvb_pyro.data.io import load_dataset
 from dsvb_pyro.data.psf_pickle import write_psf_pickle
 from dsvb_pyro.data.simulator import ensure_simulated
 from dsvb_pyro.data.tidy import write_tidy

@@ -1,7 +1,5 @@
 """Training: determinism, checkpoints and resume, early stopping, finite gradients, baselines."""
 
-import dataclasses
-
 import numpy as np
 import pytest
 import torch
