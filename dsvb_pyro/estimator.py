@@ -36,7 +36,8 @@ from .evaluate import evaluate, predict_series, predict_windows
 from .evaluation.predictive import series_posterior
 from .methods import REGISTRY, MethodSpec, get_spec, label_of
 from .pipeline import (
-    Prepared, check_checkpoint, check_shapes, label_target, posterior_std_scores, prepare, read_torch_file, training_windows,
+    Prepared, check_checkpoint, check_shapes, fine_tune_windows, label_target, posterior_std_scores, prepare, read_torch_file,
+    training_windows,
 )
 from .train import FitState, fit, make_method, save_atomic, seed_everything
 
@@ -127,10 +128,7 @@ class Estimator:
         """
         seed_everything(self.seed)  # the same seed gives every method the same initial weights where shapes allow
         preset = self.settings(prep.preset)
-        if preset != prep.preset:
-            prep_m = dataclasses.replace(prep, preset=preset)
-        else:
-            prep_m = prep
+        prep_m = dataclasses.replace(prep, preset=preset) if preset != prep.preset else prep
         ds, t = prep.dataset, preset.train
         m = make_method(self.trainer, ds.n_y, ds.n_x, preset.model, t, rnn=self.rnn, device=self.device)
         ck = Path(out_dir) / "checkpoint.pt" if out_dir is not None else None
@@ -173,13 +171,12 @@ class Estimator:
     def _fine_tune(m, prep: Prepared, ck: Path | None, common: dict) -> tuple[FitState, int]:
         """Pretrain on the source windows, then fine-tune on the target windows that hold labels."""
         t = prep.preset.train
-        w = prep.windows
-        target = w.subset(np.flatnonzero((w.domain == 0) & w.mask.any(axis=(1, 2))))
+        source, target = fine_tune_windows(prep)
         if not len(target):
             raise DataError("gru-ft fine-tunes on labelled target seconds: give some (--target-labels SECONDS, "
                             "or --set target_label_s=SECONDS in the grid)")
         ck0 = ck.with_name("checkpoint_pretrain.pt") if ck is not None else None
-        pre = fit(m, w.subset(np.flatnonzero(w.domain == 1)), t, checkpoint=ck0, val_windows=prep.val_windows, **common)
+        pre = fit(m, source, t, checkpoint=ck0, val_windows=prep.val_windows, **common)
         for group in m.opt.param_groups:  # a fresh start of the optimiser's step size; a resumed one keeps its own
             group["lr"] = t.finetune_lr
         tune = dataclasses.replace(t, epochs=t.finetune_epochs, patience=0)

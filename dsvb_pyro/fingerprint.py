@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .methods import ALL_LABELS
+from .methods import RUN_FOLDERS
 
 FILE = "fingerprint.json"
 FORMAT = "dsvb_pyro.fingerprint/1"
@@ -143,8 +143,8 @@ def differences(trained: dict, now: dict) -> list[str]:
     return out
 
 
-#: The method subfolders of a run folder: one per label (methods.py), and `oracle`, where older versions saved the oracle.
-METHOD_DIRS = (*ALL_LABELS, "oracle")
+#: The method subfolders of a run folder (methods.RUN_FOLDERS).
+METHOD_DIRS = RUN_FOLDERS
 
 
 def run_files(folder: Path) -> list[Path]:

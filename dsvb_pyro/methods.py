@@ -61,6 +61,10 @@ TABLE1_METHODS = ("gru", "lstm", "dsvb-gru", "dsvb-lstm", "dsvb-gru-nodat", "ora
 ALL_LABELS = tuple(dict.fromkeys([*LABELS, *(f"dsvb{plus}-{rnn}{nodat}" for plus in ("", "+") for rnn in ("gru", "lstm")
                                               for nodat in ("", "-nodat"))]))
 
+#: The names a run folder's method subfolders may have: every label, and `oracle`, where older
+#: versions saved the oracle (a point-estimate model like the other non-DSVB labels).
+RUN_FOLDERS = (*ALL_LABELS, "oracle")
+
 #: `python -m dsvb_pyro.fit --method` choices; with `--rnn` they name a label (:func:`fit_label`).
 FIT_CHOICES = ("dsvb", "dsvb+", "gru", "lstm", "oracle", "gru-ft")
 

@@ -104,6 +104,12 @@ def training_windows(prep: Prepared, method: str) -> WindowSet:
     return w.subset(np.flatnonzero((w.domain == 1) | w.mask.any(axis=(1, 2))))
 
 
+def fine_tune_windows(prep: Prepared) -> tuple[WindowSet, WindowSet]:
+    """The fine-tuned GRU's two stages: the source windows, then the target windows that hold labelled seconds."""
+    w = prep.windows
+    return w.subset(np.flatnonzero(w.domain == 1)), w.subset(np.flatnonzero((w.domain == 0) & w.mask.any(axis=(1, 2))))
+
+
 def _labelled_target(prep: Prepared) -> WindowSet:
     t = prep.preset.train
     return build_windows(

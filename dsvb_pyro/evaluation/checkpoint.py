@@ -12,10 +12,10 @@ import sys
 from pathlib import Path
 
 from ..data.schema import DataError, RobotDataset, provenance_differences
-from ..methods import ALL_LABELS
+from ..methods import RUN_FOLDERS
 
-#: The run-folder names of point-estimate models: every non-DSVB label, and `oracle` (older versions' oracle folder).
-BASELINE_FOLDERS = frozenset([*(label for label in ALL_LABELS if not label.startswith("dsvb")), "oracle"])
+#: The run-folder names of point-estimate models: every one but DSVB's.
+BASELINE_FOLDERS = frozenset(name for name in RUN_FOLDERS if not name.startswith("dsvb"))
 
 
 def find_model_dirs(checkpoint: Path) -> tuple[Path, dict[str, Path]]:
