@@ -3,13 +3,20 @@
     python benchmarks/label_efficiency.py [--csv docs/results/labels_runs.csv] [--figure docs/figures/label_efficiency.png]
 
 The grid runs (python -m dsvb_pyro.experiment --set target_label_s=SECONDS ...) record the
-labelled seconds per target configuration in the preset column (`+target_label_s=30.0`;
-none: zero-shot) and the selection in `+label_select=...` (none: first). Per scenario, budget
-and method this prints the mean +- sd over seeds of the target RMSE per state group in
-physical units, the share of the gap from the source-only GRU (zero-shot) to the oracle GRU
-that each method closes, and each method's error relative to the best GRU given the same
-labels. The figure: target RMSE against labelled seconds (log axis), one panel per scenario
-and state group, mean +- sd over seeds, the zero-shot GRU and the oracle as horizontal lines.
+labelled seconds per target configuration and their selection in the CSV's `target_label_s`
+and `label_select` columns (0: zero-shot). Printed:
+
+* zero-shot, per scenario: DSVB+ against the GRU on the source and the target, the ratio of
+  their means over the seeds both have (with `--table1`, the paper's DSVB against the GRU from
+  the Table I CSV beside it);
+* per scenario, budget and method: the mean +- sd over seeds of the target RMSE per state
+  group in physical units, the share of the gap from the source-only GRU (zero-shot) to the
+  oracle GRU that each method closes, and each method's error relative to the best GRU given
+  the same labels.
+
+The figure: target RMSE against labelled seconds (log axis), one panel per scenario with
+labelled runs and per state group, mean +- sd over seeds, the zero-shot GRU, the zero-shot
+DSVB+ and the oracle as horizontal lines.
 """
 
 from __future__ import annotations
@@ -21,25 +28,40 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from dsvb_pyro.experiments.store import read_runs
+
 GROUPS = (("force", "N"), ("markers", "mm"))
 GRUS = ("gru", "gru-ft")
 
 
-def _setting(preset: str, name: str, default):
-    for part in preset.split("+")[1:]:
-        key, _, value = part.partition("=")
-        if key == name:
-            return type(default)(value)
-    return default
-
-
-def runs(csv: Path) -> pd.DataFrame:
-    """The target rows of the grid CSV with `seconds` and `select` columns parsed from the preset label."""
-    df = pd.read_csv(csv)
-    df = df[df.domain == "target"].copy()
-    df["seconds"] = [_setting(p, "target_label_s", 0.0) for p in df.preset]
-    df["select"] = [_setting(p, "label_select", "first") for p in df.preset]
+def runs(csv: Path, domain: str = "target") -> pd.DataFrame:
+    """The rows of one domain of the grid CSV, the budget as `seconds` and the selection as `select`."""
+    df = read_runs(csv)
+    df = df[df.domain == domain].copy()
+    df["seconds"] = df["target_label_s"].astype(float)
+    df["select"] = df["label_select"].astype(str)
     return df
+
+
+def zero_shot_ratios(csv: Path, method: str = "dsvb+-gru", baseline: str = "gru") -> pd.DataFrame:
+    """Per scenario, zero-shot: `method` / `baseline` for each domain and state group (physical units), the
+    ratio of the means over the seeds both have."""
+    rows = []
+    both = pd.concat([runs(csv, "source"), runs(csv, "target")])
+    both = both[both.seconds == 0]
+    for sc, sub in both.groupby("scenario"):
+        seeds = sorted(set(sub[sub.method == method].seed) & set(sub[sub.method == baseline].seed))
+        if not seeds:
+            continue
+        row = {"scenario": int(sc), "seeds": ", ".join(str(int(k)) for k in seeds)}
+        for domain in ("source", "target"):
+            for g, _ in GROUPS:
+                col = f"rmse_{g}_phys"
+                m, b = (sub[(sub.method == x) & (sub.domain == domain) & sub.seed.isin(seeds)][col].mean()
+                        for x in (method, baseline))
+                row[f"{domain} {g}"] = m / b
+        rows.append(row)
+    return pd.DataFrame(rows)
 
 
 def summary(df: pd.DataFrame) -> pd.DataFrame:
@@ -81,7 +103,7 @@ def figure(s: pd.DataFrame, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    scenarios = sorted(s.scenario.unique())
+    scenarios = sorted(s[s.seconds > 0].scenario.unique())
     fig, axes = plt.subplots(len(GROUPS), len(scenarios), figsize=(4.2 * len(scenarios), 3.4 * len(GROUPS)), squeeze=False)
     first = s[s["select"] == "first"]
     for j, sc in enumerate(scenarios):
@@ -115,7 +137,17 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--csv", type=Path, default=Path("docs/results/labels_runs.csv"))
     p.add_argument("--figure", type=Path, default=Path("docs/figures/label_efficiency.png"))
+    p.add_argument("--table1", type=Path, default=None,
+                   help="a Table I grid CSV: print the paper's DSVB-GRU / GRU beside DSVB+ / GRU (zero-shot)")
     args = p.parse_args(argv)
+    zs = zero_shot_ratios(args.csv)
+    if len(zs):
+        print("zero-shot, DSVB+-GRU / GRU (ratio of mean RMSE in physical units over the seeds both have):")
+        print(zs.to_markdown(index=False, floatfmt=".2f"))
+        if args.table1:
+            print("\nzero-shot, the paper's DSVB-GRU / GRU (the Table I CSV, its own preset and scaling):")
+            print(zero_shot_ratios(args.table1, method="dsvb-gru").to_markdown(index=False, floatfmt=".2f"))
+        print()
     s = summary(runs(args.csv))
     ref = s[s.seconds == 0]
     print("zero-shot and oracle (target RMSE, mean ± sd over seeds):")

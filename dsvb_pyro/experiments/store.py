@@ -13,10 +13,13 @@ from pathlib import Path
 import pandas as pd
 
 from . import ExperimentError
+from .presets import resolve_preset
 
 METRICS = ("rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys")
+#: The labelled-target settings of a run, spelled out beside the preset label that also names them.
+LABEL_COLUMNS = ("target_label_s", "label_select")
 COLUMNS = (
-    "scenario", "method", "seed", "domain", *METRICS, "preset", "wall_s", "train_s", "epochs",
+    "scenario", "method", "seed", "domain", *METRICS, "preset", *LABEL_COLUMNS, "wall_s", "train_s", "epochs",
     "scenario_name", "samples", "data", "simulator", "date", "host", "cpu", "cpus", "workers", "torch", "version", "device",
 )
 KEY = ("scenario", "method", "seed", "preset")
@@ -27,11 +30,24 @@ def run_dir(out: Path, preset: str, scenario: int, method: str, seed: int) -> Pa
 
 
 def read_runs(csv_path: Path) -> pd.DataFrame:
-    """The CSV as a DataFrame (empty with the standard columns if absent)."""
+    """The CSV as a DataFrame (empty with the standard columns if absent). A CSV written before the
+    :data:`LABEL_COLUMNS` existed gets them from each row's preset label, which names the same settings."""
     p = Path(csv_path)
     if not p.is_file() or p.stat().st_size == 0:
         return pd.DataFrame(columns=list(COLUMNS))
-    return pd.read_csv(p)
+    df = pd.read_csv(p)
+    missing = [c for c in LABEL_COLUMNS if c not in df.columns]
+    if missing and "preset" in df.columns:
+        settings = {name: label_settings(name) for name in df["preset"].astype(str).unique()}
+        for c in missing:
+            df[c] = [settings[name][c] for name in df["preset"].astype(str)]
+    return df
+
+
+def label_settings(preset: str) -> dict:
+    """The :data:`LABEL_COLUMNS` of a preset label such as ``fast+scaling=standard+target_label_s=30.0``."""
+    t = resolve_preset(preset).train
+    return {"target_label_s": float(t.target_label_s), "label_select": str(t.label_select)}
 
 
 def done_keys(csv_path: Path) -> set:
