@@ -79,6 +79,8 @@ class TrainConfig:
     target_label_s: float = 0.0
     label_select: str = "first"  # first | random | uncertain (DSVB's posterior std after half the epochs)
     label_segment_s: float = 10.0  # segment length of random and uncertain selection
+    # share of every batch drawn from the target windows that hold labelled seconds (0: drawn as any window)
+    labelled_share: float = 0.0
     # gru-ft: after pretraining on the source, this many epochs on the labelled target windows at this step size
     finetune_epochs: int = 25
     finetune_lr: float = 3e-4
@@ -110,6 +112,8 @@ class TrainConfig:
             raise ConfigError(f"target_label_s must be a finite number of seconds >= 0, got {self.target_label_s}")
         if self.label_select not in LABEL_SELECTIONS:
             raise ConfigError(f"label_select must be one of {', '.join(LABEL_SELECTIONS)}, got {self.label_select!r}")
+        if not (math.isfinite(self.labelled_share) and 0.0 <= self.labelled_share < 1.0):
+            raise ConfigError(f"labelled_share must be in [0, 1), got {self.labelled_share}")
         if not (math.isfinite(self.label_segment_s) and self.label_segment_s > 0):
             raise ConfigError(f"label_segment_s must be positive, got {self.label_segment_s}")
         if self.scaling not in SCALINGS:

@@ -179,7 +179,8 @@ class Estimator:
         pre = fit(m, source, t, checkpoint=ck0, val_windows=prep.val_windows, **common)
         for group in m.opt.param_groups:  # a fresh start of the optimiser's step size; a resumed one keeps its own
             group["lr"] = t.finetune_lr
-        tune = dataclasses.replace(t, epochs=t.finetune_epochs, patience=0)
+        # The second stage trains on labelled target windows alone: no share to give them.
+        tune = dataclasses.replace(t, epochs=t.finetune_epochs, patience=0, labelled_share=0.0)
         return fit(m, target, tune, checkpoint=ck, **common), pre.epoch
 
     def _names_from(self, ds: RobotDataset) -> None:

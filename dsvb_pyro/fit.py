@@ -74,6 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "largest (train dsvb first: the other methods then get the same labels) (default first)")
     p.add_argument("--label-segment", type=float_range(0.0, lo_open=True), metavar="SECONDS",
                    help="segment length of random and uncertain label selection (default 10)")
+    p.add_argument("--labelled-share", type=float_range(0.0, 1.0, hi_open=True), metavar="SHARE",
+                   help="draw this share, in [0, 1), of every training batch from the target windows that hold "
+                   "labelled seconds (default 0: as often as any other window; needs --target-labels)")
     p.add_argument("--epochs", type=positive_int, help="override the preset's number of epochs (>= 1)")
     p.add_argument("--adv-weight", type=float_range(0.0), help="override the adversarial weight (finite, >= 0)")
     p.add_argument("--posterior-label-weight", type=float_range(0.0), metavar="ALPHA",
@@ -198,6 +201,10 @@ def run(args) -> dict:
         train_over.update(target_label_s=args.target_labels, label_select=args.label_select)
         if args.label_segment is not None:
             train_over["label_segment_s"] = args.label_segment
+        if args.labelled_share:
+            train_over["labelled_share"] = args.labelled_share
+    elif args.labelled_share:
+        raise DataError("--labelled-share needs --target-labels: without labelled target seconds there is nothing to share")
     model_over = {"decoder_memory": False} if args.decoder_without_memory else {}
     scenario = scenario_from(args)
     # The user's settings beat a method's own (dsvb+ --posterior-label-weight 3 trains alpha 3).

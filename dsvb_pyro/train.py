@@ -239,8 +239,11 @@ def fit(
     """
     seed_everything(seed)
     share = train_cfg.target_share if method.name == "dsvb" else 0.0
-    domain = windows.domain if method.name == "dsvb" else np.ones(len(windows), dtype=np.float32)
-    sampler = DomainMixBatchSampler(domain, train_cfg.batch_size, target_share=share, seed=seed, drop_last=False)
+    # Baselines draw every window alike (all count as source) unless labelled target windows get a share.
+    alike = method.name != "dsvb" and not train_cfg.labelled_share
+    domain = np.ones(len(windows), dtype=np.float32) if alike else windows.domain
+    sampler = DomainMixBatchSampler(domain, train_cfg.batch_size, target_share=share, seed=seed, drop_last=False,
+                                    labelled=windows.mask.any(axis=(1, 2)), labelled_share=train_cfg.labelled_share)
     state = FitState()
     if resume and checkpoint is not None and Path(checkpoint).exists():
         ck = load_checkpoint(checkpoint)

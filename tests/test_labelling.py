@@ -179,3 +179,40 @@ def test_gru_ft_pretrains_on_the_source_alone_then_fine_tunes_on_the_labelled_ta
         return float((((est.predict_scaled(y) - x) ** 2) * m).sum() / m.sum())
 
     assert mse(ft) < mse(source_only)
+
+
+def test_labelled_share_brings_the_labelled_target_windows_into_every_batch(smoke_data, monkeypatch, capsys):
+    """With `labelled_share`, each training batch of DSVB and of the GRU holds that share of target windows with
+    labels (far more than their share of the pool); gru-ft's target-only second stage trains as before; the
+    fit command refuses the option without labelled target seconds."""
+    from dsvb_pyro import fit as fit_cli
+    from dsvb_pyro import train
+    from dsvb_pyro.estimator import Estimator
+    from dsvb_pyro.pipeline import prepare
+
+    prep = prepare(smoke_data, get_scenario(1), _preset(target_label_s=6.0, labelled_share=0.25))
+    w = prep.windows
+    assert (w.mask.any(axis=(1, 2)) & (w.domain == 0)).mean() < 0.1
+    shares = []
+
+    def spy(original):
+        def wrapped(self, batch):
+            has = batch["mask"].flatten(1).any(dim=1) & (batch["domain"] == 0)
+            shares.append((int(has.sum()), len(has)))
+            return original(self, batch)
+        return wrapped
+
+    monkeypatch.setattr(train.DSVBMethod, "train_step", spy(train.DSVBMethod.train_step))
+    monkeypatch.setattr(train.BaselineMethod, "train_step", spy(train.BaselineMethod.train_step))
+    full = prep.preset.train.batch_size
+    for label in ("dsvb-gru", "gru"):
+        shares.clear()
+        Estimator(label).fit_prepared(prep, progress=False)
+        full_batches = [n for n, size in shares if size == full]  # an epoch's last batch may be short
+        assert len(full_batches) >= 2 and min(full_batches) >= round(0.25 * full)
+    shares.clear()
+    Estimator("gru-ft").fit_prepared(prep, progress=False)
+    assert shares[-1][0] == shares[-1][1]  # the second stage: labelled target windows only
+    capsys.readouterr()
+    assert fit_cli.main(["--data", str(smoke_data.meta.get("path", "unused")), "--labelled-share", "0.25"]) == 3
+    assert "--labelled-share needs --target-labels" in capsys.readouterr().err

@@ -294,3 +294,30 @@ def test_sampler_source_only_and_determinism():
         DomainMixBatchSampler(np.zeros(10), 4)
     with pytest.raises(DataError, match="target_share"):
         DomainMixBatchSampler(domain, 4, target_share=1.0)
+
+
+def test_sampler_gives_labelled_target_windows_their_share():
+    """labelled_share draws that share of every batch from the labelled target windows (a permutation
+    of them per pass), out of the target part for DSVB's mixed batches and out of the source part where
+    there is no target part (the baselines); at 0 the batches are those of a sampler without it."""
+    domain = np.array([1.0] * 100 + [0.0] * 300)
+    labelled = np.zeros(400, bool)
+    labelled[100:110] = True
+    plain = list(DomainMixBatchSampler(domain, 20, target_share=0.5, seed=3))
+    assert list(DomainMixBatchSampler(domain, 20, target_share=0.5, seed=3, labelled=labelled, labelled_share=0.0)) == plain
+    mixed = DomainMixBatchSampler(domain, 20, target_share=0.5, seed=3, labelled=labelled, labelled_share=0.25)
+    assert (mixed.n_source_per_batch, mixed.n_target_per_batch, mixed.n_labelled_per_batch) == (10, 5, 5)
+    batches = list(mixed)
+    assert len(batches) == 10 and all(len(b) == 20 and (domain[b] == 1).sum() == 10 for b in batches)
+    tail = np.concatenate([b[-5:] for b in batches])  # the labelled part of each batch
+    assert labelled[tail].all()
+    for k in range(5):
+        assert sorted(tail[10 * k : 10 * k + 10]) == list(range(100, 110))
+    # Baselines: source + labelled target windows, no target share
+    base = DomainMixBatchSampler(domain[:110], 20, target_share=0.0, seed=3, labelled=labelled[:110], labelled_share=0.25)
+    assert (base.n_source_per_batch, base.n_labelled_per_batch) == (15, 5) and len(base) == 7
+    assert all((domain[:110][b] == 0).sum() == 5 for b in base)
+    with pytest.raises(DataError, match="labelled_share"):
+        DomainMixBatchSampler(domain, 20, labelled=labelled, labelled_share=1.0)
+    with pytest.raises(DataError, match="leave no source window"):
+        DomainMixBatchSampler(domain, 4, target_share=0.5, labelled=labelled, labelled_share=0.9)

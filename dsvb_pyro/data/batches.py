@@ -62,12 +62,21 @@ class DomainMixBatchSampler(torch.utils.data.Sampler):
     batch holds only the remaining source windows (its target part shrunk to
     keep the share).
 
+    ``labelled`` (a boolean per window) and ``labelled_share``: a few labelled
+    target windows would otherwise be drawn as rarely as any target window (a
+    30-s label budget is about 1 % of a target pool); with ``labelled_share > 0``
+    ``round(labelled_share * batch_size)`` windows of every batch come from the
+    labelled target windows (successive permutations, cycled), taken out of the
+    batch's target part when that is large enough, else out of its source part.
+    With ``labelled_share=0`` (default) the batches are exactly those without it.
+
     Deterministic given ``seed`` and the epoch: epoch ``e`` is shuffled with
     ``numpy.random.default_rng([seed, e])``; :meth:`set_epoch` sets ``e``, and
     each iteration otherwise advances it by one.
     """
 
-    def __init__(self, domain, batch_size: int, target_share: float = 0.5, seed: int = 0, drop_last: bool = True):
+    def __init__(self, domain, batch_size: int, target_share: float = 0.5, seed: int = 0, drop_last: bool = True,
+                 labelled=None, labelled_share: float = 0.0):
         if isinstance(domain, WindowSet):
             domain = domain.domain
         domain = np.asarray(domain).reshape(-1)
@@ -90,6 +99,26 @@ class DomainMixBatchSampler(torch.utils.data.Sampler):
             raise DataError(
                 f"target_share={target_share} with batch_size={batch_size} leaves no source window per batch"
             )
+        if not 0.0 <= labelled_share < 1.0:
+            raise DataError(f"labelled_share must be in [0, 1); got {labelled_share}")
+        self.labelled_idx = self.target_idx[:0]
+        self.n_labelled_per_batch = 0
+        if labelled_share > 0:
+            labelled = np.asarray(labelled if labelled is not None else np.zeros(len(domain), bool), bool).reshape(-1)
+            if labelled.shape != domain.shape:
+                raise DataError(f"labelled has {labelled.size} entries for {domain.size} windows")
+            self.labelled_idx = np.flatnonzero(labelled & (domain == TARGET))
+            if len(self.labelled_idx):
+                n_lab = max(1, int(round(labelled_share * self.batch_size)))
+                from_target = min(n_lab, self.n_target_per_batch)
+                self.n_target_per_batch -= from_target
+                self.n_source_per_batch -= n_lab - from_target
+                self.n_labelled_per_batch = n_lab
+                if self.n_source_per_batch < 1:
+                    raise DataError(
+                        f"labelled_share={labelled_share} and target_share={target_share} with batch_size={batch_size} "
+                        "leave no source window per batch"
+                    )
         self.seed = int(seed)
         self.drop_last = bool(drop_last)
         self.epoch = 0
@@ -116,8 +145,12 @@ class DomainMixBatchSampler(torch.utils.data.Sampler):
         if self.drop_last and n_batches * ns > n_src:
             src = np.concatenate([src, self._draw(rng, self.source_idx, n_batches * ns - n_src)])
         tgt = self._draw(rng, self.target_idx, n_batches * nt) if nt else self.target_idx[:0]
+        nl = self.n_labelled_per_batch
+        lab = self._draw(rng, self.labelled_idx, n_batches * nl) if nl else self.labelled_idx[:0]
         for b in range(n_batches):
             s = src[b * ns : (b + 1) * ns]
             n_t = nt if len(s) == ns else int(round(nt * len(s) / ns))
+            n_l = nl if len(s) == ns else int(round(nl * len(s) / ns))
             t = tgt[b * nt : b * nt + n_t]
-            yield [int(i) for i in s] + [int(i) for i in t]
+            labelled = lab[b * nl : b * nl + n_l]
+            yield [int(i) for i in s] + [int(i) for i in t] + [int(i) for i in labelled]
