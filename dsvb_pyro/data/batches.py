@@ -63,8 +63,8 @@ class DomainMixBatchSampler(torch.utils.data.Sampler):
     keep the share).
 
     ``labelled`` (a boolean per window) and ``labelled_share``: a few labelled
-    target windows would otherwise be drawn as rarely as any target window (a
-    30-s label budget is about 1 % of a target pool); with ``labelled_share > 0``
+    target windows would otherwise be drawn as rarely as any target window (30 labelled
+    seconds touch 2 % of the `fast` preset's target windows); with ``labelled_share > 0``
     ``round(labelled_share * batch_size)`` windows of every batch come from the
     labelled target windows (successive permutations, cycled), taken out of the
     batch's target part when that is large enough, else out of its source part.
