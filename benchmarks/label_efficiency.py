@@ -12,7 +12,8 @@ and `label_select` columns (0: zero-shot). Printed:
 * per scenario, budget and method: the mean +- sd over seeds of the target RMSE per state
   group in physical units, the share of the gap from the source-only GRU (zero-shot) to the
   oracle GRU that each method closes, and each method's error relative to the best GRU given
-  the same labels.
+  the same labels (any of `gru`, `gru-ft`, with or without a labelled share; a run with
+  `labelled_share` is shown as `METHOD, share R`).
 
 The figure: target RMSE against labelled seconds (log axis), one panel per scenario with
 labelled runs and per state group, mean +- sd over seeds, the zero-shot GRU, the zero-shot
@@ -40,6 +41,9 @@ def runs(csv: Path, domain: str = "target") -> pd.DataFrame:
     df = df[df.domain == domain].copy()
     df["seconds"] = df["target_label_s"].astype(float)
     df["select"] = df["label_select"].astype(str)
+    df["base"] = df["method"].astype(str)  # the method, whatever its batches; `method` names the variant
+    share = df["labelled_share"].astype(float)
+    df["method"] = [m if not r else f"{m}, share {r:g}" for m, r in zip(df["base"], share)]
     return df
 
 
@@ -67,7 +71,7 @@ def zero_shot_ratios(csv: Path, method: str = "dsvb+-gru", baseline: str = "gru"
 def summary(df: pd.DataFrame) -> pd.DataFrame:
     """Mean, sd and count over seeds per (scenario, select, seconds, method) of each group's target RMSE."""
     cols = {f"{g}_{s}": (f"rmse_{g}_phys", s) for g, _ in GROUPS for s in ("mean", "std", "count")}
-    return df.groupby(["scenario", "select", "seconds", "method"]).agg(**cols).reset_index()
+    return df.groupby(["scenario", "select", "seconds", "method", "base"]).agg(**cols).reset_index()
 
 
 def _cell(r, g: str) -> str:
@@ -90,8 +94,8 @@ def gap_table(s: pd.DataFrame) -> pd.DataFrame:
                     if len(zs) and len(oracle):
                         z, o = zs[f"{g}_mean"].iloc[0], oracle[f"{g}_mean"].iloc[0]
                         row[f"{g} gap closed"] = f"{100 * (z - r[f'{g}_mean']) / (z - o):.0f} %"
-                    grus = cell[cell.method.isin(GRUS)]
-                    if len(grus) and r.method not in GRUS:
+                    grus = cell[cell.base.isin(GRUS)]  # every GRU given these labels, whatever its batches
+                    if len(grus) and r.base not in GRUS:
                         row[f"{g} / best GRU"] = f"{r[f'{g}_mean'] / grus[f'{g}_mean'].min():.2f}"
                 rows.append(row)
     return pd.DataFrame(rows).fillna("")

@@ -20,7 +20,7 @@ from dsvb_pyro.methods import DSVB_PLUS_ALPHA
 from dsvb_pyro.data.simulator import ensure_simulated
 
 EXPECTED = {"scenario", "method", "seed", "domain", "rmse", "rmse_force", "rmse_markers", "rmse_force_phys",
-            "rmse_markers_phys", "preset", "target_label_s", "label_select", "wall_s", "epochs"}
+            "rmse_markers_phys", "preset", "target_label_s", "label_select", "labelled_share", "wall_s", "epochs"}
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +44,7 @@ def test_grid_writes_rows_histories_models_and_figures(grid):
     assert len(df) == 4
     assert set(zip(df.method, df.domain)) == {(m, d) for m in ("gru", "dsvb-gru") for d in ("source", "target")}
     assert (df.scenario == 1).all() and (df.seed == 0).all() and (df.preset == "smoke+scaling=paper").all() and (df.epochs == 2).all()
-    assert (df.target_label_s == 0.0).all() and (df.label_select == "first").all()
+    assert (df.target_label_s == 0.0).all() and (df.label_select == "first").all() and (df.labelled_share == 0.0).all()
     assert np.isfinite(df[["rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys", "wall_s"]].to_numpy()).all()
     for m in ("gru", "dsvb-gru"):
         d = run_dir(grid["out"], "smoke+scaling=paper", 1, m, 0)
@@ -302,27 +302,30 @@ def test_dsvb_plus_is_dsvb_with_labels_on_the_encoder_mean(grid, tmp_path):
 def test_labelled_seconds_and_selection_are_columns_of_their_own(grid, tmp_path):
     """A run given target labels records the budget and the selection as columns; a CSV written before
     those columns existed gets them, on reading, from the preset label that names the same settings."""
-    spec = {"scenario": 1, "method": "gru", "seed": 0, "preset": "smoke+scaling=paper+target_label_s=5.0+label_select=random",
+    spec = {"scenario": 1, "method": "gru", "seed": 0,
+            "preset": "smoke+labelled_share=0.25+label_select=random+scaling=paper+target_label_s=5.0",
             "data": str(grid["data"]), "dir": str(tmp_path / "labelled"), "workers": 1}
     res = run_one(spec)
     assert "rows" in res, res.get("error")
-    assert {(r["target_label_s"], r["label_select"]) for r in res["rows"]} == {(5.0, "random")}
+    assert {(r["target_label_s"], r["label_select"], r["labelled_share"]) for r in res["rows"]} == {(5.0, "random", 0.25)}
     csv = tmp_path / "new.csv"
     append_rows(csv, res["rows"])
     assert list(pd.read_csv(csv).columns) == list(COLUMNS)
     old = tmp_path / "old.csv"
-    df = pd.read_csv(grid["csv"]).drop(columns=["target_label_s", "label_select"])
+    df = pd.read_csv(grid["csv"]).drop(columns=["target_label_s", "label_select", "labelled_share"])
     df.loc[0, "preset"] = "smoke+scaling=paper+target_label_s=30.0"
     df.to_csv(old, index=False)
     back = read_runs(old)
     assert back.loc[0, "target_label_s"] == 30.0 and back.loc[1, "target_label_s"] == 0.0
-    assert (back.label_select == "first").all()
+    assert (back.label_select == "first").all() and (back.labelled_share == 0.0).all()
 
 
-def _grid_row(scenario, method, seed, domain, seconds, force, markers):
-    preset = "fast+scaling=standard" + (f"+target_label_s={seconds:.1f}" if seconds else "")
+def _grid_row(scenario, method, seed, domain, seconds, force, markers, share=0.0):
+    preset = ("fast" + (f"+labelled_share={share}" if share else "") + "+scaling=standard"
+              + (f"+target_label_s={seconds:.1f}" if seconds else ""))
     return {"scenario": scenario, "method": method, "seed": seed, "domain": domain, "preset": preset,
-            "target_label_s": float(seconds), "label_select": "first", "rmse_force_phys": force, "rmse_markers_phys": markers}
+            "target_label_s": float(seconds), "label_select": "first", "labelled_share": share,
+            "rmse_force_phys": force, "rmse_markers_phys": markers}
 
 
 def test_label_efficiency_report_computes_gaps_and_ratios_from_the_rows(tmp_path):
@@ -337,6 +340,7 @@ def test_label_efficiency_report_computes_gaps_and_ratios_from_the_rows(tmp_path
             rows.append(_grid_row(1, "gru", seed, domain, 30, 0.6, 6.0))
             rows.append(_grid_row(1, "gru-ft", seed, domain, 30, 0.5 + 0.1 * seed, 8.0))
             rows.append(_grid_row(1, "dsvb+-gru", seed, domain, 30, 0.3, 4.0))
+            rows.append(_grid_row(1, "gru", seed, domain, 30, 0.4, 7.0, share=0.25))  # a GRU given the same labels
         rows.append(_grid_row(1, "dsvb+-gru", seed, "source", 0, 0.12, 11.0))
         rows.append(_grid_row(1, "dsvb+-gru", seed, "target", 0, 0.9, 9.0))
     rows.append(_grid_row(1, "gru", 2, "source", 0, 5.0, 50.0))  # no DSVB+ seed 2: left out of the ratios
@@ -348,9 +352,10 @@ def test_label_efficiency_report_computes_gaps_and_ratios_from_the_rows(tmp_path
     assert zs["source force"] == pytest.approx(1.2) and zs["source markers"] == pytest.approx(1.1)
     assert zs["target force"] == pytest.approx(0.9) and zs["target markers"] == pytest.approx(0.9)
     gaps = le.gap_table(le.summary(le.runs(csv))).set_index("method")
-    # force: zero-shot GRU 1.0, oracle 0.2; DSVB+ 0.3 closes (1.0 - 0.3) / 0.8 of the gap; the best GRU is gru-ft (0.55)
-    assert gaps.loc["dsvb+-gru", "force gap closed"] == "88 %"
-    assert float(gaps.loc["dsvb+-gru", "force / best GRU"]) == pytest.approx(0.3 / 0.55, abs=0.005)
+    # force: zero-shot GRU 1.0, oracle 0.2; DSVB+ 0.3 closes (1.0 - 0.3) / 0.8 of the gap; the best GRU is the
+    # GRU with a labelled share on the forces (0.4), the plain GRU on the markers (6.0)
+    assert gaps.loc["dsvb+-gru", "force gap closed"] == "88 %" and gaps.loc["gru, share 0.25", "force gap closed"] == "75 %"
+    assert float(gaps.loc["dsvb+-gru", "force / best GRU"]) == pytest.approx(0.3 / 0.4, abs=0.005)
     assert float(gaps.loc["dsvb+-gru", "markers / best GRU"]) == pytest.approx(4.0 / 6.0, abs=0.005)
     assert le.main(["--csv", str(csv), "--figure", str(tmp_path / "le.png")]) == 0
     assert (tmp_path / "le.png").stat().st_size > 1000

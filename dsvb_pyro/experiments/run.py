@@ -24,7 +24,7 @@ from ..estimator import Estimator
 from ..methods import get_spec
 from ..pipeline import prepare
 from .presets import resolve_preset
-from .store import METRICS
+from .store import METRICS, label_settings
 
 
 def _cpu_name() -> str:
@@ -73,7 +73,7 @@ def run_one(spec: dict) -> dict:
         wall = time.perf_counter() - t0
         common = {
             "scenario": spec["scenario"], "method": method, "seed": spec["seed"], "preset": spec["preset"],
-            "target_label_s": float(prep.preset.train.target_label_s), "label_select": prep.preset.train.label_select,
+            **label_settings(spec["preset"]),
             "wall_s": round(wall, 2), "train_s": round(model.meta["train_seconds"], 2), "epochs": model.meta["epochs_completed"],
             "scenario_name": prep.scenario.name, "data": spec["data"], "simulator": prep.dataset.meta.get("simulator_version", ""),
             "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),

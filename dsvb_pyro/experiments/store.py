@@ -17,7 +17,7 @@ from .presets import resolve_preset
 
 METRICS = ("rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys")
 #: The labelled-target settings of a run, spelled out beside the preset label that also names them.
-LABEL_COLUMNS = ("target_label_s", "label_select")
+LABEL_COLUMNS = ("target_label_s", "label_select", "labelled_share")
 COLUMNS = (
     "scenario", "method", "seed", "domain", *METRICS, "preset", *LABEL_COLUMNS, "wall_s", "train_s", "epochs",
     "scenario_name", "samples", "data", "simulator", "date", "host", "cpu", "cpus", "workers", "torch", "version", "device",
@@ -47,7 +47,8 @@ def read_runs(csv_path: Path) -> pd.DataFrame:
 def label_settings(preset: str) -> dict:
     """The :data:`LABEL_COLUMNS` of a preset label such as ``fast+scaling=standard+target_label_s=30.0``."""
     t = resolve_preset(preset).train
-    return {"target_label_s": float(t.target_label_s), "label_select": str(t.label_select)}
+    return {"target_label_s": float(t.target_label_s), "label_select": str(t.label_select),
+            "labelled_share": float(t.labelled_share)}
 
 
 def done_keys(csv_path: Path) -> set:
