@@ -12,8 +12,8 @@ and `label_select` columns (0: zero-shot). Printed:
 * per scenario, budget and method: the mean +- sd over seeds of the target RMSE per state
   group in physical units, the share of the gap from the source-only GRU (zero-shot) to the
   oracle GRU that each method closes, and each method's error relative to the best GRU given
-  the same labels (any of `gru`, `gru-ft`, with or without a labelled share; a run with
-  `labelled_share` is shown as `METHOD, share R`).
+  the same labels (any of `gru`, `gru-ft`, whatever their other settings). A run with settings
+  beyond the scaling and the labels is its own row, named by them: `gru, labelled_share=0.25`.
 
 The figure: target RMSE against labelled seconds (log axis), one panel per scenario with
 labelled runs and per state group, mean +- sd over seeds, the zero-shot GRU, the zero-shot
@@ -41,10 +41,19 @@ def runs(csv: Path, domain: str = "target") -> pd.DataFrame:
     df = df[df.domain == domain].copy()
     df["seconds"] = df["target_label_s"].astype(float)
     df["select"] = df["label_select"].astype(str)
-    df["base"] = df["method"].astype(str)  # the method, whatever its batches; `method` names the variant
-    share = df["labelled_share"].astype(float)
-    df["method"] = [m if not r else f"{m}, share {r:g}" for m, r in zip(df["base"], share)]
+    df["base"] = df["method"].astype(str)  # the method, whatever its other settings; `method` names the variant
+    df["method"] = [_variant(m, p) for m, p in zip(df["base"], df["preset"].astype(str))]
     return df
+
+
+def _variant(method: str, preset: str) -> str:
+    """`method`, then any setting of the preset label other than the scaling and the labels' budget and
+    selection (which have columns of their own): e.g. ``gru, labelled_share=0.25``."""
+    extra = [part for part in preset.split("+")[1:] if part.partition("=")[0] not in _OWN_COLUMNS]
+    return ", ".join([method, *extra])
+
+
+_OWN_COLUMNS = ("scaling", "target_label_s", "label_select")
 
 
 def zero_shot_ratios(csv: Path, method: str = "dsvb+-gru", baseline: str = "gru") -> pd.DataFrame:

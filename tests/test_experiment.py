@@ -354,7 +354,7 @@ def test_label_efficiency_report_computes_gaps_and_ratios_from_the_rows(tmp_path
     gaps = le.gap_table(le.summary(le.runs(csv))).set_index("method")
     # force: zero-shot GRU 1.0, oracle 0.2; DSVB+ 0.3 closes (1.0 - 0.3) / 0.8 of the gap; the best GRU is the
     # GRU with a labelled share on the forces (0.4), the plain GRU on the markers (6.0)
-    assert gaps.loc["dsvb+-gru", "force gap closed"] == "88 %" and gaps.loc["gru, share 0.25", "force gap closed"] == "75 %"
+    assert gaps.loc["dsvb+-gru", "force gap closed"] == "88 %" and gaps.loc["gru, labelled_share=0.25", "force gap closed"] == "75 %"
     assert float(gaps.loc["dsvb+-gru", "force / best GRU"]) == pytest.approx(0.3 / 0.4, abs=0.005)
     assert float(gaps.loc["dsvb+-gru", "markers / best GRU"]) == pytest.approx(4.0 / 6.0, abs=0.005)
     assert le.main(["--csv", str(csv), "--figure", str(tmp_path / "le.png")]) == 0
