@@ -6,9 +6,9 @@ The grid runs (python -m dsvb_pyro.experiment --set target_label_s=SECONDS ...) 
 labelled seconds per target configuration and their selection in the CSV's `target_label_s`
 and `label_select` columns (0: zero-shot). Printed:
 
-* zero-shot, per scenario: DSVB+ against the GRU on the source and the target, the ratio of
-  their means over the seeds both have (with `--table1`, the paper's DSVB against the GRU from
-  the Table I CSV beside it);
+* per scenario and budget: DSVB+ against the GRU given the same labels, on the source and the
+  target, the ratio of their means over the seeds both have (with `--table1`, the paper's DSVB
+  against the GRU from the Table I CSV beside it, zero-shot);
 * per scenario, budget and method: the mean +- sd over seeds of the target RMSE per state
   group in physical units, the share of the gap from the source-only GRU (zero-shot) to the
   oracle GRU that each method closes, and each method's error relative to the best GRU given
@@ -56,17 +56,17 @@ def _variant(method: str, preset: str) -> str:
 _OWN_COLUMNS = ("scaling", "target_label_s", "label_select")
 
 
-def zero_shot_ratios(csv: Path, method: str = "dsvb+-gru", baseline: str = "gru") -> pd.DataFrame:
-    """Per scenario, zero-shot: `method` / `baseline` for each domain and state group (physical units), the
-    ratio of the means over the seeds both have."""
+def ratios(csv: Path, method: str = "dsvb+-gru", baseline: str = "gru") -> pd.DataFrame:
+    """Per scenario and budget (`first` selection): `method` / `baseline` for each domain and state group
+    (physical units), the ratio of the means over the seeds both have; both named as in the `method` column."""
     rows = []
     both = pd.concat([runs(csv, "source"), runs(csv, "target")])
-    both = both[both.seconds == 0]
-    for sc, sub in both.groupby("scenario"):
+    both = both[(both["select"] == "first") | (both.seconds == 0)]
+    for (sc, secs), sub in both.groupby(["scenario", "seconds"]):
         seeds = sorted(set(sub[sub.method == method].seed) & set(sub[sub.method == baseline].seed))
         if not seeds:
             continue
-        row = {"scenario": int(sc), "seeds": ", ".join(str(int(k)) for k in seeds)}
+        row = {"scenario": int(sc), "seconds": secs, "seeds": ", ".join(str(int(k)) for k in seeds)}
         for domain in ("source", "target"):
             for g, _ in GROUPS:
                 col = f"rmse_{g}_phys"
@@ -153,13 +153,14 @@ def main(argv=None) -> int:
     p.add_argument("--table1", type=Path, default=None,
                    help="a Table I grid CSV: print the paper's DSVB-GRU / GRU beside DSVB+ / GRU (zero-shot)")
     args = p.parse_args(argv)
-    zs = zero_shot_ratios(args.csv)
-    if len(zs):
-        print("zero-shot, DSVB+-GRU / GRU (ratio of mean RMSE in physical units over the seeds both have):")
-        print(zs.to_markdown(index=False, floatfmt=".2f"))
+    rt = ratios(args.csv)
+    if len(rt):
+        print("DSVB+-GRU / GRU (the GRU trained on the same labels; ratio of mean RMSE in physical units over the "
+              "seeds both have):")
+        print(rt.to_markdown(index=False, floatfmt=".2f"))
         if args.table1:
             print("\nzero-shot, the paper's DSVB-GRU / GRU (the Table I CSV, its own preset and scaling):")
-            print(zero_shot_ratios(args.table1, method="dsvb-gru").to_markdown(index=False, floatfmt=".2f"))
+            print(ratios(args.table1, method="dsvb-gru").to_markdown(index=False, floatfmt=".2f"))
         print()
     s = summary(runs(args.csv))
     ref = s[s.seconds == 0]

@@ -347,8 +347,9 @@ def test_label_efficiency_report_computes_gaps_and_ratios_from_the_rows(tmp_path
     rows.append(_grid_row(1, "gru", 2, "target", 0, 1.0, 10.0))
     csv = tmp_path / "labels_runs.csv"
     pd.DataFrame(rows).to_csv(csv, index=False)
-    zs = le.zero_shot_ratios(csv).iloc[0]
-    assert zs.seeds == "0, 1"
+    rt = le.ratios(csv).set_index("seconds")
+    zs = rt.loc[0.0]
+    assert zs.seeds == "0, 1" and rt.loc[30.0, "source force"] == pytest.approx(0.3 / 0.6)
     assert zs["source force"] == pytest.approx(1.2) and zs["source markers"] == pytest.approx(1.1)
     assert zs["target force"] == pytest.approx(0.9) and zs["target markers"] == pytest.approx(0.9)
     gaps = le.gap_table(le.summary(le.runs(csv))).set_index("method")
