@@ -242,8 +242,9 @@ def fit(
     # Baselines draw every window alike (all count as source) unless labelled target windows get a share.
     alike = method.name != "dsvb" and not train_cfg.labelled_share
     domain = np.ones(len(windows), dtype=np.float32) if alike else windows.domain
+    labelled = windows.mask.any(axis=(1, 2)) if train_cfg.labelled_share else None  # a pass over every label: only when used
     sampler = DomainMixBatchSampler(domain, train_cfg.batch_size, target_share=share, seed=seed, drop_last=False,
-                                    labelled=windows.mask.any(axis=(1, 2)), labelled_share=train_cfg.labelled_share)
+                                    labelled=labelled, labelled_share=train_cfg.labelled_share)
     state = FitState()
     if resume and checkpoint is not None and Path(checkpoint).exists():
         ck = load_checkpoint(checkpoint)
