@@ -34,6 +34,7 @@ from .data.schema import DataError, RobotDataset, provenance
 from .device import resolve_device
 from .evaluate import evaluate, predict_series, predict_windows
 from .evaluation.predictive import series_posterior
+from .evaluation.scores import gaussian_coverage
 from .methods import REGISTRY, MethodSpec, get_spec, label_of
 from .pipeline import (
     Prepared, check_checkpoint, check_shapes, fine_tune_windows, label_target, posterior_std_scores, prepare, read_torch_file,
@@ -237,14 +238,41 @@ class Estimator:
         n_x = s.shape[-1]
         return self.scalers.x.inverse_transform(s.reshape(-1, n_x)).reshape(s.shape)
 
+    def _data_or(self, dataset: RobotDataset | None, method: str) -> RobotDataset:
+        """`dataset`, else the one this estimator was fitted on (a loaded one has none)."""
+        if dataset is not None:
+            return dataset
+        if self.prep is None:
+            raise DataError(f"a loaded estimator needs the data set to measure on: {method}(dataset)")
+        return self.prep.dataset
+
     def evaluate(self, dataset: RobotDataset | None = None, whole: bool = False) -> dict:
         """RMSE per domain, group and configuration on the Test split (evaluate.evaluate)."""
         self._check_fitted()
-        data = dataset if dataset is not None else (self.prep.dataset if self.prep is not None else None)
-        if data is None:
-            raise DataError("a loaded estimator needs the data set to evaluate on: evaluate(dataset)")
+        data = self._data_or(dataset, "evaluate")
         t = self.preset.train
         return evaluate(self.predict_scaled, data, self.scenario, self.scalers, t.seq_len, t.eval_stride, whole=whole)
+
+    def coverage(self, dataset: RobotDataset | None = None, level: float = 0.9, split: str = "Test") -> dict:
+        """Share of the labelled states inside the `level` interval of the encoder Gaussian along the
+        mean path (:meth:`predict`), per domain and state group: ``{"source": {"force": 0.93, ...}, ...}``.
+        DSVB only; the baselines give no interval."""
+        self._check_fitted()
+        if not self.has_posterior:
+            raise DataError(f"{self.label} gives a point estimate, no interval to cover the states; use a DSVB method")
+        data = self._data_or(dataset, "coverage")
+        out = {}
+        for domain, cfgs in (("source", self.scenario.source), ("target", self.scenario.target)):
+            parts = []
+            for cfg in cfgs:
+                rec = data.get(cfg, split)
+                pred = self.predict(rec.y)
+                n = len(pred.loc)
+                parts.append((pred.loc, pred.scale, np.where(rec.mask[:n], rec.x[:n], 0.0), rec.mask[:n]))
+            loc, scale, truth, mask = (np.concatenate(a) for a in zip(*parts))
+            out[domain] = {g: gaussian_coverage(loc[:, list(idx)], scale[:, list(idx)], truth[:, list(idx)], level, mask[:, list(idx)])
+                           for g, idx in self.state_groups.items()}
+        return out
 
     # ------------------------------------------------------------------ persistence
     def save(self, out_dir: Path) -> Path:

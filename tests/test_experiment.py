@@ -56,6 +56,10 @@ def test_grid_writes_rows_histories_models_and_figures(grid):
         metrics = json.loads((d / "metrics.json").read_text())
         row = df[(df.method == m) & (df.domain == "target")].iloc[0]
         assert row.rmse == pytest.approx(metrics["target"]["rmse"])
+    # coverage of the encoder's 90 % interval: DSVB rows only, a share
+    cov = df[["coverage90_force", "coverage90_markers"]]
+    assert cov[df.method == "gru"].isna().all().all()
+    assert ((cov[df.method == "dsvb-gru"] >= 0) & (cov[df.method == "dsvb-gru"] <= 1)).all().all()
     for name in ("fig3_force_tip_smoke.png", "fig4_tsne_smoke.png", "training_curves_smoke.png"):
         assert (grid["fig"] / name).stat().st_size > 1000
     md = (grid["csv"].parent / "runs_summary.md").read_text()
@@ -360,3 +364,44 @@ def test_label_efficiency_report_computes_gaps_and_ratios_from_the_rows(tmp_path
     assert float(gaps.loc["dsvb+-gru", "markers / best GRU"]) == pytest.approx(4.0 / 6.0, abs=0.005)
     assert le.main(["--csv", str(csv), "--figure", str(tmp_path / "le.png")]) == 0
     assert (tmp_path / "le.png").stat().st_size > 1000
+
+
+def test_coverage_column_is_the_share_inside_the_encoder_interval(grid):
+    """The grid's coverage of a DSVB run is the share of labelled Test states within loc +- 1.645 scale of
+    the saved model's predictions, computed here by hand; a point-estimate model has no interval."""
+    from dsvb_pyro.data.io import load_dataset
+    from dsvb_pyro.data.schema import DataError
+    from dsvb_pyro.estimator import Estimator
+
+    data = load_dataset(grid["data"])
+    model = Estimator.load(run_dir(grid["out"], "smoke+scaling=paper", 1, "dsvb-gru", 0))
+    inside, masks = [], []
+    for cfg in model.scenario.target:
+        rec = data.get(cfg, "Test")
+        pred = model.predict(rec.y)
+        n = len(pred.loc)
+        inside.append(np.abs(rec.x[:n] - pred.loc) <= 1.6448536 * pred.scale)
+        masks.append(rec.mask[:n])
+    inside, masks = np.concatenate(inside), np.concatenate(masks)
+    idx = list(model.state_groups["force"])
+    by_hand = inside[:, idx][masks[:, idx]].mean()
+    df = pd.read_csv(grid["csv"])
+    row = df[(df.method == "dsvb-gru") & (df.domain == "target")].iloc[0]
+    assert row.coverage90_force == pytest.approx(by_hand, abs=1e-6)
+    assert model.coverage(data, level=0.99)["target"]["force"] >= by_hand  # a wider interval covers no less
+    with pytest.raises(DataError, match="point estimate"):
+        Estimator.load(run_dir(grid["out"], "smoke+scaling=paper", 1, "gru", 0)).coverage(data)
+
+
+def test_appending_to_a_csv_without_the_coverage_columns_widens_it(grid, tmp_path):
+    """Rows with coverage appended to a CSV written before those columns existed keep their values: the
+    file is rewritten with every column, the old rows' coverage left empty and their numbers unchanged."""
+    old = tmp_path / "old.csv"
+    before = pd.read_csv(grid["csv"]).drop(columns=["coverage90_force", "coverage90_markers"])
+    before.to_csv(old, index=False)
+    row = {**before.iloc[1].to_dict(), "seed": 7, "coverage90_force": 0.25, "coverage90_markers": 0.5}
+    append_rows(old, [row])
+    after = pd.read_csv(old)
+    assert set(COLUMNS) <= set(after.columns) and len(after) == len(before) + 1
+    assert after["coverage90_force"].iloc[:-1].isna().all() and after["coverage90_force"].iloc[-1] == 0.25
+    pd.testing.assert_frame_equal(after.iloc[:-1][list(before.columns)], before, check_dtype=False)

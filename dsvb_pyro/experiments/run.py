@@ -24,7 +24,7 @@ from ..estimator import Estimator
 from ..methods import get_spec
 from ..pipeline import prepare
 from .presets import resolve_preset
-from .store import METRICS, label_settings
+from .store import COVERAGE, METRICS, label_settings
 
 
 def _cpu_name() -> str:
@@ -67,6 +67,7 @@ def run_one(spec: dict) -> dict:
         device = model.device
         model.meta.update(data=spec["data"], experiment_method=method)
         metrics = model.evaluate()
+        coverage = model.coverage() if model.has_posterior else {}
         model.save(out)
         write_json(out / "history.json", model.fit_state.history, indent=1)
         write_json(out / "metrics.json", metrics)
@@ -84,7 +85,8 @@ def run_one(spec: dict) -> dict:
         for domain in ("source", "target"):
             m = metrics[domain]
             samples = sum(c["samples"] for c in metrics["configurations"].values() if c["domain"] == domain)
-            rows.append({**common, "domain": domain, "samples": samples, **{k: m.get(k) for k in METRICS}})
+            covered = {f"coverage90_{g}": share for g, share in coverage.get(domain, {}).items() if f"coverage90_{g}" in COVERAGE}
+            rows.append({**common, "domain": domain, "samples": samples, **{k: m.get(k) for k in METRICS}, **covered})
         return {"rows": rows, "wall_s": wall}
     except Exception:  # noqa: BLE001 - the parent reports it and the grid goes on
         return {"error": traceback.format_exc(), "wall_s": time.perf_counter() - t0}

@@ -16,10 +16,12 @@ from . import ExperimentError
 from .presets import resolve_preset
 
 METRICS = ("rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys")
+#: Share of the Test states inside the 90 % interval of the encoder Gaussian (methods with a posterior; empty otherwise).
+COVERAGE = ("coverage90_force", "coverage90_markers")
 #: The labelled-target settings of a run, spelled out beside the preset label that also names them.
 LABEL_COLUMNS = ("target_label_s", "label_select", "labelled_share")
 COLUMNS = (
-    "scenario", "method", "seed", "domain", *METRICS, "preset", *LABEL_COLUMNS, "wall_s", "train_s", "epochs",
+    "scenario", "method", "seed", "domain", *METRICS, *COVERAGE, "preset", *LABEL_COLUMNS, "wall_s", "train_s", "epochs",
     "scenario_name", "samples", "data", "simulator", "date", "host", "cpu", "cpus", "workers", "torch", "version", "device",
 )
 KEY = ("scenario", "method", "seed", "preset")
@@ -97,6 +99,8 @@ def append_rows(csv_path: Path, rows: list[dict]) -> None:
             header = next(csv.reader(f), None)
         if header:
             fields = header
+        if header and set(COLUMNS) - set(header):
+            fields = _widen(p, header)
     with p.open("a", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
         if new:
@@ -105,3 +109,15 @@ def append_rows(csv_path: Path, rows: list[dict]) -> None:
             w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in fields})
         f.flush()
         os.fsync(f.fileno())
+
+
+def _widen(p: Path, header: list[str]) -> list[str]:
+    """Rewrite a CSV written before some of :data:`COLUMNS` existed with all of them (the new ones
+    empty in the old rows, the label columns from their presets), so that no new value is dropped."""
+    df = read_runs(p)
+    fields = header + [c for c in COLUMNS if c not in header]
+    df = df.reindex(columns=fields)
+    tmp = p.with_name(p.name + ".tmp")
+    df.to_csv(tmp, index=False)
+    os.replace(tmp, p)
+    return fields
