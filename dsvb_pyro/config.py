@@ -84,18 +84,23 @@ class TrainConfig:
     # gru-ft: after pretraining on the source, this many epochs on the labelled target windows at this step size
     finetune_epochs: int = 25
     finetune_lr: float = 3e-4
+    # dsvb-ft: after training, this many epochs on every target window (the labelled seconds with their
+    # labels, the rest through the ELBO alone), adversarial term off, at this step size
+    # (chosen on the development data between 10 epochs at 1e-4 and 25 at 3e-4: docs/results.md)
+    adapt_epochs: int = 25
+    adapt_lr: float = 3e-4
     max_steps_per_epoch: int = 0  # 0 = a full pass over the source windows
 
     def __post_init__(self):
-        for name in ("lr", "clip_norm", "adv_weight", "disc_lr", "target_share", "val_share", "finetune_lr"):
+        for name in ("lr", "clip_norm", "adv_weight", "disc_lr", "target_share", "val_share", "finetune_lr", "adapt_lr"):
             if not math.isfinite(getattr(self, name)):
                 raise ConfigError(f"{name} must be a finite number, got {getattr(self, name)}")
-        if not self.lr > 0 or not self.disc_lr > 0 or not self.clip_norm > 0 or not self.finetune_lr > 0:
-            raise ConfigError(f"lr, disc_lr, clip_norm and finetune_lr must be > 0, got {self.lr}, {self.disc_lr}, "
-                              f"{self.clip_norm}, {self.finetune_lr}")
+        for name in ("lr", "disc_lr", "clip_norm", "finetune_lr", "adapt_lr"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"{name} must be > 0, got {getattr(self, name)}")
         if not 0.0 <= self.val_share < 1.0:
             raise ConfigError(f"val_share must be in [0, 1), got {self.val_share}")
-        for name in ("seq_len", "stride", "batch_size", "epochs", "eval_stride", "finetune_epochs"):
+        for name in ("seq_len", "stride", "batch_size", "epochs", "eval_stride", "finetune_epochs", "adapt_epochs"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not 0.0 <= self.target_share < 1.0:

@@ -35,7 +35,7 @@ from .device import resolve_device
 from .evaluate import evaluate, predict_series, predict_windows
 from .evaluation.predictive import series_posterior
 from .evaluation.scores import gaussian_coverage
-from .methods import REGISTRY, MethodSpec, get_spec, label_of
+from .methods import DSVB_TRAINERS, REGISTRY, MethodSpec, get_spec, label_of
 from .pipeline import (
     Prepared, check_checkpoint, check_shapes, fine_tune_windows, label_target, posterior_std_scores, prepare, read_torch_file,
     training_windows,
@@ -96,7 +96,7 @@ class Estimator:
 
     @property
     def has_posterior(self) -> bool:
-        return self.trainer == "dsvb"
+        return self.trainer in DSVB_TRAINERS
 
     @property
     def net(self) -> torch.nn.Module:
@@ -141,8 +141,10 @@ class Estimator:
         self.preset, self.scenario, self.scalers, self.method, self.prep = preset, prep.scenario, prep.scalers, m, prep_m
         self._names_from(ds)
         epochs_before = 0
+        # dsvb-ft trains as DSVB into its pretraining checkpoint, then adapts on the target (_adapt).
+        ck_main = ck.with_name("checkpoint_pretrain.pt") if ck is not None and self.trainer == "dsvb-ft" else ck
         if t.target_label_s > 0 and t.label_select == "uncertain" and prep.target_labels is None and self.trainer != "oracle":
-            if self.trainer != "dsvb":
+            if self.trainer not in DSVB_TRAINERS:
                 raise DataError(f"--label-select uncertain picks the target seconds with DSVB's posterior: train dsvb "
                                 f"before {self.trainer} (fit --method dsvb {self.trainer}) so that {self.trainer} gets the same labels")
             # Active labelling: half the epochs zero-shot, then label the most uncertain seconds and train on.
@@ -155,12 +157,15 @@ class Estimator:
             prep.__dict__.update(labelled.__dict__)  # methods trained next on `prep` get the same labels
             prep_m = dataclasses.replace(labelled, preset=preset)
             epochs_before = half
-            state = fit(m, prep_m.windows, dataclasses.replace(t, epochs=max(1, t.epochs - half)), checkpoint=ck,
+            state = fit(m, prep_m.windows, dataclasses.replace(t, epochs=max(1, t.epochs - half)), checkpoint=ck_main,
                         val_windows=prep_m.val_windows, **common)
         elif self.trainer == "gru-ft":
             state, epochs_before = self._fine_tune(m, prep_m, ck, common)
         else:
-            state = fit(m, training_windows(prep_m, self.trainer), t, checkpoint=ck, val_windows=prep_m.val_windows, **common)
+            state = fit(m, training_windows(prep_m, self.trainer), t, checkpoint=ck_main, val_windows=prep_m.val_windows, **common)
+        if self.trainer == "dsvb-ft":
+            epochs_before += state.epoch
+            state = self._adapt(m, prep_m, ck, common)
         self.prep, self.fit_state = prep_m, state
         self.meta = {"seed": self.seed, "train_seconds": time.perf_counter() - t0, "epochs_completed": epochs_before + state.epoch,
                      "best_epoch": state.best_epoch if state.best_epoch < 0 else epochs_before + state.best_epoch}
@@ -183,6 +188,18 @@ class Estimator:
         # The second stage trains on labelled target windows alone: no share to give them.
         tune = dataclasses.replace(t, epochs=t.finetune_epochs, patience=0, labelled_share=0.0)
         return fit(m, target, tune, checkpoint=ck, **common), pre.epoch
+
+    @staticmethod
+    def _adapt(m, prep: Prepared, ck: Path | None, common: dict) -> FitState:
+        """Adapt a trained DSVB on every target window: the labelled seconds through their labels, the
+        unlabelled windows through the ELBO alone. One domain, so no adversarial term."""
+        t = prep.preset.train
+        for group in m.opt.param_groups:  # a fresh start of the optimiser's step size; a resumed one keeps its own
+            group["lr"] = t.adapt_lr
+        m.adversarial = False
+        target = prep.windows.subset(np.flatnonzero(prep.windows.domain == 0))
+        tune = dataclasses.replace(t, epochs=t.adapt_epochs, patience=0, labelled_share=0.0)
+        return fit(m, target, tune, checkpoint=ck, **common)
 
     def _names_from(self, ds: RobotDataset) -> None:
         self.measurement_names, self.measurement_units = tuple(ds.measurement_names), tuple(ds.measurement_units)

@@ -57,7 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="methods to train (default: dsvb gru): dsvb = the paper's DSVB; dsvb+ = labels supervise its "
                    "encoder mean too (alpha 10 unless --posterior-label-weight); gru, lstm = regressors on the source "
                    "labels; oracle = a GRU given every target label too; gru-ft = a GRU pretrained on the source and "
-                   "fine-tuned on the labelled target seconds (needs --target-labels)")
+                   "fine-tuned on the labelled target seconds (needs --target-labels); dsvb+-ft = dsvb+, then adapted "
+                   "on every target window: the labelled seconds by their labels, the rest by the ELBO")
     p.add_argument("--rnn", choices=("gru", "lstm"), default="gru", help="DSVB's memory cell (default gru)")
     p.add_argument("--preset", choices=tuple(PRESETS), default="fast", help="hyperparameter preset (default fast)")
     add_data_options(p)

@@ -6,7 +6,8 @@ the tables, the estimator (``Estimator("dsvb-gru")``). A label is made of
 - the *trainer*: ``dsvb`` (the VRNN with its discriminator, models/dsvb.py), ``gru`` / ``lstm``
   (recurrent regressors trained with MSE on labelled elements), ``oracle`` (a GRU that also sees
   every target label: the upper reference), ``gru-ft`` (a GRU pretrained on the source and
-  fine-tuned on the labelled target seconds);
+  fine-tuned on the labelled target seconds), ``dsvb-ft`` (DSVB, then adapted on every target
+  window: the labelled seconds through their labels, the rest through the ELBO);
 - the memory cell of DSVB (``rnn``), and
 - the training settings that make a variant (``train``: e.g. ``adv_weight=0`` for the ablation
   without the adversarial term, ``posterior_label_weight`` for DSVB+).
@@ -25,7 +26,9 @@ from .config import ConfigError, TrainConfig
 #: scenario 1, data seed 1, `fast`, standard scaling: DSVB/GRU source force RMSE 2.9x at alpha 0, 0.99x at 10.
 DSVB_PLUS_ALPHA = 10.0
 
-TRAINERS = ("dsvb", "gru", "lstm", "oracle", "gru-ft")
+TRAINERS = ("dsvb", "gru", "lstm", "oracle", "gru-ft", "dsvb-ft")
+#: The trainers whose models are DSVB (a state posterior, a discriminator).
+DSVB_TRAINERS = ("dsvb", "dsvb-ft")
 
 
 @dataclass(frozen=True)
@@ -49,24 +52,26 @@ _SPECS = (
     MethodSpec("dsvb+-lstm", "dsvb", "lstm", {"posterior_label_weight": DSVB_PLUS_ALPHA},
                "DSVB-LSTM whose labels supervise the encoder mean too"),
     MethodSpec("gru-ft", "gru-ft", "gru", summary="GRU pretrained on the source, then fine-tuned on the labelled target seconds"),
+    MethodSpec("dsvb+-gru-ft", "dsvb-ft", "gru", {"posterior_label_weight": DSVB_PLUS_ALPHA},
+               "DSVB+-GRU, then adapted on every target window: labelled seconds by their labels, the rest by the ELBO"),
 )
 REGISTRY: dict[str, MethodSpec] = {s.label: s for s in _SPECS}
 LABELS = tuple(REGISTRY)
 #: Display order of the tables: the paper's (LSTM, DSVB-LSTM, GRU, DSVB-GRU), then the ablations and variants.
-DISPLAY_ORDER = ("lstm", "dsvb-lstm", "gru", "dsvb-gru", "dsvb-gru-nodat", "oracle-gru", "dsvb+-gru", "dsvb+-lstm", "gru-ft")
+DISPLAY_ORDER = ("lstm", "dsvb-lstm", "gru", "dsvb-gru", "dsvb-gru-nodat", "oracle-gru", "dsvb+-gru", "dsvb+-lstm", "gru-ft", "dsvb+-gru-ft")
 #: What the Table I grid runs without --methods: the paper's methods and the two ablations.
 TABLE1_METHODS = ("gru", "lstm", "dsvb-gru", "dsvb-lstm", "dsvb-gru-nodat", "oracle-gru")
 
 #: Every label :func:`label_of` can give (the registry's and their -nodat / + variants): the run folders' names.
-ALL_LABELS = tuple(dict.fromkeys([*LABELS, *(f"dsvb{plus}-{rnn}{nodat}" for plus in ("", "+") for rnn in ("gru", "lstm")
-                                              for nodat in ("", "-nodat"))]))
+ALL_LABELS = tuple(dict.fromkeys([*LABELS, *(f"dsvb{plus}-{rnn}{nodat}{ft}" for plus in ("", "+") for rnn in ("gru", "lstm")
+                                              for nodat in ("", "-nodat") for ft in ("", "-ft"))]))
 
 #: The names a run folder's method subfolders may have: every label, and `oracle`, where older
 #: versions saved the oracle (a point-estimate model like the other non-DSVB labels).
 RUN_FOLDERS = (*ALL_LABELS, "oracle")
 
 #: `python -m dsvb_pyro.fit --method` choices; with `--rnn` they name a label (:func:`fit_label`).
-FIT_CHOICES = ("dsvb", "dsvb+", "gru", "lstm", "oracle", "gru-ft")
+FIT_CHOICES = ("dsvb", "dsvb+", "gru", "lstm", "oracle", "gru-ft", "dsvb+-ft")
 
 
 def get_spec(label: str) -> MethodSpec:
@@ -77,23 +82,34 @@ def get_spec(label: str) -> MethodSpec:
 
 
 def fit_label(choice: str, rnn: str = "gru") -> str:
-    """A `fit --method` choice and `--rnn` -> the label: dsvb -> dsvb-gru, dsvb+ -> dsvb+-lstm, oracle -> oracle-gru."""
+    """A `fit --method` choice and `--rnn` -> the label: dsvb -> dsvb-gru, dsvb+ -> dsvb+-lstm, oracle -> oracle-gru,
+    dsvb+-ft -> dsvb+-gru-ft."""
     if choice in ("dsvb", "dsvb+"):
         return f"{choice}-{rnn}"
+    if choice == "dsvb+-ft":
+        return f"dsvb+-{rnn}-ft"
     if choice == "oracle":
         return "oracle-gru"
     return get_spec(choice).label
 
 
+def pretrained_label(label: str) -> str | None:
+    """The label whose finished training is the first stage of `label` (dsvb+-gru for dsvb+-gru-ft), or None."""
+    spec = REGISTRY.get(label)
+    trainer = spec.trainer if spec is not None else ("dsvb-ft" if label.startswith("dsvb") and label.endswith("-ft") else None)
+    return label.removesuffix("-ft") if trainer == "dsvb-ft" else None
+
+
 def label_of(trainer: str, rnn: str, train: TrainConfig) -> str:
     """The label of a model trained by `trainer` with memory `rnn` and settings `train`.
 
-    DSVB is `dsvb+` when labels supervise its encoder mean (any alpha > 0) and `-nodat` without
-    the adversarial term; every other trainer is its own label (the oracle names its GRU).
+    DSVB is `dsvb+` when labels supervise its encoder mean (any alpha > 0), `-nodat` without
+    the adversarial term and `-ft` when adapted on the target; every other trainer is its own
+    label (the oracle names its GRU).
     """
-    if trainer == "dsvb":
+    if trainer in DSVB_TRAINERS:
         plus = "+" if train.posterior_label_weight > 0 else ""
-        return f"dsvb{plus}-{rnn}" + ("-nodat" if train.adv_weight == 0 else "")
+        return f"dsvb{plus}-{rnn}" + ("-nodat" if train.adv_weight == 0 else "") + ("-ft" if trainer == "dsvb-ft" else "")
     if trainer == "oracle":
         return "oracle-gru"
     if trainer not in TRAINERS:

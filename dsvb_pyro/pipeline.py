@@ -23,6 +23,7 @@ from .data.windows import WindowSet, build_windows, validation_split
 from .data.scenarios import Scenario
 from .data.schema import DataError, RobotDataset
 from .evaluate import predict_series
+from .methods import DSVB_TRAINERS
 from .train import make_method
 
 
@@ -97,7 +98,7 @@ def training_windows(prep: Prepared, method: str) -> WindowSet:
     the windows with a label (source, and target windows that hold labelled seconds); the oracle the
     source windows and every target window *with* its labels."""
     w = prep.windows
-    if method == "dsvb":
+    if method in DSVB_TRAINERS:
         return w
     if method == "oracle":
         return w.subset(np.flatnonzero(w.domain == 1)).concat(_labelled_target(prep))

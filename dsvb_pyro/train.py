@@ -52,6 +52,8 @@ class DSVBMethod:
 
     name = "dsvb"
     reuse_adversarial_gradients = True  # False: always run the discriminator again in its own step
+    # False: no adversarial term and no discriminator step (adapting on one domain, where both mean nothing)
+    adversarial = True
 
     def __init__(self, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig, device="cpu"):
         self.cfg = train_cfg
@@ -67,7 +69,7 @@ class DSVBMethod:
     def train_step(self, b: dict) -> dict[str, float]:
         B, T, _ = b["y"].shape
         scale = 1.0 / (B * T)  # per window-step, so clipping at 5 means the same at any batch size
-        domain = b["domain"] if self.net.adv_weight > 0 else None
+        domain = b["domain"] if self.net.adv_weight > 0 and self.adversarial else None
         # One particle: the adversarial factor scored the guide's path with the discriminator's
         # current weights, which is what the discriminator step below learns on, so its
         # gradient is reused (see DSVB.keep_adversarial_gradients) instead of recomputed.
@@ -83,6 +85,11 @@ class DSVBMethod:
         torch.nn.utils.clip_grad_norm_(self.net.vrnn.parameters(), self.cfg.clip_norm)
         self.opt.step()
         terms = dict(self.net.last_terms)
+        loglik, label_nll, post = terms["loglik"], terms.get("label_nll", 0.0), terms.get("posterior_label", 0.0)
+        post_metric = {"posterior_label": post} if self.net.posterior_label_weight > 0 else {}
+        if not self.adversarial:
+            kl = float(loss.detach()) + loglik - label_nll - post  # loss = -(loglik - kl - label_nll - post) * scale
+            return {"loss": float(loss.detach()), "elbo": loglik - kl, "kl": kl, "nll_label": label_nll, **post_metric}
         # The discriminator learns on detached posterior samples of the same batch.
         self.disc_opt.zero_grad()
         if reuse and self.net.last_adversarial is not None:
@@ -102,15 +109,13 @@ class DSVBMethod:
         torch.nn.utils.clip_grad_norm_(self.net.discriminator.parameters(), self.cfg.clip_norm)
         self.disc_opt.step()
         bce = terms.get("bce", float("nan"))
-        loglik, label_nll = terms["loglik"], terms.get("label_nll", 0.0)
         adv = self.net.adv_weight * bce if domain is not None else 0.0
-        post = terms.get("posterior_label", 0.0)
         # loss = -(loglik - kl - label_nll + adv - post) * scale, all terms already scaled
         kl = float(loss.detach()) + loglik - label_nll + adv - post
         acc = ((logits.detach() > 0).float() == b["domain"][:, None]).float().mean()
         return {
             "loss": float(loss.detach()), "elbo": loglik - kl, "kl": kl, "nll_label": label_nll,
-            **({"posterior_label": post} if self.net.posterior_label_weight > 0 else {}),
+            **post_metric,
             "bce": float(disc_loss.detach()), "disc_acc": float(acc),
         }
 
@@ -150,7 +155,7 @@ def make_method(method: str, n_y: int, n_x: int, model_cfg: ModelConfig, train_c
                 device="cpu"):
     """The networks and optimisers of a trainer (methods.TRAINERS) on `device`: `dsvb` (memory `rnn`), `gru`,
     `lstm`; `oracle` and `gru-ft` are GRUs (the caller gives them their target labels)."""
-    if method == "dsvb":
+    if method in ("dsvb", "dsvb-ft"):  # dsvb-ft: the caller adapts it on the target after training
         return DSVBMethod(n_y, n_x, dataclasses.replace(model_cfg, rnn=rnn), train_cfg, device=device)
     if method in ("gru", "lstm"):
         return BaselineMethod(n_y, n_x, model_cfg, train_cfg, kind=method, device=device)
@@ -239,8 +244,10 @@ def fit(
     """
     seed_everything(seed)
     share = train_cfg.target_share if method.name == "dsvb" else 0.0
-    # Baselines draw every window alike (all count as source) unless labelled target windows get a share.
-    alike = method.name != "dsvb" and not train_cfg.labelled_share
+    # Baselines draw every window alike (all count as source) unless labelled target windows get a share;
+    # so does every method on windows of one domain (dsvb-ft's adaptation on the target).
+    one_domain = len(np.unique(windows.domain)) < 2
+    alike = one_domain or (method.name != "dsvb" and not train_cfg.labelled_share)
     domain = np.ones(len(windows), dtype=np.float32) if alike else windows.domain
     labelled = windows.mask.any(axis=(1, 2)) if train_cfg.labelled_share else None  # a pass over every label: only when used
     sampler = DomainMixBatchSampler(domain, train_cfg.batch_size, target_share=share, seed=seed, drop_last=False,

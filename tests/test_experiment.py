@@ -405,3 +405,31 @@ def test_appending_to_a_csv_without_the_coverage_columns_widens_it(grid, tmp_pat
     assert set(COLUMNS) <= set(after.columns) and len(after) == len(before) + 1
     assert after["coverage90_force"].iloc[:-1].isna().all() and after["coverage90_force"].iloc[-1] == 0.25
     pd.testing.assert_frame_equal(after.iloc[:-1][list(before.columns)], before, check_dtype=False)
+
+
+def test_adapted_dsvb_starts_from_the_finished_dsvb_run_of_the_same_cell(grid, tmp_path, monkeypatch):
+    """dsvb+-gru-ft after dsvb+-gru in the same grid folder resumes from that run's last checkpoint instead
+    of training its first stage again, and gives the rows of a dsvb+-gru-ft run that trained it itself."""
+    from dsvb_pyro import train
+
+    steps = []
+    original = train.DSVBMethod.train_step
+    monkeypatch.setattr(train.DSVBMethod, "train_step", lambda self, b: steps.append(self.adversarial) or original(self, b))
+    preset = "smoke+scaling=paper"
+
+    def run(out, method):
+        spec = {"scenario": 1, "method": method, "seed": 0, "preset": preset, "data": str(grid["data"]),
+                "dir": str(run_dir(out, preset, 1, method, 0)), "workers": 1}
+        res = run_one(spec)
+        assert "rows" in res, res.get("error")
+        return pd.DataFrame(res["rows"])
+
+    run(tmp_path / "a", "dsvb+-gru")
+    steps.clear()
+    reused = run(tmp_path / "a", "dsvb+-gru-ft")
+    assert steps and not any(steps)  # the adaptation's steps only
+    steps.clear()
+    alone = run(tmp_path / "b", "dsvb+-gru-ft")
+    assert any(steps) and not all(steps)  # both stages
+    cols = ["domain", "rmse", "rmse_force_phys", "rmse_markers_phys", "coverage90_force", "coverage90_markers", "epochs"]
+    pd.testing.assert_frame_equal(reused[cols], alone[cols])

@@ -216,3 +216,55 @@ def test_labelled_share_brings_the_labelled_target_windows_into_every_batch(smok
     capsys.readouterr()
     assert fit_cli.main(["--data", str(smoke_data.meta.get("path", "unused")), "--labelled-share", "0.25"]) == 3
     assert "--labelled-share needs --target-labels" in capsys.readouterr().err
+
+
+def test_dsvb_ft_trains_as_dsvb_then_adapts_on_every_target_window(smoke_data, tmp_path, monkeypatch):
+    """dsvb+-gru-ft = dsvb+-gru of the same seed, then `adapt_epochs` on the target windows alone (labelled
+    and unlabelled), at `adapt_lr`, without the adversarial term or a discriminator step; it lowers the
+    negative ELBO on the target windows, and it runs zero-shot too (then on the ELBO alone)."""
+    import torch
+    from pyro.infer import TraceMeanField_ELBO
+
+    from dsvb_pyro import train
+    from dsvb_pyro.estimator import Estimator
+    from dsvb_pyro.pipeline import prepare
+    from dsvb_pyro.train import load_checkpoint, seed_everything
+
+    prep = prepare(smoke_data, get_scenario(1), _preset(target_label_s=6.0, adapt_epochs=4, adapt_lr=5e-3))
+    w = prep.windows
+    target = w.subset(np.flatnonzero(w.domain == 0))
+    seen = []
+
+    def spy(original):
+        def wrapped(self, batch):
+            seen.append((bool(self.adversarial), batch["domain"].sum().item(), len(batch["domain"])))
+            return original(self, batch)
+        return wrapped
+
+    monkeypatch.setattr(train.DSVBMethod, "train_step", spy(train.DSVBMethod.train_step))
+    ft = Estimator("dsvb+-gru-ft", seed=1).fit_prepared(prep, out_dir=tmp_path / "ft", progress=False)
+    monkeypatch.undo()
+    assert ft.label == "dsvb+-gru-ft" and ft.has_posterior and ft.meta["epochs_completed"] == 2 + 4
+    adapting = [s for s in seen if not s[0]]
+    assert adapting and all(src == 0 for _, src, _ in adapting)  # target windows only
+    assert sum(n for _, _, n in adapting) == 4 * len(target)  # every target window once per epoch
+    plain = Estimator("dsvb+-gru", seed=1).fit_prepared(prep, out_dir=tmp_path / "plain", progress=False)
+    pre = load_checkpoint(tmp_path / "ft" / "checkpoint_pretrain.pt")
+    assert all(torch.equal(v, pre["modules"]["net"][k]) for k, v in plain.net.state_dict().items())
+    # no discriminator step while adapting: its weights are the pretrained ones
+    disc = {k: v for k, v in ft.net.state_dict().items() if k.startswith("discriminator.")}
+    assert all(torch.equal(v, pre["modules"]["net"][k]) for k, v in disc.items())
+    last = load_checkpoint(tmp_path / "ft" / "checkpoint.pt")
+    assert last["optimizers"]["opt"]["param_groups"][0]["lr"] == 5e-3
+    assert "bce" not in ft.fit_state.history[-1] and "bce" in plain.fit_state.history[-1]
+
+    def target_loss(est):
+        seed_everything(0)
+        b = {k: torch.as_tensor(v) for k, v in (("y", target.y), ("x", target.x), ("mask", target.mask))}
+        with torch.no_grad():
+            return float(TraceMeanField_ELBO().differentiable_loss(est.net.model, est.net.guide, b["y"], b["x"], b["mask"], None))
+
+    assert target_loss(ft) < target_loss(plain)
+    zero = Estimator("dsvb+-gru-ft", seed=1).fit_prepared(prepare(smoke_data, get_scenario(1), _preset(adapt_epochs=1)),
+                                                          progress=False)
+    assert zero.meta["epochs_completed"] == 3 and "target_labels" not in zero.meta

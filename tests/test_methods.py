@@ -43,9 +43,9 @@ def test_fit_names_its_run_folders_by_label_and_refuses_one_model_twice(tmp_path
 
     out = tmp_path / "run"
     args = ["--preset", "smoke", "--epochs", "1", "--target-labels", "3", "--no-progress", "--out", str(out)]
-    assert fit.main([*args, "--method", "dsvb+", "gru-ft", "oracle"]) == 0
+    assert fit.main([*args, "--method", "dsvb+", "gru-ft", "oracle", "dsvb+-ft"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics["results"]) == {"dsvb+-gru", "gru-ft", "oracle-gru"}
+    assert set(metrics["results"]) == {"dsvb+-gru", "gru-ft", "oracle-gru", "dsvb+-gru-ft"}
     assert all((out / label / "model.pt").is_file() for label in metrics["results"])
     assert Estimator.load(out / "dsvb+-gru").method.net.posterior_label_weight == 10.0
     capsys.readouterr()

@@ -10,6 +10,7 @@ import dataclasses
 import datetime as _dt
 import os
 import platform
+import shutil
 import time
 import traceback
 from pathlib import Path
@@ -21,7 +22,7 @@ from ..atomic import write_json
 from ..data.io import load_dataset
 from ..data.scenarios import get_scenario
 from ..estimator import Estimator
-from ..methods import get_spec
+from ..methods import get_spec, pretrained_label
 from ..pipeline import prepare
 from .presets import resolve_preset
 from .store import COVERAGE, METRICS, label_settings
@@ -49,6 +50,21 @@ def _prepared(data: str, scenario: int, preset_name: str, trust_pickle: bool | N
     return _PREP_CACHE[key]
 
 
+def _reuse_pretraining(out: Path, method: str) -> None:
+    """A method trained in two stages whose first stage is another method of the grid (dsvb+-gru-ft after
+    dsvb+-gru): where that run (same preset, scenario and seed) has finished, its last checkpoint becomes
+    this run's pretraining checkpoint, which training resumes from as from its own (the data are checked
+    there). Training would give the same weights; this saves the time."""
+    first = pretrained_label(method)
+    mine = out / "checkpoint_pretrain.pt"
+    if first is None or mine.exists():
+        return
+    sibling = out.parent.parent / first / out.name
+    if (sibling / "model.pt").is_file() and (sibling / "checkpoint.pt").is_file():
+        shutil.copyfile(sibling / "checkpoint.pt", mine.with_name(mine.name + ".tmp"))
+        os.replace(mine.with_name(mine.name + ".tmp"), mine)
+
+
 def run_one(spec: dict) -> dict:
     """Train, save and evaluate one (scenario, method, seed); returns {"rows": [...]} or {"error": traceback}.
 
@@ -62,6 +78,7 @@ def run_one(spec: dict) -> dict:
         prep = dataclasses.replace(_prepared(spec["data"], spec["scenario"], spec["preset"], spec.get("trust_pickle")))
         out = Path(spec["dir"])
         out.mkdir(parents=True, exist_ok=True)
+        _reuse_pretraining(out, method)
         model = Estimator(method, preset=prep.preset, seed=spec["seed"], device=spec.get("device", "cpu"))
         model.fit_prepared(prep, out_dir=out, resume=True, progress=False)
         device = model.device
