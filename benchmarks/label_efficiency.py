@@ -6,14 +6,17 @@ The grid runs (python -m dsvb_pyro.experiment --set target_label_s=SECONDS ...) 
 labelled seconds per target configuration and their selection in the CSV's `target_label_s`
 and `label_select` columns (0: zero-shot). Printed:
 
-* per scenario and budget: DSVB+ against the GRU given the same labels, on the source and the
-  target, the ratio of their means over the seeds both have (with `--table1`, the paper's DSVB
-  against the GRU from the Table I CSV beside it, zero-shot);
+* per scenario and budget: DSVB+ (and DSVB+ adapted on the target, where the CSV has it) against
+  the GRU given the same labels, on the source and the target, the ratio of their means over the
+  seeds both have (with `--table1`, the paper's DSVB against the GRU from the Table I CSV beside
+  it, zero-shot);
 * per scenario, budget and method: the mean +- sd over seeds of the target RMSE per state
   group in physical units, the share of the gap from the source-only GRU (zero-shot) to the
   oracle GRU that each method closes, and each method's error relative to the best GRU given
   the same labels (any of `gru`, `gru-ft`, whatever their other settings). A run with settings
-  beyond the scaling and the labels is its own row, named by them: `gru, labelled_share=0.25`.
+  beyond the scaling and the labels is its own row, named by them: `gru, labelled_share=0.25`;
+* where the CSV records it, the share of the target states inside the 90 % interval of DSVB's
+  encoder Gaussian, mean +- sd over seeds.
 
 The figure: target RMSE against labelled seconds (log axis), one panel per scenario with
 labelled runs and per state group, mean +- sd over seeds, the zero-shot GRU, the zero-shot
@@ -33,6 +36,8 @@ from dsvb_pyro.experiments.store import read_runs
 
 GROUPS = (("force", "N"), ("markers", "mm"))
 GRUS = ("gru", "gru-ft")
+#: The DSVB variants whose ratios to the GRU are printed, where the CSV has them.
+RATIO_METHODS = ("dsvb+-gru", "dsvb+-gru-ft")
 
 
 def runs(csv: Path, domain: str = "target") -> pd.DataFrame:
@@ -110,6 +115,23 @@ def gap_table(s: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows).fillna("")
 
 
+def coverage_table(df: pd.DataFrame) -> pd.DataFrame:
+    """Per scenario, selection, budget and method: the mean +- sd over seeds of the share of the target
+    states inside the 90 % interval, per state group, for the rows that record it."""
+    cols = [f"coverage90_{g}" for g, _ in GROUPS]
+    if not set(cols) <= set(df.columns):
+        return pd.DataFrame()
+    df = df.dropna(subset=cols, how="all")
+    rows = []
+    for (sc, select, secs, method), sub in df.groupby(["scenario", "select", "seconds", "method"]):
+        row = {"scenario": int(sc), "select": select, "seconds": secs, "method": method, "seeds": len(sub)}
+        for g, _ in GROUPS:
+            v = 100 * sub[f"coverage90_{g}"].astype(float)
+            row[f"{g} covered"] = f"{v.mean():.1f} ± {v.std():.1f} %" if len(v) > 1 else f"{v.mean():.1f} % (n=1)"
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def figure(s: pd.DataFrame, path: Path) -> Path:
     import matplotlib
 
@@ -153,14 +175,17 @@ def main(argv=None) -> int:
     p.add_argument("--table1", type=Path, default=None,
                    help="a Table I grid CSV: print the paper's DSVB-GRU / GRU beside DSVB+ / GRU (zero-shot)")
     args = p.parse_args(argv)
-    rt = ratios(args.csv)
-    if len(rt):
-        print("DSVB+-GRU / GRU (the GRU trained on the same labels; ratio of mean RMSE in physical units over the "
+    for method in RATIO_METHODS:
+        rt = ratios(args.csv, method=method)
+        if not len(rt):
+            continue
+        print(f"{method} / gru (the GRU trained on the same labels; ratio of mean RMSE in physical units over the "
               "seeds both have):")
         print(rt.to_markdown(index=False, floatfmt=".2f"))
-        if args.table1:
-            print("\nzero-shot, the paper's DSVB-GRU / GRU (the Table I CSV, its own preset and scaling):")
-            print(ratios(args.table1, method="dsvb-gru").to_markdown(index=False, floatfmt=".2f"))
+        print()
+    if args.table1:
+        print("zero-shot, the paper's DSVB-GRU / GRU (the Table I CSV, its own preset and scaling):")
+        print(ratios(args.table1, method="dsvb-gru").to_markdown(index=False, floatfmt=".2f"))
         print()
     s = summary(runs(args.csv))
     ref = s[s.seconds == 0]
@@ -171,6 +196,10 @@ def main(argv=None) -> int:
     print()
     print("labelled target seconds:")
     print(gap_table(s).to_markdown(index=False))
+    cov = coverage_table(runs(args.csv))
+    if len(cov):
+        print("\n90 % intervals of the encoder Gaussian, share of the target states inside:")
+        print(cov.to_markdown(index=False))
     if not np.isnan(s.force_mean).all():
         print(f"\nfigure: {figure(s, args.figure)}")
     return 0

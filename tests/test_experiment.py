@@ -364,6 +364,14 @@ def test_label_efficiency_report_computes_gaps_and_ratios_from_the_rows(tmp_path
     assert float(gaps.loc["dsvb+-gru", "markers / best GRU"]) == pytest.approx(4.0 / 6.0, abs=0.005)
     assert le.main(["--csv", str(csv), "--figure", str(tmp_path / "le.png")]) == 0
     assert (tmp_path / "le.png").stat().st_size > 1000
+    # coverage: only the rows that record it, in per cent, mean +- sd over seeds
+    df = pd.DataFrame(rows)
+    df["coverage90_force"] = [0.8 + 0.1 * r["seed"] if r["method"] == "dsvb+-gru" else np.nan for r in rows]
+    df["coverage90_markers"] = df["coverage90_force"] / 2
+    df.to_csv(csv, index=False)
+    cov = le.coverage_table(le.runs(csv)).set_index(["seconds", "method"])
+    assert list(cov.index) == [(0.0, "dsvb+-gru"), (30.0, "dsvb+-gru")]
+    assert cov.loc[(30.0, "dsvb+-gru"), "force covered"] == "85.0 ± 7.1 %" and cov.loc[(30.0, "dsvb+-gru"), "seeds"] == 2
 
 
 def test_coverage_column_is_the_share_inside_the_encoder_interval(grid):
