@@ -22,8 +22,9 @@ from .methods import RUN_FOLDERS
 
 FILE = "fingerprint.json"
 FORMAT = "dsvb_pyro.fingerprint/1"
-#: Files whose presence means a folder holds a finished or partial run.
-RUN_FILES = ("checkpoint.pt", "model.pt", "metrics.json", FILE)
+#: Files whose presence means a folder holds a finished or partial run (the first stage of a two-stage
+#: method, gru-ft or dsvb+-gru-ft, and active labelling's zero-shot half checkpoint on their own).
+RUN_FILES = ("checkpoint.pt", "checkpoint_pretrain.pt", "checkpoint_zero_shot.pt", "model.pt", "metrics.json", FILE)
 
 
 def data_hash(dataset, configurations) -> str:

@@ -203,11 +203,14 @@ def test_overwrite_replaces_a_finished_run(ctx, tmp_path, capsys):
     out = _copy_run(ctx, tmp_path)
     (out / "lstm").mkdir()
     (out / "lstm" / "model.pt").write_bytes(b"stale")  # a method the new run does not train
+    (out / "dsvb+-gru-ft").mkdir()
+    (out / "dsvb+-gru-ft" / "checkpoint_pretrain.pt").write_bytes(b"stale")  # the first stage of a two-stage method
     (out / "notes").mkdir()
     (out / "notes" / "metrics.json").write_text("{}")  # not a method folder: left alone
     rc, _, err = call(fit.main, [*SMOKE, "--data", ctx["data"], "--method", "gru", "--epochs", "1", "--out", out, "--overwrite"], capsys)
     assert rc == 0, err
     assert not (out / "dsvb-gru" / "checkpoint.pt").exists() and not (out / "lstm" / "model.pt").exists()
+    assert not (out / "dsvb+-gru-ft" / "checkpoint_pretrain.pt").exists()
     assert (out / "notes" / "metrics.json").read_text() == "{}"
     assert json.loads((out / "fingerprint.json").read_text())["methods"] == ["gru"]
 
