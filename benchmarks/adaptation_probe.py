@@ -1,6 +1,6 @@
 """Which part of adapting a trained DSVB on the target helps: a probe on a saved model.
 
-    python benchmarks/adaptation_probe.py RUN_DIR --data DATA --variant all|labelled|elbo|encoder \
+    OMP_NUM_THREADS=1 python benchmarks/adaptation_probe.py RUN_DIR --data DATA --variant all|labelled|elbo|encoder \
         [--epochs 10] [--lr 1e-4]
 
 RUN_DIR is a finished DSVB run (a `model.pt` of `fit` or the grid); its preset's target label
@@ -50,7 +50,7 @@ def errors(model: Estimator, data) -> dict:
     return {d: [round(m[d]["rmse_force_phys"], 4), round(m[d]["rmse_markers_phys"], 4)] for d in ("source", "target")}
 
 
-def main(argv=None) -> int:
+def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("run", type=Path)
     p.add_argument("--data", type=Path, required=True)
@@ -58,7 +58,6 @@ def main(argv=None) -> int:
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--lr", type=float, default=1e-4)
     args = p.parse_args(argv)
-    torch.set_num_threads(1)
     data = load_dataset(args.data)
     model = Estimator.load(args.run)
     if not model.has_posterior:
@@ -72,6 +71,9 @@ def main(argv=None) -> int:
     method.opt = torch.optim.Adam(trained, lr=args.lr)
     method.adversarial = False
     windows = target_windows(model, data, args.variant)
+    if not len(windows):
+        raise SystemExit(f"{args.run}: no target window holds a label ({model.label} was trained zero-shot); "
+                         "the labelled variant needs a run given target labels")
     result = {"run": str(args.run), "variant": args.variant, "epochs": args.epochs, "lr": args.lr,
               "windows": len(windows), "before": errors(model, data)}
     print(f"{args.variant}: {len(windows)} target windows; before {result['before']}", flush=True)
@@ -79,8 +81,8 @@ def main(argv=None) -> int:
         seed=0, progress=False)
     result["after"] = errors(model, data)
     print(json.dumps(result))
-    return 0
+    return result
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    main()

@@ -441,3 +441,32 @@ def test_adapted_dsvb_starts_from_the_finished_dsvb_run_of_the_same_cell(grid, t
     assert any(steps) and not all(steps)  # both stages
     cols = ["domain", "rmse", "rmse_force_phys", "rmse_markers_phys", "coverage90_force", "coverage90_markers", "epochs"]
     pd.testing.assert_frame_equal(reused[cols], alone[cols])
+
+
+def test_adaptation_probe_trains_only_what_its_variant_names(grid, capsys):
+    """benchmarks/adaptation_probe.py on the grid's DSVB run: `encoder` moves the encoder's weights and no
+    other; the labelled variant on a zero-shot run says there is nothing to train on."""
+    import torch
+
+    from dsvb_pyro.estimator import Estimator
+
+    probe = _benchmark("adaptation_probe")
+    run = run_dir(grid["out"], "smoke+scaling=paper", 1, "dsvb-gru", 0)
+    before = Estimator.load(run).net.vrnn.state_dict()
+    moved = {}
+    original = probe.fit
+
+    def spy(method, *args, **kwargs):
+        state = original(method, *args, **kwargs)
+        moved.update({k: not torch.equal(v, before[k]) for k, v in method.net.vrnn.state_dict().items()})
+        return state
+
+    probe.fit = spy
+    try:
+        result = probe.main([str(run), "--data", str(grid["data"]), "--variant", "encoder", "--epochs", "1", "--lr", "1e-2"])
+    finally:
+        probe.fit = original
+    assert result["windows"] > 0 and set(result["after"]) == {"source", "target"}
+    assert any(moved[k] for k in moved if k.startswith("encoder.")) and not any(moved[k] for k in moved if not k.startswith("encoder."))
+    with pytest.raises(SystemExit, match="no target window holds a label"):
+        probe.main([str(run), "--data", str(grid["data"]), "--variant", "labelled", "--epochs", "1"])
