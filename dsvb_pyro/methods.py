@@ -96,8 +96,7 @@ def fit_label(choice: str, rnn: str = "gru") -> str:
 def pretrained_label(label: str) -> str | None:
     """The label whose finished training is the first stage of `label` (dsvb+-gru for dsvb+-gru-ft), or None."""
     spec = REGISTRY.get(label)
-    trainer = spec.trainer if spec is not None else ("dsvb-ft" if label.startswith("dsvb") and label.endswith("-ft") else None)
-    return label.removesuffix("-ft") if trainer == "dsvb-ft" else None
+    return label.removesuffix("-ft") if spec is not None and spec.trainer == "dsvb-ft" else None
 
 
 def label_of(trainer: str, rnn: str, train: TrainConfig) -> str:
