@@ -187,7 +187,8 @@ def main(argv=None) -> int:
         print("zero-shot, the paper's DSVB-GRU / GRU (the Table I CSV, its own preset and scaling):")
         print(ratios(args.table1, method="dsvb-gru").to_markdown(index=False, floatfmt=".2f"))
         print()
-    s = summary(runs(args.csv))
+    target = runs(args.csv)
+    s = summary(target)
     ref = s[s.seconds == 0]
     print("zero-shot and oracle (target RMSE, mean ± sd over seeds):")
     print(pd.DataFrame([{"scenario": r.scenario, "method": r.method, "seeds": int(r.force_count),
@@ -196,7 +197,7 @@ def main(argv=None) -> int:
     print()
     print("labelled target seconds:")
     print(gap_table(s).to_markdown(index=False))
-    cov = coverage_table(runs(args.csv))
+    cov = coverage_table(target)
     if len(cov):
         print("\n90 % intervals of the encoder Gaussian, share of the target states inside:")
         print(cov.to_markdown(index=False))

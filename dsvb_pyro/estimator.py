@@ -183,23 +183,25 @@ class Estimator:
                             "or --set target_label_s=SECONDS in the grid)")
         ck0 = ck.with_name("checkpoint_pretrain.pt") if ck is not None else None
         pre = fit(m, source, t, checkpoint=ck0, val_windows=prep.val_windows, **common)
-        for group in m.opt.param_groups:  # a fresh start of the optimiser's step size; a resumed one keeps its own
-            group["lr"] = t.finetune_lr
-        # The second stage trains on labelled target windows alone: no share to give them.
-        tune = dataclasses.replace(t, epochs=t.finetune_epochs, patience=0, labelled_share=0.0)
-        return fit(m, target, tune, checkpoint=ck, **common), pre.epoch
+        return Estimator._second_stage(m, target, t, t.finetune_epochs, t.finetune_lr, ck, common), pre.epoch
 
     @staticmethod
     def _adapt(m, prep: Prepared, ck: Path | None, common: dict) -> FitState:
         """Adapt a trained DSVB on every target window: the labelled seconds through their labels, the
         unlabelled windows through the ELBO alone. One domain, so no adversarial term."""
         t = prep.preset.train
-        for group in m.opt.param_groups:  # a fresh start of the optimiser's step size; a resumed one keeps its own
-            group["lr"] = t.adapt_lr
         m.adversarial = False
         target = prep.windows.subset(np.flatnonzero(prep.windows.domain == 0))
-        tune = dataclasses.replace(t, epochs=t.adapt_epochs, patience=0, labelled_share=0.0)
-        return fit(m, target, tune, checkpoint=ck, **common)
+        return Estimator._second_stage(m, target, t, t.adapt_epochs, t.adapt_lr, ck, common)
+
+    @staticmethod
+    def _second_stage(m, windows, t, epochs: int, lr: float, ck: Path | None, common: dict) -> FitState:
+        """Train on for `epochs` on `windows` (target windows alone: no share to give the labelled ones) at
+        step size `lr`, without early stopping (no labelled target data is left to validate on)."""
+        for group in m.opt.param_groups:  # a fresh start of the optimiser's step size; a resumed one keeps its own
+            group["lr"] = lr
+        tune = dataclasses.replace(t, epochs=epochs, patience=0, labelled_share=0.0)
+        return fit(m, windows, tune, checkpoint=ck, **common)
 
     def _names_from(self, ds: RobotDataset) -> None:
         self.measurement_names, self.measurement_units = tuple(ds.measurement_names), tuple(ds.measurement_units)
