@@ -89,6 +89,10 @@ class TrainConfig:
     # (chosen on the development data between 10 epochs at 1e-4 and 25 at 3e-4: docs/results.md)
     adapt_epochs: int = 25
     adapt_lr: float = 3e-4
+    # dsvb-ft: False = the first stage trains zero-shot (no target labels); the labelled seconds are chosen
+    # after it (`uncertain`: by its posterior std) and enter in the adaptation alone, as when a model trained
+    # on the source and the unlabelled target meets a short labelled recording afterwards
+    pretrain_labels: bool = True
     max_steps_per_epoch: int = 0  # 0 = a full pass over the source windows
 
     def __post_init__(self):

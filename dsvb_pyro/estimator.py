@@ -38,7 +38,7 @@ from .evaluation.scores import gaussian_coverage
 from .methods import DSVB_TRAINERS, REGISTRY, MethodSpec, get_spec, label_of
 from .pipeline import (
     Prepared, check_checkpoint, check_shapes, fine_tune_windows, label_target, posterior_std_scores, prepare, read_torch_file,
-    training_windows,
+    training_windows, unlabelled_target,
 )
 from .train import FitState, fit, make_method, save_atomic, seed_everything
 
@@ -143,7 +143,15 @@ class Estimator:
         epochs_before = 0
         # dsvb-ft trains as DSVB into its pretraining checkpoint, then adapts on the target (_adapt).
         ck_main = ck.with_name("checkpoint_pretrain.pt") if ck is not None and self.trainer == "dsvb-ft" else ck
-        if t.target_label_s > 0 and t.label_select == "uncertain" and prep.target_labels is None and self.trainer != "oracle":
+        uncertain = t.target_label_s > 0 and t.label_select == "uncertain" and prep.target_labels is None
+        if self.trainer == "dsvb-ft" and t.target_label_s > 0 and not t.pretrain_labels:
+            # Labels after pretraining: the first stage is zero-shot; the labelled seconds enter in the adaptation.
+            zero_shot = unlabelled_target(prep_m)
+            state = fit(m, zero_shot.windows, dataclasses.replace(t, labelled_share=0.0), checkpoint=ck_main,
+                        val_windows=zero_shot.val_windows, **common)
+            if uncertain:
+                prep_m = self._label_uncertain(prep, preset)
+        elif uncertain and self.trainer != "oracle":
             if self.trainer not in DSVB_TRAINERS:
                 raise DataError(f"--label-select uncertain picks the target seconds with DSVB's posterior: train dsvb "
                                 f"before {self.trainer} (fit --method dsvb {self.trainer}) so that {self.trainer} gets the same labels")
@@ -151,11 +159,7 @@ class Estimator:
             half = max(1, t.epochs // 2)
             ck0 = ck.with_name("checkpoint_zero_shot.pt") if ck is not None else None
             fit(m, prep_m.windows, dataclasses.replace(t, epochs=half), checkpoint=ck0, val_windows=prep_m.val_windows, **common)
-            chosen = with_target_labels(ds, prep.scenario, t.target_label_s, "uncertain", t.label_segment_s,
-                                        scores=posterior_std_scores(self, prep_m))
-            labelled = label_target(prep, chosen)
-            prep.__dict__.update(labelled.__dict__)  # methods trained next on `prep` get the same labels
-            prep_m = dataclasses.replace(labelled, preset=preset)
+            prep_m = self._label_uncertain(prep, preset)
             epochs_before = half
             state = fit(m, prep_m.windows, dataclasses.replace(t, epochs=max(1, t.epochs - half)), checkpoint=ck_main,
                         val_windows=prep_m.val_windows, **common)
@@ -172,6 +176,16 @@ class Estimator:
         if prep_m.target_labels is not None:
             self.meta["target_labels"] = prep_m.target_labels
         return self
+
+    def _label_uncertain(self, prep: Prepared, preset: Preset) -> Prepared:
+        """Label the target seconds where the model being trained is least sure of the state (largest mean
+        posterior std); `prep` takes the labels too, so that methods trained next on it get the same ones."""
+        t = preset.train
+        chosen = with_target_labels(prep.dataset, prep.scenario, t.target_label_s, "uncertain", t.label_segment_s,
+                                    scores=posterior_std_scores(self, dataclasses.replace(prep, preset=preset)))
+        labelled = label_target(prep, chosen)
+        prep.__dict__.update(labelled.__dict__)
+        return dataclasses.replace(labelled, preset=preset)
 
     @staticmethod
     def _fine_tune(m, prep: Prepared, ck: Path | None, common: dict) -> tuple[FitState, int]:

@@ -75,6 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "largest (train dsvb first: the other methods then get the same labels) (default first)")
     p.add_argument("--label-segment", type=float_range(0.0, lo_open=True), metavar="SECONDS",
                    help="segment length of random and uncertain label selection (default 10)")
+    p.add_argument("--labels-after-pretraining", action="store_true",
+                   help="dsvb+-ft: train the first stage zero-shot, then choose the labelled seconds (uncertain: by "
+                   "that model's posterior std) and use them in the adaptation only (needs --target-labels)")
     p.add_argument("--labelled-share", type=float_range(0.0, 1.0, hi_open=True), metavar="SHARE",
                    help="draw this share, in [0, 1), of every training batch from the target windows that hold "
                    "labelled seconds (default 0: as often as any other window; needs --target-labels)")
@@ -204,8 +207,14 @@ def run(args) -> dict:
             train_over["label_segment_s"] = args.label_segment
         if args.labelled_share:
             train_over["labelled_share"] = args.labelled_share
+        if args.labels_after_pretraining:
+            train_over["pretrain_labels"] = False
     elif args.labelled_share:
         raise DataError("--labelled-share needs --target-labels: without labelled target seconds there is nothing to share")
+    elif args.labels_after_pretraining:
+        raise DataError("--labels-after-pretraining needs --target-labels: without labelled target seconds there is nothing to adapt on")
+    if args.labels_after_pretraining and "dsvb+-ft" not in args.method:
+        raise DataError("--labels-after-pretraining changes dsvb+-ft only (its first stage): add --method dsvb+-ft")
     model_over = {"decoder_memory": False} if args.decoder_without_memory else {}
     scenario = scenario_from(args)
     # The user's settings beat a method's own (dsvb+ --posterior-label-weight 3 trains alpha 3).
@@ -261,7 +270,8 @@ def run(args) -> dict:
         flush=True,
     )
     if t.target_label_s:
-        when = " (chosen after half the epochs)" if t.label_select == "uncertain" else ""
+        when = (" (chosen after the zero-shot first stage of dsvb+-ft)" if not t.pretrain_labels and t.label_select == "uncertain"
+                else " (chosen after half the epochs)" if t.label_select == "uncertain" else "")
         print(f"target labels: {t.target_label_s:g} s of each target configuration's Train split, "
               f"{t.label_select}{when}; the rest unlabelled", flush=True)
     ranges = outside_ranges(dataset, scenario, prep.scalers)

@@ -61,6 +61,11 @@ def _with_windows(prep: Prepared, dataset: RobotDataset, label_target: bool) -> 
     return dataclasses.replace(prep, windows=windows, val_windows=val)
 
 
+def unlabelled_target(prep: Prepared) -> Prepared:
+    """`prep` as zero-shot: its target training windows without labels (the source windows as they are)."""
+    return dataclasses.replace(_with_windows(prep, prep.dataset, label_target=False), target_labels=None)
+
+
 def label_target(prep: Prepared, labelled: RobotDataset) -> Prepared:
     """`prep` whose target training windows carry the labels `labelled` keeps (data/labelling.py)."""
     return dataclasses.replace(_with_windows(prep, labelled, label_target=True), target_labels=labelled.meta["target_labels"])

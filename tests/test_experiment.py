@@ -415,7 +415,12 @@ def test_appending_to_a_csv_without_the_coverage_columns_widens_it(grid, tmp_pat
     pd.testing.assert_frame_equal(after.iloc[:-1][list(before.columns)], before, check_dtype=False)
 
 
-def test_adapted_dsvb_starts_from_the_finished_dsvb_run_of_the_same_cell(grid, tmp_path, monkeypatch):
+@pytest.mark.parametrize("preset, first_preset", [
+    ("smoke+scaling=paper", "smoke+scaling=paper"),
+    # labels after pretraining: the first stage is the zero-shot run of the preset without the label settings
+    ("smoke+adapt_epochs=2+pretrain_labels=False+scaling=paper+target_label_s=5.0", "smoke+scaling=paper"),
+])
+def test_adapted_dsvb_starts_from_the_finished_dsvb_run_of_the_same_cell(grid, tmp_path, monkeypatch, preset, first_preset):
     """dsvb+-gru-ft after dsvb+-gru in the same grid folder resumes from that run's last checkpoint instead
     of training its first stage again, and gives the rows of a dsvb+-gru-ft run that trained it itself."""
     from dsvb_pyro import train
@@ -423,16 +428,15 @@ def test_adapted_dsvb_starts_from_the_finished_dsvb_run_of_the_same_cell(grid, t
     steps = []
     original = train.DSVBMethod.train_step
     monkeypatch.setattr(train.DSVBMethod, "train_step", lambda self, b: steps.append(self.adversarial) or original(self, b))
-    preset = "smoke+scaling=paper"
 
-    def run(out, method):
+    def run(out, method, preset=preset):
         spec = {"scenario": 1, "method": method, "seed": 0, "preset": preset, "data": str(grid["data"]),
                 "dir": str(run_dir(out, preset, 1, method, 0)), "workers": 1}
         res = run_one(spec)
         assert "rows" in res, res.get("error")
         return pd.DataFrame(res["rows"])
 
-    run(tmp_path / "a", "dsvb+-gru")
+    run(tmp_path / "a", "dsvb+-gru", first_preset)
     steps.clear()
     reused = run(tmp_path / "a", "dsvb+-gru-ft")
     assert steps and not any(steps)  # the adaptation's steps only

@@ -268,3 +268,50 @@ def test_dsvb_ft_trains_as_dsvb_then_adapts_on_every_target_window(smoke_data, t
     zero = Estimator("dsvb+-gru-ft", seed=1).fit_prepared(prepare(smoke_data, get_scenario(1), _preset(adapt_epochs=1)),
                                                           progress=False)
     assert zero.meta["epochs_completed"] == 3 and "target_labels" not in zero.meta
+
+
+@pytest.mark.parametrize("select", ["first", "uncertain"])
+def test_labels_after_pretraining_enter_in_the_adaptation_alone(smoke_data, tmp_path, monkeypatch, select):
+    """pretrain_labels=False: dsvb+-gru-ft's first stage is the zero-shot dsvb+-gru of the same seed, weight
+    for weight; the labelled seconds (for `uncertain`, chosen by that finished model's posterior std) reach
+    the adaptation only."""
+    import torch
+
+    import dsvb_pyro.estimator as estimator
+    from dsvb_pyro import train
+    from dsvb_pyro.estimator import Estimator
+    from dsvb_pyro.pipeline import prepare
+    from dsvb_pyro.train import load_checkpoint
+
+    over = dict(target_label_s=5.0, label_select=select, label_segment_s=5.0, adapt_epochs=2)
+    prep = prepare(smoke_data, get_scenario(1), _preset(pretrain_labels=False, **over))
+    zero_shot = Estimator("dsvb+-gru", seed=3).fit_prepared(prepare(smoke_data, get_scenario(1), _preset()), progress=False)
+    scored, real = [], estimator.posterior_std_scores
+
+    def scores(model, p):  # which weights chose the labels
+        scored.append({k: v.clone() for k, v in model.net.state_dict().items()})
+        return real(model, p)
+
+    labelled_batches = []
+
+    def spy(original):
+        def wrapped(self, batch):
+            labelled_batches.append((bool(self.adversarial), bool(batch["mask"][batch["domain"] == 0].any())))
+            return original(self, batch)
+        return wrapped
+
+    monkeypatch.setattr(estimator, "posterior_std_scores", scores)
+    monkeypatch.setattr(train.DSVBMethod, "train_step", spy(train.DSVBMethod.train_step))
+    ft = Estimator("dsvb+-gru-ft", seed=3).fit_prepared(prep, out_dir=tmp_path, progress=False)
+    monkeypatch.undo()
+    pre = load_checkpoint(tmp_path / "checkpoint_pretrain.pt")["modules"]["net"]
+    assert all(torch.equal(v, pre[k]) for k, v in zero_shot.net.state_dict().items())
+    assert ft.meta["epochs_completed"] == 2 + 2 and not (tmp_path / "checkpoint_zero_shot.pt").exists()
+    first_stage = [labelled for adversarial, labelled in labelled_batches if adversarial]
+    adapting = [labelled for adversarial, labelled in labelled_batches if not adversarial]
+    assert first_stage and not any(first_stage) and any(adapting)
+    assert ft.meta["target_labels"]["select"] == select and prep.target_labels == ft.meta["target_labels"]
+    if select == "uncertain":
+        assert len(scored) == 1 and all(torch.equal(v, scored[0][k]) for k, v in zero_shot.net.state_dict().items())
+    else:
+        assert not scored and ft.meta["target_labels"]["segments"]["osc_rand_30"] == [(0.0, 4.9)]

@@ -50,16 +50,36 @@ def _prepared(data: str, scenario: int, preset_name: str, trust_pickle: bool | N
     return _PREP_CACHE[key]
 
 
-def _reuse_pretraining(out: Path, method: str) -> None:
-    """A method trained in two stages whose first stage is another method of the grid (dsvb+-gru-ft after
-    dsvb+-gru): where that run (same preset, scenario and seed) has finished, its last checkpoint becomes
-    this run's pretraining checkpoint, which training resumes from as from its own (the data are checked
-    there). Training would give the same weights; this saves the time."""
+#: Settings that matter only once target labels exist, or only after the first stage: a zero-shot first
+#: stage (pretrain_labels=False) is the run of the preset without them.
+_LABEL_AND_SECOND_STAGE = ("target_label_s", "label_select", "label_segment_s", "labelled_share", "pretrain_labels",
+                           "adapt_epochs", "adapt_lr", "finetune_epochs", "finetune_lr")
+
+
+def _first_stage_dir(out: Path, method: str, preset: str) -> Path | None:
+    """The run folder of the method whose finished training is the first stage of `method` in this grid
+    cell (same scenario and seed): the same preset, or its zero-shot preset for a first stage trained
+    without the target labels. None for a method trained in one stage."""
     first = pretrained_label(method)
+    if first is None:
+        return None
+    t = resolve_preset(preset).train
+    if t.target_label_s > 0 and not t.pretrain_labels:
+        name, *items = preset.split("+")
+        preset = "+".join([name, *(i for i in items if i.partition("=")[0] not in _LABEL_AND_SECOND_STAGE)])
+    return out.parents[3] / preset / out.parents[1].name / first / out.name
+
+
+def _reuse_pretraining(out: Path, method: str, preset: str) -> None:
+    """A method trained in two stages whose first stage is another method of the grid (dsvb+-gru-ft after
+    dsvb+-gru, or after the zero-shot dsvb+-gru with pretrain_labels=False): where that run has finished
+    in the same --out, its last checkpoint becomes this run's pretraining checkpoint, which training
+    resumes from as from its own (the data are checked there). Training would give the same weights;
+    this saves the time."""
+    sibling = _first_stage_dir(out, method, preset)
     mine = out / "checkpoint_pretrain.pt"
-    if first is None or mine.exists():
+    if sibling is None or mine.exists():
         return
-    sibling = out.parent.parent / first / out.name
     if (sibling / "model.pt").is_file() and (sibling / "checkpoint.pt").is_file():
         shutil.copyfile(sibling / "checkpoint.pt", mine.with_name(mine.name + ".tmp"))
         os.replace(mine.with_name(mine.name + ".tmp"), mine)
@@ -78,7 +98,7 @@ def run_one(spec: dict) -> dict:
         prep = dataclasses.replace(_prepared(spec["data"], spec["scenario"], spec["preset"], spec.get("trust_pickle")))
         out = Path(spec["dir"])
         out.mkdir(parents=True, exist_ok=True)
-        _reuse_pretraining(out, method)
+        _reuse_pretraining(out, method, spec["preset"])
         model = Estimator(method, preset=prep.preset, seed=spec["seed"], device=spec.get("device", "cpu"))
         model.fit_prepared(prep, out_dir=out, resume=True, progress=False)
         device = model.device
