@@ -51,3 +51,23 @@ def test_fit_names_its_run_folders_by_label_and_refuses_one_model_twice(tmp_path
     capsys.readouterr()
     assert fit.main([*args, "--method", "dsvb", "dsvb+", "--posterior-label-weight", "3", "--overwrite"]) == 3
     assert "names one model twice (dsvb+-gru, dsvb+-gru)" in capsys.readouterr().err
+
+
+def test_fit_labels_after_pretraining_for_the_adapted_dsvb_only(tmp_path, capsys):
+    import json
+
+    from dsvb_pyro import fit
+
+    out = tmp_path / "run"
+    args = ["--preset", "smoke", "--epochs", "1", "--no-progress", "--out", str(out)]
+    assert fit.main([*args, "--method", "dsvb+-ft", "--target-labels", "3", "--label-select", "uncertain",
+                     "--labels-after-pretraining"]) == 0
+    printed = capsys.readouterr().out
+    assert "uncertain (chosen after the zero-shot first stage of dsvb+-ft)" in printed
+    model = Estimator.load(out / "dsvb+-gru-ft")
+    assert model.preset.train.pretrain_labels is False and model.meta["target_labels"]["select"] == "uncertain"
+    assert json.loads((out / "metrics.json").read_text())["results"]["dsvb+-gru-ft"]
+    assert fit.main([*args, "--method", "dsvb+-ft", "--labels-after-pretraining", "--overwrite"]) == 3
+    assert "--labels-after-pretraining needs --target-labels" in capsys.readouterr().err
+    assert fit.main([*args, "--method", "gru", "--target-labels", "3", "--labels-after-pretraining", "--overwrite"]) == 3
+    assert "changes dsvb+-ft only" in capsys.readouterr().err
