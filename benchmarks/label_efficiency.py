@@ -1,6 +1,7 @@
 """Target error against labelled target seconds, from a grid CSV: tables, goals and the figure.
 
     python benchmarks/label_efficiency.py [--csv docs/results/labels_runs.csv] [--figure docs/figures/label_efficiency.png]
+        [--selection-figure docs/figures/label_selection.png]
 
 The grid runs (python -m dsvb_pyro.experiment --set target_label_s=SECONDS ...) record the
 labelled seconds per target configuration and their selection in the CSV's `target_label_s`
@@ -20,7 +21,8 @@ and `label_select` columns (0: zero-shot). Printed:
 
 The figure: target RMSE against labelled seconds (log axis), one panel per scenario with
 labelled runs and per state group, mean +- sd over seeds, the zero-shot GRU, the zero-shot
-DSVB+ and the oracle as horizontal lines.
+DSVB+ and the oracle as horizontal lines. With `--selection-figure`: the target RMSE per
+label selection, a bar per labelled method and budget.
 """
 
 from __future__ import annotations
@@ -168,10 +170,53 @@ def figure(s: pd.DataFrame, path: Path) -> Path:
     return path
 
 
+def selection_figure(s: pd.DataFrame, path: Path) -> Path:
+    """Target RMSE per label selection (first, random, uncertain): one panel per scenario and state group,
+    a bar per labelled method and budget and selection, mean +- sd over seeds; the zero-shot GRU and the
+    oracle as horizontal lines."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labelled = s[s.seconds > 0]
+    scenarios = sorted(labelled.scenario.unique())
+    selects = [x for x in ("first", "random", "uncertain") if x in set(labelled["select"])]
+    series = sorted({(m, secs) for m, secs in zip(labelled.method, labelled.seconds)}, key=lambda k: (k[1], k[0]))
+    fig, axes = plt.subplots(len(GROUPS), len(scenarios), figsize=(5.2 * len(scenarios), 3.6 * len(GROUPS)), squeeze=False)
+    width = 0.8 / max(1, len(series))
+    for j, sc in enumerate(scenarios):
+        sub = s[s.scenario == sc]
+        for i, (g, unit) in enumerate(GROUPS):
+            ax = axes[i, j]
+            for k, (method, secs) in enumerate(series):
+                rows = [sub[(sub.method == method) & (sub.seconds == secs) & (sub["select"] == x)] for x in selects]
+                x = [n + (k - (len(series) - 1) / 2) * width for n, r in enumerate(rows) if len(r)]
+                if x:
+                    got = [r.iloc[0] for r in rows if len(r)]
+                    ax.bar(x, [r[f"{g}_mean"] for r in got], width, yerr=[np.nan_to_num(r[f"{g}_std"]) for r in got],
+                           capsize=2, label=f"{method}, {secs:g} s")
+            for method, style, name in (("gru", "--", "GRU zero-shot"), ("oracle-gru", ":", "oracle GRU")):
+                ref = sub[(sub.seconds == 0) & (sub.method == method)]
+                if len(ref):
+                    ax.axhline(ref[f"{g}_mean"].iloc[0], color="grey", linestyle=style, label=name)
+            ax.set_xticks(range(len(selects)), selects)
+            ax.set_title(f"scenario {sc}: {g}")
+            ax.set_ylabel(f"target RMSE ({unit})")
+            ax.grid(alpha=0.3, axis="y")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    return path
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--csv", type=Path, default=Path("docs/results/labels_runs.csv"))
     p.add_argument("--figure", type=Path, default=Path("docs/figures/label_efficiency.png"))
+    p.add_argument("--selection-figure", type=Path, default=None,
+                   help="also draw the target RMSE per label selection (first, random, uncertain) to this file")
     p.add_argument("--table1", type=Path, default=None,
                    help="a Table I grid CSV: print the paper's DSVB-GRU / GRU beside DSVB+ / GRU (zero-shot)")
     args = p.parse_args(argv)
@@ -203,6 +248,8 @@ def main(argv=None) -> int:
         print(cov.to_markdown(index=False))
     if not np.isnan(s.force_mean).all():
         print(f"\nfigure: {figure(s, args.figure)}")
+        if args.selection_figure is not None:
+            print(f"figure: {selection_figure(s, args.selection_figure)}")
     return 0
 
 

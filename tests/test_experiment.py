@@ -324,11 +324,12 @@ def test_labelled_seconds_and_selection_are_columns_of_their_own(grid, tmp_path)
     assert (back.label_select == "first").all() and (back.labelled_share == 0.0).all()
 
 
-def _grid_row(scenario, method, seed, domain, seconds, force, markers, share=0.0):
-    preset = ("fast" + (f"+labelled_share={share}" if share else "") + "+scaling=standard"
+def _grid_row(scenario, method, seed, domain, seconds, force, markers, share=0.0, select="first"):
+    preset = ("fast" + (f"+label_select={select}" if select != "first" else "")
+              + (f"+labelled_share={share}" if share else "") + "+scaling=standard"
               + (f"+target_label_s={seconds:.1f}" if seconds else ""))
     return {"scenario": scenario, "method": method, "seed": seed, "domain": domain, "preset": preset,
-            "target_label_s": float(seconds), "label_select": "first", "labelled_share": share,
+            "target_label_s": float(seconds), "label_select": select, "labelled_share": share,
             "rmse_force_phys": force, "rmse_markers_phys": markers}
 
 
@@ -345,6 +346,8 @@ def test_label_efficiency_report_computes_gaps_and_ratios_from_the_rows(tmp_path
             rows.append(_grid_row(1, "gru-ft", seed, domain, 30, 0.5 + 0.1 * seed, 8.0))
             rows.append(_grid_row(1, "dsvb+-gru", seed, domain, 30, 0.3, 4.0))
             rows.append(_grid_row(1, "gru", seed, domain, 30, 0.4, 7.0, share=0.25))  # a GRU given the same labels
+            rows.append(_grid_row(1, "gru", seed, domain, 30, 0.5, 5.0, select="random"))  # other labels: not a rival
+            rows.append(_grid_row(1, "dsvb+-gru", seed, domain, 30, 0.25, 4.0, select="random"))
         rows.append(_grid_row(1, "dsvb+-gru", seed, "source", 0, 0.12, 11.0))
         rows.append(_grid_row(1, "dsvb+-gru", seed, "target", 0, 0.9, 9.0))
     rows.append(_grid_row(1, "gru", 2, "source", 0, 5.0, 50.0))  # no DSVB+ seed 2: left out of the ratios
@@ -356,22 +359,26 @@ def test_label_efficiency_report_computes_gaps_and_ratios_from_the_rows(tmp_path
     assert zs.seeds == "0, 1" and rt.loc[30.0, "source force"] == pytest.approx(0.3 / 0.6)
     assert zs["source force"] == pytest.approx(1.2) and zs["source markers"] == pytest.approx(1.1)
     assert zs["target force"] == pytest.approx(0.9) and zs["target markers"] == pytest.approx(0.9)
-    gaps = le.gap_table(le.summary(le.runs(csv))).set_index("method")
+    table = le.gap_table(le.summary(le.runs(csv)))
+    rand = table[table["select"] == "random"].set_index("method")
+    assert float(rand.loc["dsvb+-gru", "force / best GRU"]) == pytest.approx(0.25 / 0.5, abs=0.005)  # the random GRU
+    gaps = table[table["select"] == "first"].set_index("method")
     # force: zero-shot GRU 1.0, oracle 0.2; DSVB+ 0.3 closes (1.0 - 0.3) / 0.8 of the gap; the best GRU is the
     # GRU with a labelled share on the forces (0.4), the plain GRU on the markers (6.0)
     assert gaps.loc["dsvb+-gru", "force gap closed"] == "88 %" and gaps.loc["gru, labelled_share=0.25", "force gap closed"] == "75 %"
     assert float(gaps.loc["dsvb+-gru", "force / best GRU"]) == pytest.approx(0.3 / 0.4, abs=0.005)
     assert float(gaps.loc["dsvb+-gru", "markers / best GRU"]) == pytest.approx(4.0 / 6.0, abs=0.005)
-    assert le.main(["--csv", str(csv), "--figure", str(tmp_path / "le.png")]) == 0
-    assert (tmp_path / "le.png").stat().st_size > 1000
+    assert le.main(["--csv", str(csv), "--figure", str(tmp_path / "le.png"), "--selection-figure", str(tmp_path / "sel.png")]) == 0
+    assert (tmp_path / "le.png").stat().st_size > 1000 and (tmp_path / "sel.png").stat().st_size > 1000
     # coverage: only the rows that record it, in per cent, mean +- sd over seeds
     df = pd.DataFrame(rows)
     df["coverage90_force"] = [0.8 + 0.1 * r["seed"] if r["method"] == "dsvb+-gru" else np.nan for r in rows]
     df["coverage90_markers"] = df["coverage90_force"] / 2
     df.to_csv(csv, index=False)
-    cov = le.coverage_table(le.runs(csv)).set_index(["seconds", "method"])
-    assert list(cov.index) == [(0.0, "dsvb+-gru"), (30.0, "dsvb+-gru")]
-    assert cov.loc[(30.0, "dsvb+-gru"), "force covered"] == "85.0 ± 7.1 %" and cov.loc[(30.0, "dsvb+-gru"), "seeds"] == 2
+    cov = le.coverage_table(le.runs(csv)).set_index(["select", "seconds", "method"])
+    assert list(cov.index) == [("first", 0.0, "dsvb+-gru"), ("first", 30.0, "dsvb+-gru"), ("random", 30.0, "dsvb+-gru")]
+    cell = cov.loc[("first", 30.0, "dsvb+-gru")]
+    assert cell["force covered"] == "85.0 ± 7.1 %" and cell["seeds"] == 2
 
 
 def test_coverage_column_is_the_share_inside_the_encoder_interval(grid):
