@@ -204,8 +204,9 @@ def selection_figure(s: pd.DataFrame, path: Path) -> Path:
             ax.set_title(f"scenario {sc}: {g}")
             ax.set_ylabel(f"target RMSE ({unit})")
             ax.grid(alpha=0.3, axis="y")
-    axes[0, 0].legend(fontsize=7)
-    fig.tight_layout()
+    handles, names = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="lower center", ncol=4, fontsize=8, frameon=False)  # below the panels: bars stay visible
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     return path
