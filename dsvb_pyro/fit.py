@@ -72,7 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--label-select", choices=LABEL_SELECTIONS, default="first",
                    help="which target seconds are labelled: first = the first SECONDS; random = segments at random "
                    "places; uncertain = after half the epochs, the segments where DSVB's posterior state std is "
-                   "largest (train dsvb first: the other methods then get the same labels) (default first)")
+                   "largest (train dsvb first: the other methods then get the same labels; with --labels-after-pretraining, "
+                   "after dsvb+-ft's zero-shot first stage) (default first)")
     p.add_argument("--label-segment", type=float_range(0.0, lo_open=True), metavar="SECONDS",
                    help="segment length of random and uncertain label selection (default 10)")
     p.add_argument("--labels-after-pretraining", action="store_true",
