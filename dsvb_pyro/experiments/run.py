@@ -64,10 +64,11 @@ def _first_stage_dir(out: Path, method: str, preset: str) -> Path | None:
     if first is None:
         return None
     t = resolve_preset(preset).train
-    if t.target_label_s > 0 and not t.pretrain_labels:
-        name, *items = preset.split("+")
-        preset = "+".join([name, *(i for i in items if i.partition("=")[0] not in _LABEL_AND_SECOND_STAGE)])
-    return out.parents[3] / preset / out.parents[1].name / first / out.name
+    if not (t.target_label_s > 0 and not t.pretrain_labels):
+        return out.parent.parent / first / out.name
+    name, *items = preset.split("+")
+    zero_shot = "+".join([name, *(i for i in items if i.partition("=")[0] not in _LABEL_AND_SECOND_STAGE)])
+    return out.parents[3] / zero_shot / out.parents[1].name / first / out.name  # run_dir's layout
 
 
 def _reuse_pretraining(out: Path, method: str, preset: str) -> None:
