@@ -195,7 +195,7 @@ def selection_figure(s: pd.DataFrame, path: Path) -> Path:
                 if x:
                     got = [r.iloc[0] for r in rows if len(r)]
                     ax.bar(x, [r[f"{g}_mean"] for r in got], width, yerr=[np.nan_to_num(r[f"{g}_std"]) for r in got],
-                           capsize=2, label=f"{method}, {secs:g} s")
+                           capsize=2, label=f"{method}, {secs:g} s", color=f"C{k % 10}")  # one colour per series in every panel
             for method, style, name in (("gru", "--", "GRU zero-shot"), ("oracle-gru", ":", "oracle GRU")):
                 ref = sub[(sub.seconds == 0) & (sub.method == method)]
                 if len(ref):
@@ -204,7 +204,11 @@ def selection_figure(s: pd.DataFrame, path: Path) -> Path:
             ax.set_title(f"scenario {sc}: {g}")
             ax.set_ylabel(f"target RMSE ({unit})")
             ax.grid(alpha=0.3, axis="y")
-    handles, names = axes[0, 0].get_legend_handles_labels()
+    legend = {}
+    for ax in axes.flat:
+        for h, n in zip(*ax.get_legend_handles_labels()):
+            legend.setdefault(n, h)
+    handles, names = list(legend.values()), list(legend)
     fig.legend(handles, names, loc="lower center", ncol=4, fontsize=8, frameon=False)  # below the panels: bars stay visible
     fig.tight_layout(rect=(0, 0.1, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
