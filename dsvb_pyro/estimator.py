@@ -146,7 +146,7 @@ class Estimator:
         uncertain = t.target_label_s > 0 and t.label_select == "uncertain" and prep.target_labels is None
         if self.trainer == "dsvb-ft" and t.target_label_s > 0 and not t.pretrain_labels:
             # Labels after pretraining: the first stage is zero-shot; the labelled seconds enter in the adaptation.
-            zero_shot = unlabelled_target(prep_m)
+            zero_shot = prep_m if prep_m.target_labels is None else unlabelled_target(prep_m)  # uncertain: not labelled yet
             state = fit(m, zero_shot.windows, dataclasses.replace(t, labelled_share=0.0), checkpoint=ck_main,
                         val_windows=zero_shot.val_windows, **common)
             if uncertain:

@@ -271,8 +271,9 @@ def run(args) -> dict:
         flush=True,
     )
     if t.target_label_s:
-        when = (" (chosen after the zero-shot first stage of dsvb+-ft)" if not t.pretrain_labels and t.label_select == "uncertain"
-                else " (chosen after half the epochs)" if t.label_select == "uncertain" else "")
+        when = ""
+        if t.label_select == "uncertain":
+            when = " (chosen after half the epochs)" if t.pretrain_labels else " (chosen after the zero-shot first stage of dsvb+-ft)"
         print(f"target labels: {t.target_label_s:g} s of each target configuration's Train split, "
               f"{t.label_select}{when}; the rest unlabelled", flush=True)
     ranges = outside_ranges(dataset, scenario, prep.scalers)
