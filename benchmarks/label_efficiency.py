@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from dsvb_pyro.config import LABEL_SELECTIONS
 from dsvb_pyro.experiments.store import read_runs
 
 GROUPS = (("force", "N"), ("markers", "mm"))
@@ -171,7 +172,7 @@ def figure(s: pd.DataFrame, path: Path) -> Path:
 
 
 def selection_figure(s: pd.DataFrame, path: Path) -> Path:
-    """Target RMSE per label selection (first, random, uncertain): one panel per scenario and state group,
+    """Target RMSE per label selection (first, random, uncertain, diverse): one panel per scenario and state group,
     a bar per labelled method and budget and selection, mean +- sd over seeds; the zero-shot GRU and the
     oracle as horizontal lines."""
     import matplotlib
@@ -181,7 +182,7 @@ def selection_figure(s: pd.DataFrame, path: Path) -> Path:
 
     labelled = s[s.seconds > 0]
     scenarios = sorted(labelled.scenario.unique())
-    selects = [x for x in ("first", "random", "uncertain") if x in set(labelled["select"])]
+    selects = [x for x in LABEL_SELECTIONS if x in set(labelled["select"])]
     series = sorted({(m, secs) for m, secs in zip(labelled.method, labelled.seconds)}, key=lambda k: (k[1], k[0]))
     fig, axes = plt.subplots(len(GROUPS), len(scenarios), figsize=(5.2 * len(scenarios), 3.6 * len(GROUPS)), squeeze=False)
     width = 0.8 / max(1, len(series))
@@ -221,7 +222,7 @@ def main(argv=None) -> int:
     p.add_argument("--csv", type=Path, default=Path("docs/results/labels_runs.csv"))
     p.add_argument("--figure", type=Path, default=Path("docs/figures/label_efficiency.png"))
     p.add_argument("--selection-figure", type=Path, default=None,
-                   help="also draw the target RMSE per label selection (first, random, uncertain) to this file")
+                   help="also draw the target RMSE per label selection (first, random, uncertain, diverse) to this file")
     p.add_argument("--table1", type=Path, default=None,
                    help="a Table I grid CSV: print the paper's DSVB-GRU / GRU beside DSVB+ / GRU (zero-shot)")
     args = p.parse_args(argv)

@@ -17,7 +17,9 @@ class ConfigError(ValueError):
 
 
 #: How the labelled target segments are chosen (data/labelling.py).
-LABEL_SELECTIONS = ("first", "random", "uncertain")
+LABEL_SELECTIONS = ("first", "random", "uncertain", "diverse")
+#: The selections that read a trained DSVB's posterior (active labelling): chosen during or after training.
+ACTIVE_LABEL_SELECTIONS = ("uncertain", "diverse")
 
 #: Scaling conventions: name -> (scaler, configurations it is fitted on, clip to [0, 1]).
 SCALINGS = {
@@ -77,8 +79,9 @@ class TrainConfig:
     eval_stride: int = 1  # stride of test windows (stitched back, paper's convention)
     # A few labelled seconds per target configuration's Train split (data/labelling.py): 0 = none (zero-shot).
     target_label_s: float = 0.0
-    label_select: str = "first"  # first | random | uncertain (DSVB's posterior std after half the epochs)
-    label_segment_s: float = 10.0  # segment length of random and uncertain selection
+    # first | random | uncertain (DSVB's posterior std after half the epochs) | diverse (uncertain, typical, spread)
+    label_select: str = "first"
+    label_segment_s: float = 10.0  # segment length of random, uncertain and diverse selection
     # share of every batch drawn from the target windows that hold labelled seconds (0: drawn as any window)
     labelled_share: float = 0.0
     # gru-ft: after pretraining on the source, this many epochs on the labelled target windows at this step size

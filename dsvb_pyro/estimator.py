@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from . import __version__
-from .config import Preset, from_dict, get_preset, to_dict, with_overrides
+from .config import ACTIVE_LABEL_SELECTIONS, Preset, from_dict, get_preset, to_dict, with_overrides
 from .data.labelling import with_target_labels
 from .data.scaling import Scalers, scaler_from_dict
 from .data.scenarios import Scenario
@@ -37,7 +37,7 @@ from .evaluation.predictive import series_posterior
 from .evaluation.scores import gaussian_coverage
 from .methods import DSVB_TRAINERS, REGISTRY, MethodSpec, get_spec, label_of
 from .pipeline import (
-    Prepared, check_checkpoint, check_shapes, fine_tune_windows, label_target, posterior_std_scores, prepare, read_torch_file,
+    Prepared, check_checkpoint, check_shapes, fine_tune_windows, label_target, posterior_scores, prepare, read_torch_file,
     training_windows, unlabelled_target,
 )
 from .train import FitState, fit, make_method, save_atomic, seed_everything
@@ -123,8 +123,8 @@ class Estimator:
         """Train on windows prepared once for several methods (the CLI and the grid share them).
 
         With `out_dir`, every epoch is checkpointed there (``checkpoint.pt``) and `resume`
-        continues from it. With ``label_select="uncertain"`` DSVB trains half its epochs
-        zero-shot, labels the target seconds of largest posterior std and trains on; `prep`
+        continues from it. With ``label_select="uncertain"`` (or ``"diverse"``) DSVB trains half
+        its epochs zero-shot, labels the target seconds it chooses by its posterior and trains on; `prep`
         then holds those labels, so that methods trained after it on `prep` get the same ones.
         """
         seed_everything(self.seed)  # the same seed gives every method the same initial weights where shapes allow
@@ -143,23 +143,23 @@ class Estimator:
         epochs_before = 0
         # dsvb-ft trains as DSVB into its pretraining checkpoint, then adapts on the target (_adapt).
         ck_main = ck.with_name("checkpoint_pretrain.pt") if ck is not None and self.trainer == "dsvb-ft" else ck
-        uncertain = t.target_label_s > 0 and t.label_select == "uncertain" and prep.target_labels is None
+        active = t.target_label_s > 0 and t.label_select in ACTIVE_LABEL_SELECTIONS and prep.target_labels is None
         if self.trainer == "dsvb-ft" and t.target_label_s > 0 and not t.pretrain_labels:
             # Labels after pretraining: the first stage is zero-shot; the labelled seconds enter in the adaptation.
-            zero_shot = prep_m if prep_m.target_labels is None else unlabelled_target(prep_m)  # uncertain: not labelled yet
+            zero_shot = prep_m if prep_m.target_labels is None else unlabelled_target(prep_m)  # active: not labelled yet
             state = fit(m, zero_shot.windows, dataclasses.replace(t, labelled_share=0.0), checkpoint=ck_main,
                         val_windows=zero_shot.val_windows, **common)
-            if uncertain:
-                prep_m = self._label_uncertain(prep, preset)
-        elif uncertain and self.trainer != "oracle":
+            if active:
+                prep_m = self._label_active(prep, preset)
+        elif active and self.trainer != "oracle":
             if self.trainer not in DSVB_TRAINERS:
-                raise DataError(f"--label-select uncertain picks the target seconds with DSVB's posterior: train dsvb "
+                raise DataError(f"--label-select {t.label_select} picks the target seconds with DSVB's posterior: train dsvb "
                                 f"before {self.trainer} (fit --method dsvb {self.trainer}) so that {self.trainer} gets the same labels")
-            # Active labelling: half the epochs zero-shot, then label the most uncertain seconds and train on.
+            # Active labelling: half the epochs zero-shot, then label the seconds the posterior picks and train on.
             half = max(1, t.epochs // 2)
             ck0 = ck.with_name("checkpoint_zero_shot.pt") if ck is not None else None
             fit(m, prep_m.windows, dataclasses.replace(t, epochs=half), checkpoint=ck0, val_windows=prep_m.val_windows, **common)
-            prep_m = self._label_uncertain(prep, preset)
+            prep_m = self._label_active(prep, preset)
             epochs_before = half
             state = fit(m, prep_m.windows, dataclasses.replace(t, epochs=max(1, t.epochs - half)), checkpoint=ck_main,
                         val_windows=prep_m.val_windows, **common)
@@ -177,12 +177,14 @@ class Estimator:
             self.meta["target_labels"] = prep_m.target_labels
         return self
 
-    def _label_uncertain(self, prep: Prepared, preset: Preset) -> Prepared:
-        """Label the target seconds where the model being trained is least sure of the state (largest mean
-        posterior std); `prep` takes the labels too, so that methods trained next on it get the same ones."""
+    def _label_active(self, prep: Prepared, preset: Preset) -> Prepared:
+        """Label the target seconds that the model being trained chooses: where it is least sure of the state
+        (largest mean posterior std; ``diverse``: among those, typical ones unlike each other); `prep` takes
+        the labels too, so that methods trained next on it get the same ones."""
         t = preset.train
-        chosen = with_target_labels(prep.dataset, prep.scenario, t.target_label_s, "uncertain", t.label_segment_s,
-                                    scores=posterior_std_scores(self, dataclasses.replace(prep, preset=preset)))
+        scores, features = posterior_scores(self, dataclasses.replace(prep, preset=preset))
+        chosen = with_target_labels(prep.dataset, prep.scenario, t.target_label_s, t.label_select, t.label_segment_s,
+                                    scores=scores, features=features)
         labelled = label_target(prep, chosen)
         prep.__dict__.update(labelled.__dict__)
         return dataclasses.replace(labelled, preset=preset)

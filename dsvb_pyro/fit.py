@@ -29,7 +29,7 @@ from pathlib import Path
 from . import __version__
 from . import fingerprint
 from .atomic import write_json
-from .config import LABEL_SELECTIONS, PRESETS, SCALINGS, get_preset, to_dict, with_overrides
+from .config import ACTIVE_LABEL_SELECTIONS, LABEL_SELECTIONS, PRESETS, SCALINGS, get_preset, to_dict, with_overrides
 from .data.schema import DataError
 from .exits import Parser, EPILOG, RefusedError, float_range, guarded, positive_int, seed_type
 from .methods import FIT_CHOICES, fit_label
@@ -73,12 +73,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="which target seconds are labelled: first = the first SECONDS; random = segments at random "
                    "places; uncertain = after half the epochs, the segments where DSVB's posterior state std is "
                    "largest (train dsvb first: the other methods then get the same labels; with --labels-after-pretraining, "
-                   "after dsvb+-ft's zero-shot first stage) (default first)")
+                   "after dsvb+-ft's zero-shot first stage); diverse = as uncertain, weighted by how typical a "
+                   "segment is of the recording and how unlike the segments picked before (default first)")
     p.add_argument("--label-segment", type=float_range(0.0, lo_open=True), metavar="SECONDS",
-                   help="segment length of random and uncertain label selection (default 10)")
+                   help="segment length of random, uncertain and diverse label selection (default 10)")
     p.add_argument("--labels-after-pretraining", action="store_true",
-                   help="dsvb+-ft: train the first stage zero-shot, then choose the labelled seconds (uncertain: by "
-                   "that model's posterior std) and use them in the adaptation only (needs --target-labels)")
+                   help="dsvb+-ft: train the first stage zero-shot, then choose the labelled seconds (uncertain, diverse: "
+                   "by that model's posterior) and use them in the adaptation only (needs --target-labels)")
     p.add_argument("--labelled-share", type=float_range(0.0, 1.0, hi_open=True), metavar="SHARE",
                    help="draw this share, in [0, 1), of every training batch from the target windows that hold "
                    "labelled seconds (default 0: as often as any other window; needs --target-labels)")
@@ -272,7 +273,7 @@ def run(args) -> dict:
     )
     if t.target_label_s:
         when = ""
-        if t.label_select == "uncertain":
+        if t.label_select in ACTIVE_LABEL_SELECTIONS:
             when = " (chosen after half the epochs)" if t.pretrain_labels else " (chosen after the zero-shot first stage of dsvb+-ft)"
         print(f"target labels: {t.target_label_s:g} s of each target configuration's Train split, "
               f"{t.label_select}{when}; the rest unlabelled", flush=True)

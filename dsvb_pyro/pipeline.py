@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .config import Preset
+from .config import ACTIVE_LABEL_SELECTIONS, Preset
 from .data.labelling import with_target_labels
 from .data.scaling import Scalers, fit_scalers
 from .data.windows import WindowSet, build_windows, validation_split
@@ -45,7 +45,7 @@ def prepare(dataset: RobotDataset, scenario: Scenario, preset: Preset) -> Prepar
     check_window_fits(dataset, scenario, t.seq_len)
     scalers = fit_scalers(dataset, scenario, scaling=t.scaling)
     prep = Prepared(dataset, scenario, preset, scalers, None, None)
-    if t.target_label_s > 0 and t.label_select != "uncertain":
+    if t.target_label_s > 0 and t.label_select not in ACTIVE_LABEL_SELECTIONS:  # active ones: chosen by a trained model
         return label_target(prep, with_target_labels(dataset, scenario, t.target_label_s, t.label_select, t.label_segment_s))
     return _with_windows(prep, dataset, label_target=False)
 
@@ -71,18 +71,28 @@ def label_target(prep: Prepared, labelled: RobotDataset) -> Prepared:
     return dataclasses.replace(_with_windows(prep, labelled, label_target=True), target_labels=labelled.meta["target_labels"])
 
 
-def posterior_std_scores(model, prep: Prepared) -> dict[str, np.ndarray]:
-    """Per target configuration, the DSVB posterior's standard deviation per Train sample (mean over states,
-    scaled units, windows stitched as at test time): where the model is least sure of the state."""
+def posterior_scores(model, prep: Prepared) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Per target configuration, from one pass of the DSVB posterior over its Train recording (windows stitched
+    as at test time): the posterior's standard deviation per sample (mean over states, scaled units: where the
+    model is least sure of the state), and features per sample that say what the robot is doing there (the
+    posterior mean state and the scaled measurements, [T, n_x + n_y]) for the ``diverse`` selection."""
     t = prep.preset.train
-    out = {}
+    scores, features = {}, {}
+
+    def loc_and_scale(y):
+        post = model.method.net.posterior_mean(y)
+        return torch.cat([post["loc"], post["scale"]], dim=-1)
+
     for cfg in prep.scenario.target:
         rec = prep.dataset.get(cfg, "Train")
         y_s = prep.scalers.y.transform(rec.y)
-        sd = predict_series(lambda y: model.method.net.posterior_mean(y)["scale"], y_s, t.seq_len, t.eval_stride)
-        score = sd.mean(axis=1)
-        out[cfg] = np.concatenate([score, np.full(rec.length - len(score), score[-1])])
-    return out
+        both = predict_series(loc_and_scale, y_s, t.seq_len, t.eval_stride)
+        pad = rec.length - len(both)  # the stitched series may stop short of the recording's end
+        both = np.concatenate([both, np.repeat(both[-1:], pad, axis=0)])
+        loc, sd = np.split(both, 2, axis=1)
+        scores[cfg] = sd.mean(axis=1)
+        features[cfg] = np.concatenate([loc, y_s], axis=1)
+    return scores, features
 
 
 def check_window_fits(dataset: RobotDataset, scenario: Scenario, seq_len: int) -> None:

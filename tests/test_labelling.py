@@ -65,6 +65,46 @@ def test_uncertain_picks_the_segments_of_largest_score():
     assert out.get("c", "Train").mask[:100, 0].all()
 
 
+def _two_regimes(T=1000):
+    """Ten 10-s segments per target Train split: six of regime A, then four of regime B, whose posterior
+    std is larger; features say which regime a sample is in (a small per-segment score offset breaks ties)."""
+    seg = np.arange(T) // 100
+    features = np.stack([(seg >= 6).astype(float), np.zeros(T)], axis=1)
+    score = np.where(seg >= 6, 2.0, 1.0) + 0.01 * seg
+    return features, score
+
+
+def test_diverse_spreads_the_labels_over_regimes_where_uncertain_takes_one():
+    ds = dataset(T=1000)
+    features, score = _two_regimes()
+    scores, feats = {c: score for c in ("b", "c")}, {c: features for c in ("b", "c")}
+    unc = with_target_labels(ds, SC, 20.0, "uncertain", scores=scores).get("b", "Train").mask[:, 0]
+    div = with_target_labels(ds, SC, 20.0, "diverse", scores=scores, features=feats).get("b", "Train").mask[:, 0]
+    assert unc[900:].all() and unc[800:900].all() and unc.sum() == 200  # the two most uncertain: both regime B
+    assert div[900:].all() and div[500:600].all() and div.sum() == 200  # the most uncertain of B, then of A
+
+
+def test_diverse_passes_over_an_uncertain_outlier_for_an_uncertain_typical_segment():
+    ds = dataset(T=1000)
+    seg = np.arange(1000) // 100
+    features = np.stack([np.where(seg == 9, 10.0, 0.01 * seg), np.zeros(1000)], axis=1)  # segment 9 is unlike the rest
+    score = np.where(seg == 9, 3.0, 1.0 + 0.1 * seg)  # ... and the most uncertain; segment 8 is next
+    scores, feats = {c: score for c in ("b", "c")}, {c: features for c in ("b", "c")}
+    unc = with_target_labels(ds, SC, 10.0, "uncertain", scores=scores).get("b", "Train").mask[:, 0]
+    div = with_target_labels(ds, SC, 10.0, "diverse", scores=scores, features=feats).get("b", "Train").mask[:, 0]
+    assert unc[900:].all() and unc.sum() == 100
+    assert div[800:900].all() and div.sum() == 100
+
+
+def test_diverse_needs_features_of_the_recording_s_length():
+    ds = dataset()
+    scores = {c: np.ones(600) for c in ("b", "c")}
+    with pytest.raises(DataError, match="needs features"):
+        with_target_labels(ds, SC, 10.0, "diverse", scores=scores)
+    with pytest.raises(DataError, match=r"shape \(599, 2\); want \(600, F\)"):
+        with_target_labels(ds, SC, 10.0, "diverse", scores=scores, features={c: np.ones((599, 2)) for c in ("b", "c")})
+
+
 def test_segments_tile_the_recording():
     rec = dataset(T=95).get("b", "Train")
     bounds = segment_bounds(rec, 2.0)
@@ -73,7 +113,8 @@ def test_segments_tile_the_recording():
 
 @pytest.mark.parametrize("kw, needle", [
     ({"seconds": 0.0}, "positive number of seconds"), ({"seconds": float("nan")}, "positive number"),
-    ({"select": "best"}, "first, random, uncertain"), ({"select": "uncertain"}, "uncertainty score"),
+    ({"select": "best"}, "first, random, uncertain, diverse"), ({"select": "uncertain"}, "uncertainty score"),
+    ({"select": "diverse"}, "diverse label selection needs an uncertainty score"),
     ({"segment_s": -1.0}, "segment length"),
 ])
 def test_bad_settings_are_refused(kw, needle):
@@ -130,16 +171,17 @@ def test_uncertain_labels_follow_the_posterior_std_after_half_the_epochs(smoke_d
 
     prep = pipeline.prepare(smoke_data, get_scenario(1), _preset(epochs=2, target_label_s=5.0, label_select="uncertain", label_segment_s=5.0))
     assert prep.target_labels is None and not prep.windows.mask[prep.windows.domain == 0].any()
-    seen, real = {}, pipeline.posterior_std_scores
+    seen, feats, real = {}, {}, pipeline.posterior_scores
 
     def scores(model, p):  # the real scores, recorded, with a constructed peak in the 3rd segment of one target
-        out = real(model, p)
+        out, features = real(model, p)
         seen.update(out)
+        feats.update(features)
         out = {k: v.copy() for k, v in out.items()}
         out["osc_rand_30"][100:150] += 10.0
-        return out
+        return out, features
 
-    monkeypatch.setattr(estimator, "posterior_std_scores", scores)
+    monkeypatch.setattr(estimator, "posterior_scores", scores)
     with pytest.raises(DataError, match="train dsvb before gru"):
         Estimator("gru").fit_prepared(prep, progress=False)
     model = Estimator("dsvb-gru").fit_prepared(prep, progress=False, out_dir=tmp_path)
@@ -148,6 +190,9 @@ def test_uncertain_labels_follow_the_posterior_std_after_half_the_epochs(smoke_d
     want = int(np.argmax([seen["rand_rand_60"][a : a + 50].mean() for a in range(0, 400, 50)]))
     assert prep.target_labels["segments"]["rand_rand_60"] == [(5.0 * want, 5.0 * want + 4.9)]
     assert set(seen) == set(prep.scenario.target) and all(np.all(v > 0) for v in seen.values())
+    rec = smoke_data.get("rand_rand_60", "Train")  # the diverse selection's features: posterior mean state, scaled measurements
+    assert feats["rand_rand_60"].shape == (rec.length, smoke_data.n_x + smoke_data.n_y)
+    np.testing.assert_allclose(feats["rand_rand_60"][:, smoke_data.n_x:], prep.scalers.y.transform(rec.y), rtol=1e-6)
     gru = Estimator("gru").fit_prepared(prep, progress=False)  # now with the same labels
     assert gru.meta["target_labels"] == model.meta["target_labels"]
 
@@ -270,7 +315,7 @@ def test_dsvb_ft_trains_as_dsvb_then_adapts_on_every_target_window(smoke_data, t
     assert zero.meta["epochs_completed"] == 3 and "target_labels" not in zero.meta
 
 
-@pytest.mark.parametrize("select", ["first", "uncertain"])
+@pytest.mark.parametrize("select", ["first", "uncertain", "diverse"])
 def test_labels_after_pretraining_enter_in_the_adaptation_alone(smoke_data, tmp_path, monkeypatch, select):
     """pretrain_labels=False: dsvb+-gru-ft's first stage is the zero-shot dsvb+-gru of the same seed, weight
     for weight; the labelled seconds (for `uncertain`, chosen by that finished model's posterior std) reach
@@ -286,7 +331,7 @@ def test_labels_after_pretraining_enter_in_the_adaptation_alone(smoke_data, tmp_
     over = dict(target_label_s=5.0, label_select=select, label_segment_s=5.0, adapt_epochs=2)
     prep = prepare(smoke_data, get_scenario(1), _preset(pretrain_labels=False, **over))
     zero_shot = Estimator("dsvb+-gru", seed=3).fit_prepared(prepare(smoke_data, get_scenario(1), _preset()), progress=False)
-    scored, real = [], estimator.posterior_std_scores
+    scored, real = [], estimator.posterior_scores
 
     def scores(model, p):  # which weights chose the labels
         scored.append({k: v.clone() for k, v in model.net.state_dict().items()})
@@ -300,7 +345,7 @@ def test_labels_after_pretraining_enter_in_the_adaptation_alone(smoke_data, tmp_
             return original(self, batch)
         return wrapped
 
-    monkeypatch.setattr(estimator, "posterior_std_scores", scores)
+    monkeypatch.setattr(estimator, "posterior_scores", scores)
     monkeypatch.setattr(train.DSVBMethod, "train_step", spy(train.DSVBMethod.train_step))
     ft = Estimator("dsvb+-gru-ft", seed=3).fit_prepared(prep, out_dir=tmp_path, progress=False)
     monkeypatch.undo()
@@ -311,7 +356,7 @@ def test_labels_after_pretraining_enter_in_the_adaptation_alone(smoke_data, tmp_
     adapting = [labelled for adversarial, labelled in labelled_batches if not adversarial]
     assert first_stage and not any(first_stage) and any(adapting)
     assert ft.meta["target_labels"]["select"] == select and prep.target_labels == ft.meta["target_labels"]
-    if select == "uncertain":
+    if select != "first":
         assert len(scored) == 1 and all(torch.equal(v, scored[0][k]) for k, v in zero_shot.net.state_dict().items())
     else:
         assert not scored and ft.meta["target_labels"]["segments"]["osc_rand_30"] == [(0.0, 4.9)]

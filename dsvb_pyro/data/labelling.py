@@ -7,7 +7,11 @@ choose them, per target configuration, for a budget of `seconds`:
 * ``first``: the first `seconds` of the recording;
 * ``random``: segments of `segment_s` at random places (non-overlapping);
 * ``uncertain``: the segments where a score, in practice a trained model's
-  posterior state standard deviation, is largest on average (active labelling).
+  posterior state standard deviation, is largest on average (active labelling);
+* ``diverse``: uncertain segments that are also typical of the recording and
+  unlike each other (information density with a redundancy penalty), so that
+  the labels do not all fall in one regime, e.g. contact, where the posterior
+  std is large because the state varies most.
 
 :func:`with_target_labels` returns a copy of the data set in which each target
 configuration's Train recording keeps its labels only inside the chosen
@@ -21,6 +25,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..config import ACTIVE_LABEL_SELECTIONS as ACTIVE
 from ..config import LABEL_SELECTIONS as SELECTIONS
 from .scenarios import get_scenario
 from .schema import DataError, Recording, RobotDataset
@@ -68,6 +73,51 @@ def select_uncertain(rec: Recording, seconds: float, segment_s: float, score: np
     return keep
 
 
+def _segment_summaries(features: np.ndarray, bounds: list[tuple[int, int]]) -> np.ndarray:
+    """[K, 2F]: per segment, the mean and std of each feature column standardised over the recording."""
+    f = np.asarray(features, dtype=np.float64)
+    f = (f - f.mean(axis=0)) / np.where(f.std(axis=0) > 0, f.std(axis=0), 1.0)
+    return np.array([np.r_[f[a:b].mean(axis=0), f[a:b].std(axis=0)] for a, b in bounds])
+
+
+def segment_similarity(summaries: np.ndarray) -> np.ndarray:
+    """[K, K] similarity exp(-d2 / mean d2) of segment summaries (d2: squared distance; the bandwidth is the
+    mean over distinct pairs, so that it follows the spread of the recording and needs no setting)."""
+    d2 = ((summaries[:, None, :] - summaries[None, :, :]) ** 2).sum(axis=-1)
+    off = d2[~np.eye(len(d2), dtype=bool)]
+    scale = off.mean() if off.size and off.mean() > 0 else 1.0
+    return np.exp(-d2 / scale)
+
+
+def select_diverse(rec: Recording, seconds: float, segment_s: float, score: np.ndarray, features: np.ndarray) -> np.ndarray:
+    """Uncertain, typical and unlike each other: pick k maximises u_k * d_k * (1 - max_c s_kc), where u_k is
+    segment k's mean `score`, d_k its mean similarity to every segment of the recording (information
+    density: an outlier counts less), s the similarity of `features` [T, F] summarised per segment, and c
+    runs over the segments picked before (none for the first pick: the factor is 1). Ties: the earlier segment."""
+    score = np.asarray(score, dtype=np.float64).reshape(-1)
+    features = np.asarray(features, dtype=np.float64)
+    if score.shape != (rec.length,):
+        raise DataError(f"uncertainty score has {score.size} values for a recording of {rec.length} samples")
+    if features.ndim != 2 or features.shape[0] != rec.length:
+        raise DataError(f"label-selection features have shape {features.shape}; want ({rec.length}, F) for this recording")
+    seg = min(segment_s, seconds)
+    bounds = segment_bounds(rec, seg)
+    u = np.array([np.nanmean(score[a:b]) for a, b in bounds])
+    sim = segment_similarity(_segment_summaries(features, bounds))
+    value = u * sim.mean(axis=1)
+    picked: list[int] = []
+    for _ in range(_count(seconds, seg, len(bounds))):
+        redundancy = sim[:, picked].max(axis=1) if picked else np.zeros(len(bounds))
+        gain = value * (1.0 - redundancy)
+        gain[picked] = -np.inf
+        picked.append(int(np.argmax(gain)))
+    keep = np.zeros(rec.length, dtype=bool)
+    for k in picked:
+        a, b = bounds[k]
+        keep[a:b] = True
+    return keep
+
+
 def with_target_labels(
     dataset: RobotDataset,
     scenario,
@@ -76,10 +126,13 @@ def with_target_labels(
     segment_s: float = 10.0,
     seed: int = 0,
     scores: dict[str, np.ndarray] | None = None,
+    features: dict[str, np.ndarray] | None = None,
 ) -> RobotDataset:
     """A copy of `dataset` whose target configurations keep Train labels only in `seconds` of chosen segments.
 
-    `scores` (``uncertain`` only): per target configuration, a score per Train sample.
+    `scores` (``uncertain``, ``diverse``): per target configuration, a score per Train sample;
+    `features` (``diverse``): per target configuration, features [T, F] per Train sample whose
+    segment summaries say how alike two segments are.
     The chosen stretches are recorded in ``meta["target_labels"]`` (seconds from the start).
     """
     scenario = get_scenario(scenario)
@@ -89,8 +142,10 @@ def with_target_labels(
         raise DataError(f"target label budget must be a positive number of seconds; got {seconds}")
     if not (math.isfinite(segment_s) and segment_s > 0):
         raise DataError(f"label segment length must be positive; got {segment_s}")
-    if select == "uncertain" and not scores:
-        raise DataError("uncertain label selection needs an uncertainty score per target Train sample")
+    if select in ACTIVE and not scores:
+        raise DataError(f"{select} label selection needs an uncertainty score per target Train sample")
+    if select == "diverse" and not features:
+        raise DataError("diverse label selection needs features per target Train sample")
     rng = np.random.default_rng([seed, 2024])
     recordings = dict(dataset.recordings)
     chosen = {}
@@ -103,7 +158,12 @@ def with_target_labels(
         else:
             if cfg not in scores:
                 raise DataError(f"no uncertainty score for target configuration {cfg!r}")
-            keep = select_uncertain(rec, seconds, segment_s, scores[cfg])
+            if select == "uncertain":
+                keep = select_uncertain(rec, seconds, segment_s, scores[cfg])
+            elif cfg not in features:
+                raise DataError(f"no label-selection features for target configuration {cfg!r}")
+            else:
+                keep = select_diverse(rec, seconds, segment_s, scores[cfg], features[cfg])
         mask = rec.mask & keep[:, None]
         recordings[(cfg, "Train")] = replace(rec, x=np.where(mask, rec.x, np.nan), mask=mask)
         t = rec.time - rec.time[0]

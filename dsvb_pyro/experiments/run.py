@@ -95,7 +95,7 @@ def run_one(spec: dict) -> dict:
     try:
         method = spec["method"]
         get_spec(method)  # an unknown label fails here, naming the choices
-        # A copy: active labelling (label_select=uncertain) labels its own copy, never the worker's cache.
+        # A copy: active labelling (label_select=uncertain or diverse) labels its own copy, never the worker's cache.
         prep = dataclasses.replace(_prepared(spec["data"], spec["scenario"], spec["preset"], spec.get("trust_pickle")))
         out = Path(spec["dir"])
         out.mkdir(parents=True, exist_ok=True)
