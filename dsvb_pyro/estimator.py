@@ -150,7 +150,7 @@ class Estimator:
             state = fit(m, zero_shot.windows, dataclasses.replace(t, labelled_share=0.0), checkpoint=ck_main,
                         val_windows=zero_shot.val_windows, **common)
             if active:
-                prep_m = self._label_active(prep, preset)
+                prep_m = self.label_by_posterior(prep, preset)
         elif active and self.trainer != "oracle":
             if self.trainer not in DSVB_TRAINERS:
                 raise DataError(f"--label-select {t.label_select} picks the target seconds with DSVB's posterior: train dsvb "
@@ -159,7 +159,7 @@ class Estimator:
             half = max(1, t.epochs // 2)
             ck0 = ck.with_name("checkpoint_zero_shot.pt") if ck is not None else None
             fit(m, prep_m.windows, dataclasses.replace(t, epochs=half), checkpoint=ck0, val_windows=prep_m.val_windows, **common)
-            prep_m = self._label_active(prep, preset)
+            prep_m = self.label_by_posterior(prep, preset)
             epochs_before = half
             state = fit(m, prep_m.windows, dataclasses.replace(t, epochs=max(1, t.epochs - half)), checkpoint=ck_main,
                         val_windows=prep_m.val_windows, **common)
@@ -177,10 +177,11 @@ class Estimator:
             self.meta["target_labels"] = prep_m.target_labels
         return self
 
-    def _label_active(self, prep: Prepared, preset: Preset) -> Prepared:
-        """Label the target seconds that the model being trained chooses: where it is least sure of the state
-        (largest mean posterior std; ``diverse``: among those, typical ones unlike each other); `prep` takes
-        the labels too, so that methods trained next on it get the same ones."""
+    def label_by_posterior(self, prep: Prepared, preset: Preset) -> Prepared:
+        """Label the target seconds that this DSVB's posterior chooses under `preset`'s label settings: where it
+        is least sure of the state (``uncertain``: largest mean posterior std; ``diverse``: among those, typical
+        ones unlike each other). `prep` takes the labels too (in place), so that methods trained next on it
+        get the same ones; returned with `preset`."""
         t = preset.train
         scores, features = posterior_scores(self, dataclasses.replace(prep, preset=preset))
         chosen = with_target_labels(prep.dataset, prep.scenario, t.target_label_s, t.label_select, t.label_segment_s,

@@ -454,6 +454,33 @@ def test_adapted_dsvb_starts_from_the_finished_dsvb_run_of_the_same_cell(grid, t
     pd.testing.assert_frame_equal(reused[cols], alone[cols])
 
 
+@pytest.mark.parametrize("select", ["uncertain", "diverse"])
+def test_gru_gets_the_seconds_the_adapted_dsvb_labels_after_pretraining(grid, tmp_path, select):
+    """With an active selection and the labels after pretraining, the GRUs of a cell are given the seconds
+    dsvb+-gru-ft labels, chosen by the cell's zero-shot dsvb+-gru; without that run the GRU's row is an
+    error that names it."""
+    import json
+
+    preset = f"smoke+adapt_epochs=2+label_select={select}+pretrain_labels=False+scaling=paper+target_label_s=5.0"
+
+    def run(out, method, preset=preset):
+        d = run_dir(out, preset, 1, method, 0)
+        res = run_one({"scenario": 1, "method": method, "seed": 0, "preset": preset, "data": str(grid["data"]),
+                       "dir": str(d), "workers": 1})
+        return res, d
+
+    res, _ = run(tmp_path, "dsvb+-gru", "smoke+scaling=paper")
+    assert "rows" in res, res.get("error")
+    chosen = {}
+    for method in ("dsvb+-gru-ft", "gru", "gru-ft"):
+        res, d = run(tmp_path, method)
+        assert "rows" in res, res.get("error")
+        chosen[method] = json.loads((d / "metrics.json").read_text())["target_labels"]
+    assert chosen["dsvb+-gru-ft"]["select"] == select and chosen["gru"] == chosen["dsvb+-gru-ft"] == chosen["gru-ft"]
+    res, _ = run(tmp_path / "empty", "gru")
+    assert "holds no finished run" in res["error"] and "dsvb+-gru" in res["error"]
+
+
 def test_adaptation_probe_trains_only_what_its_variant_names(grid, capsys):
     """benchmarks/adaptation_probe.py on the grid's DSVB run: `encoder` moves the encoder's weights and no
     other; the labelled variant on a zero-shot run says there is nothing to train on."""

@@ -20,9 +20,11 @@ import torch
 from .. import __version__
 from ..atomic import write_json
 from ..data.io import load_dataset
+from ..config import ACTIVE_LABEL_SELECTIONS
 from ..data.scenarios import get_scenario
+from ..data.schema import DataError
 from ..estimator import Estimator
-from ..methods import get_spec, pretrained_label
+from ..methods import DSVB_TRAINERS, get_spec, pretrained_label
 from ..pipeline import prepare
 from .presets import resolve_preset
 from .store import COVERAGE, METRICS, label_settings
@@ -56,6 +58,14 @@ _LABEL_AND_SECOND_STAGE = ("target_label_s", "label_select", "label_segment_s", 
                            "adapt_epochs", "adapt_lr", "finetune_epochs", "finetune_lr")
 
 
+def _zero_shot_dir(out: Path, preset: str, method: str) -> Path:
+    """The run folder of `method` in this grid cell (same scenario and seed) under the zero-shot preset:
+    `preset` without its label and second-stage settings (run_dir's layout)."""
+    name, *items = preset.split("+")
+    zero_shot = "+".join([name, *(i for i in items if i.partition("=")[0] not in _LABEL_AND_SECOND_STAGE)])
+    return out.parents[3] / zero_shot / out.parents[1].name / method / out.name
+
+
 def _first_stage_dir(out: Path, method: str, preset: str) -> Path | None:
     """The run folder of the method whose finished training is the first stage of `method` in this grid
     cell (same scenario and seed): the same preset, or its zero-shot preset for a first stage trained
@@ -66,9 +76,28 @@ def _first_stage_dir(out: Path, method: str, preset: str) -> Path | None:
     t = resolve_preset(preset).train
     if not (t.target_label_s > 0 and not t.pretrain_labels):
         return out.parent.parent / first / out.name
-    name, *items = preset.split("+")
-    zero_shot = "+".join([name, *(i for i in items if i.partition("=")[0] not in _LABEL_AND_SECOND_STAGE)])
-    return out.parents[3] / zero_shot / out.parents[1].name / first / out.name  # run_dir's layout
+    return _zero_shot_dir(out, preset, first)
+
+
+#: The model that chooses active labels after pretraining: the zero-shot first stage of dsvb+-gru-ft.
+_ACTIVE_LABELLER = "dsvb+-gru"
+
+
+def _label_as_after_pretraining(prep, out: Path, method: str, preset: str) -> None:
+    """A baseline (gru, gru-ft) of a cell whose seconds are chosen after pretraining by DSVB's posterior
+    (label_select uncertain or diverse, pretrain_labels=False) gets the seconds dsvb+-gru-ft of the same
+    cell labels: the finished zero-shot dsvb+-gru of the cell chooses them, the same way (`prep` is labelled
+    in place). So the GRUs and DSVB compare at the same labels."""
+    t = prep.preset.train
+    if (get_spec(method).trainer in DSVB_TRAINERS + ("oracle",) or not t.target_label_s > 0
+            or t.label_select not in ACTIVE_LABEL_SELECTIONS or t.pretrain_labels):
+        return
+    labeller = _zero_shot_dir(out, preset, _ACTIVE_LABELLER)
+    if not (labeller / "model.pt").is_file():
+        raise DataError(f"{method} with label_select={t.label_select} and pretrain_labels=false is given the seconds "
+                        f"that the zero-shot {_ACTIVE_LABELLER} of the same scenario and seed chooses; {labeller} holds "
+                        f"no finished run: run {_ACTIVE_LABELLER} without the label settings in the same --out first")
+    Estimator.load(labeller).label_by_posterior(prep, prep.preset)
 
 
 def _reuse_pretraining(out: Path, method: str, preset: str) -> None:
@@ -100,6 +129,7 @@ def run_one(spec: dict) -> dict:
         out = Path(spec["dir"])
         out.mkdir(parents=True, exist_ok=True)
         _reuse_pretraining(out, method, spec["preset"])
+        _label_as_after_pretraining(prep, out, method, spec["preset"])
         model = Estimator(method, preset=prep.preset, seed=spec["seed"], device=spec.get("device", "cpu"))
         model.fit_prepared(prep, out_dir=out, resume=True, progress=False)
         device = model.device
@@ -108,7 +138,8 @@ def run_one(spec: dict) -> dict:
         coverage = model.coverage() if model.has_posterior else {}
         model.save(out)
         write_json(out / "history.json", model.fit_state.history, indent=1)
-        write_json(out / "metrics.json", metrics)
+        labelled = {"target_labels": model.meta["target_labels"]} if "target_labels" in model.meta else {}
+        write_json(out / "metrics.json", {**metrics, **labelled})  # which target seconds were labelled, if any
         wall = time.perf_counter() - t0
         common = {
             "scenario": spec["scenario"], "method": method, "seed": spec["seed"], "preset": spec["preset"],
