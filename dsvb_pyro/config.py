@@ -66,6 +66,9 @@ class TrainConfig:
     adv_weight: float = 1.0  # weight of the adversarial BCE factor (per time step, see docs/model.md)
     # alpha: labels supervise the encoder mean too, -alpha * sum(mask * (q_loc - x*)^2) (0: the paper's objective)
     posterior_label_weight: float = 0.0
+    # std of the label term: 0 = the prior's learned sigma^x_n (paper eq. (11)); > 0 = this fixed std (scaled
+    # units), so that a hard label is met with a better mean, not a wider variance (docs/model.md)
+    label_scale: float = 0.0
     disc_lr: float = 1e-3  # the discriminator's own Adam
     target_share: float = 0.5  # share of target windows in each DSVB batch
     num_particles: int = 1  # particles N of the ELBO's Monte Carlo estimate
@@ -118,6 +121,8 @@ class TrainConfig:
             raise ConfigError("patience needs val_share > 0 (--val-share): early stopping uses source validation only")
         if not (math.isfinite(self.posterior_label_weight) and self.posterior_label_weight >= 0):
             raise ConfigError(f"posterior_label_weight must be finite and >= 0, got {self.posterior_label_weight}")
+        if not (math.isfinite(self.label_scale) and self.label_scale >= 0):
+            raise ConfigError(f"label_scale must be finite and >= 0 (0: the prior's learned std), got {self.label_scale}")
         if self.adv_weight < 0:
             raise ConfigError(f"adv_weight must be >= 0, got {self.adv_weight}")
         if not (math.isfinite(self.target_label_s) and self.target_label_s >= 0):

@@ -88,6 +88,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--posterior-label-weight", type=float_range(0.0), metavar="ALPHA",
                    help="labels supervise DSVB's encoder mean too: -ALPHA * sum(mask * (q_loc - x*)^2) joins the "
                    "objective (default 0: the paper's objective; docs/model.md)")
+    p.add_argument("--label-scale", type=float_range(0.0), metavar="SIGMA",
+                   help="a fixed std (scaled units) for DSVB's label term instead of the prior's learned one "
+                   "(default 0: learned, the paper's eq. (11); docs/model.md)")
     p.add_argument("--decoder-without-memory", action="store_true",
                    help="DSVB's decoder sees the state only, p(y_n | x_n), not the paper's p(y_n | x_n, h_n) (docs/model.md)")
     p.add_argument("--val-share", type=float_range(0.0, 0.5, lo_open=True, hi_open=True),
@@ -197,6 +200,8 @@ def run(args) -> dict:
         train_over["adv_weight"] = args.adv_weight
     if args.posterior_label_weight is not None:
         train_over["posterior_label_weight"] = args.posterior_label_weight
+    if args.label_scale is not None:
+        train_over["label_scale"] = args.label_scale
     if args.val_share is not None:
         train_over["val_share"] = args.val_share
     if args.patience is not None:

@@ -59,7 +59,8 @@ class DSVBMethod:
         self.cfg = train_cfg
         self.device = torch.device(device)
         self.net = DSVB(n_y, n_x, model_cfg, adv_weight=train_cfg.adv_weight,
-                        posterior_label_weight=train_cfg.posterior_label_weight).to(self.device)
+                        posterior_label_weight=train_cfg.posterior_label_weight,
+                        label_scale=train_cfg.label_scale).to(self.device)
         self.elbo = TraceMeanField_ELBO(num_particles=train_cfg.num_particles)
         self.opt = torch.optim.Adam(self.net.vrnn.parameters(), lr=train_cfg.lr)
         self.disc_opt = torch.optim.Adam(self.net.discriminator.parameters(), lr=train_cfg.disc_lr)

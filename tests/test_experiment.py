@@ -508,3 +508,26 @@ def test_adaptation_probe_trains_only_what_its_variant_names(grid, capsys):
     assert any(moved[k] for k in moved if k.startswith("encoder.")) and not any(moved[k] for k in moved if not k.startswith("encoder."))
     with pytest.raises(SystemExit, match="no target window holds a label"):
         probe.main([str(run), "--data", str(grid["data"]), "--variant", "labelled", "--epochs", "1"])
+
+
+def test_test_time_rule_probe_reads_the_encoder_as_the_package_does_and_the_prior_otherwise(grid):
+    """benchmarks/test_time_rule.py: its encoder rule gives the package's own Test RMSE; its prior rule
+    is the prior mean f_prior(h_n) along the same path of encoder means."""
+    import torch
+
+    from dsvb_pyro.data.io import load_dataset
+    from dsvb_pyro.estimator import Estimator
+
+    probe = _benchmark("test_time_rule")
+    run = run_dir(grid["out"], "smoke+scaling=paper", 1, "dsvb-gru", 0)
+    model, data = Estimator.load(run), load_dataset(grid["data"])
+    errs = probe.main([str(run), "--data", str(grid["data"])])[0]
+    own = model.evaluate(data)
+    assert errs["encoder"]["target force"] == pytest.approx(own["target"]["rmse_force_phys"], rel=1e-6)
+    assert errs["encoder"]["source markers"] == pytest.approx(own["source"]["rmse_markers_phys"], rel=1e-6)
+    y = torch.randn(3, model.preset.train.seq_len, model.method.net.vrnn.n_y)
+    vrnn = model.method.net.vrnn
+    with torch.no_grad():
+        _, _, _, h = vrnn.filter(y, sample=False)
+        torch.testing.assert_close(probe.rule_predictor(model, "prior")(y), vrnn.prior(h)[0])
+    assert errs["prior"]["target force"] != errs["encoder"]["target force"]

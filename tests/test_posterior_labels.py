@@ -74,3 +74,39 @@ def test_the_setting_is_validated_and_reaches_the_model():
         TrainConfig(posterior_label_weight=-1.0)
     m = DSVBMethod(N_Y, N_X, SMALL, dataclasses.replace(TrainConfig(), posterior_label_weight=2.5))
     assert m.net.posterior_label_weight == 2.5
+
+
+def test_a_fixed_label_scale_makes_the_label_term_a_squared_error_on_the_prior_mean(float64):
+    """label_scale s: the label term is sum over labelled elements of log N(x*; mu^x_n, s), in place of the
+    prior's learned sigma^x_n (eq. (11)); the rest of the objective is unchanged, masked labels add nothing,
+    and the plain-torch reference agrees."""
+    from torch.distributions import Normal
+
+    y, labels, mask, domain = batch()
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL, adv_weight=0.5)
+    learned = loss_of(net, y, labels, mask, domain)
+    net.label_scale = 0.2
+    fixed = loss_of(net, y, labels, mask, domain)
+    torch.manual_seed(11)  # the same posterior path, so the same prior along it
+    _, _, _, h = net.vrnn.filter(y, fused=False)
+    x_loc, x_scale = net.vrnn.prior_along(h)
+    lp = lambda sd: torch.where(mask, Normal(x_loc, sd).log_prob(labels), 0.0).sum()  # noqa: E731
+    assert torch.allclose(learned - fixed, lp(torch.full_like(x_scale, 0.2)) - lp(x_scale), rtol=1e-8)
+    torch.manual_seed(11)
+    assert torch.allclose(reference_loss(net, y, labels, mask, domain), fixed, rtol=1e-8)
+    none = torch.zeros(B, T, N_X, dtype=torch.bool)
+    a, b = loss_of(net, y, labels, none, domain), loss_of(net, y, labels + 100.0, none, domain)
+    net.label_scale = 0.0
+    assert torch.allclose(a, b) and torch.allclose(a, loss_of(net, y, labels, none, domain))
+
+
+def test_the_label_scale_is_validated_and_reaches_the_model():
+    from dsvb_pyro.config import ConfigError
+    from dsvb_pyro.train import DSVBMethod
+
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ConfigError, match="label_scale"):
+            TrainConfig(label_scale=bad)
+    m = DSVBMethod(N_Y, N_X, SMALL, dataclasses.replace(TrainConfig(), label_scale=0.1))
+    assert m.net.label_scale == 0.1

@@ -30,7 +30,7 @@ from .vrnn import VRNN
 
 class DSVB(nn.Module):
     def __init__(self, n_y: int, n_x: int, cfg: ModelConfig = ModelConfig(), adv_weight: float = 1.0,
-                 posterior_label_weight: float = 0.0):
+                 posterior_label_weight: float = 0.0, label_scale: float = 0.0):
         super().__init__()
         self.cfg = cfg
         self.vrnn = VRNN(n_y, n_x, cfg)
@@ -39,6 +39,9 @@ class DSVB(nn.Module):
         # alpha of the labels' squared error on the encoder mean (0: the paper's objective). With it, labels
         # supervise the posterior that the test-time rule reads, not only the prior (docs/model.md).
         self.posterior_label_weight = float(posterior_label_weight)
+        # The label term's std: 0 = the prior's own sigma^x_n (the paper's); > 0 = fixed, so that the term is a
+        # squared error on the prior mean and cannot be eased by widening the prior (docs/model.md).
+        self.label_scale = float(label_scale)
         # Side channels for training (detached): the guide's last path, for the
         # discriminator step, and the model's last terms, for the progress bar.
         self.last_path: torch.Tensor | None = None
@@ -76,7 +79,7 @@ class DSVB(nn.Module):
             if labels is not None and mask is not None:
                 # eq. (11): log N(x*_n; mu^x_n, sigma^x_n) of the prior where a label exists, nothing elsewhere.
                 filled = torch.where(mask, labels, torch.zeros_like(labels))
-                label_dist = dist.Normal(x_loc, x_scale).mask(mask).to_event(2)
+                label_dist = dist.Normal(x_loc, self._label_sd(x_scale)).mask(mask).to_event(2)
                 pyro.sample("labels", label_dist, obs=filled)
                 terms["label_nll"] = -label_dist.log_prob(filled).sum().detach() * scale
                 q_loc = getattr(x, "vrnn_posterior_loc", None)  # the guide's encoder means along this path
@@ -92,6 +95,10 @@ class DSVB(nn.Module):
                 terms["bce"] = bce.sum().detach() * scale
         self.last_terms = {k: float(v) for k, v in terms.items()}
         return y_site
+
+    def _label_sd(self, x_scale: torch.Tensor) -> torch.Tensor:
+        """The std of the label term (eq. (11)): the prior's, or the fixed `label_scale`."""
+        return x_scale if self.label_scale <= 0 else torch.full_like(x_scale, self.label_scale)
 
     def _frozen_discriminator(self, x: torch.Tensor, fused: bool | None = None) -> torch.Tensor:
         """The discriminator's logits with its weights detached: the VRNN step needs the
@@ -163,7 +170,7 @@ def reference_loss(dsvb: DSVB, y, labels=None, mask=None, domain=None, scale: fl
     ).sum()
     if labels is not None and mask is not None:
         filled = torch.where(mask, labels, torch.zeros_like(labels))
-        lp = torch.distributions.Normal(x_loc, x_scale).log_prob(filled)
+        lp = torch.distributions.Normal(x_loc, dsvb._label_sd(x_scale)).log_prob(filled)
         objective = objective + torch.where(mask, lp, torch.zeros_like(lp)).sum()
         if dsvb.posterior_label_weight > 0:
             sq = torch.where(mask, (q_loc - filled) ** 2, torch.zeros_like(q_loc))
