@@ -75,7 +75,11 @@ def posterior_scores(model, prep: Prepared) -> tuple[dict[str, np.ndarray], dict
     """Per target configuration, from one pass of the DSVB posterior over its Train recording (windows stitched
     as at test time): the posterior's standard deviation per sample (mean over states, scaled units: where the
     model is least sure of the state), and features per sample that say what the robot is doing there (the
-    posterior mean state and the scaled measurements, [T, n_x + n_y]) for the ``diverse`` selection."""
+    posterior mean state and the scaled measurements, [T, n_x + n_y]) for the ``diverse`` selection.
+
+    The std is NaN (no score) for the first window's samples whose memory holds fewer steps than every later
+    sample's (seq_len - eval_stride): the posterior is wide there for want of memory, not of knowledge of the
+    configuration, and scored it made the first seconds look the most uncertain of every recording."""
     t = prep.preset.train
     scores, features = {}, {}
 
@@ -91,6 +95,7 @@ def posterior_scores(model, prep: Prepared) -> tuple[dict[str, np.ndarray], dict
         both = np.concatenate([both, np.repeat(both[-1:], pad, axis=0)])
         loc, sd = np.split(both, 2, axis=1)
         scores[cfg] = sd.mean(axis=1)
+        scores[cfg][: max(0, t.seq_len - t.eval_stride)] = np.nan
         features[cfg] = np.concatenate([loc, y_s], axis=1)
     return scores, features
 

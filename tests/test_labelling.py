@@ -65,6 +65,23 @@ def test_uncertain_picks_the_segments_of_largest_score():
     assert out.get("c", "Train").mask[:100, 0].all()
 
 
+def test_samples_without_a_score_count_for_nothing_and_an_unscored_segment_comes_last():
+    ds = dataset()
+    score = {cfg: np.linspace(1.0, 2.0, 600) for cfg in ("b", "c")}
+    for cfg in ("b", "c"):
+        score[cfg][:100] = np.nan  # segment 0 unscored
+        score[cfg][100:190] = np.nan  # segment 1 scored by its last 10 samples alone ...
+        score[cfg][190:200] = 50.0  # ... which are the largest
+    out = with_target_labels(ds, SC, 20.0, "uncertain", segment_s=10.0, scores=score)
+    m = out.get("b", "Train").mask[:, 0]
+    assert m[100:200].all() and m[500:600].all() and m.sum() == 200
+    feats = {cfg: np.ones((600, 2)) for cfg in ("b", "c")}
+    every = with_target_labels(ds, SC, 60.0, "diverse", segment_s=10.0, scores=score, features=feats)
+    assert every.get("b", "Train").mask.all()  # a budget of the whole recording takes the unscored segment too
+    two = with_target_labels(ds, SC, 20.0, "diverse", segment_s=10.0, scores=score, features=feats)
+    assert not two.get("b", "Train").mask[:100].any()
+
+
 def _two_regimes(T=1000):
     """Ten 10-s segments per target Train split: six of regime A, then four of regime B, whose posterior
     std is larger; features say which regime a sample is in (a small per-segment score offset breaks ties)."""
@@ -187,9 +204,11 @@ def test_uncertain_labels_follow_the_posterior_std_after_half_the_epochs(smoke_d
     model = Estimator("dsvb-gru").fit_prepared(prep, progress=False, out_dir=tmp_path)
     assert model.meta["epochs_completed"] == 2 and (tmp_path / "checkpoint_zero_shot.pt").exists()
     assert prep.target_labels["segments"]["osc_rand_30"] == [(10.0, 14.9)]
-    want = int(np.argmax([seen["rand_rand_60"][a : a + 50].mean() for a in range(0, 400, 50)]))
+    want = int(np.argmax([np.nanmean(seen["rand_rand_60"][a : a + 50]) for a in range(0, 400, 50)]))
     assert prep.target_labels["segments"]["rand_rand_60"] == [(5.0 * want, 5.0 * want + 4.9)]
-    assert set(seen) == set(prep.scenario.target) and all(np.all(v > 0) for v in seen.values())
+    assert set(seen) == set(prep.scenario.target)
+    warm = prep.preset.train.seq_len - prep.preset.train.eval_stride  # samples of the first window with less memory
+    assert all(np.isnan(v[:warm]).all() and np.all(v[warm:] > 0) for v in seen.values())
     rec = smoke_data.get("rand_rand_60", "Train")  # the diverse selection's features: posterior mean state, scaled measurements
     assert feats["rand_rand_60"].shape == (rec.length, smoke_data.n_x + smoke_data.n_y)
     np.testing.assert_allclose(feats["rand_rand_60"][:, smoke_data.n_x:], prep.scalers.y.transform(rec.y), rtol=1e-6)

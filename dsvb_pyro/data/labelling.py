@@ -57,14 +57,25 @@ def select_random(rec: Recording, seconds: float, segment_s: float, rng: np.rand
     return keep
 
 
+def _segment_scores(score: np.ndarray, bounds: list[tuple[int, int]]) -> np.ndarray:
+    """[K] mean `score` per segment over the samples that have one (not NaN); -inf for a segment with none."""
+    out = np.full(len(bounds), -np.inf)
+    for k, (a, b) in enumerate(bounds):
+        valid = score[a:b][~np.isnan(score[a:b])]
+        if valid.size:
+            out[k] = valid.mean()
+    return out
+
+
 def select_uncertain(rec: Recording, seconds: float, segment_s: float, score: np.ndarray) -> np.ndarray:
-    """The segments with the largest mean `score` [T] (ties: the earlier segment)."""
+    """The segments with the largest mean `score` [T] over their scored samples (NaN: no score; a segment
+    without one comes last); ties: the earlier segment."""
     score = np.asarray(score, dtype=np.float64).reshape(-1)
     if score.shape != (rec.length,):
         raise DataError(f"uncertainty score has {score.size} values for a recording of {rec.length} samples")
     seg = min(segment_s, seconds)
     bounds = segment_bounds(rec, seg)
-    means = np.array([np.nanmean(score[a:b]) for a, b in bounds])
+    means = _segment_scores(score, bounds)
     order = np.argsort(-means, kind="stable")
     keep = np.zeros(rec.length, dtype=bool)
     for k in order[: _count(seconds, seg, len(bounds))]:
@@ -102,15 +113,16 @@ def select_diverse(rec: Recording, seconds: float, segment_s: float, score: np.n
         raise DataError(f"label-selection features have shape {features.shape}; want ({rec.length}, F) for this recording")
     seg = min(segment_s, seconds)
     bounds = segment_bounds(rec, seg)
-    u = np.array([np.nanmean(score[a:b]) for a, b in bounds])
+    u = _segment_scores(score, bounds)
     sim = segment_similarity(_segment_summaries(features, bounds))
-    value = u * sim.mean(axis=1)
+    value = np.where(np.isfinite(u), u, 0.0) * sim.mean(axis=1)
     picked: list[int] = []
     for _ in range(_count(seconds, seg, len(bounds))):
         redundancy = sim[:, picked].max(axis=1) if picked else np.zeros(len(bounds))
         gain = value * (1.0 - redundancy)
-        gain[picked] = -np.inf
-        picked.append(int(np.argmax(gain)))
+        left = [k for k in range(len(bounds)) if k not in picked]
+        candidates = [k for k in left if np.isfinite(u[k])] or left  # unscored segments come last
+        picked.append(max(candidates, key=lambda k: gain[k]))  # ties: the earlier segment
     keep = np.zeros(rec.length, dtype=bool)
     for k in picked:
         a, b = bounds[k]
