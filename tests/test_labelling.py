@@ -65,21 +65,21 @@ def test_uncertain_picks_the_segments_of_largest_score():
     assert out.get("c", "Train").mask[:100, 0].all()
 
 
-def test_samples_without_a_score_count_for_nothing_and_an_unscored_segment_comes_last():
+def test_a_segment_with_unscored_samples_comes_last():
     ds = dataset()
     score = {cfg: np.linspace(1.0, 2.0, 600) for cfg in ("b", "c")}
     for cfg in ("b", "c"):
         score[cfg][:100] = np.nan  # segment 0 unscored
-        score[cfg][100:190] = np.nan  # segment 1 scored by its last 10 samples alone ...
-        score[cfg][190:200] = 50.0  # ... which are the largest
+        score[cfg][100:190] = np.nan  # segment 1 scored in its last 10 samples alone ...
+        score[cfg][190:200] = 50.0  # ... which are the largest: too few to count
     out = with_target_labels(ds, SC, 20.0, "uncertain", segment_s=10.0, scores=score)
     m = out.get("b", "Train").mask[:, 0]
-    assert m[100:200].all() and m[500:600].all() and m.sum() == 200
+    assert m[400:600].all() and m.sum() == 200
     feats = {cfg: np.ones((600, 2)) for cfg in ("b", "c")}
     every = with_target_labels(ds, SC, 60.0, "diverse", segment_s=10.0, scores=score, features=feats)
     assert every.get("b", "Train").mask.all()  # a budget of the whole recording takes the unscored segment too
     two = with_target_labels(ds, SC, 20.0, "diverse", segment_s=10.0, scores=score, features=feats)
-    assert not two.get("b", "Train").mask[:100].any()
+    assert not two.get("b", "Train").mask[:200].any()
 
 
 def _two_regimes(T=1000):
@@ -204,7 +204,7 @@ def test_uncertain_labels_follow_the_posterior_std_after_half_the_epochs(smoke_d
     model = Estimator("dsvb-gru").fit_prepared(prep, progress=False, out_dir=tmp_path)
     assert model.meta["epochs_completed"] == 2 and (tmp_path / "checkpoint_zero_shot.pt").exists()
     assert prep.target_labels["segments"]["osc_rand_30"] == [(10.0, 14.9)]
-    want = int(np.argmax([np.nanmean(seen["rand_rand_60"][a : a + 50]) for a in range(0, 400, 50)]))
+    want = int(np.argmax([seen["rand_rand_60"][a : a + 50].mean() if a else -np.inf for a in range(0, 400, 50)]))
     assert prep.target_labels["segments"]["rand_rand_60"] == [(5.0 * want, 5.0 * want + 4.9)]
     assert set(seen) == set(prep.scenario.target)
     warm = prep.preset.train.seq_len - prep.preset.train.eval_stride  # samples of the first window with less memory

@@ -58,18 +58,14 @@ def select_random(rec: Recording, seconds: float, segment_s: float, rng: np.rand
 
 
 def _segment_scores(score: np.ndarray, bounds: list[tuple[int, int]]) -> np.ndarray:
-    """[K] mean `score` per segment over the samples that have one (not NaN); -inf for a segment with none."""
-    out = np.full(len(bounds), -np.inf)
-    for k, (a, b) in enumerate(bounds):
-        valid = score[a:b][~np.isnan(score[a:b])]
-        if valid.size:
-            out[k] = valid.mean()
-    return out
+    """[K] mean `score` per segment; -inf for a segment with a sample without a score (NaN): a mean over a
+    few samples would be noisier than the others, so such a segment is picked only when nothing else is left."""
+    return np.array([-np.inf if np.isnan(score[a:b]).any() else score[a:b].mean() for a, b in bounds])
 
 
 def select_uncertain(rec: Recording, seconds: float, segment_s: float, score: np.ndarray) -> np.ndarray:
-    """The segments with the largest mean `score` [T] over their scored samples (NaN: no score; a segment
-    without one comes last); ties: the earlier segment."""
+    """The segments with the largest mean `score` [T] (NaN: no score; a segment with an unscored sample
+    comes last); ties: the earlier segment."""
     score = np.asarray(score, dtype=np.float64).reshape(-1)
     if score.shape != (rec.length,):
         raise DataError(f"uncertainty score has {score.size} values for a recording of {rec.length} samples")
