@@ -19,8 +19,8 @@ import torch
 
 from .. import __version__
 from ..atomic import write_json
-from ..data.io import load_dataset
 from ..config import ACTIVE_LABEL_SELECTIONS
+from ..data.io import load_dataset
 from ..data.scenarios import get_scenario
 from ..data.schema import DataError
 from ..estimator import Estimator
