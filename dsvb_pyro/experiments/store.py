@@ -79,7 +79,7 @@ def check_same_data(csv_path: Path, simulator: str) -> None:
     if "simulator" not in df.columns:  # written before 0.3.0
         have = {"unknown (rows written before dsvb_pyro 0.3.0)"}
     else:  # an empty cell (read as NaN): data that were not simulated
-        have = {v or "none (not simulated)" for v in df["simulator"].fillna("").astype(str)}
+        have = {"none (not simulated)" if pd.isna(v) or v == "" else str(v) for v in df["simulator"]}
     now = simulator or "none (not simulated)"
     if have != {now}:
         raise ExperimentError(
