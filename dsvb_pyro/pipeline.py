@@ -79,7 +79,7 @@ def posterior_scores(model, prep: Prepared) -> tuple[dict[str, np.ndarray], dict
 
     The std is NaN (no score) for the first window's samples whose memory holds fewer steps than every later
     sample's (seq_len - eval_stride): the posterior is wide there for want of memory, not of knowledge of the
-    configuration, and scored it made the first seconds look the most uncertain of every recording."""
+    configuration, and scored it would make the first seconds look the most uncertain of a recording."""
     t = prep.preset.train
     scores, features = {}, {}
 

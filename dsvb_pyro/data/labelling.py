@@ -48,13 +48,26 @@ def select_first(rec: Recording, seconds: float) -> np.ndarray:
     return (rec.time - rec.time[0]) < seconds
 
 
-def select_random(rec: Recording, seconds: float, segment_s: float, rng: np.random.Generator) -> np.ndarray:
-    bounds = segment_bounds(rec, min(segment_s, seconds))
+def _keep(rec: Recording, bounds: list[tuple[int, int]], picked) -> np.ndarray:
+    """[T] bool: the samples of the segments `picked` (indices into `bounds`)."""
     keep = np.zeros(rec.length, dtype=bool)
-    for k in rng.choice(len(bounds), size=_count(seconds, min(segment_s, seconds), len(bounds)), replace=False):
+    for k in picked:
         a, b = bounds[k]
         keep[a:b] = True
     return keep
+
+
+def select_random(rec: Recording, seconds: float, segment_s: float, rng: np.random.Generator) -> np.ndarray:
+    bounds = segment_bounds(rec, min(segment_s, seconds))
+    return _keep(rec, bounds, rng.choice(len(bounds), size=_count(seconds, min(segment_s, seconds), len(bounds)), replace=False))
+
+
+def _score_of(rec: Recording, score: np.ndarray) -> np.ndarray:
+    """`score` as [T] float64, refused unless it has one value per sample of `rec`."""
+    score = np.asarray(score, dtype=np.float64).reshape(-1)
+    if score.shape != (rec.length,):
+        raise DataError(f"uncertainty score has {score.size} values for a recording of {rec.length} samples")
+    return score
 
 
 def _segment_scores(score: np.ndarray, bounds: list[tuple[int, int]]) -> np.ndarray:
@@ -66,18 +79,10 @@ def _segment_scores(score: np.ndarray, bounds: list[tuple[int, int]]) -> np.ndar
 def select_uncertain(rec: Recording, seconds: float, segment_s: float, score: np.ndarray) -> np.ndarray:
     """The segments with the largest mean `score` [T] (NaN: no score; a segment with an unscored sample
     comes last); ties: the earlier segment."""
-    score = np.asarray(score, dtype=np.float64).reshape(-1)
-    if score.shape != (rec.length,):
-        raise DataError(f"uncertainty score has {score.size} values for a recording of {rec.length} samples")
     seg = min(segment_s, seconds)
     bounds = segment_bounds(rec, seg)
-    means = _segment_scores(score, bounds)
-    order = np.argsort(-means, kind="stable")
-    keep = np.zeros(rec.length, dtype=bool)
-    for k in order[: _count(seconds, seg, len(bounds))]:
-        a, b = bounds[k]
-        keep[a:b] = True
-    return keep
+    order = np.argsort(-_segment_scores(_score_of(rec, score), bounds), kind="stable")
+    return _keep(rec, bounds, order[: _count(seconds, seg, len(bounds))])
 
 
 def _segment_summaries(features: np.ndarray, bounds: list[tuple[int, int]]) -> np.ndarray:
@@ -101,15 +106,12 @@ def select_diverse(rec: Recording, seconds: float, segment_s: float, score: np.n
     segment k's mean `score`, d_k its mean similarity to every segment of the recording (information
     density: an outlier counts less), s the similarity of `features` [T, F] summarised per segment, and c
     runs over the segments picked before (none for the first pick: the factor is 1). Ties: the earlier segment."""
-    score = np.asarray(score, dtype=np.float64).reshape(-1)
     features = np.asarray(features, dtype=np.float64)
-    if score.shape != (rec.length,):
-        raise DataError(f"uncertainty score has {score.size} values for a recording of {rec.length} samples")
     if features.ndim != 2 or features.shape[0] != rec.length:
         raise DataError(f"label-selection features have shape {features.shape}; want ({rec.length}, F) for this recording")
     seg = min(segment_s, seconds)
     bounds = segment_bounds(rec, seg)
-    u = _segment_scores(score, bounds)
+    u = _segment_scores(_score_of(rec, score), bounds)
     sim = segment_similarity(_segment_summaries(features, bounds))
     value = np.where(np.isfinite(u), u, 0.0) * sim.mean(axis=1)
     picked: list[int] = []
@@ -119,11 +121,7 @@ def select_diverse(rec: Recording, seconds: float, segment_s: float, score: np.n
         left = [k for k in range(len(bounds)) if k not in picked]
         candidates = [k for k in left if np.isfinite(u[k])] or left  # unscored segments come last
         picked.append(max(candidates, key=lambda k: gain[k]))  # ties: the earlier segment
-    keep = np.zeros(rec.length, dtype=bool)
-    for k in picked:
-        a, b = bounds[k]
-        keep[a:b] = True
-    return keep
+    return _keep(rec, bounds, picked)
 
 
 def with_target_labels(

@@ -74,13 +74,13 @@ def _first_stage_dir(out: Path, method: str, preset: str) -> Path | None:
     if first is None:
         return None
     t = resolve_preset(preset).train
-    if not (t.target_label_s > 0 and not t.pretrain_labels):
-        return out.parent.parent / first / out.name
-    return _zero_shot_dir(out, preset, first)
+    if t.target_label_s > 0 and not t.pretrain_labels:
+        return _zero_shot_dir(out, preset, first)
+    return out.parent.parent / first / out.name
 
 
 #: The model that chooses active labels after pretraining: the zero-shot first stage of dsvb+-gru-ft.
-_ACTIVE_LABELLER = "dsvb+-gru"
+_ACTIVE_LABELLER = pretrained_label("dsvb+-gru-ft")
 
 
 def _label_as_after_pretraining(prep, out: Path, method: str, preset: str) -> None:
