@@ -476,6 +476,66 @@ def test_compiled_loops_are_used_for_the_gru_memory_where_available(batch, monke
     assert net.discriminator.rnn is not None and native_loops_module.native_status()["loaded"]
 
 
+@pytest.mark.parametrize("rows", [7, 9])
+def test_compiled_loops_over_parallel_row_blocks_equal_the_plain_recursion(rows, monkeypatch):
+    """Several threads, each running its block of batch rows through the whole loop (uneven blocks too):
+    the filter and the discriminator's GRU equal the plain recursion, values and every gradient, float64."""
+    from dsvb_pyro.models import fused
+
+    _use_native("1", monkeypatch)
+    if not native_loops_module.native_status()["parallel"]:
+        pytest.skip("the compiled loops were built without OpenMP: row blocks run in turn")
+    monkeypatch.setattr(fused, "ROWS_PER_THREAD", 2)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(3)
+    try:
+        assert fused.row_chunks(rows) == 3 and fused.row_chunks(5) == 2 and fused.row_chunks(3) == 1
+        torch.manual_seed(0)
+        net = DSVB(N_Y, N_X, SMALL).double()
+        g = torch.Generator().manual_seed(11)
+        y = torch.rand(rows, T, N_Y, dtype=torch.float64, generator=g).requires_grad_()
+        weights = [torch.randn(rows, T, d, dtype=torch.float64, generator=g) for d in (N_X, N_X, N_X, SMALL.hidden)]
+        params = [*net.vrnn.parameters(), y]
+        (v1, g1), (v2, g2) = (
+            _values_and_grads(net, params, lambda f=f: net.vrnn.filter(y, True, torch.Generator().manual_seed(5), fused=f), *weights)
+            for f in (True, False)
+        )
+        x = torch.rand(rows, T, N_X, dtype=torch.float64, generator=g, requires_grad=True)
+        w = torch.randn(rows, T, dtype=torch.float64, generator=g)
+        d_params = [*net.discriminator.parameters(), x]
+        (v3, g3), (v4, g4) = (_values_and_grads(net, d_params, lambda f=f: (net.discriminator(x, fused=f),), w) for f in (True, False))
+    finally:
+        torch.set_num_threads(threads)
+    for a, b in zip(v1 + g1 + v3 + g3, v2 + g2 + v4 + g4):
+        torch.testing.assert_close(a, b, rtol=1e-11, atol=1e-12)
+
+
+def test_compiled_loops_without_openmp_build_the_serial_loops(monkeypatch):
+    """A compiler without OpenMP: the same loops are built without it (row blocks in turn), no warning."""
+    import torch.utils.cpp_extension as cpp
+
+    built = []
+
+    def compiler(name, *args, extra_cflags=(), **kwargs):
+        built.append(name)
+        if "-fopenmp" in extra_cflags:
+            raise RuntimeError("unsupported option '-fopenmp'")
+        return "serial module"
+
+    monkeypatch.setenv("DSVB_NATIVE", "1")
+    monkeypatch.setattr(cpp, "load_inline", compiler)
+    for key, value in {"tried": False, "module": None, "seconds": None, "error": None, "parallel": False}.items():
+        monkeypatch.setitem(native_loops_module._NATIVE, key, value)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert native_loops_module.native_loops() == "serial module"
+    status = native_loops_module.native_status()
+    assert status["loaded"] and not status["parallel"] and status["error"] is None
+    assert built == ["dsvb_fused_loops", "dsvb_fused_loops_serial"]
+
+
 def test_fused_path_with_two_particles_equals_the_plain_path(batch, monkeypatch):
     """Two guide runs alive before one backward (num_particles=2): the reused buffers do not mix them up."""
     y, labels, mask, domain = (t.double() if t.is_floating_point() else t for t in batch)

@@ -12,7 +12,7 @@ import time
 import warnings
 
 NATIVE_ENV = "DSVB_NATIVE"
-_NATIVE: dict = {"tried": False, "module": None, "seconds": None, "error": None}
+_NATIVE: dict = {"tried": False, "module": None, "seconds": None, "error": None, "parallel": False}
 
 
 def _env_off(name: str) -> bool:
@@ -33,33 +33,79 @@ def native_loops():
     if not _NATIVE["tried"]:
         _NATIVE["tried"] = True
         t0 = time.perf_counter()
-        try:
-            from torch.utils.cpp_extension import load_inline
+        for name, flags, parallel in _BUILDS:
+            try:
+                from torch.utils.cpp_extension import load_inline
 
-            _NATIVE["module"] = load_inline(
-                "dsvb_fused_loops", cpp_sources=[_NATIVE_SOURCE], extra_cflags=["-O2"],
-                functions=["filter_forward", "filter_backward", "gru_forward", "gru_backward"],
-            )
-        except Exception as e:  # no compiler, no headers, a failed build: the Python loops run instead
-            _NATIVE["error"] = f"{type(e).__name__}: {e}"
+                _NATIVE["module"] = load_inline(
+                    name, cpp_sources=[_NATIVE_SOURCE], extra_cflags=["-O2", *flags], extra_ldflags=list(flags),
+                    functions=["filter_forward", "filter_backward", "gru_forward", "gru_backward"],
+                )
+                _NATIVE["parallel"], _NATIVE["error"] = parallel, None
+                break
+            except Exception as e:  # no compiler, no headers, no OpenMP, a failed build: the next build, else Python
+                _NATIVE["error"] = f"{type(e).__name__}: {e}"
+        if _NATIVE["module"] is None:
             warnings.warn(f"dsvb_pyro: the compiled step loops are unavailable, using the Python loops ({_NATIVE['error'][:300]})")
         _NATIVE["seconds"] = time.perf_counter() - t0
     return _NATIVE["module"]
 
 
+# With OpenMP the row blocks of a batch run on torch's own threads (at::parallel_for; the extension joins
+# the OpenMP runtime torch has loaded); a compiler without it builds the same loops, the blocks run in turn.
+_BUILDS = (("dsvb_fused_loops", ("-fopenmp",), True), ("dsvb_fused_loops_serial", (), False))
+
+
 def native_status() -> dict:
-    """{'loaded': bool, 'seconds': time the first native_loops() call took (compile or load), 'error': str | None}."""
-    return {"loaded": _NATIVE["module"] is not None, "seconds": _NATIVE["seconds"], "error": _NATIVE["error"]}
+    """{'loaded': bool, 'parallel': whether row blocks run on parallel threads, 'seconds': time the first
+    native_loops() call took (compile or load), 'error': str | None}."""
+    return {"loaded": _NATIVE["module"] is not None, "parallel": _NATIVE["module"] is not None and _NATIVE["parallel"],
+            "seconds": _NATIVE["seconds"], "error": _NATIVE["error"]}
 
 
 _NATIVE_SOURCE = r"""
 // The step loops of _FusedFilter and _FusedGRU (GRU memory), the same ATen calls as their Python loops.
+//
+// Each loop runs over blocks of batch rows, one block per thread (`chunks`, chosen in fused.py): the
+// rows of a recurrence never meet, and a block of rows of a [T, B, .] buffer at step t is contiguous,
+// so every call of the loop body is the same ATen call on fewer rows. Small per-step products and
+// elementwise calls scale far better this way than split inside each call (an elementwise call on a
+// [128, 128] step is below ATen's grain and runs on one thread anyway).
 #include <torch/extension.h>
+#include <ATen/Parallel.h>
+#include <ATen/ThreadLocalState.h>
 #include <vector>
 
 using at::Tensor;
 
 namespace {
+
+// body(b0, nb) for the row blocks [b0, b0 + nb) of B rows, `chunks` blocks run in parallel.
+template <class F>
+void over_rows(int64_t B, int64_t chunks, const F& body) {
+  chunks = std::max<int64_t>(1, std::min(chunks, B));
+  if (chunks == 1) {
+    body(0, B);
+    return;
+  }
+  const at::ThreadLocalState caller;  // grad mode and the like are per thread: the workers take the caller's
+  at::parallel_for(0, chunks, 1, [&](int64_t c0, int64_t c1) {
+    at::ThreadLocalStateGuard guard(caller);
+    for (int64_t c = c0; c < c1; ++c) {
+      const int64_t b0 = B * c / chunks, b1 = B * (c + 1) / chunks;
+      body(b0, b1 - b0);
+    }
+  });
+}
+
+// Rows [b0, b0 + nb) of time-major [T, B, .] buffers (dim 1) or of [B, .] tensors (dim 0).
+Tensor rows(const Tensor& x, int64_t dim, int64_t b0, int64_t nb) { return x.numel() ? x.narrow(dim, b0, nb) : x; }
+std::vector<Tensor> rows(const std::vector<Tensor>& xs, int64_t dim, int64_t b0, int64_t nb) {
+  std::vector<Tensor> out;
+  out.reserve(xs.size());
+  for (const auto& x : xs) out.push_back(rows(x, dim, b0, nb));
+  return out;
+}
 
 void gru_cell_forward(int64_t t, const Tensor& gi, const Tensor& gh, const Tensor& h_prev, const Tensor& rz_all,
                       const Tensor& n_all, const Tensor& diff_all, const Tensor& h_all, int64_t H) {
@@ -87,16 +133,14 @@ Tensor gru_cell_backward(int64_t t, const Tensor& dh, const Tensor& gh_n, const 
   return carry;
 }
 
-}  // namespace
-
-void filter_forward(const Tensor& gi_y, const Tensor& enc_y, const Tensor& gh0, const Tensor& eps, bool sample,
-                    const Tensor& w_ih_x, const Tensor& w_from_h, const Tensor& b_from_h,
-                    const std::vector<Tensor>& phi_w, const std::vector<Tensor>& phi_b,
-                    const std::vector<Tensor>& enc_w, const std::vector<Tensor>& enc_b,
-                    const Tensor& w_loc, const Tensor& b_loc, const Tensor& w_raw, const Tensor& b_raw, double min_scale,
-                    const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& hb,
-                    const std::vector<Tensor>& phi_act, const std::vector<Tensor>& enc_act, const Tensor& from_h,
-                    const Tensor& raw, const Tensor& loc, const Tensor& scale, const Tensor& path) {
+void filter_forward_rows(const Tensor& gi_y, const Tensor& enc_y, const Tensor& gh0, const Tensor& eps, bool sample,
+                         const Tensor& w_ih_x, const Tensor& w_from_h, const Tensor& b_from_h,
+                         const std::vector<Tensor>& phi_w, const std::vector<Tensor>& phi_b,
+                         const std::vector<Tensor>& enc_w, const std::vector<Tensor>& enc_b,
+                         const Tensor& w_loc, const Tensor& b_loc, const Tensor& w_raw, const Tensor& b_raw, double min_scale,
+                         const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& hb,
+                         const std::vector<Tensor>& phi_act, const std::vector<Tensor>& enc_act, const Tensor& from_h,
+                         const Tensor& raw, const Tensor& loc, const Tensor& scale, const Tensor& path) {
   const int64_t T = gi_y.size(0), B = gi_y.size(1), G = gi_y.size(2), W = enc_y.size(2);
   const int64_t H = w_from_h.size(1), n_x = loc.size(2);
   Tensor x_prev = at::zeros({B, n_x}, loc.options());
@@ -137,13 +181,13 @@ void filter_forward(const Tensor& gi_y, const Tensor& enc_y, const Tensor& gh0, 
   }
 }
 
-void filter_backward(const Tensor& g_loc, const Tensor& g_scale, const Tensor& g_path, const Tensor& g_h,
-                     const Tensor& eps, bool sample, const Tensor& raw, const std::vector<Tensor>& enc_act,
-                     const std::vector<Tensor>& enc_w_all, const Tensor& d_out, const std::vector<Tensor>& d_enc,
-                     const Tensor& d_from_h, const Tensor& w_from_h, const Tensor& from_h, const Tensor& gh0,
-                     const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& d_gi, const Tensor& d_gh0,
-                     const Tensor& w_ih_x, const std::vector<Tensor>& phi_act, const std::vector<Tensor>& phi_w,
-                     const std::vector<Tensor>& d_phi, int64_t W) {
+void filter_backward_rows(const Tensor& g_loc, const Tensor& g_scale, const Tensor& g_path, const Tensor& g_h,
+                          const Tensor& eps, bool sample, const Tensor& raw, const std::vector<Tensor>& enc_act,
+                          const std::vector<Tensor>& enc_w_all, const Tensor& d_out, const std::vector<Tensor>& d_enc,
+                          const Tensor& d_from_h, const Tensor& w_from_h, const Tensor& from_h, const Tensor& gh0,
+                          const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& d_gi, const Tensor& d_gh0,
+                          const Tensor& w_ih_x, const std::vector<Tensor>& phi_act, const std::vector<Tensor>& phi_w,
+                          const std::vector<Tensor>& d_phi, int64_t W) {
   const int64_t T = d_out.size(0), B = d_out.size(1), n_x = d_out.size(2) / 2;
   const int64_t H = w_from_h.size(1), G = d_gi.size(2);
   const int64_t n_enc = enc_w_all.size(), n_phi = phi_w.size();
@@ -178,8 +222,8 @@ void filter_backward(const Tensor& g_loc, const Tensor& g_scale, const Tensor& g
   }
 }
 
-void gru_forward(const Tensor& gi, const Tensor& w_hh, const Tensor& b_hh, const Tensor& gh_all,
-                 const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& hb) {
+void gru_forward_rows(const Tensor& gi, const Tensor& w_hh, const Tensor& b_hh, const Tensor& gh_all,
+                      const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& hb) {
   const int64_t T = gi.size(0), B = gi.size(1), H = w_hh.size(1);
   Tensor h = at::zeros({B, H}, gi.options());
   Tensor w_t = w_hh.t();
@@ -191,8 +235,8 @@ void gru_forward(const Tensor& gi, const Tensor& w_hh, const Tensor& b_hh, const
   }
 }
 
-void gru_backward(const Tensor& g_out, const Tensor& w_hh, const Tensor& gh_all, const Tensor& rz, const Tensor& nb,
-                  const Tensor& diff, const Tensor& d_gi, const Tensor& d_gh) {
+void gru_backward_rows(const Tensor& g_out, const Tensor& w_hh, const Tensor& gh_all, const Tensor& rz, const Tensor& nb,
+                       const Tensor& diff, const Tensor& d_gi, const Tensor& d_gh) {
   const int64_t T = gh_all.size(0), B = gh_all.size(1), H = w_hh.size(1);
   Tensor drz = at::empty({B, 2 * H}, gh_all.options());
   Tensor carry;
@@ -202,5 +246,55 @@ void gru_backward(const Tensor& g_out, const Tensor& w_hh, const Tensor& gh_all,
     carry = gru_cell_backward(t, dh, gh_all.select(0, t).narrow(1, 2 * H, H), d_gi.select(0, t), d_gh.select(0, t),
                               rz, nb, diff, drz, H);
   }
+}
+
+}  // namespace
+
+void filter_forward(int64_t chunks, const Tensor& gi_y, const Tensor& enc_y, const Tensor& gh0, const Tensor& eps,
+                    bool sample, const Tensor& w_ih_x, const Tensor& w_from_h, const Tensor& b_from_h,
+                    const std::vector<Tensor>& phi_w, const std::vector<Tensor>& phi_b,
+                    const std::vector<Tensor>& enc_w, const std::vector<Tensor>& enc_b,
+                    const Tensor& w_loc, const Tensor& b_loc, const Tensor& w_raw, const Tensor& b_raw, double min_scale,
+                    const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& hb,
+                    const std::vector<Tensor>& phi_act, const std::vector<Tensor>& enc_act, const Tensor& from_h,
+                    const Tensor& raw, const Tensor& loc, const Tensor& scale, const Tensor& path) {
+  over_rows(gi_y.size(1), chunks, [&](int64_t b0, int64_t n) {
+    auto r = [&](const Tensor& x) { return rows(x, 1, b0, n); };
+    filter_forward_rows(r(gi_y), r(enc_y), rows(gh0, 0, b0, n), r(eps), sample, w_ih_x, w_from_h, b_from_h, phi_w,
+                        phi_b, enc_w, enc_b, w_loc, b_loc, w_raw, b_raw, min_scale, r(rz), r(nb), r(diff), r(hb),
+                        rows(phi_act, 1, b0, n), rows(enc_act, 1, b0, n), r(from_h), r(raw), r(loc), r(scale), r(path));
+  });
+}
+
+void filter_backward(int64_t chunks, const Tensor& g_loc, const Tensor& g_scale, const Tensor& g_path, const Tensor& g_h,
+                     const Tensor& eps, bool sample, const Tensor& raw, const std::vector<Tensor>& enc_act,
+                     const std::vector<Tensor>& enc_w_all, const Tensor& d_out, const std::vector<Tensor>& d_enc,
+                     const Tensor& d_from_h, const Tensor& w_from_h, const Tensor& from_h, const Tensor& gh0,
+                     const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& d_gi, const Tensor& d_gh0,
+                     const Tensor& w_ih_x, const std::vector<Tensor>& phi_act, const std::vector<Tensor>& phi_w,
+                     const std::vector<Tensor>& d_phi, int64_t W) {
+  over_rows(d_out.size(1), chunks, [&](int64_t b0, int64_t n) {
+    auto r = [&](const Tensor& x) { return rows(x, 1, b0, n); };
+    filter_backward_rows(r(g_loc), r(g_scale), r(g_path), r(g_h), r(eps), sample, r(raw), rows(enc_act, 1, b0, n),
+                         enc_w_all, r(d_out), rows(d_enc, 1, b0, n), r(d_from_h), w_from_h, r(from_h),
+                         rows(gh0, 0, b0, n), r(rz), r(nb), r(diff), r(d_gi), rows(d_gh0, 0, b0, n), w_ih_x,
+                         rows(phi_act, 1, b0, n), phi_w, rows(d_phi, 1, b0, n), W);
+  });
+}
+
+void gru_forward(int64_t chunks, const Tensor& gi, const Tensor& w_hh, const Tensor& b_hh, const Tensor& gh_all,
+                 const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& hb) {
+  over_rows(gi.size(1), chunks, [&](int64_t b0, int64_t n) {
+    auto r = [&](const Tensor& x) { return rows(x, 1, b0, n); };
+    gru_forward_rows(r(gi), w_hh, b_hh, r(gh_all), r(rz), r(nb), r(diff), r(hb));
+  });
+}
+
+void gru_backward(int64_t chunks, const Tensor& g_out, const Tensor& w_hh, const Tensor& gh_all, const Tensor& rz,
+                  const Tensor& nb, const Tensor& diff, const Tensor& d_gi, const Tensor& d_gh) {
+  over_rows(gh_all.size(1), chunks, [&](int64_t b0, int64_t n) {
+    auto r = [&](const Tensor& x) { return rows(x, 1, b0, n); };
+    gru_backward_rows(r(g_out), w_hh, r(gh_all), r(rz), r(nb), r(diff), r(d_gi), r(d_gh));
+  });
 }
 """
