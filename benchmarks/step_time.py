@@ -9,9 +9,11 @@ Every step does: loss (one particle), backward, global-norm clipping at 5, Adam.
 * pyro: the SVI step, `TraceMeanField_ELBO.differentiable_loss(model, guide)`, on the
   training path (the fused recurrences unless `DSVB_FUSED=0`);
 * whole: `train.DSVBMethod.train_step`, the SVI step plus the discriminator step as
-  training runs them.
+  training runs them;
+* whole, one row block (only where the compiled loops run row blocks in parallel): the
+  same step with the loops run whole, each call of theirs split by torch's threads.
 
-The three alternate in one process so that machine noise hits them alike; medians are
+The steps alternate in one process so that machine noise hits them alike; medians are
 printed. Before the last line: the compile time of the fused path's C++ step loops
 (`models.native.native_loops`: a build on the first use on a machine, then a load
 from torch's extension cache), the first whole step's extra time over the median,
@@ -31,6 +33,7 @@ from pyro.infer import TraceMeanField_ELBO
 
 from dsvb_pyro.config import ModelConfig, TrainConfig
 from dsvb_pyro.models.dsvb import DSVB, reference_loss
+from dsvb_pyro.models import fused
 from dsvb_pyro.models.fused import fused_enabled
 from dsvb_pyro.models.native import native_loops, native_status
 from dsvb_pyro.train import DSVBMethod
@@ -80,11 +83,22 @@ def main() -> None:
         method.train_step(batch)
         return time.perf_counter() - t0
 
+    blocks = fused.row_chunks(B) if native is not None and native_status()["parallel"] else 1
+
+    def whole_one_block():  # the same step with the compiled loops run whole, each call split by torch
+        chunks, fused.row_chunks = fused.row_chunks, lambda batch: 1
+        try:
+            return whole()
+        finally:
+            fused.row_chunks = chunks
+
     steps = {
         "reference": lambda: step(lambda: reference_loss(net, y, labels, mask, domain, scale=scale)),
         "pyro": lambda: step(lambda: elbo.differentiable_loss(net.model, net.guide, y, labels, mask, domain, scale=scale)),
         "whole": whole,
     }
+    if blocks > 1:
+        steps["whole_one_block"] = whole_one_block
     first = {k: f() for k, f in steps.items()}  # includes any compilation
     for _ in range(2):  # warm-up
         for f in steps.values():
@@ -96,10 +110,11 @@ def main() -> None:
     med = {k: statistics.median(v) for k, v in times.items()}
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
           f"threads {torch.get_num_threads()}, fused path {'on' if fused_enabled() else 'off (DSVB_FUSED=0)'}, "
-          f"C++ step loops {'on' if native is not None else 'off: Python loops'}")
+          f"C++ step loops {'on' if native is not None else 'off: Python loops'}, "
+          f"{blocks} row block{'s' if blocks > 1 else ''} of the batch in parallel")
     print(f"batch {B}, sequence {T}, rnn {a.rnn}, paper sizes; {a.repeats} alternating repeats")
     names = {"reference": "eager reference step (reference_loss)", "pyro": "SVI step (model, guide)",
-             "whole": "whole DSVB step (SVI + discriminator)"}
+             "whole": "whole DSVB step (SVI + discriminator)", "whole_one_block": "whole step, loops in one row block"}
     for k in steps:
         q = sorted(times[k])
         print(f"{names[k]:>38}: median {med[k]:.3f} s (min {q[0]:.3f}, max {q[-1]:.3f})")
@@ -109,6 +124,8 @@ def main() -> None:
     print(f"paper preset: {n_steps} steps per epoch -> about {n_steps * med['whole'] / 60:.1f} min per epoch, "
           f"{50 * n_steps * med['whole'] / 3600:.1f} h for 50 epochs")
     print(f"ratio pyro/reference: {med['pyro'] / med['reference']:.2f}")
+    if blocks > 1:
+        print(f"ratio whole-step/one-row-block whole step: {med['whole'] / med['whole_one_block']:.2f}")
     status = native_status()
     how = ("not compiled (DSVB_FUSED=0 or DSVB_NATIVE=0)" if status["seconds"] is None
            else "failed: " + status["error"][:120] if not status["loaded"]

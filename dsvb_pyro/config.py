@@ -21,6 +21,9 @@ LABEL_SELECTIONS = ("first", "random", "uncertain", "diverse")
 #: The selections that read a trained DSVB's posterior (active labelling): chosen during or after training.
 ACTIVE_LABEL_SELECTIONS = ("uncertain", "diverse")
 
+#: Step-size schedules over the epochs of a training stage (train.lr_factor).
+LR_SCHEDULES = ("constant", "cosine")
+
 #: Scaling conventions: name -> (scaler, configurations it is fitted on, clip to [0, 1]).
 SCALINGS = {
     "standard": ("standard", "all_source", False),
@@ -61,6 +64,9 @@ class TrainConfig:
     stride: int = 1  # training-window stride s
     batch_size: int = 128
     lr: float = 1e-3  # Adam, VRNN and baselines
+    # "constant": every epoch at the stage's step size (the paper's); "cosine": epoch e of E at
+    # step size * (1 + cos(pi e / E)) / 2, from the full step size down towards 0 (every optimiser of the run)
+    lr_schedule: str = "constant"
     epochs: int = 50
     clip_norm: float = 5.0  # global gradient-norm clipping (the public code's value)
     adv_weight: float = 1.0  # weight of the adversarial BCE factor (per time step, see docs/model.md)
@@ -133,6 +139,8 @@ class TrainConfig:
             raise ConfigError(f"labelled_share must be in [0, 1), got {self.labelled_share}")
         if not (math.isfinite(self.label_segment_s) and self.label_segment_s > 0):
             raise ConfigError(f"label_segment_s must be positive, got {self.label_segment_s}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ConfigError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, got {self.lr_schedule!r}")
         if self.scaling not in SCALINGS:
             raise ConfigError(f"scaling must be one of {', '.join(SCALINGS)}, got {self.scaling!r}")
 

@@ -29,7 +29,7 @@ from pathlib import Path
 from . import __version__
 from . import fingerprint
 from .atomic import write_json
-from .config import ACTIVE_LABEL_SELECTIONS, LABEL_SELECTIONS, PRESETS, SCALINGS, get_preset, to_dict, with_overrides
+from .config import ACTIVE_LABEL_SELECTIONS, LABEL_SELECTIONS, LR_SCHEDULES, PRESETS, SCALINGS, get_preset, to_dict, with_overrides
 from .data.schema import DataError
 from .exits import Parser, EPILOG, RefusedError, float_range, guarded, positive_int, seed_type
 from .methods import FIT_CHOICES, fit_label
@@ -91,6 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--label-scale", type=float_range(0.0), metavar="SIGMA",
                    help="a fixed std (scaled units) for DSVB's label term instead of the prior's learned one "
                    "(default 0: learned, the paper's eq. (11); docs/model.md)")
+    p.add_argument("--lr-schedule", choices=LR_SCHEDULES,
+                   help="step size over the epochs of each training stage: constant (the preset's, the paper's) or "
+                   "cosine, from the full step size down towards 0 (docs/model.md)")
     p.add_argument("--decoder-without-memory", action="store_true",
                    help="DSVB's decoder sees the state only, p(y_n | x_n), not the paper's p(y_n | x_n, h_n) (docs/model.md)")
     p.add_argument("--val-share", type=float_range(0.0, 0.5, lo_open=True, hi_open=True),
@@ -202,6 +205,8 @@ def run(args) -> dict:
         train_over["posterior_label_weight"] = args.posterior_label_weight
     if args.label_scale is not None:
         train_over["label_scale"] = args.label_scale
+    if args.lr_schedule is not None:
+        train_over["lr_schedule"] = args.lr_schedule
     if args.val_share is not None:
         train_over["val_share"] = args.val_share
     if args.patience is not None:

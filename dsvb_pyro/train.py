@@ -8,6 +8,7 @@ One loop (:func:`fit`) serves every method; a method is a small object with
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +21,7 @@ from pyro.infer import TraceMeanField_ELBO
 from tqdm.auto import tqdm
 
 from .atomic import atomic_write
-from .config import ConfigError, ModelConfig, TrainConfig
+from .config import LR_SCHEDULES, ConfigError, ModelConfig, TrainConfig
 from .data.batches import DomainMixBatchSampler
 from .data.windows import WindowSet
 from .data.schema import provenance_differences
@@ -220,6 +221,16 @@ def validation_rmse(method, windows: WindowSet, batch: int = 512) -> float:
     return float(np.sqrt(err2 / max(count, 1.0)))
 
 
+def lr_factor(schedule: str, epoch: int, epochs: int) -> float:
+    """The step size of (0-based) `epoch` of `epochs` over the stage's own: 1 for "constant";
+    (1 + cos(pi * epoch / epochs)) / 2 for "cosine" (1 at the first epoch, about (pi / 2 / epochs)^2 at the last)."""
+    if schedule == "constant":
+        return 1.0
+    if schedule == "cosine":
+        return 0.5 * (1.0 + math.cos(math.pi * epoch / epochs))
+    raise ConfigError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, got {schedule!r}")
+
+
 def fit(
     method,
     windows: WindowSet,
@@ -270,8 +281,16 @@ def fit(
         s = ck["state"]
         state = FitState(s["epoch"], list(s["history"]), s["best_val"], s["best_epoch"], s["best_weights"], s["stale"])
         _set_rng_state(ck["rng"])
+    else:
+        for opt in method.optimizers.values():  # the stage's step size, which the schedule scales
+            for group in opt.param_groups:
+                group["initial_lr"] = group["lr"]
     steps_done = 0
     for epoch in range(state.epoch, train_cfg.epochs):
+        if train_cfg.lr_schedule != "constant":  # from the epoch alone, so that a resumed run continues it exactly
+            for opt in method.optimizers.values():
+                for group in opt.param_groups:
+                    group["lr"] = group.setdefault("initial_lr", group["lr"]) * lr_factor(train_cfg.lr_schedule, epoch, train_cfg.epochs)
         sampler.set_epoch(epoch)
         batches = list(sampler)
         if train_cfg.max_steps_per_epoch:

@@ -53,14 +53,15 @@ def test_fit_names_its_run_folders_by_label_and_refuses_one_model_twice(tmp_path
     assert "names one model twice (dsvb+-gru, dsvb+-gru)" in capsys.readouterr().err
 
 
-def test_fit_label_scale_reaches_the_saved_model(tmp_path):
+def test_fit_label_scale_and_lr_schedule_reach_the_saved_model(tmp_path):
     from dsvb_pyro import fit
 
     out = tmp_path / "run"
     assert fit.main(["--preset", "smoke", "--epochs", "1", "--no-progress", "--out", str(out), "--method", "dsvb",
-                     "--label-scale", "0.2"]) == 0
+                     "--label-scale", "0.2", "--lr-schedule", "cosine"]) == 0
     loaded = Estimator.load(out / "dsvb-gru")
     assert loaded.preset.train.label_scale == 0.2 and loaded.method.net.label_scale == 0.2
+    assert loaded.preset.train.lr_schedule == "cosine"
 
 
 def test_fit_labels_after_pretraining_for_the_adapted_dsvb_only(tmp_path, capsys):

@@ -212,3 +212,83 @@ def test_estimator_predicts_in_physical_units_and_samples_only_a_posterior(smoke
         gru.sample_posterior(rec.y, 5)
     with pytest.raises(DataError, match=r"expected \[T, 2\]"):
         dsvb.predict(rec.y[:, :1])
+
+
+def test_lr_factor_constant_and_cosine():
+    from dsvb_pyro.config import ConfigError
+    from dsvb_pyro.train import lr_factor
+
+    assert [lr_factor("constant", e, 5) for e in range(5)] == [1.0] * 5
+    cos = [lr_factor("cosine", e, 4) for e in range(4)]
+    assert cos[0] == 1.0 and cos[2] == pytest.approx(0.5) and cos[1] == pytest.approx((1 + 2**-0.5) / 2)
+    assert all(a > b > 0 for a, b in zip(cos, cos[1:]))
+    with pytest.raises(ConfigError, match="lr_schedule"):
+        lr_factor("step", 0, 4)
+    with pytest.raises(ConfigError, match="lr_schedule must be one of constant, cosine, got 'linear'"):
+        with_overrides(get_preset("smoke"), train={"lr_schedule": "linear"})
+
+
+def _step_sizes_seen(cls, monkeypatch):
+    """Record, at every training step of `cls`, the step size of each of its optimisers."""
+    seen, step = [], cls.train_step
+
+    def recording(self, batch):
+        seen.append({k: opt.param_groups[0]["lr"] for k, opt in self.optimizers.items()})
+        return step(self, batch)
+
+    monkeypatch.setattr(cls, "train_step", recording)
+    return seen
+
+
+@pytest.mark.parametrize("schedule", ["constant", "cosine"])
+def test_lr_schedule_sets_every_optimisers_step_size_per_epoch(smoke, schedule, monkeypatch):
+    from dsvb_pyro.train import lr_factor
+
+    seen = _step_sizes_seen(DSVBMethod, monkeypatch)
+    est = Estimator("dsvb-gru", seed=0, train={"epochs": 3, "lr_schedule": schedule, "lr": 2e-3, "disc_lr": 1e-3})
+    est.fit_prepared(smoke, progress=False)
+    steps = [h["steps"] for h in est.fit_state.history]
+    expected = [{"opt": 2e-3 * lr_factor(schedule, e, 3), "disc_opt": 1e-3 * lr_factor(schedule, e, 3)}
+                for e, n in enumerate(steps) for _ in range(n)]
+    assert len(seen) == len(expected) and seen[0].keys() == expected[0].keys()
+    for got, want in zip(seen, expected):
+        assert got == pytest.approx(want, rel=1e-12)
+    assert (len({s["opt"] for s in seen}) == 1) == (schedule == "constant")
+
+
+def test_lr_schedule_resumed_mid_run_equals_uninterrupted(smoke, tmp_path, monkeypatch):
+    train = {"epochs": 3, "lr_schedule": "cosine"}
+    full = Estimator("dsvb-gru", seed=1, train=train).fit_prepared(smoke, out_dir=tmp_path / "full", progress=False)
+    n_batches = full.fit_state.history[0]["steps"]
+    step, calls = DSVBMethod.train_step, []
+
+    def killed_in_the_third_epoch(self, batch):
+        calls.append(1)
+        if len(calls) > 2 * n_batches:
+            raise KeyboardInterrupt("simulated interruption")
+        return step(self, batch)
+
+    monkeypatch.setattr(DSVBMethod, "train_step", killed_in_the_third_epoch)
+    with pytest.raises(KeyboardInterrupt):
+        Estimator("dsvb-gru", seed=1, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False)
+    monkeypatch.setattr(DSVBMethod, "train_step", step)
+    resumed = Estimator("dsvb-gru", seed=1, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", resume=True, progress=False)
+    a, b = _params(full), _params(resumed)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_lr_schedule_restarts_at_the_second_stages_step_size(smoke, monkeypatch):
+    """gru-ft's fine-tuning is a stage of its own: its schedule starts at finetune_lr, not where the first ended."""
+    from dsvb_pyro.train import fit as train_fit
+    from dsvb_pyro.train import lr_factor, make_method
+
+    t = with_overrides(get_preset("smoke"), train={"epochs": 2, "lr_schedule": "cosine"}).train
+    model = get_preset("smoke").model
+    m = make_method("gru", smoke.dataset.n_y, smoke.dataset.n_x, model, t)
+    windows = training_windows(smoke, "gru")
+    train_fit(m, windows, t, progress=False)
+    assert m.opt.param_groups[0]["lr"] == pytest.approx(t.lr * lr_factor("cosine", 1, 2))
+    seen = _step_sizes_seen(BaselineMethod, monkeypatch)
+    Estimator._second_stage(m, windows, t, 3, 4e-4, None, {"progress": False})
+    firsts = sorted({s["opt"] for s in seen}, reverse=True)
+    assert firsts == pytest.approx([4e-4 * lr_factor("cosine", e, 3) for e in range(3)])
