@@ -2,7 +2,9 @@
 
 The C++ loops call the same ATen operations, in the same order, as the Python
 loops of ``fused.py`` (tests/test_model.py checks both against the plain
-recursion), and only remove the interpreter's per-step overhead.
+recursion), without the interpreter's per-step overhead; with several torch
+threads, each thread runs its own block of batch rows through the whole loop
+(``fused.row_chunks``; docs/benchmarks.md, "Row blocks on threads").
 """
 
 from __future__ import annotations
