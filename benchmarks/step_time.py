@@ -1,6 +1,6 @@
 """Time one DSVB training step at the paper's sizes: the training path vs the same math in plain torch.
 
-    python benchmarks/step_time.py [--batch 128] [--seq 100] [--repeats 20] [--threads N] [--rnn gru]
+    python benchmarks/step_time.py [--batch 128] [--seq 100] [--repeats 20] [--threads N] [--rnn gru] [--device cpu]
 
 Every step does: loss (one particle), backward, global-norm clipping at 5, Adam.
 
@@ -32,6 +32,8 @@ import torch
 from pyro.infer import TraceMeanField_ELBO
 
 from dsvb_pyro.config import ModelConfig, TrainConfig
+from dsvb_pyro.data.schema import DataError
+from dsvb_pyro.device import device_arg, resolve_device
 from dsvb_pyro.models.dsvb import DSVB, reference_loss
 from dsvb_pyro.models import fused
 from dsvb_pyro.models.fused import fused_enabled
@@ -46,28 +48,38 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=20)
     p.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0: torch's default)")
     p.add_argument("--rnn", default="gru")
+    p.add_argument("--device", type=device_arg, default="cpu",
+                   help="cpu (default), cuda, cuda:N or auto; on CUDA the plain recursions run (the fused loops are CPU code)")
     a = p.parse_args()
     if a.threads:
         torch.set_num_threads(a.threads)
+    try:
+        device = resolve_device(a.device)
+    except DataError as e:  # e.g. --device cuda where torch sees no GPU: one line, not a traceback
+        p.error(str(e))
     load_before = os.getloadavg()
     t0 = time.perf_counter()
-    native = native_loops() if fused_enabled() else None  # compiles (or loads) the C++ step loops
+    native = native_loops() if fused_enabled(device) else None  # compiles (or loads) the C++ step loops
     compile_s = time.perf_counter() - t0
     torch.manual_seed(0)
     cfg = ModelConfig(rnn=a.rnn)
-    net = DSVB(2, 22, cfg, adv_weight=1.0)
+    net = DSVB(2, 22, cfg, adv_weight=1.0).to(device)
     opt = torch.optim.Adam(net.vrnn.parameters(), lr=1e-3)
     elbo = TraceMeanField_ELBO()
     torch.manual_seed(0)
-    method = DSVBMethod(2, 22, cfg, TrainConfig())
+    method = DSVBMethod(2, 22, cfg, TrainConfig(), device=device)
     B, T = a.batch, a.seq
-    y = torch.rand(B, T, 2)
-    labels = torch.rand(B, T, 22)
-    mask = torch.ones(B, T, 22, dtype=torch.bool)
+    y = torch.rand(B, T, 2, device=device)
+    labels = torch.rand(B, T, 22, device=device)
+    mask = torch.ones(B, T, 22, dtype=torch.bool, device=device)
     mask[B // 2 :] = False  # half the batch is target: unlabelled
-    domain = (torch.arange(B) < B // 2).float()
+    domain = (torch.arange(B, device=device) < B // 2).float()
     scale = 1.0 / (B * T)
     batch = {"y": y, "x": labels, "mask": mask, "domain": domain}
+
+    def sync():  # CUDA runs asynchronously: a step is done when the device is
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
 
     def step(loss_fn):
         t0 = time.perf_counter()
@@ -76,11 +88,13 @@ def main() -> None:
         loss.backward()
         torch.nn.utils.clip_grad_norm_(net.vrnn.parameters(), 5.0)
         opt.step()
+        sync()
         return time.perf_counter() - t0
 
     def whole():
         t0 = time.perf_counter()
         method.train_step(batch)
+        sync()
         return time.perf_counter() - t0
 
     blocks = fused.row_chunks(B) if native is not None and native_status()["parallel"] else 1
@@ -108,8 +122,10 @@ def main() -> None:
         for k, f in steps.items():
             times[k].append(f())
     med = {k: statistics.median(v) for k, v in times.items()}
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
-          f"threads {torch.get_num_threads()}, fused path {'on' if fused_enabled() else 'off (DSVB_FUSED=0)'}, "
+    gpu = f", {torch.cuda.get_device_name(device)}" if device.type == "cuda" else ""
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores{gpu}, torch {torch.__version__}, "
+          f"device {device}, threads {torch.get_num_threads()}, "
+          f"fused path {'on' if fused_enabled(device) else 'off (DSVB_FUSED=0 or not the CPU)'}, "
           f"C++ step loops {'on' if native is not None else 'off: Python loops'}, "
           f"{blocks} row block{'s' if blocks > 1 else ''} of the batch in parallel")
     print(f"batch {B}, sequence {T}, rnn {a.rnn}, paper sizes; {a.repeats} alternating repeats")
