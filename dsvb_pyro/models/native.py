@@ -68,9 +68,10 @@ def native_status() -> dict:
 _NATIVE_SOURCE = r"""
 // The step loops of _FusedFilter and _FusedGRU (GRU memory), the same ATen calls as their Python loops.
 //
-// Each loop runs over blocks of batch rows, one block per thread (`chunks`, chosen in fused.py): the
-// rows of a recurrence never meet, and a block of rows of a [T, B, .] buffer at step t is contiguous,
-// so every call of the loop body is the same ATen call on fewer rows. Small per-step products and
+// Each loop runs over blocks of batch rows, one block per thread (`chunks`, chosen in fused.py; each
+// block runs through the same function with chunks = 1): the rows of a recurrence never meet, and a
+// block of rows of a [T, B, .] buffer at step t is contiguous, so every call of the loop body is the
+// same ATen call on fewer rows. Small per-step products and
 // elementwise calls scale far better this way than split inside each call (an elementwise call on a
 // [128, 128] step is below ATen's grain and runs on one thread anyway).
 #include <torch/extension.h>
@@ -135,14 +136,25 @@ Tensor gru_cell_backward(int64_t t, const Tensor& dh, const Tensor& gh_n, const 
   return carry;
 }
 
-void filter_forward_rows(const Tensor& gi_y, const Tensor& enc_y, const Tensor& gh0, const Tensor& eps, bool sample,
-                         const Tensor& w_ih_x, const Tensor& w_from_h, const Tensor& b_from_h,
-                         const std::vector<Tensor>& phi_w, const std::vector<Tensor>& phi_b,
-                         const std::vector<Tensor>& enc_w, const std::vector<Tensor>& enc_b,
-                         const Tensor& w_loc, const Tensor& b_loc, const Tensor& w_raw, const Tensor& b_raw, double min_scale,
-                         const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& hb,
-                         const std::vector<Tensor>& phi_act, const std::vector<Tensor>& enc_act, const Tensor& from_h,
-                         const Tensor& raw, const Tensor& loc, const Tensor& scale, const Tensor& path) {
+}  // namespace
+
+void filter_forward(int64_t chunks, const Tensor& gi_y, const Tensor& enc_y, const Tensor& gh0, const Tensor& eps,
+                    bool sample, const Tensor& w_ih_x, const Tensor& w_from_h, const Tensor& b_from_h,
+                    const std::vector<Tensor>& phi_w, const std::vector<Tensor>& phi_b,
+                    const std::vector<Tensor>& enc_w, const std::vector<Tensor>& enc_b,
+                    const Tensor& w_loc, const Tensor& b_loc, const Tensor& w_raw, const Tensor& b_raw, double min_scale,
+                    const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& hb,
+                    const std::vector<Tensor>& phi_act, const std::vector<Tensor>& enc_act, const Tensor& from_h,
+                    const Tensor& raw, const Tensor& loc, const Tensor& scale, const Tensor& path) {
+  if (chunks > 1) {  // each block through this same function, on its rows alone
+    over_rows(gi_y.size(1), chunks, [&](int64_t b0, int64_t n) {
+      auto r = [&](const Tensor& x) { return rows(x, 1, b0, n); };
+      filter_forward(1, r(gi_y), r(enc_y), rows(gh0, 0, b0, n), r(eps), sample, w_ih_x, w_from_h, b_from_h, phi_w,
+                     phi_b, enc_w, enc_b, w_loc, b_loc, w_raw, b_raw, min_scale, r(rz), r(nb), r(diff), r(hb),
+                     rows(phi_act, 1, b0, n), rows(enc_act, 1, b0, n), r(from_h), r(raw), r(loc), r(scale), r(path));
+    });
+    return;
+  }
   const int64_t T = gi_y.size(0), B = gi_y.size(1), G = gi_y.size(2), W = enc_y.size(2);
   const int64_t H = w_from_h.size(1), n_x = loc.size(2);
   Tensor x_prev = at::zeros({B, n_x}, loc.options());
@@ -183,13 +195,23 @@ void filter_forward_rows(const Tensor& gi_y, const Tensor& enc_y, const Tensor& 
   }
 }
 
-void filter_backward_rows(const Tensor& g_loc, const Tensor& g_scale, const Tensor& g_path, const Tensor& g_h,
-                          const Tensor& eps, bool sample, const Tensor& raw, const std::vector<Tensor>& enc_act,
-                          const std::vector<Tensor>& enc_w_all, const Tensor& d_out, const std::vector<Tensor>& d_enc,
-                          const Tensor& d_from_h, const Tensor& w_from_h, const Tensor& from_h, const Tensor& gh0,
-                          const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& d_gi, const Tensor& d_gh0,
-                          const Tensor& w_ih_x, const std::vector<Tensor>& phi_act, const std::vector<Tensor>& phi_w,
-                          const std::vector<Tensor>& d_phi, int64_t W) {
+void filter_backward(int64_t chunks, const Tensor& g_loc, const Tensor& g_scale, const Tensor& g_path, const Tensor& g_h,
+                     const Tensor& eps, bool sample, const Tensor& raw, const std::vector<Tensor>& enc_act,
+                     const std::vector<Tensor>& enc_w_all, const Tensor& d_out, const std::vector<Tensor>& d_enc,
+                     const Tensor& d_from_h, const Tensor& w_from_h, const Tensor& from_h, const Tensor& gh0,
+                     const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& d_gi, const Tensor& d_gh0,
+                     const Tensor& w_ih_x, const std::vector<Tensor>& phi_act, const std::vector<Tensor>& phi_w,
+                     const std::vector<Tensor>& d_phi, int64_t W) {
+  if (chunks > 1) {  // each block through this same function, on its rows alone
+    over_rows(d_out.size(1), chunks, [&](int64_t b0, int64_t n) {
+      auto r = [&](const Tensor& x) { return rows(x, 1, b0, n); };
+      filter_backward(1, r(g_loc), r(g_scale), r(g_path), r(g_h), r(eps), sample, r(raw), rows(enc_act, 1, b0, n),
+                      enc_w_all, r(d_out), rows(d_enc, 1, b0, n), r(d_from_h), w_from_h, r(from_h),
+                      rows(gh0, 0, b0, n), r(rz), r(nb), r(diff), r(d_gi), rows(d_gh0, 0, b0, n), w_ih_x,
+                      rows(phi_act, 1, b0, n), phi_w, rows(d_phi, 1, b0, n), W);
+    });
+    return;
+  }
   const int64_t T = d_out.size(0), B = d_out.size(1), n_x = d_out.size(2) / 2;
   const int64_t H = w_from_h.size(1), G = d_gi.size(2);
   const int64_t n_enc = enc_w_all.size(), n_phi = phi_w.size();
@@ -224,8 +246,15 @@ void filter_backward_rows(const Tensor& g_loc, const Tensor& g_scale, const Tens
   }
 }
 
-void gru_forward_rows(const Tensor& gi, const Tensor& w_hh, const Tensor& b_hh, const Tensor& gh_all,
-                      const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& hb) {
+void gru_forward(int64_t chunks, const Tensor& gi, const Tensor& w_hh, const Tensor& b_hh, const Tensor& gh_all,
+                 const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& hb) {
+  if (chunks > 1) {  // each block through this same function, on its rows alone
+    over_rows(gi.size(1), chunks, [&](int64_t b0, int64_t n) {
+      auto r = [&](const Tensor& x) { return rows(x, 1, b0, n); };
+      gru_forward(1, r(gi), w_hh, b_hh, r(gh_all), r(rz), r(nb), r(diff), r(hb));
+    });
+    return;
+  }
   const int64_t T = gi.size(0), B = gi.size(1), H = w_hh.size(1);
   Tensor h = at::zeros({B, H}, gi.options());
   Tensor w_t = w_hh.t();
@@ -237,8 +266,15 @@ void gru_forward_rows(const Tensor& gi, const Tensor& w_hh, const Tensor& b_hh, 
   }
 }
 
-void gru_backward_rows(const Tensor& g_out, const Tensor& w_hh, const Tensor& gh_all, const Tensor& rz, const Tensor& nb,
-                       const Tensor& diff, const Tensor& d_gi, const Tensor& d_gh) {
+void gru_backward(int64_t chunks, const Tensor& g_out, const Tensor& w_hh, const Tensor& gh_all, const Tensor& rz,
+                  const Tensor& nb, const Tensor& diff, const Tensor& d_gi, const Tensor& d_gh) {
+  if (chunks > 1) {  // each block through this same function, on its rows alone
+    over_rows(gh_all.size(1), chunks, [&](int64_t b0, int64_t n) {
+      auto r = [&](const Tensor& x) { return rows(x, 1, b0, n); };
+      gru_backward(1, r(g_out), w_hh, r(gh_all), r(rz), r(nb), r(diff), r(d_gi), r(d_gh));
+    });
+    return;
+  }
   const int64_t T = gh_all.size(0), B = gh_all.size(1), H = w_hh.size(1);
   Tensor drz = at::empty({B, 2 * H}, gh_all.options());
   Tensor carry;
@@ -248,55 +284,5 @@ void gru_backward_rows(const Tensor& g_out, const Tensor& w_hh, const Tensor& gh
     carry = gru_cell_backward(t, dh, gh_all.select(0, t).narrow(1, 2 * H, H), d_gi.select(0, t), d_gh.select(0, t),
                               rz, nb, diff, drz, H);
   }
-}
-
-}  // namespace
-
-void filter_forward(int64_t chunks, const Tensor& gi_y, const Tensor& enc_y, const Tensor& gh0, const Tensor& eps,
-                    bool sample, const Tensor& w_ih_x, const Tensor& w_from_h, const Tensor& b_from_h,
-                    const std::vector<Tensor>& phi_w, const std::vector<Tensor>& phi_b,
-                    const std::vector<Tensor>& enc_w, const std::vector<Tensor>& enc_b,
-                    const Tensor& w_loc, const Tensor& b_loc, const Tensor& w_raw, const Tensor& b_raw, double min_scale,
-                    const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& hb,
-                    const std::vector<Tensor>& phi_act, const std::vector<Tensor>& enc_act, const Tensor& from_h,
-                    const Tensor& raw, const Tensor& loc, const Tensor& scale, const Tensor& path) {
-  over_rows(gi_y.size(1), chunks, [&](int64_t b0, int64_t n) {
-    auto r = [&](const Tensor& x) { return rows(x, 1, b0, n); };
-    filter_forward_rows(r(gi_y), r(enc_y), rows(gh0, 0, b0, n), r(eps), sample, w_ih_x, w_from_h, b_from_h, phi_w,
-                        phi_b, enc_w, enc_b, w_loc, b_loc, w_raw, b_raw, min_scale, r(rz), r(nb), r(diff), r(hb),
-                        rows(phi_act, 1, b0, n), rows(enc_act, 1, b0, n), r(from_h), r(raw), r(loc), r(scale), r(path));
-  });
-}
-
-void filter_backward(int64_t chunks, const Tensor& g_loc, const Tensor& g_scale, const Tensor& g_path, const Tensor& g_h,
-                     const Tensor& eps, bool sample, const Tensor& raw, const std::vector<Tensor>& enc_act,
-                     const std::vector<Tensor>& enc_w_all, const Tensor& d_out, const std::vector<Tensor>& d_enc,
-                     const Tensor& d_from_h, const Tensor& w_from_h, const Tensor& from_h, const Tensor& gh0,
-                     const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& d_gi, const Tensor& d_gh0,
-                     const Tensor& w_ih_x, const std::vector<Tensor>& phi_act, const std::vector<Tensor>& phi_w,
-                     const std::vector<Tensor>& d_phi, int64_t W) {
-  over_rows(d_out.size(1), chunks, [&](int64_t b0, int64_t n) {
-    auto r = [&](const Tensor& x) { return rows(x, 1, b0, n); };
-    filter_backward_rows(r(g_loc), r(g_scale), r(g_path), r(g_h), r(eps), sample, r(raw), rows(enc_act, 1, b0, n),
-                         enc_w_all, r(d_out), rows(d_enc, 1, b0, n), r(d_from_h), w_from_h, r(from_h),
-                         rows(gh0, 0, b0, n), r(rz), r(nb), r(diff), r(d_gi), rows(d_gh0, 0, b0, n), w_ih_x,
-                         rows(phi_act, 1, b0, n), phi_w, rows(d_phi, 1, b0, n), W);
-  });
-}
-
-void gru_forward(int64_t chunks, const Tensor& gi, const Tensor& w_hh, const Tensor& b_hh, const Tensor& gh_all,
-                 const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& hb) {
-  over_rows(gi.size(1), chunks, [&](int64_t b0, int64_t n) {
-    auto r = [&](const Tensor& x) { return rows(x, 1, b0, n); };
-    gru_forward_rows(r(gi), w_hh, b_hh, r(gh_all), r(rz), r(nb), r(diff), r(hb));
-  });
-}
-
-void gru_backward(int64_t chunks, const Tensor& g_out, const Tensor& w_hh, const Tensor& gh_all, const Tensor& rz,
-                  const Tensor& nb, const Tensor& diff, const Tensor& d_gi, const Tensor& d_gh) {
-  over_rows(gh_all.size(1), chunks, [&](int64_t b0, int64_t n) {
-    auto r = [&](const Tensor& x) { return rows(x, 1, b0, n); };
-    gru_backward_rows(r(g_out), w_hh, r(gh_all), r(rz), r(nb), r(diff), r(d_gi), r(d_gh));
-  });
 }
 """
