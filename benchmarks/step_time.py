@@ -97,14 +97,14 @@ def main() -> None:
         sync()
         return time.perf_counter() - t0
 
-    blocks = fused.row_chunks(B) if native is not None and native_status()["parallel"] else 1
+    blocks = len(fused.row_blocks(B)) - 1 if native is not None and native_status()["parallel"] else 1
 
     def whole_one_block():  # the same step with the compiled loops run whole, each call split by torch
-        chunks, fused.row_chunks = fused.row_chunks, lambda batch: 1
+        edges, fused.row_blocks = fused.row_blocks, lambda batch: [0, batch]
         try:
             return whole()
         finally:
-            fused.row_chunks = chunks
+            fused.row_blocks = edges
 
     steps = {
         "reference": lambda: step(lambda: reference_loss(net, y, labels, mask, domain, scale=scale)),

@@ -476,38 +476,91 @@ def test_compiled_loops_are_used_for_the_gru_memory_where_available(batch, monke
     assert net.discriminator.rnn is not None and native_loops_module.native_status()["loaded"]
 
 
+def test_row_blocks_one_per_thread_aligned_and_never_empty(monkeypatch):
+    from dsvb_pyro.models import fused
+
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        assert fused.row_blocks(128) == [0, 64, 128] and fused.row_blocks(70) == [0, 32, 70] and fused.row_blocks(100) == [0, 64, 100]
+        assert fused.row_blocks(63) == [0, 63]  # too few rows for two blocks of 32: whole
+        torch.set_num_threads(3)
+        assert fused.row_blocks(100) == [0, 32, 64, 100] and fused.row_blocks(1024) == [0, 352, 672, 1024]
+        torch.set_num_threads(1)
+        assert fused.row_blocks(1024) == [0, 1024]
+        monkeypatch.setattr(fused, "ROWS_PER_THREAD", 2)
+        monkeypatch.setattr(fused, "ROW_ALIGN", 1)
+        torch.set_num_threads(3)
+        assert fused.row_blocks(7) == [0, 2, 4, 7] and fused.row_blocks(5) == [0, 2, 5] and fused.row_blocks(3) == [0, 3]
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _filter_and_discriminator(net, y, x, g, fused_path=True):
+    """Values and gradients (every parameter, y and x) of the filter and the discriminator on (y, x)."""
+    B = y.shape[0]
+    weights = [torch.randn(B, T, d, dtype=y.dtype, generator=g) for d in (N_X, N_X, N_X, SMALL.hidden)]
+    params = [*net.vrnn.parameters(), y]
+    v1, g1 = _values_and_grads(net, params, lambda: net.vrnn.filter(y, True, torch.Generator().manual_seed(5), fused=fused_path), *weights)
+    w = torch.randn(B, T, dtype=y.dtype, generator=g)
+    v2, g2 = _values_and_grads(net, [*net.discriminator.parameters(), x], lambda: (net.discriminator(x, fused=fused_path),), w)
+    return v1 + g1 + v2 + g2
+
+
+def _parallel_loops_or_skip(monkeypatch):
+    _use_native("1", monkeypatch)
+    if not native_loops_module.native_status()["parallel"]:
+        pytest.skip("the compiled loops were built without OpenMP: row blocks run in turn")
+
+
 @pytest.mark.parametrize("rows", [7, 9])
 def test_compiled_loops_over_parallel_row_blocks_equal_the_plain_recursion(rows, monkeypatch):
     """Several threads, each running its block of batch rows through the whole loop (uneven blocks too):
     the filter and the discriminator's GRU equal the plain recursion, values and every gradient, float64."""
     from dsvb_pyro.models import fused
 
-    _use_native("1", monkeypatch)
-    if not native_loops_module.native_status()["parallel"]:
-        pytest.skip("the compiled loops were built without OpenMP: row blocks run in turn")
+    _parallel_loops_or_skip(monkeypatch)
     monkeypatch.setattr(fused, "ROWS_PER_THREAD", 2)
+    monkeypatch.setattr(fused, "ROW_ALIGN", 1)
     threads = torch.get_num_threads()
     torch.set_num_threads(3)
     try:
-        assert fused.row_chunks(rows) == 3 and fused.row_chunks(5) == 2 and fused.row_chunks(3) == 1
+        assert len(fused.row_blocks(rows)) == 4
         torch.manual_seed(0)
         net = DSVB(N_Y, N_X, SMALL).double()
         g = torch.Generator().manual_seed(11)
         y = torch.rand(rows, T, N_Y, dtype=torch.float64, generator=g).requires_grad_()
-        weights = [torch.randn(rows, T, d, dtype=torch.float64, generator=g) for d in (N_X, N_X, N_X, SMALL.hidden)]
-        params = [*net.vrnn.parameters(), y]
-        (v1, g1), (v2, g2) = (
-            _values_and_grads(net, params, lambda f=f: net.vrnn.filter(y, True, torch.Generator().manual_seed(5), fused=f), *weights)
-            for f in (True, False)
-        )
         x = torch.rand(rows, T, N_X, dtype=torch.float64, generator=g, requires_grad=True)
-        w = torch.randn(rows, T, dtype=torch.float64, generator=g)
-        d_params = [*net.discriminator.parameters(), x]
-        (v3, g3), (v4, g4) = (_values_and_grads(net, d_params, lambda f=f: (net.discriminator(x, fused=f),), w) for f in (True, False))
+        blocks = _filter_and_discriminator(net, y, x, torch.Generator().manual_seed(2))
+        plain = _filter_and_discriminator(net, y, x, torch.Generator().manual_seed(2), fused_path=False)
     finally:
         torch.set_num_threads(threads)
-    for a, b in zip(v1 + g1 + v3 + g3, v2 + g2 + v4 + g4):
+    for a, b in zip(blocks, plain):
         torch.testing.assert_close(a, b, rtol=1e-11, atol=1e-12)
+
+
+@pytest.mark.parametrize("rows", [70, 128])
+def test_aligned_row_blocks_round_like_the_whole_batch(rows, monkeypatch):
+    """float32, the default block edges (a multiple of 32 rows), two threads: the blocks give the whole
+    loop's values and gradients bit for bit, also for a batch that is not a multiple of the block count."""
+    from dsvb_pyro.models import fused
+
+    _parallel_loops_or_skip(monkeypatch)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        torch.manual_seed(0)
+        net = DSVB(N_Y, N_X, SMALL)
+        g = torch.Generator().manual_seed(11)
+        y = torch.rand(rows, T, N_Y, generator=g).requires_grad_()
+        x = torch.rand(rows, T, N_X, generator=g, requires_grad=True)
+        assert len(fused.row_blocks(rows)) == 3
+        blocks = _filter_and_discriminator(net, y, x, torch.Generator().manual_seed(2))
+        monkeypatch.setattr(fused, "row_blocks", lambda batch: [0, batch])
+        whole = _filter_and_discriminator(net, y, x, torch.Generator().manual_seed(2))
+    finally:
+        torch.set_num_threads(threads)
+    assert all(torch.equal(a, b) for a, b in zip(blocks, whole))
 
 
 def test_compiled_loops_without_openmp_build_the_serial_loops(monkeypatch):

@@ -79,14 +79,21 @@ class _Scratch:
 
 _SCRATCH = _Scratch()
 
-#: The compiled loops run blocks of at least this many batch rows, one block per torch thread.
-ROWS_PER_THREAD = 16
+#: The compiled loops run blocks of at least this many batch rows, one block per torch thread, and put
+#: the blocks' edges on multiples of ROW_ALIGN rows: ATen's vectorised elementwise loops (up to 2 x 16
+#: floats a pass) then split a block's elements where they split the whole batch's, so the blocks give
+#: the whole batch's results bit for bit (tests/test_model.py).
+ROWS_PER_THREAD = 32
+ROW_ALIGN = 32
 
 
-def row_chunks(batch: int) -> int:
-    """How many row blocks the compiled loops run in parallel: one per torch thread, each of at least
-    ``ROWS_PER_THREAD`` rows (1: the loop runs whole, each call free to use torch's own threads)."""
-    return max(1, min(torch.get_num_threads(), batch // ROWS_PER_THREAD))
+def row_blocks(batch: int) -> list[int]:
+    """Edges [0, ..., batch] of the row blocks the compiled loops run in parallel: one per torch thread,
+    of about equal size (at least ``ROWS_PER_THREAD`` rows each), inner edges on the nearest multiples of
+    ``ROW_ALIGN``. [0, batch]: the loop runs whole, each of its calls free to use torch's own threads."""
+    blocks = max(1, min(torch.get_num_threads(), batch // ROWS_PER_THREAD))
+    inner = {(batch * c // blocks + ROW_ALIGN // 2) // ROW_ALIGN * ROW_ALIGN for c in range(1, blocks)}  # nearest
+    return [0, *sorted(e for e in inner if 0 < e < batch), batch]
 
 
 class _CellSteps:
@@ -234,7 +241,7 @@ class _FusedFilter(torch.autograd.Function):
         native = native_loops() if kind == "gru" and enc and phi else None
         if native is not None:
             native.filter_forward(
-                row_chunks(B), gi_y, enc_y, gh0, eps if eps is not None else like.new_empty(0), eps is not None, w_ih_x, w_from_h,
+                row_blocks(B), gi_y, enc_y, gh0, eps if eps is not None else like.new_empty(0), eps is not None, w_ih_x, w_from_h,
                 b_from_h, [w for w, _ in phi], [b for _, b in phi], [w for w, _ in enc[:-1]], [b for _, b in enc[:-1]],
                 *last[0], *last[1], min_scale, cell.rz, cell.n, cell.diff, cell.h, phi_act, enc_act, from_h, raw,
                 loc, scale, path,
@@ -307,7 +314,7 @@ class _FusedFilter(torch.autograd.Function):
         d_phi = [take(w.shape[0]) for w, _ in phi]
         if ctx.native is not None:
             ctx.native.filter_backward(
-                row_chunks(B), g_loc, g_scale, g_path, g_h, eps if eps is not None else like.new_empty(0), eps is not None, raw,
+                row_blocks(B), g_loc, g_scale, g_path, g_h, eps if eps is not None else like.new_empty(0), eps is not None, raw,
                 enc_act, [w for w, _ in enc], d_out, d_enc, d_from_h, w_from_h, from_h, gh0, cell.rz, cell.n,
                 cell.diff, d_gi, d_gh0, w_ih_x, phi_act, [w for w, _ in phi], d_phi, W,
             )
@@ -372,7 +379,7 @@ class _FusedGRU(torch.autograd.Function):
         w_t = w_hh.t()
         native = native_loops()
         if native is not None:
-            native.gru_forward(row_chunks(B), gi, w_hh, b_hh, gh_all, cell.rz, cell.n, cell.diff, cell.h)
+            native.gru_forward(row_blocks(B), gi, w_hh, b_hh, gh_all, cell.rz, cell.n, cell.diff, cell.h)
         for t in range(T) if native is None else ():
             gh = gh_all[t] if t == 0 else torch.addmm(b_hh, h, w_t, out=gh_all[t])
             h = cell.forward(t, gi[t], gh, h)
@@ -396,7 +403,7 @@ class _FusedGRU(torch.autograd.Function):
         d_gi = _SCRATCH.take(gh_all, T, B, G)
         d_gh = _SCRATCH.take(gh_all, T, B, G)
         if ctx.native is not None:
-            ctx.native.gru_backward(row_chunks(B), g_out, w_hh, gh_all, cell.rz, cell.n, cell.diff, d_gi, d_gh)
+            ctx.native.gru_backward(row_blocks(B), g_out, w_hh, gh_all, cell.rz, cell.n, cell.diff, d_gi, d_gh)
         carry = None
         for t in range(T - 1, -1, -1) if ctx.native is None else ():
             base = g_out[t] if carry is None else g_out[t] + carry

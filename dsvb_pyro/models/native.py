@@ -4,7 +4,7 @@ The C++ loops call the same ATen operations, in the same order, as the Python
 loops of ``fused.py`` (tests/test_model.py checks both against the plain
 recursion), without the interpreter's per-step overhead; with several torch
 threads, each thread runs its own block of batch rows through the whole loop
-(``fused.row_chunks``; docs/benchmarks.md, "Row blocks on threads").
+(``fused.row_blocks``; docs/benchmarks.md, "Row blocks on threads").
 """
 
 from __future__ import annotations
@@ -68,10 +68,10 @@ def native_status() -> dict:
 _NATIVE_SOURCE = r"""
 // The step loops of _FusedFilter and _FusedGRU (GRU memory), the same ATen calls as their Python loops.
 //
-// Each loop runs over blocks of batch rows, one block per thread (`chunks`, chosen in fused.py; each
-// block runs through the same function with chunks = 1): the rows of a recurrence never meet, and a
-// block of rows of a [T, B, .] buffer at step t is contiguous, so every call of the loop body is the
-// same ATen call on fewer rows. Small per-step products and
+// Each loop runs over blocks of batch rows, one block per thread (`blocks`: their edges, chosen in
+// fused.py; each block runs through the same function as one block): the rows of a recurrence never
+// meet, and a block of rows of a [T, B, .] buffer at step t is contiguous, so every call of the loop
+// body is the same ATen call on fewer rows. Small per-step products and
 // elementwise calls scale far better this way than split inside each call (an elementwise call on a
 // [128, 128] step is below ATen's grain and runs on one thread anyway).
 #include <torch/extension.h>
@@ -83,21 +83,18 @@ using at::Tensor;
 
 namespace {
 
-// body(b0, nb) for the row blocks [b0, b0 + nb) of B rows, `chunks` blocks run in parallel.
+// body(b0, nb) for each row block [edges[c], edges[c + 1]) of the batch, the blocks in parallel.
 template <class F>
-void over_rows(int64_t B, int64_t chunks, const F& body) {
-  chunks = std::max<int64_t>(1, std::min(chunks, B));
-  if (chunks == 1) {
-    body(0, B);
+void over_rows(const std::vector<int64_t>& edges, const F& body) {
+  const int64_t blocks = static_cast<int64_t>(edges.size()) - 1;
+  if (blocks == 1) {
+    body(edges[0], edges[1] - edges[0]);
     return;
   }
   const at::ThreadLocalState caller;  // grad mode and the like are per thread: the workers take the caller's
-  at::parallel_for(0, chunks, 1, [&](int64_t c0, int64_t c1) {
+  at::parallel_for(0, blocks, 1, [&](int64_t c0, int64_t c1) {
     at::ThreadLocalStateGuard guard(caller);
-    for (int64_t c = c0; c < c1; ++c) {
-      const int64_t b0 = B * c / chunks, b1 = B * (c + 1) / chunks;
-      body(b0, b1 - b0);
-    }
+    for (int64_t c = c0; c < c1; ++c) body(edges[c], edges[c + 1] - edges[c]);
   });
 }
 
@@ -138,7 +135,7 @@ Tensor gru_cell_backward(int64_t t, const Tensor& dh, const Tensor& gh_n, const 
 
 }  // namespace
 
-void filter_forward(int64_t chunks, const Tensor& gi_y, const Tensor& enc_y, const Tensor& gh0, const Tensor& eps,
+void filter_forward(const std::vector<int64_t>& blocks, const Tensor& gi_y, const Tensor& enc_y, const Tensor& gh0, const Tensor& eps,
                     bool sample, const Tensor& w_ih_x, const Tensor& w_from_h, const Tensor& b_from_h,
                     const std::vector<Tensor>& phi_w, const std::vector<Tensor>& phi_b,
                     const std::vector<Tensor>& enc_w, const std::vector<Tensor>& enc_b,
@@ -146,10 +143,10 @@ void filter_forward(int64_t chunks, const Tensor& gi_y, const Tensor& enc_y, con
                     const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& hb,
                     const std::vector<Tensor>& phi_act, const std::vector<Tensor>& enc_act, const Tensor& from_h,
                     const Tensor& raw, const Tensor& loc, const Tensor& scale, const Tensor& path) {
-  if (chunks > 1) {  // each block through this same function, on its rows alone
-    over_rows(gi_y.size(1), chunks, [&](int64_t b0, int64_t n) {
+  if (blocks.size() > 2) {  // each block through this same function, on its rows alone
+    over_rows(blocks, [&](int64_t b0, int64_t n) {
       auto r = [&](const Tensor& x) { return rows(x, 1, b0, n); };
-      filter_forward(1, r(gi_y), r(enc_y), rows(gh0, 0, b0, n), r(eps), sample, w_ih_x, w_from_h, b_from_h, phi_w,
+      filter_forward({0, n}, r(gi_y), r(enc_y), rows(gh0, 0, b0, n), r(eps), sample, w_ih_x, w_from_h, b_from_h, phi_w,
                      phi_b, enc_w, enc_b, w_loc, b_loc, w_raw, b_raw, min_scale, r(rz), r(nb), r(diff), r(hb),
                      rows(phi_act, 1, b0, n), rows(enc_act, 1, b0, n), r(from_h), r(raw), r(loc), r(scale), r(path));
     });
@@ -195,17 +192,17 @@ void filter_forward(int64_t chunks, const Tensor& gi_y, const Tensor& enc_y, con
   }
 }
 
-void filter_backward(int64_t chunks, const Tensor& g_loc, const Tensor& g_scale, const Tensor& g_path, const Tensor& g_h,
+void filter_backward(const std::vector<int64_t>& blocks, const Tensor& g_loc, const Tensor& g_scale, const Tensor& g_path, const Tensor& g_h,
                      const Tensor& eps, bool sample, const Tensor& raw, const std::vector<Tensor>& enc_act,
                      const std::vector<Tensor>& enc_w_all, const Tensor& d_out, const std::vector<Tensor>& d_enc,
                      const Tensor& d_from_h, const Tensor& w_from_h, const Tensor& from_h, const Tensor& gh0,
                      const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& d_gi, const Tensor& d_gh0,
                      const Tensor& w_ih_x, const std::vector<Tensor>& phi_act, const std::vector<Tensor>& phi_w,
                      const std::vector<Tensor>& d_phi, int64_t W) {
-  if (chunks > 1) {  // each block through this same function, on its rows alone
-    over_rows(d_out.size(1), chunks, [&](int64_t b0, int64_t n) {
+  if (blocks.size() > 2) {  // each block through this same function, on its rows alone
+    over_rows(blocks, [&](int64_t b0, int64_t n) {
       auto r = [&](const Tensor& x) { return rows(x, 1, b0, n); };
-      filter_backward(1, r(g_loc), r(g_scale), r(g_path), r(g_h), r(eps), sample, r(raw), rows(enc_act, 1, b0, n),
+      filter_backward({0, n}, r(g_loc), r(g_scale), r(g_path), r(g_h), r(eps), sample, r(raw), rows(enc_act, 1, b0, n),
                       enc_w_all, r(d_out), rows(d_enc, 1, b0, n), r(d_from_h), w_from_h, r(from_h),
                       rows(gh0, 0, b0, n), r(rz), r(nb), r(diff), r(d_gi), rows(d_gh0, 0, b0, n), w_ih_x,
                       rows(phi_act, 1, b0, n), phi_w, rows(d_phi, 1, b0, n), W);
@@ -246,12 +243,12 @@ void filter_backward(int64_t chunks, const Tensor& g_loc, const Tensor& g_scale,
   }
 }
 
-void gru_forward(int64_t chunks, const Tensor& gi, const Tensor& w_hh, const Tensor& b_hh, const Tensor& gh_all,
+void gru_forward(const std::vector<int64_t>& blocks, const Tensor& gi, const Tensor& w_hh, const Tensor& b_hh, const Tensor& gh_all,
                  const Tensor& rz, const Tensor& nb, const Tensor& diff, const Tensor& hb) {
-  if (chunks > 1) {  // each block through this same function, on its rows alone
-    over_rows(gi.size(1), chunks, [&](int64_t b0, int64_t n) {
+  if (blocks.size() > 2) {  // each block through this same function, on its rows alone
+    over_rows(blocks, [&](int64_t b0, int64_t n) {
       auto r = [&](const Tensor& x) { return rows(x, 1, b0, n); };
-      gru_forward(1, r(gi), w_hh, b_hh, r(gh_all), r(rz), r(nb), r(diff), r(hb));
+      gru_forward({0, n}, r(gi), w_hh, b_hh, r(gh_all), r(rz), r(nb), r(diff), r(hb));
     });
     return;
   }
@@ -266,12 +263,12 @@ void gru_forward(int64_t chunks, const Tensor& gi, const Tensor& w_hh, const Ten
   }
 }
 
-void gru_backward(int64_t chunks, const Tensor& g_out, const Tensor& w_hh, const Tensor& gh_all, const Tensor& rz,
+void gru_backward(const std::vector<int64_t>& blocks, const Tensor& g_out, const Tensor& w_hh, const Tensor& gh_all, const Tensor& rz,
                   const Tensor& nb, const Tensor& diff, const Tensor& d_gi, const Tensor& d_gh) {
-  if (chunks > 1) {  // each block through this same function, on its rows alone
-    over_rows(gh_all.size(1), chunks, [&](int64_t b0, int64_t n) {
+  if (blocks.size() > 2) {  // each block through this same function, on its rows alone
+    over_rows(blocks, [&](int64_t b0, int64_t n) {
       auto r = [&](const Tensor& x) { return rows(x, 1, b0, n); };
-      gru_backward(1, r(g_out), w_hh, r(gh_all), r(rz), r(nb), r(diff), r(d_gi), r(d_gh));
+      gru_backward({0, n}, r(g_out), w_hh, r(gh_all), r(rz), r(nb), r(diff), r(d_gi), r(d_gh));
     });
     return;
   }
