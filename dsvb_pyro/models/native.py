@@ -71,9 +71,9 @@ _NATIVE_SOURCE = r"""
 // Each loop runs over blocks of batch rows, one block per thread (`blocks`: their edges, chosen in
 // fused.py; each block runs through the same function as one block): the rows of a recurrence never
 // meet, and a block of rows of a [T, B, .] buffer at step t is contiguous, so every call of the loop
-// body is the same ATen call on fewer rows. Small per-step products and
-// elementwise calls scale far better this way than split inside each call (an elementwise call on a
-// [128, 128] step is below ATen's grain and runs on one thread anyway).
+// body is the same ATen call on fewer rows. Small per-step products and elementwise calls scale far
+// better this way than split inside each call (an elementwise call on a [128, 128] step is below
+// ATen's grain and runs on one thread anyway).
 #include <torch/extension.h>
 #include <ATen/Parallel.h>
 #include <ATen/ThreadLocalState.h>
