@@ -1,5 +1,6 @@
 """The equations of the paper, checked on the Pyro model and guide."""
 
+import contextlib
 import copy
 import dataclasses
 
@@ -476,24 +477,31 @@ def test_compiled_loops_are_used_for_the_gru_memory_where_available(batch, monke
     assert net.discriminator.rnn is not None and native_loops_module.native_status()["loaded"]
 
 
+@contextlib.contextmanager
+def _torch_threads(n):
+    """torch's intra-op thread count set to `n` inside the block, restored after it."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_row_blocks_one_per_thread_aligned_and_never_empty(monkeypatch):
     from dsvb_pyro.models import fused
 
-    threads = torch.get_num_threads()
-    try:
-        torch.set_num_threads(2)
+    with _torch_threads(2):
         assert fused.row_blocks(128) == [0, 64, 128] and fused.row_blocks(70) == [0, 32, 70] and fused.row_blocks(100) == [0, 64, 100]
         assert fused.row_blocks(63) == [0, 63]  # too few rows for two blocks of 32: whole
-        torch.set_num_threads(3)
+    with _torch_threads(3):
         assert fused.row_blocks(100) == [0, 32, 64, 100] and fused.row_blocks(1024) == [0, 352, 672, 1024]
-        torch.set_num_threads(1)
+    with _torch_threads(1):
         assert fused.row_blocks(1024) == [0, 1024]
-        monkeypatch.setattr(fused, "ROWS_PER_THREAD", 2)
-        monkeypatch.setattr(fused, "ROW_ALIGN", 1)
-        torch.set_num_threads(3)
+    monkeypatch.setattr(fused, "ROWS_PER_THREAD", 2)
+    monkeypatch.setattr(fused, "ROW_ALIGN", 1)
+    with _torch_threads(3):
         assert fused.row_blocks(7) == [0, 2, 4, 7] and fused.row_blocks(5) == [0, 2, 5] and fused.row_blocks(3) == [0, 3]
-    finally:
-        torch.set_num_threads(threads)
 
 
 def _filter_and_discriminator(net, y, x, g, fused_path=True):
@@ -522,9 +530,7 @@ def test_compiled_loops_over_parallel_row_blocks_equal_the_plain_recursion(rows,
     _parallel_loops_or_skip(monkeypatch)
     monkeypatch.setattr(fused, "ROWS_PER_THREAD", 2)
     monkeypatch.setattr(fused, "ROW_ALIGN", 1)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(3)
-    try:
+    with _torch_threads(3):
         assert len(fused.row_blocks(rows)) == 4
         torch.manual_seed(0)
         net = DSVB(N_Y, N_X, SMALL).double()
@@ -533,8 +539,6 @@ def test_compiled_loops_over_parallel_row_blocks_equal_the_plain_recursion(rows,
         x = torch.rand(rows, T, N_X, dtype=torch.float64, generator=g, requires_grad=True)
         blocks = _filter_and_discriminator(net, y, x, torch.Generator().manual_seed(2))
         plain = _filter_and_discriminator(net, y, x, torch.Generator().manual_seed(2), fused_path=False)
-    finally:
-        torch.set_num_threads(threads)
     for a, b in zip(blocks, plain):
         torch.testing.assert_close(a, b, rtol=1e-11, atol=1e-12)
 
@@ -546,9 +550,7 @@ def test_aligned_row_blocks_round_like_the_whole_batch(rows, monkeypatch):
     from dsvb_pyro.models import fused
 
     _parallel_loops_or_skip(monkeypatch)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(2)
-    try:
+    with _torch_threads(2):
         torch.manual_seed(0)
         net = DSVB(N_Y, N_X, SMALL)
         g = torch.Generator().manual_seed(11)
@@ -558,8 +560,6 @@ def test_aligned_row_blocks_round_like_the_whole_batch(rows, monkeypatch):
         blocks = _filter_and_discriminator(net, y, x, torch.Generator().manual_seed(2))
         monkeypatch.setattr(fused, "row_blocks", lambda batch: [0, batch])
         whole = _filter_and_discriminator(net, y, x, torch.Generator().manual_seed(2))
-    finally:
-        torch.set_num_threads(threads)
     assert all(torch.equal(a, b) for a, b in zip(blocks, whole))
 
 

@@ -87,10 +87,6 @@ namespace {
 template <class F>
 void over_rows(const std::vector<int64_t>& edges, const F& body) {
   const int64_t blocks = static_cast<int64_t>(edges.size()) - 1;
-  if (blocks == 1) {
-    body(edges[0], edges[1] - edges[0]);
-    return;
-  }
   const at::ThreadLocalState caller;  // grad mode and the like are per thread: the workers take the caller's
   at::parallel_for(0, blocks, 1, [&](int64_t c0, int64_t c1) {
     at::ThreadLocalStateGuard guard(caller);
