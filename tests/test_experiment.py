@@ -303,6 +303,27 @@ def test_dsvb_plus_is_dsvb_with_labels_on_the_encoder_mean(grid, tmp_path):
     assert "dsvb+-gru" not in experiment.build_parser().parse_args([]).methods  # opt-in: not in the Table I default
 
 
+def test_set_takes_precedence_over_the_method_own_setting(grid, tmp_path, capsys):
+    """`--set posterior_label_weight=3` trains dsvb+-gru at alpha 3 (the preset column says so), not at the
+    method's alpha; an override that would make a method another one is refused before any run starts."""
+    from dsvb_pyro.estimator import Estimator
+
+    spec = {"scenario": 1, "method": "dsvb+-gru", "seed": 0, "preset": "smoke+posterior_label_weight=3.0+scaling=paper",
+            "data": str(grid["data"]), "dir": str(tmp_path / "alpha3"), "workers": 1}
+    res = run_one(spec)
+    assert "rows" in res, res.get("error")
+    loaded = Estimator.load(tmp_path / "alpha3")
+    assert loaded.label == "dsvb+-gru" and loaded.method.net.posterior_label_weight == 3.0 != DSVB_PLUS_ALPHA
+    for setting, method, trained in (("adv_weight=10", "dsvb-gru-nodat", "dsvb-gru"),
+                                     ("posterior_label_weight=0", "dsvb+-gru", "dsvb-gru")):
+        rc = experiment.main(["--preset", "smoke", "--scenarios", "1", "--methods", "gru", method, "--seeds", "0",
+                              "--set", setting, "--csv", str(tmp_path / "x.csv"), "--data", str(grid["data"]),
+                              "--out", str(tmp_path / "refused"), "--no-figures", "--no-progress"])
+        err = capsys.readouterr().err
+        assert rc == 3 and f"would train {method} as {trained}" in err, err
+    assert not (tmp_path / "x.csv").exists() and not (tmp_path / "refused").exists()
+
+
 def test_labelled_seconds_and_selection_are_columns_of_their_own(grid, tmp_path):
     """A run given target labels records the budget and the selection as columns; a CSV written before
     those columns existed gets them, on reading, from the preset label that names the same settings."""

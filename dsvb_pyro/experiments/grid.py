@@ -18,7 +18,7 @@ from ..data.io import data_file
 from ..data.schema import DataError
 from ..data.simulator import default_data_dir, ensure_simulated, read_simulation_record
 from .executors import local_results, ray_results
-from .presets import resolve_preset
+from .presets import check_overrides, resolve_preset
 from .store import append_rows, check_same_data, done_keys, run_dir
 
 
@@ -101,7 +101,7 @@ def run_grid(
 
     A pickle as `data` is read only when trusted (`trust_pickle`, or DSVB_TRUST_PICKLE=1), checked here
     before any worker starts."""
-    resolve_preset(preset)  # a clear error for a bad preset name or override before anything starts
+    check_overrides(preset, methods)  # a clear error for a bad preset, override or contradiction before anything starts
     data_path = ensure_data(data, preset, progress=progress)
     data_file(data_path, trust_pickle)
     check_same_data(csv_path, data_simulator(data_path))

@@ -55,6 +55,31 @@ def resolve_preset(label: str):
     return with_overrides(base, **split_overrides(over)) if over else base
 
 
+def train_overrides(label: str) -> dict:
+    """The training settings a preset label changes (`fast+adv_weight=10.0` -> {"adv_weight": 10.0}). The grid
+    hands them to the Estimator, where they take precedence over a method's own settings, as `fit`'s options
+    do: `--set posterior_label_weight=100` trains `dsvb+-gru` at alpha 100, not at the method's alpha."""
+    _, *items = label.split("+")
+    return split_overrides(parse_overrides(items))["train"]
+
+
+def check_overrides(label: str, methods) -> None:
+    """Refuse a preset label whose overrides undo a setting that makes one of `methods` what it is
+    (`--set adv_weight=10` with `dsvb-gru-nodat`, `--set posterior_label_weight=0` with `dsvb+-gru`):
+    the CSV's method column would name a model that was not trained. Also checks the label itself."""
+    from ..methods import REGISTRY, get_spec, label_of  # the registry needs nothing of this module: imported late, no cycle
+
+    preset, over = resolve_preset(label), train_overrides(label)
+    for method in methods:
+        spec = get_spec(method)
+        own = {k: v for k, v in spec.train.items() if k in over}
+        trained = label_of(spec.trainer, spec.rnn, with_overrides(preset, train={**spec.train, **over}).train)
+        if own and trained != method:
+            changed = ", ".join(f"{k}={over[k]} (the method's own: {v})" for k, v in own.items())
+            instead = f"run {trained} or drop the --set" if trained in REGISTRY else "drop the --set"
+            raise ExperimentError(f"--set {changed} would train {method} as {trained}: {instead}")
+
+
 def figure_tag(preset: str) -> str:
     """A preset label as it appears in figure names: without the grid's default ``scaling=paper``."""
     return "+".join(part for part in preset.split("+") if part != "scaling=paper")

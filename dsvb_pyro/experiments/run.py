@@ -26,7 +26,7 @@ from ..data.schema import DataError
 from ..estimator import Estimator
 from ..methods import DSVB_TRAINERS, get_spec, pretrained_label
 from ..pipeline import prepare
-from .presets import resolve_preset
+from .presets import resolve_preset, train_overrides
 from .store import COVERAGE, METRICS, label_settings
 
 
@@ -130,7 +130,8 @@ def run_one(spec: dict) -> dict:
         out.mkdir(parents=True, exist_ok=True)
         _reuse_pretraining(out, method, spec["preset"])
         _label_as_after_pretraining(prep, out, method, spec["preset"])
-        model = Estimator(method, preset=prep.preset, seed=spec["seed"], device=spec.get("device", "cpu"))
+        model = Estimator(method, preset=prep.preset, seed=spec["seed"], device=spec.get("device", "cpu"),
+                          train=train_overrides(spec["preset"]))
         model.fit_prepared(prep, out_dir=out, resume=True, progress=False)
         device = model.device
         model.meta.update(data=spec["data"], experiment_method=method)
