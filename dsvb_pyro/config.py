@@ -106,6 +106,10 @@ class TrainConfig:
     # on the source and the unlabelled target meets a short labelled recording afterwards
     pretrain_labels: bool = True
     max_steps_per_epoch: int = 0  # 0 = a full pass over the source windows
+    # at least this many batches of source windows (epochs x source windows / batch_size) in the main stage:
+    # on a small table an epoch is a few batches, so `epochs` alone would hardly train; every method gets the
+    # same epochs, as on the default data (train.planned_epochs; 0 = exactly `epochs`)
+    min_source_batches: int = 0
 
     def __post_init__(self):
         for name in ("lr", "clip_norm", "adv_weight", "disc_lr", "target_share", "val_share", "finetune_lr", "adapt_lr"):
@@ -121,6 +125,8 @@ class TrainConfig:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not 0.0 <= self.target_share < 1.0:
             raise ConfigError(f"target_share must be in [0, 1), got {self.target_share}")
+        if self.min_source_batches < 0:
+            raise ConfigError(f"min_source_batches must be >= 0, got {self.min_source_batches}")
         if self.patience < 0:
             raise ConfigError(f"patience must be >= 0, got {self.patience}")
         if self.patience and not self.val_share > 0:
@@ -166,7 +172,9 @@ PRESETS: dict[str, Preset] = {
     "paper": Preset("paper"),
     "fast": Preset(
         "fast",
-        train=TrainConfig(stride=10, epochs=25, eval_stride=1),
+        # 600 batches: what 25 epochs are on the simulated finger (2982 source windows), so that a
+        # smaller table trains as long as the default data do
+        train=TrainConfig(stride=10, epochs=25, eval_stride=1, min_source_batches=600),
     ),
     "smoke": Preset(
         "smoke",

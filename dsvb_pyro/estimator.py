@@ -158,10 +158,12 @@ class Estimator:
             # Active labelling: half the epochs zero-shot, then label the seconds the posterior picks and train on.
             half = max(1, t.epochs // 2)
             ck0 = ck.with_name("checkpoint_zero_shot.pt") if ck is not None else None
-            fit(m, prep_m.windows, dataclasses.replace(t, epochs=half), checkpoint=ck0, val_windows=prep_m.val_windows, **common)
+            fit(m, prep_m.windows, dataclasses.replace(t, epochs=half, min_source_batches=t.min_source_batches // 2), checkpoint=ck0,
+                val_windows=prep_m.val_windows, **common)
             prep_m = self.label_by_posterior(prep, preset)
             epochs_before = half
-            state = fit(m, prep_m.windows, dataclasses.replace(t, epochs=max(1, t.epochs - half)), checkpoint=ck_main,
+            rest = dataclasses.replace(t, epochs=max(1, t.epochs - half), min_source_batches=t.min_source_batches - t.min_source_batches // 2)
+            state = fit(m, prep_m.windows, rest, checkpoint=ck_main,
                         val_windows=prep_m.val_windows, **common)
         elif self.trainer == "gru-ft":
             state, epochs_before = self._fine_tune(m, prep_m, ck, common)
@@ -217,7 +219,7 @@ class Estimator:
         step size `lr`, without early stopping (no labelled target data is left to validate on)."""
         for group in m.opt.param_groups:  # a fresh start of the optimiser's step size; a resumed one keeps its own
             group["lr"] = lr
-        tune = dataclasses.replace(t, epochs=epochs, patience=0, labelled_share=0.0)
+        tune = dataclasses.replace(t, epochs=epochs, min_source_batches=0, patience=0, labelled_share=0.0)  # exactly `epochs`
         return fit(m, windows, tune, checkpoint=ck, **common)
 
     def _names_from(self, ds: RobotDataset) -> None:

@@ -108,8 +108,8 @@ def _show(v) -> str:
     return str(v)
 
 
-#: Resolved preset fields that may change on --resume: more (or fewer) epochs continue the same run.
-MAY_CHANGE = ("train.epochs",)
+#: Resolved preset fields that may change on --resume: a longer (or shorter) budget continues the same run.
+MAY_CHANGE = ("train.epochs", "train.min_source_batches")
 
 
 def _preset_defaults() -> dict:

@@ -83,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--labelled-share", type=float_range(0.0, 1.0, hi_open=True), metavar="SHARE",
                    help="draw this share, in [0, 1), of every training batch from the target windows that hold "
                    "labelled seconds (default 0: as often as any other window; needs --target-labels)")
-    p.add_argument("--epochs", type=positive_int, help="override the preset's number of epochs (>= 1)")
+    p.add_argument("--epochs", type=positive_int, help="train exactly this many epochs (>= 1) instead of the preset's (fast: 25, and at least 600 optimiser steps)")
     p.add_argument("--adv-weight", type=float_range(0.0), help="override the adversarial weight (finite, >= 0)")
     p.add_argument("--posterior-label-weight", type=float_range(0.0), metavar="ALPHA",
                    help="labels supervise DSVB's encoder mean too: -ALPHA * sum(mask * (q_loc - x*)^2) joins the "
@@ -193,12 +193,13 @@ def run(args) -> dict:
     from .evaluate import outside_ranges, range_warnings
     from .estimator import Estimator
     from .pipeline import check_resumable, prepare
+    from .train import planned_epochs
 
     device = resolve_device(args.device)
     preset = get_preset(args.preset)
     train_over = {"scaling": args.scaling}
-    if args.epochs is not None:
-        train_over["epochs"] = args.epochs
+    if args.epochs is not None:  # exactly that many epochs, however few steps they are
+        train_over.update(epochs=args.epochs, min_source_batches=0)
     if args.adv_weight is not None:
         train_over["adv_weight"] = args.adv_weight
     if args.posterior_label_weight is not None:
@@ -281,6 +282,10 @@ def run(args) -> dict:
         f"test windows stitched at stride {_samples_and_seconds(t.eval_stride, interval)})",
         flush=True,
     )
+    if planned_epochs(t, prep.windows.n_source) > t.epochs:
+        print(f"budget: {planned_epochs(t, prep.windows.n_source)} epochs, not {t.epochs}: {prep.windows.n_source} source windows "
+              f"make {-(-prep.windows.n_source // t.batch_size)} batches of {t.batch_size} per epoch, and the preset trains at least "
+              f"{t.min_source_batches} (--epochs N for exactly N epochs)", flush=True)
     if t.target_label_s:
         when = ""
         if t.label_select in ACTIVE_LABEL_SELECTIONS:

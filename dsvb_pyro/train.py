@@ -231,6 +231,15 @@ def lr_factor(schedule: str, epoch: int, epochs: int) -> float:
     raise ConfigError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, got {schedule!r}")
 
 
+def planned_epochs(train_cfg: TrainConfig, n_source: int) -> int:
+    """The epochs of a training stage on `n_source` source windows: `epochs`, or more where that many passes
+    make fewer than `min_source_batches` batches of `batch_size` source windows. The count is in full batches
+    for every method, so DSVB (half of each batch target) and the GRU train the same epochs, as they do on
+    the default data."""
+    per_epoch = max(math.ceil(n_source / train_cfg.batch_size), 1)
+    return max(train_cfg.epochs, math.ceil(train_cfg.min_source_batches / per_epoch))
+
+
 def fit(
     method,
     windows: WindowSet,
@@ -242,7 +251,7 @@ def fit(
     progress: bool = True,
     data_provenance: dict | None = None,
 ) -> FitState:
-    """Train `method` on `windows` for `train_cfg.epochs` epochs.
+    """Train `method` on `windows` for `train_cfg.epochs` epochs, or more on few windows (:func:`planned_epochs`).
 
     DSVB batches mix source and target windows (`target_share`); baselines get
     only windows with labels (the caller passes source windows, or source +
@@ -264,6 +273,7 @@ def fit(
     labelled = windows.mask.any(axis=(1, 2)) if train_cfg.labelled_share else None  # a pass over every label: only when used
     sampler = DomainMixBatchSampler(domain, train_cfg.batch_size, target_share=share, seed=seed, drop_last=False,
                                     labelled=labelled, labelled_share=train_cfg.labelled_share)
+    epochs = planned_epochs(train_cfg, int((domain == 1).sum()))  # the windows each epoch passes over once
     state = FitState()
     if resume and checkpoint is not None and Path(checkpoint).exists():
         ck = load_checkpoint(checkpoint)
@@ -286,17 +296,17 @@ def fit(
             for group in opt.param_groups:
                 group["initial_lr"] = group["lr"]
     steps_done = 0
-    for epoch in range(state.epoch, train_cfg.epochs):
+    for epoch in range(state.epoch, epochs):
         if train_cfg.lr_schedule != "constant":  # from the epoch alone, so that a resumed run continues it exactly
             for opt in method.optimizers.values():
                 for group in opt.param_groups:
-                    group["lr"] = group.setdefault("initial_lr", group["lr"]) * lr_factor(train_cfg.lr_schedule, epoch, train_cfg.epochs)
+                    group["lr"] = group.setdefault("initial_lr", group["lr"]) * lr_factor(train_cfg.lr_schedule, epoch, epochs)
         sampler.set_epoch(epoch)
         batches = list(sampler)
         if train_cfg.max_steps_per_epoch:
             batches = batches[: train_cfg.max_steps_per_epoch]
         sums: dict[str, float] = {}
-        bar = tqdm(batches, desc=f"{method.name} epoch {epoch + 1}/{train_cfg.epochs}", disable=not progress, leave=False)
+        bar = tqdm(batches, desc=f"{method.name} epoch {epoch + 1}/{epochs}", disable=not progress, leave=False)
         for idx in bar:
             metrics = method.train_step(_batch_tensors(windows, idx, getattr(method, "device", "cpu")))
             for k, v in metrics.items():
@@ -317,7 +327,7 @@ def fit(
         state.epoch = epoch + 1
         if progress:
             shown = ", ".join(f"{k} {v:.4g}" for k, v in record.items() if k not in ("epoch", "steps", "loss"))
-            tqdm.write(f"{method.name} epoch {epoch + 1}/{train_cfg.epochs}: {shown}", file=sys.stderr)
+            tqdm.write(f"{method.name} epoch {epoch + 1}/{epochs}: {shown}", file=sys.stderr)
         if checkpoint is not None:
             save_atomic(
                 {

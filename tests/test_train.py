@@ -292,3 +292,54 @@ def test_lr_schedule_restarts_at_the_second_stages_step_size(smoke, monkeypatch)
     Estimator._second_stage(m, windows, t, 3, 4e-4, None, {"progress": False})
     firsts = sorted({s["opt"] for s in seen}, reverse=True)
     assert firsts == pytest.approx([4e-4 * lr_factor("cosine", e, 3) for e in range(3)])
+
+
+def test_min_source_batches_adds_epochs_to_a_small_table_only():
+    from dsvb_pyro.train import planned_epochs
+
+    t = with_overrides(get_preset("smoke"), train={"epochs": 2, "min_source_batches": 10, "batch_size": 32}).train
+    assert planned_epochs(t, 3 * 32) == 4  # 2 epochs of 3 batches fall short of 10: 4 epochs of 3 make 12
+    assert planned_epochs(t, 3 * 32 - 5) == 4  # a last, partial batch counts as one
+    assert planned_epochs(t, 5 * 32) == 2 and planned_epochs(t, 50 * 32) == 2  # enough batches: the preset's epochs
+    assert planned_epochs(with_overrides(get_preset("smoke"), train={"epochs": 2}).train, 1) == 2  # 0: exactly `epochs`
+    # the simulated finger's `fast` runs are untouched: 25 epochs of its 2982 source windows are 600 batches
+    assert planned_epochs(get_preset("fast").train, 2982) == get_preset("fast").train.epochs == 25
+    assert planned_epochs(get_preset("fast").train, 219) == 300  # the arm table of docs/data.md
+    with pytest.raises(Exception, match="min_source_batches must be >= 0"):
+        with_overrides(get_preset("smoke"), train={"min_source_batches": -1})
+
+
+@pytest.mark.parametrize("method", ["gru", "dsvb-gru"])
+def test_min_source_batches_gives_every_method_the_same_epochs_and_resumes_exactly(smoke, tmp_path, monkeypatch, method):
+    from dsvb_pyro.train import planned_epochs
+
+    train = {"epochs": 1, "min_source_batches": 5}
+    full = Estimator(method, seed=2, train=train).fit_prepared(smoke, out_dir=tmp_path / "full", progress=False)
+    n_source = smoke.windows.n_source
+    epochs = planned_epochs(full.preset.train, n_source)
+    assert epochs == -(-5 // -(-n_source // smoke.preset.train.batch_size)) > 1  # the smoke table: a few batches per epoch
+    assert len(full.fit_state.history) == epochs == full.meta["epochs_completed"]
+    cls = DSVBMethod if method == "dsvb-gru" else BaselineMethod
+    per_epoch = full.fit_state.history[0]["steps"]
+    step, calls = cls.train_step, []
+
+    def killed_in_the_second_epoch(self, batch):
+        calls.append(1)
+        if len(calls) > per_epoch:
+            raise KeyboardInterrupt("simulated interruption")
+        return step(self, batch)
+
+    monkeypatch.setattr(cls, "train_step", killed_in_the_second_epoch)
+    with pytest.raises(KeyboardInterrupt):
+        Estimator(method, seed=2, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False)
+    monkeypatch.setattr(cls, "train_step", step)
+    resumed = Estimator(method, seed=2, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", resume=True, progress=False)
+    a, b = _params(full), _params(resumed)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_second_stage_trains_exactly_its_own_epochs(smoke):
+    """gru-ft's fine-tuning runs finetune_epochs, however few batches they are: the minimum is the main stage's."""
+    est = Estimator("gru-ft", seed=0, train={"epochs": 1, "min_source_batches": 4, "target_label_s": 20.0, "finetune_epochs": 1})
+    est.fit_prepared(prepare(smoke.dataset, smoke.scenario, est.settings(smoke.preset)), progress=False)
+    assert len(est.fit_state.history) == 1  # the fine-tuning stage alone is the last fit_state
