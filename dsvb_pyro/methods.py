@@ -24,6 +24,9 @@ from .config import ConfigError, TrainConfig
 
 #: alpha of DSVB+ (labels supervise the encoder mean too, docs/model.md), chosen on the development data:
 #: scenario 1, data seed 1, `fast`, standard scaling: DSVB/GRU source force RMSE 2.9x at alpha 0, 0.99x at 10.
+#: Zero-shot, alpha 100 beats 10 and 1000 on the development data (docs/results.md, "A larger alpha");
+#: the committed grids of labelled target seconds ran this label at 10, which it keeps so that their rows
+#: stay what they say (alpha 100: posterior_label_weight=100, which the grid's preset column then names).
 DSVB_PLUS_ALPHA = 10.0
 
 TRAINERS = ("dsvb", "gru", "lstm", "oracle", "gru-ft", "dsvb-ft")
