@@ -22,6 +22,23 @@ def _params(model):
     return {k: v.clone() for k, v in model.method.net.state_dict().items()}
 
 
+def _interrupted(monkeypatch, cls, after_steps: int, run) -> None:
+    """Call `run()` with `cls.train_step` raising KeyboardInterrupt after `after_steps` steps (a run killed
+    mid-training), then give `cls` its train_step back."""
+    step, calls = cls.train_step, []
+
+    def killed(self, batch):
+        calls.append(1)
+        if len(calls) > after_steps:
+            raise KeyboardInterrupt("simulated interruption")
+        return step(self, batch)
+
+    monkeypatch.setattr(cls, "train_step", killed)
+    with pytest.raises(KeyboardInterrupt):
+        run()
+    monkeypatch.setattr(cls, "train_step", step)
+
+
 def test_same_seed_same_result_and_other_seed_differs(smoke):
     a = _params(Estimator("dsvb-gru", seed=3).fit_prepared(smoke, progress=False))
     b = _params(Estimator("dsvb-gru", seed=3).fit_prepared(smoke, progress=False))
@@ -35,18 +52,8 @@ def test_killed_mid_epoch_and_resumed_equals_uninterrupted(smoke, tmp_path, meth
     full = Estimator(method, seed=1).fit_prepared(smoke, out_dir=tmp_path / "full", progress=False)
     n_batches = full.fit_state.history[0]["steps"]
     cls = DSVBMethod if method.startswith("dsvb") else BaselineMethod
-    step, calls = cls.train_step, []
-
-    def killed_in_the_second_epoch(self, batch):  # after the first epoch's checkpoint was written
-        calls.append(1)
-        if len(calls) > n_batches:
-            raise KeyboardInterrupt("simulated interruption")
-        return step(self, batch)
-
-    monkeypatch.setattr(cls, "train_step", killed_in_the_second_epoch)
-    with pytest.raises(KeyboardInterrupt):
-        Estimator(method, seed=1).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False)
-    monkeypatch.setattr(cls, "train_step", step)
+    # killed in the second epoch, after the first epoch's checkpoint was written
+    _interrupted(monkeypatch, cls, n_batches, lambda: Estimator(method, seed=1).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False))
     ck = load_checkpoint(tmp_path / "cut" / "checkpoint.pt")
     assert ck["state"]["epoch"] == 1
     resumed = Estimator(method, seed=1).fit_prepared(smoke, out_dir=tmp_path / "cut", resume=True, progress=False)
@@ -260,18 +267,8 @@ def test_lr_schedule_resumed_mid_run_equals_uninterrupted(smoke, tmp_path, monke
     train = {"epochs": 3, "lr_schedule": "cosine"}
     full = Estimator("dsvb-gru", seed=1, train=train).fit_prepared(smoke, out_dir=tmp_path / "full", progress=False)
     n_batches = full.fit_state.history[0]["steps"]
-    step, calls = DSVBMethod.train_step, []
-
-    def killed_in_the_third_epoch(self, batch):
-        calls.append(1)
-        if len(calls) > 2 * n_batches:
-            raise KeyboardInterrupt("simulated interruption")
-        return step(self, batch)
-
-    monkeypatch.setattr(DSVBMethod, "train_step", killed_in_the_third_epoch)
-    with pytest.raises(KeyboardInterrupt):
-        Estimator("dsvb-gru", seed=1, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False)
-    monkeypatch.setattr(DSVBMethod, "train_step", step)
+    _interrupted(monkeypatch, DSVBMethod, 2 * n_batches,  # killed in the third epoch
+                 lambda: Estimator("dsvb-gru", seed=1, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False))
     resumed = Estimator("dsvb-gru", seed=1, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", resume=True, progress=False)
     a, b = _params(full), _params(resumed)
     assert all(torch.equal(a[k], b[k]) for k in a)
@@ -321,18 +318,8 @@ def test_min_source_batches_gives_every_method_the_same_epochs_and_resumes_exact
     assert len(full.fit_state.history) == epochs == full.meta["epochs_completed"]
     cls = DSVBMethod if method == "dsvb-gru" else BaselineMethod
     per_epoch = full.fit_state.history[0]["steps"]
-    step, calls = cls.train_step, []
-
-    def killed_in_the_second_epoch(self, batch):
-        calls.append(1)
-        if len(calls) > per_epoch:
-            raise KeyboardInterrupt("simulated interruption")
-        return step(self, batch)
-
-    monkeypatch.setattr(cls, "train_step", killed_in_the_second_epoch)
-    with pytest.raises(KeyboardInterrupt):
-        Estimator(method, seed=2, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False)
-    monkeypatch.setattr(cls, "train_step", step)
+    _interrupted(monkeypatch, cls, per_epoch,  # killed in the second epoch
+                 lambda: Estimator(method, seed=2, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False))
     resumed = Estimator(method, seed=2, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", resume=True, progress=False)
     a, b = _params(full), _params(resumed)
     assert all(torch.equal(a[k], b[k]) for k in a)
