@@ -158,10 +158,10 @@ class Estimator:
             # Active labelling: half the epochs zero-shot, then label the seconds the posterior picks and train on.
             half = max(1, t.epochs // 2)
             ck0 = ck.with_name("checkpoint_zero_shot.pt") if ck is not None else None
-            fit(m, prep_m.windows, dataclasses.replace(t, epochs=half, min_source_batches=t.min_source_batches // 2), checkpoint=ck0,
-                val_windows=prep_m.val_windows, **common)
+            first = fit(m, prep_m.windows, dataclasses.replace(t, epochs=half, min_source_batches=t.min_source_batches // 2),
+                        checkpoint=ck0, val_windows=prep_m.val_windows, **common)
             prep_m = self.label_by_posterior(prep, preset)
-            epochs_before = half
+            epochs_before = first.epoch
             rest = dataclasses.replace(t, epochs=max(1, t.epochs - half), min_source_batches=t.min_source_batches - t.min_source_batches // 2)
             state = fit(m, prep_m.windows, rest, checkpoint=ck_main,
                         val_windows=prep_m.val_windows, **common)

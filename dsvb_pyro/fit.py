@@ -83,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--labelled-share", type=float_range(0.0, 1.0, hi_open=True), metavar="SHARE",
                    help="draw this share, in [0, 1), of every training batch from the target windows that hold "
                    "labelled seconds (default 0: as often as any other window; needs --target-labels)")
-    p.add_argument("--epochs", type=positive_int, help="train exactly this many epochs (>= 1) instead of the preset's (fast: 25, and at least 600 optimiser steps)")
+    p.add_argument("--epochs", type=positive_int, help="train exactly this many epochs (>= 1) instead of the preset's (fast: 25, and more on a small table: at least 600 batches of source windows)")
     p.add_argument("--adv-weight", type=float_range(0.0), help="override the adversarial weight (finite, >= 0)")
     p.add_argument("--posterior-label-weight", type=float_range(0.0), metavar="ALPHA",
                    help="labels supervise DSVB's encoder mean too: -ALPHA * sum(mask * (q_loc - x*)^2) joins the "

@@ -203,6 +203,11 @@ def test_uncertain_labels_follow_the_posterior_std_after_half_the_epochs(smoke_d
         Estimator("gru").fit_prepared(prep, progress=False)
     model = Estimator("dsvb-gru").fit_prepared(prep, progress=False, out_dir=tmp_path)
     assert model.meta["epochs_completed"] == 2 and (tmp_path / "checkpoint_zero_shot.pt").exists()
+    # a minimum of batches stretches both halves alike, and the epochs completed count both
+    fresh = pipeline.prepare(smoke_data, get_scenario(1), prep.preset)
+    per_epoch = -(-fresh.windows.n_source // prep.preset.train.batch_size)
+    stretched = Estimator("dsvb-gru", train={"min_source_batches": 4 * per_epoch}).fit_prepared(fresh, progress=False)
+    assert stretched.meta["epochs_completed"] == 4 and len(stretched.fit_state.history) == 2
     assert prep.target_labels["segments"]["osc_rand_30"] == [(10.0, 14.9)]
     want = int(np.argmax([seen["rand_rand_60"][a : a + 50].mean() if a else -np.inf for a in range(0, 400, 50)]))
     assert prep.target_labels["segments"]["rand_rand_60"] == [(5.0 * want, 5.0 * want + 4.9)]
