@@ -67,11 +67,13 @@ def check_overrides(label: str, methods) -> None:
     """Refuse a preset label whose overrides undo a setting that makes one of `methods` what it is
     (`--set adv_weight=10` with `dsvb-gru-nodat`, `--set posterior_label_weight=0` with `dsvb+-gru`):
     the CSV's method column would name a model that was not trained. Also checks the label itself."""
-    from ..methods import REGISTRY, get_spec, label_of  # the registry needs nothing of this module: imported late, no cycle
+    from ..methods import REGISTRY, label_of  # the registry needs nothing of this module: imported late, no cycle
 
     preset, over = resolve_preset(label), train_overrides(label)
     for method in methods:
-        spec = get_spec(method)
+        spec = REGISTRY.get(method)
+        if spec is None:  # an unknown method fails in its own run, which the grid reports and goes on
+            continue
         own = {k: v for k, v in spec.train.items() if k in over}
         trained = label_of(spec.trainer, spec.rnn, with_overrides(preset, train={**spec.train, **over}).train)
         if own and trained != method:
