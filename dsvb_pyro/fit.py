@@ -193,7 +193,7 @@ def run(args) -> dict:
     from .evaluate import outside_ranges, range_warnings
     from .estimator import Estimator
     from .pipeline import check_resumable, prepare
-    from .train import planned_epochs
+    from .train import planned_epochs, source_batches
 
     device = resolve_device(args.device)
     preset = get_preset(args.preset)
@@ -282,9 +282,10 @@ def run(args) -> dict:
         f"test windows stitched at stride {_samples_and_seconds(t.eval_stride, interval)})",
         flush=True,
     )
-    if planned_epochs(t, prep.windows.n_source) > t.epochs:
-        print(f"budget: {planned_epochs(t, prep.windows.n_source)} epochs, not {t.epochs}: {prep.windows.n_source} source windows "
-              f"make {-(-prep.windows.n_source // t.batch_size)} batches of {t.batch_size} per epoch, and the preset trains at least "
+    n_source = prep.windows.n_source
+    if planned_epochs(t, n_source) > t.epochs:
+        print(f"budget: {planned_epochs(t, n_source)} epochs, not {t.epochs}: {n_source} source windows "
+              f"make {source_batches(t, n_source)} batches of {t.batch_size} per epoch, and the preset trains at least "
               f"{t.min_source_batches} (--epochs N for exactly N epochs)", flush=True)
     if t.target_label_s:
         when = ""

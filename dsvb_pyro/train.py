@@ -231,13 +231,17 @@ def lr_factor(schedule: str, epoch: int, epochs: int) -> float:
     raise ConfigError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, got {schedule!r}")
 
 
+def source_batches(train_cfg: TrainConfig, n_source: int) -> int:
+    """Batches of `batch_size` that one pass over `n_source` source windows makes (a partial one counts)."""
+    return max(math.ceil(n_source / train_cfg.batch_size), 1)
+
+
 def planned_epochs(train_cfg: TrainConfig, n_source: int) -> int:
     """The epochs of a training stage on `n_source` source windows: `epochs`, or more where that many passes
-    make fewer than `min_source_batches` batches of `batch_size` source windows. The count is in full batches
-    for every method, so DSVB (half of each batch target) and the GRU train the same epochs, as they do on
-    the default data."""
-    per_epoch = max(math.ceil(n_source / train_cfg.batch_size), 1)
-    return max(train_cfg.epochs, math.ceil(train_cfg.min_source_batches / per_epoch))
+    make fewer than `min_source_batches` :func:`source_batches`. The count is in full batches for every
+    method, so DSVB (half of each batch target) and the GRU train the same epochs, as they do on the
+    default data."""
+    return max(train_cfg.epochs, math.ceil(train_cfg.min_source_batches / source_batches(train_cfg, n_source)))
 
 
 def fit(
