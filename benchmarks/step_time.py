@@ -7,7 +7,8 @@ Every step does: loss (one particle), backward, global-norm clipping at 5, Adam.
 * reference: `models.dsvb.reference_loss`, the plain eager recursion (Python loop over
   time in `VRNN.filter(fused=False)`, `nn.GRU` in the discriminator);
 * pyro: the SVI step, `TraceMeanField_ELBO.differentiable_loss(model, guide)`, on the
-  training path (the fused recurrences unless `DSVB_FUSED=0`);
+  training path (the fused recurrences unless `DSVB_FUSED=0`), with Pyro's stock ELBO and
+  its per-site validation on (training runs `models.elbo.MeanFieldELBO` without it);
 * whole: `train.DSVBMethod.train_step`, the SVI step plus the discriminator step as
   training runs them;
 * whole, one row block (only where the compiled loops run row blocks in parallel): the

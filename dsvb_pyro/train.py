@@ -17,7 +17,6 @@ import numpy as np
 import pyro
 import pyro.util
 import torch
-from pyro.infer import TraceMeanField_ELBO
 from tqdm.auto import tqdm
 
 from .atomic import atomic_write
@@ -26,6 +25,7 @@ from .data.batches import DomainMixBatchSampler
 from .data.windows import WindowSet
 from .data.schema import provenance_differences
 from .models.dsvb import DSVB
+from .models.elbo import MeanFieldELBO
 from .methods import TRAINERS
 from .models.baselines import RecurrentRegressor
 from .models.discriminator import domain_bce
@@ -55,6 +55,11 @@ class DSVBMethod:
     reuse_adversarial_gradients = True  # False: always run the discriminator again in its own step
     # False: no adversarial term and no discriminator step (adapting on one domain, where both mean nothing)
     adversarial = True
+    # Pyro's and torch's checks of every distribution's arguments and values (scale > 0, values real): run
+    # at every site of every step, they took about 5 % of a training step (docs/benchmarks.md). Training
+    # turns them off: the networks' scales are softplus + min_scale, the data are checked on loading, and a
+    # non-finite loss still stops the run (``fit``). True: check at every step, e.g. while debugging a model.
+    validate_distributions = False
 
     def __init__(self, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig, device="cpu"):
         self.cfg = train_cfg
@@ -62,7 +67,7 @@ class DSVBMethod:
         self.net = DSVB(n_y, n_x, model_cfg, adv_weight=train_cfg.adv_weight,
                         posterior_label_weight=train_cfg.posterior_label_weight,
                         label_scale=train_cfg.label_scale).to(self.device)
-        self.elbo = TraceMeanField_ELBO(num_particles=train_cfg.num_particles)
+        self.elbo = MeanFieldELBO(num_particles=train_cfg.num_particles)
         self.opt = torch.optim.Adam(self.net.vrnn.parameters(), lr=train_cfg.lr)
         self.disc_opt = torch.optim.Adam(self.net.discriminator.parameters(), lr=train_cfg.disc_lr)
         self.modules = {"net": self.net}
@@ -79,14 +84,15 @@ class DSVBMethod:
                  and fused_enabled(self.device))
         self.net.keep_adversarial_gradients = reuse
         self.net.last_adversarial = None
-        loss = self.elbo.differentiable_loss(
-            self.net.model, self.net.guide, b["y"], b["x"], b["mask"], domain, scale=scale
-        )
+        with pyro.validation_enabled(self.validate_distributions):
+            loss = self.elbo.differentiable_loss(
+                self.net.model, self.net.guide, b["y"], b["x"], b["mask"], domain, scale=scale
+            )
         self.opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.net.vrnn.parameters(), self.cfg.clip_norm)
         self.opt.step()
-        terms = dict(self.net.last_terms)
+        terms = self._terms()
         loglik, label_nll, post = terms["loglik"], terms.get("label_nll", 0.0), terms.get("posterior_label", 0.0)
         post_metric = {"posterior_label": post} if self.net.posterior_label_weight > 0 else {}
         if not self.adversarial:
@@ -120,6 +126,21 @@ class DSVBMethod:
             **post_metric,
             "bce": float(disc_loss.detach()), "disc_acc": float(acc),
         }
+
+    def _terms(self) -> dict[str, float]:
+        """The loss's terms of the last step, scaled as the loss is, read from the ELBO's model trace (the
+        last particle's): loglik, and where their sites exist label_nll, posterior_label and bce (the
+        adversarial factor over its weight)."""
+        nodes = self.elbo.last_model_trace.nodes
+        total = lambda name: float(nodes[name]["log_prob_sum"].detach())  # noqa: E731
+        terms = {"loglik": total("y")}
+        if "labels" in nodes:
+            terms["label_nll"] = -total("labels")
+        if "posterior_labels" in nodes:
+            terms["posterior_label"] = -total("posterior_labels")
+        if "adversarial" in nodes:
+            terms["bce"] = total("adversarial") / self.net.adv_weight
+        return terms
 
     def predict(self, y: torch.Tensor) -> torch.Tensor:
         return self.net.posterior_mean(y.to(self.device))["loc"]
@@ -315,7 +336,9 @@ def fit(
             metrics = method.train_step(_batch_tensors(windows, idx, getattr(method, "device", "cpu")))
             for k, v in metrics.items():
                 if not np.isfinite(v) and k != "bce":
-                    raise FloatingPointError(f"{method.name}: non-finite {k} at epoch {epoch + 1}")
+                    hint = ("; DSVBMethod.validate_distributions = True checks every site's arguments at each step and "
+                            "names the first bad one" if getattr(method, "validate_distributions", True) is False else "")
+                    raise FloatingPointError(f"{method.name}: non-finite {k} at epoch {epoch + 1}{hint}")
                 sums[k] = sums.get(k, 0.0) + v
             bar.set_postfix({k: f"{v:.3g}" for k, v in metrics.items() if k != "loss"}, refresh=False)
             steps_done += 1

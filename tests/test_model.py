@@ -129,6 +129,58 @@ def test_trace_mean_field_elbo_is_the_paper_objective(batch, decoder_memory):
         torch.set_default_dtype(torch.float32)
 
 
+@pytest.mark.parametrize("validate", [False, True])
+def test_training_elbo_is_trace_mean_field_without_the_unused_densities(batch, validate, monkeypatch):
+    """MeanFieldELBO (training's) gives TraceMeanField_ELBO's loss and gradients bit for bit; with Pyro's
+    validation off it never evaluates the latent path's densities, which the analytic KL makes unused."""
+    from dsvb_pyro.models.elbo import MeanFieldELBO
+
+    y, labels, mask, domain = batch
+    calls = []
+    for cls in (PathNormal, SequentialPrior):
+        monkeypatch.setattr(cls, "log_prob", lambda self, v, f=cls.log_prob: calls.append(1) or f(self, v))
+    results = []
+    for elbo in (TraceMeanField_ELBO(), MeanFieldELBO()):
+        torch.manual_seed(0)
+        net = DSVB(N_Y, N_X, SMALL, adv_weight=0.7, posterior_label_weight=2.0)
+        calls.clear()
+        with pyro.validation_enabled(validate):
+            torch.manual_seed(11)
+            loss = elbo.differentiable_loss(net.model, net.guide, y, labels, mask, domain, scale=0.1)
+        loss.backward()
+        results.append((loss.detach(), [p.grad.clone() for p in net.vrnn.parameters()], len(calls)))
+    (pyro_loss, pyro_grads, pyro_calls), (loss, grads, n_calls) = results
+    assert torch.equal(loss, pyro_loss)
+    assert all(torch.equal(a, b) for a, b in zip(grads, pyro_grads))
+    assert pyro_calls == 2  # the path under the prior (model trace) and under the posterior (guide trace)
+    assert n_calls == (2 if validate else 0)
+    assert set(elbo.last_model_trace.nodes) >= {"x", "y", "labels", "posterior_labels", "adversarial"}
+
+
+def test_training_elbo_scores_a_latent_without_analytic_kl_by_sampling():
+    """Where a latent site has no registered KL (here a Student-t guide against a Normal prior), MeanFieldELBO
+    falls back to Pyro's densities and gives TraceMeanField_ELBO's sampled estimate."""
+    import pyro.distributions as dist
+    from dsvb_pyro.models.elbo import MeanFieldELBO
+
+    def model():
+        z = pyro.sample("z", dist.Normal(0.0, 1.0))
+        pyro.sample("obs", dist.Normal(z, 0.5), obs=torch.tensor(0.3))
+
+    loc = torch.tensor(0.1, requires_grad=True)
+
+    def guide():
+        pyro.sample("z", dist.StudentT(4.0, loc, 0.4))
+
+    losses = []
+    for elbo in (TraceMeanField_ELBO(), MeanFieldELBO()):
+        with pyro.validation_enabled(False):
+            torch.manual_seed(5)
+            losses.append(elbo.differentiable_loss(model, guide))
+    assert torch.equal(losses[0], losses[1])
+    assert "log_prob_sum" in elbo.last_model_trace.nodes["z"]  # scored by its density, not by a KL
+
+
 def test_decoder_without_memory_depends_on_the_state_only(batch):
     """decoder_memory=False: p(y_n | x_n), the same for any memory h_n; the paper's decoder sees h_n."""
     y, *_ = batch

@@ -93,6 +93,28 @@ def test_finite_losses_and_gradients_over_a_smoke_run(smoke):
         assert torch.isfinite(p).all()
 
 
+@pytest.mark.filterwarnings("ignore:Encountered NaN")
+def test_a_non_finite_measurement_stops_training_naming_the_term(smoke):
+    """Training runs without Pyro's per-site distribution checks (DSVBMethod.validate_distributions): a NaN
+    that got past the data checks still stops the run, at its first step, with the term and epoch named."""
+    import dataclasses
+
+    from dsvb_pyro import train
+
+    windows = training_windows(smoke, "dsvb")
+    y = windows.y.copy()
+    y[:, 3, 0] = np.nan  # in every window, so the first batch has it
+    bad = dataclasses.replace(windows, y=y)
+    method = DSVBMethod(bad.y.shape[-1], bad.x.shape[-1], smoke.preset.model, smoke.preset.train)
+    assert method.validate_distributions is False
+    calls = []
+    step = method.train_step
+    method.train_step = lambda b: calls.append(1) or step(b)
+    with pytest.raises(FloatingPointError, match=r"dsvb: non-finite \w+ at epoch 1; DSVBMethod.validate_distributions = True"):
+        train.fit(method, bad, smoke.preset.train, progress=False)
+    assert len(calls) == 1
+
+
 def test_early_stopping_uses_source_validation_only(smoke, tmp_path):
     preset = with_overrides(smoke.preset, train={"val_share": 0.2, "patience": 1, "epochs": 6, "stride": 5})
     prep = prepare(smoke.dataset, smoke.scenario, preset)

@@ -6,7 +6,8 @@ model: the generative story. Sequential prior over the latent *physical state*
   domain-adversarial binary cross-entropy entering through ``pyro.factor``.
 guide: the posterior q(x_n | y_<=n, x_<n), drawn step by step.
 
-Trained with ``TraceMeanField_ELBO`` (analytic KL, see distributions.py); the
+Trained with ``TraceMeanField_ELBO`` (analytic KL, see distributions.py; training uses its
+lean twin ``elbo.MeanFieldELBO``, the same loss); the
 discriminator is a separate torch module trained on its own (train.py).
 Inputs are scaled windows: y [B, T, n_y], labels [B, T, n_x], mask [B, T, n_x]
 (True = labelled), domain [B] (1 = source, 0 = target).
@@ -42,10 +43,9 @@ class DSVB(nn.Module):
         # The label term's std: 0 = the prior's own sigma^x_n (the paper's); > 0 = fixed, so that the term is a
         # squared error on the prior mean and cannot be eased by widening the prior (docs/model.md).
         self.label_scale = float(label_scale)
-        # Side channels for training (detached): the guide's last path, for the
-        # discriminator step, and the model's last terms, for the progress bar.
+        # Side channel for training (detached): the guide's last path, for the discriminator step.
+        # (The loss's terms, for the progress bar, are read from the ELBO's model trace: train.py.)
         self.last_path: torch.Tensor | None = None
-        self.last_terms: dict[str, float] = {}
         # With `keep_adversarial_gradients` on, the model's adversarial factor runs the
         # discriminator on detached copies of its weights that require grad (leaves
         # outside the discriminator): the VRNN step's backward leaves in them the
@@ -74,26 +74,20 @@ class DSVB(nn.Module):
             x_loc, x_scale, h = prior.along(x)
             y_loc, y_scale = self.vrnn.likelihood_along(x, h)  # eqs. (5a), (7a)
             y_site = pyro.sample("y", dist.Normal(y_loc, y_scale).to_event(2), obs=y if observe_y else None)
-            with torch.no_grad():
-                terms = {"loglik": dist.Normal(y_loc, y_scale).log_prob(y).sum() * scale}
             if labels is not None and mask is not None:
                 # eq. (11): log N(x*_n; mu^x_n, sigma^x_n) of the prior where a label exists, nothing elsewhere.
                 filled = torch.where(mask, labels, torch.zeros_like(labels))
                 label_dist = dist.Normal(x_loc, self._label_sd(x_scale)).mask(mask).to_event(2)
                 pyro.sample("labels", label_dist, obs=filled)
-                terms["label_nll"] = -label_dist.log_prob(filled).sum().detach() * scale
                 q_loc = getattr(x, "vrnn_posterior_loc", None)  # the guide's encoder means along this path
                 if self.posterior_label_weight > 0 and q_loc is not None:
                     sq = torch.where(mask, (q_loc - filled) ** 2, torch.zeros_like(q_loc)).sum((-2, -1))
                     pyro.factor("posterior_labels", -self.posterior_label_weight * sq)
-                    terms["posterior_label"] = self.posterior_label_weight * sq.sum().detach() * scale
             if domain is not None and self.adv_weight > 0:
                 # eqs. (12)-(13): the VRNN maximises the discriminator's BCE on its posterior samples.
                 logits = self._frozen_discriminator(x)
                 bce = domain_bce(logits, domain)
                 pyro.factor("adversarial", self.adv_weight * bce)
-                terms["bce"] = bce.sum().detach() * scale
-        self.last_terms = {k: float(v) for k, v in terms.items()}
         return y_site
 
     def _label_sd(self, x_scale: torch.Tensor) -> torch.Tensor:
