@@ -1,3 +1,3 @@
 """dsvb_pyro: DSVB (domain-adaptable sequential variational Bayes) for soft-robot state inference, in Pyro."""
 
-__version__ = "0.3.2"
+__version__ = "0.3.3"
