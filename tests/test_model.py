@@ -181,6 +181,28 @@ def test_training_elbo_scores_a_latent_without_analytic_kl_by_sampling():
     assert "log_prob_sum" in elbo.last_model_trace.nodes["z"]  # scored by its density, not by a KL
 
 
+def test_training_step_reports_the_terms_of_its_loss(batch):
+    """The step's metrics, read from the training ELBO's trace, are its loss's terms written out by hand
+    along the same posterior path: the label NLL (eq. (11)) and the KL (eq. (9)), per window-step."""
+    y, labels, mask, domain = batch
+    torch.manual_seed(0)
+    m = DSVBMethod(N_Y, N_X, SMALL, TrainConfig(adv_weight=0.7, posterior_label_weight=2.0))
+    before = copy.deepcopy(m.net)
+    torch.manual_seed(11)
+    metrics = m.train_step({"y": y, "x": labels, "mask": mask, "domain": domain})
+    torch.manual_seed(11)  # the same posterior path, with the weights before the step
+    with torch.no_grad():
+        mu_q, sd_q, path, h = before.vrnn.filter(y)
+        mu_p, sd_p = before.vrnn.prior(h)
+    lp = -0.5 * (torch.log(2 * np.pi * sd_p**2) + (labels - mu_p) ** 2 / sd_p**2)
+    nll = -torch.where(mask, lp, 0.0).sum() / (B * T)
+    kl = -paper_eq9_neg_kl(mu_q, sd_q, mu_p, sd_p).sum() / (B * T)
+    assert metrics["nll_label"] == pytest.approx(float(nll), rel=1e-5)
+    assert metrics["kl"] == pytest.approx(float(kl), rel=1e-4)
+    sq = torch.where(mask, (mu_q - labels) ** 2, 0.0).sum() / (B * T)
+    assert metrics["posterior_label"] == pytest.approx(2.0 * float(sq), rel=1e-5)
+
+
 def test_decoder_without_memory_depends_on_the_state_only(batch):
     """decoder_memory=False: p(y_n | x_n), the same for any memory h_n; the paper's decoder sees h_n."""
     y, *_ = batch
