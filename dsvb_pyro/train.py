@@ -337,7 +337,7 @@ def fit(
             for k, v in metrics.items():
                 if not np.isfinite(v) and k != "bce":
                     hint = ("; DSVBMethod.validate_distributions = True checks every site's arguments at each step and "
-                            "names the first bad one" if getattr(method, "validate_distributions", True) is False else "")
+                            "names the first bad one" if not getattr(method, "validate_distributions", True) else "")
                     raise FloatingPointError(f"{method.name}: non-finite {k} at epoch {epoch + 1}{hint}")
                 sums[k] = sums.get(k, 0.0) + v
             bar.set_postfix({k: f"{v:.3g}" for k, v in metrics.items() if k != "loss"}, refresh=False)

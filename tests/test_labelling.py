@@ -6,6 +6,7 @@ import pytest
 from dsvb_pyro.data.labelling import segment_bounds, with_target_labels
 from dsvb_pyro.data.scenarios import custom_scenario, get_scenario
 from dsvb_pyro.data.schema import DataError, Recording, RobotDataset
+from dsvb_pyro.train import source_batches
 
 
 def dataset(T=600, dt=0.1):
@@ -205,7 +206,7 @@ def test_uncertain_labels_follow_the_posterior_std_after_half_the_epochs(smoke_d
     assert model.meta["epochs_completed"] == 2 and (tmp_path / "checkpoint_zero_shot.pt").exists()
     # a minimum of batches stretches both halves alike, and the epochs completed count both
     fresh = pipeline.prepare(smoke_data, get_scenario(1), prep.preset)
-    per_epoch = -(-fresh.windows.n_source // prep.preset.train.batch_size)
+    per_epoch = source_batches(prep.preset.train, fresh.windows.n_source)
     stretched = Estimator("dsvb-gru", train={"min_source_batches": 4 * per_epoch}).fit_prepared(fresh, progress=False)
     assert stretched.meta["epochs_completed"] == 4 and len(stretched.fit_state.history) == 2
     assert prep.target_labels["segments"]["osc_rand_30"] == [(10.0, 14.9)]
