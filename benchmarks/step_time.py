@@ -19,11 +19,19 @@ printed. Before the last line: the compile time of the fused path's C++ step loo
 (`models.native.native_loops`: a build on the first use on a machine, then a load
 from torch's extension cache), the first whole step's extra time over the median,
 and the load average. The last line is `ratio whole-step/eager-reference: X.XX`.
+
+With `--profile N`, N more whole steps run under torch's profiler first, and a table says
+where their wall time went: the calling thread's outermost calls (the fused loops, each
+autograd node's backward, the optimiser, ...) in ms per step, summed by name, and the
+time between them (Python, Pyro). The profiler slows every call: its per-step total is above the
+median printed before it.
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
+import json
 import os
 import platform
 import statistics
@@ -31,6 +39,7 @@ import time
 
 import torch
 from pyro.infer import TraceMeanField_ELBO
+from torch.profiler import ProfilerActivity, profile, record_function
 
 from dsvb_pyro.config import ModelConfig, TrainConfig
 from dsvb_pyro.data.schema import DataError
@@ -51,7 +60,11 @@ def main() -> None:
     p.add_argument("--rnn", default="gru")
     p.add_argument("--device", type=device_arg, default="cpu",
                    help="cpu (default), cuda, cuda:N or auto; on CUDA the plain recursions run (the fused loops are CPU code)")
+    p.add_argument("--profile", type=int, default=0, metavar="N",
+                   help="also profile N whole steps and print where their wall time went (default 0: no profile)")
     a = p.parse_args()
+    if a.profile < 0:
+        p.error(f"--profile must be >= 0, got {a.profile}")
     if a.threads:
         torch.set_num_threads(a.threads)
     try:
@@ -147,10 +160,46 @@ def main() -> None:
     how = ("not compiled (DSVB_FUSED=0 or DSVB_NATIVE=0)" if status["seconds"] is None
            else "failed: " + status["error"][:120] if not status["loaded"]
            else "built now" if compile_s > 5 else "loaded from torch's extension cache")
+    if a.profile:
+        print_profile(whole, a.profile)
     print(f"compile time: {compile_s:.1f} s ({how}); first whole step {first['whole']:.3f} s "
           f"({max(0.0, first['whole'] - med['whole']):.3f} s over the median)")
     print("load average (1, 5, 15 min): before {:.2f} {:.2f} {:.2f}, after {:.2f} {:.2f} {:.2f}".format(*load_before, *os.getloadavg()))
     print(f"ratio whole-step/eager-reference: {med['whole'] / med['reference']:.2f}")
+
+
+_MARK = "step_time: one step"
+
+
+def print_profile(step, n: int, rows: int = 15) -> None:
+    """Profile `n` calls of `step` and print the calling thread's outermost calls in ms per step, summed by name."""
+    import tempfile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        t0 = time.perf_counter()
+        for _ in range(n):
+            with record_function(_MARK):
+                step()
+        wall = (time.perf_counter() - t0) / n * 1e3
+    with tempfile.TemporaryDirectory() as tmp:  # the chrome trace keeps each call's thread and start time
+        path = os.path.join(tmp, "trace.json")
+        prof.export_chrome_trace(path)
+        with open(path) as f:
+            events = [e for e in json.load(f)["traceEvents"] if e.get("ph") == "X"]
+    caller = next(e["tid"] for e in events if e["name"] == _MARK)  # the thread that ran the steps
+    mine = sorted((e for e in events if e["tid"] == caller and e["name"] != _MARK), key=lambda e: (e["ts"], -e["dur"]))
+    per_name, reach = collections.defaultdict(float), -1.0
+    for e in mine:  # outermost: not inside the call before it
+        if e["ts"] >= reach:
+            per_name[e["name"].removeprefix("autograd::engine::evaluate_function: ")] += e["dur"] / n / 1e3
+            reach = e["ts"] + e["dur"]
+    print(f"profile of {n} whole steps: {wall:.1f} ms per step under the profiler; outermost calls of the calling thread:")
+    ranked = sorted(per_name.items(), key=lambda kv: -kv[1])
+    for name, ms in ranked[:rows]:
+        print(f"  {ms:7.1f} ms  {name}")
+    if len(ranked) > rows:
+        print(f"  {sum(ms for _, ms in ranked[rows:]):7.1f} ms  {len(ranked) - rows} other calls")
+    print(f"  {wall - sum(per_name.values()):7.1f} ms  between calls (Python, Pyro)")
 
 
 if __name__ == "__main__":

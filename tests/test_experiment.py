@@ -252,6 +252,31 @@ def test_decoder_check_reads_a_grid_run(grid, capsys):
         mod.check(str(run_dir(grid["out"], "smoke+scaling=paper", 1, "gru", 0)), str(grid["data"]))
 
 
+def test_step_profile_splits_a_step_into_its_outermost_calls_and_the_python_between(capsys):
+    """benchmarks/step_time.py's --profile table: a step of one product, one nested call and a 20-ms
+    Python pause shows the product and the outer call (not the product inside it), and the pause between calls."""
+    import time
+
+    import torch
+
+    mod = _benchmark("step_time")
+    a = torch.rand(64, 64)
+
+    def step():
+        a.mm(a)
+        torch.nn.functional.linear(a, a)  # aten::linear calls aten::addmm or aten::mm inside
+        time.sleep(0.02)
+
+    mod.print_profile(step, 3)
+    out = capsys.readouterr().out
+    lines = {line.split("ms")[1].strip(): float(line.split("ms")[0]) for line in out.splitlines()[1:]}
+    assert {"aten::mm", "aten::linear"} <= set(lines), out
+    assert not any(name.startswith("aten::addmm") for name in lines), out  # nested: inside aten::linear
+    assert lines["between calls (Python, Pyro)"] >= 19.0, out
+    wall = float(out.splitlines()[0].split(": ")[1].split(" ms")[0])
+    assert wall >= 20.0 and abs(sum(lines.values()) - wall) < 0.5, out
+
+
 def test_per_configuration_reads_the_grid(grid, capsys):
     """benchmarks/per_configuration.py: one line per scenario x method found, every configuration named."""
     mod = _benchmark("per_configuration")
