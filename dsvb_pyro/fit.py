@@ -55,8 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_scenario_options(p)
     p.add_argument("--method", nargs="+", choices=FIT_CHOICES, default=["dsvb", "gru"],
                    help="methods to train (default: dsvb gru): dsvb = the paper's DSVB; dsvb+ = labels supervise its "
-                   "encoder mean too (alpha 10 unless --posterior-label-weight); gru, lstm = regressors on the source "
-                   "labels; oracle = a GRU given every target label too; gru-ft = a GRU pretrained on the source and "
+                   "encoder mean too (alpha 10 unless --posterior-label-weight; 100 gave the lower error in most "
+                   "measured cells, with worse-calibrated intervals: docs/results.md); gru, lstm = regressors on the "
+                   "source labels; oracle = a GRU given every target label too; gru-ft = a GRU pretrained on the source and "
                    "fine-tuned on the labelled target seconds (needs --target-labels); dsvb+-ft = dsvb+, then adapted "
                    "on every target window: the labelled seconds by their labels, the rest by the ELBO")
     p.add_argument("--rnn", choices=("gru", "lstm"), default="gru", help="DSVB's memory cell (default gru)")
