@@ -20,7 +20,7 @@ printed. Before the last line: the compile time of the fused path's C++ step loo
 from torch's extension cache), the first whole step's extra time over the median,
 and the load average. The last line is `ratio whole-step/eager-reference: X.XX`.
 
-With `--profile N`, N more whole steps run under torch's profiler first, and a table says
+With `--profile N`, N more whole steps run under torch's profiler after the timed ones, and a table says
 where their wall time went: the calling thread's outermost calls (the fused loops, each
 autograd node's backward, the optimiser, ...) in ms per step, summed by name, and the
 time between them (Python, Pyro). The profiler slows every call: its per-step total is above the

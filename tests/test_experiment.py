@@ -260,11 +260,11 @@ def test_step_profile_splits_a_step_into_its_outermost_calls_and_the_python_betw
     import torch
 
     mod = _benchmark("step_time")
-    a = torch.rand(64, 64)
+    a, bias = torch.rand(64, 64), torch.rand(64)
 
     def step():
         a.mm(a)
-        torch.nn.functional.linear(a, a)  # aten::linear calls aten::addmm or aten::mm inside
+        torch.nn.functional.linear(a, a, bias)  # aten::linear calls aten::addmm inside
         time.sleep(0.02)
 
     mod.print_profile(step, 3)
