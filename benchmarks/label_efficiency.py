@@ -144,13 +144,15 @@ def figure(s: pd.DataFrame, path: Path) -> Path:
     scenarios = sorted(s[s.seconds > 0].scenario.unique())
     fig, axes = plt.subplots(len(GROUPS), len(scenarios), figsize=(4.2 * len(scenarios), 3.4 * len(GROUPS)), squeeze=False)
     first = s[s["select"] == "first"]
+    colour = {m: f"C{k % 10}" for k, m in enumerate(sorted(set(first[first.seconds > 0].method)))}  # the same in every panel
     for j, sc in enumerate(scenarios):
         sub = first[first.scenario == sc]
         for i, (g, unit) in enumerate(GROUPS):
             ax = axes[i, j]
             for method in sorted(set(sub[sub.seconds > 0].method)):
                 m = sub[(sub.method == method) & (sub.seconds > 0)].sort_values("seconds")
-                ax.errorbar(m.seconds, m[f"{g}_mean"], yerr=m[f"{g}_std"].fillna(0), marker="o", capsize=3, label=method)
+                ax.errorbar(m.seconds, m[f"{g}_mean"], yerr=m[f"{g}_std"].fillna(0), marker="o", capsize=3, label=method,
+                            color=colour[method])
             for method, style, name in (("gru", "--", "GRU zero-shot"), ("dsvb+-gru", "-.", "DSVB+ zero-shot"),
                                         ("oracle-gru", ":", "oracle GRU")):
                 ref = sub[(sub.seconds == 0) & (sub.method == method)]
@@ -164,7 +166,11 @@ def figure(s: pd.DataFrame, path: Path) -> Path:
             ax.set_xlabel("labelled seconds per target configuration")
             ax.set_ylabel(f"target RMSE ({unit})")
             ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8)
+    legend = {}  # every method of every panel, once: a scenario may lack some
+    for ax in axes.flat:
+        for h, n in zip(*ax.get_legend_handles_labels()):
+            legend.setdefault(n, h)
+    axes[0, 0].legend(list(legend.values()), list(legend), fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)

@@ -427,6 +427,34 @@ def test_label_efficiency_report_computes_gaps_and_ratios_from_the_rows(tmp_path
     assert cell["force covered"] == "85.0 ± 7.1 %" and cell["seeds"] == 2
 
 
+def test_label_efficiency_figure_gives_a_method_one_colour_in_every_panel(tmp_path):
+    """A method that runs in one scenario only (here the GRUs of scenario 3) keeps the colour it has where
+    more methods ran, and the legend names every method once."""
+    import matplotlib.pyplot as plt
+
+    le = _benchmark("label_efficiency")
+    rows = []
+    for scenario, methods in ((1, ("dsvb+-gru", "gru", "gru-ft")), (3, ("gru", "gru-ft"))):
+        for method in methods:
+            for seconds in (0, 30):
+                if seconds or method == "gru":
+                    rows.append(_grid_row(scenario, method, 0, "target", seconds, 0.5, 5.0))
+    csv = tmp_path / "labels_runs.csv"
+    pd.DataFrame(rows).to_csv(csv, index=False)
+    plt.close("all")
+    le.figure(le.summary(le.runs(csv)), tmp_path / "le.png")
+    fig = plt.figure(plt.get_fignums()[-1])
+    colours = {}
+    for ax in fig.axes:
+        for bars in ax.containers:
+            colours.setdefault(bars.get_label(), set()).add(bars.lines[0].get_color())
+    assert set(colours) == {"dsvb+-gru", "gru", "gru-ft"} and all(len(c) == 1 for c in colours.values()), colours
+    assert len(set.union(*colours.values())) == 3
+    names = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert sorted(n for n in names if n in colours) == ["dsvb+-gru", "gru", "gru-ft"] and len(names) == len(set(names))
+    plt.close("all")
+
+
 def test_coverage_column_is_the_share_inside_the_encoder_interval(grid):
     """The grid's coverage of a DSVB run is the share of labelled Test states within loc +- 1.645 scale of
     the saved model's predictions, computed here by hand; a point-estimate model has no interval."""
