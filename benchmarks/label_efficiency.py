@@ -135,6 +135,15 @@ def coverage_table(df: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _legend_entries(axes) -> tuple[list, list[str]]:
+    """The handles and names of every panel's labelled artists, each name once, in order of first appearance."""
+    legend = {}
+    for ax in axes.flat:
+        for h, n in zip(*ax.get_legend_handles_labels()):
+            legend.setdefault(n, h)
+    return list(legend.values()), list(legend)
+
+
 def figure(s: pd.DataFrame, path: Path) -> Path:
     import matplotlib
 
@@ -166,11 +175,7 @@ def figure(s: pd.DataFrame, path: Path) -> Path:
             ax.set_xlabel("labelled seconds per target configuration")
             ax.set_ylabel(f"target RMSE ({unit})")
             ax.grid(alpha=0.3)
-    legend = {}  # every method of every panel, once: a scenario may lack some
-    for ax in axes.flat:
-        for h, n in zip(*ax.get_legend_handles_labels()):
-            legend.setdefault(n, h)
-    axes[0, 0].legend(list(legend.values()), list(legend), fontsize=8)
+    axes[0, 0].legend(*_legend_entries(axes), fontsize=8)  # every panel's methods: a scenario may lack some
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
@@ -211,12 +216,7 @@ def selection_figure(s: pd.DataFrame, path: Path) -> Path:
             ax.set_title(f"scenario {sc}: {g}")
             ax.set_ylabel(f"target RMSE ({unit})")
             ax.grid(alpha=0.3, axis="y")
-    legend = {}
-    for ax in axes.flat:
-        for h, n in zip(*ax.get_legend_handles_labels()):
-            legend.setdefault(n, h)
-    handles, names = list(legend.values()), list(legend)
-    fig.legend(handles, names, loc="lower center", ncol=4, fontsize=8, frameon=False)  # below the panels: bars stay visible
+    fig.legend(*_legend_entries(axes), loc="lower center", ncol=4, fontsize=8, frameon=False)  # below the panels: bars stay visible
     fig.tight_layout(rect=(0, 0.1, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
