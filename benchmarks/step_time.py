@@ -23,13 +23,16 @@ and the load average. The last line is `ratio whole-step/eager-reference: X.XX`.
 With `--profile N`, N more whole steps run under torch's profiler after the timed ones, and a table says
 where their wall time went: the calling thread's outermost calls (the fused loops, each
 autograd node's backward, the optimiser, ...) in ms per step, summed by name, and the
-time between them (Python, Pyro). The profiler slows every call: its per-step total is above the
+time between them (Python, Pyro); then where the calling thread's time went inside the fused
+loops: its ATen calls' self time by kind (matrix products, copies, elementwise calls, tensor
+views) and the time in no ATen call. The profiler slows every call: its per-step total is above the
 median printed before it.
 """
 
 from __future__ import annotations
 
 import argparse
+import bisect
 import collections
 import json
 import os
@@ -169,10 +172,19 @@ def main() -> None:
 
 
 _MARK = "step_time: one step"
+_PREFIX = "autograd::engine::evaluate_function: "
+#: The fused Functions (models/fused.py): the profile's second table looks inside these calls.
+_LOOPS = ("_FusedFilter", "_FusedFilterBackward", "_FusedGRU", "_FusedGRUBackward")
+_PRODUCTS = {"aten::addmm", "aten::addmm_", "aten::mm", "aten::bmm"}
+_VIEWS = {"aten::select", "aten::narrow", "aten::slice", "aten::as_strided", "aten::t", "aten::transpose",
+          "aten::expand", "aten::view", "aten::reshape", "aten::_reshape_alias", "aten::resolve_conj",
+          "aten::resolve_neg", "aten::alias", "aten::unsqueeze", "aten::squeeze", "aten::permute", "aten::unbind",
+          "aten::detach", "aten::numpy_T"}
 
 
 def print_profile(step, n: int, rows: int = 15) -> None:
-    """Profile `n` calls of `step` and print the calling thread's outermost calls in ms per step, summed by name."""
+    """Profile `n` calls of `step` and print the calling thread's outermost calls in ms per step, summed by
+    name; then, where the step ran the fused loops, what the threads did inside them (``loop_breakdown``)."""
     import tempfile
 
     with profile(activities=[ProfilerActivity.CPU]) as prof:
@@ -188,11 +200,14 @@ def print_profile(step, n: int, rows: int = 15) -> None:
             events = [e for e in json.load(f)["traceEvents"] if e.get("ph") == "X"]
     caller = next(e["tid"] for e in events if e["name"] == _MARK)  # the thread that ran the steps
     mine = sorted((e for e in events if e["tid"] == caller and e["name"] != _MARK), key=lambda e: (e["ts"], -e["dur"]))
-    per_name, reach = collections.defaultdict(float), -1.0
+    per_name, reach, windows = collections.defaultdict(float), -1.0, []
     for e in mine:  # outermost: not inside the call before it
         if e["ts"] >= reach:
-            per_name[e["name"].removeprefix("autograd::engine::evaluate_function: ")] += e["dur"] / n / 1e3
+            name = e["name"].removeprefix(_PREFIX)
+            per_name[name] += e["dur"] / n / 1e3
             reach = e["ts"] + e["dur"]
+            if name in _LOOPS:
+                windows.append((e["ts"], reach))
     print(f"profile of {n} whole steps: {wall:.1f} ms per step under the profiler; outermost calls of the calling thread:")
     ranked = sorted(per_name.items(), key=lambda kv: -kv[1])
     for name, ms in ranked[:rows]:
@@ -200,6 +215,57 @@ def print_profile(step, n: int, rows: int = 15) -> None:
     if len(ranked) > rows:
         print(f"  {sum(ms for _, ms in ranked[rows:]):7.1f} ms  {len(ranked) - rows} other calls")
     print(f"  {wall - sum(per_name.values()):7.1f} ms  between calls (Python, Pyro)")
+    if windows:
+        print_loop_breakdown(loop_breakdown(events, caller, windows, n))
+
+
+def loop_breakdown(events: list[dict], caller, windows: list[tuple[float, float]], n: int) -> dict:
+    """Where the calling thread's time went inside the fused Functions' calls (`windows`, (start, end) in us):
+    each ATen call's self time (its time less the calls inside it) in ms per step, by kind, and the time in
+    no ATen call. The calling thread runs one row block of each compiled loop itself (the other threads the
+    others, alike) and the calls before and after the loops, torch's other threads joining those: so the
+    kinds add up to the Functions' wall time."""
+    windows = sorted(windows)
+    starts = [a for a, _ in windows]
+
+    def inside(e) -> bool:
+        i = bisect.bisect_right(starts, e["ts"]) - 1
+        return i >= 0 and e["ts"] + e["dur"] <= windows[i][1] + 1e-3
+
+    calls = sorted((e for e in events if e["tid"] == caller and e["name"].startswith("aten::") and inside(e)),
+                   key=lambda e: (e["ts"], -e["dur"]))
+    self_us, stack = {}, []
+    for e in calls:  # self time: a call's duration less its children's
+        while stack and stack[-1]["ts"] + stack[-1]["dur"] <= e["ts"]:
+            stack.pop()
+        if stack:
+            self_us[id(stack[-1])] -= e["dur"]
+        self_us[id(e)] = e["dur"]
+        stack.append(e)
+    kinds = {"products": 0.0, "copies": 0.0, "elementwise": 0.0, "views": 0.0}
+    by_name = collections.defaultdict(float)
+    for e in calls:
+        ms = self_us[id(e)] / n / 1e3
+        name = e["name"]
+        kind = ("products" if name in _PRODUCTS else "copies" if name == "aten::copy_"
+                else "views" if name in _VIEWS else "elementwise")
+        kinds[kind] += ms
+        by_name[name] += ms
+    wall = sum(b - a for a, b in windows) / n / 1e3
+    return {"wall": wall, "kinds": kinds, "by_name": dict(by_name), "outside": wall - sum(kinds.values())}
+
+
+def print_loop_breakdown(b: dict, rows: int = 8) -> None:
+    k = b["kinds"]
+    print(f"inside the fused Functions ({b['wall']:.1f} ms per step): the calling thread's time, by the self time "
+          "of its ATen calls (its own row block of each loop, and the calls before and after the loops):")
+    print(f"  {k['products']:7.1f} ms  matrix products (aten::addmm, aten::addmm_, aten::mm)")
+    print(f"  {k['copies']:7.1f} ms  copies (aten::copy_: each addmm's bias into its output, gradients into buffers)")
+    print(f"  {k['elementwise']:7.1f} ms  elementwise calls (the gates, activations and their backward)")
+    print(f"  {k['views']:7.1f} ms  tensor views (select, narrow, slice, as_strided, ...: a step's rows of each buffer)")
+    print(f"  {b['outside']:7.1f} ms  in no ATen call (the loops' own code between calls, waiting for the other threads)")
+    ranked = sorted(b["by_name"].items(), key=lambda kv: -kv[1])[:rows]
+    print("  the largest calls: " + ", ".join(f"{name} {ms:.1f}" for name, ms in ranked))
 
 
 if __name__ == "__main__":

@@ -277,6 +277,21 @@ def test_step_profile_splits_a_step_into_its_outermost_calls_and_the_python_betw
     assert wall >= 20.0 and abs(sum(lines.values()) - wall) < 0.5, out
 
 
+def test_loop_breakdown_counts_each_calls_self_time_by_kind_on_the_calling_thread():
+    """The --profile table inside the fused Functions: an addmm with a copy inside it counts the copy once, as a
+    copy, and the product less it; views and elementwise calls by kind; calls outside the windows or on other
+    threads are left out; what no call took is the rest of the windows' time."""
+    mod = _benchmark("step_time")
+    ev = lambda name, ts, dur, tid=1: {"name": name, "ts": ts, "dur": dur, "tid": tid}  # noqa: E731 (us)
+    events = [ev("aten::addmm", 10, 30_000), ev("aten::copy_", 12, 8_000), ev("aten::select", 40_000, 1_000),
+              ev("aten::sigmoid", 50_000, 10_000), ev("aten::mm", 200_000, 10_000), ev("aten::tanh", 60_000, 5_000, tid=2)]
+    b = mod.loop_breakdown(events, 1, [(0, 100_000)], 1)
+    assert b["wall"] == pytest.approx(100.0)
+    assert b["kinds"] == pytest.approx({"products": 22.0, "copies": 8.0, "views": 1.0, "elementwise": 10.0})
+    assert b["outside"] == pytest.approx(59.0)
+    assert mod.loop_breakdown(events, 1, [(0, 100_000)], 2)["kinds"]["products"] == pytest.approx(11.0)  # per step
+
+
 def test_per_configuration_reads_the_grid(grid, capsys):
     """benchmarks/per_configuration.py: one line per scenario x method found, every configuration named."""
     mod = _benchmark("per_configuration")
