@@ -292,6 +292,20 @@ def test_loop_breakdown_counts_each_calls_self_time_by_kind_on_the_calling_threa
     assert mod.loop_breakdown(events, 1, [(0, 100_000)], 2)["kinds"]["products"] == pytest.approx(11.0)  # per step
 
 
+def test_raw_loop_probe_computes_the_gru_as_the_fused_function_does(capsys):
+    """benchmarks/raw_loop_probe.py: its raw-pointer GRU loops give nn.GRU's hidden states (float64) as closely as
+    _FusedGRU does, and the fused Function's gradients; it ends with the ratio line."""
+    import re
+
+    _benchmark("raw_loop_probe").main(["--seq", "12", "--batch", "64", "--repeats", "1"])
+    out = capsys.readouterr().out
+    errors = [float(e) for e in re.findall(r"max \|error\| ([0-9.e+-]+)", out)]
+    assert len(errors) == 2 and max(errors) < 1e-6, out
+    gap = float(re.search(r"max \|difference\| / max \|gradient\| ([0-9.e+-]+)", out).group(1))
+    assert gap < 1e-5, out
+    assert re.search(r"ratio raw/fused GRU forward\+backward: \d+\.\d\d$", out.strip()), out
+
+
 def test_per_configuration_reads_the_grid(grid, capsys):
     """benchmarks/per_configuration.py: one line per scenario x method found, every configuration named."""
     mod = _benchmark("per_configuration")
