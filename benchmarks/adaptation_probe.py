@@ -31,7 +31,7 @@ from dsvb_pyro.data.io import load_dataset
 from dsvb_pyro.data.labelling import with_target_labels
 from dsvb_pyro.data.windows import build_windows
 from dsvb_pyro.estimator import Estimator
-from dsvb_pyro.train import fit
+from dsvb_pyro.training.loop import fit
 
 VARIANTS = ("all", "labelled", "elbo", "encoder")
 
@@ -62,7 +62,7 @@ def main(argv=None) -> dict:
     model = Estimator.load(args.run)
     if not model.has_posterior:
         raise SystemExit(f"{args.run}: a {model.label} model; the probe adapts a DSVB model")
-    method, vrnn = model.method, model.net.vrnn
+    method, vrnn = model.plan, model.net.vrnn
     trained = list(vrnn.encoder.parameters()) if args.variant == "encoder" else list(vrnn.parameters())
     for q in vrnn.parameters():
         q.requires_grad_(False)

@@ -32,7 +32,7 @@ import torch
 
 from dsvb_pyro.data.io import load_dataset
 from dsvb_pyro.data.windows import build_windows
-from dsvb_pyro.evaluate import rmse
+from dsvb_pyro.evaluation.point import rmse
 from dsvb_pyro.estimator import Estimator
 
 
@@ -46,7 +46,7 @@ def check(run: str, data: str, stride: int = 50) -> list[dict]:
     if not model.has_posterior:
         raise SystemExit(f"error: {run} holds a {model.label!r} model; this check needs a DSVB run")
     dataset = load_dataset(data)
-    vrnn = model.method.net.vrnn
+    vrnn = model.net.vrnn
     seq_len = model.preset.train.seq_len
     xs = model.scalers.x
     mid = xs.transform(((xs.data_min_ + xs.data_max_) / 2)[None])[0]  # 0.5 under min-max, near 0 when standardised

@@ -25,13 +25,13 @@ from pathlib import Path
 
 import torch
 
-from dsvb_pyro.atomic import write_json
+from dsvb_pyro.files.atomic import write_json
 from dsvb_pyro.config import get_preset, with_overrides
 from dsvb_pyro.data.io import load_dataset
 from dsvb_pyro.data.scenarios import get_scenario
 from dsvb_pyro.data.simulator import default_data_dir, ensure_simulated
 from dsvb_pyro.estimator import Estimator
-from dsvb_pyro.pipeline import prepare
+from dsvb_pyro.training.pipeline import prepare
 
 WANT = {1: 1.5, 2: 1.5, 3: 1.2, 4: 1.2}
 

@@ -22,14 +22,14 @@ import torch
 
 from dsvb_pyro.data.io import load_dataset
 from dsvb_pyro.estimator import Estimator
-from dsvb_pyro.evaluate import evaluate
+from dsvb_pyro.evaluation.point import evaluate
 
 RULES = ("encoder", "prior")
 
 
 def rule_predictor(model: Estimator, rule: str):
     """Scaled states [B, T, n_x] of scaled measurement windows under `rule`."""
-    vrnn = model.method.net.vrnn
+    vrnn = model.net.vrnn
 
     @torch.no_grad()
     def predict(y: torch.Tensor) -> torch.Tensor:

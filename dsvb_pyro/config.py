@@ -76,6 +76,9 @@ class TrainConfig:
     # units), so that a hard label is met with a better mean, not a wider variance (docs/model.md)
     label_scale: float = 0.0
     disc_lr: float = 1e-3  # the discriminator's own Adam
+    # DANN-GRU: weight of the domain classifier's BCE (its reversal weight rises from 0 to this, the DANN
+    # paper's schedule over the training progress)
+    domain_weight: float = 1.0
     target_share: float = 0.5  # share of target windows in each DSVB batch
     num_particles: int = 1  # particles N of the ELBO's Monte Carlo estimate
     val_share: float = 0.0  # held-out share of *source* training windows for early stopping
@@ -137,6 +140,8 @@ class TrainConfig:
             raise ConfigError(f"label_scale must be finite and >= 0 (0: the prior's learned std), got {self.label_scale}")
         if self.adv_weight < 0:
             raise ConfigError(f"adv_weight must be >= 0, got {self.adv_weight}")
+        if not (math.isfinite(self.domain_weight) and self.domain_weight >= 0):
+            raise ConfigError(f"domain_weight must be finite and >= 0, got {self.domain_weight}")
         if not (math.isfinite(self.target_label_s) and self.target_label_s >= 0):
             raise ConfigError(f"target_label_s must be a finite number of seconds >= 0, got {self.target_label_s}")
         if self.label_select not in LABEL_SELECTIONS:
@@ -189,6 +194,19 @@ PRESETS: dict[str, Preset] = {
 
 
 def get_preset(name: str) -> Preset:
+    """A named preset of hyperparameters.
+
+    Parameters
+    ----------
+    name : {"paper", "fast", "smoke"}
+        ``paper``: the paper's (Section III-B); ``fast``: its networks on strided windows, minutes on two
+        CPU cores; ``smoke``: tiny, seconds, for tests.
+
+    Returns
+    -------
+    Preset
+        Frozen dataclasses: ``model`` (network sizes), ``train`` (optimisation, windows), ``data``.
+    """
     try:
         return PRESETS[name]
     except KeyError:

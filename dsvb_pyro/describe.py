@@ -19,9 +19,9 @@ import sys
 from pathlib import Path
 
 from . import __version__
-from .config import get_preset
-from .exits import Parser, EPILOG, guarded
-from .data_options import add_data_options, add_scenario_options, load_data, sampling_warnings, scenario_from
+from .cli.exits import EPILOG, Parser, guarded, plot_path
+from .cli.options import add_data_options, add_scenario_options
+from .workflows import describe as workflow
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -30,65 +30,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", nargs="?", type=Path, help="data file or folder (default: the simulated PSF data)")
     add_data_options(p)
     add_scenario_options(p, default=None)
-    p.add_argument("--plot", type=Path, metavar="OUT.png", help="draw the per-configuration distributions here")
+    p.add_argument("--plot", type=plot_path, metavar="OUT.png", help="draw the per-configuration distributions here (.png, .pdf, .svg)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar while simulating the default data")
     p.add_argument("--version", action="version", version=f"dsvb_pyro {__version__}")
     return p
 
 
-def _fmt(frame, percent=False) -> str:
-    if percent:
-        return frame.to_string(float_format=lambda v: f"{100 * v:.1f} %", na_rep="-")
-    return frame.to_string(index=False, float_format=lambda v: f"{v:.4g}")
-
-
-def report(dataset, data_path, scenario=None) -> str:
-    from .data.summary import coverage_table, outside_table, range_table, sampling_table
-
-    names = lambda ns, us: ", ".join(f"{n} [{u}]" if u else n for n, u in zip(ns, us))  # noqa: E731
-    lines = [
-        f"data: {data_path} ({dataset.meta.get('format', 'simulated' if 'simulator_version' in dataset.meta else 'data')}; "
-        f"{len(dataset.configurations)} configurations)",
-        f"measurements ({dataset.n_y}): {names(dataset.measurement_names, dataset.measurement_units)}",
-        f"states ({dataset.n_x}): {names(dataset.state_names, dataset.state_units)}",
-        f"split: {dataset.meta.get('split_from', 'column')}",
-        "",
-        "sampling per configuration and split (labelled: share of state values with a label)",
-    ]
-    samp = sampling_table(dataset)
-    samp["labelled"] = samp["labelled"].map(lambda v: f"{100 * v:.1f} %")
-    lines += [_fmt(samp), "", "label coverage per state (share of samples labelled, Train and Test)", _fmt(coverage_table(dataset), percent=True)]
-    lines += ["", "range per configuration (min..max, Train and Test)", range_table(dataset).to_string()]
-    if scenario is not None:
-        lines += [
-            "",
-            f"scenario {scenario.name}: source {'+'.join(scenario.source)} -> target {'+'.join(scenario.target)}",
-            "share of the target's values (Train and Test; states where labelled) outside the source Train range",
-            _fmt(outside_table(dataset, scenario), percent=True),
-        ]
-    return "\n".join(lines)
+def run(args) -> None:
+    r = workflow.run(args)
+    print(r.text)
+    for line in r.warnings:
+        print(f"warning: {line}", file=sys.stderr)
+    if r.figure is not None:
+        args.plot.parent.mkdir(parents=True, exist_ok=True)
+        r.figure.savefig(args.plot, dpi=110)
+        print(f"figure: {args.plot}")
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     args.data = args.file if args.file is not None else args.data
-    return guarded(lambda: _describe(args))
-
-
-def _describe(args) -> None:
-    scenario = scenario_from(args)
-    dataset, data_path = load_data(args, get_preset("fast").data, progress=not args.no_progress)
-    if scenario is not None:
-        scenario.validate(dataset)
-    print(report(dataset, data_path, scenario))
-    for line in sampling_warnings(dataset, dataset.configurations):
-        print(f"warning: {line}", file=sys.stderr)
-    if args.plot is not None:
-        from .plots import plot_data_ranges
-
-        args.plot.parent.mkdir(parents=True, exist_ok=True)
-        plot_data_ranges(dataset, scenario).savefig(args.plot, dpi=110)
-        print(f"figure: {args.plot}")
+    return guarded(lambda: run(args))
 
 
 if __name__ == "__main__":

@@ -26,21 +26,23 @@ import numpy as np
 import torch
 
 from . import __version__
-from .config import ACTIVE_LABEL_SELECTIONS, Preset, from_dict, get_preset, to_dict, with_overrides
+from .config import Preset, from_dict, get_preset, to_dict, with_overrides
+from .data.checks import finite_measurements
 from .data.labelling import with_target_labels
 from .data.scaling import Scalers, scaler_from_dict
 from .data.scenarios import Scenario
 from .data.schema import DataError, RobotDataset, provenance
-from .device import resolve_device
-from .evaluate import evaluate, predict_series, predict_windows
+from .training.device import resolve_device
+from .evaluation.point import evaluate, predict_series, predict_windows
 from .evaluation.predictive import series_posterior
-from .evaluation.scores import gaussian_coverage
+from .evaluation.states import domain_coverage
 from .methods import DSVB_TRAINERS, REGISTRY, MethodSpec, get_spec, label_of
-from .pipeline import (
-    Prepared, check_checkpoint, check_shapes, fine_tune_windows, label_target, posterior_scores, prepare, read_torch_file,
-    training_windows, unlabelled_target,
-)
-from .train import FitState, fit, make_method, save_atomic, seed_everything
+from .training.checkpoints import check_checkpoint, check_shapes, read_torch_file, save_atomic
+from .training.logs import EpochLog
+from .training.loop import seed_everything
+from .training.pipeline import Prepared, label_target, posterior_scores, prepare
+from .training.stages import continue_training, train_stages
+from .training.plans import make_plan
 
 MODEL_FORMAT = "dsvb_pyro.model/1"
 
@@ -54,7 +56,7 @@ class Prediction:
 
 
 class NotFittedError(RuntimeError):
-    pass
+    """An estimator asked to predict, evaluate or save before it was fitted or loaded."""
 
 
 class Estimator:
@@ -71,7 +73,7 @@ class Estimator:
         self.seed = int(seed)
         self.device = resolve_device(device)
         self.train = dict(train or {})
-        self.method = None
+        self.plan = None
 
     # ------------------------------------------------------------------ identity
     @property
@@ -89,7 +91,7 @@ class Estimator:
     @property
     def label(self) -> str:
         """The method's label for the settings it trains (or was trained) with (methods.label_of)."""
-        return label_of(self.trainer, self.rnn, (self.preset if self.method is not None else self.settings(self.preset)).train)
+        return label_of(self.trainer, self.rnn, (self.preset if self.plan is not None else self.settings(self.preset)).train)
 
     def label_for(self, preset: Preset) -> str:
         return label_of(self.trainer, self.rnn, self.settings(preset).train)
@@ -99,31 +101,64 @@ class Estimator:
         return self.trainer in DSVB_TRAINERS
 
     @property
+    def std_scale(self) -> np.ndarray:
+        """The factor of each state's predictive std that calibrates the model's intervals (``calibrate``;
+        ones where it was not calibrated)."""
+        self._check_fitted()
+        factors = (getattr(self, "meta", None) or {}).get("std_scale")
+        return np.asarray(factors, dtype=np.float64) if factors else np.ones(len(self.state_names))
+
+    @property
     def net(self) -> torch.nn.Module:
         """The trained network (models.dsvb.DSVB, or models.baselines.RecurrentRegressor)."""
         self._check_fitted()
-        return self.method.net
+        return self.plan.net
 
     def _check_fitted(self) -> None:
-        if self.method is None:
+        if self.plan is None:
             raise NotFittedError(f"this {self.spec.label} estimator is not fitted: call fit(dataset, scenario) or Estimator.load(dir)")
 
     def __repr__(self) -> str:
-        state = "fitted" if self.method is not None else "not fitted"
+        state = "fitted" if self.plan is not None else "not fitted"
         return f"Estimator({self.spec.label!r}, preset={self.preset.name!r}, seed={self.seed}, device={str(self.device)!r}; {state})"
 
     # ------------------------------------------------------------------ training
     def fit(self, dataset: RobotDataset, scenario: Scenario, out_dir: Path | None = None, resume: bool = False,
-            progress: bool = True) -> "Estimator":
-        """Scale and window `dataset` for `scenario` (pipeline.prepare), then train (:meth:`fit_prepared`)."""
-        return self.fit_prepared(prepare(dataset, scenario, self.settings(self.preset)), out_dir, resume, progress)
+            progress: bool = True, log_dir: Path | None = None) -> "Estimator":
+        """Scale and window `dataset` for `scenario`, then train.
+
+        Parameters
+        ----------
+        dataset : RobotDataset
+            The recordings (``read_table``, ``simulate``).
+        scenario : Scenario
+            Which configurations are the labelled source and which the target (``get_scenario``,
+            ``custom_scenario``).
+        out_dir : path, optional
+            Folder for the checkpoint of every epoch and ``history.json``; with `resume`, training
+            continues from its checkpoint.
+        resume : bool
+            Continue from the checkpoint in `out_dir`.
+        progress : bool
+            Progress bars and one line per epoch on stderr.
+        log_dir : path, optional
+            Also write every epoch's numbers as TensorBoard scalars under ``log_dir/<label>``.
+
+        Returns
+        -------
+        Estimator
+            self, fitted.
+        """
+        return self.fit_prepared(prepare(dataset, scenario, self.settings(self.preset)), out_dir, resume, progress, log_dir)
 
     def fit_prepared(self, prep: Prepared, out_dir: Path | None = None, resume: bool = False,
-                     progress: bool = True) -> "Estimator":
+                     progress: bool = True, log_dir: Path | None = None, on_epoch=None) -> "Estimator":
         """Train on windows prepared once for several methods (the CLI and the grid share them).
 
-        With `out_dir`, every epoch is checkpointed there (``checkpoint.pt``) and `resume`
-        continues from it. With ``label_select="uncertain"`` (or ``"diverse"``) DSVB trains half
+        With `out_dir`, every epoch is checkpointed there (``checkpoint.pt``), logged in its
+        ``history.json`` (and as TensorBoard scalars under `log_dir`), and `resume`
+        continues from it; `on_epoch` is called with each epoch's record once it is checkpointed.
+        With ``label_select="uncertain"`` (or ``"diverse"``) DSVB trains half
         its epochs zero-shot, labels the target seconds it chooses by its posterior and trains on; `prep`
         then holds those labels, so that methods trained after it on `prep` get the same ones.
         """
@@ -131,52 +166,56 @@ class Estimator:
         preset = self.settings(prep.preset)
         prep_m = dataclasses.replace(prep, preset=preset) if preset != prep.preset else prep
         ds, t = prep.dataset, preset.train
-        m = make_method(self.trainer, ds.n_y, ds.n_x, preset.model, t, rnn=self.rnn, device=self.device)
+        m = make_plan(self.trainer, ds.n_y, ds.n_x, preset.model, t, rnn=self.rnn, device=self.device)
         ck = Path(out_dir) / "checkpoint.pt" if out_dir is not None else None
         if resume and ck is not None and ck.exists():
             check_checkpoint(ck, m)
         t0 = time.perf_counter()
-        common = dict(seed=self.seed, resume=resume, progress=progress,
-                      data_provenance=provenance(ds.meta))
-        self.preset, self.scenario, self.scalers, self.method, self.prep = preset, prep.scenario, prep.scalers, m, prep_m
+        log = EpochLog(out_dir, self.label_for(prep.preset), log_dir, on_epoch=on_epoch)
+        common = dict(seed=self.seed, resume=resume, progress=progress, data_provenance=provenance(ds.meta), log=log)
+        self.preset, self.scenario, self.scalers, self.plan, self.prep = preset, prep.scenario, prep.scalers, m, prep_m
         self._names_from(ds)
-        epochs_before = 0
-        # dsvb-ft trains as DSVB into its pretraining checkpoint, then adapts on the target (_adapt).
-        ck_main = ck.with_name("checkpoint_pretrain.pt") if ck is not None and self.trainer == "dsvb-ft" else ck
-        active = t.target_label_s > 0 and t.label_select in ACTIVE_LABEL_SELECTIONS and prep.target_labels is None
-        if self.trainer == "dsvb-ft" and t.target_label_s > 0 and not t.pretrain_labels:
-            # Labels after pretraining: the first stage is zero-shot; the labelled seconds enter in the adaptation.
-            zero_shot = prep_m if prep_m.target_labels is None else unlabelled_target(prep_m)  # active: not labelled yet
-            state = fit(m, zero_shot.windows, dataclasses.replace(t, labelled_share=0.0), checkpoint=ck_main,
-                        val_windows=zero_shot.val_windows, **common)
-            if active:
-                prep_m = self.label_by_posterior(prep, preset)
-        elif active and self.trainer != "oracle":
-            if self.trainer not in DSVB_TRAINERS:
-                raise DataError(f"--label-select {t.label_select} picks the target seconds with DSVB's posterior: train dsvb "
-                                f"before {self.trainer} (fit --method dsvb {self.trainer}) so that {self.trainer} gets the same labels")
-            # Active labelling: half the epochs zero-shot, then label the seconds the posterior picks and train on.
-            half = max(1, t.epochs // 2)
-            ck0 = ck.with_name("checkpoint_zero_shot.pt") if ck is not None else None
-            first = fit(m, prep_m.windows, dataclasses.replace(t, epochs=half, min_source_batches=t.min_source_batches // 2),
-                        checkpoint=ck0, val_windows=prep_m.val_windows, **common)
-            prep_m = self.label_by_posterior(prep, preset)
-            epochs_before = first.epoch
-            rest = dataclasses.replace(t, epochs=max(1, t.epochs - half), min_source_batches=t.min_source_batches - t.min_source_batches // 2)
-            state = fit(m, prep_m.windows, rest, checkpoint=ck_main,
-                        val_windows=prep_m.val_windows, **common)
-        elif self.trainer == "gru-ft":
-            state, epochs_before = self._fine_tune(m, prep_m, ck, common)
-        else:
-            state = fit(m, training_windows(prep_m, self.trainer), t, checkpoint=ck_main, val_windows=prep_m.val_windows, **common)
-        if self.trainer == "dsvb-ft":
-            epochs_before += state.epoch
-            state = self._adapt(m, prep_m, ck, common)
-        self.prep, self.fit_state = prep_m, state
-        self.meta = {"seed": self.seed, "train_seconds": time.perf_counter() - t0, "epochs_completed": epochs_before + state.epoch,
-                     "best_epoch": state.best_epoch if state.best_epoch < 0 else epochs_before + state.best_epoch}
+        state, epochs_before, prep_m = train_stages(self.trainer, self.label, m, prep_m, ck, common,
+                                                    lambda: self.label_by_posterior(prep, preset))
+        log.close()
+        self.prep, self.fit_state, self.history = prep_m, state, log.records
+        train_s = time.perf_counter() - t0
+        steps = sum(int(r.get("steps", 0)) for r in log.records)
+        self.meta = {"seed": self.seed, "train_seconds": train_s, "epochs_completed": epochs_before + state.epoch,
+                     "best_epoch": state.best_epoch if state.best_epoch < 0 else epochs_before + state.best_epoch,
+                     # what the training cost: this process's wall time (a resumed run: since it resumed), the
+                     # optimiser steps of every stage, the torch threads and the device
+                     "cost": {"train_s": round(train_s, 3), "steps": steps, "steps_per_s": round(steps / train_s, 3) if train_s > 0 else None,
+                              "threads": torch.get_num_threads(), "device": str(self.device)}}
         if prep_m.target_labels is not None:
             self.meta["target_labels"] = prep_m.target_labels
+        return self
+
+    def adapt(self, prep: Prepared, joint_epochs: int, out_dir: Path | None = None, resume: bool = False,
+              progress: bool = True, log_dir: Path | None = None, on_epoch=None) -> "Estimator":
+        """Continue this fitted model on `prep` (its source and a new target, scaled with this model's scalers).
+
+        DSVB: `joint_epochs` epochs of its own objective on the source and the new target windows (the
+        adversarial term sees the new configuration), then, where the target holds labelled seconds,
+        the adaptation stage of ``dsvb+-ft`` on the target windows alone. A regressor: fine-tuned on the
+        labelled target windows (which it needs). The model then holds the new scenario.
+        """
+        self._check_fitted()
+        t = dataclasses.replace(prep.preset.train, epochs=max(1, int(joint_epochs)), min_source_batches=0)
+        prep = dataclasses.replace(prep, preset=dataclasses.replace(prep.preset, train=t))
+        ck = Path(out_dir) / "checkpoint.pt" if out_dir is not None else None
+        log = EpochLog(out_dir, self.label, log_dir, on_epoch=on_epoch)
+        common = dict(seed=self.seed, resume=resume, progress=progress, data_provenance=provenance(prep.dataset.meta), log=log)
+        t0 = time.perf_counter()
+        state, before = continue_training(self.plan, prep, self.has_posterior, self.label, ck, common)
+        log.close()
+        train_s = time.perf_counter() - t0
+        steps = sum(int(r.get("steps", 0)) for r in log.records)
+        self.scenario, self.prep, self.fit_state, self.history = prep.scenario, prep, state, log.records
+        self.meta = {**self.meta, "adapted": {"epochs": before + state.epoch, "train_seconds": train_s,
+                                              "target_labels": prep.target_labels},
+                     "cost": {"train_s": round(train_s, 3), "steps": steps, "steps_per_s": round(steps / train_s, 3) if train_s > 0 else None,
+                              "threads": torch.get_num_threads(), "device": str(self.device)}}
         return self
 
     def label_by_posterior(self, prep: Prepared, preset: Preset) -> Prepared:
@@ -192,36 +231,6 @@ class Estimator:
         prep.__dict__.update(labelled.__dict__)
         return dataclasses.replace(labelled, preset=preset)
 
-    @staticmethod
-    def _fine_tune(m, prep: Prepared, ck: Path | None, common: dict) -> tuple[FitState, int]:
-        """Pretrain on the source windows, then fine-tune on the target windows that hold labels."""
-        t = prep.preset.train
-        source, target = fine_tune_windows(prep)
-        if not len(target):
-            raise DataError("gru-ft fine-tunes on labelled target seconds: give some (--target-labels SECONDS, "
-                            "or --set target_label_s=SECONDS in the grid)")
-        ck0 = ck.with_name("checkpoint_pretrain.pt") if ck is not None else None
-        pre = fit(m, source, t, checkpoint=ck0, val_windows=prep.val_windows, **common)
-        return Estimator._second_stage(m, target, t, t.finetune_epochs, t.finetune_lr, ck, common), pre.epoch
-
-    @staticmethod
-    def _adapt(m, prep: Prepared, ck: Path | None, common: dict) -> FitState:
-        """Adapt a trained DSVB on every target window: the labelled seconds through their labels, the
-        unlabelled windows through the ELBO alone. One domain, so no adversarial term."""
-        t = prep.preset.train
-        m.adversarial = False
-        target = prep.windows.subset(np.flatnonzero(prep.windows.domain == 0))
-        return Estimator._second_stage(m, target, t, t.adapt_epochs, t.adapt_lr, ck, common)
-
-    @staticmethod
-    def _second_stage(m, windows, t, epochs: int, lr: float, ck: Path | None, common: dict) -> FitState:
-        """Train on for `epochs` on `windows` (target windows alone: no share to give the labelled ones) at
-        step size `lr`, without early stopping (no labelled target data is left to validate on)."""
-        for group in m.opt.param_groups:  # a fresh start of the optimiser's step size; a resumed one keeps its own
-            group["lr"] = lr
-        tune = dataclasses.replace(t, epochs=epochs, min_source_batches=0, patience=0, labelled_share=0.0)  # exactly `epochs`
-        return fit(m, windows, tune, checkpoint=ck, **common)
-
     def _names_from(self, ds: RobotDataset) -> None:
         self.measurement_names, self.measurement_units = tuple(ds.measurement_names), tuple(ds.measurement_units)
         self.state_names, self.state_units = tuple(ds.state_names), tuple(ds.state_units)
@@ -231,7 +240,7 @@ class Estimator:
     def predict_scaled(self, y_scaled: torch.Tensor) -> torch.Tensor:
         """Scaled states [B, T, n_x] of scaled measurement windows [B, T, n_y] (the test-time rule)."""
         self._check_fitted()
-        return self.method.predict(y_scaled)
+        return self.plan.predict(y_scaled)
 
     def _scaled_series(self, y: np.ndarray) -> np.ndarray:
         y = np.asarray(y, dtype=np.float64)
@@ -240,22 +249,39 @@ class Estimator:
                             f"or [N, T, {len(self.measurement_names)}] ({', '.join(self.measurement_names)})")
         return self.scalers.y.transform(y.reshape(-1, y.shape[-1])).reshape(y.shape).astype(np.float32)
 
-    def predict(self, y: np.ndarray, whole: bool = False) -> Prediction:
-        """States of measurements `y` in physical units.
+    def predict(self, y: np.ndarray, whole: bool = False, full: bool = False, nan: str = "error") -> Prediction:
+        """States of measurements in physical units.
 
-        `y` [T, n_y], a recording: windows of the training length stitched as at test time
-        (T' = seq_len + (W - 1) * eval_stride), or with `whole` one pass over all of it.
-        `y` [N, T, n_y]: N windows, each filtered from a fresh memory.
+        Parameters
+        ----------
+        y : array, [T, n_y] or [N, T, n_y]
+            Raw measurements in the training data's units and order (``measurement_names``). [T, n_y] is
+            a recording: windows of the training length stitched as at test time (T' = seq_len + (W - 1)
+            * eval_stride); [N, T, n_y] are N windows, each filtered from a fresh memory.
+        whole : bool
+            One pass over the whole recording instead of stitched windows.
+        full : bool
+            A prediction for every sample of the recording (T' = T), see ``predict_series``.
+        nan : {"error", "ffill"}
+            A NaN measurement is refused (DataError naming the sample) or takes the last finite value
+            before it ("ffill"); a NaN never turns silently into a NaN state.
+
+        Returns
+        -------
+        Prediction
+            ``loc`` [T', n_x] and, for DSVB, ``scale`` [T', n_x] (None for the point-estimate baselines).
         """
         self._check_fitted()
+        y = finite_measurements(np.asarray(y, dtype=np.float64), nan, self.measurement_names)
         y_s, t, xs = self._scaled_series(y), self.preset.train, self.scalers.x
         if self.has_posterior:
             def rule(part):
-                out = self.method.net.posterior_mean(part.to(self.device))
+                out = self.net.posterior_mean(part.to(self.device))
                 return torch.cat([out["loc"], out["scale"]], dim=-1)
         else:
             rule = self.predict_scaled
-        out = predict_windows(rule, y_s) if y_s.ndim == 3 else predict_series(rule, y_s, t.seq_len, t.eval_stride, whole=whole)
+        out = (predict_windows(rule, y_s) if y_s.ndim == 3 else
+               predict_series(rule, y_s, t.seq_len, t.eval_stride, whole=whole, full=full))
         n_x = len(self.state_names)
         loc = xs.inverse_transform(out[..., :n_x].reshape(-1, n_x)).reshape(*out.shape[:-1], n_x)
         if not self.has_posterior:
@@ -272,7 +298,7 @@ class Estimator:
         y_s = self._scaled_series(y)
         if y_s.ndim != 2:
             raise DataError(f"sample_posterior takes one recording [T, n_y], got shape {list(np.shape(y))}")
-        s = series_posterior(self.method.net, y_s, int(num_samples), t.seq_len, t.eval_stride, whole=whole, seed=seed)["samples"]
+        s = series_posterior(self.net, y_s, int(num_samples), t.seq_len, t.eval_stride, whole=whole, seed=seed)["samples"]
         n_x = s.shape[-1]
         return self.scalers.x.inverse_transform(s.reshape(-1, n_x)).reshape(s.shape)
 
@@ -298,19 +324,7 @@ class Estimator:
         self._check_fitted()
         if not self.has_posterior:
             raise DataError(f"{self.label} gives a point estimate, no interval to cover the states; use a DSVB method")
-        data = self._data_or(dataset, "coverage")
-        out = {}
-        for domain, cfgs in (("source", self.scenario.source), ("target", self.scenario.target)):
-            parts = []
-            for cfg in cfgs:
-                rec = data.get(cfg, split)
-                pred = self.predict(rec.y)
-                n = len(pred.loc)
-                parts.append((pred.loc, pred.scale, np.where(rec.mask[:n], rec.x[:n], 0.0), rec.mask[:n]))
-            loc, scale, truth, mask = (np.concatenate(a) for a in zip(*parts))
-            out[domain] = {g: gaussian_coverage(loc[:, list(idx)], scale[:, list(idx)], truth[:, list(idx)], level, mask[:, list(idx)])
-                           for g, idx in self.state_groups.items()}
-        return out
+        return domain_coverage(self, self._data_or(dataset, "coverage"), level, split)
 
     # ------------------------------------------------------------------ persistence
     def save(self, out_dir: Path) -> Path:
@@ -331,7 +345,7 @@ class Estimator:
             "state_units": list(self.state_units),
             "state_groups": json.dumps({k: list(v) for k, v in self.state_groups.items()}),
             "scalers": {"y": self.scalers.y.to_dict(), "x": self.scalers.x.to_dict()},
-            "modules": {k: m.state_dict() for k, m in self.method.modules.items()},
+            "modules": {k: m.state_dict() for k, m in self.plan.modules.items()},
             "meta": json.dumps(self.meta),
         }
         path = Path(out_dir) / "model.pt"
@@ -357,12 +371,12 @@ class Estimator:
             spec = REGISTRY.get(label) or MethodSpec(label, d["method"], d["rnn"])
             est = cls(spec, preset=preset, seed=json.loads(d["meta"]).get("seed", 0), device=device)
             est.preset = preset  # as trained: the method's settings are in it already
-            m = make_method(d["method"], d["n_y"], d["n_x"], preset.model, preset.train, rnn=d["rnn"], device=est.device)
+            m = make_plan(d["method"], d["n_y"], d["n_x"], preset.model, preset.train, rnn=d["rnn"], device=est.device)
             check_shapes(path, d["modules"], m, "model file", "train it again")
             for k, mod in m.modules.items():
                 mod.load_state_dict(d["modules"][k])
                 mod.eval()
-            est.method, est.prep, est.fit_state = m, None, None
+            est.plan, est.prep, est.fit_state = m, None, None
             est.scenario = Scenario(sc["name"], tuple(sc["source"]), tuple(sc["target"]), sc.get("number"))
             est.scalers = Scalers(scaler_from_dict(d["scalers"]["y"]), scaler_from_dict(d["scalers"]["x"]))
             est.measurement_names, est.state_names = tuple(d["measurement_names"]), tuple(d["state_names"])

@@ -7,7 +7,9 @@ the tables, the estimator (``Estimator("dsvb-gru")``). A label is made of
   (recurrent regressors trained with MSE on labelled elements), ``oracle`` (a GRU that also sees
   every target label: the upper reference), ``gru-ft`` (a GRU pretrained on the source and
   fine-tuned on the labelled target seconds), ``dsvb-ft`` (DSVB, then adapted on every target
-  window: the labelled seconds through their labels, the rest through the ELBO);
+  window: the labelled seconds through their labels, the rest through the ELBO), ``dann`` (the GRU
+  with a gradient-reversal domain classifier on its hidden states, models/dann.py) and ``dann-ft``
+  (DANN, then fine-tuned on the labelled target seconds);
 - the memory cell of DSVB (``rnn``), and
 - the training settings that make a variant (``train``: e.g. ``adv_weight=0`` for the ablation
   without the adversarial term, ``posterior_label_weight`` for DSVB+).
@@ -22,16 +24,19 @@ from dataclasses import dataclass, field
 
 from .config import ConfigError, TrainConfig
 
-#: alpha of DSVB+ (labels supervise the encoder mean too, docs/model.md), chosen on the development data:
-#: scenario 1, data seed 1, `fast`, standard scaling: DSVB/GRU source force RMSE 2.9x at alpha 0, 0.99x at 10.
-#: Zero-shot, alpha 100 beats 10 and 1000 on the development data (docs/results.md, "A larger alpha");
-#: the committed grids of labelled target seconds ran this label at 10, which it keeps so that their rows
-#: stay what they say (alpha 100: posterior_label_weight=100, which the grid's preset column then names).
-DSVB_PLUS_ALPHA = 10.0
+#: alpha of DSVB+ (labels supervise the encoder mean too, docs/model.md), chosen on the development data
+#: (simulator data seed 1 and a development arm table, zero-shot): 100 gave the lower error than 10 and 1000
+#: (docs/results.md). Rows of the committed grids written by versions before 0.5.0 ran `dsvb+` at alpha 10 without
+#: naming it in their preset; the report reads them so (experiments/store.row_alpha).
+DSVB_PLUS_ALPHA = 100.0
+#: The alpha of `dsvb+` in rows written by versions before 0.5.0.
+DSVB_PLUS_ALPHA_BEFORE_0_5 = 10.0
 
-TRAINERS = ("dsvb", "gru", "lstm", "oracle", "gru-ft", "dsvb-ft")
+TRAINERS = ("dsvb", "gru", "lstm", "oracle", "gru-ft", "dsvb-ft", "dann", "dann-ft")
 #: The trainers whose models are DSVB (a state posterior, a discriminator).
 DSVB_TRAINERS = ("dsvb", "dsvb-ft")
+#: The trainers of DANN-GRU (a regressor whose features are made domain-invariant on every window).
+DANN_TRAINERS = ("dann", "dann-ft")
 
 
 @dataclass(frozen=True)
@@ -57,11 +62,14 @@ _SPECS = (
     MethodSpec("gru-ft", "gru-ft", "gru", summary="GRU pretrained on the source, then fine-tuned on the labelled target seconds"),
     MethodSpec("dsvb+-gru-ft", "dsvb-ft", "gru", {"posterior_label_weight": DSVB_PLUS_ALPHA},
                "DSVB+-GRU, then adapted on every target window: labelled seconds by their labels, the rest by the ELBO"),
+    MethodSpec("dann-gru", "dann", "gru", summary="the GRU with a gradient-reversal domain classifier on its hidden states (DANN)"),
+    MethodSpec("dann-gru-ft", "dann-ft", "gru", summary="DANN-GRU, then fine-tuned on the labelled target seconds"),
 )
 REGISTRY: dict[str, MethodSpec] = {s.label: s for s in _SPECS}
 LABELS = tuple(REGISTRY)
 #: Display order of the tables: the paper's (LSTM, DSVB-LSTM, GRU, DSVB-GRU), then the ablations and variants.
-DISPLAY_ORDER = ("lstm", "dsvb-lstm", "gru", "dsvb-gru", "dsvb-gru-nodat", "oracle-gru", "dsvb+-gru", "dsvb+-lstm", "gru-ft", "dsvb+-gru-ft")
+DISPLAY_ORDER = ("lstm", "dsvb-lstm", "gru", "dsvb-gru", "dsvb-gru-nodat", "oracle-gru", "dann-gru", "dsvb+-gru", "dsvb+-lstm",
+                 "gru-ft", "dann-gru-ft", "dsvb+-gru-ft")
 #: What the Table I grid runs without --methods: the paper's methods and the two ablations.
 TABLE1_METHODS = ("gru", "lstm", "dsvb-gru", "dsvb-lstm", "dsvb-gru-nodat", "oracle-gru")
 
@@ -69,12 +77,11 @@ TABLE1_METHODS = ("gru", "lstm", "dsvb-gru", "dsvb-lstm", "dsvb-gru-nodat", "ora
 ALL_LABELS = tuple(dict.fromkeys([*LABELS, *(f"dsvb{plus}-{rnn}{nodat}{ft}" for plus in ("", "+") for rnn in ("gru", "lstm")
                                               for nodat in ("", "-nodat") for ft in ("", "-ft"))]))
 
-#: The names a run folder's method subfolders may have: every label, and `oracle`, where older
-#: versions saved the oracle (a point-estimate model like the other non-DSVB labels).
-RUN_FOLDERS = (*ALL_LABELS, "oracle")
+#: The names a run folder's method subfolders may have: every label.
+RUN_FOLDERS = ALL_LABELS
 
 #: `python -m dsvb_pyro.fit --method` choices; with `--rnn` they name a label (:func:`fit_label`).
-FIT_CHOICES = ("dsvb", "dsvb+", "gru", "lstm", "oracle", "gru-ft", "dsvb+-ft")
+FIT_CHOICES = ("dsvb", "dsvb+", "gru", "lstm", "oracle", "gru-ft", "dsvb+-ft", "dann-gru", "dann-gru-ft")
 
 
 def get_spec(label: str) -> MethodSpec:
@@ -114,6 +121,8 @@ def label_of(trainer: str, rnn: str, train: TrainConfig) -> str:
         return f"dsvb{plus}-{rnn}" + ("-nodat" if train.adv_weight == 0 else "") + ("-ft" if trainer == "dsvb-ft" else "")
     if trainer == "oracle":
         return "oracle-gru"
+    if trainer in ("dann", "dann-ft"):
+        return "dann-gru" + ("-ft" if trainer == "dann-ft" else "")
     if trainer not in TRAINERS:
         raise ConfigError(f"unknown trainer {trainer!r}; choose from {', '.join(TRAINERS)}")
     return trainer

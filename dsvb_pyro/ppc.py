@@ -13,139 +13,12 @@ import argparse
 import json
 import os
 import sys
-import time as _time
 from pathlib import Path
 
-import torch
-
-from .atomic import write_json
-from .data.schema import DataError
-from .data_options import add_trust_option
-from .evaluation.arviz_export import ppc_summary, to_inference_data
-from .evaluation.calibration import RELIABILITY_LEVELS, calibration_table
-from .evaluation.checkpoint import find_model_dirs, resolve_dataset
-from .evaluation.predictive import posterior_predictive, ppc_windows, prior_predictive
-from .exits import Parser, EPILOG, guarded, int_range, positive_int, seed_type
-from .device import device_arg, resolve_device
-
-
-def markdown_table(frame) -> str:
-    """A markdown table (``DataFrame.to_markdown``); floats with 3 decimals, NaN (undefined, e.g. a point estimate's coverage) as n/a."""
-    # tabulate's `missingval` stands in for None only, so NaN becomes None first
-    return frame.astype(object).where(frame.notna(), None).to_markdown(index=False, floatfmt=".3f", missingval="n/a")
-
-
-def run_ppc(
-    checkpoint,
-    out,
-    data=None,
-    num_samples: int = 100,
-    windows: int = 8,
-    seed: int = 0,
-    stride: int | None = None,
-    whole: bool = False,
-    figures: bool = True,
-    progress: bool = False,
-    trust_pickle: bool | None = None,
-    device="cpu",
-) -> dict:
-    """Everything the CLI writes: netCDF, PPC summary, calibration table, recalibration factors, figures.
-
-    The draws are made on `device` (the models load there); results are moved to the CPU.
-    Returns a dict of paths and the tables (pandas).
-    """
-    from .estimator import Estimator
-
-    if num_samples < 2:
-        raise DataError(f"--samples must be >= 2, got {num_samples}")
-    if windows < 1:
-        raise DataError(f"--windows must be >= 1, got {windows}")
-    if stride is not None and stride < 1:
-        raise DataError(f"--stride must be >= 1, got {stride}")
-    t0 = _time.perf_counter()
-    dsvb_dir, baseline_dirs = find_model_dirs(Path(checkpoint))
-    loaded = Estimator.load(dsvb_dir, device=device)
-    if not loaded.has_posterior:
-        raise DataError(f"{dsvb_dir} holds a {loaded.label!r} model; the predictive checks need a DSVB checkpoint")
-    dataset, data_path = resolve_dataset(loaded, dsvb_dir, data, progress=progress, trust_pickle=trust_pickle)
-    if tuple(dataset.state_names) != tuple(loaded.state_names) or tuple(dataset.measurement_names) != tuple(loaded.measurement_names):
-        raise DataError(f"data {data_path} have states/measurements {dataset.state_names[:3]}.../{dataset.measurement_names}, "
-                        f"the model {loaded.state_names[:3]}.../{loaded.measurement_names}")
-    loaded.scenario.check_present(dataset)
-    baselines = {}
-    for lbl, d in baseline_dirs.items():
-        try:
-            baselines[lbl] = Estimator.load(d, device=device)
-        except Exception as exc:  # a broken sibling should not stop the checks of the DSVB model
-            print(f"warning: skipping baseline {d.name}: {' '.join(str(exc).split())}", file=sys.stderr)
-    out = Path(out)
-    (out / "figures").mkdir(parents=True, exist_ok=True)
-    net = loaded.method.net
-    net.eval()
-
-    from tqdm.auto import tqdm
-
-    stages = ["posterior predictive", "prior predictive", "calibration"] + (["figures"] if figures else [])
-    bar = tqdm(total=len(stages), desc="ppc", unit="stage", file=sys.stderr, disable=not progress, leave=False)
-
-    def stage(i: int) -> None:
-        if i:
-            bar.update(1)
-        if i < len(stages):
-            bar.set_description(f"ppc: {stages[i]} ({num_samples} draws)")
-
-    stage(0)
-    win = ppc_windows(dataset, loaded, "Test", windows)
-    post = posterior_predictive(net, win.y_scaled, num_samples, seed=seed)
-    stage(1)
-    prior = prior_predictive(net, num_samples, len(win.y), win.y.shape[1], seed=seed + 1)
-    idata = to_inference_data(loaded, win, post, prior)
-    idata.attrs.update({"checkpoint": str(dsvb_dir), "data": data_path, "seed": seed, "scenario": loaded.scenario.name,
-                        "note": "physical units; observed y are the measurements as the model sees them (scaled, clipped to the source range where the scaler clips, mapped back)"})
-    nc = out / "ppc.nc"
-    idata.to_netcdf(str(nc))
-    summary = ppc_summary(idata)
-    summary.to_csv(out / "ppc_summary.csv", index=False)
-    (out / "ppc_summary.md").write_text(markdown_table(summary) + "\n")
-
-    stage(2)
-    cal = calibration_table(loaded, dataset, num_samples, seed, stride=stride, whole=whole, baselines=baselines)
-    stage(3)
-    cal.table.to_csv(out / "calibration.csv", index=False)
-    scope = "whole sequences" if whole else f"windows of {loaded.preset.train.seq_len} at stride {cal.stride}, stitched"
-    head = (f"Calibration of the state posterior on the Test split ({scope}; {num_samples} samples; seed {seed}); "
-            f"checkpoint {dsvb_dir}; recalibration fitted on {cal.recalibration.fitted_on_}\n\n")
-    (out / "calibration.md").write_text(head + markdown_table(cal.table.drop(columns=["note"])) + "\n\nNotes:\n\n"
-                                        + "\n".join(f"- {m}: {n}" for m, n in dict(zip(cal.table["method"], cal.table["note"])).items()) + "\n")
-    write_json(out / "recalibration.json", cal.recalibration.to_dict())
-    paths = {"netcdf": nc, "ppc_summary": out / "ppc_summary.csv", "calibration": out / "calibration.csv",
-             "calibration_md": out / "calibration.md", "recalibration": out / "recalibration.json"}
-    if figures:
-        from . import plots
-
-        plt = plots.pyplot()
-
-        figs = {
-            "ppc_kde": plots.plot_ppc_density(idata),
-            "ppc_timeseries": plots.plot_ppc_timeseries(idata),
-            "reliability": plots.plot_reliability(cal.reliability, RELIABILITY_LEVELS),
-            "state_bands": plots.plot_state_bands(cal.series, loaded.state_names, loaded.state_units, loaded.state_groups),
-        }
-        for name, fig in figs.items():
-            p = out / "figures" / f"{name}.png"
-            fig.savefig(p, dpi=110, bbox_inches="tight")
-            plt.close(fig)
-            paths[name] = p
-        stage(4)
-    bar.close()
-    write_json(out / "ppc.json", {
-        "checkpoint": str(dsvb_dir), "data": data_path, "samples": num_samples, "windows_per_configuration": windows, "seed": seed,
-        "stride": cal.stride, "whole": whole, "recalibration": cal.recalibration.to_dict(),
-        "recalibration_held_out": cal.held_out,
-        "diagnostic_factor_for_90pct_on_test": cal.factor_needed, "seconds": round(_time.perf_counter() - t0, 1),
-        "files": {k: str(v) for k, v in paths.items()},
-    })
-    return {"paths": paths, "idata": idata, "summary": summary, "calibration": cal, "loaded": loaded}
+from .cli.exits import EPILOG, Parser, guarded, int_range, positive_int, seed_type
+from .cli.options import add_trust_option, device_arg
+from .workflows import ppc as workflow
+from .workflows.ppc import run_ppc  # noqa: F401  (the notebooks' entry)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -170,16 +43,14 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if "OMP_NUM_THREADS" not in os.environ:
+        import torch
+
         torch.set_num_threads(1)  # small recurrent steps: one thread is faster than two on a busy 2-core CPU
     return guarded(lambda: _main(args))
 
 
 def _main(args) -> int:
-    if args.out.exists() and not args.out.is_dir():
-        raise DataError(f"--out {args.out}: is a file, not a folder")
-    res = run_ppc(args.checkpoint, args.out, args.data, args.samples, args.windows, args.seed, args.stride, args.whole,
-                  figures=not args.no_figures, progress=not args.no_progress, trust_pickle=True if args.trust_pickle else None,
-                  device=resolve_device(args.device))
+    res = workflow.run(args)
     cal = res["calibration"]
     pd_opts = {"float_format": lambda v: f"{v:.3f}"}
     print(f"posterior predictive checks ({args.samples} draws) of {res['paths']['netcdf'].parent}:")

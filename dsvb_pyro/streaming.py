@@ -29,21 +29,37 @@ from .data.schema import DataError
 
 
 class StateEstimator:
-    """Per-sample DSVB state estimate from a checkpoint (a model folder with model.pt, or a fitted Estimator).
+    """Per-sample DSVB state estimate: raw measurement in, state mean and std out, physical units.
 
-    particles: None for the mean path (deterministic), or N >= 1 sampled paths.
-    seed: seed of the particles' draws (reset() restarts the same stream).
-    recalibration: optional {group: factor} that multiplies the std of each state group
-        (e.g. the ``gaussian_factors`` of ``dsvb_pyro.ppc``'s recalibration.json).
+    Parameters
+    ----------
+    checkpoint : path
+        A model folder (holding model.pt), or a run folder holding one model.
+    particles : int, optional
+        None for the mean path (deterministic, the paper's test-time rule), or N >= 1 sampled paths.
+    seed : int
+        Seed of the particles' draws (``reset()`` restarts the same stream).
+    recalibration : dict, optional
+        {group: factor} that multiplies the std of each state group (e.g. the ``gaussian_factors`` of
+        ``dsvb_pyro.ppc``'s recalibration.json).
+    model : Estimator, optional
+        A fitted estimator instead of a checkpoint.
+
+    Examples
+    --------
+    >>> est = StateEstimator("runs/arm/dsvb+-gru")   # doctest: +SKIP
+    >>> mean, std = est.step([25.3, 53.2, -0.1])     # doctest: +SKIP
     """
 
     def __init__(self, checkpoint=None, particles: int | None = None, seed: int = 0, recalibration: dict | None = None, *, model=None):
         from .estimator import Estimator
 
-        loaded = model if model is not None else Estimator.load(Path(checkpoint))
+        from .evaluation.checkpoint import find_model
+
+        loaded = model if model is not None else Estimator.load(find_model(Path(checkpoint)))
         if not loaded.has_posterior:
             raise DataError(f"StateEstimator needs a DSVB checkpoint; {checkpoint} holds a {loaded.label!r} model (no posterior)")
-        self._setup(loaded.method.net.vrnn, loaded.scalers, loaded.state_names, loaded.measurement_names, loaded.state_groups, particles, seed, recalibration)
+        self._setup(loaded.net.vrnn, loaded.scalers, loaded.state_names, loaded.measurement_names, loaded.state_groups, particles, seed, recalibration)
         self.loaded = loaded
 
     @classmethod

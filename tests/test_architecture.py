@@ -1,5 +1,6 @@
-"""The layering of docs/architecture.md holds: no import circle, lower layers never import upper ones,
-and no module is long without saying why."""
+"""The layering of docs/architecture.md holds: no import circle, lower layers never import upper ones, a
+command module reaches nothing below but its workflow (and the command-line helpers), the package top
+holds the commands and at most five other modules, and no module is long without saying why."""
 
 import ast
 import sys
@@ -8,18 +9,23 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "dsvb_pyro"
 
 # Layers from the bottom; a module may import its own layer and the ones below (docs/architecture.md).
+COMMANDS = ("fit", "predict", "adapt", "export", "stream", "convert", "describe", "simulate", "ppc", "experiment", "report")
 LAYERS = (
-    ("foundation", ("atomic", "config", "methods")),
+    ("foundation", ("config", "methods", "files")),
     ("data", ("data",)),
     ("models", ("models",)),
-    ("runtime", ("device", "exits")),
-    ("evaluation", ("evaluate", "evaluation")),
-    ("training", ("train", "pipeline")),
+    ("evaluation", ("evaluation",)),
+    ("training", ("training",)),
     ("estimator", ("estimator", "streaming")),
+    ("runs", ("runs",)),
     ("plots", ("plots",)),
     ("experiments", ("experiments",)),
-    ("cli", ("data_options", "fingerprint", "describe", "simulate", "fit", "experiment", "ppc")),
+    ("cli", ("cli",)),
+    ("workflows", ("workflows",)),
+    ("commands", (*COMMANDS, "__main__", "api")),
 )
+#: What the package top may hold besides the commands, __init__ and __main__ (the public core).
+CORE = ("config", "methods", "estimator", "streaming", "api")
 LONG = 400
 
 
@@ -83,6 +89,43 @@ def test_every_module_has_a_layer_and_imports_only_its_own_or_lower_layers():
             if _layer(t) > _layer(m):
                 wrong.append(f"{m} ({LAYERS[_layer(m)][0]}) imports {t} ({LAYERS[_layer(t)][0]})")
     assert not wrong, "\n".join(wrong)
+
+
+def test_a_command_module_reaches_only_its_workflow_and_the_command_line_helpers():
+    """`fit.py` parses, calls workflows.fit and prints: it imports the package's version, cli.*, its own
+    workflow and the public core's names for its choices (config, methods), nothing else of the package."""
+    edges = _imports(_modules())
+    wrong = []
+    for cmd in COMMANDS:
+        allowed = {f"workflows.{cmd}", "config", "methods"}
+        for t in edges.get(cmd, set()):
+            if t and not (t in allowed or t == "cli" or t.startswith("cli.")):
+                wrong.append(f"{cmd} imports {t}")
+    assert not wrong, "\n".join(wrong)
+    assert set(COMMANDS) <= set(_modules()), sorted(set(COMMANDS) - set(_modules()))
+
+
+def test_the_package_top_holds_the_commands_and_at_most_five_other_modules():
+    top = {p.stem for p in PACKAGE.glob("*.py")} - {"__init__", "__main__"}
+    others = top - set(COMMANDS)
+    assert others <= set(CORE) and len(others) <= 5, sorted(others)
+
+
+def test_the_command_rule_finds_a_command_that_reaches_past_its_workflow(tmp_path, monkeypatch):
+    pkg = tmp_path / "dsvb_pyro"
+    (pkg / "workflows").mkdir(parents=True)
+    (pkg / "training").mkdir()
+    for f in ("__init__.py", "workflows/__init__.py", "training/__init__.py", "training/loop.py", "workflows/fit.py"):
+        (pkg / f).write_text("")
+    (pkg / "fit.py").write_text("from .workflows import fit\nfrom .training.loop import x\n")
+    monkeypatch.setattr(sys.modules[__name__], "PACKAGE", pkg)
+    monkeypatch.setattr(sys.modules[__name__], "COMMANDS", ("fit",))
+    try:
+        test_a_command_module_reaches_only_its_workflow_and_the_command_line_helpers()
+    except AssertionError as exc:
+        assert "fit imports training.loop" in str(exc)
+    else:
+        raise AssertionError("the command reaching past its workflow was not found")
 
 
 def test_no_import_circle():

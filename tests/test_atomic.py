@@ -1,6 +1,6 @@
 import pytest
 
-from dsvb_pyro.atomic import atomic_write
+from dsvb_pyro.files.atomic import atomic_write
 
 
 def test_failed_write_keeps_the_old_file_and_leaves_no_temporary(tmp_path):

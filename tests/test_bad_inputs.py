@@ -23,10 +23,10 @@ import pytest
 import torch
 
 from dsvb_pyro import describe, experiment, fit, ppc
-from dsvb_pyro.atomic import write_json
+from dsvb_pyro.files.atomic import write_json
 from dsvb_pyro.data.psf_pickle import write_psf_pickle
 from dsvb_pyro.data.simulator import ensure_simulated
-from dsvb_pyro.data.tidy import write_tidy
+from dsvb_pyro.data.tidy_writer import write_tidy
 
 SMOKE = ["--preset", "smoke", "--no-progress"]
 
@@ -200,19 +200,20 @@ def test_argparse_exit_code_in_a_real_process(tmp_path):
 
 
 def test_overwrite_replaces_a_finished_run(ctx, tmp_path, capsys):
+    """--overwrite removes the old run's files (those its manifest lists) and nothing the user put there."""
     out = _copy_run(ctx, tmp_path)
+    assert (out / "manifest.json").is_file() and (out / "dsvb-gru" / "checkpoint.pt").is_file()
     (out / "lstm").mkdir()
-    (out / "lstm" / "model.pt").write_bytes(b"stale")  # a method the new run does not train
-    (out / "dsvb+-gru-ft").mkdir()
-    (out / "dsvb+-gru-ft" / "checkpoint_pretrain.pt").write_bytes(b"stale")  # the first stage of a two-stage method
+    (out / "lstm" / "model.pt").write_bytes(b"mine")  # the user's file, not in the manifest
     (out / "notes").mkdir()
     (out / "notes" / "metrics.json").write_text("{}")  # not a method folder: left alone
     rc, _, err = call(fit.main, [*SMOKE, "--data", ctx["data"], "--method", "gru", "--epochs", "1", "--out", out, "--overwrite"], capsys)
     assert rc == 0, err
-    assert not (out / "dsvb-gru" / "checkpoint.pt").exists() and not (out / "lstm" / "model.pt").exists()
-    assert not (out / "dsvb+-gru-ft" / "checkpoint_pretrain.pt").exists()
+    assert not (out / "dsvb-gru" / "checkpoint.pt").exists() and not (out / "dsvb-gru" / "model.pt").exists()
+    assert (out / "lstm" / "model.pt").read_bytes() == b"mine"
     assert (out / "notes" / "metrics.json").read_text() == "{}"
     assert json.loads((out / "fingerprint.json").read_text())["methods"] == ["gru"]
+    assert not (out / ".previous-run").exists()
 
 
 def test_resume_refuses_nothing_when_only_epochs_grow(ctx, tmp_path, capsys):
@@ -328,8 +329,8 @@ def test_experiment_bad_input(ctx, tmp_path, capsys, argv, code, needles):
 
 
 def test_experiment_failed_runs_exit_4(ctx, tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(experiment, "run_grid", lambda *a, **k: {"failed": ["S1 gru seed 0"], "done": 0, "skipped": 0})
-    monkeypatch.setattr(experiment, "write_summary", lambda csv: {"md": "m", "tex": "t"})
+    monkeypatch.setattr(experiment.workflow, "run_grid", lambda *a, **k: {"failed": ["S1 gru seed 0"], "done": 0, "skipped": 0})
+    monkeypatch.setattr(experiment.workflow, "write_summary", lambda csv: {"md": "m", "tex": "t"})
     (tmp_path / "runs.csv").write_text("")
     rc, _, err = call(experiment.main, _grid_args(ctx, tmp_path), capsys)
     assert rc == 4
@@ -337,8 +338,8 @@ def test_experiment_failed_runs_exit_4(ctx, tmp_path, capsys, monkeypatch):
 
 
 # ---------------------------------------------------------------------------- internal errors, interruptions
-@pytest.mark.parametrize("main, target", [(fit.main, "dsvb_pyro.fit.run"), (describe.main, "dsvb_pyro.describe._describe"),
-                                          (ppc.main, "dsvb_pyro.ppc._main"), (experiment.main, "dsvb_pyro.experiment._main")],
+@pytest.mark.parametrize("main, target", [(fit.main, "dsvb_pyro.fit.run"), (describe.main, "dsvb_pyro.describe.run"),
+                                          (ppc.main, "dsvb_pyro.ppc._main"), (experiment.main, "dsvb_pyro.workflows.experiment.run")],
                          ids=["fit", "describe", "ppc", "experiment"])
 @pytest.mark.parametrize("exc, code, words", [(RuntimeError("boom"), 1, "internal error: RuntimeError: boom"),
                                               (KeyboardInterrupt(), 130, "interrupted")], ids=["internal", "interrupted"])

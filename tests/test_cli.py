@@ -61,8 +61,8 @@ def test_decoder_without_memory_flag_reaches_the_saved_model(smoke_run):
     assert json.loads((out / "config.json").read_text())["preset"]["model"]["decoder_memory"] is False
     from dsvb_pyro.estimator import Estimator
 
-    vrnn = Estimator.load(out / "dsvb-gru").method.net.vrnn
-    assert vrnn.decoder.affine_layers()[0][0].shape[1] == vrnn.cfg.x_encoding[-1]  # the decoder reads phi_x(x) only
+    vrnn = Estimator.load(out / "dsvb-gru").net.vrnn
+    assert vrnn.decoder.body[0].weight.shape[1] == vrnn.cfg.x_encoding[-1]  # the decoder reads phi_x(x) only
 
 
 def test_resume_of_a_finished_run_gives_the_same_metrics(smoke_run):

@@ -5,8 +5,7 @@ import pytest
 import torch
 
 from dsvb_pyro.data.schema import DataError
-from dsvb_pyro.device import resolve_device
-from dsvb_pyro.models.fused import fused_enabled
+from dsvb_pyro.training.device import resolve_device
 
 
 def test_device_names():
@@ -20,17 +19,12 @@ def test_device_names():
             resolve_device("cuda:0")
 
 
-def test_the_fused_cpu_loops_give_way_off_the_cpu(monkeypatch):
-    monkeypatch.delenv("DSVB_FUSED", raising=False)
-    assert fused_enabled("cpu") and fused_enabled() and not fused_enabled("cuda") and not fused_enabled(torch.device("cuda:1"))
-
-
 def test_a_model_saved_with_one_device_string_loads_with_another(tmp_path):
     from dsvb_pyro.config import get_preset
     from dsvb_pyro.data.scenarios import get_scenario
     from dsvb_pyro.data.simulator import simulate_psf
     from dsvb_pyro.estimator import Estimator
-    from dsvb_pyro.pipeline import prepare
+    from dsvb_pyro.training.pipeline import prepare
 
     prep = prepare(simulate_psf(seed=0, train_len=300, test_len=100), get_scenario(1), get_preset("smoke"))
     y = torch.as_tensor(prep.windows.y[:3])
@@ -38,7 +32,7 @@ def test_a_model_saved_with_one_device_string_loads_with_another(tmp_path):
         m = Estimator(method, seed=0, device="cpu").fit_prepared(prep, progress=False)
         m.save(tmp_path / method)
         loaded = Estimator.load(tmp_path / method, device="auto")
-        assert next(loaded.method.net.parameters()).device == resolve_device("auto")
+        assert next(loaded.net.parameters()).device == resolve_device("auto")
         assert torch.allclose(m.predict_scaled(y).cpu(), loaded.predict_scaled(y).cpu())
 
 

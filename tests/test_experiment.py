@@ -179,8 +179,24 @@ def test_summary_mean_std_and_ratios_match_hand_computation(tmp_path):
     md = s["md"].read_text()
     assert "0.3000 ± 0.1000" in md and "S2: DSVB-GRU target/GRU 0.500" in md and ": met" in md
     assert "0.3000 $\\pm$ 0.1000" in s["tex"].read_text()
-    # resumability keys come from the CSV
-    assert done_keys(csv) == {(2, m, k, "fast") for m in ("gru", "dsvb-gru") for k in range(3)}
+    # resumability keys come from the CSV (and the alpha each run trained with: 0 for these)
+    assert done_keys(csv) == {(2, m, k, "fast", 0.0) for m in ("gru", "dsvb-gru") for k in range(3)}
+
+
+def test_a_dsvb_plus_row_of_an_older_version_is_alpha_10_and_not_a_finished_alpha_100_run(tmp_path):
+    """`dsvb+-gru` means alpha 100; rows written before 0.5.0 without an alpha in the preset ran alpha 10:
+    the CSV reads them so, and the grid does not take them for finished runs of alpha 100."""
+    from dsvb_pyro.experiments.grid import grid_specs
+    from dsvb_pyro.experiments.store import run_alpha
+
+    rows = [{"scenario": 1, "method": "dsvb+-gru", "seed": 0, "domain": d, "rmse": 0.1, "preset": "fast", "version": v}
+            for v in ("0.3.3",) for d in ("source", "target")]
+    csv = tmp_path / "runs.csv"
+    append_rows(csv, rows)
+    assert set(read_runs(csv)["alpha"]) == {10.0}
+    assert run_alpha("dsvb+-gru", "fast") == 100.0 and run_alpha("dsvb+-gru", "fast+posterior_label_weight=3.0") == 3.0
+    specs, skipped = grid_specs([1], ["dsvb+-gru"], [0], "fast", tmp_path, tmp_path / "out", done_keys(csv), 1)
+    assert skipped == 0 and len(specs) == 1
 
 
 def test_training_overrides_name_the_preset_column(capsys):
@@ -204,7 +220,8 @@ def test_summary_is_named_after_its_csv(tmp_path):
 
 def test_grid_scaling_and_windows_name_the_preset_column(tmp_path):
     """The grid scales as the paper does unless told otherwise, and windows in seconds are recorded in samples."""
-    from dsvb_pyro.experiment import _window_settings, build_parser
+    from dsvb_pyro.experiment import build_parser
+    from dsvb_pyro.workflows.experiment import _window_settings
 
     args = build_parser().parse_args([])
     assert args.scaling == "paper"
@@ -277,35 +294,6 @@ def test_step_profile_splits_a_step_into_its_outermost_calls_and_the_python_betw
     assert wall >= 20.0 and abs(sum(lines.values()) - wall) < 0.5, out
 
 
-def test_loop_breakdown_counts_each_calls_self_time_by_kind_on_the_calling_thread():
-    """The --profile table inside the fused Functions: an addmm with a copy inside it counts the copy once, as a
-    copy, and the product less it; views and elementwise calls by kind; calls outside the windows or on other
-    threads are left out; what no call took is the rest of the windows' time."""
-    mod = _benchmark("step_time")
-    ev = lambda name, ts, dur, tid=1: {"name": name, "ts": ts, "dur": dur, "tid": tid}  # noqa: E731 (us)
-    events = [ev("aten::addmm", 10, 30_000), ev("aten::copy_", 12, 8_000), ev("aten::select", 40_000, 1_000),
-              ev("aten::sigmoid", 50_000, 10_000), ev("aten::mm", 200_000, 10_000), ev("aten::tanh", 60_000, 5_000, tid=2)]
-    b = mod.loop_breakdown(events, 1, [(0, 100_000)], 1)
-    assert b["wall"] == pytest.approx(100.0)
-    assert b["kinds"] == pytest.approx({"products": 22.0, "copies": 8.0, "views": 1.0, "elementwise": 10.0})
-    assert b["outside"] == pytest.approx(59.0)
-    assert mod.loop_breakdown(events, 1, [(0, 100_000)], 2)["kinds"]["products"] == pytest.approx(11.0)  # per step
-
-
-def test_raw_loop_probe_computes_the_gru_as_the_fused_function_does(capsys):
-    """benchmarks/raw_loop_probe.py: its raw-pointer GRU loops give nn.GRU's hidden states (float64) as closely as
-    _FusedGRU does, and the fused Function's gradients; it ends with the ratio line."""
-    import re
-
-    _benchmark("raw_loop_probe").main(["--seq", "12", "--batch", "64", "--repeats", "1"])
-    out = capsys.readouterr().out
-    errors = [float(e) for e in re.findall(r"max \|error\| ([0-9.e+-]+)", out)]
-    assert len(errors) == 2 and max(errors) < 1e-6, out
-    gap = float(re.search(r"max \|difference\| / max \|gradient\| ([0-9.e+-]+)", out).group(1))
-    assert gap < 1e-5, out
-    assert re.search(r"ratio raw/fused GRU forward\+backward: \d+\.\d\d$", out.strip()), out
-
-
 def test_per_configuration_reads_the_grid(grid, capsys):
     """benchmarks/per_configuration.py: one line per scenario x method found, every configuration named."""
     mod = _benchmark("per_configuration")
@@ -353,7 +341,7 @@ def test_dsvb_plus_is_dsvb_with_labels_on_the_encoder_mean(grid, tmp_path):
     assert "rows" in res, res.get("error")
     assert [r["method"] for r in res["rows"]] == ["dsvb+-gru", "dsvb+-gru"]
     loaded = Estimator.load(tmp_path / "plus")
-    assert loaded.label == "dsvb+-gru" and loaded.method.net.posterior_label_weight == DSVB_PLUS_ALPHA
+    assert loaded.label == "dsvb+-gru" and loaded.net.posterior_label_weight == DSVB_PLUS_ALPHA
     assert "dsvb+-gru" not in experiment.build_parser().parse_args([]).methods  # opt-in: not in the Table I default
 
 
@@ -367,7 +355,7 @@ def test_set_takes_precedence_over_the_method_own_setting(grid, tmp_path, capsys
     res = run_one(spec)
     assert "rows" in res, res.get("error")
     loaded = Estimator.load(tmp_path / "alpha3")
-    assert loaded.label == "dsvb+-gru" and loaded.method.net.posterior_label_weight == 3.0 != DSVB_PLUS_ALPHA
+    assert loaded.label == "dsvb+-gru" and loaded.net.posterior_label_weight == 3.0 != DSVB_PLUS_ALPHA
     for setting, method, trained in (("adv_weight=10", "dsvb-gru-nodat", "dsvb-gru"),
                                      ("posterior_label_weight=0", "dsvb+-gru", "dsvb-gru")):
         rc = experiment.main(["--preset", "smoke", "--scenarios", "1", "--methods", "gru", method, "--seeds", "0",
@@ -533,11 +521,11 @@ def test_appending_to_a_csv_without_the_coverage_columns_widens_it(grid, tmp_pat
 def test_adapted_dsvb_starts_from_the_finished_dsvb_run_of_the_same_cell(grid, tmp_path, monkeypatch, preset, first_preset):
     """dsvb+-gru-ft after dsvb+-gru in the same grid folder resumes from that run's last checkpoint instead
     of training its first stage again, and gives the rows of a dsvb+-gru-ft run that trained it itself."""
-    from dsvb_pyro import train
+    from dsvb_pyro.training import dsvb_plan, regressor_plan  # noqa: F401
 
     steps = []
-    original = train.DSVBMethod.train_step
-    monkeypatch.setattr(train.DSVBMethod, "train_step", lambda self, b: steps.append(self.adversarial) or original(self, b))
+    original = dsvb_plan.DSVBPlan.train_step
+    monkeypatch.setattr(dsvb_plan.DSVBPlan, "train_step", lambda self, b: steps.append(self.adversarial) or original(self, b))
 
     def run(out, method, preset=preset):
         spec = {"scenario": 1, "method": method, "seed": 0, "preset": preset, "data": str(grid["data"]),
@@ -628,8 +616,8 @@ def test_test_time_rule_probe_reads_the_encoder_as_the_package_does_and_the_prio
     own = model.evaluate(data)
     assert errs["encoder"]["target force"] == pytest.approx(own["target"]["rmse_force_phys"], rel=1e-6)
     assert errs["encoder"]["source markers"] == pytest.approx(own["source"]["rmse_markers_phys"], rel=1e-6)
-    y = torch.randn(3, model.preset.train.seq_len, model.method.net.vrnn.n_y)
-    vrnn = model.method.net.vrnn
+    y = torch.randn(3, model.preset.train.seq_len, model.net.vrnn.n_y)
+    vrnn = model.net.vrnn
     with torch.no_grad():
         _, _, _, h = vrnn.filter(y, sample=False)
         torch.testing.assert_close(probe.rule_predictor(model, "prior")(y), vrnn.prior(h)[0])

@@ -6,7 +6,7 @@ import pytest
 from dsvb_pyro.data.labelling import segment_bounds, with_target_labels
 from dsvb_pyro.data.scenarios import custom_scenario, get_scenario
 from dsvb_pyro.data.schema import DataError, Recording, RobotDataset
-from dsvb_pyro.train import source_batches
+from dsvb_pyro.training.loop import source_batches
 
 
 def dataset(T=600, dt=0.1):
@@ -157,7 +157,7 @@ def _preset(**train):
 
 def test_labelled_seconds_reach_the_training_windows_and_nothing_else(smoke_data):
     from dsvb_pyro.data.scaling import scale_recording
-    from dsvb_pyro.pipeline import prepare, training_windows
+    from dsvb_pyro.training.pipeline import prepare, training_windows
 
     prep0 = prepare(smoke_data, get_scenario(1), _preset())
     prep = prepare(smoke_data, get_scenario(1), _preset(target_label_s=6.0, label_select="first"))
@@ -184,7 +184,7 @@ def test_labelled_seconds_reach_the_training_windows_and_nothing_else(smoke_data
 
 def test_uncertain_labels_follow_the_posterior_std_after_half_the_epochs(smoke_data, monkeypatch, tmp_path):
     import dsvb_pyro.estimator as estimator
-    import dsvb_pyro.pipeline as pipeline
+    import dsvb_pyro.training.pipeline as pipeline
     from dsvb_pyro.estimator import Estimator
 
     prep = pipeline.prepare(smoke_data, get_scenario(1), _preset(epochs=2, target_label_s=5.0, label_select="uncertain", label_segment_s=5.0))
@@ -228,8 +228,8 @@ def test_gru_ft_pretrains_on_the_source_alone_then_fine_tunes_on_the_labelled_ta
     import torch
 
     from dsvb_pyro.estimator import Estimator
-    from dsvb_pyro.pipeline import prepare
-    from dsvb_pyro.train import load_checkpoint
+    from dsvb_pyro.training.pipeline import prepare
+    from dsvb_pyro.training.loop import load_checkpoint
 
     with pytest.raises(DataError, match="gru-ft fine-tunes on labelled target seconds"):
         Estimator("gru-ft").fit_prepared(prepare(smoke_data, get_scenario(1), _preset()), progress=False)
@@ -256,9 +256,9 @@ def test_labelled_share_brings_the_labelled_target_windows_into_every_batch(smok
     labels (far more than their share of the pool); gru-ft's target-only second stage trains as before; the
     fit command refuses the option without labelled target seconds."""
     from dsvb_pyro import fit as fit_cli
-    from dsvb_pyro import train
+    from dsvb_pyro.training import dsvb_plan, regressor_plan  # noqa: F401
     from dsvb_pyro.estimator import Estimator
-    from dsvb_pyro.pipeline import prepare
+    from dsvb_pyro.training.pipeline import prepare
 
     prep = prepare(smoke_data, get_scenario(1), _preset(target_label_s=6.0, labelled_share=0.25))
     w = prep.windows
@@ -272,8 +272,8 @@ def test_labelled_share_brings_the_labelled_target_windows_into_every_batch(smok
             return original(self, batch)
         return wrapped
 
-    monkeypatch.setattr(train.DSVBMethod, "train_step", spy(train.DSVBMethod.train_step))
-    monkeypatch.setattr(train.BaselineMethod, "train_step", spy(train.BaselineMethod.train_step))
+    monkeypatch.setattr(dsvb_plan.DSVBPlan, "train_step", spy(dsvb_plan.DSVBPlan.train_step))
+    monkeypatch.setattr(regressor_plan.RegressorPlan, "train_step", spy(regressor_plan.RegressorPlan.train_step))
     full = prep.preset.train.batch_size
     for label in ("dsvb-gru", "gru"):
         shares.clear()
@@ -295,10 +295,11 @@ def test_dsvb_ft_trains_as_dsvb_then_adapts_on_every_target_window(smoke_data, t
     import torch
     from pyro.infer import TraceMeanField_ELBO
 
-    from dsvb_pyro import train
+
+    from dsvb_pyro.training import dsvb_plan, regressor_plan  # noqa: F401
     from dsvb_pyro.estimator import Estimator
-    from dsvb_pyro.pipeline import prepare
-    from dsvb_pyro.train import load_checkpoint, seed_everything
+    from dsvb_pyro.training.pipeline import prepare
+    from dsvb_pyro.training.loop import load_checkpoint, seed_everything
 
     prep = prepare(smoke_data, get_scenario(1), _preset(target_label_s=6.0, adapt_epochs=4, adapt_lr=5e-3))
     w = prep.windows
@@ -311,7 +312,7 @@ def test_dsvb_ft_trains_as_dsvb_then_adapts_on_every_target_window(smoke_data, t
             return original(self, batch)
         return wrapped
 
-    monkeypatch.setattr(train.DSVBMethod, "train_step", spy(train.DSVBMethod.train_step))
+    monkeypatch.setattr(dsvb_plan.DSVBPlan, "train_step", spy(dsvb_plan.DSVBPlan.train_step))
     ft = Estimator("dsvb+-gru-ft", seed=1).fit_prepared(prep, out_dir=tmp_path / "ft", progress=False)
     monkeypatch.undo()
     assert ft.label == "dsvb+-gru-ft" and ft.has_posterior and ft.meta["epochs_completed"] == 2 + 4
@@ -348,10 +349,10 @@ def test_labels_after_pretraining_enter_in_the_adaptation_alone(smoke_data, tmp_
     import torch
 
     import dsvb_pyro.estimator as estimator
-    from dsvb_pyro import train
+    from dsvb_pyro.training import dsvb_plan, regressor_plan  # noqa: F401
     from dsvb_pyro.estimator import Estimator
-    from dsvb_pyro.pipeline import prepare
-    from dsvb_pyro.train import load_checkpoint
+    from dsvb_pyro.training.pipeline import prepare
+    from dsvb_pyro.training.loop import load_checkpoint
 
     over = dict(target_label_s=5.0, label_select=select, label_segment_s=5.0, adapt_epochs=2)
     prep = prepare(smoke_data, get_scenario(1), _preset(pretrain_labels=False, **over))
@@ -371,7 +372,7 @@ def test_labels_after_pretraining_enter_in_the_adaptation_alone(smoke_data, tmp_
         return wrapped
 
     monkeypatch.setattr(estimator, "posterior_scores", scores)
-    monkeypatch.setattr(train.DSVBMethod, "train_step", spy(train.DSVBMethod.train_step))
+    monkeypatch.setattr(dsvb_plan.DSVBPlan, "train_step", spy(dsvb_plan.DSVBPlan.train_step))
     ft = Estimator("dsvb+-gru-ft", seed=3).fit_prepared(prep, out_dir=tmp_path, progress=False)
     monkeypatch.undo()
     pre = load_checkpoint(tmp_path / "checkpoint_pretrain.pt")["modules"]["net"]

@@ -47,7 +47,7 @@ def test_fit_names_its_run_folders_by_label_and_refuses_one_model_twice(tmp_path
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["results"]) == {"dsvb+-gru", "gru-ft", "oracle-gru", "dsvb+-gru-ft"}
     assert all((out / label / "model.pt").is_file() for label in metrics["results"])
-    assert Estimator.load(out / "dsvb+-gru").method.net.posterior_label_weight == 10.0
+    assert Estimator.load(out / "dsvb+-gru").net.posterior_label_weight == 100.0  # dsvb+ means alpha 100
     capsys.readouterr()
     assert fit.main([*args, "--method", "dsvb", "dsvb+", "--posterior-label-weight", "3", "--overwrite"]) == 3
     assert "names one model twice (dsvb+-gru, dsvb+-gru)" in capsys.readouterr().err
@@ -60,7 +60,7 @@ def test_fit_label_scale_and_lr_schedule_reach_the_saved_model(tmp_path):
     assert fit.main(["--preset", "smoke", "--epochs", "1", "--no-progress", "--out", str(out), "--method", "dsvb",
                      "--label-scale", "0.2", "--lr-schedule", "cosine"]) == 0
     loaded = Estimator.load(out / "dsvb-gru")
-    assert loaded.preset.train.label_scale == 0.2 and loaded.method.net.label_scale == 0.2
+    assert loaded.preset.train.label_scale == 0.2 and loaded.net.label_scale == 0.2
     assert loaded.preset.train.lr_schedule == "cosine"
 
 

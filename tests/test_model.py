@@ -1,6 +1,5 @@
 """The equations of the paper, checked on the Pyro model and guide."""
 
-import contextlib
 import copy
 import dataclasses
 
@@ -15,9 +14,8 @@ from torch.distributions import kl_divergence
 from dsvb_pyro.config import ModelConfig, TrainConfig
 from dsvb_pyro.models.distributions import PathNormal, SequentialPrior
 from dsvb_pyro.models.dsvb import DSVB, reference_loss
-from dsvb_pyro.models import native as native_loops_module
 from dsvb_pyro.models.discriminator import domain_bce
-from dsvb_pyro.train import DSVBMethod
+from dsvb_pyro.training.dsvb_plan import DSVBPlan
 
 SMALL = ModelConfig(hidden=16, y_encoding=(8,), x_encoding=(8,), prior=(16,), encoder=(16, 16), decoder=(16, 8), disc_hidden=16, disc_fnn=(16,))
 N_Y, N_X, B, T = 2, 5, 6, 12
@@ -54,16 +52,38 @@ def test_kl_is_paper_eq8_on_random_tensors():
 
 
 def test_memory_shared_by_guide_equals_a_fresh_pass(batch):
-    """The model reuses the guide's h_n along the sampled path: it must equal running the RNN again."""
+    """The model reuses the guide's h_n and encoder means along the sampled path (PathMemo): they equal
+    running the RNN again, and the memo gives them for the guide's very value only, once."""
     y = batch[0]
     torch.manual_seed(0)
     net = DSVB(N_Y, N_X, SMALL)
     tr = poutine.trace(net.guide).get_trace(y)
     path = tr.nodes["x"]["value"]
-    shared = SequentialPrior(net.vrnn, y).along(path)
+    assert net.memo.pop("x", path.detach().clone()) is None  # another tensor, equal values: not the guide's draw
+    memo = net.memo.pop("x", path)
+    assert memo is not None and net.memo.pop("x", path) is None  # taken once
+    h = net.vrnn.hidden_along(y, path)
+    torch.testing.assert_close(memo["memory"], h, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(memo["posterior_loc"], net.vrnn.posterior_along(y, h)[0], rtol=1e-5, atol=1e-6)
+    shared = SequentialPrior(net.vrnn, y).along(path, memory=memo["memory"])
     fresh = SequentialPrior(net.vrnn, y).along(path.detach().clone())
     for a, b in zip(shared, fresh):
-        assert torch.allclose(a, b, atol=1e-6)
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("alpha", [0.0, 2.0])
+def test_the_elbo_is_the_same_with_and_without_the_guide_memo(batch, alpha, monkeypatch):
+    """The memo saves a second pass of the memory; the loss is the same function without it (float64)."""
+    y, labels, mask, domain = (t.double() if t.is_floating_point() else t for t in batch)
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL, posterior_label_weight=alpha).double()
+    losses = []
+    for use_memo in (True, False):
+        if not use_memo:
+            monkeypatch.setattr(net.memo, "pop", lambda site, value: None)
+        torch.manual_seed(5)
+        losses.append(TraceMeanField_ELBO().differentiable_loss(net.model, net.guide, y, labels, mask, domain))
+    torch.testing.assert_close(losses[0], losses[1], rtol=1e-10, atol=0)
 
 
 def naive_filter(vrnn, y, eps):
@@ -186,7 +206,7 @@ def test_training_step_reports_the_terms_of_its_loss(batch):
     along the same posterior path: the label NLL (eq. (11)) and the KL (eq. (9)), per window-step."""
     y, labels, mask, domain = batch
     torch.manual_seed(0)
-    m = DSVBMethod(N_Y, N_X, SMALL, TrainConfig(adv_weight=0.7, posterior_label_weight=2.0))
+    m = DSVBPlan(N_Y, N_X, SMALL, TrainConfig(adv_weight=0.7, posterior_label_weight=2.0))
     before = copy.deepcopy(m.net)
     torch.manual_seed(11)
     metrics = m.train_step({"y": y, "x": labels, "mask": mask, "domain": domain})
@@ -247,7 +267,7 @@ def test_masked_label_adds_zero_loss_and_zero_gradient(batch):
 
 def _method(adv_weight, seed=0, lr=1e-3):
     torch.manual_seed(seed)
-    return DSVBMethod(N_Y, N_X, SMALL, TrainConfig(adv_weight=adv_weight, lr=lr, disc_lr=1e-2))
+    return DSVBPlan(N_Y, N_X, SMALL, TrainConfig(adv_weight=adv_weight, lr=lr, disc_lr=1e-2))
 
 
 def _disc_bce(m, y, domain, seed=21):
@@ -383,7 +403,7 @@ def test_recovers_state_of_linear_gaussian_system():
     x_tr, y_tr = _linear_gaussian(512, T, seed=1)
     x_te, y_te = _linear_gaussian(256, T, seed=2)
     cfg = ModelConfig(hidden=16, y_encoding=(8,), x_encoding=(8,), prior=(16,), encoder=(16,), decoder=(16,), disc_hidden=8, disc_fnn=(8,))
-    m = DSVBMethod(1, 1, cfg, TrainConfig(adv_weight=0.0, lr=1e-2))
+    m = DSVBPlan(1, 1, cfg, TrainConfig(adv_weight=0.0, lr=1e-2))
     tensors = lambda a: torch.as_tensor(a[..., None], dtype=torch.float32)  # noqa: E731
     Y, X = tensors(y_tr), tensors(x_tr)
     for step in range(250):
@@ -414,78 +434,7 @@ def test_particle_posterior_on_windows_and_whole_sequences():
     assert 0.85 <= inside <= 0.95
 
 
-# ------------------------------------------------------------------ fused training path
-
-
-def _values_and_grads(net, params, fn, *grad_weights):
-    """fn() -> tuple of tensors; returns their values and the gradients of sum(out * weight) w.r.t. params."""
-    for p in params:
-        p.grad = None
-    out = fn()
-    sum((o * w).sum() for o, w in zip(out, grad_weights)).backward()
-    return [o.detach() for o in out], [torch.zeros_like(p) if p.grad is None else p.grad.clone() for p in params]
-
-
-def _use_native(native, monkeypatch):
-    """DSVB_NATIVE=1: the compiled step loops (skip where they cannot be built); 0: their Python twins."""
-    monkeypatch.setenv("DSVB_NATIVE", native)
-    if native == "1" and native_loops_module.native_loops() is None:
-        pytest.skip(f"compiled loops unavailable: {native_loops_module.native_status()['error']}")
-
-
-@pytest.mark.parametrize("native", ["1", "0"])
-@pytest.mark.parametrize("rnn", ["gru", "lstm"])
-@pytest.mark.parametrize("encoder,x_encoding", [((16, 16), (8,)), ((), (8, 6)), ((16,), (8,))])
-@pytest.mark.parametrize("sample", [True, False])
-def test_fused_filter_equals_the_plain_filter_values_and_gradients(batch, rnn, encoder, x_encoding, sample, native, monkeypatch):
-    """_FusedFilter (hand-written backward) against the plain autograd loop, float64: outputs and every gradient."""
-    _use_native(native, monkeypatch)
-    torch.manual_seed(0)
-    cfg = dataclasses.replace(SMALL, rnn=rnn, encoder=encoder, x_encoding=x_encoding)
-    net = DSVB(N_Y, N_X, cfg).double()
-    y = batch[0].double().requires_grad_()
-    g = torch.Generator().manual_seed(7)
-    weights = [torch.randn(B, T, d, dtype=torch.float64, generator=g) for d in (N_X, N_X, N_X, SMALL.hidden)]
-    params = [*net.vrnn.parameters(), y]
-    results = [
-        _values_and_grads(net, params, lambda f=f: net.vrnn.filter(y, sample, torch.Generator().manual_seed(5), fused=f), *weights)
-        for f in (True, False)
-    ]
-    (v_fused, g_fused), (v_plain, g_plain) = results
-    for a, b in zip(v_fused + g_fused, v_plain + g_plain):
-        torch.testing.assert_close(a, b, rtol=1e-11, atol=1e-12)
-    assert any(p.abs().sum() > 0 for p in g_fused)
-
-
-@pytest.mark.parametrize("native", ["1", "0"])
-def test_fused_discriminator_equals_nn_gru_values_and_gradients(native, monkeypatch):
-    _use_native(native, monkeypatch)
-    torch.manual_seed(0)
-    net = DSVB(N_Y, N_X, SMALL).double()
-    x = torch.rand(B, T, N_X, dtype=torch.float64, requires_grad=True)
-    w = torch.randn(B, T, dtype=torch.float64)
-    params = [*net.discriminator.parameters(), x]
-    (v1, g1), (v2, g2) = (_values_and_grads(net, params, lambda f=f: (net.discriminator(x, fused=f),), w) for f in (True, False))
-    for a, b in zip(v1 + g1, v2 + g2):
-        torch.testing.assert_close(a, b, rtol=1e-11, atol=1e-12)
-
-
-def test_fused_path_is_used_by_default_and_dsvb_fused_0_falls_back(batch, monkeypatch):
-    """DSVB_FUSED=0 forces the plain autograd recursions; both give the same SVI loss and gradients."""
-    y, labels, mask, domain = batch
-    torch.manual_seed(0)
-    net = DSVB(N_Y, N_X, SMALL).double()
-    args = [t.double() if t.is_floating_point() else t for t in (y, labels, mask, domain)]
-    runs = {}
-    for env in ("1", "0"):
-        monkeypatch.setenv("DSVB_FUSED", env)
-        out = net.vrnn.filter(args[0])
-        names = {type(o.grad_fn).__name__ for o in out} | {type(o.grad_fn.next_functions[0][0]).__name__ for o in out}
-        assert ("_FusedFilterBackward" in names) == (env == "1"), names
-        runs[env] = _loss_and_grads(net, *args)
-    torch.testing.assert_close(runs["1"][0], runs["0"][0], rtol=1e-11, atol=0)
-    for a, b in zip(runs["1"][1], runs["0"][1]):
-        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+# ------------------------------------------------------------------ the training step
 
 
 def test_discriminator_step_reusing_the_adversarial_gradient_equals_a_separate_step(batch):
@@ -496,7 +445,7 @@ def test_discriminator_step_reusing_the_adversarial_gradient_equals_a_separate_s
     runs = []
     for reuse in (True, False):
         torch.manual_seed(0)
-        m = DSVBMethod(N_Y, N_X, SMALL, TrainConfig(adv_weight=0.7, lr=1e-2, disc_lr=1e-2))
+        m = DSVBPlan(N_Y, N_X, SMALL, TrainConfig(adv_weight=0.7, lr=1e-2, disc_lr=1e-2))
         m.net.double()
         m.reuse_adversarial_gradients = reuse
         calls = []
@@ -513,169 +462,3 @@ def test_discriminator_step_reusing_the_adversarial_gradient_equals_a_separate_s
         assert all(abs(la[k] - lb[k]) <= 1e-10 * (1 + abs(lb[k])) for k in la), (la, lb)
     for a, c in zip(params_a, params_b):
         torch.testing.assert_close(a, c, rtol=1e-10, atol=1e-12)
-
-
-def test_compiled_loops_fall_back_to_python_loops_when_compiling_fails(batch, monkeypatch):
-    """No compiler (load_inline raises): a warning, then the Python loops, same values; DSVB_NATIVE=0 skips compiling."""
-    import torch.utils.cpp_extension as cpp
-
-    def no_compiler(*args, **kwargs):
-        raise RuntimeError("no C++ compiler")
-
-    monkeypatch.setenv("DSVB_NATIVE", "1")
-    monkeypatch.setattr(cpp, "load_inline", no_compiler)
-    for key, value in {"tried": False, "module": None, "seconds": None, "error": None}.items():
-        monkeypatch.setitem(native_loops_module._NATIVE, key, value)
-    with pytest.warns(UserWarning, match="compiled step loops are unavailable"):
-        assert native_loops_module.native_loops() is None
-    assert not native_loops_module.native_status()["loaded"] and "no C++ compiler" in native_loops_module.native_status()["error"]
-    torch.manual_seed(0)
-    net = DSVB(N_Y, N_X, SMALL).double()
-    y = batch[0].double()
-    out = net.vrnn.filter(y, generator=torch.Generator().manual_seed(5))
-    assert out[0].grad_fn.next_functions[0][0].native is None  # the Python loops ran
-    plain = net.vrnn.filter(y, generator=torch.Generator().manual_seed(5), fused=False)
-    for a, b in zip(out, plain):
-        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)
-    monkeypatch.setenv("DSVB_NATIVE", "0")
-    monkeypatch.setitem(native_loops_module._NATIVE, "tried", False)
-    assert native_loops_module.native_loops() is None and native_loops_module._NATIVE["tried"] is False  # not even tried
-
-
-def test_compiled_loops_are_used_for_the_gru_memory_where_available(batch, monkeypatch):
-    _use_native("1", monkeypatch)
-    torch.manual_seed(0)
-    net = DSVB(N_Y, N_X, SMALL)
-    out = net.vrnn.filter(batch[0])
-    assert out[0].grad_fn.next_functions[0][0].native is not None
-    assert net.discriminator.rnn is not None and native_loops_module.native_status()["loaded"]
-
-
-@contextlib.contextmanager
-def _torch_threads(n):
-    """torch's intra-op thread count set to `n` inside the block, restored after it."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
-def test_row_blocks_one_per_thread_aligned_and_never_empty(monkeypatch):
-    from dsvb_pyro.models import fused
-
-    with _torch_threads(2):
-        assert fused.row_blocks(128) == [0, 64, 128] and fused.row_blocks(70) == [0, 32, 70] and fused.row_blocks(100) == [0, 64, 100]
-        assert fused.row_blocks(63) == [0, 63]  # too few rows for two blocks of 32: whole
-    with _torch_threads(3):
-        assert fused.row_blocks(100) == [0, 32, 64, 100] and fused.row_blocks(1024) == [0, 352, 672, 1024]
-    with _torch_threads(1):
-        assert fused.row_blocks(1024) == [0, 1024]
-    monkeypatch.setattr(fused, "ROWS_PER_THREAD", 2)
-    monkeypatch.setattr(fused, "ROW_ALIGN", 1)
-    with _torch_threads(3):
-        assert fused.row_blocks(7) == [0, 2, 4, 7] and fused.row_blocks(5) == [0, 2, 5] and fused.row_blocks(3) == [0, 3]
-
-
-def _filter_and_discriminator(net, y, x, g, fused_path=True):
-    """Values and gradients (every parameter, y and x) of the filter and the discriminator on (y, x)."""
-    B = y.shape[0]
-    weights = [torch.randn(B, T, d, dtype=y.dtype, generator=g) for d in (N_X, N_X, N_X, SMALL.hidden)]
-    params = [*net.vrnn.parameters(), y]
-    v1, g1 = _values_and_grads(net, params, lambda: net.vrnn.filter(y, True, torch.Generator().manual_seed(5), fused=fused_path), *weights)
-    w = torch.randn(B, T, dtype=y.dtype, generator=g)
-    v2, g2 = _values_and_grads(net, [*net.discriminator.parameters(), x], lambda: (net.discriminator(x, fused=fused_path),), w)
-    return v1 + g1 + v2 + g2
-
-
-def _parallel_loops_or_skip(monkeypatch):
-    _use_native("1", monkeypatch)
-    if not native_loops_module.native_status()["parallel"]:
-        pytest.skip("the compiled loops were built without OpenMP: row blocks run in turn")
-
-
-@pytest.mark.parametrize("rows", [7, 9])
-def test_compiled_loops_over_parallel_row_blocks_equal_the_plain_recursion(rows, monkeypatch):
-    """Several threads, each running its block of batch rows through the whole loop (uneven blocks too):
-    the filter and the discriminator's GRU equal the plain recursion, values and every gradient, float64."""
-    from dsvb_pyro.models import fused
-
-    _parallel_loops_or_skip(monkeypatch)
-    monkeypatch.setattr(fused, "ROWS_PER_THREAD", 2)
-    monkeypatch.setattr(fused, "ROW_ALIGN", 1)
-    with _torch_threads(3):
-        assert len(fused.row_blocks(rows)) == 4
-        torch.manual_seed(0)
-        net = DSVB(N_Y, N_X, SMALL).double()
-        g = torch.Generator().manual_seed(11)
-        y = torch.rand(rows, T, N_Y, dtype=torch.float64, generator=g).requires_grad_()
-        x = torch.rand(rows, T, N_X, dtype=torch.float64, generator=g, requires_grad=True)
-        blocks = _filter_and_discriminator(net, y, x, torch.Generator().manual_seed(2))
-        plain = _filter_and_discriminator(net, y, x, torch.Generator().manual_seed(2), fused_path=False)
-    for a, b in zip(blocks, plain):
-        torch.testing.assert_close(a, b, rtol=1e-11, atol=1e-12)
-
-
-@pytest.mark.parametrize("rows", [70, 128])
-def test_aligned_row_blocks_round_like_the_whole_batch(rows, monkeypatch):
-    """float32, the default block edges (a multiple of 32 rows), two threads: the blocks give the whole
-    loop's values and gradients bit for bit, also for a batch that is not a multiple of the block count."""
-    from dsvb_pyro.models import fused
-
-    _parallel_loops_or_skip(monkeypatch)
-    with _torch_threads(2):
-        torch.manual_seed(0)
-        net = DSVB(N_Y, N_X, SMALL)
-        g = torch.Generator().manual_seed(11)
-        y = torch.rand(rows, T, N_Y, generator=g).requires_grad_()
-        x = torch.rand(rows, T, N_X, generator=g, requires_grad=True)
-        assert len(fused.row_blocks(rows)) == 3
-        blocks = _filter_and_discriminator(net, y, x, torch.Generator().manual_seed(2))
-        monkeypatch.setattr(fused, "row_blocks", lambda batch: [0, batch])
-        whole = _filter_and_discriminator(net, y, x, torch.Generator().manual_seed(2))
-    assert all(torch.equal(a, b) for a, b in zip(blocks, whole))
-
-
-def test_compiled_loops_without_openmp_build_the_serial_loops(monkeypatch):
-    """A compiler without OpenMP: the same loops are built without it (row blocks in turn), no warning."""
-    import torch.utils.cpp_extension as cpp
-
-    built = []
-
-    def compiler(name, *args, extra_cflags=(), **kwargs):
-        built.append(name)
-        if "-fopenmp" in extra_cflags:
-            raise RuntimeError("unsupported option '-fopenmp'")
-        return "serial module"
-
-    monkeypatch.setenv("DSVB_NATIVE", "1")
-    monkeypatch.setattr(cpp, "load_inline", compiler)
-    for key, value in {"tried": False, "module": None, "seconds": None, "error": None, "parallel": False}.items():
-        monkeypatch.setitem(native_loops_module._NATIVE, key, value)
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        assert native_loops_module.native_loops() == "serial module"
-    status = native_loops_module.native_status()
-    assert status["loaded"] and not status["parallel"] and status["error"] is None
-    assert built == ["dsvb_fused_loops", "dsvb_fused_loops_serial"]
-
-
-def test_fused_path_with_two_particles_equals_the_plain_path(batch, monkeypatch):
-    """Two guide runs alive before one backward (num_particles=2): the reused buffers do not mix them up."""
-    y, labels, mask, domain = (t.double() if t.is_floating_point() else t for t in batch)
-    torch.manual_seed(0)
-    net = DSVB(N_Y, N_X, SMALL).double()
-    runs = {}
-    for env in ("1", "0"):
-        monkeypatch.setenv("DSVB_FUSED", env)
-        net.zero_grad()
-        torch.manual_seed(5)
-        loss = TraceMeanField_ELBO(num_particles=2).differentiable_loss(net.model, net.guide, y, labels, mask, domain)
-        loss.backward()
-        runs[env] = (loss.detach(), [p.grad.clone() for p in net.vrnn.parameters()])
-    torch.testing.assert_close(runs["1"][0], runs["0"][0], rtol=1e-11, atol=0)
-    for a, b in zip(runs["1"][1], runs["0"][1]):
-        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)

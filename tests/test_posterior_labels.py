@@ -42,7 +42,7 @@ def test_the_term_is_alpha_times_the_masked_squared_error_of_the_encoder_mean(fl
     net.posterior_label_weight = 0.0
     without = loss_of(net, y, labels, mask, domain)
     torch.manual_seed(11)  # the same posterior path
-    q_loc, _, _, _ = net.vrnn.filter(y, fused=False)
+    q_loc, _, _, _ = net.vrnn.filter(y)
     expected = 3.0 * torch.where(mask, (q_loc - labels) ** 2, 0.0).sum()
     assert torch.allclose(with_term - without, expected, rtol=1e-8)
     net.posterior_label_weight = 3.0
@@ -68,11 +68,11 @@ def test_a_masked_label_adds_nothing_and_the_gradient_reaches_the_encoder(float6
 
 def test_the_setting_is_validated_and_reaches_the_model():
     from dsvb_pyro.config import ConfigError
-    from dsvb_pyro.train import DSVBMethod
+    from dsvb_pyro.training.dsvb_plan import DSVBPlan
 
     with pytest.raises(ConfigError, match="posterior_label_weight"):
         TrainConfig(posterior_label_weight=-1.0)
-    m = DSVBMethod(N_Y, N_X, SMALL, dataclasses.replace(TrainConfig(), posterior_label_weight=2.5))
+    m = DSVBPlan(N_Y, N_X, SMALL, dataclasses.replace(TrainConfig(), posterior_label_weight=2.5))
     assert m.net.posterior_label_weight == 2.5
 
 
@@ -89,7 +89,7 @@ def test_a_fixed_label_scale_makes_the_label_term_a_squared_error_on_the_prior_m
     net.label_scale = 0.2
     fixed = loss_of(net, y, labels, mask, domain)
     torch.manual_seed(11)  # the same posterior path, so the same prior along it
-    _, _, _, h = net.vrnn.filter(y, fused=False)
+    _, _, _, h = net.vrnn.filter(y)
     x_loc, x_scale = net.vrnn.prior_along(h)
     lp = lambda sd: torch.where(mask, Normal(x_loc, sd).log_prob(labels), 0.0).sum()  # noqa: E731
     assert torch.allclose(learned - fixed, lp(torch.full_like(x_scale, 0.2)) - lp(x_scale), rtol=1e-8)
@@ -103,10 +103,10 @@ def test_a_fixed_label_scale_makes_the_label_term_a_squared_error_on_the_prior_m
 
 def test_the_label_scale_is_validated_and_reaches_the_model():
     from dsvb_pyro.config import ConfigError
-    from dsvb_pyro.train import DSVBMethod
+    from dsvb_pyro.training.dsvb_plan import DSVBPlan
 
     for bad in (-0.1, float("nan"), float("inf")):
         with pytest.raises(ConfigError, match="label_scale"):
             TrainConfig(label_scale=bad)
-    m = DSVBMethod(N_Y, N_X, SMALL, dataclasses.replace(TrainConfig(), label_scale=0.1))
+    m = DSVBPlan(N_Y, N_X, SMALL, dataclasses.replace(TrainConfig(), label_scale=0.1))
     assert m.net.label_scale == 0.1

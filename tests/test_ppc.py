@@ -108,7 +108,7 @@ def test_recalibration_fitted_only_on_source(run_dir, tmp_path_factory):
 
 def test_predictive_through_pyro(run_dir):
     loaded = Estimator.load(run_dir / "dsvb-gru")
-    net = loaded.method.net
+    net = loaded.net
     y = torch.rand(3, 7, 2).numpy()
     post = predictive.posterior_predictive(net, y, num_samples=4, seed=0, max_batch=6)  # several Predictive calls
     assert post["x"].shape == (4, 3, 7, 22) and post["y"].shape == (4, 3, 7, 2)
@@ -149,7 +149,7 @@ def two_models_idata(run_dir, tmp_path_factory):
     for name, model_dir in (("gru", run_dir / "dsvb-gru"), ("lstm", other / "dsvb-lstm")):
         loaded = Estimator.load(model_dir)
         win = predictive.ppc_windows(ds, loaded, "Test", 2)
-        post = predictive.posterior_predictive(loaded.method.net, win.y_scaled, num_samples=30, seed=0)
+        post = predictive.posterior_predictive(loaded.net, win.y_scaled, num_samples=30, seed=0)
         out[name] = to_inference_data(loaded, win, post)
         if name == "gru":
             out["gru_parts"] = (loaded, post)
@@ -173,7 +173,7 @@ def test_log_likelihood_group_for_loo_and_compare(two_models_idata, cli_out, tmp
 
     win = predictive.ppc_windows(load_dataset(smoke_data(tmp_path_factory)), loaded, "Test", 2)
     y, x = torch.as_tensor(win.y_scaled), torch.as_tensor(post["x"][0])
-    tr = poutine.trace(poutine.condition(loaded.method.net.model, data={"x": x})).get_trace(y)
+    tr = poutine.trace(poutine.condition(loaded.net.model, data={"x": x})).get_trace(y)
     site = tr.nodes["y"]["fn"].log_prob(y).detach().double().numpy()
     np.testing.assert_allclose(post["log_likelihood"][0].sum((-2, -1)), site, rtol=1e-5)
     import warnings

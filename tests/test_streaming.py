@@ -9,7 +9,7 @@ from dsvb_pyro.config import ModelConfig
 from dsvb_pyro.data.io import load_dataset
 from dsvb_pyro.data.scaling import MinMaxScaler, Scalers
 from dsvb_pyro.data.schema import DataError
-from dsvb_pyro.evaluate import predict_series
+from dsvb_pyro.evaluation.point import predict_series
 from dsvb_pyro.models.dsvb import DSVB
 from dsvb_pyro.estimator import Estimator
 from dsvb_pyro.streaming import StateEstimator
@@ -32,7 +32,7 @@ def test_streaming_equals_whole_sequence_inference(loaded, recording):
     y_s = loaded.scalers.y.transform(recording.y).astype(np.float32)
     whole = predict_series(loaded.predict_scaled, y_s, loaded.preset.train.seq_len, whole=True)
     np.testing.assert_allclose(mean, loaded.scalers.x.inverse_transform(whole), rtol=1e-5, atol=1e-4)
-    loc, scale, _, _ = loaded.method.net.vrnn.filter(torch.as_tensor(y_s[None]), sample=False)
+    loc, scale, _, _ = loaded.net.vrnn.filter(torch.as_tensor(y_s[None]), sample=False)
     np.testing.assert_allclose(std, loaded.scalers.x.inverse_scale(scale[0].detach().numpy()), rtol=1e-5, atol=1e-6)
     assert mean.shape == std.shape == recording.x.shape and (std > 0).all()
 

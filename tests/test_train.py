@@ -8,8 +8,10 @@ from dsvb_pyro.config import get_preset, with_overrides
 from dsvb_pyro.data.scenarios import get_scenario
 from dsvb_pyro.data.simulator import ensure_simulated
 from dsvb_pyro.estimator import Estimator
-from dsvb_pyro.pipeline import prepare, training_windows
-from dsvb_pyro.train import BaselineMethod, DSVBMethod, load_checkpoint
+from dsvb_pyro.training.pipeline import prepare, training_windows
+from dsvb_pyro.training.checkpoints import load_checkpoint
+from dsvb_pyro.training.dsvb_plan import DSVBPlan
+from dsvb_pyro.training.regressor_plan import RegressorPlan
 
 
 @pytest.fixture(scope="module")
@@ -19,7 +21,7 @@ def smoke(tmp_path_factory):
 
 
 def _params(model):
-    return {k: v.clone() for k, v in model.method.net.state_dict().items()}
+    return {k: v.clone() for k, v in model.net.state_dict().items()}
 
 
 def _interrupted(monkeypatch, cls, after_steps: int, run) -> None:
@@ -51,7 +53,7 @@ def test_same_seed_same_result_and_other_seed_differs(smoke):
 def test_killed_mid_epoch_and_resumed_equals_uninterrupted(smoke, tmp_path, method, monkeypatch):
     full = Estimator(method, seed=1).fit_prepared(smoke, out_dir=tmp_path / "full", progress=False)
     n_batches = full.fit_state.history[0]["steps"]
-    cls = DSVBMethod if method.startswith("dsvb") else BaselineMethod
+    cls = DSVBPlan if method.startswith("dsvb") else RegressorPlan
     # killed in the second epoch, after the first epoch's checkpoint was written
     _interrupted(monkeypatch, cls, n_batches, lambda: Estimator(method, seed=1).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False))
     ck = load_checkpoint(tmp_path / "cut" / "checkpoint.pt")
@@ -87,30 +89,30 @@ def test_finite_losses_and_gradients_over_a_smoke_run(smoke):
     m = Estimator("dsvb-gru", seed=0).fit_prepared(smoke, progress=False)
     for record in m.fit_state.history:
         assert all(np.isfinite(v) for v in record.values())
-    for p in m.method.net.vrnn.parameters():
+    for p in m.net.vrnn.parameters():
         assert p.grad is not None and torch.isfinite(p.grad).all()
-    for p in m.method.net.discriminator.parameters():
+    for p in m.net.discriminator.parameters():
         assert torch.isfinite(p).all()
 
 
 @pytest.mark.filterwarnings("ignore:Encountered NaN")
 def test_a_non_finite_measurement_stops_training_naming_the_term(smoke):
-    """Training runs without Pyro's per-site distribution checks (DSVBMethod.validate_distributions): a NaN
+    """Training runs without Pyro's per-site distribution checks (DSVBPlan.validate_distributions): a NaN
     that got past the data checks still stops the run, at its first step, with the term and epoch named."""
     import dataclasses
 
-    from dsvb_pyro import train
+    from dsvb_pyro.training import loop as train
 
     windows = training_windows(smoke, "dsvb")
     y = windows.y.copy()
     y[:, 3, 0] = np.nan  # in every window, so the first batch has it
     bad = dataclasses.replace(windows, y=y)
-    method = DSVBMethod(bad.y.shape[-1], bad.x.shape[-1], smoke.preset.model, smoke.preset.train)
+    method = DSVBPlan(bad.y.shape[-1], bad.x.shape[-1], smoke.preset.model, smoke.preset.train)
     assert method.validate_distributions is False
     calls = []
     step = method.train_step
     method.train_step = lambda b: calls.append(1) or step(b)
-    with pytest.raises(FloatingPointError, match=r"dsvb: non-finite \w+ at epoch 1; DSVBMethod.validate_distributions = True"):
+    with pytest.raises(FloatingPointError, match=r"dsvb: non-finite \w+ at epoch 1; DSVBPlan.validate_distributions = True"):
         train.fit(method, bad, smoke.preset.train, progress=False)
     assert len(calls) == 1
 
@@ -164,11 +166,11 @@ def test_lstm_variants_train(smoke):
     prep = prepare(smoke.dataset, smoke.scenario, with_overrides(smoke.preset, train={"epochs": 8, "stride": 2}))
     for method, module in (("dsvb-lstm", lambda m: m.net.vrnn.memory.rnn), ("lstm", lambda m: m.net.rnn)):
         m = Estimator(method, seed=0).fit_prepared(prep, progress=False)
-        assert isinstance(module(m.method), torch.nn.LSTM)
+        assert isinstance(module(m.plan), torch.nn.LSTM)
         losses = [h["loss"] for h in m.fit_state.history]
         assert len(losses) == 8 and losses[-1] < losses[0]
         src = m.evaluate()["source"]["rmse"]
-        m.method = _Constant(smoke.dataset.n_x)
+        m.plan = _Constant(smoke.dataset.n_x)
         constant = m.evaluate()["source"]["rmse"]
         assert src < 0.7 * constant, (method, src, constant)
 
@@ -177,7 +179,7 @@ def test_early_stopping_stops_after_patience_epochs_and_keeps_the_best_weights(s
     """A method whose source validation error is best at epoch 2 and worse after: with patience 2,
     training stops at epoch 4 and ends with the weights of epoch 2."""
     from dsvb_pyro.config import TrainConfig
-    from dsvb_pyro.train import fit
+    from dsvb_pyro.training.loop import fit
 
     class Drifting:
         name = "gru"
@@ -222,7 +224,7 @@ def test_estimator_predicts_in_physical_units_and_samples_only_a_posterior(smoke
     physical units, with the posterior std (DSVB) or None (a point estimate); sample_posterior draws
     paths around it (DSVB) and is refused for a baseline."""
     from dsvb_pyro.data.schema import DataError
-    from dsvb_pyro.evaluate import predict_series
+    from dsvb_pyro.evaluation.point import predict_series
 
     dsvb = Estimator("dsvb-gru", seed=0).fit_prepared(smoke, progress=False)
     gru = Estimator("gru", seed=0).fit_prepared(smoke, progress=False)
@@ -245,7 +247,7 @@ def test_estimator_predicts_in_physical_units_and_samples_only_a_posterior(smoke
 
 def test_lr_factor_constant_and_cosine():
     from dsvb_pyro.config import ConfigError
-    from dsvb_pyro.train import lr_factor
+    from dsvb_pyro.training.loop import lr_factor
 
     assert [lr_factor("constant", e, 5) for e in range(5)] == [1.0] * 5
     cos = [lr_factor("cosine", e, 4) for e in range(4)]
@@ -271,9 +273,9 @@ def _step_sizes_seen(cls, monkeypatch):
 
 @pytest.mark.parametrize("schedule", ["constant", "cosine"])
 def test_lr_schedule_sets_every_optimisers_step_size_per_epoch(smoke, schedule, monkeypatch):
-    from dsvb_pyro.train import lr_factor
+    from dsvb_pyro.training.loop import lr_factor
 
-    seen = _step_sizes_seen(DSVBMethod, monkeypatch)
+    seen = _step_sizes_seen(DSVBPlan, monkeypatch)
     est = Estimator("dsvb-gru", seed=0, train={"epochs": 3, "lr_schedule": schedule, "lr": 2e-3, "disc_lr": 1e-3})
     est.fit_prepared(smoke, progress=False)
     steps = [h["steps"] for h in est.fit_state.history]
@@ -289,7 +291,7 @@ def test_lr_schedule_resumed_mid_run_equals_uninterrupted(smoke, tmp_path, monke
     train = {"epochs": 3, "lr_schedule": "cosine"}
     full = Estimator("dsvb-gru", seed=1, train=train).fit_prepared(smoke, out_dir=tmp_path / "full", progress=False)
     n_batches = full.fit_state.history[0]["steps"]
-    _interrupted(monkeypatch, DSVBMethod, 2 * n_batches,  # killed in the third epoch
+    _interrupted(monkeypatch, DSVBPlan, 2 * n_batches,  # killed in the third epoch
                  lambda: Estimator("dsvb-gru", seed=1, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False))
     resumed = Estimator("dsvb-gru", seed=1, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", resume=True, progress=False)
     a, b = _params(full), _params(resumed)
@@ -298,23 +300,25 @@ def test_lr_schedule_resumed_mid_run_equals_uninterrupted(smoke, tmp_path, monke
 
 def test_lr_schedule_restarts_at_the_second_stages_step_size(smoke, monkeypatch):
     """gru-ft's fine-tuning is a stage of its own: its schedule starts at finetune_lr, not where the first ended."""
-    from dsvb_pyro.train import fit as train_fit
-    from dsvb_pyro.train import lr_factor, make_method
+    from dsvb_pyro.training.loop import fit as train_fit
+    from dsvb_pyro.training.loop import lr_factor
+    from dsvb_pyro.training.plans import make_plan
+    from dsvb_pyro.training.stages import second_stage
 
     t = with_overrides(get_preset("smoke"), train={"epochs": 2, "lr_schedule": "cosine"}).train
     model = get_preset("smoke").model
-    m = make_method("gru", smoke.dataset.n_y, smoke.dataset.n_x, model, t)
+    m = make_plan("gru", smoke.dataset.n_y, smoke.dataset.n_x, model, t)
     windows = training_windows(smoke, "gru")
     train_fit(m, windows, t, progress=False)
     assert m.opt.param_groups[0]["lr"] == pytest.approx(t.lr * lr_factor("cosine", 1, 2))
-    seen = _step_sizes_seen(BaselineMethod, monkeypatch)
-    Estimator._second_stage(m, windows, t, 3, 4e-4, None, {"progress": False})
+    seen = _step_sizes_seen(RegressorPlan, monkeypatch)
+    second_stage(m, windows, t, 3, 4e-4, None, {"progress": False})
     firsts = sorted({s["opt"] for s in seen}, reverse=True)
     assert firsts == pytest.approx([4e-4 * lr_factor("cosine", e, 3) for e in range(3)])
 
 
 def test_min_source_batches_adds_epochs_to_a_small_table_only():
-    from dsvb_pyro.train import planned_epochs
+    from dsvb_pyro.training.loop import planned_epochs
 
     t = with_overrides(get_preset("smoke"), train={"epochs": 2, "min_source_batches": 10, "batch_size": 32}).train
     assert planned_epochs(t, 3 * 32) == 4  # 2 epochs of 3 batches fall short of 10: 4 epochs of 3 make 12
@@ -330,7 +334,7 @@ def test_min_source_batches_adds_epochs_to_a_small_table_only():
 
 @pytest.mark.parametrize("method", ["gru", "dsvb-gru"])
 def test_min_source_batches_gives_every_method_the_same_epochs_and_resumes_exactly(smoke, tmp_path, monkeypatch, method):
-    from dsvb_pyro.train import planned_epochs
+    from dsvb_pyro.training.loop import planned_epochs
 
     train = {"epochs": 1, "min_source_batches": 5}
     full = Estimator(method, seed=2, train=train).fit_prepared(smoke, out_dir=tmp_path / "full", progress=False)
@@ -338,7 +342,7 @@ def test_min_source_batches_gives_every_method_the_same_epochs_and_resumes_exact
     epochs = planned_epochs(full.preset.train, n_source)
     assert epochs == -(-5 // -(-n_source // smoke.preset.train.batch_size)) > 1  # the smoke table: a few batches per epoch
     assert len(full.fit_state.history) == epochs == full.meta["epochs_completed"]
-    cls = DSVBMethod if method == "dsvb-gru" else BaselineMethod
+    cls = DSVBPlan if method == "dsvb-gru" else RegressorPlan
     per_epoch = full.fit_state.history[0]["steps"]
     _interrupted(monkeypatch, cls, per_epoch,  # killed in the second epoch
                  lambda: Estimator(method, seed=2, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False))

@@ -13,7 +13,8 @@ from .schema import (  # noqa: F401
 )
 from .psf_pickle import psf_table, read_psf_pickle, write_psf_pickle  # noqa: F401
 from .columns import PSF_COLUMNS, ColumnMapping  # noqa: F401
-from .tidy import read_tidy, tidy_frame, write_tidy  # noqa: F401
+from .tidy import read_tidy  # noqa: F401
+from .tidy_writer import tidy_frame, write_tidy  # noqa: F401
 from .io import load_dataset, save_dataset  # noqa: F401
 from .scenarios import PAPER_SCENARIOS, Scenario, custom_scenario, get_scenario  # noqa: F401
 from .scaling import MinMaxScaler, Scalers, StandardScaler, fit_scalers, scale_recording  # noqa: F401

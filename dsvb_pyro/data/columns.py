@@ -5,7 +5,7 @@ column naming the split (``Train`` / ``Test``) and a time column, then one
 column per measurement and one per state. A :class:`ColumnMapping` names them
 (in code, or in a TOML file: see ``docs/examples/columns.toml``);
 :data:`PSF_COLUMNS` is the mapping of the PSF tidy layout written by
-:func:`~dsvb_pyro.data.tidy.write_tidy` and the simulator. How the reader uses
+:func:`~dsvb_pyro.data.tidy_writer.write_tidy` and the simulator. How the reader uses
 a mapping (optional default columns, chronological split, time) is described
 in :mod:`dsvb_pyro.data.tidy`.
 """
@@ -116,6 +116,7 @@ class ColumnMapping:
 
     @classmethod
     def from_dict(cls, raw: dict, source: str = "column mapping") -> "ColumnMapping":
+        raw = {k: v for k, v in raw.items() if k not in IGNORED_TABLES}
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(raw) - known)
         if unknown:
@@ -123,6 +124,8 @@ class ColumnMapping:
         required = [f.name for f in fields(cls) if f.default is MISSING and f.name not in raw]
         if required:
             raise DataError(f"{source}: missing required keys {required}")
+        for key, value in raw.items():
+            _check_type(key, value, source)
         kw = dict(raw)
         for key in ("split", "time", "mask_suffix"):
             if kw.get(key, None) == "":
@@ -137,7 +140,36 @@ class ColumnMapping:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
 
 
-#: The PSF tidy layout: what :func:`~dsvb_pyro.data.tidy.write_tidy` writes for PSF data and the simulator's ``psf.parquet``.
+#: Tables of a columns TOML that describe something else than the table's columns: ``[sources]``, how
+#: ``python -m dsvb_pyro.convert`` made the table from robot logs (data/logs/sources.py).
+IGNORED_TABLES = ("sources",)
+
+#: What each key of a column mapping holds, as said in the error for a value of another type.
+_KINDS = {
+    "measurements": "a list of column names", "states": "a list of column names", "configuration": "a column name",
+    "split": "a column name, or \"\"", "time": "a column name, or \"\"", "mask_suffix": "a suffix, or \"\"",
+    "test_share": "a number", "dt": "a number", "state_groups": "a table of lists of state names",
+    "measurement_units": "a list of unit strings", "state_units": "a list of unit strings",
+}
+
+
+def _check_type(key: str, value, source: str) -> None:
+    """DataError naming `key` and the type it expects, for a value of another type."""
+    kind = _KINDS.get(key)
+    if kind is None or (value is None and key not in ("measurements", "states", "configuration")):
+        return  # null (JSON metadata): the default
+    names = lambda v: isinstance(v, str) or (isinstance(v, (list, tuple)) and all(isinstance(x, str) for x in v))  # noqa: E731
+    ok = {
+        "a list of column names": names, "a list of unit strings": names,
+        "a column name": lambda v: isinstance(v, str),
+        "a number": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+        "a table of lists of state names": lambda v: isinstance(v, dict) and all(names(x) for x in v.values()),
+    }.get(kind, lambda v: isinstance(v, str) or v is None)
+    if not ok(value):
+        raise DataError(f"{source}: key {key!r} holds {value!r} ({type(value).__name__}); expected {kind}")
+
+
+#: The PSF tidy layout: what :func:`~dsvb_pyro.data.tidy_writer.write_tidy` writes for PSF data and the simulator's ``psf.parquet``.
 PSF_COLUMNS = ColumnMapping(
     measurements=PSF_MEASUREMENTS,
     states=PSF_STATES,

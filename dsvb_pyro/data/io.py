@@ -9,7 +9,8 @@ from pathlib import Path
 from .columns import ColumnMapping
 from .psf_pickle import read_psf_pickle, write_psf_pickle
 from .schema import DataError, RobotDataset
-from .tidy import CSV_SUFFIXES, PARQUET_SUFFIXES, read_tidy, write_tidy
+from .tidy import CSV_SUFFIXES, PARQUET_SUFFIXES, read_tidy
+from .tidy_writer import write_tidy
 
 PICKLE_SUFFIXES = (".pkl", ".pickle")
 #: Files looked for, in this order, when a directory is given.
@@ -48,7 +49,8 @@ def resolve_directory(path) -> Path:
     raise DataError(f"directory {str(path)!r} holds none of {list(DIRECTORY_FILES)}")
 
 
-def load_dataset(path, mapping: ColumnMapping | None = None, trust_pickle: bool | None = None) -> RobotDataset:
+def load_dataset(path, mapping: ColumnMapping | None = None, trust_pickle: bool | None = None, require_states: bool = True,
+                 nan: str = "error") -> RobotDataset:
     """Read a data set, dispatching on the suffix.
 
     ``.pkl`` / ``.pickle``: the original PSF pickle layout (:func:`read_psf_pickle`).
@@ -59,11 +61,12 @@ def load_dataset(path, mapping: ColumnMapping | None = None, trust_pickle: bool 
     ``.parquet`` / ``.pq`` / ``.csv``: a tidy table (:func:`read_tidy` with
     ``mapping``). A directory: its ``psf.parquet`` if present, else its
     ``new_soro_all.pkl`` (the simulator writes both; the pickle needs the trust
-    too). Raises :class:`DataError` for a missing file or an unknown suffix.
+    too). Raises :class:`DataError` for a missing file or an unknown suffix. `require_states` and `nan`:
+    see :func:`read_tidy` (tidy tables only).
     """
     path = Path(path)
     if path.is_dir():
-        return load_dataset(resolve_directory(path), mapping, trust_pickle)
+        return load_dataset(resolve_directory(path), mapping, trust_pickle, require_states, nan)
     if not path.exists():
         raise DataError(f"data file {str(path)!r} does not exist")
     suffix = path.suffix.lower()
@@ -73,7 +76,7 @@ def load_dataset(path, mapping: ColumnMapping | None = None, trust_pickle: bool 
         refuse_untrusted_pickle(path, trust_pickle)
         return read_psf_pickle(path)
     if suffix in PARQUET_SUFFIXES + CSV_SUFFIXES:
-        return read_tidy(path, mapping)
+        return read_tidy(path, mapping, require_states=require_states, nan=nan)
     raise DataError(
         f"{str(path)!r}: unknown data file suffix {path.suffix!r}; expected one of "
         f"{PICKLE_SUFFIXES + PARQUET_SUFFIXES + CSV_SUFFIXES} or a directory"

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..atomic import atomic_write
+from ..files.atomic import atomic_write
 from .schema import (
     N_MARKERS,
     PSF_MEASUREMENTS,
@@ -96,7 +96,7 @@ def read_psf_pickle(path, configurations=None) -> RobotDataset:
     .. warning:: A pickle is code: unpickling runs whatever the file says. Only
        open files you trust (your own, or the authors' ``new_soro_all.pkl``).
        The safe alternative is the Parquet tidy table
-       (:func:`dsvb_pyro.data.tidy.read_tidy` / :func:`~dsvb_pyro.data.tidy.write_tidy`).
+       (:func:`dsvb_pyro.data.tidy.read_tidy` / :func:`~dsvb_pyro.data.tidy_writer.write_tidy`).
 
     Raises :class:`DataError` naming the file for a truncated or corrupted file,
     naming the field / configuration / split when one is missing, and when the

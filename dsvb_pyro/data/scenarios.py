@@ -136,7 +136,19 @@ PAPER_SCENARIOS: dict[str, Scenario] = {
 
 
 def get_scenario(key) -> Scenario:
-    """A paper scenario by number (``1``, ``"1"``) or name (``"tip_to_surface"``); a Scenario passes through."""
+    """A paper scenario by number or name.
+
+    Parameters
+    ----------
+    key : int, str or Scenario
+        ``1``-``4`` (or ``"1"``), or ``"tip_to_surface"``, ``"surface_to_tip"``, ``"osc_to_rand"``,
+        ``"rand_to_osc"``; a Scenario passes through.
+
+    Returns
+    -------
+    Scenario
+        Its name and its source and target configurations of the soft finger.
+    """
     if isinstance(key, Scenario):
         return key
     by_number = {s.number: s for s in PAPER_SCENARIOS.values()}
@@ -153,5 +165,17 @@ def get_scenario(key) -> Scenario:
 
 
 def custom_scenario(source, target, name: str = "custom") -> Scenario:
-    """A scenario of your own: non-empty, non-overlapping lists of configuration names."""
+    """A scenario of your own robot's configurations.
+
+    Parameters
+    ----------
+    source, target : sequence of str
+        The labelled source and the target configurations: non-empty, non-overlapping.
+    name : str
+        The scenario's name (run folders are named after it).
+
+    Returns
+    -------
+    Scenario
+    """
     return Scenario(name=name, source=_names(source, "source"), target=_names(target, "target"))

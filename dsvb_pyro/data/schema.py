@@ -77,8 +77,11 @@ class Recording:
         if not np.all(np.isfinite(y)):
             t, j = np.argwhere(~np.isfinite(y))[0]
             raise DataError(f"measurements contain NaN or inf (first at sample {t}, measurement dim {j})")
+        if np.any(np.isinf(x)):
+            t, j = np.argwhere(np.isinf(x))[0]
+            raise DataError(f"states contain inf (first at sample {t}, state dim {j}); a missing label is NaN, never inf")
         if np.any(mask & ~np.isfinite(x)):
-            raise DataError("label mask marks a NaN/inf state value as labelled")
+            raise DataError("label mask marks a NaN state value as labelled")
         x = np.where(mask, x, np.nan)
         object.__setattr__(self, "y", y)
         object.__setattr__(self, "x", x)

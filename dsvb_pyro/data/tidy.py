@@ -34,13 +34,12 @@ import csv
 import io as _io
 import json
 import os
-from dataclasses import asdict, fields, is_dataclass
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from ..atomic import atomic_write
 from .columns import PSF_COLUMNS, ColumnMapping
 from .schema import SPLITS, DataError, Recording, RobotDataset
 
@@ -134,6 +133,15 @@ def _numeric(frame: pd.DataFrame, column: str, path: Path) -> np.ndarray:
     return coerced.to_numpy(dtype=np.float64, na_value=np.nan)
 
 
+def _fill_forward(y: np.ndarray, configs: np.ndarray) -> np.ndarray:
+    """NaN measurements filled with the last finite value before them in their configuration (the first
+    finite one at its start); a column with no finite value stays NaN (and is refused)."""
+    frame = pd.DataFrame(y)
+    frame["_cfg"] = configs
+    filled = frame.groupby("_cfg", sort=False).transform(lambda c: c.ffill().bfill())
+    return filled.to_numpy(dtype=np.float64)
+
+
 def _require(frame: pd.DataFrame, column: str, path: Path, what: str):
     if column not in frame.columns:
         available = ", ".join(map(str, frame.columns))
@@ -187,12 +195,16 @@ def _check_time_order(time: np.ndarray, rows: np.ndarray, cfg: str, column: str,
     )
 
 
-def read_tidy(path, mapping: ColumnMapping | None = None) -> RobotDataset:
+def read_tidy(path, mapping: ColumnMapping | None = None, require_states: bool = True, nan: str = "error") -> RobotDataset:
     """Read a tidy CSV / Parquet table (suffix ``.csv``, ``.parquet``, ``.pq``) into a :class:`RobotDataset`.
 
     ``mapping=None``: the names stored in a Parquet file written by :func:`write_tidy`
     if any, else :data:`~dsvb_pyro.data.columns.PSF_COLUMNS`. See the module docstring
     for the conventions (missing labels, chronological split, time, metadata).
+    `require_states=False` reads a table without (some of) its state columns: they are unlabelled
+    (``predict`` on a recording of measurements alone). `nan`: a NaN measurement is an error
+    (``"error"``) or takes the last finite value before it in its recording (``"ffill"``; the first
+    finite one at the start); never a NaN state.
     """
     path = Path(path)
     if not path.exists():
@@ -218,7 +230,10 @@ def read_tidy(path, mapping: ColumnMapping | None = None) -> RobotDataset:
     for c in mapping.measurements:
         _require(frame, c, path, "measurement")
     for c in mapping.states:
-        _require(frame, c, path, "state")
+        if require_states:
+            _require(frame, c, path, "state")
+        elif c not in frame.columns:
+            frame = frame.assign(**{c: np.nan})
     mask_cols = None
     if mapping.mask_suffix:
         mask_cols = [s + mapping.mask_suffix for s in mapping.states]
@@ -234,12 +249,21 @@ def read_tidy(path, mapping: ColumnMapping | None = None) -> RobotDataset:
     configs = cfg_values.astype(str).to_numpy(dtype=object)
     y = np.stack([_numeric(frame, c, path) for c in mapping.measurements], axis=1)
     x = np.stack([_numeric(frame, c, path) for c in mapping.states], axis=1)
+    if nan == "ffill" and np.isnan(y).any():
+        y = _fill_forward(y, configs)
     bad = ~np.isfinite(y)
     if bad.any():
         row, j = np.argwhere(bad)[0]
         raise DataError(
             f"{str(path)!r}: measurement column {mapping.measurements[j]!r} holds {y[row, j]} (NaN or inf) in "
             f"configuration {configs[row]!r}, row {row}; measurements must be finite"
+        )
+    infinite = np.isinf(x)
+    if infinite.any():
+        row, j = np.argwhere(infinite)[0]
+        raise DataError(
+            f"{str(path)!r}: state column {mapping.states[j]!r} holds {x[row, j]} in configuration {configs[row]!r}, "
+            f"row {row}; a missing label is an empty cell or NaN, never inf"
         )
     mask = np.isfinite(x)
     if mask_cols is not None:
@@ -321,80 +345,3 @@ def read_tidy(path, mapping: ColumnMapping | None = None) -> RobotDataset:
         state_groups=groups,
         meta=meta,
     )
-
-
-# ---------------------------------------------------------------------------------------------- writing
-
-
-def _json_default(obj):
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if is_dataclass(obj) and not isinstance(obj, type):
-        return asdict(obj)
-    if isinstance(obj, (Path, os.PathLike)):
-        return str(obj)
-    if isinstance(obj, (set, frozenset)):
-        return sorted(obj)
-    raise TypeError(f"meta value of type {type(obj).__name__} is not JSON-serialisable")
-
-
-def tidy_frame(dataset: RobotDataset) -> pd.DataFrame:
-    """The data set as one tidy DataFrame: configuration, split, time, measurements, states (NaN = no label)."""
-    clash = {"configuration", "split", "time"} & set(dataset.measurement_names + dataset.state_names)
-    if clash:
-        raise DataError(f"measurement/state names {sorted(clash)} clash with the tidy table's own columns")
-    parts = []
-    for (cfg, split), rec in dataset.recordings.items():
-        part = {"configuration": np.full(rec.length, cfg, dtype=object), "split": np.full(rec.length, split, dtype=object), "time": rec.time}
-        for j, name in enumerate(dataset.measurement_names):
-            part[name] = rec.y[:, j]
-        for j, name in enumerate(dataset.state_names):
-            part[name] = rec.x[:, j]
-        parts.append(pd.DataFrame(part))
-    return pd.concat(parts, ignore_index=True)
-
-
-def write_tidy(dataset: RobotDataset, path) -> Path:
-    """Write the data set as a tidy table, Parquet (``.parquet``/``.pq``) or CSV (``.csv``), by suffix.
-
-    Columns: ``configuration, split, time, <measurement names>, <state names>``,
-    one row per sample; unlabelled states are empty / NaN. Parquet additionally
-    stores names, units, state groups and ``meta`` (JSON) in the schema metadata.
-    Written atomically. Returns the path written.
-    """
-    path = Path(path)
-    suffix = _suffix(path)
-    frame = tidy_frame(dataset)
-    with atomic_write(path) as tmp:
-        if suffix in PARQUET_SUFFIXES:
-            import pyarrow as pa
-            import pyarrow.parquet as pq
-
-            table = pa.Table.from_pandas(frame, preserve_index=False)
-            info = {
-                "columns": ColumnMapping(
-                    measurements=dataset.measurement_names,
-                    states=dataset.state_names,
-                    measurement_units=dataset.measurement_units,
-                    state_units=dataset.state_units,
-                ).to_dict(),
-                "measurement_units": list(dataset.measurement_units),
-                "state_units": list(dataset.state_units),
-                "state_groups": {g: list(idx) for g, idx in dataset.state_groups.items()},
-                "meta": dataset.meta,
-            }
-            try:
-                blob = json.dumps(info, default=_json_default, allow_nan=True).encode("utf-8")
-            except TypeError as exc:
-                raise DataError(f"cannot store the data set's meta in {str(path)!r}: {exc}") from exc
-            md = dict(table.schema.metadata or {})
-            md[METADATA_KEY] = blob
-            pq.write_table(table.replace_schema_metadata(md), tmp)
-        else:
-            frame.to_csv(tmp, index=False)
-    return path
-
-
-__all__ = ["CSV_SUFFIXES", "PARQUET_SUFFIXES", "read_tidy", "tidy_frame", "write_tidy"]

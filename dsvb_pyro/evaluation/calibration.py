@@ -107,7 +107,7 @@ def fit_recalibration(loaded, dataset: RobotDataset, num_samples: int = 100, see
 
     Returns (the fitted recalibration, whether those windows were held out from training).
     """
-    net = loaded.method.net
+    net = loaded.net
     x_scaler = loaded.scalers.x
     val, held_out = source_validation_windows(dataset, loaded)
     dev = net_device(net)
@@ -170,7 +170,7 @@ def calibration_table(
     """
     import pandas as pd
 
-    net = loaded.method.net
+    net = loaded.net
     y_scaler, x_scaler = loaded.scalers
     groups, units = loaded.state_groups, loaded.state_units
     t = loaded.preset.train
@@ -198,7 +198,7 @@ def calibration_table(
             series[cfg] = {"domain": domain, "time": rec.time[:n], "truth": p["truth"][-1], "samples": s_phys, "recal": p["recal"][-1],
                            "loc": p["loc"][-1], "scale": sc}
             for lbl, bm in (baselines or {}).items():
-                from ..evaluate import predict_series
+                from .point import predict_series
 
                 pred = x_scaler.inverse_transform(predict_series(bm.predict_scaled, ys, t.seq_len, stride, whole=whole))[:n]
                 base_pooled[lbl][domain].append(pred)

@@ -39,6 +39,26 @@ def find_model_dirs(checkpoint: Path) -> tuple[Path, dict[str, Path]]:
     return dsvb_dir, baselines
 
 
+def find_model(path: Path) -> Path:
+    """The model folder `path` names: a ``model.pt``, the folder holding it, or a run folder holding exactly
+    one model (a folder of several names them: pass one)."""
+    path = Path(path)
+    if not path.exists():
+        raise DataError(f"--model {path}: no such file or folder")
+    if path.is_file():
+        if path.name != "model.pt" and path.suffix != ".pt":
+            raise DataError(f"--model {path}: not a model file (a model is a folder holding model.pt)")
+        return path.parent
+    if (path / "model.pt").is_file():
+        return path
+    found = sorted(p.parent for p in path.glob("*/model.pt"))
+    if len(found) == 1:
+        return found[0]
+    if not found:
+        raise DataError(f"--model {path}: holds no model.pt, and no folder in it does (give a model folder, e.g. RUN/dsvb+-gru)")
+    raise DataError(f"--model {path}: holds {len(found)} models ({', '.join(p.name for p in found)}); give one, e.g. {found[0]}")
+
+
 def run_config(model_dir: Path) -> dict:
     """The run's config.json beside `model_dir` ({} if there is none); DataError naming it if it is unreadable."""
     config = Path(model_dir).parent / "config.json"

@@ -17,7 +17,7 @@ from ..data.io import load_dataset
 from ..data.scenarios import get_scenario
 from ..data.schema import DataError
 from ..estimator import Estimator
-from ..evaluate import predict_series
+from ..evaluation.point import predict_series
 from .presets import figure_tag
 from .store import read_runs, run_dir, runs_of
 

@@ -15,11 +15,12 @@ from pathlib import Path
 from tqdm.auto import tqdm
 
 from ..data.io import data_file
+from ..files.locks import WriterLock
 from ..data.schema import DataError
 from ..data.simulator import default_data_dir, ensure_simulated, read_simulation_record
 from .executors import local_results, ray_results
 from .presets import check_overrides, resolve_preset
-from .store import append_rows, check_same_data, done_keys, run_dir
+from .store import append_rows, check_same_data, done_keys, run_alpha, run_dir
 
 
 def default_data_path(preset_name: str) -> Path:
@@ -53,7 +54,7 @@ def grid_specs(scenarios, methods, seeds, preset: str, data_path: Path, out: Pat
     for sc in scenarios:
         for m in methods:
             for s in seeds:
-                if (int(sc), m, int(s), preset) in done:
+                if (int(sc), m, int(s), preset, run_alpha(m, preset)) in done:
                     skipped += 1
                     continue
                 specs.append({
@@ -85,7 +86,7 @@ def run_grid(
     seeds,
     preset: str = "fast",
     workers: int | None = None,
-    csv_path: Path = Path("docs/results/table1_runs.csv"),
+    csv_path: Path = Path("runs/experiment/runs.csv"),
     out: Path = Path("runs/experiment"),
     data: Path | None = None,
     progress: bool = True,
@@ -102,6 +103,13 @@ def run_grid(
     A pickle as `data` is read only when trusted (`trust_pickle`, or DSVB_TRUST_PICKLE=1), checked here
     before any worker starts."""
     check_overrides(preset, methods)  # a clear error for a bad preset, override or contradiction before anything starts
+    with WriterLock(csv_path, folder=False):  # one grid per CSV: a second one is refused, naming the first
+        return _run_grid(scenarios, methods, seeds, preset, workers, csv_path, out, data, progress, trust_pickle,
+                         executor, ray_options, device)
+
+
+def _run_grid(scenarios, methods, seeds, preset, workers, csv_path, out, data, progress, trust_pickle, executor,
+              ray_options, device) -> dict:
     data_path = ensure_data(data, preset, progress=progress)
     data_file(data_path, trust_pickle)
     check_same_data(csv_path, data_simulator(data_path))

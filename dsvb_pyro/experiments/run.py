@@ -18,16 +18,16 @@ from pathlib import Path
 import torch
 
 from .. import __version__
-from ..atomic import write_json
+from ..files.atomic import write_json
 from ..config import ACTIVE_LABEL_SELECTIONS
 from ..data.io import load_dataset
 from ..data.scenarios import get_scenario
 from ..data.schema import DataError
 from ..estimator import Estimator
 from ..methods import DSVB_TRAINERS, get_spec, pretrained_label
-from ..pipeline import prepare
+from ..training.pipeline import prepare
 from .presets import resolve_preset, train_overrides
-from .store import COVERAGE, METRICS, label_settings
+from .store import COVERAGE, METRICS, label_settings, run_alpha
 
 
 def _cpu_name() -> str:
@@ -138,14 +138,15 @@ def run_one(spec: dict) -> dict:
         metrics = model.evaluate()
         coverage = model.coverage() if model.has_posterior else {}
         model.save(out)
-        write_json(out / "history.json", model.fit_state.history, indent=1)
         labelled = {"target_labels": model.meta["target_labels"]} if "target_labels" in model.meta else {}
         write_json(out / "metrics.json", {**metrics, **labelled})  # which target seconds were labelled, if any
         wall = time.perf_counter() - t0
         common = {
             "scenario": spec["scenario"], "method": method, "seed": spec["seed"], "preset": spec["preset"],
             **label_settings(spec["preset"]),
+            "alpha": run_alpha(method, spec["preset"]),
             "wall_s": round(wall, 2), "train_s": round(model.meta["train_seconds"], 2), "epochs": model.meta["epochs_completed"],
+            "steps": model.meta["cost"]["steps"], "threads": model.meta["cost"]["threads"],
             "scenario_name": prep.scenario.name, "data": spec["data"], "simulator": prep.dataset.meta.get("simulator_version", ""),
             "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "host": platform.node(), "cpu": _cpu_name(), "cpus": os.cpu_count(), "workers": spec.get("workers"),

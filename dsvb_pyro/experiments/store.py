@@ -21,10 +21,35 @@ COVERAGE = ("coverage90_force", "coverage90_markers")
 #: The labelled-target settings of a run, spelled out beside the preset label that also names them.
 LABEL_COLUMNS = ("target_label_s", "label_select", "labelled_share")
 COLUMNS = (
-    "scenario", "method", "seed", "domain", *METRICS, *COVERAGE, "preset", *LABEL_COLUMNS, "wall_s", "train_s", "epochs",
-    "scenario_name", "samples", "data", "simulator", "date", "host", "cpu", "cpus", "workers", "torch", "version", "device",
+    "scenario", "method", "seed", "domain", *METRICS, *COVERAGE, "preset", *LABEL_COLUMNS, "alpha", "wall_s", "train_s",
+    "epochs", "steps", "threads", "scenario_name", "samples", "data", "simulator", "date", "host", "cpu", "cpus", "workers",
+    "torch", "version", "device",
 )
+#: A run is named by these (and, for DSVB+, by the alpha it trained with: :func:`run_alpha`).
 KEY = ("scenario", "method", "seed", "preset")
+
+
+def run_alpha(method: str, preset: str, version: str | None = None) -> float:
+    """The alpha (posterior_label_weight) a run of `method` under the preset label `preset` trained with: the
+    label's own where it names one, else the method's: DSVB+'s alpha, which was 10 in versions before 0.5.0
+    (`version`, the CSV's version column; None: this version)."""
+    from ..methods import DSVB_PLUS_ALPHA_BEFORE_0_5, REGISTRY
+
+    if "posterior_label_weight=" in preset:
+        return float(resolve_preset(preset).train.posterior_label_weight)
+    spec = REGISTRY.get(method)
+    own = float(spec.train.get("posterior_label_weight", 0.0)) if spec is not None else 0.0
+    if own > 0 and version is not None and _older_than(str(version), (0, 5, 0)):
+        return DSVB_PLUS_ALPHA_BEFORE_0_5
+    return own
+
+
+def _older_than(version: str, than: tuple) -> bool:
+    parts = []
+    for piece in version.split(".")[:3]:
+        digits = "".join(ch for ch in piece if ch.isdigit())
+        parts.append(int(digits) if digits else 0)
+    return tuple(parts) < than
 
 
 def run_dir(out: Path, preset: str, scenario: int, method: str, seed: int) -> Path:
@@ -37,12 +62,23 @@ def read_runs(csv_path: Path) -> pd.DataFrame:
     p = Path(csv_path)
     if not p.is_file() or p.stat().st_size == 0:
         return pd.DataFrame(columns=list(COLUMNS))
-    df = pd.read_csv(p)
+    try:
+        df = pd.read_csv(p)
+    except Exception as exc:  # noqa: BLE001 - ParserError, UnicodeDecodeError, ... of a damaged file
+        raise ExperimentError(f"{p}: not a readable runs CSV ({type(exc).__name__}: {' '.join(str(exc).split())[:120]}); "
+                              "repair it, or pass another --csv") from None
+    need = [c for c in KEY if c not in df.columns]
+    if need:
+        raise ExperimentError(f"{p}: not a runs CSV of dsvb_pyro (no {', '.join(need)} column); pass another --csv")
     missing = [c for c in LABEL_COLUMNS if c not in df.columns]
     if missing and "preset" in df.columns:
         settings = {name: label_settings(name) for name in df["preset"].astype(str).unique()}
         for c in missing:
             df[c] = [settings[name][c] for name in df["preset"].astype(str)]
+    if "alpha" not in df.columns or df["alpha"].isna().any():
+        versions = df["version"] if "version" in df.columns else [None] * len(df)
+        derived = [run_alpha(str(m), str(pr), None if pd.isna(v) else str(v)) for m, pr, v in zip(df["method"], df["preset"], versions)]
+        df["alpha"] = df["alpha"].fillna(pd.Series(derived, index=df.index)) if "alpha" in df.columns else derived
     return df
 
 
@@ -57,7 +93,8 @@ def done_keys(csv_path: Path) -> set:
     df = read_runs(csv_path)
     if df.empty:
         return set()
-    return {(int(r.scenario), str(r.method), int(r.seed), str(r.preset)) for r in df[list(KEY)].itertuples(index=False)}
+    return {(int(r.scenario), str(r.method), int(r.seed), str(r.preset), float(r.alpha))
+            for r in df[[*KEY, "alpha"]].itertuples(index=False)}
 
 
 def runs_of(df: pd.DataFrame, preset: str, scenario: int) -> dict[str, list[int]]:

@@ -9,7 +9,7 @@ p(x_n | x_<n, y_<n) depend on the sampled past. One sample site per time step
   path, and its density is prod_n N(x_n; mu_n, sigma_n) along it.
 * :class:`SequentialPrior` is the model's site: p(x_1:T | y) = prod_n
   N(x_n; mu^x_n, sigma^x_n) with (mu^x_n, sigma^x_n) = f_prior(h_n) and h_n
-  computed along the path being scored (one fused RNN call). Sampling from it
+  computed along the path being scored (one RNN call over the sequence). Sampling from it
   is ancestral, step by step (the model runs without a guide).
 * The KL between them, registered below, is the sum over steps of the paper's
   analytic per-step KL (eq. (9)) evaluated along the guide's path, which is what
@@ -85,16 +85,11 @@ class SequentialPrior(_SequenceDistribution):
         self._cached = None
         super().__init__(y.shape[:-2], torch.Size((y.shape[-2], vrnn.n_x)), validate_args=validate_args)
 
-    def along(self, path: torch.Tensor):
+    def along(self, path: torch.Tensor, memory: torch.Tensor | None = None):
+        """(loc, scale, h) of every step along `path`; `memory`: h along that path where the caller has it
+        (the guide computed it: ``dsvb.PathMemo``), else it is computed here with one RNN call."""
         if path is not self._cached_path:
-            # The VRNN's prior and posterior share one memory h_n. The guide computed
-            # it along its own path (same network, same inputs) and left it on the
-            # path tensor; reuse it rather than run the RNN a second time.
-            memo = getattr(path, "vrnn_memory", None)
-            if memo is not None and memo[0] is self.y:
-                h = memo[1]
-            else:
-                h = self.vrnn.hidden_along(self.y, path)
+            h = memory if memory is not None else self.vrnn.hidden_along(self.y, path)
             loc, scale = self.vrnn.prior_along(h)
             self._cached_path, self._cached = path, (loc, scale, h)
         return self._cached

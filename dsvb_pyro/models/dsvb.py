@@ -29,6 +29,30 @@ from .discriminator import Discriminator, domain_bce
 from .vrnn import VRNN
 
 
+class PathMemo:
+    """What the guide computed along the path it drew at a site, kept for the model's next look at that site.
+
+    The VRNN's prior and posterior share one memory h_n along the sampled path (eq. (8)); the guide has
+    computed it, and the model would compute the same values again. The guide puts them here under the
+    site's name with the value it drew; the model takes them back only for that very value (the same
+    tensor: its replay of the guide's trace), and computes them itself for any other (prior predictive,
+    another guide). Taking an entry removes it, so no step's graph outlives the step.
+    """
+
+    def __init__(self):
+        self._entries: dict[str, tuple[torch.Tensor, dict]] = {}
+
+    def put(self, site: str, value: torch.Tensor, **computed: torch.Tensor) -> None:
+        self._entries[site] = (value, computed)
+
+    def pop(self, site: str, value: torch.Tensor) -> dict | None:
+        entry = self._entries.get(site)
+        if entry is None or entry[0] is not value:
+            return None
+        del self._entries[site]
+        return entry[1]
+
+
 class DSVB(nn.Module):
     def __init__(self, n_y: int, n_x: int, cfg: ModelConfig = ModelConfig(), adv_weight: float = 1.0,
                  posterior_label_weight: float = 0.0, label_scale: float = 0.0):
@@ -43,26 +67,22 @@ class DSVB(nn.Module):
         # The label term's std: 0 = the prior's own sigma^x_n (the paper's); > 0 = fixed, so that the term is a
         # squared error on the prior mean and cannot be eased by widening the prior (docs/model.md).
         self.label_scale = float(label_scale)
-        # Side channel for training (detached): the guide's last path, for the discriminator step.
-        # (The loss's terms, for the progress bar, are read from the ELBO's model trace: train.py.)
-        self.last_path: torch.Tensor | None = None
-        # With `keep_adversarial_gradients` on, the model's adversarial factor runs the
-        # discriminator on detached copies of its weights that require grad (leaves
-        # outside the discriminator): the VRNN step's backward leaves in them the
-        # gradient of the adversarial term, which DSVBMethod rescales into the
-        # discriminator's own gradient instead of running the discriminator again.
-        self.keep_adversarial_gradients = False
-        self.last_adversarial: tuple[dict[str, torch.Tensor], torch.Tensor] | None = None  # (weight leaves, logits)
+        # What the guide computed along the path it drew, for the model to reuse instead of running the
+        # memory again (see PathMemo); nothing else passes between them but sample sites and arguments.
+        self.memo = PathMemo()
 
     # ------------------------------------------------------------------ model
     def model(self, y, labels=None, mask=None, domain=None, scale: float = 1.0, observe_y: bool = True,
-              batch: int = 1, steps: int = 100):
+              batch: int = 1, steps: int = 100, adversary: dict | None = None):
         """p(y, x) with label supervision and the adversarial factor.
 
         y: [B, T, n_y] measurements, or None to generate `batch` windows of `steps`
         steps of both x and y ancestrally (prior predictive). With `observe_y=False` the
         measurement site is sampled instead of observed (replicated measurements
         for posterior predictive checks); the memory still sees the observed y_<n.
+        `adversary`: the discriminator's weights to score the path with (leaves of the trainer's, so
+        that the step's backward leaves the adversarial term's gradient in them); default its own,
+        detached. The discriminator's logits are recorded as the deterministic site ``domain_logits``.
         """
         pyro.module("vrnn", self.vrnn)
         if y is None:
@@ -71,7 +91,9 @@ class DSVB(nn.Module):
         with pyro.plate("windows", B), poutine.scale(scale=scale):
             prior = SequentialPrior(self.vrnn, y)
             x = pyro.sample("x", prior)  # eqs. (5b), (7b): x_n ~ N(f_prior(h_n))
-            x_loc, x_scale, h = prior.along(x)
+            along = self.memo.pop("x", x)  # the guide's memory and encoder means along x, when it drew x
+            h = along["memory"] if along else self.vrnn.hidden_along(y, x)
+            x_loc, x_scale, h = prior.along(x, memory=h)
             y_loc, y_scale = self.vrnn.likelihood_along(x, h)  # eqs. (5a), (7a)
             y_site = pyro.sample("y", dist.Normal(y_loc, y_scale).to_event(2), obs=y if observe_y else None)
             if labels is not None and mask is not None:
@@ -79,13 +101,15 @@ class DSVB(nn.Module):
                 filled = torch.where(mask, labels, torch.zeros_like(labels))
                 label_dist = dist.Normal(x_loc, self._label_sd(x_scale)).mask(mask).to_event(2)
                 pyro.sample("labels", label_dist, obs=filled)
-                q_loc = getattr(x, "vrnn_posterior_loc", None)  # the guide's encoder means along this path
-                if self.posterior_label_weight > 0 and q_loc is not None:
+                if self.posterior_label_weight > 0:
+                    # the encoder means along x: the guide's, or computed from h (the same values)
+                    q_loc = along["posterior_loc"] if along else self.vrnn.posterior_along(y, h)[0]
                     sq = torch.where(mask, (q_loc - filled) ** 2, torch.zeros_like(q_loc)).sum((-2, -1))
                     pyro.factor("posterior_labels", -self.posterior_label_weight * sq)
             if domain is not None and self.adv_weight > 0:
                 # eqs. (12)-(13): the VRNN maximises the discriminator's BCE on its posterior samples.
-                logits = self._frozen_discriminator(x)
+                logits = self._discriminate(x, adversary)
+                pyro.deterministic("domain_logits", logits.detach(), event_dim=1)
                 bce = domain_bce(logits, domain)
                 pyro.factor("adversarial", self.adv_weight * bce)
         return y_site
@@ -94,21 +118,12 @@ class DSVB(nn.Module):
         """The std of the label term (eq. (11)): the prior's, or the fixed `label_scale`."""
         return x_scale if self.label_scale <= 0 else torch.full_like(x_scale, self.label_scale)
 
-    def _frozen_discriminator(self, x: torch.Tensor, fused: bool | None = None) -> torch.Tensor:
-        """The discriminator's logits with its weights detached: the VRNN step needs the
-        gradient w.r.t. x only (the discriminator learns in its own step), and skipping
-        the weight gradients saves about 5 % of the step (docs/benchmarks.md).
-
-        With `keep_adversarial_gradients`, the detached weights are leaves that require
-        grad, so the VRNN step's backward also leaves the adversarial term's gradient in
-        them (``last_adversarial``), never in the discriminator's own parameters.
-        `fused`: see ``Discriminator.forward``."""
-        weights = {k: v.detach() for k, v in self.discriminator.named_parameters()}
-        if self.keep_adversarial_gradients:
-            weights = {k: v.requires_grad_() for k, v in weights.items()}
-        logits = functional_call(self.discriminator, weights, (x,), {"fused": fused})
-        self.last_adversarial = (weights, logits.detach()) if self.keep_adversarial_gradients else None
-        return logits
+    def _discriminate(self, x: torch.Tensor, weights: dict | None = None) -> torch.Tensor:
+        """The discriminator's logits of path `x` under `weights`, by default its own weights detached: the
+        VRNN step needs the gradient w.r.t. x only (the discriminator learns in its own step)."""
+        if weights is None:
+            weights = {k: v.detach() for k, v in self.discriminator.named_parameters()}
+        return functional_call(self.discriminator, weights, (x,))
 
     def _generate(self, batch: int, steps: int):
         with pyro.plate("windows", batch):
@@ -118,16 +133,14 @@ class DSVB(nn.Module):
 
     # ------------------------------------------------------------------ guide
     def guide(self, y, labels=None, mask=None, domain=None, scale: float = 1.0, observe_y: bool = True,
-              batch: int = 1, steps: int = 100):
+              batch: int = 1, steps: int = 100, adversary: dict | None = None):
         """q(x_1:T | y): x_n ~ N(f_enc(phi_y(y_n), h_n)) drawn step by step (eqs. (6), (7c))."""
         pyro.module("vrnn", self.vrnn)
         B = y.shape[0]
         with pyro.plate("windows", B), poutine.scale(scale=scale):
             loc, sd, path, h = self.vrnn.filter(y, sample=True)
-            path.vrnn_memory = (y, h)  # h_n along this path, for the model's prior (see SequentialPrior.along)
-            path.vrnn_posterior_loc = loc  # for the model's posterior label term (posterior_label_weight)
             x = pyro.sample("x", PathNormal(loc, sd, path))
-        self.last_path = x.detach()
+        self.memo.put("x", x, memory=h, posterior_loc=loc)
         return x
 
     # -------------------------------------------------------------- inference
@@ -150,12 +163,10 @@ def reference_loss(dsvb: DSVB, y, labels=None, mask=None, domain=None, scale: fl
     """The negative DSVB objective (paper eq. (4), with the sELBO as in eq. (10)) written in plain torch, one particle.
 
     Same math as ``TraceMeanField_ELBO`` on (model, guide); used to test the Pyro
-    wiring and as the speed baseline of benchmarks/step_time.py. It always runs the
-    plain autograd recursions (``fused=False``: ``VRNN.filter``'s Python loop and
-    ``nn.GRU`` in the discriminator), whatever ``DSVB_FUSED`` says.
+    wiring and as the speed baseline of benchmarks/step_time.py.
     """
     vrnn = dsvb.vrnn
-    q_loc, q_scale, path, h = vrnn.filter(y, sample=True, fused=False)
+    q_loc, q_scale, path, h = vrnn.filter(y, sample=True)
     x_loc, x_scale = vrnn.prior_along(h)
     y_loc, y_scale = vrnn.likelihood_along(path, h)
     objective = torch.distributions.Normal(y_loc, y_scale).log_prob(y).sum()
@@ -170,5 +181,5 @@ def reference_loss(dsvb: DSVB, y, labels=None, mask=None, domain=None, scale: fl
             sq = torch.where(mask, (q_loc - filled) ** 2, torch.zeros_like(q_loc))
             objective = objective - dsvb.posterior_label_weight * sq.sum()
     if domain is not None and dsvb.adv_weight > 0:
-        objective = objective + dsvb.adv_weight * domain_bce(dsvb._frozen_discriminator(path, fused=False), domain).sum()
+        objective = objective + dsvb.adv_weight * domain_bce(dsvb._discriminate(path), domain).sum()
     return -objective * scale

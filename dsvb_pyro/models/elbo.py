@@ -6,8 +6,9 @@ density in both traces, the latent path's under the prior and under the posterio
 them: two Normal log-densities over every window-step and state per training step. Here, where
 every latent site has a registered KL and Pyro's validation is off (as in training), only the
 observed sites and factors are scored; the loss is the same sum, term for term, in the same order.
-Otherwise Pyro's own traces are used. The last model trace is kept (``last_model_trace``), so that
-the trainer can read the loss's terms from it instead of computing them again.
+Otherwise Pyro's own traces are used. The last traces are kept (``last_model_trace``,
+``last_guide_trace``), so that the trainer reads the loss's terms, the guide's path and the
+discriminator's logits from them instead of computing them again.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ class MeanFieldELBO(TraceMeanField_ELBO):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self.last_model_trace = None
+        self.last_guide_trace = None
 
     def _get_trace(self, model, guide, args, kwargs):
         if is_validation_enabled():  # Pyro's checks need its full traces
@@ -44,5 +46,5 @@ class MeanFieldELBO(TraceMeanField_ELBO):
             else:  # a latent site scored by sampling, or a guide-only site, needs the densities
                 model_trace.compute_log_prob()
                 guide_trace.compute_score_parts()
-        self.last_model_trace = model_trace
+        self.last_model_trace, self.last_guide_trace = model_trace, guide_trace
         return model_trace, guide_trace

@@ -35,22 +35,11 @@ class GaussianHead(nn.Module):
         z = self.body(inputs)
         return self.loc(z), F.softplus(self.raw_scale(z)) + self.min_scale
 
-    def affine_layers(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """(weight, bias) of every layer, ReLU between them; the loc and scale outputs merged into the last."""
-        hidden = [(m.weight, m.bias) for m in self.body if isinstance(m, nn.Linear)]
-        out = (torch.cat([self.loc.weight, self.raw_scale.weight]), torch.cat([self.loc.bias, self.raw_scale.bias]))
-        return [*hidden, out]
-
-    def split_output(self, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(mean, std) from the merged last layer of `affine_layers`."""
-        loc, raw = out.chunk(2, dim=-1)
-        return loc, F.softplus(raw) + self.min_scale
-
 
 class Memory(nn.Module):
     """phi_rnn (paper eq. (8)): h_n = RNN([phi_y(y_{n-1}), phi_x(x_{n-1})], h_{n-1}), GRU or LSTM.
 
-    Holds one single-layer ``nn.GRU``/``nn.LSTM``: ``sequence`` runs it fused over a
+    Holds one single-layer ``nn.GRU``/``nn.LSTM``: ``sequence`` runs it in one call over a
     known input sequence; ``step`` applies the same weights to one step (the
     guide's loop, where x_{n-1} is only known once it has been sampled).
     The state is a tensor for GRU and a pair (h, c) for LSTM; ``hidden`` returns h.
@@ -76,22 +65,6 @@ class Memory(nn.Module):
         if self.kind == "gru":
             return torch.gru_cell(inputs, state, r.weight_ih_l0, r.weight_hh_l0, r.bias_ih_l0, r.bias_hh_l0)
         return torch.lstm_cell(inputs, state, r.weight_ih_l0, r.weight_hh_l0, r.bias_ih_l0, r.bias_hh_l0)
-
-    def cell(self, gi: torch.Tensor, gh: torch.Tensor, state):
-        """One step from pre-activations: gi = W_ih u + b_ih and gh = W_hh h + b_hh, [B, gates * hidden].
-
-        The same gate equations as ``step`` (torch's GRU/LSTM cells), for callers that
-        compute the two products themselves (``VRNN.filter``).
-        """
-        if self.kind == "gru":
-            ir, iz, i_n = gi.chunk(3, dim=1)
-            hr, hz, h_n = gh.chunk(3, dim=1)
-            r, z = torch.sigmoid(ir + hr), torch.sigmoid(iz + hz)
-            n = torch.tanh(i_n + r * h_n)
-            return n + z * (state - n)  # (1 - z) n + z h
-        i, f, g, o = (gi + gh).chunk(4, dim=1)
-        c = torch.sigmoid(f) * state[1] + torch.sigmoid(i) * torch.tanh(g)
-        return torch.sigmoid(o) * torch.tanh(c), c
 
     def sequence(self, inputs: torch.Tensor) -> torch.Tensor:
         """Hidden states h_0..h_{T-1} for inputs [B, T, in_dim], starting from zeros."""

@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import torch
 import torch.nn as nn
-import torch.nn.functional as F
 
 from ..config import ModelConfig
-from .fused import fused_enabled, fused_filter
 from .layers import GaussianHead, Memory, mlp
 
 
@@ -39,7 +37,7 @@ class VRNN(nn.Module):
         return torch.cat([torch.zeros_like(seq[:, :1]), seq[:, :-1]], dim=1)
 
     def hidden_along(self, y: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        """h_n (eq. (8)) for n = 0..T-1 along a known state path x [B, T, n_x] (one fused RNN call)."""
+        """h_n (eq. (8)) for n = 0..T-1 along a known state path x [B, T, n_x] (one call of the RNN over the sequence)."""
         inputs = torch.cat([self.phi_y(self.shift(y)), self.phi_x(self.shift(x))], dim=-1)
         return self.memory.sequence(inputs)
 
@@ -53,6 +51,10 @@ class VRNN(nn.Module):
         enc = self.phi_x(x)
         return self.decoder(torch.cat([enc, h], dim=-1) if self.cfg.decoder_memory else enc)
 
+    def posterior_along(self, y: torch.Tensor, h: torch.Tensor):
+        """[mu^xy_n, sigma^xy_n] = phi_enc(phi_y(y_n), h_n) (eq. (7c)) for every step at once, given the memory h."""
+        return self.encoder(torch.cat([self.phi_y(y), h], dim=-1))
+
     def step(self, state, ey_prev: torch.Tensor, ex_prev: torch.Tensor, ey: torch.Tensor | None,
              eps: torch.Tensor | None):
         """One step of the recursion, from the encodings phi_y(y_{n-1}), phi_x(x_{n-1}) and, for the posterior, phi_y(y_n).
@@ -60,8 +62,8 @@ class VRNN(nn.Module):
         The memory update h_n, then the posterior q(x_n | y_<=n, x_<n) where `ey` is given
         (the filter) or the prior p(x_n | x_<n, y_<n) where it is None (ancestral
         sampling), then x_n drawn with the noise `eps` or, where `eps` is None, the mean.
-        Returns (state, h_n, loc, scale, x_n), [B, .] each. ``filter`` computes this step
-        over a whole sequence, ``generate`` and ``streaming.StateEstimator`` call it.
+        Returns (state, h_n, loc, scale, x_n), [B, .] each. This is the model's one recursion:
+        ``filter``, ``generate`` and ``streaming.StateEstimator`` (and the exported estimator) repeat it.
         """
         state = self.memory.step(torch.cat([ey_prev, ex_prev], dim=-1), state)  # eq. (8): h_n = phi_rnn(phi_y(y_{n-1}), phi_x(x_{n-1}), h_{n-1})
         h = self.memory.hidden(state)
@@ -71,61 +73,27 @@ class VRNN(nn.Module):
             loc, scale = self.encoder(torch.cat([ey, h], dim=-1))  # eq. (7c): [mu^xy_n, sigma^xy_n] = phi_enc(phi_y(y_n), h_n)
         return state, h, loc, scale, reparameterise(loc, scale, eps)  # x_n = mu_n + sigma_n * eps_n, or mu_n
 
-    def filter(self, y: torch.Tensor, sample: bool = True, generator: torch.Generator | None = None,
-               fused: bool | None = None):
+    def filter(self, y: torch.Tensor, sample: bool = True, generator: torch.Generator | None = None):
         """Run the posterior q(x_n | y_<=n, x_<n) (paper eqs. (6), (7c)) step by step along y [B, T, n_y].
 
         Each x_n is drawn by reparameterisation (`sample=True`) or set to the encoder
         mean (`sample=False`: the paper's test-time rule) and fed back into the memory.
-        Returns (loc, scale, path, h), each [B, T, .].
-
-        The same function as ``step`` repeated along y (tests/test_model.py checks it),
-        arranged for speed: the parts of the memory's and the encoder's first layers
-        that read only measurements are computed for all steps at once, the two
-        products with h_n share one matrix multiply, and sequences are unbound
-        along time once (indexing [:, n] would cost a full-size gradient per step).
-        The split products round differently from ``step``'s concatenated ones, which
-        is why the loop body spells the step out instead of calling it.
-
-        `fused` (default: on unless ``DSVB_FUSED=0``) runs the loop as one autograd
-        Function with a hand-written backward (``fused.fused_filter``); ``fused=False`` is the
-        plain autograd recursion below, which ``dsvb.reference_loss`` uses. Both draw
-        the same noise, so they give the same path for the same generator state.
+        Returns (loc, scale, path, h), each [B, T, .]. The measurement encodings phi_y(y_n)
+        do not depend on the path and are computed for all steps at once; the loop is :meth:`step`.
         """
-        if fused is None:
-            fused = fused_enabled(y.device)
-        if fused:
-            return fused_filter(self, y, sample, generator)
         B, T, _ = y.shape
-        dy = self.cfg.y_encoding[-1]
-        rnn = self.memory.rnn
-        w_ih, w_hh, b_ih, b_hh = rnn.weight_ih_l0, rnn.weight_hh_l0, rnn.bias_ih_l0, rnn.bias_hh_l0
-        (w_enc, b_enc), *enc_rest = self.encoder.affine_layers()
-        width = w_enc.shape[0]
-        # Memory input is [phi_y(y_{n-1}), phi_x(x_{n-1})]; encoder input is [phi_y(y_n), h_n].
-        gi_y = F.linear(self.phi_y(self.shift(y)), w_ih[:, :dy], b_ih).unbind(1)  # y_{-1} = 0, as in hidden_along
-        enc_y = F.linear(self.phi_y(y), w_enc[:, :dy], b_enc).unbind(1)
-        w_ih_x = w_ih[:, dy:]
-        w_from_h = torch.cat([w_enc[:, dy:], w_hh])  # h_n feeds the encoder at n and the memory at n+1
-        b_from_h = torch.cat([torch.zeros_like(b_enc), b_hh])
+        ey = self.phi_y(y).unbind(1)
+        ey_prev = self.phi_y(self.shift(y)).unbind(1)  # y_{-1} = 0, as in hidden_along
         eps = torch.randn(B, T, self.n_x, dtype=y.dtype, device=y.device, generator=generator).unbind(1) if sample else None
         state = self.memory.initial_state(B, y)
-        gh = b_hh.expand(B, -1)  # W_hh h_{-1} + b_hh with h_{-1} = 0
-        x_prev = y.new_zeros(B, self.n_x)
+        ex_prev = self.phi_x(y.new_zeros(B, self.n_x))
         locs, scales, path, hs = [], [], [], []
         for n in range(T):
-            state = self.memory.cell(gi_y[n] + F.linear(self.phi_x(x_prev), w_ih_x), gh, state)  # eq. (8): h_n = phi_rnn(phi_y(y_{n-1}), phi_x(x_{n-1}), h_{n-1})
-            h = self.memory.hidden(state)
-            from_h = torch.addmm(b_from_h, h, w_from_h.t())  # both products with h_n: for eq. (7c) now, for eq. (8) at n+1
-            gh = from_h[:, width:]  # W_hh h_n + b_hh, the memory's input from h_n at step n+1
-            z = enc_y[n] + from_h[:, :width]  # eq. (7c): phi_enc's first layer on [phi_y(y_n), h_n]
-            for w, b in enc_rest:  # eq. (7c): phi_enc's later layers
-                z = F.linear(torch.relu(z), w, b)
-            loc, scale = self.encoder.split_output(z)  # eq. (7c): [mu^xy_n, sigma^xy_n] = phi_enc(phi_y(y_n), h_n)
-            x_prev = reparameterise(loc, scale, eps[n] if sample else None)  # x_n = mu^xy_n + sigma^xy_n * eps_n, or mu^xy_n
+            state, h, loc, scale, x = self.step(state, ey_prev[n], ex_prev, ey[n], eps[n] if sample else None)
+            ex_prev = self.phi_x(x)
             locs.append(loc)
             scales.append(scale)
-            path.append(x_prev)
+            path.append(x)
             hs.append(h)
         stack = lambda seq: torch.stack(seq, dim=1)  # noqa: E731
         return stack(locs), stack(scales), stack(path), stack(hs)

@@ -39,10 +39,14 @@ def _simulation_record(seed: int, train_len: int, test_len: int, params: PSFPara
     }
 
 
+#: The files a simulated data folder holds.
+DATA_FILES = ("new_soro_all.pkl", "psf.parquet", "simulation.json")
+
+
 def write_simulation(dataset: RobotDataset, out_dir, wall_time_s: float | None = None) -> list[Path]:
     """Write ``new_soro_all.pkl`` (original pickle layout), ``psf.parquet`` (tidy) and ``simulation.json``."""
     from ..psf_pickle import write_psf_pickle
-    from ..tidy import write_tidy
+    from ..tidy_writer import write_tidy
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -54,7 +58,7 @@ def write_simulation(dataset: RobotDataset, out_dir, wall_time_s: float | None =
     record = _simulation_record(meta["seed"], meta["train_len"], meta["test_len"], P)
     record["configurations"] = list(dataset.configurations)
     record["wall_time_s"] = None if wall_time_s is None else round(float(wall_time_s), 3)
-    from ...atomic import write_json
+    from ...files.atomic import write_json
 
     write_json(paths[2], record)
     return paths
@@ -97,12 +101,16 @@ def ensure_simulated(
             if progress:
                 print(f"reading simulated PSF data from {parquet}")
             return read_tidy(parquet)
-    if progress:
-        print(f"simulating PSF data (seed {seed}, {train_len}+{test_len} samples per configuration) into {out} ...")
-    t0 = _time.perf_counter()
-    ds = simulate_psf(seed=seed, train_len=train_len, test_len=test_len, params=params)
-    wall = _time.perf_counter() - t0
-    write_simulation(ds, out, wall)
+    from ...files.locks import WriterLock
+
+    out.mkdir(parents=True, exist_ok=True)
+    with WriterLock(out, folder=True):  # two runs that both need the data: the second waits for none, it is refused
+        if progress:
+            print(f"simulating PSF data (seed {seed}, {train_len}+{test_len} samples per configuration) into {out} ...")
+        t0 = _time.perf_counter()
+        ds = simulate_psf(seed=seed, train_len=train_len, test_len=test_len, params=params)
+        wall = _time.perf_counter() - t0
+        write_simulation(ds, out, wall)
     if progress:
         print(f"simulated in {wall:.1f} s")
     return ds

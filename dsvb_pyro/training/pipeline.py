@@ -3,7 +3,7 @@
 :func:`prepare` scales and windows the data once (the CLI and the grid train several methods on
 one :class:`Prepared`); :func:`training_windows` picks what each trainer sees; :func:`label_target`
 gives the target windows a few labelled seconds; the checks refuse, before anything trains, a
-window longer than a recording and a checkpoint or model file that cannot be resumed or loaded.
+window longer than a recording and a checkpoint that cannot be resumed (checkpoints.py).
 Training, prediction and persistence are the estimator's (estimator.py).
 """
 
@@ -16,15 +16,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .config import ACTIVE_LABEL_SELECTIONS, Preset
-from .data.labelling import with_target_labels
-from .data.scaling import Scalers, fit_scalers
-from .data.windows import WindowSet, build_windows, validation_split
-from .data.scenarios import Scenario
-from .data.schema import DataError, RobotDataset
-from .evaluate import predict_series
-from .methods import DSVB_TRAINERS
-from .train import make_method
+from ..config import ACTIVE_LABEL_SELECTIONS, Preset
+from ..data.checks import check_plausible, drop_columns, near_constant
+from ..data.labelling import with_target_labels
+from ..data.scaling import Scalers, fit_scalers
+from ..data.windows import WindowSet, build_windows, validation_split
+from ..data.scenarios import Scenario
+from ..data.schema import DataError, RobotDataset
+from ..evaluation.point import predict_series
+from ..methods import DANN_TRAINERS, DSVB_TRAINERS
+from .checkpoints import check_checkpoint
+from .plans import make_plan
 
 
 @dataclass
@@ -39,11 +41,29 @@ class Prepared:
     target_labels: dict | None = None
 
 
-def prepare(dataset: RobotDataset, scenario: Scenario, preset: Preset) -> Prepared:
+def prepare(dataset: RobotDataset, scenario: Scenario, preset: Preset, warn=None, drop_constant: bool = False,
+            max_abs: float | None = None, scalers: Scalers | None = None) -> Prepared:
+    """Scale and window `dataset` for `scenario` under `preset`, after refusing values no robot produces
+    (``data.checks``). A source column constant but for a jitter below a millionth of its magnitude is
+    refused, or, measurements only, dropped with `drop_constant` (a line to `warn`). `scalers`: those of a
+    fitted model (adapting it), instead of scalers fitted on the source Train data."""
     scenario.validate(dataset)
+    check_plausible(dataset, max_abs=max_abs)
+    constant = near_constant(dataset, scenario.source)
+    if constant:
+        states = [c for c in constant if c[0] == "state"]
+        if states or not drop_constant:
+            kind, name, sd, mag = (states or constant)[0]
+            hint = ("" if states else "; --drop-constant drops such measurement columns")
+            raise DataError(f"source {kind} {name!r} is constant but for a jitter (std {sd:.3g} against a mean magnitude "
+                            f"of {mag:.3g}): scaling by that std would multiply the target's differences by "
+                            f"{1 / sd:.3g}{hint}")
+        dataset = drop_columns(dataset, [name for _, name, _, _ in constant])
+        if warn is not None:
+            warn(f"dropped the near-constant source measurements {', '.join(n for _, n, _, _ in constant)} (--drop-constant)")
     t = preset.train
     check_window_fits(dataset, scenario, t.seq_len)
-    scalers = fit_scalers(dataset, scenario, scaling=t.scaling)
+    scalers = scalers if scalers is not None else fit_scalers(dataset, scenario, scaling=t.scaling)
     prep = Prepared(dataset, scenario, preset, scalers, None, None)
     if t.target_label_s > 0 and t.label_select not in ACTIVE_LABEL_SELECTIONS:  # active ones: chosen by a trained model
         return label_target(prep, with_target_labels(dataset, scenario, t.target_label_s, t.label_select, t.label_segment_s))
@@ -84,7 +104,7 @@ def posterior_scores(model, prep: Prepared) -> tuple[dict[str, np.ndarray], dict
     scores, features = {}, {}
 
     def loc_and_scale(y):
-        post = model.method.net.posterior_mean(y)
+        post = model.net.posterior_mean(y)
         return torch.cat([post["loc"], post["scale"]], dim=-1)
 
     for cfg in prep.scenario.target:
@@ -114,11 +134,11 @@ def check_window_fits(dataset: RobotDataset, scenario: Scenario, seq_len: int) -
 
 
 def training_windows(prep: Prepared, method: str) -> WindowSet:
-    """DSVB sees every window (target ones unlabelled but for the labelled seconds, if any); baselines
-    the windows with a label (source, and target windows that hold labelled seconds); the oracle the
-    source windows and every target window *with* its labels."""
+    """DSVB and DANN see every window (target ones unlabelled but for the labelled seconds, if any);
+    regressors the windows with a label (source, and target windows that hold labelled seconds); the
+    oracle the source windows and every target window *with* its labels."""
     w = prep.windows
-    if method in DSVB_TRAINERS:
+    if method in DSVB_TRAINERS + DANN_TRAINERS:
         return w
     if method == "oracle":
         return w.subset(np.flatnonzero(w.domain == 1)).concat(_labelled_target(prep))
@@ -139,84 +159,11 @@ def _labelled_target(prep: Prepared) -> WindowSet:
     )
 
 
-#: Entries of a training checkpoint (train.fit writes them every epoch).
-CHECKPOINT_KEYS = ("modules", "optimizers", "state", "rng")
-STATE_KEYS = ("epoch", "history", "best_val", "best_epoch", "best_weights", "stale")
-
-
-def _short(exc: BaseException) -> str:
-    """`Type: message`, on one line, up to its first sentence and at most 120 characters."""
-    text = " ".join(f"{type(exc).__name__}: {exc}".split())
-    if len(text) > 120 and ". " in text:
-        text = text.split(". ")[0]
-    return text if len(text) <= 120 else text[:117] + "..."
-
-
 def check_resumable(prep: Prepared, method: str, rnn: str, out_dir: Path) -> None:
     """Before anything trains: the checkpoint in `out_dir` (if any) can resume `method` (see :func:`check_checkpoint`)."""
     ck = Path(out_dir) / "checkpoint.pt"
     if ck.exists():
         ds = prep.dataset
-        check_checkpoint(ck, make_method(method, ds.n_y, ds.n_x, prep.preset.model, prep.preset.train, rnn=rnn))
+        check_checkpoint(ck, make_plan(method, ds.n_y, ds.n_x, prep.preset.model, prep.preset.train, rnn=rnn))
 
 
-def read_torch_file(path: Path, what: str) -> dict:
-    """torch.load(weights_only=True) of `path`; DataError naming the file for anything that is not a readable dict."""
-    try:
-        if path.stat().st_size == 0:
-            raise DataError(f"{path}: empty file (0 bytes), not a {what}")
-        d = torch.load(path, map_location="cpu", weights_only=True)
-    except DataError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - EOFError, UnpicklingError, RuntimeError, OSError, KeyError, ... of a bad file
-        detail = _short(exc)
-        raise DataError(f"{path}: not a readable {what}: truncated, corrupted or foreign file ({detail})") from None
-    if not isinstance(d, dict):
-        raise DataError(f"{path}: not a {what}: it holds a {type(d).__name__}, not a dict")
-    return d
-
-
-def check_shapes(path: Path, saved: dict, method, what: str, fix: str) -> None:
-    """Every module of `method` is in `saved` with the same entries and shapes."""
-    if not isinstance(saved, dict) or set(saved) != set(method.modules):
-        found = sorted(saved) if isinstance(saved, dict) else type(saved).__name__
-        raise DataError(f"{path}: {what} of another method (modules {found}, expected {sorted(method.modules)}); {fix}")
-    for k, mod in method.modules.items():
-        want, have = mod.state_dict(), saved[k]
-        if not isinstance(have, dict):
-            raise DataError(f"{path}: {what}: module {k!r} holds a {type(have).__name__}, not weights; {fix}")
-        missing, extra = sorted(set(want) - set(have)), sorted(set(have) - set(want))
-        if missing or extra:
-            name = (missing or extra)[0]
-            raise DataError(f"{path}: {what} of another model: {k}.{name} is {'missing' if missing else 'unexpected'} "
-                            f"({len(missing)} missing, {len(extra)} unexpected entries); {fix}")
-        for name, t in want.items():
-            h = have[name]
-            if not isinstance(h, torch.Tensor) or tuple(h.shape) != tuple(t.shape):
-                shape = list(h.shape) if isinstance(h, torch.Tensor) else type(h).__name__
-                raise DataError(f"{path}: {what} of another model: {k}.{name} has shape {shape} there, {list(t.shape)} here "
-                                f"(other measurements, states or model settings); {fix}")
-
-
-def check_checkpoint(path: Path, method) -> dict:
-    """Read the training checkpoint `path` once and check that `train.fit` can resume `method` from it.
-
-    Raises :class:`DataError` with one line naming the file for an empty, truncated,
-    corrupted or foreign file, missing entries, or weights of other shapes (a model
-    of other data or settings). Returns the checkpoint.
-    """
-    path = Path(path)
-    fix = "delete it or train into another folder"
-    ck = read_torch_file(path, "training checkpoint")
-    missing = [k for k in CHECKPOINT_KEYS if k not in ck]
-    if missing:
-        raise DataError(f"{path}: not a training checkpoint of dsvb_pyro: no {', '.join(repr(k) for k in missing)} entry; {fix}")
-    state = ck["state"]
-    if not isinstance(state, dict) or any(k not in state for k in STATE_KEYS):
-        raise DataError(f"{path}: incomplete training checkpoint: its 'state' lacks {[k for k in STATE_KEYS if not isinstance(state, dict) or k not in state]}; {fix}")
-    check_shapes(path, ck["modules"], method, "checkpoint", fix)
-    opts = ck["optimizers"]
-    if not isinstance(opts, dict) or set(opts) != set(method.optimizers):
-        raise DataError(f"{path}: checkpoint of another method: optimizers {sorted(opts) if isinstance(opts, dict) else opts!r}, "
-                        f"expected {sorted(method.optimizers)}; {fix}")
-    return ck

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .methods import RUN_FOLDERS
+from ..methods import RUN_FOLDERS
 
 FILE = "fingerprint.json"
 FORMAT = "dsvb_pyro.fingerprint/1"
@@ -57,7 +57,7 @@ def data_hash(dataset, configurations) -> str:
 def make(dataset, scenario, preset, methods, rnn: str, seed: int) -> dict:
     import dataclasses
 
-    from .config import to_dict
+    from ..config import to_dict
 
     return {
         "format": FORMAT,
@@ -72,7 +72,7 @@ def make(dataset, scenario, preset, methods, rnn: str, seed: int) -> dict:
 
 def read(folder: Path) -> dict | None:
     """The fingerprint recorded in `folder`, None if it records none; DataError for an unreadable file."""
-    from .data.schema import DataError
+    from ..data.schema import DataError
 
     path = Path(folder) / FILE
     if not path.is_file():
@@ -87,7 +87,7 @@ def read(folder: Path) -> dict | None:
 
 
 def write(folder: Path, fp: dict) -> Path:
-    from .atomic import write_json
+    from ..files.atomic import write_json
 
     return write_json(Path(folder) / FILE, fp)
 
@@ -113,7 +113,7 @@ MAY_CHANGE = ("train.epochs", "train.min_source_batches")
 
 
 def _preset_defaults() -> dict:
-    from .config import Preset, to_dict
+    from ..config import Preset, to_dict
 
     return _flat(to_dict(Preset("defaults")))
 

@@ -10,8 +10,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .data.io import data_file
-from .data.schema import DataError
+from ..data.io import data_file
+from ..data.schema import DataError
+from ..training.device import device_arg  # noqa: F401  (the commands' --device type)
 
 
 def add_data_options(p: argparse.ArgumentParser) -> None:
@@ -22,7 +23,25 @@ def add_data_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config-col", default="configuration", help="column naming the configuration (default configuration)")
     p.add_argument("--split-col", default="split", help="column with Train/Test (default split; absent: chronological split)")
     p.add_argument("--time-col", default="time", help="column with time in seconds (default time)")
+    p.add_argument("--drop-constant", action="store_true",
+                   help="drop source measurement columns that are constant but for a jitter below a millionth of their "
+                   "magnitude (default: refuse them: scaled by that jitter, the target's values would be blown up)")
+    p.add_argument("--max-abs", type=_positive_float, metavar="X",
+                   help="refuse any measurement or state value beyond +-X (besides the automatic check: a value 1e6 "
+                   "times a column's robust scale from its median)")
     add_trust_option(p)
+
+
+def _positive_float(text: str) -> float:
+    import math
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return v
 
 
 def add_trust_option(p: argparse.ArgumentParser) -> None:
@@ -48,8 +67,8 @@ def add_window_options(p: argparse.ArgumentParser) -> None:
 
 def load_data(args, data_config, progress: bool = True):
     """(data set, the path it came from): the table given with --data, or the simulated PSF data of `data_config`."""
-    from .data.io import load_dataset
-    from .data.simulator import default_data_dir, ensure_simulated
+    from ..data.io import load_dataset
+    from ..data.simulator import default_data_dir, ensure_simulated
 
     if args.data is None:
         if args.columns or args.measurements or args.states:
@@ -59,7 +78,7 @@ def load_data(args, data_config, progress: bool = True):
         return ensure_simulated(out, seed=d.sim_seed, train_len=d.train_len, test_len=d.test_len, progress=progress), out
     mapping = None
     if args.columns is not None:
-        from .data.columns import ColumnMapping
+        from ..data.columns import ColumnMapping
 
         if not args.columns.exists():
             raise DataError(f"column mapping file not found: {args.columns}")
@@ -67,7 +86,7 @@ def load_data(args, data_config, progress: bool = True):
             raise DataError(f"--columns {args.columns}: is a folder, not a TOML column mapping file")
         mapping = ColumnMapping.from_toml(args.columns)
     elif args.measurements or args.states:
-        from .data.columns import ColumnMapping
+        from ..data.columns import ColumnMapping
 
         if not (args.measurements and args.states):
             raise DataError("a tidy table needs both --measurements and --states (or a --columns TOML file)")
@@ -80,9 +99,23 @@ def load_data(args, data_config, progress: bool = True):
     return load_dataset(args.data, mapping, trust_pickle=trust), args.data
 
 
+def load_data_file(path: Path, columns: Path | None, trust_pickle=None):
+    """The data set at `path` (any format fit reads), with the column mapping of the TOML `columns` if given."""
+    from ..data.columns import ColumnMapping
+    from ..data.io import load_dataset
+
+    mapping = None
+    if columns is not None:
+        if not Path(columns).is_file():
+            raise DataError(f"column mapping file not found: {columns}")
+        mapping = ColumnMapping.from_toml(columns)
+    data_file(path, trust_pickle)
+    return load_dataset(path, mapping, trust_pickle=trust_pickle)
+
+
 def scenario_from(args):
     """The scenario of --source/--target, else of --scenario; None when neither is given."""
-    from .data.scenarios import custom_scenario, get_scenario
+    from ..data.scenarios import custom_scenario, get_scenario
 
     if args.source or args.target:
         if not (args.source and args.target):
@@ -97,7 +130,7 @@ def window_overrides(args, dataset, configurations=None) -> dict:
     Seconds are converted with the median sampling interval of the Train recordings of
     `configurations` (all if None).
     """
-    from .data.timing import dataset_interval, parse_length, to_samples
+    from ..data.timing import dataset_interval, parse_length, to_samples
 
     flags = {"seq_len": "--window", "stride": "--stride", "eval_stride": "--eval-stride"}
     given = {k: v for k, v in (("seq_len", args.window), ("stride", args.stride), ("eval_stride", args.eval_stride)) if v}
@@ -108,7 +141,7 @@ def window_overrides(args, dataset, configurations=None) -> dict:
 
 def sampling_warnings(dataset, configurations) -> list[str]:
     """Warnings about the time axis of `configurations`: irregular sampling, or rates that differ between them."""
-    from .data.timing import IRREGULAR_TOLERANCE, sampling
+    from ..data.timing import IRREGULAR_TOLERANCE, sampling
 
     lines, rates = [], {}
     for cfg in configurations:

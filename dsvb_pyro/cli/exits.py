@@ -12,6 +12,7 @@ code   meaning
        configuration; a refused ``--resume`` or overwrite; an untrusted pickle
 4      ``experiment`` only: the grid ran, but some of its runs failed (see failures.log)
 130    interrupted (Ctrl-C): what finished is kept, rerun to continue
+143    terminated (SIGTERM, as a job scheduler stops a job): as 130
 =====  ===========================================================================
 
 Every error other than 1 is one line on stderr, ``error: ...``, naming the file,
@@ -21,9 +22,13 @@ column, flag or value at fault.
 from __future__ import annotations
 
 import argparse
+import errno
 import math
+import signal
 import sys
 import traceback
+
+from ..runs.folder import RefusedError  # noqa: F401  (the commands raise it; exit code 3)
 
 OK = 0
 INTERNAL = 1
@@ -34,22 +39,57 @@ INTERRUPTED = 130
 
 EPILOG = (
     "exit codes: 0 ok; 1 internal error (a bug: traceback printed); 2 usage error (bad flag or flag value); "
-    "3 data or configuration error (bad or missing file, bad data, refused --resume or overwrite, untrusted pickle); "
-    "130 interrupted"
+    "3 data or configuration error (bad or missing file, bad data, refused --resume or overwrite, untrusted pickle, "
+    "a file system error); 130 interrupted; 143 terminated (SIGTERM)"
 )
 EXPERIMENT_EPILOG = EPILOG.replace("; 130 interrupted", "; 4 some runs of the grid failed (see failures.log); 130 interrupted")
 
 
-class RefusedError(ValueError):
-    """A run folder that may not be written or resumed as asked (exit code 3)."""
+TERMINATED = 143  # 128 + SIGTERM, as a shell reports a process a job scheduler stopped
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (a job scheduler's stop), raised where the process is, and handled as Ctrl-C is."""
 
 
 def data_errors() -> tuple[type[BaseException], ...]:
     """The exceptions that are the user's data or configuration, not a bug: exit code 3."""
-    from .config import ConfigError
-    from .data.schema import DataError
+    from ..config import ConfigError
+    from ..data.schema import DataError
+    from ..files.locks import LockedError
 
-    return (DataError, ConfigError, RefusedError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError)
+    return (DataError, ConfigError, RefusedError, LockedError)
+
+
+#: What an OSError's errno means, said plainly (the path follows).
+_REASONS = {
+    errno.ENOSPC: "no space left on the device holding",
+    errno.EDQUOT: "the disk quota is used up for",
+    errno.EROFS: "read-only file system at",
+    errno.EACCES: "permission denied for",
+    errno.EPERM: "operation not permitted on",
+    errno.ENOTDIR: "a part of this path is a file, not a folder:",
+    errno.EISDIR: "a folder where a file is expected:",
+    errno.ENOENT: "no such file or folder:",
+    errno.EEXIST: "already exists:",
+    errno.EMFILE: "too many open files (the process's limit) while opening",
+    errno.ENFILE: "too many open files (the system's limit) while opening",
+    errno.ELOOP: "too many levels of symbolic links (a symlink loop) at",
+    errno.ENAMETOOLONG: "the file name is too long:",
+    errno.EFBIG: "the file grew beyond the size allowed:",
+    errno.EIO: "input/output error (a failing disk or a lost network file system) at",
+}
+
+
+def os_error_line(exc: OSError) -> str:
+    """An OSError as one plain line: what went wrong and the path."""
+    reason = _REASONS.get(exc.errno)
+    where = exc.filename if exc.filename is not None else ""
+    if exc.filename2 is not None:
+        where = f"{where} -> {exc.filename2}"
+    if reason is None:
+        return one_line(exc)
+    return f"{reason} {where}".strip() if where else reason.rstrip(": ").removesuffix(" at").removesuffix(" for")
 
 
 def one_line(exc: BaseException) -> str:
@@ -57,14 +97,32 @@ def one_line(exc: BaseException) -> str:
     return " ".join(text.split())
 
 
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
 def guarded(body, interrupted: str = "interrupted", extra_errors: tuple = ()) -> int:
-    """Run `body()` (returning an exit code or None) and map what it raises to the exit codes above."""
+    """Run `body()` (returning an exit code or None) and map what it raises to the exit codes above.
+
+    SIGTERM is handled as Ctrl-C is (atomic writes leave no temporary file, what is finished is kept),
+    with its own exit code 143; every OSError is exit 3 with its path and a plain reason."""
+    previous = None
+    try:
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread (a notebook's worker): leave the default
+        pass
     try:
         rc = body()
         return OK if rc is None else rc
     except data_errors() + tuple(extra_errors) as e:
         print(f"error: {one_line(e)}", file=sys.stderr, flush=True)
         return DATA
+    except OSError as e:
+        print(f"error: {os_error_line(e)}", file=sys.stderr, flush=True)
+        return DATA
+    except Terminated:
+        print(f"\nterminated (SIGTERM): {interrupted.removeprefix('interrupted: ')}", file=sys.stderr, flush=True)
+        return TERMINATED
     except KeyboardInterrupt:
         print(f"\n{interrupted}", file=sys.stderr, flush=True)
         return INTERRUPTED
@@ -72,6 +130,9 @@ def guarded(body, interrupted: str = "interrupted", extra_errors: tuple = ()) ->
         traceback.print_exc(file=sys.stderr)
         print(f"internal error: {type(e).__name__}: {one_line(e)}", file=sys.stderr, flush=True)
         return INTERNAL
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 # ---------------------------------------------------------------------------- argparse types
@@ -104,6 +165,20 @@ def float_range(lo=None, hi=None, lo_open: bool = False, hi_open: bool = False):
     f = lambda text: _number(float, text, lo, hi, lo_open, hi_open)  # noqa: E731
     f.__name__ = "float"
     return f
+
+
+#: The figure formats matplotlib writes here.
+PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg", ".eps")
+
+
+def plot_path(text: str):
+    """An argparse type: a figure's file name, with a suffix matplotlib writes."""
+    from pathlib import Path
+
+    p = Path(text)
+    if p.suffix.lower() not in PLOT_SUFFIXES:
+        raise argparse.ArgumentTypeError(f"{text!r}: a figure needs one of the suffixes {', '.join(PLOT_SUFFIXES)}")
+    return p
 
 
 MAX_SEED = 2**32 - 1

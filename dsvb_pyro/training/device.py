@@ -11,7 +11,7 @@ import re
 
 import torch
 
-from .data.schema import DataError
+from ..data.schema import DataError
 
 _SPEC = re.compile(r"^(auto|cpu|cuda(:\d+)?)$")
 

@@ -1,4 +1,5 @@
-"""Atomic file writes: a crash or Ctrl-C never leaves half a file behind."""
+"""Atomic file writes: a crash, Ctrl-C or SIGTERM never leaves half a file behind, and the file gets the
+permissions the user's umask gives any new file (not the temporary file's 0600)."""
 
 from __future__ import annotations
 
@@ -22,10 +23,18 @@ def atomic_write(path) -> Iterator[Path]:
     os.close(fd)
     try:
         yield Path(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def _umask() -> int:
+    """The process's umask (reading it means setting it: set it straight back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def strict_json(obj):

@@ -13,9 +13,9 @@ from typing import Callable
 import numpy as np
 import torch
 
-from .data.windows import make_windows, stitch_windows
-from .data.scenarios import Scenario
-from .data.schema import Recording, RobotDataset
+from ..data.windows import make_windows, stitch_windows
+from ..data.scenarios import Scenario
+from ..data.schema import Recording, RobotDataset
 
 Predictor = Callable[[torch.Tensor], torch.Tensor]  # scaled y [B, T, n_y] -> scaled x [B, T, n_x]
 
@@ -37,16 +37,23 @@ def predict_windows(predict: Predictor, y_windows: np.ndarray, batch: int = 1024
     return np.concatenate(out, axis=0)
 
 
-def predict_series(predict: Predictor, y_scaled: np.ndarray, seq_len: int, stride: int = 1, whole: bool = False) -> np.ndarray:
+def predict_series(predict: Predictor, y_scaled: np.ndarray, seq_len: int, stride: int = 1, whole: bool = False,
+                   full: bool = False) -> np.ndarray:
     """Scaled state predictions [T', n_x] for a scaled measurement series [T, n_y].
 
     `whole=False` (the paper's): windows of `seq_len`, stitched; T' = seq_len + (W - 1) * stride.
     `whole=True`: one pass over the whole sequence (the memory is never reset); T' = T.
+    `full=True`: every sample gets a prediction (T' = T): a last window ending at the last sample
+    covers what the stride leaves over, and a series shorter than a window is one pass.
     """
-    if whole:
+    if whole or (full and len(y_scaled) < seq_len):
         return predict_windows(predict, y_scaled[None])[0]
     windows = make_windows(y_scaled, seq_len, stride)
-    return stitch_windows(predict_windows(predict, windows), stride=stride)
+    out = stitch_windows(predict_windows(predict, windows), stride=stride)
+    if full and len(out) < len(y_scaled):
+        last = predict_windows(predict, y_scaled[None, -seq_len:])[0]
+        out = np.concatenate([out, last[len(out) - len(y_scaled):]])
+    return out
 
 
 def evaluate(

@@ -1,0 +1,157 @@
+"""Time from `fit` to a usable model: the GRU and the recommended DSVB+, one after the other in one process.
+
+    python benchmarks/time_to_model.py                        # docs/examples/arm.csv (the arm-like table)
+    python benchmarks/time_to_model.py --scenario 1           # the simulated finger, scenario 1
+    python benchmarks/time_to_model.py --data T.csv --columns T.toml --source a b --target c
+        [--preset fast] [--seed 0] [--threads 2] [--device cpu] [--window 8s --stride 1s]
+        [--set NAME=VALUE ...]  [--also-plain]
+
+Each method trains with its own default stopping rule (the preset's), on the same prepared windows
+and the same torch threads. For each it prints the wall time of training, the optimiser steps, the
+steps per second and the RMSE on the validation windows (scaled units; where the preset holds some
+out) and on the target Test split (physical units of the first state group). The last line is
+
+    ratio dsvb+/gru wall: X.XX (dsvb+ A s, gru B s; target rmse dsvb+ C, gru D)
+
+`--also-plain` trains DSVB+ once more with the plain autograd recursions (``DSVB_FUSED=0``) and
+prints the ratio of the two DSVB+ wall times, the measure of what the fused C++ loops buy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+ARM = dict(data=ROOT / "docs/examples/arm.csv", columns=ROOT / "docs/examples/arm.toml",
+           source=["free_12", "free_23", "free_13"], target=["load_12", "load_23", "load_13"], window="8s", stride="1s")
+#: The recommended DSVB+ (README): labels supervise the encoder mean with alpha 100.
+DSVB_PLUS = ("dsvb+-gru", {"posterior_label_weight": 100.0})
+
+
+def _cpu() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def parse(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--data", type=Path)
+    p.add_argument("--columns", type=Path)
+    p.add_argument("--source", nargs="+")
+    p.add_argument("--target", nargs="+")
+    p.add_argument("--scenario", type=int, choices=(1, 2, 3, 4), help="the simulated finger's scenario instead of a table")
+    p.add_argument("--window")
+    p.add_argument("--stride")
+    p.add_argument("--preset", default="fast")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a training setting for both methods")
+    p.add_argument("--also-plain", action="store_true", help="DSVB+ once more on the plain recursions (DSVB_FUSED=0)")
+    a = p.parse_args(argv)
+    if a.scenario is None and a.data is None:
+        for k, v in ARM.items():
+            if getattr(a, k) is None:
+                setattr(a, k, v)
+    return a
+
+
+def prepare_run(a):
+    from dsvb_pyro.config import get_preset, parse_assignments, to_dict, with_overrides
+    from dsvb_pyro.data.columns import ColumnMapping
+    from dsvb_pyro.data.io import load_dataset
+    from dsvb_pyro.data.scenarios import custom_scenario, get_scenario
+    from dsvb_pyro.data.simulator import default_data_dir, ensure_simulated
+    from dsvb_pyro.cli.options import window_overrides
+    from dsvb_pyro.training.pipeline import prepare
+
+    preset = get_preset(a.preset)
+    if a.scenario is not None:
+        d = preset.data
+        out = ROOT / default_data_dir(d.train_len, d.test_len)
+        dataset = ensure_simulated(out, seed=d.sim_seed, train_len=d.train_len, test_len=d.test_len, progress=False)
+        scenario, where = get_scenario(a.scenario), f"simulated finger ({out}), scenario {a.scenario}"
+    else:
+        mapping = ColumnMapping.from_toml(a.columns) if a.columns else None
+        dataset = load_dataset(a.data, mapping)
+        scenario, where = custom_scenario(a.source, a.target), f"{a.data}: {'+'.join(a.source)} -> {'+'.join(a.target)}"
+    ns = argparse.Namespace(window=a.window, stride=a.stride, eval_stride=None)
+    over = {**window_overrides(ns, dataset, scenario.configurations),
+            **parse_assignments(a.set, to_dict(preset)["train"], "a training setting")}
+    return prepare(dataset, scenario, with_overrides(preset, train=over)), where
+
+
+def train(label: str, train_over: dict, prep, seed: int, device: str) -> dict:
+    from dsvb_pyro.estimator import Estimator
+
+    est = Estimator(label, preset=prep.preset, seed=seed, device=device, train=train_over)
+    t0 = time.perf_counter()
+    est.fit_prepared(prep, progress=False)
+    wall = time.perf_counter() - t0
+    steps = sum(r["steps"] for r in est.fit_state.history)
+    if est.trainer in ("dsvb-ft", "gru-ft"):  # two stages: the first stage's steps are in its own history
+        steps = None
+    val = [r["val_rmse"] for r in est.fit_state.history if "val_rmse" in r]
+    m = est.evaluate()
+    group = next(iter(prep.dataset.state_groups))
+    key = f"rmse_{group}_phys" if f"rmse_{group}_phys" in m["target"] else "rmse"
+    unit = m["target"].get(f"unit_{group}", "scaled")
+    return {"label": label, "wall": wall, "steps": steps, "epochs": est.meta["epochs_completed"],
+            "best_epoch": est.meta["best_epoch"], "val": min(val) if val else None,
+            "source": m["source"][key], "target": m["target"][key], "unit": unit}
+
+
+def show(r: dict) -> None:
+    steps = f"{r['steps']} steps, {r['steps'] / r['wall']:.2f} steps/s" if r["steps"] else "steps n/a"
+    val = f"{r['val']:.4f}" if r["val"] is not None else "n/a (no validation windows)"
+    print(f"{r['label']:>10}: {r['wall']:7.1f} s, {r['epochs']} epochs (best {r['best_epoch']}), {steps}; "
+          f"validation rmse (scaled) {val}; source rmse {r['source']:.4f} {r['unit']}, target {r['target']:.4f} {r['unit']}",
+          flush=True)
+
+
+def main(argv=None) -> None:
+    a = parse(argv)
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    load = os.getloadavg()
+    prep, where = prepare_run(a)
+    t = prep.preset.train
+    print(f"machine: {_cpu()}, {os.cpu_count()} cores, torch {torch.__version__}, threads {torch.get_num_threads()}, "
+          f"device {a.device}, load average {load[0]:.2f}")
+    print(f"data: {where}; preset {a.preset}, seed {a.seed}; windows {prep.windows.n_source} source, "
+          f"{prep.windows.n_target} target, length {t.seq_len}, stride {t.stride}; "
+          f"stopping: {'patience ' + str(t.patience) + ' on ' + str(t.val_share) + ' held out' if t.patience else 'none (a fixed budget)'}",
+          flush=True)
+    gru = train("gru", {}, prep, a.seed, a.device)
+    show(gru)
+    plus = train(DSVB_PLUS[0], DSVB_PLUS[1], prep, a.seed, a.device)
+    plus["label"] = "dsvb+"
+    show(plus)
+    if a.also_plain:
+        os.environ["DSVB_FUSED"] = "0"
+        try:
+            plain = train(DSVB_PLUS[0], DSVB_PLUS[1], prep, a.seed, a.device)
+        finally:
+            del os.environ["DSVB_FUSED"]
+        plain["label"] = "dsvb+ plain"
+        show(plain)
+        print(f"ratio dsvb+ plain/fused wall: {plain['wall'] / plus['wall']:.2f}")
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
+    print(f"ratio dsvb+/gru wall: {plus['wall'] / gru['wall']:.2f} (dsvb+ {plus['wall']:.0f} s, gru {gru['wall']:.0f} s; "
+          f"target rmse dsvb+ {plus['target']:.4g}, gru {gru['target']:.4g})")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,311 @@
+"""Robot logs opened as topics of time-stamped values, whatever the format.
+
+:func:`open_log` picks the reader by what the path is:
+
+* ROS 1 ``.bag`` files, ROS 2 bag folders (sqlite3 ``.db3`` or MCAP storage) and bare ``.mcap``
+  files, through ``rosbags`` (pure Python, no ROS install); a topic is a ROS topic, its time the
+  message header's stamp where it has one (else the log time), its fields the message's attributes.
+* HDF5 files (``.h5``, ``.hdf5``), through ``h5py``: a topic is a group holding a time dataset
+  (``time``, ``t``, ``timestamp`` or ``stamp``, in seconds) and datasets of one row per time stamp.
+* MATLAB ``.mat`` files, through ``scipy.io`` (v7.3 files through ``h5py``): a topic is a struct with a
+  time field and fields of one row per time stamp, or the file's top level.
+
+Every reader gives :meth:`topics` (name -> type and message count) and :meth:`read` (a topic's time
+stamps and the values of some of its fields, [N, k]). Errors name the file and the topic, and list
+what is there: the topics with their types and counts, or a message's fields.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..schema import DataError
+from .sources import FieldPath
+
+TIME_NAMES = ("time", "t", "timestamp", "stamp", "times")
+ROS_SUFFIXES = (".bag", ".mcap", ".db3")
+HDF5_SUFFIXES = (".h5", ".hdf5", ".hdf")
+MAT_SUFFIXES = (".mat",)
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    type: str
+    count: int
+
+
+def _listing(topics: dict[str, TopicInfo]) -> str:
+    return "; ".join(f"{name} ({info.type}, {info.count} messages)" for name, info in sorted(topics.items())) or "(none)"
+
+
+def _index_of(ix: str, n: int, where: str) -> list[int]:
+    """The element indices an index text (``2``, ``0:3``, ``1:``) selects of an array of length `n`."""
+    if ":" in ix:
+        a, b = ix.split(":", 1)
+        start = int(a) if a else 0
+        stop = int(b) if b else n
+        out = list(range(n))[slice(start, stop)]
+        if not out or (b and stop > n):
+            raise DataError(f"{where}: slice [{ix}] of an array of {n} elements")
+        return out
+    i = int(ix)
+    if not -n <= i < n:
+        raise DataError(f"{where}: index [{ix}] of an array of {n} elements")
+    return [i % n]
+
+
+class LogReader:
+    """Topics of one log file or folder (see the module docstring)."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+
+    def topics(self) -> dict[str, TopicInfo]:
+        raise NotImplementedError
+
+    def read(self, topic: str, fields: tuple[FieldPath, ...], time: str = "auto") -> tuple[np.ndarray, np.ndarray, list[str]]:
+        """(times [N] in seconds, values [N, k] float64, one label per column "field" or "field[i]")."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+    def _topic(self, topic: str) -> TopicInfo:
+        topics = self.topics()
+        if topic not in topics:
+            raise DataError(f"{self.path}: no topic {topic!r}; the topics are: {_listing(topics)}")
+        if topics[topic].count == 0:
+            raise DataError(f"{self.path}: topic {topic!r} ({topics[topic].type}) holds no messages")
+        return topics[topic]
+
+
+# ---------------------------------------------------------------------------- ROS (rosbags)
+def _ros_fields(msg) -> list[str]:
+    return [n for n in getattr(msg, "__dataclass_fields__", {}) if n != "__msgtype__"]
+
+
+def _ros_value(msg, path: FieldPath, where: str):
+    """The value (a scalar or a 1-D array) at `path` in one message; the columns an index selects."""
+    cur = msg
+    for depth, (name, ix) in enumerate(path.parts):
+        if not hasattr(cur, name) or name.startswith("_"):
+            shown = ".".join(n for n, _ in path.parts[:depth]) or "the message"
+            raise DataError(f"{where}: field {path.text!r}: {shown} has no {name!r}; its fields are: "
+                            f"{', '.join(_ros_fields(cur)) or '(none: a plain value)'}")
+        cur = getattr(cur, name)
+        if ix is not None:
+            arr = np.asarray(cur, dtype=np.float64).reshape(-1) if not hasattr(cur, "__dataclass_fields__") else None
+            if arr is None:
+                raise DataError(f"{where}: field {path.text!r}: {name!r} is a message, not an array to index")
+            if depth == len(path.parts) - 1:
+                return arr, _index_of(ix, len(arr), f"{where}: field {path.text!r}")
+            cur = list(cur)[_index_of(ix, len(arr), f"{where}: field {path.text!r}")[0]]
+    if hasattr(cur, "__dataclass_fields__"):
+        raise DataError(f"{where}: field {path.text!r} is a message ({getattr(cur, '__msgtype__', 'message')}), not a number; "
+                        f"its fields are: {', '.join(_ros_fields(cur))}")
+    if isinstance(cur, (str, bytes)):
+        raise DataError(f"{where}: field {path.text!r} holds text ({cur!r}), not a number")
+    arr = np.asarray(cur, dtype=np.float64).reshape(-1)
+    return arr, None
+
+
+class RosReader(LogReader):
+    def __init__(self, path: Path):
+        super().__init__(path)
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+
+        try:  # a .bag file is ROS 1; a folder, an .mcap or a .db3 file ROS 2
+            self._reader = AnyReader([self.path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+            self._reader.open()
+        except Exception as exc:  # noqa: BLE001 - rosbags raises its own errors for unreadable bags
+            self.close()
+            raise DataError(f"{self.path}: not a readable ROS bag or MCAP file ({type(exc).__name__}: "
+                            f"{' '.join(str(exc).split())[:160]})") from None
+
+    def topics(self) -> dict[str, TopicInfo]:
+        return {name: TopicInfo(t.msgtype or "?", int(t.msgcount)) for name, t in self._reader.topics.items()}
+
+    def read(self, topic, fields, time="auto"):
+        info = self._topic(topic)
+        where = f"{self.path}, topic {topic!r} ({info.type})"
+        conns = [c for c in self._reader.connections if c.topic == topic]
+        times, rows, labels = [], [], None
+        for conn, stamp, raw in self._reader.messages(connections=conns):
+            try:
+                msg = self._reader.deserialize(raw, conn.msgtype)
+            except Exception as exc:  # noqa: BLE001
+                raise DataError(f"{where}: a message cannot be decoded ({type(exc).__name__}: {exc})") from None
+            header = getattr(msg, "header", None)
+            t = stamp * 1e-9
+            if time in ("auto", "header") and header is not None and hasattr(header, "stamp"):
+                ht = header.stamp.sec + header.stamp.nanosec * 1e-9
+                if ht > 0 or time == "header":
+                    t = ht
+            elif time == "header":
+                raise DataError(f"{where}: --time header, but its messages have no header stamp; use --time log")
+            row, lab = [], []
+            for path in fields:
+                arr, idx = _ros_value(msg, path, where)
+                if idx is None and arr.size != 1:
+                    if path.is_slice or arr.size == 0:
+                        raise DataError(f"{where}: field {path.text!r} holds {arr.size} values; index it, e.g. {path.text}[0:{arr.size}]")
+                    raise DataError(f"{where}: field {path.text!r} holds {arr.size} values, not one; index it, "
+                                    f"e.g. {path.text}[0] or {path.text}[0:{arr.size}]")
+                sel = idx if idx is not None else [0]
+                row.extend(arr[sel])
+                lab.extend([path.text] if idx is None else [f"{path.text.rsplit('[', 1)[0]}[{i}]" for i in sel])
+            if labels is None:
+                labels = lab
+            elif len(lab) != len(labels):
+                raise DataError(f"{where}: message {len(rows)} gives {len(lab)} values for {', '.join(p.text for p in fields)}, "
+                                f"the first gave {len(labels)}; arrays of changing length need a fixed index")
+            times.append(t)
+            rows.append(row)
+        return np.asarray(times, dtype=np.float64), np.asarray(rows, dtype=np.float64).reshape(len(rows), -1), labels or []
+
+    def close(self):
+        reader = getattr(self, "_reader", None)
+        if reader is not None:
+            try:
+                reader.close()
+            except Exception:  # noqa: BLE001 - closing a reader that failed to open
+                pass
+
+
+# ---------------------------------------------------------------------------- HDF5 and MATLAB
+class _TreeReader(LogReader):
+    """Topics from a tree of arrays: ``self._tree`` maps a topic to {name: array [N, ...]} with a time array."""
+
+    def _topics_tree(self) -> dict[str, dict[str, np.ndarray]]:
+        raise NotImplementedError
+
+    def topics(self):
+        out = {}
+        for name, fields in self._topics_tree().items():
+            tname = next((k for k in TIME_NAMES if k in fields), None)
+            out[name] = TopicInfo("group" if tname else "group without a time field", len(fields[tname]) if tname else 0)
+        return out
+
+    def read(self, topic, fields, time="auto"):
+        tree = self._topics_tree()
+        topics = self.topics()
+        if topic not in tree:
+            raise DataError(f"{self.path}: no topic {topic!r}; the topics (groups with a time field) are: {_listing(topics)}")
+        group = tree[topic]
+        tname = next((k for k in TIME_NAMES if k in group), None)
+        where = f"{self.path}, topic {topic!r}"
+        if tname is None:
+            raise DataError(f"{where}: no time field ({', '.join(TIME_NAMES)}); its fields are: {', '.join(sorted(group))}")
+        t = np.asarray(group[tname], dtype=np.float64).reshape(-1)
+        if t.size == 0:
+            raise DataError(f"{where} holds no samples")
+        cols, labels = [np.zeros((t.size, 0))], []
+        for path in fields:
+            if len(path.parts) != 1:
+                raise DataError(f"{where}: field {path.text!r}: a group's fields are one level deep; its fields are: "
+                                f"{', '.join(sorted(k for k in group if k != tname))}")
+            name, ix = path.parts[0]
+            if name not in group:
+                raise DataError(f"{where}: no field {name!r}; its fields are: {', '.join(sorted(k for k in group if k != tname))}")
+            a = np.asarray(group[name], dtype=np.float64)
+            a = a.reshape(len(a), -1) if a.ndim > 1 else a.reshape(-1, 1)
+            if a.shape[0] != t.size:
+                raise DataError(f"{where}: field {name!r} has {a.shape[0]} rows for {t.size} time stamps")
+            sel = _index_of(ix, a.shape[1], f"{where}: field {path.text!r}") if ix is not None else None
+            if sel is None and a.shape[1] != 1:
+                raise DataError(f"{where}: field {name!r} holds {a.shape[1]} values per row; index it, e.g. {name}[0:{a.shape[1]}]")
+            sel = sel if sel is not None else [0]
+            cols.append(a[:, sel])
+            labels.extend([name] if ix is None else [f"{name}[{i}]" for i in sel])
+        return t, np.concatenate(cols, axis=1), labels
+
+
+class HDF5Reader(_TreeReader):
+    def __init__(self, path: Path, matlab: bool = False):
+        super().__init__(path)
+        import h5py
+
+        self.matlab = matlab
+        try:
+            self._file = h5py.File(self.path, "r")
+        except OSError as exc:
+            raise DataError(f"{self.path}: not a readable HDF5 file ({' '.join(str(exc).split())[:160]})") from None
+        self._cache = None
+
+    def _topics_tree(self):
+        if self._cache is None:
+            import h5py
+
+            tree: dict[str, dict] = {}
+
+            def visit(name, obj):
+                if isinstance(obj, h5py.Group):
+                    arrays = {k: v for k, v in obj.items() if isinstance(v, h5py.Dataset)}
+                    if arrays:
+                        tree["/" + name if name else "/"] = arrays
+            visit("", self._file)
+            self._file.visititems(visit)
+            if self.matlab:  # MATLAB stores arrays column-major: an N x k array reads as k x N
+                tree = {t: {k: np.asarray(v).T for k, v in g.items() if not k.startswith("#")} for t, g in tree.items()}
+                tree = {t.lstrip("/") or "/": g for t, g in tree.items()}
+            else:
+                tree = {t: {k: np.asarray(v) for k, v in g.items()} for t, g in tree.items()}
+            self._cache = tree
+        return self._cache
+
+    def close(self):
+        f = getattr(self, "_file", None)
+        if f is not None:
+            f.close()
+
+
+class MatReader(_TreeReader):
+    def __init__(self, path: Path):
+        super().__init__(path)
+        import scipy.io
+
+        try:
+            self._data = scipy.io.loadmat(self.path, squeeze_me=True, struct_as_record=False)
+        except Exception as exc:  # noqa: BLE001
+            raise DataError(f"{self.path}: not a readable MATLAB file ({type(exc).__name__}: {' '.join(str(exc).split())[:160]})") from None
+
+    def _topics_tree(self):
+        tree, top = {}, {}
+        for k, v in self._data.items():
+            if k.startswith("__"):
+                continue
+            if hasattr(v, "_fieldnames"):
+                tree[k] = {f: np.asarray(getattr(v, f)) for f in v._fieldnames}
+            else:
+                top[k] = np.asarray(v)
+        if top:
+            tree["/"] = top
+        return tree
+
+
+def open_log(path) -> LogReader:
+    """The reader of a log file or folder (see the module docstring); DataError naming it otherwise."""
+    path = Path(path)
+    if not path.exists():
+        raise DataError(f"log {str(path)!r} does not exist")
+    if path.is_dir():
+        if (path / "metadata.yaml").is_file() or any(path.glob("*.db3")) or any(path.glob("*.mcap")):
+            return RosReader(path)
+        raise DataError(f"folder {str(path)!r} is not a ROS 2 bag (no metadata.yaml, .db3 or .mcap file in it)")
+    suffix = path.suffix.lower()
+    if path.stat().st_size == 0:
+        raise DataError(f"log {str(path)!r} is empty (0 bytes)")
+    if suffix in ROS_SUFFIXES:
+        return RosReader(path)
+    if suffix in HDF5_SUFFIXES:
+        return HDF5Reader(path)
+    if suffix in MAT_SUFFIXES:
+        with open(path, "rb") as fh:
+            head = fh.read(128)
+        return HDF5Reader(path, matlab=True) if head.startswith(b"MATLAB 7.3") else MatReader(path)
+    raise DataError(f"{str(path)!r}: unknown log format {path.suffix!r}; convert reads ROS 1 .bag, ROS 2 bag folders, "
+                    ".mcap, .db3, HDF5 (.h5, .hdf5) and MATLAB .mat files")

@@ -1,0 +1,148 @@
+"""docs/results.md, generated from the committed CSVs: :func:`build_report` reads a report spec (TOML) and writes
+every table from the rows it names, so that no number in the report is ever typed by hand or stale.
+
+The spec (``docs/results/report.toml``) holds the report's sections in order. A section has a title, a
+text (what was run and what it shows), the commands behind its CSVs, figures, and tables. A table has
+rows, each ``{label, csv, preset, method}`` (the runs of one method under one preset label of one CSV),
+one of which may be the ``baseline``; its cells are the mean +- sample std over seeds of each state
+group's RMSE in physical units, per domain, and each row's ratio to the baseline, paired by seed with a
+95 % interval (intervals.py), and the verdict. A row's ``alpha`` (optional) keeps the DSVB+ runs of one
+alpha (experiments/store.py reads the alpha of rows written before it had a column).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+
+import pandas as pd
+
+from . import ExperimentError
+from .intervals import paired_ratio
+from .store import read_runs
+
+DOMAINS = ("source", "target")
+
+
+def _load(spec_path: Path) -> dict:
+    try:
+        with open(spec_path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ExperimentError(f"report spec {spec_path} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ExperimentError(f"report spec {spec_path} is not valid TOML: {exc}") from None
+
+
+class _Runs:
+    """The CSVs of a report, read once each."""
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+        self._frames: dict[str, pd.DataFrame] = {}
+
+    def rows(self, row: dict, scenario) -> pd.DataFrame:
+        csv = row["csv"]
+        if csv not in self._frames:
+            path = self.folder / csv
+            if not path.is_file():
+                raise ExperimentError(f"report: {path} does not exist")
+            head = pd.read_csv(path, nrows=0).columns
+            self._frames[csv] = read_runs(path) if "preset" in head else pd.read_csv(path)
+        df = self._frames[csv]
+        where = {**{k: row[k] for k in ("method", "preset") if k in row}, **row.get("where", {})}
+        sel = df["scenario"].astype(str) == str(scenario)
+        for k, v in where.items():
+            if k not in df.columns:
+                raise ExperimentError(f"report row {row['label']!r}: {csv} has no column {k!r}")
+            sel &= (df[k].astype(float) == float(v)) if isinstance(v, (int, float)) else (df[k].astype(str) == str(v))
+        if "alpha" in row:
+            sel &= df["alpha"].astype(float) == float(row["alpha"])
+        return df[sel]
+
+
+def _groups(df: pd.DataFrame) -> list[str]:
+    return [c[len("rmse_"):-len("_phys")] for c in df.columns if c.startswith("rmse_") and c.endswith("_phys")]
+
+
+def _by_seed(df: pd.DataFrame, domain: str, column: str) -> dict[int, float]:
+    sub = df[df["domain"] == domain]
+    return {int(s): float(v) for s, v in zip(sub["seed"], sub[column]) if pd.notna(v)}
+
+
+def _cell(values: dict[int, float], digits: int) -> str:
+    v = list(values.values())
+    if not v:
+        return "-"
+    mean = sum(v) / len(v)
+    if len(v) < 2:
+        return f"{mean:.{digits}g}"
+    sd = math.sqrt(sum((x - mean) ** 2 for x in v) / (len(v) - 1))
+    return f"{mean:.{digits}g} ± {sd:.2g}"
+
+
+def _table(runs: _Runs, table: dict, scenarios) -> list[str]:
+    rows = table["rows"]
+    base = next((r for r in rows if r.get("baseline")), None)
+    groups = table.get("groups")
+    units = table.get("units", {})
+    digits = int(table.get("digits", 3))
+    domains = table.get("domains", list(DOMAINS))
+    lines = []
+    if table.get("caption"):
+        lines += [f"*{table['caption']}*", ""]
+    header, body = None, []
+    for sc in scenarios:
+        base_df = runs.rows(base, sc) if base is not None else None
+        for r in rows:
+            df = runs.rows(r, sc)
+            if df.empty:
+                continue
+            gs = groups or _groups(df)
+            if header is None:
+                header = ["scenario", "method", "seeds"] + [f"{d} {g}" + (f" ({units[g]})" if g in units else "") for d in domains for g in gs]
+                if base is not None:
+                    header += [f"{d} {g} / {base['label']}" for d in domains for g in gs]
+            cells = [str(sc), r["label"], str(df["seed"].nunique())]
+            cells += [_cell(_by_seed(df, d, f"rmse_{g}_phys"), digits) for d in domains for g in gs]
+            if base is not None:
+                for d in domains:
+                    for g in gs:
+                        if r is base:
+                            cells.append("1")
+                            continue
+                        rat = paired_ratio(_by_seed(df, d, f"rmse_{g}_phys"), _by_seed(base_df, d, f"rmse_{g}_phys"))
+                        cells.append(rat.text() + ("" if rat.verdict in ("n/a",) else f" {rat.verdict}"))
+            body.append(cells)
+    if header is None:
+        raise ExperimentError(f"report table {table.get('caption', rows[0]['label'])!r}: no rows match in {rows[0]['csv']}")
+    lines.append("| " + " | ".join(header) + " |")
+    lines.append("|" + "|".join("---" if i < 2 else "---:" for i in range(len(header))) + "|")
+    lines += ["| " + " | ".join(c) + " |" for c in body]
+    return lines
+
+
+def build_report(spec_path: Path) -> str:
+    """The markdown of the report that `spec_path` describes (its CSVs beside it)."""
+    spec_path = Path(spec_path)
+    spec = _load(spec_path)
+    runs = _Runs(spec_path.parent)
+    out = [f"# {spec.get('title', 'Results')}", "",
+           "<!-- Written by python -m dsvb_pyro.report from docs/results/report.toml and the CSVs beside it; "
+           "edit those, not this file. -->", ""]
+    if spec.get("intro"):
+        out += [spec["intro"].strip(), ""]
+    for section in spec.get("section", []):
+        out += [f"## {section['title']}", ""]
+        if section.get("text"):
+            out += [section["text"].strip(), ""]
+        if section.get("commands"):
+            out += ["```bash", *[c.strip() for c in section["commands"]], "```", ""]
+        for table in section.get("table", []):
+            out += _table(runs, table, table.get("scenarios", [1, 2, 3, 4])) + [""]
+        if section.get("after"):
+            out += [section["after"].strip(), ""]
+        for fig in section.get("figures", []):
+            out += [f"![{Path(fig).stem}]({fig})", ""]
+    return "\n".join(out).rstrip() + "\n"

@@ -1,0 +1,52 @@
+"""`python -m dsvb_pyro.stream` (`dsvb stream`): measurements in, state estimates out, one line per row.
+
+    robot_sensors | dsvb stream --model runs/arm/dsvb+-gru > states.csv
+
+Reads rows of comma- or whitespace-separated numbers (the model's measurements, in its order; a first
+line of names is a header) from stdin or --input, and writes per row the state means and stds, as CSV
+(<state>_mean,<state>_std,... per row) or JSON lines, flushed as it goes. A bad row gets one line on
+stderr naming its row number, and the stream goes on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from . import __version__
+from .cli.exits import EPILOG, Parser, guarded, positive_int
+from .workflows import stream as workflow
+
+EXAMPLE = """example (docs/walkthrough.md):
+  tail -n +2 docs/examples/arm.csv | head -40 | cut -d, -f3-5 | dsvb stream --model runs/arm
+  -> 40 lines of tip_x_mean,tip_x_std,tip_y_mean,tip_y_std
+
+""" + EPILOG
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = Parser(prog="python -m dsvb_pyro.stream", description=__doc__.split("\n\n")[0].split(": ", 1)[1],
+               epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--model", type=Path, required=True, metavar="RUN", help="a DSVB model folder, or a run folder holding one model")
+    p.add_argument("--input", type=Path, help="read the rows from this file (default: stdin)")
+    p.add_argument("--format", choices=("csv", "jsonl"), default="csv", help="csv (default) or jsonl (one JSON object per line)")
+    p.add_argument("--header", action="store_true", help="csv: a first line of column names")
+    p.add_argument("--particles", type=positive_int, help="propagate N sampled paths instead of the mean path")
+    p.add_argument("--version", action="version", version=f"dsvb_pyro {__version__}")
+    return p
+
+
+def run(args) -> None:
+    stats = workflow.run(args)
+    if stats.bad:
+        print(f"stream: {stats.rows} rows estimated, {stats.bad} skipped", file=sys.stderr)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    return guarded(lambda: run(args), interrupted="interrupted: the rows before were written")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,113 @@
+"""The training plan of DSVB: an SVI step on the VRNN, then a step of the discriminator (paper eq. (13)).
+
+The SVI step is Pyro's ``TraceMeanField_ELBO`` (its lean twin :class:`~dsvb_pyro.models.elbo.MeanFieldELBO`)
+on :meth:`DSVB.model` and :meth:`DSVB.guide`; the label terms are sites of the model and the
+adversarial term a ``pyro.factor`` (models/dsvb.py). What the trainer needs of the step (the guide's
+path, the discriminator's logits, the loss's terms) it reads from the ELBO's last traces.
+"""
+
+from __future__ import annotations
+
+import pyro
+import torch
+
+from ..config import ModelConfig, TrainConfig
+from ..models.discriminator import domain_bce
+from ..models.dsvb import DSVB
+from ..models.elbo import MeanFieldELBO
+
+
+class DSVBPlan:
+    """Alternating steps (paper eq. (13)): an SVI step on the VRNN, then a discriminator step."""
+
+    name = "dsvb"
+    mixes_domains = True  # batches of source and target windows (loop.fit)
+    # True: the discriminator's gradient comes from the SVI step's own backward (the adversarial factor
+    # scored the guide's path with the discriminator's current weights, which is what its step learns on);
+    # False: the discriminator runs again on the detached path in its own step.
+    reuse_adversarial_gradients = True
+    # False: no adversarial term and no discriminator step (adapting on one domain, where both mean nothing)
+    adversarial = True
+    # Pyro's and torch's checks of every distribution's arguments and values (scale > 0, values real): run
+    # at every site of every step, they took about 5 % of a training step (docs/benchmarks.md). Training
+    # turns them off: the networks' scales are softplus + min_scale, the data are checked on loading, and a
+    # non-finite loss still stops the run (``loop.fit``). True: check at every step, e.g. while debugging a model.
+    validate_distributions = False
+
+    def __init__(self, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig, device="cpu"):
+        self.cfg = train_cfg
+        self.device = torch.device(device)
+        self.net = DSVB(n_y, n_x, model_cfg, adv_weight=train_cfg.adv_weight,
+                        posterior_label_weight=train_cfg.posterior_label_weight,
+                        label_scale=train_cfg.label_scale).to(self.device)
+        self.elbo = MeanFieldELBO(num_particles=train_cfg.num_particles)
+        self.opt = torch.optim.Adam(self.net.vrnn.parameters(), lr=train_cfg.lr)
+        self.disc_opt = torch.optim.Adam(self.net.discriminator.parameters(), lr=train_cfg.disc_lr)
+        self.modules = {"net": self.net}
+        self.optimizers = {"opt": self.opt, "disc_opt": self.disc_opt}
+
+    def train_step(self, b: dict) -> dict[str, float]:
+        B, T, _ = b["y"].shape
+        scale = 1.0 / (B * T)  # per window-step, so clipping at 5 means the same at any batch size
+        domain = b["domain"] if self.net.adv_weight > 0 and self.adversarial else None
+        reuse = domain is not None and self.cfg.num_particles == 1 and self.reuse_adversarial_gradients
+        # The discriminator's weights as leaves of their own: the SVI step's backward leaves the adversarial
+        # term's gradient in them, never in the discriminator's parameters.
+        adversary = {k: v.detach().requires_grad_() for k, v in self.net.discriminator.named_parameters()} if reuse else None
+        with pyro.validation_enabled(self.validate_distributions):
+            loss = self.elbo.differentiable_loss(self.net.model, self.net.guide, b["y"], b["x"], b["mask"], domain,
+                                                 scale=scale, adversary=adversary)
+        self.opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.net.vrnn.parameters(), self.cfg.clip_norm)
+        self.opt.step()
+        terms = self._terms()
+        loglik, label_nll, post = terms["loglik"], terms.get("label_nll", 0.0), terms.get("posterior_label", 0.0)
+        post_metric = {"posterior_label": post} if self.net.posterior_label_weight > 0 else {}
+        if domain is None:
+            kl = float(loss.detach()) + loglik - label_nll - post  # loss = -(loglik - kl - label_nll - post) * scale
+            return {"loss": float(loss.detach()), "elbo": loglik - kl, "kl": kl, "nll_label": label_nll, **post_metric}
+        self.disc_opt.zero_grad()
+        if reuse:
+            # d(VRNN loss)/dw = -adv_weight * scale * d(sum of BCE)/dw; the discriminator's loss is sum of BCE / (B T).
+            factor = -1.0 / (self.net.adv_weight * scale * B * T)
+            for name, p in self.net.discriminator.named_parameters():
+                g = adversary[name].grad
+                p.grad = None if g is None else g * factor
+            logits = self.elbo.last_model_trace.nodes["domain_logits"]["value"]
+            with torch.no_grad():
+                disc_loss = domain_bce(logits, b["domain"]).mean() / T
+        else:  # the discriminator learns on the detached posterior path of the same batch
+            path = self.elbo.last_guide_trace.nodes["x"]["value"].detach()
+            logits = self.net.discriminator(path)
+            disc_loss = domain_bce(logits, b["domain"]).mean() / T
+            disc_loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.net.discriminator.parameters(), self.cfg.clip_norm)
+        self.disc_opt.step()
+        adv = self.net.adv_weight * terms.get("bce", float("nan"))
+        # loss = -(loglik - kl - label_nll + adv - post) * scale, all terms already scaled
+        kl = float(loss.detach()) + loglik - label_nll + adv - post
+        acc = ((logits.detach() > 0).float() == b["domain"][:, None]).float().mean()
+        return {
+            "loss": float(loss.detach()), "elbo": loglik - kl, "kl": kl, "nll_label": label_nll,
+            **post_metric,
+            "bce": float(disc_loss.detach()), "disc_acc": float(acc),
+        }
+
+    def _terms(self) -> dict[str, float]:
+        """The loss's terms of the last step, scaled as the loss is, read from the ELBO's model trace (the
+        last particle's): loglik, and where their sites exist label_nll, posterior_label and bce (the
+        adversarial factor over its weight)."""
+        nodes = self.elbo.last_model_trace.nodes
+        total = lambda name: float(nodes[name]["log_prob_sum"].detach())  # noqa: E731
+        terms = {"loglik": total("y")}
+        if "labels" in nodes:
+            terms["label_nll"] = -total("labels")
+        if "posterior_labels" in nodes:
+            terms["posterior_label"] = -total("posterior_labels")
+        if "adversarial" in nodes:
+            terms["bce"] = total("adversarial") / self.net.adv_weight
+        return terms
+
+    def predict(self, y: torch.Tensor) -> torch.Tensor:
+        return self.net.posterior_mean(y.to(self.device))["loc"]

@@ -1,0 +1,217 @@
+"""The training loop that serves every method: batches, steps, epochs, checkpoints, resume, early stopping.
+
+A method's *training plan* (``plans.make_plan``: ``dsvb_plan``, ``regressor_plan``, ``dann_plan``) is a
+small object with `modules`, `optimizers`, `train_step(batch) -> dict` and `predict(y) -> x`; :func:`fit`
+runs it over the windows for its epochs, writes an atomic checkpoint after every epoch (``--resume``
+continues from it exactly), logs each epoch (``logs.EpochLog``: history.json, TensorBoard) and, with
+validation windows, keeps the best weights and stops when they stop improving.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyro
+import torch
+from tqdm.auto import tqdm
+
+from ..config import LR_SCHEDULES, ConfigError, TrainConfig
+from ..data.batches import DomainMixBatchSampler
+from ..data.schema import provenance_differences
+from ..data.windows import WindowSet
+from .checkpoints import load_checkpoint, rng_state, save_atomic, set_rng_state
+
+
+def seed_everything(seed: int) -> None:
+    """One seed for numpy, torch, Python's random and Pyro."""
+    pyro.set_rng_seed(seed)  # seeds random, numpy and torch
+
+
+def _batch_tensors(windows: WindowSet, idx, device) -> dict[str, torch.Tensor]:
+    idx = np.asarray(idx)
+    return {
+        "y": torch.as_tensor(windows.y[idx], device=device),
+        "x": torch.as_tensor(windows.x[idx], device=device),
+        "mask": torch.as_tensor(windows.mask[idx], device=device),
+        "domain": torch.as_tensor(windows.domain[idx], device=device),
+    }
+
+
+@dataclass
+class FitState:
+    epoch: int = 0  # epochs completed
+    history: list = field(default_factory=list)
+    best_val: float = float("inf")
+    best_epoch: int = -1
+    best_weights: dict | None = None
+    stale: int = 0
+
+
+@torch.no_grad()
+def validation_rmse(method, windows: WindowSet, batch: int = 512) -> float:
+    """RMSE on the labelled elements of (source) validation windows, scaled units."""
+    err2, count = 0.0, 0.0
+    for i in range(0, len(windows), batch):
+        y = torch.as_tensor(windows.y[i : i + batch])
+        pred = method.predict(y).cpu().numpy()
+        m = windows.mask[i : i + batch]
+        err2 += float((((pred - windows.x[i : i + batch]) ** 2) * m).sum())
+        count += float(m.sum())
+    return float(np.sqrt(err2 / max(count, 1.0)))
+
+
+def lr_factor(schedule: str, epoch: int, epochs: int) -> float:
+    """The step size of (0-based) `epoch` of `epochs` over the stage's own: 1 for "constant";
+    (1 + cos(pi * epoch / epochs)) / 2 for "cosine" (1 at the first epoch, about (pi / 2 / epochs)^2 at the last)."""
+    if schedule == "constant":
+        return 1.0
+    if schedule == "cosine":
+        return 0.5 * (1.0 + math.cos(math.pi * epoch / epochs))
+    raise ConfigError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, got {schedule!r}")
+
+
+def source_batches(train_cfg: TrainConfig, n_source: int) -> int:
+    """Batches of `batch_size` that one pass over `n_source` source windows makes (a partial one counts)."""
+    return max(math.ceil(n_source / train_cfg.batch_size), 1)
+
+
+def planned_epochs(train_cfg: TrainConfig, n_source: int) -> int:
+    """The epochs of a training stage on `n_source` source windows: `epochs`, or more where that many passes
+    make fewer than `min_source_batches` :func:`source_batches`. The count is in full batches for every
+    method, so DSVB (half of each batch target) and the GRU train the same epochs, as they do on the
+    default data."""
+    return max(train_cfg.epochs, math.ceil(train_cfg.min_source_batches / source_batches(train_cfg, n_source)))
+
+
+def mixes_domains(plan) -> bool:
+    """Whether `plan` learns from both domains in each batch (DSVB, DANN): its batches then mix source and
+    target windows at ``target_share``; every other plan sees its windows alike."""
+    return bool(getattr(plan, "mixes_domains", False))
+
+
+def fit(
+    method,
+    windows: WindowSet,
+    train_cfg: TrainConfig,
+    seed: int = 0,
+    checkpoint: Path | None = None,
+    resume: bool = False,
+    val_windows: WindowSet | None = None,
+    progress: bool = True,
+    data_provenance: dict | None = None,
+    log=None,
+) -> FitState:
+    """Train the plan `method` on `windows` for `train_cfg.epochs` epochs, or more on few windows (:func:`planned_epochs`).
+
+    DSVB and DANN batches mix source and target windows (`target_share`); regressors get
+    only windows with labels (the caller passes source windows, or source +
+    labelled target windows for the oracle). A checkpoint is written atomically
+    after every epoch; with `resume=True` training continues from it, so that a
+    run killed mid-epoch loses at most that epoch and ends as an uninterrupted
+    run with the same seed would.
+    `data_provenance` (``schema.provenance`` of the data) is stored in the
+    checkpoint; resuming on data that differ from it is refused, so a changed
+    simulator or seed never continues, or silently reuses, a model of other data.
+    `log` (``logs.EpochLog``) receives every epoch's record. Pyro's global parameter store is
+    cleared first: the networks are the plan's own modules, and a fit never sees another's parameters.
+    """
+    seed_everything(seed)
+    pyro.clear_param_store()
+    mixing = mixes_domains(method)
+    share = train_cfg.target_share if mixing else 0.0
+    # Regressors draw every window alike (all count as source) unless labelled target windows get a share;
+    # so does every plan on windows of one domain (an adaptation on the target).
+    one_domain = len(np.unique(windows.domain)) < 2
+    alike = one_domain or (not mixing and not train_cfg.labelled_share)
+    domain = np.ones(len(windows), dtype=np.float32) if alike else windows.domain
+    labelled = windows.mask.any(axis=(1, 2)) if train_cfg.labelled_share else None  # a pass over every label: only when used
+    sampler = DomainMixBatchSampler(domain, train_cfg.batch_size, target_share=share, seed=seed, drop_last=False,
+                                    labelled=labelled, labelled_share=train_cfg.labelled_share)
+    epochs = planned_epochs(train_cfg, int((domain == 1).sum()))  # the windows each epoch passes over once
+    state = FitState()
+    if resume and checkpoint is not None and Path(checkpoint).exists():
+        ck = load_checkpoint(checkpoint)
+        if "data" not in ck and data_provenance:
+            problem = "does not record which data it was trained on"
+        else:
+            differences = provenance_differences(ck.get("data") or {}, data_provenance or {})
+            problem = f"was trained on other data ({'; '.join(differences)})" if differences else ""
+        if problem:
+            raise ConfigError(f"checkpoint {checkpoint} {problem}: delete it or train into another folder")
+        for k, mod in method.modules.items():
+            mod.load_state_dict(ck["modules"][k])
+        for k, opt in method.optimizers.items():
+            opt.load_state_dict(ck["optimizers"][k])
+        s = ck["state"]
+        state = FitState(s["epoch"], list(s["history"]), s["best_val"], s["best_epoch"], s["best_weights"], s["stale"])
+        set_rng_state(ck["rng"])
+        if log is not None:
+            log.restore(state.history)
+    else:
+        for opt in method.optimizers.values():  # the stage's step size, which the schedule scales
+            for group in opt.param_groups:
+                group["initial_lr"] = group["lr"]
+    wall0 = state.history[-1].get("wall_s", 0.0) if state.history else 0.0
+    t0 = time.perf_counter()
+    for epoch in range(state.epoch, epochs):
+        if train_cfg.lr_schedule != "constant":  # from the epoch alone, so that a resumed run continues it exactly
+            for opt in method.optimizers.values():
+                for group in opt.param_groups:
+                    group["lr"] = group.setdefault("initial_lr", group["lr"]) * lr_factor(train_cfg.lr_schedule, epoch, epochs)
+        sampler.set_epoch(epoch)
+        batches = list(sampler)
+        if train_cfg.max_steps_per_epoch:
+            batches = batches[: train_cfg.max_steps_per_epoch]
+        sums: dict[str, float] = {}
+        shown_val = {"val_rmse": f"{state.history[-1]['val_rmse']:.3g}"} if state.history and "val_rmse" in state.history[-1] else {}
+        bar = tqdm(batches, desc=f"{method.name} epoch {epoch + 1}/{epochs}", disable=not progress, leave=False)
+        for i, idx in enumerate(bar):
+            method.progress = (epoch + i / max(len(batches), 1)) / epochs  # for plans with a schedule (DANN)
+            metrics = method.train_step(_batch_tensors(windows, idx, getattr(method, "device", "cpu")))
+            for k, v in metrics.items():
+                if not np.isfinite(v) and k != "bce":
+                    hint = ("; DSVBPlan.validate_distributions = True checks every site's arguments at each step and "
+                            "names the first bad one" if not getattr(method, "validate_distributions", True) else "")
+                    raise FloatingPointError(f"{method.name}: non-finite {k} at epoch {epoch + 1}{hint}")
+                sums[k] = sums.get(k, 0.0) + v
+            bar.set_postfix({**{k: f"{v:.3g}" for k, v in metrics.items() if k != "loss"}, **shown_val}, refresh=False)
+        record = {"epoch": epoch + 1, "steps": len(batches), **{k: v / max(len(batches), 1) for k, v in sums.items()}}
+        if val_windows is not None and len(val_windows):
+            record["val_rmse"] = validation_rmse(method, val_windows)
+            if record["val_rmse"] < state.best_val:
+                state.best_val, state.best_epoch, state.stale = record["val_rmse"], epoch + 1, 0
+                state.best_weights = {k: {n: t.clone() for n, t in m.state_dict().items()} for k, m in method.modules.items()}
+            else:
+                state.stale += 1
+        record["wall_s"] = wall0 + time.perf_counter() - t0
+        state.history.append(record)
+        state.epoch = epoch + 1
+        if progress:
+            shown = ", ".join(f"{k} {v:.4g}" for k, v in record.items() if k not in ("epoch", "steps", "loss", "wall_s"))
+            tqdm.write(f"{method.name} epoch {epoch + 1}/{epochs}: {shown}", file=sys.stderr)
+        if checkpoint is not None:
+            save_atomic(
+                {
+                    "modules": {k: m.state_dict() for k, m in method.modules.items()},
+                    "optimizers": {k: o.state_dict() for k, o in method.optimizers.items()},
+                    "state": state.__dict__,
+                    "rng": rng_state(),
+                    "data": data_provenance or {},
+                },
+                checkpoint,
+            )
+        if log is not None:
+            log.epoch(record)
+        if train_cfg.patience and state.stale >= train_cfg.patience:
+            if progress:
+                tqdm.write(f"{method.name}: early stop at epoch {epoch + 1} (best validation at {state.best_epoch})", file=sys.stderr)
+            break
+    if state.best_weights is not None:
+        for k, m in method.modules.items():
+            m.load_state_dict(state.best_weights[k])
+    return state

@@ -1,0 +1,129 @@
+"""The stages of a method's training: one call of the loop for most methods, two or three for the rest.
+
+* ``dsvb-ft``: DSVB on every window (its pretraining checkpoint), then the adaptation on the target
+  windows alone (:func:`adapt_on_target`);
+* ``gru-ft`` and ``dann-ft``: pretraining (on the source; DANN: on every window), then fine-tuning on
+  the labelled target windows (:func:`fine_tune`);
+* active labelling (``label_select`` uncertain or diverse): half the epochs zero-shot, then the target
+  seconds the posterior picks are labelled and training goes on;
+* :func:`continue_training`: a fitted model continued on a new target (``adapt``).
+
+Each stage is :func:`loop.fit` with its own checkpoint, so that a run killed in any stage resumes there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from ..config import ACTIVE_LABEL_SELECTIONS
+from ..data.schema import DataError
+from ..methods import DSVB_TRAINERS
+from .loop import FitState, fit
+from .pipeline import Prepared, fine_tune_windows, training_windows, unlabelled_target
+
+
+def train_stages(trainer: str, label: str, plan, prep: Prepared, ck: Path | None, common: dict, label_by_posterior):
+    """Train `plan` (of `trainer`) on `prep` in its stages; returns (the last stage's state, the epochs of the
+    stages before it, `prep` as trained: with the labels active labelling chose). `label_by_posterior()`
+    labels the seconds the trained posterior picks (active labelling)."""
+    t = prep.preset.train
+    log = common["log"]
+    epochs_before = 0
+    # dsvb-ft trains as DSVB into its pretraining checkpoint, then adapts on the target (adapt_on_target).
+    ck_main = ck.with_name("checkpoint_pretrain.pt") if ck is not None and trainer == "dsvb-ft" else ck
+    if trainer == "dsvb-ft":
+        log.begin_stage("pretrain")
+    active = t.target_label_s > 0 and t.label_select in ACTIVE_LABEL_SELECTIONS and prep.target_labels is None
+    if trainer == "dsvb-ft" and t.target_label_s > 0 and not t.pretrain_labels:
+        # Labels after pretraining: the first stage is zero-shot; the labelled seconds enter in the adaptation.
+        zero_shot = prep if prep.target_labels is None else unlabelled_target(prep)  # active: not labelled yet
+        state = fit(plan, zero_shot.windows, dataclasses.replace(t, labelled_share=0.0), checkpoint=ck_main,
+                    val_windows=zero_shot.val_windows, **common)
+        if active:
+            prep = label_by_posterior()
+    elif active and trainer != "oracle":
+        if trainer not in DSVB_TRAINERS:
+            raise DataError(f"--label-select {t.label_select} picks the target seconds with DSVB's posterior: train dsvb "
+                            f"before {trainer} (fit --method dsvb {trainer}) so that {trainer} gets the same labels")
+        # Active labelling: half the epochs zero-shot, then label the seconds the posterior picks and train on.
+        half = max(1, t.epochs // 2)
+        ck0 = ck.with_name("checkpoint_zero_shot.pt") if ck is not None else None
+        stage = log.stage
+        log.begin_stage("zero-shot")
+        first = fit(plan, prep.windows, dataclasses.replace(t, epochs=half, min_source_batches=t.min_source_batches // 2),
+                    checkpoint=ck0, val_windows=prep.val_windows, **common)
+        prep = label_by_posterior()
+        log.begin_stage(stage)
+        epochs_before = first.epoch
+        rest = dataclasses.replace(t, epochs=max(1, t.epochs - half), min_source_batches=t.min_source_batches - t.min_source_batches // 2)
+        state = fit(plan, prep.windows, rest, checkpoint=ck_main, val_windows=prep.val_windows, **common)
+    elif trainer in ("gru-ft", "dann-ft"):
+        state, epochs_before = fine_tune(trainer, label, plan, prep, ck, common)
+    else:
+        state = fit(plan, training_windows(prep, trainer), t, checkpoint=ck_main, val_windows=prep.val_windows, **common)
+    if trainer == "dsvb-ft":
+        epochs_before += state.epoch
+        state = adapt_on_target(plan, prep, ck, common)
+    return state, epochs_before, prep
+
+
+def fine_tune(trainer: str, label: str, plan, prep: Prepared, ck: Path | None, common: dict) -> tuple[FitState, int]:
+    """Pretrain (gru-ft: on the source windows; dann-ft: as DANN on every window), then fine-tune on the
+    target windows that hold labels."""
+    t = prep.preset.train
+    source, target = fine_tune_windows(prep)
+    if not len(target):
+        raise DataError(f"{label} fine-tunes on labelled target seconds: give some (--target-labels SECONDS, "
+                        "or --set target_label_s=SECONDS in the grid)")
+    first = training_windows(prep, "dann") if trainer == "dann-ft" else source
+    ck0 = ck.with_name("checkpoint_pretrain.pt") if ck is not None else None
+    common["log"].begin_stage("pretrain")
+    pre = fit(plan, first, t, checkpoint=ck0, val_windows=prep.val_windows, **common)
+    plan.adversarial = False  # dann-ft: the regressor alone on the target's labels
+    common["log"].begin_stage("fine-tune")
+    return second_stage(plan, target, t, t.finetune_epochs, t.finetune_lr, ck, common), pre.epoch
+
+
+def adapt_on_target(plan, prep: Prepared, ck: Path | None, common: dict) -> FitState:
+    """Adapt a trained DSVB on every target window: the labelled seconds through their labels, the
+    unlabelled windows through the ELBO alone. One domain, so no adversarial term."""
+    t = prep.preset.train
+    plan.adversarial = False
+    target = prep.windows.subset(np.flatnonzero(prep.windows.domain == 0))
+    common["log"].begin_stage("adapt")
+    return second_stage(plan, target, t, t.adapt_epochs, t.adapt_lr, ck, common)
+
+
+def second_stage(plan, windows, t, epochs: int, lr: float, ck: Path | None, common: dict) -> FitState:
+    """Train on for `epochs` on `windows` (target windows alone: no share to give the labelled ones) at
+    step size `lr`, without early stopping (no labelled target data is left to validate on)."""
+    for group in plan.opt.param_groups:  # a fresh start of the optimiser's step size; a resumed one keeps its own
+        group["lr"] = lr
+    tune = dataclasses.replace(t, epochs=epochs, min_source_batches=0, patience=0, labelled_share=0.0)  # exactly `epochs`
+    return fit(plan, windows, tune, checkpoint=ck, **common)
+
+
+def continue_training(plan, prep: Prepared, has_posterior: bool, label: str, ck: Path | None, common: dict) -> tuple[FitState, int]:
+    """A fitted model on a new target (`prep`: its source and the new target): DSVB trains its objective on
+    both for ``prep.preset.train.epochs``, then, where the target holds labelled seconds, adapts on it; a
+    regressor is fine-tuned on the labelled target windows. Returns (state, the epochs before its stage)."""
+    t = prep.preset.train
+    log = common["log"]
+    if has_posterior:
+        plan.adversarial = True
+        log.begin_stage("joint")
+        labelled = prep.target_labels is not None
+        ck_joint = ck.with_name("checkpoint_joint.pt") if ck is not None and labelled else ck
+        state = fit(plan, prep.windows, t, checkpoint=ck_joint, val_windows=prep.val_windows, **common)
+        if not labelled:
+            return state, 0
+        return adapt_on_target(plan, prep, ck, common), state.epoch
+    _, target = fine_tune_windows(prep)
+    if not len(target):
+        raise DataError(f"{label} adapts on labelled target seconds only: give some (--target-labels SECONDS)")
+    plan.adversarial = False
+    log.begin_stage("fine-tune")
+    return second_stage(plan, target, t, t.finetune_epochs, t.finetune_lr, ck, common), 0

@@ -1,0 +1,69 @@
+"""What `convert` does: read the logs, put their topics on one clock, write the tidy table and its columns TOML."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..data.logs import Sources, convert_logs, parse_spec, sources_from_toml, write_converted
+from ..data.logs.readers import open_log
+from ..data.schema import DataError
+from ..files.locks import WriterLock
+
+
+@dataclass
+class ConvertResult:
+    table: Path
+    columns: Path
+    rows: int
+    trials: dict
+    measurements: tuple
+    states: tuple
+    notes: list
+
+
+def sources_from(args) -> Sources:
+    """The source mapping of the command line: --columns FILE's [sources] table, then the flags over it."""
+    base = sources_from_toml(args.columns) if args.columns is not None else None
+    specs = [parse_spec(t, "measurement") for t in args.measure or []] + [parse_spec(t, "state") for t in args.state or []]
+    if base is not None and not specs:
+        specs = list(base.specs)
+    elif base is not None:
+        raise DataError("give the topics once: --measure/--state on the command line, or the [sources] table of --columns")
+    kw = {}
+    for key in ("rate", "clock", "interpolation", "max_gap", "gaps", "time", "configuration", "configuration_pattern",
+                "configuration_topic"):
+        v = getattr(args, key, None)
+        if v is not None:
+            kw[key] = v
+        elif base is not None and getattr(base, key) is not None:
+            kw[key] = getattr(base, key)
+    return Sources(tuple(specs), **kw)
+
+
+def list_topics(paths) -> str:
+    """Each log's topics, types and message counts (``convert --list``)."""
+    lines = []
+    for p in paths:
+        reader = open_log(p)
+        try:
+            lines.append(f"{p}:")
+            for name, info in sorted(reader.topics().items()):
+                lines.append(f"  {name}  {info.type}  {info.count} messages")
+        finally:
+            reader.close()
+    return "\n".join(lines)
+
+
+def run(args) -> ConvertResult:
+    sources = sources_from(args)
+    out = Path(args.out)
+    if out.exists() and not args.overwrite:
+        raise DataError(f"--out {out} exists: pass --overwrite to replace it (and its .toml), or choose another name")
+    if out.exists() and out.is_dir():
+        raise DataError(f"--out {out}: is a folder; give a .parquet or .csv file name")
+    conv = convert_logs(args.logs, sources)  # everything is read and checked before anything is written
+    with WriterLock(out, folder=False):
+        table, columns = write_converted(conv, sources, out)
+    return ConvertResult(table, columns, len(conv.frame), conv.trials, conv.mapping.measurements,
+                         conv.mapping.states, conv.notes)

@@ -1,0 +1,61 @@
+"""What `describe` does: read a data set and say what it holds, per configuration and split."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..cli.options import load_data, sampling_warnings, scenario_from
+from ..config import get_preset
+
+
+@dataclass
+class DescribeResult:
+    text: str
+    warnings: list
+    figure: object | None
+
+
+def _fmt(frame, percent=False) -> str:
+    if percent:
+        return frame.to_string(float_format=lambda v: f"{100 * v:.1f} %", na_rep="-")
+    return frame.to_string(index=False, float_format=lambda v: f"{v:.4g}")
+
+
+def report(dataset, data_path, scenario=None) -> str:
+    from ..data.summary import coverage_table, outside_table, range_table, sampling_table
+
+    names = lambda ns, us: ", ".join(f"{n} [{u}]" if u else n for n, u in zip(ns, us))  # noqa: E731
+    lines = [
+        f"data: {data_path} ({dataset.meta.get('format', 'simulated' if 'simulator_version' in dataset.meta else 'data')}; "
+        f"{len(dataset.configurations)} configurations)",
+        f"measurements ({dataset.n_y}): {names(dataset.measurement_names, dataset.measurement_units)}",
+        f"states ({dataset.n_x}): {names(dataset.state_names, dataset.state_units)}",
+        f"split: {dataset.meta.get('split_from', 'column')}",
+        "",
+        "sampling per configuration and split (labelled: share of state values with a label)",
+    ]
+    samp = sampling_table(dataset)
+    samp["labelled"] = samp["labelled"].map(lambda v: f"{100 * v:.1f} %")
+    lines += [_fmt(samp), "", "label coverage per state (share of samples labelled, Train and Test)", _fmt(coverage_table(dataset), percent=True)]
+    lines += ["", "range per configuration (min..max, Train and Test)", range_table(dataset).to_string()]
+    if scenario is not None:
+        lines += [
+            "",
+            f"scenario {scenario.name}: source {'+'.join(scenario.source)} -> target {'+'.join(scenario.target)}",
+            "share of the target's values (Train and Test; states where labelled) outside the source Train range",
+            _fmt(outside_table(dataset, scenario), percent=True),
+        ]
+    return "\n".join(lines)
+
+
+def run(args) -> DescribeResult:
+    scenario = scenario_from(args)
+    dataset, data_path = load_data(args, get_preset("fast").data, progress=not args.no_progress)
+    if scenario is not None:
+        scenario.validate(dataset)
+    figure = None
+    if args.plot is not None:
+        from ..plots import plot_data_ranges
+
+        figure = plot_data_ranges(dataset, scenario)
+    return DescribeResult(report(dataset, data_path, scenario), sampling_warnings(dataset, dataset.configurations), figure)

@@ -1,0 +1,92 @@
+"""What `export` does: a saved DSVB model as a one-step estimator file (TorchScript or ONNX), scalers inside,
+with the names, units and sampling interval beside the weights."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from ..data.schema import DataError
+from ..estimator import Estimator
+from ..evaluation.checkpoint import find_model
+from ..files.atomic import atomic_write
+from ..models.onestep import OneStep
+
+FORMATS = ("torchscript", "onnx")
+METADATA = "dsvb_pyro.json"
+
+
+@dataclass
+class ExportResult:
+    out: Path
+    format: str
+    model: Path
+    label: str
+    metadata: dict
+
+
+def one_step(est: Estimator) -> OneStep:
+    if not est.has_posterior:
+        raise DataError(f"export needs a DSVB model (a state posterior to filter with); {est.label} is a point-estimate "
+                        "baseline: export a dsvb or dsvb+ model")
+    ys, xs = est.scalers
+    return OneStep(est.net.vrnn.cpu(), ys.scale_, ys.min_, xs.scale_, xs.min_, est.std_scale, clip_y=ys.clip).eval()
+
+
+def metadata(est: Estimator, step: OneStep) -> dict:
+    return {
+        "format": "dsvb_pyro.onestep/1", "method": est.label, "measurements": list(est.measurement_names),
+        "measurement_units": list(est.measurement_units), "states": list(est.state_names),
+        "state_units": list(est.state_units), "state_size": step.state_size,
+        "sampling_interval_s": est.meta.get("sampling_interval_s"),
+        "inputs": {"y": ["batch", len(est.measurement_names)], "state": ["batch", step.state_size]},
+        "outputs": {"mean": ["batch", len(est.state_names)], "std": ["batch", len(est.state_names)],
+                    "state": ["batch", step.state_size]},
+        "initial_state": "zeros",
+    }
+
+
+def export(est: Estimator, out: Path, fmt: str) -> dict:
+    """Write `est`'s one-step estimator to `out` in `fmt`; returns its metadata."""
+    if fmt not in FORMATS:
+        raise DataError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    step = one_step(est)
+    meta = metadata(est, step)
+    example = (torch.zeros(1, step.n_y), step.initial_state(1))
+    out = Path(out)
+    with torch.no_grad(), atomic_write(out) as tmp:
+        if fmt == "torchscript":
+            traced = torch.jit.trace(step, example, check_trace=False)
+            torch.jit.save(traced, str(tmp), _extra_files={METADATA: json.dumps(meta)})
+        else:
+            try:
+                import onnx
+            except ImportError:
+                raise DataError("--format onnx needs the onnx package: pip install 'dsvb_pyro[deploy]'") from None
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                torch.onnx.export(step, example, str(tmp), input_names=["y", "state"], output_names=["mean", "std", "new_state"],
+                                  dynamic_axes={"y": {0: "batch"}, "state": {0: "batch"}, "mean": {0: "batch"},
+                                                "std": {0: "batch"}, "new_state": {0: "batch"}},
+                                  dynamo=False, opset_version=17)
+            model = onnx.load(str(tmp))
+            entry = model.metadata_props.add()
+            entry.key, entry.value = METADATA, json.dumps(meta)
+            onnx.save(model, str(tmp))
+    return meta
+
+
+def run(args) -> ExportResult:
+    out = Path(args.out)
+    if out.exists() and not args.overwrite:
+        raise DataError(f"--out {out} exists: pass --overwrite to replace it, or choose another name")
+    if out.exists() and out.is_dir():
+        raise DataError(f"--out {out}: is a folder; give a file name (step.pt, step.onnx)")
+    model_dir = find_model(args.model)
+    est = Estimator.load(model_dir)
+    meta = export(est, out, args.format)
+    return ExportResult(out, args.format, model_dir, est.label, meta)

@@ -1,0 +1,240 @@
+"""What `fit` does: check the run folder and the settings, read the data, train every method, evaluate, save.
+
+:func:`run` takes the parsed command line and returns a :class:`FitResult`; the lines it says on the way
+(what was read, how it is scaled, what trains) go to `say`. Everything the command line asks of the run
+folder is checked before anything is read or written (``runs.folder.check``); the folder is written under
+its lock, and an old run that ``--overwrite`` replaces stays until the new one has its first checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .. import __version__
+from ..cli.options import load_data, sampling_warnings, scenario_from, window_overrides
+from ..config import ACTIVE_LABEL_SELECTIONS, get_preset, to_dict, with_overrides
+from ..data.schema import DataError
+from ..estimator import Estimator
+from ..evaluation.point import metric_key, outside_ranges, range_warnings
+from ..files.atomic import write_json
+from ..methods import fit_label
+from ..runs import fingerprint
+from ..runs.folder import MANIFEST, RefusedError, Writing, check
+from ..training.device import resolve_device
+from ..training.pipeline import check_resumable, prepare
+from ..training.loop import planned_epochs, source_batches
+
+#: The files a method's subfolder of a run holds (any of them: two-stage methods write more checkpoints).
+METHOD_FILES = ("checkpoint.pt", "checkpoint_pretrain.pt", "checkpoint_zero_shot.pt", "model.pt", "metrics.json",
+                "history.json")
+
+
+@dataclass
+class FitResult:
+    results: dict  # label -> evaluate() metrics
+    summary: dict  # label -> {"dir", seed, epochs, ...}
+    groups: dict  # state group -> indices
+    scaling: str
+    notes: list
+    out: Path
+    wall_s: float
+    models: list = field(default_factory=list)
+
+
+def warn(message: str) -> None:
+    print(f"warning: {message}", file=sys.stderr, flush=True)
+
+
+def train_overrides(args) -> dict:
+    """The training settings the command line gives, checked against each other."""
+    over = {"scaling": args.scaling}
+    if args.epochs is not None:  # exactly that many epochs, however few steps they are
+        over.update(epochs=args.epochs, min_source_batches=0)
+    for flag, key in (("adv_weight", "adv_weight"), ("posterior_label_weight", "posterior_label_weight"),
+                      ("label_scale", "label_scale"), ("lr_schedule", "lr_schedule"), ("val_share", "val_share"),
+                      ("domain_weight", "domain_weight")):
+        if getattr(args, flag, None) is not None:
+            over[key] = getattr(args, flag)
+    if args.patience is not None:
+        if args.val_share is None:
+            raise DataError("--patience needs --val-share: early stopping uses held-out source windows")
+        over["patience"] = args.patience
+    if args.target_labels:
+        over.update(target_label_s=args.target_labels, label_select=args.label_select)
+        if args.label_segment is not None:
+            over["label_segment_s"] = args.label_segment
+        if args.labelled_share:
+            over["labelled_share"] = args.labelled_share
+        if args.labels_after_pretraining:
+            over["pretrain_labels"] = False
+    elif args.labelled_share:
+        raise DataError("--labelled-share needs --target-labels: without labelled target seconds there is nothing to share")
+    elif args.labels_after_pretraining:
+        raise DataError("--labels-after-pretraining needs --target-labels: without labelled target seconds there is nothing to adapt on")
+    if args.labels_after_pretraining and "dsvb+-ft" not in args.method:
+        raise DataError("--labels-after-pretraining changes dsvb+-ft only (its first stage): add --method dsvb+-ft")
+    return over
+
+
+def metric_notes(results: dict, dataset, scenario, split: str = "Test") -> list[str]:
+    """Why a metric of the table is not defined: one line per domain (and state group) without labels."""
+    import numpy as np
+
+    def undefined(v) -> bool:
+        return v is None or (isinstance(v, float) and not math.isfinite(v))
+
+    notes = []
+    for domain, cfgs in (("source", scenario.source), ("target", scenario.target)):
+        missing = {k for m in results.values() for k, v in m[domain].items() if k.startswith("rmse") and undefined(v)}
+        if not missing:
+            continue
+        mask = np.concatenate([dataset.get(c, split).mask for c in cfgs])
+        if not mask.any():
+            notes.append(f"{domain}: no labelled state in the {split} split ({'+'.join(cfgs)}), RMSE not defined")
+            continue
+        for group, idx in dataset.state_groups.items():
+            if not mask[:, list(idx)].any():
+                notes.append(f"{domain}: no labelled {group} state in the {split} split ({'+'.join(cfgs)}), its RMSE not defined")
+    return notes
+
+
+def _samples_and_seconds(n: int, interval: float | None) -> str:
+    return f"{n} sample{'s' if n != 1 else ''}" + (f" = {n * interval:.3g} s" if interval else "")
+
+
+def run(args, say=print) -> FitResult:
+    """Train, evaluate and save every method of the command line `args` (``fit.build_parser``)."""
+    from ..data.scaling import describe_scaling
+    from ..data.timing import dataset_interval
+
+    device = resolve_device(args.device)
+    preset = get_preset(args.preset)
+    train_over = train_overrides(args)
+    model_over = {"decoder_memory": False} if args.decoder_without_memory else {}
+    scenario = scenario_from(args)
+    # The user's settings beat a method's own (dsvb+ --posterior-label-weight 3 trains alpha 3).
+    estimators = [Estimator(fit_label(choice, args.rnn), preset=preset, seed=args.seed, device=device, train=dict(train_over))
+                  for choice in dict.fromkeys(args.method)]
+    labels = [e.label_for(with_overrides(preset, train=train_over)) for e in estimators]
+    if len(set(labels)) < len(labels):
+        raise RefusedError(f"--method {' '.join(args.method)} names one model twice ({', '.join(labels)}): give each once")
+    out = args.out or Path("runs") / f"{scenario.name}-{preset.name}-seed{args.seed}"
+    will_write = ["config.json", "metrics.json", fingerprint.FILE, MANIFEST] + [f"{lb}/{f}" for lb in labels for f in METHOD_FILES]
+    check(out, will_write, args.resume, args.overwrite, checkpoints=[f"{lb}/checkpoint.pt" for lb in labels])
+    t0 = time.perf_counter()
+    progress = not args.no_progress
+    dataset, data_path = load_data(args, preset.data, progress=progress)
+    scenario.validate(dataset)
+    train_over.update(window_overrides(args, dataset, scenario.configurations))
+    preset = with_overrides(preset, train=train_over, model=model_over)
+    for line in sampling_warnings(dataset, scenario.configurations):
+        warn(line)
+    prep = prepare(dataset, scenario, preset, warn=warn, drop_constant=args.drop_constant, max_abs=args.max_abs)
+    fp = fingerprint.make(prep.dataset, scenario, preset, labels, args.rnn, args.seed)
+    if args.resume:
+        trained = fingerprint.read(out)
+        if trained is None:
+            warn(f"{out} records no {fingerprint.FILE}: resuming on the checkpoints' own data check only")
+        else:
+            diffs = fingerprint.differences(trained, fp)
+            if diffs:
+                raise RefusedError(f"--resume: {out} was trained on other data or settings: {'; '.join(diffs)}; "
+                                   "start without --resume in another --out")
+        for est, label in zip(estimators, labels):
+            check_resumable(prep, est.trainer, est.rnn, out / label)
+    dataset = prep.dataset  # without the columns --drop-constant dropped
+    with Writing(out, overwrite=args.overwrite) as folder:
+        fingerprint.write(out, fp)
+        folder.record(fingerprint.FILE)
+        scaling = describe_scaling(preset.train.scaling, scenario)
+        t = preset.train
+        try:
+            interval = dataset_interval(dataset, scenario.configurations)
+        except DataError:
+            interval = None
+        say(f"data: {data_path} ({len(dataset.configurations)} configurations); scenario {scenario.name}: "
+            f"source {'+'.join(scenario.source)} -> target {'+'.join(scenario.target)}; preset {preset.name}; seed {args.seed}")
+        say(f"scaling: {scaling}")
+        if device.type != "cpu":
+            say(f"device: {device}")
+        say(f"training windows: {prep.windows.n_source} source, {prep.windows.n_target} target "
+            f"(length {_samples_and_seconds(t.seq_len, interval)}, stride {_samples_and_seconds(t.stride, interval)}; "
+            f"test windows stitched at stride {_samples_and_seconds(t.eval_stride, interval)})")
+        n_source = prep.windows.n_source
+        if planned_epochs(t, n_source) > t.epochs:
+            say(f"budget: {planned_epochs(t, n_source)} epochs, not {t.epochs}: {n_source} source windows "
+                f"make {source_batches(t, n_source)} batches of {t.batch_size} per epoch, and the preset trains at least "
+                f"{t.min_source_batches} (--epochs N for exactly N epochs)")
+        if t.target_label_s:
+            when = ""
+            if t.label_select in ACTIVE_LABEL_SELECTIONS:
+                when = " (chosen after half the epochs)" if t.pretrain_labels else " (chosen after the zero-shot first stage of dsvb+-ft)"
+            say(f"target labels: {t.target_label_s:g} s of each target configuration's Train split, "
+                f"{t.label_select}{when}; the rest unlabelled")
+        ranges = outside_ranges(dataset, scenario, prep.scalers)
+        for line in range_warnings(ranges, clip=prep.scalers.x.clip):
+            warn(line)
+        results, summary = {}, {}
+        for model, label in zip(estimators, labels):
+            mdir = out / label
+            model.fit_prepared(prep, out_dir=mdir, resume=args.resume, progress=progress, log_dir=args.log_dir,
+                               on_epoch=lambda record, mdir=mdir: (folder.record(*_method_files(mdir)), folder.commit()))
+            # Where the data came from, so that `ppc`, `predict` and `adapt` find them again.
+            model.meta.update(data=str(data_path), columns=dataset.meta.get("column_mapping"), data_hash=fp["data_hash"],
+                              sampling_interval_s=interval)
+            metrics = model.evaluate()
+            model.save(mdir)
+            write_json(mdir / "metrics.json", {**metrics, "cost": model.meta["cost"]})
+            folder.record(*_method_files(mdir))
+            results[model.label] = metrics
+            summary[model.label] = {"dir": str(mdir), **model.meta}
+            say(f"{model.label}: trained in {model.meta['cost']['train_s']:.0f} s ({model.meta['cost']['steps']} steps, "
+                f"{model.meta['epochs_completed']} epochs)")
+        notes = metric_notes(results, dataset, scenario)
+        config = {
+            "version": __version__,
+            "preset": to_dict(preset),
+            "scenario": dataclasses.asdict(scenario),
+            "seed": args.seed,
+            "methods": labels,
+            "rnn": args.rnn,
+            "data": str(data_path),
+            "data_hash": fp["data_hash"],
+            "data_meta": dataset.meta,
+            "command": " ".join(["python -m dsvb_pyro.fit", *sys.argv[1:]]),
+        }
+        write_json(out / "config.json", config)
+        write_json(out / "metrics.json", {"results": results, "runs": summary, "scaling": scaling,
+                                          "outside_scaler_range": ranges, "notes": notes})
+        folder.record("config.json", "metrics.json")
+    return FitResult(results, summary, dataset.state_groups, scaling, notes, out, time.perf_counter() - t0,
+                     [s["dir"] + "/model.pt" for s in summary.values()])
+
+
+def _method_files(mdir: Path) -> list[Path]:
+    return [mdir / f for f in METHOD_FILES if (mdir / f).is_file()]
+
+
+def table(results: dict, groups) -> str:
+    """One row per method and domain: RMSE in physical units per state group first, then in scaled units.
+    A metric that is not defined (no labels) is shown as n/a."""
+    import pandas as pd
+
+    rows = []
+    for label, m in results.items():
+        for domain in ("source", "target"):
+            r = m[domain]
+            row = {"method": label, "domain": domain}
+            for g in groups:
+                if metric_key(g, physical=True) in r:  # only groups whose states share one unit
+                    row[f"{g} ({r[f'unit_{g}']})"] = r[metric_key(g, physical=True)]
+            row["all (scaled)"] = r[metric_key()]
+            for g in groups:
+                row[f"{g} (scaled)"] = r[metric_key(g)]
+            rows.append(row)
+    return pd.DataFrame(rows).to_string(index=False, float_format=lambda v: f"{v:.4f}", na_rep="n/a")

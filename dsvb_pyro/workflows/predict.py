@@ -1,0 +1,79 @@
+"""What `predict` does: load a saved model, read a recording, write its predicted states (and, where the
+recording holds labels, score them)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from ..data.columns import ColumnMapping
+from ..data.io import data_file, load_dataset
+from ..data.schema import DataError
+from ..estimator import Estimator
+from ..evaluation.checkpoint import find_model
+from ..evaluation.states import scores_against_labels, states_frame
+from ..files.atomic import atomic_write
+from ..files.locks import WriterLock
+
+SUFFIXES = (".parquet", ".pq", ".csv")
+
+
+@dataclass
+class PredictResult:
+    out: Path
+    rows: int
+    columns: list
+    model: Path
+    label: str
+    units: dict
+    scores: dict
+    levels: tuple
+
+
+def read_recording(path: Path, est: Estimator, columns: Path | None, nan: str, trust_pickle=None):
+    """The recording(s) at `path` with the model's measurements (states optional): a tidy table read with
+    `columns` (a TOML), else with the mapping recorded in the run, else with the table's own."""
+    data_file(path, trust_pickle)
+    mapping = None
+    if columns is not None:
+        mapping = ColumnMapping.from_toml(columns)
+    elif est.meta.get("columns"):
+        mapping = ColumnMapping.from_dict(est.meta["columns"])
+    if mapping is not None and Path(path).suffix.lower() in SUFFIXES:
+        if tuple(mapping.measurements) != tuple(est.measurement_names):
+            raise DataError(f"{columns or 'the run'}: measurements {list(mapping.measurements)}, but the model reads "
+                            f"{list(est.measurement_names)}")
+        mapping = replace(mapping, test_share=0.0) if mapping.split is None else mapping
+    ds = load_dataset(path, mapping, trust_pickle=trust_pickle, require_states=False, nan=nan)
+    if tuple(ds.measurement_names) != tuple(est.measurement_names):
+        raise DataError(f"{path}: measurements {list(ds.measurement_names)}, but the model reads {list(est.measurement_names)}")
+    return ds
+
+
+def run(args) -> PredictResult:
+    out = Path(args.out)
+    if out.suffix.lower() not in SUFFIXES:
+        raise DataError(f"--out {out}: give a .parquet or .csv file name")
+    if out.exists() and not args.overwrite:
+        raise DataError(f"--out {out} exists: pass --overwrite to replace it, or choose another name")
+    model_dir = find_model(args.model)
+    est = Estimator.load(model_dir)
+    ds = read_recording(args.data, est, args.columns, args.nan, trust_pickle=True if args.trust_pickle else None)
+    levels = tuple(sorted(set(args.level)))
+    frame = states_frame(est, ds, levels=levels, nan=args.nan)
+    scores = scores_against_labels(frame, ds, est, levels)
+    with WriterLock(out, folder=False), atomic_write(out) as tmp:
+        if out.suffix.lower() == ".csv":
+            frame.to_csv(tmp, index=False)
+        else:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+            import json
+
+            table = pa.Table.from_pandas(frame, preserve_index=False)
+            meta = {"model": str(model_dir), "method": est.label, "levels": list(levels),
+                    "units": dict(zip(est.state_names, est.state_units)), "std_scale": est.std_scale.tolist()}
+            table = table.replace_schema_metadata({**(table.schema.metadata or {}), b"dsvb_pyro": json.dumps(meta).encode()})
+            pq.write_table(table, tmp)
+    return PredictResult(out, len(frame), list(frame.columns), model_dir, est.label,
+                         dict(zip(est.state_names, est.state_units)), scores, levels)

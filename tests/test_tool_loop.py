@@ -1,0 +1,391 @@
+"""From a robot's logs to an estimator on the robot: convert, predict, adapt, export, stream, the public API."""
+
+from __future__ import annotations
+
+import io
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from dsvb_pyro import adapt, convert, export, fit, predict, stream
+from dsvb_pyro.data.logs.demo import demo_specs, write_bag
+from dsvb_pyro.data.simulator import simulate_psf
+
+ROOT = Path(__file__).resolve().parents[1]
+ARM = ["--data", str(ROOT / "docs/examples/arm.csv"), "--columns", str(ROOT / "docs/examples/arm.toml")]
+ARM_SCENARIO = ["--source", "free_12", "free_23", "free_13", "--target", "load_12", "load_23", "load_13"]
+
+
+def call(main, argv, capsys):
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def one_line(err: str, *needles):
+    lines = [ln for ln in err.strip().splitlines() if ln.startswith("error:")]
+    assert len(lines) == 1, err
+    for n in needles:
+        assert n in lines[0], (n, err)
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return simulate_psf(seed=0, train_len=300, test_len=100)
+
+
+@pytest.fixture(scope="module")
+def arm_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("arm") / "run"
+    assert fit.main([*ARM, *ARM_SCENARIO, "--method", "dsvb+", "--preset", "smoke", "--out", str(out), "--no-progress"]) == 0
+    return out
+
+
+def _specs(ds):
+    return [f"--{role}={text}" for role, text in demo_specs(ds.measurement_names, ds.measurement_units, ds.state_names,
+                                                              ds.state_units, ds.state_groups)]
+
+
+# ---------------------------------------------------------------------------- convert
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap", "ros1", "mcap-file"])
+def test_a_bag_converts_back_to_its_values(sim, storage, tmp_path, capsys):
+    """A recording written as a bag (sensor topics out of phase, motion capture at half the rate with dropouts)
+    comes back on the clock of the flex topic: the flex values exactly, the pressure as its linear
+    interpolation, the states where they were recorded and missing where the capture dropped them."""
+    rec = sim.get("osc_tip_30", "Train")
+    bag = write_bag(rec, sim.measurement_names, tmp_path / ("trial.bag" if storage == "ros1" else "trial"),
+                    storage="ros1" if storage == "ros1" else storage.removesuffix("-file"))
+    if storage == "mcap-file":
+        bag = next(bag.glob("*.mcap"))
+    out = tmp_path / "t.parquet"
+    rc, stdout, err = call(convert.main, [bag, "--out", out, "--clock", "/sensors/flex", *_specs(sim)], capsys)
+    assert rc == 0, err
+    frame = pd.read_parquet(out)
+    assert list(frame.columns[:5]) == ["trial", "configuration", "time", "flex", "pressure"]
+    # the shared span starts at the pressure's first stamp, 0.015 s after the flex's: flex's second sample
+    flex = frame["flex"].to_numpy()
+    np.testing.assert_allclose(flex, rec.y[1 : 1 + len(flex), 0], rtol=0, atol=1e-9)
+    t_rec = rec.time - rec.time[0]
+    t_out = frame["time"].to_numpy() + 0.1  # the output's time 0 is the recording's second sample
+    p_stamps = t_rec + 0.3 * 0.1 * 1 / 2
+    # stamps are integer nanoseconds after 1.7e9 s: their rounding is the resampling error here
+    np.testing.assert_allclose(frame["pressure"], np.interp(t_out, p_stamps, rec.y[:, 1]), rtol=1e-6, atol=0)
+    labelled = frame["force_x"].notna().to_numpy()
+    assert 0.5 < labelled.mean() < 1.0  # dropouts: some states missing, most interpolated
+    toml = out.with_suffix(".toml").read_text()
+    assert "[sources]" in toml and 'state_units = ["N"' in toml or "state_units" in toml
+
+
+def test_convert_then_fit_reads_the_table_and_its_columns(sim, tmp_path, capsys):
+    bags = [write_bag(sim.get(c, "Train"), sim.measurement_names, tmp_path / c, seed=i)
+            for i, c in enumerate(("osc_tip_30", "rand_free_30"))]
+    out = tmp_path / "finger.parquet"
+    assert call(convert.main, [*bags, "--out", out, "--rate", "10", *_specs(sim)], capsys)[0] == 0
+    rc, stdout, err = call(fit.main, ["--data", out, "--columns", out.with_suffix(".toml"), "--source", "osc_tip_30",
+                                      "--target", "rand_free_30", "--method", "dsvb+", "gru", "--preset", "smoke",
+                                      "--out", tmp_path / "run", "--no-progress"], capsys)
+    assert rc == 0, err
+    assert "dsvb+-gru target" in stdout and "force (N)" in stdout
+
+
+def test_hdf5_and_matlab_files_convert(tmp_path, capsys):
+    import h5py
+    import scipy.io
+
+    t = np.arange(50) * 0.1
+    data = np.stack([np.sin(t), np.cos(t), t], axis=1)
+    with h5py.File(tmp_path / "trial.h5", "w") as f:
+        g = f.create_group("valve")
+        g["time"], g["pressure"] = t, data
+        m = f.create_group("mocap")
+        m["t"], m["tip"] = t[::2] + 0.05, data[::2, :2] * 2
+    scipy.io.savemat(tmp_path / "trial5.mat", {"valve": {"time": t, "pressure": data}, "mocap": {"t": t[::2] + 0.05, "tip": data[::2, :2] * 2}})
+    with h5py.File(tmp_path / "trial73.mat", "w", userblock_size=512) as f:  # MATLAB v7.3: HDF5 behind a header, column-major
+        g = f.create_group("valve")
+        g["time"], g["pressure"] = t[None, :], data.T
+        m = f.create_group("mocap")
+        m["t"], m["tip"] = (t[::2] + 0.05)[None, :], (data[::2, :2] * 2).T
+    with open(tmp_path / "trial73.mat", "r+b") as fh:
+        fh.write(b"MATLAB 7.3 MAT-file, Platform: GLNXA64".ljust(116) + b"\x00" * 8 + b"\x00\x02IM")
+    for name in ("trial.h5", "trial5.mat", "trial73.mat"):
+        out = tmp_path / f"{name}.parquet"
+        rc, _, err = call(convert.main, [tmp_path / name, "--out", out, "--clock", "valve" if "mat" in name else "/valve",
+                                         "--measure", ("valve" if "mat" in name else "/valve") + ":pressure[0:3]=a,b,c@kPa",
+                                         "--state", ("mocap" if "mat" in name else "/mocap") + ":tip[0:2]=x,y@cm"], capsys)
+        assert rc == 0, (name, err)
+        frame = pd.read_parquet(out)
+        np.testing.assert_allclose(frame[["a", "b", "c"]], data[: len(frame)], atol=1e-12)
+        inside = frame["x"].notna()
+        np.testing.assert_allclose(frame.loc[inside, "x"], np.interp(frame.time[inside], t[::2] + 0.05, 2 * data[::2, 0]), atol=1e-12)
+
+
+def test_convert_bad_inputs_name_the_file_and_the_topic(sim, tmp_path, capsys):
+    rec = sim.get("osc_tip_30", "Train")
+    bag = write_bag(rec, sim.measurement_names, tmp_path / "b")
+    out = tmp_path / "x.parquet"
+    rc, _, err = call(convert.main, [bag, "--out", out, "--measure", "/nope:data"], capsys)
+    assert rc == 3
+    one_line(err, "no topic '/nope'", "/sensors/flex (std_msgs/msg/Float64, 300 messages)", "/mocap/state")
+    rc, _, err = call(convert.main, [bag, "--out", out, "--measure", "/sensors/flex:value"], capsys)
+    assert rc == 3
+    one_line(err, str(bag), "/sensors/flex", "no 'value'", "its fields are: data")
+    rc, _, err = call(convert.main, [bag, "--out", out, "--measure", "/mocap/state:data"], capsys)
+    assert rc == 3
+    one_line(err, "holds 22 values", "data[0:22]")
+    garbage = tmp_path / "broken.bag"
+    garbage.write_bytes(b"#ROSBAG V2.0\n" + b"\x00garbage" * 10)
+    rc, _, err = call(convert.main, [garbage, "--out", out, "--measure", "/x:data"], capsys)
+    assert rc == 3
+    one_line(err, "broken.bag", "not a readable ROS bag")
+    rc, _, err = call(convert.main, [bag, "--out", out, "--measure", "/sensors/flex:data", "--rate", "20", "--max-gap", "0.05"], capsys)
+    assert rc == 3
+    one_line(err, "measurement gap longer than 0.05 s", "/sensors/flex")
+    assert not out.exists()  # nothing written on a refusal
+
+
+def test_a_clock_that_runs_backwards_and_an_empty_topic_are_refused(tmp_path, capsys):
+    import h5py
+
+    t = np.array([0.0, 0.1, 0.2, 0.15, 0.3])
+    with h5py.File(tmp_path / "back.h5", "w") as f:
+        f["/a/time"], f["/a/v"] = t, np.arange(5.0)
+        f["/e/time"], f["/e/v"] = np.zeros(0), np.zeros(0)
+    rc, _, err = call(convert.main, [tmp_path / "back.h5", "--out", tmp_path / "o.parquet", "--measure", "/a:v"], capsys)
+    assert rc == 3
+    one_line(err, "back.h5", "topic '/a'", "runs backwards", "message 3 at t=0.150000 s after message 2")
+    rc, _, err = call(convert.main, [tmp_path / "back.h5", "--out", tmp_path / "o.parquet", "--measure", "/e:v"], capsys)
+    assert rc == 3
+    one_line(err, "back.h5", "topic '/e'", "no samples")
+
+
+# ---------------------------------------------------------------------------- predict
+def test_predict_writes_a_mean_std_and_interval_per_state_and_scores_the_labels(arm_run, tmp_path, capsys):
+    out = tmp_path / "states.parquet"
+    rc, stdout, err = call(predict.main, ["--model", arm_run, *ARM, "--out", out, "--level", "90", "--level", "50"], capsys)
+    assert rc == 0, err
+    frame = pd.read_parquet(out)
+    assert list(frame.columns[:3]) == ["time", "trial", "configuration"]
+    for name in ("tip_x", "tip_y"):
+        for suffix in ("mean", "std", "lo_90", "hi_90", "lo_50", "hi_50"):
+            assert f"{name}_{suffix}" in frame.columns
+        assert (frame[f"{name}_lo_90"] < frame[f"{name}_lo_50"]).all() and (frame[f"{name}_std"] > 0).all()
+    assert len(frame) == 7200  # every sample of every trial
+    import pyarrow.parquet as pq
+
+    meta = json.loads(pq.read_schema(out).metadata[b"dsvb_pyro"])
+    assert meta["units"] == {"tip_x": "cm", "tip_y": "cm"} and meta["levels"] == [50.0, 90.0]
+    assert "labelled tip: RMSE" in stdout and "90 % interval covers" in stdout
+    # the RMSE printed is the RMSE of the written means against the table's labels
+    table = pd.read_csv(ROOT / "docs/examples/arm.csv")
+    rmse = np.sqrt(((frame[["tip_x_mean", "tip_y_mean"]].to_numpy() - table[["tip_x", "tip_y"]].to_numpy()) ** 2).mean())
+    assert f"RMSE {rmse:.4g} cm" in stdout
+
+
+def test_predict_reads_a_recording_without_states_and_writes_csv(arm_run, tmp_path, capsys):
+    table = pd.read_csv(ROOT / "docs/examples/arm.csv").drop(columns=["tip_x", "tip_y"]).head(300)
+    table.to_csv(tmp_path / "sensors.csv", index=False)
+    out = tmp_path / "states.csv"
+    rc, stdout, err = call(predict.main, ["--model", arm_run, "--data", tmp_path / "sensors.csv", "--columns",
+                                          ROOT / "docs/examples/arm.toml", "--out", out], capsys)
+    assert rc == 0, err
+    frame = pd.read_csv(out)
+    assert len(frame) == 300 and "tip_x_hi_90" in frame.columns and "labelled" not in stdout
+
+
+def test_predict_refuses_a_nan_measurement_or_carries_the_last_value(arm_run, tmp_path, capsys):
+    table = pd.read_csv(ROOT / "docs/examples/arm.csv").head(200)
+    table.loc[50, "p2"] = np.nan
+    table.to_csv(tmp_path / "gap.csv", index=False)
+    args = ["--model", arm_run, "--data", tmp_path / "gap.csv", "--columns", ROOT / "docs/examples/arm.toml"]
+    rc, _, err = call(predict.main, [*args, "--out", tmp_path / "a.parquet"], capsys)
+    assert rc == 3
+    one_line(err, "'p2'", "NaN", "row 50")
+    assert not (tmp_path / "a.parquet").exists()
+    rc, _, err = call(predict.main, [*args, "--out", tmp_path / "b.parquet", "--nan", "ffill"], capsys)
+    assert rc == 0, err
+    assert np.isfinite(pd.read_parquet(tmp_path / "b.parquet")["tip_x_mean"]).all()
+
+
+# ---------------------------------------------------------------------------- export and stream
+def _raw_rows(n: int) -> np.ndarray:
+    return pd.read_csv(ROOT / "docs/examples/arm.csv")[["p1", "p2", "p3"]].to_numpy()[:n]
+
+
+def test_the_exported_torchscript_file_runs_1000_steps_as_the_state_estimator_does(arm_run, tmp_path, capsys):
+    from dsvb_pyro import StateEstimator
+
+    out = tmp_path / "step.pt"
+    assert call(export.main, ["--model", arm_run, "--format", "torchscript", "--out", out], capsys)[0] == 0
+    files = {"dsvb_pyro.json": ""}
+    step = torch.jit.load(str(out), _extra_files=files)
+    meta = json.loads(files["dsvb_pyro.json"])
+    assert meta["measurements"] == ["p1", "p2", "p3"] and meta["state_units"] == ["cm", "cm"]
+    assert meta["sampling_interval_s"] == pytest.approx(0.0833, abs=1e-3)
+    est = StateEstimator(arm_run)
+    state = torch.zeros(1, meta["state_size"])
+    worst = 0.0
+    for y in _raw_rows(1000):
+        mean, std, state = step(torch.as_tensor(y[None], dtype=torch.float32), state)
+        m_ref, s_ref = est.step(y)
+        worst = max(worst, float(np.abs(mean.detach().numpy()[0] - m_ref).max()), float(np.abs(std.detach().numpy()[0] - s_ref).max()))
+    assert worst < 1e-5, worst
+
+
+def test_the_exported_onnx_file_runs_in_onnxruntime_as_the_state_estimator_does(arm_run, tmp_path, capsys):
+    ort = pytest.importorskip("onnxruntime", reason="the deploy extra (pip install 'dsvb_pyro[deploy]')")
+    from dsvb_pyro import StateEstimator
+
+    out = tmp_path / "step.onnx"
+    rc, _, err = call(export.main, ["--model", arm_run, "--format", "onnx", "--out", out], capsys)
+    assert rc == 0, err
+    session = ort.InferenceSession(str(out))
+    meta = json.loads(session.get_modelmeta().custom_metadata_map["dsvb_pyro.json"])
+    est = StateEstimator(arm_run)
+    state = np.zeros((1, meta["state_size"]), dtype=np.float32)
+    worst = 0.0
+    for y in _raw_rows(1000):
+        mean, std, state = session.run(None, {"y": y[None].astype(np.float32), "state": state})
+        m_ref, s_ref = est.step(y)
+        worst = max(worst, float(np.abs(mean[0] - m_ref).max()), float(np.abs(std[0] - s_ref).max()))
+    assert worst < 1e-5, worst
+
+
+def test_export_refuses_a_point_estimate_and_an_existing_file(arm_run, tmp_path, capsys):
+    gru = tmp_path / "g"
+    assert fit.main([*ARM, *ARM_SCENARIO, "--method", "gru", "--preset", "smoke", "--epochs", "1", "--out", str(gru), "--no-progress"]) == 0
+    capsys.readouterr()
+    rc, _, err = call(export.main, ["--model", gru, "--out", tmp_path / "s.pt"], capsys)
+    assert rc == 3
+    one_line(err, "export needs a DSVB model", "gru")
+    (tmp_path / "s.pt").write_text("mine")
+    rc, _, err = call(export.main, ["--model", arm_run, "--out", tmp_path / "s.pt"], capsys)
+    assert rc == 3 and (tmp_path / "s.pt").read_text() == "mine"
+
+
+def _stream(arm_run, text: str, *flags) -> tuple[int, str, str]:
+    r = subprocess.run([sys.executable, "-m", "dsvb_pyro.stream", "--model", str(arm_run), *flags], input=text,
+                       capture_output=True, text=True, timeout=120, env={"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"})
+    return r.returncode, r.stdout, r.stderr
+
+
+def test_stream_prints_one_line_per_row_flushed(arm_run):
+    rows = "\n".join(",".join(f"{v:g}" for v in y) for y in _raw_rows(40)) + "\n"
+    rc, out, err = _stream(arm_run, rows)
+    assert rc == 0, err
+    lines = out.strip().splitlines()
+    assert len(lines) == 40 and all(len(ln.split(",")) == 4 for ln in lines)
+    from dsvb_pyro import StateEstimator
+
+    est = StateEstimator(arm_run)
+    first = [float(v) for v in lines[0].split(",")]
+    m, s = est.step(_raw_rows(1)[0])
+    np.testing.assert_allclose(first, [m[0], s[0], m[1], s[1]], rtol=1e-5)
+
+
+def test_stream_takes_a_header_skips_bad_rows_and_goes_on(arm_run):
+    good = _raw_rows(3)
+    text = "p3 p2 p1\n" + " ".join(f"{v:g}" for v in good[0][::-1]) + "\nhello world\n1,2\n1,nan,3\n" + \
+        " ".join(f"{v:g}" for v in good[1][::-1]) + "\n"
+    rc, out, err = _stream(arm_run, text, "--format", "jsonl")
+    assert rc == 0, err
+    records = [json.loads(ln) for ln in out.strip().splitlines()]
+    assert [r["row"] for r in records] == [2, 6] and "tip_x_mean" in records[0]
+    assert "row 3: not numbers" in err and "row 4: 2 values, expected 3" in err and "row 5: NaN or inf" in err
+    rc, out, err = _stream(arm_run, "a,b,c\n1,2,3\n")
+    assert rc == 3 and "no column p1, p2, p3" in err
+
+
+# ---------------------------------------------------------------------------- adapt
+def test_adapt_continues_a_run_on_a_new_configuration_into_a_new_folder(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    run = tmp_path / "run"
+    assert fit.main(["--preset", "smoke", "--method", "dsvb+", "--out", str(run), "--no-progress"]) == 0
+    capsys.readouterr()
+    data = tmp_path / "data" / "psf_sim_600_200"
+    rc, out, err = call(adapt.main, ["--model", run, "--data", data, "--target", "osc_free_30", "--target-labels", "5",
+                                     "--out", tmp_path / "adapted", "--no-progress"], capsys)
+    assert rc == 0, err
+    assert "target: osc_free_30" in out and "5 s labelled" in out and "then the target stage" in out
+    new = tmp_path / "adapted" / "dsvb+-gru"
+    history = json.loads((new / "history.json").read_text())
+    assert {r["stage"] for r in history} == {"joint", "adapt"}
+    config = json.loads((tmp_path / "adapted" / "config.json").read_text())
+    assert config["adapted_from"].endswith("run/dsvb+-gru") and config["scenario"]["target"] == ["osc_free_30"]
+    from dsvb_pyro import Estimator
+
+    est = Estimator.load(new)
+    assert est.scenario.target == ("osc_free_30",)
+    assert (run / "dsvb+-gru" / "model.pt").is_file()  # the saved run is left as it was
+
+
+def test_adapt_refuses_source_data_that_changed(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    table = pd.read_csv(ROOT / "docs/examples/arm.csv")
+    table.to_csv(tmp_path / "arm.csv", index=False)
+    run = tmp_path / "run"
+    assert fit.main(["--data", "arm.csv", "--columns", str(ROOT / "docs/examples/arm.toml"), *ARM_SCENARIO[:4],
+                     "--target", "load_12", "--method", "dsvb+", "--preset", "smoke", "--epochs", "1", "--out", str(run),
+                     "--no-progress"]) == 0
+    table.loc[3, "p1"] += 1.0
+    table.to_csv(tmp_path / "arm.csv", index=False)
+    capsys.readouterr()
+    rc, _, err = call(adapt.main, ["--model", run, "--data", tmp_path / "arm.csv", "--columns", ROOT / "docs/examples/arm.toml",
+                                   "--target", "load_23", "--out", tmp_path / "a"], capsys)
+    assert rc == 3
+    one_line(err, "arm.csv", "not those", "hash differs")
+    (tmp_path / "arm.csv").unlink()
+    rc, _, err = call(adapt.main, ["--model", run, "--data", tmp_path / "run" / "x.csv", "--out", tmp_path / "a"], capsys)
+    assert rc == 3
+    one_line(err, "arm.csv", "not found")
+
+
+# ---------------------------------------------------------------------------- tracking and the public API
+def test_every_run_writes_its_history_and_tensorboard_scalars_where_asked(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("tensorboard")
+    monkeypatch.chdir(tmp_path)
+    assert fit.main(["--preset", "smoke", "--method", "dsvb", "--val-share", "0.2", "--out", "run", "--log-dir", "tb",
+                     "--no-progress"]) == 0
+    history = json.loads((tmp_path / "run" / "dsvb-gru" / "history.json").read_text())
+    assert len(history) == 2 and {"elbo", "kl", "bce", "val_rmse", "wall_s", "steps"} <= set(history[0])
+    assert history[1]["wall_s"] > history[0]["wall_s"] > 0
+    events = list((tmp_path / "tb" / "dsvb-gru").glob("events.out.tfevents.*"))
+    assert events and events[0].stat().st_size > 0
+    metrics = json.loads((tmp_path / "run" / "dsvb-gru" / "metrics.json").read_text())
+    assert set(metrics["cost"]) == {"train_s", "steps", "steps_per_s", "threads", "device"} and metrics["cost"]["steps"] == 2 * history[0]["steps"]
+
+
+def test_the_public_api_imports_from_the_package_root_with_numpydoc_docstrings():
+    import dsvb_pyro
+
+    for name in dsvb_pyro.__all__:
+        obj = getattr(dsvb_pyro, name)
+        if name == "__version__":
+            continue
+        doc = obj.__doc__ or ""
+        assert doc.strip(), f"{name} has no docstring"
+        if callable(obj) and not isinstance(obj, type):  # functions: numpydoc sections
+            assert "Parameters\n    ----------" in doc and "Returns\n    -------" in doc, name
+    from dsvb_pyro import Estimator, StateEstimator  # noqa: F401
+    assert "Parameters" in Estimator.fit.__doc__ and "Parameters" in Estimator.predict.__doc__
+
+
+def test_dsvb_dispatches_to_every_command(capsys):
+    from dsvb_pyro.cli.dispatch import COMMANDS, main
+
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert all(f"  {c}" in out for c in COMMANDS)
+    assert main(["fitt"]) == 2 and "did you mean 'fit'" in capsys.readouterr().err
+    for c in COMMANDS:
+        with pytest.raises(SystemExit) as e:
+            main([c, "--help"])
+        assert e.value.code == 0
+        text = capsys.readouterr().out
+        assert "exit codes" in text, c
