@@ -14,7 +14,8 @@ discriminator off (one domain), through the package's own training loop:
 * ``elbo``: every target window, the labels withheld (the ELBO alone, as zero-shot);
 * ``encoder``: every target window with its labels, only the encoder's weights trained.
 
-Prints the target and source RMSE per state group in physical units before and after. For the development data only: it chooses between ways of adapting.
+Prints the target and source RMSE per state group in physical units before and after. For the development data only:
+it chooses between ways of adapting.
 """
 
 from __future__ import annotations
@@ -39,9 +40,21 @@ VARIANTS = ("all", "labelled", "elbo", "encoder")
 def target_windows(model: Estimator, data, variant: str):
     t = model.preset.train
     labelled = t.target_label_s > 0 and variant != "elbo"
-    ds = with_target_labels(data, model.scenario, t.target_label_s, t.label_select, t.label_segment_s) if labelled else data
-    w = build_windows(ds, model.scenario, model.scalers, split="Train", length=t.seq_len, stride=t.stride,
-                      domains=("target",), label_target=labelled)
+    ds = (
+        with_target_labels(data, model.scenario, t.target_label_s, t.label_select, t.label_segment_s)
+        if labelled
+        else data
+    )
+    w = build_windows(
+        ds,
+        model.scenario,
+        model.scalers,
+        split="Train",
+        length=t.seq_len,
+        stride=t.stride,
+        domains=("target",),
+        label_target=labelled,
+    )
     return w.subset(np.flatnonzero(w.mask.any(axis=(1, 2)))) if variant == "labelled" else w
 
 
@@ -72,13 +85,26 @@ def main(argv=None) -> dict:
     method.adversarial = False
     windows = target_windows(model, data, args.variant)
     if not len(windows):
-        raise SystemExit(f"{args.run}: no target window holds a label ({model.label} was trained zero-shot); "
-                         "the labelled variant needs a run given target labels")
-    result = {"run": str(args.run), "variant": args.variant, "epochs": args.epochs, "lr": args.lr,
-              "windows": len(windows), "before": errors(model, data)}
+        raise SystemExit(
+            f"{args.run}: no target window holds a label ({model.label} was trained zero-shot); "
+            "the labelled variant needs a run given target labels"
+        )
+    result = {
+        "run": str(args.run),
+        "variant": args.variant,
+        "epochs": args.epochs,
+        "lr": args.lr,
+        "windows": len(windows),
+        "before": errors(model, data),
+    }
     print(f"{args.variant}: {len(windows)} target windows; before {result['before']}", flush=True)
-    fit(method, windows, dataclasses.replace(model.preset.train, epochs=args.epochs, patience=0, labelled_share=0.0),
-        seed=0, progress=False)
+    fit(
+        method,
+        windows,
+        dataclasses.replace(model.preset.train, epochs=args.epochs, patience=0, labelled_share=0.0),
+        seed=0,
+        progress=False,
+    )
     result["after"] = errors(model, data)
     print(json.dumps(result))
     return result

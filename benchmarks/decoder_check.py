@@ -32,8 +32,8 @@ import torch
 
 from dsvb_pyro.data.io import load_dataset
 from dsvb_pyro.data.windows import build_windows
-from dsvb_pyro.evaluation.point import rmse
 from dsvb_pyro.estimator import Estimator
+from dsvb_pyro.evaluation.point import rmse
 
 
 def loglik_per_step(vrnn, y: torch.Tensor, x: torch.Tensor, h: torch.Tensor) -> float:
@@ -53,19 +53,39 @@ def check(run: str, data: str, stride: int = 50) -> list[dict]:
     force = list(model.state_groups.get("force", ())) or slice(None)  # indices of the force states
     rows = []
     for domain in ("source", "target"):
-        w = build_windows(dataset, model.scenario, model.scalers, split="Test", length=seq_len, stride=stride,
-                          domains=(domain,), label_target=True)
+        w = build_windows(
+            dataset,
+            model.scenario,
+            model.scalers,
+            split="Test",
+            length=seq_len,
+            stride=stride,
+            domains=(domain,),
+            label_target=True,
+        )
         y, truth = torch.as_tensor(w.y), torch.as_tensor(w.x)
         with torch.no_grad():
             loc, _, _, h = vrnn.filter(y, sample=False)
             other = loc[torch.randperm(len(y), generator=torch.Generator().manual_seed(0))]
-            paths = {"posterior": loc, "truth": truth, "shuffled": other, "constant": torch.as_tensor(mid, dtype=loc.dtype).expand_as(loc)}
+            paths = {
+                "posterior": loc,
+                "truth": truth,
+                "shuffled": other,
+                "constant": torch.as_tensor(mid, dtype=loc.dtype).expand_as(loc),
+            }
             loglik = {k: loglik_per_step(vrnn, y, x, h) for k, x in paths.items()}
             enc_loc, prior_loc = loc.numpy(), vrnn.prior(h)[0].numpy()
-        rows.append({"domain": domain, "windows": len(y), **loglik,
-                     "rmse_encoder": rmse(enc_loc, w.x), "rmse_prior": rmse(prior_loc, w.x),
-                     "rmse_force_encoder": rmse(enc_loc[..., force], w.x[..., force]),
-                     "rmse_force_prior": rmse(prior_loc[..., force], w.x[..., force])})
+        rows.append(
+            {
+                "domain": domain,
+                "windows": len(y),
+                **loglik,
+                "rmse_encoder": rmse(enc_loc, w.x),
+                "rmse_prior": rmse(prior_loc, w.x),
+                "rmse_force_encoder": rmse(enc_loc[..., force], w.x[..., force]),
+                "rmse_force_prior": rmse(prior_loc[..., force], w.x[..., force]),
+            }
+        )
     return rows
 
 
@@ -77,12 +97,18 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     print("mean log p(y_n | x_n, h_n) per step on Test windows (stride 50), x from:")
-    print(f"{'run':60s} {'domain':7s} {'posterior':>9s} {'truth':>9s} {'shuffled':>9s} {'constant':>9s}"
-          f" | RMSE enc / prior: {'all':>15s} {'force':>15s}")
+    print(
+        f"{'run':60s} {'domain':7s} {'posterior':>9s} {'truth':>9s} {'shuffled':>9s} {'constant':>9s}"
+        f" | RMSE enc / prior: {'all':>15s} {'force':>15s}"
+    )
     for run in args.runs:
         for r in check(run, args.data):
-            print(f"{run:60s} {r['domain']:7s} {r['posterior']:9.3f} {r['truth']:9.3f} {r['shuffled']:9.3f} {r['constant']:9.3f}"
-                  f" | {'':17s} {r['rmse_encoder']:.4f} / {r['rmse_prior']:.4f} {r['rmse_force_encoder']:.4f} / {r['rmse_force_prior']:.4f}")
+            print(
+                f"{run:60s} {r['domain']:7s} {r['posterior']:9.3f} {r['truth']:9.3f} {r['shuffled']:9.3f} "
+                f"{r['constant']:9.3f}"
+                f" | {'':17s} {r['rmse_encoder']:.4f} / {r['rmse_prior']:.4f} {r['rmse_force_encoder']:.4f} / "
+                f"{r['rmse_force_prior']:.4f}"
+            )
     return 0
 
 

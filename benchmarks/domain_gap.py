@@ -6,7 +6,8 @@ RMSE of the source-only GRU (the domain gap: want >= 1.5 in scenarios 1-2 and
 >= 1.2 in 3-4) and oracle/source-only on the target (want clearly below 1: the
 gap is learnable structure, not noise).
 
-    python benchmarks/domain_gap.py [--preset fast] [--seeds 0 1 2] [--data PATH] [--scenarios 1 2 3 4] [--scaling paper]
+    python benchmarks/domain_gap.py [--preset fast] [--seeds 0 1 2] [--data PATH] [--scenarios 1 2 3 4] [--scaling
+    paper]
 
 The check is defined on the paper's protocol, so it scales as the paper does by
 default (first source configuration, clipped; `--scaling standard` for the default
@@ -25,12 +26,12 @@ from pathlib import Path
 
 import torch
 
-from dsvb_pyro.files.atomic import write_json
 from dsvb_pyro.config import get_preset, with_overrides
 from dsvb_pyro.data.io import load_dataset
 from dsvb_pyro.data.scenarios import get_scenario
 from dsvb_pyro.data.simulator import default_data_dir, ensure_simulated
 from dsvb_pyro.estimator import Estimator
+from dsvb_pyro.files.atomic import write_json
 from dsvb_pyro.training.pipeline import prepare
 
 WANT = {1: 1.5, 2: 1.5, 3: 1.2, 4: 1.2}
@@ -39,7 +40,9 @@ WANT = {1: 1.5, 2: 1.5, 3: 1.2, 4: 1.2}
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--preset", default="fast")
-    p.add_argument("--seeds", "--seed", nargs="+", type=int, default=[0], help="training seeds (data stay those of the preset)")
+    p.add_argument(
+        "--seeds", "--seed", nargs="+", type=int, default=[0], help="training seeds (data stay those of the preset)"
+    )
     p.add_argument("--epochs", type=int)
     p.add_argument("--scaling", choices=("paper", "standard", "minmax"), default="paper")
     p.add_argument("--data", type=Path)
@@ -49,9 +52,17 @@ def main() -> None:
     a = p.parse_args()
     if a.threads:
         torch.set_num_threads(a.threads)
-    preset = with_overrides(get_preset(a.preset), train={"scaling": a.scaling, **({"epochs": a.epochs} if a.epochs else {})})
+    preset = with_overrides(
+        get_preset(a.preset), train={"scaling": a.scaling, **({"epochs": a.epochs} if a.epochs else {})}
+    )
     d = preset.data
-    ds = load_dataset(a.data) if a.data else ensure_simulated(default_data_dir(d.train_len, d.test_len), seed=d.sim_seed, train_len=d.train_len, test_len=d.test_len)
+    ds = (
+        load_dataset(a.data)
+        if a.data
+        else ensure_simulated(
+            default_data_dir(d.train_len, d.test_len), seed=d.sim_seed, train_len=d.train_len, test_len=d.test_len
+        )
+    )
     rows = []
     t0 = time.perf_counter()
     for number in a.scenarios:
@@ -76,14 +87,23 @@ def main() -> None:
                 f"oracle/GRU on target {row['oracle_over_gru_target']:.2f} (want < 1)",
                 flush=True,
             )
-    print(f"preset {preset.name}, scaling {a.scaling}, seeds {' '.join(map(str, a.seeds))}, {time.perf_counter() - t0:.0f} s")
+    print(
+        f"preset {preset.name}, scaling {a.scaling}, seeds {' '.join(map(str, a.seeds))}, "
+        f"{time.perf_counter() - t0:.0f} s"
+    )
     summary = []
     for number in a.scenarios:
         mine = [r for r in rows if r["scenario"] == number]
         gaps = [r["gap"] for r in mine]
         oracle = [r["oracle_over_gru_target"] for r in mine]
-        s = {"scenario": number, "seeds": len(mine), "gap_mean": sum(gaps) / len(gaps), "gap_min": min(gaps), "gap_max": max(gaps),
-             "oracle_over_gru_target_mean": sum(oracle) / len(oracle)}
+        s = {
+            "scenario": number,
+            "seeds": len(mine),
+            "gap_mean": sum(gaps) / len(gaps),
+            "gap_min": min(gaps),
+            "gap_max": max(gaps),
+            "oracle_over_gru_target_mean": sum(oracle) / len(oracle),
+        }
         s["ok"] = s["gap_mean"] >= WANT[number] and s["oracle_over_gru_target_mean"] < 0.9
         summary.append(s)
         spread = f" (seeds {s['gap_min']:.2f} to {s['gap_max']:.2f})" if len(mine) > 1 else ""
@@ -93,6 +113,7 @@ def main() -> None:
         )
     if a.json:
         write_json(a.json, {"preset": preset.name, "seeds": a.seeds, "rows": rows, "summary": summary})
+
 
 if __name__ == "__main__":
     main()

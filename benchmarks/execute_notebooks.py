@@ -26,7 +26,9 @@ ORDER = ("01_simulated_finger.ipynb", "02_fit_dsvb.ipynb", "03_posterior_predict
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--preset", default="fast", help="DSVB_NOTEBOOK_PRESET (default fast)")
-    p.add_argument("--work", type=Path, default=Path("runs/notebooks"), help="data and models folder (default runs/notebooks)")
+    p.add_argument(
+        "--work", type=Path, default=Path("runs/notebooks"), help="data and models folder (default runs/notebooks)"
+    )
     p.add_argument("--timeout", type=int, default=3600, help="per-cell timeout in seconds (default 3600)")
     p.add_argument("notebooks", nargs="*", metavar="NOTEBOOK", help=f"these only (default: all of {', '.join(ORDER)})")
     args = p.parse_args(argv)
@@ -39,8 +41,9 @@ def main(argv=None) -> int:
         path = NOTEBOOKS / name
         nb = nbformat.read(path, as_version=4)
         t0 = time.perf_counter()
-        nbclient.NotebookClient(nb, timeout=args.timeout, kernel_name="python3",
-                                resources={"metadata": {"path": str(NOTEBOOKS)}}).execute()
+        nbclient.NotebookClient(
+            nb, timeout=args.timeout, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOKS)}}
+        ).execute()
         nbformat.write(nb, path)
         print(f"{name}: {time.perf_counter() - t0:.0f} s, preset {args.preset}", flush=True)
     return 0

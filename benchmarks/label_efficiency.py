@@ -1,6 +1,7 @@
 """Target error against labelled target seconds, from a grid CSV: tables, goals and the figure.
 
-    python benchmarks/label_efficiency.py [--csv docs/results/labels_runs.csv] [--figure docs/figures/label_efficiency.png]
+    python benchmarks/label_efficiency.py [--csv docs/results/labels_runs.csv] [--figure
+    docs/figures/label_efficiency.png]
         [--selection-figure docs/figures/label_selection.png]
 
 The grid runs (python -m dsvb_pyro.experiment --set target_label_s=SECONDS ...) record the
@@ -78,8 +79,10 @@ def ratios(csv: Path, method: str = "dsvb+-gru", baseline: str = "gru") -> pd.Da
         for domain in ("source", "target"):
             for g, _ in GROUPS:
                 col = f"rmse_{g}_phys"
-                m, b = (sub[(sub.method == x) & (sub.domain == domain) & sub.seed.isin(seeds)][col].mean()
-                        for x in (method, baseline))
+                m, b = (
+                    sub[(sub.method == x) & (sub.domain == domain) & sub.seed.isin(seeds)][col].mean()
+                    for x in (method, baseline)
+                )
                 row[f"{domain} {g}"] = m / b
         rows.append(row)
     return pd.DataFrame(rows)
@@ -105,7 +108,13 @@ def gap_table(s: pd.DataFrame) -> pd.DataFrame:
         oracle = sub[(sub.seconds == 0) & (sub.method == "oracle-gru")]
         for (select, secs), cell in sub[sub.seconds > 0].groupby(["select", "seconds"]):
             for _, r in cell.iterrows():
-                row = {"scenario": sc, "select": select, "seconds": secs, "method": r.method, "seeds": int(r.force_count)}
+                row = {
+                    "scenario": sc,
+                    "select": select,
+                    "seconds": secs,
+                    "method": r.method,
+                    "seeds": int(r.force_count),
+                }
                 for g, unit in GROUPS:
                     row[f"{g} ({unit})"] = _cell(r, g)
                     if len(zs) and len(oracle):
@@ -151,19 +160,33 @@ def figure(s: pd.DataFrame, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     scenarios = sorted(s[s.seconds > 0].scenario.unique())
-    fig, axes = plt.subplots(len(GROUPS), len(scenarios), figsize=(4.2 * len(scenarios), 3.4 * len(GROUPS)), squeeze=False)
+    fig, axes = plt.subplots(
+        len(GROUPS), len(scenarios), figsize=(4.2 * len(scenarios), 3.4 * len(GROUPS)), squeeze=False
+    )
     first = s[s["select"] == "first"]
-    colour = {m: f"C{k % 10}" for k, m in enumerate(sorted(set(first[first.seconds > 0].method)))}  # the same in every panel
+    colour = {
+        m: f"C{k % 10}" for k, m in enumerate(sorted(set(first[first.seconds > 0].method)))
+    }  # the same in every panel
     for j, sc in enumerate(scenarios):
         sub = first[first.scenario == sc]
         for i, (g, unit) in enumerate(GROUPS):
             ax = axes[i, j]
             for method in sorted(set(sub[sub.seconds > 0].method)):
                 m = sub[(sub.method == method) & (sub.seconds > 0)].sort_values("seconds")
-                ax.errorbar(m.seconds, m[f"{g}_mean"], yerr=m[f"{g}_std"].fillna(0), marker="o", capsize=3, label=method,
-                            color=colour[method])
-            for method, style, name in (("gru", "--", "GRU zero-shot"), ("dsvb+-gru", "-.", "DSVB+ zero-shot"),
-                                        ("oracle-gru", ":", "oracle GRU")):
+                ax.errorbar(
+                    m.seconds,
+                    m[f"{g}_mean"],
+                    yerr=m[f"{g}_std"].fillna(0),
+                    marker="o",
+                    capsize=3,
+                    label=method,
+                    color=colour[method],
+                )
+            for method, style, name in (
+                ("gru", "--", "GRU zero-shot"),
+                ("dsvb+-gru", "-.", "DSVB+ zero-shot"),
+                ("oracle-gru", ":", "oracle GRU"),
+            ):
                 ref = sub[(sub.seconds == 0) & (sub.method == method)]
                 if len(ref):
                     ax.axhline(ref[f"{g}_mean"].iloc[0], color="grey", linestyle=style, label=name)
@@ -195,7 +218,9 @@ def selection_figure(s: pd.DataFrame, path: Path) -> Path:
     scenarios = sorted(labelled.scenario.unique())
     selects = [x for x in LABEL_SELECTIONS if x in set(labelled["select"])]
     series = sorted({(m, secs) for m, secs in zip(labelled.method, labelled.seconds)}, key=lambda k: (k[1], k[0]))
-    fig, axes = plt.subplots(len(GROUPS), len(scenarios), figsize=(5.2 * len(scenarios), 3.6 * len(GROUPS)), squeeze=False)
+    fig, axes = plt.subplots(
+        len(GROUPS), len(scenarios), figsize=(5.2 * len(scenarios), 3.6 * len(GROUPS)), squeeze=False
+    )
     width = 0.8 / max(1, len(series))
     for j, sc in enumerate(scenarios):
         sub = s[s.scenario == sc]
@@ -206,8 +231,15 @@ def selection_figure(s: pd.DataFrame, path: Path) -> Path:
                 x = [n + (k - (len(series) - 1) / 2) * width for n, r in enumerate(rows) if len(r)]
                 if x:
                     got = [r.iloc[0] for r in rows if len(r)]
-                    ax.bar(x, [r[f"{g}_mean"] for r in got], width, yerr=[np.nan_to_num(r[f"{g}_std"]) for r in got],
-                           capsize=2, label=f"{method}, {secs:g} s", color=f"C{k % 10}")  # one colour per series in every panel
+                    ax.bar(
+                        x,
+                        [r[f"{g}_mean"] for r in got],
+                        width,
+                        yerr=[np.nan_to_num(r[f"{g}_std"]) for r in got],
+                        capsize=2,
+                        label=f"{method}, {secs:g} s",
+                        color=f"C{k % 10}",
+                    )  # one colour per series in every panel
             for method, style, name in (("gru", "--", "GRU zero-shot"), ("oracle-gru", ":", "oracle GRU")):
                 ref = sub[(sub.seconds == 0) & (sub.method == method)]
                 if len(ref):
@@ -216,7 +248,9 @@ def selection_figure(s: pd.DataFrame, path: Path) -> Path:
             ax.set_title(f"scenario {sc}: {g}")
             ax.set_ylabel(f"target RMSE ({unit})")
             ax.grid(alpha=0.3, axis="y")
-    fig.legend(*_legend_entries(axes), loc="lower center", ncol=4, fontsize=8, frameon=False)  # below the panels: bars stay visible
+    fig.legend(
+        *_legend_entries(axes), loc="lower center", ncol=4, fontsize=8, frameon=False
+    )  # below the panels: bars stay visible
     fig.tight_layout(rect=(0, 0.1, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
@@ -227,17 +261,27 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--csv", type=Path, default=Path("docs/results/labels_runs.csv"))
     p.add_argument("--figure", type=Path, default=Path("docs/figures/label_efficiency.png"))
-    p.add_argument("--selection-figure", type=Path, default=None,
-                   help="also draw the target RMSE per label selection (first, random, uncertain, diverse) to this file")
-    p.add_argument("--table1", type=Path, default=None,
-                   help="a Table I grid CSV: print the paper's DSVB-GRU / GRU beside DSVB+ / GRU (zero-shot)")
+    p.add_argument(
+        "--selection-figure",
+        type=Path,
+        default=None,
+        help="also draw the target RMSE per label selection (first, random, uncertain, diverse) to this file",
+    )
+    p.add_argument(
+        "--table1",
+        type=Path,
+        default=None,
+        help="a Table I grid CSV: print the paper's DSVB-GRU / GRU beside DSVB+ / GRU (zero-shot)",
+    )
     args = p.parse_args(argv)
     for method in RATIO_METHODS:
         rt = ratios(args.csv, method=method)
         if not len(rt):
             continue
-        print(f"{method} / gru (the GRU trained on the same labels; ratio of mean RMSE in physical units over the "
-              "seeds both have):")
+        print(
+            f"{method} / gru (the GRU trained on the same labels; ratio of mean RMSE in physical units over the "
+            "seeds both have):"
+        )
         print(rt.to_markdown(index=False, floatfmt=".2f"))
         print()
     if args.table1:
@@ -248,9 +292,19 @@ def main(argv=None) -> int:
     s = summary(target)
     ref = s[s.seconds == 0]
     print("zero-shot and oracle (target RMSE, mean ± sd over seeds):")
-    print(pd.DataFrame([{"scenario": r.scenario, "method": r.method, "seeds": int(r.force_count),
-                         **{f"{g} ({u})": _cell(r, g) for g, u in GROUPS}}
-                        for _, r in ref.iterrows()]).to_markdown(index=False))
+    print(
+        pd.DataFrame(
+            [
+                {
+                    "scenario": r.scenario,
+                    "method": r.method,
+                    "seeds": int(r.force_count),
+                    **{f"{g} ({u})": _cell(r, g) for g, u in GROUPS},
+                }
+                for _, r in ref.iterrows()
+            ]
+        ).to_markdown(index=False)
+    )
     print()
     print("labelled target seconds:")
     print(gap_table(s).to_markdown(index=False))

@@ -30,8 +30,12 @@ def collect(out: Path, preset: str, scenario: int, method: str) -> dict[str, lis
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", type=Path, default=Path("runs/experiment"), help="the grid's run folder (default runs/experiment)")
-    p.add_argument("--preset", default="fast+scaling=paper", help="the preset column of the grid (default fast+scaling=paper)")
+    p.add_argument(
+        "--out", type=Path, default=Path("runs/experiment"), help="the grid's run folder (default runs/experiment)"
+    )
+    p.add_argument(
+        "--preset", default="fast+scaling=paper", help="the preset column of the grid (default fast+scaling=paper)"
+    )
     p.add_argument("--scenarios", nargs="+", type=int, default=[1, 2, 3, 4])
     p.add_argument("--methods", nargs="+", default=["gru", "oracle-gru", "dsvb-gru"])
     args = p.parse_args(argv)

@@ -47,10 +47,14 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=20)
     p.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0: torch's default)")
     p.add_argument("--rnn", default="gru")
-    p.add_argument("--device", type=device_arg, default="cpu",
-                   help="cpu (default), cuda, cuda:N or auto")
-    p.add_argument("--profile", type=int, default=0, metavar="N",
-                   help="also profile N whole steps and print where their wall time went (default 0: no profile)")
+    p.add_argument("--device", type=device_arg, default="cpu", help="cpu (default), cuda, cuda:N or auto")
+    p.add_argument(
+        "--profile",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also profile N whole steps and print where their wall time went (default 0: no profile)",
+    )
     a = p.parse_args()
     if a.profile < 0:
         p.error(f"--profile must be >= 0, got {a.profile}")
@@ -99,7 +103,9 @@ def main() -> None:
 
     steps = {
         "reference": lambda: step(lambda: reference_loss(net, y, labels, mask, domain, scale=scale)),
-        "pyro": lambda: step(lambda: elbo.differentiable_loss(net.model, net.guide, y, labels, mask, domain, scale=scale)),
+        "pyro": lambda: step(
+            lambda: elbo.differentiable_loss(net.model, net.guide, y, labels, mask, domain, scale=scale)
+        ),
         "whole": whole,
     }
     for _ in range(3):  # warm-up
@@ -111,23 +117,35 @@ def main() -> None:
             times[k].append(f())
     med = {k: statistics.median(v) for k, v in times.items()}
     gpu = f", {torch.cuda.get_device_name(device)}" if device.type == "cuda" else ""
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores{gpu}, torch {torch.__version__}, "
-          f"device {device}, threads {torch.get_num_threads()}")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores{gpu}, torch "
+        f"{torch.__version__}, "
+        f"device {device}, threads {torch.get_num_threads()}"
+    )
     print(f"batch {B}, sequence {T}, rnn {a.rnn}, paper sizes; {a.repeats} alternating repeats")
-    names = {"reference": "eager reference step (reference_loss)", "pyro": "SVI step (model, guide)",
-             "whole": "whole DSVB step (SVI + discriminator)"}
+    names = {
+        "reference": "eager reference step (reference_loss)",
+        "pyro": "SVI step (model, guide)",
+        "whole": "whole DSVB step (SVI + discriminator)",
+    }
     for k in steps:
         q = sorted(times[k])
         print(f"{names[k]:>38}: median {med[k]:.3f} s (min {q[0]:.3f}, max {q[-1]:.3f})")
     # Paper preset on the default data (2 source configurations x 15000 samples, windows of 100,
     # stride 1, half of each batch of 128 from the target): ceil(2 * 14901 / 64) steps per epoch.
     n_steps = -(-2 * (15000 - T + 1) // (B // 2))
-    print(f"paper preset: {n_steps} steps per epoch -> about {n_steps * med['whole'] / 60:.1f} min per epoch, "
-          f"{50 * n_steps * med['whole'] / 3600:.1f} h for 50 epochs")
+    print(
+        f"paper preset: {n_steps} steps per epoch -> about {n_steps * med['whole'] / 60:.1f} min per epoch, "
+        f"{50 * n_steps * med['whole'] / 3600:.1f} h for 50 epochs"
+    )
     print(f"ratio pyro/reference: {med['pyro'] / med['reference']:.2f}")
     if a.profile:
         print_profile(whole, a.profile)
-    print("load average (1, 5, 15 min): before {:.2f} {:.2f} {:.2f}, after {:.2f} {:.2f} {:.2f}".format(*load_before, *os.getloadavg()))
+    print(
+        "load average (1, 5, 15 min): before {:.2f} {:.2f} {:.2f}, after {:.2f} {:.2f} {:.2f}".format(
+            *load_before, *os.getloadavg()
+        )
+    )
     print(f"ratio whole-step/eager-reference: {med['whole'] / med['reference']:.2f}")
 
 
@@ -158,7 +176,9 @@ def print_profile(step, n: int, rows: int = 15) -> None:
             name = e["name"].removeprefix(_PREFIX)
             per_name[name] += e["dur"] / n / 1e3
             reach = e["ts"] + e["dur"]
-    print(f"profile of {n} whole steps: {wall:.1f} ms per step under the profiler; outermost calls of the calling thread:")
+    print(
+        f"profile of {n} whole steps: {wall:.1f} ms per step under the profiler; outermost calls of the calling thread:"
+    )
     ranked = sorted(per_name.items(), key=lambda kv: -kv[1])
     for name, ms in ranked[:rows]:
         print(f"  {ms:7.1f} ms  {name}")

@@ -45,7 +45,9 @@ def rule_errors(model: Estimator, data) -> dict[str, dict[str, float]]:
     out = {}
     for rule in RULES:
         m = evaluate(rule_predictor(model, rule), data, model.scenario, model.scalers, t.seq_len, t.eval_stride)
-        out[rule] = {f"{d} {g}": float(m[d][f"rmse_{g}_phys"]) for d in ("source", "target") for g in model.state_groups}
+        out[rule] = {
+            f"{d} {g}": float(m[d][f"rmse_{g}_phys"]) for d in ("source", "target") for g in model.state_groups
+        }
     return out
 
 

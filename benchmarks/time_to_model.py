@@ -4,7 +4,11 @@
     python benchmarks/time_to_model.py --scenario 1           # the simulated finger, scenario 1
     python benchmarks/time_to_model.py --data T.csv --columns T.toml --source a b --target c
         [--preset fast] [--seed 0] [--threads 2] [--device cpu] [--window 8s --stride 1s]
-        [--set NAME=VALUE ...]  [--also-plain]
+        [--set NAME=VALUE ...] [--plain]
+
+`--plain` trains DSVB+ once more on the plain recursion (``DSVB_FUSED=0``: the autograd loop over
+``VRNN.step``, no fused Functions, no compiled loops) and prints ``ratio dsvb+ plain/fused wall``: what
+the fast path buys end to end.
 
 Each method trains with its own default stopping rule (the preset's), on the same prepared windows
 and the same torch threads. For each it prints the wall time of training, the optimiser steps, the
@@ -12,9 +16,6 @@ steps per second and the RMSE on the validation windows (scaled units; where the
 out) and on the target Test split (physical units of the first state group). The last line is
 
     ratio dsvb+/gru wall: X.XX (dsvb+ A s, gru B s; target rmse dsvb+ C, gru D)
-
-`--also-plain` trains DSVB+ once more with the plain autograd recursions (``DSVB_FUSED=0``) and
-prints the ratio of the two DSVB+ wall times, the measure of what the fused C++ loops buy.
 """
 
 from __future__ import annotations
@@ -29,8 +30,14 @@ from pathlib import Path
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
-ARM = dict(data=ROOT / "docs/examples/arm.csv", columns=ROOT / "docs/examples/arm.toml",
-           source=["free_12", "free_23", "free_13"], target=["load_12", "load_23", "load_13"], window="8s", stride="1s")
+ARM = dict(
+    data=ROOT / "docs/examples/arm.csv",
+    columns=ROOT / "docs/examples/arm.toml",
+    source=["free_12", "free_23", "free_13"],
+    target=["load_12", "load_23", "load_13"],
+    window="8s",
+    stride="1s",
+)
 #: The recommended DSVB+ (README): labels supervise the encoder mean with alpha 100.
 DSVB_PLUS = ("dsvb+-gru", {"posterior_label_weight": 100.0})
 
@@ -51,15 +58,19 @@ def parse(argv=None):
     p.add_argument("--columns", type=Path)
     p.add_argument("--source", nargs="+")
     p.add_argument("--target", nargs="+")
-    p.add_argument("--scenario", type=int, choices=(1, 2, 3, 4), help="the simulated finger's scenario instead of a table")
+    p.add_argument(
+        "--scenario", type=int, choices=(1, 2, 3, 4), help="the simulated finger's scenario instead of a table"
+    )
     p.add_argument("--window")
     p.add_argument("--stride")
     p.add_argument("--preset", default="fast")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a training setting for both methods")
-    p.add_argument("--also-plain", action="store_true", help="DSVB+ once more on the plain recursions (DSVB_FUSED=0)")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="NAME=VALUE", help="a training setting for both methods"
+    )
+    p.add_argument("--plain", action="store_true", help="DSVB+ once more on the plain recursion (DSVB_FUSED=0)")
     a = p.parse_args(argv)
     if a.scenario is None and a.data is None:
         for k, v in ARM.items():
@@ -69,12 +80,12 @@ def parse(argv=None):
 
 
 def prepare_run(a):
+    from dsvb_pyro.cli.options import window_overrides
     from dsvb_pyro.config import get_preset, parse_assignments, to_dict, with_overrides
     from dsvb_pyro.data.columns import ColumnMapping
     from dsvb_pyro.data.io import load_dataset
     from dsvb_pyro.data.scenarios import custom_scenario, get_scenario
     from dsvb_pyro.data.simulator import default_data_dir, ensure_simulated
-    from dsvb_pyro.cli.options import window_overrides
     from dsvb_pyro.training.pipeline import prepare
 
     preset = get_preset(a.preset)
@@ -88,8 +99,10 @@ def prepare_run(a):
         dataset = load_dataset(a.data, mapping)
         scenario, where = custom_scenario(a.source, a.target), f"{a.data}: {'+'.join(a.source)} -> {'+'.join(a.target)}"
     ns = argparse.Namespace(window=a.window, stride=a.stride, eval_stride=None)
-    over = {**window_overrides(ns, dataset, scenario.configurations),
-            **parse_assignments(a.set, to_dict(preset)["train"], "a training setting")}
+    over = {
+        **window_overrides(ns, dataset, scenario.configurations),
+        **parse_assignments(a.set, to_dict(preset)["train"], "a training setting"),
+    }
     return prepare(dataset, scenario, with_overrides(preset, train=over)), where
 
 
@@ -108,17 +121,28 @@ def train(label: str, train_over: dict, prep, seed: int, device: str) -> dict:
     group = next(iter(prep.dataset.state_groups))
     key = f"rmse_{group}_phys" if f"rmse_{group}_phys" in m["target"] else "rmse"
     unit = m["target"].get(f"unit_{group}", "scaled")
-    return {"label": label, "wall": wall, "steps": steps, "epochs": est.meta["epochs_completed"],
-            "best_epoch": est.meta["best_epoch"], "val": min(val) if val else None,
-            "source": m["source"][key], "target": m["target"][key], "unit": unit}
+    return {
+        "label": label,
+        "wall": wall,
+        "steps": steps,
+        "epochs": est.meta["epochs_completed"],
+        "best_epoch": est.meta["best_epoch"],
+        "val": min(val) if val else None,
+        "source": m["source"][key],
+        "target": m["target"][key],
+        "unit": unit,
+    }
 
 
 def show(r: dict) -> None:
     steps = f"{r['steps']} steps, {r['steps'] / r['wall']:.2f} steps/s" if r["steps"] else "steps n/a"
     val = f"{r['val']:.4f}" if r["val"] is not None else "n/a (no validation windows)"
-    print(f"{r['label']:>10}: {r['wall']:7.1f} s, {r['epochs']} epochs (best {r['best_epoch']}), {steps}; "
-          f"validation rmse (scaled) {val}; source rmse {r['source']:.4f} {r['unit']}, target {r['target']:.4f} {r['unit']}",
-          flush=True)
+    print(
+        f"{r['label']:>10}: {r['wall']:7.1f} s, {r['epochs']} epochs (best {r['best_epoch']}), {steps}; "
+        f"validation rmse (scaled) {val}; source rmse {r['source']:.4f} {r['unit']}, target {r['target']:.4f} "
+        f"{r['unit']}",
+        flush=True,
+    )
 
 
 def main(argv=None) -> None:
@@ -126,20 +150,29 @@ def main(argv=None) -> None:
     if a.threads:
         torch.set_num_threads(a.threads)
     load = os.getloadavg()
+    from dsvb_pyro.models.native import native_loops, native_status
+
+    native_loops()  # built (announced) or loaded before any timing
     prep, where = prepare_run(a)
     t = prep.preset.train
-    print(f"machine: {_cpu()}, {os.cpu_count()} cores, torch {torch.__version__}, threads {torch.get_num_threads()}, "
-          f"device {a.device}, load average {load[0]:.2f}")
-    print(f"data: {where}; preset {a.preset}, seed {a.seed}; windows {prep.windows.n_source} source, "
-          f"{prep.windows.n_target} target, length {t.seq_len}, stride {t.stride}; "
-          f"stopping: {'patience ' + str(t.patience) + ' on ' + str(t.val_share) + ' held out' if t.patience else 'none (a fixed budget)'}",
-          flush=True)
+    stopping = f"patience {t.patience} on {t.val_share} held out" if t.patience else "none (a fixed budget)"
+    print(
+        f"machine: {_cpu()}, {os.cpu_count()} cores, torch {torch.__version__}, threads {torch.get_num_threads()}, "
+        f"device {a.device}, load average {load[0]:.2f}; compiled step loops "
+        f"{'loaded' if native_status()['loaded'] else 'unavailable: ' + str(native_status()['error'])[:80]}"
+    )
+    print(
+        f"data: {where}; preset {a.preset}, seed {a.seed}; windows {prep.windows.n_source} source, "
+        f"{prep.windows.n_target} target, length {t.seq_len}, stride {t.stride}; "
+        f"stopping: {stopping}",
+        flush=True,
+    )
     gru = train("gru", {}, prep, a.seed, a.device)
     show(gru)
     plus = train(DSVB_PLUS[0], DSVB_PLUS[1], prep, a.seed, a.device)
     plus["label"] = "dsvb+"
     show(plus)
-    if a.also_plain:
+    if a.plain:
         os.environ["DSVB_FUSED"] = "0"
         try:
             plain = train(DSVB_PLUS[0], DSVB_PLUS[1], prep, a.seed, a.device)
@@ -149,8 +182,10 @@ def main(argv=None) -> None:
         show(plain)
         print(f"ratio dsvb+ plain/fused wall: {plain['wall'] / plus['wall']:.2f}")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
-    print(f"ratio dsvb+/gru wall: {plus['wall'] / gru['wall']:.2f} (dsvb+ {plus['wall']:.0f} s, gru {gru['wall']:.0f} s; "
-          f"target rmse dsvb+ {plus['target']:.4g}, gru {gru['target']:.4g})")
+    print(
+        f"ratio dsvb+/gru wall: {plus['wall'] / gru['wall']:.2f} (dsvb+ {plus['wall']:.0f} s, gru {gru['wall']:.0f} s; "
+        f"target rmse dsvb+ {plus['target']:.4g}, gru {gru['target']:.4g})"
+    )
 
 
 if __name__ == "__main__":

@@ -35,6 +35,8 @@ _PUBLIC = {
     "convert_logs": ("dsvb_pyro.api", "convert_logs"),
     "predict_states": ("dsvb_pyro.api", "predict_states"),
     "export_estimator": ("dsvb_pyro.api", "export_estimator"),
+    "run_ppc": ("dsvb_pyro.api", "run_ppc"),
+    "plots": ("dsvb_pyro.plots", None),
     "get_preset": ("dsvb_pyro.config", "get_preset"),
 }
 
@@ -44,7 +46,7 @@ __all__ = ["__version__", *_PUBLIC]
 def __getattr__(name: str):
     if name in _PUBLIC:
         module, attr = _PUBLIC[name]
-        value = getattr(importlib.import_module(module), attr)
+        value = importlib.import_module(module) if attr is None else getattr(importlib.import_module(module), attr)
         globals()[name] = value
         return value
     raise AttributeError(f"module 'dsvb_pyro' has no attribute {name!r}")

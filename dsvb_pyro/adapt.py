@@ -22,26 +22,49 @@ from .cli.options import add_trust_option
 from .config import LABEL_SELECTIONS
 from .workflows import adapt as workflow
 
-EXAMPLE = """example (docs/walkthrough.md):
-  dsvb fit --data finger.parquet --columns finger.toml --source osc_tip_30 --target rand_free_30 --method dsvb+ --out runs/finger
-  dsvb adapt --model runs/finger --data new_gripper.parquet --columns new_gripper.toml --target-labels 30 --out runs/finger_new
+EXAMPLE = (
+    """example (docs/walkthrough.md):
+  dsvb fit --data finger.parquet --columns finger.toml --source osc_tip_30 --target rand_free_30 --method dsvb+ --out
+  runs/finger
+  dsvb adapt --model runs/finger --data new_gripper.parquet --columns new_gripper.toml --target-labels 30 --out
+  runs/finger_new
 
-""" + EPILOG
+"""
+    + EPILOG
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = Parser(prog="python -m dsvb_pyro.adapt", description=__doc__.split("\n\n")[0].split(": ", 1)[1],
-               epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--model", type=Path, required=True, metavar="RUN", help="a model folder, or a run folder holding one model")
+    p = Parser(
+        prog="python -m dsvb_pyro.adapt",
+        description=__doc__.split("\n\n")[0].split(": ", 1)[1],
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--model", type=Path, required=True, metavar="RUN", help="a model folder, or a run folder holding one model"
+    )
     p.add_argument("--data", type=Path, required=True, help="the new configuration's recordings (any format fit reads)")
     p.add_argument("--columns", type=Path, metavar="TOML", help="their column mapping")
     p.add_argument("--target", nargs="+", metavar="CFG", help="the new configurations (default: every one in --data)")
-    p.add_argument("--target-labels", type=float_range(0.0, lo_open=True), metavar="SECONDS",
-                   help="label this many seconds of each new configuration's Train split (default: none, unlabelled)")
-    p.add_argument("--label-select", choices=LABEL_SELECTIONS, default="first",
-                   help="which seconds are labelled (default first; uncertain, diverse: chosen by the saved model's posterior)")
-    p.add_argument("--epochs", type=positive_int,
-                   help=f"epochs of the joint stage on source and target (default: {round(100 * workflow.JOINT_SHARE)} %% of the preset's)")
+    p.add_argument(
+        "--target-labels",
+        type=float_range(0.0, lo_open=True),
+        metavar="SECONDS",
+        help="label this many seconds of each new configuration's Train split (default: none, unlabelled)",
+    )
+    p.add_argument(
+        "--label-select",
+        choices=LABEL_SELECTIONS,
+        default="first",
+        help="which seconds are labelled (default first; uncertain, diverse: chosen by the saved model's posterior)",
+    )
+    p.add_argument(
+        "--epochs",
+        type=positive_int,
+        help=f"epochs of the joint stage on source and target (default: {round(100 * workflow.JOINT_SHARE)} %% of the "
+        "preset's)",
+    )
     p.add_argument("--out", type=Path, required=True, help="the new run folder")
     p.add_argument("--resume", action="store_true", help="continue an interrupted adaptation in --out")
     p.add_argument("--overwrite", action="store_true", help="replace a run in --out")
@@ -64,7 +87,9 @@ def run(args) -> None:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    return guarded(lambda: run(args), interrupted="interrupted: the last finished epoch is in the checkpoint; rerun with --resume")
+    return guarded(
+        lambda: run(args), interrupted="interrupted: the last finished epoch is in the checkpoint; rerun with --resume"
+    )
 
 
 if __name__ == "__main__":

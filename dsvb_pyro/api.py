@@ -60,7 +60,9 @@ def simulate_finger(seed: int = 0, train_len: int = 15000, test_len: int = 3000,
 
     from .data.simulator import PSFParams, simulate_psf
 
-    return simulate_psf(seed=seed, train_len=train_len, test_len=test_len, params=dataclasses.replace(PSFParams(), **params))
+    return simulate_psf(
+        seed=seed, train_len=train_len, test_len=test_len, params=dataclasses.replace(PSFParams(), **params)
+    )
 
 
 def convert_logs(logs, measure, state=(), rate: float | None = None, **options):
@@ -137,3 +139,34 @@ def export_estimator(estimator, out, format: str = "torchscript") -> dict:
     from .workflows.export import export
 
     return export(estimator, Path(out), format)
+
+
+def run_ppc(run, out, num_samples: int = 100, windows: int = 8, seed: int = 0, data=None, figures: bool = True):
+    """Posterior predictive checks and calibration of a saved DSVB run (what ``dsvb ppc`` writes).
+
+    Parameters
+    ----------
+    run : str or Path
+        A run folder of ``fit`` (or its DSVB model folder).
+    out : str or Path
+        The folder for the ArviZ netCDF, the tables and the figures.
+    num_samples : int
+        Posterior and predictive draws (>= 2).
+    windows : int
+        Test windows per configuration in the netCDF.
+    seed : int
+        Seed of the draws.
+    data : str or Path, optional
+        The data set (default: the one the run names).
+    figures : bool
+        Draw the figures.
+
+    Returns
+    -------
+    dict
+        ``paths`` (every file written), ``summary`` (the PPC table), ``calibration`` (coverage, CRPS, NLL
+        per state group, and the recalibration), ``loaded`` (the DSVB Estimator).
+    """
+    from .workflows.ppc import run_ppc as _run_ppc
+
+    return _run_ppc(Path(run), Path(out), data, num_samples, windows, seed, figures=figures)

@@ -44,7 +44,8 @@ class ModelConfig:
     encoder: tuple[int, ...] = (128, 128)  # f_enc(phi_y(y_n), h_n)
     decoder: tuple[int, ...] = (128, 64)  # f_dec(phi_x(x_n), h_n)
     # The paper's decoder sees h_n (eq. 7a). False: p(y_n | x_n) only, a sensor model of the state
-    # alone, so unlabelled windows inform x through the measurements (docs/model.md, "Option: a decoder without memory").
+    # alone, so unlabelled windows inform x through the measurements (docs/model.md, "Option: a decoder without
+    # memory").
     decoder_memory: bool = True
     disc_hidden: int = 128  # discriminator GRU over the latent sequence
     disc_fnn: tuple[int, ...] = (128,)  # then FNN {128, 1}
@@ -115,7 +116,16 @@ class TrainConfig:
     min_source_batches: int = 0
 
     def __post_init__(self):
-        for name in ("lr", "clip_norm", "adv_weight", "disc_lr", "target_share", "val_share", "finetune_lr", "adapt_lr"):
+        for name in (
+            "lr",
+            "clip_norm",
+            "adv_weight",
+            "disc_lr",
+            "target_share",
+            "val_share",
+            "finetune_lr",
+            "adapt_lr",
+        ):
             if not math.isfinite(getattr(self, name)):
                 raise ConfigError(f"{name} must be a finite number, got {getattr(self, name)}")
         for name in ("lr", "disc_lr", "clip_norm", "finetune_lr", "adapt_lr"):
@@ -137,7 +147,9 @@ class TrainConfig:
         if not (math.isfinite(self.posterior_label_weight) and self.posterior_label_weight >= 0):
             raise ConfigError(f"posterior_label_weight must be finite and >= 0, got {self.posterior_label_weight}")
         if not (math.isfinite(self.label_scale) and self.label_scale >= 0):
-            raise ConfigError(f"label_scale must be finite and >= 0 (0: the prior's learned std), got {self.label_scale}")
+            raise ConfigError(
+                f"label_scale must be finite and >= 0 (0: the prior's learned std), got {self.label_scale}"
+            )
         if self.adv_weight < 0:
             raise ConfigError(f"adv_weight must be >= 0, got {self.adv_weight}")
         if not (math.isfinite(self.domain_weight) and self.domain_weight >= 0):
@@ -184,8 +196,15 @@ PRESETS: dict[str, Preset] = {
     "smoke": Preset(
         "smoke",
         model=ModelConfig(
-            hidden=16, y_encoding=(8,), x_encoding=(8,), prior=(16,), encoder=(16,), decoder=(16,),
-            disc_hidden=16, disc_fnn=(16,), baseline_fnn=(16,),
+            hidden=16,
+            y_encoding=(8,),
+            x_encoding=(8,),
+            prior=(16,),
+            encoder=(16,),
+            decoder=(16,),
+            disc_hidden=16,
+            disc_fnn=(16,),
+            baseline_fnn=(16,),
         ),
         train=TrainConfig(seq_len=20, stride=20, batch_size=32, epochs=2, eval_stride=5),
         data=DataConfig(train_len=600, test_len=200),
@@ -213,7 +232,9 @@ def get_preset(name: str) -> Preset:
         raise ConfigError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}") from None
 
 
-def with_overrides(preset: Preset, *, model: dict | None = None, train: dict | None = None, data: dict | None = None) -> Preset:
+def with_overrides(
+    preset: Preset, *, model: dict | None = None, train: dict | None = None, data: dict | None = None
+) -> Preset:
     """A copy of `preset` with some fields replaced (unknown field names raise)."""
     return dataclasses.replace(
         preset,

@@ -19,42 +19,88 @@ from . import __version__
 from .cli.exits import EPILOG, Parser, float_range, guarded
 from .workflows import convert as workflow
 
-EXAMPLE = """example (the walkthrough's bags, docs/walkthrough.md):
+EXAMPLE = (
+    """example (the walkthrough's bags, docs/walkthrough.md):
   dsvb convert bags/osc_tip_30 bags/rand_free_30 --out finger.parquet --columns bags/sources.toml
   -> finger.parquet (the tidy table) and finger.toml (its columns), then:
   dsvb fit --data finger.parquet --columns finger.toml --source osc_tip_30 --target rand_free_30
 
-""" + EPILOG
+"""
+    + EPILOG
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = Parser(prog="python -m dsvb_pyro.convert", description=__doc__.split("\n\n")[0].split(": ", 1)[1],
-               epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(
+        prog="python -m dsvb_pyro.convert",
+        description=__doc__.split("\n\n")[0].split(": ", 1)[1],
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("logs", nargs="+", type=Path, help="log files or ROS 2 bag folders, one per trial")
     p.add_argument("--out", type=Path, help="the table to write (.parquet, or .csv); its columns TOML goes beside it")
     p.add_argument("--list", action="store_true", help="list each log's topics, types and message counts, and stop")
-    p.add_argument("--measure", action="append", metavar="TOPIC:FIELD[,..][=NAME,..][@UNIT]",
-                   help="measurement columns from a topic's fields (repeatable), e.g. '/valve/pressure:data[0:3]=p1,p2,p3@kPa'")
-    p.add_argument("--state", action="append", metavar="TOPIC:FIELD[,..][=NAME,..][@UNIT]",
-                   help="state columns (labels where recorded), e.g. '/mocap/tip:pose.position.x,pose.position.y=tip_x,tip_y@m'")
-    p.add_argument("--columns", type=Path, metavar="TOML", help="a columns TOML whose [sources] table gives the topics instead")
-    p.add_argument("--rate", type=float_range(0.0, lo_open=True), metavar="HZ",
-                   help="output clock: this many samples per second (default: the fastest measurement topic's own stamps)")
+    p.add_argument(
+        "--measure",
+        action="append",
+        metavar="TOPIC:FIELD[,..][=NAME,..][@UNIT]",
+        help="measurement columns from a topic's fields (repeatable), e.g. '/valve/pressure:data[0:3]=p1,p2,p3@kPa'",
+    )
+    p.add_argument(
+        "--state",
+        action="append",
+        metavar="TOPIC:FIELD[,..][=NAME,..][@UNIT]",
+        help="state columns (labels where recorded), e.g. '/mocap/tip:pose.position.x,pose.position.y=tip_x,tip_y@m'",
+    )
+    p.add_argument(
+        "--columns", type=Path, metavar="TOML", help="a columns TOML whose [sources] table gives the topics instead"
+    )
+    p.add_argument(
+        "--rate",
+        type=float_range(0.0, lo_open=True),
+        metavar="HZ",
+        help="output clock: this many samples per second (default: the fastest measurement topic's own stamps)",
+    )
     p.add_argument("--clock", metavar="TOPIC", help="output clock: the stamps of this topic")
-    p.add_argument("--interpolation", choices=("linear", "nearest"), help="how a topic is put on the clock (default linear)")
-    p.add_argument("--max-gap", type=float_range(0.0, lo_open=True), metavar="SECONDS",
-                   help="a longer stretch without a message is a gap (default: 5 times the topic's median interval)")
-    p.add_argument("--gaps", choices=("refuse", "flag"),
-                   help="a measurement gap: refuse the log (default), or keep it and flag its rows in a measurement_gap "
-                   "column; a state inside a gap is always missing (unlabelled)")
-    p.add_argument("--time", choices=("auto", "header", "log"),
-                   help="ROS time stamps: the message header's where it has one (auto, default), always the header's, or the log's")
+    p.add_argument(
+        "--interpolation", choices=("linear", "nearest"), help="how a topic is put on the clock (default linear)"
+    )
+    p.add_argument(
+        "--max-gap",
+        type=float_range(0.0, lo_open=True),
+        metavar="SECONDS",
+        help="a longer stretch without a message is a gap (default: 5 times the topic's median interval)",
+    )
+    p.add_argument(
+        "--gaps",
+        choices=("refuse", "flag"),
+        help="a measurement gap: refuse the log (default), or keep it and flag its rows in a measurement_gap "
+        "column; a state inside a gap is always missing (unlabelled)",
+    )
+    p.add_argument(
+        "--time",
+        choices=("auto", "header", "log"),
+        help="ROS time stamps: the message header's where it has one (auto, default), always the header's, "
+        "or the log's",
+    )
     p.add_argument("--configuration", help="the configuration of every log (default: each log's name)")
-    p.add_argument("--configuration-pattern", metavar="REGEX", help="the configuration: the first group of REGEX on the log's file name")
-    p.add_argument("--configuration-topic", metavar="TOPIC:FIELD", help="the configuration: the value of this topic's first message")
+    p.add_argument(
+        "--configuration-pattern",
+        metavar="REGEX",
+        help="the configuration: the first group of REGEX on the log's file name",
+    )
+    p.add_argument(
+        "--configuration-topic",
+        metavar="TOPIC:FIELD",
+        help="the configuration: the value of this topic's first message",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace --out (and its .toml) if it exists")
     p.add_argument("--version", action="version", version=f"dsvb_pyro {__version__}")
     return p
+
+
+def _shown(names) -> str:
+    return ", ".join(names[:6]) + (f", ... ({len(names)} in all)" if len(names) > 6 else "")
 
 
 def run(args) -> None:
@@ -65,8 +111,10 @@ def run(args) -> None:
     for note in r.notes:
         print(f"note: {note}", file=sys.stderr)
     trials = ", ".join(f"{t} ({c})" if t != c else t for t, c in r.trials.items())
-    print(f"converted {len(r.trials)} trial{'s' if len(r.trials) != 1 else ''} ({trials}): {r.rows} rows, "
-          f"measurements {', '.join(r.measurements)}; states {', '.join(r.states)}")
+    print(
+        f"converted {len(r.trials)} trial{'s' if len(r.trials) != 1 else ''} ({trials}): {r.rows} rows, "
+        f"measurements {_shown(r.measurements)}; states {_shown(r.states)}"
+    )
     print(f"table: {r.table}")
     print(f"columns: {r.columns}")
 

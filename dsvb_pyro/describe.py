@@ -25,12 +25,18 @@ from .workflows import describe as workflow
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = Parser(prog="python -m dsvb_pyro.describe", description=__doc__.split("\n\n")[0].split(": ", 1)[1],
-                                epilog=EPILOG)
+    p = Parser(
+        prog="python -m dsvb_pyro.describe", description=__doc__.split("\n\n")[0].split(": ", 1)[1], epilog=EPILOG
+    )
     p.add_argument("file", nargs="?", type=Path, help="data file or folder (default: the simulated PSF data)")
     add_data_options(p)
     add_scenario_options(p, default=None)
-    p.add_argument("--plot", type=plot_path, metavar="OUT.png", help="draw the per-configuration distributions here (.png, .pdf, .svg)")
+    p.add_argument(
+        "--plot",
+        type=plot_path,
+        metavar="OUT.png",
+        help="draw the per-configuration distributions here (.png, .pdf, .svg)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar while simulating the default data")
     p.add_argument("--version", action="version", version=f"dsvb_pyro {__version__}")
     return p

@@ -32,17 +32,17 @@ from .data.labelling import with_target_labels
 from .data.scaling import Scalers, scaler_from_dict
 from .data.scenarios import Scenario
 from .data.schema import DataError, RobotDataset, provenance
-from .training.device import resolve_device
 from .evaluation.point import evaluate, predict_series, predict_windows
 from .evaluation.predictive import series_posterior
 from .evaluation.states import domain_coverage
 from .methods import DSVB_TRAINERS, REGISTRY, MethodSpec, get_spec, label_of
 from .training.checkpoints import check_checkpoint, check_shapes, read_torch_file, save_atomic
+from .training.device import resolve_device
 from .training.logs import EpochLog
 from .training.loop import seed_everything
 from .training.pipeline import Prepared, label_target, posterior_scores, prepare
-from .training.stages import continue_training, train_stages
 from .training.plans import make_plan
+from .training.stages import continue_training, train_stages
 
 MODEL_FORMAT = "dsvb_pyro.model/1"
 
@@ -66,8 +66,14 @@ class Estimator:
     preset's and the method's own (e.g. ``{"posterior_label_weight": 3.0}`` for DSVB+).
     """
 
-    def __init__(self, label: str | MethodSpec = "dsvb-gru", preset: Preset | str = "fast", seed: int = 0, device="cpu",
-                 train: dict | None = None):
+    def __init__(
+        self,
+        label: str | MethodSpec = "dsvb-gru",
+        preset: Preset | str = "fast",
+        seed: int = 0,
+        device="cpu",
+        train: dict | None = None,
+    ):
         self.spec = label if isinstance(label, MethodSpec) else get_spec(label)
         self.preset = get_preset(preset) if isinstance(preset, str) else preset
         self.seed = int(seed)
@@ -91,7 +97,9 @@ class Estimator:
     @property
     def label(self) -> str:
         """The method's label for the settings it trains (or was trained) with (methods.label_of)."""
-        return label_of(self.trainer, self.rnn, (self.preset if self.plan is not None else self.settings(self.preset)).train)
+        return label_of(
+            self.trainer, self.rnn, (self.preset if self.plan is not None else self.settings(self.preset)).train
+        )
 
     def label_for(self, preset: Preset) -> str:
         return label_of(self.trainer, self.rnn, self.settings(preset).train)
@@ -116,15 +124,25 @@ class Estimator:
 
     def _check_fitted(self) -> None:
         if self.plan is None:
-            raise NotFittedError(f"this {self.spec.label} estimator is not fitted: call fit(dataset, scenario) or Estimator.load(dir)")
+            raise NotFittedError(
+                f"this {self.spec.label} estimator is not fitted: call fit(dataset, scenario) or Estimator.load(dir)"
+            )
 
     def __repr__(self) -> str:
         state = "fitted" if self.plan is not None else "not fitted"
-        return f"Estimator({self.spec.label!r}, preset={self.preset.name!r}, seed={self.seed}, device={str(self.device)!r}; {state})"
+        where = f"seed={self.seed}, device={str(self.device)!r}"
+        return f"Estimator({self.spec.label!r}, preset={self.preset.name!r}, {where}; {state})"
 
     # ------------------------------------------------------------------ training
-    def fit(self, dataset: RobotDataset, scenario: Scenario, out_dir: Path | None = None, resume: bool = False,
-            progress: bool = True, log_dir: Path | None = None) -> "Estimator":
+    def fit(
+        self,
+        dataset: RobotDataset,
+        scenario: Scenario,
+        out_dir: Path | None = None,
+        resume: bool = False,
+        progress: bool = True,
+        log_dir: Path | None = None,
+    ) -> Estimator:
         """Scale and window `dataset` for `scenario`, then train.
 
         Parameters
@@ -149,10 +167,19 @@ class Estimator:
         Estimator
             self, fitted.
         """
-        return self.fit_prepared(prepare(dataset, scenario, self.settings(self.preset)), out_dir, resume, progress, log_dir)
+        return self.fit_prepared(
+            prepare(dataset, scenario, self.settings(self.preset)), out_dir, resume, progress, log_dir
+        )
 
-    def fit_prepared(self, prep: Prepared, out_dir: Path | None = None, resume: bool = False,
-                     progress: bool = True, log_dir: Path | None = None, on_epoch=None) -> "Estimator":
+    def fit_prepared(
+        self,
+        prep: Prepared,
+        out_dir: Path | None = None,
+        resume: bool = False,
+        progress: bool = True,
+        log_dir: Path | None = None,
+        on_epoch=None,
+    ) -> Estimator:
         """Train on windows prepared once for several methods (the CLI and the grid share them).
 
         With `out_dir`, every epoch is checkpointed there (``checkpoint.pt``), logged in its
@@ -175,24 +202,42 @@ class Estimator:
         common = dict(seed=self.seed, resume=resume, progress=progress, data_provenance=provenance(ds.meta), log=log)
         self.preset, self.scenario, self.scalers, self.plan, self.prep = preset, prep.scenario, prep.scalers, m, prep_m
         self._names_from(ds)
-        state, epochs_before, prep_m = train_stages(self.trainer, self.label, m, prep_m, ck, common,
-                                                    lambda: self.label_by_posterior(prep, preset))
+        state, epochs_before, prep_m = train_stages(
+            self.trainer, self.label, m, prep_m, ck, common, lambda: self.label_by_posterior(prep, preset)
+        )
         log.close()
         self.prep, self.fit_state, self.history = prep_m, state, log.records
         train_s = time.perf_counter() - t0
         steps = sum(int(r.get("steps", 0)) for r in log.records)
-        self.meta = {"seed": self.seed, "train_seconds": train_s, "epochs_completed": epochs_before + state.epoch,
-                     "best_epoch": state.best_epoch if state.best_epoch < 0 else epochs_before + state.best_epoch,
-                     # what the training cost: this process's wall time (a resumed run: since it resumed), the
-                     # optimiser steps of every stage, the torch threads and the device
-                     "cost": {"train_s": round(train_s, 3), "steps": steps, "steps_per_s": round(steps / train_s, 3) if train_s > 0 else None,
-                              "threads": torch.get_num_threads(), "device": str(self.device)}}
+        self.meta = {
+            "seed": self.seed,
+            "train_seconds": train_s,
+            "epochs_completed": epochs_before + state.epoch,
+            "best_epoch": state.best_epoch if state.best_epoch < 0 else epochs_before + state.best_epoch,
+            # what the training cost: this process's wall time (a resumed run: since it resumed), the
+            # optimiser steps of every stage, the torch threads and the device
+            "cost": {
+                "train_s": round(train_s, 3),
+                "steps": steps,
+                "steps_per_s": round(steps / train_s, 3) if train_s > 0 else None,
+                "threads": torch.get_num_threads(),
+                "device": str(self.device),
+            },
+        }
         if prep_m.target_labels is not None:
             self.meta["target_labels"] = prep_m.target_labels
         return self
 
-    def adapt(self, prep: Prepared, joint_epochs: int, out_dir: Path | None = None, resume: bool = False,
-              progress: bool = True, log_dir: Path | None = None, on_epoch=None) -> "Estimator":
+    def adapt(
+        self,
+        prep: Prepared,
+        joint_epochs: int,
+        out_dir: Path | None = None,
+        resume: bool = False,
+        progress: bool = True,
+        log_dir: Path | None = None,
+        on_epoch=None,
+    ) -> Estimator:
         """Continue this fitted model on `prep` (its source and a new target, scaled with this model's scalers).
 
         DSVB: `joint_epochs` epochs of its own objective on the source and the new target windows (the
@@ -205,17 +250,26 @@ class Estimator:
         prep = dataclasses.replace(prep, preset=dataclasses.replace(prep.preset, train=t))
         ck = Path(out_dir) / "checkpoint.pt" if out_dir is not None else None
         log = EpochLog(out_dir, self.label, log_dir, on_epoch=on_epoch)
-        common = dict(seed=self.seed, resume=resume, progress=progress, data_provenance=provenance(prep.dataset.meta), log=log)
+        common = dict(
+            seed=self.seed, resume=resume, progress=progress, data_provenance=provenance(prep.dataset.meta), log=log
+        )
         t0 = time.perf_counter()
         state, before = continue_training(self.plan, prep, self.has_posterior, self.label, ck, common)
         log.close()
         train_s = time.perf_counter() - t0
         steps = sum(int(r.get("steps", 0)) for r in log.records)
         self.scenario, self.prep, self.fit_state, self.history = prep.scenario, prep, state, log.records
-        self.meta = {**self.meta, "adapted": {"epochs": before + state.epoch, "train_seconds": train_s,
-                                              "target_labels": prep.target_labels},
-                     "cost": {"train_s": round(train_s, 3), "steps": steps, "steps_per_s": round(steps / train_s, 3) if train_s > 0 else None,
-                              "threads": torch.get_num_threads(), "device": str(self.device)}}
+        self.meta = {
+            **self.meta,
+            "adapted": {"epochs": before + state.epoch, "train_seconds": train_s, "target_labels": prep.target_labels},
+            "cost": {
+                "train_s": round(train_s, 3),
+                "steps": steps,
+                "steps_per_s": round(steps / train_s, 3) if train_s > 0 else None,
+                "threads": torch.get_num_threads(),
+                "device": str(self.device),
+            },
+        }
         return self
 
     def label_by_posterior(self, prep: Prepared, preset: Preset) -> Prepared:
@@ -225,8 +279,15 @@ class Estimator:
         get the same ones; returned with `preset`."""
         t = preset.train
         scores, features = posterior_scores(self, dataclasses.replace(prep, preset=preset))
-        chosen = with_target_labels(prep.dataset, prep.scenario, t.target_label_s, t.label_select, t.label_segment_s,
-                                    scores=scores, features=features)
+        chosen = with_target_labels(
+            prep.dataset,
+            prep.scenario,
+            t.target_label_s,
+            t.label_select,
+            t.label_segment_s,
+            scores=scores,
+            features=features,
+        )
         labelled = label_target(prep, chosen)
         prep.__dict__.update(labelled.__dict__)
         return dataclasses.replace(labelled, preset=preset)
@@ -245,8 +306,10 @@ class Estimator:
     def _scaled_series(self, y: np.ndarray) -> np.ndarray:
         y = np.asarray(y, dtype=np.float64)
         if y.ndim not in (2, 3) or y.shape[-1] != len(self.measurement_names):
-            raise DataError(f"measurements of shape {list(y.shape)}: expected [T, {len(self.measurement_names)}] "
-                            f"or [N, T, {len(self.measurement_names)}] ({', '.join(self.measurement_names)})")
+            raise DataError(
+                f"measurements of shape {list(y.shape)}: expected [T, {len(self.measurement_names)}] "
+                f"or [N, T, {len(self.measurement_names)}] ({', '.join(self.measurement_names)})"
+            )
         return self.scalers.y.transform(y.reshape(-1, y.shape[-1])).reshape(y.shape).astype(np.float32)
 
     def predict(self, y: np.ndarray, whole: bool = False, full: bool = False, nan: str = "error") -> Prediction:
@@ -275,13 +338,17 @@ class Estimator:
         y = finite_measurements(np.asarray(y, dtype=np.float64), nan, self.measurement_names)
         y_s, t, xs = self._scaled_series(y), self.preset.train, self.scalers.x
         if self.has_posterior:
+
             def rule(part):
                 out = self.net.posterior_mean(part.to(self.device))
                 return torch.cat([out["loc"], out["scale"]], dim=-1)
         else:
             rule = self.predict_scaled
-        out = (predict_windows(rule, y_s) if y_s.ndim == 3 else
-               predict_series(rule, y_s, t.seq_len, t.eval_stride, whole=whole, full=full))
+        out = (
+            predict_windows(rule, y_s)
+            if y_s.ndim == 3
+            else predict_series(rule, y_s, t.seq_len, t.eval_stride, whole=whole, full=full)
+        )
         n_x = len(self.state_names)
         loc = xs.inverse_transform(out[..., :n_x].reshape(-1, n_x)).reshape(*out.shape[:-1], n_x)
         if not self.has_posterior:
@@ -298,7 +365,9 @@ class Estimator:
         y_s = self._scaled_series(y)
         if y_s.ndim != 2:
             raise DataError(f"sample_posterior takes one recording [T, n_y], got shape {list(np.shape(y))}")
-        s = series_posterior(self.net, y_s, int(num_samples), t.seq_len, t.eval_stride, whole=whole, seed=seed)["samples"]
+        s = series_posterior(self.net, y_s, int(num_samples), t.seq_len, t.eval_stride, whole=whole, seed=seed)[
+            "samples"
+        ]
         n_x = s.shape[-1]
         return self.scalers.x.inverse_transform(s.reshape(-1, n_x)).reshape(s.shape)
 
@@ -353,7 +422,7 @@ class Estimator:
         return path
 
     @classmethod
-    def load(cls, path: Path, device="cpu") -> "Estimator":
+    def load(cls, path: Path, device="cpu") -> Estimator:
         """A saved model (`model.pt` or its folder) ready to predict on `device`, whatever device it was trained on."""
         path = Path(path)
         if path.is_dir():
@@ -361,7 +430,13 @@ class Estimator:
         if not path.exists():
             raise FileNotFoundError(f"no saved model at {path}")
         d = read_torch_file(path, "dsvb_pyro model file")
-        if d.get("format") != MODEL_FORMAT:
+        fmt = d.get("format")
+        if isinstance(fmt, str) and fmt.startswith("dsvb_pyro.model/") and fmt != MODEL_FORMAT:
+            raise DataError(
+                f"{path}: a model file of format {fmt!r}, written by dsvb_pyro {d.get('version', '?')}; this "
+                f"version ({__version__}) reads {MODEL_FORMAT!r}: load it with the version that wrote it"
+            )
+        if fmt != MODEL_FORMAT:
             found = f"format {d['format']!r}" if "format" in d else f"no 'format' entry; keys {sorted(map(str, d))[:6]}"
             raise DataError(f"{path}: not a dsvb_pyro model file ({found}, expected format {MODEL_FORMAT!r})")
         try:
@@ -390,5 +465,6 @@ class Estimator:
         except KeyError as exc:
             raise DataError(f"{path}: incomplete dsvb_pyro model file: no {exc} entry") from None
         except Exception as exc:  # noqa: BLE001 - bad JSON, wrong types, an unknown method or settings in a damaged file
-            raise DataError(f"{path}: damaged dsvb_pyro model file ({' '.join(f'{type(exc).__name__}: {exc}'.split())[:160]})") from None
-
+            raise DataError(
+                f"{path}: damaged dsvb_pyro model file ({' '.join(f'{type(exc).__name__}: {exc}'.split())[:160]})"
+            ) from None

@@ -38,7 +38,7 @@ import sys
 from pathlib import Path
 
 from .cli.exits import EXPERIMENT_EPILOG, Parser, float_range, guarded, int_range, positive_int, seed_type
-from .cli.options import add_trust_option, add_window_options, device_arg
+from .cli.options import add_threads_option, add_trust_option, add_window_options, device_arg
 from .methods import LABELS, TABLE1_METHODS
 from .workflows import experiment as workflow
 
@@ -46,34 +46,94 @@ from .workflows import experiment as workflow
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(
         prog="python -m dsvb_pyro.experiment",
-        description="Table I of the paper over scenarios x methods x seeds, in parallel local processes; resumable from the CSV.",
+        description="Table I of the paper over scenarios x methods x seeds, in parallel local processes; "
+        "resumable from the CSV.",
         epilog=EXPERIMENT_EPILOG,
     )
-    p.add_argument("--scenarios", nargs="+", type=int, choices=(1, 2, 3, 4), default=[1, 2, 3, 4], help="paper scenarios (default 1 2 3 4)")
-    p.add_argument("--methods", nargs="+", choices=LABELS, default=list(TABLE1_METHODS),
-                   help=f"methods (default: {' '.join(TABLE1_METHODS)}; dsvb+-gru: labels supervise the encoder mean too)")
+    p.add_argument(
+        "--scenarios",
+        nargs="+",
+        type=int,
+        choices=(1, 2, 3, 4),
+        default=[1, 2, 3, 4],
+        help="paper scenarios (default 1 2 3 4)",
+    )
+    p.add_argument(
+        "--methods",
+        nargs="+",
+        choices=LABELS,
+        default=list(TABLE1_METHODS),
+        help=f"methods (default: {' '.join(TABLE1_METHODS)}; dsvb+-gru: labels supervise the encoder mean too)",
+    )
     p.add_argument("--seeds", nargs="+", type=seed_type, default=[0, 1, 2, 3, 4], help="seeds (default 0 1 2 3 4)")
     p.add_argument("--preset", default="fast", help="hyperparameter preset: paper, fast, smoke (default fast)")
-    p.add_argument("--set", action="append", metavar="NAME=VALUE", default=[],
-                   help="override a training or model setting (repeatable), e.g. --set adv_weight=10 or --set decoder_memory=false; the preset column becomes fast+adv_weight=10.0")
-    p.add_argument("--scaling", choices=("paper", "standard", "minmax"), default="paper",
-                   help="scaling convention (default paper: the first source configuration, clipped, as in the paper's "
-                   "Table I; standard or minmax: fitted on all source Train data, not clipped); recorded in the preset column as +scaling=...")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="NAME=VALUE",
+        default=[],
+        help="override a training or model setting (repeatable), e.g. --set adv_weight=10 or --set "
+        "decoder_memory=false; the preset column becomes fast+adv_weight=10.0",
+    )
+    p.add_argument(
+        "--scaling",
+        choices=("paper", "standard", "minmax"),
+        default="paper",
+        help="scaling convention (default paper: the first source configuration, clipped, as in the paper's "
+        "Table I; standard or minmax: fitted on all source Train data, not clipped); recorded in the preset column as "
+        "+scaling=...",
+    )
     add_window_options(p)
-    p.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1, help=f"parallel worker processes, one torch thread each (default {os.cpu_count()}); with --executor ray and no --address, the CPUs of the local Ray")
-    p.add_argument("--device", type=device_arg, default="cpu",
-                   help="torch device of each run: cpu (default), cuda, cuda:N or auto; with --executor ray, give "
-                   "the tasks GPUs with --gpus-per-task")
-    p.add_argument("--executor", choices=("local", "ray"), default="local",
-                   help="local: a pool of worker processes on this machine (default); ray: one Ray task per run (pip install -e '.[ray]')")
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=os.cpu_count() or 1,
+        help=f"parallel worker processes, one torch thread each (default {os.cpu_count()}); with --executor ray and no "
+        "--address, the CPUs of the local Ray",
+    )
+    add_threads_option(p, per="each worker")
+    p.add_argument(
+        "--device",
+        type=device_arg,
+        default="cpu",
+        help="torch device of each run: cpu (default), cuda, cuda:N or auto; with --executor ray, give "
+        "the tasks GPUs with --gpus-per-task",
+    )
+    p.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="local: a pool of worker processes on this machine (default); ray: one Ray task per run (pip install -e "
+        "'.[ray]')",
+    )
     p.add_argument("--address", help="Ray cluster address (e.g. 10.0.0.5:6379 or auto); default: start a local Ray")
-    p.add_argument("--cpus-per-task", type=float_range(0.0, lo_open=True), default=1.0, help="Ray: CPUs per run, also its torch threads (default 1)")
-    p.add_argument("--gpus-per-task", type=float_range(0.0), default=0.0, help="Ray: GPUs (or a fraction) per run (default 0)")
+    p.add_argument(
+        "--cpus-per-task",
+        type=float_range(0.0, lo_open=True),
+        default=1.0,
+        help="Ray: CPUs per run, also its torch threads (default 1)",
+    )
+    p.add_argument(
+        "--gpus-per-task", type=float_range(0.0), default=0.0, help="Ray: GPUs (or a fraction) per run (default 0)"
+    )
     p.add_argument("--csv", type=Path, help="per-run CSV, appended to (default <out>/runs.csv)")
-    p.add_argument("--out", type=Path, default=Path("runs/experiment"), help="runs: <out>/<preset>/<scenario>/<method>/seed<k> (default runs/experiment)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/experiment"),
+        help="runs: <out>/<preset>/<scenario>/<method>/seed<k> (default runs/experiment)",
+    )
     p.add_argument("--figures", type=Path, help="figure folder (default <out>/figures)")
-    p.add_argument("--data", type=Path, help="data set (file or folder, see python -m dsvb_pyro.fit); default: the preset's simulated data")
-    p.add_argument("--summary-only", action="store_true", help="train nothing: regenerate the tables and figures from the CSV and saved runs")
+    p.add_argument(
+        "--data",
+        type=Path,
+        help="data set (file or folder, see python -m dsvb_pyro.fit); default: the preset's simulated data",
+    )
+    p.add_argument(
+        "--summary-only",
+        action="store_true",
+        help="train nothing: regenerate the tables and figures from the CSV and saved runs",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--tsne-points", type=int_range(10), default=1500, help="t-SNE points per domain (default 1500)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (one line per finished run)")
@@ -83,8 +143,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    return guarded(lambda: workflow.run(args), extra_errors=(workflow.ExperimentError,),
-                   interrupted="interrupted: finished runs are in the CSV; rerun the same command to continue")
+    return guarded(
+        lambda: workflow.run(args),
+        extra_errors=(workflow.ExperimentError,),
+        interrupted="interrupted: finished runs are in the CSV; rerun the same command to continue",
+    )
 
 
 if __name__ == "__main__":

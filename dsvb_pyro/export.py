@@ -18,18 +18,27 @@ from . import __version__
 from .cli.exits import EPILOG, Parser, guarded
 from .workflows import export as workflow
 
-EXAMPLE = """example (docs/walkthrough.md):
+EXAMPLE = (
+    """example (docs/walkthrough.md):
   dsvb export --model runs/arm --format torchscript --out step.pt
   python -c "import json, torch; f = {'dsvb_pyro.json': ''}; m = torch.jit.load('step.pt', _extra_files=f); \\
       S = json.loads(f['dsvb_pyro.json'])['state_size']; print(m(torch.zeros(1, 3), torch.zeros(1, S)))"
 
-""" + EPILOG
+"""
+    + EPILOG
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = Parser(prog="python -m dsvb_pyro.export", description=__doc__.split("\n\n")[0].split(": ", 1)[1],
-               epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--model", type=Path, required=True, metavar="RUN", help="a model folder, or a run folder holding one model")
+    p = Parser(
+        prog="python -m dsvb_pyro.export",
+        description=__doc__.split("\n\n")[0].split(": ", 1)[1],
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--model", type=Path, required=True, metavar="RUN", help="a model folder, or a run folder holding one model"
+    )
     p.add_argument("--format", choices=workflow.FORMATS, default="torchscript", help="torchscript (default) or onnx")
     p.add_argument("--out", type=Path, required=True, help="the file to write (step.pt, step.onnx)")
     p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
@@ -41,8 +50,10 @@ def run(args) -> None:
     r = workflow.run(args)
     m = r.metadata
     print(f"model: {r.model} ({r.label})")
-    print(f"exported: {r.out} ({r.format}): (y [B, {len(m['measurements'])}], state [B, {m['state_size']}]) -> "
-          f"(mean [B, {len(m['states'])}], std [B, {len(m['states'])}], state [B, {m['state_size']}])")
+    print(
+        f"exported: {r.out} ({r.format}): (y [B, {len(m['measurements'])}], state [B, {m['state_size']}]) -> "
+        f"(mean [B, {len(m['states'])}], std [B, {len(m['states'])}], state [B, {m['state_size']}])"
+    )
     print(f"inputs: {', '.join(f'{n} [{u}]' if u else n for n, u in zip(m['measurements'], m['measurement_units']))}")
 
 

@@ -55,27 +55,76 @@ _SPECS = (
     MethodSpec("dsvb-lstm", "dsvb", "lstm", summary="the paper's DSVB with an LSTM memory"),
     MethodSpec("dsvb-gru-nodat", "dsvb", "gru", {"adv_weight": 0.0}, "DSVB-GRU without the adversarial term"),
     MethodSpec("oracle-gru", "oracle", "gru", summary="GRU given every target label too: the upper reference"),
-    MethodSpec("dsvb+-gru", "dsvb", "gru", {"posterior_label_weight": DSVB_PLUS_ALPHA},
-               "DSVB-GRU whose labels supervise the encoder mean too"),
-    MethodSpec("dsvb+-lstm", "dsvb", "lstm", {"posterior_label_weight": DSVB_PLUS_ALPHA},
-               "DSVB-LSTM whose labels supervise the encoder mean too"),
-    MethodSpec("gru-ft", "gru-ft", "gru", summary="GRU pretrained on the source, then fine-tuned on the labelled target seconds"),
-    MethodSpec("dsvb+-gru-ft", "dsvb-ft", "gru", {"posterior_label_weight": DSVB_PLUS_ALPHA},
-               "DSVB+-GRU, then adapted on every target window: labelled seconds by their labels, the rest by the ELBO"),
-    MethodSpec("dann-gru", "dann", "gru", summary="the GRU with a gradient-reversal domain classifier on its hidden states (DANN)"),
+    MethodSpec(
+        "dsvb+-gru",
+        "dsvb",
+        "gru",
+        {"posterior_label_weight": DSVB_PLUS_ALPHA},
+        "DSVB-GRU whose labels supervise the encoder mean too",
+    ),
+    MethodSpec(
+        "dsvb+-lstm",
+        "dsvb",
+        "lstm",
+        {"posterior_label_weight": DSVB_PLUS_ALPHA},
+        "DSVB-LSTM whose labels supervise the encoder mean too",
+    ),
+    MethodSpec(
+        "gru-ft",
+        "gru-ft",
+        "gru",
+        summary="GRU pretrained on the source, then fine-tuned on the labelled target seconds",
+    ),
+    MethodSpec(
+        "dsvb+-gru-ft",
+        "dsvb-ft",
+        "gru",
+        {"posterior_label_weight": DSVB_PLUS_ALPHA},
+        "DSVB+-GRU, then adapted on every target window: labelled seconds by their labels, the rest by the ELBO",
+    ),
+    MethodSpec(
+        "dann-gru",
+        "dann",
+        "gru",
+        summary="the GRU with a gradient-reversal domain classifier on its hidden states (DANN)",
+    ),
     MethodSpec("dann-gru-ft", "dann-ft", "gru", summary="DANN-GRU, then fine-tuned on the labelled target seconds"),
 )
 REGISTRY: dict[str, MethodSpec] = {s.label: s for s in _SPECS}
 LABELS = tuple(REGISTRY)
 #: Display order of the tables: the paper's (LSTM, DSVB-LSTM, GRU, DSVB-GRU), then the ablations and variants.
-DISPLAY_ORDER = ("lstm", "dsvb-lstm", "gru", "dsvb-gru", "dsvb-gru-nodat", "oracle-gru", "dann-gru", "dsvb+-gru", "dsvb+-lstm",
-                 "gru-ft", "dann-gru-ft", "dsvb+-gru-ft")
+DISPLAY_ORDER = (
+    "lstm",
+    "dsvb-lstm",
+    "gru",
+    "dsvb-gru",
+    "dsvb-gru-nodat",
+    "oracle-gru",
+    "dann-gru",
+    "dsvb+-gru",
+    "dsvb+-lstm",
+    "gru-ft",
+    "dann-gru-ft",
+    "dsvb+-gru-ft",
+)
 #: What the Table I grid runs without --methods: the paper's methods and the two ablations.
 TABLE1_METHODS = ("gru", "lstm", "dsvb-gru", "dsvb-lstm", "dsvb-gru-nodat", "oracle-gru")
 
 #: Every label :func:`label_of` can give (the registry's and their -nodat / + variants): the run folders' names.
-ALL_LABELS = tuple(dict.fromkeys([*LABELS, *(f"dsvb{plus}-{rnn}{nodat}{ft}" for plus in ("", "+") for rnn in ("gru", "lstm")
-                                              for nodat in ("", "-nodat") for ft in ("", "-ft"))]))
+ALL_LABELS = tuple(
+    dict.fromkeys(
+        [
+            *LABELS,
+            *(
+                f"dsvb{plus}-{rnn}{nodat}{ft}"
+                for plus in ("", "+")
+                for rnn in ("gru", "lstm")
+                for nodat in ("", "-nodat")
+                for ft in ("", "-ft")
+            ),
+        ]
+    )
+)
 
 #: The names a run folder's method subfolders may have: every label.
 RUN_FOLDERS = ALL_LABELS
@@ -118,7 +167,9 @@ def label_of(trainer: str, rnn: str, train: TrainConfig) -> str:
     """
     if trainer in DSVB_TRAINERS:
         plus = "+" if train.posterior_label_weight > 0 else ""
-        return f"dsvb{plus}-{rnn}" + ("-nodat" if train.adv_weight == 0 else "") + ("-ft" if trainer == "dsvb-ft" else "")
+        return (
+            f"dsvb{plus}-{rnn}" + ("-nodat" if train.adv_weight == 0 else "") + ("-ft" if trainer == "dsvb-ft" else "")
+        )
     if trainer == "oracle":
         return "oracle-gru"
     if trainer in ("dann", "dann-ft"):

@@ -22,18 +22,38 @@ from .workflows.ppc import run_ppc  # noqa: F401  (the notebooks' entry)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = Parser(prog="python -m dsvb_pyro.ppc", description="Posterior predictive checks and calibration of a trained DSVB model.",
-                                epilog=EPILOG)
-    p.add_argument("--checkpoint", type=Path, required=True, help="a run folder of `python -m dsvb_pyro.fit` or its dsvb-gru/dsvb-lstm model folder")
+    p = Parser(
+        prog="python -m dsvb_pyro.ppc",
+        description="Posterior predictive checks and calibration of a trained DSVB model.",
+        epilog=EPILOG,
+    )
+    p.add_argument(
+        "--checkpoint",
+        type=Path,
+        required=True,
+        help="a run folder of `python -m dsvb_pyro.fit` or its dsvb-gru/dsvb-lstm model folder",
+    )
     p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument("--data", type=Path, help="data set (default: the one the checkpoint names; simulated PSF data are re-simulated if absent)")
+    p.add_argument(
+        "--data",
+        type=Path,
+        help="data set (default: the one the checkpoint names; simulated PSF data are re-simulated if absent)",
+    )
     p.add_argument("--samples", type=int_range(2), default=100, help="posterior / predictive draws, >= 2 (default 100)")
-    p.add_argument("--windows", type=positive_int, default=8, help="test windows per configuration in the netCDF (default 8)")
-    p.add_argument("--stride", type=positive_int, help="stride of the calibration test windows (default: the preset's eval_stride)")
+    p.add_argument(
+        "--windows", type=positive_int, default=8, help="test windows per configuration in the netCDF (default 8)"
+    )
+    p.add_argument(
+        "--stride", type=positive_int, help="stride of the calibration test windows (default: the preset's eval_stride)"
+    )
     p.add_argument("--whole", action="store_true", help="calibrate on whole test sequences instead of stitched windows")
     p.add_argument("--seed", type=seed_type, default=0, help="seed of the draws (default 0)")
-    p.add_argument("--device", type=device_arg, default="auto",
-                   help="torch device of the draws: auto (CUDA when torch sees it, else cpu; default), cpu, cuda or cuda:N")
+    p.add_argument(
+        "--device",
+        type=device_arg,
+        default="auto",
+        help="torch device of the draws: auto (CUDA when torch sees it, else cpu; default), cpu, cuda or cuda:N",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_trust_option(p)
@@ -56,9 +76,14 @@ def _main(args) -> int:
     print(f"posterior predictive checks ({args.samples} draws) of {res['paths']['netcdf'].parent}:")
     print(res["summary"].to_string(index=False, **pd_opts))
     print()
-    print(f"calibration on the Test split (recalibration fitted on {cal.recalibration.fitted_on_}; factors {json.dumps({k: round(v, 3) for k, v in cal.recalibration.factors_.items()})})")
-    print("diagnostic (Test labels, not applied): std factor that would give 90% coverage: "
-          + "; ".join(f"{d} {json.dumps({k: round(v, 2) for k, v in f.items()})}" for d, f in cal.factor_needed.items()))
+    print(
+        f"calibration on the Test split (recalibration fitted on {cal.recalibration.fitted_on_}; factors "
+        f"{json.dumps({k: round(v, 3) for k, v in cal.recalibration.factors_.items()})})"
+    )
+    print(
+        "diagnostic (Test labels, not applied): std factor that would give 90% coverage: "
+        + "; ".join(f"{d} {json.dumps({k: round(v, 2) for k, v in f.items()})}" for d, f in cal.factor_needed.items())
+    )
     cols = ["method", "domain", "group", "unit", "cover50", "cover90", "cover95", "crps", "nll", "rmse", "uncertainty"]
     print(cal.table[cols].to_string(index=False, na_rep="n/a", **pd_opts))
     print()

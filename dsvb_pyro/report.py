@@ -19,11 +19,22 @@ from .workflows import report as workflow
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = Parser(prog="python -m dsvb_pyro.report", description=__doc__.split("\n\n")[0].split(": ", 1)[1],
-               epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--spec", type=Path, default=Path("docs/results/report.toml"), help="the report spec (default docs/results/report.toml)")
+    p = Parser(
+        prog="python -m dsvb_pyro.report",
+        description=__doc__.split("\n\n")[0].split(": ", 1)[1],
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--spec",
+        type=Path,
+        default=Path("docs/results/report.toml"),
+        help="the report spec (default docs/results/report.toml)",
+    )
     p.add_argument("--out", type=Path, default=Path("docs/results.md"), help="the report (default docs/results.md)")
-    p.add_argument("--check", action="store_true", help="write nothing; exit 3 if --out differs from what the CSVs give")
+    p.add_argument(
+        "--check", action="store_true", help="write nothing; exit 3 if --out differs from what the CSVs give"
+    )
     p.add_argument("--version", action="version", version=f"dsvb_pyro {__version__}")
     return p
 
@@ -32,7 +43,10 @@ def run(args) -> int:
     r = workflow.run(args)
     if args.check:
         if r.changed:
-            print(f"error: {r.out} is not what {args.spec} and its CSVs give: run python -m dsvb_pyro.report", file=sys.stderr)
+            print(
+                f"error: {r.out} is not what {args.spec} and its CSVs give: run python -m dsvb_pyro.report",
+                file=sys.stderr,
+            )
             return DATA
         print(f"{r.out}: up to date ({r.lines} lines)")
         return 0

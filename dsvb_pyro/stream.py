@@ -18,19 +18,34 @@ from . import __version__
 from .cli.exits import EPILOG, Parser, guarded, positive_int
 from .workflows import stream as workflow
 
-EXAMPLE = """example (docs/walkthrough.md):
+EXAMPLE = (
+    """example (docs/walkthrough.md):
   tail -n +2 docs/examples/arm.csv | head -40 | cut -d, -f3-5 | dsvb stream --model runs/arm
   -> 40 lines of tip_x_mean,tip_x_std,tip_y_mean,tip_y_std
 
-""" + EPILOG
+"""
+    + EPILOG
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = Parser(prog="python -m dsvb_pyro.stream", description=__doc__.split("\n\n")[0].split(": ", 1)[1],
-               epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--model", type=Path, required=True, metavar="RUN", help="a DSVB model folder, or a run folder holding one model")
+    p = Parser(
+        prog="python -m dsvb_pyro.stream",
+        description=__doc__.split("\n\n")[0].split(": ", 1)[1],
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--model",
+        type=Path,
+        required=True,
+        metavar="RUN",
+        help="a DSVB model folder, or a run folder holding one model",
+    )
     p.add_argument("--input", type=Path, help="read the rows from this file (default: stdin)")
-    p.add_argument("--format", choices=("csv", "jsonl"), default="csv", help="csv (default) or jsonl (one JSON object per line)")
+    p.add_argument(
+        "--format", choices=("csv", "jsonl"), default="csv", help="csv (default) or jsonl (one JSON object per line)"
+    )
     p.add_argument("--header", action="store_true", help="csv: a first line of column names")
     p.add_argument("--particles", type=positive_int, help="propagate N sampled paths instead of the mean path")
     p.add_argument("--version", action="version", version=f"dsvb_pyro {__version__}")
@@ -38,7 +53,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args) -> None:
-    stats = workflow.run(args)
+    try:
+        stats = workflow.run(args)
+    except BrokenPipeError:  # the reader stopped (| head): stop as quietly as any Unix filter
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return
     if stats.bad:
         print(f"stream: {stats.rows} rows estimated, {stats.bad} skipped", file=sys.stderr)
 

@@ -51,19 +51,46 @@ class StateEstimator:
     >>> mean, std = est.step([25.3, 53.2, -0.1])     # doctest: +SKIP
     """
 
-    def __init__(self, checkpoint=None, particles: int | None = None, seed: int = 0, recalibration: dict | None = None, *, model=None):
+    def __init__(
+        self,
+        checkpoint=None,
+        particles: int | None = None,
+        seed: int = 0,
+        recalibration: dict | None = None,
+        *,
+        model=None,
+    ):
         from .estimator import Estimator
-
         from .evaluation.checkpoint import find_model
 
         loaded = model if model is not None else Estimator.load(find_model(Path(checkpoint)))
         if not loaded.has_posterior:
-            raise DataError(f"StateEstimator needs a DSVB checkpoint; {checkpoint} holds a {loaded.label!r} model (no posterior)")
-        self._setup(loaded.net.vrnn, loaded.scalers, loaded.state_names, loaded.measurement_names, loaded.state_groups, particles, seed, recalibration)
+            raise DataError(
+                f"StateEstimator needs a DSVB checkpoint; {checkpoint} holds a {loaded.label!r} model (no posterior)"
+            )
+        self._setup(
+            loaded.net.vrnn,
+            loaded.scalers,
+            loaded.state_names,
+            loaded.measurement_names,
+            loaded.state_groups,
+            particles,
+            seed,
+            recalibration,
+        )
         self.loaded = loaded
 
     @classmethod
-    def from_network(cls, vrnn, scalers, particles: int | None = None, seed: int = 0, state_names=None, measurement_names=None, state_groups=None):
+    def from_network(
+        cls,
+        vrnn,
+        scalers,
+        particles: int | None = None,
+        seed: int = 0,
+        state_names=None,
+        measurement_names=None,
+        state_groups=None,
+    ):
         """An estimator around a VRNN and its (y, x) scalers, without a checkpoint (tests, benchmarks)."""
         self = cls.__new__(cls)
         self._setup(vrnn, scalers, state_names, measurement_names, state_groups, particles, seed, None)
@@ -112,7 +139,11 @@ class StateEstimator:
         rows = self.particles or 1
         with torch.inference_mode():
             ey = v.phi_y(y_scaled.reshape(1, self.n_y)).expand(rows, -1)
-            eps = None if self.particles is None else torch.randn((rows, self.n_x), generator=self._generator, dtype=ey.dtype)
+            eps = (
+                None
+                if self.particles is None
+                else torch.randn((rows, self.n_x), generator=self._generator, dtype=ey.dtype)
+            )
             self._state, _, loc, scale, x = v.step(self._state, self._ey_prev, self._ex_prev, ey, eps)
             if self.particles is None:
                 mean, std = loc[0], scale[0]

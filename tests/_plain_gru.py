@@ -13,8 +13,22 @@ def _windows(a: np.ndarray, length: int, stride: int) -> np.ndarray:
     return np.stack([a[s : s + length] for s in starts])
 
 
-def plain_gru_rmse(frame: pd.DataFrame, config_col: str, ys, xs, source, target, *, epochs: int, window: int,
-                   stride: int, test_share: float = 0.2, hidden: int = 128, batch: int = 128, seed: int = 0) -> dict:
+def plain_gru_rmse(
+    frame: pd.DataFrame,
+    config_col: str,
+    ys,
+    xs,
+    source,
+    target,
+    *,
+    epochs: int,
+    window: int,
+    stride: int,
+    test_share: float = 0.2,
+    hidden: int = 128,
+    batch: int = 128,
+    seed: int = 0,
+) -> dict:
     """Train nn.GRU + FNN on the source trials (chronological Train split, standardised), MSE, Adam 1e-3, clip 5;
     return {"source": rmse, "target": rmse} in the states' own units on the Test split
     (windows of `window` at stride 1, stitched: the first window whole, then each window's last step)."""

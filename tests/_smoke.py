@@ -1,4 +1,5 @@
-"""A smoke-preset run (DSVB-GRU and GRU) trained once per test session, shared by test_ppc, test_streaming, test_notebooks."""
+"""A smoke-preset run (DSVB-GRU and GRU) trained once per test session, shared by test_ppc, test_streaming,
+test_notebooks."""
 
 from __future__ import annotations
 

@@ -9,7 +9,19 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "dsvb_pyro"
 
 # Layers from the bottom; a module may import its own layer and the ones below (docs/architecture.md).
-COMMANDS = ("fit", "predict", "adapt", "export", "stream", "convert", "describe", "simulate", "ppc", "experiment", "report")
+COMMANDS = (
+    "fit",
+    "predict",
+    "adapt",
+    "export",
+    "stream",
+    "convert",
+    "describe",
+    "simulate",
+    "ppc",
+    "experiment",
+    "report",
+)
 LAYERS = (
     ("foundation", ("config", "methods", "files")),
     ("data", ("data",)),
@@ -56,7 +68,9 @@ def _imports(mods: dict[str, Path]) -> dict[str, set[str]]:
                 name = node.module.removeprefix("dsvb_pyro").strip(".")
                 targets = [_member(name, a.name, mods) for a in node.names]
             elif isinstance(node, ast.Import):
-                targets = [a.name.removeprefix("dsvb_pyro").strip(".") for a in node.names if a.name.startswith("dsvb_pyro")]
+                targets = [
+                    a.name.removeprefix("dsvb_pyro").strip(".") for a in node.names if a.name.startswith("dsvb_pyro")
+                ]
             for t in targets:
                 while t and t not in mods:
                     t = t.rpartition(".")[0]
@@ -136,7 +150,7 @@ def test_no_import_circle():
         state[m] = 1
         for t in sorted(edges[m]):
             if state.get(t) == 1:
-                raise AssertionError("import circle: " + " -> ".join(path[path.index(t):] + [t]))
+                raise AssertionError("import circle: " + " -> ".join(path[path.index(t) :] + [t]))
             if t not in state:
                 visit(t, path + [t])
         state[m] = 2
@@ -147,11 +161,13 @@ def test_no_import_circle():
 
 
 def test_a_long_module_says_why():
-    for m, path in _modules().items():
+    for path in _modules().values():
         text = path.read_text()
         if text.count("\n") > LONG:
             doc = ast.get_docstring(ast.parse(text)) or ""
-            assert "is long because" in doc, f"dsvb_pyro/{path.relative_to(PACKAGE)}: {text.count(chr(10))} lines; split it or say why it is long"
+            assert "is long because" in doc, (
+                f"dsvb_pyro/{path.relative_to(PACKAGE)}: {text.count(chr(10))} lines; split it or say why it is long"
+            )
 
 
 def test_the_layering_finds_a_circle_and_an_upward_import(tmp_path, monkeypatch):

@@ -23,10 +23,10 @@ import pytest
 import torch
 
 from dsvb_pyro import describe, experiment, fit, ppc
-from dsvb_pyro.files.atomic import write_json
 from dsvb_pyro.data.psf_pickle import write_psf_pickle
 from dsvb_pyro.data.simulator import ensure_simulated
 from dsvb_pyro.data.tidy_writer import write_tidy
+from dsvb_pyro.files.atomic import write_json
 
 SMOKE = ["--preset", "smoke", "--no-progress"]
 
@@ -61,7 +61,10 @@ def ctx(tmp_path_factory):
         frames.append(pd.DataFrame({"cfg": cfg, "t": t, "u": u, "m": u**2, "s1": np.cumsum(u) * 0.01, "s2": 2 * u}))
     table = pd.concat(frames, ignore_index=True)
     table.to_csv(root / "ok.csv", index=False)
-    (root / "ok.toml").write_text('measurements = ["u", "m"]\nstates = ["s1", "s2"]\nconfiguration = "cfg"\ntime = "t"\nsplit = ""\ntest_share = 0.25\n')
+    (root / "ok.toml").write_text(
+        'measurements = ["u", "m"]\nstates = ["s1", "s2"]\nconfiguration = "cfg"\ntime = "t"\nsplit = ""\ntest_share = '
+        "0.25\n"
+    )
     return {"root": root, "data": data, "run": run, "other": other, "pkl": pkl, "only_pkl": only_pkl, "table": table}
 
 
@@ -106,6 +109,7 @@ def _set_cell(value):
         frame = frame.astype({"u": object}) if isinstance(value, str) else frame
         frame.loc[5, "u"] = value
         frame.to_csv(p, index=False)
+
     return edit
 
 
@@ -131,40 +135,276 @@ def _fit_rows():
     def row(id, setup, code, *needles):
         R.append(pytest.param(setup, code, needles, id=id))
 
-    row("missing data file", lambda c, t: ["--data", t / "does_not_exist.csv"], 3, "does_not_exist.csv", "does not exist")
-    row("NaN measurement", lambda c, t: _table_args(shutil.copy(c["root"] / "ok.toml", t) and _csv(c, t, "nan.csv", _set_cell(np.nan)), "--source", "a", "--target", "c"), 3, "nan.csv", "'u'", "finite")
-    row("inf measurement", lambda c, t: _table_args(shutil.copy(c["root"] / "ok.toml", t) and _csv(c, t, "inf.csv", _set_cell(np.inf)), "--source", "a", "--target", "c"), 3, "inf.csv", "'u'", "inf")
-    row("non-numeric measurement", lambda c, t: _table_args(shutil.copy(c["root"] / "ok.toml", t) and _csv(c, t, "text.csv", _set_cell("abc")), "--source", "a", "--target", "c"), 3, "text.csv", "'u'", "not numeric")
-    row("empty CSV", lambda c, t: _table_args(shutil.copy(c["root"] / "ok.toml", t) and _csv(c, t, "empty.csv", lambda f, p: p.write_text("")), "--source", "a", "--target", "c"), 3, "empty.csv", "empty")
-    row("truncated CSV", lambda c, t: _table_args(shutil.copy(c["root"] / "ok.toml", t) and _csv(c, t, "cut.csv", _truncate), "--source", "a", "--target", "c"), 3, "cut.csv", "truncated")
-    row("bad TOML", lambda c, t: ["--data", c["root"] / "ok.csv", "--columns", (t / "bad.toml", (t / "bad.toml").write_text('measurements = ["u"\n'))[0], "--source", "a", "--target", "c"], 3, "bad.toml", "not valid TOML")
-    row("short configuration", lambda c, t: _table_args(c["root"] / "ok.csv", "--source", "a", "--target", "c", "--window", "100"), 3, "'a'", "shorter than the window length 100")
+    row(
+        "missing data file",
+        lambda c, t: ["--data", t / "does_not_exist.csv"],
+        3,
+        "does_not_exist.csv",
+        "does not exist",
+    )
+    row(
+        "NaN measurement",
+        lambda c, t: _table_args(
+            shutil.copy(c["root"] / "ok.toml", t) and _csv(c, t, "nan.csv", _set_cell(np.nan)),
+            "--source",
+            "a",
+            "--target",
+            "c",
+        ),
+        3,
+        "nan.csv",
+        "'u'",
+        "finite",
+    )
+    row(
+        "inf measurement",
+        lambda c, t: _table_args(
+            shutil.copy(c["root"] / "ok.toml", t) and _csv(c, t, "inf.csv", _set_cell(np.inf)),
+            "--source",
+            "a",
+            "--target",
+            "c",
+        ),
+        3,
+        "inf.csv",
+        "'u'",
+        "inf",
+    )
+    row(
+        "non-numeric measurement",
+        lambda c, t: _table_args(
+            shutil.copy(c["root"] / "ok.toml", t) and _csv(c, t, "text.csv", _set_cell("abc")),
+            "--source",
+            "a",
+            "--target",
+            "c",
+        ),
+        3,
+        "text.csv",
+        "'u'",
+        "not numeric",
+    )
+    row(
+        "empty CSV",
+        lambda c, t: _table_args(
+            shutil.copy(c["root"] / "ok.toml", t) and _csv(c, t, "empty.csv", lambda f, p: p.write_text("")),
+            "--source",
+            "a",
+            "--target",
+            "c",
+        ),
+        3,
+        "empty.csv",
+        "empty",
+    )
+    row(
+        "truncated CSV",
+        lambda c, t: _table_args(
+            shutil.copy(c["root"] / "ok.toml", t) and _csv(c, t, "cut.csv", _truncate), "--source", "a", "--target", "c"
+        ),
+        3,
+        "cut.csv",
+        "truncated",
+    )
+    row(
+        "bad TOML",
+        lambda c, t: [
+            "--data",
+            c["root"] / "ok.csv",
+            "--columns",
+            (t / "bad.toml", (t / "bad.toml").write_text('measurements = ["u"\n'))[0],
+            "--source",
+            "a",
+            "--target",
+            "c",
+        ],
+        3,
+        "bad.toml",
+        "not valid TOML",
+    )
+    row(
+        "short configuration",
+        lambda c, t: _table_args(c["root"] / "ok.csv", "--source", "a", "--target", "c", "--window", "100"),
+        3,
+        "'a'",
+        "shorter than the window length 100",
+    )
     row("unknown scenario", lambda c, t: ["--data", c["data"], "--scenario", "9"], 3, "unknown scenario '9'")
-    row("unknown configuration", lambda c, t: ["--data", c["data"], "--source", "osc_tip_30", "--target", "no_such_config"], 3, "no_such_config")
-    row("overlapping source and target", lambda c, t: _table_args(c["root"] / "ok.csv", "--source", "a", "b", "--target", "b"), 3, "['b']", "both source and target")
+    row(
+        "unknown configuration",
+        lambda c, t: ["--data", c["data"], "--source", "osc_tip_30", "--target", "no_such_config"],
+        3,
+        "no_such_config",
+    )
+    row(
+        "overlapping source and target",
+        lambda c, t: _table_args(c["root"] / "ok.csv", "--source", "a", "b", "--target", "b"),
+        3,
+        "['b']",
+        "both source and target",
+    )
     row("untrusted pickle", lambda c, t: ["--data", c["pkl"]], 3, "data.pkl", "--trust-pickle", "DSVB_TRUST_PICKLE")
-    row("folder with only a pickle, untrusted", lambda c, t: ["--data", c["only_pkl"]], 3, "new_soro_all.pkl", "no psf.parquet", "--trust-pickle")
-    row("corrupt pickle, trusted", lambda c, t: ["--data", (t / "x.pkl", (t / "x.pkl").write_bytes(b"not a pickle"))[0], "--trust-pickle"], 3, "x.pkl", "truncated or corrupted")
-    row("--out names a file", lambda c, t: ["--data", c["data"], "--out", (t / "f", (t / "f").write_text("x"))[0]], 3, "--out", "is a file")
-    row("fresh start into a finished run", lambda c, t: ["--data", c["data"], "--out", _copy_run(c, t)], 3, "holds a run", "--overwrite", "--resume")
-    row("fresh start into a partial run", lambda c, t: ["--data", c["data"], "--out", _partial(c, t)], 3, "holds a run", "dsvb-gru/checkpoint.pt")
-    row("--resume without a checkpoint", lambda c, t: ["--data", c["data"], "--out", t / "empty", "--resume"], 3, "--resume", "holds no checkpoint")
-    row("--resume on other data", lambda c, t: ["--data", c["other"], "--out", _copy_run(c, t), "--resume"], 3, "--resume", "other data", "data hash differs")
-    row("--resume with other scaling", lambda c, t: ["--data", c["data"], "--out", _copy_run(c, t), "--resume", "--scaling", "paper"], 3, "scaling paper, trained with standard")
-    row("--resume with another window", lambda c, t: ["--data", c["data"], "--out", _copy_run(c, t), "--resume", "--window", "10"], 3, "seq_len 10, trained with 20")
-    row("--resume of a simulated run on a user CSV", lambda c, t: ["--data", c["root"] / "ok.csv", "--columns", c["root"] / "ok.toml", "--source", "a", "--target", "c", "--out", _copy_run(c, t), "--resume"], 3, "data hash differs")
-    row("--resume with a truncated checkpoint", lambda c, t: ["--data", c["data"], "--out", _damaged(c, t, "dsvb-gru/checkpoint.pt", _shorten_file), "--resume"], 3, "dsvb-gru/checkpoint.pt", "truncated")
-    row("--resume with an empty checkpoint", lambda c, t: ["--data", c["data"], "--out", _damaged(c, t, "gru/checkpoint.pt", lambda p: p.write_bytes(b"")), "--resume"], 3, "gru/checkpoint.pt", "empty")
-    row("--resume with a foreign checkpoint", lambda c, t: ["--data", c["data"], "--out", _damaged(c, t, "gru/checkpoint.pt", lambda p: torch.save({"weights": torch.zeros(3)}, p)), "--resume"], 3, "gru/checkpoint.pt", "not a training checkpoint")
-    row("--resume with another model's checkpoint", lambda c, t: ["--data", c["data"], "--out", _damaged(c, t, "gru/checkpoint.pt", lambda p: shutil.copy(p.parent.parent / "dsvb-gru" / "checkpoint.pt", p)), "--resume"], 3, "gru/checkpoint.pt", "another model")
-    row("--resume and --overwrite", lambda c, t: ["--data", c["data"], "--out", _copy_run(c, t), "--resume", "--overwrite"], 3, "--resume and --overwrite")
+    row(
+        "folder with only a pickle, untrusted",
+        lambda c, t: ["--data", c["only_pkl"]],
+        3,
+        "new_soro_all.pkl",
+        "no psf.parquet",
+        "--trust-pickle",
+    )
+    row(
+        "corrupt pickle, trusted",
+        lambda c, t: ["--data", (t / "x.pkl", (t / "x.pkl").write_bytes(b"not a pickle"))[0], "--trust-pickle"],
+        3,
+        "x.pkl",
+        "truncated or corrupted",
+    )
+    row(
+        "--out names a file",
+        lambda c, t: ["--data", c["data"], "--out", (t / "f", (t / "f").write_text("x"))[0]],
+        3,
+        "--out",
+        "is a file",
+    )
+    row(
+        "fresh start into a finished run",
+        lambda c, t: ["--data", c["data"], "--out", _copy_run(c, t)],
+        3,
+        "holds a run",
+        "--overwrite",
+        "--resume",
+    )
+    row(
+        "fresh start into a partial run",
+        lambda c, t: ["--data", c["data"], "--out", _partial(c, t)],
+        3,
+        "holds a run",
+        "dsvb-gru/checkpoint.pt",
+    )
+    row(
+        "--resume without a checkpoint",
+        lambda c, t: ["--data", c["data"], "--out", t / "empty", "--resume"],
+        3,
+        "--resume",
+        "holds no checkpoint",
+    )
+    row(
+        "--resume on other data",
+        lambda c, t: ["--data", c["other"], "--out", _copy_run(c, t), "--resume"],
+        3,
+        "--resume",
+        "other data",
+        "data hash differs",
+    )
+    row(
+        "--resume with other scaling",
+        lambda c, t: ["--data", c["data"], "--out", _copy_run(c, t), "--resume", "--scaling", "paper"],
+        3,
+        "scaling paper, trained with standard",
+    )
+    row(
+        "--resume with another window",
+        lambda c, t: ["--data", c["data"], "--out", _copy_run(c, t), "--resume", "--window", "10"],
+        3,
+        "seq_len 10, trained with 20",
+    )
+    row(
+        "--resume of a simulated run on a user CSV",
+        lambda c, t: [
+            "--data",
+            c["root"] / "ok.csv",
+            "--columns",
+            c["root"] / "ok.toml",
+            "--source",
+            "a",
+            "--target",
+            "c",
+            "--out",
+            _copy_run(c, t),
+            "--resume",
+        ],
+        3,
+        "data hash differs",
+    )
+    row(
+        "--resume with a truncated checkpoint",
+        lambda c, t: [
+            "--data",
+            c["data"],
+            "--out",
+            _damaged(c, t, "dsvb-gru/checkpoint.pt", _shorten_file),
+            "--resume",
+        ],
+        3,
+        "dsvb-gru/checkpoint.pt",
+        "truncated",
+    )
+    row(
+        "--resume with an empty checkpoint",
+        lambda c, t: [
+            "--data",
+            c["data"],
+            "--out",
+            _damaged(c, t, "gru/checkpoint.pt", lambda p: p.write_bytes(b"")),
+            "--resume",
+        ],
+        3,
+        "gru/checkpoint.pt",
+        "empty",
+    )
+    row(
+        "--resume with a foreign checkpoint",
+        lambda c, t: [
+            "--data",
+            c["data"],
+            "--out",
+            _damaged(c, t, "gru/checkpoint.pt", lambda p: torch.save({"weights": torch.zeros(3)}, p)),
+            "--resume",
+        ],
+        3,
+        "gru/checkpoint.pt",
+        "not a training checkpoint",
+    )
+    row(
+        "--resume with another model's checkpoint",
+        lambda c, t: [
+            "--data",
+            c["data"],
+            "--out",
+            _damaged(
+                c, t, "gru/checkpoint.pt", lambda p: shutil.copy(p.parent.parent / "dsvb-gru" / "checkpoint.pt", p)
+            ),
+            "--resume",
+        ],
+        3,
+        "gru/checkpoint.pt",
+        "another model",
+    )
+    row(
+        "--resume and --overwrite",
+        lambda c, t: ["--data", c["data"], "--out", _copy_run(c, t), "--resume", "--overwrite"],
+        3,
+        "--resume and --overwrite",
+    )
     row("--patience without --val-share", lambda c, t: ["--data", c["data"], "--patience", "2"], 3, "--val-share")
     for flag, value, words in [
-        ("--epochs", "0", "must be in [1, inf]"), ("--epochs", "abc", "expected an integer"), ("--adv-weight", "nan", "finite"),
-        ("--adv-weight", "inf", "finite"), ("--adv-weight", "-1", "must be in [0.0, inf]"), ("--seed", "-1", "must be in [0, 4294967295]"),
-        ("--val-share", "0.7", "must be in (0.0, 0.5)"), ("--patience", "0", "must be in [1, inf]"), ("--preset", "nope", "invalid choice"),
+        ("--epochs", "0", "must be in [1, inf]"),
+        ("--epochs", "abc", "expected an integer"),
+        ("--adv-weight", "nan", "finite"),
+        ("--adv-weight", "inf", "finite"),
+        ("--adv-weight", "-1", "must be in [0.0, inf]"),
+        ("--seed", "-1", "must be in [0, 4294967295]"),
+        ("--val-share", "0.7", "must be in (0.0, 0.5)"),
+        ("--patience", "0", "must be in [1, inf]"),
+        ("--preset", "nope", "invalid choice"),
     ]:
-        row(f"{flag} {value}", lambda c, t, f=flag, v=value: ["--data", c["data"], f, v, "--out", t / "o"], 2, f"argument {flag}", words)
+        row(
+            f"{flag} {value}",
+            lambda c, t, f=flag, v=value: ["--data", c["data"], f, v, "--out", t / "o"],
+            2,
+            f"argument {flag}",
+            words,
+        )
     return R
 
 
@@ -193,8 +433,14 @@ def test_fit_bad_input(ctx, tmp_path, capsys, setup, code, needles):
 
 
 def test_argparse_exit_code_in_a_real_process(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "dsvb_pyro.fit", "--adv-weight", "nan"], cwd=tmp_path, capture_output=True, text=True,
-                       env={**os.environ, "OMP_NUM_THREADS": "1"}, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-m", "dsvb_pyro.fit", "--adv-weight", "nan"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+        timeout=120,
+    )
     assert r.returncode == 2
     assert_one_line(r.stderr, "--adv-weight", "finite")
 
@@ -207,7 +453,11 @@ def test_overwrite_replaces_a_finished_run(ctx, tmp_path, capsys):
     (out / "lstm" / "model.pt").write_bytes(b"mine")  # the user's file, not in the manifest
     (out / "notes").mkdir()
     (out / "notes" / "metrics.json").write_text("{}")  # not a method folder: left alone
-    rc, _, err = call(fit.main, [*SMOKE, "--data", ctx["data"], "--method", "gru", "--epochs", "1", "--out", out, "--overwrite"], capsys)
+    rc, _, err = call(
+        fit.main,
+        [*SMOKE, "--data", ctx["data"], "--method", "gru", "--epochs", "1", "--out", out, "--overwrite"],
+        capsys,
+    )
     assert rc == 0, err
     assert not (out / "dsvb-gru" / "checkpoint.pt").exists() and not (out / "dsvb-gru" / "model.pt").exists()
     assert (out / "lstm" / "model.pt").read_bytes() == b"mine"
@@ -233,10 +483,26 @@ def _ppc_rows():
 
     row("truncated model.pt", _shorten_file, "model.pt", "truncated")
     row("empty model.pt", lambda p: p.write_bytes(b""), "model.pt", "empty")
-    row("foreign model.pt", lambda p: p.write_bytes(b"hello, not a model\n"), "model.pt", "not a readable dsvb_pyro model file")
+    row(
+        "foreign model.pt",
+        lambda p: p.write_bytes(b"hello, not a model\n"),
+        "model.pt",
+        "not a readable dsvb_pyro model file",
+    )
     row("model.pt holding a tensor", lambda p: torch.save(torch.zeros(2), p), "model.pt", "holds a Tensor")
-    row("model.pt of another format", lambda p: torch.save({"a": 1}, p), "model.pt", "not a dsvb_pyro model file", "no 'format'")
-    row("model.pt missing its preset", lambda p: torch.save({"format": "dsvb_pyro.model/1", "method": "dsvb"}, p), "model.pt", "no 'preset' entry")
+    row(
+        "model.pt of another format",
+        lambda p: torch.save({"a": 1}, p),
+        "model.pt",
+        "not a dsvb_pyro model file",
+        "no 'format'",
+    )
+    row(
+        "model.pt missing its preset",
+        lambda p: torch.save({"format": "dsvb_pyro.model/1", "method": "dsvb"}, p),
+        "model.pt",
+        "no 'preset' entry",
+    )
     row("model.pt with weights of other shapes", _other_shapes, "model.pt", "has shape")
     return R
 
@@ -252,7 +518,11 @@ def _other_shapes(p: Path) -> None:
 def test_ppc_bad_model_file(ctx, tmp_path, capsys, damage, needles):
     run = _copy_run(ctx, tmp_path)
     damage(run / "dsvb-gru" / "model.pt")
-    rc, _, err = call(ppc.main, ["--checkpoint", run, "--out", tmp_path / "o", "--data", ctx["data"], "--samples", "2", "--no-figures"], capsys)
+    rc, _, err = call(
+        ppc.main,
+        ["--checkpoint", run, "--out", tmp_path / "o", "--data", ctx["data"], "--samples", "2", "--no-figures"],
+        capsys,
+    )
     assert rc == 3, err
     assert_one_line(err, "dsvb-gru", *needles)
 
@@ -260,19 +530,39 @@ def test_ppc_bad_model_file(ctx, tmp_path, capsys, damage, needles):
 def test_ppc_skips_a_broken_baseline_with_one_warning(ctx, tmp_path, capsys):
     run = _copy_run(ctx, tmp_path)
     _shorten_file(run / "gru" / "model.pt")
-    rc, out, err = call(ppc.main, ["--checkpoint", run, "--out", tmp_path / "o", "--data", ctx["data"], "--samples", "2",
-                                   "--windows", "1", "--no-figures", "--no-progress"], capsys)
+    rc, out, err = call(
+        ppc.main,
+        [
+            "--checkpoint",
+            run,
+            "--out",
+            tmp_path / "o",
+            "--data",
+            ctx["data"],
+            "--samples",
+            "2",
+            "--windows",
+            "1",
+            "--no-figures",
+            "--no-progress",
+        ],
+        capsys,
+    )
     assert rc == 0, err
     warnings = [line for line in err.splitlines() if line.startswith("warning: skipping baseline")]
     assert len(warnings) == 1 and "gru/model.pt" in warnings[0] and "truncated" in warnings[0], err
     assert "Traceback" not in err and "dsvb-gru" in out
 
 
-@pytest.mark.parametrize("argv, code, needles", [
-    (["--samples", "1"], 2, ("argument --samples", "must be in [2, inf]")),
-    (["--seed", "-3"], 2, ("argument --seed",)),
-    (["--windows", "0"], 2, ("argument --windows",)),
-], ids=["--samples 1", "--seed -3", "--windows 0"])
+@pytest.mark.parametrize(
+    "argv, code, needles",
+    [
+        (["--samples", "1"], 2, ("argument --samples", "must be in [2, inf]")),
+        (["--seed", "-3"], 2, ("argument --seed",)),
+        (["--windows", "0"], 2, ("argument --windows",)),
+    ],
+    ids=["--samples 1", "--seed -3", "--windows 0"],
+)
 def test_ppc_bad_flags(ctx, tmp_path, capsys, argv, code, needles):
     rc, _, err = call(ppc.main, ["--checkpoint", ctx["run"], "--out", tmp_path / "o", *argv], capsys)
     assert rc == code
@@ -289,12 +579,20 @@ def test_ppc_out_is_a_file_and_missing_checkpoint(ctx, tmp_path, capsys):
 
 
 # ---------------------------------------------------------------------------- describe, experiment
-@pytest.mark.parametrize("argv, code, needles", [
-    (lambda c, t: [t / "nothing.csv"], 3, ("nothing.csv", "does not exist")),
-    (lambda c, t: [c["pkl"]], 3, ("data.pkl", "--trust-pickle")),
-    (lambda c, t: [c["only_pkl"]], 3, ("new_soro_all.pkl", "--trust-pickle")),
-    (lambda c, t: [c["root"] / "ok.csv", "--columns", c["root"] / "ok.toml", "--scenario", "7"], 3, ("unknown scenario",)),
-], ids=["missing file", "untrusted pickle", "folder with only a pickle", "unknown scenario"])
+@pytest.mark.parametrize(
+    "argv, code, needles",
+    [
+        (lambda c, t: [t / "nothing.csv"], 3, ("nothing.csv", "does not exist")),
+        (lambda c, t: [c["pkl"]], 3, ("data.pkl", "--trust-pickle")),
+        (lambda c, t: [c["only_pkl"]], 3, ("new_soro_all.pkl", "--trust-pickle")),
+        (
+            lambda c, t: [c["root"] / "ok.csv", "--columns", c["root"] / "ok.toml", "--scenario", "7"],
+            3,
+            ("unknown scenario",),
+        ),
+    ],
+    ids=["missing file", "untrusted pickle", "folder with only a pickle", "unknown scenario"],
+)
 def test_describe_bad_input(ctx, tmp_path, capsys, argv, code, needles):
     rc, _, err = call(describe.main, argv(ctx, tmp_path), capsys)
     assert rc == code, err
@@ -310,18 +608,39 @@ def test_describe_reads_a_trusted_pickle_and_says_which_file(ctx, capsys, monkey
 
 
 def _grid_args(c, t, *extra):
-    return ["--preset", "smoke", "--scenarios", "1", "--methods", "gru", "--seeds", "0", "--workers", "1", "--csv", t / "runs.csv",
-            "--out", t / "grid", "--no-figures", "--no-progress", *extra]
+    return [
+        "--preset",
+        "smoke",
+        "--scenarios",
+        "1",
+        "--methods",
+        "gru",
+        "--seeds",
+        "0",
+        "--workers",
+        "1",
+        "--csv",
+        t / "runs.csv",
+        "--out",
+        t / "grid",
+        "--no-figures",
+        "--no-progress",
+        *extra,
+    ]
 
 
-@pytest.mark.parametrize("argv, code, needles", [
-    (lambda c, t: _grid_args(c, t, "--data", c["pkl"]), 3, ("data.pkl", "--trust-pickle")),
-    (lambda c, t: _grid_args(c, t, "--set", "adv_weight=nan"), 3, ("adv_weight=nan", "finite")),
-    (lambda c, t: _grid_args(c, t, "--seeds", "-1"), 2, ("argument --seeds", "must be in [0, 4294967295]")),
-    (lambda c, t: _grid_args(c, t, "--workers", "0"), 2, ("argument --workers",)),
-    (lambda c, t: _grid_args(c, t, "--data", t / "missing"), 3, ("missing", "does not exist")),
-    (lambda c, t: _grid_args(c, t, "--out", (t / "f", (t / "f").write_text("x"))[0]), 3, ("--out", "is a file")),
-], ids=["untrusted pickle", "--set adv_weight=nan", "--seeds -1", "--workers 0", "missing data", "--out names a file"])
+@pytest.mark.parametrize(
+    "argv, code, needles",
+    [
+        (lambda c, t: _grid_args(c, t, "--data", c["pkl"]), 3, ("data.pkl", "--trust-pickle")),
+        (lambda c, t: _grid_args(c, t, "--set", "adv_weight=nan"), 3, ("adv_weight=nan", "finite")),
+        (lambda c, t: _grid_args(c, t, "--seeds", "-1"), 2, ("argument --seeds", "must be in [0, 4294967295]")),
+        (lambda c, t: _grid_args(c, t, "--workers", "0"), 2, ("argument --workers",)),
+        (lambda c, t: _grid_args(c, t, "--data", t / "missing"), 3, ("missing", "does not exist")),
+        (lambda c, t: _grid_args(c, t, "--out", (t / "f", (t / "f").write_text("x"))[0]), 3, ("--out", "is a file")),
+    ],
+    ids=["untrusted pickle", "--set adv_weight=nan", "--seeds -1", "--workers 0", "missing data", "--out names a file"],
+)
 def test_experiment_bad_input(ctx, tmp_path, capsys, argv, code, needles):
     rc, _, err = call(experiment.main, argv(ctx, tmp_path), capsys)
     assert rc == code, err
@@ -329,7 +648,9 @@ def test_experiment_bad_input(ctx, tmp_path, capsys, argv, code, needles):
 
 
 def test_experiment_failed_runs_exit_4(ctx, tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(experiment.workflow, "run_grid", lambda *a, **k: {"failed": ["S1 gru seed 0"], "done": 0, "skipped": 0})
+    monkeypatch.setattr(
+        experiment.workflow, "run_grid", lambda *a, **k: {"failed": ["S1 gru seed 0"], "done": 0, "skipped": 0}
+    )
     monkeypatch.setattr(experiment.workflow, "write_summary", lambda csv: {"md": "m", "tex": "t"})
     (tmp_path / "runs.csv").write_text("")
     rc, _, err = call(experiment.main, _grid_args(ctx, tmp_path), capsys)
@@ -338,11 +659,21 @@ def test_experiment_failed_runs_exit_4(ctx, tmp_path, capsys, monkeypatch):
 
 
 # ---------------------------------------------------------------------------- internal errors, interruptions
-@pytest.mark.parametrize("main, target", [(fit.main, "dsvb_pyro.fit.run"), (describe.main, "dsvb_pyro.describe.run"),
-                                          (ppc.main, "dsvb_pyro.ppc._main"), (experiment.main, "dsvb_pyro.workflows.experiment.run")],
-                         ids=["fit", "describe", "ppc", "experiment"])
-@pytest.mark.parametrize("exc, code, words", [(RuntimeError("boom"), 1, "internal error: RuntimeError: boom"),
-                                              (KeyboardInterrupt(), 130, "interrupted")], ids=["internal", "interrupted"])
+@pytest.mark.parametrize(
+    "main, target",
+    [
+        (fit.main, "dsvb_pyro.fit.run"),
+        (describe.main, "dsvb_pyro.describe.run"),
+        (ppc.main, "dsvb_pyro.ppc._main"),
+        (experiment.main, "dsvb_pyro.workflows.experiment.run"),
+    ],
+    ids=["fit", "describe", "ppc", "experiment"],
+)
+@pytest.mark.parametrize(
+    "exc, code, words",
+    [(RuntimeError("boom"), 1, "internal error: RuntimeError: boom"), (KeyboardInterrupt(), 130, "interrupted")],
+    ids=["internal", "interrupted"],
+)
 def test_internal_error_and_interruption_codes(ctx, tmp_path, capsys, monkeypatch, main, target, exc, code, words):
     def raise_(*a, **k):
         raise exc
@@ -357,12 +688,27 @@ def test_internal_error_and_interruption_codes(ctx, tmp_path, capsys, monkeypatc
 
 # ---------------------------------------------------------------------------- strict JSON
 def test_json_is_strict_and_undefined_metrics_are_null(tmp_path):
-    p = write_json(tmp_path / "m.json", {"a": math.nan, "b": [math.inf, -math.inf, 1.5], "c": np.float32(2.0), "d": np.array([np.nan, 1.0]), "e": Path("x")})
+    p = write_json(
+        tmp_path / "m.json",
+        {
+            "a": math.nan,
+            "b": [math.inf, -math.inf, 1.5],
+            "c": np.float32(2.0),
+            "d": np.array([np.nan, 1.0]),
+            "e": Path("x"),
+        },
+    )
 
     def refuse(name):
         raise ValueError(f"non-strict JSON constant {name}")
 
-    assert json.loads(p.read_text(), parse_constant=refuse) == {"a": None, "b": [None, None, 1.5], "c": 2.0, "d": [None, 1.0], "e": "x"}
+    assert json.loads(p.read_text(), parse_constant=refuse) == {
+        "a": None,
+        "b": [None, None, 1.5],
+        "c": 2.0,
+        "d": [None, 1.0],
+        "e": "x",
+    }
     assert not list(tmp_path.glob("*.tmp"))
 
 
@@ -381,8 +727,13 @@ def test_killed_with_sigkill_mid_epoch_then_resumed_equals_uninterrupted(ctx, tm
     argv = [*SMOKE, "--data", str(ctx["data"]), "--method", "dsvb", "--epochs", "12"]
     cut = tmp_path / "cut"
     ck = cut / "dsvb-gru" / "checkpoint.pt"
-    proc = subprocess.Popen([sys.executable, "-m", "dsvb_pyro.fit", *argv, "--out", str(cut)], cwd=tmp_path,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dsvb_pyro.fit", *argv, "--out", str(cut)],
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
     epoch, deadline = 0, time.monotonic() + 120
     try:
         while time.monotonic() < deadline and proc.poll() is None:

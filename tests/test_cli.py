@@ -11,7 +11,11 @@ import pytest
 
 def run_fit(args, cwd, timeout=300):
     return subprocess.run(
-        [sys.executable, "-m", "dsvb_pyro.fit", *args], cwd=cwd, capture_output=True, text=True, timeout=timeout,
+        [sys.executable, "-m", "dsvb_pyro.fit", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
         env={"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin", "HOME": str(cwd)},
     )
 
@@ -44,7 +48,24 @@ def test_smoke_run_writes_models_config_and_metrics(smoke_run):
 def test_early_stopping_flags_run(smoke_run):
     _, _, cwd = smoke_run
     out = cwd / "es"
-    r = run_fit(["--preset", "smoke", "--method", "gru", "--val-share", "0.2", "--patience", "1", "--epochs", "6", "--out", str(out), "--no-progress"], cwd)
+    r = run_fit(
+        [
+            "--preset",
+            "smoke",
+            "--method",
+            "gru",
+            "--val-share",
+            "0.2",
+            "--patience",
+            "1",
+            "--epochs",
+            "6",
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        cwd,
+    )
     assert r.returncode == 0, r.stderr
     config = json.loads((out / "config.json").read_text())
     assert config["preset"]["train"]["val_share"] == 0.2 and config["preset"]["train"]["patience"] == 1
@@ -56,7 +77,21 @@ def test_early_stopping_flags_run(smoke_run):
 def test_decoder_without_memory_flag_reaches_the_saved_model(smoke_run):
     _, _, cwd = smoke_run
     out = cwd / "nomem"
-    r = run_fit(["--preset", "smoke", "--method", "dsvb", "--decoder-without-memory", "--epochs", "1", "--out", str(out), "--no-progress"], cwd)
+    r = run_fit(
+        [
+            "--preset",
+            "smoke",
+            "--method",
+            "dsvb",
+            "--decoder-without-memory",
+            "--epochs",
+            "1",
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        cwd,
+    )
     assert r.returncode == 0, r.stderr
     assert json.loads((out / "config.json").read_text())["preset"]["model"]["decoder_memory"] is False
     from dsvb_pyro.estimator import Estimator
@@ -108,17 +143,45 @@ def test_tidy_table_of_another_robot_runs_end_to_end_without_python(tmp_path):
         u = np.sin(t * rng.uniform(0.5, 1.5)) + 0.1 * rng.normal(size=t.size)
         s1 = np.convolve(u, np.ones(5) / 5, mode="same") * gain
         s2 = np.cumsum(u) * 0.01
-        frame = pd.DataFrame({"robot_cfg": cfg, "t": t, "u": u, "m1": s1 + 0.01 * rng.normal(size=t.size), "m2": u**2, "s1": s1, "s2": s2})
+        frame = pd.DataFrame(
+            {
+                "robot_cfg": cfg,
+                "t": t,
+                "u": u,
+                "m1": s1 + 0.01 * rng.normal(size=t.size),
+                "m2": u**2,
+                "s1": s1,
+                "s2": s2,
+            }
+        )
         if cfg == "c":
             frame[["s1", "s2"]] = np.nan  # never labelled
         rows.append(frame)
     pd.concat(rows).to_csv(tmp_path / "robot.csv", index=False)
     (tmp_path / "robot.toml").write_text(
-        'measurements = ["u", "m1", "m2"]\nstates = ["s1", "s2"]\nconfiguration = "robot_cfg"\ntime = "t"\nsplit = ""\ntest_share = 0.25\n'
+        'measurements = ["u", "m1", "m2"]\nstates = ["s1", "s2"]\nconfiguration = "robot_cfg"\ntime = "t"\nsplit = '
+        '""\ntest_share = 0.25\n'
     )
     r = run_fit(
-        ["--data", "robot.csv", "--columns", "robot.toml", "--source", "a", "b", "--target", "c", "--preset", "smoke",
-         "--method", "dsvb", "gru", "--out", "out", "--no-progress"],
+        [
+            "--data",
+            "robot.csv",
+            "--columns",
+            "robot.toml",
+            "--source",
+            "a",
+            "b",
+            "--target",
+            "c",
+            "--preset",
+            "smoke",
+            "--method",
+            "dsvb",
+            "gru",
+            "--out",
+            "out",
+            "--no-progress",
+        ],
         tmp_path,
     )
     assert r.returncode == 0, r.stderr

@@ -43,7 +43,12 @@ def psf_dataset(lengths=(40, 12), seed=0, configs=CONFIGS, unlabelled=()) -> Rob
                 x[:] = np.nan
             recs[(cfg, split)] = Recording(y=y, x=x, mask=np.isfinite(x), time=0.1 * np.arange(T))
     return RobotDataset(
-        recs, PSF_MEASUREMENTS, PSF_STATES, ("ADC counts", "kPa"), PSF_STATE_UNITS, dict(PSF_STATE_GROUPS),
+        recs,
+        PSF_MEASUREMENTS,
+        PSF_STATES,
+        ("ADC counts", "kPa"),
+        PSF_STATE_UNITS,
+        dict(PSF_STATE_GROUPS),
         meta={"seed": seed, "params": {"k": [1.0, 2.0]}},
     )
 
@@ -167,7 +172,10 @@ def test_pickle_lengths_differ(tmp_path):
     table.loc[("Flex", "Train"), "osc_tip_30"][0] = cell[0][:-3]
     table.loc[("Pressure", "Train"), "osc_tip_30"][0] = table.loc[("Pressure", "Train"), "osc_tip_30"][0][:-3]
     table.to_pickle(path)
-    with pytest.raises(DataError, match="measurement and state lengths differ.*'osc_tip_30'|'osc_tip_30'.*measurement and state lengths differ"):
+    with pytest.raises(
+        DataError,
+        match="measurement and state lengths differ.*'osc_tip_30'|'osc_tip_30'.*measurement and state lengths differ",
+    ):
         read_psf_pickle(path)
     table.loc[("Pressure", "Train"), "osc_tip_30"][0] = np.zeros(30)
     table.to_pickle(path)
@@ -196,10 +204,21 @@ def test_tidy_round_trip(tmp_path, suffix):
 
 
 def test_parquet_round_trip_non_psf_keeps_names(tmp_path):
-    rec = Recording(y=np.arange(12.0).reshape(6, 2), x=np.array([[1.0], [np.nan], [3], [4], [5], [6]]),
-                    mask=np.array([[1], [0], [1], [1], [1], [1]], bool), time=np.linspace(0, 1, 6))
-    ds = RobotDataset({("a", "Train"): rec, ("b", "Test"): rec}, ("u", "v"), ("w",), ("V", "A"), ("m",),
-                      {"only": (0,)}, meta={"note": "x"})
+    rec = Recording(
+        y=np.arange(12.0).reshape(6, 2),
+        x=np.array([[1.0], [np.nan], [3], [4], [5], [6]]),
+        mask=np.array([[1], [0], [1], [1], [1], [1]], bool),
+        time=np.linspace(0, 1, 6),
+    )
+    ds = RobotDataset(
+        {("a", "Train"): rec, ("b", "Test"): rec},
+        ("u", "v"),
+        ("w",),
+        ("V", "A"),
+        ("m",),
+        {"only": (0,)},
+        meta={"note": "x"},
+    )
     back = load_dataset(write_tidy(ds, tmp_path / "robot.parquet"))  # mapping from the file's metadata
     assert_same_recordings(ds, back)
     assert back.measurement_units == ("V", "A") and back.state_groups == {"only": (0,)}
@@ -211,8 +230,16 @@ def tidy_frame_for(configs=("a", "b"), T=20, seed=0):
     rows = []
     for cfg in configs:
         for t in range(T):
-            rows.append({"setup": cfg, "t": 0.05 * t, "bend": rng.normal(), "p": rng.normal(),
-                         "fx": rng.normal(), "tipx": rng.normal()})
+            rows.append(
+                {
+                    "setup": cfg,
+                    "t": 0.05 * t,
+                    "bend": rng.normal(),
+                    "p": rng.normal(),
+                    "fx": rng.normal(),
+                    "tipx": rng.normal(),
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -237,8 +264,9 @@ def test_tidy_explicit_mask_column(tmp_path):
     frame["split"] = "Train"
     path = tmp_path / "r.parquet"
     frame.to_parquet(path)
-    m = ColumnMapping(measurements=("bend", "p"), states=("fx", "tipx"), configuration="setup", time="t",
-                      mask_suffix="_lab")
+    m = ColumnMapping(
+        measurements=("bend", "p"), states=("fx", "tipx"), configuration="setup", time="t", mask_suffix="_lab"
+    )
     rec = read_tidy(path, m).get("a", "Train")
     np.testing.assert_array_equal(rec.mask[:, 1], [False] * 5 + [True] * 5)
     assert rec.mask[:, 0].all() and np.isnan(rec.x[:5, 1]).all()
@@ -255,8 +283,9 @@ def test_tidy_explicit_mask_column(tmp_path):
 def test_tidy_chronological_split_without_split_column(tmp_path):
     frame = tidy_frame_for(T=50)
     frame.to_csv(tmp_path / "r.csv", index=False)
-    m = ColumnMapping(measurements=("bend", "p"), states=("fx", "tipx"), configuration="setup", time="t",
-                      test_share=0.2)
+    m = ColumnMapping(
+        measurements=("bend", "p"), states=("fx", "tipx"), configuration="setup", time="t", test_share=0.2
+    )
     ds = read_tidy(tmp_path / "r.csv", m)
     train, test = ds.get("a", "Train"), ds.get("a", "Test")
     assert (train.length, test.length) == (40, 10)
@@ -269,19 +298,29 @@ def test_tidy_chronological_split_without_split_column(tmp_path):
     frame.iloc[np.r_[0:30, 50:80, 30:50, 80:100]].to_csv(tmp_path / "interleaved.csv", index=False)
     np.testing.assert_array_equal(read_tidy(tmp_path / "interleaved.csv", m).get("a", "Test").y, test.y)
     # No time column at all: file order, dt spacing.
-    m2 = ColumnMapping(measurements=("bend", "p"), states=("fx", "tipx"), configuration="setup", time=None,
-                       split=None, dt=0.5, test_share=0.3)
+    m2 = ColumnMapping(
+        measurements=("bend", "p"),
+        states=("fx", "tipx"),
+        configuration="setup",
+        time=None,
+        split=None,
+        dt=0.5,
+        test_share=0.3,
+    )
     frame.drop(columns="t").to_csv(tmp_path / "r2.csv", index=False)
     ds2 = read_tidy(tmp_path / "r2.csv", m2)
     assert ds2.get("b", "Test").length == 15
     np.testing.assert_allclose(ds2.get("b", "Train").time, 0.5 * np.arange(35))
 
 
-@pytest.mark.parametrize("fault, needle", [
-    ("shuffled", r"time column 't' runs backwards in configuration '(a|b)': row \d+ has t="),
-    ("duplicate", r"time column 't' repeats in configuration 'a': row 6 has t=0.25 after row 5 with t=0.25"),
-    ("backwards", r"time column 't' runs backwards in configuration 'a': row 6 has t=0.2 after row 5 with t=0.25"),
-])
+@pytest.mark.parametrize(
+    "fault, needle",
+    [
+        ("shuffled", r"time column 't' runs backwards in configuration '(a|b)': row \d+ has t="),
+        ("duplicate", r"time column 't' repeats in configuration 'a': row 6 has t=0.25 after row 5 with t=0.25"),
+        ("backwards", r"time column 't' runs backwards in configuration 'a': row 6 has t=0.2 after row 5 with t=0.25"),
+    ],
+)
 @pytest.mark.parametrize("split", [None, "split"])
 def test_tidy_time_must_increase_within_a_configuration(tmp_path, fault, needle, split):
     frame = tidy_frame_for(T=50)
@@ -418,7 +457,9 @@ def test_load_dataset_dispatch(tmp_path, monkeypatch):
     monkeypatch.delenv("DSVB_TRUST_PICKLE")
     write_tidy(ds, tmp_path / "psf.parquet")
     assert load_dataset(tmp_path).meta["format"] == "parquet"  # psf.parquet preferred, no trust needed
-    assert_same_recordings(load_dataset(tmp_path / "psf.parquet"), load_dataset(tmp_path / "new_soro_all.pkl", trust_pickle=True))
+    assert_same_recordings(
+        load_dataset(tmp_path / "psf.parquet"), load_dataset(tmp_path / "new_soro_all.pkl", trust_pickle=True)
+    )
     with pytest.raises(DataError, match="nothere.pkl"):
         load_dataset(tmp_path / "nothere.pkl")
     (tmp_path / "data.h5").write_bytes(b"")

@@ -27,13 +27,30 @@ def arm(tmp_path_factory):
 
 def test_report_per_configuration_and_scenario(arm, capsys):
     d, frame = arm
-    rc = describe.main([str(d / "arm.csv"), "--columns", str(d / "arm.toml"), "--source", *FREE, "--target", *LOADED,
-                        "--plot", str(d / "ranges.png")])
+    rc = describe.main(
+        [
+            str(d / "arm.csv"),
+            "--columns",
+            str(d / "arm.toml"),
+            "--source",
+            *FREE,
+            "--target",
+            *LOADED,
+            "--plot",
+            str(d / "ranges.png"),
+        ]
+    )
     out = capsys.readouterr().out
     assert rc == 0
     assert (d / "ranges.png").stat().st_size > 10_000 and "figure:" in out
-    for needle in ("rate (Hz)", "label coverage per state", "range per configuration", "tip_x [cm]",
-                   "outside free_12+free_23+free_13 Train (--scaling standard, minmax)", "outside free_12 Train (--scaling paper)"):
+    for needle in (
+        "rate (Hz)",
+        "label coverage per state",
+        "range per configuration",
+        "tip_x [cm]",
+        "outside free_12+free_23+free_13 Train (--scaling standard, minmax)",
+        "outside free_12 Train (--scaling paper)",
+    ):
         assert needle in out
     ds = read_tidy(d / "arm.csv", COLUMNS)
     samp = sampling_table(ds)
@@ -53,7 +70,9 @@ def test_report_per_configuration_and_scenario(arm, capsys):
     src = pd.concat([frame[frame.trial == c].iloc[: n_train[c]] for c in FREE])
     lab = tgt.tip_x.dropna()
     want_x = ((lab < src.tip_x.min()) | (lab > src.tip_x.max())).mean()
-    assert table.loc[("state", "tip_x [cm]"), "outside free_12+free_23+free_13 Train (--scaling standard, minmax)"] == pytest.approx(want_x)
+    assert table.loc[
+        ("state", "tip_x [cm]"), "outside free_12+free_23+free_13 Train (--scaling standard, minmax)"
+    ] == pytest.approx(want_x)
 
 
 def test_report_errors_are_one_line(tmp_path, capsys):
@@ -62,7 +81,10 @@ def test_report_errors_are_one_line(tmp_path, capsys):
     assert err.startswith("error:") and "nothing.csv" in err and "\n" not in err
 
 
-@pytest.mark.parametrize("text, want", [("100", (100.0, "samples")), ("8s", (8.0, "s")), ("2.5 s", (2.5, "s")), ("30 samples", (30.0, "samples"))])
+@pytest.mark.parametrize(
+    "text, want",
+    [("100", (100.0, "samples")), ("8s", (8.0, "s")), ("2.5 s", (2.5, "s")), ("30 samples", (30.0, "samples"))],
+)
 def test_parse_length(text, want):
     assert parse_length(text) == want
 
@@ -99,27 +121,90 @@ def test_irregular_sampling_is_reported_and_warned(tmp_path, capsys):
     assert describe.main([str(tmp_path / "arm.csv"), "--columns", str(tmp_path / "arm.toml")]) == 0
     cap = capsys.readouterr()
     assert "no (" in cap.out and "free_23 (Train): irregular sampling" in cap.err
-    rc = fit.main(["--data", str(tmp_path / "arm.csv"), "--columns", str(tmp_path / "arm.toml"), "--source", *FREE,
-                   "--target", *LOADED, "--method", "gru", "--preset", "smoke", "--epochs", "1", "--out", str(tmp_path / "run"),
-                   "--no-progress"])
+    rc = fit.main(
+        [
+            "--data",
+            str(tmp_path / "arm.csv"),
+            "--columns",
+            str(tmp_path / "arm.toml"),
+            "--source",
+            *FREE,
+            "--target",
+            *LOADED,
+            "--method",
+            "gru",
+            "--preset",
+            "smoke",
+            "--epochs",
+            "1",
+            "--out",
+            str(tmp_path / "run"),
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     err = capsys.readouterr().err
-    assert "warning: free_23 (Train): irregular sampling" in err and "warning: load_23 (Test): irregular sampling" in err
+    assert (
+        "warning: free_23 (Train): irregular sampling" in err and "warning: load_23 (Test): irregular sampling" in err
+    )
 
 
 def test_windows_in_seconds_reach_the_config(arm, capsys):
     d, _ = arm
     out = d / "sec"
-    rc = fit.main(["--data", str(d / "arm.csv"), "--columns", str(d / "arm.toml"), "--source", *FREE, "--target", *LOADED,
-                   "--method", "gru", "--preset", "smoke", "--epochs", "1", "--window", "2s", "--stride", "0.5s",
-                   "--eval-stride", "3", "--out", str(out), "--no-progress"])
+    rc = fit.main(
+        [
+            "--data",
+            str(d / "arm.csv"),
+            "--columns",
+            str(d / "arm.toml"),
+            "--source",
+            *FREE,
+            "--target",
+            *LOADED,
+            "--method",
+            "gru",
+            "--preset",
+            "smoke",
+            "--epochs",
+            "1",
+            "--window",
+            "2s",
+            "--stride",
+            "0.5s",
+            "--eval-stride",
+            "3",
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     train = json.loads((out / "config.json").read_text())["preset"]["train"]
     assert (train["seq_len"], train["stride"], train["eval_stride"]) == (24, 6, 3)  # 12 Hz
     assert "length 24 samples = 2 s" in capsys.readouterr().out
     # a window longer than the shortest configuration's split is refused, naming it
-    rc = fit.main(["--data", str(d / "arm.csv"), "--columns", str(d / "arm.toml"), "--source", *FREE, "--target", *LOADED,
-                   "--method", "gru", "--preset", "smoke", "--window", "5s", "--out", str(d / "long"), "--no-progress"])
+    rc = fit.main(
+        [
+            "--data",
+            str(d / "arm.csv"),
+            "--columns",
+            str(d / "arm.toml"),
+            "--source",
+            *FREE,
+            "--target",
+            *LOADED,
+            "--method",
+            "gru",
+            "--preset",
+            "smoke",
+            "--window",
+            "5s",
+            "--out",
+            str(d / "long"),
+            "--no-progress",
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 3 and "'free_12' (Test): 48 samples" in err and "shorter than the window length 60" in err
 

@@ -1,4 +1,5 @@
-"""The experiment grid (`python -m dsvb_pyro.experiment`) on the smoke preset: CSV, resume, failures, summary, figures."""
+"""The experiment grid (`python -m dsvb_pyro.experiment`) on the smoke preset: CSV, resume, failures, summary,
+figures."""
 
 import json
 import math
@@ -8,6 +9,7 @@ import pandas as pd
 import pytest
 
 from dsvb_pyro import experiment
+from dsvb_pyro.data.simulator import ensure_simulated
 from dsvb_pyro.experiments import ExperimentError
 from dsvb_pyro.experiments.executors import local_results
 from dsvb_pyro.experiments.figures import make_figures
@@ -17,10 +19,24 @@ from dsvb_pyro.experiments.run import run_one
 from dsvb_pyro.experiments.store import COLUMNS, append_rows, check_same_data, done_keys, read_runs, run_dir, runs_of
 from dsvb_pyro.experiments.tables import paper_table, ratio_table, summary_stem, write_summary
 from dsvb_pyro.methods import DSVB_PLUS_ALPHA
-from dsvb_pyro.data.simulator import ensure_simulated
 
-EXPECTED = {"scenario", "method", "seed", "domain", "rmse", "rmse_force", "rmse_markers", "rmse_force_phys",
-            "rmse_markers_phys", "preset", "target_label_s", "label_select", "labelled_share", "wall_s", "epochs"}
+EXPECTED = {
+    "scenario",
+    "method",
+    "seed",
+    "domain",
+    "rmse",
+    "rmse_force",
+    "rmse_markers",
+    "rmse_force_phys",
+    "rmse_markers_phys",
+    "preset",
+    "target_label_s",
+    "label_select",
+    "labelled_share",
+    "wall_s",
+    "epochs",
+}
 
 
 @pytest.fixture(scope="module")
@@ -28,10 +44,37 @@ def grid(tmp_path_factory):
     root = tmp_path_factory.mktemp("experiment")
     data = root / "data"
     ensure_simulated(data, train_len=600, test_len=200, progress=False)
-    paths = {"root": root, "data": data, "csv": root / "results" / "runs.csv", "out": root / "runs", "fig": root / "figures"}
-    argv = ["--scenarios", "1", "--methods", "gru", "dsvb-gru", "--seeds", "0", "--preset", "smoke", "--workers", "1",
-            "--csv", str(paths["csv"]), "--out", str(paths["out"]), "--figures", str(paths["fig"]), "--data", str(data),
-            "--no-progress", "--tsne-points", "60"]
+    paths = {
+        "root": root,
+        "data": data,
+        "csv": root / "results" / "runs.csv",
+        "out": root / "runs",
+        "fig": root / "figures",
+    }
+    argv = [
+        "--scenarios",
+        "1",
+        "--methods",
+        "gru",
+        "dsvb-gru",
+        "--seeds",
+        "0",
+        "--preset",
+        "smoke",
+        "--workers",
+        "1",
+        "--csv",
+        str(paths["csv"]),
+        "--out",
+        str(paths["out"]),
+        "--figures",
+        str(paths["fig"]),
+        "--data",
+        str(data),
+        "--no-progress",
+        "--tsne-points",
+        "60",
+    ]
     paths["argv"] = argv
     paths["rc"] = experiment.main(argv)
     return paths
@@ -43,9 +86,16 @@ def test_grid_writes_rows_histories_models_and_figures(grid):
     assert EXPECTED <= set(df.columns)
     assert len(df) == 4
     assert set(zip(df.method, df.domain)) == {(m, d) for m in ("gru", "dsvb-gru") for d in ("source", "target")}
-    assert (df.scenario == 1).all() and (df.seed == 0).all() and (df.preset == "smoke+scaling=paper").all() and (df.epochs == 2).all()
+    assert (
+        (df.scenario == 1).all()
+        and (df.seed == 0).all()
+        and (df.preset == "smoke+scaling=paper").all()
+        and (df.epochs == 2).all()
+    )
     assert (df.target_label_s == 0.0).all() and (df.label_select == "first").all() and (df.labelled_share == 0.0).all()
-    assert np.isfinite(df[["rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys", "wall_s"]].to_numpy()).all()
+    assert np.isfinite(
+        df[["rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys", "wall_s"]].to_numpy()
+    ).all()
     for m in ("gru", "dsvb-gru"):
         d = run_dir(grid["out"], "smoke+scaling=paper", 1, m, 0)
         hist = json.loads((d / "history.json").read_text())
@@ -86,7 +136,10 @@ def test_runs_on_other_data_are_not_added_to_the_csv(grid, tmp_path, capsys):
     argv = [a if a != str(grid["csv"]) else str(older) for a in grid["argv"]] + ["--no-figures"]
     assert experiment.main(argv) == 3
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and f"holds runs on data of simulator 1.1.0; these data are simulator {SIMULATOR_VERSION}" in err[0]
+    assert (
+        len(err) == 1
+        and f"holds runs on data of simulator 1.1.0; these data are simulator {SIMULATOR_VERSION}" in err[0]
+    )
     df.drop(columns="simulator").to_csv(older, index=False)  # a CSV of dsvb_pyro < 0.3.0 cannot tell
     assert experiment.main(argv) == 3
     assert "unknown (rows written before dsvb_pyro 0.3.0)" in capsys.readouterr().err
@@ -101,8 +154,17 @@ def test_runs_on_other_data_are_not_added_to_the_csv(grid, tmp_path, capsys):
 def test_failed_run_is_reported_and_the_grid_goes_on(grid, capsys):
     csv = grid["root"] / "fail" / "runs.csv"
     out = grid["root"] / "fail_runs"
-    res = run_grid([1], ["no-such-method", "gru"], [3], preset="smoke", workers=1, csv_path=csv, out=out,
-                              data=grid["data"], progress=False)
+    res = run_grid(
+        [1],
+        ["no-such-method", "gru"],
+        [3],
+        preset="smoke",
+        workers=1,
+        csv_path=csv,
+        out=out,
+        data=grid["data"],
+        progress=False,
+    )
     assert res["failed"] == ["S1 no-such-method seed 3"] and res["done"] == 1
     df = pd.read_csv(csv)
     assert set(df.method) == {"gru"} and len(df) == 2
@@ -119,8 +181,15 @@ def test_interrupting_the_local_pool_ends_its_workers(grid, tmp_path):
     import time
 
     before = set(mp.active_children())
-    long = {"scenario": 1, "method": "dsvb-gru", "seed": 0, "preset": "smoke+epochs=500", "data": str(grid["data"]),
-            "dir": str(tmp_path / "long"), "workers": 2}
+    long = {
+        "scenario": 1,
+        "method": "dsvb-gru",
+        "seed": 0,
+        "preset": "smoke+epochs=500",
+        "data": str(grid["data"]),
+        "dir": str(tmp_path / "long"),
+        "workers": 2,
+    }
     bad = {**long, "method": "no-such-method", "dir": str(tmp_path / "bad")}
     runs = local_results([long, bad], 2)
     sp, res = next(runs)  # the bad run fails at once, while the long one trains
@@ -138,14 +207,17 @@ def test_interrupting_the_local_pool_ends_its_workers(grid, tmp_path):
 
 
 def test_figures_draw_the_runs_the_csv_lists(grid, tmp_path):
-    """The figures' runs come from the CSV: its (method, seed) per scenario; saved runs it does not list are not drawn."""
+    """The figures' runs come from the CSV: its (method, seed) per scenario; saved runs it does not list are not
+    drawn."""
     df = pd.read_csv(grid["csv"])
     assert runs_of(df, "smoke+scaling=paper", 1) == {"dsvb-gru": [0], "gru": [0]}
     assert runs_of(df, "smoke+scaling=paper", 2) == {} and runs_of(df, "fast", 1) == {}
     said = []
     empty = tmp_path / "empty_runs.csv"
     df.iloc[:0].to_csv(empty, index=False)
-    written = make_figures(empty, grid["out"], tmp_path / "fig", "smoke+scaling=paper", [1], grid["data"], say=said.append)
+    written = make_figures(
+        empty, grid["out"], tmp_path / "fig", "smoke+scaling=paper", [1], grid["data"], say=said.append
+    )
     assert written == [] and "Fig. 3 and t-SNE skipped" in said[0]
 
 
@@ -156,9 +228,22 @@ def test_summary_mean_std_and_ratios_match_hand_computation(tmp_path):
         ("dsvb-gru", "source"): [0.11, 0.13, 0.15],
         ("dsvb-gru", "target"): [0.15, 0.18, 0.12],
     }
-    rows = [{"scenario": 2, "method": m, "seed": s, "domain": d, "rmse": v, "rmse_force": v / 2, "rmse_markers": v,
-             "preset": "fast", "wall_s": 10.0, "epochs": 25}
-            for (m, d), vs in vals.items() for s, v in enumerate(vs)]
+    rows = [
+        {
+            "scenario": 2,
+            "method": m,
+            "seed": s,
+            "domain": d,
+            "rmse": v,
+            "rmse_force": v / 2,
+            "rmse_markers": v,
+            "preset": "fast",
+            "wall_s": 10.0,
+            "epochs": 25,
+        }
+        for (m, d), vs in vals.items()
+        for s, v in enumerate(vs)
+    ]
     csv = tmp_path / "runs.csv"
     append_rows(csv, rows)
     s = write_summary(csv)
@@ -189,8 +274,11 @@ def test_a_dsvb_plus_row_of_an_older_version_is_alpha_10_and_not_a_finished_alph
     from dsvb_pyro.experiments.grid import grid_specs
     from dsvb_pyro.experiments.store import run_alpha
 
-    rows = [{"scenario": 1, "method": "dsvb+-gru", "seed": 0, "domain": d, "rmse": 0.1, "preset": "fast", "version": v}
-            for v in ("0.3.3",) for d in ("source", "target")]
+    rows = [
+        {"scenario": 1, "method": "dsvb+-gru", "seed": 0, "domain": d, "rmse": 0.1, "preset": "fast", "version": v}
+        for v in ("0.3.3",)
+        for d in ("source", "target")
+    ]
     csv = tmp_path / "runs.csv"
     append_rows(csv, rows)
     assert set(read_runs(csv)["alpha"]) == {10.0}
@@ -230,7 +318,9 @@ def test_grid_scaling_and_windows_name_the_preset_column(tmp_path):
     args = build_parser().parse_args(["--window", "50", "--stride", "5", "--eval-stride", "2"])
     assert _window_settings(args) == {"seq_len": 50, "stride": 5, "eval_stride": 2}
     ensure_simulated(tmp_path / "d", train_len=300, test_len=100, progress=False)
-    args = build_parser().parse_args(["--window", "8s", "--stride", "1s", "--data", str(tmp_path / "d"), "--no-progress"])
+    args = build_parser().parse_args(
+        ["--window", "8s", "--stride", "1s", "--data", str(tmp_path / "d"), "--no-progress"]
+    )
     assert _window_settings(args) == {"seq_len": 80, "stride": 10}  # the PSF is sampled at 10 Hz
 
 
@@ -310,9 +400,19 @@ def test_ray_executor_gives_the_local_executors_rows(grid, tmp_path):
     """--executor ray: each run a Ray task on a local Ray (2 CPUs); the driver writes the CSV; same rows as local."""
     pytest.importorskip("ray", reason="the ray extra is not installed (pip install -e '.[ray]'); CI installs it")
     csv = tmp_path / "ray_runs.csv"
-    res = run_grid([1], ["gru", "dsvb-gru"], [0], preset="smoke+scaling=paper", workers=2, csv_path=csv,
-                              out=tmp_path / "runs", data=grid["data"], progress=False, executor="ray",
-                              ray_options={"num_cpus": 2, "object_store_memory": 100 * 2**20})
+    res = run_grid(
+        [1],
+        ["gru", "dsvb-gru"],
+        [0],
+        preset="smoke+scaling=paper",
+        workers=2,
+        csv_path=csv,
+        out=tmp_path / "runs",
+        data=grid["data"],
+        progress=False,
+        executor="ray",
+        ray_options={"num_cpus": 2, "object_store_memory": 100 * 2**20},
+    )
     assert res["done"] == 2 and not res["failed"]
     key = ["method", "domain"]
     ours = pd.read_csv(csv).sort_values(key).reset_index(drop=True)
@@ -320,23 +420,55 @@ def test_ray_executor_gives_the_local_executors_rows(grid, tmp_path):
     metrics = ["rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys"]
     pd.testing.assert_frame_equal(ours[key + metrics + ["epochs"]], local[key + metrics + ["epochs"]])
     # resuming skips what the CSV holds, whichever executor wrote it
-    again = run_grid([1], ["gru", "dsvb-gru"], [0], preset="smoke+scaling=paper", workers=2, csv_path=csv,
-                                out=tmp_path / "runs", data=grid["data"], progress=False, executor="ray",
-                                ray_options={"num_cpus": 2, "object_store_memory": 100 * 2**20})
+    again = run_grid(
+        [1],
+        ["gru", "dsvb-gru"],
+        [0],
+        preset="smoke+scaling=paper",
+        workers=2,
+        csv_path=csv,
+        out=tmp_path / "runs",
+        data=grid["data"],
+        progress=False,
+        executor="ray",
+        ray_options={"num_cpus": 2, "object_store_memory": 100 * 2**20},
+    )
     assert again["done"] == 0 and again["skipped"] == 2
 
 
 def test_ray_options_need_the_ray_executor(capsys):
-    rc = experiment.main(["--preset", "smoke", "--scenarios", "1", "--methods", "gru", "--seeds", "0", "--gpus-per-task", "1",
-                          "--csv", "/nonexistent/x.csv", "--no-figures"])
+    rc = experiment.main(
+        [
+            "--preset",
+            "smoke",
+            "--scenarios",
+            "1",
+            "--methods",
+            "gru",
+            "--seeds",
+            "0",
+            "--gpus-per-task",
+            "1",
+            "--csv",
+            "/nonexistent/x.csv",
+            "--no-figures",
+        ]
+    )
     assert rc == 3 and "need --executor ray" in capsys.readouterr().err
 
 
 def test_dsvb_plus_is_dsvb_with_labels_on_the_encoder_mean(grid, tmp_path):
     from dsvb_pyro.estimator import Estimator
 
-    spec = {"scenario": 1, "method": "dsvb+-gru", "seed": 0, "preset": "smoke+scaling=paper", "data": str(grid["data"]),
-            "dir": str(tmp_path / "plus"), "workers": 1}
+    spec = {
+        "scenario": 1,
+        "method": "dsvb+-gru",
+        "seed": 0,
+        "preset": "smoke+scaling=paper",
+        "data": str(grid["data"]),
+        "dir": str(tmp_path / "plus"),
+        "workers": 1,
+    }
     res = run_one(spec)
     assert "rows" in res, res.get("error")
     assert [r["method"] for r in res["rows"]] == ["dsvb+-gru", "dsvb+-gru"]
@@ -350,17 +482,46 @@ def test_set_takes_precedence_over_the_method_own_setting(grid, tmp_path, capsys
     method's alpha; an override that would make a method another one is refused before any run starts."""
     from dsvb_pyro.estimator import Estimator
 
-    spec = {"scenario": 1, "method": "dsvb+-gru", "seed": 0, "preset": "smoke+posterior_label_weight=3.0+scaling=paper",
-            "data": str(grid["data"]), "dir": str(tmp_path / "alpha3"), "workers": 1}
+    spec = {
+        "scenario": 1,
+        "method": "dsvb+-gru",
+        "seed": 0,
+        "preset": "smoke+posterior_label_weight=3.0+scaling=paper",
+        "data": str(grid["data"]),
+        "dir": str(tmp_path / "alpha3"),
+        "workers": 1,
+    }
     res = run_one(spec)
     assert "rows" in res, res.get("error")
     loaded = Estimator.load(tmp_path / "alpha3")
     assert loaded.label == "dsvb+-gru" and loaded.net.posterior_label_weight == 3.0 != DSVB_PLUS_ALPHA
-    for setting, method, trained in (("adv_weight=10", "dsvb-gru-nodat", "dsvb-gru"),
-                                     ("posterior_label_weight=0", "dsvb+-gru", "dsvb-gru")):
-        rc = experiment.main(["--preset", "smoke", "--scenarios", "1", "--methods", "gru", method, "--seeds", "0",
-                              "--set", setting, "--csv", str(tmp_path / "x.csv"), "--data", str(grid["data"]),
-                              "--out", str(tmp_path / "refused"), "--no-figures", "--no-progress"])
+    for setting, method, trained in (
+        ("adv_weight=10", "dsvb-gru-nodat", "dsvb-gru"),
+        ("posterior_label_weight=0", "dsvb+-gru", "dsvb-gru"),
+    ):
+        rc = experiment.main(
+            [
+                "--preset",
+                "smoke",
+                "--scenarios",
+                "1",
+                "--methods",
+                "gru",
+                method,
+                "--seeds",
+                "0",
+                "--set",
+                setting,
+                "--csv",
+                str(tmp_path / "x.csv"),
+                "--data",
+                str(grid["data"]),
+                "--out",
+                str(tmp_path / "refused"),
+                "--no-figures",
+                "--no-progress",
+            ]
+        )
         err = capsys.readouterr().err
         assert rc == 3 and f"would train {method} as {trained}" in err, err
     assert not (tmp_path / "x.csv").exists() and not (tmp_path / "refused").exists()
@@ -369,12 +530,20 @@ def test_set_takes_precedence_over_the_method_own_setting(grid, tmp_path, capsys
 def test_labelled_seconds_and_selection_are_columns_of_their_own(grid, tmp_path):
     """A run given target labels records the budget and the selection as columns; a CSV written before
     those columns existed gets them, on reading, from the preset label that names the same settings."""
-    spec = {"scenario": 1, "method": "gru", "seed": 0,
-            "preset": "smoke+labelled_share=0.25+label_select=random+scaling=paper+target_label_s=5.0",
-            "data": str(grid["data"]), "dir": str(tmp_path / "labelled"), "workers": 1}
+    spec = {
+        "scenario": 1,
+        "method": "gru",
+        "seed": 0,
+        "preset": "smoke+labelled_share=0.25+label_select=random+scaling=paper+target_label_s=5.0",
+        "data": str(grid["data"]),
+        "dir": str(tmp_path / "labelled"),
+        "workers": 1,
+    }
     res = run_one(spec)
     assert "rows" in res, res.get("error")
-    assert {(r["target_label_s"], r["label_select"], r["labelled_share"]) for r in res["rows"]} == {(5.0, "random", 0.25)}
+    assert {(r["target_label_s"], r["label_select"], r["labelled_share"]) for r in res["rows"]} == {
+        (5.0, "random", 0.25)
+    }
     csv = tmp_path / "new.csv"
     append_rows(csv, res["rows"])
     assert list(pd.read_csv(csv).columns) == list(COLUMNS)
@@ -388,12 +557,25 @@ def test_labelled_seconds_and_selection_are_columns_of_their_own(grid, tmp_path)
 
 
 def _grid_row(scenario, method, seed, domain, seconds, force, markers, share=0.0, select="first"):
-    preset = ("fast" + (f"+label_select={select}" if select != "first" else "")
-              + (f"+labelled_share={share}" if share else "") + "+scaling=standard"
-              + (f"+target_label_s={seconds:.1f}" if seconds else ""))
-    return {"scenario": scenario, "method": method, "seed": seed, "domain": domain, "preset": preset,
-            "target_label_s": float(seconds), "label_select": select, "labelled_share": share,
-            "rmse_force_phys": force, "rmse_markers_phys": markers}
+    preset = (
+        "fast"
+        + (f"+label_select={select}" if select != "first" else "")
+        + (f"+labelled_share={share}" if share else "")
+        + "+scaling=standard"
+        + (f"+target_label_s={seconds:.1f}" if seconds else "")
+    )
+    return {
+        "scenario": scenario,
+        "method": method,
+        "seed": seed,
+        "domain": domain,
+        "preset": preset,
+        "target_label_s": float(seconds),
+        "label_select": select,
+        "labelled_share": share,
+        "rmse_force_phys": force,
+        "rmse_markers_phys": markers,
+    }
 
 
 def test_label_efficiency_report_computes_gaps_and_ratios_from_the_rows(tmp_path):
@@ -428,10 +610,18 @@ def test_label_efficiency_report_computes_gaps_and_ratios_from_the_rows(tmp_path
     gaps = table[table["select"] == "first"].set_index("method")
     # force: zero-shot GRU 1.0, oracle 0.2; DSVB+ 0.3 closes (1.0 - 0.3) / 0.8 of the gap; the best GRU is the
     # GRU with a labelled share on the forces (0.4), the plain GRU on the markers (6.0)
-    assert gaps.loc["dsvb+-gru", "force gap closed"] == "88 %" and gaps.loc["gru, labelled_share=0.25", "force gap closed"] == "75 %"
+    assert (
+        gaps.loc["dsvb+-gru", "force gap closed"] == "88 %"
+        and gaps.loc["gru, labelled_share=0.25", "force gap closed"] == "75 %"
+    )
     assert float(gaps.loc["dsvb+-gru", "force / best GRU"]) == pytest.approx(0.3 / 0.4, abs=0.005)
     assert float(gaps.loc["dsvb+-gru", "markers / best GRU"]) == pytest.approx(4.0 / 6.0, abs=0.005)
-    assert le.main(["--csv", str(csv), "--figure", str(tmp_path / "le.png"), "--selection-figure", str(tmp_path / "sel.png")]) == 0
+    assert (
+        le.main(
+            ["--csv", str(csv), "--figure", str(tmp_path / "le.png"), "--selection-figure", str(tmp_path / "sel.png")]
+        )
+        == 0
+    )
     assert (tmp_path / "le.png").stat().st_size > 1000 and (tmp_path / "sel.png").stat().st_size > 1000
     # coverage: only the rows that record it, in per cent, mean +- sd over seeds
     df = pd.DataFrame(rows)
@@ -513,23 +703,37 @@ def test_appending_to_a_csv_without_the_coverage_columns_widens_it(grid, tmp_pat
     pd.testing.assert_frame_equal(after.iloc[:-1][list(before.columns)], before, check_dtype=False)
 
 
-@pytest.mark.parametrize("preset, first_preset", [
-    ("smoke+scaling=paper", "smoke+scaling=paper"),
-    # labels after pretraining: the first stage is the zero-shot run of the preset without the label settings
-    ("smoke+adapt_epochs=2+pretrain_labels=False+scaling=paper+target_label_s=5.0", "smoke+scaling=paper"),
-])
-def test_adapted_dsvb_starts_from_the_finished_dsvb_run_of_the_same_cell(grid, tmp_path, monkeypatch, preset, first_preset):
+@pytest.mark.parametrize(
+    "preset, first_preset",
+    [
+        ("smoke+scaling=paper", "smoke+scaling=paper"),
+        # labels after pretraining: the first stage is the zero-shot run of the preset without the label settings
+        ("smoke+adapt_epochs=2+pretrain_labels=False+scaling=paper+target_label_s=5.0", "smoke+scaling=paper"),
+    ],
+)
+def test_adapted_dsvb_starts_from_the_finished_dsvb_run_of_the_same_cell(
+    grid, tmp_path, monkeypatch, preset, first_preset
+):
     """dsvb+-gru-ft after dsvb+-gru in the same grid folder resumes from that run's last checkpoint instead
     of training its first stage again, and gives the rows of a dsvb+-gru-ft run that trained it itself."""
     from dsvb_pyro.training import dsvb_plan, regressor_plan  # noqa: F401
 
     steps = []
     original = dsvb_plan.DSVBPlan.train_step
-    monkeypatch.setattr(dsvb_plan.DSVBPlan, "train_step", lambda self, b: steps.append(self.adversarial) or original(self, b))
+    monkeypatch.setattr(
+        dsvb_plan.DSVBPlan, "train_step", lambda self, b: steps.append(self.adversarial) or original(self, b)
+    )
 
     def run(out, method, preset=preset):
-        spec = {"scenario": 1, "method": method, "seed": 0, "preset": preset, "data": str(grid["data"]),
-                "dir": str(run_dir(out, preset, 1, method, 0)), "workers": 1}
+        spec = {
+            "scenario": 1,
+            "method": method,
+            "seed": 0,
+            "preset": preset,
+            "data": str(grid["data"]),
+            "dir": str(run_dir(out, preset, 1, method, 0)),
+            "workers": 1,
+        }
         res = run_one(spec)
         assert "rows" in res, res.get("error")
         return pd.DataFrame(res["rows"])
@@ -541,7 +745,15 @@ def test_adapted_dsvb_starts_from_the_finished_dsvb_run_of_the_same_cell(grid, t
     steps.clear()
     alone = run(tmp_path / "b", "dsvb+-gru-ft")
     assert any(steps) and not all(steps)  # both stages
-    cols = ["domain", "rmse", "rmse_force_phys", "rmse_markers_phys", "coverage90_force", "coverage90_markers", "epochs"]
+    cols = [
+        "domain",
+        "rmse",
+        "rmse_force_phys",
+        "rmse_markers_phys",
+        "coverage90_force",
+        "coverage90_markers",
+        "epochs",
+    ]
     pd.testing.assert_frame_equal(reused[cols], alone[cols])
 
 
@@ -556,8 +768,17 @@ def test_gru_gets_the_seconds_the_adapted_dsvb_labels_after_pretraining(grid, tm
 
     def run(out, method, preset=preset):
         d = run_dir(out, preset, 1, method, 0)
-        res = run_one({"scenario": 1, "method": method, "seed": 0, "preset": preset, "data": str(grid["data"]),
-                       "dir": str(d), "workers": 1})
+        res = run_one(
+            {
+                "scenario": 1,
+                "method": method,
+                "seed": 0,
+                "preset": preset,
+                "data": str(grid["data"]),
+                "dir": str(d),
+                "workers": 1,
+            }
+        )
         return res, d
 
     res, _ = run(tmp_path, "dsvb+-gru", "smoke+scaling=paper")
@@ -592,11 +813,15 @@ def test_adaptation_probe_trains_only_what_its_variant_names(grid, capsys):
 
     probe.fit = spy
     try:
-        result = probe.main([str(run), "--data", str(grid["data"]), "--variant", "encoder", "--epochs", "1", "--lr", "1e-2"])
+        result = probe.main(
+            [str(run), "--data", str(grid["data"]), "--variant", "encoder", "--epochs", "1", "--lr", "1e-2"]
+        )
     finally:
         probe.fit = original
     assert result["windows"] > 0 and set(result["after"]) == {"source", "target"}
-    assert any(moved[k] for k in moved if k.startswith("encoder.")) and not any(moved[k] for k in moved if not k.startswith("encoder."))
+    assert any(moved[k] for k in moved if k.startswith("encoder.")) and not any(
+        moved[k] for k in moved if not k.startswith("encoder.")
+    )
     with pytest.raises(SystemExit, match="no target window holds a label"):
         probe.main([str(run), "--data", str(grid["data"]), "--variant", "labelled", "--epochs", "1"])
 

@@ -129,12 +129,17 @@ def test_segments_tile_the_recording():
     assert bounds[0] == (0, 20) and bounds[-1] == (80, 95) and all(b == c for (_, b), (c, _) in zip(bounds, bounds[1:]))
 
 
-@pytest.mark.parametrize("kw, needle", [
-    ({"seconds": 0.0}, "positive number of seconds"), ({"seconds": float("nan")}, "positive number"),
-    ({"select": "best"}, "first, random, uncertain, diverse"), ({"select": "uncertain"}, "uncertainty score"),
-    ({"select": "diverse"}, "diverse label selection needs an uncertainty score"),
-    ({"segment_s": -1.0}, "segment length"),
-])
+@pytest.mark.parametrize(
+    "kw, needle",
+    [
+        ({"seconds": 0.0}, "positive number of seconds"),
+        ({"seconds": float("nan")}, "positive number"),
+        ({"select": "best"}, "first, random, uncertain, diverse"),
+        ({"select": "uncertain"}, "uncertainty score"),
+        ({"select": "diverse"}, "diverse label selection needs an uncertainty score"),
+        ({"segment_s": -1.0}, "segment length"),
+    ],
+)
 def test_bad_settings_are_refused(kw, needle):
     args = {"seconds": 10.0, "select": "first", **kw}
     with pytest.raises(DataError, match=needle):
@@ -187,7 +192,11 @@ def test_uncertain_labels_follow_the_posterior_std_after_half_the_epochs(smoke_d
     import dsvb_pyro.training.pipeline as pipeline
     from dsvb_pyro.estimator import Estimator
 
-    prep = pipeline.prepare(smoke_data, get_scenario(1), _preset(epochs=2, target_label_s=5.0, label_select="uncertain", label_segment_s=5.0))
+    prep = pipeline.prepare(
+        smoke_data,
+        get_scenario(1),
+        _preset(epochs=2, target_label_s=5.0, label_select="uncertain", label_segment_s=5.0),
+    )
     assert prep.target_labels is None and not prep.windows.mask[prep.windows.domain == 0].any()
     seen, feats, real = {}, {}, pipeline.posterior_scores
 
@@ -215,9 +224,11 @@ def test_uncertain_labels_follow_the_posterior_std_after_half_the_epochs(smoke_d
     assert set(seen) == set(prep.scenario.target)
     warm = prep.preset.train.seq_len - prep.preset.train.eval_stride  # samples of the first window with less memory
     assert all(np.isnan(v[:warm]).all() and np.all(v[warm:] > 0) for v in seen.values())
-    rec = smoke_data.get("rand_rand_60", "Train")  # the diverse selection's features: posterior mean state, scaled measurements
+    rec = smoke_data.get(
+        "rand_rand_60", "Train"
+    )  # the diverse selection's features: posterior mean state, scaled measurements
     assert feats["rand_rand_60"].shape == (rec.length, smoke_data.n_x + smoke_data.n_y)
-    np.testing.assert_allclose(feats["rand_rand_60"][:, smoke_data.n_x:], prep.scalers.y.transform(rec.y), rtol=1e-6)
+    np.testing.assert_allclose(feats["rand_rand_60"][:, smoke_data.n_x :], prep.scalers.y.transform(rec.y), rtol=1e-6)
     gru = Estimator("gru").fit_prepared(prep, progress=False)  # now with the same labels
     assert gru.meta["target_labels"] == model.meta["target_labels"]
 
@@ -228,8 +239,8 @@ def test_gru_ft_pretrains_on_the_source_alone_then_fine_tunes_on_the_labelled_ta
     import torch
 
     from dsvb_pyro.estimator import Estimator
-    from dsvb_pyro.training.pipeline import prepare
     from dsvb_pyro.training.loop import load_checkpoint
+    from dsvb_pyro.training.pipeline import prepare
 
     with pytest.raises(DataError, match="gru-ft fine-tunes on labelled target seconds"):
         Estimator("gru-ft").fit_prepared(prepare(smoke_data, get_scenario(1), _preset()), progress=False)
@@ -256,8 +267,8 @@ def test_labelled_share_brings_the_labelled_target_windows_into_every_batch(smok
     labels (far more than their share of the pool); gru-ft's target-only second stage trains as before; the
     fit command refuses the option without labelled target seconds."""
     from dsvb_pyro import fit as fit_cli
-    from dsvb_pyro.training import dsvb_plan, regressor_plan  # noqa: F401
     from dsvb_pyro.estimator import Estimator
+    from dsvb_pyro.training import dsvb_plan, regressor_plan  # noqa: F401
     from dsvb_pyro.training.pipeline import prepare
 
     prep = prepare(smoke_data, get_scenario(1), _preset(target_label_s=6.0, labelled_share=0.25))
@@ -270,6 +281,7 @@ def test_labelled_share_brings_the_labelled_target_windows_into_every_batch(smok
             has = batch["mask"].flatten(1).any(dim=1) & (batch["domain"] == 0)
             shares.append((int(has.sum()), len(has)))
             return original(self, batch)
+
         return wrapped
 
     monkeypatch.setattr(dsvb_plan.DSVBPlan, "train_step", spy(dsvb_plan.DSVBPlan.train_step))
@@ -295,11 +307,10 @@ def test_dsvb_ft_trains_as_dsvb_then_adapts_on_every_target_window(smoke_data, t
     import torch
     from pyro.infer import TraceMeanField_ELBO
 
-
-    from dsvb_pyro.training import dsvb_plan, regressor_plan  # noqa: F401
     from dsvb_pyro.estimator import Estimator
-    from dsvb_pyro.training.pipeline import prepare
+    from dsvb_pyro.training import dsvb_plan, regressor_plan  # noqa: F401
     from dsvb_pyro.training.loop import load_checkpoint, seed_everything
+    from dsvb_pyro.training.pipeline import prepare
 
     prep = prepare(smoke_data, get_scenario(1), _preset(target_label_s=6.0, adapt_epochs=4, adapt_lr=5e-3))
     w = prep.windows
@@ -310,6 +321,7 @@ def test_dsvb_ft_trains_as_dsvb_then_adapts_on_every_target_window(smoke_data, t
         def wrapped(self, batch):
             seen.append((bool(self.adversarial), batch["domain"].sum().item(), len(batch["domain"])))
             return original(self, batch)
+
         return wrapped
 
     monkeypatch.setattr(dsvb_plan.DSVBPlan, "train_step", spy(dsvb_plan.DSVBPlan.train_step))
@@ -333,11 +345,14 @@ def test_dsvb_ft_trains_as_dsvb_then_adapts_on_every_target_window(smoke_data, t
         seed_everything(0)
         b = {k: torch.as_tensor(v) for k, v in (("y", target.y), ("x", target.x), ("mask", target.mask))}
         with torch.no_grad():
-            return float(TraceMeanField_ELBO().differentiable_loss(est.net.model, est.net.guide, b["y"], b["x"], b["mask"], None))
+            return float(
+                TraceMeanField_ELBO().differentiable_loss(est.net.model, est.net.guide, b["y"], b["x"], b["mask"], None)
+            )
 
     assert target_loss(ft) < target_loss(plain)
-    zero = Estimator("dsvb+-gru-ft", seed=1).fit_prepared(prepare(smoke_data, get_scenario(1), _preset(adapt_epochs=1)),
-                                                          progress=False)
+    zero = Estimator("dsvb+-gru-ft", seed=1).fit_prepared(
+        prepare(smoke_data, get_scenario(1), _preset(adapt_epochs=1)), progress=False
+    )
     assert zero.meta["epochs_completed"] == 3 and "target_labels" not in zero.meta
 
 
@@ -349,14 +364,16 @@ def test_labels_after_pretraining_enter_in_the_adaptation_alone(smoke_data, tmp_
     import torch
 
     import dsvb_pyro.estimator as estimator
-    from dsvb_pyro.training import dsvb_plan, regressor_plan  # noqa: F401
     from dsvb_pyro.estimator import Estimator
-    from dsvb_pyro.training.pipeline import prepare
+    from dsvb_pyro.training import dsvb_plan, regressor_plan  # noqa: F401
     from dsvb_pyro.training.loop import load_checkpoint
+    from dsvb_pyro.training.pipeline import prepare
 
     over = dict(target_label_s=5.0, label_select=select, label_segment_s=5.0, adapt_epochs=2)
     prep = prepare(smoke_data, get_scenario(1), _preset(pretrain_labels=False, **over))
-    zero_shot = Estimator("dsvb+-gru", seed=3).fit_prepared(prepare(smoke_data, get_scenario(1), _preset()), progress=False)
+    zero_shot = Estimator("dsvb+-gru", seed=3).fit_prepared(
+        prepare(smoke_data, get_scenario(1), _preset()), progress=False
+    )
     scored, real = [], estimator.posterior_scores
 
     def scores(model, p):  # which weights chose the labels
@@ -369,6 +386,7 @@ def test_labels_after_pretraining_enter_in_the_adaptation_alone(smoke_data, tmp_
         def wrapped(self, batch):
             labelled_batches.append((bool(self.adversarial), bool(batch["mask"][batch["domain"] == 0].any())))
             return original(self, batch)
+
         return wrapped
 
     monkeypatch.setattr(estimator, "posterior_scores", scores)

@@ -57,8 +57,26 @@ def test_fit_label_scale_and_lr_schedule_reach_the_saved_model(tmp_path):
     from dsvb_pyro import fit
 
     out = tmp_path / "run"
-    assert fit.main(["--preset", "smoke", "--epochs", "1", "--no-progress", "--out", str(out), "--method", "dsvb",
-                     "--label-scale", "0.2", "--lr-schedule", "cosine"]) == 0
+    assert (
+        fit.main(
+            [
+                "--preset",
+                "smoke",
+                "--epochs",
+                "1",
+                "--no-progress",
+                "--out",
+                str(out),
+                "--method",
+                "dsvb",
+                "--label-scale",
+                "0.2",
+                "--lr-schedule",
+                "cosine",
+            ]
+        )
+        == 0
+    )
     loaded = Estimator.load(out / "dsvb-gru")
     assert loaded.preset.train.label_scale == 0.2 and loaded.net.label_scale == 0.2
     assert loaded.preset.train.lr_schedule == "cosine"
@@ -71,8 +89,21 @@ def test_fit_labels_after_pretraining_for_the_adapted_dsvb_only(tmp_path, capsys
 
     out = tmp_path / "run"
     args = ["--preset", "smoke", "--epochs", "1", "--no-progress", "--out", str(out)]
-    assert fit.main([*args, "--method", "dsvb+-ft", "--target-labels", "3", "--label-select", "uncertain",
-                     "--labels-after-pretraining"]) == 0
+    assert (
+        fit.main(
+            [
+                *args,
+                "--method",
+                "dsvb+-ft",
+                "--target-labels",
+                "3",
+                "--label-select",
+                "uncertain",
+                "--labels-after-pretraining",
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     assert "uncertain (chosen after the zero-shot first stage of dsvb+-ft)" in printed
     model = Estimator.load(out / "dsvb+-gru-ft")
@@ -80,5 +111,7 @@ def test_fit_labels_after_pretraining_for_the_adapted_dsvb_only(tmp_path, capsys
     assert json.loads((out / "metrics.json").read_text())["results"]["dsvb+-gru-ft"]
     assert fit.main([*args, "--method", "dsvb+-ft", "--labels-after-pretraining", "--overwrite"]) == 3
     assert "--labels-after-pretraining needs --target-labels" in capsys.readouterr().err
-    assert fit.main([*args, "--method", "gru", "--target-labels", "3", "--labels-after-pretraining", "--overwrite"]) == 3
+    assert (
+        fit.main([*args, "--method", "gru", "--target-labels", "3", "--labels-after-pretraining", "--overwrite"]) == 3
+    )
     assert "changes dsvb+-ft only" in capsys.readouterr().err

@@ -1,7 +1,9 @@
 """The equations of the paper, checked on the Pyro model and guide."""
 
+import contextlib
 import copy
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pyro
@@ -12,12 +14,22 @@ from pyro.infer import Predictive, TraceMeanField_ELBO
 from torch.distributions import kl_divergence
 
 from dsvb_pyro.config import ModelConfig, TrainConfig
+from dsvb_pyro.models import native as native_loops_module
+from dsvb_pyro.models.discriminator import domain_bce
 from dsvb_pyro.models.distributions import PathNormal, SequentialPrior
 from dsvb_pyro.models.dsvb import DSVB, reference_loss
-from dsvb_pyro.models.discriminator import domain_bce
 from dsvb_pyro.training.dsvb_plan import DSVBPlan
 
-SMALL = ModelConfig(hidden=16, y_encoding=(8,), x_encoding=(8,), prior=(16,), encoder=(16, 16), decoder=(16, 8), disc_hidden=16, disc_fnn=(16,))
+SMALL = ModelConfig(
+    hidden=16,
+    y_encoding=(8,),
+    x_encoding=(8,),
+    prior=(16,),
+    encoder=(16, 16),
+    decoder=(16, 8),
+    disc_hidden=16,
+    disc_fnn=(16,),
+)
 N_Y, N_X, B, T = 2, 5, 6, 12
 
 
@@ -92,8 +104,9 @@ def naive_filter(vrnn, y, eps):
     x_prev, y_prev = torch.zeros(y.shape[0], vrnn.n_x, dtype=y.dtype), torch.zeros_like(y[:, 0])
     out = []
     for n in range(y.shape[1]):
-        state, h, loc, scale, x_prev = vrnn.step(state, vrnn.phi_y(y_prev), vrnn.phi_x(x_prev), vrnn.phi_y(y[:, n]),
-                                                 None if eps is None else eps[:, n])
+        state, h, loc, scale, x_prev = vrnn.step(
+            state, vrnn.phi_y(y_prev), vrnn.phi_x(x_prev), vrnn.phi_y(y[:, n]), None if eps is None else eps[:, n]
+        )
         y_prev = y[:, n]
         out.append((loc, scale, x_prev, h))
     return [torch.stack(v, 1) for v in zip(*out)]
@@ -103,7 +116,8 @@ def naive_filter(vrnn, y, eps):
 @pytest.mark.parametrize("encoder", [(16, 16), ()])
 @pytest.mark.parametrize("sample", [True, False])
 def test_fast_filter_equals_the_plain_recursion(batch, rnn, encoder, sample):
-    """VRNN.filter's rearranged loop (precomputed y-parts, merged products) is the same function, to float64 rounding."""
+    """VRNN.filter's rearranged loop (precomputed y-parts, merged products) is the same function, to float64
+    rounding."""
     torch.manual_seed(0)
     net = DSVB(N_Y, N_X, ModelConfig(**{**SMALL.__dict__, "rnn": rnn, "encoder": encoder})).double()
     y = batch[0].double()
@@ -139,7 +153,9 @@ def test_trace_mean_field_elbo_is_the_paper_objective(batch, decoder_memory):
         mu_y, sd_y = net.vrnn.likelihood_along(path, h)
         loglik = (-0.5 * (torch.log(2 * np.pi * sd_y**2) + (y - mu_y) ** 2 / sd_y**2)).sum()
         neg_kl = paper_eq9_neg_kl(mu_q, sd_q, mu_p, sd_p).sum()
-        label_ll = torch.where(mask, -0.5 * (torch.log(2 * np.pi * sd_p**2) + (labels - mu_p) ** 2 / sd_p**2), 0.0).sum()
+        label_ll = torch.where(
+            mask, -0.5 * (torch.log(2 * np.pi * sd_p**2) + (labels - mu_p) ** 2 / sd_p**2), 0.0
+        ).sum()
         bce = domain_bce(net.discriminator(path), domain).sum()
         expected = -(loglik + neg_kl + label_ll + 0.7 * bce)
         assert torch.allclose(loss, expected, rtol=1e-9)
@@ -181,6 +197,7 @@ def test_training_elbo_scores_a_latent_without_analytic_kl_by_sampling():
     """Where a latent site has no registered KL (here a Student-t guide against a Normal prior), MeanFieldELBO
     falls back to Pyro's densities and gives TraceMeanField_ELBO's sampled estimate."""
     import pyro.distributions as dist
+
     from dsvb_pyro.models.elbo import MeanFieldELBO
 
     def model():
@@ -234,7 +251,9 @@ def test_decoder_without_memory_depends_on_the_state_only(batch):
     torch.manual_seed(0)
     paper = DSVB(N_Y, N_X, SMALL).vrnn
     assert not torch.allclose(paper.likelihood_along(x, h1)[0], paper.likelihood_along(x, h2)[0])
-    gen = sensor.generate(y, B, T, generator=torch.Generator().manual_seed(1))  # ancestral sampling uses the same decoder
+    gen = sensor.generate(
+        y, B, T, generator=torch.Generator().manual_seed(1)
+    )  # ancestral sampling uses the same decoder
     assert torch.allclose(gen["y_loc"], sensor.likelihood_along(gen["x"], h2)[0])
 
 
@@ -402,13 +421,24 @@ def test_recovers_state_of_linear_gaussian_system():
     T = 25
     x_tr, y_tr = _linear_gaussian(512, T, seed=1)
     x_te, y_te = _linear_gaussian(256, T, seed=2)
-    cfg = ModelConfig(hidden=16, y_encoding=(8,), x_encoding=(8,), prior=(16,), encoder=(16,), decoder=(16,), disc_hidden=8, disc_fnn=(8,))
+    cfg = ModelConfig(
+        hidden=16,
+        y_encoding=(8,),
+        x_encoding=(8,),
+        prior=(16,),
+        encoder=(16,),
+        decoder=(16,),
+        disc_hidden=8,
+        disc_fnn=(8,),
+    )
     m = DSVBPlan(1, 1, cfg, TrainConfig(adv_weight=0.0, lr=1e-2))
     tensors = lambda a: torch.as_tensor(a[..., None], dtype=torch.float32)  # noqa: E731
     Y, X = tensors(y_tr), tensors(x_tr)
-    for step in range(250):
+    for _ in range(250):
         idx = torch.randint(0, 512, (64,))
-        m.train_step({"y": Y[idx], "x": X[idx], "mask": torch.ones_like(X[idx], dtype=torch.bool), "domain": torch.ones(64)})
+        m.train_step(
+            {"y": Y[idx], "x": X[idx], "mask": torch.ones_like(X[idx], dtype=torch.bool), "domain": torch.ones(64)}
+        )
     est = m.predict(tensors(y_te))[..., 0].numpy()
     rmse = float(np.sqrt(((est - x_te) ** 2).mean()))
     _, kf_pred = _kalman_rmse(x_te, y_te)
@@ -449,7 +479,7 @@ def test_discriminator_step_reusing_the_adversarial_gradient_equals_a_separate_s
         m.net.double()
         m.reuse_adversarial_gradients = reuse
         calls = []
-        m.net.discriminator.register_forward_hook(lambda *_: calls.append(1))
+        m.net.discriminator.register_forward_hook(lambda *_, calls=calls: calls.append(1))
         logs = []
         for i in range(3):
             torch.manual_seed(10 + i)
@@ -462,3 +492,300 @@ def test_discriminator_step_reusing_the_adversarial_gradient_equals_a_separate_s
         assert all(abs(la[k] - lb[k]) <= 1e-10 * (1 + abs(lb[k])) for k in la), (la, lb)
     for a, c in zip(params_a, params_b):
         torch.testing.assert_close(a, c, rtol=1e-10, atol=1e-12)
+
+
+# ------------------------------------------------------------------ fused training path
+
+
+def _values_and_grads(net, params, fn, *grad_weights):
+    """fn() -> tuple of tensors; returns their values and the gradients of sum(out * weight) w.r.t. params."""
+    for p in params:
+        p.grad = None
+    out = fn()
+    sum((o * w).sum() for o, w in zip(out, grad_weights)).backward()
+    return [o.detach() for o in out], [torch.zeros_like(p) if p.grad is None else p.grad.clone() for p in params]
+
+
+def _use_native(native, monkeypatch):
+    """DSVB_NATIVE=1: the compiled step loops (skip where they cannot be built); 0: their Python twins."""
+    monkeypatch.setenv("DSVB_NATIVE", native)
+    if native == "1" and native_loops_module.native_loops() is None:
+        pytest.skip(f"compiled loops unavailable: {native_loops_module.native_status()['error']}")
+
+
+@pytest.mark.parametrize("native", ["1", "0"])
+@pytest.mark.parametrize("rnn", ["gru", "lstm"])
+@pytest.mark.parametrize("encoder,x_encoding", [((16, 16), (8,)), ((), (8, 6)), ((16,), (8,))])
+@pytest.mark.parametrize("sample", [True, False])
+def test_fused_filter_equals_the_plain_filter_values_and_gradients(
+    batch, rnn, encoder, x_encoding, sample, native, monkeypatch
+):
+    """_FusedFilter (hand-written backward) against the plain autograd loop, float64: outputs and every gradient."""
+    _use_native(native, monkeypatch)
+    torch.manual_seed(0)
+    cfg = dataclasses.replace(SMALL, rnn=rnn, encoder=encoder, x_encoding=x_encoding)
+    net = DSVB(N_Y, N_X, cfg).double()
+    y = batch[0].double().requires_grad_()
+    g = torch.Generator().manual_seed(7)
+    weights = [torch.randn(B, T, d, dtype=torch.float64, generator=g) for d in (N_X, N_X, N_X, SMALL.hidden)]
+    params = [*net.vrnn.parameters(), y]
+    results = [
+        _values_and_grads(
+            net, params, lambda f=f: net.vrnn.filter(y, sample, torch.Generator().manual_seed(5), fused=f), *weights
+        )
+        for f in (True, False)
+    ]
+    (v_fused, g_fused), (v_plain, g_plain) = results
+    for a, b in zip(v_fused + g_fused, v_plain + g_plain):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+    assert any(p.abs().sum() > 0 for p in g_fused)
+
+
+@pytest.mark.parametrize("native", ["1", "0"])
+def test_fused_discriminator_equals_nn_gru_values_and_gradients(native, monkeypatch):
+    _use_native(native, monkeypatch)
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL).double()
+    x = torch.rand(B, T, N_X, dtype=torch.float64, requires_grad=True)
+    w = torch.randn(B, T, dtype=torch.float64)
+    params = [*net.discriminator.parameters(), x]
+    (v1, g1), (v2, g2) = (
+        _values_and_grads(net, params, lambda f=f: (net.discriminator(x, fused=f),), w) for f in (True, False)
+    )
+    for a, b in zip(v1 + g1, v2 + g2):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+
+
+def test_fused_path_is_used_by_default_and_dsvb_fused_0_falls_back(batch, monkeypatch):
+    """DSVB_FUSED=0 forces the plain autograd recursions; both give the same SVI loss and gradients."""
+    y, labels, mask, domain = batch
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL).double()
+    args = [t.double() if t.is_floating_point() else t for t in (y, labels, mask, domain)]
+    runs = {}
+    for env in ("1", "0"):
+        monkeypatch.setenv("DSVB_FUSED", env)
+        out = net.vrnn.filter(args[0])
+        names = {type(o.grad_fn).__name__ for o in out} | {type(o.grad_fn.next_functions[0][0]).__name__ for o in out}
+        assert ("_FusedFilterBackward" in names) == (env == "1"), names
+        runs[env] = _loss_and_grads(net, *args)
+    torch.testing.assert_close(runs["1"][0], runs["0"][0], rtol=1e-10, atol=0)
+    for a, b in zip(runs["1"][1], runs["0"][1]):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+
+
+def test_compiled_loops_fall_back_to_python_loops_when_compiling_fails(batch, monkeypatch, tmp_path):
+    """No compiler (load_inline raises): a warning, then the Python loops, same values; DSVB_NATIVE=0 skips
+    compiling."""
+    import torch.utils.cpp_extension as cpp
+
+    def no_compiler(*args, **kwargs):
+        raise RuntimeError("no C++ compiler")
+
+    monkeypatch.setenv("DSVB_NATIVE", "1")
+    monkeypatch.setenv("DSVB_CACHE", str(tmp_path))  # an empty cache: the loops must be built
+    monkeypatch.setattr(cpp, "load_inline", no_compiler)
+    for key, value in {"tried": False, "module": None, "seconds": None, "error": None}.items():
+        monkeypatch.setitem(native_loops_module._NATIVE, key, value)
+    with pytest.warns(UserWarning, match="compiled step loops are unavailable"):
+        assert native_loops_module.native_loops() is None
+    assert (
+        not native_loops_module.native_status()["loaded"]
+        and "no C++ compiler" in native_loops_module.native_status()["error"]
+    )
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL).double()
+    y = batch[0].double()
+    out = net.vrnn.filter(y, generator=torch.Generator().manual_seed(5))
+    assert out[0].grad_fn.next_functions[0][0].native is None  # the Python loops ran
+    plain = net.vrnn.filter(y, generator=torch.Generator().manual_seed(5), fused=False)
+    for a, b in zip(out, plain):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+    monkeypatch.setenv("DSVB_NATIVE", "0")
+    monkeypatch.setitem(native_loops_module._NATIVE, "tried", False)
+    assert (
+        native_loops_module.native_loops() is None and native_loops_module._NATIVE["tried"] is False
+    )  # not even tried
+
+
+def test_compiled_loops_are_used_for_the_gru_memory_where_available(batch, monkeypatch):
+    _use_native("1", monkeypatch)
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL)
+    out = net.vrnn.filter(batch[0])
+    assert out[0].grad_fn.next_functions[0][0].native is not None
+    assert net.discriminator.rnn is not None and native_loops_module.native_status()["loaded"]
+
+
+@contextlib.contextmanager
+def _torch_threads(n):
+    """torch's intra-op thread count set to `n` inside the block, restored after it."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_row_blocks_one_per_thread_aligned_and_never_empty(monkeypatch):
+    from dsvb_pyro.models import fused
+
+    with _torch_threads(2):
+        assert (
+            fused.row_blocks(128) == [0, 64, 128]
+            and fused.row_blocks(70) == [0, 32, 70]
+            and fused.row_blocks(100) == [0, 64, 100]
+        )
+        assert fused.row_blocks(63) == [0, 63]  # too few rows for two blocks of 32: whole
+    with _torch_threads(3):
+        assert fused.row_blocks(100) == [0, 32, 64, 100] and fused.row_blocks(1024) == [0, 352, 672, 1024]
+    with _torch_threads(1):
+        assert fused.row_blocks(1024) == [0, 1024]
+    monkeypatch.setattr(fused, "ROWS_PER_THREAD", 2)
+    monkeypatch.setattr(fused, "ROW_ALIGN", 1)
+    with _torch_threads(3):
+        assert (
+            fused.row_blocks(7) == [0, 2, 4, 7] and fused.row_blocks(5) == [0, 2, 5] and fused.row_blocks(3) == [0, 3]
+        )
+
+
+def _filter_and_discriminator(net, y, x, g, fused_path=True):
+    """Values and gradients (every parameter, y and x) of the filter and the discriminator on (y, x)."""
+    B = y.shape[0]
+    weights = [torch.randn(B, T, d, dtype=y.dtype, generator=g) for d in (N_X, N_X, N_X, SMALL.hidden)]
+    params = [*net.vrnn.parameters(), y]
+    v1, g1 = _values_and_grads(
+        net, params, lambda: net.vrnn.filter(y, True, torch.Generator().manual_seed(5), fused=fused_path), *weights
+    )
+    w = torch.randn(B, T, dtype=y.dtype, generator=g)
+    v2, g2 = _values_and_grads(
+        net, [*net.discriminator.parameters(), x], lambda: (net.discriminator(x, fused=fused_path),), w
+    )
+    return v1 + g1 + v2 + g2
+
+
+def _parallel_loops_or_skip(monkeypatch):
+    _use_native("1", monkeypatch)
+    if not native_loops_module.native_status()["parallel"]:
+        pytest.skip("the compiled loops were built without OpenMP: row blocks run in turn")
+
+
+@pytest.mark.parametrize("rows", [7, 9])
+def test_compiled_loops_over_parallel_row_blocks_equal_the_plain_recursion(rows, monkeypatch):
+    """Several threads, each running its block of batch rows through the whole loop (uneven blocks too):
+    the filter and the discriminator's GRU equal the plain recursion, values and every gradient, float64."""
+    from dsvb_pyro.models import fused
+
+    _parallel_loops_or_skip(monkeypatch)
+    monkeypatch.setattr(fused, "ROWS_PER_THREAD", 2)
+    monkeypatch.setattr(fused, "ROW_ALIGN", 1)
+    with _torch_threads(3):
+        assert len(fused.row_blocks(rows)) == 4
+        torch.manual_seed(0)
+        net = DSVB(N_Y, N_X, SMALL).double()
+        g = torch.Generator().manual_seed(11)
+        y = torch.rand(rows, T, N_Y, dtype=torch.float64, generator=g).requires_grad_()
+        x = torch.rand(rows, T, N_X, dtype=torch.float64, generator=g, requires_grad=True)
+        blocks = _filter_and_discriminator(net, y, x, torch.Generator().manual_seed(2))
+        plain = _filter_and_discriminator(net, y, x, torch.Generator().manual_seed(2), fused_path=False)
+    for a, b in zip(blocks, plain):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+
+
+def test_compiled_loops_without_openmp_build_the_serial_loops(monkeypatch):
+    """A compiler without OpenMP: the same loops are built without it (row blocks in turn), no warning."""
+    built = []
+
+    def build(name, flags):
+        built.append(name)
+        if "-fopenmp" in flags:
+            raise RuntimeError("unsupported option '-fopenmp'")
+        return "serial module"
+
+    monkeypatch.setenv("DSVB_NATIVE", "1")
+    monkeypatch.setattr(native_loops_module, "_load_or_build", build)
+    for key, value in {"tried": False, "module": None, "seconds": None, "error": None, "parallel": False}.items():
+        monkeypatch.setitem(native_loops_module._NATIVE, key, value)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert native_loops_module.native_loops() == "serial module"
+    status = native_loops_module.native_status()
+    assert status["loaded"] and not status["parallel"] and status["error"] is None
+    assert built == ["dsvb_fused_loops", "dsvb_fused_loops_serial"]
+
+
+def test_compiled_loops_are_built_once_and_every_later_process_loads_them(monkeypatch, tmp_path):
+    """The build is cached by torch and source: a new process (as in a new virtual environment with the same
+    torch) loads the module from the cache, and says nothing about building."""
+    import subprocess
+    import sys
+
+    _use_native("1", monkeypatch)
+    cached = sorted(native_loops_module.cache_dir().glob("dsvb_fused_loops*.so"))
+    assert cached, native_loops_module.cache_dir()
+    code = (
+        "import time; t = time.time(); from dsvb_pyro.models.native import native_loops, native_status; "
+        "m = native_loops(); print(native_status()['loaded'], round(time.time() - t, 1))"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**__import__("os").environ, "DSVB_NATIVE": "1"},
+    )
+    assert r.stdout.split()[0] == "True", r.stderr
+    assert "building" not in r.stderr and float(r.stdout.split()[1]) < 30, (r.stdout, r.stderr)
+
+
+def test_the_first_build_is_announced_with_its_time(monkeypatch, tmp_path, capsys):
+    """A build (here a stand-in compiler) says so on stderr, before and after, and lands in the cache."""
+    import torch.utils.cpp_extension as cpp
+
+    def compiler(name, *args, build_directory=None, **kwargs):
+        (Path(build_directory) / f"{name}.so").write_bytes(b"\x7fELF")
+        return "built module"
+
+    monkeypatch.setenv("DSVB_CACHE", str(tmp_path))
+    monkeypatch.setattr(cpp, "load_inline", compiler)
+    assert native_loops_module._load_or_build("dsvb_test_loops", ("-fopenmp",)) == "built module"
+    err = capsys.readouterr().err
+    assert "building the compiled step loops once" in err and "built the compiled step loops in" in err
+    assert list(native_loops_module.cache_dir().glob("dsvb_test_loops-*.so"))
+
+
+def test_fused_path_with_two_particles_equals_the_plain_path(batch, monkeypatch):
+    """Two guide runs alive before one backward (num_particles=2): the reused buffers do not mix them up."""
+    y, labels, mask, domain = (t.double() if t.is_floating_point() else t for t in batch)
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL).double()
+    runs = {}
+    for env in ("1", "0"):
+        monkeypatch.setenv("DSVB_FUSED", env)
+        net.zero_grad()
+        torch.manual_seed(5)
+        loss = TraceMeanField_ELBO(num_particles=2).differentiable_loss(net.model, net.guide, y, labels, mask, domain)
+        loss.backward()
+        runs[env] = (loss.detach(), [p.grad.clone() for p in net.vrnn.parameters()])
+    torch.testing.assert_close(runs["1"][0], runs["0"][0], rtol=1e-10, atol=0)
+    for a, b in zip(runs["1"][1], runs["0"][1]):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("native", ["1", "0"])
+def test_fused_filter_and_discriminator_equal_the_plain_ones_in_float32(batch, native, monkeypatch):
+    """In training's own precision the fast path is the plain recursion to float32 tolerance (rtol 1e-5)."""
+    _use_native(native, monkeypatch)
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL)
+    y = batch[0]
+    fast = net.vrnn.filter(y, generator=torch.Generator().manual_seed(5), fused=True)
+    plain = net.vrnn.filter(y, generator=torch.Generator().manual_seed(5), fused=False)
+    for a, b in zip(fast, plain):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(
+        net.discriminator(fast[2], fused=True), net.discriminator(fast[2], fused=False), rtol=1e-5, atol=1e-6
+    )

@@ -9,7 +9,7 @@ nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
-ORDER = ("01_simulated_finger.ipynb", "02_fit_dsvb.ipynb", "03_posterior_predictive_checks.ipynb")
+ORDER = ("01_simulated_finger.ipynb", "02_fit_dsvb.ipynb", "03_posterior_predictive_checks.ipynb", "04_walkthrough.ipynb")
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +32,9 @@ def test_notebooks_are_committed_with_the_outputs_of_a_run():
         nb = nbformat.read(NOTEBOOKS / name, as_version=4)
         code = [c for c in nb.cells if c.cell_type == "code"]
         outputs = [o for c in code for o in c.get("outputs", [])]
-        assert [c.get("execution_count") for c in code] == list(range(1, len(code) + 1)), f"{name}: not run top to bottom"
+        assert [c.get("execution_count") for c in code] == list(range(1, len(code) + 1)), (
+            f"{name}: not run top to bottom"
+        )
         assert not [o for o in outputs if o.get("output_type") == "error"], f"{name}: stored with an error"
         assert any("image/png" in o.get("data", {}) for o in outputs), f"{name}: no figure in the stored outputs"
 
@@ -41,6 +43,10 @@ def test_notebooks_are_committed_with_the_outputs_of_a_run():
 def test_notebook_runs_on_smoke_preset(name, notebook_env):
     nb = nbformat.read(NOTEBOOKS / name, as_version=4)
     # nbclient's per-cell timeout guards against a hang; a wall-clock limit would be flaky on a shared machine.
-    nbclient.NotebookClient(nb, timeout=120, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOKS)}}).execute()
-    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if o.get("output_type") == "error"]
+    nbclient.NotebookClient(
+        nb, timeout=120, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOKS)}}
+    ).execute()
+    errors = [
+        o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if o.get("output_type") == "error"
+    ]
     assert not errors

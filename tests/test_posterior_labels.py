@@ -1,4 +1,5 @@
-"""Labels supervising the posterior too (`posterior_label_weight`, alpha): the term its equation says, and nothing where masked."""
+"""Labels supervising the posterior too (`posterior_label_weight`, alpha): the term its equation says, and nothing
+where masked."""
 
 import dataclasses
 
@@ -9,7 +10,9 @@ from pyro.infer import TraceMeanField_ELBO
 from dsvb_pyro.config import ModelConfig, TrainConfig
 from dsvb_pyro.models.dsvb import DSVB, reference_loss
 
-SMALL = ModelConfig(hidden=8, y_encoding=(4,), x_encoding=(4,), prior=(8,), encoder=(8,), decoder=(8,), disc_hidden=8, disc_fnn=(8,))
+SMALL = ModelConfig(
+    hidden=8, y_encoding=(4,), x_encoding=(4,), prior=(8,), encoder=(8,), decoder=(8,), disc_hidden=8, disc_fnn=(8,)
+)
 B, T, N_Y, N_X = 6, 7, 2, 3
 
 

@@ -6,14 +6,14 @@ import json
 import numpy as np
 import pytest
 import torch
-
 from _smoke import smoke_data, smoke_run
+
 from dsvb_pyro import ppc
-from dsvb_pyro.evaluation import calibration, predictive
-from dsvb_pyro.evaluation.arviz_export import import_arviz
 from dsvb_pyro.data.io import load_dataset
 from dsvb_pyro.data.schema import Recording
 from dsvb_pyro.estimator import Estimator
+from dsvb_pyro.evaluation import calibration, predictive
+from dsvb_pyro.evaluation.arviz_export import import_arviz
 
 
 # ---------------------------------------------------------------------------- on a smoke checkpoint
@@ -137,13 +137,31 @@ def test_cli_refuses_data_that_changed_since_training(run_dir, tmp_path, capsys)
 
 @pytest.fixture(scope="module")
 def two_models_idata(run_dir, tmp_path_factory):
-    """InferenceData of the smoke DSVB-GRU and of a smoke DSVB-LSTM fitted on the same data, on the same test windows."""
+    """InferenceData of the smoke DSVB-GRU and of a smoke DSVB-LSTM fitted on the same data, on the same test
+    windows."""
     from dsvb_pyro import fit
     from dsvb_pyro.evaluation.arviz_export import to_inference_data
 
     other = tmp_path_factory.mktemp("lstm_run") / "run"
     data = smoke_data(tmp_path_factory)
-    assert fit.main(["--preset", "smoke", "--method", "dsvb", "--rnn", "lstm", "--data", str(data), "--out", str(other), "--no-progress"]) == 0
+    assert (
+        fit.main(
+            [
+                "--preset",
+                "smoke",
+                "--method",
+                "dsvb",
+                "--rnn",
+                "lstm",
+                "--data",
+                str(data),
+                "--out",
+                str(other),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     ds = load_dataset(data)
     out = {}
     for name, model_dir in (("gru", run_dir / "dsvb-gru"), ("lstm", other / "dsvb-lstm")):
@@ -186,7 +204,13 @@ def test_log_likelihood_group_for_loo_and_compare(two_models_idata, cli_out, tmp
     assert set(table.index) == {"a", "b"} and np.isfinite(table["elpd_loo"]).all()
     # the CLI's netCDF carries the group too
     saved = az.from_netcdf(str(cli_out / "ppc.nc"))
-    assert "log_likelihood" in saved.groups() and saved.log_likelihood["y"].dims == ("chain", "draw", "window", "time", "measurement")
+    assert "log_likelihood" in saved.groups() and saved.log_likelihood["y"].dims == (
+        "chain",
+        "draw",
+        "window",
+        "time",
+        "measurement",
+    )
 
 
 def test_model_folders_are_found_by_label_in_fit_and_grid_layouts(tmp_path):
@@ -194,7 +218,14 @@ def test_model_folders_are_found_by_label_in_fit_and_grid_layouts(tmp_path):
     a grid's seed folder: its sibling seeds are other runs of the same method, not baselines."""
     from dsvb_pyro.evaluation.checkpoint import find_model_dirs
 
-    for sub in ("run/dsvb+-gru", "run/gru", "run/oracle-gru", "run/notes", "grid/dsvb+-gru/seed0", "grid/dsvb+-gru/seed1"):
+    for sub in (
+        "run/dsvb+-gru",
+        "run/gru",
+        "run/oracle-gru",
+        "run/notes",
+        "grid/dsvb+-gru/seed0",
+        "grid/dsvb+-gru/seed1",
+    ):
         (tmp_path / sub).mkdir(parents=True)
         (tmp_path / sub / "model.pt").write_bytes(b"")
     dsvb, baselines = find_model_dirs(tmp_path / "run")

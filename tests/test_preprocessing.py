@@ -10,8 +10,8 @@ from dsvb_pyro.data import (
     DomainMixBatchSampler,
     MinMaxScaler,
     Recording,
-    StandardScaler,
     RobotDataset,
+    StandardScaler,
     WindowDataset,
     WindowSet,
     build_windows,
@@ -215,7 +215,7 @@ def test_validation_split_source_only_disjoint():
     train, val = validation_split(ws, share=0.1)
     assert (val.domain == 1).all() and len(val) == 2 * round(0.1 * 111)
     assert train.n_target == ws.n_target  # targets untouched
-    for k, cfg in enumerate(sc.source):
+    for k in range(len(sc.source)):
         vs = val.start[val.config == k]
         ts = train.start[train.config == k]
         assert vs.min() == ts.max() + 10  # contiguous block at the end, overlapping windows dropped
@@ -304,7 +304,10 @@ def test_sampler_gives_labelled_target_windows_their_share():
     labelled = np.zeros(400, bool)
     labelled[100:110] = True
     plain = list(DomainMixBatchSampler(domain, 20, target_share=0.5, seed=3))
-    assert list(DomainMixBatchSampler(domain, 20, target_share=0.5, seed=3, labelled=labelled, labelled_share=0.0)) == plain
+    assert (
+        list(DomainMixBatchSampler(domain, 20, target_share=0.5, seed=3, labelled=labelled, labelled_share=0.0))
+        == plain
+    )
     mixed = DomainMixBatchSampler(domain, 20, target_share=0.5, seed=3, labelled=labelled, labelled_share=0.25)
     assert (mixed.n_source_per_batch, mixed.n_target_per_batch, mixed.n_labelled_per_batch) == (10, 5, 5)
     batches = list(mixed)
@@ -314,7 +317,9 @@ def test_sampler_gives_labelled_target_windows_their_share():
     for k in range(5):
         assert sorted(tail[10 * k : 10 * k + 10]) == list(range(100, 110))
     # Baselines: source + labelled target windows, no target share
-    base = DomainMixBatchSampler(domain[:110], 20, target_share=0.0, seed=3, labelled=labelled[:110], labelled_share=0.25)
+    base = DomainMixBatchSampler(
+        domain[:110], 20, target_share=0.0, seed=3, labelled=labelled[:110], labelled_share=0.25
+    )
     assert (base.n_source_per_batch, base.n_labelled_per_batch) == (15, 5) and len(base) == 7
     assert all((domain[:110][b] == 0).sum() == 5 for b in base)
     with pytest.raises(DataError, match="labelled_share"):

@@ -11,11 +11,10 @@ import sys
 
 import pandas as pd
 import pytest
+from _plain_gru import plain_gru_rmse
 
 from dsvb_pyro.data.columns import ColumnMapping
 from dsvb_pyro.data.toy_arm import COLUMNS, FREE, LOADED, columns_toml, toy_arm_frame
-
-from _plain_gru import plain_gru_rmse
 
 EPOCHS, WINDOW, STRIDE = 40, 24, 2  # the same for the package's GRU and the plain one
 
@@ -29,11 +28,38 @@ def arm(tmp_path_factory):
 
 
 def fit(d, out, *extra):
-    args = ["--data", "arm.csv", "--columns", "arm.toml", "--source", *FREE, "--target", *LOADED, "--preset", "fast",
-            "--epochs", str(EPOCHS), "--window", str(WINDOW), "--stride", str(STRIDE), "--seed", "0", "--out", out,
-            "--no-progress", *extra]
-    r = subprocess.run([sys.executable, "-m", "dsvb_pyro.fit", *args], cwd=d, capture_output=True, text=True, timeout=600,
-                       env={"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin", "HOME": str(d)})
+    args = [
+        "--data",
+        "arm.csv",
+        "--columns",
+        "arm.toml",
+        "--source",
+        *FREE,
+        "--target",
+        *LOADED,
+        "--preset",
+        "fast",
+        "--epochs",
+        str(EPOCHS),
+        "--window",
+        str(WINDOW),
+        "--stride",
+        str(STRIDE),
+        "--seed",
+        "0",
+        "--out",
+        out,
+        "--no-progress",
+        *extra,
+    ]
+    r = subprocess.run(
+        [sys.executable, "-m", "dsvb_pyro.fit", *args],
+        cwd=d,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin", "HOME": str(d)},
+    )
     assert r.returncode == 0, r.stderr
     return r, json.loads((d / out / "metrics.json").read_text())["results"]
 
@@ -51,8 +77,18 @@ def test_the_toml_says_what_the_module_says():
 
 def test_default_gru_matches_a_plain_torch_gru_and_the_oracle_is_no_worse(arm, default_run):
     r, results = default_run
-    plain = plain_gru_rmse(pd.read_csv(arm / "arm.csv"), "trial", COLUMNS.measurements, COLUMNS.states, FREE, LOADED,
-                           epochs=EPOCHS, window=WINDOW, stride=STRIDE, seed=0)
+    plain = plain_gru_rmse(
+        pd.read_csv(arm / "arm.csv"),
+        "trial",
+        COLUMNS.measurements,
+        COLUMNS.states,
+        FREE,
+        LOADED,
+        epochs=EPOCHS,
+        window=WINDOW,
+        stride=STRIDE,
+        seed=0,
+    )
     for domain in ("source", "target"):
         ours = results["gru"][domain]["rmse_tip_phys"]
         assert ours <= 1.15 * plain[domain], (domain, ours, plain[domain])

@@ -24,7 +24,9 @@ def test_coverage_of_calibrated_gaussian():
     mask = np.zeros(4000, bool)
     mask[:10] = True
     inside = (np.abs(truth) <= 1.6448536) | ~mask
-    assert scores.gaussian_coverage(np.zeros(4000), np.ones(4000), truth, 0.9, mask) == pytest.approx(inside[mask].mean())
+    assert scores.gaussian_coverage(np.zeros(4000), np.ones(4000), truth, 0.9, mask) == pytest.approx(
+        inside[mask].mean()
+    )
 
 
 def test_crps_and_nll_known_values():
@@ -127,5 +129,7 @@ def test_one_scoring_loop_for_samples_gaussians_and_points():
     assert g["crps"] == scores.gaussian_crps(loc[:, 2], scale[:, 2], truth[:, 2], mask[:, 2])
     p = scores.score_groups(scores.PointForecast(loc), truth, mask, groups, units)[0]
     assert np.isnan([p["cover50"], p["cover90"], p["cover95"], p["nll"]]).all()
-    assert p["crps"] == pytest.approx(np.abs(truth[:, idx][m]).mean()) and p["rmse"] == pytest.approx(np.sqrt((truth[:, idx][m] ** 2).mean()))
+    assert p["crps"] == pytest.approx(np.abs(truth[:, idx][m]).mean()) and p["rmse"] == pytest.approx(
+        np.sqrt((truth[:, idx][m] ** 2).mean())
+    )
     assert scores.unit_of(units, (0, 2)) == "mixed"

@@ -40,7 +40,9 @@ def ds() -> RobotDataset:
 @pytest.fixture(scope="module")
 def long_contact() -> RobotDataset:
     """Five minutes of each contact configuration: enough for contact statistics."""
-    return simulate_psf(seed=3, train_len=3000, test_len=10, configurations=[c for c in PSF_CONFIGURATIONS if "_free_" not in c])
+    return simulate_psf(
+        seed=3, train_len=3000, test_len=10, configurations=[c for c in PSF_CONFIGURATIONS if "_free_" not in c]
+    )
 
 
 def _markers(rec):
@@ -171,7 +173,6 @@ def test_no_marker_penetrates_the_bulb(ds, long_contact):
                 assert d[on].min(axis=1).max() < reach + SEG
 
 
-
 def test_surface_contact_wanders_along_the_finger(long_contact):
     P = PSFParams()
     rec = long_contact.get("rand_rand_60", "Train")
@@ -201,7 +202,9 @@ def test_hysteresis_loop_area_grows_with_actuation_speed():
     assert areas[0] > 100.0  # a real loop, not numerical noise (kPa * deg)
     assert areas[0] < areas[1] < areas[2]
     # without viscoelasticity and damping-free-ish settings the loop nearly closes
-    P0 = dataclasses.replace(PSFParams(), maxwell_fast_ratio=0.0, maxwell_slow_ratio=0.0, relaxation_time_s=0.05, channel_lag_tip_s=0.0)
+    P0 = dataclasses.replace(
+        PSFParams(), maxwell_fast_ratio=0.0, maxwell_slow_ratio=0.0, relaxation_time_s=0.05, channel_lag_tip_s=0.0
+    )
     assert _loop_area(40.0, P0) < 0.25 * areas[0]
 
 
@@ -233,7 +236,9 @@ def test_recording_does_not_depend_on_other_configurations(ds):
 
 
 def test_output_independent_of_internal_step(ds):
-    fine = simulate_psf(seed=0, train_len=TRAIN, test_len=TEST, params=dataclasses.replace(PSFParams(), internal_dt_s=0.005))
+    fine = simulate_psf(
+        seed=0, train_len=TRAIN, test_len=TEST, params=dataclasses.replace(PSFParams(), internal_dt_s=0.005)
+    )
     for k, rec in ds.recordings.items():
         other = fine.recordings[k]
         dm = np.abs(_markers(rec) - _markers(other))
@@ -290,7 +295,12 @@ def test_params_validation():
 def test_stable_at_range_edges():
     """Stiff contact, little damping, fastest relaxation: still finite and bounded."""
     P = dataclasses.replace(
-        PSFParams(), hertz_stiffness_n_per_mm15=20.0, hertz_damping_ns_per_mm15=0.0, relaxation_time_s=0.05, lag_inflate_s=0.02, rand_ramp_s=0.0
+        PSFParams(),
+        hertz_stiffness_n_per_mm15=20.0,
+        hertz_damping_ns_per_mm15=0.0,
+        relaxation_time_s=0.05,
+        lag_inflate_s=0.02,
+        rand_ramp_s=0.0,
     )
     d = simulate_psf(seed=1, train_len=300, test_len=10, params=P, configurations=["rand_tip_30", "rand_rand_60"])
     for rec in d.recordings.values():
@@ -344,14 +354,23 @@ def test_orifice_channels_make_the_lag_along_the_finger_rate_dependent():
             out.append(v - p_j[0, 0])
         return np.array(out)
 
-    slow = np.linspace(0.0, 20.0, 1001)  # 2 kPa/s for 10 s: steady lag tau r = 1 kPa laminar, (tau r)^2 / p_ref = 0.1 kPa orifice
+    slow = np.linspace(
+        0.0, 20.0, 1001
+    )  # 2 kPa/s for 10 s: steady lag tau r = 1 kPa laminar, (tau r)^2 / p_ref = 0.1 kPa orifice
     assert lag(slow, k_or)[-1] < 0.2 < 0.9 < lag(slow, None)[-1]
     step = np.full(50, 40.0)  # 0.5 s after a 40 kPa step
     assert lag(step, k_or)[-1] > 1.2 * lag(step, None)[-1]
 
 
 def test_orifice_channels_simulate_stably():
-    P = dataclasses.replace(PSFParams(), channel_orifice_kpa=0.5, channel_lag_tip_s=1.0, relaxation_time_s=0.05, lag_inflate_s=0.02, rand_ramp_s=0.0)
+    P = dataclasses.replace(
+        PSFParams(),
+        channel_orifice_kpa=0.5,
+        channel_lag_tip_s=1.0,
+        relaxation_time_s=0.05,
+        lag_inflate_s=0.02,
+        rand_ramp_s=0.0,
+    )
     d = simulate_psf(seed=1, train_len=300, test_len=10, params=P, configurations=["rand_tip_30", "osc_rand_30"])
     base = simulate_psf(seed=1, train_len=300, test_len=10, configurations=["rand_tip_30"])
     for rec in d.recordings.values():
@@ -365,14 +384,37 @@ def test_simulate_cli_writes_the_three_files_and_rejects_bad_lengths(tmp_path):
     import sys
 
     r = subprocess.run(
-        [sys.executable, "-m", "dsvb_pyro.simulate", "--out", str(tmp_path), "--train-len", "300", "--test-len", "120", "--seed", "2"],
-        capture_output=True, text=True, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "dsvb_pyro.simulate",
+            "--out",
+            str(tmp_path),
+            "--train-len",
+            "300",
+            "--test-len",
+            "120",
+            "--seed",
+            "2",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert r.returncode == 0, r.stderr
     assert {p.name for p in tmp_path.iterdir()} >= {"new_soro_all.pkl", "psf.parquet", "simulation.json"}
     for bad in (["--train-len", "-3"], ["--seed", "abc"], ["--test-len", "0"]):
-        r = subprocess.run([sys.executable, "-m", "dsvb_pyro.simulate", "--out", str(tmp_path), *bad], capture_output=True, text=True, timeout=60)
-        assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.strip().splitlines()[-1].startswith("python -m dsvb_pyro.simulate: error:")
+        r = subprocess.run(
+            [sys.executable, "-m", "dsvb_pyro.simulate", "--out", str(tmp_path), *bad],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert (
+            r.returncode == 2
+            and "Traceback" not in r.stderr
+            and r.stderr.strip().splitlines()[-1].startswith("python -m dsvb_pyro.simulate: error:")
+        )
 
 
 def test_simulate_cli_set_changes_and_records_a_parameter(tmp_path):
@@ -382,7 +424,12 @@ def test_simulate_cli_set_changes_and_records_a_parameter(tmp_path):
     cmd = [sys.executable, "-m", "dsvb_pyro.simulate", "--out", str(tmp_path), "--train-len", "200", "--test-len", "50"]
     # values other than the defaults (1.2.0: orifice 10 kPa, distal lag 0.5 s), so the test sees the change
     assert (PSFParams().channel_orifice_kpa, PSFParams().channel_lag_tip_s) != (0.0, 0.25)
-    r = subprocess.run([*cmd, "--set", "channel_orifice_kpa=0", "--set", "channel_lag_tip_s=0.25"], capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [*cmd, "--set", "channel_orifice_kpa=0", "--set", "channel_lag_tip_s=0.25"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     params = json.loads((tmp_path / "simulation.json").read_text())["params"]
     assert params["channel_orifice_kpa"] == 0.0 and params["channel_lag_tip_s"] == 0.25

@@ -3,15 +3,15 @@
 import numpy as np
 import pytest
 import torch
-
 from _smoke import smoke_data, smoke_run
+
 from dsvb_pyro.config import ModelConfig
 from dsvb_pyro.data.io import load_dataset
 from dsvb_pyro.data.scaling import MinMaxScaler, Scalers
 from dsvb_pyro.data.schema import DataError
+from dsvb_pyro.estimator import Estimator
 from dsvb_pyro.evaluation.point import predict_series
 from dsvb_pyro.models.dsvb import DSVB
-from dsvb_pyro.estimator import Estimator
 from dsvb_pyro.streaming import StateEstimator
 
 
@@ -39,7 +39,10 @@ def test_streaming_equals_whole_sequence_inference(loaded, recording):
 
 def test_streaming_at_paper_sizes_and_lstm():
     rng = np.random.default_rng(0)
-    scalers = Scalers(MinMaxScaler(clip=True).fit(rng.uniform(0, 10, (20, 2))), MinMaxScaler(clip=True).fit(rng.uniform(-3, 3, (20, 5))))
+    scalers = Scalers(
+        MinMaxScaler(clip=True).fit(rng.uniform(0, 10, (20, 2))),
+        MinMaxScaler(clip=True).fit(rng.uniform(-3, 3, (20, 5))),
+    )
     y = rng.uniform(-1, 11, (150, 2))  # some values outside the scaler's range: clipped the same way
     for rnn in ("gru", "lstm"):
         torch.manual_seed(1)

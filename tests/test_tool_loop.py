@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import io
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -14,7 +12,7 @@ import pandas as pd
 import pytest
 import torch
 
-from dsvb_pyro import adapt, convert, export, fit, predict, stream
+from dsvb_pyro import adapt, convert, export, fit, predict
 from dsvb_pyro.data.logs.demo import demo_specs, write_bag
 from dsvb_pyro.data.simulator import simulate_psf
 
@@ -44,13 +42,20 @@ def sim():
 @pytest.fixture(scope="module")
 def arm_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("arm") / "run"
-    assert fit.main([*ARM, *ARM_SCENARIO, "--method", "dsvb+", "--preset", "smoke", "--out", str(out), "--no-progress"]) == 0
+    assert (
+        fit.main([*ARM, *ARM_SCENARIO, "--method", "dsvb+", "--preset", "smoke", "--out", str(out), "--no-progress"])
+        == 0
+    )
     return out
 
 
 def _specs(ds):
-    return [f"--{role}={text}" for role, text in demo_specs(ds.measurement_names, ds.measurement_units, ds.state_names,
-                                                              ds.state_units, ds.state_groups)]
+    return [
+        f"--{role}={text}"
+        for role, text in demo_specs(
+            ds.measurement_names, ds.measurement_units, ds.state_names, ds.state_units, ds.state_groups
+        )
+    ]
 
 
 # ---------------------------------------------------------------------------- convert
@@ -60,8 +65,12 @@ def test_a_bag_converts_back_to_its_values(sim, storage, tmp_path, capsys):
     comes back on the clock of the flex topic: the flex values exactly, the pressure as its linear
     interpolation, the states where they were recorded and missing where the capture dropped them."""
     rec = sim.get("osc_tip_30", "Train")
-    bag = write_bag(rec, sim.measurement_names, tmp_path / ("trial.bag" if storage == "ros1" else "trial"),
-                    storage="ros1" if storage == "ros1" else storage.removesuffix("-file"))
+    bag = write_bag(
+        rec,
+        sim.measurement_names,
+        tmp_path / ("trial.bag" if storage == "ros1" else "trial"),
+        storage="ros1" if storage == "ros1" else storage.removesuffix("-file"),
+    )
     if storage == "mcap-file":
         bag = next(bag.glob("*.mcap"))
     out = tmp_path / "t.parquet"
@@ -84,13 +93,34 @@ def test_a_bag_converts_back_to_its_values(sim, storage, tmp_path, capsys):
 
 
 def test_convert_then_fit_reads_the_table_and_its_columns(sim, tmp_path, capsys):
-    bags = [write_bag(sim.get(c, "Train"), sim.measurement_names, tmp_path / c, seed=i)
-            for i, c in enumerate(("osc_tip_30", "rand_free_30"))]
+    bags = [
+        write_bag(sim.get(c, "Train"), sim.measurement_names, tmp_path / c, seed=i)
+        for i, c in enumerate(("osc_tip_30", "rand_free_30"))
+    ]
     out = tmp_path / "finger.parquet"
     assert call(convert.main, [*bags, "--out", out, "--rate", "10", *_specs(sim)], capsys)[0] == 0
-    rc, stdout, err = call(fit.main, ["--data", out, "--columns", out.with_suffix(".toml"), "--source", "osc_tip_30",
-                                      "--target", "rand_free_30", "--method", "dsvb+", "gru", "--preset", "smoke",
-                                      "--out", tmp_path / "run", "--no-progress"], capsys)
+    rc, stdout, err = call(
+        fit.main,
+        [
+            "--data",
+            out,
+            "--columns",
+            out.with_suffix(".toml"),
+            "--source",
+            "osc_tip_30",
+            "--target",
+            "rand_free_30",
+            "--method",
+            "dsvb+",
+            "gru",
+            "--preset",
+            "smoke",
+            "--out",
+            tmp_path / "run",
+            "--no-progress",
+        ],
+        capsys,
+    )
     assert rc == 0, err
     assert "dsvb+-gru target" in stdout and "force (N)" in stdout
 
@@ -106,8 +136,13 @@ def test_hdf5_and_matlab_files_convert(tmp_path, capsys):
         g["time"], g["pressure"] = t, data
         m = f.create_group("mocap")
         m["t"], m["tip"] = t[::2] + 0.05, data[::2, :2] * 2
-    scipy.io.savemat(tmp_path / "trial5.mat", {"valve": {"time": t, "pressure": data}, "mocap": {"t": t[::2] + 0.05, "tip": data[::2, :2] * 2}})
-    with h5py.File(tmp_path / "trial73.mat", "w", userblock_size=512) as f:  # MATLAB v7.3: HDF5 behind a header, column-major
+    scipy.io.savemat(
+        tmp_path / "trial5.mat",
+        {"valve": {"time": t, "pressure": data}, "mocap": {"t": t[::2] + 0.05, "tip": data[::2, :2] * 2}},
+    )
+    with h5py.File(
+        tmp_path / "trial73.mat", "w", userblock_size=512
+    ) as f:  # MATLAB v7.3: HDF5 behind a header, column-major
         g = f.create_group("valve")
         g["time"], g["pressure"] = t[None, :], data.T
         m = f.create_group("mocap")
@@ -116,14 +151,28 @@ def test_hdf5_and_matlab_files_convert(tmp_path, capsys):
         fh.write(b"MATLAB 7.3 MAT-file, Platform: GLNXA64".ljust(116) + b"\x00" * 8 + b"\x00\x02IM")
     for name in ("trial.h5", "trial5.mat", "trial73.mat"):
         out = tmp_path / f"{name}.parquet"
-        rc, _, err = call(convert.main, [tmp_path / name, "--out", out, "--clock", "valve" if "mat" in name else "/valve",
-                                         "--measure", ("valve" if "mat" in name else "/valve") + ":pressure[0:3]=a,b,c@kPa",
-                                         "--state", ("mocap" if "mat" in name else "/mocap") + ":tip[0:2]=x,y@cm"], capsys)
+        rc, _, err = call(
+            convert.main,
+            [
+                tmp_path / name,
+                "--out",
+                out,
+                "--clock",
+                "valve" if "mat" in name else "/valve",
+                "--measure",
+                ("valve" if "mat" in name else "/valve") + ":pressure[0:3]=a,b,c@kPa",
+                "--state",
+                ("mocap" if "mat" in name else "/mocap") + ":tip[0:2]=x,y@cm",
+            ],
+            capsys,
+        )
         assert rc == 0, (name, err)
         frame = pd.read_parquet(out)
         np.testing.assert_allclose(frame[["a", "b", "c"]], data[: len(frame)], atol=1e-12)
         inside = frame["x"].notna()
-        np.testing.assert_allclose(frame.loc[inside, "x"], np.interp(frame.time[inside], t[::2] + 0.05, 2 * data[::2, 0]), atol=1e-12)
+        np.testing.assert_allclose(
+            frame.loc[inside, "x"], np.interp(frame.time[inside], t[::2] + 0.05, 2 * data[::2, 0]), atol=1e-12
+        )
 
 
 def test_convert_bad_inputs_name_the_file_and_the_topic(sim, tmp_path, capsys):
@@ -144,7 +193,11 @@ def test_convert_bad_inputs_name_the_file_and_the_topic(sim, tmp_path, capsys):
     rc, _, err = call(convert.main, [garbage, "--out", out, "--measure", "/x:data"], capsys)
     assert rc == 3
     one_line(err, "broken.bag", "not a readable ROS bag")
-    rc, _, err = call(convert.main, [bag, "--out", out, "--measure", "/sensors/flex:data", "--rate", "20", "--max-gap", "0.05"], capsys)
+    rc, _, err = call(
+        convert.main,
+        [bag, "--out", out, "--measure", "/sensors/flex:data", "--rate", "20", "--max-gap", "0.05"],
+        capsys,
+    )
     assert rc == 3
     one_line(err, "measurement gap longer than 0.05 s", "/sensors/flex")
     assert not out.exists()  # nothing written on a refusal
@@ -157,10 +210,14 @@ def test_a_clock_that_runs_backwards_and_an_empty_topic_are_refused(tmp_path, ca
     with h5py.File(tmp_path / "back.h5", "w") as f:
         f["/a/time"], f["/a/v"] = t, np.arange(5.0)
         f["/e/time"], f["/e/v"] = np.zeros(0), np.zeros(0)
-    rc, _, err = call(convert.main, [tmp_path / "back.h5", "--out", tmp_path / "o.parquet", "--measure", "/a:v"], capsys)
+    rc, _, err = call(
+        convert.main, [tmp_path / "back.h5", "--out", tmp_path / "o.parquet", "--measure", "/a:v"], capsys
+    )
     assert rc == 3
     one_line(err, "back.h5", "topic '/a'", "runs backwards", "message 3 at t=0.150000 s after message 2")
-    rc, _, err = call(convert.main, [tmp_path / "back.h5", "--out", tmp_path / "o.parquet", "--measure", "/e:v"], capsys)
+    rc, _, err = call(
+        convert.main, [tmp_path / "back.h5", "--out", tmp_path / "o.parquet", "--measure", "/e:v"], capsys
+    )
     assert rc == 3
     one_line(err, "back.h5", "topic '/e'", "no samples")
 
@@ -168,7 +225,9 @@ def test_a_clock_that_runs_backwards_and_an_empty_topic_are_refused(tmp_path, ca
 # ---------------------------------------------------------------------------- predict
 def test_predict_writes_a_mean_std_and_interval_per_state_and_scores_the_labels(arm_run, tmp_path, capsys):
     out = tmp_path / "states.parquet"
-    rc, stdout, err = call(predict.main, ["--model", arm_run, *ARM, "--out", out, "--level", "90", "--level", "50"], capsys)
+    rc, stdout, err = call(
+        predict.main, ["--model", arm_run, *ARM, "--out", out, "--level", "90", "--level", "50"], capsys
+    )
     assert rc == 0, err
     frame = pd.read_parquet(out)
     assert list(frame.columns[:3]) == ["time", "trial", "configuration"]
@@ -184,7 +243,9 @@ def test_predict_writes_a_mean_std_and_interval_per_state_and_scores_the_labels(
     assert "labelled tip: RMSE" in stdout and "90 % interval covers" in stdout
     # the RMSE printed is the RMSE of the written means against the table's labels
     table = pd.read_csv(ROOT / "docs/examples/arm.csv")
-    rmse = np.sqrt(((frame[["tip_x_mean", "tip_y_mean"]].to_numpy() - table[["tip_x", "tip_y"]].to_numpy()) ** 2).mean())
+    rmse = np.sqrt(
+        ((frame[["tip_x_mean", "tip_y_mean"]].to_numpy() - table[["tip_x", "tip_y"]].to_numpy()) ** 2).mean()
+    )
     assert f"RMSE {rmse:.4g} cm" in stdout
 
 
@@ -192,8 +253,20 @@ def test_predict_reads_a_recording_without_states_and_writes_csv(arm_run, tmp_pa
     table = pd.read_csv(ROOT / "docs/examples/arm.csv").drop(columns=["tip_x", "tip_y"]).head(300)
     table.to_csv(tmp_path / "sensors.csv", index=False)
     out = tmp_path / "states.csv"
-    rc, stdout, err = call(predict.main, ["--model", arm_run, "--data", tmp_path / "sensors.csv", "--columns",
-                                          ROOT / "docs/examples/arm.toml", "--out", out], capsys)
+    rc, stdout, err = call(
+        predict.main,
+        [
+            "--model",
+            arm_run,
+            "--data",
+            tmp_path / "sensors.csv",
+            "--columns",
+            ROOT / "docs/examples/arm.toml",
+            "--out",
+            out,
+        ],
+        capsys,
+    )
     assert rc == 0, err
     frame = pd.read_csv(out)
     assert len(frame) == 300 and "tip_x_hi_90" in frame.columns and "labelled" not in stdout
@@ -234,7 +307,11 @@ def test_the_exported_torchscript_file_runs_1000_steps_as_the_state_estimator_do
     for y in _raw_rows(1000):
         mean, std, state = step(torch.as_tensor(y[None], dtype=torch.float32), state)
         m_ref, s_ref = est.step(y)
-        worst = max(worst, float(np.abs(mean.detach().numpy()[0] - m_ref).max()), float(np.abs(std.detach().numpy()[0] - s_ref).max()))
+        worst = max(
+            worst,
+            float(np.abs(mean.detach().numpy()[0] - m_ref).max()),
+            float(np.abs(std.detach().numpy()[0] - s_ref).max()),
+        )
     assert worst < 1e-5, worst
 
 
@@ -259,7 +336,24 @@ def test_the_exported_onnx_file_runs_in_onnxruntime_as_the_state_estimator_does(
 
 def test_export_refuses_a_point_estimate_and_an_existing_file(arm_run, tmp_path, capsys):
     gru = tmp_path / "g"
-    assert fit.main([*ARM, *ARM_SCENARIO, "--method", "gru", "--preset", "smoke", "--epochs", "1", "--out", str(gru), "--no-progress"]) == 0
+    assert (
+        fit.main(
+            [
+                *ARM,
+                *ARM_SCENARIO,
+                "--method",
+                "gru",
+                "--preset",
+                "smoke",
+                "--epochs",
+                "1",
+                "--out",
+                str(gru),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     rc, _, err = call(export.main, ["--model", gru, "--out", tmp_path / "s.pt"], capsys)
     assert rc == 3
@@ -270,8 +364,14 @@ def test_export_refuses_a_point_estimate_and_an_existing_file(arm_run, tmp_path,
 
 
 def _stream(arm_run, text: str, *flags) -> tuple[int, str, str]:
-    r = subprocess.run([sys.executable, "-m", "dsvb_pyro.stream", "--model", str(arm_run), *flags], input=text,
-                       capture_output=True, text=True, timeout=120, env={"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"})
+    r = subprocess.run(
+        [sys.executable, "-m", "dsvb_pyro.stream", "--model", str(arm_run), *flags],
+        input=text,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"},
+    )
     return r.returncode, r.stdout, r.stderr
 
 
@@ -291,8 +391,13 @@ def test_stream_prints_one_line_per_row_flushed(arm_run):
 
 def test_stream_takes_a_header_skips_bad_rows_and_goes_on(arm_run):
     good = _raw_rows(3)
-    text = "p3 p2 p1\n" + " ".join(f"{v:g}" for v in good[0][::-1]) + "\nhello world\n1,2\n1,nan,3\n" + \
-        " ".join(f"{v:g}" for v in good[1][::-1]) + "\n"
+    text = (
+        "p3 p2 p1\n"
+        + " ".join(f"{v:g}" for v in good[0][::-1])
+        + "\nhello world\n1,2\n1,nan,3\n"
+        + " ".join(f"{v:g}" for v in good[1][::-1])
+        + "\n"
+    )
     rc, out, err = _stream(arm_run, text, "--format", "jsonl")
     assert rc == 0, err
     records = [json.loads(ln) for ln in out.strip().splitlines()]
@@ -309,8 +414,23 @@ def test_adapt_continues_a_run_on_a_new_configuration_into_a_new_folder(tmp_path
     assert fit.main(["--preset", "smoke", "--method", "dsvb+", "--out", str(run), "--no-progress"]) == 0
     capsys.readouterr()
     data = tmp_path / "data" / "psf_sim_600_200"
-    rc, out, err = call(adapt.main, ["--model", run, "--data", data, "--target", "osc_free_30", "--target-labels", "5",
-                                     "--out", tmp_path / "adapted", "--no-progress"], capsys)
+    rc, out, err = call(
+        adapt.main,
+        [
+            "--model",
+            run,
+            "--data",
+            data,
+            "--target",
+            "osc_free_30",
+            "--target-labels",
+            "5",
+            "--out",
+            tmp_path / "adapted",
+            "--no-progress",
+        ],
+        capsys,
+    )
     assert rc == 0, err
     assert "target: osc_free_30" in out and "5 s labelled" in out and "then the target stage" in out
     new = tmp_path / "adapted" / "dsvb+-gru"
@@ -330,18 +450,54 @@ def test_adapt_refuses_source_data_that_changed(tmp_path, capsys, monkeypatch):
     table = pd.read_csv(ROOT / "docs/examples/arm.csv")
     table.to_csv(tmp_path / "arm.csv", index=False)
     run = tmp_path / "run"
-    assert fit.main(["--data", "arm.csv", "--columns", str(ROOT / "docs/examples/arm.toml"), *ARM_SCENARIO[:4],
-                     "--target", "load_12", "--method", "dsvb+", "--preset", "smoke", "--epochs", "1", "--out", str(run),
-                     "--no-progress"]) == 0
+    assert (
+        fit.main(
+            [
+                "--data",
+                "arm.csv",
+                "--columns",
+                str(ROOT / "docs/examples/arm.toml"),
+                *ARM_SCENARIO[:4],
+                "--target",
+                "load_12",
+                "--method",
+                "dsvb+",
+                "--preset",
+                "smoke",
+                "--epochs",
+                "1",
+                "--out",
+                str(run),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     table.loc[3, "p1"] += 1.0
     table.to_csv(tmp_path / "arm.csv", index=False)
     capsys.readouterr()
-    rc, _, err = call(adapt.main, ["--model", run, "--data", tmp_path / "arm.csv", "--columns", ROOT / "docs/examples/arm.toml",
-                                   "--target", "load_23", "--out", tmp_path / "a"], capsys)
+    rc, _, err = call(
+        adapt.main,
+        [
+            "--model",
+            run,
+            "--data",
+            tmp_path / "arm.csv",
+            "--columns",
+            ROOT / "docs/examples/arm.toml",
+            "--target",
+            "load_23",
+            "--out",
+            tmp_path / "a",
+        ],
+        capsys,
+    )
     assert rc == 3
     one_line(err, "arm.csv", "not those", "hash differs")
     (tmp_path / "arm.csv").unlink()
-    rc, _, err = call(adapt.main, ["--model", run, "--data", tmp_path / "run" / "x.csv", "--out", tmp_path / "a"], capsys)
+    rc, _, err = call(
+        adapt.main, ["--model", run, "--data", tmp_path / "run" / "x.csv", "--out", tmp_path / "a"], capsys
+    )
     assert rc == 3
     one_line(err, "arm.csv", "not found")
 
@@ -350,15 +506,34 @@ def test_adapt_refuses_source_data_that_changed(tmp_path, capsys, monkeypatch):
 def test_every_run_writes_its_history_and_tensorboard_scalars_where_asked(tmp_path, capsys, monkeypatch):
     pytest.importorskip("tensorboard")
     monkeypatch.chdir(tmp_path)
-    assert fit.main(["--preset", "smoke", "--method", "dsvb", "--val-share", "0.2", "--out", "run", "--log-dir", "tb",
-                     "--no-progress"]) == 0
+    assert (
+        fit.main(
+            [
+                "--preset",
+                "smoke",
+                "--method",
+                "dsvb",
+                "--val-share",
+                "0.2",
+                "--out",
+                "run",
+                "--log-dir",
+                "tb",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     history = json.loads((tmp_path / "run" / "dsvb-gru" / "history.json").read_text())
     assert len(history) == 2 and {"elbo", "kl", "bce", "val_rmse", "wall_s", "steps"} <= set(history[0])
     assert history[1]["wall_s"] > history[0]["wall_s"] > 0
     events = list((tmp_path / "tb" / "dsvb-gru").glob("events.out.tfevents.*"))
     assert events and events[0].stat().st_size > 0
     metrics = json.loads((tmp_path / "run" / "dsvb-gru" / "metrics.json").read_text())
-    assert set(metrics["cost"]) == {"train_s", "steps", "steps_per_s", "threads", "device"} and metrics["cost"]["steps"] == 2 * history[0]["steps"]
+    assert (
+        set(metrics["cost"]) == {"train_s", "steps", "steps_per_s", "threads", "device"}
+        and metrics["cost"]["steps"] == 2 * history[0]["steps"]
+    )
 
 
 def test_the_public_api_imports_from_the_package_root_with_numpydoc_docstrings():
@@ -373,6 +548,7 @@ def test_the_public_api_imports_from_the_package_root_with_numpydoc_docstrings()
         if callable(obj) and not isinstance(obj, type):  # functions: numpydoc sections
             assert "Parameters\n    ----------" in doc and "Returns\n    -------" in doc, name
     from dsvb_pyro import Estimator, StateEstimator  # noqa: F401
+
     assert "Parameters" in Estimator.fit.__doc__ and "Parameters" in Estimator.predict.__doc__
 
 

@@ -8,9 +8,9 @@ from dsvb_pyro.config import get_preset, with_overrides
 from dsvb_pyro.data.scenarios import get_scenario
 from dsvb_pyro.data.simulator import ensure_simulated
 from dsvb_pyro.estimator import Estimator
-from dsvb_pyro.training.pipeline import prepare, training_windows
 from dsvb_pyro.training.checkpoints import load_checkpoint
 from dsvb_pyro.training.dsvb_plan import DSVBPlan
+from dsvb_pyro.training.pipeline import prepare, training_windows
 from dsvb_pyro.training.regressor_plan import RegressorPlan
 
 
@@ -55,7 +55,12 @@ def test_killed_mid_epoch_and_resumed_equals_uninterrupted(smoke, tmp_path, meth
     n_batches = full.fit_state.history[0]["steps"]
     cls = DSVBPlan if method.startswith("dsvb") else RegressorPlan
     # killed in the second epoch, after the first epoch's checkpoint was written
-    _interrupted(monkeypatch, cls, n_batches, lambda: Estimator(method, seed=1).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False))
+    _interrupted(
+        monkeypatch,
+        cls,
+        n_batches,
+        lambda: Estimator(method, seed=1).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False),
+    )
     ck = load_checkpoint(tmp_path / "cut" / "checkpoint.pt")
     assert ck["state"]["epoch"] == 1
     resumed = Estimator(method, seed=1).fit_prepared(smoke, out_dir=tmp_path / "cut", resume=True, progress=False)
@@ -65,11 +70,15 @@ def test_killed_mid_epoch_and_resumed_equals_uninterrupted(smoke, tmp_path, meth
 
 
 def test_resume_on_other_data_is_refused(smoke, tmp_path):
-    """A checkpoint remembers which simulated data it was trained on: other data (here another seed) cannot continue it."""
+    """A checkpoint remembers which simulated data it was trained on: other data (here another seed) cannot continue
+    it."""
     from dsvb_pyro.config import ConfigError
 
     Estimator("gru", seed=0).fit_prepared(smoke, out_dir=tmp_path, progress=False)
-    assert load_checkpoint(tmp_path / "checkpoint.pt")["data"]["simulator_version"] == smoke.dataset.meta["simulator_version"]
+    assert (
+        load_checkpoint(tmp_path / "checkpoint.pt")["data"]["simulator_version"]
+        == smoke.dataset.meta["simulator_version"]
+    )
     Estimator("gru", seed=0).fit_prepared(smoke, out_dir=tmp_path, resume=True, progress=False)  # same data: resumes
     other = ensure_simulated(tmp_path / "other", seed=1, train_len=600, test_len=200, progress=False)
     prep = prepare(other, smoke.scenario, smoke.preset)
@@ -112,7 +121,9 @@ def test_a_non_finite_measurement_stops_training_naming_the_term(smoke):
     calls = []
     step = method.train_step
     method.train_step = lambda b: calls.append(1) or step(b)
-    with pytest.raises(FloatingPointError, match=r"dsvb: non-finite \w+ at epoch 1; DSVBPlan.validate_distributions = True"):
+    with pytest.raises(
+        FloatingPointError, match=r"dsvb: non-finite \w+ at epoch 1; DSVBPlan.validate_distributions = True"
+    ):
         train.fit(method, bad, smoke.preset.train, progress=False)
     assert len(calls) == 1
 
@@ -279,8 +290,11 @@ def test_lr_schedule_sets_every_optimisers_step_size_per_epoch(smoke, schedule, 
     est = Estimator("dsvb-gru", seed=0, train={"epochs": 3, "lr_schedule": schedule, "lr": 2e-3, "disc_lr": 1e-3})
     est.fit_prepared(smoke, progress=False)
     steps = [h["steps"] for h in est.fit_state.history]
-    expected = [{"opt": 2e-3 * lr_factor(schedule, e, 3), "disc_opt": 1e-3 * lr_factor(schedule, e, 3)}
-                for e, n in enumerate(steps) for _ in range(n)]
+    expected = [
+        {"opt": 2e-3 * lr_factor(schedule, e, 3), "disc_opt": 1e-3 * lr_factor(schedule, e, 3)}
+        for e, n in enumerate(steps)
+        for _ in range(n)
+    ]
     assert len(seen) == len(expected) and seen[0].keys() == expected[0].keys()
     for got, want in zip(seen, expected):
         assert got == pytest.approx(want, rel=1e-12)
@@ -291,9 +305,17 @@ def test_lr_schedule_resumed_mid_run_equals_uninterrupted(smoke, tmp_path, monke
     train = {"epochs": 3, "lr_schedule": "cosine"}
     full = Estimator("dsvb-gru", seed=1, train=train).fit_prepared(smoke, out_dir=tmp_path / "full", progress=False)
     n_batches = full.fit_state.history[0]["steps"]
-    _interrupted(monkeypatch, DSVBPlan, 2 * n_batches,  # killed in the third epoch
-                 lambda: Estimator("dsvb-gru", seed=1, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False))
-    resumed = Estimator("dsvb-gru", seed=1, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", resume=True, progress=False)
+    _interrupted(
+        monkeypatch,
+        DSVBPlan,
+        2 * n_batches,  # killed in the third epoch
+        lambda: Estimator("dsvb-gru", seed=1, train=train).fit_prepared(
+            smoke, out_dir=tmp_path / "cut", progress=False
+        ),
+    )
+    resumed = Estimator("dsvb-gru", seed=1, train=train).fit_prepared(
+        smoke, out_dir=tmp_path / "cut", resume=True, progress=False
+    )
     a, b = _params(full), _params(resumed)
     assert all(torch.equal(a[k], b[k]) for k in a)
 
@@ -333,26 +355,38 @@ def test_min_source_batches_adds_epochs_to_a_small_table_only():
 
 
 @pytest.mark.parametrize("method", ["gru", "dsvb-gru"])
-def test_min_source_batches_gives_every_method_the_same_epochs_and_resumes_exactly(smoke, tmp_path, monkeypatch, method):
+def test_min_source_batches_gives_every_method_the_same_epochs_and_resumes_exactly(
+    smoke, tmp_path, monkeypatch, method
+):
     from dsvb_pyro.training.loop import planned_epochs
 
     train = {"epochs": 1, "min_source_batches": 5}
     full = Estimator(method, seed=2, train=train).fit_prepared(smoke, out_dir=tmp_path / "full", progress=False)
     n_source = smoke.windows.n_source
     epochs = planned_epochs(full.preset.train, n_source)
-    assert epochs == -(-5 // -(-n_source // smoke.preset.train.batch_size)) > 1  # the smoke table: a few batches per epoch
+    assert (
+        epochs == -(-5 // -(-n_source // smoke.preset.train.batch_size)) > 1
+    )  # the smoke table: a few batches per epoch
     assert len(full.fit_state.history) == epochs == full.meta["epochs_completed"]
     cls = DSVBPlan if method == "dsvb-gru" else RegressorPlan
     per_epoch = full.fit_state.history[0]["steps"]
-    _interrupted(monkeypatch, cls, per_epoch,  # killed in the second epoch
-                 lambda: Estimator(method, seed=2, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False))
-    resumed = Estimator(method, seed=2, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", resume=True, progress=False)
+    _interrupted(
+        monkeypatch,
+        cls,
+        per_epoch,  # killed in the second epoch
+        lambda: Estimator(method, seed=2, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False),
+    )
+    resumed = Estimator(method, seed=2, train=train).fit_prepared(
+        smoke, out_dir=tmp_path / "cut", resume=True, progress=False
+    )
     a, b = _params(full), _params(resumed)
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
 def test_a_second_stage_trains_exactly_its_own_epochs(smoke):
     """gru-ft's fine-tuning runs finetune_epochs, however few batches they are: the minimum is the main stage's."""
-    est = Estimator("gru-ft", seed=0, train={"epochs": 1, "min_source_batches": 4, "target_label_s": 20.0, "finetune_epochs": 1})
+    est = Estimator(
+        "gru-ft", seed=0, train={"epochs": 1, "min_source_batches": 4, "target_label_s": 20.0, "finetune_epochs": 1}
+    )
     est.fit_prepared(prepare(smoke.dataset, smoke.scenario, est.settings(smoke.preset)), progress=False)
     assert len(est.fit_state.history) == 1  # the fine-tuning stage alone is the last fit_state

@@ -48,6 +48,9 @@ def main(argv=None) -> int:
 
         close = difflib.get_close_matches(name, COMMANDS, n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
-        print(f"dsvb: error: unknown command {name!r}{hint}; choose from {', '.join(COMMANDS)} (see dsvb --help)", file=sys.stderr)
+        print(
+            f"dsvb: error: unknown command {name!r}{hint}; choose from {', '.join(COMMANDS)} (see dsvb --help)",
+            file=sys.stderr,
+        )
         return 2
     return importlib.import_module(f"dsvb_pyro.{name}").main(rest)

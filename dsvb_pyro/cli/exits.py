@@ -42,7 +42,9 @@ EPILOG = (
     "3 data or configuration error (bad or missing file, bad data, refused --resume or overwrite, untrusted pickle, "
     "a file system error); 130 interrupted; 143 terminated (SIGTERM)"
 )
-EXPERIMENT_EPILOG = EPILOG.replace("; 130 interrupted", "; 4 some runs of the grid failed (see failures.log); 130 interrupted")
+EXPERIMENT_EPILOG = EPILOG.replace(
+    "; 130 interrupted", "; 4 some runs of the grid failed (see failures.log); 130 interrupted"
+)
 
 
 TERMINATED = 143  # 128 + SIGTERM, as a shell reports a process a job scheduler stopped
@@ -140,7 +142,9 @@ def _number(kind, text: str, lo=None, hi=None, lo_open: bool = False, hi_open: b
     try:
         value = kind(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected {'an integer' if kind is int else 'a number'}, got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected {'an integer' if kind is int else 'a number'}, got {text!r}"
+        ) from None
     if kind is float and not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
     below = lo is not None and (value <= lo if lo_open else value < lo)

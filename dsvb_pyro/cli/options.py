@@ -16,19 +16,32 @@ from ..training.device import device_arg  # noqa: F401  (the commands' --device 
 
 
 def add_data_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", type=Path, help="data: PSF pickle, Parquet or CSV table, or a folder (default: simulated PSF data)")
+    p.add_argument(
+        "--data", type=Path, help="data: PSF pickle, Parquet or CSV table, or a folder (default: simulated PSF data)"
+    )
     p.add_argument("--columns", type=Path, help="TOML column mapping of a tidy table (see docs/examples/columns.toml)")
     p.add_argument("--measurements", nargs="+", metavar="COL", help="measurement columns of a tidy table")
     p.add_argument("--states", nargs="+", metavar="COL", help="state columns of a tidy table")
-    p.add_argument("--config-col", default="configuration", help="column naming the configuration (default configuration)")
-    p.add_argument("--split-col", default="split", help="column with Train/Test (default split; absent: chronological split)")
+    p.add_argument(
+        "--config-col", default="configuration", help="column naming the configuration (default configuration)"
+    )
+    p.add_argument(
+        "--split-col", default="split", help="column with Train/Test (default split; absent: chronological split)"
+    )
     p.add_argument("--time-col", default="time", help="column with time in seconds (default time)")
-    p.add_argument("--drop-constant", action="store_true",
-                   help="drop source measurement columns that are constant but for a jitter below a millionth of their "
-                   "magnitude (default: refuse them: scaled by that jitter, the target's values would be blown up)")
-    p.add_argument("--max-abs", type=_positive_float, metavar="X",
-                   help="refuse any measurement or state value beyond +-X (besides the automatic check: a value 1e6 "
-                   "times a column's robust scale from its median)")
+    p.add_argument(
+        "--drop-constant",
+        action="store_true",
+        help="drop source measurement columns that are constant but for a jitter below a millionth of their "
+        "magnitude (default: refuse them: scaled by that jitter, the target's values would be blown up)",
+    )
+    p.add_argument(
+        "--max-abs",
+        type=_positive_float,
+        metavar="X",
+        help="refuse any measurement or state value beyond +-X (besides the automatic check: a value 1e6 "
+        "times a column's robust scale from its median)",
+    )
     add_trust_option(p)
 
 
@@ -45,24 +58,57 @@ def _positive_float(text: str) -> float:
 
 
 def add_trust_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--trust-pickle", action="store_true",
-                   help="open a pickle given as data (.pkl, or a folder's new_soro_all.pkl): a pickle runs the code it "
-                   "holds, so only for files you trust (also: environment DSVB_TRUST_PICKLE=1)")
+    p.add_argument(
+        "--trust-pickle",
+        action="store_true",
+        help="open a pickle given as data (.pkl, or a folder's new_soro_all.pkl): a pickle runs the code it "
+        "holds, so only for files you trust (also: environment DSVB_TRUST_PICKLE=1)",
+    )
 
 
 def add_scenario_options(p: argparse.ArgumentParser, default: str | None = "1") -> None:
-    p.add_argument("--scenario", default=default,
-                   help="paper scenario: 1-4 or tip_to_surface, surface_to_tip, osc_to_rand, rand_to_osc"
-                   + (f" (default {default})" if default else ""))
+    p.add_argument(
+        "--scenario",
+        default=default,
+        help="paper scenario: 1-4 or tip_to_surface, surface_to_tip, osc_to_rand, rand_to_osc"
+        + (f" (default {default})" if default else ""),
+    )
     p.add_argument("--source", nargs="+", metavar="CFG", help="source (labelled) configurations of a custom scenario")
     p.add_argument("--target", nargs="+", metavar="CFG", help="target (unlabelled) configurations of a custom scenario")
 
 
+def length_arg(text: str) -> str:
+    """An argparse type: a length in samples (a whole number >= 1) or in seconds (a positive number with an s
+    suffix); a usage error (exit 2) otherwise. The text is kept: seconds become samples once the data are read."""
+    from ..data.timing import parse_length
+
+    try:
+        parse_length(text)
+    except DataError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("length ")) from None
+    return text
+
+
 def add_window_options(p: argparse.ArgumentParser) -> None:
     lengths = "in samples (100) or seconds (8s)"
-    p.add_argument("--window", metavar="N|Ns", help=f"training and test window length, {lengths} (default: the preset's)")
-    p.add_argument("--stride", metavar="N|Ns", help=f"stride of the training windows, {lengths} (default: the preset's)")
-    p.add_argument("--eval-stride", metavar="N|Ns", help=f"stride of the stitched test windows, {lengths} (default: the preset's)")
+    p.add_argument(
+        "--window",
+        type=length_arg,
+        metavar="N|Ns",
+        help=f"training and test window length, {lengths} (default: the preset's)",
+    )
+    p.add_argument(
+        "--stride",
+        type=length_arg,
+        metavar="N|Ns",
+        help=f"stride of the training windows, {lengths} (default: the preset's)",
+    )
+    p.add_argument(
+        "--eval-stride",
+        type=length_arg,
+        metavar="N|Ns",
+        help=f"stride of the stitched test windows, {lengths} (default: the preset's)",
+    )
 
 
 def load_data(args, data_config, progress: bool = True):
@@ -75,7 +121,9 @@ def load_data(args, data_config, progress: bool = True):
             raise DataError("--columns/--measurements/--states describe a table given with --data")
         d = data_config
         out = default_data_dir(d.train_len, d.test_len)
-        return ensure_simulated(out, seed=d.sim_seed, train_len=d.train_len, test_len=d.test_len, progress=progress), out
+        return ensure_simulated(
+            out, seed=d.sim_seed, train_len=d.train_len, test_len=d.test_len, progress=progress
+        ), out
     mapping = None
     if args.columns is not None:
         from ..data.columns import ColumnMapping
@@ -91,12 +139,53 @@ def load_data(args, data_config, progress: bool = True):
         if not (args.measurements and args.states):
             raise DataError("a tidy table needs both --measurements and --states (or a --columns TOML file)")
         mapping = ColumnMapping(
-            measurements=tuple(args.measurements), states=tuple(args.states), configuration=args.config_col,
-            split=args.split_col, time=args.time_col,
+            measurements=tuple(args.measurements),
+            states=tuple(args.states),
+            configuration=args.config_col,
+            split=args.split_col,
+            time=args.time_col,
         )
     trust = True if getattr(args, "trust_pickle", False) else None
     data_file(args.data, trust)
     return load_dataset(args.data, mapping, trust_pickle=trust), args.data
+
+
+def add_threads_option(p: argparse.ArgumentParser, per: str = "the run") -> None:
+    p.add_argument(
+        "--threads",
+        type=_positive_int,
+        metavar="N",
+        help=f"torch threads of {per} (default: the machine's cores, divided among the workers)",
+    )
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
+
+
+def thread_plan(threads: int | None, workers: int = 1) -> tuple[int, str | None]:
+    """(torch threads per worker, a warning or None): `threads`, else the cores divided among `workers`; the
+    warning where OMP_NUM_THREADS (or `threads`) times the workers asks for more threads than there are cores."""
+    import os
+
+    cores = os.cpu_count() or 1
+    n = threads or max(1, cores // max(workers, 1))
+    env = os.environ.get("OMP_NUM_THREADS", "").strip()
+    asked = int(env) if env.isdigit() and not threads else n
+    if asked * workers > cores:
+        source = f"OMP_NUM_THREADS={env}" if env.isdigit() and not threads else f"--threads {n}"
+        return n, (
+            f"{source} with {workers} worker{'s' if workers > 1 else ''} asks for {asked * workers} threads on "
+            f"{cores} cores: the runs will slow each other down many times over; give --threads "
+            f"{max(1, cores // max(workers, 1))}"
+        )
+    return (asked if env.isdigit() and not threads else n), None
 
 
 def load_data_file(path: Path, columns: Path | None, trust_pickle=None):
@@ -133,7 +222,9 @@ def window_overrides(args, dataset, configurations=None) -> dict:
     from ..data.timing import dataset_interval, parse_length, to_samples
 
     flags = {"seq_len": "--window", "stride": "--stride", "eval_stride": "--eval-stride"}
-    given = {k: v for k, v in (("seq_len", args.window), ("stride", args.stride), ("eval_stride", args.eval_stride)) if v}
+    given = {
+        k: v for k, v in (("seq_len", args.window), ("stride", args.stride), ("eval_stride", args.eval_stride)) if v
+    }
     seconds = any(parse_length(v, flags[k])[1] == "s" for k, v in given.items())
     interval = dataset_interval(dataset, configurations) if seconds else None
     return {k: to_samples(v, interval, flags[k]) for k, v in given.items()}
@@ -160,5 +251,7 @@ def sampling_warnings(dataset, configurations) -> list[str]:
     known = {c: r for c, r in rates.items() if r == r}
     if known and max(known.values()) > 1.01 * min(known.values()):
         listing = ", ".join(f"{c} {r:.3g} Hz" for c, r in known.items())
-        lines.append(f"configurations are sampled at different rates ({listing}): a window of N samples spans different times")
+        lines.append(
+            f"configurations are sampled at different rates ({listing}): a window of N samples spans different times"
+        )
     return lines

@@ -3,6 +3,12 @@
 Plain numpy and pandas (plus torch in batches); nothing here imports the model.
 """
 
+from .batches import DomainMixBatchSampler, WindowDataset  # noqa: F401
+from .columns import PSF_COLUMNS, ColumnMapping  # noqa: F401
+from .io import load_dataset, save_dataset  # noqa: F401
+from .psf_pickle import psf_table, read_psf_pickle, write_psf_pickle  # noqa: F401
+from .scaling import MinMaxScaler, Scalers, StandardScaler, fit_scalers, scale_recording  # noqa: F401
+from .scenarios import PAPER_SCENARIOS, Scenario, custom_scenario, get_scenario  # noqa: F401
 from .schema import (  # noqa: F401
     PSF_CONFIGURATIONS,
     PSF_MEASUREMENTS,
@@ -11,12 +17,6 @@ from .schema import (  # noqa: F401
     Recording,
     RobotDataset,
 )
-from .psf_pickle import psf_table, read_psf_pickle, write_psf_pickle  # noqa: F401
-from .columns import PSF_COLUMNS, ColumnMapping  # noqa: F401
 from .tidy import read_tidy  # noqa: F401
 from .tidy_writer import tidy_frame, write_tidy  # noqa: F401
-from .io import load_dataset, save_dataset  # noqa: F401
-from .scenarios import PAPER_SCENARIOS, Scenario, custom_scenario, get_scenario  # noqa: F401
-from .scaling import MinMaxScaler, Scalers, StandardScaler, fit_scalers, scale_recording  # noqa: F401
 from .windows import WindowSet, build_windows, make_windows, stitch_windows, validation_split  # noqa: F401
-from .batches import DomainMixBatchSampler, WindowDataset  # noqa: F401

@@ -75,8 +75,16 @@ class DomainMixBatchSampler(torch.utils.data.Sampler):
     each iteration otherwise advances it by one.
     """
 
-    def __init__(self, domain, batch_size: int, target_share: float = 0.5, seed: int = 0, drop_last: bool = True,
-                 labelled=None, labelled_share: float = 0.0):
+    def __init__(
+        self,
+        domain,
+        batch_size: int,
+        target_share: float = 0.5,
+        seed: int = 0,
+        drop_last: bool = True,
+        labelled=None,
+        labelled_share: float = 0.0,
+    ):
         if isinstance(domain, WindowSet):
             domain = domain.domain
         domain = np.asarray(domain).reshape(-1)

@@ -61,10 +61,16 @@ def check_plausible(dataset: RobotDataset, max_abs: float | None = None) -> None
             bad = np.flatnonzero(beyond | over)
             if bad.size:
                 i = int(bad[0])
-                why = (f"beyond --max-abs {max_abs:g}" if over[i] else
-                       f"{abs(v[i] - centre) / scale:.3g} times the column's robust scale ({scale:.3g}) from its median ({centre:.4g})")
-                raise DataError(f"{kind} {name!r} holds {v[i]:.6g} in configuration {cfg!r} ({split}), sample {i}: {why}, "
-                                f"not a value a robot produces ({bad.size} such values); check the units, or the file")
+                why = (
+                    f"beyond --max-abs {max_abs:g}"
+                    if over[i]
+                    else f"{abs(v[i] - centre) / scale:.3g} times the column's robust scale ({scale:.3g}) from its "
+                    f"median ({centre:.4g})"
+                )
+                raise DataError(
+                    f"{kind} {name!r} holds {v[i]:.6g} in configuration {cfg!r} ({split}), sample {i}: {why}, "
+                    f"not a value a robot produces ({bad.size} such values); check the units, or the file"
+                )
 
 
 def near_constant(dataset: RobotDataset, configurations) -> list[tuple[str, str, float, float]]:
@@ -94,8 +100,15 @@ def drop_columns(dataset: RobotDataset, measurements) -> RobotDataset:
         raise DataError(f"no measurement left after dropping {sorted(drop)}")
     recs = {k: replace(r, y=r.y[:, keep]) for k, r in dataset.recordings.items()}
     meta = dict(dataset.meta, dropped_measurements=sorted(drop))
-    return RobotDataset(recs, [dataset.measurement_names[j] for j in keep], dataset.state_names,
-                        [dataset.measurement_units[j] for j in keep], dataset.state_units, dataset.state_groups, meta)
+    return RobotDataset(
+        recs,
+        [dataset.measurement_names[j] for j in keep],
+        dataset.state_names,
+        [dataset.measurement_units[j] for j in keep],
+        dataset.state_units,
+        dataset.state_groups,
+        meta,
+    )
 
 
 NAN_POLICIES = ("error", "ffill")
@@ -112,8 +125,10 @@ def finite_measurements(y: np.ndarray, nan: str, names) -> np.ndarray:
         return y
     if nan == "error":
         idx = tuple(int(i) for i in np.argwhere(np.isnan(y))[0])
-        raise DataError(f"measurements hold NaN at index {list(idx)} ({names[idx[-1]] if y.shape[-1] == len(names) else '?'}; "
-                        f"{int(np.isnan(y).any(axis=-1).sum())} samples in all): pass nan='ffill' to carry the last value forward")
+        raise DataError(
+            f"measurements hold NaN at index {list(idx)} ({names[idx[-1]] if y.shape[-1] == len(names) else '?'}; "
+            f"{int(np.isnan(y).any(axis=-1).sum())} samples in all): pass nan='ffill' to carry the last value forward"
+        )
     import pandas as pd
 
     flat = y.reshape(-1, y.shape[-2], y.shape[-1]) if y.ndim == 3 else y[None]

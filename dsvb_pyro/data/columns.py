@@ -83,11 +83,15 @@ class ColumnMapping:
                     raise DataError(f"column mapping: {what} has {len(units)} entries for {len(cols)} columns")
                 object.__setattr__(self, what, units)
         if self.state_groups is not None:
-            groups = {str(k): tuple(str(s) for s in ([v] if isinstance(v, str) else v)) for k, v in self.state_groups.items()}
+            groups = {
+                str(k): tuple(str(s) for s in ([v] if isinstance(v, str) else v)) for k, v in self.state_groups.items()
+            }
             for g, members in groups.items():
                 unknown = [s for s in members if s not in self.states]
                 if unknown:
-                    raise DataError(f"column mapping: state group {g!r} names unknown states {unknown}; states: {list(self.states)}")
+                    raise DataError(
+                        f"column mapping: state group {g!r} names unknown states {unknown}; states: {list(self.states)}"
+                    )
             object.__setattr__(self, "state_groups", groups)
         if not (0.0 <= float(self.test_share) < 1.0):
             raise DataError(f"column mapping: test_share must be in [0, 1); got {self.test_share}")
@@ -95,7 +99,7 @@ class ColumnMapping:
             raise DataError(f"column mapping: dt must be positive; got {self.dt}")
 
     @classmethod
-    def from_toml(cls, path) -> "ColumnMapping":
+    def from_toml(cls, path) -> ColumnMapping:
         """Read a mapping from a TOML file whose keys are named like the fields.
 
         Scalars at the top level, ``state_groups`` as a table; see
@@ -115,7 +119,7 @@ class ColumnMapping:
         return cls.from_dict(raw, source=str(path))
 
     @classmethod
-    def from_dict(cls, raw: dict, source: str = "column mapping") -> "ColumnMapping":
+    def from_dict(cls, raw: dict, source: str = "column mapping") -> ColumnMapping:
         raw = {k: v for k, v in raw.items() if k not in IGNORED_TABLES}
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(raw) - known)
@@ -146,10 +150,17 @@ IGNORED_TABLES = ("sources",)
 
 #: What each key of a column mapping holds, as said in the error for a value of another type.
 _KINDS = {
-    "measurements": "a list of column names", "states": "a list of column names", "configuration": "a column name",
-    "split": "a column name, or \"\"", "time": "a column name, or \"\"", "mask_suffix": "a suffix, or \"\"",
-    "test_share": "a number", "dt": "a number", "state_groups": "a table of lists of state names",
-    "measurement_units": "a list of unit strings", "state_units": "a list of unit strings",
+    "measurements": "a list of column names",
+    "states": "a list of column names",
+    "configuration": "a column name",
+    "split": 'a column name, or ""',
+    "time": 'a column name, or ""',
+    "mask_suffix": 'a suffix, or ""',
+    "test_share": "a number",
+    "dt": "a number",
+    "state_groups": "a table of lists of state names",
+    "measurement_units": "a list of unit strings",
+    "state_units": "a list of unit strings",
 }
 
 
@@ -160,7 +171,8 @@ def _check_type(key: str, value, source: str) -> None:
         return  # null (JSON metadata): the default
     names = lambda v: isinstance(v, str) or (isinstance(v, (list, tuple)) and all(isinstance(x, str) for x in v))  # noqa: E731
     ok = {
-        "a list of column names": names, "a list of unit strings": names,
+        "a list of column names": names,
+        "a list of unit strings": names,
         "a column name": lambda v: isinstance(v, str),
         "a number": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
         "a table of lists of state names": lambda v: isinstance(v, dict) and all(names(x) for x in v.values()),
@@ -169,7 +181,8 @@ def _check_type(key: str, value, source: str) -> None:
         raise DataError(f"{source}: key {key!r} holds {value!r} ({type(value).__name__}); expected {kind}")
 
 
-#: The PSF tidy layout: what :func:`~dsvb_pyro.data.tidy_writer.write_tidy` writes for PSF data and the simulator's ``psf.parquet``.
+#: The PSF tidy layout: what :func:`~dsvb_pyro.data.tidy_writer.write_tidy` writes for PSF data and the simulator's
+#: ``psf.parquet``.
 PSF_COLUMNS = ColumnMapping(
     measurements=PSF_MEASUREMENTS,
     states=PSF_STATES,

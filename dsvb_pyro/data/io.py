@@ -31,8 +31,11 @@ def refuse_untrusted_pickle(file: Path, trust_pickle: bool | None = None, folder
     for it, which held no psf.parquet."""
     if pickle_trusted(trust_pickle):
         return
-    where = (f"folder {str(folder)!r} holds no psf.parquet, only the pickle {str(file)!r}" if folder is not None
-             else f"{str(file)!r} is a pickle")
+    where = (
+        f"folder {str(folder)!r} holds no psf.parquet, only the pickle {str(file)!r}"
+        if folder is not None
+        else f"{str(file)!r} is a pickle"
+    )
     raise DataError(
         f"{where}, and opening a pickle runs the code it holds: refused unless you trust the file; pass "
         f"--trust-pickle (or set {TRUST_ENV}=1; in Python load_dataset(path, trust_pickle=True)), or convert it "
@@ -49,8 +52,13 @@ def resolve_directory(path) -> Path:
     raise DataError(f"directory {str(path)!r} holds none of {list(DIRECTORY_FILES)}")
 
 
-def load_dataset(path, mapping: ColumnMapping | None = None, trust_pickle: bool | None = None, require_states: bool = True,
-                 nan: str = "error") -> RobotDataset:
+def load_dataset(
+    path,
+    mapping: ColumnMapping | None = None,
+    trust_pickle: bool | None = None,
+    require_states: bool = True,
+    nan: str = "error",
+) -> RobotDataset:
     """Read a data set, dispatching on the suffix.
 
     ``.pkl`` / ``.pickle``: the original PSF pickle layout (:func:`read_psf_pickle`).
@@ -101,6 +109,8 @@ def data_file(path: Path, trust_pickle: bool | None = None) -> Path:
     """The file `path` names (a folder: the file in it that is read), after a note on stderr when a folder
     falls back to its pickle; DataError for an untrusted pickle, before anything is read."""
     path = Path(path)
+    if path.is_symlink() and not path.exists():
+        raise DataError(f"data file {str(path)!r} is a symbolic link that leads nowhere (broken, or a loop)")
     if not path.exists():
         raise DataError(f"data file {str(path)!r} does not exist")
     file = resolve_directory(path) if path.is_dir() else path

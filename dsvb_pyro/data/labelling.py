@@ -59,7 +59,9 @@ def _keep(rec: Recording, bounds: list[tuple[int, int]], picked) -> np.ndarray:
 
 def select_random(rec: Recording, seconds: float, segment_s: float, rng: np.random.Generator) -> np.ndarray:
     bounds = segment_bounds(rec, min(segment_s, seconds))
-    return _keep(rec, bounds, rng.choice(len(bounds), size=_count(seconds, min(segment_s, seconds), len(bounds)), replace=False))
+    return _keep(
+        rec, bounds, rng.choice(len(bounds), size=_count(seconds, min(segment_s, seconds), len(bounds)), replace=False)
+    )
 
 
 def _score_of(rec: Recording, score: np.ndarray) -> np.ndarray:
@@ -78,7 +80,7 @@ def _segment_scores(score: np.ndarray, bounds: list[tuple[int, int]]) -> np.ndar
 
 def select_uncertain(rec: Recording, seconds: float, segment_s: float, score: np.ndarray) -> np.ndarray:
     """The segments with the largest mean `score` [T] (NaN: no score; a segment with an unscored sample
-    comes last); ties: the earlier segment."""
+    comes last); ties: the first in time."""
     seg = min(segment_s, seconds)
     bounds = segment_bounds(rec, seg)
     order = np.argsort(-_segment_scores(_score_of(rec, score), bounds), kind="stable")
@@ -101,14 +103,18 @@ def segment_similarity(summaries: np.ndarray) -> np.ndarray:
     return np.exp(-d2 / scale)
 
 
-def select_diverse(rec: Recording, seconds: float, segment_s: float, score: np.ndarray, features: np.ndarray) -> np.ndarray:
+def select_diverse(
+    rec: Recording, seconds: float, segment_s: float, score: np.ndarray, features: np.ndarray
+) -> np.ndarray:
     """Uncertain, typical and unlike each other: pick k maximises u_k * d_k * (1 - max_c s_kc), where u_k is
     segment k's mean `score`, d_k its mean similarity to every segment of the recording (information
     density: an outlier counts less), s the similarity of `features` [T, F] summarised per segment, and c
-    runs over the segments picked before (none for the first pick: the factor is 1). Ties: the earlier segment."""
+    runs over the segments picked before (none for the first pick: the factor is 1). Ties: the first in time."""
     features = np.asarray(features, dtype=np.float64)
     if features.ndim != 2 or features.shape[0] != rec.length:
-        raise DataError(f"label-selection features have shape {features.shape}; want ({rec.length}, F) for this recording")
+        raise DataError(
+            f"label-selection features have shape {features.shape}; want ({rec.length}, F) for this recording"
+        )
     seg = min(segment_s, seconds)
     bounds = segment_bounds(rec, seg)
     u = _segment_scores(_score_of(rec, score), bounds)
@@ -120,7 +126,7 @@ def select_diverse(rec: Recording, seconds: float, segment_s: float, score: np.n
         gain = value * (1.0 - redundancy)
         left = [k for k in range(len(bounds)) if k not in picked]
         candidates = [k for k in left if np.isfinite(u[k])] or left  # unscored segments come last
-        picked.append(max(candidates, key=lambda k: gain[k]))  # ties: the earlier segment
+        picked.append(max(candidates, key=lambda k: gain[k]))  # ties: the first in time
     return _keep(rec, bounds, picked)
 
 
@@ -177,9 +183,18 @@ def with_target_labels(
         stops = np.flatnonzero(keep & ~np.r_[keep[1:], False])
         chosen[cfg] = [(round(float(t[a]), 3), round(float(t[b]), 3)) for a, b in zip(starts, stops)]
     meta = dict(dataset.meta)
-    meta["target_labels"] = {"seconds": float(seconds), "select": select, "segment_s": float(segment_s), "segments": chosen}
+    meta["target_labels"] = {
+        "seconds": float(seconds),
+        "select": select,
+        "segment_s": float(segment_s),
+        "segments": chosen,
+    }
     return RobotDataset(
-        recordings=recordings, measurement_names=dataset.measurement_names, state_names=dataset.state_names,
-        measurement_units=dataset.measurement_units, state_units=dataset.state_units,
-        state_groups=dict(dataset.state_groups), meta=meta,
+        recordings=recordings,
+        measurement_names=dataset.measurement_names,
+        state_names=dataset.state_names,
+        measurement_units=dataset.measurement_units,
+        state_units=dataset.state_units,
+        state_groups=dict(dataset.state_groups),
+        meta=meta,
     )

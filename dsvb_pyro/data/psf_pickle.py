@@ -114,7 +114,8 @@ def read_psf_pickle(path, configurations=None) -> RobotDataset:
     for field_name in PSF_FIELDS:
         if field_name not in fields_present:
             raise DataError(
-                f"PSF pickle {str(path)!r}: field {field_name!r} missing from the row index level 0; found {fields_present}"
+                f"PSF pickle {str(path)!r}: field {field_name!r} missing from the row index level 0; found "
+                f"{fields_present}"
             )
     available = [str(c) for c in table.columns]
     if not available:
@@ -140,13 +141,12 @@ def read_psf_pickle(path, configurations=None) -> RobotDataset:
             for field_name in PSF_FIELDS:
                 if field_name not in column.index:
                     raise DataError(
-                        f"PSF pickle {str(path)!r}: field {field_name!r} missing for configuration {cfg!r}, split {split!r}"
+                        f"PSF pickle {str(path)!r}: field {field_name!r} missing for configuration {cfg!r}, split "
+                        f"{split!r}"
                     )
                 cell = column[field_name]
                 if isinstance(cell, pd.Series):  # duplicated row label
-                    raise DataError(
-                        f"PSF pickle {str(path)!r}: row ({field_name!r}, {split!r}) appears more than once"
-                    )
+                    raise DataError(f"PSF pickle {str(path)!r}: row ({field_name!r}, {split!r}) appears more than once")
                 cells[field_name] = _cell_arrays(cell, cfg, split, field_name, path)
             for group in (MEASUREMENT_FIELDS, STATE_FIELDS):
                 if len({cells[f][0].shape[0] for f in group}) != 1:
@@ -164,9 +164,7 @@ def read_psf_pickle(path, configurations=None) -> RobotDataset:
                     "(Force, PosX, PosY)"
                 )
             try:
-                recordings[(cfg, split)] = Recording(
-                    y=y, x=x, mask=np.isfinite(x), time=PSF_DT * np.arange(y.shape[0])
-                )
+                recordings[(cfg, split)] = Recording(y=y, x=x, mask=np.isfinite(x), time=PSF_DT * np.arange(y.shape[0]))
             except DataError as exc:
                 raise DataError(f"PSF pickle {str(path)!r}, configuration {cfg!r}, split {split!r}: {exc}") from exc
 

@@ -14,7 +14,8 @@
 
 from __future__ import annotations
 
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -36,7 +37,7 @@ class MinMaxScaler:
         self.feature_range = tuple(float(v) for v in feature_range)
         self.clip = bool(clip)
 
-    def fit(self, X, names: Sequence[str] | None = None) -> "MinMaxScaler":
+    def fit(self, X, names: Sequence[str] | None = None) -> MinMaxScaler:
         lo, hi = self.feature_range
         if not lo < hi:
             raise DataError(f"feature_range minimum must be below its maximum; got {self.feature_range}")
@@ -106,7 +107,7 @@ class MinMaxScaler:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "MinMaxScaler":
+    def from_dict(cls, d: dict) -> MinMaxScaler:
         s = cls(d["feature_range"], d["clip"])
         if "data_min" in d:
             s.fit(np.stack([np.asarray(d["data_min"], float), np.asarray(d["data_max"], float)]))
@@ -128,7 +129,7 @@ class StandardScaler(MinMaxScaler):
     def __init__(self):
         super().__init__(feature_range=(0.0, 1.0), clip=False)
 
-    def fit(self, X, names: Sequence[str] | None = None) -> "StandardScaler":
+    def fit(self, X, names: Sequence[str] | None = None) -> StandardScaler:
         super().fit(X, names)  # checks, the fitted range, n_features_in_
         X = np.asarray(X, dtype=np.float64)
         X = X.reshape(-1, X.shape[-1]) if X.ndim != 2 else X
@@ -142,12 +143,18 @@ class StandardScaler(MinMaxScaler):
     def to_dict(self) -> dict:
         d = {"kind": "standard"}
         if hasattr(self, "scale_"):
-            d.update({"mean": self.mean_.tolist(), "std": self.std_.tolist(),
-                      "data_min": self.data_min_.tolist(), "data_max": self.data_max_.tolist()})
+            d.update(
+                {
+                    "mean": self.mean_.tolist(),
+                    "std": self.std_.tolist(),
+                    "data_min": self.data_min_.tolist(),
+                    "data_max": self.data_max_.tolist(),
+                }
+            )
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "StandardScaler":
+    def from_dict(cls, d: dict) -> StandardScaler:
         s = cls()
         if "mean" in d:
             lo, hi = np.asarray(d["data_min"], float), np.asarray(d["data_max"], float)
@@ -196,7 +203,11 @@ def fit_scalers(dataset: RobotDataset, scenario, scaling: str = "standard") -> S
     try:
         x_scaler = new().fit(x, names=dataset.state_names)
     except DataError as exc:
-        hint = " (try --scaling standard, which pools all source configurations)" if fit_on == "first_source" and len(scenario.source) > 1 else ""
+        hint = (
+            " (try --scaling standard, which pools all source configurations)"
+            if fit_on == "first_source" and len(scenario.source) > 1
+            else ""
+        )
         raise DataError(f"Train split of {list(configs)}: {exc}: these states have no label{hint}") from None
     y_scaler = new().fit(y, names=dataset.measurement_names)
     return Scalers(y_scaler, x_scaler)
@@ -206,7 +217,11 @@ def describe_scaling(scaling: str, scenario) -> str:
     """One phrase naming the scaler, for tables and logs: what it was fitted on and whether it clips."""
     scenario = get_scenario(scenario)
     kind, fit_on, clip = SCALINGS[scaling]
-    on = f"{scenario.source[0]} Train" if fit_on == "first_source" else f"all source Train data ({'+'.join(scenario.source)})"
+    on = (
+        f"{scenario.source[0]} Train"
+        if fit_on == "first_source"
+        else f"all source Train data ({'+'.join(scenario.source)})"
+    )
     what = "standardised (mean 0, std 1)" if kind == "standard" else "min-max"
     return f"{what} on {on}, {'clipped to [0, 1]' if clip else 'not clipped'} (--scaling {scaling})"
 

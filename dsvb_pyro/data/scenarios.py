@@ -103,7 +103,7 @@ class Scenario:
                         f"available configurations: {', '.join(available)}"
                     )
 
-    def validate(self, dataset: RobotDataset) -> "Scenario":
+    def validate(self, dataset: RobotDataset) -> Scenario:
         """Check the data set fits the scenario; returns self.
 
         Every named configuration must be present with a ``Train`` and a ``Test``

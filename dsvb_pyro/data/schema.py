@@ -12,8 +12,8 @@ Everything here is plain numpy; nothing imports torch.
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Mapping
 
 import numpy as np
 
@@ -79,7 +79,9 @@ class Recording:
             raise DataError(f"measurements contain NaN or inf (first at sample {t}, measurement dim {j})")
         if np.any(np.isinf(x)):
             t, j = np.argwhere(np.isinf(x))[0]
-            raise DataError(f"states contain inf (first at sample {t}, state dim {j}); a missing label is NaN, never inf")
+            raise DataError(
+                f"states contain inf (first at sample {t}, state dim {j}); a missing label is NaN, never inf"
+            )
         if np.any(mask & ~np.isfinite(x)):
             raise DataError("label mask marks a NaN state value as labelled")
         x = np.where(mask, x, np.nan)
@@ -93,7 +95,7 @@ class Recording:
         return int(self.y.shape[0])
 
     @classmethod
-    def fully_labelled(cls, y, x, dt: float = 0.1, t0: float = 0.0) -> "Recording":
+    def fully_labelled(cls, y, x, dt: float = 0.1, t0: float = 0.0) -> Recording:
         x = np.asarray(x, dtype=np.float64)
         return cls(y=y, x=x, mask=np.isfinite(x), time=t0 + dt * np.arange(len(x)))
 
@@ -156,7 +158,9 @@ class RobotDataset:
             return self.recordings[(configuration, split)]
         except KeyError:
             have = ", ".join(f"{c}/{s}" for c, s in self.recordings)
-            raise DataError(f"no recording for configuration {configuration!r}, split {split!r}; have: {have}") from None
+            raise DataError(
+                f"no recording for configuration {configuration!r}, split {split!r}; have: {have}"
+            ) from None
 
     def has(self, configuration: str, split: str) -> bool:
         return (configuration, split) in self.recordings

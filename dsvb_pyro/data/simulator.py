@@ -12,6 +12,7 @@ from .psf_sim import (  # noqa: F401
     OUTPUT_DT_S,
     SIMULATOR_VERSION,
     PSFParams,
+    __all__,  # noqa: F401
     channel_step,
     default_data_dir,
     ensure_simulated,
@@ -26,4 +27,3 @@ from .psf_sim import (  # noqa: F401
     surface_bulb_z,
     write_simulation,
 )
-from .psf_sim import __all__  # noqa: F401

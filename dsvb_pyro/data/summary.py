@@ -28,12 +28,18 @@ def sampling_table(dataset: RobotDataset) -> pd.DataFrame:
     rows = []
     for (cfg, split), rec in dataset.recordings.items():
         s = sampling(rec)
-        rows.append({
-            "configuration": cfg, "split": split, "samples": s.samples, "duration (s)": s.duration,
-            "rate (Hz)": s.rate, "interval min..max (s)": f"{s.min_interval:.4g}..{s.max_interval:.4g}",
-            "regular": "yes" if s.regular else f"no ({100 * s.irregular_share:.1f} % off)",
-            "labelled": float(rec.mask.mean()) if rec.mask.size else float("nan"),
-        })
+        rows.append(
+            {
+                "configuration": cfg,
+                "split": split,
+                "samples": s.samples,
+                "duration (s)": s.duration,
+                "rate (Hz)": s.rate,
+                "interval min..max (s)": f"{s.min_interval:.4g}..{s.max_interval:.4g}",
+                "regular": "yes" if s.regular else f"no ({100 * s.irregular_share:.1f} % off)",
+                "labelled": float(rec.mask.mean()) if rec.mask.size else float("nan"),
+            }
+        )
     return pd.DataFrame(rows)
 
 
@@ -53,8 +59,10 @@ def _with_unit(name: str, unit: str) -> str:
 def range_table(dataset: RobotDataset) -> pd.DataFrame:
     """Rows: measurements then states (with units); columns: configurations; values ``min..max`` (both splits)."""
     rows, index = [], []
-    kinds = (("measurement", dataset.measurement_names, dataset.measurement_units, "y"),
-             ("state", dataset.state_names, dataset.state_units, "x"))
+    kinds = (
+        ("measurement", dataset.measurement_names, dataset.measurement_units, "y"),
+        ("state", dataset.state_names, dataset.state_units, "x"),
+    )
     for kind, names, units, attr in kinds:
         for j, (name, unit) in enumerate(zip(names, units)):
             row = {}
@@ -77,7 +85,9 @@ def outside_table(dataset: RobotDataset, scenario: Scenario) -> pd.DataFrame:
     from .scaling import fit_scalers
 
     def pooled(attr):
-        return np.concatenate([getattr(dataset.get(c, s), attr) for c in scenario.target for s in SPLITS if dataset.has(c, s)])
+        return np.concatenate(
+            [getattr(dataset.get(c, s), attr) for c in scenario.target for s in SPLITS if dataset.has(c, s)]
+        )
 
     y, x, mask = pooled("y"), pooled("x"), pooled("mask")
     by_fit = {}  # configurations fitted on -> the scalings fitted on them

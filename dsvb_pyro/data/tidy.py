@@ -58,7 +58,8 @@ def _suffix(path: Path) -> str:
     s = path.suffix.lower()
     if s not in PARQUET_SUFFIXES + CSV_SUFFIXES:
         raise DataError(
-            f"{str(path)!r}: unknown tidy-table suffix {path.suffix!r}; expected one of {PARQUET_SUFFIXES + CSV_SUFFIXES}"
+            f"{str(path)!r}: unknown tidy-table suffix {path.suffix!r}; expected one of "
+            f"{PARQUET_SUFFIXES + CSV_SUFFIXES}"
         )
     return s
 
@@ -89,7 +90,9 @@ def _read_csv(path: Path) -> pd.DataFrame:
     except pd.errors.EmptyDataError as exc:
         raise DataError(f"CSV file {str(path)!r} is empty") from exc
     except Exception as exc:  # ParserError, UnicodeDecodeError, ...
-        raise DataError(f"cannot read CSV file {str(path)!r}: truncated or corrupted ({type(exc).__name__}: {exc})") from exc
+        raise DataError(
+            f"cannot read CSV file {str(path)!r}: truncated or corrupted ({type(exc).__name__}: {exc})"
+        ) from exc
     # A truncated CSV usually ends in a partial row, which pandas pads with NaN silently
     # (and a NaN state would read as "no label"): compare the last line's field count.
     n_header = len(frame.columns)
@@ -100,9 +103,7 @@ def _read_csv(path: Path) -> pd.DataFrame:
         except (csv.Error, StopIteration):
             n_last = n_header
         if n_last < n_header:
-            raise DataError(
-                f"CSV file {str(path)!r} looks truncated: its last line has {n_last} of {n_header} fields"
-            )
+            raise DataError(f"CSV file {str(path)!r} looks truncated: its last line has {n_last} of {n_header} fields")
     return frame
 
 
@@ -195,7 +196,9 @@ def _check_time_order(time: np.ndarray, rows: np.ndarray, cfg: str, column: str,
     )
 
 
-def read_tidy(path, mapping: ColumnMapping | None = None, require_states: bool = True, nan: str = "error") -> RobotDataset:
+def read_tidy(
+    path, mapping: ColumnMapping | None = None, require_states: bool = True, nan: str = "error"
+) -> RobotDataset:
     """Read a tidy CSV / Parquet table (suffix ``.csv``, ``.parquet``, ``.pq``) into a :class:`RobotDataset`.
 
     ``mapping=None``: the names stored in a Parquet file written by :func:`write_tidy`
@@ -271,7 +274,9 @@ def read_tidy(path, mapping: ColumnMapping | None = None, require_states: bool =
         invalid = ~np.isin(m, (0.0, 1.0))
         if invalid.any():
             row, j = np.argwhere(invalid)[0]
-            raise DataError(f"{str(path)!r}: label-mask column {mask_cols[j]!r} holds {m[row, j]} at row {row}; expected 0 or 1")
+            raise DataError(
+                f"{str(path)!r}: label-mask column {mask_cols[j]!r} holds {m[row, j]} at row {row}; expected 0 or 1"
+            )
         marked = m == 1.0
         contradiction = marked & ~mask
         if contradiction.any():
@@ -294,7 +299,7 @@ def read_tidy(path, mapping: ColumnMapping | None = None, require_states: bool =
     for cfg in order:
         rows = np.flatnonzero(configs == cfg)
         if time is not None:
-            for s in (SPLITS if splits is not None else (None,)):
+            for s in SPLITS if splits is not None else (None,):
                 _check_time_order(time, rows if s is None else rows[splits[rows] == s], cfg, time_col, path)
         if splits is None:
             n_test = min(int(round(mapping.test_share * len(rows))), len(rows) - 1)
@@ -316,9 +321,10 @@ def read_tidy(path, mapping: ColumnMapping | None = None, require_states: bool =
 
     # Units and groups: the mapping's if given, else those stored with the same columns.
     stored_cols = stored.get("columns") or {}
-    same = tuple(stored_cols.get("measurements") or ()) == mapping.measurements and tuple(
-        stored_cols.get("states") or ()
-    ) == mapping.states
+    same = (
+        tuple(stored_cols.get("measurements") or ()) == mapping.measurements
+        and tuple(stored_cols.get("states") or ()) == mapping.states
+    )
     meas_units = mapping.measurement_units or (tuple(stored.get("measurement_units") or ()) if same else ())
     state_units = mapping.state_units or (tuple(stored.get("state_units") or ()) if same else ())
     if mapping.state_groups is not None:

@@ -20,7 +20,6 @@ from .schema import DataError, RobotDataset
 from .tidy import METADATA_KEY, PARQUET_SUFFIXES, _suffix
 
 
-
 def _json_default(obj):
     if isinstance(obj, np.generic):
         return obj.item()
@@ -42,7 +41,11 @@ def tidy_frame(dataset: RobotDataset) -> pd.DataFrame:
         raise DataError(f"measurement/state names {sorted(clash)} clash with the tidy table's own columns")
     parts = []
     for (cfg, split), rec in dataset.recordings.items():
-        part = {"configuration": np.full(rec.length, cfg, dtype=object), "split": np.full(rec.length, split, dtype=object), "time": rec.time}
+        part = {
+            "configuration": np.full(rec.length, cfg, dtype=object),
+            "split": np.full(rec.length, split, dtype=object),
+            "time": rec.time,
+        }
         for j, name in enumerate(dataset.measurement_names):
             part[name] = rec.y[:, j]
         for j, name in enumerate(dataset.state_names):

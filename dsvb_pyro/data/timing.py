@@ -72,7 +72,9 @@ def parse_length(text: str, what: str = "length") -> tuple[float, str]:
     """``"100"`` -> (100, "samples"); ``"8s"`` / ``"8.5 s"`` -> (8.5, "s"). Raises DataError naming `what`."""
     m = _LENGTH.match(str(text))
     if not m:
-        raise DataError(f"{what} {text!r}: expected a number of samples (e.g. 100) or seconds with an s suffix (e.g. 8s)")
+        raise DataError(
+            f"{what} {text!r}: expected a number of samples (e.g. 100) or seconds with an s suffix (e.g. 8s)"
+        )
     value, unit = float(m.group(1)), (m.group(2) or "samples").lower()
     unit = "s" if unit == "s" else "samples"
     if unit == "samples" and value != int(value):

@@ -87,11 +87,17 @@ def simulate_trial(name: str, n_samples: int, seed: int) -> pd.DataFrame:
     tip = np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1) + rng.normal(0.0, 0.03, (n_samples, 2))  # mocap noise
     measured = pressure + rng.normal(0.0, 0.4, pressure.shape)
     measured, tip = np.round(measured, 2), np.round(tip, 3)  # sensor resolution: 0.01 kPa, 0.01 mm
-    return pd.DataFrame({
-        "trial": name, "t": np.round(t, 4),
-        "p1": measured[:, 0], "p2": measured[:, 1], "p3": measured[:, 2],
-        "tip_x": tip[:, 0], "tip_y": tip[:, 1],
-    })
+    return pd.DataFrame(
+        {
+            "trial": name,
+            "t": np.round(t, 4),
+            "p1": measured[:, 0],
+            "p2": measured[:, 1],
+            "p3": measured[:, 2],
+            "tip_x": tip[:, 0],
+            "tip_y": tip[:, 1],
+        }
+    )
 
 
 def toy_arm_frame(trials=FREE + LOADED, n_samples: int = 600, seed: int = 0) -> pd.DataFrame:
@@ -104,5 +110,6 @@ def columns_toml() -> str:
     return (
         'measurements = ["p1", "p2", "p3"]\nstates = ["tip_x", "tip_y"]\nconfiguration = "trial"\n'
         'split = ""\ntest_share = 0.2\ntime = "t"\n'
-        'measurement_units = ["kPa", "kPa", "kPa"]\nstate_units = ["cm", "cm"]\n\n[state_groups]\ntip = ["tip_x", "tip_y"]\n'
+        'measurement_units = ["kPa", "kPa", "kPa"]\nstate_units = ["cm", "cm"]\n\n[state_groups]\ntip = ["tip_x", '
+        '"tip_y"]\n'
     )

@@ -104,23 +104,28 @@ class WindowSet:
     def n_target(self) -> int:
         return int(np.sum(self.domain == TARGET))
 
-    def subset(self, idx) -> "WindowSet":
+    def subset(self, idx) -> WindowSet:
         """The windows at ``idx`` (indices or a boolean mask), same ``configurations``."""
         idx = np.asarray(idx)
         if idx.dtype == bool:
             idx = np.flatnonzero(idx)
         idx = idx.astype(np.int64)
         return WindowSet(
-            self.y[idx], self.x[idx], self.mask[idx], self.domain[idx], self.config[idx], self.configurations,
+            self.y[idx],
+            self.x[idx],
+            self.mask[idx],
+            self.domain[idx],
+            self.config[idx],
+            self.configurations,
             None if self.start is None else self.start[idx],
         )
 
-    def of_configuration(self, name: str) -> "WindowSet":
+    def of_configuration(self, name: str) -> WindowSet:
         if name not in self.configurations:
             raise DataError(f"no configuration {name!r} in these windows; have {self.configurations}")
         return self.subset(self.config == self.configurations.index(name))
 
-    def concat(self, *others: "WindowSet") -> "WindowSet":
+    def concat(self, *others: WindowSet) -> WindowSet:
         """Concatenate window sets (``a.concat(b, c)`` or ``WindowSet.concat(a, b, c)``).
 
         ``configurations`` becomes the union in first-seen order; indices are remapped.
@@ -178,7 +183,12 @@ def build_windows(
         n = yw.shape[0]
         parts.append(
             WindowSet(
-                yw, xw, mw, np.full(n, SOURCE if source else TARGET), np.full(n, k), configs,
+                yw,
+                xw,
+                mw,
+                np.full(n, SOURCE if source else TARGET),
+                np.full(n, k),
+                configs,
                 np.arange(n, dtype=np.int64) * int(stride),
             )
         )

@@ -69,7 +69,9 @@ def to_inference_data(loaded, windows: PPCWindows, post: dict, prior: dict | Non
     y_units = list(getattr(loaded, "measurement_units", ()) or [""] * len(meas))
     groups = {
         "posterior": ds("x", x_scaler.inverse_transform(post["x"]), ("window", "time", "state"), states, x_units),
-        "posterior_predictive": ds("y", y_scaler.inverse_transform(post["y"]), ("window", "time", "measurement"), meas, y_units),
+        "posterior_predictive": ds(
+            "y", y_scaler.inverse_transform(post["y"]), ("window", "time", "measurement"), meas, y_units
+        ),
         "observed_data": ds("y", windows.y, ("window", "time", "measurement"), meas, y_units, chain=False),
         "constant_data": ds("x_true", windows.x_true, ("window", "time", "state"), states, x_units, chain=False),
     }
@@ -79,11 +81,21 @@ def to_inference_data(loaded, windows: PPCWindows, post: dict, prior: dict | Non
         pbase = {"window": np.arange(pw), "time": np.arange(prior["x"].shape[2]), "state": states, "measurement": meas}
         for group, name, vals, dims, units in (
             ("prior", "x", x_scaler.inverse_transform(prior["x"]), ("window", "time", "state"), x_units),
-            ("prior_predictive", "y", y_scaler.inverse_transform(prior["y"]), ("window", "time", "measurement"), y_units),
+            (
+                "prior_predictive",
+                "y",
+                y_scaler.inverse_transform(prior["y"]),
+                ("window", "time", "measurement"),
+                y_units,
+            ),
         ):
             coords = {k: v for k, v in pbase.items() if k in dims} | {"chain": [0], "draw": np.arange(vals.shape[0])}
-            da = xr.DataArray(np.asarray(vals, np.float32)[None], dims=("chain", "draw") + dims, coords=coords, name=name)
-            groups[group] = xr.Dataset({name: da}, attrs={"units": json.dumps(dict(zip(states if name == "x" else meas, units)))})
+            da = xr.DataArray(
+                np.asarray(vals, np.float32)[None], dims=("chain", "draw") + dims, coords=coords, name=name
+            )
+            groups[group] = xr.Dataset(
+                {name: da}, attrs={"units": json.dumps(dict(zip(states if name == "x" else meas, units)))}
+            )
     idata = az.InferenceData(**groups)
     if "log_likelihood" in post:
         idata.extend(_log_likelihood(az, post["log_likelihood"], y_scaler, win, T, meas))
@@ -100,22 +112,32 @@ def _log_likelihood(az, log_lik_scaled, y_scaler, win: dict, T: int, meas: list)
     log_a = -np.log(y_scaler.inverse_scale(np.ones(len(meas))))
     values = (np.asarray(log_lik_scaled, dtype=np.float64) + log_a)[None]  # chain 0
     dims = ["window", "time", "measurement"]  # those of observed_data's y
-    out = az.from_dict(log_likelihood={"y": values}, coords={"window": win["window"], "time": np.arange(T), "measurement": meas},
-                       dims={"y": dims})
+    out = az.from_dict(
+        log_likelihood={"y": values},
+        coords={"window": win["window"], "time": np.arange(T), "measurement": meas},
+        dims={"y": dims},
+    )
     out.log_likelihood = out.log_likelihood.assign_coords({k: v for k, v in win.items() if k != "window"})
-    out.log_likelihood.attrs["note"] = "nats; density of each observed measurement (physical units) given the posterior path of its draw"
+    out.log_likelihood.attrs["note"] = (
+        "nats; density of each observed measurement (physical units) given the posterior path of its draw"
+    )
     return out
 
 
-
-def ppc_summary(idata, level: float = 0.9) -> "object":
-    """Per measurement: share of observed values in the predictive `level` interval, p-values of mean, std, lag-1 autocorrelation.
+def ppc_summary(idata, level: float = 0.9) -> object:
+    """Per measurement: share of observed values in the predictive `level` interval, p-values of mean, std, lag-1
+    autocorrelation.
 
     Per domain (source / target windows) and for all windows.
     """
     import pandas as pd
 
-    y_rep = idata.posterior_predictive["y"].stack(sample=("chain", "draw")).transpose("sample", "window", "time", "measurement").values
+    y_rep = (
+        idata.posterior_predictive["y"]
+        .stack(sample=("chain", "draw"))
+        .transpose("sample", "window", "time", "measurement")
+        .values
+    )
     y_obs = idata.observed_data["y"].transpose("window", "time", "measurement").values
     dom = idata.observed_data["domain"].values.astype(str)
     meas = [str(m) for m in idata.observed_data["measurement"].values]
@@ -127,7 +149,12 @@ def ppc_summary(idata, level: float = 0.9) -> "object":
         share = predictive_interval_share(y_rep[:, sel], y_obs[sel], level)
         pv = ppc_pvalues(y_rep[:, sel], y_obs[sel])
         for j, m in enumerate(meas):
-            rows.append({"windows": d, "measurement": m, f"in_{int(level * 100)}pct_interval": share[j],
-                         **{f"p_{k}": float(v[j]) for k, v in pv.items()}})
+            rows.append(
+                {
+                    "windows": d,
+                    "measurement": m,
+                    f"in_{int(level * 100)}pct_interval": share[j],
+                    **{f"p_{k}": float(v[j]) for k, v in pv.items()},
+                }
+            )
     return pd.DataFrame(rows)
-

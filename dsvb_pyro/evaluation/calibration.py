@@ -17,10 +17,18 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from ..data.windows import build_windows, validation_split
 from ..data.schema import DataError, RobotDataset
+from ..data.windows import build_windows, validation_split
 from .predictive import net_device, series_posterior
-from .scores import GaussianForecast, PointForecast, SampleForecast, central_interval, coverage, normal_quantile, score_groups
+from .scores import (
+    GaussianForecast,
+    PointForecast,
+    SampleForecast,
+    central_interval,
+    coverage,
+    normal_quantile,
+    score_groups,
+)
 
 RELIABILITY_LEVELS = tuple(np.round(np.arange(0.05, 1.0, 0.05), 2)) + (0.99,)
 
@@ -41,14 +49,27 @@ class StdRecalibration:
     gaussian_factors_: dict = field(default_factory=dict)
     fitted_on_: str = ""
 
-    def fit(self, samples: np.ndarray, truth: np.ndarray, mask: np.ndarray, groups: dict, loc=None, scale=None, fitted_on: str = "") -> "StdRecalibration":
+    def fit(
+        self,
+        samples: np.ndarray,
+        truth: np.ndarray,
+        mask: np.ndarray,
+        groups: dict,
+        loc=None,
+        scale=None,
+        fitted_on: str = "",
+    ) -> StdRecalibration:
         """samples [S, ..., n_x], truth / mask [..., n_x]; optional mean-path Gaussian loc/scale [..., n_x]."""
         lo, hi = central_interval(samples, self.level)
         mean = samples.mean(0)
         truth = np.nan_to_num(np.asarray(truth, dtype=np.float64))
         with np.errstate(divide="ignore", invalid="ignore"):
             # the factor at which each element just enters the interval mean + k (q - mean)
-            need = np.where(truth >= mean, (truth - mean) / np.maximum(hi - mean, 1e-12), (mean - truth) / np.maximum(mean - lo, 1e-12))
+            need = np.where(
+                truth >= mean,
+                (truth - mean) / np.maximum(hi - mean, 1e-12),
+                (mean - truth) / np.maximum(mean - lo, 1e-12),
+            )
             if loc is not None:
                 z = normal_quantile((1 + self.level) / 2)
                 need_g = np.abs(truth - loc) / (z * np.asarray(scale))
@@ -84,7 +105,12 @@ class StdRecalibration:
         return scale * k
 
     def to_dict(self) -> dict:
-        return {"level": self.level, "factors": self.factors_, "gaussian_factors": self.gaussian_factors_, "fitted_on": self.fitted_on_}
+        return {
+            "level": self.level,
+            "factors": self.factors_,
+            "gaussian_factors": self.gaussian_factors_,
+            "fitted_on": self.fitted_on_,
+        }
 
 
 def source_validation_windows(dataset: RobotDataset, loaded, share: float | None = None):
@@ -97,12 +123,16 @@ def source_validation_windows(dataset: RobotDataset, loaded, share: float | None
     t = loaded.preset.train
     held_out = t.val_share > 0
     share = share if share is not None else (t.val_share if held_out else 0.1)
-    w = build_windows(dataset, loaded.scenario, loaded.scalers, split="Train", length=t.seq_len, stride=t.stride, domains=("source",))
+    w = build_windows(
+        dataset, loaded.scenario, loaded.scalers, split="Train", length=t.seq_len, stride=t.stride, domains=("source",)
+    )
     _, val = validation_split(w, share=share)
     return val, held_out
 
 
-def fit_recalibration(loaded, dataset: RobotDataset, num_samples: int = 100, seed: int = 0, level: float = 0.9) -> tuple[StdRecalibration, bool]:
+def fit_recalibration(
+    loaded, dataset: RobotDataset, num_samples: int = 100, seed: int = 0, level: float = 0.9
+) -> tuple[StdRecalibration, bool]:
     """Fit :class:`StdRecalibration` on the source validation windows (labelled *source* Train data only).
 
     Returns (the fitted recalibration, whether those windows were held out from training).
@@ -116,12 +146,19 @@ def fit_recalibration(loaded, dataset: RobotDataset, num_samples: int = 100, see
     vm = {k: v.cpu() for k, v in net.posterior_mean(y).items()}
     L = val.length
     # raw physical truth (a clipping scaler clips the windows' scaled x)
-    truth_val = np.stack([dataset.get(val.configurations[c], "Train").x[s : s + L] for c, s in zip(val.config, val.start)])
+    truth_val = np.stack(
+        [dataset.get(val.configurations[c], "Train").x[s : s + L] for c, s in zip(val.config, val.start)]
+    )
     truth_val = np.where(val.mask, truth_val, np.nan)
     recal = StdRecalibration(level).fit(
-        x_scaler.inverse_transform(vs), truth_val, val.mask, loaded.state_groups,
-        loc=x_scaler.inverse_transform(vm["loc"].numpy()), scale=x_scaler.inverse_scale(vm["scale"].numpy()),
-        fitted_on=f"{len(val)} source validation windows of the Train split ({'held out' if held_out else 'also used in training'})",
+        x_scaler.inverse_transform(vs),
+        truth_val,
+        val.mask,
+        loaded.state_groups,
+        loc=x_scaler.inverse_transform(vm["loc"].numpy()),
+        scale=x_scaler.inverse_scale(vm["scale"].numpy()),
+        fitted_on=f"{len(val)} source validation windows of the Train split "
+        f"({'held out' if held_out else 'also used in training'})",
     )
     return recal, held_out
 
@@ -141,14 +178,16 @@ UNCERTAINTY = {
 
 @dataclass
 class CalibrationResult:
-    table: "object"  # pandas DataFrame
+    table: object  # pandas DataFrame
     recalibration: StdRecalibration
     reliability: dict  # (domain, variant, group) -> coverage per RELIABILITY_LEVELS
     series: dict  # configuration -> dict of physical arrays for figures
     held_out: bool
     stride: int
     whole: bool
-    factor_needed: dict = field(default_factory=dict)  # diagnostic: {domain: {group: std factor for 90% coverage on Test}}
+    factor_needed: dict = field(
+        default_factory=dict
+    )  # diagnostic: {domain: {group: std factor for 90% coverage on Test}}
 
 
 def calibration_table(
@@ -176,14 +215,19 @@ def calibration_table(
     t = loaded.preset.train
     stride = int(stride or t.eval_stride)
     recal, held_out = fit_recalibration(loaded, dataset, num_samples, seed + 1)
-    pooled = {d: {k: [] for k in ("samples", "recal", "loc", "scale", "scale_recal", "truth", "mask")} for d in ("source", "target")}
+    pooled = {
+        d: {k: [] for k in ("samples", "recal", "loc", "scale", "scale_recal", "truth", "mask")}
+        for d in ("source", "target")
+    }
     base_pooled = {lbl: {d: [] for d in ("source", "target")} for lbl in (baselines or {})}
     series = {}
     for domain, cfgs in (("source", loaded.scenario.source), ("target", loaded.scenario.target)):
         for i, cfg in enumerate(cfgs):
             rec = dataset.get(cfg, split)
             ys = y_scaler.transform(rec.y).astype(np.float32)
-            post = series_posterior(net, ys, num_samples, t.seq_len, stride, whole, seed=seed + 100 + i + (50 if domain == "target" else 0))
+            post = series_posterior(
+                net, ys, num_samples, t.seq_len, stride, whole, seed=seed + 100 + i + (50 if domain == "target" else 0)
+            )
             n = post["samples"].shape[1]
             s_phys = x_scaler.inverse_transform(post["samples"])
             p = pooled[domain]
@@ -195,12 +239,21 @@ def calibration_table(
             p["scale_recal"].append(recal.apply_scale(sc, groups))
             p["truth"].append(np.where(rec.mask[:n], rec.x[:n], np.nan))
             p["mask"].append(rec.mask[:n])
-            series[cfg] = {"domain": domain, "time": rec.time[:n], "truth": p["truth"][-1], "samples": s_phys, "recal": p["recal"][-1],
-                           "loc": p["loc"][-1], "scale": sc}
+            series[cfg] = {
+                "domain": domain,
+                "time": rec.time[:n],
+                "truth": p["truth"][-1],
+                "samples": s_phys,
+                "recal": p["recal"][-1],
+                "loc": p["loc"][-1],
+                "scale": sc,
+            }
             for lbl, bm in (baselines or {}).items():
                 from .point import predict_series
 
-                pred = x_scaler.inverse_transform(predict_series(bm.predict_scaled, ys, t.seq_len, stride, whole=whole))[:n]
+                pred = x_scaler.inverse_transform(
+                    predict_series(bm.predict_scaled, ys, t.seq_len, stride, whole=whole)
+                )[:n]
                 base_pooled[lbl][domain].append(pred)
                 series[cfg][lbl] = pred
     rows, reliability, needed = [], {}, {}
@@ -210,18 +263,36 @@ def calibration_table(
         # Diagnostic only (uses the Test labels, never applied): the factor that would give 90% coverage here.
         needed[domain] = StdRecalibration(0.9).fit(p["samples"], p["truth"], p["mask"], groups).factors_
         variants = [
-            (label, "posterior samples", score_groups(SampleForecast(p["samples"]), p["truth"], p["mask"], groups, units)),
-            (f"{label} recalibrated", "samples spread by the per-group factor fitted on source validation",
-             score_groups(SampleForecast(p["recal"]), p["truth"], p["mask"], groups, units)),
-            (f"{label} mean path", "encoder mean fed back, encoder std (streaming estimate)",
-             score_groups(GaussianForecast(p["loc"], p["scale"]), p["truth"], p["mask"], groups, units)),
-            (f"{label} mean path recalibrated", "encoder std times its per-group factor",
-             score_groups(GaussianForecast(p["loc"], p["scale_recal"]), p["truth"], p["mask"], groups, units)),
+            (
+                label,
+                "posterior samples",
+                score_groups(SampleForecast(p["samples"]), p["truth"], p["mask"], groups, units),
+            ),
+            (
+                f"{label} recalibrated",
+                "samples spread by the per-group factor fitted on source validation",
+                score_groups(SampleForecast(p["recal"]), p["truth"], p["mask"], groups, units),
+            ),
+            (
+                f"{label} mean path",
+                "encoder mean fed back, encoder std (streaming estimate)",
+                score_groups(GaussianForecast(p["loc"], p["scale"]), p["truth"], p["mask"], groups, units),
+            ),
+            (
+                f"{label} mean path recalibrated",
+                "encoder std times its per-group factor",
+                score_groups(GaussianForecast(p["loc"], p["scale_recal"]), p["truth"], p["mask"], groups, units),
+            ),
         ]
         for lbl in base_pooled:
             pred = np.concatenate(base_pooled[lbl][domain])
-            variants.append((lbl, "point estimate: no uncertainty (coverage and NLL undefined; CRPS = mean absolute error)",
-                             score_groups(PointForecast(pred), p["truth"], p["mask"], groups, units)))
+            variants.append(
+                (
+                    lbl,
+                    "point estimate: no uncertainty (coverage and NLL undefined; CRPS = mean absolute error)",
+                    score_groups(PointForecast(pred), p["truth"], p["mask"], groups, units),
+                )
+            )
         for method, note, grows in variants:
             kind = UNCERTAINTY.get(method.removeprefix(label), "none (point estimate)")
             for r in grows:
@@ -229,7 +300,8 @@ def calibration_table(
         for g, idx in groups.items():
             idx = list(idx)
             for variant, key in (("samples", "samples"), ("recalibrated", "recal")):
-                reliability[(domain, variant, g)] = reliability_curve(p[key][..., idx], p["truth"][..., idx], p["mask"][..., idx])
+                reliability[(domain, variant, g)] = reliability_curve(
+                    p[key][..., idx], p["truth"][..., idx], p["mask"][..., idx]
+                )
     table = pd.DataFrame(rows)
     return CalibrationResult(table, recal, reliability, series, held_out, stride, whole, needed)
-

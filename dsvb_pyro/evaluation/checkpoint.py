@@ -29,13 +29,21 @@ def find_model_dirs(checkpoint: Path) -> tuple[Path, dict[str, Path]]:
         dsvb_dir, run_dir = checkpoint, checkpoint.parent
     else:
         # the paper's DSVB first, then DSVB+
-        found = sorted(p.parent for p in checkpoint.glob("dsvb-*/model.pt")) + sorted(p.parent for p in checkpoint.glob("dsvb+*/model.pt"))
+        found = sorted(p.parent for p in checkpoint.glob("dsvb-*/model.pt")) + sorted(
+            p.parent for p in checkpoint.glob("dsvb+*/model.pt")
+        )
         if not found:
-            raise FileNotFoundError(f"{checkpoint} holds no model.pt and no dsvb-*/model.pt (give a run folder of `python -m dsvb_pyro.fit` or its dsvb-gru folder)")
+            raise FileNotFoundError(
+                f"{checkpoint} holds no model.pt and no dsvb-*/model.pt (give a run folder of "
+                "`python -m dsvb_pyro.fit` or its dsvb-gru folder)"
+            )
         dsvb_dir, run_dir = found[0], checkpoint
     # Baselines are the sibling folders named by a method label (a grid's seed folders are not).
-    baselines = {p.parent.name: p.parent for p in sorted(run_dir.glob("*/model.pt"))
-                 if p.parent.name in BASELINE_FOLDERS and p.parent != dsvb_dir}
+    baselines = {
+        p.parent.name: p.parent
+        for p in sorted(run_dir.glob("*/model.pt"))
+        if p.parent.name in BASELINE_FOLDERS and p.parent != dsvb_dir
+    }
     return dsvb_dir, baselines
 
 
@@ -55,8 +63,12 @@ def find_model(path: Path) -> Path:
     if len(found) == 1:
         return found[0]
     if not found:
-        raise DataError(f"--model {path}: holds no model.pt, and no folder in it does (give a model folder, e.g. RUN/dsvb+-gru)")
-    raise DataError(f"--model {path}: holds {len(found)} models ({', '.join(p.name for p in found)}); give one, e.g. {found[0]}")
+        raise DataError(
+            f"--model {path}: holds no model.pt, and no folder in it does (give a model folder, e.g. RUN/dsvb+-gru)"
+        )
+    raise DataError(
+        f"--model {path}: holds {len(found)} models ({', '.join(p.name for p in found)}); give one, e.g. {found[0]}"
+    )
 
 
 def run_config(model_dir: Path) -> dict:
@@ -74,21 +86,23 @@ def run_config(model_dir: Path) -> dict:
 
 
 def data_mismatch(dataset: RobotDataset, model_dir: Path) -> list[str]:
-    """How `dataset` differs from the data the run was trained on, per the run's config.json (simulated data: version, seed, lengths, parameters)."""
+    """How `dataset` differs from the data the run was trained on, per the run's config.json (simulated data: version,
+    seed, lengths, parameters)."""
     trained = run_config(model_dir).get("data_meta") or {}
     return provenance_differences(trained, dataset.meta)
 
 
-def resolve_dataset(loaded, model_dir: Path, data: Path | None = None, progress: bool = False,
-                    trust_pickle: bool | None = None) -> tuple[RobotDataset, str]:
+def resolve_dataset(
+    loaded, model_dir: Path, data: Path | None = None, progress: bool = False, trust_pickle: bool | None = None
+) -> tuple[RobotDataset, str]:
     """The data a checkpoint was trained on: `data` if given, else the path in its meta.
 
     A relative path is looked up from the working directory, then from the run
     folder and its parents. Simulated PSF data that are absent are simulated
     again with the preset's parameters (``ensure_simulated``, deterministic).
     """
-    from ..data.io import load_dataset
     from ..data.columns import ColumnMapping
+    from ..data.io import load_dataset
 
     cols = loaded.meta.get("columns")
     mapping = ColumnMapping.from_dict(cols) if cols else None
@@ -107,10 +121,14 @@ def resolve_dataset(loaded, model_dir: Path, data: Path | None = None, progress:
             ds = load_dataset(c, mapping, trust_pickle=trust_pickle)
             problems = data_mismatch(ds, model_dir)
             if problems:
-                raise DataError(f"the data at {c} are not those the model was trained on ({'; '.join(problems)}); "
-                                "pass --data PATH to use these (or other) data anyway")
+                raise DataError(
+                    f"the data at {c} are not those the model was trained on ({'; '.join(problems)}); "
+                    "pass --data PATH to use these (or other) data anyway"
+                )
             return ds, str(c)
-    simulated = (run_config(model_dir).get("data_meta") or {}).get("source") == "simulator" or p.name.startswith("psf_sim")
+    simulated = (run_config(model_dir).get("data_meta") or {}).get("source") == "simulator" or p.name.startswith(
+        "psf_sim"
+    )
     if simulated and mapping is None:
         from ..data.simulator import ensure_simulated
 
@@ -118,8 +136,12 @@ def resolve_dataset(loaded, model_dir: Path, data: Path | None = None, progress:
         ds = ensure_simulated(p, seed=d.sim_seed, train_len=d.train_len, test_len=d.test_len, progress=progress)
         problems = data_mismatch(ds, model_dir)
         if problems:
-            raise DataError(f"data {raw!r} not found, and simulating them again gives other data ({'; '.join(problems)}); "
-                            "pass --data PATH")
+            raise DataError(
+                f"data {raw!r} not found, and simulating them again gives other data ({'; '.join(problems)}); "
+                "pass --data PATH"
+            )
         return ds, str(p)
-    raise DataError(f"data {raw!r} named by the checkpoint not found (looked in the working directory and above {model_dir}); pass --data PATH")
-
+    raise DataError(
+        f"data {raw!r} named by the checkpoint not found (looked in the working directory and above {model_dir}); pass "
+        "--data PATH"
+    )

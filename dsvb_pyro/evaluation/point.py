@@ -8,14 +8,14 @@ first window, then the last `stride` steps of each later window).
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import torch
 
-from ..data.windows import make_windows, stitch_windows
 from ..data.scenarios import Scenario
 from ..data.schema import Recording, RobotDataset
+from ..data.windows import make_windows, stitch_windows
 
 Predictor = Callable[[torch.Tensor], torch.Tensor]  # scaled y [B, T, n_y] -> scaled x [B, T, n_x]
 
@@ -33,12 +33,16 @@ def rmse(pred: np.ndarray, truth: np.ndarray, mask: np.ndarray | None = None) ->
 
 @torch.no_grad()
 def predict_windows(predict: Predictor, y_windows: np.ndarray, batch: int = 1024) -> np.ndarray:
-    out = [predict(torch.as_tensor(y_windows[i : i + batch], dtype=torch.float32)).cpu().numpy() for i in range(0, len(y_windows), batch)]
+    out = [
+        predict(torch.as_tensor(y_windows[i : i + batch], dtype=torch.float32)).cpu().numpy()
+        for i in range(0, len(y_windows), batch)
+    ]
     return np.concatenate(out, axis=0)
 
 
-def predict_series(predict: Predictor, y_scaled: np.ndarray, seq_len: int, stride: int = 1, whole: bool = False,
-                   full: bool = False) -> np.ndarray:
+def predict_series(
+    predict: Predictor, y_scaled: np.ndarray, seq_len: int, stride: int = 1, whole: bool = False, full: bool = False
+) -> np.ndarray:
     """Scaled state predictions [T', n_x] for a scaled measurement series [T, n_y].
 
     `whole=False` (the paper's): windows of `seq_len`, stitched; T' = seq_len + (W - 1) * stride.
@@ -52,7 +56,7 @@ def predict_series(predict: Predictor, y_scaled: np.ndarray, seq_len: int, strid
     out = stitch_windows(predict_windows(predict, windows), stride=stride)
     if full and len(out) < len(y_scaled):
         last = predict_windows(predict, y_scaled[None, -seq_len:])[0]
-        out = np.concatenate([out, last[len(out) - len(y_scaled):]])
+        out = np.concatenate([out, last[len(out) - len(y_scaled) :]])
     return out
 
 
@@ -110,7 +114,9 @@ def outside_ranges(dataset: RobotDataset, scenario: Scenario, scalers, split: st
             "measurements": zip(dataset.measurement_names, y_scaler.outside_share(y)),
             "states": zip(dataset.state_names, x_scaler.outside_share(x, mask)),
         }
-        out[domain] = {kind: {n: (None if np.isnan(v) else float(v)) for n, v in pairs} for kind, pairs in shares.items()}
+        out[domain] = {
+            kind: {n: (None if np.isnan(v) else float(v)) for n, v in pairs} for kind, pairs in shares.items()
+        }
     return out
 
 
@@ -121,9 +127,15 @@ def range_warnings(ranges: dict, clip: bool, threshold: float = 0.01, split: str
     lines = []
     for domain, kinds in ranges.items():
         for kind, shares in kinds.items():
-            over = [f"{name} {100 * share:.1f} %" for name, share in shares.items() if share is not None and share > threshold]
+            over = [
+                f"{name} {100 * share:.1f} %"
+                for name, share in shares.items()
+                if share is not None and share > threshold
+            ]
             if over:
-                lines.append(f"{domain} {split}: {kind} outside the range the scaler was fitted on ({fate}): {', '.join(over)}")
+                lines.append(
+                    f"{domain} {split}: {kind} outside the range the scaler was fitted on ({fate}): {', '.join(over)}"
+                )
     return lines
 
 
@@ -146,4 +158,3 @@ def _metrics(items: list, dataset: RobotDataset) -> dict:
             out[metric_key(group, physical=True)] = rmse(pred_p[:, idx], truth_p[:, idx], mask[:, idx])
             out[f"unit_{group}"] = units.pop()
     return out
-

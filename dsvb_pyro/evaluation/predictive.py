@@ -24,8 +24,8 @@ import torch
 from pyro import poutine
 from pyro.infer import Predictive
 
-from ..data.windows import make_windows
 from ..data.schema import DataError, RobotDataset
+from ..data.windows import make_windows
 from .scores import central_interval
 
 
@@ -40,7 +40,9 @@ def _chunks(total: int, size: int):
 
 
 @torch.no_grad()
-def posterior_predictive(net, y_scaled: np.ndarray, num_samples: int, seed: int = 0, max_batch: int = 4096) -> dict[str, np.ndarray]:
+def posterior_predictive(
+    net, y_scaled: np.ndarray, num_samples: int, seed: int = 0, max_batch: int = 4096
+) -> dict[str, np.ndarray]:
     """Posterior predictive draws for scaled windows y [W, T, n_y], through ``pyro.infer.Predictive`` with the guide.
 
     Returns scaled ``x`` [S, W, T, n_x] (the guide's paths) and ``y`` [S, W, T, n_y]
@@ -60,8 +62,11 @@ def posterior_predictive(net, y_scaled: np.ndarray, num_samples: int, seed: int 
         xs.append(out["x"][0].reshape(b - a, W, *out["x"].shape[2:]))
         ys.append(out["y"][0].reshape(b - a, W, *out["y"].shape[2:]))
     x = torch.cat(xs).cpu().numpy()
-    return {"x": x, "y": torch.cat(ys).cpu().numpy(), "log_likelihood": pointwise_log_likelihood(net, y.cpu(), x, max_batch)}
-
+    return {
+        "x": x,
+        "y": torch.cat(ys).cpu().numpy(),
+        "log_likelihood": pointwise_log_likelihood(net, y.cpu(), x, max_batch),
+    }
 
 
 def _pointwise_log_prob(fn, value: torch.Tensor) -> torch.Tensor:
@@ -93,7 +98,9 @@ def pointwise_log_likelihood(net, y_scaled: np.ndarray, x_scaled: np.ndarray, ma
 
 
 @torch.no_grad()
-def prior_predictive(net, num_samples: int, windows: int, steps: int, seed: int = 0, max_batch: int = 4096) -> dict[str, np.ndarray]:
+def prior_predictive(
+    net, num_samples: int, windows: int, steps: int, seed: int = 0, max_batch: int = 4096
+) -> dict[str, np.ndarray]:
     """Prior predictive draws of the model alone (``y=None``): scaled ``x`` [S, W, T, n_x] and ``y`` [S, W, T, n_y]."""
     pyro.set_rng_seed(seed)
     predictive = Predictive(net.model, num_samples=1, return_sites=("x", "y"))
@@ -104,8 +111,10 @@ def prior_predictive(net, num_samples: int, windows: int, steps: int, seed: int 
         xs.append(out["x"][0])
         ys.append(out["y"][0])
     x, y = torch.cat(xs), torch.cat(ys)
-    return {"x": x.reshape(num_samples, windows, *x.shape[1:]).cpu().numpy(),
-            "y": y.reshape(num_samples, windows, *y.shape[1:]).cpu().numpy()}
+    return {
+        "x": x.reshape(num_samples, windows, *x.shape[1:]).cpu().numpy(),
+        "y": y.reshape(num_samples, windows, *y.shape[1:]).cpu().numpy(),
+    }
 
 
 @torch.no_grad()
@@ -150,8 +159,11 @@ def series_posterior(
             samples.append(s[:, w, keep])
             locs.append(pm["loc"][w, keep])
             scales.append(pm["scale"][w, keep])
-    return {"samples": torch.cat(samples, 1).cpu().numpy(), "loc": torch.cat(locs).cpu().numpy(),
-            "scale": torch.cat(scales).cpu().numpy()}
+    return {
+        "samples": torch.cat(samples, 1).cpu().numpy(),
+        "loc": torch.cat(locs).cpu().numpy(),
+        "scale": torch.cat(scales).cpu().numpy(),
+    }
 
 
 def summarize_samples(samples: np.ndarray, interval: float = 0.9) -> dict[str, np.ndarray]:
@@ -174,7 +186,9 @@ class PPCWindows:
     time_s: np.ndarray  # [W, T] recording time in seconds
 
 
-def ppc_windows(dataset: RobotDataset, loaded, split: str = "Test", per_configuration: int = 8, length: int | None = None) -> PPCWindows:
+def ppc_windows(
+    dataset: RobotDataset, loaded, split: str = "Test", per_configuration: int = 8, length: int | None = None
+) -> PPCWindows:
     """Up to `per_configuration` evenly spaced non-overlapping windows of each source and target configuration."""
     y_scaler, _ = loaded.scalers
     L = int(length or loaded.preset.train.seq_len)
@@ -184,7 +198,9 @@ def ppc_windows(dataset: RobotDataset, loaded, split: str = "Test", per_configur
             rec = dataset.get(cfg, split)
             n_avail = rec.length // L
             if n_avail < 1:
-                raise DataError(f"configuration {cfg!r} ({split}): {rec.length} samples, shorter than the window length {L}")
+                raise DataError(
+                    f"configuration {cfg!r} ({split}): {rec.length} samples, shorter than the window length {L}"
+                )
             k = min(per_configuration, n_avail)
             starts = np.unique(np.linspace(0, n_avail - 1, k).round().astype(int)) * L
             ys = y_scaler.transform(rec.y).astype(np.float32)
@@ -198,5 +214,3 @@ def ppc_windows(dataset: RobotDataset, loaded, split: str = "Test", per_configur
                 parts["start"].append(int(s))
                 parts["time_s"].append(rec.time[sl])
     return PPCWindows(**{k: np.asarray(v) for k, v in parts.items()})
-
-

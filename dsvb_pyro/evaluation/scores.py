@@ -64,7 +64,8 @@ def gaussian_coverage(mean, std, truth, level: float = 0.9, mask=None) -> float:
 
 
 def crps(samples: np.ndarray, truth: np.ndarray, mask: np.ndarray | None = None) -> float:
-    """Mean CRPS of an empirical predictive `samples` [S, ...] against `truth` [...] (``pyro.ops.stats.crps_empirical``).
+    """Mean CRPS of an empirical predictive `samples` [S, ...] against `truth` [...]
+    (``pyro.ops.stats.crps_empirical``).
 
     In the units of `truth`; for a single sample it is the absolute error.
     """
@@ -117,7 +118,8 @@ def ppc_statistics(y: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def ppc_pvalues(y_rep: np.ndarray, y_obs: np.ndarray) -> dict[str, np.ndarray]:
-    """Posterior predictive p-values P(T(y_rep) >= T(y_obs)) per measurement, for each statistic of :func:`ppc_statistics`.
+    """Posterior predictive p-values P(T(y_rep) >= T(y_obs)) per measurement, for each statistic of
+    :func:`ppc_statistics`.
 
     y_rep [S, W, T, n_y] replicated draws, y_obs [W, T, n_y]. Values near 0 or 1 flag a misfit.
     Ties count one half, so a statistic that the replicates reproduce exactly gives 0.5.
@@ -133,7 +135,7 @@ class SampleForecast:
 
     samples: np.ndarray
 
-    def select(self, idx) -> "SampleForecast":
+    def select(self, idx) -> SampleForecast:
         return SampleForecast(self.samples[..., idx])
 
     def coverage(self, truth, level, mask):
@@ -156,7 +158,7 @@ class GaussianForecast:
     loc: np.ndarray
     scale: np.ndarray
 
-    def select(self, idx) -> "GaussianForecast":
+    def select(self, idx) -> GaussianForecast:
         return GaussianForecast(self.loc[..., idx], self.scale[..., idx])
 
     def _sd(self):
@@ -177,11 +179,12 @@ class GaussianForecast:
 
 @dataclass(frozen=True)
 class PointForecast:
-    """A point estimate [..., n_x]: no uncertainty, so coverage and NLL are undefined (NaN); its CRPS is the mean absolute error."""
+    """A point estimate [..., n_x]: no uncertainty, so coverage and NLL are undefined (NaN); its CRPS is the mean
+    absolute error."""
 
     pred: np.ndarray
 
-    def select(self, idx) -> "PointForecast":
+    def select(self, idx) -> PointForecast:
         return PointForecast(self.pred[..., idx])
 
     def coverage(self, truth, level, mask):

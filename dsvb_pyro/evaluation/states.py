@@ -29,8 +29,11 @@ def states_frame(est, dataset, levels=(90.0,), nan: str = "error") -> pd.DataFra
     scale = np.asarray(est.std_scale, dtype=np.float64)
     for (cfg, split), rec in dataset.recordings.items():
         pred = est.predict(rec.y, full=True, nan=nan)
-        cols = {"time": rec.time, "trial": dataset.meta.get("trials", {}).get(cfg, cfg),
-                "configuration": dataset.meta.get("configurations_of", {}).get(cfg, cfg)}
+        cols = {
+            "time": rec.time,
+            "trial": dataset.meta.get("trials", {}).get(cfg, cfg),
+            "configuration": dataset.meta.get("configurations_of", {}).get(cfg, cfg),
+        }
         if split_col:
             cols["split"] = split
         for j, name in enumerate(est.state_names):
@@ -62,11 +65,17 @@ def scores_against_labels(frame: pd.DataFrame, dataset, est, levels=(90.0,)) -> 
             continue
         err = (loc[:, idx] - np.where(m, truth[:, idx], 0.0))[m]
         units = {est.state_units[i] for i in idx}
-        entry = {"rmse": float(np.sqrt(np.mean(err**2))), "unit": units.pop() if len(units) == 1 else "", "labelled": int(m.sum())}
+        entry = {
+            "rmse": float(np.sqrt(np.mean(err**2))),
+            "unit": units.pop() if len(units) == 1 else "",
+            "labelled": int(m.sum()),
+        }
         if est.has_posterior:
             sd = frame[[f"{est.state_names[i]}_std" for i in idx]].to_numpy()
             for level in levels:
-                entry[f"coverage_{level:g}"] = gaussian_coverage(loc[:, idx], sd, np.where(m, truth[:, idx], 0.0), level / 100.0, m)
+                entry[f"coverage_{level:g}"] = gaussian_coverage(
+                    loc[:, idx], sd, np.where(m, truth[:, idx], 0.0), level / 100.0, m
+                )
         out[g] = entry
     return out
 
@@ -83,6 +92,8 @@ def domain_coverage(est, data, level: float = 0.9, split: str = "Test") -> dict:
             n = len(pred.loc)
             parts.append((pred.loc, pred.scale, np.where(rec.mask[:n], rec.x[:n], 0.0), rec.mask[:n]))
         loc, scale, truth, mask = (np.concatenate(a) for a in zip(*parts))
-        out[domain] = {g: gaussian_coverage(loc[:, list(idx)], scale[:, list(idx)], truth[:, list(idx)], level, mask[:, list(idx)])
-                       for g, idx in est.state_groups.items()}
+        out[domain] = {
+            g: gaussian_coverage(loc[:, list(idx)], scale[:, list(idx)], truth[:, list(idx)], level, mask[:, list(idx)])
+            for g, idx in est.state_groups.items()
+        }
     return out

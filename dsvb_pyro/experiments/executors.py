@@ -18,17 +18,24 @@ from . import ExperimentError
 from .run import run_one
 
 
-def _worker_init() -> None:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    torch.set_num_threads(1)
+def _worker_init(threads: int = 1) -> None:
+    os.environ["OMP_NUM_THREADS"] = str(threads)
+    torch.set_num_threads(threads)
 
 
-def local_results(specs: list[dict], workers: int):
-    """(spec, result) per run as it finishes, from a pool of local worker processes (one torch thread each)."""
+def local_results(specs: list[dict], workers: int, threads: int | None = None):
+    """(spec, result) per run as it finishes, from a pool of local worker processes, each with `threads` torch
+    threads (default: the cores divided among the workers that run)."""
+    n = threads or max(1, (os.cpu_count() or 1) // max(1, min(workers, len(specs))))
     # The pool's workers are the child processes started from here on: on an interrupt they are
     # ended at once, rather than left to finish the run they are on.
     before = set(mp.active_children())
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(specs)), mp_context=mp.get_context("spawn"), initializer=_worker_init)
+    pool = ProcessPoolExecutor(
+        max_workers=min(workers, len(specs)),
+        mp_context=mp.get_context("spawn"),
+        initializer=_worker_init,
+        initargs=(n,),
+    )
     try:
         pending = {pool.submit(run_one, sp): sp for sp in specs}
         while pending:
@@ -60,8 +67,15 @@ def _run_one_in_ray(spec: dict) -> dict:
     return run_one(spec)
 
 
-def ray_results(specs: list[dict], workers: int, address: str | None = None, cpus_per_task: float = 1.0,
-                gpus_per_task: float = 0.0, num_cpus: int | None = None, object_store_memory: int | None = None):
+def ray_results(
+    specs: list[dict],
+    workers: int,
+    address: str | None = None,
+    cpus_per_task: float = 1.0,
+    gpus_per_task: float = 0.0,
+    num_cpus: int | None = None,
+    object_store_memory: int | None = None,
+):
     """(spec, result) per run as it finishes, each run a Ray task on the cluster at `address`
     (None: a local Ray with `num_cpus`, default `workers`, and `object_store_memory` bytes, default Ray's).
     A task that fails is reported, and the grid goes on. Runs pass only small dicts, so the object store
@@ -75,8 +89,12 @@ def ray_results(specs: list[dict], workers: int, address: str | None = None, cpu
         if address:
             ray.init(address=address, log_to_driver=False)
         else:
-            ray.init(num_cpus=num_cpus or workers, object_store_memory=object_store_memory, log_to_driver=False,
-                     include_dashboard=False)
+            ray.init(
+                num_cpus=num_cpus or workers,
+                object_store_memory=object_store_memory,
+                log_to_driver=False,
+                include_dashboard=False,
+            )
     task = ray.remote(num_cpus=cpus_per_task, num_gpus=gpus_per_task, max_retries=0)(_run_one_in_ray)
     pending = {task.remote(sp): sp for sp in specs}
     try:

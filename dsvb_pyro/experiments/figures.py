@@ -53,12 +53,24 @@ def _histories(df, out: Path, preset: str, scenarios) -> dict:
                 try:
                     histories[(int(sc), method, seed)] = json.loads(path.read_text())
                 except (OSError, UnicodeDecodeError, ValueError) as exc:
-                    raise DataError(f"{path}: not readable JSON ({type(exc).__name__}: {exc}); delete it, or rerun that run") from None
+                    raise DataError(
+                        f"{path}: not readable JSON ({type(exc).__name__}: {exc}); delete it, or rerun that run"
+                    ) from None
     return histories
 
 
-def make_figures(csv_path: Path, out: Path, figures: Path, preset: str, scenarios, data: Path, tsne_points: int = 1500,
-                 seconds: float = 120.0, say=print, trust_pickle: bool | None = None) -> list[Path]:
+def make_figures(
+    csv_path: Path,
+    out: Path,
+    figures: Path,
+    preset: str,
+    scenarios,
+    data: Path,
+    tsne_points: int = 1500,
+    seconds: float = 120.0,
+    say=print,
+    trust_pickle: bool | None = None,
+) -> list[Path]:
     """Fig. 3 (force and tip distance on target test), Fig. 4 (t-SNE), training curves; returns the files written.
 
     The runs drawn are those `csv_path` lists for `preset`, read from their folders under `out`."""
@@ -87,8 +99,14 @@ def make_figures(csv_path: Path, out: Path, figures: Path, preset: str, scenario
         for label, m in (("GRU", models["gru"]), ("DSVB-GRU", models["dsvb-gru"])):
             preds[label] = _series(m, rec)[1]
         n = min(len(p) for p in preds.values())
-        fig3_rows.append({"title": f"S{sc} {scenario.name}: {cfg} (target, Test), seed {seed}", "time": rec.time[:n],
-                          "truth": rec.x[:n], "predictions": {k: v[:n] for k, v in preds.items()}})
+        fig3_rows.append(
+            {
+                "title": f"S{sc} {scenario.name}: {cfg} (target, Test), seed {seed}",
+                "time": rec.time[:n],
+                "truth": rec.x[:n],
+                "predictions": {k: v[:n] for k, v in preds.items()},
+            }
+        )
         # t-SNE: scaled truth and DSVB posterior means on the Test split of both domains.
         rng = np.random.default_rng(seed)
         x_scaler = models["dsvb-gru"].scalers.x
@@ -107,14 +125,22 @@ def make_figures(csv_path: Path, out: Path, figures: Path, preset: str, scenario
             truth.append(tr[pick])
             latent.append(la[pick])
             dom += [domain] * len(pick)
-        tsne_rows.append({"title": f"S{sc} {scenario.name}, seed {seed}", "truth": np.concatenate(truth),
-                          "latent": np.concatenate(latent), "domain": np.array(dom)})
+        tsne_rows.append(
+            {
+                "title": f"S{sc} {scenario.name}, seed {seed}",
+                "truth": np.concatenate(truth),
+                "latent": np.concatenate(latent),
+                "domain": np.array(dom),
+            }
+        )
     if fig3_rows:
         fig = plots.plot_force_tip_series(fig3_rows, names, seconds=seconds)
         written.append(_save(fig, figures / f"fig3_force_tip_{figure_tag(preset)}.png"))
     else:
-        say(f"figures: no gru and dsvb-gru runs of the same seed in {csv_path} with saved models under "
-            f"{Path(out) / preset}; Fig. 3 and t-SNE skipped")
+        say(
+            f"figures: no gru and dsvb-gru runs of the same seed in {csv_path} with saved models under "
+            f"{Path(out) / preset}; Fig. 3 and t-SNE skipped"
+        )
     if tsne_rows:
         fig = plots.plot_tsne_domains(tsne_rows, seed=0)
         written.append(_save(fig, figures / f"fig4_tsne_{figure_tag(preset)}.png"))

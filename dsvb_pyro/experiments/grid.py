@@ -15,9 +15,9 @@ from pathlib import Path
 from tqdm.auto import tqdm
 
 from ..data.io import data_file
-from ..files.locks import WriterLock
 from ..data.schema import DataError
 from ..data.simulator import default_data_dir, ensure_simulated, read_simulation_record
+from ..files.locks import WriterLock
 from .executors import local_results, ray_results
 from .presets import check_overrides, resolve_preset
 from .store import append_rows, check_same_data, done_keys, run_alpha, run_dir
@@ -47,8 +47,18 @@ def data_simulator(data_path: Path) -> str:
     return str(record.get("simulator_version", "")) if record else ""
 
 
-def grid_specs(scenarios, methods, seeds, preset: str, data_path: Path, out: Path, done: set, workers: int,
-               trust_pickle: bool | None = None, device: str = "cpu") -> tuple[list[dict], int]:
+def grid_specs(
+    scenarios,
+    methods,
+    seeds,
+    preset: str,
+    data_path: Path,
+    out: Path,
+    done: set,
+    workers: int,
+    trust_pickle: bool | None = None,
+    device: str = "cpu",
+) -> tuple[list[dict], int]:
     """The specs of the runs not in `done` (longest first) and how many were skipped."""
     specs, skipped = [], 0
     for sc in scenarios:
@@ -57,11 +67,19 @@ def grid_specs(scenarios, methods, seeds, preset: str, data_path: Path, out: Pat
                 if (int(sc), m, int(s), preset, run_alpha(m, preset)) in done:
                     skipped += 1
                     continue
-                specs.append({
-                    "scenario": int(sc), "method": m, "seed": int(s), "preset": preset, "data": str(data_path),
-                    "dir": str(run_dir(out, preset, sc, m, s)), "workers": workers, "trust_pickle": trust_pickle,
-                    "device": device,
-                })
+                specs.append(
+                    {
+                        "scenario": int(sc),
+                        "method": m,
+                        "seed": int(s),
+                        "preset": preset,
+                        "data": str(data_path),
+                        "dir": str(run_dir(out, preset, sc, m, s)),
+                        "workers": workers,
+                        "trust_pickle": trust_pickle,
+                        "device": device,
+                    }
+                )
     # Longest first, so the slow DSVB runs do not end up alone at the tail of the grid.
     specs.sort(key=lambda sp: (not sp["method"].startswith("dsvb"), sp["scenario"], sp["seed"]))
     return specs, skipped
@@ -70,9 +88,12 @@ def grid_specs(scenarios, methods, seeds, preset: str, data_path: Path, out: Pat
 def _log_failure(out: Path, spec: dict, text: str) -> Path:
     log = Path(out) / "failures.log"
     log.parent.mkdir(parents=True, exist_ok=True)
-    stamp = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    stamp = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     with log.open("a") as f:
-        f.write(f"=== {stamp} scenario {spec['scenario']} {spec['method']} seed {spec['seed']} preset {spec['preset']}\n{text}\n")
+        f.write(
+            f"=== {stamp} scenario {spec['scenario']} {spec['method']} seed {spec['seed']} preset "
+            f"{spec['preset']}\n{text}\n"
+        )
     return log
 
 
@@ -94,6 +115,7 @@ def run_grid(
     executor: str = "local",
     ray_options: dict | None = None,
     device: str = "cpu",
+    threads: int | None = None,
 ) -> dict:
     """Run the missing runs of the grid; returns {"done": n, "skipped": n, "failed": [labels]}.
 
@@ -104,18 +126,56 @@ def run_grid(
     before any worker starts."""
     check_overrides(preset, methods)  # a clear error for a bad preset, override or contradiction before anything starts
     with WriterLock(csv_path, folder=False):  # one grid per CSV: a second one is refused, naming the first
-        return _run_grid(scenarios, methods, seeds, preset, workers, csv_path, out, data, progress, trust_pickle,
-                         executor, ray_options, device)
+        return _run_grid(
+            scenarios,
+            methods,
+            seeds,
+            preset,
+            workers,
+            csv_path,
+            out,
+            data,
+            progress,
+            trust_pickle,
+            executor,
+            ray_options,
+            device,
+            threads,
+        )
 
 
-def _run_grid(scenarios, methods, seeds, preset, workers, csv_path, out, data, progress, trust_pickle, executor,
-              ray_options, device) -> dict:
+def _run_grid(
+    scenarios,
+    methods,
+    seeds,
+    preset,
+    workers,
+    csv_path,
+    out,
+    data,
+    progress,
+    trust_pickle,
+    executor,
+    ray_options,
+    device,
+    threads=None,
+) -> dict:
     data_path = ensure_data(data, preset, progress=progress)
     data_file(data_path, trust_pickle)
     check_same_data(csv_path, data_simulator(data_path))
     workers = max(1, int(workers or os.cpu_count() or 1))
-    specs, skipped = grid_specs(scenarios, methods, seeds, preset, data_path, out, done_keys(csv_path), workers,
-                                trust_pickle=trust_pickle, device=device)
+    specs, skipped = grid_specs(
+        scenarios,
+        methods,
+        seeds,
+        preset,
+        data_path,
+        out,
+        done_keys(csv_path),
+        workers,
+        trust_pickle=trust_pickle,
+        device=device,
+    )
     result = {"done": 0, "skipped": skipped, "failed": []}
     say = tqdm.write if progress else print
     where = "Ray tasks" if executor == "ray" else f"{min(workers, max(len(specs), 1))} workers"
@@ -124,7 +184,11 @@ def _run_grid(scenarios, methods, seeds, preset, workers, csv_path, out, data, p
         return result
     t0 = time.perf_counter()
     bar = tqdm(total=len(specs), desc="runs", unit="run", disable=not progress, dynamic_ncols=True)
-    runner = ray_results(specs, workers, **(ray_options or {})) if executor == "ray" else local_results(specs, workers)
+    runner = (
+        ray_results(specs, workers, **(ray_options or {}))
+        if executor == "ray"
+        else local_results(specs, workers, threads)
+    )
     try:
         # The driver alone writes the CSV, one run at a time as it finishes: resuming works the same for any executor.
         for sp, res in runner:
@@ -147,5 +211,8 @@ def _run_grid(scenarios, methods, seeds, preset, workers, csv_path, out, data, p
         runner.close()  # ends the workers or cancels the Ray tasks still queued (Ctrl-C)
         bar.close()
     result["wall_s"] = time.perf_counter() - t0
-    say(f"grid: {result['done']} runs done, {len(result['failed'])} failed, {skipped} skipped, wall time {result['wall_s']:.0f} s")
+    say(
+        f"grid: {result['done']} runs done, {len(result['failed'])} failed, {skipped} skipped, wall time "
+        f"{result['wall_s']:.0f} s"
+    )
     return result

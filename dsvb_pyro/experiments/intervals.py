@@ -42,8 +42,15 @@ class Ratio:
 
 def paired_ratio(method: dict[int, float], baseline: dict[int, float], level: float = 0.95) -> Ratio:
     """The geometric mean of method/baseline over the seeds both hold (seed -> RMSE), with its `level` interval."""
-    seeds = sorted(s for s in method if s in baseline and method[s] > 0 and baseline[s] > 0
-                   and math.isfinite(method[s]) and math.isfinite(baseline[s]))
+    seeds = sorted(
+        s
+        for s in method
+        if s in baseline
+        and method[s] > 0
+        and baseline[s] > 0
+        and math.isfinite(method[s])
+        and math.isfinite(baseline[s])
+    )
     if not seeds:
         return Ratio(float("nan"), float("nan"), float("nan"), 0)
     logs = np.log([method[s] / baseline[s] for s in seeds])

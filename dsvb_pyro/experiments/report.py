@@ -63,7 +63,7 @@ class _Runs:
 
 
 def _groups(df: pd.DataFrame) -> list[str]:
-    return [c[len("rmse_"):-len("_phys")] for c in df.columns if c.startswith("rmse_") and c.endswith("_phys")]
+    return [c[len("rmse_") : -len("_phys")] for c in df.columns if c.startswith("rmse_") and c.endswith("_phys")]
 
 
 def _by_seed(df: pd.DataFrame, domain: str, column: str) -> dict[int, float]:
@@ -101,7 +101,9 @@ def _table(runs: _Runs, table: dict, scenarios) -> list[str]:
                 continue
             gs = groups or _groups(df)
             if header is None:
-                header = ["scenario", "method", "seeds"] + [f"{d} {g}" + (f" ({units[g]})" if g in units else "") for d in domains for g in gs]
+                header = ["scenario", "method", "seeds"] + [
+                    f"{d} {g}" + (f" ({units[g]})" if g in units else "") for d in domains for g in gs
+                ]
                 if base is not None:
                     header += [f"{d} {g} / {base['label']}" for d in domains for g in gs]
             cells = [str(sc), r["label"], str(df["seed"].nunique())]
@@ -116,7 +118,9 @@ def _table(runs: _Runs, table: dict, scenarios) -> list[str]:
                         cells.append(rat.text() + ("" if rat.verdict in ("n/a",) else f" {rat.verdict}"))
             body.append(cells)
     if header is None:
-        raise ExperimentError(f"report table {table.get('caption', rows[0]['label'])!r}: no rows match in {rows[0]['csv']}")
+        raise ExperimentError(
+            f"report table {table.get('caption', rows[0]['label'])!r}: no rows match in {rows[0]['csv']}"
+        )
     lines.append("| " + " | ".join(header) + " |")
     lines.append("|" + "|".join("---" if i < 2 else "---:" for i in range(len(header))) + "|")
     lines += ["| " + " | ".join(c) + " |" for c in body]
@@ -128,9 +132,13 @@ def build_report(spec_path: Path) -> str:
     spec_path = Path(spec_path)
     spec = _load(spec_path)
     runs = _Runs(spec_path.parent)
-    out = [f"# {spec.get('title', 'Results')}", "",
-           "<!-- Written by python -m dsvb_pyro.report from docs/results/report.toml and the CSVs beside it; "
-           "edit those, not this file. -->", ""]
+    out = [
+        f"# {spec.get('title', 'Results')}",
+        "",
+        "<!-- Written by python -m dsvb_pyro.report from docs/results/report.toml and the CSVs beside it; "
+        "edit those, not this file. -->",
+        "",
+    ]
     if spec.get("intro"):
         out += [spec["intro"].strip(), ""]
     for section in spec.get("section", []):

@@ -18,12 +18,12 @@ from pathlib import Path
 import torch
 
 from .. import __version__
-from ..files.atomic import write_json
 from ..config import ACTIVE_LABEL_SELECTIONS
 from ..data.io import load_dataset
 from ..data.scenarios import get_scenario
 from ..data.schema import DataError
 from ..estimator import Estimator
+from ..files.atomic import write_json
 from ..methods import DSVB_TRAINERS, get_spec, pretrained_label
 from ..training.pipeline import prepare
 from .presets import resolve_preset, train_overrides
@@ -48,14 +48,25 @@ def _prepared(data: str, scenario: int, preset_name: str, trust_pickle: bool | N
     key = (data, scenario, preset_name)
     if key not in _PREP_CACHE:
         _PREP_CACHE.clear()
-        _PREP_CACHE[key] = prepare(load_dataset(data, trust_pickle=trust_pickle), get_scenario(scenario), resolve_preset(preset_name))
+        _PREP_CACHE[key] = prepare(
+            load_dataset(data, trust_pickle=trust_pickle), get_scenario(scenario), resolve_preset(preset_name)
+        )
     return _PREP_CACHE[key]
 
 
 #: Settings that matter only once target labels exist, or only after the first stage: a zero-shot first
 #: stage (pretrain_labels=False) is the run of the preset without them.
-_LABEL_AND_SECOND_STAGE = ("target_label_s", "label_select", "label_segment_s", "labelled_share", "pretrain_labels",
-                           "adapt_epochs", "adapt_lr", "finetune_epochs", "finetune_lr")
+_LABEL_AND_SECOND_STAGE = (
+    "target_label_s",
+    "label_select",
+    "label_segment_s",
+    "labelled_share",
+    "pretrain_labels",
+    "adapt_epochs",
+    "adapt_lr",
+    "finetune_epochs",
+    "finetune_lr",
+)
 
 
 def _zero_shot_dir(out: Path, preset: str, method: str) -> Path:
@@ -89,14 +100,20 @@ def _label_as_after_pretraining(prep, out: Path, method: str, preset: str) -> No
     cell labels: the finished zero-shot dsvb+-gru of the cell chooses them, the same way (`prep` is labelled
     in place). So the GRUs and DSVB compare at the same labels."""
     t = prep.preset.train
-    if (get_spec(method).trainer in DSVB_TRAINERS + ("oracle",) or not t.target_label_s > 0
-            or t.label_select not in ACTIVE_LABEL_SELECTIONS or t.pretrain_labels):
+    if (
+        get_spec(method).trainer in DSVB_TRAINERS + ("oracle",)
+        or not t.target_label_s > 0
+        or t.label_select not in ACTIVE_LABEL_SELECTIONS
+        or t.pretrain_labels
+    ):
         return
     labeller = _zero_shot_dir(out, preset, _ACTIVE_LABELLER)
     if not (labeller / "model.pt").is_file():
-        raise DataError(f"{method} with label_select={t.label_select} and pretrain_labels=false is given the seconds "
-                        f"that the zero-shot {_ACTIVE_LABELLER} of the same scenario and seed chooses; {labeller} holds "
-                        f"no finished run: run {_ACTIVE_LABELLER} without the label settings in the same --out first")
+        raise DataError(
+            f"{method} with label_select={t.label_select} and pretrain_labels=false is given the seconds "
+            f"that the zero-shot {_ACTIVE_LABELLER} of the same scenario and seed chooses; {labeller} holds "
+            f"no finished run: run {_ACTIVE_LABELLER} without the label settings in the same --out first"
+        )
     Estimator.load(labeller).label_by_posterior(prep, prep.preset)
 
 
@@ -130,8 +147,13 @@ def run_one(spec: dict) -> dict:
         out.mkdir(parents=True, exist_ok=True)
         _reuse_pretraining(out, method, spec["preset"])
         _label_as_after_pretraining(prep, out, method, spec["preset"])
-        model = Estimator(method, preset=prep.preset, seed=spec["seed"], device=spec.get("device", "cpu"),
-                          train=train_overrides(spec["preset"]))
+        model = Estimator(
+            method,
+            preset=prep.preset,
+            seed=spec["seed"],
+            device=spec.get("device", "cpu"),
+            train=train_overrides(spec["preset"]),
+        )
         model.fit_prepared(prep, out_dir=out, resume=True, progress=False)
         device = model.device
         model.meta.update(data=spec["data"], experiment_method=method)
@@ -142,21 +164,38 @@ def run_one(spec: dict) -> dict:
         write_json(out / "metrics.json", {**metrics, **labelled})  # which target seconds were labelled, if any
         wall = time.perf_counter() - t0
         common = {
-            "scenario": spec["scenario"], "method": method, "seed": spec["seed"], "preset": spec["preset"],
+            "scenario": spec["scenario"],
+            "method": method,
+            "seed": spec["seed"],
+            "preset": spec["preset"],
             **label_settings(spec["preset"]),
             "alpha": run_alpha(method, spec["preset"]),
-            "wall_s": round(wall, 2), "train_s": round(model.meta["train_seconds"], 2), "epochs": model.meta["epochs_completed"],
-            "steps": model.meta["cost"]["steps"], "threads": model.meta["cost"]["threads"],
-            "scenario_name": prep.scenario.name, "data": spec["data"], "simulator": prep.dataset.meta.get("simulator_version", ""),
-            "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-            "host": platform.node(), "cpu": _cpu_name(), "cpus": os.cpu_count(), "workers": spec.get("workers"),
-            "torch": torch.__version__, "version": __version__, "device": str(device),
+            "wall_s": round(wall, 2),
+            "train_s": round(model.meta["train_seconds"], 2),
+            "epochs": model.meta["epochs_completed"],
+            "steps": model.meta["cost"]["steps"],
+            "threads": model.meta["cost"]["threads"],
+            "scenario_name": prep.scenario.name,
+            "data": spec["data"],
+            "simulator": prep.dataset.meta.get("simulator_version", ""),
+            "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+            "host": platform.node(),
+            "cpu": _cpu_name(),
+            "cpus": os.cpu_count(),
+            "workers": spec.get("workers"),
+            "torch": torch.__version__,
+            "version": __version__,
+            "device": str(device),
         }
         rows = []
         for domain in ("source", "target"):
             m = metrics[domain]
             samples = sum(c["samples"] for c in metrics["configurations"].values() if c["domain"] == domain)
-            covered = {f"coverage90_{g}": share for g, share in coverage.get(domain, {}).items() if f"coverage90_{g}" in COVERAGE}
+            covered = {
+                f"coverage90_{g}": share
+                for g, share in coverage.get(domain, {}).items()
+                if f"coverage90_{g}" in COVERAGE
+            }
             rows.append({**common, "domain": domain, "samples": samples, **{k: m.get(k) for k in METRICS}, **covered})
         return {"rows": rows, "wall_s": wall}
     except Exception:  # noqa: BLE001 - the parent reports it and the grid goes on

@@ -16,14 +16,38 @@ from . import ExperimentError
 from .presets import resolve_preset
 
 METRICS = ("rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys")
-#: Share of the Test states inside the 90 % interval of the encoder Gaussian (methods with a posterior; empty otherwise).
+#: Share of the Test states inside the 90 % interval of the encoder Gaussian (methods with a posterior; empty
+#: otherwise).
 COVERAGE = ("coverage90_force", "coverage90_markers")
 #: The labelled-target settings of a run, spelled out beside the preset label that also names them.
 LABEL_COLUMNS = ("target_label_s", "label_select", "labelled_share")
 COLUMNS = (
-    "scenario", "method", "seed", "domain", *METRICS, *COVERAGE, "preset", *LABEL_COLUMNS, "alpha", "wall_s", "train_s",
-    "epochs", "steps", "threads", "scenario_name", "samples", "data", "simulator", "date", "host", "cpu", "cpus", "workers",
-    "torch", "version", "device",
+    "scenario",
+    "method",
+    "seed",
+    "domain",
+    *METRICS,
+    *COVERAGE,
+    "preset",
+    *LABEL_COLUMNS,
+    "alpha",
+    "wall_s",
+    "train_s",
+    "epochs",
+    "steps",
+    "threads",
+    "scenario_name",
+    "samples",
+    "data",
+    "simulator",
+    "date",
+    "host",
+    "cpu",
+    "cpus",
+    "workers",
+    "torch",
+    "version",
+    "device",
 )
 #: A run is named by these (and, for DSVB+, by the alpha it trained with: :func:`run_alpha`).
 KEY = ("scenario", "method", "seed", "preset")
@@ -65,8 +89,10 @@ def read_runs(csv_path: Path) -> pd.DataFrame:
     try:
         df = pd.read_csv(p)
     except Exception as exc:  # noqa: BLE001 - ParserError, UnicodeDecodeError, ... of a damaged file
-        raise ExperimentError(f"{p}: not a readable runs CSV ({type(exc).__name__}: {' '.join(str(exc).split())[:120]}); "
-                              "repair it, or pass another --csv") from None
+        raise ExperimentError(
+            f"{p}: not a readable runs CSV ({type(exc).__name__}: {' '.join(str(exc).split())[:120]}); "
+            "repair it, or pass another --csv"
+        ) from None
     need = [c for c in KEY if c not in df.columns]
     if need:
         raise ExperimentError(f"{p}: not a runs CSV of dsvb_pyro (no {', '.join(need)} column); pass another --csv")
@@ -77,7 +103,10 @@ def read_runs(csv_path: Path) -> pd.DataFrame:
             df[c] = [settings[name][c] for name in df["preset"].astype(str)]
     if "alpha" not in df.columns or df["alpha"].isna().any():
         versions = df["version"] if "version" in df.columns else [None] * len(df)
-        derived = [run_alpha(str(m), str(pr), None if pd.isna(v) else str(v)) for m, pr, v in zip(df["method"], df["preset"], versions)]
+        derived = [
+            run_alpha(str(m), str(pr), None if pd.isna(v) else str(v))
+            for m, pr, v in zip(df["method"], df["preset"], versions)
+        ]
         df["alpha"] = df["alpha"].fillna(pd.Series(derived, index=df.index)) if "alpha" in df.columns else derived
     return df
 
@@ -85,16 +114,21 @@ def read_runs(csv_path: Path) -> pd.DataFrame:
 def label_settings(preset: str) -> dict:
     """The :data:`LABEL_COLUMNS` of a preset label such as ``fast+scaling=standard+target_label_s=30.0``."""
     t = resolve_preset(preset).train
-    return {"target_label_s": float(t.target_label_s), "label_select": str(t.label_select),
-            "labelled_share": float(t.labelled_share)}
+    return {
+        "target_label_s": float(t.target_label_s),
+        "label_select": str(t.label_select),
+        "labelled_share": float(t.labelled_share),
+    }
 
 
 def done_keys(csv_path: Path) -> set:
     df = read_runs(csv_path)
     if df.empty:
         return set()
-    return {(int(r.scenario), str(r.method), int(r.seed), str(r.preset), float(r.alpha))
-            for r in df[[*KEY, "alpha"]].itertuples(index=False)}
+    return {
+        (int(r.scenario), str(r.method), int(r.seed), str(r.preset), float(r.alpha))
+        for r in df[[*KEY, "alpha"]].itertuples(index=False)
+    }
 
 
 def runs_of(df: pd.DataFrame, preset: str, scenario: int) -> dict[str, list[int]]:

@@ -26,8 +26,10 @@ class LockedError(RuntimeError):
 
 
 def _holder_text(info: dict) -> str:
-    return (f"process {info.get('pid', '?')} on {info.get('host', '?')} ({info.get('command', '?')}, "
-            f"since {info.get('since', '?')})")
+    return (
+        f"process {info.get('pid', '?')} on {info.get('host', '?')} ({info.get('command', '?')}, "
+        f"since {info.get('since', '?')})"
+    )
 
 
 class WriterLock:
@@ -52,19 +54,25 @@ class WriterLock:
         except (OSError, ValueError):
             return None
 
-    def acquire(self) -> "WriterLock":
+    def acquire(self) -> WriterLock:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
             self._lock.acquire()
         except Timeout:
             who = self.holder()
-            raise LockedError(f"{self.target} is being written by {_holder_text(who) if who else 'another process'}: "
-                              "wait for it to finish, or write elsewhere") from None
+            raise LockedError(
+                f"{self.target} is being written by {_holder_text(who) if who else 'another process'}: "
+                "wait for it to finish, or write elsewhere"
+            ) from None
         left = self.holder()
         if left and left.get("pid") != os.getpid():
-            self._note(f"{self.target}: taking over the lock left by {_holder_text(left)}, which is no longer running")
-        info = {"pid": os.getpid(), "host": socket.gethostname(), "command": " ".join([os.path.basename(sys.argv[0]), *sys.argv[1:]])[:200],
-                "since": _dt.datetime.now().isoformat(timespec="seconds")}
+            self._note(f"{self.target}: taking over the lock left by {_holder_text(left)}, whose process has ended")
+        info = {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "command": " ".join([os.path.basename(sys.argv[0]), *sys.argv[1:]])[:200],
+            "since": _dt.datetime.now().isoformat(timespec="seconds"),
+        }
         self.info_path.write_text(json.dumps(info))
         return self
 
@@ -76,7 +84,7 @@ class WriterLock:
                 pass
             self._lock.release()
 
-    def __enter__(self) -> "WriterLock":
+    def __enter__(self) -> WriterLock:
         return self.acquire()
 
     def __exit__(self, *exc) -> None:

@@ -7,6 +7,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from ..config import ModelConfig
+from .fused import _FusedGRU, fused_enabled
 from .layers import mlp
 
 
@@ -21,8 +22,16 @@ class Discriminator(nn.Module):
         self.rnn = nn.GRU(n_x, cfg.disc_hidden, batch_first=True)
         self.head = mlp([cfg.disc_hidden, *cfg.disc_fnn, 1], final_activation=False)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        out, _ = self.rnn(x)
+    def forward(self, x: torch.Tensor, fused: bool | None = None) -> torch.Tensor:
+        """`fused` (default: on the CPU unless ``DSVB_FUSED=0``): the GRU as ``fused._FusedGRU``, else ``nn.GRU``."""
+        if fused is None:
+            fused = fused_enabled(x.device)
+        if fused:
+            r = self.rnn
+            xt = x.transpose(0, 1).contiguous()
+            out = _FusedGRU.apply(xt, r.weight_ih_l0, r.weight_hh_l0, r.bias_ih_l0, r.bias_hh_l0).transpose(0, 1)
+        else:
+            out, _ = self.rnn(x)
         return self.head(out).squeeze(-1)
 
 

@@ -35,7 +35,9 @@ class _SequenceDistribution(TorchDistribution):
         # Pyro's plate asks for the batch shape the distribution already has.
         if torch.Size(batch_shape) == self.batch_shape:
             return self
-        raise NotImplementedError(f"{type(self).__name__} cannot be expanded from {tuple(self.batch_shape)} to {tuple(batch_shape)}")
+        raise NotImplementedError(
+            f"{type(self).__name__} cannot be expanded from {tuple(self.batch_shape)} to {tuple(batch_shape)}"
+        )
 
 
 class PathNormal(_SequenceDistribution):
@@ -49,7 +51,9 @@ class PathNormal(_SequenceDistribution):
 
     def __init__(self, loc: torch.Tensor, scale: torch.Tensor, path: torch.Tensor, validate_args=None):
         if not (loc.shape == scale.shape == path.shape) or loc.dim() < 2:
-            raise ValueError(f"loc, scale, path must share a [B, T, D] shape; got {loc.shape}, {scale.shape}, {path.shape}")
+            raise ValueError(
+                f"loc, scale, path must share a [B, T, D] shape; got {loc.shape}, {scale.shape}, {path.shape}"
+            )
         self.loc, self.scale, self.path = loc, scale, path
         super().__init__(loc.shape[:-2], loc.shape[-2:], validate_args=validate_args)
 

@@ -24,8 +24,8 @@ from torch.distributions.kl import _kl_normal_normal
 from torch.func import functional_call
 
 from ..config import ModelConfig
-from .distributions import PathNormal, SequentialPrior
 from .discriminator import Discriminator, domain_bce
+from .distributions import PathNormal, SequentialPrior
 from .vrnn import VRNN
 
 
@@ -54,8 +54,15 @@ class PathMemo:
 
 
 class DSVB(nn.Module):
-    def __init__(self, n_y: int, n_x: int, cfg: ModelConfig = ModelConfig(), adv_weight: float = 1.0,
-                 posterior_label_weight: float = 0.0, label_scale: float = 0.0):
+    def __init__(
+        self,
+        n_y: int,
+        n_x: int,
+        cfg: ModelConfig = ModelConfig(),
+        adv_weight: float = 1.0,
+        posterior_label_weight: float = 0.0,
+        label_scale: float = 0.0,
+    ):
         super().__init__()
         self.cfg = cfg
         self.vrnn = VRNN(n_y, n_x, cfg)
@@ -72,8 +79,18 @@ class DSVB(nn.Module):
         self.memo = PathMemo()
 
     # ------------------------------------------------------------------ model
-    def model(self, y, labels=None, mask=None, domain=None, scale: float = 1.0, observe_y: bool = True,
-              batch: int = 1, steps: int = 100, adversary: dict | None = None):
+    def model(
+        self,
+        y,
+        labels=None,
+        mask=None,
+        domain=None,
+        scale: float = 1.0,
+        observe_y: bool = True,
+        batch: int = 1,
+        steps: int = 100,
+        adversary: dict | None = None,
+    ):
         """p(y, x) with label supervision and the adversarial factor.
 
         y: [B, T, n_y] measurements, or None to generate `batch` windows of `steps`
@@ -132,8 +149,18 @@ class DSVB(nn.Module):
             return pyro.sample("y", PathNormal(s["y_loc"], s["y_scale"], s["y"]))
 
     # ------------------------------------------------------------------ guide
-    def guide(self, y, labels=None, mask=None, domain=None, scale: float = 1.0, observe_y: bool = True,
-              batch: int = 1, steps: int = 100, adversary: dict | None = None):
+    def guide(
+        self,
+        y,
+        labels=None,
+        mask=None,
+        domain=None,
+        scale: float = 1.0,
+        observe_y: bool = True,
+        batch: int = 1,
+        steps: int = 100,
+        adversary: dict | None = None,
+    ):
         """q(x_1:T | y): x_n ~ N(f_enc(phi_y(y_n), h_n)) drawn step by step (eqs. (6), (7c))."""
         pyro.module("vrnn", self.vrnn)
         B = y.shape[0]
@@ -151,7 +178,9 @@ class DSVB(nn.Module):
         return {"loc": loc, "scale": sd}
 
     @torch.no_grad()
-    def posterior_samples(self, y: torch.Tensor, num_samples: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    def posterior_samples(
+        self, y: torch.Tensor, num_samples: int, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
         """`num_samples` posterior paths per window: [S, B, T, n_x]."""
         B = y.shape[0]
         rep = y.repeat(num_samples, 1, 1)
@@ -162,17 +191,20 @@ class DSVB(nn.Module):
 def reference_loss(dsvb: DSVB, y, labels=None, mask=None, domain=None, scale: float = 1.0) -> torch.Tensor:
     """The negative DSVB objective (paper eq. (4), with the sELBO as in eq. (10)) written in plain torch, one particle.
 
-    Same math as ``TraceMeanField_ELBO`` on (model, guide); used to test the Pyro
-    wiring and as the speed baseline of benchmarks/step_time.py.
+    Same math as ``TraceMeanField_ELBO`` on (model, guide): the tests check the Pyro wiring against it, and
+    benchmarks/step_time.py times it as the speed baseline.
     """
     vrnn = dsvb.vrnn
     q_loc, q_scale, path, h = vrnn.filter(y, sample=True)
     x_loc, x_scale = vrnn.prior_along(h)
     y_loc, y_scale = vrnn.likelihood_along(path, h)
     objective = torch.distributions.Normal(y_loc, y_scale).log_prob(y).sum()
-    objective = objective - _kl_normal_normal(
-        torch.distributions.Normal(q_loc, q_scale), torch.distributions.Normal(x_loc, x_scale)
-    ).sum()
+    objective = (
+        objective
+        - _kl_normal_normal(
+            torch.distributions.Normal(q_loc, q_scale), torch.distributions.Normal(x_loc, x_scale)
+        ).sum()
+    )
     if labels is not None and mask is not None:
         filled = torch.where(mask, labels, torch.zeros_like(labels))
         lp = torch.distributions.Normal(x_loc, dsvb._label_sd(x_scale)).log_prob(filled)

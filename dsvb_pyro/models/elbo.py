@@ -36,12 +36,19 @@ class MeanFieldELBO(TraceMeanField_ELBO):
         else:
             guide_trace = prune_subsample_sites(poutine.trace(guide).get_trace(*args, **kwargs))
             model_trace = prune_subsample_sites(
-                poutine.trace(poutine.replay(model, trace=guide_trace)).get_trace(*args, **kwargs))
-            latent = [(name, site) for name, site in model_trace.nodes.items()
-                      if site["type"] == "sample" and not site["is_observed"]]
-            auxiliary = any(site["type"] == "sample" and name not in model_trace.nodes
-                            for name, site in guide_trace.nodes.items())
-            if not auxiliary and all(_has_analytic_kl(guide_trace.nodes[name]["fn"], site["fn"]) for name, site in latent):
+                poutine.trace(poutine.replay(model, trace=guide_trace)).get_trace(*args, **kwargs)
+            )
+            latent = [
+                (name, site)
+                for name, site in model_trace.nodes.items()
+                if site["type"] == "sample" and not site["is_observed"]
+            ]
+            auxiliary = any(
+                site["type"] == "sample" and name not in model_trace.nodes for name, site in guide_trace.nodes.items()
+            )
+            if not auxiliary and all(
+                _has_analytic_kl(guide_trace.nodes[name]["fn"], site["fn"]) for name, site in latent
+            ):
                 model_trace.compute_log_prob(site_filter=lambda name, site: site["is_observed"])
             else:  # a latent site scored by sampling, or a guide-only site, needs the densities
                 model_trace.compute_log_prob()

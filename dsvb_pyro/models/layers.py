@@ -35,6 +35,13 @@ class GaussianHead(nn.Module):
         z = self.body(inputs)
         return self.loc(z), F.softplus(self.raw_scale(z)) + self.min_scale
 
+    def affine_layers(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """(weight, bias) of every layer, ReLU between them; the loc and scale outputs merged into the last
+        (the fused filter's layout, models/fused.py)."""
+        hidden = [(m.weight, m.bias) for m in self.body if isinstance(m, nn.Linear)]
+        out = (torch.cat([self.loc.weight, self.raw_scale.weight]), torch.cat([self.loc.bias, self.raw_scale.bias]))
+        return [*hidden, out]
+
 
 class Memory(nn.Module):
     """phi_rnn (paper eq. (8)): h_n = RNN([phi_y(y_{n-1}), phi_x(x_{n-1})], h_{n-1}), GRU or LSTM.

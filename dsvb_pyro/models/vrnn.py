@@ -6,6 +6,7 @@ import torch
 import torch.nn as nn
 
 from ..config import ModelConfig
+from .fused import fused_enabled, fused_filter
 from .layers import GaussianHead, Memory, mlp
 
 
@@ -29,7 +30,9 @@ class VRNN(nn.Module):
         self.memory = Memory(cfg.rnn, dy + dx, cfg.hidden)  # eq. (8)
         self.prior = GaussianHead(cfg.hidden, cfg.prior, n_x, cfg.min_scale)  # eq. (7b)
         self.encoder = GaussianHead(dy + cfg.hidden, cfg.encoder, n_x, cfg.min_scale)  # eq. (7c)
-        self.decoder = GaussianHead(dx + (cfg.hidden if cfg.decoder_memory else 0), cfg.decoder, n_y, cfg.min_scale)  # eq. (7a)
+        self.decoder = GaussianHead(
+            dx + (cfg.hidden if cfg.decoder_memory else 0), cfg.decoder, n_y, cfg.min_scale
+        )  # eq. (7a)
 
     @staticmethod
     def shift(seq: torch.Tensor) -> torch.Tensor:
@@ -37,7 +40,8 @@ class VRNN(nn.Module):
         return torch.cat([torch.zeros_like(seq[:, :1]), seq[:, :-1]], dim=1)
 
     def hidden_along(self, y: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        """h_n (eq. (8)) for n = 0..T-1 along a known state path x [B, T, n_x] (one call of the RNN over the sequence)."""
+        """h_n (eq. (8)) for n = 0..T-1 along a known state path x [B, T, n_x] (one call of the RNN over the
+        sequence)."""
         inputs = torch.cat([self.phi_y(self.shift(y)), self.phi_x(self.shift(x))], dim=-1)
         return self.memory.sequence(inputs)
 
@@ -55,9 +59,11 @@ class VRNN(nn.Module):
         """[mu^xy_n, sigma^xy_n] = phi_enc(phi_y(y_n), h_n) (eq. (7c)) for every step at once, given the memory h."""
         return self.encoder(torch.cat([self.phi_y(y), h], dim=-1))
 
-    def step(self, state, ey_prev: torch.Tensor, ex_prev: torch.Tensor, ey: torch.Tensor | None,
-             eps: torch.Tensor | None):
-        """One step of the recursion, from the encodings phi_y(y_{n-1}), phi_x(x_{n-1}) and, for the posterior, phi_y(y_n).
+    def step(
+        self, state, ey_prev: torch.Tensor, ex_prev: torch.Tensor, ey: torch.Tensor | None, eps: torch.Tensor | None
+    ):
+        """One step of the recursion, from the encodings phi_y(y_{n-1}), phi_x(x_{n-1}) and, for the posterior,
+        phi_y(y_n).
 
         The memory update h_n, then the posterior q(x_n | y_<=n, x_<n) where `ey` is given
         (the filter) or the prior p(x_n | x_<n, y_<n) where it is None (ancestral
@@ -65,26 +71,44 @@ class VRNN(nn.Module):
         Returns (state, h_n, loc, scale, x_n), [B, .] each. This is the model's one recursion:
         ``filter``, ``generate`` and ``streaming.StateEstimator`` (and the exported estimator) repeat it.
         """
-        state = self.memory.step(torch.cat([ey_prev, ex_prev], dim=-1), state)  # eq. (8): h_n = phi_rnn(phi_y(y_{n-1}), phi_x(x_{n-1}), h_{n-1})
+        state = self.memory.step(
+            torch.cat([ey_prev, ex_prev], dim=-1), state
+        )  # eq. (8): h_n = phi_rnn(phi_y(y_{n-1}), phi_x(x_{n-1}), h_{n-1})
         h = self.memory.hidden(state)
         if ey is None:
             loc, scale = self.prior(h)  # eq. (7b): [mu^x_n, sigma^x_n] = phi_prior(h_n)
         else:
-            loc, scale = self.encoder(torch.cat([ey, h], dim=-1))  # eq. (7c): [mu^xy_n, sigma^xy_n] = phi_enc(phi_y(y_n), h_n)
+            loc, scale = self.encoder(
+                torch.cat([ey, h], dim=-1)
+            )  # eq. (7c): [mu^xy_n, sigma^xy_n] = phi_enc(phi_y(y_n), h_n)
         return state, h, loc, scale, reparameterise(loc, scale, eps)  # x_n = mu_n + sigma_n * eps_n, or mu_n
 
-    def filter(self, y: torch.Tensor, sample: bool = True, generator: torch.Generator | None = None):
+    def filter(
+        self, y: torch.Tensor, sample: bool = True, generator: torch.Generator | None = None, fused: bool | None = None
+    ):
         """Run the posterior q(x_n | y_<=n, x_<n) (paper eqs. (6), (7c)) step by step along y [B, T, n_y].
 
         Each x_n is drawn by reparameterisation (`sample=True`) or set to the encoder
         mean (`sample=False`: the paper's test-time rule) and fed back into the memory.
         Returns (loc, scale, path, h), each [B, T, .]. The measurement encodings phi_y(y_n)
         do not depend on the path and are computed for all steps at once; the loop is :meth:`step`.
+
+        `fused` (default: on the CPU unless ``DSVB_FUSED=0``) runs the same function as one autograd
+        Function with a hand-written backward (models/fused.py), tested against this loop to float
+        tolerance; both draw the same noise.
         """
+        if fused is None:
+            fused = fused_enabled(y.device)
+        if fused:
+            return fused_filter(self, y, sample, generator)
         B, T, _ = y.shape
         ey = self.phi_y(y).unbind(1)
         ey_prev = self.phi_y(self.shift(y)).unbind(1)  # y_{-1} = 0, as in hidden_along
-        eps = torch.randn(B, T, self.n_x, dtype=y.dtype, device=y.device, generator=generator).unbind(1) if sample else None
+        eps = (
+            torch.randn(B, T, self.n_x, dtype=y.dtype, device=y.device, generator=generator).unbind(1)
+            if sample
+            else None
+        )
         state = self.memory.initial_state(B, y)
         ex_prev = self.phi_x(y.new_zeros(B, self.n_x))
         locs, scales, path, hs = [], [], [], []
@@ -114,10 +138,14 @@ class VRNN(nn.Module):
         out = {k: [] for k in ("x", "y", "x_loc", "x_scale", "y_loc", "y_scale")}
         for n in range(T):
             eps = torch.randn((B, self.n_x), generator=generator, dtype=like.dtype, device=like.device)
-            state, h, x_loc, x_scale, x_n = self.step(state, self.phi_y(y_prev), self.phi_x(x_prev), None, eps)  # h_n (8), x_n ~ (5b)
+            state, h, x_loc, x_scale, x_n = self.step(
+                state, self.phi_y(y_prev), self.phi_x(x_prev), None, eps
+            )  # h_n (8), x_n ~ (5b)
             y_loc, y_scale = self.likelihood_along(x_n, h)  # eq. (7a)
             if y is None:
-                y_n = reparameterise(y_loc, y_scale, torch.randn(y_loc.shape, generator=generator, dtype=like.dtype, device=like.device))  # y_n ~ (5a)
+                y_n = reparameterise(
+                    y_loc, y_scale, torch.randn(y_loc.shape, generator=generator, dtype=like.dtype, device=like.device)
+                )  # y_n ~ (5a)
             else:
                 y_n = y[:, n]
             for k, v in zip(out, (x_n, y_n, x_loc, x_scale, y_loc, y_scale)):

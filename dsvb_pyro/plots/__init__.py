@@ -10,13 +10,47 @@ that package never imports these.
 """
 
 from ._pyplot import pyplot
-from .data import DOMAIN_COLOURS, plot_configurations, plot_data_ranges, plot_finger_shapes, plot_hysteresis, plot_recording_stretch
-from .experiment import TRAINING_TERMS, plot_force_tip_series, plot_training_curves, plot_tsne_domains, resultant_force_and_tip
-from .ppc import pick_states, plot_ppc_density, plot_ppc_timeseries, plot_reliability, plot_state_bands, plot_state_series
+from .data import (
+    DOMAIN_COLOURS,
+    plot_configurations,
+    plot_data_ranges,
+    plot_finger_shapes,
+    plot_hysteresis,
+    plot_recording_stretch,
+)
+from .experiment import (
+    TRAINING_TERMS,
+    plot_force_tip_series,
+    plot_training_curves,
+    plot_tsne_domains,
+    resultant_force_and_tip,
+)
+from .ppc import (
+    pick_states,
+    plot_ppc_density,
+    plot_ppc_timeseries,
+    plot_reliability,
+    plot_state_bands,
+    plot_state_series,
+)
 
 __all__ = [
     "pyplot",
-    "DOMAIN_COLOURS", "plot_configurations", "plot_data_ranges", "plot_finger_shapes", "plot_hysteresis", "plot_recording_stretch",
-    "TRAINING_TERMS", "plot_force_tip_series", "plot_training_curves", "plot_tsne_domains", "resultant_force_and_tip",
-    "pick_states", "plot_ppc_density", "plot_ppc_timeseries", "plot_reliability", "plot_state_bands", "plot_state_series",
+    "DOMAIN_COLOURS",
+    "plot_configurations",
+    "plot_data_ranges",
+    "plot_finger_shapes",
+    "plot_hysteresis",
+    "plot_recording_stretch",
+    "TRAINING_TERMS",
+    "plot_force_tip_series",
+    "plot_training_curves",
+    "plot_tsne_domains",
+    "resultant_force_and_tip",
+    "pick_states",
+    "plot_ppc_density",
+    "plot_ppc_timeseries",
+    "plot_reliability",
+    "plot_state_bands",
+    "plot_state_series",
 ]

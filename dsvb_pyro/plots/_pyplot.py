@@ -4,7 +4,8 @@ from __future__ import annotations
 
 
 def pyplot():
-    """pyplot, imported lazily so that importing :mod:`dsvb_pyro.plots` stays cheap (matplotlib falls back to Agg where there is no display)."""
+    """pyplot, imported lazily so that importing :mod:`dsvb_pyro.plots` stays cheap (matplotlib falls back to Agg
+    where there is no display)."""
     import matplotlib.pyplot as plt
 
     return plt

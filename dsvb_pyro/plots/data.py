@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -16,7 +16,9 @@ def _state_index(dataset, name: str) -> int:
         raise KeyError(f"data set has no state {name!r}; states: {', '.join(dataset.state_names)}") from None
 
 
-def plot_recording_stretch(dataset, configuration: str, split: str = "Train", seconds: float = 60.0, ax=None, start_s: float = 0.0):
+def plot_recording_stretch(
+    dataset, configuration: str, split: str = "Train", seconds: float = 60.0, ax=None, start_s: float = 0.0
+):
     """A stretch of one recording: pressure, flex reading, tip position and contact force.
 
     ``ax``: None (a new figure with four stacked panels) or a sequence of four Axes.
@@ -61,7 +63,9 @@ def plot_recording_stretch(dataset, configuration: str, split: str = "Train", se
     return fig
 
 
-def plot_configurations(dataset, split: str = "Train", seconds: float = 60.0, configurations: Sequence[str] | None = None):
+def plot_configurations(
+    dataset, split: str = "Train", seconds: float = 60.0, configurations: Sequence[str] | None = None
+):
     """All configurations side by side: one column of four panels (see plot_recording_stretch) each."""
     plt = _pyplot()
     cfgs = tuple(configurations or dataset.configurations)
@@ -120,7 +124,13 @@ def plot_finger_shapes(
         elif contact == "surface":
             a.add_patch(Circle((P.surface_bulb_x_mm, bz), P.bulb_radius_mm, color="0.4", alpha=0.6))
             a.axvline(P.surface_bulb_x_mm, color="0.6", ls=":", lw=1)
-            a.plot([P.surface_bulb_x_mm] * 2, [P.surface_bulb_z_min_mm, P.surface_bulb_z_max_mm], color="0.3", lw=3, alpha=0.4)
+            a.plot(
+                [P.surface_bulb_x_mm] * 2,
+                [P.surface_bulb_z_min_mm, P.surface_bulb_z_max_mm],
+                color="0.3",
+                lw=3,
+                alpha=0.4,
+            )
         a.plot([-8, 8], [0, 0], color="k", lw=4)  # clamp at the base
         a.set_aspect("equal")
         a.set_xlim(-10, 95)
@@ -135,7 +145,9 @@ def plot_finger_shapes(
     return fig
 
 
-def plot_hysteresis(periods_s: Sequence[float] = (40.0, 12.0, 4.0), params=None, mean_kpa: float = 30.0, amp_kpa: float = 25.0, ax=None):
+def plot_hysteresis(
+    periods_s: Sequence[float] = (40.0, 12.0, 4.0), params=None, mean_kpa: float = 30.0, amp_kpa: float = 25.0, ax=None
+):
     """Pressure-to-tip-angle loops of the free finger under sinusoidal actuation at several periods."""
     plt = _pyplot()
     from ..data.simulator import OUTPUT_DT_S, PSFParams, simulate_response
@@ -169,20 +181,23 @@ def plot_data_ranges(dataset, scenario=None, ncols: int = 4):
     target orange, other configurations grey. Where the target's boxes leave the source's,
     a scaler fitted on the source extrapolates (or clips)."""
     plt = _pyplot()
-    from matplotlib.patches import Patch
-
     import matplotlib
+    from matplotlib.patches import Patch
 
     # `vert` is deprecated from matplotlib 3.10 on, where `orientation` replaces it
     new_api = tuple(int(v) for v in matplotlib.__version__.split(".")[:2]) >= (3, 10)
     horizontal = {"orientation": "horizontal"} if new_api else {"vert": False}
     configs = dataset.configurations
-    domain = {c: (scenario.domain(c) if scenario is not None and c in scenario.configurations else None) for c in configs}
+    domain = {
+        c: (scenario.domain(c) if scenario is not None and c in scenario.configurations else None) for c in configs
+    }
     panels = [("y", j, n, u) for j, (n, u) in enumerate(zip(dataset.measurement_names, dataset.measurement_units))]
     panels += [("x", j, n, u) for j, (n, u) in enumerate(zip(dataset.state_names, dataset.state_units))]
     ncols = min(ncols, len(panels))
     nrows = int(np.ceil(len(panels) / ncols))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(3.2 * ncols, 0.35 * len(configs) * nrows + 1.2 * nrows), squeeze=False)
+    fig, axes = plt.subplots(
+        nrows, ncols, figsize=(3.2 * ncols, 0.35 * len(configs) * nrows + 1.2 * nrows), squeeze=False
+    )
     for a, (attr, j, name, unit) in zip(axes.flat, panels):
         data, labels = [], []
         for c in configs:
@@ -190,8 +205,16 @@ def plot_data_ranges(dataset, scenario=None, ncols: int = 4):
             data.append(v[np.isfinite(v)])
             labels.append(c)
         drawn = [k for k, d in enumerate(data) if len(d)]
-        box = a.boxplot([data[k] for k in drawn], positions=drawn, whis=(1, 99), showfliers=False, widths=0.6,
-                        patch_artist=True, medianprops={"color": "black"}, **horizontal)
+        box = a.boxplot(
+            [data[k] for k in drawn],
+            positions=drawn,
+            whis=(1, 99),
+            showfliers=False,
+            widths=0.6,
+            patch_artist=True,
+            medianprops={"color": "black"},
+            **horizontal,
+        )
         for k, patch in zip(drawn, box["boxes"]):
             patch.set_facecolor(DOMAIN_COLOURS[domain[configs[k]]])
             patch.set_alpha(0.7)
@@ -201,11 +224,10 @@ def plot_data_ranges(dataset, scenario=None, ncols: int = 4):
         a.set_title(f"{'measurement' if attr == 'y' else 'state'} {name}" + (f" [{unit}]" if unit else ""), fontsize=8)
         a.tick_params(axis="x", labelsize=7)
         a.grid(alpha=0.3, axis="x")
-    for a in list(axes.flat)[len(panels):]:
+    for a in list(axes.flat)[len(panels) :]:
         a.set_visible(False)
     if scenario is not None:
         handles = [Patch(color=DOMAIN_COLOURS[d], alpha=0.7, label=d or "other") for d in ("source", "target", None)]
         fig.legend(handles=handles, loc="upper right", fontsize=8, ncols=3)
     fig.tight_layout(rect=(0, 0, 1, 0.97) if scenario is not None else None)
     return fig
-

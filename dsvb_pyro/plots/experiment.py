@@ -1,4 +1,5 @@
-"""Figures of the experiment grid (``python -m dsvb_pyro.experiment``): force and tip series, t-SNE of domains, training curves."""
+"""Figures of the experiment grid (``python -m dsvb_pyro.experiment``): force and tip series, t-SNE of domains,
+training curves."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ from ._pyplot import pyplot as _pyplot
 
 
 def resultant_force_and_tip(x, names) -> tuple[np.ndarray, np.ndarray]:
-    """|F| = hypot(force_x, force_z) and the tip marker's distance from the base (markers are in the finger-base frame)."""
+    """|F| = hypot(force_x, force_z) and the tip marker's distance from the base (markers are in the finger-base
+    frame)."""
     names = list(names)
     x = np.asarray(x, dtype=float)
     markers = sorted({int(n.split("_")[1]) for n in names if n.startswith("marker_") and n.endswith("_x")})
@@ -61,7 +63,9 @@ def plot_tsne_domains(rows: list, seed: int = 0, perplexity: float = 30.0):
         dom = np.asarray(row["domain"])
         for c, (key, what) in enumerate((("truth", "ground-truth states"), ("latent", "DSVB posterior mean states"))):
             x = np.asarray(row[key], dtype=float)
-            emb = TSNE(n_components=2, perplexity=min(perplexity, (len(x) - 1) / 3), init="pca", random_state=seed).fit_transform(x)
+            emb = TSNE(
+                n_components=2, perplexity=min(perplexity, (len(x) - 1) / 3), init="pca", random_state=seed
+            ).fit_transform(x)
             ax = axes[r, c]
             for d in ("source", "target"):
                 sel = dom == d
@@ -74,8 +78,14 @@ def plot_tsne_domains(rows: list, seed: int = 0, perplexity: float = 30.0):
     return fig
 
 
-TRAINING_TERMS = (("elbo", "ELBO (per step)"), ("kl", "KL"), ("nll_label", "label NLL"), ("bce", "discriminator BCE"),
-                  ("disc_acc", "discriminator accuracy"), ("mse", "baseline MSE"))
+TRAINING_TERMS = (
+    ("elbo", "ELBO (per step)"),
+    ("kl", "KL"),
+    ("nll_label", "label NLL"),
+    ("bce", "discriminator BCE"),
+    ("disc_acc", "discriminator accuracy"),
+    ("mse", "baseline MSE"),
+)
 
 
 def plot_training_curves(histories: dict):
@@ -88,9 +98,11 @@ def plot_training_curves(histories: dict):
     scenarios = sorted({k[0] for k in histories})
     methods = sorted({k[1] for k in histories})
     color = {m: f"C{i}" for i, m in enumerate(methods)}
-    fig, axes = plt.subplots(len(scenarios), len(terms), figsize=(3.3 * len(terms), 2.6 * len(scenarios)), squeeze=False)
+    fig, axes = plt.subplots(
+        len(scenarios), len(terms), figsize=(3.3 * len(terms), 2.6 * len(scenarios)), squeeze=False
+    )
     handles = {}
-    for (sc, method, seed), hist in sorted(histories.items()):
+    for (sc, method, _seed), hist in sorted(histories.items()):
         r = scenarios.index(sc)
         for c, (k, _) in enumerate(terms):
             pts = [(rec["epoch"], rec[k]) for rec in hist if k in rec and np.isfinite(rec[k])]
@@ -104,9 +116,15 @@ def plot_training_curves(histories: dict):
             ax.set_title(f"S{sc}: {title}", fontsize=9)
             if k == "disc_acc":
                 ax.axhline(0.5, color="0.6", lw=0.8, ls=":")
-    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=max(len(handles), 1), fontsize=8, bbox_to_anchor=(0.5, 1.0))
+    fig.legend(
+        list(handles.values()),
+        list(handles),
+        loc="lower center",
+        ncol=max(len(handles), 1),
+        fontsize=8,
+        bbox_to_anchor=(0.5, 1.0),
+    )
     for ax in axes[-1]:
         ax.set_xlabel("epoch")
     fig.tight_layout()
     return fig
-

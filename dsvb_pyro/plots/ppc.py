@@ -13,7 +13,8 @@ from ._pyplot import pyplot as _pyplot
 
 
 def pick_states(truth: np.ndarray, groups: dict, names=None) -> list[int]:
-    """One state per group to show: the one that moves most (largest std of the truth), e.g. force_z and the tip marker."""
+    """One state per group to show: the one that moves most (largest std of the truth), e.g. force_z and the tip
+    marker."""
     out = []
     for _, idx in groups.items():
         idx = list(idx)
@@ -23,8 +24,18 @@ def pick_states(truth: np.ndarray, groups: dict, names=None) -> list[int]:
     return out
 
 
-def plot_state_series(time, truth, predictions: dict, states, names, units, bands: dict | None = None, axes=None,
-                      title: str | None = None, seconds: float | None = None):
+def plot_state_series(
+    time,
+    truth,
+    predictions: dict,
+    states,
+    names,
+    units,
+    bands: dict | None = None,
+    axes=None,
+    title: str | None = None,
+    seconds: float | None = None,
+):
     """Truth vs estimates over time, one panel per state index in `states`, with shaded intervals.
 
     predictions: {label: [T, n_x]}; bands: {label: (lo, hi)} [T, n_x] each; `seconds`
@@ -46,7 +57,9 @@ def plot_state_series(time, truth, predictions: dict, states, names, units, band
             c = f"C{k}"
             if bands and label in bands:
                 lo, hi = bands[label]
-                ax.fill_between(time[:n], lo[:n, j], hi[:n, j], color=c, alpha=0.25, lw=0, label=f"{label} 90% interval")
+                ax.fill_between(
+                    time[:n], lo[:n, j], hi[:n, j], color=c, alpha=0.25, lw=0, label=f"{label} 90% interval"
+                )
             ax.plot(time[:n], np.asarray(pred)[:n, j], color=c, lw=1.0, label=label)
         ax.set_ylabel(f"{names[j]} ({units[j]})" if units[j] else names[j])
     axes[-1].set_xlabel("time (s)")
@@ -57,10 +70,14 @@ def plot_state_series(time, truth, predictions: dict, states, names, units, band
     return fig
 
 
-def plot_state_bands(series: dict, names, units, groups, configurations=None, seconds: float | None = 60.0, level: float = 0.9):
-    """Per configuration (default: the first source and the first target), truth, DSVB mean with its 90% band, baselines.
+def plot_state_bands(
+    series: dict, names, units, groups, configurations=None, seconds: float | None = 60.0, level: float = 0.9
+):
+    """Per configuration (default: the first source and the first target), truth, DSVB mean with its 90% band,
+    baselines.
 
-    `series` as ``evaluation.calibration.CalibrationResult.series``: {cfg: {"domain", "time", "truth", "samples" [S, T, n_x], ..., baseline label: [T, n_x]}}.
+    `series` as ``evaluation.calibration.CalibrationResult.series``: {cfg: {"domain", "time", "truth", "samples" [S,
+    T, n_x], ..., baseline label: [T, n_x]}}.
     """
     from ..evaluation.scores import central_interval
 
@@ -70,14 +87,32 @@ def plot_state_bands(series: dict, names, units, groups, configurations=None, se
         for d in ("source", "target"):
             configurations += [c for c, s in series.items() if s["domain"] == d][:1]
     states = pick_states(series[configurations[0]]["truth"], groups, names)
-    fig, axes = plt.subplots(len(states), len(configurations), figsize=(6.5 * len(configurations), 2.4 * len(states)), squeeze=False, sharex="col")
+    fig, axes = plt.subplots(
+        len(states),
+        len(configurations),
+        figsize=(6.5 * len(configurations), 2.4 * len(states)),
+        squeeze=False,
+        sharex="col",
+    )
     for c, cfg in enumerate(configurations):
         s = series[cfg]
         lo, hi = central_interval(s["samples"], level)
         preds = {"DSVB": s["samples"].mean(0)}
-        preds |= {k: v for k, v in s.items() if k not in ("domain", "time", "truth", "samples", "recal", "loc", "scale")}
-        plot_state_series(s["time"], s["truth"], preds, states, names, units, bands={"DSVB": (lo, hi)}, axes=axes[:, c],
-                          title=f"{cfg} ({s['domain']}, Test)", seconds=seconds)
+        preds |= {
+            k: v for k, v in s.items() if k not in ("domain", "time", "truth", "samples", "recal", "loc", "scale")
+        }
+        plot_state_series(
+            s["time"],
+            s["truth"],
+            preds,
+            states,
+            names,
+            units,
+            bands={"DSVB": (lo, hi)},
+            axes=axes[:, c],
+            title=f"{cfg} ({s['domain']}, Test)",
+            seconds=seconds,
+        )
     fig.tight_layout()
     return fig
 
@@ -97,7 +132,9 @@ def plot_ppc_density(idata, num_pp_samples: int = 50, seed: int = 0):
     az = import_arviz()
     pp = idata.posterior_predictive
     num_pp_samples = min(num_pp_samples, pp.sizes["chain"] * pp.sizes["draw"])
-    axes = az.plot_ppc(idata, var_names=["y"], flatten=["window", "time"], num_pp_samples=num_pp_samples, random_seed=seed, show=False)
+    axes = az.plot_ppc(
+        idata, var_names=["y"], flatten=["window", "time"], num_pp_samples=num_pp_samples, random_seed=seed, show=False
+    )
     axes = np.atleast_1d(axes).ravel()
     fig = axes[0].figure
     units = _units_attr(idata.observed_data)
@@ -116,13 +153,22 @@ def plot_ppc_timeseries(idata, windows=None, level: float = 0.9):
     """
     plt = _pyplot()
     obs = idata.observed_data["y"]
-    rep = idata.posterior_predictive["y"].stack(sample=("chain", "draw")).transpose("sample", "window", "time", "measurement").values
+    rep = (
+        idata.posterior_predictive["y"]
+        .stack(sample=("chain", "draw"))
+        .transpose("sample", "window", "time", "measurement")
+        .values
+    )
     dom = obs["domain"].values.astype(str)
     if windows is None:
         windows = [int(np.flatnonzero(dom == d)[0]) for d in ("source", "target") if (dom == d).any()]
     meas = [str(m) for m in obs["measurement"].values]
     units = _units_attr(idata.observed_data)
-    time_s = idata.constant_data["time_s"].values if "constant_data" in idata.groups() and "time_s" in idata.constant_data else None
+    time_s = (
+        idata.constant_data["time_s"].values
+        if "constant_data" in idata.groups() and "time_s" in idata.constant_data
+        else None
+    )
     fig, axes = plt.subplots(len(meas), len(windows), figsize=(6 * len(windows), 2.3 * len(meas)), squeeze=False)
     for c, w in enumerate(windows):
         t = time_s[w] if time_s is not None else np.arange(obs.shape[1])
@@ -141,11 +187,15 @@ def plot_ppc_timeseries(idata, windows=None, level: float = 0.9):
     return fig
 
 
-def plot_reliability(reliability: dict, levels):
+def plot_reliability(reliability: dict, levels=None):
     """Reliability diagram: empirical coverage of central intervals vs their nominal level, one panel per state group.
 
-    reliability: {(domain, variant, group): coverage per level}, as ``evaluation.calibration.CalibrationResult.reliability``.
+    levels: the nominal levels (default: ``evaluation.calibration.RELIABILITY_LEVELS``, those the calibration
+    measured). reliability: {(domain, variant, group): coverage per level}, as
+    ``evaluation.calibration.CalibrationResult.reliability``.
     """
+    if levels is None:
+        from ..evaluation.calibration import RELIABILITY_LEVELS as levels
     plt = _pyplot()
     groups = list(dict.fromkeys(k[2] for k in reliability))
     fig, axes = plt.subplots(1, len(groups), figsize=(4.2 * len(groups), 4.2), squeeze=False)
@@ -153,7 +203,7 @@ def plot_reliability(reliability: dict, levels):
     colors = {"source": "C0", "target": "C3"}
     for ax, g in zip(axes[0], groups):
         ax.plot([0, 1], [0, 1], color="0.6", lw=1, ls=":")
-        ax.fill_between([0.85, 0.95], 0.85, 0.95, color="0.85", lw=0, label="goal at 90%")
+        ax.fill_between([0.85, 0.95], 0.85, 0.95, color="0.85", lw=0, label="85-95 % at 90 %")
         for (d, v, gg), cov in reliability.items():
             if gg == g:
                 ax.plot(levels, cov, ls=styles.get(v, "-"), color=colors.get(d), marker=".", label=f"{d} {v}")

@@ -35,11 +35,15 @@ def data_hash(dataset, configurations) -> str:
         h.update(json.dumps(obj, sort_keys=True).encode("utf-8"))
         h.update(b"\0")
 
-    add({
-        "measurements": list(dataset.measurement_names), "states": list(dataset.state_names),
-        "measurement_units": list(dataset.measurement_units), "state_units": list(dataset.state_units),
-        "state_groups": {k: list(v) for k, v in dataset.state_groups.items()},
-    })
+    add(
+        {
+            "measurements": list(dataset.measurement_names),
+            "states": list(dataset.state_names),
+            "measurement_units": list(dataset.measurement_units),
+            "state_units": list(dataset.state_units),
+            "state_groups": {k: list(v) for k, v in dataset.state_groups.items()},
+        }
+    )
     for cfg in configurations:
         for split in ("Train", "Test"):
             add([cfg, split])
@@ -80,9 +84,13 @@ def read(folder: Path) -> dict | None:
     try:
         fp = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise DataError(f"{path}: not a readable fingerprint ({type(exc).__name__}: {exc}); delete it, or train into another folder") from None
+        raise DataError(
+            f"{path}: not a readable fingerprint ({type(exc).__name__}: {exc}); delete it, or train into another folder"
+        ) from None
     if not isinstance(fp, dict) or fp.get("format") != FORMAT:
-        raise DataError(f"{path}: not a dsvb_pyro run fingerprint (format {fp.get('format') if isinstance(fp, dict) else None!r})")
+        raise DataError(
+            f"{path}: not a dsvb_pyro run fingerprint (format {fp.get('format') if isinstance(fp, dict) else None!r})"
+        )
     return fp
 
 

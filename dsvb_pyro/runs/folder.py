@@ -21,7 +21,8 @@ from pathlib import Path
 
 from ..files.atomic import write_json
 from ..files.locks import LOCK_NAME, WriterLock
-from .fingerprint import FILE as FINGERPRINT, METHOD_DIRS, RUN_FILES
+from .fingerprint import FILE as FINGERPRINT
+from .fingerprint import METHOD_DIRS, RUN_FILES
 
 MANIFEST = "manifest.json"
 ASIDE = ".previous-run"
@@ -55,7 +56,9 @@ def package_files(folder: Path, known: tuple[str, ...] | None = None) -> list[Pa
         try:
             names = json.loads(manifest.read_text())["files"]
         except (OSError, ValueError, KeyError, TypeError):
-            raise RefusedError(f"{manifest}: not a readable manifest of dsvb_pyro; delete it, or choose another --out") from None
+            raise RefusedError(
+                f"{manifest}: not a readable manifest of dsvb_pyro; delete it, or choose another --out"
+            ) from None
         return [folder / n for n in names if (folder / n).is_file()]
     if known is not None:
         return [folder / n for n in known if (folder / n).is_file()]
@@ -83,18 +86,26 @@ def check(out: Path, will_write: list[str], resume: bool, overwrite: bool, check
         raise RefusedError("--resume and --overwrite contradict each other: choose one")
     if resume:
         if not any((out / c).is_file() for c in checkpoints):
-            raise RefusedError(f"--resume: {out} holds no checkpoint ({', '.join(checkpoints)} missing); start without --resume")
+            raise RefusedError(
+                f"--resume: {out} holds no checkpoint ({', '.join(checkpoints)} missing); start without --resume"
+            )
         return
-    ours = {f.resolve() for f in package_files(out)} | ({(out / MANIFEST).resolve()} if (out / MANIFEST).is_file() else set())
+    ours = {f.resolve() for f in package_files(out)} | (
+        {(out / MANIFEST).resolve()} if (out / MANIFEST).is_file() else set()
+    )
     found = [f for f in holds_run(out)]
     if found and not overwrite:
         shown = ", ".join(str(f.relative_to(out)) for f in found[:3]) + (" ..." if len(found) > 3 else "")
-        raise RefusedError(f"--out {out} holds a run ({shown}): pass --resume to continue it, --overwrite to replace it, "
-                           "or choose another --out")
+        raise RefusedError(
+            f"--out {out} holds a run ({shown}): pass --resume to continue it, --overwrite to replace it, "
+            "or choose another --out"
+        )
     foreign = [n for n in will_write if (out / n).exists() and (out / n).resolve() not in ours]
     if foreign:
-        raise RefusedError(f"--out {out} holds {', '.join(foreign[:3])}, which dsvb_pyro did not write and would write over: "
-                           "move it, or choose another --out")
+        raise RefusedError(
+            f"--out {out} holds {', '.join(foreign[:3])}, which dsvb_pyro did not write and would write over: "
+            "move it, or choose another --out"
+        )
 
 
 class Writing:
@@ -115,7 +126,7 @@ class Writing:
         self._moved: list[str] = []
         self._committed = False
 
-    def __enter__(self) -> "Writing":
+    def __enter__(self) -> Writing:
         self.out.mkdir(parents=True, exist_ok=True)
         self.lock.acquire()
         try:

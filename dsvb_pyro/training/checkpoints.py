@@ -17,22 +17,28 @@ import torch
 from ..data.schema import DataError
 from ..files.atomic import atomic_write
 
+
 def rng_state() -> dict:
     """Pyro's RNG state (torch, Python, numpy), with numpy's key array as a tensor so that the
     checkpoint loads with ``torch.load(weights_only=True)``."""
     s = pyro.util.get_rng_state()
     name, keys, pos, has_gauss, cached = s["numpy"]
-    return {"torch": s["torch"], "numpy": (name, torch.from_numpy(keys.astype(np.int64)), int(pos), int(has_gauss), float(cached)),
-            "python": s["random"]}
+    return {
+        "torch": s["torch"],
+        "numpy": (name, torch.from_numpy(keys.astype(np.int64)), int(pos), int(has_gauss), float(cached)),
+        "python": s["random"],
+    }
 
 
 def set_rng_state(s: dict) -> None:
     name, keys, pos, has_gauss, cached = s["numpy"]
-    pyro.util.set_rng_state({
-        "torch": s["torch"],
-        "random": tuple(tuple(x) if isinstance(x, list) else x for x in s["python"]),
-        "numpy": (name, keys.numpy().astype(np.uint32), pos, has_gauss, cached),
-    })
+    pyro.util.set_rng_state(
+        {
+            "torch": s["torch"],
+            "random": tuple(tuple(x) if isinstance(x, list) else x for x in s["python"]),
+            "numpy": (name, keys.numpy().astype(np.uint32), pos, has_gauss, cached),
+        }
+    )
 
 
 def save_atomic(obj, path: Path) -> None:
@@ -97,14 +103,18 @@ def check_shapes(path: Path, saved: dict, method, what: str, fix: str) -> None:
         missing, extra = sorted(set(want) - set(have)), sorted(set(have) - set(want))
         if missing or extra:
             name = (missing or extra)[0]
-            raise DataError(f"{path}: {what} of another model: {k}.{name} is {'missing' if missing else 'unexpected'} "
-                            f"({len(missing)} missing, {len(extra)} unexpected entries); {fix}")
+            raise DataError(
+                f"{path}: {what} of another model: {k}.{name} is {'missing' if missing else 'unexpected'} "
+                f"({len(missing)} missing, {len(extra)} unexpected entries); {fix}"
+            )
         for name, t in want.items():
             h = have[name]
             if not isinstance(h, torch.Tensor) or tuple(h.shape) != tuple(t.shape):
                 shape = list(h.shape) if isinstance(h, torch.Tensor) else type(h).__name__
-                raise DataError(f"{path}: {what} of another model: {k}.{name} has shape {shape} there, {list(t.shape)} here "
-                                f"(other measurements, states or model settings); {fix}")
+                raise DataError(
+                    f"{path}: {what} of another model: {k}.{name} has shape {shape} there, {list(t.shape)} here "
+                    f"(other measurements, states or model settings); {fix}"
+                )
 
 
 def check_checkpoint(path: Path, method) -> dict:
@@ -119,13 +129,20 @@ def check_checkpoint(path: Path, method) -> dict:
     ck = read_torch_file(path, "training checkpoint")
     missing = [k for k in CHECKPOINT_KEYS if k not in ck]
     if missing:
-        raise DataError(f"{path}: not a training checkpoint of dsvb_pyro: no {', '.join(repr(k) for k in missing)} entry; {fix}")
+        raise DataError(
+            f"{path}: not a training checkpoint of dsvb_pyro: no {', '.join(repr(k) for k in missing)} entry; {fix}"
+        )
     state = ck["state"]
     if not isinstance(state, dict) or any(k not in state for k in STATE_KEYS):
-        raise DataError(f"{path}: incomplete training checkpoint: its 'state' lacks {[k for k in STATE_KEYS if not isinstance(state, dict) or k not in state]}; {fix}")
+        raise DataError(
+            f"{path}: incomplete training checkpoint: its 'state' lacks "
+            f"{[k for k in STATE_KEYS if not isinstance(state, dict) or k not in state]}; {fix}"
+        )
     check_shapes(path, ck["modules"], method, "checkpoint", fix)
     opts = ck["optimizers"]
     if not isinstance(opts, dict) or set(opts) != set(method.optimizers):
-        raise DataError(f"{path}: checkpoint of another method: optimizers {sorted(opts) if isinstance(opts, dict) else opts!r}, "
-                        f"expected {sorted(method.optimizers)}; {fix}")
+        raise DataError(
+            f"{path}: checkpoint of another method: optimizers {sorted(opts) if isinstance(opts, dict) else opts!r}, "
+            f"expected {sorted(method.optimizers)}; {fix}"
+        )
     return ck

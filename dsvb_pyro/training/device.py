@@ -37,7 +37,9 @@ def resolve_device(text: str | torch.device = "auto") -> torch.device:
     device = torch.device(text)
     if device.type == "cuda":
         if not torch.cuda.is_available():
-            raise DataError(f"--device {text}: torch sees no CUDA device here (torch {torch.__version__}); use --device cpu or auto")
+            raise DataError(
+                f"--device {text}: torch sees no CUDA device here (torch {torch.__version__}); use --device cpu or auto"
+            )
         if device.index is not None and device.index >= torch.cuda.device_count():
             raise DataError(f"--device {text}: only {torch.cuda.device_count()} CUDA device(s) here")
     return device

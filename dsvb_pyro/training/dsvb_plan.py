@@ -37,9 +37,14 @@ class DSVBPlan:
     def __init__(self, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig, device="cpu"):
         self.cfg = train_cfg
         self.device = torch.device(device)
-        self.net = DSVB(n_y, n_x, model_cfg, adv_weight=train_cfg.adv_weight,
-                        posterior_label_weight=train_cfg.posterior_label_weight,
-                        label_scale=train_cfg.label_scale).to(self.device)
+        self.net = DSVB(
+            n_y,
+            n_x,
+            model_cfg,
+            adv_weight=train_cfg.adv_weight,
+            posterior_label_weight=train_cfg.posterior_label_weight,
+            label_scale=train_cfg.label_scale,
+        ).to(self.device)
         self.elbo = MeanFieldELBO(num_particles=train_cfg.num_particles)
         self.opt = torch.optim.Adam(self.net.vrnn.parameters(), lr=train_cfg.lr)
         self.disc_opt = torch.optim.Adam(self.net.discriminator.parameters(), lr=train_cfg.disc_lr)
@@ -53,10 +58,13 @@ class DSVBPlan:
         reuse = domain is not None and self.cfg.num_particles == 1 and self.reuse_adversarial_gradients
         # The discriminator's weights as leaves of their own: the SVI step's backward leaves the adversarial
         # term's gradient in them, never in the discriminator's parameters.
-        adversary = {k: v.detach().requires_grad_() for k, v in self.net.discriminator.named_parameters()} if reuse else None
+        adversary = (
+            {k: v.detach().requires_grad_() for k, v in self.net.discriminator.named_parameters()} if reuse else None
+        )
         with pyro.validation_enabled(self.validate_distributions):
-            loss = self.elbo.differentiable_loss(self.net.model, self.net.guide, b["y"], b["x"], b["mask"], domain,
-                                                 scale=scale, adversary=adversary)
+            loss = self.elbo.differentiable_loss(
+                self.net.model, self.net.guide, b["y"], b["x"], b["mask"], domain, scale=scale, adversary=adversary
+            )
         self.opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.net.vrnn.parameters(), self.cfg.clip_norm)
@@ -89,9 +97,13 @@ class DSVBPlan:
         kl = float(loss.detach()) + loglik - label_nll + adv - post
         acc = ((logits.detach() > 0).float() == b["domain"][:, None]).float().mean()
         return {
-            "loss": float(loss.detach()), "elbo": loglik - kl, "kl": kl, "nll_label": label_nll,
+            "loss": float(loss.detach()),
+            "elbo": loglik - kl,
+            "kl": kl,
+            "nll_label": label_nll,
             **post_metric,
-            "bce": float(disc_loss.detach()), "disc_acc": float(acc),
+            "bce": float(disc_loss.detach()),
+            "disc_acc": float(acc),
         }
 
     def _terms(self) -> dict[str, float]:

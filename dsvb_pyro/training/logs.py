@@ -1,7 +1,7 @@
 """What a run records of each epoch: ``history.json`` beside its checkpoint, and TensorBoard scalars.
 
 Every record of :func:`loop.fit` (the epoch's mean ELBO terms, adversarial loss and accuracy or MSE,
-the validation RMSE where there is validation data, the wall time so far) is appended to the
+the validation RMSE where there is validation data, the wall time up to that epoch) is appended to the
 history and written at once, atomically, so an interrupted run keeps what it logged. With a log
 folder, the same numbers go to TensorBoard through ``torch.utils.tensorboard``, one scalar per key
 under the method's label (``tensorboard --logdir DIR``).
@@ -18,11 +18,17 @@ class EpochLog:
     """history.json in `folder` (when given) and TensorBoard scalars in `tensorboard_dir/label` (when given).
 
     `stage` names the training stage of a two-stage method ("pretrain", "adapt"); its records carry it,
-    and their TensorBoard steps continue the earlier stage's.
+    and their TensorBoard steps continue those of the stage before.
     """
 
-    def __init__(self, folder: Path | None, label: str, tensorboard_dir: Path | None = None, history: list | None = None,
-                 on_epoch=None):
+    def __init__(
+        self,
+        folder: Path | None,
+        label: str,
+        tensorboard_dir: Path | None = None,
+        history: list | None = None,
+        on_epoch=None,
+    ):
         self.path = Path(folder) / "history.json" if folder is not None else None
         self.on_epoch = on_epoch  # called with each record, after it is written (e.g. to commit a replaced run)
         self.label = label
@@ -38,7 +44,9 @@ class EpochLog:
     def restore(self, records: list) -> None:
         """The records of the current stage that its checkpoint holds (a resumed stage): they replace the
         log's records of that stage."""
-        self.records = [r for r in self.records if r.get("stage") != self.stage] + [{**r, "stage": self.stage} for r in records]
+        self.records = [r for r in self.records if r.get("stage") != self.stage] + [
+            {**r, "stage": self.stage} for r in records
+        ]
         self._write()
 
     def epoch(self, record: dict) -> None:

@@ -106,7 +106,8 @@ def fit(
     data_provenance: dict | None = None,
     log=None,
 ) -> FitState:
-    """Train the plan `method` on `windows` for `train_cfg.epochs` epochs, or more on few windows (:func:`planned_epochs`).
+    """Train the plan `method` on `windows` for `train_cfg.epochs` epochs, or more on few windows
+    (:func:`planned_epochs`).
 
     DSVB and DANN batches mix source and target windows (`target_share`); regressors get
     only windows with labels (the caller passes source windows, or source +
@@ -129,9 +130,18 @@ def fit(
     one_domain = len(np.unique(windows.domain)) < 2
     alike = one_domain or (not mixing and not train_cfg.labelled_share)
     domain = np.ones(len(windows), dtype=np.float32) if alike else windows.domain
-    labelled = windows.mask.any(axis=(1, 2)) if train_cfg.labelled_share else None  # a pass over every label: only when used
-    sampler = DomainMixBatchSampler(domain, train_cfg.batch_size, target_share=share, seed=seed, drop_last=False,
-                                    labelled=labelled, labelled_share=train_cfg.labelled_share)
+    labelled = (
+        windows.mask.any(axis=(1, 2)) if train_cfg.labelled_share else None
+    )  # a pass over every label: only when used
+    sampler = DomainMixBatchSampler(
+        domain,
+        train_cfg.batch_size,
+        target_share=share,
+        seed=seed,
+        drop_last=False,
+        labelled=labelled,
+        labelled_share=train_cfg.labelled_share,
+    )
     epochs = planned_epochs(train_cfg, int((domain == 1).sum()))  # the windows each epoch passes over once
     state = FitState()
     if resume and checkpoint is not None and Path(checkpoint).exists():
@@ -162,21 +172,31 @@ def fit(
         if train_cfg.lr_schedule != "constant":  # from the epoch alone, so that a resumed run continues it exactly
             for opt in method.optimizers.values():
                 for group in opt.param_groups:
-                    group["lr"] = group.setdefault("initial_lr", group["lr"]) * lr_factor(train_cfg.lr_schedule, epoch, epochs)
+                    group["lr"] = group.setdefault("initial_lr", group["lr"]) * lr_factor(
+                        train_cfg.lr_schedule, epoch, epochs
+                    )
         sampler.set_epoch(epoch)
         batches = list(sampler)
         if train_cfg.max_steps_per_epoch:
             batches = batches[: train_cfg.max_steps_per_epoch]
         sums: dict[str, float] = {}
-        shown_val = {"val_rmse": f"{state.history[-1]['val_rmse']:.3g}"} if state.history and "val_rmse" in state.history[-1] else {}
+        shown_val = (
+            {"val_rmse": f"{state.history[-1]['val_rmse']:.3g}"}
+            if state.history and "val_rmse" in state.history[-1]
+            else {}
+        )
         bar = tqdm(batches, desc=f"{method.name} epoch {epoch + 1}/{epochs}", disable=not progress, leave=False)
         for i, idx in enumerate(bar):
             method.progress = (epoch + i / max(len(batches), 1)) / epochs  # for plans with a schedule (DANN)
             metrics = method.train_step(_batch_tensors(windows, idx, getattr(method, "device", "cpu")))
             for k, v in metrics.items():
                 if not np.isfinite(v) and k != "bce":
-                    hint = ("; DSVBPlan.validate_distributions = True checks every site's arguments at each step and "
-                            "names the first bad one" if not getattr(method, "validate_distributions", True) else "")
+                    hint = (
+                        "; DSVBPlan.validate_distributions = True checks every site's arguments at each step and "
+                        "names the first bad one"
+                        if not getattr(method, "validate_distributions", True)
+                        else ""
+                    )
                     raise FloatingPointError(f"{method.name}: non-finite {k} at epoch {epoch + 1}{hint}")
                 sums[k] = sums.get(k, 0.0) + v
             bar.set_postfix({**{k: f"{v:.3g}" for k, v in metrics.items() if k != "loss"}, **shown_val}, refresh=False)
@@ -185,14 +205,18 @@ def fit(
             record["val_rmse"] = validation_rmse(method, val_windows)
             if record["val_rmse"] < state.best_val:
                 state.best_val, state.best_epoch, state.stale = record["val_rmse"], epoch + 1, 0
-                state.best_weights = {k: {n: t.clone() for n, t in m.state_dict().items()} for k, m in method.modules.items()}
+                state.best_weights = {
+                    k: {n: t.clone() for n, t in m.state_dict().items()} for k, m in method.modules.items()
+                }
             else:
                 state.stale += 1
         record["wall_s"] = wall0 + time.perf_counter() - t0
         state.history.append(record)
         state.epoch = epoch + 1
         if progress:
-            shown = ", ".join(f"{k} {v:.4g}" for k, v in record.items() if k not in ("epoch", "steps", "loss", "wall_s"))
+            shown = ", ".join(
+                f"{k} {v:.4g}" for k, v in record.items() if k not in ("epoch", "steps", "loss", "wall_s")
+            )
             tqdm.write(f"{method.name} epoch {epoch + 1}/{epochs}: {shown}", file=sys.stderr)
         if checkpoint is not None:
             save_atomic(
@@ -209,7 +233,10 @@ def fit(
             log.epoch(record)
         if train_cfg.patience and state.stale >= train_cfg.patience:
             if progress:
-                tqdm.write(f"{method.name}: early stop at epoch {epoch + 1} (best validation at {state.best_epoch})", file=sys.stderr)
+                tqdm.write(
+                    f"{method.name}: early stop at epoch {epoch + 1} (best validation at {state.best_epoch})",
+                    file=sys.stderr,
+                )
             break
     if state.best_weights is not None:
         for k, m in method.modules.items():

@@ -20,9 +20,9 @@ from ..config import ACTIVE_LABEL_SELECTIONS, Preset
 from ..data.checks import check_plausible, drop_columns, near_constant
 from ..data.labelling import with_target_labels
 from ..data.scaling import Scalers, fit_scalers
-from ..data.windows import WindowSet, build_windows, validation_split
 from ..data.scenarios import Scenario
 from ..data.schema import DataError, RobotDataset
+from ..data.windows import WindowSet, build_windows, validation_split
 from ..evaluation.point import predict_series
 from ..methods import DANN_TRAINERS, DSVB_TRAINERS
 from .checkpoints import check_checkpoint
@@ -41,8 +41,15 @@ class Prepared:
     target_labels: dict | None = None
 
 
-def prepare(dataset: RobotDataset, scenario: Scenario, preset: Preset, warn=None, drop_constant: bool = False,
-            max_abs: float | None = None, scalers: Scalers | None = None) -> Prepared:
+def prepare(
+    dataset: RobotDataset,
+    scenario: Scenario,
+    preset: Preset,
+    warn=None,
+    drop_constant: bool = False,
+    max_abs: float | None = None,
+    scalers: Scalers | None = None,
+) -> Prepared:
     """Scale and window `dataset` for `scenario` under `preset`, after refusing values no robot produces
     (``data.checks``). A source column constant but for a jitter below a millionth of its magnitude is
     refused, or, measurements only, dropped with `drop_constant` (a line to `warn`). `scalers`: those of a
@@ -54,27 +61,41 @@ def prepare(dataset: RobotDataset, scenario: Scenario, preset: Preset, warn=None
         states = [c for c in constant if c[0] == "state"]
         if states or not drop_constant:
             kind, name, sd, mag = (states or constant)[0]
-            hint = ("" if states else "; --drop-constant drops such measurement columns")
-            raise DataError(f"source {kind} {name!r} is constant but for a jitter (std {sd:.3g} against a mean magnitude "
-                            f"of {mag:.3g}): scaling by that std would multiply the target's differences by "
-                            f"{1 / sd:.3g}{hint}")
+            hint = "" if states else "; --drop-constant drops such measurement columns"
+            raise DataError(
+                f"source {kind} {name!r} is constant but for a jitter (std {sd:.3g} against a mean magnitude "
+                f"of {mag:.3g}): scaling by that std would multiply the target's differences by "
+                f"{1 / sd:.3g}{hint}"
+            )
         dataset = drop_columns(dataset, [name for _, name, _, _ in constant])
         if warn is not None:
-            warn(f"dropped the near-constant source measurements {', '.join(n for _, n, _, _ in constant)} (--drop-constant)")
+            warn(
+                f"dropped the near-constant source measurements {', '.join(n for _, n, _, _ in constant)} "
+                "(--drop-constant)"
+            )
     t = preset.train
     check_window_fits(dataset, scenario, t.seq_len)
     scalers = scalers if scalers is not None else fit_scalers(dataset, scenario, scaling=t.scaling)
     prep = Prepared(dataset, scenario, preset, scalers, None, None)
     if t.target_label_s > 0 and t.label_select not in ACTIVE_LABEL_SELECTIONS:  # active ones: chosen by a trained model
-        return label_target(prep, with_target_labels(dataset, scenario, t.target_label_s, t.label_select, t.label_segment_s))
+        return label_target(
+            prep, with_target_labels(dataset, scenario, t.target_label_s, t.label_select, t.label_segment_s)
+        )
     return _with_windows(prep, dataset, label_target=False)
 
 
 def _with_windows(prep: Prepared, dataset: RobotDataset, label_target: bool) -> Prepared:
     """`prep` with training (and validation) windows of `dataset`; target windows keep its labels if `label_target`."""
     t = prep.preset.train
-    windows = build_windows(dataset, prep.scenario, prep.scalers, split="Train", length=t.seq_len, stride=t.stride,
-                            label_target=label_target)
+    windows = build_windows(
+        dataset,
+        prep.scenario,
+        prep.scalers,
+        split="Train",
+        length=t.seq_len,
+        stride=t.stride,
+        label_target=label_target,
+    )
     val = None
     if t.val_share > 0:
         windows, val = validation_split(windows, share=t.val_share)
@@ -88,7 +109,9 @@ def unlabelled_target(prep: Prepared) -> Prepared:
 
 def label_target(prep: Prepared, labelled: RobotDataset) -> Prepared:
     """`prep` whose target training windows carry the labels `labelled` keeps (data/labelling.py)."""
-    return dataclasses.replace(_with_windows(prep, labelled, label_target=True), target_labels=labelled.meta["target_labels"])
+    return dataclasses.replace(
+        _with_windows(prep, labelled, label_target=True), target_labels=labelled.meta["target_labels"]
+    )
 
 
 def posterior_scores(model, prep: Prepared) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
@@ -154,16 +177,21 @@ def fine_tune_windows(prep: Prepared) -> tuple[WindowSet, WindowSet]:
 def _labelled_target(prep: Prepared) -> WindowSet:
     t = prep.preset.train
     return build_windows(
-        prep.dataset, prep.scenario, prep.scalers, split="Train", length=t.seq_len, stride=t.stride,
-        domains=("target",), label_target=True,
+        prep.dataset,
+        prep.scenario,
+        prep.scalers,
+        split="Train",
+        length=t.seq_len,
+        stride=t.stride,
+        domains=("target",),
+        label_target=True,
     )
 
 
 def check_resumable(prep: Prepared, method: str, rnn: str, out_dir: Path) -> None:
-    """Before anything trains: the checkpoint in `out_dir` (if any) can resume `method` (see :func:`check_checkpoint`)."""
+    """Before anything trains: the checkpoint in `out_dir` (if any) can resume `method` (see
+    :func:`check_checkpoint`)."""
     ck = Path(out_dir) / "checkpoint.pt"
     if ck.exists():
         ds = prep.dataset
         check_checkpoint(ck, make_plan(method, ds.n_y, ds.n_x, prep.preset.model, prep.preset.train, rnn=rnn))
-
-

@@ -18,8 +18,9 @@ from .dsvb_plan import DSVBPlan
 from .regressor_plan import RegressorPlan
 
 
-def make_plan(trainer: str, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig, rnn: str = "gru",
-              device="cpu"):
+def make_plan(
+    trainer: str, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig, rnn: str = "gru", device="cpu"
+):
     """The networks and optimisers of `trainer` on `device`: ``dsvb`` and ``dsvb-ft`` (memory `rnn`), ``gru``,
     ``lstm``; ``oracle`` and ``gru-ft`` are GRUs (the caller gives them their target labels); ``dann`` and
     ``dann-ft`` the GRU with its domain classifier."""

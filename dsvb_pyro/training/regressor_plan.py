@@ -18,7 +18,9 @@ def masked_mse(pred: torch.Tensor, truth: torch.Tensor, mask: torch.Tensor) -> t
 class RegressorPlan:
     """GRU/LSTM trained with MSE on the labelled elements only (paper III-B)."""
 
-    def __init__(self, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig, kind: str = "gru", device="cpu"):
+    def __init__(
+        self, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig, kind: str = "gru", device="cpu"
+    ):
         self.name = kind
         self.cfg = train_cfg
         self.device = torch.device(device)

@@ -40,30 +40,48 @@ def train_stages(trainer: str, label: str, plan, prep: Prepared, ck: Path | None
     if trainer == "dsvb-ft" and t.target_label_s > 0 and not t.pretrain_labels:
         # Labels after pretraining: the first stage is zero-shot; the labelled seconds enter in the adaptation.
         zero_shot = prep if prep.target_labels is None else unlabelled_target(prep)  # active: not labelled yet
-        state = fit(plan, zero_shot.windows, dataclasses.replace(t, labelled_share=0.0), checkpoint=ck_main,
-                    val_windows=zero_shot.val_windows, **common)
+        state = fit(
+            plan,
+            zero_shot.windows,
+            dataclasses.replace(t, labelled_share=0.0),
+            checkpoint=ck_main,
+            val_windows=zero_shot.val_windows,
+            **common,
+        )
         if active:
             prep = label_by_posterior()
     elif active and trainer != "oracle":
         if trainer not in DSVB_TRAINERS:
-            raise DataError(f"--label-select {t.label_select} picks the target seconds with DSVB's posterior: train dsvb "
-                            f"before {trainer} (fit --method dsvb {trainer}) so that {trainer} gets the same labels")
+            raise DataError(
+                f"--label-select {t.label_select} picks the target seconds with DSVB's posterior: train dsvb "
+                f"before {trainer} (fit --method dsvb {trainer}) so that {trainer} gets the same labels"
+            )
         # Active labelling: half the epochs zero-shot, then label the seconds the posterior picks and train on.
         half = max(1, t.epochs // 2)
         ck0 = ck.with_name("checkpoint_zero_shot.pt") if ck is not None else None
         stage = log.stage
         log.begin_stage("zero-shot")
-        first = fit(plan, prep.windows, dataclasses.replace(t, epochs=half, min_source_batches=t.min_source_batches // 2),
-                    checkpoint=ck0, val_windows=prep.val_windows, **common)
+        first = fit(
+            plan,
+            prep.windows,
+            dataclasses.replace(t, epochs=half, min_source_batches=t.min_source_batches // 2),
+            checkpoint=ck0,
+            val_windows=prep.val_windows,
+            **common,
+        )
         prep = label_by_posterior()
         log.begin_stage(stage)
         epochs_before = first.epoch
-        rest = dataclasses.replace(t, epochs=max(1, t.epochs - half), min_source_batches=t.min_source_batches - t.min_source_batches // 2)
+        rest = dataclasses.replace(
+            t, epochs=max(1, t.epochs - half), min_source_batches=t.min_source_batches - t.min_source_batches // 2
+        )
         state = fit(plan, prep.windows, rest, checkpoint=ck_main, val_windows=prep.val_windows, **common)
     elif trainer in ("gru-ft", "dann-ft"):
         state, epochs_before = fine_tune(trainer, label, plan, prep, ck, common)
     else:
-        state = fit(plan, training_windows(prep, trainer), t, checkpoint=ck_main, val_windows=prep.val_windows, **common)
+        state = fit(
+            plan, training_windows(prep, trainer), t, checkpoint=ck_main, val_windows=prep.val_windows, **common
+        )
     if trainer == "dsvb-ft":
         epochs_before += state.epoch
         state = adapt_on_target(plan, prep, ck, common)
@@ -76,8 +94,10 @@ def fine_tune(trainer: str, label: str, plan, prep: Prepared, ck: Path | None, c
     t = prep.preset.train
     source, target = fine_tune_windows(prep)
     if not len(target):
-        raise DataError(f"{label} fine-tunes on labelled target seconds: give some (--target-labels SECONDS, "
-                        "or --set target_label_s=SECONDS in the grid)")
+        raise DataError(
+            f"{label} fine-tunes on labelled target seconds: give some (--target-labels SECONDS, "
+            "or --set target_label_s=SECONDS in the grid)"
+        )
     first = training_windows(prep, "dann") if trainer == "dann-ft" else source
     ck0 = ck.with_name("checkpoint_pretrain.pt") if ck is not None else None
     common["log"].begin_stage("pretrain")
@@ -102,11 +122,15 @@ def second_stage(plan, windows, t, epochs: int, lr: float, ck: Path | None, comm
     step size `lr`, without early stopping (no labelled target data is left to validate on)."""
     for group in plan.opt.param_groups:  # a fresh start of the optimiser's step size; a resumed one keeps its own
         group["lr"] = lr
-    tune = dataclasses.replace(t, epochs=epochs, min_source_batches=0, patience=0, labelled_share=0.0)  # exactly `epochs`
+    tune = dataclasses.replace(
+        t, epochs=epochs, min_source_batches=0, patience=0, labelled_share=0.0
+    )  # exactly `epochs`
     return fit(plan, windows, tune, checkpoint=ck, **common)
 
 
-def continue_training(plan, prep: Prepared, has_posterior: bool, label: str, ck: Path | None, common: dict) -> tuple[FitState, int]:
+def continue_training(
+    plan, prep: Prepared, has_posterior: bool, label: str, ck: Path | None, common: dict
+) -> tuple[FitState, int]:
     """A fitted model on a new target (`prep`: its source and the new target): DSVB trains its objective on
     both for ``prep.preset.train.epochs``, then, where the target holds labelled seconds, adapts on it; a
     regressor is fine-tuned on the labelled target windows. Returns (state, the epochs before its stage)."""

@@ -52,23 +52,39 @@ def _source_data(est: Estimator, model_dir: Path, trust_pickle) -> tuple[RobotDa
     if recorded:
         now = fingerprint.data_hash(ds, est.scenario.configurations)
         if now != recorded:
-            raise DataError(f"the source data at {where} are not those {model_dir} was trained on (their hash differs: "
-                            "the file was edited or replaced); put the training data back, or train a new model with fit")
+            raise DataError(
+                f"the source data at {where} are not those {model_dir} was trained on (their hash differs: "
+                "the file was edited or replaced); put the training data back, or train a new model with fit"
+            )
     return ds, where
 
 
 def _merge(source: RobotDataset, source_cfgs, new: RobotDataset, target_cfgs) -> RobotDataset:
-    if tuple(new.measurement_names) != tuple(source.measurement_names) or tuple(new.state_names) != tuple(source.state_names):
-        raise DataError(f"the new recordings have measurements {list(new.measurement_names)} and states "
-                        f"{list(new.state_names)[:4]}...; the model was trained on {list(source.measurement_names)} and "
-                        f"{list(source.state_names)[:4]}...")
+    if tuple(new.measurement_names) != tuple(source.measurement_names) or tuple(new.state_names) != tuple(
+        source.state_names
+    ):
+        raise DataError(
+            f"the new recordings have measurements {list(new.measurement_names)} and states "
+            f"{list(new.state_names)[:4]}...; the model was trained on {list(source.measurement_names)} and "
+            f"{list(source.state_names)[:4]}..."
+        )
     clash = sorted(set(source_cfgs) & set(target_cfgs))
     if clash:
-        raise DataError(f"configuration {clash[0]!r} is a source configuration of the run; adapt to configurations it was not trained on as source")
+        raise DataError(
+            f"configuration {clash[0]!r} is a source configuration of the run; adapt to configurations it was not "
+            "trained on as source"
+        )
     recs = {k: v for k, v in source.recordings.items() if k[0] in source_cfgs}
     recs.update({k: v for k, v in new.recordings.items() if k[0] in target_cfgs})
-    return RobotDataset(recs, source.measurement_names, source.state_names, source.measurement_units, source.state_units,
-                        source.state_groups, {**new.meta, "adapted_from_data": source.meta.get("source", "")})
+    return RobotDataset(
+        recs,
+        source.measurement_names,
+        source.state_names,
+        source.measurement_units,
+        source.state_units,
+        source.state_groups,
+        {**new.meta, "adapted_from_data": source.meta.get("source", "")},
+    )
 
 
 def run(args, say=print) -> AdaptResult:
@@ -77,22 +93,33 @@ def run(args, say=print) -> AdaptResult:
     out = Path(args.out)
     label = est.label
     will_write = ["config.json", "metrics.json", fingerprint.FILE, MANIFEST] + [
-        f"{label}/{f}" for f in ("checkpoint.pt", "checkpoint_joint.pt", "model.pt", "metrics.json", "history.json")]
-    check(out, will_write, args.resume, args.overwrite, checkpoints=[f"{label}/checkpoint.pt", f"{label}/checkpoint_joint.pt"])
+        f"{label}/{f}" for f in ("checkpoint.pt", "checkpoint_joint.pt", "model.pt", "metrics.json", "history.json")
+    ]
+    check(
+        out,
+        will_write,
+        args.resume,
+        args.overwrite,
+        checkpoints=[f"{label}/checkpoint.pt", f"{label}/checkpoint_joint.pt"],
+    )
     trust = True if args.trust_pickle else None
     source, source_path = _source_data(est, model_dir, trust)
     new = load_data_file(args.data, args.columns, trust)
     targets = tuple(args.target or new.configurations)
     unknown = [c for c in targets if c not in new.configurations]
     if unknown:
-        raise DataError(f"--target {unknown[0]!r}: not a configuration of {args.data} ({', '.join(new.configurations)})")
+        raise DataError(
+            f"--target {unknown[0]!r}: not a configuration of {args.data} ({', '.join(new.configurations)})"
+        )
     scenario = custom_scenario(est.scenario.source, targets, name=f"{est.scenario.name}-adapted")
     dataset = _merge(source, est.scenario.source, new, targets)
     t = est.preset.train
     base = prepare(dataset, scenario, with_overrides(est.preset, train={"target_label_s": 0.0}), scalers=est.scalers)
     prep = base
     if args.target_labels:
-        preset = with_overrides(est.preset, train={"target_label_s": args.target_labels, "label_select": args.label_select})
+        preset = with_overrides(
+            est.preset, train={"target_label_s": args.target_labels, "label_select": args.label_select}
+        )
         if args.label_select in ACTIVE_LABEL_SELECTIONS:
             prep = est.label_by_posterior(base, preset)  # the saved model's posterior chooses the seconds
         else:
@@ -100,27 +127,67 @@ def run(args, say=print) -> AdaptResult:
             prep = dataclasses.replace(label_target(base, labelled), preset=preset)
     joint = args.epochs or max(1, round(JOINT_SHARE * planned_epochs(t, prep.windows.n_source)))
     say(f"model: {model_dir} ({label}); source {'+'.join(scenario.source)} from {source_path}")
-    say(f"target: {'+'.join(targets)} from {args.data}; {prep.windows.n_target} windows"
-        + (f", {args.target_labels:g} s labelled per configuration ({args.label_select})" if args.target_labels else ", unlabelled"))
-    say(f"adapting: {joint} joint epochs on source and target" + (", then the target stage" if args.target_labels and est.has_posterior else ""))
+    say(
+        f"target: {'+'.join(targets)} from {args.data}; {prep.windows.n_target} windows"
+        + (
+            f", {args.target_labels:g} s labelled per configuration ({args.label_select})"
+            if args.target_labels
+            else ", unlabelled"
+        )
+    )
+    say(
+        f"adapting: {joint} joint epochs on source and target"
+        + (", then the target stage" if args.target_labels and est.has_posterior else "")
+    )
     t0 = time.perf_counter()
     with Writing(out, overwrite=args.overwrite) as folder:
         fp = fingerprint.make(dataset, scenario, prep.preset, [label], est.rnn, est.seed)
         fingerprint.write(out, fp)
         folder.record(fingerprint.FILE)
         mdir = out / label
-        est.adapt(prep, joint, out_dir=mdir, resume=args.resume, progress=not args.no_progress, log_dir=args.log_dir,
-                  on_epoch=lambda r: (folder.record(*[p for p in mdir.iterdir() if p.is_file()]), folder.commit()))
-        est.meta.update(data=str(args.data), source_data=source_path, data_hash=fp["data_hash"], adapted_from=str(model_dir),
-                        columns=new.meta.get("column_mapping"))
+        est.adapt(
+            prep,
+            joint,
+            out_dir=mdir,
+            resume=args.resume,
+            progress=not args.no_progress,
+            log_dir=args.log_dir,
+            on_epoch=lambda r: (folder.record(*[p for p in mdir.iterdir() if p.is_file()]), folder.commit()),
+        )
+        est.meta.update(
+            data=str(args.data),
+            source_data=source_path,
+            data_hash=fp["data_hash"],
+            adapted_from=str(model_dir),
+            columns=new.meta.get("column_mapping"),
+        )
         metrics = est.evaluate()
         est.save(mdir)
         write_json(mdir / "metrics.json", {**metrics, "cost": est.meta["cost"]})
-        write_json(out / "config.json", {"version": __version__, "adapted_from": str(model_dir), "preset": dataclasses.asdict(prep.preset),
-                                         "scenario": dataclasses.asdict(scenario), "methods": [label], "seed": est.seed,
-                                         "data": str(args.data), "source_data": source_path, "data_hash": fp["data_hash"],
-                                         "command": " ".join(["python -m dsvb_pyro.adapt", *sys.argv[1:]])})
+        write_json(
+            out / "config.json",
+            {
+                "version": __version__,
+                "adapted_from": str(model_dir),
+                "preset": dataclasses.asdict(prep.preset),
+                "scenario": dataclasses.asdict(scenario),
+                "methods": [label],
+                "seed": est.seed,
+                "data": str(args.data),
+                "source_data": source_path,
+                "data_hash": fp["data_hash"],
+                "command": " ".join(["python -m dsvb_pyro.adapt", *sys.argv[1:]]),
+            },
+        )
         write_json(out / "metrics.json", {"results": {label: metrics}})
         folder.record(*[p for p in mdir.iterdir() if p.is_file()], "config.json", "metrics.json")
-    return AdaptResult(out, label, metrics, source_path, targets, time.perf_counter() - t0, est.meta["adapted"]["epochs"],
-                       dataset.state_groups)
+    return AdaptResult(
+        out,
+        label,
+        metrics,
+        source_path,
+        targets,
+        time.perf_counter() - t0,
+        est.meta["adapted"]["epochs"],
+        dataset.state_groups,
+    )

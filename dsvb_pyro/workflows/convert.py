@@ -25,14 +25,27 @@ class ConvertResult:
 def sources_from(args) -> Sources:
     """The source mapping of the command line: --columns FILE's [sources] table, then the flags over it."""
     base = sources_from_toml(args.columns) if args.columns is not None else None
-    specs = [parse_spec(t, "measurement") for t in args.measure or []] + [parse_spec(t, "state") for t in args.state or []]
+    specs = [parse_spec(t, "measurement") for t in args.measure or []] + [
+        parse_spec(t, "state") for t in args.state or []
+    ]
     if base is not None and not specs:
         specs = list(base.specs)
     elif base is not None:
-        raise DataError("give the topics once: --measure/--state on the command line, or the [sources] table of --columns")
+        raise DataError(
+            "give the topics once: --measure/--state on the command line, or the [sources] table of --columns"
+        )
     kw = {}
-    for key in ("rate", "clock", "interpolation", "max_gap", "gaps", "time", "configuration", "configuration_pattern",
-                "configuration_topic"):
+    for key in (
+        "rate",
+        "clock",
+        "interpolation",
+        "max_gap",
+        "gaps",
+        "time",
+        "configuration",
+        "configuration_pattern",
+        "configuration_topic",
+    ):
         v = getattr(args, key, None)
         if v is not None:
             kw[key] = v
@@ -65,5 +78,6 @@ def run(args) -> ConvertResult:
     conv = convert_logs(args.logs, sources)  # everything is read and checked before anything is written
     with WriterLock(out, folder=False):
         table, columns = write_converted(conv, sources, out)
-    return ConvertResult(table, columns, len(conv.frame), conv.trials, conv.mapping.measurements,
-                         conv.mapping.states, conv.notes)
+    return ConvertResult(
+        table, columns, len(conv.frame), conv.trials, conv.mapping.measurements, conv.mapping.states, conv.notes
+    )

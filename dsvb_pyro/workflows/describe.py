@@ -26,7 +26,8 @@ def report(dataset, data_path, scenario=None) -> str:
 
     names = lambda ns, us: ", ".join(f"{n} [{u}]" if u else n for n, u in zip(ns, us))  # noqa: E731
     lines = [
-        f"data: {data_path} ({dataset.meta.get('format', 'simulated' if 'simulator_version' in dataset.meta else 'data')}; "
+        f"data: {data_path} "
+        f"({dataset.meta.get('format', 'simulated' if 'simulator_version' in dataset.meta else 'data')}; "
         f"{len(dataset.configurations)} configurations)",
         f"measurements ({dataset.n_y}): {names(dataset.measurement_names, dataset.measurement_units)}",
         f"states ({dataset.n_x}): {names(dataset.state_names, dataset.state_units)}",
@@ -36,7 +37,12 @@ def report(dataset, data_path, scenario=None) -> str:
     ]
     samp = sampling_table(dataset)
     samp["labelled"] = samp["labelled"].map(lambda v: f"{100 * v:.1f} %")
-    lines += [_fmt(samp), "", "label coverage per state (share of samples labelled, Train and Test)", _fmt(coverage_table(dataset), percent=True)]
+    lines += [
+        _fmt(samp),
+        "",
+        "label coverage per state (share of samples labelled, Train and Test)",
+        _fmt(coverage_table(dataset), percent=True),
+    ]
     lines += ["", "range per configuration (min..max, Train and Test)", range_table(dataset).to_string()]
     if scenario is not None:
         lines += [
@@ -58,4 +64,6 @@ def run(args) -> DescribeResult:
         from ..plots import plot_data_ranges
 
         figure = plot_data_ranges(dataset, scenario)
-    return DescribeResult(report(dataset, data_path, scenario), sampling_warnings(dataset, dataset.configurations), figure)
+    return DescribeResult(
+        report(dataset, data_path, scenario), sampling_warnings(dataset, dataset.configurations), figure
+    )

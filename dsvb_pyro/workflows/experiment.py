@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ..cli.options import window_overrides
+from ..cli.options import thread_plan, window_overrides
 from ..data.io import load_dataset
 from ..data.timing import parse_length
 from ..experiments import ExperimentError
@@ -20,8 +20,10 @@ def _window_settings(args) -> dict:
     """--window/--stride/--eval-stride in samples (seconds are converted with the data's sampling interval)."""
     data = None
     if any(parse_length(v)[1] == "s" for v in (args.window, args.stride, args.eval_stride) if v):
-        data = load_dataset(ensure_data(args.data, args.preset, progress=not args.no_progress),
-                            trust_pickle=True if args.trust_pickle else None)
+        data = load_dataset(
+            ensure_data(args.data, args.preset, progress=not args.no_progress),
+            trust_pickle=True if args.trust_pickle else None,
+        )
     return window_overrides(args, data)
 
 
@@ -44,10 +46,30 @@ def run(args) -> int:
     if not args.summary_only:
         if args.executor != "ray" and (args.address or args.gpus_per_task or args.cpus_per_task != 1.0):
             raise ExperimentError("--address, --cpus-per-task and --gpus-per-task need --executor ray")
-        ray_options = {"address": args.address, "cpus_per_task": args.cpus_per_task, "gpus_per_task": args.gpus_per_task}
-        res = run_grid(args.scenarios, args.methods, args.seeds, preset=args.preset, workers=args.workers,
-                       csv_path=args.csv, out=args.out, data=args.data, progress=progress, trust_pickle=trust,
-                       executor=args.executor, ray_options=ray_options, device=args.device)
+        ray_options = {
+            "address": args.address,
+            "cpus_per_task": args.cpus_per_task,
+            "gpus_per_task": args.gpus_per_task,
+        }
+        threads, warning = thread_plan(args.threads, args.workers if args.executor == "local" else 1)
+        if warning:
+            print(f"warning: {warning}", file=sys.stderr, flush=True)
+        res = run_grid(
+            args.scenarios,
+            args.methods,
+            args.seeds,
+            preset=args.preset,
+            workers=args.workers,
+            csv_path=args.csv,
+            out=args.out,
+            data=args.data,
+            progress=progress,
+            trust_pickle=trust,
+            executor=args.executor,
+            ray_options=ray_options,
+            device=args.device,
+            threads=threads,
+        )
         failed = res["failed"]
     if not args.csv.is_file():
         raise ExperimentError(f"no runs CSV at {args.csv}: run the grid first")
@@ -58,10 +80,19 @@ def run(args) -> int:
         if not Path(data).exists():
             print(f"figures skipped: no data at {data}", file=sys.stderr)
         else:
-            make_figures(args.csv, args.out, args.figures, args.preset, args.scenarios, data, tsne_points=args.tsne_points, trust_pickle=trust)
+            make_figures(
+                args.csv,
+                args.out,
+                args.figures,
+                args.preset,
+                args.scenarios,
+                data,
+                tsne_points=args.tsne_points,
+                trust_pickle=trust,
+            )
     if failed:
-        print(f"error: {len(failed)} runs failed: {', '.join(failed)} (see {args.out / 'failures.log'})", file=sys.stderr)
+        print(
+            f"error: {len(failed)} runs failed: {', '.join(failed)} (see {args.out / 'failures.log'})", file=sys.stderr
+        )
         return 4
     return 0
-
-

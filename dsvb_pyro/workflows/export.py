@@ -31,21 +31,30 @@ class ExportResult:
 
 def one_step(est: Estimator) -> OneStep:
     if not est.has_posterior:
-        raise DataError(f"export needs a DSVB model (a state posterior to filter with); {est.label} is a point-estimate "
-                        "baseline: export a dsvb or dsvb+ model")
+        raise DataError(
+            f"export needs a DSVB model (a state posterior to filter with); {est.label} is a point-estimate "
+            "baseline: export a dsvb or dsvb+ model"
+        )
     ys, xs = est.scalers
     return OneStep(est.net.vrnn.cpu(), ys.scale_, ys.min_, xs.scale_, xs.min_, est.std_scale, clip_y=ys.clip).eval()
 
 
 def metadata(est: Estimator, step: OneStep) -> dict:
     return {
-        "format": "dsvb_pyro.onestep/1", "method": est.label, "measurements": list(est.measurement_names),
-        "measurement_units": list(est.measurement_units), "states": list(est.state_names),
-        "state_units": list(est.state_units), "state_size": step.state_size,
+        "format": "dsvb_pyro.onestep/1",
+        "method": est.label,
+        "measurements": list(est.measurement_names),
+        "measurement_units": list(est.measurement_units),
+        "states": list(est.state_names),
+        "state_units": list(est.state_units),
+        "state_size": step.state_size,
         "sampling_interval_s": est.meta.get("sampling_interval_s"),
         "inputs": {"y": ["batch", len(est.measurement_names)], "state": ["batch", step.state_size]},
-        "outputs": {"mean": ["batch", len(est.state_names)], "std": ["batch", len(est.state_names)],
-                    "state": ["batch", step.state_size]},
+        "outputs": {
+            "mean": ["batch", len(est.state_names)],
+            "std": ["batch", len(est.state_names)],
+            "state": ["batch", step.state_size],
+        },
         "initial_state": "zeros",
     }
 
@@ -69,10 +78,22 @@ def export(est: Estimator, out: Path, fmt: str) -> dict:
                 raise DataError("--format onnx needs the onnx package: pip install 'dsvb_pyro[deploy]'") from None
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                torch.onnx.export(step, example, str(tmp), input_names=["y", "state"], output_names=["mean", "std", "new_state"],
-                                  dynamic_axes={"y": {0: "batch"}, "state": {0: "batch"}, "mean": {0: "batch"},
-                                                "std": {0: "batch"}, "new_state": {0: "batch"}},
-                                  dynamo=False, opset_version=17)
+                torch.onnx.export(
+                    step,
+                    example,
+                    str(tmp),
+                    input_names=["y", "state"],
+                    output_names=["mean", "std", "new_state"],
+                    dynamic_axes={
+                        "y": {0: "batch"},
+                        "state": {0: "batch"},
+                        "mean": {0: "batch"},
+                        "std": {0: "batch"},
+                        "new_state": {0: "batch"},
+                    },
+                    dynamo=False,
+                    opset_version=17,
+                )
             model = onnx.load(str(tmp))
             entry = model.metadata_props.add()
             entry.key, entry.value = METADATA, json.dumps(meta)

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .. import __version__
-from ..cli.options import load_data, sampling_warnings, scenario_from, window_overrides
+from ..cli.options import load_data, sampling_warnings, scenario_from, thread_plan, window_overrides
 from ..config import ACTIVE_LABEL_SELECTIONS, get_preset, to_dict, with_overrides
 from ..data.schema import DataError
 from ..estimator import Estimator
@@ -26,12 +26,18 @@ from ..methods import fit_label
 from ..runs import fingerprint
 from ..runs.folder import MANIFEST, RefusedError, Writing, check
 from ..training.device import resolve_device
-from ..training.pipeline import check_resumable, prepare
 from ..training.loop import planned_epochs, source_batches
+from ..training.pipeline import check_resumable, prepare
 
 #: The files a method's subfolder of a run holds (any of them: two-stage methods write more checkpoints).
-METHOD_FILES = ("checkpoint.pt", "checkpoint_pretrain.pt", "checkpoint_zero_shot.pt", "model.pt", "metrics.json",
-                "history.json")
+METHOD_FILES = (
+    "checkpoint.pt",
+    "checkpoint_pretrain.pt",
+    "checkpoint_zero_shot.pt",
+    "model.pt",
+    "metrics.json",
+    "history.json",
+)
 
 
 @dataclass
@@ -55,9 +61,14 @@ def train_overrides(args) -> dict:
     over = {"scaling": args.scaling}
     if args.epochs is not None:  # exactly that many epochs, however few steps they are
         over.update(epochs=args.epochs, min_source_batches=0)
-    for flag, key in (("adv_weight", "adv_weight"), ("posterior_label_weight", "posterior_label_weight"),
-                      ("label_scale", "label_scale"), ("lr_schedule", "lr_schedule"), ("val_share", "val_share"),
-                      ("domain_weight", "domain_weight")):
+    for flag, key in (
+        ("adv_weight", "adv_weight"),
+        ("posterior_label_weight", "posterior_label_weight"),
+        ("label_scale", "label_scale"),
+        ("lr_schedule", "lr_schedule"),
+        ("val_share", "val_share"),
+        ("domain_weight", "domain_weight"),
+    ):
         if getattr(args, flag, None) is not None:
             over[key] = getattr(args, flag)
     if args.patience is not None:
@@ -73,9 +84,14 @@ def train_overrides(args) -> dict:
         if args.labels_after_pretraining:
             over["pretrain_labels"] = False
     elif args.labelled_share:
-        raise DataError("--labelled-share needs --target-labels: without labelled target seconds there is nothing to share")
+        raise DataError(
+            "--labelled-share needs --target-labels: without labelled target seconds there is nothing to share"
+        )
     elif args.labels_after_pretraining:
-        raise DataError("--labels-after-pretraining needs --target-labels: without labelled target seconds there is nothing to adapt on")
+        raise DataError(
+            "--labels-after-pretraining needs --target-labels: without labelled target seconds there is nothing to "
+            "adapt on"
+        )
     if args.labels_after_pretraining and "dsvb+-ft" not in args.method:
         raise DataError("--labels-after-pretraining changes dsvb+-ft only (its first stage): add --method dsvb+-ft")
     return over
@@ -99,7 +115,9 @@ def metric_notes(results: dict, dataset, scenario, split: str = "Test") -> list[
             continue
         for group, idx in dataset.state_groups.items():
             if not mask[:, list(idx)].any():
-                notes.append(f"{domain}: no labelled {group} state in the {split} split ({'+'.join(cfgs)}), its RMSE not defined")
+                notes.append(
+                    f"{domain}: no labelled {group} state in the {split} split ({'+'.join(cfgs)}), its RMSE not defined"
+                )
     return notes
 
 
@@ -113,18 +131,30 @@ def run(args, say=print) -> FitResult:
     from ..data.timing import dataset_interval
 
     device = resolve_device(args.device)
+    threads, warning = thread_plan(getattr(args, "threads", None))
+    if warning:
+        warn(warning)
+    import torch
+
+    torch.set_num_threads(threads)
     preset = get_preset(args.preset)
     train_over = train_overrides(args)
     model_over = {"decoder_memory": False} if args.decoder_without_memory else {}
     scenario = scenario_from(args)
     # The user's settings beat a method's own (dsvb+ --posterior-label-weight 3 trains alpha 3).
-    estimators = [Estimator(fit_label(choice, args.rnn), preset=preset, seed=args.seed, device=device, train=dict(train_over))
-                  for choice in dict.fromkeys(args.method)]
+    estimators = [
+        Estimator(fit_label(choice, args.rnn), preset=preset, seed=args.seed, device=device, train=dict(train_over))
+        for choice in dict.fromkeys(args.method)
+    ]
     labels = [e.label_for(with_overrides(preset, train=train_over)) for e in estimators]
     if len(set(labels)) < len(labels):
-        raise RefusedError(f"--method {' '.join(args.method)} names one model twice ({', '.join(labels)}): give each once")
+        raise RefusedError(
+            f"--method {' '.join(args.method)} names one model twice ({', '.join(labels)}): give each once"
+        )
     out = args.out or Path("runs") / f"{scenario.name}-{preset.name}-seed{args.seed}"
-    will_write = ["config.json", "metrics.json", fingerprint.FILE, MANIFEST] + [f"{lb}/{f}" for lb in labels for f in METHOD_FILES]
+    will_write = ["config.json", "metrics.json", fingerprint.FILE, MANIFEST] + [
+        f"{lb}/{f}" for lb in labels for f in METHOD_FILES
+    ]
     check(out, will_write, args.resume, args.overwrite, checkpoints=[f"{lb}/checkpoint.pt" for lb in labels])
     t0 = time.perf_counter()
     progress = not args.no_progress
@@ -143,8 +173,10 @@ def run(args, say=print) -> FitResult:
         else:
             diffs = fingerprint.differences(trained, fp)
             if diffs:
-                raise RefusedError(f"--resume: {out} was trained on other data or settings: {'; '.join(diffs)}; "
-                                   "start without --resume in another --out")
+                raise RefusedError(
+                    f"--resume: {out} was trained on other data or settings: {'; '.join(diffs)}; "
+                    "start without --resume in another --out"
+                )
         for est, label in zip(estimators, labels):
             check_resumable(prep, est.trainer, est.rnn, out / label)
     dataset = prep.dataset  # without the columns --drop-constant dropped
@@ -157,44 +189,70 @@ def run(args, say=print) -> FitResult:
             interval = dataset_interval(dataset, scenario.configurations)
         except DataError:
             interval = None
-        say(f"data: {data_path} ({len(dataset.configurations)} configurations); scenario {scenario.name}: "
-            f"source {'+'.join(scenario.source)} -> target {'+'.join(scenario.target)}; preset {preset.name}; seed {args.seed}")
+        say(
+            f"data: {data_path} ({len(dataset.configurations)} configurations); scenario {scenario.name}: "
+            f"source {'+'.join(scenario.source)} -> target {'+'.join(scenario.target)}; preset {preset.name}; seed "
+            f"{args.seed}"
+        )
         say(f"scaling: {scaling}")
-        if device.type != "cpu":
-            say(f"device: {device}")
-        say(f"training windows: {prep.windows.n_source} source, {prep.windows.n_target} target "
+        say(f"device: {device}, {threads} torch thread{'s' if threads > 1 else ''}")
+        say(
+            f"training windows: {prep.windows.n_source} source, {prep.windows.n_target} target "
             f"(length {_samples_and_seconds(t.seq_len, interval)}, stride {_samples_and_seconds(t.stride, interval)}; "
-            f"test windows stitched at stride {_samples_and_seconds(t.eval_stride, interval)})")
+            f"test windows stitched at stride {_samples_and_seconds(t.eval_stride, interval)})"
+        )
         n_source = prep.windows.n_source
         if planned_epochs(t, n_source) > t.epochs:
-            say(f"budget: {planned_epochs(t, n_source)} epochs, not {t.epochs}: {n_source} source windows "
-                f"make {source_batches(t, n_source)} batches of {t.batch_size} per epoch, and the preset trains at least "
-                f"{t.min_source_batches} (--epochs N for exactly N epochs)")
+            say(
+                f"budget: {planned_epochs(t, n_source)} epochs, not {t.epochs}: {n_source} source windows "
+                f"make {source_batches(t, n_source)} batches of {t.batch_size} per epoch, and the preset trains at "
+                "least "
+                f"{t.min_source_batches} (--epochs N for exactly N epochs)"
+            )
         if t.target_label_s:
             when = ""
             if t.label_select in ACTIVE_LABEL_SELECTIONS:
-                when = " (chosen after half the epochs)" if t.pretrain_labels else " (chosen after the zero-shot first stage of dsvb+-ft)"
-            say(f"target labels: {t.target_label_s:g} s of each target configuration's Train split, "
-                f"{t.label_select}{when}; the rest unlabelled")
+                when = (
+                    " (chosen after half the epochs)"
+                    if t.pretrain_labels
+                    else " (chosen after the zero-shot first stage of dsvb+-ft)"
+                )
+            say(
+                f"target labels: {t.target_label_s:g} s of each target configuration's Train split, "
+                f"{t.label_select}{when}; the rest unlabelled"
+            )
         ranges = outside_ranges(dataset, scenario, prep.scalers)
         for line in range_warnings(ranges, clip=prep.scalers.x.clip):
             warn(line)
         results, summary = {}, {}
         for model, label in zip(estimators, labels):
             mdir = out / label
-            model.fit_prepared(prep, out_dir=mdir, resume=args.resume, progress=progress, log_dir=args.log_dir,
-                               on_epoch=lambda record, mdir=mdir: (folder.record(*_method_files(mdir)), folder.commit()))
+            model.fit_prepared(
+                prep,
+                out_dir=mdir,
+                resume=args.resume,
+                progress=progress,
+                log_dir=args.log_dir,
+                on_epoch=lambda record, mdir=mdir: (folder.record(*_method_files(mdir)), folder.commit()),
+            )
             # Where the data came from, so that `ppc`, `predict` and `adapt` find them again.
-            model.meta.update(data=str(data_path), columns=dataset.meta.get("column_mapping"), data_hash=fp["data_hash"],
-                              sampling_interval_s=interval)
+            model.meta.update(
+                data=str(data_path),
+                columns=dataset.meta.get("column_mapping"),
+                data_hash=fp["data_hash"],
+                sampling_interval_s=interval,
+            )
             metrics = model.evaluate()
             model.save(mdir)
             write_json(mdir / "metrics.json", {**metrics, "cost": model.meta["cost"]})
             folder.record(*_method_files(mdir))
             results[model.label] = metrics
             summary[model.label] = {"dir": str(mdir), **model.meta}
-            say(f"{model.label}: trained in {model.meta['cost']['train_s']:.0f} s ({model.meta['cost']['steps']} steps, "
-                f"{model.meta['epochs_completed']} epochs)")
+            cost = model.meta["cost"]
+            say(
+                f"{model.label}: trained in {cost['train_s']:.0f} s "
+                f"({cost['steps']} steps, {model.meta['epochs_completed']} epochs)"
+            )
         notes = metric_notes(results, dataset, scenario)
         config = {
             "version": __version__,
@@ -209,11 +267,21 @@ def run(args, say=print) -> FitResult:
             "command": " ".join(["python -m dsvb_pyro.fit", *sys.argv[1:]]),
         }
         write_json(out / "config.json", config)
-        write_json(out / "metrics.json", {"results": results, "runs": summary, "scaling": scaling,
-                                          "outside_scaler_range": ranges, "notes": notes})
+        write_json(
+            out / "metrics.json",
+            {"results": results, "runs": summary, "scaling": scaling, "outside_scaler_range": ranges, "notes": notes},
+        )
         folder.record("config.json", "metrics.json")
-    return FitResult(results, summary, dataset.state_groups, scaling, notes, out, time.perf_counter() - t0,
-                     [s["dir"] + "/model.pt" for s in summary.values()])
+    return FitResult(
+        results,
+        summary,
+        dataset.state_groups,
+        scaling,
+        notes,
+        out,
+        time.perf_counter() - t0,
+        [s["dir"] + "/model.pt" for s in summary.values()],
+    )
 
 
 def _method_files(mdir: Path) -> list[Path]:

@@ -18,7 +18,8 @@ from ..training.device import resolve_device
 
 
 def markdown_table(frame) -> str:
-    """A markdown table (``DataFrame.to_markdown``); floats with 3 decimals, NaN (undefined, e.g. a point estimate's coverage) as n/a."""
+    """A markdown table (``DataFrame.to_markdown``); floats with 3 decimals, NaN (undefined, e.g. a point estimate's
+    coverage) as n/a."""
     # tabulate's `missingval` stands in for None only, so NaN becomes None first
     return frame.astype(object).where(frame.notna(), None).to_markdown(index=False, floatfmt=".3f", missingval="n/a")
 
@@ -56,9 +57,13 @@ def run_ppc(
     if not loaded.has_posterior:
         raise DataError(f"{dsvb_dir} holds a {loaded.label!r} model; the predictive checks need a DSVB checkpoint")
     dataset, data_path = resolve_dataset(loaded, dsvb_dir, data, progress=progress, trust_pickle=trust_pickle)
-    if tuple(dataset.state_names) != tuple(loaded.state_names) or tuple(dataset.measurement_names) != tuple(loaded.measurement_names):
-        raise DataError(f"data {data_path} have states/measurements {dataset.state_names[:3]}.../{dataset.measurement_names}, "
-                        f"the model {loaded.state_names[:3]}.../{loaded.measurement_names}")
+    if tuple(dataset.state_names) != tuple(loaded.state_names) or tuple(dataset.measurement_names) != tuple(
+        loaded.measurement_names
+    ):
+        raise DataError(
+            f"data {data_path} have states/measurements {dataset.state_names[:3]}.../{dataset.measurement_names}, "
+            f"the model {loaded.state_names[:3]}.../{loaded.measurement_names}"
+        )
     loaded.scenario.check_present(dataset)
     baselines = {}
     for lbl, d in baseline_dirs.items():
@@ -88,8 +93,16 @@ def run_ppc(
     stage(1)
     prior = prior_predictive(net, num_samples, len(win.y), win.y.shape[1], seed=seed + 1)
     idata = to_inference_data(loaded, win, post, prior)
-    idata.attrs.update({"checkpoint": str(dsvb_dir), "data": data_path, "seed": seed, "scenario": loaded.scenario.name,
-                        "note": "physical units; observed y are the measurements as the model sees them (scaled, clipped to the source range where the scaler clips, mapped back)"})
+    idata.attrs.update(
+        {
+            "checkpoint": str(dsvb_dir),
+            "data": data_path,
+            "seed": seed,
+            "scenario": loaded.scenario.name,
+            "note": "physical units; observed y are the measurements as the model sees them (scaled, clipped to the "
+            "source range where the scaler clips, mapped back)",
+        }
+    )
     nc = out / "ppc.nc"
     idata.to_netcdf(str(nc))
     summary = ppc_summary(idata)
@@ -101,13 +114,25 @@ def run_ppc(
     stage(3)
     cal.table.to_csv(out / "calibration.csv", index=False)
     scope = "whole sequences" if whole else f"windows of {loaded.preset.train.seq_len} at stride {cal.stride}, stitched"
-    head = (f"Calibration of the state posterior on the Test split ({scope}; {num_samples} samples; seed {seed}); "
-            f"checkpoint {dsvb_dir}; recalibration fitted on {cal.recalibration.fitted_on_}\n\n")
-    (out / "calibration.md").write_text(head + markdown_table(cal.table.drop(columns=["note"])) + "\n\nNotes:\n\n"
-                                        + "\n".join(f"- {m}: {n}" for m, n in dict(zip(cal.table["method"], cal.table["note"])).items()) + "\n")
+    head = (
+        f"Calibration of the state posterior on the Test split ({scope}; {num_samples} samples; seed {seed}); "
+        f"checkpoint {dsvb_dir}; recalibration fitted on {cal.recalibration.fitted_on_}\n\n"
+    )
+    (out / "calibration.md").write_text(
+        head
+        + markdown_table(cal.table.drop(columns=["note"]))
+        + "\n\nNotes:\n\n"
+        + "\n".join(f"- {m}: {n}" for m, n in dict(zip(cal.table["method"], cal.table["note"])).items())
+        + "\n"
+    )
     write_json(out / "recalibration.json", cal.recalibration.to_dict())
-    paths = {"netcdf": nc, "ppc_summary": out / "ppc_summary.csv", "calibration": out / "calibration.csv",
-             "calibration_md": out / "calibration.md", "recalibration": out / "recalibration.json"}
+    paths = {
+        "netcdf": nc,
+        "ppc_summary": out / "ppc_summary.csv",
+        "calibration": out / "calibration.csv",
+        "calibration_md": out / "calibration.md",
+        "recalibration": out / "recalibration.json",
+    }
     if figures:
         from .. import plots
 
@@ -117,7 +142,9 @@ def run_ppc(
             "ppc_kde": plots.plot_ppc_density(idata),
             "ppc_timeseries": plots.plot_ppc_timeseries(idata),
             "reliability": plots.plot_reliability(cal.reliability, RELIABILITY_LEVELS),
-            "state_bands": plots.plot_state_bands(cal.series, loaded.state_names, loaded.state_units, loaded.state_groups),
+            "state_bands": plots.plot_state_bands(
+                cal.series, loaded.state_names, loaded.state_units, loaded.state_groups
+            ),
         }
         for name, fig in figs.items():
             p = out / "figures" / f"{name}.png"
@@ -126,21 +153,40 @@ def run_ppc(
             paths[name] = p
         stage(4)
     bar.close()
-    write_json(out / "ppc.json", {
-        "checkpoint": str(dsvb_dir), "data": data_path, "samples": num_samples, "windows_per_configuration": windows, "seed": seed,
-        "stride": cal.stride, "whole": whole, "recalibration": cal.recalibration.to_dict(),
-        "recalibration_held_out": cal.held_out,
-        "diagnostic_factor_for_90pct_on_test": cal.factor_needed, "seconds": round(_time.perf_counter() - t0, 1),
-        "files": {k: str(v) for k, v in paths.items()},
-    })
+    write_json(
+        out / "ppc.json",
+        {
+            "checkpoint": str(dsvb_dir),
+            "data": data_path,
+            "samples": num_samples,
+            "windows_per_configuration": windows,
+            "seed": seed,
+            "stride": cal.stride,
+            "whole": whole,
+            "recalibration": cal.recalibration.to_dict(),
+            "recalibration_held_out": cal.held_out,
+            "diagnostic_factor_for_90pct_on_test": cal.factor_needed,
+            "seconds": round(_time.perf_counter() - t0, 1),
+            "files": {k: str(v) for k, v in paths.items()},
+        },
+    )
     return {"paths": paths, "idata": idata, "summary": summary, "calibration": cal, "loaded": loaded}
-
-
 
 
 def run(args) -> dict:
     if args.out.exists() and not args.out.is_dir():
         raise DataError(f"--out {args.out}: is a file, not a folder")
-    return run_ppc(args.checkpoint, args.out, args.data, args.samples, args.windows, args.seed, args.stride, args.whole,
-                   figures=not args.no_figures, progress=not args.no_progress, trust_pickle=True if args.trust_pickle else None,
-                   device=resolve_device(args.device))
+    return run_ppc(
+        args.checkpoint,
+        args.out,
+        args.data,
+        args.samples,
+        args.windows,
+        args.seed,
+        args.stride,
+        args.whole,
+        figures=not args.no_figures,
+        progress=not args.no_progress,
+        trust_pickle=True if args.trust_pickle else None,
+        device=resolve_device(args.device),
+    )

@@ -41,12 +41,16 @@ def read_recording(path: Path, est: Estimator, columns: Path | None, nan: str, t
         mapping = ColumnMapping.from_dict(est.meta["columns"])
     if mapping is not None and Path(path).suffix.lower() in SUFFIXES:
         if tuple(mapping.measurements) != tuple(est.measurement_names):
-            raise DataError(f"{columns or 'the run'}: measurements {list(mapping.measurements)}, but the model reads "
-                            f"{list(est.measurement_names)}")
+            raise DataError(
+                f"{columns or 'the run'}: measurements {list(mapping.measurements)}, but the model reads "
+                f"{list(est.measurement_names)}"
+            )
         mapping = replace(mapping, test_share=0.0) if mapping.split is None else mapping
     ds = load_dataset(path, mapping, trust_pickle=trust_pickle, require_states=False, nan=nan)
     if tuple(ds.measurement_names) != tuple(est.measurement_names):
-        raise DataError(f"{path}: measurements {list(ds.measurement_names)}, but the model reads {list(est.measurement_names)}")
+        raise DataError(
+            f"{path}: measurements {list(ds.measurement_names)}, but the model reads {list(est.measurement_names)}"
+        )
     return ds
 
 
@@ -66,14 +70,30 @@ def run(args) -> PredictResult:
         if out.suffix.lower() == ".csv":
             frame.to_csv(tmp, index=False)
         else:
-            import pyarrow as pa
-            import pyarrow.parquet as pq
             import json
 
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+
             table = pa.Table.from_pandas(frame, preserve_index=False)
-            meta = {"model": str(model_dir), "method": est.label, "levels": list(levels),
-                    "units": dict(zip(est.state_names, est.state_units)), "std_scale": est.std_scale.tolist()}
-            table = table.replace_schema_metadata({**(table.schema.metadata or {}), b"dsvb_pyro": json.dumps(meta).encode()})
+            meta = {
+                "model": str(model_dir),
+                "method": est.label,
+                "levels": list(levels),
+                "units": dict(zip(est.state_names, est.state_units)),
+                "std_scale": est.std_scale.tolist(),
+            }
+            table = table.replace_schema_metadata(
+                {**(table.schema.metadata or {}), b"dsvb_pyro": json.dumps(meta).encode()}
+            )
             pq.write_table(table, tmp)
-    return PredictResult(out, len(frame), list(frame.columns), model_dir, est.label,
-                         dict(zip(est.state_names, est.state_units)), scores, levels)
+    return PredictResult(
+        out,
+        len(frame),
+        list(frame.columns),
+        model_dir,
+        est.label,
+        dict(zip(est.state_names, est.state_units)),
+        scores,
+        levels,
+    )

@@ -11,9 +11,9 @@ from pathlib import Path
 
 from ..config import parse_assignments
 from ..data.logs.demo import demo_specs, write_bag
+from ..data.psf_sim.store import DATA_FILES
 from ..data.schema import DataError
 from ..data.simulator import SIMULATOR_VERSION, PSFParams, simulate_psf, write_simulation
-from ..data.psf_sim.store import DATA_FILES
 from ..runs.folder import RefusedError, Writing
 
 FORMATS = ("tables", "ros2", "ros2-mcap", "ros1")
@@ -40,10 +40,17 @@ def _bag_name(cfg: str, split: str, fmt: str) -> str:
 
 
 def _sources_toml(dataset) -> str:
-    lines = ["# The source mapping of the bags python -m dsvb_pyro.simulate --format wrote (dsvb convert --columns FILE).",
-             "[sources]"]
-    specs = demo_specs(dataset.measurement_names, dataset.measurement_units, dataset.state_names, dataset.state_units,
-                       dataset.state_groups)
+    lines = [
+        "# The source mapping of the bags python -m dsvb_pyro.simulate --format wrote (dsvb convert --columns FILE).",
+        "[sources]",
+    ]
+    specs = demo_specs(
+        dataset.measurement_names,
+        dataset.measurement_units,
+        dataset.state_names,
+        dataset.state_units,
+        dataset.state_groups,
+    )
     for role in ("measure", "state"):
         lines.append(f"{role} = [" + ", ".join(f'"{text}"' for r, text in specs if r == role) + "]")
     lines.append("rate = 10.0")
@@ -61,14 +68,20 @@ def run(args) -> SimulateResult:
     known = DATA_FILES if fmt == "tables" else None
     held = [p.name for p in out.iterdir() if not p.name.startswith(".")] if out.is_dir() else []
     if held and not args.overwrite:
-        raise RefusedError(f"--out {out} holds {', '.join(sorted(held)[:3])}{' ...' if len(held) > 3 else ''}: pass "
-                           "--overwrite to replace simulated data there, or choose another --out")
+        raise RefusedError(
+            f"--out {out} holds {', '.join(sorted(held)[:3])}{' ...' if len(held) > 3 else ''}: pass "
+            "--overwrite to replace simulated data there, or choose another --out"
+        )
     if held and fmt != "tables":
-        raise RefusedError(f"--out {out} is not empty: bags are written into an empty folder only (choose another --out)")
+        raise RefusedError(
+            f"--out {out} is not empty: bags are written into an empty folder only (choose another --out)"
+        )
     foreign = [n for n in held if n not in DATA_FILES]
     if held and foreign:
-        raise RefusedError(f"--out {out} holds {', '.join(sorted(foreign)[:3])}, which simulate did not write: "
-                           "--overwrite replaces simulated data only; choose another --out")
+        raise RefusedError(
+            f"--out {out} holds {', '.join(sorted(foreign)[:3])}, which simulate did not write: "
+            "--overwrite replaces simulated data only; choose another --out"
+        )
     t0 = time.perf_counter()
     dataset = simulate_psf(seed=args.seed, train_len=args.train_len, test_len=args.test_len, params=params)
     sim_s = time.perf_counter() - t0
@@ -79,7 +92,15 @@ def run(args) -> SimulateResult:
             storage = {"ros2": "sqlite3", "ros2-mcap": "mcap", "ros1": "ros1"}[fmt]
             paths = []
             for i, ((cfg, split), rec) in enumerate(dataset.recordings.items()):
-                paths.append(write_bag(rec, dataset.measurement_names, out / _bag_name(cfg, split, fmt), storage=storage, seed=args.seed + i))
+                paths.append(
+                    write_bag(
+                        rec,
+                        dataset.measurement_names,
+                        out / _bag_name(cfg, split, fmt),
+                        storage=storage,
+                        seed=args.seed + i,
+                    )
+                )
             (out / "sources.toml").write_text(_sources_toml(dataset))
             paths.append(out / "sources.toml")
         folder.record(*[p for p in paths if p.is_file()])

@@ -78,8 +78,10 @@ def run(args, stdin=None, stdout=None, stderr=None) -> StreamStats:
                 if stats.rows == 0 and stats.bad == 0 and row == 1:  # a header: its names give the order
                     missing = [n for n in names if n not in parts]
                     if missing:
-                        raise DataError(f"header {', '.join(parts)}: no column {', '.join(missing)} of the model's "
-                                        f"measurements ({', '.join(names)})")
+                        raise DataError(
+                            f"header {', '.join(parts)}: no column {', '.join(missing)} of the model's "
+                            f"measurements ({', '.join(names)})"
+                        )
                     order = [parts.index(n) for n in names]
                     continue
                 stats.bad += 1
@@ -87,7 +89,11 @@ def run(args, stdin=None, stdout=None, stderr=None) -> StreamStats:
                 continue
             if len(values) < len(order) or (order == list(range(len(names))) and len(values) != len(names)):
                 stats.bad += 1
-                print(f"row {row}: {len(values)} values, expected {len(names)} ({', '.join(names)}), skipped", file=stderr, flush=True)
+                print(
+                    f"row {row}: {len(values)} values, expected {len(names)} ({', '.join(names)}), skipped",
+                    file=stderr,
+                    flush=True,
+                )
                 continue
             y = np.asarray([values[i] for i in order])
             if not np.all(np.isfinite(y)):
@@ -99,8 +105,15 @@ def run(args, stdin=None, stdout=None, stderr=None) -> StreamStats:
             if args.format == "csv":
                 line = ",".join(f"{v:.6g}" for pair in zip(mean, std) for v in pair)
             else:
-                line = json.dumps({"row": row, **{n: (float(v) if math.isfinite(v) else None)
-                                                  for n, v in zip(out_names, [v for pair in zip(mean, std) for v in pair])}})
+                line = json.dumps(
+                    {
+                        "row": row,
+                        **{
+                            n: (float(v) if math.isfinite(v) else None)
+                            for n, v in zip(out_names, [v for pair in zip(mean, std) for v in pair])
+                        },
+                    }
+                )
             print(line, file=stdout, flush=True)
     finally:
         if args.input:

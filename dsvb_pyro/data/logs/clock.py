@@ -29,15 +29,19 @@ def check_stream(t: np.ndarray, where: str) -> None:
     if bad.size:
         i = int(bad[0])
         what = "repeats a time stamp" if dt[i] == 0 else "runs backwards"
-        raise DataError(f"{where}: its clock {what}: message {i + 1} at t={t[i + 1]:.6f} s after message {i} at "
-                        f"t={t[i]:.6f} s ({bad.size} such messages)")
+        raise DataError(
+            f"{where}: its clock {what}: message {i + 1} at t={t[i + 1]:.6f} s after message {i} at "
+            f"t={t[i]:.6f} s ({bad.size} such messages)"
+        )
 
 
 def default_max_gap(t: np.ndarray) -> float:
     return GAP_FACTOR * float(np.median(np.diff(t))) if t.size > 1 else float("inf")
 
 
-def output_clock(measurements: dict[str, np.ndarray], rate: float | None, clock: np.ndarray | None, where: str) -> np.ndarray:
+def output_clock(
+    measurements: dict[str, np.ndarray], rate: float | None, clock: np.ndarray | None, where: str
+) -> np.ndarray:
     """The output time stamps: `rate` Hz, or the stamps `clock`, inside [latest first stamp, earliest last stamp]
     of the measurement streams (`measurements`: topic -> its stamps)."""
     start = max(float(t[0]) for t in measurements.values())
@@ -67,7 +71,9 @@ def _gap_mask(t: np.ndarray, out: np.ndarray, max_gap: float) -> np.ndarray:
     return ~exact & (outside | (span > max_gap))
 
 
-def resample(t: np.ndarray, values: np.ndarray, out: np.ndarray, method: str, max_gap: float) -> tuple[np.ndarray, np.ndarray]:
+def resample(
+    t: np.ndarray, values: np.ndarray, out: np.ndarray, method: str, max_gap: float
+) -> tuple[np.ndarray, np.ndarray]:
     """`values` [N, k] at stamps `t` on the clock `out`: (resampled [M, k], in_gap [M] bool)."""
     if method == "linear":
         res = np.stack([np.interp(out, t, values[:, j]) for j in range(values.shape[1])], axis=1)

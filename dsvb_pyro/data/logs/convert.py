@@ -51,12 +51,17 @@ def _configuration(path: Path, reader, sources: Sources) -> str:
     if sources.configuration_pattern:
         m = re.search(sources.configuration_pattern, path.name)
         if m is None:
-            raise DataError(f"{path}: --configuration-pattern {sources.configuration_pattern!r} does not match the file name {path.name!r}")
+            raise DataError(
+                f"{path}: --configuration-pattern {sources.configuration_pattern!r} does not match the file name "
+                f"{path.name!r}"
+            )
         return m.group(1) if m.groups() else m.group(0)
     if sources.configuration_topic:
         topic, _, field = sources.configuration_topic.partition(":")
         if not field:
-            raise DataError(f"--configuration-topic {sources.configuration_topic!r}: expected TOPIC:FIELD, e.g. /config:data")
+            raise DataError(
+                f"--configuration-topic {sources.configuration_topic!r}: expected TOPIC:FIELD, e.g. /config:data"
+            )
         return _first_text(reader, topic, field, path)
     return trial_name(path)
 
@@ -66,8 +71,10 @@ def _first_text(reader, topic: str, field: str, path: Path) -> str:
     from .readers import RosReader
 
     if not isinstance(reader, RosReader):
-        raise DataError(f"{path}: --configuration-topic reads a ROS message; name the configuration with "
-                        "--configuration or --configuration-pattern for this file")
+        raise DataError(
+            f"{path}: --configuration-topic reads a ROS message; name the configuration with "
+            "--configuration or --configuration-pattern for this file"
+        )
     reader._topic(topic)
     conns = [c for c in reader._reader.connections if c.topic == topic]
     for conn, _, raw in reader._reader.messages(connections=conns):
@@ -117,7 +124,7 @@ def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list
         fastest = min(meas_t, key=lambda k: float(np.median(np.diff(meas_t[k]))) if meas_t[k].size > 1 else np.inf)
         clock = meas_t[fastest]
     out = output_clock(meas_t, sources.rate, clock, str(path))
-    cols, meas, states, notes = {}, [], [], []
+    cols, meas, states, notes, noted = {}, [], [], [], set()
     flagged = np.zeros(out.size, dtype=bool)
     for spec in sources.specs:
         t, values, labels = streams[spec.text]
@@ -129,18 +136,26 @@ def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list
                 spans = gap_spans(out - out[0], in_gap)
                 shown = ", ".join(f"{a:.3f}..{b:.3f} s" for a, b in spans[:3]) + (" ..." if len(spans) > 3 else "")
                 if sources.gaps == "refuse":
-                    raise DataError(f"{path}, topic {spec.topic!r}: measurement gap longer than {gap:.3g} s at {shown} "
-                                    f"(from the first output sample); --max-gap S allows longer ones, --gaps flag keeps them "
-                                    "in a measurement_gap column")
-                notes.append(f"{path.name}: topic {spec.topic} has gaps longer than {gap:.3g} s at {shown}: flagged in measurement_gap")
+                    raise DataError(
+                        f"{path}, topic {spec.topic!r}: measurement gap longer than {gap:.3g} s at {shown} "
+                        f"(from the first output sample); --max-gap S allows longer ones, --gaps flag keeps them "
+                        "in a measurement_gap column"
+                    )
+                notes.append(
+                    f"{path.name}: topic {spec.topic} has gaps longer than {gap:.3g} s at {shown}: flagged in "
+                    "measurement_gap"
+                )
                 flagged |= in_gap
             meas += [(n, spec.unit) for n in names]
         else:
             res = np.where(in_gap[:, None], np.nan, res)
             missing = float(np.isnan(res).all(axis=1).mean())
-            if missing > 0:
-                notes.append(f"{path.name}: topic {spec.topic}: {100 * missing:.1f} % of the output samples fall in gaps "
-                             f"longer than {gap:.3g} s: those states are missing (unlabelled)")
+            if missing > 0 and spec.topic not in noted:
+                noted.add(spec.topic)
+                notes.append(
+                    f"{path.name}: topic {spec.topic}: {100 * missing:.1f} % of the output samples fall in gaps "
+                    f"longer than {gap:.3g} s: those states are missing (unlabelled)"
+                )
             states += [(n, spec.unit, spec.group_name) for n in names]
         for j, n in enumerate(names):
             if n in cols:
@@ -167,8 +182,10 @@ def convert_logs(paths, sources: Sources) -> Converted:
         if layout is None:
             layout = (meas, states)
         elif (meas, states) != layout:
-            raise DataError(f"{p}: its columns ({', '.join(c[0] for c in meas + states)}) differ from the first log's "
-                            f"({', '.join(c[0] for c in layout[0] + layout[1])})")
+            raise DataError(
+                f"{p}: its columns ({', '.join(c[0] for c in meas + states)}) differ from the first log's "
+                f"({', '.join(c[0] for c in layout[0] + layout[1])})"
+            )
         frames.append(frame)
         notes += n
         trials[trial_name(p)] = cfg
@@ -181,15 +198,21 @@ def convert_logs(paths, sources: Sources) -> Converted:
     if shared:
         config_col = "trial"
         c, ts = next(iter(shared.items()))
-        notes.append(f"configuration {c!r} has {len(ts)} trials ({', '.join(ts)}): fit reads one recording per configuration, "
-                     "so the columns file names the trial column as fit's configuration; give --source and --target trial names")
+        notes.append(
+            f"configuration {c!r} has {len(ts)} trials ({', '.join(ts)}): fit reads one recording per configuration, "
+            "so the columns file names the trial column as fit's configuration; give --source and --target trial names"
+        )
     groups: dict[str, tuple] = {}
     for name, _, group in states:
         groups[group] = groups.get(group, ()) + (name,)
     mapping = ColumnMapping(
-        measurements=tuple(c for c, _ in meas), states=tuple(c for c, _, _ in states) or ("state",),
-        configuration=config_col, split=None, time="time",
-        measurement_units=tuple(u for _, u in meas), state_units=tuple(u for _, u, _ in states) or ("",),
+        measurements=tuple(c for c, _ in meas),
+        states=tuple(c for c, _, _ in states) or ("state",),
+        configuration=config_col,
+        split=None,
+        time="time",
+        measurement_units=tuple(u for _, u in meas),
+        state_units=tuple(u for _, u, _ in states) or ("",),
         state_groups=groups or None,
     )
     frame = pd.concat(frames, ignore_index=True)
@@ -229,21 +252,23 @@ def _toml_value(v) -> str:
 
 def columns_toml(mapping: ColumnMapping, sources: Sources) -> str:
     """The columns TOML of a converted table: what `fit` reads, and a [sources] table with what made it."""
-    lines = ["# Column mapping of a table written by python -m dsvb_pyro.convert.",
-             f"measurements = {_toml_value(mapping.measurements)}",
-             f"states = {_toml_value(mapping.states)}",
-             f"configuration = {_toml_value(mapping.configuration)}",
-             'split = ""  # none: the last test_share of each configuration is Test',
-             f"test_share = {mapping.test_share!r}",
-             f"time = {_toml_value(mapping.time)}",
-             f"measurement_units = {_toml_value(mapping.measurement_units)}",
-             f"state_units = {_toml_value(mapping.state_units)}",
-             "",
-             "[state_groups]",
-             *[f"{g} = {_toml_value(v)}" for g, v in (mapping.state_groups or {}).items()],
-             "",
-             "# How the table was made from the logs (convert reads it back with --columns FILE).",
-             "[sources]"]
+    lines = [
+        "# Column mapping of a table written by python -m dsvb_pyro.convert.",
+        f"measurements = {_toml_value(mapping.measurements)}",
+        f"states = {_toml_value(mapping.states)}",
+        f"configuration = {_toml_value(mapping.configuration)}",
+        'split = ""  # none: the last test_share of each configuration is Test',
+        f"test_share = {mapping.test_share!r}",
+        f"time = {_toml_value(mapping.time)}",
+        f"measurement_units = {_toml_value(mapping.measurement_units)}",
+        f"state_units = {_toml_value(mapping.state_units)}",
+        "",
+        "[state_groups]",
+        *[f"{g} = {_toml_value(v)}" for g, v in (mapping.state_groups or {}).items()],
+        "",
+        "# How the table was made from the logs (convert reads it back with --columns FILE).",
+        "[sources]",
+    ]
     lines += [f"{k} = {_toml_value(v)}" for k, v in sources.to_toml_table().items()]
     text = "\n".join(lines) + "\n"
     tomllib.loads(text)  # what is written must read back

@@ -24,7 +24,9 @@ def measurement_topic(name: str) -> str:
     return "/sensors/" + re.sub(r"[^A-Za-z0-9_]+", "_", name)
 
 
-def demo_specs(measurement_names, measurement_units, state_names, state_units, state_groups=None) -> list[tuple[str, str]]:
+def demo_specs(
+    measurement_names, measurement_units, state_names, state_units, state_groups=None
+) -> list[tuple[str, str]]:
     """(role, spec) of each topic :func:`write_bag` writes: the mapping that converts it back, one state spec
     per state group (its unit, its name)."""
     out = []
@@ -35,8 +37,16 @@ def demo_specs(measurement_names, measurement_units, state_names, state_units, s
         idx = list(idx)
         units = {state_units[i] for i in idx}
         unit = units.pop() if len(units) == 1 else ""
-        fields = ",".join(f"data[{i}]" for i in idx)
-        out.append(("state", f"{STATE_TOPIC}:{fields}={','.join(state_names[i] for i in idx)}" + (f"@{unit}" if unit else "") + f"#{group}"))
+        contiguous = idx == list(range(idx[0], idx[-1] + 1))
+        fields = f"data[{idx[0]}:{idx[-1] + 1}]" if contiguous and len(idx) > 1 else ",".join(f"data[{i}]" for i in idx)
+        out.append(
+            (
+                "state",
+                f"{STATE_TOPIC}:{fields}={','.join(state_names[i] for i in idx)}"
+                + (f"@{unit}" if unit else "")
+                + f"#{group}",
+            )
+        )
     return out
 
 
@@ -45,8 +55,17 @@ def _stamp(store, t: float):
     return store.types["builtin_interfaces/msg/Time"](sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
 
 
-def write_bag(rec: Recording, measurement_names, out: Path, storage: str = "sqlite3", t0: float = 1_700_000_000.0,
-              state_every: int = 2, dropout_share: float = 0.1, seed: int = 0, phase: float = 0.3) -> Path:
+def write_bag(
+    rec: Recording,
+    measurement_names,
+    out: Path,
+    storage: str = "sqlite3",
+    t0: float = 1_700_000_000.0,
+    state_every: int = 2,
+    dropout_share: float = 0.1,
+    seed: int = 0,
+    phase: float = 0.3,
+) -> Path:
     """`rec` as a bag at `out`: ``storage`` "sqlite3" or "mcap" (a ROS 2 bag folder) or "ros1" (a .bag file).
 
     Measurement k is stamped ``phase * k / n_y`` of an interval late (sensors are never in step); states
@@ -63,8 +82,11 @@ def write_bag(rec: Recording, measurement_names, out: Path, storage: str = "sqli
     ftype, ptype, atype = "std_msgs/msg/Float64", "sensor_msgs/msg/FluidPressure", "std_msgs/msg/Float64MultiArray"
     Float64, FluidPressure, Float64MultiArray = (store.types[n] for n in (ftype, ptype, atype))
     Header, MultiArrayLayout = store.types["std_msgs/msg/Header"], store.types["std_msgs/msg/MultiArrayLayout"]
-    header = (lambda t: Header(seq=0, stamp=_stamp(store, t), frame_id="finger")) if ros1 else (
-        lambda t: Header(stamp=_stamp(store, t), frame_id="finger"))
+    header = (
+        (lambda t: Header(seq=0, stamp=_stamp(store, t), frame_id="finger"))
+        if ros1
+        else (lambda t: Header(stamp=_stamp(store, t), frame_id="finger"))
+    )
     if ros1:
         from rosbags.rosbag1 import Writer as Writer1
 
@@ -72,7 +94,9 @@ def write_bag(rec: Recording, measurement_names, out: Path, storage: str = "sqli
     else:
         from rosbags.rosbag2 import StoragePlugin, Writer
 
-        writer = Writer(out, version=8, storage_plugin=StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3)
+        writer = Writer(
+            out, version=8, storage_plugin=StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+        )
     keep = np.ones(rec.length, dtype=bool)
     keep[np.arange(rec.length) % state_every != 0] = False
     n_drop = int(dropout_share * rec.length / max(1.0, 2.0 / dt))
@@ -80,7 +104,10 @@ def write_bag(rec: Recording, measurement_names, out: Path, storage: str = "sqli
         start = int(rng.integers(0, rec.length))
         keep[start : start + int(rng.uniform(1.0, 3.0) / dt)] = False
     with writer:
-        add = (lambda topic, msgtype: writer.add_connection(topic, msgtype, typestore=store))
+
+        def add(topic, msgtype):
+            return writer.add_connection(topic, msgtype, typestore=store)
+
         conns = {}
         for name in measurement_names:
             conns[name] = add(measurement_topic(name), ptype if "pressure" in name else ftype)
@@ -97,7 +124,14 @@ def write_bag(rec: Recording, measurement_names, out: Path, storage: str = "sqli
                 else:
                     events.append((tk, conns[name], Float64(data=float(rec.y[i, k])), ftype))
             if keep[i] and rec.mask[i].all():
-                events.append((t + 0.5 * dt, state_conn, Float64MultiArray(layout=layout, data=rec.x[i].astype(np.float64)), atype))
+                events.append(
+                    (
+                        t + 0.5 * dt,
+                        state_conn,
+                        Float64MultiArray(layout=layout, data=rec.x[i].astype(np.float64)),
+                        atype,
+                    )
+                )
         events.sort(key=lambda e: e[0])
         for t, conn, msg, msgtype in events:
             data = store.serialize_ros1(msg, msgtype) if ros1 else store.serialize_cdr(msg, msgtype)

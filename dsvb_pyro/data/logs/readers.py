@@ -38,7 +38,9 @@ class TopicInfo:
 
 
 def _listing(topics: dict[str, TopicInfo]) -> str:
-    return "; ".join(f"{name} ({info.type}, {info.count} messages)" for name, info in sorted(topics.items())) or "(none)"
+    return (
+        "; ".join(f"{name} ({info.type}, {info.count} messages)" for name, info in sorted(topics.items())) or "(none)"
+    )
 
 
 def _index_of(ix: str, n: int, where: str) -> list[int]:
@@ -66,7 +68,9 @@ class LogReader:
     def topics(self) -> dict[str, TopicInfo]:
         raise NotImplementedError
 
-    def read(self, topic: str, fields: tuple[FieldPath, ...], time: str = "auto") -> tuple[np.ndarray, np.ndarray, list[str]]:
+    def read(
+        self, topic: str, fields: tuple[FieldPath, ...], time: str = "auto"
+    ) -> tuple[np.ndarray, np.ndarray, list[str]]:
         """(times [N] in seconds, values [N, k] float64, one label per column "field" or "field[i]")."""
         raise NotImplementedError
 
@@ -93,8 +97,10 @@ def _ros_value(msg, path: FieldPath, where: str):
     for depth, (name, ix) in enumerate(path.parts):
         if not hasattr(cur, name) or name.startswith("_"):
             shown = ".".join(n for n, _ in path.parts[:depth]) or "the message"
-            raise DataError(f"{where}: field {path.text!r}: {shown} has no {name!r}; its fields are: "
-                            f"{', '.join(_ros_fields(cur)) or '(none: a plain value)'}")
+            raise DataError(
+                f"{where}: field {path.text!r}: {shown} has no {name!r}; its fields are: "
+                f"{', '.join(_ros_fields(cur)) or '(none: a plain value)'}"
+            )
         cur = getattr(cur, name)
         if ix is not None:
             arr = np.asarray(cur, dtype=np.float64).reshape(-1) if not hasattr(cur, "__dataclass_fields__") else None
@@ -104,8 +110,10 @@ def _ros_value(msg, path: FieldPath, where: str):
                 return arr, _index_of(ix, len(arr), f"{where}: field {path.text!r}")
             cur = list(cur)[_index_of(ix, len(arr), f"{where}: field {path.text!r}")[0]]
     if hasattr(cur, "__dataclass_fields__"):
-        raise DataError(f"{where}: field {path.text!r} is a message ({getattr(cur, '__msgtype__', 'message')}), not a number; "
-                        f"its fields are: {', '.join(_ros_fields(cur))}")
+        raise DataError(
+            f"{where}: field {path.text!r} is a message ({getattr(cur, '__msgtype__', 'message')}), not a number; "
+            f"its fields are: {', '.join(_ros_fields(cur))}"
+        )
     if isinstance(cur, (str, bytes)):
         raise DataError(f"{where}: field {path.text!r} holds text ({cur!r}), not a number")
     arr = np.asarray(cur, dtype=np.float64).reshape(-1)
@@ -123,8 +131,10 @@ class RosReader(LogReader):
             self._reader.open()
         except Exception as exc:  # noqa: BLE001 - rosbags raises its own errors for unreadable bags
             self.close()
-            raise DataError(f"{self.path}: not a readable ROS bag or MCAP file ({type(exc).__name__}: "
-                            f"{' '.join(str(exc).split())[:160]})") from None
+            raise DataError(
+                f"{self.path}: not a readable ROS bag or MCAP file ({type(exc).__name__}: "
+                f"{' '.join(str(exc).split())[:160]})"
+            ) from None
 
     def topics(self) -> dict[str, TopicInfo]:
         return {name: TopicInfo(t.msgtype or "?", int(t.msgcount)) for name, t in self._reader.topics.items()}
@@ -152,20 +162,31 @@ class RosReader(LogReader):
                 arr, idx = _ros_value(msg, path, where)
                 if idx is None and arr.size != 1:
                     if path.is_slice or arr.size == 0:
-                        raise DataError(f"{where}: field {path.text!r} holds {arr.size} values; index it, e.g. {path.text}[0:{arr.size}]")
-                    raise DataError(f"{where}: field {path.text!r} holds {arr.size} values, not one; index it, "
-                                    f"e.g. {path.text}[0] or {path.text}[0:{arr.size}]")
+                        raise DataError(
+                            f"{where}: field {path.text!r} holds {arr.size} values; index it, e.g. "
+                            f"{path.text}[0:{arr.size}]"
+                        )
+                    raise DataError(
+                        f"{where}: field {path.text!r} holds {arr.size} values, not one; index it, "
+                        f"e.g. {path.text}[0] or {path.text}[0:{arr.size}]"
+                    )
                 sel = idx if idx is not None else [0]
                 row.extend(arr[sel])
                 lab.extend([path.text] if idx is None else [f"{path.text.rsplit('[', 1)[0]}[{i}]" for i in sel])
             if labels is None:
                 labels = lab
             elif len(lab) != len(labels):
-                raise DataError(f"{where}: message {len(rows)} gives {len(lab)} values for {', '.join(p.text for p in fields)}, "
-                                f"the first gave {len(labels)}; arrays of changing length need a fixed index")
+                raise DataError(
+                    f"{where}: message {len(rows)} gives {len(lab)} values for {', '.join(p.text for p in fields)}, "
+                    f"the first gave {len(labels)}; arrays of changing length need a fixed index"
+                )
             times.append(t)
             rows.append(row)
-        return np.asarray(times, dtype=np.float64), np.asarray(rows, dtype=np.float64).reshape(len(rows), -1), labels or []
+        return (
+            np.asarray(times, dtype=np.float64),
+            np.asarray(rows, dtype=np.float64).reshape(len(rows), -1),
+            labels or [],
+        )
 
     def close(self):
         reader = getattr(self, "_reader", None)
@@ -187,37 +208,49 @@ class _TreeReader(LogReader):
         out = {}
         for name, fields in self._topics_tree().items():
             tname = next((k for k in TIME_NAMES if k in fields), None)
-            out[name] = TopicInfo("group" if tname else "group without a time field", len(fields[tname]) if tname else 0)
+            out[name] = TopicInfo(
+                "group" if tname else "group without a time field", len(fields[tname]) if tname else 0
+            )
         return out
 
     def read(self, topic, fields, time="auto"):
         tree = self._topics_tree()
         topics = self.topics()
         if topic not in tree:
-            raise DataError(f"{self.path}: no topic {topic!r}; the topics (groups with a time field) are: {_listing(topics)}")
+            raise DataError(
+                f"{self.path}: no topic {topic!r}; the topics (groups with a time field) are: {_listing(topics)}"
+            )
         group = tree[topic]
         tname = next((k for k in TIME_NAMES if k in group), None)
         where = f"{self.path}, topic {topic!r}"
         if tname is None:
-            raise DataError(f"{where}: no time field ({', '.join(TIME_NAMES)}); its fields are: {', '.join(sorted(group))}")
+            raise DataError(
+                f"{where}: no time field ({', '.join(TIME_NAMES)}); its fields are: {', '.join(sorted(group))}"
+            )
         t = np.asarray(group[tname], dtype=np.float64).reshape(-1)
         if t.size == 0:
             raise DataError(f"{where} holds no samples")
         cols, labels = [np.zeros((t.size, 0))], []
         for path in fields:
             if len(path.parts) != 1:
-                raise DataError(f"{where}: field {path.text!r}: a group's fields are one level deep; its fields are: "
-                                f"{', '.join(sorted(k for k in group if k != tname))}")
+                raise DataError(
+                    f"{where}: field {path.text!r}: a group's fields are one level deep; its fields are: "
+                    f"{', '.join(sorted(k for k in group if k != tname))}"
+                )
             name, ix = path.parts[0]
             if name not in group:
-                raise DataError(f"{where}: no field {name!r}; its fields are: {', '.join(sorted(k for k in group if k != tname))}")
+                raise DataError(
+                    f"{where}: no field {name!r}; its fields are: {', '.join(sorted(k for k in group if k != tname))}"
+                )
             a = np.asarray(group[name], dtype=np.float64)
             a = a.reshape(len(a), -1) if a.ndim > 1 else a.reshape(-1, 1)
             if a.shape[0] != t.size:
                 raise DataError(f"{where}: field {name!r} has {a.shape[0]} rows for {t.size} time stamps")
             sel = _index_of(ix, a.shape[1], f"{where}: field {path.text!r}") if ix is not None else None
             if sel is None and a.shape[1] != 1:
-                raise DataError(f"{where}: field {name!r} holds {a.shape[1]} values per row; index it, e.g. {name}[0:{a.shape[1]}]")
+                raise DataError(
+                    f"{where}: field {name!r} holds {a.shape[1]} values per row; index it, e.g. {name}[0:{a.shape[1]}]"
+                )
             sel = sel if sel is not None else [0]
             cols.append(a[:, sel])
             labels.extend([name] if ix is None else [f"{name}[{i}]" for i in sel])
@@ -247,6 +280,7 @@ class HDF5Reader(_TreeReader):
                     arrays = {k: v for k, v in obj.items() if isinstance(v, h5py.Dataset)}
                     if arrays:
                         tree["/" + name if name else "/"] = arrays
+
             visit("", self._file)
             self._file.visititems(visit)
             if self.matlab:  # MATLAB stores arrays column-major: an N x k array reads as k x N
@@ -271,7 +305,9 @@ class MatReader(_TreeReader):
         try:
             self._data = scipy.io.loadmat(self.path, squeeze_me=True, struct_as_record=False)
         except Exception as exc:  # noqa: BLE001
-            raise DataError(f"{self.path}: not a readable MATLAB file ({type(exc).__name__}: {' '.join(str(exc).split())[:160]})") from None
+            raise DataError(
+                f"{self.path}: not a readable MATLAB file ({type(exc).__name__}: {' '.join(str(exc).split())[:160]})"
+            ) from None
 
     def _topics_tree(self):
         tree, top = {}, {}
@@ -290,6 +326,8 @@ class MatReader(_TreeReader):
 def open_log(path) -> LogReader:
     """The reader of a log file or folder (see the module docstring); DataError naming it otherwise."""
     path = Path(path)
+    if path.is_symlink() and not path.exists():
+        raise DataError(f"log {str(path)!r} is a symbolic link that leads nowhere (broken, or a loop)")
     if not path.exists():
         raise DataError(f"log {str(path)!r} does not exist")
     if path.is_dir():
@@ -307,5 +345,7 @@ def open_log(path) -> LogReader:
         with open(path, "rb") as fh:
             head = fh.read(128)
         return HDF5Reader(path, matlab=True) if head.startswith(b"MATLAB 7.3") else MatReader(path)
-    raise DataError(f"{str(path)!r}: unknown log format {path.suffix!r}; convert reads ROS 1 .bag, ROS 2 bag folders, "
-                    ".mcap, .db3, HDF5 (.h5, .hdf5) and MATLAB .mat files")
+    raise DataError(
+        f"{str(path)!r}: unknown log format {path.suffix!r}; convert reads ROS 1 .bag, ROS 2 bag folders, "
+        ".mcap, .db3, HDF5 (.h5, .hdf5) and MATLAB .mat files"
+    )

@@ -51,7 +51,9 @@ def parse_field(text: str, spec: str) -> FieldPath:
     for piece in text.split("."):
         m = _PART.match(piece)
         if m is None:
-            raise DataError(f"{spec!r}: field {text!r}: {piece!r} is not a name with an optional [index] or [start:stop]")
+            raise DataError(
+                f"{spec!r}: field {text!r}: {piece!r} is not a name with an optional [index] or [start:stop]"
+            )
         parts.append((m["name"], m["index"]))
     if sum(ix is not None and ":" in ix for _, ix in parts) > 1:
         raise DataError(f"{spec!r}: field {text!r} holds more than one slice; give one slice per field")
@@ -82,7 +84,9 @@ def parse_spec(text: str, role: str) -> Spec:
     body, unit = (body.rsplit("@", 1) + [""])[:2] if "@" in body else (body, "")
     body, names = (body.split("=", 1) + [""])[:2] if "=" in body else (body, "")
     if ":" not in body:
-        raise DataError(f"{raw!r}: expected TOPIC:FIELD[,FIELD...][=NAME,...][@UNIT], e.g. /valve/pressure:data[0:3]=p1,p2,p3@kPa")
+        raise DataError(
+            f"{raw!r}: expected TOPIC:FIELD[,FIELD...][=NAME,...][@UNIT], e.g. /valve/pressure:data[0:3]=p1,p2,p3@kPa"
+        )
     topic, fields = body.split(":", 1)
     topic = topic.strip()
     if not topic:
@@ -157,7 +161,9 @@ class Sources:
             try:
                 re.compile(self.configuration_pattern)
             except re.error as exc:
-                raise DataError(f"--configuration-pattern {self.configuration_pattern!r}: not a regular expression ({exc})") from None
+                raise DataError(
+                    f"--configuration-pattern {self.configuration_pattern!r}: not a regular expression ({exc})"
+                ) from None
 
     @property
     def measurements(self) -> tuple[Spec, ...]:
@@ -169,16 +175,32 @@ class Sources:
 
     def to_toml_table(self) -> dict:
         """The ``[sources]`` table that records (and can redo) this conversion."""
-        d = {"measure": [s.text for s in self.measurements], "state": [s.text for s in self.states],
-             "interpolation": self.interpolation, "gaps": self.gaps, "time": self.time}
+        d = {
+            "measure": [s.text for s in self.measurements],
+            "state": [s.text for s in self.states],
+            "interpolation": self.interpolation,
+            "gaps": self.gaps,
+            "time": self.time,
+        }
         for k in ("rate", "clock", "max_gap", "configuration", "configuration_pattern", "configuration_topic"):
             if getattr(self, k) is not None:
                 d[k] = getattr(self, k)
         return d
 
 
-_TABLE_KEYS = {"measure", "state", "rate", "clock", "interpolation", "max_gap", "gaps", "time", "configuration",
-               "configuration_pattern", "configuration_topic"}
+_TABLE_KEYS = {
+    "measure",
+    "state",
+    "rate",
+    "clock",
+    "interpolation",
+    "max_gap",
+    "gaps",
+    "time",
+    "configuration",
+    "configuration_pattern",
+    "configuration_topic",
+}
 
 
 def sources_from_toml(path: Path) -> Sources:
@@ -205,13 +227,36 @@ def sources_from_toml(path: Path) -> Sources:
         v = table.get(key)
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
             raise DataError(f"{path}: [sources] {key} must be a number, got {v!r} ({type(v).__name__})")
-    for key in ("clock", "interpolation", "gaps", "time", "configuration", "configuration_pattern", "configuration_topic"):
+    for key in (
+        "clock",
+        "interpolation",
+        "gaps",
+        "time",
+        "configuration",
+        "configuration_pattern",
+        "configuration_topic",
+    ):
         v = table.get(key)
         if v is not None and not isinstance(v, str):
             raise DataError(f"{path}: [sources] {key} must be a string, got {v!r} ({type(v).__name__})")
-    specs = [parse_spec(t, "measurement") for t in table.get("measure", [])] + [parse_spec(t, "state") for t in table.get("state", [])]
-    kw = {k: table[k] for k in ("rate", "clock", "interpolation", "max_gap", "gaps", "time", "configuration",
-                                "configuration_pattern", "configuration_topic") if k in table}
+    specs = [parse_spec(t, "measurement") for t in table.get("measure", [])] + [
+        parse_spec(t, "state") for t in table.get("state", [])
+    ]
+    kw = {
+        k: table[k]
+        for k in (
+            "rate",
+            "clock",
+            "interpolation",
+            "max_gap",
+            "gaps",
+            "time",
+            "configuration",
+            "configuration_pattern",
+            "configuration_topic",
+        )
+        if k in table
+    }
     for k in ("rate", "max_gap"):
         if k in kw:
             kw[k] = float(kw[k])

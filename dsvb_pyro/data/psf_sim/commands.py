@@ -47,7 +47,9 @@ def oscillatory_command(t: np.ndarray, seq: np.random.SeedSequence, params: PSFP
     """Gradual oscillation: sinusoid whose mean, amplitude and period drift slowly and randomly."""
     P = params
     duration = float(t[-1] - t[0])
-    knot_t, (u_mean, u_amp, u_per, u_phase) = _random_waypoints(seq, duration, P.osc_change_min_s, P.osc_change_max_s, 4)
+    knot_t, (u_mean, u_amp, u_per, u_phase) = _random_waypoints(
+        seq, duration, P.osc_change_min_s, P.osc_change_max_s, 4
+    )
     knot_t = knot_t + t[0]
     mean = P.osc_mean_min_frac + (P.osc_mean_max_frac - P.osc_mean_min_frac) * u_mean
     amp_frac = P.osc_amp_min_frac + (1.0 - P.osc_amp_min_frac) * u_amp
@@ -66,7 +68,11 @@ def random_command(t: np.ndarray, seq: np.random.SeedSequence, params: PSFParams
     g_hold, g_level = [np.random.default_rng(s) for s in seq.spawn(2)]
     duration = float(t[-1] - t[0])
     n = int(np.ceil((duration + 1.0) / P.rand_hold_min_s)) + 2
-    starts = t[0] - 1.0 + np.concatenate([[0.0], np.cumsum(_log_uniform(g_hold, P.rand_hold_min_s, P.rand_hold_max_s, n - 1))])
+    starts = (
+        t[0]
+        - 1.0
+        + np.concatenate([[0.0], np.cumsum(_log_uniform(g_hold, P.rand_hold_min_s, P.rand_hold_max_s, n - 1))])
+    )
     levels = g_level.uniform(0.0, P.pressure_max_kpa, n)
     knot_t = np.empty(2 * n)
     knot_v = np.empty(2 * n)

@@ -92,7 +92,7 @@ class StepCoefficients:
     a_f2: float
 
     @classmethod
-    def of(cls, params: PSFParams) -> "StepCoefficients":
+    def of(cls, params: PSFParams) -> StepCoefficients:
         P = params
         dt = P.internal_dt_s
         N = N_MARKERS
@@ -117,7 +117,9 @@ class StepCoefficients:
             a_in=1.0 - np.exp(-dt / P.lag_inflate_s),
             a_out=1.0 - np.exp(-dt / P.lag_deflate_s),
             a_ch=np.where(tau_ch > 0, 1.0 - np.exp(-dt / np.maximum(tau_ch, 1e-12)), 1.0),
-            k_or=np.sqrt(P.channel_orifice_kpa) * dt / (2.0 * np.maximum(tau_ch, 1e-12)) if P.channel_orifice_kpa > 0 else None,
+            k_or=np.sqrt(P.channel_orifice_kpa) * dt / (2.0 * np.maximum(tau_ch, 1e-12))
+            if P.channel_orifice_kpa > 0
+            else None,
             kH=P.hertz_stiffness_n_per_mm15,
             cH=P.hertz_damping_ns_per_mm15,
             reach=P.bulb_radius_mm + P.front_thickness_mm,
@@ -143,7 +145,7 @@ class ChainState:
     delta_prev: np.ndarray  # [B, N] last step's penetration per segment (for the contact damping)
 
     @classmethod
-    def at_rest(cls, B: int) -> "ChainState":
+    def at_rest(cls, B: int) -> ChainState:
         N = N_MARKERS
         z = np.zeros
         return cls(z((B, N)), z((B, N)), z((B, N)), z(B), z((B, N)), z(B), z(B), np.full((B, N), -1.0))
@@ -170,13 +172,16 @@ def pressure_step(state: ChainState, p_cmd_mid: np.ndarray, c: StepCoefficients)
 
 
 def joint_torques(state: ChainState, p_j: np.ndarray, c: StepCoefficients) -> tuple[np.ndarray, np.ndarray]:
-    """Net torque without contact (pressure moment minus elastic torque) and the diagonal of the step matrix, [B, N] each.
+    """Net torque without contact (pressure moment minus elastic torque) and the diagonal of the step matrix, [B, N]
+    each.
 
     The diagonal is damping / dt plus the elastic stiffness d(tau_el)/d(theta).
     """
     theta = state.theta
     th2 = theta * theta
-    tau_el = c.k_inf * theta * (1.0 + c.beta * th2) + c.k_1e * (theta - state.theta_1) + c.k_2e * (theta - state.theta_2)
+    tau_el = (
+        c.k_inf * theta * (1.0 + c.beta * th2) + c.k_1e * (theta - state.theta_1) + c.k_2e * (theta - state.theta_2)
+    )
     diag = c.diag_base + c.k_inf * (1.0 + 3.0 * c.beta * th2) + c.k_1e + c.k_2e
     rhs = c.m_sat * p_j / (1.0 + p_j * c.inv_psat) * c.m_w - tau_el
     return rhs, diag
@@ -324,4 +329,12 @@ def integrate(p_cmd: np.ndarray, bulb_x: np.ndarray, bulb_z: np.ndarray, params:
                 out_force[:, j, 1] = np.sum(f_rep * nz, axis=1)
                 out_fsens[:, j] = f_rep @ c.sensor_seg
         advance(state, dtheta, p_new, c)
-    return {"pressure": out_p, "theta": out_theta, "force": out_force, "bend": out_bend, "bend_slow": out_u, "bend_slow2": out_u2, "f_sensor": out_fsens}
+    return {
+        "pressure": out_p,
+        "theta": out_theta,
+        "force": out_force,
+        "bend": out_bend,
+        "bend_slow": out_u,
+        "bend_slow2": out_u2,
+        "f_sensor": out_fsens,
+    }

@@ -42,7 +42,8 @@ class PSFParams:
     front_thickness_mm: float = 3.0  # skin + sensor layer between base layer and front surface
 
     # --- joint elasticity (generalised Maxwell / standard linear solid with two arms):
-    #     tau_el = k_inf theta (1 + b theta^2) + sum_j k_j (theta - theta_vj),  eta_j d(theta_vj)/dt = k_j (theta - theta_vj)
+    #     tau_el = k_inf theta (1 + b theta^2) + sum_j k_j (theta - theta_vj),  eta_j d(theta_vj)/dt = k_j (theta -
+    #     theta_vj)
     stiffness_base_nmm_per_rad: float = 520.0  # long-term spring k_inf at joint 1 (N mm / rad)
     stiffness_tip_nmm_per_rad: float = 260.0  # k_inf at joint N; linear in between
     stiffening_per_rad2: float = 1.0  # b: mild stiffening of the spring
@@ -191,7 +192,9 @@ class PSFParams:
             raise ValueError("PSFParams.rand_ramp_s must be shorter than rand_hold_min_s")
         n_sub = OUTPUT_DT_S / self.internal_dt_s
         if abs(n_sub - round(n_sub)) > 1e-6:
-            raise ValueError(f"PSFParams.internal_dt_s = {self.internal_dt_s} must divide the output interval {OUTPUT_DT_S} s")
+            raise ValueError(
+                f"PSFParams.internal_dt_s = {self.internal_dt_s} must divide the output interval {OUTPUT_DT_S} s"
+            )
         if not 8 <= self.adc_bits <= 16:
             raise ValueError("PSFParams.adc_bits must be in 8..16")
 

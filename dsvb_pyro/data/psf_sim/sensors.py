@@ -31,7 +31,9 @@ def markers_from_angles(theta: np.ndarray, params: PSFParams = PSFParams()) -> n
     return np.stack([np.cumsum(seg * np.sin(phi), axis=-1), np.cumsum(seg * np.cos(phi), axis=-1)], axis=-1)
 
 
-def flex_adc(bend: np.ndarray, bend_slow: np.ndarray, f_sensor: np.ndarray, params: PSFParams = PSFParams(), bend_slow2=None) -> np.ndarray:
+def flex_adc(
+    bend: np.ndarray, bend_slow: np.ndarray, f_sensor: np.ndarray, params: PSFParams = PSFParams(), bend_slow2=None
+) -> np.ndarray:
     """Noise-free flex-sensor reading in ADC counts (before noise, drift and rounding).
 
     ``bend`` is the summed joint angle under the sensor (rad), ``bend_slow`` its
@@ -54,7 +56,9 @@ def flex_drift(t_out: np.ndarray, rng: np.random.Generator, params: PSFParams = 
     """Slow drift of the flex reading (counts) at times ``t_out``: smooth random waypoints, zero mean."""
     P = params
     n_knots = int(np.ceil(t_out[-1] / P.flex_drift_time_s)) + 2
-    return piecewise_cosine(t_out, P.flex_drift_time_s * np.arange(n_knots), P.flex_drift_counts * rng.uniform(-1.0, 1.0, n_knots))
+    return piecewise_cosine(
+        t_out, P.flex_drift_time_s * np.arange(n_knots), P.flex_drift_counts * rng.uniform(-1.0, 1.0, n_knots)
+    )
 
 
 def noisy_readings(

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import zlib
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -74,7 +74,11 @@ def simulate_response(
         if bulb_z_mm is None:
             raise ValueError("surface contact needs bulb_z_mm")
         bx = np.full(B, P.surface_bulb_x_mm)
-        z = np.broadcast_to(np.asarray(bulb_z_mm, dtype=float), (B, T)) if np.ndim(bulb_z_mm) else np.full((B, T), float(bulb_z_mm))
+        z = (
+            np.broadcast_to(np.asarray(bulb_z_mm, dtype=float), (B, T))
+            if np.ndim(bulb_z_mm)
+            else np.full((B, T), float(bulb_z_mm))
+        )
         bz = np.stack([np.interp(t, t_out, zz) for zz in z])
     else:
         raise ValueError(f"contact must be 'free', 'tip' or 'surface'; got {contact!r}")
@@ -92,7 +96,9 @@ def simulate_response(
     }
 
 
-def static_shape(pressure_kpa, params: PSFParams = PSFParams(), contact: str = "free", bulb_z_mm=None, hold_s: float = 20.0) -> dict:
+def static_shape(
+    pressure_kpa, params: PSFParams = PSFParams(), contact: str = "free", bulb_z_mm=None, hold_s: float = 20.0
+) -> dict:
     """Steady shape at constant pressure(s): the finger is inflated from rest and held for ``hold_s``.
 
     Returns ``markers`` [B, N, 2] (x, z), ``tip_angle_deg`` [B], ``force`` [B, 2],
@@ -159,11 +165,19 @@ def simulate_psf(
         markers = markers_from_angles(raw["theta"][b, sl], P)  # [T, N, 2]
         force = raw["force"][b, sl]
         flex, pressure = noisy_readings(
-            raw["pressure"][b, sl], raw["bend"][b, sl], raw["bend_slow"][b, sl], raw["bend_slow2"][b, sl], raw["f_sensor"][b, sl], noise_seqs[b], P
+            raw["pressure"][b, sl],
+            raw["bend"][b, sl],
+            raw["bend_slow"][b, sl],
+            raw["bend_slow2"][b, sl],
+            raw["f_sensor"][b, sl],
+            noise_seqs[b],
+            P,
         )
         y = np.stack([flex, pressure], axis=1)
         x = np.concatenate([force, markers[:, :, 0], markers[:, :, 1]], axis=1)
-        recordings[(cfg, split)] = Recording(y=y, x=x, mask=np.ones_like(x, dtype=bool), time=OUTPUT_DT_S * np.arange(T))
+        recordings[(cfg, split)] = Recording(
+            y=y, x=x, mask=np.ones_like(x, dtype=bool), time=OUTPUT_DT_S * np.arange(T)
+        )
     return psf_dataset(
         recordings,
         meta={

@@ -114,4 +114,3 @@ def ensure_simulated(
     if progress:
         print(f"simulated in {wall:.1f} s")
     return ds
-
