@@ -3,7 +3,7 @@
     python benchmarks/execute_notebooks.py [--preset fast] [--work runs/notebooks] [NOTEBOOK ...]
 
 Each notebook runs in its own kernel from the notebooks/ folder, with the preset in
-DSVB_NOTEBOOK_PRESET (notebook 03 reuses the models notebook 02 saved under --work).
+DSVB_NOTEBOOK_PRESET (notebook 03 reuses the models notebook 02 saved under --work; 04 makes its own small data).
 The test suite runs the same notebooks on the smoke preset and checks that the
 stored outputs hold figures and no error.
 """
@@ -20,7 +20,12 @@ import nbclient
 import nbformat
 
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
-ORDER = ("01_simulated_finger.ipynb", "02_fit_dsvb.ipynb", "03_posterior_predictive_checks.ipynb")
+ORDER = (
+    "01_simulated_finger.ipynb",
+    "02_fit_dsvb.ipynb",
+    "03_posterior_predictive_checks.ipynb",
+    "04_walkthrough.ipynb",
+)
 
 
 def main(argv=None) -> int:

@@ -39,7 +39,9 @@ def read_table(path, columns=None, trust_pickle: bool | None = None, require_sta
     return load_dataset(Path(path), mapping, trust_pickle=trust_pickle, require_states=require_states, nan=nan)
 
 
-def simulate_finger(seed: int = 0, train_len: int = 15000, test_len: int = 3000, **params):
+def simulate_finger(
+    seed: int = 0, train_len: int = 15000, test_len: int = 3000, out=None, progress: bool = False, **params
+):
     """Simulate the paper's pneumatic soft finger in its six configurations (the default data).
 
     Parameters
@@ -48,6 +50,11 @@ def simulate_finger(seed: int = 0, train_len: int = 15000, test_len: int = 3000,
         Seed of the commands, the sensor noise and the contact events.
     train_len, test_len : int
         Samples (at 10 Hz) of each configuration's Train and Test recording.
+    out : path, optional
+        A folder to keep the data in (``psf.parquet``, ``psf.toml``, ``simulation.json``): read from it
+        when it holds this very simulation, else simulated and written there. Without it, nothing is written.
+    progress : bool
+        Say what is read or simulated, and how long it took.
     **params
         Physical parameters of ``PSFParams`` to change (``docs/data.md``), e.g. ``channel_orifice_kpa=10``.
 
@@ -57,11 +64,19 @@ def simulate_finger(seed: int = 0, train_len: int = 15000, test_len: int = 3000,
         2 measurements (flex, pressure) and 22 states (2 contact forces, 10 markers' x and z).
     """
     import dataclasses
+    import difflib
 
-    from .data.simulator import PSFParams, simulate_psf
+    from .data.simulator import PSFParams, ensure_simulated, simulate_psf
 
-    return simulate_psf(
-        seed=seed, train_len=train_len, test_len=test_len, params=dataclasses.replace(PSFParams(), **params)
+    fields = {f.name for f in dataclasses.fields(PSFParams)}
+    for k in sorted(set(params) - fields):
+        close = difflib.get_close_matches(k, fields, 1)
+        raise TypeError(f"{k!r}: not a PSFParams parameter" + (f" (did you mean {close[0]!r}?)" if close else ""))
+    physics = dataclasses.replace(PSFParams(), **params)
+    if out is None:
+        return simulate_psf(seed=seed, train_len=train_len, test_len=test_len, params=physics)
+    return ensure_simulated(
+        Path(out), seed=seed, train_len=train_len, test_len=test_len, params=physics, progress=progress
     )
 
 

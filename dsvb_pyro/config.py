@@ -259,7 +259,11 @@ def parse_assignments(items, defaults: dict, what: str, list_choices: bool = Tru
         k, v = (t.strip() for t in item.split("=", 1))
         if k not in defaults:
             close = difflib.get_close_matches(k, defaults, n=1)
+            # a name's stem ("stiffnes") is far from its long forms by edit distance: offer those that contain it
+            stems = [d for d in defaults if len(k) >= 4 and k.lower().rstrip("s") in d.lower()][:3]
             hint = f" (did you mean {close[0]!r}?)" if close else ""
+            if not close and stems:
+                hint = f" (did you mean {' or '.join(map(repr, stems))}?)"
             choices = f"; choose from {', '.join(sorted(defaults))}" if list_choices else ""
             raise ConfigError(f"--set {k}: not {what}{hint}{choices}")
         kind = type(defaults[k])

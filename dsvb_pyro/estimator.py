@@ -12,6 +12,10 @@ what it learned and what it needs to predict: `method` (the trained networks and
 train.py), `scalers`, `preset` (the method's own settings applied), `scenario`, the names,
 units and groups of the measurements and states, and `meta` (seed, epochs, data, labels).
 :meth:`fit` also keeps `prep` (the scaled windows) and `fit_state` (the training history).
+
+This module is long because the class is the one object users hold: each of its methods is short,
+and together they are the whole life of a model (its saved file format included), which a reader
+should find in one place.
 """
 
 from __future__ import annotations

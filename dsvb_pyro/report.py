@@ -56,7 +56,7 @@ def run(args) -> int:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    return guarded(lambda: run(args))
+    return guarded(lambda: run(args), extra_errors=(workflow.ExperimentError,))
 
 
 if __name__ == "__main__":

@@ -120,7 +120,8 @@ def proc(argv_of, stdin: str = "", timeout: int = 120):
 
 def csv_with(c, t, name, edit) -> Path:
     frame = c["table"].copy()
-    edit(frame)
+    edited = edit(frame)  # in place, or a new frame returned
+    frame = edited if isinstance(edited, pd.DataFrame) else frame
     frame.to_csv(t / name, index=False)
     shutil.copy(c["root"] / "ok.toml", t / "ok.toml")
     return t / name
@@ -337,7 +338,7 @@ def _hold_lock(target: Path, folder: bool) -> subprocess.Popen:
     code = textwrap.dedent(f"""
         import sys, time
         from dsvb_pyro.files.locks import WriterLock
-        WriterLock(__import__("pathlib").Path({str(target)!r}), folder={folder}).acquire()
+        lock = WriterLock(__import__("pathlib").Path({str(target)!r}), folder={folder}).acquire()  # kept: held
         print("held", flush=True)
         time.sleep(60)
     """)
@@ -547,8 +548,17 @@ def oserror_during(target: str, code: int, act):
     def wrapped(c, t, capsys):
         import importlib
 
-        mod, name = target.rsplit(".", 1)
-        module = importlib.import_module(mod)
+        # the longest importable prefix, then attributes: "dsvb_pyro.files.atomic.os.replace" patches os.replace
+        parts = target.split(".")
+        for k in range(len(parts) - 1, 0, -1):
+            try:
+                module = importlib.import_module(".".join(parts[:k]))
+                break
+            except ImportError:
+                continue
+        for attr in parts[k:-1]:
+            module = getattr(module, attr)
+        name = parts[-1]
         original = getattr(module, name)
 
         def failing(*a, **k):
@@ -1403,7 +1413,7 @@ row(
     adapting(
         "--target",
         "c",
-        data=lambda c, t: csv_with(c, t, "o.csv", lambda f: f.rename(columns={"m": "mm"}, inplace=True)),
+        data=lambda c, t: csv_with(c, t, "o.csv", lambda f: f.rename(columns={"m": "mm"})),
     ),
     3,
     "'m' missing",
@@ -1511,7 +1521,7 @@ row(
     "predict_states on data of other measurements",
     api(lambda c, t: __import__("dsvb_pyro").predict_states(_est().load(c["run"] / "gru"), c["ds"])),
     "DataError",
-    "expected [T, 2]",
+    "are not the model's (u, m)",
 )
 row(
     "API",

@@ -9,7 +9,12 @@ nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
-ORDER = ("01_simulated_finger.ipynb", "02_fit_dsvb.ipynb", "03_posterior_predictive_checks.ipynb", "04_walkthrough.ipynb")
+ORDER = (
+    "01_simulated_finger.ipynb",
+    "02_fit_dsvb.ipynb",
+    "03_posterior_predictive_checks.ipynb",
+    "04_walkthrough.ipynb",
+)
 
 
 @pytest.fixture(scope="module")

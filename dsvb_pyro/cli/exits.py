@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import errno
 import math
+import os
 import signal
 import sys
 import traceback
@@ -86,6 +87,8 @@ _REASONS = {
 def os_error_line(exc: OSError) -> str:
     """An OSError as one plain line: what went wrong and the path."""
     reason = _REASONS.get(exc.errno)
+    if exc.errno == errno.EEXIST and exc.filename is not None and os.path.isfile(exc.filename):
+        reason = _REASONS[errno.ENOTDIR]  # mkdir of a folder whose path runs through a regular file
     where = exc.filename if exc.filename is not None else ""
     if exc.filename2 is not None:
         where = f"{where} -> {exc.filename2}"

@@ -24,6 +24,14 @@ def interval_columns(name: str, level: float) -> tuple[str, str]:
 
 def states_frame(est, dataset, levels=(90.0,), nan: str = "error") -> pd.DataFrame:
     """The predicted states of every recording of `dataset` (:class:`RobotDataset`) by the fitted `est`."""
+    have, want = tuple(dataset.measurement_names), tuple(est.measurement_names)
+    if have != want:  # same width, other sensors: the model would run, and its states would mean nothing
+        from ..data.schema import DataError
+
+        raise DataError(
+            f"the data's measurements ({', '.join(have)}) are not the model's ({', '.join(want)}): "
+            "map the same sensors, in the same order (--columns)"
+        )
     parts = []
     split_col = dataset.meta.get("split_from", "column") == "column" and len({s for _, s in dataset.recordings}) > 1
     scale = np.asarray(est.std_scale, dtype=np.float64)

@@ -2,7 +2,7 @@
 
 The VRNN's posterior and prior are sequential: q(x_n | y_<=n, x_<n) and
 p(x_n | x_<n, y_<n) depend on the sampled past. One sample site per time step
-(the DMM idiom) is exact but slow (see docs/benchmarks.md). Instead:
+(the DMM idiom) is exact but pays Pyro's per-site cost 100 times a window. Instead:
 
 * :class:`PathNormal` is the guide's site: the guide runs the recurrence once,
   drawing x_n = mu_n + sigma_n * eps_n step by step; the site's value *is* that

@@ -4,7 +4,7 @@ the discriminator's GRU (``Discriminator``).
 They compute the function of the plain recursion of ``vrnn.py`` (and ``nn.GRU``),
 faster: a training step spends most of its time in the per-step overhead of the
 two recurrences, not in arithmetic (docs/benchmarks.md: the arm table trains in
-0.62 of the plain recursion's time). The autograd Functions below run the same
+0.64 of the plain recursion's time). The autograd Functions below run the same
 equations with a hand-written backward: the forward records no autograd graph and
 writes each step into preallocated time-major buffers (``_Scratch``); the backward
 propagates only the sequential part step by step and computes every weight

@@ -29,8 +29,8 @@ class DSVBPlan:
     # False: no adversarial term and no discriminator step (adapting on one domain, where both mean nothing)
     adversarial = True
     # Pyro's and torch's checks of every distribution's arguments and values (scale > 0, values real): run
-    # at every site of every step, they took about 5 % of a training step (docs/benchmarks.md). Training
-    # turns them off: the networks' scales are softplus + min_scale, the data are checked on loading, and a
+    # at every site of every step, over the whole batch, they test what training guarantees otherwise, so
+    # training turns them off: the networks' scales are softplus + min_scale, the data are checked on loading, and a
     # non-finite loss still stops the run (``loop.fit``). True: check at every step, e.g. while debugging a model.
     validate_distributions = False
 

@@ -111,8 +111,8 @@ def run(args, say=print) -> AdaptResult:
         raise DataError(
             f"--target {unknown[0]!r}: not a configuration of {args.data} ({', '.join(new.configurations)})"
         )
+    dataset = _merge(source, est.scenario.source, new, targets)  # first: it names a clash of configurations
     scenario = custom_scenario(est.scenario.source, targets, name=f"{est.scenario.name}-adapted")
-    dataset = _merge(source, est.scenario.source, new, targets)
     t = est.preset.train
     base = prepare(dataset, scenario, with_overrides(est.preset, train={"target_label_s": 0.0}), scalers=est.scalers)
     prep = base

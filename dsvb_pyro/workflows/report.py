@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..experiments import ExperimentError  # noqa: F401  (the command maps it to exit 3)
 from ..experiments.report import build_report
 
 
