@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ..data.logs import Sources, convert_logs, parse_spec, sources_from_toml, write_converted
 from ..data.logs.readers import open_log
+from ..data.logs.sources import OPTION_KEYS
 from ..data.schema import DataError
 from ..files.locks import WriterLock
 
@@ -35,17 +36,7 @@ def sources_from(args) -> Sources:
             "give the topics once: --measure/--state on the command line, or the [sources] table of --columns"
         )
     kw = {}
-    for key in (
-        "rate",
-        "clock",
-        "interpolation",
-        "max_gap",
-        "gaps",
-        "time",
-        "configuration",
-        "configuration_pattern",
-        "configuration_topic",
-    ):
+    for key in OPTION_KEYS:
         v = getattr(args, key, None)
         if v is not None:
             kw[key] = v

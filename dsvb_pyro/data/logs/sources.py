@@ -188,9 +188,8 @@ class Sources:
         return d
 
 
-_TABLE_KEYS = {
-    "measure",
-    "state",
+#: The conversion's options besides the topics: a [sources] key and a ``convert`` flag each.
+OPTION_KEYS = (
     "rate",
     "clock",
     "interpolation",
@@ -200,7 +199,9 @@ _TABLE_KEYS = {
     "configuration",
     "configuration_pattern",
     "configuration_topic",
-}
+)
+_NUMBER_KEYS = ("rate", "max_gap")
+_TABLE_KEYS = {"measure", "state", *OPTION_KEYS}
 
 
 def sources_from_toml(path: Path) -> Sources:
@@ -223,41 +224,19 @@ def sources_from_toml(path: Path) -> Sources:
         v = table.get(key, [])
         if not (isinstance(v, list) and all(isinstance(x, str) for x in v)):
             raise DataError(f"{path}: [sources] {key} must be a list of TOPIC:FIELD strings, got {v!r}")
-    for key in ("rate", "max_gap"):
+    for key in _NUMBER_KEYS:
         v = table.get(key)
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
             raise DataError(f"{path}: [sources] {key} must be a number, got {v!r} ({type(v).__name__})")
-    for key in (
-        "clock",
-        "interpolation",
-        "gaps",
-        "time",
-        "configuration",
-        "configuration_pattern",
-        "configuration_topic",
-    ):
+    for key in (k for k in OPTION_KEYS if k not in _NUMBER_KEYS):
         v = table.get(key)
         if v is not None and not isinstance(v, str):
             raise DataError(f"{path}: [sources] {key} must be a string, got {v!r} ({type(v).__name__})")
     specs = [parse_spec(t, "measurement") for t in table.get("measure", [])] + [
         parse_spec(t, "state") for t in table.get("state", [])
     ]
-    kw = {
-        k: table[k]
-        for k in (
-            "rate",
-            "clock",
-            "interpolation",
-            "max_gap",
-            "gaps",
-            "time",
-            "configuration",
-            "configuration_pattern",
-            "configuration_topic",
-        )
-        if k in table
-    }
-    for k in ("rate", "max_gap"):
+    kw = {k: table[k] for k in OPTION_KEYS if k in table}
+    for k in _NUMBER_KEYS:
         if k in kw:
             kw[k] = float(kw[k])
     return Sources(tuple(specs), **kw)
