@@ -4,7 +4,11 @@
     python benchmarks/time_to_model.py --scenario 1           # the simulated finger, scenario 1
     python benchmarks/time_to_model.py --data T.csv --columns T.toml --source a b --target c
         [--preset fast] [--seed 0] [--threads 2] [--device cpu] [--window 8s --stride 1s]
-        [--set NAME=VALUE ...] [--plain]
+        [--set NAME=VALUE ...] [--lever NAME=VALUE[,NAME=VALUE...] ...] [--plain]
+
+`--lever NAME=VALUE[,NAME=VALUE...]` (repeatable) trains DSVB+ once more with those training or model
+settings (e.g. ``adv_every=4``, ``disc_hidden=32``, ``batch_size=256,min_source_batches=300``) and prints
+``lever ...: wall X.XX of dsvb+'s``: what each lever buys against DSVB+ as it is, in the same process.
 
 `--plain` trains DSVB+ once more on the plain recursion (``DSVB_FUSED=0``: the autograd loop over
 ``VRNN.step``, no fused Functions, no compiled loops) and prints ``ratio dsvb+ plain/fused wall``: what
@@ -52,8 +56,9 @@ def _cpu() -> str:
     return platform.processor() or platform.machine()
 
 
-def parse(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def parser(description: str = __doc__.split("\n")[0]) -> argparse.ArgumentParser:
+    """The data, preset and training options (benchmarks/stability.py adds its own to them)."""
+    p = argparse.ArgumentParser(description=description)
     p.add_argument("--data", type=Path)
     p.add_argument("--columns", type=Path)
     p.add_argument("--source", nargs="+")
@@ -70,13 +75,29 @@ def parse(argv=None):
     p.add_argument(
         "--set", action="append", default=[], metavar="NAME=VALUE", help="a training setting for both methods"
     )
-    p.add_argument("--plain", action="store_true", help="DSVB+ once more on the plain recursion (DSVB_FUSED=0)")
-    a = p.parse_args(argv)
+    return p
+
+
+def with_defaults(a: argparse.Namespace) -> argparse.Namespace:
+    """The arm-like table's data and windows where neither a table nor a scenario is named."""
     if a.scenario is None and a.data is None:
         for k, v in ARM.items():
             if getattr(a, k) is None:
                 setattr(a, k, v)
     return a
+
+
+def parse(argv=None) -> argparse.Namespace:
+    p = parser()
+    p.add_argument(
+        "--lever",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE[,...]",
+        help="DSVB+ once more with these training or model settings (repeatable)",
+    )
+    p.add_argument("--plain", action="store_true", help="DSVB+ once more on the plain recursion (DSVB_FUSED=0)")
+    return with_defaults(p.parse_args(argv))
 
 
 def prepare_run(a):
@@ -106,9 +127,21 @@ def prepare_run(a):
     return prepare(dataset, scenario, with_overrides(preset, train=over)), where
 
 
-def train(label: str, train_over: dict, prep, seed: int, device: str) -> dict:
+def lever_settings(spec: str) -> dict:
+    """`"batch_size=256,disc_hidden=32"` -> {"train": {...}, "model": {...}}, typed as the settings they name."""
+    from dsvb_pyro.experiments.presets import parse_overrides, split_overrides
+
+    return split_overrides(parse_overrides([item for item in spec.split(",") if item.strip()]))
+
+
+def train(label: str, train_over: dict, prep, seed: int, device: str, model_over: dict | None = None) -> dict:
+    import dataclasses
+
+    from dsvb_pyro.config import with_overrides
     from dsvb_pyro.estimator import Estimator
 
+    if model_over:  # other networks on the same windows
+        prep = dataclasses.replace(prep, preset=with_overrides(prep.preset, model=model_over))
     est = Estimator(label, preset=prep.preset, seed=seed, device=device, train=train_over)
     t0 = time.perf_counter()
     est.fit_prepared(prep, progress=False)
@@ -172,6 +205,17 @@ def main(argv=None) -> None:
     plus = train(DSVB_PLUS[0], DSVB_PLUS[1], prep, a.seed, a.device)
     plus["label"] = "dsvb+"
     show(plus)
+    for spec in a.lever:
+        over = lever_settings(spec)
+        lever = train(DSVB_PLUS[0], {**DSVB_PLUS[1], **over["train"]}, prep, a.seed, a.device, over["model"])
+        lever["label"] = "dsvb+ " + spec
+        show(lever)
+        print(
+            f"lever {spec}: wall {lever['wall'] / plus['wall']:.2f} of dsvb+'s, {lever['wall'] / gru['wall']:.2f} "
+            f"of the gru's; steps {lever['steps']} against {plus['steps']}; target rmse {lever['target']:.4g} "
+            f"against {plus['target']:.4g}",
+            flush=True,
+        )
     if a.plain:
         os.environ["DSVB_FUSED"] = "0"
         try:

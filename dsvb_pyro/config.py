@@ -77,6 +77,9 @@ class TrainConfig:
     # units), so that a hard label is met with a better mean, not a wider variance (docs/model.md)
     label_scale: float = 0.0
     disc_lr: float = 1e-3  # the discriminator's own Adam
+    # the adversarial factor and the discriminator's step on every k-th optimiser step only, at their weight
+    # (1: every step, the paper's); the other steps are the ELBO and the label terms alone
+    adv_every: int = 1
     # DANN-GRU: weight of the domain classifier's BCE (its reversal weight rises from 0 to this, the DANN
     # paper's schedule over the training progress)
     domain_weight: float = 1.0
@@ -138,6 +141,8 @@ class TrainConfig:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not 0.0 <= self.target_share < 1.0:
             raise ConfigError(f"target_share must be in [0, 1), got {self.target_share}")
+        if self.adv_every < 1:
+            raise ConfigError(f"adv_every must be >= 1 (1: every step), got {self.adv_every}")
         if self.min_source_batches < 0:
             raise ConfigError(f"min_source_batches must be >= 0, got {self.min_source_batches}")
         if self.patience < 0:

@@ -13,7 +13,7 @@ from pyro import poutine
 from pyro.infer import Predictive, TraceMeanField_ELBO
 from torch.distributions import kl_divergence
 
-from dsvb_pyro.config import ModelConfig, TrainConfig
+from dsvb_pyro.config import ConfigError, ModelConfig, TrainConfig
 from dsvb_pyro.models import native as native_loops_module
 from dsvb_pyro.models.discriminator import domain_bce
 from dsvb_pyro.models.distributions import PathNormal, SequentialPrior
@@ -492,6 +492,29 @@ def test_discriminator_step_reusing_the_adversarial_gradient_equals_a_separate_s
         assert all(abs(la[k] - lb[k]) <= 1e-10 * (1 + abs(lb[k])) for k in la), (la, lb)
     for a, c in zip(params_a, params_b):
         torch.testing.assert_close(a, c, rtol=1e-10, atol=1e-12)
+
+
+def test_adv_every_k_runs_the_discriminator_and_its_factor_on_every_kth_step_only(batch):
+    """adv_every=3: steps 0 and 3 carry the adversarial factor and move the discriminator; steps 1, 2 and 4
+    are the ELBO and label terms alone (no discriminator pass, its weights untouched, no bce reported)."""
+    y, labels, mask, domain = batch
+    b = {"y": y, "x": labels, "mask": mask, "domain": domain}
+    torch.manual_seed(0)
+    m = DSVBPlan(N_Y, N_X, SMALL, TrainConfig(adv_weight=0.7, lr=1e-2, disc_lr=1e-2, adv_every=3))
+    calls = []
+    m.net.discriminator.register_forward_hook(lambda *_: calls.append(1))
+    moved = []
+    for step in range(5):
+        m.step = step
+        before = [p.detach().clone() for p in m.net.discriminator.parameters()]
+        n = len(calls)
+        metrics = m.train_step(b)
+        moved.append(not all(torch.equal(a, p) for a, p in zip(before, m.net.discriminator.parameters())))
+        assert (len(calls) > n) == moved[-1] == ("bce" in metrics), (step, metrics)
+        assert ("adversarial" in m.elbo.last_model_trace.nodes) == moved[-1]
+    assert moved == [True, False, False, True, False]
+    with pytest.raises(ConfigError, match="adv_every"):
+        TrainConfig(adv_every=0)
 
 
 # ------------------------------------------------------------------ fused training path

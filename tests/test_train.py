@@ -220,6 +220,31 @@ def test_early_stopping_stops_after_patience_epochs_and_keeps_the_best_weights(s
     assert float(m.w.bias.detach()) == pytest.approx(2.0)  # the best epoch's weights are restored
 
 
+def test_the_loop_numbers_steps_across_epochs_and_averages_a_term_over_the_steps_that_report_it(smoke):
+    """`step` counts the stage's optimiser steps across epochs (DSVB's adv_every picks its adversarial steps
+    by it), and a term that only some steps report is averaged over those steps, not over all."""
+    from dsvb_pyro.config import TrainConfig
+    from dsvb_pyro.training.loop import fit
+
+    class EvenSteps:
+        name = "gru"
+
+        def __init__(self):
+            self.w = torch.nn.Linear(1, 1)
+            self.modules, self.optimizers, self.seen = {"net": self.w}, {}, []
+
+        def train_step(self, b):
+            self.seen.append(self.step)
+            return {"loss": 1.0, **({"bce": float(self.step)} if self.step % 2 == 0 else {})}
+
+    train = smoke.windows.subset(np.flatnonzero(smoke.windows.domain == 1)[:9])
+    m = EvenSteps()
+    state = fit(m, train, TrainConfig(epochs=2, batch_size=3), progress=False)
+    assert m.seen == [0, 1, 2, 3, 4, 5]
+    assert [h["bce"] for h in state.history] == [1.0, 4.0]  # mean of steps 0, 2; step 4 alone
+    assert [h["loss"] for h in state.history] == [1.0, 1.0]
+
+
 class _Constant:
     """A predictor of the standardised training mean, 0, for every state."""
 

@@ -48,13 +48,16 @@ class DSVBPlan:
         self.elbo = MeanFieldELBO(num_particles=train_cfg.num_particles)
         self.opt = torch.optim.Adam(self.net.vrnn.parameters(), lr=train_cfg.lr)
         self.disc_opt = torch.optim.Adam(self.net.discriminator.parameters(), lr=train_cfg.disc_lr)
+        self.step = 0  # optimiser steps before the next one in the stage (loop.fit sets it)
         self.modules = {"net": self.net}
         self.optimizers = {"opt": self.opt, "disc_opt": self.disc_opt}
 
     def train_step(self, b: dict) -> dict[str, float]:
         B, T, _ = b["y"].shape
         scale = 1.0 / (B * T)  # per window-step, so clipping at 5 means the same at any batch size
-        domain = b["domain"] if self.net.adv_weight > 0 and self.adversarial else None
+        # `step` (set by loop.fit: optimiser steps before this one in the stage) picks the adversarial steps
+        adversarial_step = self.adversarial and getattr(self, "step", 0) % self.cfg.adv_every == 0
+        domain = b["domain"] if self.net.adv_weight > 0 and adversarial_step else None
         reuse = domain is not None and self.cfg.num_particles == 1 and self.reuse_adversarial_gradients
         # The discriminator's weights as leaves of their own: the SVI step's backward leaves the adversarial
         # term's gradient in them, never in the discriminator's parameters.

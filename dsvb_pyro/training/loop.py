@@ -180,6 +180,8 @@ def fit(
         if train_cfg.max_steps_per_epoch:
             batches = batches[: train_cfg.max_steps_per_epoch]
         sums: dict[str, float] = {}
+        counts: dict[str, int] = {}  # a term that only some steps report (adv_every) is averaged over those
+        steps_before = sum(int(r.get("steps", 0)) for r in state.history)
         shown_val = (
             {"val_rmse": f"{state.history[-1]['val_rmse']:.3g}"}
             if state.history and "val_rmse" in state.history[-1]
@@ -188,6 +190,7 @@ def fit(
         bar = tqdm(batches, desc=f"{method.name} epoch {epoch + 1}/{epochs}", disable=not progress, leave=False)
         for i, idx in enumerate(bar):
             method.progress = (epoch + i / max(len(batches), 1)) / epochs  # for plans with a schedule (DANN)
+            method.step = steps_before + i  # for plans that act on every k-th step (DSVB's adv_every)
             metrics = method.train_step(_batch_tensors(windows, idx, getattr(method, "device", "cpu")))
             for k, v in metrics.items():
                 if not np.isfinite(v) and k != "bce":
@@ -199,8 +202,9 @@ def fit(
                     )
                     raise FloatingPointError(f"{method.name}: non-finite {k} at epoch {epoch + 1}{hint}")
                 sums[k] = sums.get(k, 0.0) + v
+                counts[k] = counts.get(k, 0) + 1
             bar.set_postfix({**{k: f"{v:.3g}" for k, v in metrics.items() if k != "loss"}, **shown_val}, refresh=False)
-        record = {"epoch": epoch + 1, "steps": len(batches), **{k: v / max(len(batches), 1) for k, v in sums.items()}}
+        record = {"epoch": epoch + 1, "steps": len(batches), **{k: v / counts[k] for k, v in sums.items()}}
         if val_windows is not None and len(val_windows):
             record["val_rmse"] = validation_rmse(method, val_windows)
             if record["val_rmse"] < state.best_val:
