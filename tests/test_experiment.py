@@ -3,6 +3,7 @@ figures."""
 
 import json
 import math
+import re
 
 import numpy as np
 import pandas as pd
@@ -847,3 +848,24 @@ def test_test_time_rule_probe_reads_the_encoder_as_the_package_does_and_the_prio
         _, _, _, h = vrnn.filter(y, sample=False)
         torch.testing.assert_close(probe.rule_predictor(model, "prior")(y), vrnn.prior(h)[0])
     assert errs["prior"]["target force"] != errs["encoder"]["target force"]
+
+
+def test_time_to_model_lever_and_stability_benchmarks_run_on_the_smoke_preset(tmp_path, capsys):
+    """benchmarks/time_to_model.py --lever trains DSVB+ once more with the lever and compares it with DSVB+;
+    benchmarks/stability.py trains each seed and two roundings of seed 0 per method, one CSV row each."""
+    ttm = _benchmark("time_to_model")
+    ttm.main(["--preset", "smoke", "--threads", "1", "--lever", "adv_every=2,disc_hidden=8"])
+    out = capsys.readouterr().out
+    assert re.search(r"lever adv_every=2,disc_hidden=8: wall \d+\.\d\d of dsvb\+'s", out), out
+    assert re.search(r"ratio dsvb\+/gru wall: \d+\.\d\d", out), out
+    st = _benchmark("stability")
+    assert st.spread([1.0, 1.0]) == 0.0 and st.spread([1.0, 3.0]) == pytest.approx(1.0)
+    rows = tmp_path / "rows.csv"
+    st.main(["--preset", "smoke", "--threads", "1", "--seeds", "0", "1", "--csv", str(rows)])
+    out = capsys.readouterr().out
+    table = pd.read_csv(rows)
+    # per method: seeds 0 and 1 on the fused path, then seed 0 on the plain path (1 thread: no second count)
+    assert list(table["method"]) == ["gru"] * 3 + ["dsvb+"] * 3
+    assert list(table["path"]) == ["fused", "fused", "plain"] * 2
+    assert np.isfinite(table[["source", "target"]].to_numpy()).all()
+    assert re.search(r"spread dsvb\+/gru: seeds source \d+\.\d\d target \d+\.\d\d; rounding source", out), out
