@@ -56,7 +56,7 @@ class DSVBPlan:
         B, T, _ = b["y"].shape
         scale = 1.0 / (B * T)  # per window-step, so clipping at 5 means the same at any batch size
         # `step` (set by loop.fit: optimiser steps before this one in the stage) picks the adversarial steps
-        adversarial_step = self.adversarial and getattr(self, "step", 0) % self.cfg.adv_every == 0
+        adversarial_step = self.adversarial and self.step % self.cfg.adv_every == 0
         domain = b["domain"] if self.net.adv_weight > 0 and adversarial_step else None
         reuse = domain is not None and self.cfg.num_particles == 1 and self.reuse_adversarial_gradients
         # The discriminator's weights as leaves of their own: the SVI step's backward leaves the adversarial
