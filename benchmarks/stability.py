@@ -45,12 +45,7 @@ def spread(values: list[float]) -> float:
 
 def run_one(label, method, over, prep, seed, threads, fused, a) -> dict:
     torch.set_num_threads(threads)
-    if not fused:
-        os.environ["DSVB_FUSED"] = "0"
-    try:
-        r = train(method, over, prep, seed, a.device)
-    finally:
-        os.environ.pop("DSVB_FUSED", None)
+    r = train(method, over, prep, seed, a.device, fused=fused)
     r.update(method=label, seed=seed, threads=threads, path="fused" if fused else "plain")
     print(
         f"{label:>6} seed {seed} threads {threads} {r['path']:>5}: {r['wall']:6.1f} s; source rmse "

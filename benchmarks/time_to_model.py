@@ -134,18 +134,31 @@ def lever_settings(spec: str) -> dict:
     return split_overrides(parse_overrides([item for item in spec.split(",") if item.strip()]))
 
 
-def train(label: str, train_over: dict, prep, seed: int, device: str, model_over: dict | None = None) -> dict:
+def train(
+    label: str, train_over: dict, prep, seed: int, device: str, model_over: dict | None = None, fused: bool = True
+) -> dict:
+    """Train `label` on `prep` and time it; `fused=False`: on the plain recursion (``DSVB_FUSED=0``)."""
     import dataclasses
 
     from dsvb_pyro.config import with_overrides
     from dsvb_pyro.estimator import Estimator
+    from dsvb_pyro.models.fused import FUSED_ENV
 
     if model_over:  # other networks on the same windows
         prep = dataclasses.replace(prep, preset=with_overrides(prep.preset, model=model_over))
     est = Estimator(label, preset=prep.preset, seed=seed, device=device, train=train_over)
-    t0 = time.perf_counter()
-    est.fit_prepared(prep, progress=False)
-    wall = time.perf_counter() - t0
+    before = os.environ.get(FUSED_ENV)
+    if not fused:
+        os.environ[FUSED_ENV] = "0"
+    try:
+        t0 = time.perf_counter()
+        est.fit_prepared(prep, progress=False)
+        wall = time.perf_counter() - t0
+    finally:
+        if before is None:
+            os.environ.pop(FUSED_ENV, None)
+        else:
+            os.environ[FUSED_ENV] = before
     steps = sum(r["steps"] for r in est.fit_state.history)
     if est.trainer in ("dsvb-ft", "gru-ft"):  # two stages: the first stage's steps are in its own history
         steps = None
@@ -217,11 +230,7 @@ def main(argv=None) -> None:
             flush=True,
         )
     if a.plain:
-        os.environ["DSVB_FUSED"] = "0"
-        try:
-            plain = train(DSVB_PLUS[0], DSVB_PLUS[1], prep, a.seed, a.device)
-        finally:
-            del os.environ["DSVB_FUSED"]
+        plain = train(DSVB_PLUS[0], DSVB_PLUS[1], prep, a.seed, a.device, fused=False)
         plain["label"] = "dsvb+ plain"
         show(plain)
         print(f"ratio dsvb+ plain/fused wall: {plain['wall'] / plus['wall']:.2f}")
