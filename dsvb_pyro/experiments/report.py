@@ -7,7 +7,9 @@ rows, each ``{label, csv, preset, method}`` (the runs of one method under one pr
 one of which may be the ``baseline``; its cells are the mean +- sample std over seeds of each state
 group's RMSE in physical units, per domain, and each row's ratio to the baseline, paired by seed with a
 95 % interval (intervals.py), and the verdict. A row's ``alpha`` (optional) keeps the DSVB+ runs of one
-alpha (experiments/store.py reads the alpha of rows written before it had a column).
+alpha (experiments/store.py reads the alpha of rows written before it had a column). A table's ``metric``
+(optional) shows another per-group column of the CSVs instead of the RMSE, e.g. ``coverage90`` (the share of
+the labelled states inside the 90 % intervals), ratios included where a row is the baseline.
 """
 
 from __future__ import annotations
@@ -89,6 +91,10 @@ def _table(runs: _Runs, table: dict, scenarios) -> list[str]:
     units = table.get("units", {})
     digits = int(table.get("digits", 3))
     domains = table.get("domains", list(DOMAINS))
+    # "rmse" (physical units), or a share per state group such as "coverage90" (the grid's coverage90_<group>)
+    metric = table.get("metric", "rmse")
+    column = (lambda g: f"rmse_{g}_phys") if metric == "rmse" else (lambda g: f"{metric}_{g}")
+    what = "" if metric == "rmse" else f" {metric}"
     lines = []
     if table.get("caption"):
         lines += [f"*{table['caption']}*", ""]
@@ -102,19 +108,19 @@ def _table(runs: _Runs, table: dict, scenarios) -> list[str]:
             gs = groups or _groups(df)
             if header is None:
                 header = ["scenario", "method", "seeds"] + [
-                    f"{d} {g}" + (f" ({units[g]})" if g in units else "") for d in domains for g in gs
+                    f"{d} {g}{what}" + (f" ({units[g]})" if g in units else "") for d in domains for g in gs
                 ]
                 if base is not None:
                     header += [f"{d} {g} / {base['label']}" for d in domains for g in gs]
             cells = [str(sc), r["label"], str(df["seed"].nunique())]
-            cells += [_cell(_by_seed(df, d, f"rmse_{g}_phys"), digits) for d in domains for g in gs]
+            cells += [_cell(_by_seed(df, d, column(g)), digits) for d in domains for g in gs]
             if base is not None:
                 for d in domains:
                     for g in gs:
                         if r is base:
                             cells.append("1")
                             continue
-                        rat = paired_ratio(_by_seed(df, d, f"rmse_{g}_phys"), _by_seed(base_df, d, f"rmse_{g}_phys"))
+                        rat = paired_ratio(_by_seed(df, d, column(g)), _by_seed(base_df, d, column(g)))
                         cells.append(rat.text() + ("" if rat.verdict in ("n/a",) else f" {rat.verdict}"))
             body.append(cells)
     if header is None:
