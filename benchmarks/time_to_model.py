@@ -177,6 +177,7 @@ def train(
         "source": m["source"][key],
         "target": m["target"][key],
         "unit": unit,
+        "domain_gap": est.domain_gap()["accuracy"],  # after the clock: not part of the training time
     }
 
 

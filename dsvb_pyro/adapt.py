@@ -60,6 +60,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="which seconds are labelled (default first; uncertain, diverse: chosen by the saved model's posterior)",
     )
     p.add_argument(
+        "--calibration-seconds",
+        type=float_range(0.0, lo_open=True),
+        metavar="SECONDS",
+        help="of each new configuration's labelled seconds, hold the last SECONDS out of the adaptation and scale a "
+        "DSVB model's std on them so that its 90%% intervals cover 90%% (needs --target-labels above SECONDS)",
+    )
+    p.add_argument(
         "--epochs",
         type=positive_int,
         help=f"epochs of the joint stage on source and target (default: {round(100 * workflow.JOINT_SHARE)} %% of the "

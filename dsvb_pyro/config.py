@@ -98,6 +98,9 @@ class TrainConfig:
     # first | random | uncertain (DSVB's posterior std after half the epochs) | diverse (uncertain, typical, spread)
     label_select: str = "first"
     label_segment_s: float = 10.0  # segment length of random, uncertain and diverse selection
+    # of each target configuration's labelled seconds, the last this many are held out from training and
+    # calibrate the DSVB posterior's std after it (one factor per state group, docs/ppc.md; 0: not calibrated)
+    calibration_s: float = 0.0
     # share of every batch drawn from the target windows that hold labelled seconds (0: drawn as any window)
     labelled_share: float = 0.0
     # gru-ft: after pretraining on the source, this many epochs on the labelled target windows at this step size
@@ -161,6 +164,13 @@ class TrainConfig:
             raise ConfigError(f"domain_weight must be finite and >= 0, got {self.domain_weight}")
         if not (math.isfinite(self.target_label_s) and self.target_label_s >= 0):
             raise ConfigError(f"target_label_s must be a finite number of seconds >= 0, got {self.target_label_s}")
+        if not (math.isfinite(self.calibration_s) and self.calibration_s >= 0):
+            raise ConfigError(f"calibration_s must be a finite number of seconds >= 0, got {self.calibration_s}")
+        if self.calibration_s and not self.calibration_s < self.target_label_s:
+            raise ConfigError(
+                f"calibration_s ({self.calibration_s:g} s) must be below target_label_s ({self.target_label_s:g} s): "
+                "the held-out seconds are a part of the labelled ones, and some must be left to train on"
+            )
         if self.label_select not in LABEL_SELECTIONS:
             raise ConfigError(f"label_select must be one of {', '.join(LABEL_SELECTIONS)}, got {self.label_select!r}")
         if not (math.isfinite(self.labelled_share) and 0.0 <= self.labelled_share < 1.0):

@@ -36,6 +36,8 @@ from .data.labelling import with_target_labels
 from .data.scaling import Scalers, scaler_from_dict
 from .data.scenarios import Scenario
 from .data.schema import DataError, RobotDataset, provenance
+from .evaluation.calibration import held_out_std_factors
+from .evaluation.domain_gap import domain_gap as measure_domain_gap
 from .evaluation.point import evaluate, predict_series, predict_windows
 from .evaluation.predictive import series_posterior
 from .evaluation.states import domain_coverage
@@ -230,7 +232,26 @@ class Estimator:
         }
         if prep_m.target_labels is not None:
             self.meta["target_labels"] = prep_m.target_labels
+            if self.has_posterior and prep_m.target_labels.get("calibration"):
+                self.calibrate(prep_m.dataset, prep_m.target_labels["calibration"])
         return self
+
+    def calibrate(self, dataset: RobotDataset, held_out: dict, level: float = 0.9) -> dict:
+        """Scale the predictive std so that the `level` intervals cover a share `level` of labelled states
+        that training did not see: `held_out` maps target configurations to (first, last) seconds of their
+        Train recordings in `dataset`. One factor per state group (``evaluation.calibration``); `predict`'s
+        table, `coverage` and the exported estimator use it from then on (``std_scale``). DSVB only.
+        Returns ``{"level", "factors", "labelled", "held_out"}``, also kept in ``meta["calibration"]``."""
+        self._check_fitted()
+        if not self.has_posterior:
+            raise DataError(f"{self.label} gives a point estimate, no std to calibrate; use a DSVB method")
+        factors, counts = held_out_std_factors(self, dataset, held_out, level)
+        k = np.ones(len(self.state_names))
+        for g, idx in self.state_groups.items():
+            k[list(idx)] = factors[g]
+        self.meta["std_scale"] = k.tolist()
+        self.meta["calibration"] = {"level": level, "factors": factors, "labelled": counts, "held_out": held_out}
+        return self.meta["calibration"]
 
     def adapt(
         self,
@@ -263,8 +284,9 @@ class Estimator:
         train_s = time.perf_counter() - t0
         steps = sum(int(r.get("steps", 0)) for r in log.records)
         self.scenario, self.prep, self.fit_state, self.history = prep.scenario, prep, state, log.records
+        # a calibration of the network before the adaptation says nothing of the network after it
         self.meta = {
-            **self.meta,
+            **{k: v for k, v in self.meta.items() if k not in ("std_scale", "calibration")},
             "adapted": {"epochs": before + state.epoch, "train_seconds": train_s, "target_labels": prep.target_labels},
             "cost": {
                 "train_s": round(train_s, 3),
@@ -291,6 +313,7 @@ class Estimator:
             t.label_segment_s,
             scores=scores,
             features=features,
+            held_out_s=t.calibration_s,
         )
         labelled = label_target(prep, chosen)
         prep.__dict__.update(labelled.__dict__)
@@ -398,6 +421,16 @@ class Estimator:
         if not self.has_posterior:
             raise DataError(f"{self.label} gives a point estimate, no interval to cover the states; use a DSVB method")
         return domain_coverage(self, self._data_or(dataset, "coverage"), level, split)
+
+    def domain_gap(self, dataset: RobotDataset | None = None, seed: int = 0) -> dict:
+        """How far apart the source and target look to this model: the balanced accuracy on the Test
+        split of a linear probe that tells target windows from source ones by the model's recurrent
+        states (``evaluation.domain_gap``; 0.5: alike, 1: every window told apart). Returns
+        ``{"accuracy", "train_windows", "test_windows"}``."""
+        self._check_fitted()
+        data = self._data_or(dataset, "domain_gap")
+        t = self.preset.train
+        return measure_domain_gap(self.plan.hidden, data, self.scenario, self.scalers, t.seq_len, t.stride, seed)
 
     # ------------------------------------------------------------------ persistence
     def save(self, out_dir: Path) -> Path:

@@ -92,6 +92,14 @@ def build_parser() -> argparse.ArgumentParser:
         "by that model's posterior) and use them in the adaptation only (needs --target-labels)",
     )
     p.add_argument(
+        "--calibration-seconds",
+        type=float_range(0.0, lo_open=True),
+        metavar="SECONDS",
+        help="of each target configuration's labelled seconds, hold the last SECONDS out of training and scale "
+        "the DSVB methods' predictive std on them so that their 90%% intervals cover 90%% (one factor per state "
+        "group; predict, stream and export use it; needs --target-labels above SECONDS)",
+    )
+    p.add_argument(
         "--labelled-share",
         type=float_range(0.0, 1.0, hi_open=True),
         metavar="SHARE",
@@ -181,6 +189,13 @@ def show(result) -> None:
     print(workflow.table(result.results, result.groups))
     for note in result.notes:
         print(f"note: {note}")
+    gaps = {label: g["accuracy"] for label, g in result.gaps.items() if g}
+    if gaps:
+        print(
+            "domain gap as each model sees it (balanced accuracy of a small classifier telling target from source "
+            "Test windows by the model's states; 0.5: alike, 1: every window told apart): "
+            + ", ".join(f"{label} {a:.2f}" for label, a in gaps.items())
+        )
     print()
     print(f"wall time {result.wall_s:.0f} s")
     print(f"models: {', '.join(result.models)}")

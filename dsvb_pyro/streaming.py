@@ -41,7 +41,8 @@ class StateEstimator:
         Seed of the particles' draws (``reset()`` restarts the same stream).
     recalibration : dict, optional
         {group: factor} that multiplies the std of each state group (e.g. the ``gaussian_factors`` of
-        ``dsvb_pyro.ppc``'s recalibration.json).
+        ``dsvb_pyro.ppc``'s recalibration.json); by default the model's own calibration
+        (``Estimator.calibrate``, ``fit --calibration-seconds``), where it has one.
     model : Estimator, optional
         A fitted estimator instead of a checkpoint.
 
@@ -68,6 +69,8 @@ class StateEstimator:
             raise DataError(
                 f"StateEstimator needs a DSVB checkpoint; {checkpoint} holds a {loaded.label!r} model (no posterior)"
             )
+        if recalibration is None:
+            recalibration = (getattr(loaded, "meta", None) or {}).get("calibration", {}).get("factors")
         self._setup(
             loaded.net.vrnn,
             loaded.scalers,

@@ -817,6 +817,20 @@ row(
 )
 row(
     "flags",
+    "--calibration-seconds without --target-labels",
+    cli(fit.main, lambda c, t: [*SMOKE, "--calibration-seconds", "10", "--out", t / "r"]),
+    3,
+    "--calibration-seconds needs --target-labels",
+)
+row(
+    "flags",
+    "--calibration-seconds as long as the labelled seconds",
+    cli(fit.main, lambda c, t: [*SMOKE, "--target-labels", "10", "--calibration-seconds", "10", "--out", t / "r"]),
+    3,
+    "must be below --target-labels 10",
+)
+row(
+    "flags",
     "an unknown command",
     cli(dispatch.main, lambda c, t: ["fitt"]),
     2,

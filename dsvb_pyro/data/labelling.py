@@ -130,6 +130,23 @@ def select_diverse(
     return _keep(rec, bounds, picked)
 
 
+def held_out_tail(keep: np.ndarray, share: float) -> np.ndarray:
+    """[T] bool: the last `share` of the samples `keep` marks, in time order (none where share is 0)."""
+    idx = np.flatnonzero(keep)
+    n = int(round(share * len(idx)))
+    held = np.zeros_like(keep, dtype=bool)
+    if n > 0:
+        held[idx[-n:]] = True
+    return held
+
+
+def stretches(keep: np.ndarray, t: np.ndarray) -> list[tuple[float, float]]:
+    """The runs of `keep` [T] as (first, last) times of `t` [T], seconds rounded to the millisecond."""
+    starts = np.flatnonzero(keep & ~np.r_[False, keep[:-1]])
+    stops = np.flatnonzero(keep & ~np.r_[keep[1:], False])
+    return [(round(float(t[a]), 3), round(float(t[b]), 3)) for a, b in zip(starts, stops)]
+
+
 def with_target_labels(
     dataset: RobotDataset,
     scenario,
@@ -139,13 +156,17 @@ def with_target_labels(
     seed: int = 0,
     scores: dict[str, np.ndarray] | None = None,
     features: dict[str, np.ndarray] | None = None,
+    held_out_s: float = 0.0,
 ) -> RobotDataset:
     """A copy of `dataset` whose target configurations keep Train labels only in `seconds` of chosen segments.
 
     `scores` (``uncertain``, ``diverse``): per target configuration, a score per Train sample;
     `features` (``diverse``): per target configuration, features [T, F] per Train sample whose
     segment summaries say how alike two segments are.
-    The chosen stretches are recorded in ``meta["target_labels"]`` (seconds from the start).
+    `held_out_s`: of the chosen samples, the last ones in time, `held_out_s` seconds' worth, lose their
+    labels in the copy too: held out from training, to calibrate the model afterwards.
+    The chosen stretches are recorded in ``meta["target_labels"]`` (seconds from the start), the held-out
+    ones under ``"calibration"``.
     """
     scenario = get_scenario(scenario)
     if select not in SELECTIONS:
@@ -158,9 +179,11 @@ def with_target_labels(
         raise DataError(f"{select} label selection needs an uncertainty score per target Train sample")
     if select == "diverse" and not features:
         raise DataError("diverse label selection needs features per target Train sample")
+    if not (math.isfinite(held_out_s) and 0 <= held_out_s < seconds):
+        raise DataError(f"held-out label seconds must be in [0, {seconds:g}) of the {seconds:g} s; got {held_out_s}")
     rng = np.random.default_rng([seed, 2024])
     recordings = dict(dataset.recordings)
-    chosen = {}
+    chosen, held_out = {}, {}
     for cfg in scenario.target:
         rec = dataset.get(cfg, "Train")
         if select == "first":
@@ -176,12 +199,14 @@ def with_target_labels(
                 raise DataError(f"no label-selection features for target configuration {cfg!r}")
             else:
                 keep = select_diverse(rec, seconds, segment_s, scores[cfg], features[cfg])
+        t = rec.time - rec.time[0]
+        held = held_out_tail(keep, held_out_s / seconds)
+        if held.any():
+            held_out[cfg] = stretches(held, t)
+            keep = keep & ~held
         mask = rec.mask & keep[:, None]
         recordings[(cfg, "Train")] = replace(rec, x=np.where(mask, rec.x, np.nan), mask=mask)
-        t = rec.time - rec.time[0]
-        starts = np.flatnonzero(keep & ~np.r_[False, keep[:-1]])
-        stops = np.flatnonzero(keep & ~np.r_[keep[1:], False])
-        chosen[cfg] = [(round(float(t[a]), 3), round(float(t[b]), 3)) for a, b in zip(starts, stops)]
+        chosen[cfg] = stretches(keep, t)
     meta = dict(dataset.meta)
     meta["target_labels"] = {
         "seconds": float(seconds),
@@ -189,6 +214,8 @@ def with_target_labels(
         "segment_s": float(segment_s),
         "segments": chosen,
     }
+    if held_out:
+        meta["target_labels"].update(calibration_s=float(held_out_s), calibration=held_out)
     return RobotDataset(
         recordings=recordings,
         measurement_names=dataset.measurement_names,

@@ -9,7 +9,9 @@ the tip position of the constant-curvature arm (cm, in the base plane) is the
 state, the three measured pressures (kPa) are the measurements. Trials with
 ``load`` carry a tip payload: 25 % less bending for the same pressure and a
 slower response, a domain shift that the unlabelled data carry and the labels
-reveal. Sampled at about 12 Hz with 2 % timing jitter.
+reveal; ``payload`` scales that shift (1: the full payload, 0: loaded trials
+behave as free ones, 0.1: a small domain gap). Sampled at about 12 Hz with 2 %
+timing jitter.
 
 Used by the tests (data that no one tuned the package to) and by the worked
 example of docs/data.md ("Your own robot").
@@ -67,8 +69,17 @@ def _commands(rng, t: np.ndarray, pair: tuple[int, int], p_max: float) -> np.nda
     return cmd
 
 
-def simulate_trial(name: str, n_samples: int, seed: int) -> pd.DataFrame:
-    """One trial: ``free_12`` / ``load_23`` ... (`FREE`, `LOADED`); rows of time, 3 pressures, tip x/y."""
+def _toward_payload(free: float, loaded: float, payload: float) -> float:
+    """The loaded trials' value of a parameter, `payload` of the way from the free value to the full payload's
+    (written so that payload 0 and 1 give the end values exactly)."""
+    return (1.0 - payload) * free + payload * loaded
+
+
+def simulate_trial(name: str, n_samples: int, seed: int, payload: float = 1.0) -> pd.DataFrame:
+    """One trial: ``free_12`` / ``load_23`` ... (`FREE`, `LOADED`); rows of time, 3 pressures, tip x/y.
+    `payload` (>= 0) scales how much a loaded trial differs from a free one (1: the full payload)."""
+    if not (np.isfinite(payload) and payload >= 0):
+        raise ValueError(f"payload must be a finite number >= 0, got {payload}")
     kind, pair_name = name.split("_")
     if kind not in ("free", "load") or pair_name not in PAIRS:
         raise ValueError(f"unknown trial {name!r}; trials are {FREE + LOADED}")
@@ -76,11 +87,13 @@ def simulate_trial(name: str, n_samples: int, seed: int) -> pd.DataFrame:
     rng = np.random.default_rng([seed, list(PAIRS).index(pair_name), int(loaded)])
     dt = (1.0 / RATE_HZ) * (1.0 + 0.02 * rng.uniform(-1, 1, n_samples - 1))
     t = np.concatenate([[0.0], np.cumsum(dt)])
-    p_max = P_MAX_KPA * (0.9 if loaded else 1.0)  # the payload trials stay a little below the free trials' pressures
+    w = payload if loaded else 0.0
+    # the payload trials stay a little below the free trials' pressures
+    p_max = P_MAX_KPA * _toward_payload(1.0, 0.9, w)
     pressure = _lag(_commands(rng, t, PAIRS[pair_name], p_max), dt, tau=0.25)
-    gain = 0.022 * (0.75 if loaded else 1.0)  # curvature per kPa, 1/cm per 100 kPa scale
+    gain = 0.022 * _toward_payload(1.0, 0.75, w)  # curvature per kPa, 1/cm per 100 kPa scale
     drive = gain * pressure @ np.stack([np.cos(CHAMBER_ANGLES), np.sin(CHAMBER_ANGLES)], axis=1)  # [T, 2]
-    bend = _lag(drive, dt, tau=0.9 if loaded else 0.6)
+    bend = _lag(drive, dt, tau=_toward_payload(0.6, 0.9, w))
     theta = 2.2 * np.tanh(np.linalg.norm(bend, axis=1) / 2.2)  # bending angle, saturating (rad)
     phi = np.arctan2(bend[:, 1], bend[:, 0])
     r = ARM_LENGTH_CM * (1.0 - np.cos(theta)) / np.maximum(theta, 1e-9)
@@ -100,9 +113,10 @@ def simulate_trial(name: str, n_samples: int, seed: int) -> pd.DataFrame:
     )
 
 
-def toy_arm_frame(trials=FREE + LOADED, n_samples: int = 600, seed: int = 0) -> pd.DataFrame:
-    """A tidy table of `trials` (`n_samples` each, about 12 Hz), columns as in :data:`COLUMNS`."""
-    return pd.concat([simulate_trial(name, n_samples, seed) for name in trials], ignore_index=True)
+def toy_arm_frame(trials=FREE + LOADED, n_samples: int = 600, seed: int = 0, payload: float = 1.0) -> pd.DataFrame:
+    """A tidy table of `trials` (`n_samples` each, about 12 Hz), columns as in :data:`COLUMNS`; `payload` scales
+    the loaded trials' difference from the free ones (:func:`simulate_trial`)."""
+    return pd.concat([simulate_trial(name, n_samples, seed, payload) for name in trials], ignore_index=True)
 
 
 def columns_toml() -> str:

@@ -163,6 +163,35 @@ def fit_recalibration(
     return recal, held_out
 
 
+def held_out_std_factors(est, dataset: RobotDataset, held_out: dict, level: float = 0.9) -> tuple[dict, dict]:
+    """Per state group, the factor k of the predictive std at which the Gaussian interval mean +- z k std of
+    `level` (the mean path, as `predict` gives it) covers a share `level` of the labelled states of
+    `held_out`: {target configuration: [(first, last) seconds of its Train recording]}, labels that
+    training did not see. Returns ({group: k}, {group: labelled elements it rests on}); a group without a
+    labelled element there keeps k = 1."""
+    z = normal_quantile((1 + level) / 2)
+    need = {g: [] for g in est.state_groups}
+    for cfg, spans in held_out.items():
+        rec = dataset.get(cfg, "Train")
+        pred = est.predict(rec.y, full=True)
+        t = rec.time - rec.time[0]
+        inside = np.zeros(rec.length, dtype=bool)
+        for a, b in spans:
+            inside |= (t >= a - 1e-9) & (t <= b + 1e-9)
+        m = rec.mask & inside[:, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.abs(np.nan_to_num(rec.x) - pred.loc) / (z * pred.scale)
+        for g, idx in est.state_groups.items():
+            idx = list(idx)
+            need[g].append(ratio[:, idx][m[:, idx]])
+    factors, counts = {}, {}
+    for g, parts in need.items():
+        values = np.concatenate(parts) if parts else np.zeros(0)
+        counts[g] = int(values.size)
+        factors[g] = float(np.quantile(values, level)) if values.size else 1.0
+    return factors, counts
+
+
 def reliability_curve(samples, truth, mask, levels=RELIABILITY_LEVELS) -> np.ndarray:
     """Empirical coverage of the central interval at each nominal level."""
     return np.array([coverage(samples, truth, lv, mask) for lv in levels])

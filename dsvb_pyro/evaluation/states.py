@@ -90,15 +90,17 @@ def scores_against_labels(frame: pd.DataFrame, dataset, est, levels=(90.0,)) -> 
 
 def domain_coverage(est, data, level: float = 0.9, split: str = "Test") -> dict:
     """Share of the labelled states inside the `level` interval of `est`'s encoder Gaussian along the mean
-    path, per domain of its scenario and state group: ``{"source": {"force": 0.93, ...}, ...}``."""
+    path (its std times ``est.std_scale``: the calibrated one where the model was calibrated), per domain of
+    its scenario and state group: ``{"source": {"force": 0.93, ...}, ...}``."""
     out = {}
+    k = np.asarray(est.std_scale, dtype=np.float64)
     for domain, cfgs in (("source", est.scenario.source), ("target", est.scenario.target)):
         parts = []
         for cfg in cfgs:
             rec = data.get(cfg, split)
             pred = est.predict(rec.y)
             n = len(pred.loc)
-            parts.append((pred.loc, pred.scale, np.where(rec.mask[:n], rec.x[:n], 0.0), rec.mask[:n]))
+            parts.append((pred.loc, pred.scale * k, np.where(rec.mask[:n], rec.x[:n], 0.0), rec.mask[:n]))
         loc, scale, truth, mask = (np.concatenate(a) for a in zip(*parts))
         out[domain] = {
             g: gaussian_coverage(loc[:, list(idx)], scale[:, list(idx)], truth[:, list(idx)], level, mask[:, list(idx)])

@@ -58,6 +58,7 @@ def _prepared(data: str, scenario: int, preset_name: str, trust_pickle: bool | N
 #: stage (pretrain_labels=False) is the run of the preset without them.
 _LABEL_AND_SECOND_STAGE = (
     "target_label_s",
+    "calibration_s",
     "label_select",
     "label_segment_s",
     "labelled_share",

@@ -55,3 +55,8 @@ class DANNPlan:
     @torch.no_grad()
     def predict(self, y: torch.Tensor) -> torch.Tensor:
         return self.net(y.to(self.device))
+
+    @torch.no_grad()
+    def hidden(self, y: torch.Tensor) -> torch.Tensor:
+        """The regressor's recurrent states [B, T, H], what its domain classifier reads."""
+        return self.net.regressor.rnn(y.to(self.device))[0]

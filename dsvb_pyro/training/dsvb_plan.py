@@ -126,3 +126,8 @@ class DSVBPlan:
 
     def predict(self, y: torch.Tensor) -> torch.Tensor:
         return self.net.posterior_mean(y.to(self.device))["loc"]
+
+    @torch.no_grad()
+    def hidden(self, y: torch.Tensor) -> torch.Tensor:
+        """The filter's memory states h_n [B, T, H] along the test-time mean path."""
+        return self.net.vrnn.filter(y.to(self.device), sample=False)[3]

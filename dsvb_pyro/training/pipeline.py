@@ -79,7 +79,10 @@ def prepare(
     prep = Prepared(dataset, scenario, preset, scalers, None, None)
     if t.target_label_s > 0 and t.label_select not in ACTIVE_LABEL_SELECTIONS:  # active ones: chosen by a trained model
         return label_target(
-            prep, with_target_labels(dataset, scenario, t.target_label_s, t.label_select, t.label_segment_s)
+            prep,
+            with_target_labels(
+                dataset, scenario, t.target_label_s, t.label_select, t.label_segment_s, held_out_s=t.calibration_s
+            ),
         )
     return _with_windows(prep, dataset, label_target=False)
 

@@ -41,3 +41,8 @@ class RegressorPlan:
     @torch.no_grad()
     def predict(self, y: torch.Tensor) -> torch.Tensor:
         return self.net(y.to(self.device))
+
+    @torch.no_grad()
+    def hidden(self, y: torch.Tensor) -> torch.Tensor:
+        """The recurrent states [B, T, H] the head reads the states from."""
+        return self.net.rnn(y.to(self.device))[0]

@@ -116,14 +116,23 @@ def run(args, say=print) -> AdaptResult:
     t = est.preset.train
     base = prepare(dataset, scenario, with_overrides(est.preset, train={"target_label_s": 0.0}), scalers=est.scalers)
     prep = base
+    held_out = getattr(args, "calibration_seconds", None) or 0.0
+    if held_out and not (args.target_labels and held_out < args.target_labels):
+        raise DataError(
+            f"--calibration-seconds {held_out:g} needs --target-labels above it: the held-out seconds are a part of "
+            "the labelled ones"
+        )
     if args.target_labels:
         preset = with_overrides(
-            est.preset, train={"target_label_s": args.target_labels, "label_select": args.label_select}
+            est.preset,
+            train={"target_label_s": args.target_labels, "label_select": args.label_select, "calibration_s": held_out},
         )
         if args.label_select in ACTIVE_LABEL_SELECTIONS:
             prep = est.label_by_posterior(base, preset)  # the saved model's posterior chooses the seconds
         else:
-            labelled = with_target_labels(dataset, scenario, args.target_labels, args.label_select, t.label_segment_s)
+            labelled = with_target_labels(
+                dataset, scenario, args.target_labels, args.label_select, t.label_segment_s, held_out_s=held_out
+            )
             prep = dataclasses.replace(label_target(base, labelled), preset=preset)
     joint = args.epochs or max(1, round(JOINT_SHARE * planned_epochs(t, prep.windows.n_source)))
     say(f"model: {model_dir} ({label}); source {'+'.join(scenario.source)} from {source_path}")
@@ -161,6 +170,13 @@ def run(args, say=print) -> AdaptResult:
             adapted_from=str(model_dir),
             columns=new.meta.get("column_mapping"),
         )
+        calibration = (prep.target_labels or {}).get("calibration")
+        if calibration and est.has_posterior:
+            cal = est.calibrate(dataset, calibration)
+            say(
+                "std calibrated on the held-out labelled seconds, factor "
+                + ", ".join(f"{g} {k:.2f} ({cal['labelled'][g]} labels)" for g, k in cal["factors"].items())
+            )
         metrics = est.evaluate()
         est.save(mdir)
         write_json(mdir / "metrics.json", {**metrics, "cost": est.meta["cost"]})

@@ -50,6 +50,7 @@ class FitResult:
     out: Path
     wall_s: float
     models: list = field(default_factory=list)
+    gaps: dict = field(default_factory=dict)  # label -> Estimator.domain_gap() (None where not measured)
 
 
 def warn(message: str) -> None:
@@ -83,6 +84,17 @@ def train_overrides(args) -> dict:
             over["labelled_share"] = args.labelled_share
         if args.labels_after_pretraining:
             over["pretrain_labels"] = False
+        if getattr(args, "calibration_seconds", None):
+            if not args.calibration_seconds < args.target_labels:
+                raise DataError(
+                    f"--calibration-seconds {args.calibration_seconds:g} must be below --target-labels "
+                    f"{args.target_labels:g}: the held-out seconds are a part of the labelled ones"
+                )
+            over["calibration_s"] = args.calibration_seconds
+    elif getattr(args, "calibration_seconds", None):
+        raise DataError(
+            "--calibration-seconds needs --target-labels: the calibration holds out a part of the labelled seconds"
+        )
     elif args.labelled_share:
         raise DataError(
             "--labelled-share needs --target-labels: without labelled target seconds there is nothing to share"
@@ -217,14 +229,19 @@ def run(args, say=print) -> FitResult:
                     if t.pretrain_labels
                     else " (chosen after the zero-shot first stage of dsvb+-ft)"
                 )
+            held = (
+                f", the last {t.calibration_s:g} s of them held out from training to calibrate the intervals"
+                if t.calibration_s
+                else ""
+            )
             say(
                 f"target labels: {t.target_label_s:g} s of each target configuration's Train split, "
-                f"{t.label_select}{when}; the rest unlabelled"
+                f"{t.label_select}{when}{held}; the rest unlabelled"
             )
         ranges = outside_ranges(dataset, scenario, prep.scalers)
         for line in range_warnings(ranges, clip=prep.scalers.x.clip):
             warn(line)
-        results, summary = {}, {}
+        results, summary, gaps = {}, {}, {}
         for model, label in zip(estimators, labels):
             mdir = out / label
             model.fit_prepared(
@@ -243,8 +260,9 @@ def run(args, say=print) -> FitResult:
                 sampling_interval_s=interval,
             )
             metrics = model.evaluate()
+            gaps[model.label] = _domain_gap(model, warn)
             model.save(mdir)
-            write_json(mdir / "metrics.json", {**metrics, "cost": model.meta["cost"]})
+            write_json(mdir / "metrics.json", {**metrics, "cost": model.meta["cost"], "domain_gap": gaps[model.label]})
             folder.record(*_method_files(mdir))
             results[model.label] = metrics
             summary[model.label] = {"dir": str(mdir), **model.meta}
@@ -253,6 +271,12 @@ def run(args, say=print) -> FitResult:
                 f"{model.label}: trained in {cost['train_s']:.0f} s "
                 f"({cost['steps']} steps, {model.meta['epochs_completed']} epochs)"
             )
+            cal = model.meta.get("calibration")
+            if cal:
+                say(
+                    f"{model.label}: std calibrated on the held-out labelled seconds, factor "
+                    + ", ".join(f"{g} {k:.2f} ({cal['labelled'][g]} labels)" for g, k in cal["factors"].items())
+                )
         notes = metric_notes(results, dataset, scenario)
         config = {
             "version": __version__,
@@ -281,7 +305,18 @@ def run(args, say=print) -> FitResult:
         out,
         time.perf_counter() - t0,
         [s["dir"] + "/model.pt" for s in summary.values()],
+        gaps,
     )
+
+
+def _domain_gap(model, warn) -> dict | None:
+    """The model's domain gap (``Estimator.domain_gap``), None with a warning where the data have too little
+    of a split to measure it."""
+    try:
+        return model.domain_gap()
+    except DataError as exc:
+        warn(f"{model.label}: domain gap not measured: {exc}")
+        return None
 
 
 def _method_files(mdir: Path) -> list[Path]:

@@ -1,0 +1,84 @@
+"""Intervals calibrated on labelled target seconds held out from training (``--calibration-seconds``)."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from dsvb_pyro import fit, predict, read_table
+from dsvb_pyro.data.io import load_dataset
+from dsvb_pyro.data.labelling import with_target_labels
+from dsvb_pyro.data.scenarios import custom_scenario
+from dsvb_pyro.data.schema import DataError
+from dsvb_pyro.data.toy_arm import FREE, LOADED, columns_toml, toy_arm_frame
+from dsvb_pyro.estimator import Estimator, Prediction
+from dsvb_pyro.evaluation.calibration import held_out_std_factors
+
+
+@pytest.fixture(scope="module")
+def arm(tmp_path_factory):
+    d = tmp_path_factory.mktemp("arm")
+    toy_arm_frame(n_samples=600, seed=0).to_csv(d / "arm.csv", index=False)
+    (d / "arm.toml").write_text(columns_toml())
+    return read_table(d / "arm.csv", d / "arm.toml")
+
+
+def test_the_held_out_seconds_are_the_last_of_the_labelled_ones_and_lose_their_labels(arm):
+    sc = custom_scenario(FREE, LOADED)
+    out = with_target_labels(arm, sc, 30.0, "first", held_out_s=10.0)
+    meta = out.meta["target_labels"]
+    for cfg in LOADED:
+        rec, full = out.get(cfg, "Train"), arm.get(cfg, "Train")
+        t = full.time - full.time[0]
+        train_until = t[rec.mask.any(axis=1)].max()
+        ((first, last),) = meta["calibration"][cfg]
+        assert 19.0 < train_until < first <= 20.5 and 29.0 < last < 30.0
+        assert not rec.mask[(t >= first) & (t <= last)].any()  # no held-out label reaches training
+        assert np.isnan(rec.x[(t >= first) & (t <= last)]).all()
+    assert meta["calibration_s"] == 10.0
+    with pytest.raises(DataError, match="held-out"):
+        with_target_labels(arm, sc, 10.0, "first", held_out_s=10.0)
+
+
+class _Noisy:
+    """A stand-in model whose mean misses the truth by N(0, 2^2) and says std 1: the factor must be 2."""
+
+    state_groups = {"tip": (0, 1)}
+
+    def __init__(self, data):
+        self.data, self.rng = data, np.random.default_rng(0)
+
+    def predict(self, y, full=True):
+        rec = next(r for r in self.data.recordings.values() if r.y is y)
+        return Prediction(rec.x + 2.0 * self.rng.standard_normal(rec.x.shape), np.ones_like(rec.x))
+
+
+def test_the_factor_is_what_makes_the_held_out_intervals_cover_90_percent(arm):
+    held = {cfg: [(0.0, 40.0)] for cfg in LOADED}
+    factors, counts = held_out_std_factors(_Noisy(arm), arm, held, level=0.9)
+    recs = [arm.get(c, "Train") for c in LOADED]
+    assert counts["tip"] == sum(2 * int((r.time - r.time[0] <= 40.0).sum()) for r in recs)
+    assert factors["tip"] == pytest.approx(2.0, rel=0.08)
+
+
+def test_fit_calibrates_dsvb_and_predict_uses_it(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    argv = ["--preset", "smoke", "--method", "dsvb+-ft", "--target-labels", "30", "--no-progress"]
+    assert fit.main([*argv, "--calibration-seconds", "10", "--out", "cal"]) == 0
+    assert "std calibrated on the held-out labelled seconds" in capsys.readouterr().out
+    model = tmp_path / "cal" / "dsvb+-gru-ft"
+    est = Estimator.load(model)
+    cal = est.meta["calibration"]
+    assert set(cal["factors"]) == {"force", "markers"} and min(cal["labelled"].values()) > 0
+    k = est.std_scale
+    assert np.allclose(k[list(est.state_groups["force"])], cal["factors"]["force"])
+    # predict's table: the model's std times the factor
+    data = json.loads((tmp_path / "cal" / "config.json").read_text())["data"]
+    assert predict.main(["--model", str(model), "--data", data, "--out", "states.csv"]) == 0
+    table = pd.read_csv("states.csv")
+    cfg = table["configuration"][0]
+    raw = est.predict(load_dataset(data).get(cfg, "Train").y, full=True)
+    first = table[(table["configuration"] == cfg) & (table["split"] == "Train")]
+    name = est.state_names[0]
+    assert np.allclose(first[f"{name}_std"].to_numpy()[:50], raw.scale[:50, 0] * k[0], rtol=1e-5)
