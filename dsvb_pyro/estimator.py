@@ -245,6 +245,14 @@ class Estimator:
         self._check_fitted()
         if not self.has_posterior:
             raise DataError(f"{self.label} gives a point estimate, no std to calibrate; use a DSVB method")
+        for what, have, want in (
+            ("measurements", dataset.measurement_names, self.measurement_names),
+            ("states", dataset.state_names, self.state_names),
+        ):
+            if tuple(have) != tuple(want):
+                raise DataError(
+                    f"calibrate: the data's {what} ({', '.join(have)}) are not the model's ({', '.join(want)})"
+                )
         factors, counts = held_out_std_factors(self, dataset, held_out, level)
         k = np.ones(len(self.state_names))
         for g, idx in self.state_groups.items():

@@ -1504,6 +1504,37 @@ row(
 )
 row(
     "API",
+    "calibrate a point-estimate model",
+    api(lambda c, t: _est().load(c["run"] / "gru").calibrate(c["ds"], {"osc_rand_30": [(0.0, 10.0)]})),
+    "DataError",
+    "point estimate",
+    "no std to calibrate",
+)
+row(
+    "API",
+    "calibrate on seconds without a label",
+    api(
+        lambda c, t: (
+            _est()
+            .load(c["run"] / "dsvb+-gru")
+            .calibrate(
+                __import__("dsvb_pyro").read_table(c["root"] / "ok.csv", c["root"] / "ok.toml"), {"c": [(-5, -1)]}
+            )
+        )
+    ),
+    "DataError",
+    "no labelled state in the held-out seconds",
+)
+row(
+    "API",
+    "calibrate on data of other states",
+    api(lambda c, t: _est().load(c["run"] / "dsvb+-gru").calibrate(c["ds"], {"osc_rand_30": [(0.0, 10.0)]})),
+    "DataError",
+    "the data's measurements",
+    "are not the model's",
+)
+row(
+    "API",
     "read_table of a file that does not exist",
     api(lambda c, t: __import__("dsvb_pyro").read_table(t / "no.csv")),
     "DataError",

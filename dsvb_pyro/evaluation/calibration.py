@@ -184,6 +184,11 @@ def held_out_std_factors(est, dataset: RobotDataset, held_out: dict, level: floa
         for g, idx in est.state_groups.items():
             idx = list(idx)
             need[g].append(ratio[:, idx][m[:, idx]])
+    if not any(p.size for parts in need.values() for p in parts):
+        raise DataError(
+            f"calibration: no labelled state in the held-out seconds ({', '.join(held_out) or 'none given'}): "
+            "nothing to calibrate on"
+        )
     factors, counts = {}, {}
     for g, parts in need.items():
         values = np.concatenate(parts) if parts else np.zeros(0)
