@@ -432,7 +432,7 @@ class Estimator:
 
     def domain_gap(self, dataset: RobotDataset | None = None, seed: int = 0) -> dict:
         """How far apart the source and target look to this model: the balanced accuracy on the Test
-        split of a linear probe that tells target windows from source ones by the model's recurrent
+        split of a small classifier that tells target windows from source ones by the model's recurrent
         states (``evaluation.domain_gap``; 0.5: alike, 1: every window told apart). Returns
         ``{"accuracy", "train_windows", "test_windows"}``."""
         self._check_fitted()

@@ -197,6 +197,13 @@ def held_out_std_factors(est, dataset: RobotDataset, held_out: dict, level: floa
     return factors, counts
 
 
+def calibration_line(calibration: dict) -> str:
+    """What a command says of an ``Estimator.calibrate`` result: each group's factor and its labels."""
+    return "std calibrated on the held-out labelled seconds, factor " + ", ".join(
+        f"{g} {k:.2f} ({calibration['labelled'][g]} labels)" for g, k in calibration["factors"].items()
+    )
+
+
 def reliability_curve(samples, truth, mask, levels=RELIABILITY_LEVELS) -> np.ndarray:
     """Empirical coverage of the central interval at each nominal level."""
     return np.array([coverage(samples, truth, lv, mask) for lv in levels])

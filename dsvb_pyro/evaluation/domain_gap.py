@@ -2,11 +2,13 @@
 
 A small classifier (one hidden layer) learns, on the Train split's windows, to tell the target windows
 from the source ones by the model's recurrent states (their mean and std over each window); its balanced
-accuracy on the Test split's windows is the measure. 0.5: the two domains look alike to the model, so
-what it learned on the source carries over as it is; near 1: it tells every target window from the
-source ones, and its states on the target are extrapolation. The probe is trained on windows the model
-may have seen (the target's unlabelled Train windows are in every DSVB batch) and scored on windows of
-the Test split that neither saw.
+accuracy on the Test split's windows is the measure. 0.5: the target's measurements look to the model
+like the source's, and zero-shot alignment has nothing to align (an error that remains on the target is
+a different mapping from same-looking measurements, which only target labels show); near 1: the model
+tells every target window from the source ones, and its estimates there are extrapolation. It does not
+say how large the target error is (docs/model.md). The probe is trained on windows the model may have
+seen (the target's unlabelled Train windows are in every DSVB batch) and scored on windows of the Test
+split that neither saw.
 """
 
 from __future__ import annotations

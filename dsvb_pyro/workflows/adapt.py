@@ -21,6 +21,7 @@ from ..data.labelling import with_target_labels
 from ..data.scenarios import custom_scenario
 from ..data.schema import DataError, RobotDataset
 from ..estimator import Estimator
+from ..evaluation.calibration import calibration_line
 from ..evaluation.checkpoint import find_model, resolve_dataset
 from ..files.atomic import write_json
 from ..runs import fingerprint
@@ -172,11 +173,7 @@ def run(args, say=print) -> AdaptResult:
         )
         calibration = (prep.target_labels or {}).get("calibration")
         if calibration and est.has_posterior:
-            cal = est.calibrate(dataset, calibration)
-            say(
-                "std calibrated on the held-out labelled seconds, factor "
-                + ", ".join(f"{g} {k:.2f} ({cal['labelled'][g]} labels)" for g, k in cal["factors"].items())
-            )
+            say(calibration_line(est.calibrate(dataset, calibration)))
         metrics = est.evaluate()
         est.save(mdir)
         write_json(mdir / "metrics.json", {**metrics, "cost": est.meta["cost"]})

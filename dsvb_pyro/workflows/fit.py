@@ -20,6 +20,7 @@ from ..cli.options import load_data, sampling_warnings, scenario_from, thread_pl
 from ..config import ACTIVE_LABEL_SELECTIONS, get_preset, to_dict, with_overrides
 from ..data.schema import DataError
 from ..estimator import Estimator
+from ..evaluation.calibration import calibration_line
 from ..evaluation.point import metric_key, outside_ranges, range_warnings
 from ..files.atomic import write_json
 from ..methods import fit_label
@@ -271,12 +272,8 @@ def run(args, say=print) -> FitResult:
                 f"{model.label}: trained in {cost['train_s']:.0f} s "
                 f"({cost['steps']} steps, {model.meta['epochs_completed']} epochs)"
             )
-            cal = model.meta.get("calibration")
-            if cal:
-                say(
-                    f"{model.label}: std calibrated on the held-out labelled seconds, factor "
-                    + ", ".join(f"{g} {k:.2f} ({cal['labelled'][g]} labels)" for g, k in cal["factors"].items())
-                )
+            if model.meta.get("calibration"):
+                say(f"{model.label}: {calibration_line(model.meta['calibration'])}")
         notes = metric_notes(results, dataset, scenario)
         config = {
             "version": __version__,
