@@ -869,3 +869,24 @@ def test_time_to_model_lever_and_stability_benchmarks_run_on_the_smoke_preset(tm
     assert list(table["path"]) == ["fused", "fused", "plain"] * 2
     assert np.isfinite(table[["source", "target"]].to_numpy()).all()
     assert re.search(r"spread dsvb\+/gru: seeds source \d+\.\d\d target \d+\.\d\d; rounding source", out), out
+
+
+def test_small_gap_benchmark_appends_a_row_per_run_resumes_and_sums_up_the_rows(tmp_path, capsys):
+    """benchmarks/small_gap.py: one CSV row per method and seed, a second call runs nothing, and its summary
+    is the oracle gap and DSVB+'s paired ratios to the GRU computed from those rows."""
+    sg = _benchmark("small_gap")
+    rows = tmp_path / "rows.csv"
+    argv = ["--preset", "smoke", "--threads", "1", "--seeds", "0", "1", "--csv", str(rows)]
+    sg.main(argv)
+    out = capsys.readouterr().out
+    table = pd.read_csv(rows)
+    assert sorted(zip(table["method"], table["seed"])) == sorted(
+        (m, s) for m in ("gru", "oracle-gru", "dsvb+") for s in (0, 1)
+    )
+    assert ((table["domain_gap"] >= 0) & (table["domain_gap"] <= 1)).all()
+    sg.main(argv)
+    again = capsys.readouterr().out
+    assert len(pd.read_csv(rows)) == 6 and " seed 0: " not in again  # nothing trained twice
+    gap = (table.set_index(["method", "seed"])["target"]).unstack(0)
+    ratio = float(np.exp(np.mean(np.log(gap["dsvb+"] / gap["gru"]))))
+    assert f"target {ratio:.2f}x [" in again and "oracle gap: gru target / oracle target" in out
