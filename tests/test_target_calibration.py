@@ -82,3 +82,12 @@ def test_fit_calibrates_dsvb_and_predict_uses_it(tmp_path, monkeypatch, capsys):
     first = table[(table["configuration"] == cfg) & (table["split"] == "Train")]
     name = est.state_names[0]
     assert np.allclose(first[f"{name}_std"].to_numpy()[:50], raw.scale[:50, 0] * k[0], rtol=1e-5)
+
+
+def test_recorded_stretches_give_back_exactly_the_samples_they_were_made_of():
+    from dsvb_pyro.data.labelling import in_stretches, stretches
+
+    rng = np.random.default_rng(0)
+    t = np.round(np.cumsum(np.r_[0.0, (1 / 12) * (1 + 0.02 * rng.uniform(-1, 1, 599))]), 4)  # 12 Hz, jittered
+    for keep in ((t >= 20) & (t < 30), (t < 5) | ((t > 31.3) & (t < 40.7))):
+        assert (in_stretches(t, stretches(keep, t)) == keep).all()

@@ -147,6 +147,15 @@ def stretches(keep: np.ndarray, t: np.ndarray) -> list[tuple[float, float]]:
     return [(round(float(t[a]), 3), round(float(t[b]), 3)) for a, b in zip(starts, stops)]
 
 
+def in_stretches(t: np.ndarray, spans) -> np.ndarray:
+    """[T] bool: the samples of `t` [T] inside the (first, last) stretches of :func:`stretches`, whose times
+    are rounded to the millisecond: a sample within half a millisecond of an end is inside."""
+    inside = np.zeros(len(t), dtype=bool)
+    for a, b in spans:
+        inside |= (t >= a - 5e-4) & (t <= b + 5e-4)
+    return inside
+
+
 def with_target_labels(
     dataset: RobotDataset,
     scenario,

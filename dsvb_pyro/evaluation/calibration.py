@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from ..data.labelling import in_stretches
 from ..data.schema import DataError, RobotDataset
 from ..data.windows import build_windows, validation_split
 from .predictive import net_device, series_posterior
@@ -174,11 +175,7 @@ def held_out_std_factors(est, dataset: RobotDataset, held_out: dict, level: floa
     for cfg, spans in held_out.items():
         rec = dataset.get(cfg, "Train")
         pred = est.predict(rec.y, full=True)
-        t = rec.time - rec.time[0]
-        inside = np.zeros(rec.length, dtype=bool)
-        for a, b in spans:
-            inside |= (t >= a - 1e-9) & (t <= b + 1e-9)
-        m = rec.mask & inside[:, None]
+        m = rec.mask & in_stretches(rec.time - rec.time[0], spans)[:, None]
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.abs(np.nan_to_num(rec.x) - pred.loc) / (z * pred.scale)
         for g, idx in est.state_groups.items():
