@@ -117,7 +117,7 @@ def run(args, say=print) -> AdaptResult:
     t = est.preset.train
     base = prepare(dataset, scenario, with_overrides(est.preset, train={"target_label_s": 0.0}), scalers=est.scalers)
     prep = base
-    held_out = getattr(args, "calibration_seconds", None) or 0.0
+    held_out = args.calibration_seconds or 0.0
     if held_out and not (args.target_labels and held_out < args.target_labels):
         raise DataError(
             f"--calibration-seconds {held_out:g} needs --target-labels above it: the held-out seconds are a part of "

@@ -85,14 +85,14 @@ def train_overrides(args) -> dict:
             over["labelled_share"] = args.labelled_share
         if args.labels_after_pretraining:
             over["pretrain_labels"] = False
-        if getattr(args, "calibration_seconds", None):
+        if args.calibration_seconds:
             if not args.calibration_seconds < args.target_labels:
                 raise DataError(
                     f"--calibration-seconds {args.calibration_seconds:g} must be below --target-labels "
                     f"{args.target_labels:g}: the held-out seconds are a part of the labelled ones"
                 )
             over["calibration_s"] = args.calibration_seconds
-    elif getattr(args, "calibration_seconds", None):
+    elif args.calibration_seconds:
         raise DataError(
             "--calibration-seconds needs --target-labels: the calibration holds out a part of the labelled seconds"
         )
