@@ -43,6 +43,11 @@ def spread(values: list[float]) -> float:
     return (max(values) - min(values)) / (sum(values) / len(values))
 
 
+def preset_label(a) -> str:
+    """The preset and the --set settings the runs trained with, as the grid writes them (fast+name=value)."""
+    return "+".join([a.preset, *sorted(a.set)])
+
+
 def run_one(label, method, over, prep, seed, threads, fused, a) -> dict:
     torch.set_num_threads(threads)
     r = train(method, over, prep, seed, a.device, fused=fused)
@@ -59,7 +64,7 @@ def run_one(label, method, over, prep, seed, threads, fused, a) -> dict:
             w = csv.DictWriter(f, fieldnames=fields + ["preset", "date"], extrasaction="ignore")
             if new:
                 w.writeheader()
-            w.writerow({**r, "preset": a.preset, "date": time.strftime("%Y-%m-%d")})
+            w.writerow({**r, "preset": preset_label(a), "date": time.strftime("%Y-%m-%d")})
     return r
 
 
@@ -75,8 +80,9 @@ def main(argv=None) -> None:
     native_loops()  # built (announced) or loaded before any timing
     prep, where = prepare_run(a)
     print(
-        f"machine: {_cpu()}, {os.cpu_count()} cores, torch {torch.__version__}; data: {where}; preset {a.preset}; "
-        f"seeds {' '.join(map(str, seeds))} at {threads} threads, seed 0 also at 1 thread and on the plain path",
+        f"machine: {_cpu()}, {os.cpu_count()} cores, torch {torch.__version__}; data: {where}; preset "
+        f"{preset_label(a)}; seeds {' '.join(map(str, seeds))} at {threads} threads, seed 0 also at 1 thread "
+        "and on the plain path",
         flush=True,
     )
     spreads = {}

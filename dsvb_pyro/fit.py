@@ -140,6 +140,13 @@ def build_parser() -> argparse.ArgumentParser:
         "cosine, from the full step size down towards 0 (docs/model.md)",
     )
     p.add_argument(
+        "--average-last",
+        type=float_range(0.0, 1.0, lo_open=True),
+        metavar="SHARE",
+        help="end each training stage at the average of its last SHARE of epochs' weights, in (0, 1] "
+        "(default: the last weights; not with --val-share, which keeps the best)",
+    )
+    p.add_argument(
         "--decoder-without-memory",
         action="store_true",
         help="DSVB's decoder sees the state only, p(y_n | x_n), not the paper's p(y_n | x_n, h_n) (docs/model.md)",

@@ -852,7 +852,8 @@ def test_test_time_rule_probe_reads_the_encoder_as_the_package_does_and_the_prio
 
 def test_time_to_model_lever_and_stability_benchmarks_run_on_the_smoke_preset(tmp_path, capsys):
     """benchmarks/time_to_model.py --lever trains DSVB+ once more with the lever and compares it with DSVB+;
-    benchmarks/stability.py trains each seed and two roundings of seed 0 per method, one CSV row each."""
+    benchmarks/stability.py trains each seed and two roundings of seed 0 per method, one CSV row each, its
+    preset column naming the --set settings."""
     ttm = _benchmark("time_to_model")
     ttm.main(["--preset", "smoke", "--threads", "1", "--lever", "adv_every=2,disc_hidden=8"])
     out = capsys.readouterr().out
@@ -861,9 +862,12 @@ def test_time_to_model_lever_and_stability_benchmarks_run_on_the_smoke_preset(tm
     st = _benchmark("stability")
     assert st.spread([1.0, 1.0]) == 0.0 and st.spread([1.0, 3.0]) == pytest.approx(1.0)
     rows = tmp_path / "rows.csv"
-    st.main(["--preset", "smoke", "--threads", "1", "--seeds", "0", "1", "--csv", str(rows)])
+    st.main(
+        ["--preset", "smoke", "--threads", "1", "--seeds", "0", "1", "--set", "average_last=0.5", "--csv", str(rows)]
+    )
     out = capsys.readouterr().out
     table = pd.read_csv(rows)
+    assert set(table["preset"]) == {"smoke+average_last=0.5"}  # the settings the rows trained with
     # per method: seeds 0 and 1 on the fused path, then seed 0 on the plain path (1 thread: no second count)
     assert list(table["method"]) == ["gru"] * 3 + ["dsvb+"] * 3
     assert list(table["path"]) == ["fused", "fused", "plain"] * 2

@@ -817,6 +817,13 @@ row(
 )
 row(
     "flags",
+    "--average-last with --val-share",
+    cli(fit.main, lambda c, t: [*SMOKE, "--average-last", "0.2", "--val-share", "0.1", "--out", t / "r"]),
+    3,
+    "--average-last and --val-share both choose the final weights",
+)
+row(
+    "flags",
     "--calibration-seconds without --target-labels",
     cli(fit.main, lambda c, t: [*SMOKE, "--calibration-seconds", "10", "--out", t / "r"]),
     3,

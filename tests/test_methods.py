@@ -53,7 +53,7 @@ def test_fit_names_its_run_folders_by_label_and_refuses_one_model_twice(tmp_path
     assert "names one model twice (dsvb+-gru, dsvb+-gru)" in capsys.readouterr().err
 
 
-def test_fit_label_scale_and_lr_schedule_reach_the_saved_model(tmp_path):
+def test_fit_label_scale_lr_schedule_and_average_last_reach_the_saved_model(tmp_path):
     from dsvb_pyro import fit
 
     out = tmp_path / "run"
@@ -73,13 +73,15 @@ def test_fit_label_scale_and_lr_schedule_reach_the_saved_model(tmp_path):
                 "0.2",
                 "--lr-schedule",
                 "cosine",
+                "--average-last",
+                "0.5",
             ]
         )
         == 0
     )
     loaded = Estimator.load(out / "dsvb-gru")
     assert loaded.preset.train.label_scale == 0.2 and loaded.net.label_scale == 0.2
-    assert loaded.preset.train.lr_schedule == "cosine"
+    assert loaded.preset.train.lr_schedule == "cosine" and loaded.preset.train.average_last == 0.5
 
 
 def test_fit_labels_after_pretraining_for_the_adapted_dsvb_only(tmp_path, capsys):

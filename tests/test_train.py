@@ -415,3 +415,67 @@ def test_a_second_stage_trains_exactly_its_own_epochs(smoke):
     )
     est.fit_prepared(prepare(smoke.dataset, smoke.scenario, est.settings(smoke.preset)), progress=False)
     assert len(est.fit_state.history) == 1  # the fine-tuning stage alone is the last fit_state
+
+
+def _counting(smoke):
+    """A method whose one weight is the number of steps taken (one step per epoch: the batch holds every window),
+    and its training windows."""
+
+    class Counting:
+        name = "gru"
+
+        def __init__(self):
+            self.w = torch.nn.Linear(1, 1)
+            torch.nn.init.zeros_(self.w.bias)
+            self.modules, self.optimizers = {"net": self.w}, {}
+
+        def train_step(self, b):
+            with torch.no_grad():
+                self.w.bias += 1.0
+            return {"loss": 0.0}
+
+    train = smoke.windows.subset(np.flatnonzero(smoke.windows.domain == 1))
+    return Counting(), train
+
+
+@pytest.mark.parametrize("share, expected", [(0.0, 10.0), (0.3, 9.0), (1.0, 5.5), (0.01, 10.0)])
+def test_average_last_ends_at_the_mean_of_the_last_epochs_weights(smoke, share, expected):
+    """After epoch e the weight is e: averaging the last 30 % of 10 epochs ends at mean(8, 9, 10) = 9, all of
+    them at 5.5, a share below one epoch at the last weights, and 0 (off) at the last weights too."""
+    from dsvb_pyro.config import TrainConfig
+    from dsvb_pyro.training.loop import fit
+
+    m, train = _counting(smoke)
+    state = fit(m, train, TrainConfig(epochs=10, batch_size=len(train), average_last=share), progress=False)
+    assert float(m.w.bias.detach()) == pytest.approx(expected)
+    assert state.n_averaged == (0 if share == 0 else max(1, round(share * 10)))
+
+
+def test_average_last_resumed_mid_run_equals_uninterrupted(smoke, tmp_path, monkeypatch):
+    """The running mean is in the checkpoint: a run killed inside the averaged epochs ends at the same weights."""
+    train = {"epochs": 4, "average_last": 0.5}
+    full = Estimator("gru", seed=1, train=train).fit_prepared(smoke, out_dir=tmp_path / "full", progress=False)
+    plain = Estimator("gru", seed=1, train={"epochs": 4}).fit_prepared(smoke, progress=False)
+    n_batches = full.fit_state.history[0]["steps"]
+    _interrupted(
+        monkeypatch,
+        RegressorPlan,
+        3 * n_batches + 1,  # in the fourth epoch, after the third (averaged) one's checkpoint
+        lambda: Estimator("gru", seed=1, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False),
+    )
+    assert load_checkpoint(tmp_path / "cut" / "checkpoint.pt")["state"]["n_averaged"] == 1
+    resumed = Estimator("gru", seed=1, train=train).fit_prepared(
+        smoke, out_dir=tmp_path / "cut", resume=True, progress=False
+    )
+    a, b, c = _params(full), _params(resumed), _params(plain)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert any(not torch.equal(a[k], c[k]) for k in a)  # the average is not the last weights
+
+
+def test_average_last_with_validation_or_out_of_range_is_refused():
+    from dsvb_pyro.config import ConfigError, TrainConfig
+
+    with pytest.raises(ConfigError, match="average_last and val_share both choose the final weights"):
+        TrainConfig(average_last=0.2, val_share=0.1)
+    with pytest.raises(ConfigError, match=r"average_last must be a share of the epochs in \[0, 1\], got 1.5"):
+        TrainConfig(average_last=1.5)

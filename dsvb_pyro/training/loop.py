@@ -50,6 +50,8 @@ class FitState:
     best_epoch: int = -1
     best_weights: dict | None = None
     stale: int = 0
+    averaged: dict | None = None  # running mean of the end-of-epoch weights (average_last)
+    n_averaged: int = 0
 
 
 @torch.no_grad()
@@ -86,6 +88,27 @@ def planned_epochs(train_cfg: TrainConfig, n_source: int) -> int:
     method, so DSVB (half of each batch target) and the GRU train the same epochs, as they do on the
     default data."""
     return max(train_cfg.epochs, math.ceil(train_cfg.min_source_batches / source_batches(train_cfg, n_source)))
+
+
+def averaged_epochs(train_cfg: TrainConfig, epochs: int) -> int:
+    """How many of a stage's `epochs` last epochs `average_last` averages: its share, at least one (0: none)."""
+    return min(epochs, max(1, round(train_cfg.average_last * epochs))) if train_cfg.average_last else 0
+
+
+@torch.no_grad()
+def running_mean(mean: dict | None, modules: dict, n: int) -> dict:
+    """The mean of n end-of-epoch weights from that of the first n - 1 (`mean`, None for n = 1) and the
+    modules' weights now; integer buffers (counters) take the latest value."""
+    now = {k: m.state_dict() for k, m in modules.items()}
+    if mean is None:
+        return {k: {n_: t.detach().clone() for n_, t in w.items()} for k, w in now.items()}
+    for k, w in now.items():
+        for name, t in w.items():
+            if t.is_floating_point():
+                mean[k][name] += (t - mean[k][name]) / n
+            else:
+                mean[k][name] = t.detach().clone()
+    return mean
 
 
 def mixes_domains(plan) -> bool:
@@ -158,7 +181,16 @@ def fit(
         for k, opt in method.optimizers.items():
             opt.load_state_dict(ck["optimizers"][k])
         s = ck["state"]
-        state = FitState(s["epoch"], list(s["history"]), s["best_val"], s["best_epoch"], s["best_weights"], s["stale"])
+        state = FitState(
+            s["epoch"],
+            list(s["history"]),
+            s["best_val"],
+            s["best_epoch"],
+            s["best_weights"],
+            s["stale"],
+            s.get("averaged"),
+            s.get("n_averaged", 0),
+        )
         set_rng_state(ck["rng"])
         if log is not None:
             log.restore(state.history)
@@ -214,6 +246,9 @@ def fit(
                 }
             else:
                 state.stale += 1
+        if epoch >= epochs - averaged_epochs(train_cfg, epochs):
+            state.n_averaged += 1
+            state.averaged = running_mean(state.averaged, method.modules, state.n_averaged)
         record["wall_s"] = wall0 + time.perf_counter() - t0
         state.history.append(record)
         state.epoch = epoch + 1
@@ -242,7 +277,8 @@ def fit(
                     file=sys.stderr,
                 )
             break
-    if state.best_weights is not None:
+    final = state.averaged if state.averaged is not None else state.best_weights
+    if final is not None:
         for k, m in method.modules.items():
-            m.load_state_dict(state.best_weights[k])
+            m.load_state_dict(final[k])
     return state

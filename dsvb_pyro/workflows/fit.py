@@ -68,11 +68,14 @@ def train_overrides(args) -> dict:
         ("posterior_label_weight", "posterior_label_weight"),
         ("label_scale", "label_scale"),
         ("lr_schedule", "lr_schedule"),
+        ("average_last", "average_last"),
         ("val_share", "val_share"),
         ("domain_weight", "domain_weight"),
     ):
         if getattr(args, flag, None) is not None:
             over[key] = getattr(args, flag)
+    if args.average_last is not None and args.val_share is not None:
+        raise DataError("--average-last and --val-share both choose the final weights: give one of them")
     if args.patience is not None:
         if args.val_share is None:
             raise DataError("--patience needs --val-share: early stopping uses held-out source windows")
