@@ -19,7 +19,8 @@ domain the spread over seeds and over rounding of each method, and ends with
 
 where each number is DSVB+'s spread (over seeds, or over the roundings of seed 0) divided by the GRU's
 spread over seeds (the goal: at most 1.5). With `--csv` every run
-is appended as a row as it ends.
+is appended as a row as it ends. `--methods dsvb+` trains DSVB+ alone (a lever through `--set`, to be
+compared with the GRU rows the CSV already holds); the ratio line needs both methods.
 """
 
 from __future__ import annotations
@@ -72,6 +73,13 @@ def main(argv=None) -> None:
     p = parser(__doc__.split("\n")[0])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     p.add_argument("--csv", type=Path, help="append every run as a row here")
+    p.add_argument(
+        "--methods",
+        nargs="+",
+        choices=[m[0] for m in METHODS],
+        default=[m[0] for m in METHODS],
+        help="train these only (default both; the ratio line needs both)",
+    )
     a = with_defaults(p.parse_args(argv))
     seeds = a.seeds if 0 in a.seeds else [0, *a.seeds]
     threads = a.threads or torch.get_num_threads()
@@ -86,7 +94,7 @@ def main(argv=None) -> None:
         flush=True,
     )
     spreads = {}
-    for label, method, over in METHODS:
+    for label, method, over in (m for m in METHODS if m[0] in a.methods):
         by_seed = [run_one(label, method, over, prep, s, threads, True, a) for s in seeds]
         base = next(r for r in by_seed if r["seed"] == 0)
         rounding = [base]
@@ -101,6 +109,8 @@ def main(argv=None) -> None:
                 f"{len(rounding)} roundings of seed 0 {spreads[label, 'rounding', domain]:.3f}",
                 flush=True,
             )
+    if len(a.methods) < len(METHODS):
+        return
     ratio = {
         (kind, d): spreads["dsvb+", kind, d] / max(spreads["gru", "seeds", d], 1e-12)
         for kind in ("seeds", "rounding")

@@ -873,6 +873,10 @@ def test_time_to_model_lever_and_stability_benchmarks_run_on_the_smoke_preset(tm
     assert list(table["path"]) == ["fused", "fused", "plain"] * 2
     assert np.isfinite(table[["source", "target"]].to_numpy()).all()
     assert re.search(r"spread dsvb\+/gru: seeds source \d+\.\d\d target \d+\.\d\d; rounding source", out), out
+    alone = tmp_path / "alone.csv"
+    st.main(["--preset", "smoke", "--threads", "1", "--seeds", "0", "--methods", "gru", "--csv", str(alone)])
+    out = capsys.readouterr().out
+    assert list(pd.read_csv(alone)["method"]) == ["gru", "gru"] and "spread dsvb+/gru" not in out
 
 
 def test_small_gap_benchmark_appends_a_row_per_run_resumes_and_sums_up_the_rows(tmp_path, capsys):
