@@ -631,6 +631,37 @@ def test_compiled_loops_fall_back_to_python_loops_when_compiling_fails(batch, mo
     )  # not even tried
 
 
+def test_two_processes_on_an_empty_cache_build_the_loops_once(monkeypatch, tmp_path):
+    """Two workers of a grid start on an empty cache: the second waits on the build lock, then loads the
+    library the first built (here two threads, each with its own hold of the OS file lock)."""
+    import threading
+    import time
+
+    monkeypatch.setenv("DSVB_CACHE", str(tmp_path))
+    built, loaded = [], []
+
+    def slow_build(name, flags, target):
+        built.append(name)
+        time.sleep(0.5)
+        target.write_bytes(b"library")
+        return "built"
+
+    monkeypatch.setattr(native_loops_module, "_build", slow_build)
+    monkeypatch.setattr(
+        native_loops_module, "_load", lambda name, target: loaded.append(target.read_bytes()) or "loaded"
+    )
+    results = []
+    workers = [
+        threading.Thread(target=lambda: results.append(native_loops_module._load_or_build("loops", ())))
+        for _ in range(2)
+    ]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join()
+    assert built == ["loops"] and loaded == [b"library"] and sorted(results) == ["built", "loaded"]
+
+
 def test_compiled_loops_are_used_for_the_gru_memory_where_available(batch, monkeypatch):
     _use_native("1", monkeypatch)
     torch.manual_seed(0)

@@ -72,35 +72,50 @@ def cache_dir() -> Path:
     return Path(base) / f"py{sys.version_info.major}{sys.version_info.minor}-torch{torch.__version__}"
 
 
+def _build(name: str, flags: tuple[str, ...], target: Path):
+    """Compile the loops (announced: about a minute), keep the library at `target` (atomically), load it."""
+    from torch.utils.cpp_extension import load_inline
+
+    print(
+        f"note: building the compiled step loops once for this machine and torch (about a minute); cached in "
+        f"{target.parent}",
+        file=sys.stderr,
+        flush=True,
+    )
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="dsvb_build_") as build:
+        module = load_inline(
+            name,
+            cpp_sources=[_NATIVE_SOURCE],
+            extra_cflags=["-O2", *flags],
+            extra_ldflags=list(flags),
+            functions=["filter_forward", "filter_backward", "gru_forward", "gru_backward"],
+            build_directory=build,
+        )
+        part = target.with_name(f".{target.name}.{os.getpid()}.part")
+        shutil.copyfile(Path(build) / f"{name}.so", part)
+        os.replace(part, target)
+    print(f"note: built the compiled step loops in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+    sys.modules[name] = module
+    return module
+
+
 def _load_or_build(name: str, flags: tuple[str, ...]):
     key = hashlib.sha256("\0".join([_NATIVE_SOURCE, *flags]).encode()).hexdigest()[:16]
     target = cache_dir() / f"{name}-{key}.so"
     if not target.is_file():
-        from torch.utils.cpp_extension import load_inline
+        from filelock import FileLock
 
-        print(
-            f"note: building the compiled step loops once for this machine and torch (about a minute); cached in "
-            f"{target.parent}",
-            file=sys.stderr,
-            flush=True,
-        )
-        t0 = time.perf_counter()
-        with tempfile.TemporaryDirectory(prefix="dsvb_build_") as build:
-            module = load_inline(
-                name,
-                cpp_sources=[_NATIVE_SOURCE],
-                extra_cflags=["-O2", *flags],
-                extra_ldflags=list(flags),
-                functions=["filter_forward", "filter_backward", "gru_forward", "gru_backward"],
-                build_directory=build,
-            )
-            target.parent.mkdir(parents=True, exist_ok=True)
-            part = target.with_name(f".{target.name}.{os.getpid()}.part")
-            shutil.copyfile(Path(build) / f"{name}.so", part)
-            os.replace(part, target)
-        print(f"note: built the compiled step loops in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
-        sys.modules[name] = module
-        return module
+        target.parent.mkdir(parents=True, exist_ok=True)
+        # One build per machine: a second process (a grid's other worker) waits here, then loads the first one's.
+        with FileLock(str(target.with_name(f".{target.name}.lock"))):
+            if not target.is_file():
+                return _build(name, flags, target)
+    return _load(name, target)
+
+
+def _load(name: str, target: Path):
+    """The built loops at `target`, imported once per process."""
     if name in sys.modules:
         return sys.modules[name]
     spec = importlib.util.spec_from_file_location(name, target)
