@@ -207,6 +207,35 @@ def test_interrupting_the_local_pool_ends_its_workers(grid, tmp_path):
     assert not (tmp_path / "long" / "metrics.json").exists()
 
 
+def test_a_grid_run_starts_after_its_first_stage_in_the_same_grid(grid, tmp_path):
+    """dsvb+-gru-ft waits for the grid's dsvb+-gru of its cell (it resumes from that run instead of training
+    the same first stage beside it); a first stage outside the grid holds nothing back."""
+    from dsvb_pyro.experiments.grid import grid_specs
+
+    labelled = "fast+target_label_s=30.0"
+    specs, _ = grid_specs([1], ["dsvb+-gru", "dsvb+-gru-ft", "gru"], [0], labelled, tmp_path, tmp_path / "o", set(), 2)
+    by = {sp["method"]: sp for sp in specs}
+    assert by["dsvb+-gru-ft"]["after"] == by["dsvb+-gru"]["dir"]
+    assert by["dsvb+-gru"]["after"] is None and by["gru"]["after"] is None
+    after, _ = grid_specs(
+        [1], ["dsvb+-gru", "dsvb+-gru-ft"], [0], labelled + "+pretrain_labels=False", tmp_path, tmp_path / "o", set(), 2
+    )
+    assert [sp["after"] for sp in after] == [None, None]  # its first stage is the zero-shot run: another grid
+    # The local pool: the second run fails at once, but only after the first has finished.
+    first = {
+        "scenario": 1,
+        "method": "gru",
+        "seed": 0,
+        "preset": "smoke",
+        "data": str(grid["data"]),
+        "dir": str(tmp_path / "first"),
+        "workers": 2,
+    }
+    second = {**first, "method": "no-such-method", "dir": str(tmp_path / "second"), "after": first["dir"]}
+    order = [(sp["dir"], "rows" in res) for sp, res in local_results([second, first], 2)]
+    assert order == [(first["dir"], True), (second["dir"], False)]
+
+
 def test_figures_draw_the_runs_the_csv_lists(grid, tmp_path):
     """The figures' runs come from the CSV: its (method, seed) per scenario; saved runs it does not list are not
     drawn."""

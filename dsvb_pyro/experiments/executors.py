@@ -1,7 +1,8 @@
 """Where the grid's runs go: a pool of local worker processes, or one Ray task per run.
 
 Each executor yields (spec, result) per run as it finishes, a result being what
-:func:`run.run_one` returns; the driver alone writes the CSV. Ray is optional and
+:func:`run.run_one` returns; the driver alone writes the CSV. A run whose first stage is another run of
+the grid (``after``) starts once that one has finished. Ray is optional and
 imported only by :func:`ray_results`.
 """
 
@@ -23,6 +24,14 @@ def _worker_init(threads: int = 1) -> None:
     torch.set_num_threads(threads)
 
 
+def released(held: list[dict], unfinished: set) -> list[dict]:
+    """The held runs whose first stage (``after``, grid.with_first_stages) is no longer among the `unfinished`
+    run folders, taken out of `held`: they may start now."""
+    free = [sp for sp in held if sp.get("after") not in unfinished]
+    held[:] = [sp for sp in held if sp.get("after") in unfinished]
+    return free
+
+
 def local_results(specs: list[dict], workers: int, threads: int | None = None):
     """(spec, result) per run as it finishes, from a pool of local worker processes, each with `threads` torch
     threads (default: the cores divided among the workers that run)."""
@@ -37,7 +46,8 @@ def local_results(specs: list[dict], workers: int, threads: int | None = None):
         initargs=(n,),
     )
     try:
-        pending = {pool.submit(run_one, sp): sp for sp in specs}
+        unfinished, held = {sp["dir"] for sp in specs}, list(specs)
+        pending = {pool.submit(run_one, sp): sp for sp in released(held, unfinished)}
         while pending:
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in finished:
@@ -46,7 +56,9 @@ def local_results(specs: list[dict], workers: int, threads: int | None = None):
                     res = fut.result()
                 except Exception:  # noqa: BLE001 - e.g. a worker killed by the OS (BrokenProcessPool)
                     res = {"error": traceback.format_exc()}
+                unfinished.discard(sp["dir"])
                 yield sp, res
+            pending.update({pool.submit(run_one, sp): sp for sp in released(held, unfinished)})
     except BaseException:
         # Stop at once (Ctrl-C): drop the queued runs and end the workers (their last finished epoch is checkpointed).
         procs = [p for p in mp.active_children() if p not in before]
@@ -96,7 +108,8 @@ def ray_results(
                 include_dashboard=False,
             )
     task = ray.remote(num_cpus=cpus_per_task, num_gpus=gpus_per_task, max_retries=0)(_run_one_in_ray)
-    pending = {task.remote(sp): sp for sp in specs}
+    unfinished, held = {sp["dir"] for sp in specs}, list(specs)
+    pending = {task.remote(sp): sp for sp in released(held, unfinished)}
     try:
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
@@ -105,7 +118,9 @@ def ray_results(
                 res = ray.get(ready[0])
             except Exception:  # noqa: BLE001 - a worker that died, a task the cluster could not run
                 res = {"error": traceback.format_exc()}
+            unfinished.discard(sp["dir"])
             yield sp, res
+            pending.update({task.remote(sp): sp for sp in released(held, unfinished)})
     except BaseException:
         for ref in pending:
             ray.cancel(ref, force=True)

@@ -20,6 +20,7 @@ from ..data.simulator import default_data_dir, ensure_simulated, read_simulation
 from ..files.locks import WriterLock
 from .executors import local_results, ray_results
 from .presets import check_overrides, resolve_preset
+from .run import first_stage_dir
 from .store import append_rows, check_same_data, done_keys, run_alpha, run_dir
 
 
@@ -82,7 +83,18 @@ def grid_specs(
                 )
     # Longest first, so the slow DSVB runs do not end up alone at the tail of the grid.
     specs.sort(key=lambda sp: (not sp["method"].startswith("dsvb"), sp["scenario"], sp["seed"]))
-    return specs, skipped
+    return with_first_stages(specs), skipped
+
+
+def with_first_stages(specs: list[dict]) -> list[dict]:
+    """Each spec with ``after``: the run folder of the grid's run that is its first stage (dsvb+-gru of the
+    same cell for dsvb+-gru-ft, see ``run._reuse_pretraining``), or None. The executors start a run only
+    after that one has finished, so that it resumes from it instead of training the same first stage beside it."""
+    dirs = {sp["dir"] for sp in specs}
+    for sp in specs:
+        first = first_stage_dir(Path(sp["dir"]), sp["method"], sp["preset"])
+        sp["after"] = str(first) if first is not None and str(first) in dirs else None
+    return specs
 
 
 def _log_failure(out: Path, spec: dict, text: str) -> Path:

@@ -78,7 +78,7 @@ def _zero_shot_dir(out: Path, preset: str, method: str) -> Path:
     return out.parents[3] / zero_shot / out.parents[1].name / method / out.name
 
 
-def _first_stage_dir(out: Path, method: str, preset: str) -> Path | None:
+def first_stage_dir(out: Path, method: str, preset: str) -> Path | None:
     """The run folder of the method whose finished training is the first stage of `method` in this grid
     cell (same scenario and seed): the same preset, or its zero-shot preset for a first stage trained
     without the target labels. None for a method trained in one stage."""
@@ -124,7 +124,7 @@ def _reuse_pretraining(out: Path, method: str, preset: str) -> None:
     in the same --out, its last checkpoint becomes this run's pretraining checkpoint, which training
     resumes from as from its own (the data are checked there). Training would give the same weights;
     this saves the time."""
-    sibling = _first_stage_dir(out, method, preset)
+    sibling = first_stage_dir(out, method, preset)
     mine = out / "checkpoint_pretrain.pt"
     if sibling is None or mine.exists():
         return
