@@ -25,7 +25,7 @@ def _worker_init(threads: int = 1) -> None:
 
 
 def released(held: list[dict], unfinished: set) -> list[dict]:
-    """The held runs whose first stage (``after``, grid.with_first_stages) is no longer among the `unfinished`
+    """The held runs whose first stage (``after``, grid.with_first_stages) is not among the `unfinished`
     run folders, taken out of `held`: they may start now."""
     free = [sp for sp in held if sp.get("after") not in unfinished]
     held[:] = [sp for sp in held if sp.get("after") in unfinished]
