@@ -95,14 +95,18 @@ def averaged_epochs(train_cfg: TrainConfig, epochs: int) -> int:
     return min(epochs, max(1, round(train_cfg.average_last * epochs))) if train_cfg.average_last else 0
 
 
+def weights_now(modules: dict) -> dict:
+    """A copy of every module's weights as they are now (state dicts of cloned tensors)."""
+    return {k: {n: t.clone() for n, t in m.state_dict().items()} for k, m in modules.items()}
+
+
 @torch.no_grad()
 def running_mean(mean: dict | None, modules: dict, n: int) -> dict:
     """The mean of n end-of-epoch weights from that of the first n - 1 (`mean`, None for n = 1) and the
     modules' weights now; integer buffers (counters) take the latest value."""
-    now = {k: m.state_dict() for k, m in modules.items()}
     if mean is None:
-        return {k: {n_: t.detach().clone() for n_, t in w.items()} for k, w in now.items()}
-    for k, w in now.items():
+        return weights_now(modules)
+    for k, w in ((k, m.state_dict()) for k, m in modules.items()):
         for name, t in w.items():
             if t.is_floating_point():
                 mean[k][name] += (t - mean[k][name]) / n
@@ -181,16 +185,7 @@ def fit(
         for k, opt in method.optimizers.items():
             opt.load_state_dict(ck["optimizers"][k])
         s = ck["state"]
-        state = FitState(
-            s["epoch"],
-            list(s["history"]),
-            s["best_val"],
-            s["best_epoch"],
-            s["best_weights"],
-            s["stale"],
-            s.get("averaged"),
-            s.get("n_averaged", 0),
-        )
+        state = FitState(**{**s, "history": list(s["history"])})  # fields an older checkpoint lacks: their defaults
         set_rng_state(ck["rng"])
         if log is not None:
             log.restore(state.history)
@@ -241,9 +236,7 @@ def fit(
             record["val_rmse"] = validation_rmse(method, val_windows)
             if record["val_rmse"] < state.best_val:
                 state.best_val, state.best_epoch, state.stale = record["val_rmse"], epoch + 1, 0
-                state.best_weights = {
-                    k: {n: t.clone() for n, t in m.state_dict().items()} for k, m in method.modules.items()
-                }
+                state.best_weights = weights_now(method.modules)
             else:
                 state.stale += 1
         if epoch >= epochs - averaged_epochs(train_cfg, epochs):
