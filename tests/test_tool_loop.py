@@ -175,6 +175,59 @@ def test_hdf5_and_matlab_files_convert(tmp_path, capsys):
         )
 
 
+def test_a_matlab_struct_array_of_trials_with_text_scalars_and_cells_lists_and_converts(tmp_path, capsys):
+    """A lab's MATLAB file: a 1xN struct array of trials (t, u N x 3, y N x 2, a text note), a scalar
+    sample time and a cell array beside it. Each trial is a topic `trials[i]`; what is not numbers is
+    listed as such, and asking a column of it is one line naming the field and what it holds."""
+    import scipy.io
+
+    t = np.arange(40) * 0.05
+    trials = np.empty((1, 2), dtype=object)
+    for i in range(2):
+        u = np.stack([np.sin(t + i), np.cos(t), t * i], axis=1)
+        trials[0, i] = {"t": t, "u": u, "y": u[:, :2] * 3, "note": f"trial {i}"}
+    scipy.io.savemat(
+        tmp_path / "lab.mat",
+        {"trials": trials, "Ts": 0.05, "operator": "ab", "notes": np.array([["a"], [1.0]], dtype=object)},
+    )
+    rc, listing, err = call(convert.main, [tmp_path / "lab.mat", "--list"], capsys)
+    assert rc == 0, err
+    assert "trials[0]  group; not numbers: note (text)  40 messages" in listing
+    assert "trials[1]  group; not numbers: note (text)  40 messages" in listing
+    assert "/  group without a time field; not numbers: notes (cells), operator (text)  0 messages" in listing
+    out = tmp_path / "lab.parquet"
+    argv = [tmp_path / "lab.mat", "--out", out, "--clock", "trials[1]", "--measure", "trials[1]:u[0:3]=a,b,c"]
+    rc, _, err = call(convert.main, [*argv, "--state", "trials[1]:y[0:2]=x,y@cm"], capsys)
+    assert rc == 0, err
+    frame = pd.read_parquet(out)
+    u1 = np.stack([np.sin(t + 1), np.cos(t), t], axis=1)
+    np.testing.assert_allclose(frame[["a", "b", "c"]], u1[: len(frame)], atol=1e-12)
+    np.testing.assert_allclose(frame[["x", "y"]], 3 * u1[: len(frame), :2], atol=1e-12)
+    rc, _, err = call(convert.main, [*argv, "--state", "trials[1]:note=x", "--overwrite"], capsys)
+    assert rc == 3
+    one_line(err, "lab.mat", "trials[1]", "field 'note' holds text, not numbers")
+
+
+def test_hdf5_text_and_compound_datasets_are_listed_and_refused_by_name(tmp_path, capsys):
+    import h5py
+
+    t = np.arange(30) * 0.1
+    with h5py.File(tmp_path / "log.h5", "w") as f:
+        g = f.create_group("valve")
+        g["time"], g["p"] = t, np.sin(t)
+        g["label"] = np.array([b"run"] * 30)
+        g["status"] = np.array([(1, 2.0)] * 30, dtype=[("code", "i4"), ("value", "f8")])
+    rc, listing, err = call(convert.main, [tmp_path / "log.h5", "--list"], capsys)
+    assert rc == 0, err
+    assert "/valve  group; not numbers: label (text), status (records (a compound type))  30 messages" in listing
+    out = tmp_path / "log.parquet"
+    rc, _, err = call(
+        convert.main, [tmp_path / "log.h5", "--out", out, "--measure", "/valve:p", "--state", "/valve:status"], capsys
+    )
+    assert rc == 3
+    one_line(err, "log.h5", "/valve", "field 'status' holds records (a compound type), not numbers")
+
+
 def test_convert_bad_inputs_name_the_file_and_the_topic(sim, tmp_path, capsys):
     rec = sim.get("osc_tip_30", "Train")
     bag = write_bag(rec, sim.measurement_names, tmp_path / "b")

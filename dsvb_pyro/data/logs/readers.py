@@ -8,7 +8,9 @@
 * HDF5 files (``.h5``, ``.hdf5``), through ``h5py``: a topic is a group holding a time dataset
   (``time``, ``t``, ``timestamp`` or ``stamp``, in seconds) and datasets of one row per time stamp.
 * MATLAB ``.mat`` files, through ``scipy.io`` (v7.3 files through ``h5py``): a topic is a struct with a
-  time field and fields of one row per time stamp, or the file's top level.
+  time field and fields of one row per time stamp, each element of a struct array (``trials[0]``,
+  ``trials[1]``, ...: one trial each), or the file's top level. Text, struct and cell fields are listed
+  as such and refused by name where a column is asked of them.
 
 Every reader gives :meth:`topics` (name -> type and message count) and :meth:`read` (a topic's time
 stamps and the values of some of its fields, [N, k]). Errors name the file and the topic, and list
@@ -207,10 +209,12 @@ class _TreeReader(LogReader):
     def topics(self):
         out = {}
         for name, fields in self._topics_tree().items():
-            tname = next((k for k in TIME_NAMES if k in fields), None)
-            out[name] = TopicInfo(
-                "group" if tname else "group without a time field", len(fields[tname]) if tname else 0
-            )
+            tname = _time_name(fields)
+            kind = "group" if tname else "group without a time field"
+            other = sorted(k for k in fields if k != tname and _kind_of(fields[k]) != "numbers")
+            if other:  # named in the listing, so that a text or struct field is not a surprise on reading
+                kind += f"; not numbers: {', '.join(f'{k} ({_kind_of(fields[k])})' for k in other)}"
+            out[name] = TopicInfo(kind, int(np.size(fields[tname])) if tname else 0)
         return out
 
     def read(self, topic, fields, time="auto"):
@@ -221,11 +225,13 @@ class _TreeReader(LogReader):
                 f"{self.path}: no topic {topic!r}; the topics (groups with a time field) are: {_listing(topics)}"
             )
         group = tree[topic]
-        tname = next((k for k in TIME_NAMES if k in group), None)
+        tname = _time_name(group)
         where = f"{self.path}, topic {topic!r}"
         if tname is None:
+            texts = [k for k in TIME_NAMES if k in group]
+            why = f" (its {texts[0]!r} holds {_kind_of(group[texts[0]])}, not numbers)" if texts else ""
             raise DataError(
-                f"{where}: no time field ({', '.join(TIME_NAMES)}); its fields are: {', '.join(sorted(group))}"
+                f"{where}: no time field ({', '.join(TIME_NAMES)}){why}; its fields are: {', '.join(sorted(group))}"
             )
         t = np.asarray(group[tname], dtype=np.float64).reshape(-1)
         if t.size == 0:
@@ -242,6 +248,9 @@ class _TreeReader(LogReader):
                 raise DataError(
                     f"{where}: no field {name!r}; its fields are: {', '.join(sorted(k for k in group if k != tname))}"
                 )
+            kind = _kind_of(group[name])
+            if kind != "numbers":
+                raise DataError(f"{where}: field {name!r} holds {kind}, not numbers; convert reads numeric fields only")
             a = np.asarray(group[name], dtype=np.float64)
             a = a.reshape(len(a), -1) if a.ndim > 1 else a.reshape(-1, 1)
             if a.shape[0] != t.size:
@@ -255,6 +264,30 @@ class _TreeReader(LogReader):
             cols.append(a[:, sel])
             labels.extend([name] if ix is None else [f"{name}[{i}]" for i in sel])
         return t, np.concatenate(cols, axis=1), labels
+
+
+def _kind_of(a) -> str:
+    """What an array of a file holds, in words: ``numbers``, ``text``, ``structs``, ``cells`` or its dtype."""
+    a = np.asarray(a) if not hasattr(a, "dtype") else a
+    if a.dtype.kind in "biuf":
+        return "numbers"
+    if a.dtype.kind in "USa":
+        return "text"
+    if a.dtype.kind == "O":
+        items = np.asarray(a).reshape(-1)
+        if items.size and all(hasattr(v, "_fieldnames") for v in items):
+            return "structs"
+        if items.size and all(isinstance(v, (str, bytes)) for v in items):
+            return "text"
+        return "cells"
+    if a.dtype.kind == "V":
+        return "records (a compound type)"
+    return f"values of type {a.dtype}"
+
+
+def _time_name(fields: dict) -> str | None:
+    """The first field named as a time field (TIME_NAMES) that holds numbers."""
+    return next((k for k in TIME_NAMES if k in fields and _kind_of(fields[k]) == "numbers"), None)
 
 
 class HDF5Reader(_TreeReader):
@@ -315,12 +348,19 @@ class MatReader(_TreeReader):
             if k.startswith("__"):
                 continue
             if hasattr(v, "_fieldnames"):
-                tree[k] = {f: np.asarray(getattr(v, f)) for f in v._fieldnames}
+                tree[k] = _struct_fields(v)
+            elif _kind_of(v) == "structs":  # a struct array, e.g. one element per trial: a topic each, k[i]
+                for i, item in enumerate(np.asarray(v).reshape(-1)):
+                    tree[f"{k}[{i}]"] = _struct_fields(item)
             else:
                 top[k] = np.asarray(v)
         if top:
             tree["/"] = top
         return tree
+
+
+def _struct_fields(v) -> dict[str, np.ndarray]:
+    return {f: np.asarray(getattr(v, f)) for f in v._fieldnames}
 
 
 def open_log(path) -> LogReader:
