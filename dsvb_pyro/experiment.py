@@ -39,8 +39,16 @@ from pathlib import Path
 
 from .cli.exits import EXPERIMENT_EPILOG, Parser, float_range, guarded, int_range, positive_int, seed_type
 from .cli.options import add_threads_option, add_trust_option, add_window_options, device_arg
-from .methods import LABELS, TABLE1_METHODS
+from .methods import ALIASES, LABELS, TABLE1_METHODS, resolve_label
 from .workflows import experiment as workflow
+
+
+def _method(name: str) -> str:
+    """An --methods item: a label, or a short name (dsvb+ -> dsvb+-gru)."""
+    try:
+        return resolve_label(name)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -61,9 +69,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--methods",
         nargs="+",
+        type=_method,
         choices=LABELS,
         default=list(TABLE1_METHODS),
-        help=f"methods (default: {' '.join(TABLE1_METHODS)}; dsvb+-gru: labels supervise the encoder mean too)",
+        help=f"methods (default: {' '.join(TABLE1_METHODS)}; dsvb+-gru: labels supervise the encoder mean too; "
+        f"the short names {', '.join(ALIASES)} name their GRU labels)",
     )
     p.add_argument("--seeds", nargs="+", type=seed_type, default=[0, 1, 2, 3, 4], help="seeds (default 0 1 2 3 4)")
     p.add_argument("--preset", default="fast", help="hyperparameter preset: paper, fast, smoke (default fast)")

@@ -42,8 +42,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--method",
         nargs="+",
         choices=FIT_CHOICES,
+        metavar="METHOD",
         default=["dsvb", "gru"],
-        help="methods to train (default: dsvb gru): dsvb = the paper's DSVB; dsvb+ = labels supervise its "
+        help="methods to train (default: dsvb gru), by short name or by label (dsvb+-gru, as experiment "
+        "--methods and Estimator name them): dsvb = the paper's DSVB; dsvb+ = labels supervise its "
         "encoder mean too (alpha 100 unless --posterior-label-weight); gru, lstm = regressors on the "
         "source labels; oracle = a GRU given every target label too; gru-ft = a GRU pretrained on the source and "
         "fine-tuned on the labelled target seconds (needs --target-labels); dsvb+-ft = dsvb+, then adapted "

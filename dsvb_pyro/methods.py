@@ -129,27 +129,41 @@ ALL_LABELS = tuple(
 #: The names a run folder's method subfolders may have: every label.
 RUN_FOLDERS = ALL_LABELS
 
-#: `python -m dsvb_pyro.fit --method` choices; with `--rnn` they name a label (:func:`fit_label`).
-FIT_CHOICES = ("dsvb", "dsvb+", "gru", "lstm", "oracle", "gru-ft", "dsvb+-ft", "dann-gru", "dann-gru-ft")
+#: Short names of labels, everywhere a method is named (`fit --method`, `experiment --methods`,
+#: ``Estimator(...)``): DSVB's take the memory cell (`--rnn`, GRU by default), the others name one label.
+ALIASES = {
+    "dsvb": "dsvb-{rnn}",
+    "dsvb+": "dsvb+-{rnn}",
+    "dsvb-nodat": "dsvb-{rnn}-nodat",
+    "dsvb+-ft": "dsvb+-{rnn}-ft",
+    "oracle": "oracle-gru",
+    "dann": "dann-gru",
+    "dann-ft": "dann-gru-ft",
+}
+#: `python -m dsvb_pyro.fit --method` choices: the short names first, then every label.
+FIT_CHOICES = tuple(dict.fromkeys(("dsvb", "dsvb+", "gru", "lstm", "oracle", "gru-ft", "dsvb+-ft", *ALIASES, *LABELS)))
+
+
+def resolve_label(name: str, rnn: str = "gru") -> str:
+    """A label or a short name (:data:`ALIASES`; DSVB's with memory cell `rnn`) -> the label."""
+    if name in REGISTRY:
+        return name
+    if name in ALIASES:
+        return ALIASES[name].format(rnn=rnn)
+    raise ConfigError(
+        f"unknown method {name!r}; choose from {', '.join(LABELS)} (or the short names {', '.join(ALIASES)})"
+    )
 
 
 def get_spec(label: str) -> MethodSpec:
-    try:
-        return REGISTRY[label]
-    except KeyError:
-        raise ConfigError(f"unknown method {label!r}; choose from {', '.join(LABELS)}") from None
+    """The registry's entry of a label or short name (``dsvb+`` is ``dsvb+-gru``)."""
+    return REGISTRY[resolve_label(label)]
 
 
 def fit_label(choice: str, rnn: str = "gru") -> str:
     """A `fit --method` choice and `--rnn` -> the label: dsvb -> dsvb-gru, dsvb+ -> dsvb+-lstm, oracle -> oracle-gru,
-    dsvb+-ft -> dsvb+-gru-ft."""
-    if choice in ("dsvb", "dsvb+"):
-        return f"{choice}-{rnn}"
-    if choice == "dsvb+-ft":
-        return f"dsvb+-{rnn}-ft"
-    if choice == "oracle":
-        return "oracle-gru"
-    return get_spec(choice).label
+    dsvb+-ft -> dsvb+-gru-ft; a label names itself."""
+    return resolve_label(choice, rnn)
 
 
 def pretrained_label(label: str) -> str | None:

@@ -22,6 +22,19 @@ def test_fit_choices_name_registered_labels():
     assert fit_label("dsvb", "lstm") == "dsvb-lstm" and fit_label("oracle", "lstm") == "oracle-gru"
 
 
+def test_a_short_name_and_its_label_name_the_same_method_in_fit_experiment_and_the_estimator():
+    from dsvb_pyro.experiment import build_parser as experiment_parser
+    from dsvb_pyro.fit import build_parser as fit_parser
+
+    assert Estimator("dsvb+").label == "dsvb+-gru" and Estimator("oracle").label == "oracle-gru"
+    assert fit_parser().parse_args(["--method", "dsvb+-gru", "dsvb+"]).method == ["dsvb+-gru", "dsvb+"]
+    assert [fit_label(m, "lstm") for m in ("dsvb+-gru", "dsvb+")] == ["dsvb+-gru", "dsvb+-lstm"]
+    methods = experiment_parser().parse_args(["--methods", "dsvb+", "dann-ft", "gru-ft"]).methods
+    assert methods == ["dsvb+-gru", "dann-gru-ft", "gru-ft"]
+    with pytest.raises(ConfigError, match=r"unknown method 'dsvb\+\+'.*short names dsvb, dsvb\+"):
+        Estimator("dsvb++")
+
+
 def test_settings_given_by_the_user_name_the_model_they_make():
     """`fit --method dsvb --posterior-label-weight 3` trains DSVB+; `dsvb+` with alpha 0 is the paper's DSVB."""
     assert Estimator("dsvb-gru", train={"posterior_label_weight": 3.0}).label == "dsvb+-gru"
