@@ -88,7 +88,8 @@ class TrainConfig:
     val_share: float = 0.0  # held-out share of *source* training windows for early stopping
     patience: int = 0  # early-stopping patience in epochs (0 = off)
     # share of each training stage's last epochs whose end-of-epoch weights are averaged into its final
-    # weights (tail averaging, which damps where the step noise of the last epochs leaves them; 0: the last)
+    # weights (tail averaging, which damps where the step noise of the last epochs leaves them; 0: the last).
+    # With val_share, the validation windows choose between that average and the best epoch's weights.
     average_last: float = 0.0
     # "standard": standardised on all source Train data, never clipped (right for any data);
     # "minmax": min-max on the same data, not clipped; "paper": min-max on the first source
@@ -155,11 +156,6 @@ class TrainConfig:
             raise ConfigError(f"patience must be >= 0, got {self.patience}")
         if not (math.isfinite(self.average_last) and 0.0 <= self.average_last <= 1.0):
             raise ConfigError(f"average_last must be a share of the epochs in [0, 1], got {self.average_last}")
-        if self.average_last and self.val_share > 0:
-            raise ConfigError(
-                "average_last and val_share both choose the final weights (the average of the last epochs, or the "
-                "best on the validation windows): set one of them"
-            )
         if self.patience and not self.val_share > 0:
             raise ConfigError("patience needs val_share > 0 (--val-share): early stopping uses source validation only")
         if not (math.isfinite(self.posterior_label_weight) and self.posterior_label_weight >= 0):

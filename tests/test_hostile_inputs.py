@@ -817,10 +817,10 @@ row(
 )
 row(
     "flags",
-    "--average-last with --val-share",
-    cli(fit.main, lambda c, t: [*SMOKE, "--average-last", "0.2", "--val-share", "0.1", "--out", t / "r"]),
-    3,
-    "--average-last and --val-share both choose the final weights",
+    "--average-last above 1",
+    cli(fit.main, lambda c, t: [*SMOKE, "--average-last", "1.5", "--out", t / "r"]),
+    2,
+    "argument --average-last: must be in (0.0, 1.0], got 1.5",
 )
 row(
     "flags",

@@ -472,10 +472,23 @@ def test_average_last_resumed_mid_run_equals_uninterrupted(smoke, tmp_path, monk
     assert any(not torch.equal(a[k], c[k]) for k in a)  # the average is not the last weights
 
 
-def test_average_last_with_validation_or_out_of_range_is_refused():
+@pytest.mark.parametrize("method", ["dsvb-gru", "gru"])
+def test_average_last_with_validation_ends_at_the_better_of_the_average_and_the_best_epoch(smoke, method):
+    from dsvb_pyro.training.loop import load_weights, validation_rmse
+
+    est = Estimator(method, seed=0, train={"epochs": 4, "val_share": 0.25, "average_last": 0.5})
+    prep = prepare(smoke.dataset, smoke.scenario, est.settings(smoke.preset))
+    est.fit_prepared(prep, progress=False)
+    st, val = est.fit_state, prep.val_windows
+    assert st.averaged is not None and st.best_weights is not None and st.n_averaged == 2
+    final = validation_rmse(est.plan, val)
+    load_weights(est.plan, st.averaged)
+    averaged = validation_rmse(est.plan, val)
+    assert final == pytest.approx(min(averaged, st.best_val), rel=1e-6)
+
+
+def test_average_last_out_of_range_is_refused():
     from dsvb_pyro.config import ConfigError, TrainConfig
 
-    with pytest.raises(ConfigError, match="average_last and val_share both choose the final weights"):
-        TrainConfig(average_last=0.2, val_share=0.1)
     with pytest.raises(ConfigError, match=r"average_last must be a share of the epochs in \[0, 1\], got 1.5"):
         TrainConfig(average_last=1.5)

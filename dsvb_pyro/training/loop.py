@@ -271,7 +271,17 @@ def fit(
                 )
             break
     final = state.averaged if state.averaged is not None else state.best_weights
+    if state.averaged is not None and state.best_weights is not None:
+        # both choose: the tail average where the validation windows score it no worse than the best epoch
+        load_weights(method, state.averaged)
+        averaged_val = validation_rmse(method, val_windows)
+        if averaged_val > state.best_val:
+            final = state.best_weights
     if final is not None:
-        for k, m in method.modules.items():
-            m.load_state_dict(final[k])
+        load_weights(method, final)
     return state
+
+
+def load_weights(method, weights: dict) -> None:
+    for k, m in method.modules.items():
+        m.load_state_dict(weights[k])

@@ -74,8 +74,6 @@ def train_overrides(args) -> dict:
     ):
         if getattr(args, flag, None) is not None:
             over[key] = getattr(args, flag)
-    if args.average_last is not None and args.val_share is not None:
-        raise DataError("--average-last and --val-share both choose the final weights: give one of them")
     if args.patience is not None:
         if args.val_share is None:
             raise DataError("--patience needs --val-share: early stopping uses held-out source windows")
