@@ -146,7 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=float_range(0.0, 1.0, lo_open=True),
         metavar="SHARE",
         help="end each training stage at the average of its last SHARE of epochs' weights, in (0, 1] "
-        "(default: the last weights; not with --val-share, which keeps the best)",
+        "(default: the last weights; with --val-share, the better of the average and the best epoch)",
     )
     p.add_argument(
         "--decoder-without-memory",
