@@ -110,7 +110,8 @@ def convert_logs(logs, measure, state=(), rate: float | None = None, **options):
 
 
 def predict_states(estimator, data, levels=(90.0,), nan: str = "error"):
-    """A fitted model's predicted states of every recording of `data`, one row per sample.
+    """A fitted model's predicted states of every recording of `data`, one row per sample
+    (``estimator.predict_table(data)``, for code that holds a model from elsewhere).
 
     Parameters
     ----------
@@ -129,9 +130,7 @@ def predict_states(estimator, data, levels=(90.0,), nan: str = "error"):
         ``time``, ``trial``, ``configuration`` and, per state, ``<name>_mean``, ``<name>_std``,
         ``<name>_lo_<L>``, ``<name>_hi_<L>`` in physical units (the mean only for a point estimate).
     """
-    from .evaluation.states import states_frame
-
-    return states_frame(estimator, data, levels=levels, nan=nan)
+    return estimator.predict_table(data, levels=levels, nan=nan)
 
 
 def export_estimator(estimator, out, format: str = "torchscript") -> dict:

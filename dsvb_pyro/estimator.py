@@ -236,6 +236,29 @@ class Estimator:
                 self.calibrate(prep_m.dataset, prep_m.target_labels["calibration"])
         return self
 
+    def predict_table(self, data: RobotDataset, levels=(90.0,), nan: str = "error"):
+        """The predicted states of every recording of `data`, one row per sample (a pandas DataFrame).
+
+        Parameters
+        ----------
+        data : RobotDataset
+            Recordings with the model's measurements (states optional).
+        levels : sequence of float
+            Interval levels in percent.
+        nan : {"error", "ffill"}
+            What a NaN measurement gets: refused, or the last finite value before it.
+
+        Returns
+        -------
+        pandas.DataFrame
+            ``time``, ``trial``, ``configuration`` and, per state, ``<name>_mean``, ``<name>_std``,
+            ``<name>_lo_<L>``, ``<name>_hi_<L>`` in physical units (the mean only for a point estimate).
+        """
+        from .evaluation.states import states_frame
+
+        self._check_fitted()
+        return states_frame(self, data, levels=levels, nan=nan)
+
     def calibrate(self, dataset: RobotDataset, held_out: dict, level: float = 0.9) -> dict:
         """Scale the predictive std so that the `level` intervals cover a share `level` of labelled states
         that training did not see: `held_out` maps target configurations to (first, last) seconds of their

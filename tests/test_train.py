@@ -492,3 +492,23 @@ def test_average_last_out_of_range_is_refused():
 
     with pytest.raises(ConfigError, match=r"average_last must be a share of the epochs in \[0, 1\], got 1.5"):
         TrainConfig(average_last=1.5)
+
+
+def test_predict_table_is_one_row_per_sample_in_physical_units_and_needs_a_fitted_model(smoke):
+    import pandas as pd
+
+    from dsvb_pyro import predict_states
+    from dsvb_pyro.estimator import NotFittedError
+
+    with pytest.raises(NotFittedError, match="not fitted"):
+        Estimator("dsvb+").predict_table(smoke.dataset)
+    est = Estimator("dsvb+", seed=0).fit_prepared(smoke, progress=False)
+    table = est.predict_table(smoke.dataset, levels=(50.0, 90.0))
+    rec = smoke.dataset.get("osc_tip_30", "Test")
+    rows = table[(table["configuration"] == "osc_tip_30") & (table["split"] == "Test")]
+    assert len(rows) == len(rec.x)
+    name = smoke.dataset.state_names[0]
+    assert (rows[f"{name}_lo_50"] >= rows[f"{name}_lo_90"]).all() and (
+        rows[f"{name}_hi_50"] <= rows[f"{name}_hi_90"]
+    ).all()
+    pd.testing.assert_frame_equal(table, predict_states(est, smoke.dataset, levels=(50.0, 90.0)))
