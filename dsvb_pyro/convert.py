@@ -21,9 +21,10 @@ from .workflows import convert as workflow
 
 EXAMPLE = (
     """example (the walkthrough's bags, docs/walkthrough.md):
-  dsvb convert bags/osc_tip_30 bags/rand_free_30 --out finger.parquet --columns bags/sources.toml
+  dsvb simulate --out bags --format ros2 --train-len 600 --test-len 200
+  dsvb convert bags/osc_tip_30_train bags/rand_free_30_train --out finger.parquet --columns bags/sources.toml
   -> finger.parquet (the tidy table) and finger.toml (its columns), then:
-  dsvb fit --data finger.parquet --columns finger.toml --source osc_tip_30 --target rand_free_30
+  dsvb fit --data finger.parquet --columns finger.toml --source osc_tip_30_train --target rand_free_30_train
 
 """
     + EPILOG

@@ -207,3 +207,22 @@ def test_progress_and_epoch_lines_go_to_stderr_results_to_stdout(smoke_run, caps
     cap = capsys.readouterr()
     assert "gru epoch 1/1:" in cap.err and "epoch 1/1" not in cap.out
     assert "RMSE on the Test split" in cap.out and "RMSE on the Test split" not in cap.err
+
+
+def test_the_convert_help_example_runs_as_written(tmp_path):
+    """Every `dsvb ...` line of `convert --help`'s example, run in an empty folder (fit on the smoke preset)."""
+    import shlex
+
+    from dsvb_pyro.convert import EXAMPLE
+
+    lines = [ln.strip() for ln in EXAMPLE.splitlines() if ln.strip().startswith("dsvb ")]
+    assert [ln.split()[1] for ln in lines] == ["simulate", "convert", "fit"]
+    for line in lines:
+        argv = shlex.split(line)[1:]
+        if argv[0] == "fit":
+            argv += ["--preset", "smoke", "--method", "gru", "--no-progress", "--out", "run"]
+        r = subprocess.run(
+            [sys.executable, "-m", "dsvb_pyro", *argv], cwd=tmp_path, capture_output=True, text=True, timeout=600
+        )
+        assert r.returncode == 0, (line, r.stderr)
+    assert (tmp_path / "finger.toml").is_file() and (tmp_path / "run" / "gru" / "model.pt").is_file()
