@@ -23,10 +23,22 @@ from .cli.exits import EPILOG, Parser, guarded, plot_path
 from .cli.options import add_data_options, add_scenario_options
 from .workflows import describe as workflow
 
+EXAMPLE = (
+    """example (a real soft robot's two days, docs/examples/hsa):
+  dsvb describe docs/examples/hsa/hsa.parquet --columns docs/examples/hsa/hsa.toml \\
+      --source elongation_180 bending_a bending_180 --target elongation_210 twisting_180 lemniscate_210 --plot hsa.png
+
+"""
+    + EPILOG
+)
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(
-        prog="python -m dsvb_pyro.describe", description=__doc__.split("\n\n")[0].split(": ", 1)[1], epilog=EPILOG
+        prog="python -m dsvb_pyro.describe",
+        description=__doc__.split("\n\n")[0].split(": ", 1)[1],
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("file", nargs="?", type=Path, help="data file or folder (default: the simulated PSF data)")
     add_data_options(p)

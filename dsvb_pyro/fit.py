@@ -30,12 +30,24 @@ from .config import LABEL_SELECTIONS, LR_SCHEDULES, PRESETS, SCALINGS
 from .methods import FIT_CHOICES
 from .workflows import fit as workflow
 
+EXAMPLE = (
+    """examples:
+  dsvb fit                      # the simulated finger, scenario 1: the paper's DSVB-GRU and a GRU
+  dsvb fit --data docs/examples/hsa/hsa.parquet --columns docs/examples/hsa/hsa.toml \\
+      --source elongation_180 bending_a bending_180 --target elongation_210 twisting_180 lemniscate_210 \\
+      --method dsvb+ gru --out runs/hsa  # a real soft robot, day 1 to day 2 (docs/examples/hsa)
+
+"""
+    + EPILOG
+)
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(
         prog="python -m dsvb_pyro.fit",
         description="Train DSVB (Pyro) and RNN baselines for cross-configuration soft-robot state inference.",
-        epilog=EPILOG,
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_scenario_options(p)
     p.add_argument(

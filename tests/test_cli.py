@@ -209,20 +209,36 @@ def test_progress_and_epoch_lines_go_to_stderr_results_to_stdout(smoke_run, caps
     assert "RMSE on the Test split" in cap.out and "RMSE on the Test split" not in cap.err
 
 
-def test_the_convert_help_example_runs_as_written(tmp_path):
-    """Every `dsvb ...` line of `convert --help`'s example, run in an empty folder (fit on the smoke preset)."""
+def _example_commands(epilog: str) -> list[list[str]]:
+    """The `dsvb ...` commands of a --help example, continuation lines joined and comments dropped."""
     import shlex
 
-    from dsvb_pyro.convert import EXAMPLE
+    text = epilog.split("exit codes:")[0].replace("\\\n", " ")
+    return [shlex.split(ln.strip(), comments=True)[1:] for ln in text.splitlines() if ln.strip().startswith("dsvb ")]
 
-    lines = [ln.strip() for ln in EXAMPLE.splitlines() if ln.strip().startswith("dsvb ")]
-    assert [ln.split()[1] for ln in lines] == ["simulate", "convert", "fit"]
-    for line in lines:
-        argv = shlex.split(line)[1:]
+
+@pytest.mark.parametrize(
+    "modules,expect",
+    [
+        (("convert",), ["simulate", "convert", "fit"]),
+        (("fit",), ["fit", "fit"]),
+        (("describe",), ["describe"]),
+        (("predict", "export"), ["fit", "predict", "export"]),
+    ],
+)
+def test_every_help_example_runs_as_written(tmp_path, modules, expect):
+    """Each command's --help example, run line by line in an empty folder that sees the repository's docs/
+    (fit on the smoke preset)."""
+    import importlib
+    from pathlib import Path
+
+    (tmp_path / "docs").symlink_to(Path(__file__).resolve().parents[1] / "docs")
+    commands = [c for m in modules for c in _example_commands(importlib.import_module(f"dsvb_pyro.{m}").EXAMPLE)]
+    assert [c[0] for c in commands] == expect
+    for argv in commands:
         if argv[0] == "fit":
-            argv += ["--preset", "smoke", "--method", "gru", "--no-progress", "--out", "run"]
+            argv = [*argv, "--preset", "smoke", "--no-progress"]
         r = subprocess.run(
             [sys.executable, "-m", "dsvb_pyro", *argv], cwd=tmp_path, capture_output=True, text=True, timeout=600
         )
-        assert r.returncode == 0, (line, r.stderr)
-    assert (tmp_path / "finger.toml").is_file() and (tmp_path / "run" / "gru" / "model.pt").is_file()
+        assert r.returncode == 0, (argv, r.stderr)
