@@ -84,6 +84,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="ROS time stamps: the message header's where it has one (auto, default), always the header's, "
         "or the log's",
     )
+    p.add_argument(
+        "--time-unit",
+        choices=("s", "ms", "us", "ns"),
+        help="HDF5 and MATLAB files: the unit their time fields count (default s; a median step above 0.5 is "
+        "then refused as unlikely seconds)",
+    )
     p.add_argument("--configuration", help="the configuration of every log (default: each log's name)")
     p.add_argument(
         "--configuration-pattern",

@@ -228,6 +228,32 @@ def test_hdf5_text_and_compound_datasets_are_listed_and_refused_by_name(tmp_path
     one_line(err, "log.h5", "/valve", "field 'status' holds records (a compound type), not numbers")
 
 
+def test_a_clock_in_milliseconds_is_refused_as_seconds_and_read_with_its_unit(tmp_path, capsys):
+    import h5py
+
+    ms = np.arange(200) * 10.0  # 100 Hz, counted in milliseconds
+    with h5py.File(tmp_path / "log.h5", "w") as f:
+        g = f.create_group("valve")
+        g["time"], g["p"], g["tip"] = ms, np.sin(ms / 100), np.cos(ms / 100)
+    out = tmp_path / "log.parquet"
+    argv = [tmp_path / "log.h5", "--out", out, "--measure", "/valve:p", "--state", "/valve:tip"]
+    rc, _, err = call(convert.main, argv, capsys)
+    assert rc == 3
+    one_line(err, "log.h5", "/valve", "steps by 10 in the median", "--time-unit ms")
+    rc, _, err = call(convert.main, [*argv, "--time-unit", "ms"], capsys)
+    assert rc == 0, err
+    frame = pd.read_parquet(out)
+    np.testing.assert_allclose(np.diff(frame["time"]), 0.01)
+    assert 'time_unit = "ms"' in out.with_suffix(".toml").read_text()  # the recorded conversion redoes it
+    rc, _, err = call(
+        convert.main,
+        [tmp_path / "log.h5", "--out", tmp_path / "again.parquet", "--columns", out.with_suffix(".toml")],
+        capsys,
+    )
+    assert rc == 0, err
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "again.parquet"), frame)
+
+
 def test_convert_bad_inputs_name_the_file_and_the_topic(sim, tmp_path, capsys):
     rec = sim.get("osc_tip_30", "Train")
     bag = write_bag(rec, sim.measurement_names, tmp_path / "b")

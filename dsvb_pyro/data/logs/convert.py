@@ -25,8 +25,8 @@ import pandas as pd
 from ..columns import ColumnMapping
 from ..schema import DataError
 from .clock import check_stream, default_max_gap, gap_spans, output_clock, resample
-from .readers import open_log
-from .sources import Sources, Spec, column_name, parse_field
+from .readers import RosReader, open_log
+from .sources import TIME_UNITS, Sources, Spec, column_name, parse_field
 
 
 @dataclass
@@ -100,6 +100,26 @@ def _spec_columns(spec: Spec, labels: list[str]) -> list[str]:
     return out
 
 
+#: The median step above which a file's time field is not taken for seconds unless --time-unit s says so:
+#: under 2 Hz, where a clock counting milliseconds at 1 kHz or slower steps by 1 or more.
+MAX_SECONDS_STEP = 0.5
+
+
+def _in_seconds(t: np.ndarray, reader, sources: Sources, where: str) -> np.ndarray:
+    """A file's time stamps in seconds: ROS stamps are; HDF5 and MATLAB time fields count `time_unit`."""
+    if isinstance(reader, RosReader):
+        return t
+    if sources.time_unit is not None:
+        return t * TIME_UNITS[sources.time_unit]
+    step = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    if step > MAX_SECONDS_STEP:
+        raise DataError(
+            f"{where}: its time field steps by {step:.4g} in the median, {1 / step:.3g} Hz if that is seconds: "
+            "give --time-unit ms (or us, ns) for the unit it counts, or --time-unit s if it is seconds"
+        )
+    return t
+
+
 def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list, list[str], str]:
     """One trial: its rows, the measurement and state (column, unit) lists, notes, its configuration."""
     reader = open_log(path)
@@ -107,14 +127,18 @@ def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list
         streams = {}
         for spec in sources.specs:
             t, values, labels = reader.read(spec.topic, spec.fields, time=sources.time)
+            t = _in_seconds(t, reader, sources, f"{path}, topic {spec.topic!r}")
             check_stream(t, f"{path}, topic {spec.topic!r}")
             streams[spec.text] = (t, values, labels)
         clock = None
         if sources.clock is not None:
             named = [s.text for s in sources.specs if s.topic == sources.clock]
-            clock = streams[named[0]][0] if named else reader.read(sources.clock, (), time=sources.time)[0]
-            if not named:
-                check_stream(clock, f"{path}, topic {sources.clock!r}")
+            if named:
+                clock = streams[named[0]][0]
+            else:
+                where = f"{path}, topic {sources.clock!r}"
+                clock = _in_seconds(reader.read(sources.clock, (), time=sources.time)[0], reader, sources, where)
+                check_stream(clock, where)
         configuration = _configuration(path, reader, sources)
     finally:
         reader.close()

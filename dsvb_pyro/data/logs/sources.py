@@ -24,6 +24,8 @@ from pathlib import Path
 
 from ..schema import DataError
 
+#: The units a file's time field may count (convert --time-unit), in seconds.
+TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 INTERPOLATIONS = ("linear", "nearest")
 GAP_POLICIES = ("refuse", "flag")
 TIME_SOURCES = ("auto", "header", "log")
@@ -133,6 +135,9 @@ class Sources:
     max_gap: float | None = None  # seconds; None: 5 times each topic's median interval
     gaps: str = "refuse"  # a measurement gap longer than max_gap: refuse the file, or flag its rows
     time: str = "auto"  # ROS: the header stamp where the message has one ("auto", "header"), or the log time
+    # HDF5 and MATLAB: the unit of the files' time fields (TIME_UNITS); None: seconds, and a median step
+    # implausible for seconds is refused (a clock in milliseconds)
+    time_unit: str | None = None
     configuration: str | None = None  # one configuration for every file
     configuration_pattern: str | None = None  # a regular expression on the file name; its first group
     configuration_topic: str | None = None  # TOPIC:FIELD of a message naming the configuration
@@ -154,6 +159,8 @@ class Sources:
             raise DataError(f"gaps must be one of {', '.join(GAP_POLICIES)}, got {self.gaps!r}")
         if self.time not in TIME_SOURCES:
             raise DataError(f"time must be one of {', '.join(TIME_SOURCES)}, got {self.time!r}")
+        if self.time_unit is not None and self.time_unit not in TIME_UNITS:
+            raise DataError(f"time_unit must be one of {', '.join(TIME_UNITS)}, got {self.time_unit!r}")
         given = [k for k in ("configuration", "configuration_pattern", "configuration_topic") if getattr(self, k)]
         if len(given) > 1:
             raise DataError(f"name the configuration one way: {', '.join(given)} are all given")
@@ -182,7 +189,15 @@ class Sources:
             "gaps": self.gaps,
             "time": self.time,
         }
-        for k in ("rate", "clock", "max_gap", "configuration", "configuration_pattern", "configuration_topic"):
+        for k in (
+            "rate",
+            "clock",
+            "max_gap",
+            "time_unit",
+            "configuration",
+            "configuration_pattern",
+            "configuration_topic",
+        ):
             if getattr(self, k) is not None:
                 d[k] = getattr(self, k)
         return d
@@ -196,6 +211,7 @@ OPTION_KEYS = (
     "max_gap",
     "gaps",
     "time",
+    "time_unit",
     "configuration",
     "configuration_pattern",
     "configuration_topic",
