@@ -903,6 +903,68 @@ def bag_convert(*extra):
     return cli(convert.main, lambda c, t: [c["bag"], "--out", t / "x.parquet", *extra])
 
 
+def _mat_with_text_and_scalar(t):
+    import scipy.io
+
+    tt = np.arange(20) * 0.1
+    scipy.io.savemat(t / "lab.mat", {"run": {"t": tt, "u": np.sin(tt), "note": "first try"}, "Ts": 0.1})
+    return t / "lab.mat"
+
+
+def _h5_log(t, name, time, **fields):
+    import h5py
+
+    with h5py.File(t / name, "w") as f:
+        g = f.create_group("valve")
+        g["time"] = time
+        for k, v in fields.items():
+            g[k] = v
+    return t / name
+
+
+row(
+    "convert",
+    "a MATLAB text field asked for as a column",
+    cli(convert.main, lambda c, t: [_mat_with_text_and_scalar(t), "--out", t / "x.parquet", "--measure", "run:note"]),
+    3,
+    "lab.mat",
+    "field 'note' holds text, not numbers",
+)
+row(
+    "convert",
+    "an HDF5 compound dataset asked for as a column",
+    cli(
+        convert.main,
+        lambda c, t: [
+            _h5_log(t, "c.h5", np.arange(10) * 0.1, s=np.array([(1, 2.0)] * 10, dtype=[("a", "i4"), ("b", "f8")])),
+            "--out",
+            t / "x.parquet",
+            "--measure",
+            "/valve:s",
+        ],
+    ),
+    3,
+    "c.h5",
+    "holds records (a compound type), not numbers",
+)
+row(
+    "convert",
+    "an HDF5 clock in milliseconds read as seconds",
+    cli(
+        convert.main,
+        lambda c, t: [
+            _h5_log(t, "ms.h5", np.arange(50) * 10.0, p=np.zeros(50)),
+            "--out",
+            t / "x.parquet",
+            "--measure",
+            "/valve:p",
+        ],
+    ),
+    3,
+    "ms.h5",
+    "steps by 10 in the median",
+    "--time-unit ms",
+)
 row("convert", "no log given", cli(convert.main, lambda c, t: ["--out", t / "x.parquet"]), 2, "logs")
 row("convert", "no --out", cli(convert.main, lambda c, t: [c["bag"], "--measure", "/sensors/flex:data"]), 2, "--out")
 row("convert", "no --measure", bag_convert(), 3, "at least one --measure")
