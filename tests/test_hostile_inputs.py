@@ -965,6 +965,35 @@ row(
     "steps by 10 in the median",
     "--time-unit ms",
 )
+row(
+    "convert",
+    "--out beside another table's columns file",
+    cli(
+        convert.main,
+        lambda c, t: [
+            c["bag"],
+            "--out",
+            write(t / "o" / "x.toml", "# mine").with_suffix(".csv"),
+            "--measure",
+            "/sensors/flex:data",
+        ],
+    ),
+    3,
+    "x.toml exists",
+    "--overwrite",
+    may_write=("o",),
+)
+row(
+    "convert",
+    "--out that is the log being converted",
+    cli(
+        convert.main,
+        lambda c, t: [_mat_with_text_and_scalar(t), "--out", t / "lab.mat", "--measure", "run:u", "--overwrite"],
+    ),
+    3,
+    "is one of the logs being converted",
+    may_write=("lab.mat",),
+)
 row("convert", "no log given", cli(convert.main, lambda c, t: ["--out", t / "x.parquet"]), 2, "logs")
 row("convert", "no --out", cli(convert.main, lambda c, t: [c["bag"], "--measure", "/sensors/flex:data"]), 2, "--out")
 row("convert", "no --measure", bag_convert(), 3, "at least one --measure")

@@ -62,8 +62,17 @@ def list_topics(paths) -> str:
 def run(args) -> ConvertResult:
     sources = sources_from(args)
     out = Path(args.out)
+    inputs = {Path(p).resolve() for p in args.logs}
+    for written in (out, out.with_suffix(".toml")):
+        if written.resolve() in inputs:
+            raise DataError(f"--out {out}: {written} is one of the logs being converted; choose another name")
     if out.exists() and not args.overwrite:
         raise DataError(f"--out {out} exists: pass --overwrite to replace it (and its .toml), or choose another name")
+    if out.with_suffix(".toml").exists() and not args.overwrite:
+        raise DataError(
+            f"--out {out}: its columns file {out.with_suffix('.toml')} exists (of another table?): pass --overwrite "
+            "to replace it, or choose another name"
+        )
     if out.exists() and out.is_dir():
         raise DataError(f"--out {out}: is a folder; give a .parquet or .csv file name")
     conv = convert_logs(args.logs, sources)  # everything is read and checked before anything is written
