@@ -124,6 +124,13 @@ class TrainConfig:
     # on a small table an epoch is a few batches, so `epochs` alone would hardly train; every method gets the
     # same epochs, as on the default data (train.planned_epochs; 0 = exactly `epochs`)
     min_source_batches: int = 0
+    # DSVB: first a supervised stage, the posterior filter along its mean path trained as a regressor on the
+    # windows with labels (the GRU's windows and budget; training.stages.warm_start), then the objective on
+    # every window for `joint_share` of the main stage's epochs (False: the objective from the first step)
+    warm_start: bool = False
+    joint_share: float = 1.0
+    # the step size of that stage after the warm start (at `lr` it gives most of the supervised fit back)
+    joint_lr: float = 1e-4
 
     def __post_init__(self):
         for name in (
@@ -135,12 +142,16 @@ class TrainConfig:
             "val_share",
             "finetune_lr",
             "adapt_lr",
+            "joint_share",
+            "joint_lr",
         ):
             if not math.isfinite(getattr(self, name)):
                 raise ConfigError(f"{name} must be a finite number, got {getattr(self, name)}")
-        for name in ("lr", "disc_lr", "clip_norm", "finetune_lr", "adapt_lr"):
+        for name in ("lr", "disc_lr", "clip_norm", "finetune_lr", "adapt_lr", "joint_lr"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be > 0, got {getattr(self, name)}")
+        if not 0.0 < self.joint_share <= 10.0:
+            raise ConfigError(f"joint_share must be in (0, 10], got {self.joint_share}")
         if not 0.0 <= self.val_share < 1.0:
             raise ConfigError(f"val_share must be in [0, 1), got {self.val_share}")
         for name in ("seq_len", "stride", "batch_size", "epochs", "eval_stride", "finetune_epochs", "adapt_epochs"):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import pyro
 import torch
+import torch.distributions as D
 
 from ..config import ModelConfig, TrainConfig
 from ..models.discriminator import domain_bce
@@ -21,7 +22,6 @@ class DSVBPlan:
     """Alternating steps (paper eq. (13)): an SVI step on the VRNN, then a discriminator step."""
 
     name = "dsvb"
-    mixes_domains = True  # batches of source and target windows (loop.fit)
     # True: the discriminator's gradient comes from the SVI step's own backward (the adversarial factor
     # scored the guide's path with the discriminator's current weights, which is what its step learns on);
     # False: the discriminator runs again on the detached path in its own step.
@@ -33,6 +33,12 @@ class DSVBPlan:
     # training turns them off: the networks' scales are softplus + min_scale, the data are checked on loading, and a
     # non-finite loss still stops the run (``loop.fit``). True: check at every step, e.g. while debugging a model.
     validate_distributions = False
+    # True: the warm start (supervised_step): the filter as a regressor on the labelled windows
+    supervised = False
+    # Weights of the warm start's likelihood terms (encoder std, prior, decoder) beside the squared error. The
+    # encoder's std shares its network with the mean: at full weight its NLL holds the mean's fit back
+    # (docs/benchmarks.md, "Warm start").
+    supervised_nll = (0.01, 1.0, 1.0)
 
     def __init__(self, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig, device="cpu"):
         self.cfg = train_cfg
@@ -53,6 +59,8 @@ class DSVBPlan:
         self.optimizers = {"opt": self.opt, "disc_opt": self.disc_opt}
 
     def train_step(self, b: dict) -> dict[str, float]:
+        if self.supervised:
+            return self.supervised_step(b)
         B, T, _ = b["y"].shape
         scale = 1.0 / (B * T)  # per window-step, so clipping at 5 means the same at any batch size
         # `step` (set by loop.fit: optimiser steps before this one in the stage) picks the adversarial steps
@@ -108,6 +116,33 @@ class DSVBPlan:
             "bce": float(disc_loss.detach()),
             "disc_acc": float(acc),
         }
+
+    def supervised_step(self, b: dict) -> dict[str, float]:
+        """The warm start: the posterior filter along its mean path (the test-time rule) regressed on the labels,
+        its std by the labels' Gaussian likelihood; the prior and the decoder fitted on that path, detached."""
+        vrnn = self.net.vrnn
+        y, x, mask = b["y"], b["x"], b["mask"]
+        m = mask.float()
+        n = m.sum().clamp_min(1.0)
+        loc, scale, path, h = vrnn.filter(y, sample=False)
+        mse = ((loc - x) ** 2 * m).sum() / n
+        enc_nll = -(D.Normal(loc.detach(), scale).log_prob(x) * m).sum() / n
+        hd, pd = h.detach(), path.detach()
+        p_loc, p_scale = vrnn.prior_along(hd)
+        prior_nll = -(D.Normal(p_loc, p_scale).log_prob(x) * m).sum() / n
+        y_loc, y_scale = vrnn.likelihood_along(pd, hd)
+        y_nll = -D.Normal(y_loc, y_scale).log_prob(y).mean()
+        we, wp, wd = self.supervised_nll
+        loss = mse + (we * enc_nll + wp * prior_nll + wd * y_nll) / self.net.vrnn.n_x
+        self.opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(vrnn.parameters(), self.cfg.clip_norm)
+        self.opt.step()
+        return {"loss": float(loss.detach()), "mse": float(mse.detach()), "y_nll": float(y_nll.detach())}
+
+    @property
+    def mixes_domains(self) -> bool:
+        return not self.supervised
 
     def _terms(self) -> dict[str, float]:
         """The loss's terms of the last step, scaled as the loss is, read from the ELBO's model trace (the

@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import ACTIVE_LABEL_SELECTIONS
+from ..config import ACTIVE_LABEL_SELECTIONS, TrainConfig
 from ..data.schema import DataError
 from ..methods import DSVB_TRAINERS
-from .loop import FitState, fit
+from .loop import FitState, fit, planned_epochs
 from .pipeline import Prepared, fine_tune_windows, training_windows, unlabelled_target
 
 
@@ -79,13 +79,39 @@ def train_stages(trainer: str, label: str, plan, prep: Prepared, ck: Path | None
     elif trainer in ("gru-ft", "dann-ft"):
         state, epochs_before = fine_tune(trainer, label, plan, prep, ck, common)
     else:
+        main = t
+        if trainer in DSVB_TRAINERS and t.warm_start:
+            epochs_before, main = warm_start(plan, prep, ck_main, common)
         state = fit(
-            plan, training_windows(prep, trainer), t, checkpoint=ck_main, val_windows=prep.val_windows, **common
+            plan, training_windows(prep, trainer), main, checkpoint=ck_main, val_windows=prep.val_windows, **common
         )
     if trainer == "dsvb-ft":
         epochs_before += state.epoch
         state = adapt_on_target(plan, prep, ck, common)
     return state, epochs_before, prep
+
+
+def warm_start(plan, prep: Prepared, ck: Path | None, common: dict) -> tuple[int, TrainConfig]:
+    """DSVB's supervised first stage: the posterior filter along its mean path (the rule it predicts with)
+    trained as a regressor on the windows with labels, for the GRU's budget on the GRU's windows; the prior
+    and the decoder are fitted along that path (``DSVBPlan.supervised_step``). Returns (its epochs, the
+    settings of the stage after it: `joint_share` of the main stage's epochs of the full objective, at
+    step size `joint_lr`)."""
+    t = prep.preset.train
+    stage = common["log"].stage
+    common["log"].begin_stage("warm-start")
+    plan.supervised = True
+    ck_warm = ck.with_name("checkpoint_warm.pt") if ck is not None else None
+    try:
+        first = fit(plan, training_windows(prep, "gru"), t, checkpoint=ck_warm, val_windows=prep.val_windows, **common)
+    finally:
+        plan.supervised = False
+    common["log"].begin_stage(stage)
+    for group in plan.opt.param_groups:  # a resumed stage restores its optimiser's own
+        group["lr"] = t.joint_lr
+    n_source = int((prep.windows.domain == 1).sum())
+    epochs = max(1, round(t.joint_share * planned_epochs(t, n_source)))
+    return first.epoch, dataclasses.replace(t, epochs=epochs, min_source_batches=0)
 
 
 def fine_tune(trainer: str, label: str, plan, prep: Prepared, ck: Path | None, common: dict) -> tuple[FitState, int]:

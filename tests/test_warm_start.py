@@ -1,0 +1,129 @@
+"""DSVB's warm start: a supervised stage of the posterior filter on the labelled windows, then the full
+objective on every window for a share of the epochs at its own step size (training.stages.warm_start)."""
+
+import pytest
+import torch
+
+from dsvb_pyro.config import ConfigError, TrainConfig, get_preset
+from dsvb_pyro.data.scenarios import get_scenario
+from dsvb_pyro.data.simulator import ensure_simulated
+from dsvb_pyro.estimator import Estimator
+from dsvb_pyro.training.dsvb_plan import DSVBPlan
+from dsvb_pyro.training.loop import planned_epochs
+from dsvb_pyro.training.pipeline import prepare, training_windows
+
+WARM = {"warm_start": True, "joint_share": 0.5, "epochs": 4}
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    ds = ensure_simulated(tmp_path_factory.mktemp("psf"), seed=0, train_len=600, test_len=200, progress=False)
+    return prepare(ds, get_scenario(1), get_preset("smoke"))
+
+
+def _batch(windows, n=16):
+    return {
+        "y": torch.as_tensor(windows.y[:n]),
+        "x": torch.as_tensor(windows.x[:n]),
+        "mask": torch.as_tensor(windows.mask[:n]),
+        "domain": torch.as_tensor(windows.domain[:n]),
+    }
+
+
+def test_the_supervised_step_fits_the_mean_path_and_leaves_the_discriminator_alone(smoke):
+    ds = smoke.dataset
+    plan = DSVBPlan(ds.n_y, ds.n_x, smoke.preset.model, smoke.preset.train)
+    plan.supervised = True
+    assert not plan.mixes_domains  # its batches are the regressors' (labelled windows alike)
+    b = _batch(training_windows(smoke, "gru"))
+    disc = {k: v.clone() for k, v in plan.net.discriminator.state_dict().items()}
+
+    def mean_path_mse():
+        with torch.no_grad():
+            loc = plan.net.vrnn.filter(b["y"], sample=False)[0]
+        return float(((loc - b["x"]) ** 2).mean())
+
+    before = mean_path_mse()
+    for _ in range(100):
+        out = plan.train_step(b)
+    assert set(out) == {"loss", "mse", "y_nll"}
+    assert mean_path_mse() < 0.5 * before, (mean_path_mse(), before)
+    assert all(torch.equal(v, plan.net.discriminator.state_dict()[k]) for k, v in disc.items())
+    plan.supervised = False
+    assert plan.mixes_domains
+
+
+def test_warm_start_trains_the_gru_budget_then_a_share_of_the_epochs_at_joint_lr(smoke, monkeypatch):
+    est = Estimator("dsvb+-gru", seed=0, train=WARM)
+    prep = prepare(smoke.dataset, smoke.scenario, est.settings(smoke.preset))
+    seen = []  # (supervised, windows, step size) of every step
+    step = DSVBPlan.train_step
+
+    def spy(self, b):
+        seen.append((self.supervised, int(b["domain"].sum()), len(b["domain"]), self.opt.param_groups[0]["lr"]))
+        return step(self, b)
+
+    monkeypatch.setattr(DSVBPlan, "train_step", spy)
+    est.fit_prepared(prep, progress=False)
+    stages = [r["stage"] for r in est.history]
+    t = prep.preset.train
+    n_source = int((prep.windows.domain == 1).sum())
+    joint = round(0.5 * planned_epochs(t, n_source))
+    assert stages == ["warm-start"] * planned_epochs(t, n_source) + ["train"] * joint
+    warm = [s for s in seen if s[0]]
+    rest = [s for s in seen if not s[0]]
+    # the warm stage sees the labelled (source) windows alone, the joint stage both domains at joint_lr
+    assert all(src == n for _, src, n, _ in warm) and all(lr == t.lr for *_, lr in warm)
+    assert any(src < n for _, src, n, _ in rest) and all(lr == t.joint_lr for *_, lr in rest)
+    assert est.meta["epochs_completed"] == len(est.history)
+
+
+def test_a_warm_started_run_killed_in_its_joint_stage_resumes_to_the_same_weights(smoke, tmp_path, monkeypatch):
+    full = Estimator("dsvb+-gru", seed=1, train=WARM)
+    prep = prepare(smoke.dataset, smoke.scenario, full.settings(smoke.preset))
+    full.fit_prepared(prep, out_dir=tmp_path / "full", progress=False)
+    warm_steps = sum(r["steps"] for r in full.history if r["stage"] == "warm-start")
+    step, calls = DSVBPlan.train_step, []
+
+    def killed(self, b):
+        calls.append(1)
+        if len(calls) > warm_steps + 1:
+            raise KeyboardInterrupt("simulated interruption")
+        return step(self, b)
+
+    monkeypatch.setattr(DSVBPlan, "train_step", killed)
+    with pytest.raises(KeyboardInterrupt):
+        Estimator("dsvb+-gru", seed=1, train=WARM).fit_prepared(prep, out_dir=tmp_path / "cut", progress=False)
+    monkeypatch.setattr(DSVBPlan, "train_step", step)
+    assert (tmp_path / "cut" / "checkpoint_warm.pt").exists()
+    resumed = Estimator("dsvb+-gru", seed=1, train=WARM)
+    resumed.fit_prepared(prep, out_dir=tmp_path / "cut", resume=True, progress=False)
+    a, b = full.plan.net.state_dict(), resumed.plan.net.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+@pytest.mark.parametrize("field,value", [("joint_share", 0.0), ("joint_share", float("nan")), ("joint_lr", 0.0)])
+def test_bad_warm_start_settings_are_refused_by_name(field, value):
+    with pytest.raises(ConfigError, match=field):
+        TrainConfig(**{field: value})
+
+
+def test_the_trace_benchmark_scores_the_model_after_each_stage(capsys, monkeypatch):
+    """benchmarks/warm_start_trace.py: an `after warm start` and an `after joint` line, finite errors, and
+    the likelihood weights it was given (restored on the class afterwards by monkeypatch)."""
+    import importlib.util
+    import re
+    from pathlib import Path
+
+    folder = Path(__file__).resolve().parents[1] / "benchmarks"
+    monkeypatch.syspath_prepend(str(folder))
+    monkeypatch.setattr(DSVBPlan, "supervised_nll", DSVBPlan.supervised_nll)
+    spec = importlib.util.spec_from_file_location("warm_start_trace", folder / "warm_start_trace.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.main(["--preset", "smoke", "--threads", "1", "--nll", "1/1/0", "--joint-share", "0.5"])
+    out = capsys.readouterr().out
+    assert "nll weights (1.0, 1.0, 0.0)" in out
+    for stage in ("after warm start", "after joint"):
+        m = re.search(stage + r", \d+ epochs \(\d+ s\): source (\S+) cm, target (\S+) cm", out)
+        assert m and all(float(v) > 0 for v in m.groups()), out
