@@ -21,36 +21,19 @@ again, so an interrupted grid continues where it stopped. From all the rows of t
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from time_to_model import ARM, DSVB_PLUS, _cpu, prepare_run, train  # noqa: E402
+from paired_seeds import read_rows, train_missing  # noqa: E402
+from time_to_model import ARM, DSVB_PLUS, _cpu, prepare_run  # noqa: E402
 
 METHODS = {"gru": ("gru", {}), "oracle-gru": ("oracle-gru", {}), "dsvb+": DSVB_PLUS}
 FIELDS = ["payload", "method", "seed", "source", "target", "unit", "domain_gap", "wall", "threads", "preset", "date"]
-
-
-def read_rows(path: Path | None) -> list[dict]:
-    if path is None or not path.exists():
-        return []
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
-def append_row(path: Path, row: dict) -> None:
-    new = not path.exists()
-    with open(path, "a", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=FIELDS, extrasaction="ignore")
-        if new:
-            w.writeheader()
-        w.writerow(row)
 
 
 def summary(rows: list[dict], payload: float) -> list[str]:
@@ -107,7 +90,6 @@ def main(argv=None) -> None:
 
     native_loops()  # built (announced) or loaded before any timing
     rows = read_rows(a.csv)
-    done = {(float(r["payload"]), r["method"], int(r["seed"])) for r in rows}
     with tempfile.TemporaryDirectory() as tmp:
         table = Path(tmp) / "arm.csv"
         toy_arm_frame(n_samples=1200, seed=0, payload=a.payload).to_csv(table, index=False)
@@ -121,29 +103,8 @@ def main(argv=None) -> None:
             f"target windows; preset {a.preset}",
             flush=True,
         )
-        for seed in a.seeds:
-            for name in a.methods:
-                if (a.payload, name, seed) in done:
-                    continue
-                label, over = METHODS[name]
-                r = train(label, over, prep, seed, a.device)
-                row = {
-                    **r,
-                    "payload": a.payload,
-                    "method": name,
-                    "seed": seed,
-                    "threads": torch.get_num_threads(),
-                    "preset": a.preset,
-                    "date": time.strftime("%Y-%m-%d"),
-                }
-                print(
-                    f"{name:>10} seed {seed}: {r['wall']:6.1f} s; source rmse {r['source']:.4f} {r['unit']}, target "
-                    f"{r['target']:.4f} {r['unit']}; domain gap probe {r['domain_gap']:.2f}",
-                    flush=True,
-                )
-                rows.append({k: str(v) for k, v in row.items()})
-                if a.csv:
-                    append_row(a.csv, row)
+        tag = {"payload": a.payload, "preset": a.preset}
+        train_missing(prep, METHODS, a.methods, a.seeds, tag, rows, a.csv, FIELDS, a.device)
     for line in summary(rows, a.payload):
         print(line)
 

@@ -927,3 +927,22 @@ def test_small_gap_benchmark_appends_a_row_per_run_resumes_and_sums_up_the_rows(
     gap = (table.set_index(["method", "seed"])["target"]).unstack(0)
     ratio = float(np.exp(np.mean(np.log(gap["dsvb+"] / gap["gru"]))))
     assert f"target {ratio:.2f}x [" in again and "oracle gap: gru target / oracle target" in out
+
+
+def test_paired_seeds_benchmark_appends_rows_resumes_and_pairs_the_ratios_by_seed(tmp_path, capsys):
+    """benchmarks/paired_seeds.py: one CSV row per method and seed under the split's name, a second call
+    trains nothing, and its summary is the paired ratio computed from those rows."""
+    ps = _benchmark("paired_seeds")
+    rows = tmp_path / "rows.csv"
+    argv = ["--name", "toy", "--preset", "smoke", "--threads", "1", "--seeds", "0", "1", "--csv", str(rows)]
+    ps.main(argv)
+    table = pd.read_csv(rows)
+    assert sorted(zip(table["method"], table["seed"])) == [("dsvb+", 0), ("dsvb+", 1), ("gru", 0), ("gru", 1)]
+    assert set(table["name"]) == {"toy"} and set(table["preset"]) == {"smoke"}
+    capsys.readouterr()
+    ps.main(argv)
+    again = capsys.readouterr().out
+    assert len(pd.read_csv(rows)) == 4 and " seed 0: " not in again  # nothing trained twice
+    by = table.set_index(["method", "seed"])["target"].unstack(0)
+    ratio = float(np.exp(np.mean(np.log(by["dsvb+"] / by["gru"]))))
+    assert "dsvb+/gru source " in again and f"target {ratio:.2f}x [" in again
