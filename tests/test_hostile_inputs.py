@@ -985,6 +985,24 @@ row(
 )
 row(
     "convert",
+    "--out whose TOML is the --columns file it reads",
+    cli(
+        convert.main,
+        lambda c, t: [
+            c["bag"],
+            "--columns",
+            write(t / "robot.toml", '[sources]\nmeasure = ["/sensors/flex:data"]\n'),
+            "--out",
+            t / "robot.parquet",
+            "--overwrite",
+        ],
+    ),
+    3,
+    "robot.toml is the --columns file this conversion reads",
+    may_write=("robot.toml",),
+)
+row(
+    "convert",
     "--out that is the log being converted",
     cli(
         convert.main,

@@ -62,10 +62,12 @@ def list_topics(paths) -> str:
 def run(args) -> ConvertResult:
     sources = sources_from(args)
     out = Path(args.out)
-    inputs = {Path(p).resolve() for p in args.logs}
+    inputs = {Path(p).resolve(): "one of the logs being converted" for p in args.logs}
+    if args.columns is not None:
+        inputs[Path(args.columns).resolve()] = "the --columns file this conversion reads"
     for written in (out, out.with_suffix(".toml")):
         if written.resolve() in inputs:
-            raise DataError(f"--out {out}: {written} is one of the logs being converted; choose another name")
+            raise DataError(f"--out {out}: {written} is {inputs[written.resolve()]}; choose another name")
     if out.exists() and not args.overwrite:
         raise DataError(f"--out {out} exists: pass --overwrite to replace it (and its .toml), or choose another name")
     if out.with_suffix(".toml").exists() and not args.overwrite:
