@@ -283,6 +283,52 @@ row(
     "exists",
     "--overwrite",
 )
+
+
+def _copy(src, dst):
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    return shutil.copytree(src, dst) if Path(src).is_dir() else shutil.copyfile(src, dst)
+
+
+row(
+    "data loss",
+    "predict --out equal to its --data, with --overwrite",
+    cli(
+        predict.main,
+        lambda c, t: [
+            "--model",
+            c["run"] / "gru",
+            "--data",
+            _copy(c["root"] / "ok.csv", t / "ok.csv"),
+            "--columns",
+            c["root"] / "ok.toml",
+            "--out",
+            t / "ok.csv",
+            "--overwrite",
+        ],
+    ),
+    3,
+    "ok.csv is the --data file",
+    "would destroy its input",
+    may_write=("ok.csv",),
+)
+row(
+    "data loss",
+    "export --out onto the model.pt it exports, with --overwrite",
+    cli(
+        export.main,
+        lambda c, t: [
+            "--model",
+            _copy(c["run"] / "gru", t / "m"),
+            "--out",
+            t / "m" / "model.pt",
+            "--overwrite",
+        ],
+    ),
+    3,
+    "model.pt is the model being exported",
+    may_write=("m",),
+)
 row(
     "data loss",
     "predict over a file that exists",

@@ -10,6 +10,7 @@ from ..data.logs.readers import open_log
 from ..data.logs.sources import OPTION_KEYS
 from ..data.schema import DataError
 from ..files.locks import WriterLock
+from ..files.outputs import refuse_inputs_as_outputs
 
 
 @dataclass
@@ -62,12 +63,10 @@ def list_topics(paths) -> str:
 def run(args) -> ConvertResult:
     sources = sources_from(args)
     out = Path(args.out)
-    inputs = {Path(p).resolve(): "one of the logs being converted" for p in args.logs}
-    if args.columns is not None:
-        inputs[Path(args.columns).resolve()] = "the --columns file this conversion reads"
-    for written in (out, out.with_suffix(".toml")):
-        if written.resolve() in inputs:
-            raise DataError(f"--out {out}: {written} is {inputs[written.resolve()]}; choose another name")
+    inputs = {p: "one of the logs being converted" for p in args.logs}
+    refuse_inputs_as_outputs(
+        (out, out.with_suffix(".toml")), {**inputs, args.columns: "the --columns file this conversion reads"}
+    )
     if out.exists() and not args.overwrite:
         raise DataError(f"--out {out} exists: pass --overwrite to replace it (and its .toml), or choose another name")
     if out.with_suffix(".toml").exists() and not args.overwrite:

@@ -14,6 +14,7 @@ from ..data.schema import DataError
 from ..estimator import Estimator
 from ..evaluation.checkpoint import find_model
 from ..files.atomic import atomic_write
+from ..files.outputs import refuse_inputs_as_outputs
 from ..models.onestep import OneStep
 
 FORMATS = ("torchscript", "onnx")
@@ -108,6 +109,7 @@ def run(args) -> ExportResult:
     if out.exists() and out.is_dir():
         raise DataError(f"--out {out}: is a folder; give a file name (step.pt, step.onnx)")
     model_dir = find_model(args.model)
+    refuse_inputs_as_outputs([out], {model_dir / "model.pt": "the model being exported"})
     est = Estimator.load(model_dir)
     meta = export(est, out, args.format)
     return ExportResult(out, args.format, model_dir, est.label, meta)

@@ -14,6 +14,7 @@ from ..evaluation.checkpoint import find_model
 from ..evaluation.states import scores_against_labels, states_frame
 from ..files.atomic import atomic_write
 from ..files.locks import WriterLock
+from ..files.outputs import refuse_inputs_as_outputs
 
 SUFFIXES = (".parquet", ".pq", ".csv")
 
@@ -61,6 +62,9 @@ def run(args) -> PredictResult:
     if out.exists() and not args.overwrite:
         raise DataError(f"--out {out} exists: pass --overwrite to replace it, or choose another name")
     model_dir = find_model(args.model)
+    refuse_inputs_as_outputs(
+        [out], {args.data: "the --data file", args.columns: "the --columns file", model_dir / "model.pt": "the model"}
+    )
     est = Estimator.load(model_dir)
     ds = read_recording(args.data, est, args.columns, args.nan, trust_pickle=True if args.trust_pickle else None)
     levels = tuple(sorted(set(args.level)))

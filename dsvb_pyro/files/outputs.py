@@ -1,0 +1,16 @@
+"""An output never written over an input of the same command, whatever --overwrite says."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..data.schema import DataError
+
+
+def refuse_inputs_as_outputs(outputs, inputs: dict) -> None:
+    """DataError where one of `outputs` is one of `inputs` ({path: what it is, e.g. "the --data file"})."""
+    read = {Path(p).resolve(): what for p, what in inputs.items() if p is not None}
+    for out in outputs:
+        what = read.get(Path(out).resolve())
+        if what is not None:
+            raise DataError(f"--out {out} is {what}: writing it would destroy its input; choose another name")
