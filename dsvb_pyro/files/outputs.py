@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
-from pathlib import Path
+import os
 
 from ..data.schema import DataError
 
 
 def refuse_inputs_as_outputs(outputs, inputs: dict) -> None:
     """DataError where one of `outputs` is one of `inputs` ({path: what it is, e.g. "the --data file"})."""
-    read = {Path(p).resolve(): what for p, what in inputs.items() if p is not None}
+    # realpath, not Path.resolve: a symbolic-link loop among the inputs is the readers' to report
+    read = {os.path.realpath(p): what for p, what in inputs.items() if p is not None}
     for out in outputs:
-        what = read.get(Path(out).resolve())
+        what = read.get(os.path.realpath(out))
         if what is not None:
             raise DataError(f"--out {out} is {what}: writing it would destroy its input; choose another name")
