@@ -21,6 +21,7 @@ from pathlib import Path
 from . import __version__
 from .cli.exits import EPILOG, Parser, guarded, plot_path
 from .cli.options import add_data_options, add_scenario_options
+from .files.atomic import atomic_write
 from .workflows import describe as workflow
 
 EXAMPLE = (
@@ -49,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="OUT.png",
         help="draw the per-configuration distributions here (.png, .pdf, .svg)",
     )
+    p.add_argument("--overwrite", action="store_true", help="replace the --plot figure if it exists")
     p.add_argument("--no-progress", action="store_true", help="no progress bar while simulating the default data")
     p.add_argument("--version", action="version", version=f"dsvb_pyro {__version__}")
     return p
@@ -60,8 +62,8 @@ def run(args) -> None:
     for line in r.warnings:
         print(f"warning: {line}", file=sys.stderr)
     if r.figure is not None:
-        args.plot.parent.mkdir(parents=True, exist_ok=True)
-        r.figure.savefig(args.plot, dpi=110)
+        with atomic_write(args.plot) as tmp:  # never half a figure over the old one
+            r.figure.savefig(tmp, dpi=110, format=args.plot.suffix.lstrip(".").lower())
         print(f"figure: {args.plot}")
 
 

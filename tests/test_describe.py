@@ -58,6 +58,13 @@ def test_report_per_configuration_and_scenario(arm, capsys):
     assert samp["samples"].sum() == len(frame)
     cov = coverage_table(ds)
     assert cov.loc["tip_x", "load_23"] == 0.0 and cov.loc["tip_y", "load_23"] == 1.0
+    # an existing figure is kept unless --overwrite
+    again = [str(d / "arm.csv"), "--columns", str(d / "arm.toml"), "--plot", str(d / "ranges.png")]
+    before = (d / "ranges.png").read_bytes()
+    assert describe.main(again) == 3
+    assert "ranges.png exists: pass --overwrite" in capsys.readouterr().err
+    assert (d / "ranges.png").read_bytes() == before
+    assert describe.main([*again, "--overwrite"]) == 0 and (d / "ranges.png").read_bytes() != before
     # outside shares equal a direct count on the table
     sc = custom_scenario(FREE, LOADED)
     table = outside_table(ds, sc)

@@ -762,6 +762,17 @@ row(
 row("flags", "--window 2.5 samples", cli(fit.main, lambda c, t: [*SMOKE, "--window", "2.5"]), 2, "whole number")
 row("flags", "--window 0s", cli(experiment.main, lambda c, t: ["--window", "0s", "--out", t / "g"]), 2, "--window")
 row(
+    "data loss",
+    "describe --plot over an existing figure",
+    cli(
+        describe.main,
+        lambda c, t: [c["root"] / "ok.csv", "--columns", c["root"] / "ok.toml", "--plot", write(t / "f.png", "mine")],
+    ),
+    3,
+    "f.png exists",
+    "--overwrite",
+)
+row(
     "flags",
     "describe --plot with an unknown suffix",
     cli(describe.main, lambda c, t: ["--plot", t / "x.bmp"]),

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 from ..cli.options import load_data, sampling_warnings, scenario_from
 from ..config import get_preset
+from ..data.schema import DataError
 
 
 @dataclass
@@ -55,6 +56,8 @@ def report(dataset, data_path, scenario=None) -> str:
 
 
 def run(args) -> DescribeResult:
+    if args.plot is not None and args.plot.exists() and not args.overwrite:
+        raise DataError(f"--plot {args.plot} exists: pass --overwrite to replace it, or choose another name")
     scenario = scenario_from(args)
     dataset, data_path = load_data(args, get_preset("fast").data, progress=not args.no_progress)
     if scenario is not None:
