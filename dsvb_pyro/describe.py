@@ -21,7 +21,6 @@ from pathlib import Path
 from . import __version__
 from .cli.exits import EPILOG, Parser, guarded, plot_path
 from .cli.options import add_data_options, add_scenario_options
-from .files.atomic import atomic_write
 from .workflows import describe as workflow
 
 EXAMPLE = (
@@ -62,8 +61,7 @@ def run(args) -> None:
     for line in r.warnings:
         print(f"warning: {line}", file=sys.stderr)
     if r.figure is not None:
-        with atomic_write(args.plot) as tmp:  # never half a figure over the old one
-            r.figure.savefig(tmp, dpi=110, format=args.plot.suffix.lstrip(".").lower())
+        workflow.write_figure(r.figure, args.plot)
         print(f"figure: {args.plot}")
 
 

@@ -10,7 +10,7 @@ from ..data.logs.readers import open_log
 from ..data.logs.sources import OPTION_KEYS
 from ..data.schema import DataError
 from ..files.locks import WriterLock
-from ..files.outputs import refuse_inputs_as_outputs
+from ..runs.outputs import refuse_inputs_as_outputs
 
 
 @dataclass

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 from ..cli.options import load_data, sampling_warnings, scenario_from
 from ..config import get_preset
 from ..data.schema import DataError
+from ..files.atomic import atomic_write
 
 
 @dataclass
@@ -70,3 +72,9 @@ def run(args) -> DescribeResult:
     return DescribeResult(
         report(dataset, data_path, scenario), sampling_warnings(dataset, dataset.configurations), figure
     )
+
+
+def write_figure(figure, path: Path) -> None:
+    """`figure` at `path`, written atomically: never half a figure over an old one."""
+    with atomic_write(path) as tmp:
+        figure.savefig(tmp, dpi=110, format=Path(path).suffix.lstrip(".").lower())

@@ -14,8 +14,8 @@ from ..data.schema import DataError
 from ..estimator import Estimator
 from ..evaluation.checkpoint import find_model
 from ..files.atomic import atomic_write
-from ..files.outputs import refuse_inputs_as_outputs
 from ..models.onestep import OneStep
+from ..runs.outputs import refuse_inputs_as_outputs
 
 FORMATS = ("torchscript", "onnx")
 METADATA = "dsvb_pyro.json"

@@ -14,7 +14,7 @@ from ..evaluation.checkpoint import find_model
 from ..evaluation.states import scores_against_labels, states_frame
 from ..files.atomic import atomic_write
 from ..files.locks import WriterLock
-from ..files.outputs import refuse_inputs_as_outputs
+from ..runs.outputs import refuse_inputs_as_outputs
 
 SUFFIXES = (".parquet", ".pq", ".csv")
 
