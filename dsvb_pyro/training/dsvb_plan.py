@@ -36,9 +36,10 @@ class DSVBPlan:
     # True: the warm start (supervised_step): the filter as a regressor on the labelled windows
     supervised = False
     # Weights of the warm start's likelihood terms (encoder std, prior, decoder) beside the squared error. The
-    # encoder's std shares its network with the mean: at full weight its NLL holds the mean's fit back
-    # (docs/benchmarks.md, "Warm start").
-    supervised_nll = (0.01, 1.0, 1.0)
+    # encoder's std shares its network with the mean, the decoder its state encoding phi_x: either term holds
+    # the mean's fit back (docs/benchmarks.md, "Warm start"), so both are left to the joint stage; the prior,
+    # on the detached path, starts trained.
+    supervised_nll = (0.0, 1.0, 0.0)
 
     def __init__(self, n_y: int, n_x: int, model_cfg: ModelConfig, train_cfg: TrainConfig, device="cpu"):
         self.cfg = train_cfg
@@ -118,8 +119,9 @@ class DSVBPlan:
         }
 
     def supervised_step(self, b: dict) -> dict[str, float]:
-        """The warm start: the posterior filter along its mean path (the test-time rule) regressed on the labels,
-        its std by the labels' Gaussian likelihood; the prior and the decoder fitted on that path, detached."""
+        """The warm start: the posterior filter along its mean path (the test-time rule) regressed on the labels;
+        beside it, at the weights of `supervised_nll`, the encoder's std by the labels' Gaussian likelihood and
+        the prior and the decoder by theirs along that path, detached."""
         vrnn = self.net.vrnn
         y, x, mask = b["y"], b["x"], b["mask"]
         m = mask.float()
