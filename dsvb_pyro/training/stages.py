@@ -93,8 +93,8 @@ def train_stages(trainer: str, label: str, plan, prep: Prepared, ck: Path | None
 
 def warm_start(plan, prep: Prepared, ck: Path | None, common: dict) -> tuple[int, TrainConfig]:
     """DSVB's supervised first stage: the posterior filter along its mean path (the rule it predicts with)
-    trained as a regressor on the windows with labels, for the GRU's budget on the GRU's windows; the prior
-    and the decoder are fitted along that path (``DSVBPlan.supervised_step``). Returns (its epochs, the
+    trained as a regressor on the windows with labels, for the GRU's budget on the GRU's windows, and the
+    prior along that path (``DSVBPlan.supervised_step`` and its ``supervised_nll``). Returns (its epochs, the
     settings of the stage after it: `joint_share` of the main stage's epochs of the full objective, at
     step size `joint_lr`)."""
     t = prep.preset.train
