@@ -31,14 +31,11 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from stability import preset_label, spread  # noqa: E402
 from time_to_model import DSVB_PLUS, _cpu, parser, prepare_run, train, with_defaults  # noqa: E402
 
 METHODS = {"gru": ("gru", {}), "oracle-gru": ("oracle-gru", {}), "dsvb": ("dsvb-gru", {}), "dsvb+": DSVB_PLUS}
 FIELDS = ["name", "preset", "method", "seed", "source", "target", "unit", "wall", "steps", "threads", "date"]
-
-
-def preset_label(a) -> str:
-    return "+".join([a.preset, *sorted(a.set)])
 
 
 def read_rows(path: Path | None) -> list[dict]:
@@ -109,8 +106,7 @@ def summary(rows: list[dict], name: str, preset: str) -> list[str]:
     for method, runs in by.items():
         target = [float(v["target"]) for v in runs.values()]
         if len(target) > 1:
-            mean = sum(target) / len(target)
-            lines.append(f"{method} target spread over {len(target)} seeds: {(max(target) - min(target)) / mean:.3f}")
+            lines.append(f"{method} target spread over {len(target)} seeds: {spread(target):.3f}")
     return lines
 
 
