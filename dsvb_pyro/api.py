@@ -110,8 +110,26 @@ def convert_logs(logs, measure, state=(), rate: float | None = None, **options):
 
 
 def predict_states(estimator, data, levels=(90.0,), nan: str = "error"):
-    """A fitted model's predicted states of every recording of `data`, one row per sample: the table of
-    :meth:`Estimator.predict_table` (its parameters and columns), for code that holds a model from elsewhere."""
+    """A fitted model's predicted states of every recording of `data`, one row per sample
+    (``estimator.predict_table(data)``, for code that holds a model from elsewhere).
+
+    Parameters
+    ----------
+    estimator : Estimator
+        Fitted, or loaded with ``Estimator.load``.
+    data : RobotDataset
+        Recordings with the model's measurements (states optional).
+    levels : sequence of float
+        Interval levels in percent.
+    nan : {"error", "ffill"}
+        What a NaN measurement gets: refused, or the last finite value before it.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``time``, ``trial``, ``configuration`` and, per state, ``<name>_mean``, ``<name>_std``,
+        ``<name>_lo_<L>``, ``<name>_hi_<L>`` in physical units (the mean only for a point estimate).
+    """
     return estimator.predict_table(data, levels=levels, nan=nan)
 
 
