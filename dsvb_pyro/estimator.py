@@ -41,14 +41,14 @@ from .evaluation.domain_gap import domain_gap as measure_domain_gap
 from .evaluation.point import evaluate, predict_series, predict_windows
 from .evaluation.predictive import series_posterior
 from .evaluation.states import domain_coverage
-from .methods import DSVB_TRAINERS, REGISTRY, MethodSpec, get_spec, label_of
+from .methods import REGISTRY, MethodSpec, get_spec
 from .training.checkpoints import check_checkpoint, check_shapes, read_torch_file, save_atomic
 from .training.device import resolve_device
 from .training.logs import EpochLog
 from .training.loop import seed_everything
 from .training.pipeline import Prepared, label_target, posterior_scores, prepare
-from .training.plans import make_plan
-from .training.stages import continue_training, train_stages
+from .training.stages import continue_training
+from .training.trainers import Trainer, get_trainer, label_of, make_plan
 
 MODEL_FORMAT = "dsvb_pyro.model/1"
 
@@ -89,8 +89,9 @@ class Estimator:
 
     # ------------------------------------------------------------------ identity
     @property
-    def trainer(self) -> str:
-        return self.spec.trainer
+    def trainer(self) -> Trainer:
+        """What trains the method (training/trainers.py): its plan, windows and stages."""
+        return get_trainer(self.spec.trainer)
 
     @property
     def rnn(self) -> str:
@@ -102,7 +103,7 @@ class Estimator:
 
     @property
     def label(self) -> str:
-        """The method's label for the settings it trains (or was trained) with (methods.label_of)."""
+        """The method's label for the settings it trains (or was trained) with (trainers.label_of)."""
         return label_of(
             self.trainer, self.rnn, (self.preset if self.plan is not None else self.settings(self.preset)).train
         )
@@ -112,7 +113,7 @@ class Estimator:
 
     @property
     def has_posterior(self) -> bool:
-        return self.trainer in DSVB_TRAINERS
+        return self.trainer.has_posterior
 
     @property
     def std_scale(self) -> np.ndarray:
@@ -208,7 +209,7 @@ class Estimator:
         common = dict(seed=self.seed, resume=resume, progress=progress, data_provenance=provenance(ds.meta), log=log)
         self.preset, self.scenario, self.scalers, self.plan, self.prep = preset, prep.scenario, prep.scalers, m, prep_m
         self._names_from(ds)
-        state, epochs_before, prep_m = train_stages(
+        state, epochs_before, prep_m = self.trainer.stages(
             self.trainer, self.label, m, prep_m, ck, common, lambda: self.label_by_posterior(prep, preset)
         )
         log.close()
@@ -470,7 +471,7 @@ class Estimator:
         payload = {
             "format": MODEL_FORMAT,
             "version": __version__,
-            "method": self.trainer,
+            "method": self.trainer.name,
             "rnn": self.rnn,
             "n_y": len(self.measurement_names),
             "n_x": len(self.state_names),

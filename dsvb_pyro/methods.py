@@ -14,35 +14,28 @@ the tables, the estimator (``Estimator("dsvb-gru")``). A label is made of
 - the training settings that make a variant (``train``: e.g. ``adv_weight=0`` for the ablation
   without the adversarial term, ``posterior_label_weight`` for DSVB+).
 
-:func:`label_of` computes the label back from a trainer, a memory cell and the training settings,
-so that a model loaded from disk is named exactly as the one that was trained.
+What each trainer does (its plan, windows and stages) and how it names the model it trains
+(``trainers.label_of``: a label computed back from a trainer, a memory cell and the training settings,
+so that a model loaded from disk is named exactly as the one that was trained) is in
+training/trainers.py.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .config import ConfigError, TrainConfig
+from .config import ConfigError
 
 #: alpha of DSVB+ (labels supervise the encoder mean too, docs/model.md), chosen on the development data
 #: (simulator data seed 1 and a development arm table, zero-shot): 100 gave the lower error than 10 and 1000
-#: (docs/results.md). Rows of the committed grids written by versions before 0.5.0 ran `dsvb+` at alpha 10 without
-#: naming it in their preset; the report reads them so (experiments/store.row_alpha).
+#: (docs/results.md).
 DSVB_PLUS_ALPHA = 100.0
-#: The alpha of `dsvb+` in rows written by versions before 0.5.0.
-DSVB_PLUS_ALPHA_BEFORE_0_5 = 10.0
-
-TRAINERS = ("dsvb", "gru", "lstm", "oracle", "gru-ft", "dsvb-ft", "dann", "dann-ft")
-#: The trainers whose models are DSVB (a state posterior, a discriminator).
-DSVB_TRAINERS = ("dsvb", "dsvb-ft")
-#: The trainers of DANN-GRU (a regressor whose features are made domain-invariant on every window).
-DANN_TRAINERS = ("dann", "dann-ft")
 
 
 @dataclass(frozen=True)
 class MethodSpec:
     label: str
-    trainer: str  # one of TRAINERS
+    trainer: str  # what trains it: a name of training/trainers.TRAINERS
     rnn: str  # DSVB's memory cell; the baselines' own cell
     train: dict = field(default_factory=dict)  # TrainConfig fields this method sets
     summary: str = ""
@@ -164,30 +157,3 @@ def fit_label(choice: str, rnn: str = "gru") -> str:
     """A `fit --method` choice and `--rnn` -> the label: dsvb -> dsvb-gru, dsvb+ -> dsvb+-lstm, oracle -> oracle-gru,
     dsvb+-ft -> dsvb+-gru-ft; a label names itself."""
     return resolve_label(choice, rnn)
-
-
-def pretrained_label(label: str) -> str | None:
-    """The label whose finished training is the first stage of `label` (dsvb+-gru for dsvb+-gru-ft), or None."""
-    spec = REGISTRY.get(label)
-    return label.removesuffix("-ft") if spec is not None and spec.trainer == "dsvb-ft" else None
-
-
-def label_of(trainer: str, rnn: str, train: TrainConfig) -> str:
-    """The label of a model trained by `trainer` with memory `rnn` and settings `train`.
-
-    DSVB is `dsvb+` when labels supervise its encoder mean (any alpha > 0), `-nodat` without
-    the adversarial term and `-ft` when adapted on the target; every other trainer is its own
-    label (the oracle names its GRU).
-    """
-    if trainer in DSVB_TRAINERS:
-        plus = "+" if train.posterior_label_weight > 0 else ""
-        return (
-            f"dsvb{plus}-{rnn}" + ("-nodat" if train.adv_weight == 0 else "") + ("-ft" if trainer == "dsvb-ft" else "")
-        )
-    if trainer == "oracle":
-        return "oracle-gru"
-    if trainer in ("dann", "dann-ft"):
-        return "dann-gru" + ("-ft" if trainer == "dann-ft" else "")
-    if trainer not in TRAINERS:
-        raise ConfigError(f"unknown trainer {trainer!r}; choose from {', '.join(TRAINERS)}")
-    return trainer

@@ -162,7 +162,8 @@ def _preset(**train):
 
 def test_labelled_seconds_reach_the_training_windows_and_nothing_else(smoke_data):
     from dsvb_pyro.data.scaling import scale_recording
-    from dsvb_pyro.training.pipeline import prepare, training_windows
+    from dsvb_pyro.training.pipeline import prepare
+    from dsvb_pyro.training.trainers import training_windows
 
     prep0 = prepare(smoke_data, get_scenario(1), _preset())
     prep = prepare(smoke_data, get_scenario(1), _preset(target_label_s=6.0, label_select="first"))

@@ -5,7 +5,8 @@ import pytest
 
 from dsvb_pyro.config import ConfigError, TrainConfig
 from dsvb_pyro.estimator import Estimator, NotFittedError
-from dsvb_pyro.methods import ALL_LABELS, FIT_CHOICES, REGISTRY, fit_label, get_spec, label_of
+from dsvb_pyro.methods import ALL_LABELS, FIT_CHOICES, REGISTRY, fit_label, get_spec
+from dsvb_pyro.training.trainers import label_of
 
 
 @pytest.mark.parametrize("label", list(REGISTRY))

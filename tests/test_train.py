@@ -10,8 +10,9 @@ from dsvb_pyro.data.simulator import ensure_simulated
 from dsvb_pyro.estimator import Estimator
 from dsvb_pyro.training.checkpoints import load_checkpoint
 from dsvb_pyro.training.dsvb_plan import DSVBPlan
-from dsvb_pyro.training.pipeline import prepare, training_windows
+from dsvb_pyro.training.pipeline import prepare
 from dsvb_pyro.training.regressor_plan import RegressorPlan
+from dsvb_pyro.training.trainers import training_windows
 
 
 @pytest.fixture(scope="module")
@@ -349,8 +350,8 @@ def test_lr_schedule_restarts_at_the_second_stages_step_size(smoke, monkeypatch)
     """gru-ft's fine-tuning is a stage of its own: its schedule starts at finetune_lr, not where the first ended."""
     from dsvb_pyro.training.loop import fit as train_fit
     from dsvb_pyro.training.loop import lr_factor
-    from dsvb_pyro.training.plans import make_plan
     from dsvb_pyro.training.stages import second_stage
+    from dsvb_pyro.training.trainers import make_plan
 
     t = with_overrides(get_preset("smoke"), train={"epochs": 2, "lr_schedule": "cosine"}).train
     model = get_preset("smoke").model

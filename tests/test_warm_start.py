@@ -10,7 +10,8 @@ from dsvb_pyro.data.simulator import ensure_simulated
 from dsvb_pyro.estimator import Estimator
 from dsvb_pyro.training.dsvb_plan import DSVBPlan
 from dsvb_pyro.training.loop import planned_epochs
-from dsvb_pyro.training.pipeline import prepare, training_windows
+from dsvb_pyro.training.pipeline import prepare
+from dsvb_pyro.training.trainers import training_windows
 
 WARM = {"warm_start": True, "joint_share": 0.5, "epochs": 4}
 

@@ -67,7 +67,8 @@ def check_overrides(label: str, methods) -> None:
     """Refuse a preset label whose overrides undo a setting that makes one of `methods` what it is
     (`--set adv_weight=10` with `dsvb-gru-nodat`, `--set posterior_label_weight=0` with `dsvb+-gru`):
     the CSV's method column would name a model that was not trained. Also checks the label itself."""
-    from ..methods import REGISTRY, label_of  # the registry needs nothing of this module: imported late, no cycle
+    from ..methods import REGISTRY  # the registries need nothing of this module: imported late, no cycle
+    from ..training.trainers import label_of
 
     preset, over = resolve_preset(label), train_overrides(label)
     for method in methods:

@@ -24,8 +24,9 @@ from ..data.scenarios import get_scenario
 from ..data.schema import DataError
 from ..estimator import Estimator
 from ..files.atomic import write_json
-from ..methods import DSVB_TRAINERS, get_spec, pretrained_label
+from ..methods import get_spec
 from ..training.pipeline import prepare
+from ..training.trainers import get_trainer, pretrained_label
 from .presets import resolve_preset, train_overrides
 from .store import COVERAGE, METRICS, label_settings, run_alpha
 
@@ -95,6 +96,12 @@ def first_stage_dir(out: Path, method: str, preset: str) -> Path | None:
 _ACTIVE_LABELLER = pretrained_label("dsvb+-gru-ft")
 
 
+def _labels_itself(method: str) -> bool:
+    """DSVB chooses its seconds by its own posterior, and the oracle sees every target label."""
+    trainer = get_trainer(get_spec(method).trainer)
+    return trainer.has_posterior or trainer.sees_every_target_label
+
+
 def _label_as_after_pretraining(prep, out: Path, method: str, preset: str) -> None:
     """A baseline (gru, gru-ft) of a cell whose seconds are chosen after pretraining by DSVB's posterior
     (label_select uncertain or diverse, pretrain_labels=False) gets the seconds dsvb+-gru-ft of the same
@@ -102,7 +109,7 @@ def _label_as_after_pretraining(prep, out: Path, method: str, preset: str) -> No
     in place). So the GRUs and DSVB compare at the same labels."""
     t = prep.preset.train
     if (
-        get_spec(method).trainer in DSVB_TRAINERS + ("oracle",)
+        _labels_itself(method)
         or not t.target_label_s > 0
         or t.label_select not in ACTIVE_LABEL_SELECTIONS
         or t.pretrain_labels

@@ -51,13 +51,16 @@ COLUMNS = (
 )
 #: A run is named by these (and, for DSVB+, by the alpha it trained with: :func:`run_alpha`).
 KEY = ("scenario", "method", "seed", "preset")
+#: The alpha of `dsvb+` in rows written by versions before 0.5.0, which ran it at 10 without naming it in
+#: their preset (:func:`run_alpha` reads the committed grids' old rows so).
+DSVB_PLUS_ALPHA_BEFORE_0_5 = 10.0
 
 
 def run_alpha(method: str, preset: str, version: str | None = None) -> float:
     """The alpha (posterior_label_weight) a run of `method` under the preset label `preset` trained with: the
     label's own where it names one, else the method's: DSVB+'s alpha, which was 10 in versions before 0.5.0
     (`version`, the CSV's version column; None: this version)."""
-    from ..methods import DSVB_PLUS_ALPHA_BEFORE_0_5, REGISTRY
+    from ..methods import REGISTRY
 
     if "posterior_label_weight=" in preset:
         return float(resolve_preset(preset).train.posterior_label_weight)

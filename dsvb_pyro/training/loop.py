@@ -1,6 +1,6 @@
 """The training loop that serves every method: batches, steps, epochs, checkpoints, resume, early stopping.
 
-A method's *training plan* (``plans.make_plan``: ``dsvb_plan``, ``regressor_plan``, ``dann_plan``) is a
+A method's *training plan* (``trainers.make_plan``: ``dsvb_plan``, ``regressor_plan``, ``dann_plan``) is a
 small object with `modules`, `optimizers`, `train_step(batch) -> dict` and `predict(y) -> x`; :func:`fit`
 runs it over the windows for its epochs, writes an atomic checkpoint after every epoch (``--resume``
 continues from it exactly), logs each epoch (``logs.EpochLog``: history.json, TensorBoard) and, with

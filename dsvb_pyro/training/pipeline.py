@@ -1,9 +1,10 @@
 """From a data set and a scenario to the windows every method trains on, and the checks around them.
 
 :func:`prepare` scales and windows the data once (the CLI and the grid train several methods on
-one :class:`Prepared`); :func:`training_windows` picks what each trainer sees; :func:`label_target`
+one :class:`Prepared`); :func:`every_window`, :func:`labelled_windows`,
+:func:`oracle_windows` and :func:`source_windows` are what a trainer sees (trainers.py); :func:`label_target`
 gives the target windows a few labelled seconds; the checks refuse, before anything trains, a
-window longer than a recording and a checkpoint that cannot be resumed (checkpoints.py).
+window longer than a recording.
 Training, prediction and persistence are the estimator's (estimator.py).
 """
 
@@ -11,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -24,9 +24,6 @@ from ..data.scenarios import Scenario
 from ..data.schema import DataError, RobotDataset
 from ..data.windows import WindowSet, build_windows, validation_split
 from ..evaluation.point import predict_series
-from ..methods import DANN_TRAINERS, DSVB_TRAINERS
-from .checkpoints import check_checkpoint
-from .plans import make_plan
 
 
 @dataclass
@@ -159,16 +156,27 @@ def check_window_fits(dataset: RobotDataset, scenario: Scenario, seq_len: int) -
                 )
 
 
-def training_windows(prep: Prepared, method: str) -> WindowSet:
-    """DSVB and DANN see every window (target ones unlabelled but for the labelled seconds, if any);
-    regressors the windows with a label (source, and target windows that hold labelled seconds); the
-    oracle the source windows and every target window *with* its labels."""
+def every_window(prep: Prepared) -> WindowSet:
+    """DSVB and DANN see every window (target ones unlabelled but for the labelled seconds, if any)."""
+    return prep.windows
+
+
+def labelled_windows(prep: Prepared) -> WindowSet:
+    """A regressor's windows: those with a label (source, and target windows that hold labelled seconds)."""
     w = prep.windows
-    if method in DSVB_TRAINERS + DANN_TRAINERS:
-        return w
-    if method == "oracle":
-        return w.subset(np.flatnonzero(w.domain == 1)).concat(_labelled_target(prep))
     return w.subset(np.flatnonzero((w.domain == 1) | w.mask.any(axis=(1, 2))))
+
+
+def oracle_windows(prep: Prepared) -> WindowSet:
+    """The oracle's: the source windows and every target window *with* its labels."""
+    w = prep.windows
+    return w.subset(np.flatnonzero(w.domain == 1)).concat(_labelled_target(prep))
+
+
+def source_windows(prep: Prepared) -> WindowSet:
+    """The source windows alone (the fine-tuned GRU's pretraining)."""
+    w = prep.windows
+    return w.subset(np.flatnonzero(w.domain == 1))
 
 
 def fine_tune_windows(prep: Prepared) -> tuple[WindowSet, WindowSet]:
@@ -189,12 +197,3 @@ def _labelled_target(prep: Prepared) -> WindowSet:
         domains=("target",),
         label_target=True,
     )
-
-
-def check_resumable(prep: Prepared, method: str, rnn: str, out_dir: Path) -> None:
-    """Before anything trains: the checkpoint in `out_dir` (if any) can resume `method` (see
-    :func:`check_checkpoint`)."""
-    ck = Path(out_dir) / "checkpoint.pt"
-    if ck.exists():
-        ds = prep.dataset
-        check_checkpoint(ck, make_plan(method, ds.n_y, ds.n_x, prep.preset.model, prep.preset.train, rnn=rnn))

@@ -1,14 +1,17 @@
 """The stages of a method's training: one call of the loop for most methods, two or three for the rest.
 
-* ``dsvb-ft``: DSVB on every window (its pretraining checkpoint), then the adaptation on the target
-  windows alone (:func:`adapt_on_target`);
-* ``gru-ft`` and ``dann-ft``: pretraining (on the source; DANN: on every window), then fine-tuning on
-  the labelled target windows (:func:`fine_tune`);
-* active labelling (``label_select`` uncertain or diverse): half the epochs zero-shot, then the target
-  seconds the posterior picks are labelled and training goes on;
-* :func:`continue_training`: a fitted model continued on a new target (``adapt``).
+A trainer (trainers.py) names one of the three stage functions here:
 
-Each stage is :func:`loop.fit` with its own checkpoint, so that a run killed in any stage resumes there.
+* :func:`one_stage`: one call of the loop on the trainer's windows (DSVB: after its warm start, where
+  asked); with active labelling (``label_select`` uncertain or diverse), half the epochs zero-shot, then
+  the target seconds the posterior picks are labelled and training goes on;
+* :func:`pretrain_then_adapt` (``dsvb-ft``): DSVB on every window (its pretraining checkpoint), then the
+  adaptation on the target windows alone (:func:`adapt_on_target`);
+* :func:`pretrain_then_fine_tune` (``gru-ft``, ``dann-ft``): pretraining on the trainer's windows, then
+  fine-tuning on the labelled target windows (:func:`fine_tune`).
+
+:func:`continue_training` continues a fitted model on a new target (``adapt``). Each stage is
+:func:`loop.fit` with its own checkpoint, so that a run killed in any stage resumes there.
 """
 
 from __future__ import annotations
@@ -20,74 +23,99 @@ import numpy as np
 
 from ..config import ACTIVE_LABEL_SELECTIONS, TrainConfig
 from ..data.schema import DataError
-from ..methods import DSVB_TRAINERS
 from .loop import FitState, fit, planned_epochs
-from .pipeline import Prepared, fine_tune_windows, training_windows, unlabelled_target
+from .pipeline import Prepared, fine_tune_windows, labelled_windows, unlabelled_target
 
 
-def train_stages(trainer: str, label: str, plan, prep: Prepared, ck: Path | None, common: dict, label_by_posterior):
-    """Train `plan` (of `trainer`) on `prep` in its stages; returns (the last stage's state, the epochs of the
-    stages before it, `prep` as trained: with the labels active labelling chose). `label_by_posterior()`
-    labels the seconds the trained posterior picks (active labelling)."""
+def _labels_by_posterior(prep: Prepared) -> bool:
+    """Active labelling: the target seconds are to be chosen by a trained posterior, and are not yet."""
+    t = prep.preset.train
+    return t.target_label_s > 0 and t.label_select in ACTIVE_LABEL_SELECTIONS and prep.target_labels is None
+
+
+def _refuse_active_labelling(trainer, prep: Prepared) -> None:
+    t = trainer.name
+    raise DataError(
+        f"--label-select {prep.preset.train.label_select} picks the target seconds with DSVB's posterior: train dsvb "
+        f"before {t} (fit --method dsvb {t}) so that {t} gets the same labels"
+    )
+
+
+def one_stage(trainer, label: str, plan, prep: Prepared, ck: Path | None, common: dict, label_by_posterior):
+    """Train `plan` on ``trainer.windows(prep)``; returns (the last stage's state, the epochs of the stages
+    before it, `prep` as trained: with the labels active labelling chose). `label_by_posterior()` labels
+    the seconds the trained posterior picks (active labelling)."""
+    t = prep.preset.train
+    if _labels_by_posterior(prep) and not trainer.sees_every_target_label:
+        if not trainer.has_posterior:
+            _refuse_active_labelling(trainer, prep)
+        return _actively_labelled(trainer, plan, prep, ck, common, label_by_posterior)
+    epochs_before, main = 0, t
+    if trainer.has_posterior and t.warm_start:
+        epochs_before, main = warm_start(plan, prep, ck, common)
+    state = fit(plan, trainer.windows(prep), main, checkpoint=ck, val_windows=prep.val_windows, **common)
+    return state, epochs_before, prep
+
+
+def _actively_labelled(trainer, plan, prep: Prepared, ck: Path | None, common: dict, label_by_posterior):
+    """Half the epochs zero-shot, then label the seconds the posterior picks and train on."""
     t = prep.preset.train
     log = common["log"]
-    epochs_before = 0
-    # dsvb-ft trains as DSVB into its pretraining checkpoint, then adapts on the target (adapt_on_target).
-    ck_main = ck.with_name("checkpoint_pretrain.pt") if ck is not None and trainer == "dsvb-ft" else ck
-    if trainer == "dsvb-ft":
-        log.begin_stage("pretrain")
-    active = t.target_label_s > 0 and t.label_select in ACTIVE_LABEL_SELECTIONS and prep.target_labels is None
-    if trainer == "dsvb-ft" and t.target_label_s > 0 and not t.pretrain_labels:
+    half = max(1, t.epochs // 2)
+    ck0 = ck.with_name("checkpoint_zero_shot.pt") if ck is not None else None
+    stage = log.stage
+    log.begin_stage("zero-shot")
+    first = fit(
+        plan,
+        trainer.windows(prep),
+        dataclasses.replace(t, epochs=half, min_source_batches=t.min_source_batches // 2),
+        checkpoint=ck0,
+        val_windows=prep.val_windows,
+        **common,
+    )
+    prep = label_by_posterior()
+    log.begin_stage(stage)
+    rest = dataclasses.replace(
+        t, epochs=max(1, t.epochs - half), min_source_batches=t.min_source_batches - t.min_source_batches // 2
+    )
+    state = fit(plan, trainer.windows(prep), rest, checkpoint=ck, val_windows=prep.val_windows, **common)
+    return state, first.epoch, prep
+
+
+def pretrain_then_adapt(trainer, label: str, plan, prep: Prepared, ck: Path | None, common: dict, label_by_posterior):
+    """DSVB trained into its pretraining checkpoint (:func:`one_stage`; zero-shot where the labels come after
+    pretraining), then adapted on the target (:func:`adapt_on_target`). Returns as :func:`one_stage`."""
+    t = prep.preset.train
+    ck_main = ck.with_name("checkpoint_pretrain.pt") if ck is not None else None
+    common["log"].begin_stage("pretrain")
+    if t.target_label_s > 0 and not t.pretrain_labels:
         # Labels after pretraining: the first stage is zero-shot; the labelled seconds enter in the adaptation.
         zero_shot = prep if prep.target_labels is None else unlabelled_target(prep)  # active: not labelled yet
         state = fit(
             plan,
-            zero_shot.windows,
+            trainer.windows(zero_shot),
             dataclasses.replace(t, labelled_share=0.0),
             checkpoint=ck_main,
             val_windows=zero_shot.val_windows,
             **common,
         )
-        if active:
+        epochs_before = 0
+        if _labels_by_posterior(prep):
             prep = label_by_posterior()
-    elif active and trainer != "oracle":
-        if trainer not in DSVB_TRAINERS:
-            raise DataError(
-                f"--label-select {t.label_select} picks the target seconds with DSVB's posterior: train dsvb "
-                f"before {trainer} (fit --method dsvb {trainer}) so that {trainer} gets the same labels"
-            )
-        # Active labelling: half the epochs zero-shot, then label the seconds the posterior picks and train on.
-        half = max(1, t.epochs // 2)
-        ck0 = ck.with_name("checkpoint_zero_shot.pt") if ck is not None else None
-        stage = log.stage
-        log.begin_stage("zero-shot")
-        first = fit(
-            plan,
-            prep.windows,
-            dataclasses.replace(t, epochs=half, min_source_batches=t.min_source_batches // 2),
-            checkpoint=ck0,
-            val_windows=prep.val_windows,
-            **common,
-        )
-        prep = label_by_posterior()
-        log.begin_stage(stage)
-        epochs_before = first.epoch
-        rest = dataclasses.replace(
-            t, epochs=max(1, t.epochs - half), min_source_batches=t.min_source_batches - t.min_source_batches // 2
-        )
-        state = fit(plan, prep.windows, rest, checkpoint=ck_main, val_windows=prep.val_windows, **common)
-    elif trainer in ("gru-ft", "dann-ft"):
-        state, epochs_before = fine_tune(trainer, label, plan, prep, ck, common)
     else:
-        main = t
-        if trainer in DSVB_TRAINERS and t.warm_start:
-            epochs_before, main = warm_start(plan, prep, ck_main, common)
-        state = fit(
-            plan, training_windows(prep, trainer), main, checkpoint=ck_main, val_windows=prep.val_windows, **common
-        )
-    if trainer == "dsvb-ft":
-        epochs_before += state.epoch
-        state = adapt_on_target(plan, prep, ck, common)
+        state, epochs_before, prep = one_stage(trainer, label, plan, prep, ck_main, common, label_by_posterior)
+    epochs_before += state.epoch
+    return adapt_on_target(plan, prep, ck, common), epochs_before, prep
+
+
+def pretrain_then_fine_tune(
+    trainer, label: str, plan, prep: Prepared, ck: Path | None, common: dict, label_by_posterior
+):
+    """Pretrain on ``trainer.windows(prep)``, then fine-tune on the labelled target windows (:func:`fine_tune`).
+    Returns as :func:`one_stage`."""
+    if _labels_by_posterior(prep):
+        _refuse_active_labelling(trainer, prep)
+    state, epochs_before = fine_tune(trainer, label, plan, prep, ck, common)
     return state, epochs_before, prep
 
 
@@ -103,7 +131,7 @@ def warm_start(plan, prep: Prepared, ck: Path | None, common: dict) -> tuple[int
     plan.supervised = True
     ck_warm = ck.with_name("checkpoint_warm.pt") if ck is not None else None
     try:
-        first = fit(plan, training_windows(prep, "gru"), t, checkpoint=ck_warm, val_windows=prep.val_windows, **common)
+        first = fit(plan, labelled_windows(prep), t, checkpoint=ck_warm, val_windows=prep.val_windows, **common)
     finally:
         plan.supervised = False
     common["log"].begin_stage(stage)
@@ -114,17 +142,17 @@ def warm_start(plan, prep: Prepared, ck: Path | None, common: dict) -> tuple[int
     return first.epoch, dataclasses.replace(t, epochs=epochs, min_source_batches=0)
 
 
-def fine_tune(trainer: str, label: str, plan, prep: Prepared, ck: Path | None, common: dict) -> tuple[FitState, int]:
-    """Pretrain (gru-ft: on the source windows; dann-ft: as DANN on every window), then fine-tune on the
-    target windows that hold labels."""
+def fine_tune(trainer, label: str, plan, prep: Prepared, ck: Path | None, common: dict) -> tuple[FitState, int]:
+    """Pretrain on ``trainer.windows(prep)`` (gru-ft: the source windows; dann-ft: as DANN on every window),
+    then fine-tune on the target windows that hold labels."""
     t = prep.preset.train
-    source, target = fine_tune_windows(prep)
+    _, target = fine_tune_windows(prep)
     if not len(target):
         raise DataError(
             f"{label} fine-tunes on labelled target seconds: give some (--target-labels SECONDS, "
             "or --set target_label_s=SECONDS in the grid)"
         )
-    first = training_windows(prep, "dann") if trainer == "dann-ft" else source
+    first = trainer.windows(prep)
     ck0 = ck.with_name("checkpoint_pretrain.pt") if ck is not None else None
     common["log"].begin_stage("pretrain")
     pre = fit(plan, first, t, checkpoint=ck0, val_windows=prep.val_windows, **common)

@@ -28,7 +28,8 @@ from ..runs import fingerprint
 from ..runs.folder import MANIFEST, RefusedError, Writing, check
 from ..training.device import resolve_device
 from ..training.loop import planned_epochs, source_batches
-from ..training.pipeline import check_resumable, prepare
+from ..training.pipeline import prepare
+from ..training.trainers import check_resumable
 
 #: The files a method's subfolder of a run holds (any of them: two-stage methods write more checkpoints).
 METHOD_FILES = (

@@ -1,0 +1,117 @@
+"""The public estimator and the method objects behind it: a method added to the registries (its label,
+plan and stages) trains, saves, loads and predicts through `Estimator` with no other file edited, and no
+code outside the registries tells trainers apart by name."""
+
+import ast
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from dsvb_pyro.data.scenarios import get_scenario
+from dsvb_pyro.data.simulator import ensure_simulated
+from dsvb_pyro.estimator import Estimator
+from dsvb_pyro.methods import REGISTRY, MethodSpec
+from dsvb_pyro.training import trainers
+from dsvb_pyro.training.pipeline import labelled_windows
+from dsvb_pyro.training.regressor_plan import masked_mse
+from dsvb_pyro.training.stages import one_stage
+
+PACKAGE = Path(__file__).resolve().parents[1] / "dsvb_pyro"
+
+
+class _LinearPlan:
+    """A training plan of its own: the states as a linear map of the measurements at the same step."""
+
+    name = "linear"
+
+    def __init__(self, n_y, n_x, model_cfg, train_cfg, rnn, device):
+        self.device = torch.device(device)
+        self.net = torch.nn.Linear(n_y, n_x).to(self.device)
+        self.opt = torch.optim.Adam(self.net.parameters(), lr=0.05)
+        self.modules, self.optimizers = {"net": self.net}, {"opt": self.opt}
+
+    def train_step(self, b: dict) -> dict[str, float]:
+        loss = masked_mse(self.net(b["y"]), b["x"], b["mask"])
+        self.opt.zero_grad()
+        loss.backward()
+        self.opt.step()
+        return {"loss": float(loss.detach())}
+
+    @torch.no_grad()
+    def predict(self, y: torch.Tensor) -> torch.Tensor:
+        return self.net(y)
+
+
+@pytest.fixture
+def linear_method(monkeypatch):
+    """The method `linear` in both registries for one test."""
+    monkeypatch.setattr(trainers, "TRAINERS", dict(trainers.TRAINERS))
+    trainer = trainers.Trainer("linear", _LinearPlan, labelled_windows, one_stage, lambda rnn, t: "linear")
+    trainers.register(MethodSpec("linear", "linear", "gru", summary="a linear map, y_t -> x_t"), trainer)
+    yield trainer
+    REGISTRY.pop("linear")
+
+
+def test_a_method_added_to_the_registries_trains_saves_loads_and_predicts(linear_method, tmp_path):
+    ds = ensure_simulated(tmp_path / "psf", seed=0, train_len=600, test_len=200, progress=False)
+    est = Estimator("linear", preset="smoke", train={"epochs": 3}).fit(ds, get_scenario(1), progress=False)
+    assert est.label == "linear" and est.trainer is linear_method and not est.has_posterior
+    losses = [r["loss"] for r in est.history]
+    assert len(losses) == 3 and losses[-1] < losses[0]
+    rmse = est.evaluate(ds)
+    assert np.isfinite([v for v in _numbers(rmse)]).all()
+    y = ds.get(get_scenario(1).target[0], "Test").y
+    est.save(tmp_path / "linear")
+    loaded = Estimator.load(tmp_path / "linear")
+    assert loaded.label == "linear" and loaded.trainer is linear_method
+    np.testing.assert_allclose(loaded.predict(y).loc, est.predict(y).loc, rtol=1e-6)
+    assert est.predict(y).scale is None  # a point estimate
+
+
+def test_registering_a_method_whose_trainer_is_unknown_is_refused(monkeypatch):
+    from dsvb_pyro.config import ConfigError
+
+    monkeypatch.setattr(trainers, "TRAINERS", dict(trainers.TRAINERS))
+    with pytest.raises(ConfigError, match="unknown trainer 'nowhere'; choose from dsvb, dsvb-ft"):
+        trainers.register(MethodSpec("lost", "nowhere", "gru"))
+    assert "lost" not in REGISTRY
+
+
+def _numbers(tree):
+    if isinstance(tree, dict):
+        for v in tree.values():
+            yield from _numbers(v)
+    elif isinstance(tree, (int, float)) and not isinstance(tree, bool):
+        yield float(tree)
+
+
+#: Trainer names that are no memory cell's too (``gru`` and ``lstm`` also name cells, compared as cells).
+_TRAINER_ONLY_NAMES = set(trainers.TRAINERS) - {"gru", "lstm"}
+
+
+def _trainer_name_comparisons(package: Path) -> list[str]:
+    """`x == "oracle"`, `x in ("dsvb", "dsvb-ft")` and the like, outside the registries."""
+    found = []
+    for path in package.rglob("*.py"):
+        if path.relative_to(package).as_posix() in ("methods.py", "training/trainers.py"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Compare):
+                names = {
+                    c.value
+                    for side in (node.left, *node.comparators)
+                    for c in ast.walk(side)
+                    if isinstance(c, ast.Constant) and isinstance(c.value, str)
+                }
+                if names & _TRAINER_ONLY_NAMES:
+                    found.append(f"{path.relative_to(package)}:{node.lineno}: {ast.unparse(node)}")
+    return found
+
+
+def test_no_code_outside_the_registries_tells_trainers_apart_by_name(tmp_path):
+    assert _trainer_name_comparisons(PACKAGE) == []
+    # ... and the check finds one where there is one
+    (tmp_path / "stages.py").write_text('def f(trainer):\n    return trainer in ("dsvb", "dsvb-ft")\n')
+    assert _trainer_name_comparisons(tmp_path) == ["stages.py:2: trainer in ('dsvb', 'dsvb-ft')"]
