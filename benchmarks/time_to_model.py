@@ -101,10 +101,10 @@ def parse(argv=None) -> argparse.Namespace:
 
 
 def prepare_run(a):
-    from dsvb_pyro.cli.options import window_overrides
     from dsvb_pyro.config import get_preset, parse_assignments, to_dict, with_overrides
     from dsvb_pyro.data.columns import ColumnMapping
     from dsvb_pyro.data.io import load_dataset
+    from dsvb_pyro.data.requests import WindowRequest, window_overrides
     from dsvb_pyro.data.scenarios import custom_scenario, get_scenario
     from dsvb_pyro.data.simulator import default_data_dir, ensure_simulated
     from dsvb_pyro.training.pipeline import prepare
@@ -119,9 +119,8 @@ def prepare_run(a):
         mapping = ColumnMapping.from_toml(a.columns) if a.columns else None
         dataset = load_dataset(a.data, mapping)
         scenario, where = custom_scenario(a.source, a.target), f"{a.data}: {'+'.join(a.source)} -> {'+'.join(a.target)}"
-    ns = argparse.Namespace(window=a.window, stride=a.stride, eval_stride=None)
     over = {
-        **window_overrides(ns, dataset, scenario.configurations),
+        **window_overrides(WindowRequest(a.window, a.stride), dataset, scenario.configurations),
         **parse_assignments(a.set, to_dict(preset)["train"], "a training setting"),
     }
     return prepare(dataset, scenario, with_overrides(preset, train=over)), where

@@ -19,6 +19,7 @@ from pathlib import Path
 from . import __version__
 from .cli.exits import EPILOG, Parser, float_range, guarded, positive_int
 from .cli.options import add_trust_option
+from .cli.requests import request_from
 from .config import LABEL_SELECTIONS
 from .workflows import adapt as workflow
 
@@ -83,7 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args) -> None:
-    r = workflow.run(args, say=lambda line: print(line, flush=True))
+    r = workflow.run(request_from(args, workflow.AdaptRequest), say=lambda line: print(line, flush=True))
     print()
     for domain in ("source", "target"):
         m = r.metrics[domain]

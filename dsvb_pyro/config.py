@@ -21,7 +21,7 @@ LABEL_SELECTIONS = ("first", "random", "uncertain", "diverse")
 #: The selections that read a trained DSVB's posterior (active labelling): chosen during or after training.
 ACTIVE_LABEL_SELECTIONS = ("uncertain", "diverse")
 
-#: Step-size schedules over the epochs of a training stage (train.lr_factor).
+#: Step-size schedules over the epochs of a training stage (training/loop.lr_factor).
 LR_SCHEDULES = ("constant", "cosine")
 
 #: Scaling conventions: name -> (scaler, configurations it is fitted on, clip to [0, 1]).
@@ -122,7 +122,7 @@ class TrainConfig:
     max_steps_per_epoch: int = 0  # 0 = a full pass over the source windows
     # at least this many batches of source windows (epochs x source windows / batch_size) in the main stage:
     # on a small table an epoch is a few batches, so `epochs` alone would hardly train; every method gets the
-    # same epochs, as on the default data (train.planned_epochs; 0 = exactly `epochs`)
+    # same epochs, as on the default data (training/loop.planned_epochs; 0 = exactly `epochs`)
     min_source_batches: int = 0
     # DSVB: first a supervised stage, the posterior filter along its mean path trained as a regressor on the
     # windows with labels (the GRU's windows and budget; training.stages.warm_start), then the objective on

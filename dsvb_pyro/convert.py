@@ -17,6 +17,7 @@ from pathlib import Path
 
 from . import __version__
 from .cli.exits import EPILOG, Parser, float_range, guarded
+from .cli.requests import request_from
 from .workflows import convert as workflow
 
 EXAMPLE = (
@@ -114,7 +115,7 @@ def run(args) -> None:
     if args.list:
         print(workflow.list_topics(args.logs))
         return
-    r = workflow.run(args)
+    r = workflow.run(request_from(args, workflow.ConvertRequest))
     for note in r.notes:
         print(f"note: {note}", file=sys.stderr)
     trials = ", ".join(f"{t} ({c})" if t != c else t for t, c in r.trials.items())

@@ -21,6 +21,7 @@ from pathlib import Path
 from . import __version__
 from .cli.exits import EPILOG, Parser, guarded, plot_path
 from .cli.options import add_data_options, add_scenario_options
+from .cli.requests import request_from
 from .workflows import describe as workflow
 
 EXAMPLE = (
@@ -56,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args) -> None:
-    r = workflow.run(args)
+    r = workflow.run(request_from(args, workflow.DescribeRequest))
     print(r.text)
     for line in r.warnings:
         print(f"warning: {line}", file=sys.stderr)

@@ -8,8 +8,8 @@
 The CLIs, the experiment grid and the notebooks all train and load through this class; the
 baselines sit behind the same interface (their `scale` is None: a point estimate). The method
 is a label of the registry (methods.py). After :meth:`fit` or :meth:`load` the estimator holds
-what it learned and what it needs to predict: `method` (the trained networks and optimisers,
-train.py), `scalers`, `preset` (the method's own settings applied), `scenario`, the names,
+what it learned and what it needs to predict: `plan` (the trained networks and optimisers,
+training/trainers.py), `scalers`, `preset` (the method's own settings applied), `scenario`, the names,
 units and groups of the measurements and states, and `meta` (seed, epochs, data, labels).
 :meth:`fit` also keeps `prep` (the scaled windows) and `fit_state` (the training history).
 

@@ -39,6 +39,7 @@ from pathlib import Path
 
 from .cli.exits import EXPERIMENT_EPILOG, Parser, float_range, guarded, int_range, positive_int, seed_type
 from .cli.options import add_threads_option, add_trust_option, add_window_options, device_arg
+from .cli.requests import request_from
 from .methods import ALIASES, LABELS, TABLE1_METHODS, resolve_label
 from .workflows import experiment as workflow
 
@@ -154,7 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     return guarded(
-        lambda: workflow.run(args),
+        lambda: workflow.run(request_from(args, workflow.ExperimentRequest)),
         extra_errors=(workflow.ExperimentError,),
         interrupted="interrupted: finished runs are in the CSV; rerun the same command to continue",
     )

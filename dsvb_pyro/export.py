@@ -16,6 +16,7 @@ from pathlib import Path
 
 from . import __version__
 from .cli.exits import EPILOG, Parser, guarded
+from .cli.requests import request_from
 from .workflows import export as workflow
 
 EXAMPLE = (
@@ -47,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args) -> None:
-    r = workflow.run(args)
+    r = workflow.run(request_from(args, workflow.ExportRequest))
     m = r.metadata
     print(f"model: {r.model} ({r.label})")
     print(

@@ -26,6 +26,7 @@ from pathlib import Path
 from . import __version__
 from .cli.exits import EPILOG, Parser, float_range, guarded, positive_int, seed_type
 from .cli.options import add_data_options, add_scenario_options, add_threads_option, add_window_options, device_arg
+from .cli.requests import request_from
 from .config import LABEL_SELECTIONS, LR_SCHEDULES, PRESETS, SCALINGS
 from .methods import FIT_CHOICES
 from .workflows import fit as workflow
@@ -226,7 +227,7 @@ def show(result) -> None:
 
 def run(args):
     """Train, evaluate, save and print (the command without its exit codes)."""
-    result = workflow.run(args, say=lambda line: print(line, flush=True))
+    result = workflow.run(request_from(args, workflow.FitRequest), say=lambda line: print(line, flush=True))
     show(result)
     return result.results
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from .cli.exits import EPILOG, Parser, guarded, int_range, positive_int, seed_type
 from .cli.options import add_trust_option, device_arg
+from .cli.requests import request_from
 from .workflows import ppc as workflow
 from .workflows.ppc import run_ppc  # noqa: F401  (the notebooks' entry)
 
@@ -70,7 +71,7 @@ def main(argv=None) -> int:
 
 
 def _main(args) -> int:
-    res = workflow.run(args)
+    res = workflow.run(request_from(args, workflow.PPCRequest))
     cal = res["calibration"]
     pd_opts = {"float_format": lambda v: f"{v:.3f}"}
     print(f"posterior predictive checks ({args.samples} draws) of {res['paths']['netcdf'].parent}:")

@@ -16,6 +16,7 @@ from pathlib import Path
 from . import __version__
 from .cli.exits import EPILOG, Parser, float_range, guarded
 from .cli.options import add_trust_option
+from .cli.requests import request_from
 from .workflows import predict as workflow
 
 EXAMPLE = (
@@ -70,8 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args) -> None:
-    args.level = args.level or [90.0]
-    r = workflow.run(args)
+    r = workflow.run(request_from(args, workflow.PredictRequest, level=tuple(args.level or [90.0])))
     print(f"model: {r.model} ({r.label})")
     print(f"states: {r.out} ({r.rows} rows; columns {', '.join(r.columns[:4])}, ...)")
     units = ", ".join(f"{k} [{u}]" for k, u in list(r.units.items())[:6]) + (" ..." if len(r.units) > 6 else "")

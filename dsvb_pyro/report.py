@@ -15,6 +15,7 @@ from pathlib import Path
 
 from . import __version__
 from .cli.exits import DATA, EPILOG, Parser, guarded
+from .cli.requests import request_from
 from .workflows import report as workflow
 
 
@@ -40,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
-    r = workflow.run(args)
+    r = workflow.run(request_from(args, workflow.ReportRequest))
     if args.check:
         if r.changed:
             print(

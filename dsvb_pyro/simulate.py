@@ -16,6 +16,7 @@ import sys
 
 from . import __version__
 from .cli.exits import EPILOG, Parser, guarded, positive_int, seed_type
+from .cli.requests import request_from
 from .workflows import simulate as workflow
 
 EXAMPLE = (
@@ -71,7 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args) -> None:
-    r = workflow.run(args)
+    r = workflow.run(request_from(args, workflow.SimulateRequest))
     print(
         f"simulated {len(r.configurations)} configurations ({r.recordings} recordings, "
         f"{args.train_len} train + {args.test_len} test samples each; seed {args.seed}; simulator "

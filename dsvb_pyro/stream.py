@@ -16,6 +16,7 @@ from pathlib import Path
 
 from . import __version__
 from .cli.exits import EPILOG, Parser, guarded, positive_int
+from .cli.requests import request_from
 from .workflows import stream as workflow
 
 EXAMPLE = (
@@ -54,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def run(args) -> None:
     try:
-        stats = workflow.run(args)
+        stats = workflow.run(request_from(args, workflow.StreamRequest))
     except BrokenPipeError:  # the reader stopped (| head): stop as quietly as any Unix filter
         import os
 

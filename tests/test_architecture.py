@@ -32,8 +32,8 @@ LAYERS = (
     ("runs", ("runs",)),
     ("plots", ("plots",)),
     ("experiments", ("experiments",)),
-    ("cli", ("cli",)),
     ("workflows", ("workflows",)),
+    ("cli", ("cli",)),
     ("commands", (*COMMANDS, "__main__", "api")),
 )
 #: What the package top may hold besides the commands, __init__ and __main__ (the public core).
@@ -41,10 +41,11 @@ CORE = ("config", "methods", "estimator", "streaming", "api")
 LONG = 400
 
 
-def _modules() -> dict[str, Path]:
+def _modules(package: Path | None = None) -> dict[str, Path]:
+    package = package or PACKAGE
     mods = {}
-    for p in PACKAGE.rglob("*.py"):
-        parts = list(p.relative_to(PACKAGE).with_suffix("").parts)
+    for p in package.rglob("*.py"):
+        parts = list(p.relative_to(package).with_suffix("").parts)
         if parts[-1] == "__init__":
             parts = parts[:-1]
         mods[".".join(parts)] = p
@@ -188,3 +189,46 @@ def test_the_layering_finds_a_circle_and_an_upward_import(tmp_path, monkeypatch)
         assert "config -> data.io -> config" in str(exc)
     else:
         raise AssertionError("the circle was not found")
+
+
+def _functions_taking_a_namespace(package: Path, below: int) -> list[str]:
+    """Functions of modules below layer `below` with a parameter annotated as an argparse namespace, or one
+    whose attributes they read as a parsed command line's (``args.method``; a positional `args` tuple
+    passed on as ``*args`` is not one)."""
+    found = []
+    for m, path in _modules(package).items():
+        if not m or _layer(m) >= below:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                a = node.args
+                read = {
+                    n.value.id for n in ast.walk(node) if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name)
+                }
+                for arg in [*a.posonlyargs, *a.args, *a.kwonlyargs]:
+                    note = ast.unparse(arg.annotation) if arg.annotation is not None else ""
+                    if "Namespace" in note or (arg.arg == "args" and "args" in read):
+                        found.append(f"{m}.{node.name}({arg.arg})")
+    return found
+
+
+def test_the_command_line_stops_at_cli_no_workflow_or_layer_below_sees_a_namespace():
+    """Workflows take typed requests (cli/requests.py fills them): none imports cli/, and no function of a
+    workflow or of a layer below takes the parsed command line."""
+    edges = _imports(_modules())
+    wrong = [
+        f"{m} imports {t}" for m, ts in edges.items() if m.startswith("workflows") for t in ts if t.startswith("cli")
+    ]
+    cli = [i for i, (name, _) in enumerate(LAYERS) if name == "cli"][0]
+    wrong += _functions_taking_a_namespace(PACKAGE, cli)
+    assert not wrong, "\n".join(wrong)
+
+
+def test_the_namespace_check_finds_a_function_that_takes_one(tmp_path):
+    pkg = tmp_path / "dsvb_pyro"
+    (pkg / "workflows").mkdir(parents=True)
+    (pkg / "workflows" / "fit.py").write_text("def run(args, say=print):\n    return args.method\n")
+    (pkg / "training").mkdir()
+    (pkg / "training" / "x.py").write_text("import argparse\ndef f(ns: argparse.Namespace):\n    pass\n")
+    cli = [i for i, (name, _) in enumerate(LAYERS) if name == "cli"][0]
+    assert sorted(_functions_taking_a_namespace(pkg, cli)) == ["training.x.f(ns)", "workflows.fit.run(args)"]

@@ -242,3 +242,53 @@ def test_every_help_example_runs_as_written(tmp_path, modules, expect):
             [sys.executable, "-m", "dsvb_pyro", *argv], cwd=tmp_path, capture_output=True, text=True, timeout=600
         )
         assert r.returncode == 0, (argv, r.stderr)
+
+
+_REQUESTS = {
+    "fit": "FitRequest",
+    "describe": "DescribeRequest",
+    "adapt": "AdaptRequest",
+    "experiment": "ExperimentRequest",
+    "convert": "ConvertRequest",
+    "export": "ExportRequest",
+    "ppc": "PPCRequest",
+    "predict": "PredictRequest",
+    "report": "ReportRequest",
+    "simulate": "SimulateRequest",
+    "stream": "StreamRequest",
+}
+#: Options a command handles itself before its workflow runs (describe's positional file is its --data;
+#: convert --list prints the topics and stops).
+_COMMAND_ONLY = {"describe": {"file"}, "convert": {"list"}}
+
+
+@pytest.mark.parametrize("command", sorted(_REQUESTS))
+def test_each_option_of_a_command_is_a_field_of_its_workflows_request_and_back(command):
+    """The command line fills the workflow's typed request field by field (cli/requests.py): an option
+    without its field would be dropped silently, a field without its option would be out of reach."""
+    import dataclasses
+    import importlib
+    import typing
+
+    request = getattr(importlib.import_module(f"dsvb_pyro.workflows.{command}"), _REQUESTS[command])
+    options = {a.dest for a in importlib.import_module(f"dsvb_pyro.{command}").build_parser()._actions}
+    options -= {"help", "version", *_COMMAND_ONLY.get(command, ())}
+    hints, fields = typing.get_type_hints(request), set()
+    for f in dataclasses.fields(request):
+        nested = hints[f.name]
+        fields |= {g.name for g in dataclasses.fields(nested)} if dataclasses.is_dataclass(nested) else {f.name}
+    assert options == fields, (sorted(options - fields), sorted(fields - options))
+
+
+def test_a_request_is_filled_from_the_command_line_nested_requests_too():
+    from pathlib import Path
+
+    from dsvb_pyro.cli.requests import request_from
+    from dsvb_pyro.data.requests import DataRequest, WindowRequest
+    from dsvb_pyro.fit import build_parser
+    from dsvb_pyro.workflows.fit import FitRequest
+
+    args = build_parser().parse_args(["--data", "t.csv", "--window", "8s", "--method", "gru", "--epochs", "2"])
+    req = request_from(args, FitRequest, seed=7)
+    assert req.data == DataRequest(data=Path("t.csv")) and req.windows == WindowRequest(window="8s")
+    assert req.method == ("gru",) and req.epochs == 2 and req.seed == 7 and req.scenario.scenario == "1"

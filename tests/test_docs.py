@@ -1,6 +1,7 @@
 """The product describes what it is: no words about how or in what order it was made, and the report is
 what its CSVs give."""
 
+import ast
 import re
 import subprocess
 import sys
@@ -87,3 +88,110 @@ def test_the_readme_is_a_front_page_and_its_python_example_runs(tmp_path, monkey
     monkeypatch.chdir(tmp_path)
     exec(compile(code, "README.md", "exec"), {"__name__": "readme"})
     assert (tmp_path / "runs" / "example" / "dsvb+-gru" / "model.pt").is_file()
+
+
+# ---------------------------------------------------------------------------- docstring references
+_PACKAGE = ROOT / "dsvb_pyro"
+#: A backticked dotted name (``loop.fit``, `runs.folder.check`, `training/loop.planned_epochs`).
+_REF = re.compile(r"``?([A-Za-z_][\w/]*(?:\.[A-Za-z_]\w*)+)``?")
+#: A last part that makes the reference a file name (``model.pt``, `config.json`), not an attribute.
+_FILE_SUFFIXES = {"pt", "json", "py", "toml", "csv", "parquet", "md", "pkl", "png", "nc", "onnx", "txt", "h5"}
+_FILE_SUFFIXES |= {"mat", "yaml", "ipynb", "svg", "pdf", "tex", "log", "cpp", "npz", "db3", "mcap", "bag", "hdf5"}
+
+
+def _package_modules(package: Path) -> dict[tuple, Path]:
+    mods = {}
+    for p in package.rglob("*.py"):
+        parts = list(p.relative_to(package).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        if parts:
+            mods[tuple(parts)] = p
+    return mods
+
+
+def _top_level_names(path: Path) -> dict[str, set]:
+    """A module's names (functions, classes, assignments, imports) -> the attributes of a class."""
+    names = {}
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            names[node.name] = set()
+        elif isinstance(node, ast.ClassDef):
+            attrs = set()
+            for n in ast.walk(node):
+                if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                    attrs.add(n.name)
+                elif isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name):
+                    attrs.add(n.target.id)
+                elif isinstance(n, ast.Assign):
+                    attrs |= {t.id for t in n.targets if isinstance(t, ast.Name)}
+                elif isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name) and n.value.id == "self":
+                    attrs.add(n.attr)
+            names[node.name] = attrs
+        elif isinstance(node, ast.Assign):
+            names.update({t.id: set() for t in node.targets if isinstance(t, ast.Name)})
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            names[node.target.id] = set()
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            names.update({(a.asname or a.name).split(".")[0]: set() for a in node.names})
+    return names
+
+
+def _unresolved(ref: str, mods: dict, names: dict, local: set) -> bool:
+    """Whether `ref` names a module of the package and then something that module does not define. A name
+    that starts with a parameter of the documented function (``windows.start``) is that object's."""
+    parts = re.split(r"[/.]", ref.removeprefix("dsvb_pyro."))
+    if parts[-1] in _FILE_SUFFIXES or parts[0] in local:
+        return False
+    best = None  # the longest module path the reference starts with (a module by its last parts: `loop`)
+    for key in mods:
+        for m in range(len(key), 0, -1):
+            if tuple(parts[:m]) == key[len(key) - m :]:
+                if best is None or m > best[1]:
+                    best = (key, m)
+                break
+    if best is None:
+        return "/" in ref  # a path names a module; a dotted name that starts with none is some object's
+    key, m = best
+    rest = parts[m:]
+    if not rest:
+        return False
+    defined = names[key]
+    if rest[0] not in defined:
+        return True
+    return len(rest) > 1 and bool(defined[rest[0]]) and rest[1] not in defined[rest[0]]
+
+
+def _unresolved_references(package: Path) -> list[str]:
+    mods = _package_modules(package)
+    names = {k: _top_level_names(p) for k, p in mods.items()}
+    found = []
+    for path in mods.values():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, (ast.Module, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                continue
+            doc = ast.get_docstring(node) or ""
+            local = {a.arg for a in ast.walk(node.args) if isinstance(a, ast.arg)} if hasattr(node, "args") else set()
+            for ref in _REF.findall(doc):
+                if _unresolved(ref, mods, names, local):
+                    found.append(f"{path.relative_to(package)}: {ref}")
+    return sorted(set(found))
+
+
+def test_every_docstring_reference_to_a_module_of_the_package_resolves():
+    assert _unresolved_references(_PACKAGE) == []
+
+
+def test_the_reference_check_finds_a_name_that_points_nowhere(tmp_path):
+    pkg = tmp_path / "dsvb_pyro"
+    (pkg / "training").mkdir(parents=True)
+    (pkg / "training" / "loop.py").write_text("def fit():\n    pass\n")
+    (pkg / "estimator.py").write_text(
+        '"""Trains with ``loop.fit`` and `loop.planned_epochs`, then `training/plans.make_plan` and\n'
+        '`model.pt`; `pred.loc` is an object\'s."""\n'
+        'def f(windows):\n    """Needs ``windows.start``."""\n'
+    )
+    assert _unresolved_references(pkg) == [
+        "estimator.py: loop.planned_epochs",
+        "estimator.py: training/plans.make_plan",
+    ]

@@ -338,20 +338,21 @@ def test_summary_is_named_after_its_csv(tmp_path):
 
 def test_grid_scaling_and_windows_name_the_preset_column(tmp_path):
     """The grid scales as the paper does unless told otherwise, and windows in seconds are recorded in samples."""
+    from dsvb_pyro.cli.requests import request_from
     from dsvb_pyro.experiment import build_parser
-    from dsvb_pyro.workflows.experiment import _window_settings
+    from dsvb_pyro.workflows.experiment import ExperimentRequest, _window_settings
 
     args = build_parser().parse_args([])
     assert args.scaling == "paper"
     assert resolve_preset("fast+scaling=paper").train.scaling == "paper"
     assert resolve_preset("fast").train.scaling == "standard"  # the preset alone: fit's default
     args = build_parser().parse_args(["--window", "50", "--stride", "5", "--eval-stride", "2"])
-    assert _window_settings(args) == {"seq_len": 50, "stride": 5, "eval_stride": 2}
+    assert _window_settings(request_from(args, ExperimentRequest)) == {"seq_len": 50, "stride": 5, "eval_stride": 2}
     ensure_simulated(tmp_path / "d", train_len=300, test_len=100, progress=False)
     args = build_parser().parse_args(
         ["--window", "8s", "--stride", "1s", "--data", str(tmp_path / "d"), "--no-progress"]
     )
-    assert _window_settings(args) == {"seq_len": 80, "stride": 10}  # the PSF is sampled at 10 Hz
+    assert _window_settings(request_from(args, ExperimentRequest)) == {"seq_len": 80, "stride": 10}  # the PSF: 10 Hz
 
 
 def test_set_overrides_training_and_model_settings():

@@ -8,7 +8,7 @@ guide: the posterior q(x_n | y_<=n, x_<n), drawn step by step.
 
 Trained with ``TraceMeanField_ELBO`` (analytic KL, see distributions.py; training uses its
 lean twin ``elbo.MeanFieldELBO``, the same loss); the
-discriminator is a separate torch module trained on its own (train.py).
+discriminator is a separate torch module trained on its own (training/dsvb_plan.py).
 Inputs are scaled windows: y [B, T, n_y], labels [B, T, n_x], mask [B, T, n_x]
 (True = labelled), domain [B] (1 = source, 0 = target).
 """

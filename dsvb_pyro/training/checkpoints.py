@@ -62,7 +62,7 @@ def load_checkpoint(path: Path) -> dict:
     return torch.load(path, map_location="cpu", weights_only=True)
 
 
-#: Entries of a training checkpoint (train.fit writes them every epoch).
+#: Entries of a training checkpoint (``loop.fit`` writes them every epoch).
 CHECKPOINT_KEYS = ("modules", "optimizers", "state", "rng")
 STATE_KEYS = ("epoch", "history", "best_val", "best_epoch", "best_weights", "stale")
 
@@ -118,7 +118,7 @@ def check_shapes(path: Path, saved: dict, method, what: str, fix: str) -> None:
 
 
 def check_checkpoint(path: Path, method) -> dict:
-    """Read the training checkpoint `path` once and check that `train.fit` can resume `method` from it.
+    """Read the training checkpoint `path` once and check that ``loop.fit`` can resume `method` from it.
 
     Raises :class:`DataError` with one line naming the file for an empty, truncated,
     corrupted or foreign file, missing entries, or weights of other shapes (a model

@@ -43,3 +43,22 @@ def resolve_device(text: str | torch.device = "auto") -> torch.device:
         if device.index is not None and device.index >= torch.cuda.device_count():
             raise DataError(f"--device {text}: only {torch.cuda.device_count()} CUDA device(s) here")
     return device
+
+
+def thread_plan(threads: int | None, workers: int = 1) -> tuple[int, str | None]:
+    """(torch threads per worker, a warning or None): `threads`, else the cores divided among `workers`; the
+    warning where OMP_NUM_THREADS (or `threads`) times the workers asks for more threads than there are cores."""
+    import os
+
+    cores = os.cpu_count() or 1
+    n = threads or max(1, cores // max(workers, 1))
+    env = os.environ.get("OMP_NUM_THREADS", "").strip()
+    asked = int(env) if env.isdigit() and not threads else n
+    if asked * workers > cores:
+        source = f"OMP_NUM_THREADS={env}" if env.isdigit() and not threads else f"--threads {n}"
+        return n, (
+            f"{source} with {workers} worker{'s' if workers > 1 else ''} asks for {asked * workers} threads on "
+            f"{cores} cores: the runs will slow each other down many times over; give --threads "
+            f"{max(1, cores // max(workers, 1))}"
+        )
+    return (asked if env.isdigit() and not threads else n), None

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .. import __version__
-from ..cli.options import load_data_file
 from ..config import ACTIVE_LABEL_SELECTIONS, with_overrides
 from ..data.labelling import with_target_labels
+from ..data.requests import load_data_file
 from ..data.scenarios import custom_scenario
 from ..data.schema import DataError, RobotDataset
 from ..estimator import Estimator
@@ -88,10 +88,30 @@ def _merge(source: RobotDataset, source_cfgs, new: RobotDataset, target_cfgs) ->
     )
 
 
-def run(args, say=print) -> AdaptResult:
-    model_dir = find_model(args.model)
+@dataclass
+class AdaptRequest:
+    """Which model to adapt to which new recordings: the options of `python -m dsvb_pyro.adapt`, one field each."""
+
+    model: Path  # a model folder (or its model.pt)
+    data: Path  # the new configurations' recordings
+    out: Path  # the new run folder
+    columns: Path | None = None
+    target: tuple | None = None  # default: every configuration of `data`
+    target_labels: float | None = None
+    label_select: str = "first"
+    calibration_seconds: float | None = None
+    epochs: int | None = None
+    resume: bool = False
+    overwrite: bool = False
+    log_dir: Path | None = None
+    no_progress: bool = False
+    trust_pickle: bool = False
+
+
+def run(req: AdaptRequest, say=print) -> AdaptResult:
+    model_dir = find_model(req.model)
     est = Estimator.load(model_dir)
-    out = Path(args.out)
+    out = Path(req.out)
     label = est.label
     will_write = ["config.json", "metrics.json", fingerprint.FILE, MANIFEST] + [
         f"{label}/{f}" for f in ("checkpoint.pt", "checkpoint_joint.pt", "model.pt", "metrics.json", "history.json")
@@ -99,58 +119,56 @@ def run(args, say=print) -> AdaptResult:
     check(
         out,
         will_write,
-        args.resume,
-        args.overwrite,
+        req.resume,
+        req.overwrite,
         checkpoints=[f"{label}/checkpoint.pt", f"{label}/checkpoint_joint.pt"],
     )
-    trust = True if args.trust_pickle else None
+    trust = True if req.trust_pickle else None
     source, source_path = _source_data(est, model_dir, trust)
-    new = load_data_file(args.data, args.columns, trust)
-    targets = tuple(args.target or new.configurations)
+    new = load_data_file(req.data, req.columns, trust)
+    targets = tuple(req.target or new.configurations)
     unknown = [c for c in targets if c not in new.configurations]
     if unknown:
-        raise DataError(
-            f"--target {unknown[0]!r}: not a configuration of {args.data} ({', '.join(new.configurations)})"
-        )
+        raise DataError(f"--target {unknown[0]!r}: not a configuration of {req.data} ({', '.join(new.configurations)})")
     dataset = _merge(source, est.scenario.source, new, targets)  # first: it names a clash of configurations
     scenario = custom_scenario(est.scenario.source, targets, name=f"{est.scenario.name}-adapted")
     t = est.preset.train
     base = prepare(dataset, scenario, with_overrides(est.preset, train={"target_label_s": 0.0}), scalers=est.scalers)
     prep = base
-    held_out = args.calibration_seconds or 0.0
-    if held_out and not (args.target_labels and held_out < args.target_labels):
+    held_out = req.calibration_seconds or 0.0
+    if held_out and not (req.target_labels and held_out < req.target_labels):
         raise DataError(
             f"--calibration-seconds {held_out:g} needs --target-labels above it: the held-out seconds are a part of "
             "the labelled ones"
         )
-    if args.target_labels:
+    if req.target_labels:
         preset = with_overrides(
             est.preset,
-            train={"target_label_s": args.target_labels, "label_select": args.label_select, "calibration_s": held_out},
+            train={"target_label_s": req.target_labels, "label_select": req.label_select, "calibration_s": held_out},
         )
-        if args.label_select in ACTIVE_LABEL_SELECTIONS:
+        if req.label_select in ACTIVE_LABEL_SELECTIONS:
             prep = est.label_by_posterior(base, preset)  # the saved model's posterior chooses the seconds
         else:
             labelled = with_target_labels(
-                dataset, scenario, args.target_labels, args.label_select, t.label_segment_s, held_out_s=held_out
+                dataset, scenario, req.target_labels, req.label_select, t.label_segment_s, held_out_s=held_out
             )
             prep = dataclasses.replace(label_target(base, labelled), preset=preset)
-    joint = args.epochs or max(1, round(JOINT_SHARE * planned_epochs(t, prep.windows.n_source)))
+    joint = req.epochs or max(1, round(JOINT_SHARE * planned_epochs(t, prep.windows.n_source)))
     say(f"model: {model_dir} ({label}); source {'+'.join(scenario.source)} from {source_path}")
     say(
-        f"target: {'+'.join(targets)} from {args.data}; {prep.windows.n_target} windows"
+        f"target: {'+'.join(targets)} from {req.data}; {prep.windows.n_target} windows"
         + (
-            f", {args.target_labels:g} s labelled per configuration ({args.label_select})"
-            if args.target_labels
+            f", {req.target_labels:g} s labelled per configuration ({req.label_select})"
+            if req.target_labels
             else ", unlabelled"
         )
     )
     say(
         f"adapting: {joint} joint epochs on source and target"
-        + (", then the target stage" if args.target_labels and est.has_posterior else "")
+        + (", then the target stage" if req.target_labels and est.has_posterior else "")
     )
     t0 = time.perf_counter()
-    with Writing(out, overwrite=args.overwrite) as folder:
+    with Writing(out, overwrite=req.overwrite) as folder:
         fp = fingerprint.make(dataset, scenario, prep.preset, [label], est.rnn, est.seed)
         fingerprint.write(out, fp)
         folder.record(fingerprint.FILE)
@@ -159,13 +177,13 @@ def run(args, say=print) -> AdaptResult:
             prep,
             joint,
             out_dir=mdir,
-            resume=args.resume,
-            progress=not args.no_progress,
-            log_dir=args.log_dir,
+            resume=req.resume,
+            progress=not req.no_progress,
+            log_dir=req.log_dir,
             on_epoch=lambda r: (folder.record(*[p for p in mdir.iterdir() if p.is_file()]), folder.commit()),
         )
         est.meta.update(
-            data=str(args.data),
+            data=str(req.data),
             source_data=source_path,
             data_hash=fp["data_hash"],
             adapted_from=str(model_dir),
@@ -186,7 +204,7 @@ def run(args, say=print) -> AdaptResult:
                 "scenario": dataclasses.asdict(scenario),
                 "methods": [label],
                 "seed": est.seed,
-                "data": str(args.data),
+                "data": str(req.data),
                 "source_data": source_path,
                 "data_hash": fp["data_hash"],
                 "command": " ".join(["python -m dsvb_pyro.adapt", *sys.argv[1:]]),

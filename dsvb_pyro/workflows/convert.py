@@ -14,6 +14,29 @@ from ..runs.outputs import refuse_inputs_as_outputs
 
 
 @dataclass
+class ConvertRequest:
+    """Which logs to convert into which table: the options of `python -m dsvb_pyro.convert`, one field each
+    (a setting left None: the --columns file's [sources] table, else the default of data/logs/sources.py)."""
+
+    logs: tuple  # log files or ROS 2 bag folders, one per trial
+    out: Path | None = None  # the table; its columns TOML goes beside it
+    measure: tuple | None = None  # TOPIC[:FIELDS] specs
+    state: tuple | None = None
+    columns: Path | None = None  # a TOML file whose [sources] table names the topics
+    rate: float | None = None
+    clock: str | None = None
+    interpolation: str | None = None
+    max_gap: float | None = None
+    gaps: str | None = None
+    time: str | None = None
+    time_unit: str | None = None
+    configuration: str | None = None
+    configuration_pattern: str | None = None
+    configuration_topic: str | None = None
+    overwrite: bool = False
+
+
+@dataclass
 class ConvertResult:
     table: Path
     columns: Path
@@ -24,11 +47,11 @@ class ConvertResult:
     notes: list
 
 
-def sources_from(args) -> Sources:
-    """The source mapping of the command line: --columns FILE's [sources] table, then the flags over it."""
-    base = sources_from_toml(args.columns) if args.columns is not None else None
-    specs = [parse_spec(t, "measurement") for t in args.measure or []] + [
-        parse_spec(t, "state") for t in args.state or []
+def sources_from(req: ConvertRequest) -> Sources:
+    """The source mapping of a request: its --columns file's [sources] table, then the settings over it."""
+    base = sources_from_toml(req.columns) if req.columns is not None else None
+    specs = [parse_spec(t, "measurement") for t in req.measure or []] + [
+        parse_spec(t, "state") for t in req.state or []
     ]
     if base is not None and not specs:
         specs = list(base.specs)
@@ -38,7 +61,7 @@ def sources_from(args) -> Sources:
         )
     kw = {}
     for key in OPTION_KEYS:
-        v = getattr(args, key, None)
+        v = getattr(req, key, None)
         if v is not None:
             kw[key] = v
         elif base is not None and getattr(base, key) is not None:
@@ -60,23 +83,23 @@ def list_topics(paths) -> str:
     return "\n".join(lines)
 
 
-def run(args) -> ConvertResult:
-    sources = sources_from(args)
-    out = Path(args.out)
-    inputs = {p: "one of the logs being converted" for p in args.logs}
+def run(req: ConvertRequest) -> ConvertResult:
+    sources = sources_from(req)
+    out = Path(req.out)
+    inputs = {p: "one of the logs being converted" for p in req.logs}
     refuse_inputs_as_outputs(
-        (out, out.with_suffix(".toml")), {**inputs, args.columns: "the --columns file this conversion reads"}
+        (out, out.with_suffix(".toml")), {**inputs, req.columns: "the --columns file this conversion reads"}
     )
-    if out.exists() and not args.overwrite:
+    if out.exists() and not req.overwrite:
         raise DataError(f"--out {out} exists: pass --overwrite to replace it (and its .toml), or choose another name")
-    if out.with_suffix(".toml").exists() and not args.overwrite:
+    if out.with_suffix(".toml").exists() and not req.overwrite:
         raise DataError(
             f"--out {out}: its columns file {out.with_suffix('.toml')} exists (of another table?): pass --overwrite "
             "to replace it, or choose another name"
         )
     if out.exists() and out.is_dir():
         raise DataError(f"--out {out}: is a folder; give a .parquet or .csv file name")
-    conv = convert_logs(args.logs, sources)  # everything is read and checked before anything is written
+    conv = convert_logs(req.logs, sources)  # everything is read and checked before anything is written
     with WriterLock(out, folder=False):
         table, columns = write_converted(conv, sources, out)
     return ConvertResult(

@@ -2,13 +2,24 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..cli.options import load_data, sampling_warnings, scenario_from
 from ..config import get_preset
+from ..data.requests import DataRequest, ScenarioRequest, load_data, sampling_warnings, scenario_of
 from ..data.schema import DataError
 from ..files.atomic import atomic_write
+
+
+@dataclass
+class DescribeRequest:
+    """What to describe: the options of `python -m dsvb_pyro.describe`, one field each."""
+
+    data: DataRequest = field(default_factory=DataRequest)
+    scenario: ScenarioRequest = field(default_factory=lambda: ScenarioRequest(scenario=None))
+    plot: Path | None = None  # a figure of the ranges, written by the command
+    overwrite: bool = False
+    no_progress: bool = False
 
 
 @dataclass
@@ -57,15 +68,15 @@ def report(dataset, data_path, scenario=None) -> str:
     return "\n".join(lines)
 
 
-def run(args) -> DescribeResult:
-    if args.plot is not None and args.plot.exists() and not args.overwrite:
-        raise DataError(f"--plot {args.plot} exists: pass --overwrite to replace it, or choose another name")
-    scenario = scenario_from(args)
-    dataset, data_path = load_data(args, get_preset("fast").data, progress=not args.no_progress)
+def run(req: DescribeRequest) -> DescribeResult:
+    if req.plot is not None and req.plot.exists() and not req.overwrite:
+        raise DataError(f"--plot {req.plot} exists: pass --overwrite to replace it, or choose another name")
+    scenario = scenario_of(req.scenario)
+    dataset, data_path = load_data(req.data, get_preset("fast").data, progress=not req.no_progress)
     if scenario is not None:
         scenario.validate(dataset)
     figure = None
-    if args.plot is not None:
+    if req.plot is not None:
         from ..plots import plot_data_ranges
 
         figure = plot_data_ranges(dataset, scenario)

@@ -3,96 +3,134 @@ figures from the CSV."""
 
 from __future__ import annotations
 
+import dataclasses
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..cli.options import thread_plan, window_overrides
 from ..data.io import load_dataset
+from ..data.requests import WindowRequest, window_overrides
 from ..data.timing import parse_length
 from ..experiments import ExperimentError
 from ..experiments.figures import make_figures
 from ..experiments.grid import default_data_path, ensure_data, run_grid
 from ..experiments.presets import parse_overrides, preset_label, resolve_preset
 from ..experiments.tables import write_summary
+from ..methods import TABLE1_METHODS
+from ..training.device import thread_plan
 
 
-def _window_settings(args) -> dict:
-    """--window/--stride/--eval-stride in samples (seconds are converted with the data's sampling interval)."""
+@dataclass
+class ExperimentRequest:
+    """Which grid to run and summarise: the options of `python -m dsvb_pyro.experiment`, one field each."""
+
+    scenarios: tuple = (1, 2, 3, 4)
+    methods: tuple = TABLE1_METHODS
+    seeds: tuple = (0, 1, 2, 3, 4)
+    preset: str = "fast"
+    set: tuple = ()  # NAME=VALUE settings on top of the preset
+    scaling: str = "paper"
+    windows: WindowRequest = field(default_factory=WindowRequest)
+    workers: int = 1
+    threads: int | None = None
+    device: str = "cpu"
+    executor: str = "local"
+    address: str | None = None
+    cpus_per_task: float = 1.0
+    gpus_per_task: float = 0.0
+    out: Path = Path("runs/experiment")
+    csv: Path | None = None  # default <out>/runs.csv
+    figures: Path | None = None  # default <out>/figures
+    data: Path | None = None
+    summary_only: bool = False
+    no_figures: bool = False
+    tsne_points: int = 1500
+    no_progress: bool = False
+    trust_pickle: bool = False
+
+
+def _window_settings(req: ExperimentRequest) -> dict:
+    """The window lengths in samples (seconds are converted with the data's sampling interval)."""
+    w = req.windows
     data = None
-    if any(parse_length(v)[1] == "s" for v in (args.window, args.stride, args.eval_stride) if v):
+    if any(parse_length(v)[1] == "s" for v in (w.window, w.stride, w.eval_stride) if v):
         data = load_dataset(
-            ensure_data(args.data, args.preset, progress=not args.no_progress),
-            trust_pickle=True if args.trust_pickle else None,
+            ensure_data(req.data, req.preset, progress=not req.no_progress),
+            trust_pickle=True if req.trust_pickle else None,
         )
-    return window_overrides(args, data)
+    return window_overrides(w, data)
 
 
-def run(args) -> int:
-    args.csv = args.csv if args.csv is not None else args.out / "runs.csv"
-    args.figures = args.figures if args.figures is not None else args.out / "figures"
-    progress = not args.no_progress
-    trust = True if args.trust_pickle else None
-    overrides = parse_overrides(args.set)
-    overrides.setdefault("scaling", args.scaling)
-    if args.window or args.stride or args.eval_stride:
-        overrides.update(_window_settings(args))
-    args.preset = preset_label(args.preset, overrides)
-    resolve_preset(args.preset)
-    if args.csv.exists() and not args.csv.is_file():
-        raise ExperimentError(f"--csv {args.csv}: is a folder, not a CSV file")
-    if args.out.exists() and not args.out.is_dir():
-        raise ExperimentError(f"--out {args.out}: is a file, not a folder")
+def run(req: ExperimentRequest) -> int:
+    """Run the grid's missing runs, then write its summary tables and figures; the exit code (4: runs failed)."""
+    progress = not req.no_progress
+    trust = True if req.trust_pickle else None
+    overrides = parse_overrides(list(req.set))
+    overrides.setdefault("scaling", req.scaling)
+    if req.windows.given:
+        overrides.update(_window_settings(req))
+    req = dataclasses.replace(
+        req,
+        preset=preset_label(req.preset, overrides),
+        csv=req.csv if req.csv is not None else req.out / "runs.csv",
+        figures=req.figures if req.figures is not None else req.out / "figures",
+    )
+    resolve_preset(req.preset)
+    if req.csv.exists() and not req.csv.is_file():
+        raise ExperimentError(f"--csv {req.csv}: is a folder, not a CSV file")
+    if req.out.exists() and not req.out.is_dir():
+        raise ExperimentError(f"--out {req.out}: is a file, not a folder")
     failed = []
-    if not args.summary_only:
-        if args.executor != "ray" and (args.address or args.gpus_per_task or args.cpus_per_task != 1.0):
+    if not req.summary_only:
+        if req.executor != "ray" and (req.address or req.gpus_per_task or req.cpus_per_task != 1.0):
             raise ExperimentError("--address, --cpus-per-task and --gpus-per-task need --executor ray")
         ray_options = {
-            "address": args.address,
-            "cpus_per_task": args.cpus_per_task,
-            "gpus_per_task": args.gpus_per_task,
+            "address": req.address,
+            "cpus_per_task": req.cpus_per_task,
+            "gpus_per_task": req.gpus_per_task,
         }
-        threads, warning = thread_plan(args.threads, args.workers if args.executor == "local" else 1)
+        threads, warning = thread_plan(req.threads, req.workers if req.executor == "local" else 1)
         if warning:
             print(f"warning: {warning}", file=sys.stderr, flush=True)
         res = run_grid(
-            args.scenarios,
-            args.methods,
-            args.seeds,
-            preset=args.preset,
-            workers=args.workers,
-            csv_path=args.csv,
-            out=args.out,
-            data=args.data,
+            list(req.scenarios),
+            list(req.methods),
+            list(req.seeds),
+            preset=req.preset,
+            workers=req.workers,
+            csv_path=req.csv,
+            out=req.out,
+            data=req.data,
             progress=progress,
             trust_pickle=trust,
-            executor=args.executor,
+            executor=req.executor,
             ray_options=ray_options,
-            device=args.device,
+            device=req.device,
             threads=threads,
         )
         failed = res["failed"]
-    if not args.csv.is_file():
-        raise ExperimentError(f"no runs CSV at {args.csv}: run the grid first")
-    s = write_summary(args.csv)
+    if not req.csv.is_file():
+        raise ExperimentError(f"no runs CSV at {req.csv}: run the grid first")
+    s = write_summary(req.csv)
     print(f"summary: {s['md']}, {s['tex']}")
-    if not args.no_figures:
-        data = args.data if args.data is not None else default_data_path(args.preset)
+    if not req.no_figures:
+        data = req.data if req.data is not None else default_data_path(req.preset)
         if not Path(data).exists():
             print(f"figures skipped: no data at {data}", file=sys.stderr)
         else:
             make_figures(
-                args.csv,
-                args.out,
-                args.figures,
-                args.preset,
-                args.scenarios,
+                req.csv,
+                req.out,
+                req.figures,
+                req.preset,
+                list(req.scenarios),
                 data,
-                tsne_points=args.tsne_points,
+                tsne_points=req.tsne_points,
                 trust_pickle=trust,
             )
     if failed:
         print(
-            f"error: {len(failed)} runs failed: {', '.join(failed)} (see {args.out / 'failures.log'})", file=sys.stderr
+            f"error: {len(failed)} runs failed: {', '.join(failed)} (see {req.out / 'failures.log'})", file=sys.stderr
         )
         return 4
     return 0

@@ -102,14 +102,24 @@ def export(est: Estimator, out: Path, fmt: str) -> dict:
     return meta
 
 
-def run(args) -> ExportResult:
-    out = Path(args.out)
-    if out.exists() and not args.overwrite:
+@dataclass
+class ExportRequest:
+    """Which model to export where: the options of `python -m dsvb_pyro.export`, one field each."""
+
+    model: Path  # a model folder (or its model.pt)
+    out: Path  # the exported file
+    format: str = "torchscript"  # or onnx
+    overwrite: bool = False
+
+
+def run(req: ExportRequest) -> ExportResult:
+    out = Path(req.out)
+    if out.exists() and not req.overwrite:
         raise DataError(f"--out {out} exists: pass --overwrite to replace it, or choose another name")
     if out.exists() and out.is_dir():
         raise DataError(f"--out {out}: is a folder; give a file name (step.pt, step.onnx)")
-    model_dir = find_model(args.model)
+    model_dir = find_model(req.model)
     refuse_inputs_as_outputs([out], {model_dir / "model.pt": "the model being exported"})
     est = Estimator.load(model_dir)
-    meta = export(est, out, args.format)
-    return ExportResult(out, args.format, model_dir, est.label, meta)
+    meta = export(est, out, req.format)
+    return ExportResult(out, req.format, model_dir, est.label, meta)

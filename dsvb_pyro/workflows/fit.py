@@ -1,6 +1,7 @@
 """What `fit` does: check the run folder and the settings, read the data, train every method, evaluate, save.
 
-:func:`run` takes the parsed command line and returns a :class:`FitResult`; the lines it says on the way
+:func:`run` takes a :class:`FitRequest` (what `python -m dsvb_pyro.fit` asks, field by option) and returns
+a :class:`FitResult`; the lines it says on the way
 (what was read, how it is scaled, what trains) go to `say`. Everything the command line asks of the run
 folder is checked before anything is read or written (``runs.folder.check``); the folder is written under
 its lock, and an old run that ``--overwrite`` replaces stays until the new one has its first checkpoint.
@@ -16,8 +17,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .. import __version__
-from ..cli.options import load_data, sampling_warnings, scenario_from, thread_plan, window_overrides
 from ..config import ACTIVE_LABEL_SELECTIONS, get_preset, to_dict, with_overrides
+from ..data.requests import (
+    DataRequest,
+    ScenarioRequest,
+    WindowRequest,
+    load_data,
+    sampling_warnings,
+    scenario_of,
+    window_overrides,
+)
 from ..data.schema import DataError
 from ..estimator import Estimator
 from ..evaluation.calibration import calibration_line
@@ -26,7 +35,7 @@ from ..files.atomic import write_json
 from ..methods import fit_label
 from ..runs import fingerprint
 from ..runs.folder import MANIFEST, RefusedError, Writing, check
-from ..training.device import resolve_device
+from ..training.device import resolve_device, thread_plan
 from ..training.loop import planned_epochs, source_batches
 from ..training.pipeline import prepare
 from ..training.trainers import check_resumable
@@ -40,6 +49,43 @@ METHOD_FILES = (
     "metrics.json",
     "history.json",
 )
+
+
+@dataclass
+class FitRequest:
+    """What to train and where: the options of `python -m dsvb_pyro.fit`, one field each (``fit --help``)."""
+
+    data: DataRequest = field(default_factory=DataRequest)
+    scenario: ScenarioRequest = field(default_factory=ScenarioRequest)
+    windows: WindowRequest = field(default_factory=WindowRequest)
+    method: tuple = ("dsvb", "gru")  # short names or labels
+    rnn: str = "gru"
+    preset: str = "fast"
+    scaling: str = "standard"
+    seed: int = 0
+    device: str = "auto"
+    threads: int | None = None
+    out: Path | None = None  # default runs/<scenario>-<preset>-seed<seed>
+    resume: bool = False
+    overwrite: bool = False
+    no_progress: bool = False
+    log_dir: Path | None = None
+    epochs: int | None = None
+    target_labels: float | None = None  # labelled seconds of each target configuration
+    label_select: str = "first"
+    label_segment: float | None = None
+    labelled_share: float | None = None
+    labels_after_pretraining: bool = False
+    calibration_seconds: float | None = None
+    adv_weight: float | None = None
+    posterior_label_weight: float | None = None
+    label_scale: float | None = None
+    lr_schedule: str | None = None
+    average_last: float | None = None
+    val_share: float | None = None
+    patience: int | None = None
+    domain_weight: float | None = None
+    decoder_without_memory: bool = False
 
 
 @dataclass
@@ -59,11 +105,11 @@ def warn(message: str) -> None:
     print(f"warning: {message}", file=sys.stderr, flush=True)
 
 
-def train_overrides(args) -> dict:
-    """The training settings the command line gives, checked against each other."""
-    over = {"scaling": args.scaling}
-    if args.epochs is not None:  # exactly that many epochs, however few steps they are
-        over.update(epochs=args.epochs, min_source_batches=0)
+def train_overrides(req: FitRequest) -> dict:
+    """The training settings a request gives, checked against each other."""
+    over = {"scaling": req.scaling}
+    if req.epochs is not None:  # exactly that many epochs, however few steps they are
+        over.update(epochs=req.epochs, min_source_batches=0)
     for flag, key in (
         ("adv_weight", "adv_weight"),
         ("posterior_label_weight", "posterior_label_weight"),
@@ -73,41 +119,41 @@ def train_overrides(args) -> dict:
         ("val_share", "val_share"),
         ("domain_weight", "domain_weight"),
     ):
-        if getattr(args, flag, None) is not None:
-            over[key] = getattr(args, flag)
-    if args.patience is not None:
-        if args.val_share is None:
+        if getattr(req, flag, None) is not None:
+            over[key] = getattr(req, flag)
+    if req.patience is not None:
+        if req.val_share is None:
             raise DataError("--patience needs --val-share: early stopping uses held-out source windows")
-        over["patience"] = args.patience
-    if args.target_labels:
-        over.update(target_label_s=args.target_labels, label_select=args.label_select)
-        if args.label_segment is not None:
-            over["label_segment_s"] = args.label_segment
-        if args.labelled_share:
-            over["labelled_share"] = args.labelled_share
-        if args.labels_after_pretraining:
+        over["patience"] = req.patience
+    if req.target_labels:
+        over.update(target_label_s=req.target_labels, label_select=req.label_select)
+        if req.label_segment is not None:
+            over["label_segment_s"] = req.label_segment
+        if req.labelled_share:
+            over["labelled_share"] = req.labelled_share
+        if req.labels_after_pretraining:
             over["pretrain_labels"] = False
-        if args.calibration_seconds:
-            if not args.calibration_seconds < args.target_labels:
+        if req.calibration_seconds:
+            if not req.calibration_seconds < req.target_labels:
                 raise DataError(
-                    f"--calibration-seconds {args.calibration_seconds:g} must be below --target-labels "
-                    f"{args.target_labels:g}: the held-out seconds are a part of the labelled ones"
+                    f"--calibration-seconds {req.calibration_seconds:g} must be below --target-labels "
+                    f"{req.target_labels:g}: the held-out seconds are a part of the labelled ones"
                 )
-            over["calibration_s"] = args.calibration_seconds
-    elif args.calibration_seconds:
+            over["calibration_s"] = req.calibration_seconds
+    elif req.calibration_seconds:
         raise DataError(
             "--calibration-seconds needs --target-labels: the calibration holds out a part of the labelled seconds"
         )
-    elif args.labelled_share:
+    elif req.labelled_share:
         raise DataError(
             "--labelled-share needs --target-labels: without labelled target seconds there is nothing to share"
         )
-    elif args.labels_after_pretraining:
+    elif req.labels_after_pretraining:
         raise DataError(
             "--labels-after-pretraining needs --target-labels: without labelled target seconds there is nothing to "
             "adapt on"
         )
-    if args.labels_after_pretraining and "dsvb+-ft" not in args.method:
+    if req.labels_after_pretraining and "dsvb+-ft" not in req.method:
         raise DataError("--labels-after-pretraining changes dsvb+-ft only (its first stage): add --method dsvb+-ft")
     return over
 
@@ -140,48 +186,48 @@ def _samples_and_seconds(n: int, interval: float | None) -> str:
     return f"{n} sample{'s' if n != 1 else ''}" + (f" = {n * interval:.3g} s" if interval else "")
 
 
-def run(args, say=print) -> FitResult:
-    """Train, evaluate and save every method of the command line `args` (``fit.build_parser``)."""
+def run(req: FitRequest, say=print) -> FitResult:
+    """Train, evaluate and save every method of the request `req`."""
     from ..data.scaling import describe_scaling
     from ..data.timing import dataset_interval
 
-    device = resolve_device(args.device)
-    threads, warning = thread_plan(getattr(args, "threads", None))
+    device = resolve_device(req.device)
+    threads, warning = thread_plan(req.threads)
     if warning:
         warn(warning)
     import torch
 
     torch.set_num_threads(threads)
-    preset = get_preset(args.preset)
-    train_over = train_overrides(args)
-    model_over = {"decoder_memory": False} if args.decoder_without_memory else {}
-    scenario = scenario_from(args)
+    preset = get_preset(req.preset)
+    train_over = train_overrides(req)
+    model_over = {"decoder_memory": False} if req.decoder_without_memory else {}
+    scenario = scenario_of(req.scenario)
     # The user's settings beat a method's own (dsvb+ --posterior-label-weight 3 trains alpha 3).
     estimators = [
-        Estimator(fit_label(choice, args.rnn), preset=preset, seed=args.seed, device=device, train=dict(train_over))
-        for choice in dict.fromkeys(args.method)
+        Estimator(fit_label(choice, req.rnn), preset=preset, seed=req.seed, device=device, train=dict(train_over))
+        for choice in dict.fromkeys(req.method)
     ]
     labels = [e.label_for(with_overrides(preset, train=train_over)) for e in estimators]
     if len(set(labels)) < len(labels):
         raise RefusedError(
-            f"--method {' '.join(args.method)} names one model twice ({', '.join(labels)}): give each once"
+            f"--method {' '.join(req.method)} names one model twice ({', '.join(labels)}): give each once"
         )
-    out = args.out or Path("runs") / f"{scenario.name}-{preset.name}-seed{args.seed}"
+    out = req.out or Path("runs") / f"{scenario.name}-{preset.name}-seed{req.seed}"
     will_write = ["config.json", "metrics.json", fingerprint.FILE, MANIFEST] + [
         f"{lb}/{f}" for lb in labels for f in METHOD_FILES
     ]
-    check(out, will_write, args.resume, args.overwrite, checkpoints=[f"{lb}/checkpoint.pt" for lb in labels])
+    check(out, will_write, req.resume, req.overwrite, checkpoints=[f"{lb}/checkpoint.pt" for lb in labels])
     t0 = time.perf_counter()
-    progress = not args.no_progress
-    dataset, data_path = load_data(args, preset.data, progress=progress)
+    progress = not req.no_progress
+    dataset, data_path = load_data(req.data, preset.data, progress=progress)
     scenario.validate(dataset)
-    train_over.update(window_overrides(args, dataset, scenario.configurations))
+    train_over.update(window_overrides(req.windows, dataset, scenario.configurations))
     preset = with_overrides(preset, train=train_over, model=model_over)
     for line in sampling_warnings(dataset, scenario.configurations):
         warn(line)
-    prep = prepare(dataset, scenario, preset, warn=warn, drop_constant=args.drop_constant, max_abs=args.max_abs)
-    fp = fingerprint.make(prep.dataset, scenario, preset, labels, args.rnn, args.seed)
-    if args.resume:
+    prep = prepare(dataset, scenario, preset, warn=warn, drop_constant=req.data.drop_constant, max_abs=req.data.max_abs)
+    fp = fingerprint.make(prep.dataset, scenario, preset, labels, req.rnn, req.seed)
+    if req.resume:
         trained = fingerprint.read(out)
         if trained is None:
             warn(f"{out} records no {fingerprint.FILE}: resuming on the checkpoints' own data check only")
@@ -195,7 +241,7 @@ def run(args, say=print) -> FitResult:
         for est, label in zip(estimators, labels):
             check_resumable(prep, est.trainer, est.rnn, out / label)
     dataset = prep.dataset  # without the columns --drop-constant dropped
-    with Writing(out, overwrite=args.overwrite) as folder:
+    with Writing(out, overwrite=req.overwrite) as folder:
         fingerprint.write(out, fp)
         folder.record(fingerprint.FILE)
         scaling = describe_scaling(preset.train.scaling, scenario)
@@ -207,7 +253,7 @@ def run(args, say=print) -> FitResult:
         say(
             f"data: {data_path} ({len(dataset.configurations)} configurations); scenario {scenario.name}: "
             f"source {'+'.join(scenario.source)} -> target {'+'.join(scenario.target)}; preset {preset.name}; seed "
-            f"{args.seed}"
+            f"{req.seed}"
         )
         say(f"scaling: {scaling}")
         say(f"device: {device}, {threads} torch thread{'s' if threads > 1 else ''}")
@@ -250,9 +296,9 @@ def run(args, say=print) -> FitResult:
             model.fit_prepared(
                 prep,
                 out_dir=mdir,
-                resume=args.resume,
+                resume=req.resume,
                 progress=progress,
-                log_dir=args.log_dir,
+                log_dir=req.log_dir,
                 on_epoch=lambda record, mdir=mdir: (folder.record(*_method_files(mdir)), folder.commit()),
             )
             # Where the data came from, so that `ppc`, `predict` and `adapt` find them again.
@@ -281,9 +327,9 @@ def run(args, say=print) -> FitResult:
             "version": __version__,
             "preset": to_dict(preset),
             "scenario": dataclasses.asdict(scenario),
-            "seed": args.seed,
+            "seed": req.seed,
             "methods": labels,
-            "rnn": args.rnn,
+            "rnn": req.rnn,
             "data": str(data_path),
             "data_hash": fp["data_hash"],
             "data_meta": dataset.meta,

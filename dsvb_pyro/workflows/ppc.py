@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import sys
 import time as _time
+from dataclasses import dataclass
 from pathlib import Path
 
 from ..data.schema import DataError
@@ -173,20 +174,38 @@ def run_ppc(
     return {"paths": paths, "idata": idata, "summary": summary, "calibration": cal, "loaded": loaded}
 
 
-def run(args) -> dict:
-    if args.out.exists() and not args.out.is_dir():
-        raise DataError(f"--out {args.out}: is a file, not a folder")
+@dataclass
+class PPCRequest:
+    """Which run to check: the options of `python -m dsvb_pyro.ppc`, one field each."""
+
+    checkpoint: Path  # a run folder, a model folder or its checkpoint
+    out: Path  # the output folder
+    data: Path | None = None  # default: the data the run was trained on
+    samples: int = 100
+    windows: int = 8
+    seed: int = 0
+    stride: int | None = None
+    whole: bool = False
+    device: str = "auto"
+    no_figures: bool = False
+    no_progress: bool = False
+    trust_pickle: bool = False
+
+
+def run(req: PPCRequest) -> dict:
+    if req.out.exists() and not req.out.is_dir():
+        raise DataError(f"--out {req.out}: is a file, not a folder")
     return run_ppc(
-        args.checkpoint,
-        args.out,
-        args.data,
-        args.samples,
-        args.windows,
-        args.seed,
-        args.stride,
-        args.whole,
-        figures=not args.no_figures,
-        progress=not args.no_progress,
-        trust_pickle=True if args.trust_pickle else None,
-        device=resolve_device(args.device),
+        req.checkpoint,
+        req.out,
+        req.data,
+        req.samples,
+        req.windows,
+        req.seed,
+        req.stride,
+        req.whole,
+        figures=not req.no_figures,
+        progress=not req.no_progress,
+        trust_pickle=True if req.trust_pickle else None,
+        device=resolve_device(req.device),
     )

@@ -55,20 +55,34 @@ def read_recording(path: Path, est: Estimator, columns: Path | None, nan: str, t
     return ds
 
 
-def run(args) -> PredictResult:
-    out = Path(args.out)
+@dataclass
+class PredictRequest:
+    """Which model predicts which recordings into which table: the options of `python -m dsvb_pyro.predict`."""
+
+    model: Path  # a model folder (or its model.pt)
+    data: Path  # recordings with the model's measurements
+    out: Path  # the states table (.parquet or .csv)
+    columns: Path | None = None
+    level: tuple = (90.0,)  # interval levels in percent
+    nan: str = "error"
+    overwrite: bool = False
+    trust_pickle: bool = False
+
+
+def run(req: PredictRequest) -> PredictResult:
+    out = Path(req.out)
     if out.suffix.lower() not in SUFFIXES:
         raise DataError(f"--out {out}: give a .parquet or .csv file name")
-    if out.exists() and not args.overwrite:
+    if out.exists() and not req.overwrite:
         raise DataError(f"--out {out} exists: pass --overwrite to replace it, or choose another name")
-    model_dir = find_model(args.model)
+    model_dir = find_model(req.model)
     refuse_inputs_as_outputs(
-        [out], {args.data: "the --data file", args.columns: "the --columns file", model_dir / "model.pt": "the model"}
+        [out], {req.data: "the --data file", req.columns: "the --columns file", model_dir / "model.pt": "the model"}
     )
     est = Estimator.load(model_dir)
-    ds = read_recording(args.data, est, args.columns, args.nan, trust_pickle=True if args.trust_pickle else None)
-    levels = tuple(sorted(set(args.level)))
-    frame = states_frame(est, ds, levels=levels, nan=args.nan)
+    ds = read_recording(req.data, est, req.columns, req.nan, trust_pickle=True if req.trust_pickle else None)
+    levels = tuple(sorted(set(req.level)))
+    frame = states_frame(est, ds, levels=levels, nan=req.nan)
     scores = scores_against_labels(frame, ds, est, levels)
     with WriterLock(out, folder=False), atomic_write(out) as tmp:
         if out.suffix.lower() == ".csv":

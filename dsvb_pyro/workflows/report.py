@@ -16,11 +16,20 @@ class ReportResult:
     changed: bool
 
 
-def run(args) -> ReportResult:
-    text = build_report(Path(args.spec))
-    out = Path(args.out)
+@dataclass
+class ReportRequest:
+    """Which report to build: the options of `python -m dsvb_pyro.report`, one field each."""
+
+    spec: Path = Path("docs/results/report.toml")
+    out: Path = Path("docs/results.md")
+    check: bool = False  # compare with `out` instead of writing it
+
+
+def run(req: ReportRequest) -> ReportResult:
+    text = build_report(Path(req.spec))
+    out = Path(req.out)
     old = out.read_text() if out.is_file() else None
-    if not args.check:
+    if not req.check:
         from ..files.atomic import atomic_write
 
         with atomic_write(out) as tmp:

@@ -57,17 +57,30 @@ def _sources_toml(dataset) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run(args) -> SimulateResult:
-    fmt = args.format
+@dataclass
+class SimulateRequest:
+    """Which data to simulate where: the options of `python -m dsvb_pyro.simulate`, one field each."""
+
+    out: Path
+    seed: int = 0
+    train_len: int = 15000
+    test_len: int = 3000
+    format: str = "tables"
+    overrides: tuple = ()  # NAME=VALUE simulator parameters (--set)
+    overwrite: bool = False
+
+
+def run(req: SimulateRequest) -> SimulateResult:
+    fmt = req.format
     if fmt not in FORMATS:
         raise DataError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
-    params = parse_params(args.overrides)
-    out = Path(args.out)
+    params = parse_params(req.overrides)
+    out = Path(req.out)
     if out.exists() and not out.is_dir():
         raise RefusedError(f"--out {out}: is a file, not a folder")
     known = DATA_FILES if fmt == "tables" else None
     held = [p.name for p in out.iterdir() if not p.name.startswith(".")] if out.is_dir() else []
-    if held and not args.overwrite:
+    if held and not req.overwrite:
         raise RefusedError(
             f"--out {out} holds {', '.join(sorted(held)[:3])}{' ...' if len(held) > 3 else ''}: pass "
             "--overwrite to replace simulated data there, or choose another --out"
@@ -83,9 +96,9 @@ def run(args) -> SimulateResult:
             "--overwrite replaces simulated data only; choose another --out"
         )
     t0 = time.perf_counter()
-    dataset = simulate_psf(seed=args.seed, train_len=args.train_len, test_len=args.test_len, params=params)
+    dataset = simulate_psf(seed=req.seed, train_len=req.train_len, test_len=req.test_len, params=params)
     sim_s = time.perf_counter() - t0
-    with Writing(out, overwrite=args.overwrite, known=known) as folder:
+    with Writing(out, overwrite=req.overwrite, known=known) as folder:
         if fmt == "tables":
             paths = write_simulation(dataset, out, wall_time_s=sim_s)
         else:
@@ -98,7 +111,7 @@ def run(args) -> SimulateResult:
                         dataset.measurement_names,
                         out / _bag_name(cfg, split, fmt),
                         storage=storage,
-                        seed=args.seed + i,
+                        seed=req.seed + i,
                     )
                 )
             (out / "sources.toml").write_text(_sources_toml(dataset))

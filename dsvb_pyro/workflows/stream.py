@@ -13,6 +13,7 @@ import math
 import re
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -54,15 +55,26 @@ def _numbers(text: str):
         return None, parts
 
 
-def run(args, stdin=None, stdout=None, stderr=None) -> StreamStats:
-    stdin = stdin if stdin is not None else (open(args.input, "rb") if args.input else sys.stdin.buffer)
+@dataclass
+class StreamRequest:
+    """Which model estimates states from which rows: the options of `python -m dsvb_pyro.stream`."""
+
+    model: Path  # a model folder (or its model.pt)
+    input: Path | None = None  # default: stdin
+    format: str = "csv"  # or jsonl
+    header: bool = False
+    particles: int | None = None
+
+
+def run(req: StreamRequest, stdin=None, stdout=None, stderr=None) -> StreamStats:
+    stdin = stdin if stdin is not None else (open(req.input, "rb") if req.input else sys.stdin.buffer)
     stdout = stdout or sys.stdout
     stderr = stderr or sys.stderr
-    est = StateEstimator(find_model(args.model), particles=args.particles)
+    est = StateEstimator(find_model(req.model), particles=req.particles)
     names = list(est.measurement_names)
     order = list(range(len(names)))
     out_names = [f"{s}_{k}" for s in est.state_names for k in ("mean", "std")]
-    if args.header and args.format == "csv":
+    if req.header and req.format == "csv":
         print(",".join(out_names), file=stdout, flush=True)
     stats = StreamStats()
     try:
@@ -102,7 +114,7 @@ def run(args, stdin=None, stdout=None, stderr=None) -> StreamStats:
                 continue
             mean, std = est.step(y)
             stats.rows += 1
-            if args.format == "csv":
+            if req.format == "csv":
                 line = ",".join(f"{v:.6g}" for pair in zip(mean, std) for v in pair)
             else:
                 line = json.dumps(
@@ -116,6 +128,6 @@ def run(args, stdin=None, stdout=None, stderr=None) -> StreamStats:
                 )
             print(line, file=stdout, flush=True)
     finally:
-        if args.input:
+        if req.input:
             stdin.close()
     return stats
