@@ -152,8 +152,8 @@ class TrainConfig:
                 raise ConfigError(f"{name} must be > 0, got {getattr(self, name)}")
         if not 0.0 < self.joint_share <= 10.0:
             raise ConfigError(f"joint_share must be in (0, 10], got {self.joint_share}")
-        if not 0.0 <= self.val_share < 1.0:
-            raise ConfigError(f"val_share must be in [0, 1), got {self.val_share}")
+        if not 0.0 <= self.val_share < 0.5:  # a share of the source windows held out; most must train
+            raise ConfigError(f"val_share must be in [0, 0.5), got {self.val_share}")
         for name in ("seq_len", "stride", "batch_size", "epochs", "eval_stride", "finetune_epochs", "adapt_epochs"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -168,7 +168,9 @@ class TrainConfig:
         if not (math.isfinite(self.average_last) and 0.0 <= self.average_last <= 1.0):
             raise ConfigError(f"average_last must be a share of the epochs in [0, 1], got {self.average_last}")
         if self.patience and not self.val_share > 0:
-            raise ConfigError("patience needs val_share > 0 (--val-share): early stopping uses source validation only")
+            raise ConfigError(
+                "patience needs val_share > 0 (--set val_share=SHARE): early stopping uses source validation only"
+            )
         if not (math.isfinite(self.posterior_label_weight) and self.posterior_label_weight >= 0):
             raise ConfigError(f"posterior_label_weight must be finite and >= 0, got {self.posterior_label_weight}")
         if not (math.isfinite(self.label_scale) and self.label_scale >= 0):
@@ -336,3 +338,31 @@ def from_dict(d: dict) -> Preset:
         train=tuples(TrainConfig, train),
         data=tuples(DataConfig, d.get("data", {})),
     )
+
+
+def setting_fields() -> dict:
+    """The settings ``--set`` may change: name -> (section, default), of TrainConfig ("train") and ModelConfig
+    ("model"). `rnn` is the method's, not a setting; tuple-valued fields are the network's shape."""
+    fields = {}
+    for section, cls in (("model", ModelConfig), ("train", TrainConfig)):
+        defaults = cls()
+        for f in dataclasses.fields(cls):
+            if f.name != "rnn" and not isinstance(getattr(defaults, f.name), tuple):
+                fields[f.name] = (section, getattr(defaults, f.name))
+    return fields
+
+
+def parse_settings(items) -> dict:
+    """`["adv_weight=10", "decoder_memory=false"]` -> {"adv_weight": 10.0, "decoder_memory": False}, typed as
+    the fields they name (:func:`setting_fields`); a ConfigError names the item at fault."""
+    defaults = {k: default for k, (_, default) in setting_fields().items()}
+    return parse_assignments(items, defaults, "a training or model setting")
+
+
+def split_settings(over: dict) -> dict:
+    """{"adv_weight": 10.0, "decoder_memory": False} -> {"train": {...}, "model": {...}} for :func:`with_overrides`."""
+    fields = setting_fields()
+    out = {"model": {}, "train": {}}
+    for k, v in over.items():
+        out[fields[k][0]][k] = v
+    return out

@@ -25,9 +25,16 @@ from pathlib import Path
 
 from . import __version__
 from .cli.exits import EPILOG, Parser, float_range, guarded, positive_int, seed_type
-from .cli.options import add_data_options, add_scenario_options, add_threads_option, add_window_options, device_arg
+from .cli.options import (
+    add_data_options,
+    add_scenario_options,
+    add_threads_option,
+    add_window_options,
+    device_arg,
+    setting_arg,
+)
 from .cli.requests import request_from
-from .config import LABEL_SELECTIONS, LR_SCHEDULES, PRESETS, SCALINGS
+from .config import PRESETS, SCALINGS
 from .methods import FIT_CHOICES
 from .workflows import fit as workflow
 
@@ -59,7 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=["dsvb", "gru"],
         help="methods to train (default: dsvb gru), by short name or by label (dsvb+-gru, as experiment "
         "--methods and Estimator name them): dsvb = the paper's DSVB; dsvb+ = labels supervise its "
-        "encoder mean too (alpha 100 unless --posterior-label-weight); gru, lstm = regressors on the "
+        "encoder mean too (alpha 100 unless --set posterior_label_weight=ALPHA); gru, lstm = regressors on the "
         "source labels; oracle = a GRU given every target label too; gru-ft = a GRU pretrained on the source and "
         "fine-tuned on the labelled target seconds (needs --target-labels); dsvb+-ft = dsvb+, then adapted "
         "on every target window: the labelled seconds by their labels, the rest by the ELBO; dann-gru = the "
@@ -85,96 +92,23 @@ def build_parser() -> argparse.ArgumentParser:
         help="label this many seconds of each target configuration's Train split (default 0: zero-shot)",
     )
     p.add_argument(
-        "--label-select",
-        choices=LABEL_SELECTIONS,
-        default="first",
-        help="which target seconds are labelled: first = the first SECONDS; random = segments at random "
-        "places; uncertain = after half the epochs, the segments where DSVB's posterior state std is "
-        "largest (train dsvb first: the other methods then get the same labels; with --labels-after-pretraining, "
-        "after dsvb+-ft's zero-shot first stage); diverse = as uncertain, weighted by how typical a "
-        "segment is of the recording and how unlike the segments picked before (default first)",
-    )
-    p.add_argument(
-        "--label-segment",
-        type=float_range(0.0, lo_open=True),
-        metavar="SECONDS",
-        help="segment length of random, uncertain and diverse label selection (default 10)",
-    )
-    p.add_argument(
-        "--labels-after-pretraining",
-        action="store_true",
-        help="dsvb+-ft: train the first stage zero-shot, then choose the labelled seconds (uncertain, diverse: "
-        "by that model's posterior) and use them in the adaptation only (needs --target-labels)",
-    )
-    p.add_argument(
-        "--calibration-seconds",
-        type=float_range(0.0, lo_open=True),
-        metavar="SECONDS",
-        help="of each target configuration's labelled seconds, hold the last SECONDS out of training and scale "
-        "the DSVB methods' predictive std on them so that their 90%% intervals cover 90%% (one factor per state "
-        "group; predict, stream and export use it; needs --target-labels above SECONDS)",
-    )
-    p.add_argument(
-        "--labelled-share",
-        type=float_range(0.0, 1.0, hi_open=True),
-        metavar="SHARE",
-        help="draw this share, in [0, 1), of every training batch from the target windows that hold "
-        "labelled seconds (default 0: as often as any other window; needs --target-labels)",
-    )
-    p.add_argument(
         "--epochs",
         type=positive_int,
         help="train exactly this many epochs (>= 1) instead of the preset's (fast: 25, and more on a small table: at "
         "least 600 batches of source windows)",
     )
-    p.add_argument("--adv-weight", type=float_range(0.0), help="override the adversarial weight (finite, >= 0)")
     p.add_argument(
-        "--posterior-label-weight",
-        type=float_range(0.0),
-        metavar="ALPHA",
-        help="labels supervise DSVB's encoder mean too: -ALPHA * sum(mask * (q_loc - x*)^2) joins the "
-        "objective (default 0: the paper's objective; docs/model.md)",
-    )
-    p.add_argument(
-        "--label-scale",
-        type=float_range(0.0),
-        metavar="SIGMA",
-        help="a fixed std (scaled units) for DSVB's label term instead of the prior's learned one "
-        "(default 0: learned, the paper's eq. (11); docs/model.md)",
-    )
-    p.add_argument(
-        "--domain-weight",
-        type=float_range(0.0),
-        metavar="LAMBDA",
-        help="dann-gru: weight of the domain classifier's loss (default 1; its reversal rises from 0 to it)",
-    )
-    p.add_argument(
-        "--lr-schedule",
-        choices=LR_SCHEDULES,
-        help="step size over the epochs of each training stage: constant (the preset's, the paper's) or "
-        "cosine, from the full step size down towards 0 (docs/model.md)",
-    )
-    p.add_argument(
-        "--average-last",
-        type=float_range(0.0, 1.0, lo_open=True),
-        metavar="SHARE",
-        help="end each training stage at the average of its last SHARE of epochs' weights, in (0, 1] "
-        "(default: the last weights; with --val-share, the better of the average and the best epoch)",
-    )
-    p.add_argument(
-        "--decoder-without-memory",
-        action="store_true",
-        help="DSVB's decoder sees the state only, p(y_n | x_n), not the paper's p(y_n | x_n, h_n) (docs/model.md)",
-    )
-    p.add_argument(
-        "--val-share",
-        type=float_range(0.0, 0.5, lo_open=True, hi_open=True),
-        help="hold out this share, in (0, 0.5), of *source* training windows for early stopping",
-    )
-    p.add_argument(
-        "--patience",
-        type=positive_int,
-        help="early-stopping patience in epochs on the source validation RMSE (needs --val-share)",
+        "--set",
+        action="append",
+        default=[],
+        type=setting_arg,
+        metavar="NAME=VALUE",
+        help="a training or model setting over the preset's and the method's own (repeatable; every field of "
+        "TrainConfig and ModelConfig, docs/model.md), e.g. posterior_label_weight=3 (DSVB+'s alpha), adv_weight=0, "
+        "val_share=0.2 and patience=5 (early stopping on held-out source windows), average_last=0.5, "
+        "lr_schedule=cosine, decoder_memory=false, domain_weight=1 (DANN); with --target-labels: "
+        "label_select=first|random|uncertain|diverse, label_segment_s=10, pretrain_labels=false (dsvb+-ft "
+        "chooses its seconds after a zero-shot first stage), labelled_share=0.25, calibration_s=10",
     )
     p.add_argument("--seed", type=seed_type, default=0, help="seed for numpy, torch and Pyro, 0 to 2**32-1 (default 0)")
     p.add_argument("--out", type=Path, help="output folder (default runs/<scenario>-<preset>-seed<seed>)")

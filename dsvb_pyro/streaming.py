@@ -42,7 +42,7 @@ class StateEstimator:
     recalibration : dict, optional
         {group: factor} that multiplies the std of each state group (e.g. the ``gaussian_factors`` of
         ``dsvb_pyro.ppc``'s recalibration.json); by default the model's own calibration
-        (``Estimator.calibrate``, ``fit --calibration-seconds``), where it has one.
+        (``Estimator.calibrate``, ``fit --set calibration_s=C``), where it has one.
     model : Estimator, optional
         A fitted estimator instead of a checkpoint.
 

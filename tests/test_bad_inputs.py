@@ -386,16 +386,24 @@ def _fit_rows():
         3,
         "--resume and --overwrite",
     )
-    row("--patience without --val-share", lambda c, t: ["--data", c["data"], "--patience", "2"], 3, "--val-share")
+    row("patience without val_share", lambda c, t: ["--data", c["data"], "--set", "patience=2"], 3, "val_share")
+    for setting, words in [
+        ("adv_weight=-1", "adv_weight must be >= 0"),
+        ("val_share=0.7", "val_share must be in [0, 0.5)"),
+        ("patience=-1", "patience must be >= 0"),
+    ]:
+        row(
+            f"--set {setting}",
+            lambda c, t, s=setting: ["--data", c["data"], "--set", s, "--out", t / "o"],
+            3,
+            words,
+        )
     for flag, value, words in [
         ("--epochs", "0", "must be in [1, inf]"),
         ("--epochs", "abc", "expected an integer"),
-        ("--adv-weight", "nan", "finite"),
-        ("--adv-weight", "inf", "finite"),
-        ("--adv-weight", "-1", "must be in [0.0, inf]"),
+        ("--set", "adv_weight=nan", "finite"),
+        ("--set", "adv_weight=inf", "finite"),
         ("--seed", "-1", "must be in [0, 4294967295]"),
-        ("--val-share", "0.7", "must be in (0.0, 0.5)"),
-        ("--patience", "0", "must be in [1, inf]"),
         ("--preset", "nope", "invalid choice"),
     ]:
         row(
@@ -434,7 +442,7 @@ def test_fit_bad_input(ctx, tmp_path, capsys, setup, code, needles):
 
 def test_argparse_exit_code_in_a_real_process(tmp_path):
     r = subprocess.run(
-        [sys.executable, "-m", "dsvb_pyro.fit", "--adv-weight", "nan"],
+        [sys.executable, "-m", "dsvb_pyro.fit", "--set", "adv_weight=nan"],
         cwd=tmp_path,
         capture_output=True,
         text=True,
@@ -442,7 +450,7 @@ def test_argparse_exit_code_in_a_real_process(tmp_path):
         timeout=120,
     )
     assert r.returncode == 2
-    assert_one_line(r.stderr, "--adv-weight", "finite")
+    assert_one_line(r.stderr, "--set", "adv_weight=nan", "finite")
 
 
 def test_overwrite_replaces_a_finished_run(ctx, tmp_path, capsys):

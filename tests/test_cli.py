@@ -54,10 +54,10 @@ def test_early_stopping_flags_run(smoke_run):
             "smoke",
             "--method",
             "gru",
-            "--val-share",
-            "0.2",
-            "--patience",
-            "1",
+            "--set",
+            "val_share=0.2",
+            "--set",
+            "patience=1",
             "--epochs",
             "6",
             "--out",
@@ -83,7 +83,8 @@ def test_decoder_without_memory_flag_reaches_the_saved_model(smoke_run):
             "smoke",
             "--method",
             "dsvb",
-            "--decoder-without-memory",
+            "--set",
+            "decoder_memory=false",
             "--epochs",
             "1",
             "--out",
@@ -117,7 +118,7 @@ def test_resume_of_a_finished_run_gives_the_same_metrics(smoke_run):
         (["--epochs", "0"], "epochs", 2),  # a flag value out of range is a usage error
         (["--source", "osc_tip_30", "--target", "no_such_config"], "no_such_config", 3),
         (["--source", "osc_tip_30"], "--target", 3),
-        (["--patience", "2"], "--val-share", 3),
+        (["--set", "patience=2"], "val_share", 3),
     ],
 )
 def test_bad_input_gives_one_clear_line(smoke_run, args, needle, code):

@@ -860,38 +860,53 @@ row(
     "flags",
     "two methods that are one model",
     cli(
-        fit.main, lambda c, t: [*SMOKE, "--method", "dsvb+", "dsvb", "--posterior-label-weight", "0", "--out", t / "r"]
+        fit.main,
+        lambda c, t: [*SMOKE, "--method", "dsvb+", "dsvb", "--set", "posterior_label_weight=0", "--out", t / "r"],
     ),
     3,
     "names one model twice",
 )
 row(
     "flags",
-    "--patience without --val-share",
-    cli(fit.main, lambda c, t: [*SMOKE, "--patience", "2", "--out", t / "r"]),
+    "patience without val_share",
+    cli(fit.main, lambda c, t: [*SMOKE, "--set", "patience=2", "--out", t / "r"]),
     3,
-    "--patience needs --val-share",
+    "patience needs val_share > 0 (--set val_share=SHARE)",
 )
 row(
     "flags",
-    "--average-last above 1",
-    cli(fit.main, lambda c, t: [*SMOKE, "--average-last", "1.5", "--out", t / "r"]),
+    "average_last above 1",
+    cli(fit.main, lambda c, t: [*SMOKE, "--set", "average_last=1.5", "--out", t / "r"]),
+    3,
+    "average_last must be a share of the epochs in [0, 1], got 1.5",
+)
+row(
+    "flags",
+    "calibration_s without --target-labels",
+    cli(fit.main, lambda c, t: [*SMOKE, "--set", "calibration_s=10", "--out", t / "r"]),
+    3,
+    "--set calibration_s needs --target-labels",
+)
+row(
+    "flags",
+    "calibration_s as long as the labelled seconds",
+    cli(fit.main, lambda c, t: [*SMOKE, "--target-labels", "10", "--set", "calibration_s=10", "--out", t / "r"]),
+    3,
+    "calibration_s (10 s) must be below target_label_s (10 s)",
+)
+row(
+    "flags",
+    "a setting fit has an option for",
+    cli(fit.main, lambda c, t: [*SMOKE, "--set", "scaling=paper", "--out", t / "r"]),
+    3,
+    "--set scaling: fit has an option of its own for it: give --scaling",
+)
+row(
+    "flags",
+    "an unknown setting",
+    cli(fit.main, lambda c, t: [*SMOKE, "--set", "advweight=1", "--out", t / "r"]),
     2,
-    "argument --average-last: must be in (0.0, 1.0], got 1.5",
-)
-row(
-    "flags",
-    "--calibration-seconds without --target-labels",
-    cli(fit.main, lambda c, t: [*SMOKE, "--calibration-seconds", "10", "--out", t / "r"]),
-    3,
-    "--calibration-seconds needs --target-labels",
-)
-row(
-    "flags",
-    "--calibration-seconds as long as the labelled seconds",
-    cli(fit.main, lambda c, t: [*SMOKE, "--target-labels", "10", "--calibration-seconds", "10", "--out", t / "r"]),
-    3,
-    "must be below --target-labels 10",
+    "argument --set: advweight: not a training or model setting (did you mean 'adv_weight'?)",
 )
 row(
     "flags",

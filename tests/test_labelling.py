@@ -297,8 +297,8 @@ def test_labelled_share_brings_the_labelled_target_windows_into_every_batch(smok
     Estimator("gru-ft").fit_prepared(prep, progress=False)
     assert shares[-1][0] == shares[-1][1]  # the second stage: labelled target windows only
     capsys.readouterr()
-    assert fit_cli.main(["--data", str(smoke_data.meta.get("path", "unused")), "--labelled-share", "0.25"]) == 3
-    assert "--labelled-share needs --target-labels" in capsys.readouterr().err
+    assert fit_cli.main(["--data", str(smoke_data.meta.get("path", "unused")), "--set", "labelled_share=0.25"]) == 3
+    assert "--set labelled_share needs --target-labels" in capsys.readouterr().err
 
 
 def test_dsvb_ft_trains_as_dsvb_then_adapts_on_every_target_window(smoke_data, tmp_path, monkeypatch):

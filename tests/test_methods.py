@@ -37,7 +37,7 @@ def test_a_short_name_and_its_label_name_the_same_method_in_fit_experiment_and_t
 
 
 def test_settings_given_by_the_user_name_the_model_they_make():
-    """`fit --method dsvb --posterior-label-weight 3` trains DSVB+; `dsvb+` with alpha 0 is the paper's DSVB."""
+    """`fit --method dsvb --set posterior_label_weight=3` trains DSVB+; `dsvb+` with alpha 0 is the paper's DSVB."""
     assert Estimator("dsvb-gru", train={"posterior_label_weight": 3.0}).label == "dsvb+-gru"
     assert Estimator("dsvb+-gru", train={"posterior_label_weight": 0.0}).label == "dsvb-gru"
     assert Estimator("dsvb-lstm", train={"adv_weight": 0.0}).label == "dsvb-lstm-nodat"
@@ -63,7 +63,7 @@ def test_fit_names_its_run_folders_by_label_and_refuses_one_model_twice(tmp_path
     assert all((out / label / "model.pt").is_file() for label in metrics["results"])
     assert Estimator.load(out / "dsvb+-gru").net.posterior_label_weight == 100.0  # dsvb+ means alpha 100
     capsys.readouterr()
-    assert fit.main([*args, "--method", "dsvb", "dsvb+", "--posterior-label-weight", "3", "--overwrite"]) == 3
+    assert fit.main([*args, "--method", "dsvb", "dsvb+", "--set", "posterior_label_weight=3", "--overwrite"]) == 3
     assert "names one model twice (dsvb+-gru, dsvb+-gru)" in capsys.readouterr().err
 
 
@@ -83,12 +83,12 @@ def test_fit_label_scale_lr_schedule_and_average_last_reach_the_saved_model(tmp_
                 str(out),
                 "--method",
                 "dsvb",
-                "--label-scale",
-                "0.2",
-                "--lr-schedule",
-                "cosine",
-                "--average-last",
-                "0.5",
+                "--set",
+                "label_scale=0.2",
+                "--set",
+                "lr_schedule=cosine",
+                "--set",
+                "average_last=0.5",
             ]
         )
         == 0
@@ -113,9 +113,10 @@ def test_fit_labels_after_pretraining_for_the_adapted_dsvb_only(tmp_path, capsys
                 "dsvb+-ft",
                 "--target-labels",
                 "3",
-                "--label-select",
-                "uncertain",
-                "--labels-after-pretraining",
+                "--set",
+                "label_select=uncertain",
+                "--set",
+                "pretrain_labels=false",
             ]
         )
         == 0
@@ -125,9 +126,10 @@ def test_fit_labels_after_pretraining_for_the_adapted_dsvb_only(tmp_path, capsys
     model = Estimator.load(out / "dsvb+-gru-ft")
     assert model.preset.train.pretrain_labels is False and model.meta["target_labels"]["select"] == "uncertain"
     assert json.loads((out / "metrics.json").read_text())["results"]["dsvb+-gru-ft"]
-    assert fit.main([*args, "--method", "dsvb+-ft", "--labels-after-pretraining", "--overwrite"]) == 3
-    assert "--labels-after-pretraining needs --target-labels" in capsys.readouterr().err
+    assert fit.main([*args, "--method", "dsvb+-ft", "--set", "pretrain_labels=false", "--overwrite"]) == 3
+    assert "--set pretrain_labels needs --target-labels" in capsys.readouterr().err
     assert (
-        fit.main([*args, "--method", "gru", "--target-labels", "3", "--labels-after-pretraining", "--overwrite"]) == 3
+        fit.main([*args, "--method", "gru", "--target-labels", "3", "--set", "pretrain_labels=false", "--overwrite"])
+        == 3
     )
     assert "changes dsvb+-ft only" in capsys.readouterr().err

@@ -1,4 +1,5 @@
-"""Intervals calibrated on labelled target seconds held out from training (``--calibration-seconds``)."""
+"""Intervals calibrated on labelled target seconds held out from training (``fit --set calibration_s``,
+``adapt --calibration-seconds``)."""
 
 import json
 
@@ -65,7 +66,7 @@ def test_the_factor_is_what_makes_the_held_out_intervals_cover_90_percent(arm):
 def test_fit_calibrates_dsvb_and_predict_uses_it(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     argv = ["--preset", "smoke", "--method", "dsvb+-ft", "--target-labels", "30", "--no-progress"]
-    assert fit.main([*argv, "--calibration-seconds", "10", "--out", "cal"]) == 0
+    assert fit.main([*argv, "--set", "calibration_s=10", "--out", "cal"]) == 0
     assert "std calibrated on the held-out labelled seconds" in capsys.readouterr().out
     model = tmp_path / "cal" / "dsvb+-gru-ft"
     est = Estimator.load(model)

@@ -19,15 +19,14 @@ def add_data_options(p: argparse.ArgumentParser) -> None:
         "--data", type=Path, help="data: PSF pickle, Parquet or CSV table, or a folder (default: simulated PSF data)"
     )
     p.add_argument("--columns", type=Path, help="TOML column mapping of a tidy table (see docs/examples/columns.toml)")
-    p.add_argument("--measurements", nargs="+", metavar="COL", help="measurement columns of a tidy table")
-    p.add_argument("--states", nargs="+", metavar="COL", help="state columns of a tidy table")
     p.add_argument(
-        "--config-col", default="configuration", help="column naming the configuration (default configuration)"
+        "--measurements",
+        nargs="+",
+        metavar="COL",
+        help="measurement columns of a tidy table whose other columns are configuration, time and (optional) "
+        "split; other names: a --columns file",
     )
-    p.add_argument(
-        "--split-col", default="split", help="column with Train/Test (default split; absent: chronological split)"
-    )
-    p.add_argument("--time-col", default="time", help="column with time in seconds (default time)")
+    p.add_argument("--states", nargs="+", metavar="COL", help="state columns of a tidy table (with --measurements)")
     p.add_argument(
         "--drop-constant",
         action="store_true",
@@ -127,3 +126,15 @@ def _positive_int(text: str) -> int:
     if v < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
     return v
+
+
+def setting_arg(text: str) -> str:
+    """An argparse type: ``NAME=VALUE`` naming a training or model setting, its value of the setting's type (a
+    usage error, exit 2, otherwise); ranges are checked when the settings are put together."""
+    from ..config import ConfigError, parse_settings
+
+    try:
+        parse_settings([text])
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("--set ")) from None
+    return text

@@ -21,11 +21,8 @@ class DataRequest:
 
     data: Path | None = None  # PSF pickle, Parquet or CSV table, or a folder
     columns: Path | None = None  # TOML column mapping of a tidy table
-    measurements: tuple | None = None  # measurement columns of a tidy table (with `states`)
-    states: tuple | None = None
-    config_col: str = "configuration"
-    split_col: str = "split"
-    time_col: str = "time"
+    measurements: tuple | None = None  # measurement columns of a tidy table (with `states`; its other
+    states: tuple | None = None  # columns named configuration, time and split: ColumnMapping's defaults)
     drop_constant: bool = False  # drop near-constant source measurement columns instead of refusing them
     max_abs: float | None = None  # refuse any value beyond +-max_abs
     trust_pickle: bool = False  # open a pickle (it runs the code it holds)
@@ -80,13 +77,7 @@ def load_data(req: DataRequest, data_config, progress: bool = True):
 
         if not (req.measurements and req.states):
             raise DataError("a tidy table needs both --measurements and --states (or a --columns TOML file)")
-        mapping = ColumnMapping(
-            measurements=tuple(req.measurements),
-            states=tuple(req.states),
-            configuration=req.config_col,
-            split=req.split_col,
-            time=req.time_col,
-        )
+        mapping = ColumnMapping(measurements=tuple(req.measurements), states=tuple(req.states))
     trust = True if req.trust_pickle else None
     data_file(req.data, trust)
     return load_dataset(req.data, mapping, trust_pickle=trust), req.data

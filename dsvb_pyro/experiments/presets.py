@@ -6,9 +6,8 @@
 
 from __future__ import annotations
 
-import dataclasses
-
-from ..config import ConfigError, ModelConfig, TrainConfig, get_preset, parse_assignments, with_overrides
+from ..config import ConfigError, get_preset, parse_settings, with_overrides
+from ..config import split_settings as split_overrides
 from . import ExperimentError
 
 
@@ -17,34 +16,13 @@ def preset_label(name: str, overrides: dict | None = None) -> str:
     return "+".join([name, *(f"{k}={v}" for k, v in sorted((overrides or {}).items()))])
 
 
-def _override_fields() -> dict:
-    """Settings `--set` may change: name -> (section, default). `rnn` is the method's, not a setting."""
-    fields = {}
-    for section, cls in (("model", ModelConfig), ("train", TrainConfig)):
-        defaults = cls()
-        for f in dataclasses.fields(cls):
-            if f.name != "rnn" and not isinstance(getattr(defaults, f.name), tuple):
-                fields[f.name] = (section, getattr(defaults, f.name))
-    return fields
-
-
 def parse_overrides(items) -> dict:
     """`["adv_weight=10", "decoder_memory=false"]` -> {"adv_weight": 10.0, "decoder_memory": False},
-    typed as the TrainConfig / ModelConfig fields they name."""
-    defaults = {k: default for k, (_, default) in _override_fields().items()}
+    typed as the TrainConfig / ModelConfig fields they name (config.parse_settings; an ExperimentError)."""
     try:
-        return parse_assignments(items, defaults, "a training or model setting")
+        return parse_settings(items)
     except ConfigError as exc:
         raise ExperimentError(str(exc)) from None
-
-
-def split_overrides(over: dict) -> dict:
-    """{"adv_weight": 10.0, "decoder_memory": False} -> {"train": {...}, "model": {...}} for config.with_overrides."""
-    fields = _override_fields()
-    out = {"model": {}, "train": {}}
-    for k, v in over.items():
-        out[fields[k][0]][k] = v
-    return out
 
 
 def resolve_preset(label: str):

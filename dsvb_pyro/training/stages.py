@@ -36,7 +36,7 @@ def _labels_by_posterior(prep: Prepared) -> bool:
 def _refuse_active_labelling(trainer, prep: Prepared) -> None:
     t = trainer.name
     raise DataError(
-        f"--label-select {prep.preset.train.label_select} picks the target seconds with DSVB's posterior: train dsvb "
+        f"label_select={prep.preset.train.label_select} picks the target seconds with DSVB's posterior: train dsvb "
         f"before {t} (fit --method dsvb {t}) so that {t} gets the same labels"
     )
 

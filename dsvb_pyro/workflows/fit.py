@@ -17,7 +17,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .. import __version__
-from ..config import ACTIVE_LABEL_SELECTIONS, get_preset, to_dict, with_overrides
+from ..config import (
+    ACTIVE_LABEL_SELECTIONS,
+    get_preset,
+    parse_settings,
+    setting_fields,
+    split_settings,
+    to_dict,
+    with_overrides,
+)
 from ..data.requests import (
     DataRequest,
     ScenarioRequest,
@@ -32,13 +40,13 @@ from ..estimator import Estimator
 from ..evaluation.calibration import calibration_line
 from ..evaluation.point import metric_key, outside_ranges, range_warnings
 from ..files.atomic import write_json
-from ..methods import fit_label
+from ..methods import fit_label, get_spec
 from ..runs import fingerprint
 from ..runs.folder import MANIFEST, RefusedError, Writing, check
 from ..training.device import resolve_device, thread_plan
 from ..training.loop import planned_epochs, source_batches
 from ..training.pipeline import prepare
-from ..training.trainers import check_resumable
+from ..training.trainers import check_resumable, get_trainer
 
 #: The files a method's subfolder of a run holds (any of them: two-stage methods write more checkpoints).
 METHOD_FILES = (
@@ -72,20 +80,7 @@ class FitRequest:
     log_dir: Path | None = None
     epochs: int | None = None
     target_labels: float | None = None  # labelled seconds of each target configuration
-    label_select: str = "first"
-    label_segment: float | None = None
-    labelled_share: float | None = None
-    labels_after_pretraining: bool = False
-    calibration_seconds: float | None = None
-    adv_weight: float | None = None
-    posterior_label_weight: float | None = None
-    label_scale: float | None = None
-    lr_schedule: str | None = None
-    average_last: float | None = None
-    val_share: float | None = None
-    patience: int | None = None
-    domain_weight: float | None = None
-    decoder_without_memory: bool = False
+    set: tuple = ()  # NAME=VALUE training or model settings (config.setting_fields)
 
 
 @dataclass
@@ -105,57 +100,51 @@ def warn(message: str) -> None:
     print(f"warning: {message}", file=sys.stderr, flush=True)
 
 
-def train_overrides(req: FitRequest) -> dict:
-    """The training settings a request gives, checked against each other."""
-    over = {"scaling": req.scaling}
+#: Settings `fit` has an option of its own for: `--set` refuses them and names the option.
+OWN_OPTIONS = {
+    "scaling": "--scaling",
+    "epochs": "--epochs",
+    "target_label_s": "--target-labels",
+    "seq_len": "--window",
+    "stride": "--stride",
+    "eval_stride": "--eval-stride",
+}
+#: Settings that act on labelled target seconds only, and what they do.
+_NEED_LABELS = {
+    "calibration_s": "the calibration holds out a part of the labelled seconds",
+    "labelled_share": "without labelled target seconds there is nothing to share",
+    "pretrain_labels": "without labelled target seconds there is nothing to adapt on",
+}
+
+
+def settings_overrides(req: FitRequest) -> tuple[dict, dict]:
+    """(training, model) settings a request gives over the preset's, checked against each other (their
+    ranges: config.TrainConfig and ModelConfig, when they are applied)."""
+    given = parse_settings(req.set)
+    for name, option in OWN_OPTIONS.items():
+        if name in given:
+            raise DataError(f"--set {name}: fit has an option of its own for it: give {option}")
+    sets = split_settings(given)
+    over = {"scaling": req.scaling, **sets["train"]}
     if req.epochs is not None:  # exactly that many epochs, however few steps they are
         over.update(epochs=req.epochs, min_source_batches=0)
-    for flag, key in (
-        ("adv_weight", "adv_weight"),
-        ("posterior_label_weight", "posterior_label_weight"),
-        ("label_scale", "label_scale"),
-        ("lr_schedule", "lr_schedule"),
-        ("average_last", "average_last"),
-        ("val_share", "val_share"),
-        ("domain_weight", "domain_weight"),
-    ):
-        if getattr(req, flag, None) is not None:
-            over[key] = getattr(req, flag)
-    if req.patience is not None:
-        if req.val_share is None:
-            raise DataError("--patience needs --val-share: early stopping uses held-out source windows")
-        over["patience"] = req.patience
     if req.target_labels:
-        over.update(target_label_s=req.target_labels, label_select=req.label_select)
-        if req.label_segment is not None:
-            over["label_segment_s"] = req.label_segment
-        if req.labelled_share:
-            over["labelled_share"] = req.labelled_share
-        if req.labels_after_pretraining:
-            over["pretrain_labels"] = False
-        if req.calibration_seconds:
-            if not req.calibration_seconds < req.target_labels:
-                raise DataError(
-                    f"--calibration-seconds {req.calibration_seconds:g} must be below --target-labels "
-                    f"{req.target_labels:g}: the held-out seconds are a part of the labelled ones"
-                )
-            over["calibration_s"] = req.calibration_seconds
-    elif req.calibration_seconds:
-        raise DataError(
-            "--calibration-seconds needs --target-labels: the calibration holds out a part of the labelled seconds"
-        )
-    elif req.labelled_share:
-        raise DataError(
-            "--labelled-share needs --target-labels: without labelled target seconds there is nothing to share"
-        )
-    elif req.labels_after_pretraining:
-        raise DataError(
-            "--labels-after-pretraining needs --target-labels: without labelled target seconds there is nothing to "
-            "adapt on"
-        )
-    if req.labels_after_pretraining and "dsvb+-ft" not in req.method:
-        raise DataError("--labels-after-pretraining changes dsvb+-ft only (its first stage): add --method dsvb+-ft")
-    return over
+        over["target_label_s"] = req.target_labels
+    else:
+        defaults = setting_fields()
+        for name, why in _NEED_LABELS.items():
+            if name in given and given[name] != defaults[name][1]:
+                raise DataError(f"--set {name} needs --target-labels: {why}")
+    if over.get("pretrain_labels") is False and not any(_has_first_stage(m, req.rnn) for m in req.method):
+        raise DataError("--set pretrain_labels=false changes dsvb+-ft only (its first stage): add --method dsvb+-ft")
+    return over, sets["model"]
+
+
+def _has_first_stage(choice: str, rnn: str) -> bool:
+    """Whether the method's first stage is a run of its own (dsvb+-ft's), which pretrain_labels=false trains
+    zero-shot."""
+    label = fit_label(choice, rnn)
+    return get_trainer(get_spec(label).trainer).first_stage(label) is not None
 
 
 def metric_notes(results: dict, dataset, scenario, split: str = "Test") -> list[str]:
@@ -199,10 +188,9 @@ def run(req: FitRequest, say=print) -> FitResult:
 
     torch.set_num_threads(threads)
     preset = get_preset(req.preset)
-    train_over = train_overrides(req)
-    model_over = {"decoder_memory": False} if req.decoder_without_memory else {}
+    train_over, model_over = settings_overrides(req)
     scenario = scenario_of(req.scenario)
-    # The user's settings beat a method's own (dsvb+ --posterior-label-weight 3 trains alpha 3).
+    # The user's settings beat a method's own (dsvb+ --set posterior_label_weight=3 trains alpha 3).
     estimators = [
         Estimator(fit_label(choice, req.rnn), preset=preset, seed=req.seed, device=device, train=dict(train_over))
         for choice in dict.fromkeys(req.method)
