@@ -119,7 +119,6 @@ class TrainConfig:
     # after it (`uncertain`: by its posterior std) and enter in the adaptation alone, as when a model trained
     # on the source and the unlabelled target meets a short labelled recording afterwards
     pretrain_labels: bool = True
-    max_steps_per_epoch: int = 0  # 0 = a full pass over the source windows
     # at least this many batches of source windows (epochs x source windows / batch_size) in the main stage:
     # on a small table an epoch is a few batches, so `epochs` alone would hardly train; every method gets the
     # same epochs, as on the default data (training/loop.planned_epochs; 0 = exactly `epochs`)

@@ -62,7 +62,7 @@ class StateEstimator:
         model=None,
     ):
         from .estimator import Estimator
-        from .evaluation.checkpoint import find_model
+        from .evaluation.model_folders import find_model
 
         loaded = model if model is not None else Estimator.load(find_model(Path(checkpoint)))
         if not loaded.has_posterior:

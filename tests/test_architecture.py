@@ -232,3 +232,14 @@ def test_the_namespace_check_finds_a_function_that_takes_one(tmp_path):
     (pkg / "training" / "x.py").write_text("import argparse\ndef f(ns: argparse.Namespace):\n    pass\n")
     cli = [i for i, (name, _) in enumerate(LAYERS) if name == "cli"][0]
     assert sorted(_functions_taking_a_namespace(pkg, cli)) == ["training.x.f(ns)", "workflows.fit.run(args)"]
+
+
+def test_a_command_name_names_the_command_and_its_workflow_only():
+    """`ppc.py` is the command and `workflows/ppc.py` what it does; a library module takes a name of its own
+    (`plots/probabilistic.py`, `experiments/results_page.py`), so that a name says which one is meant."""
+    shared = [
+        m
+        for m in _modules()
+        if m.split(".")[-1] in COMMANDS and m not in COMMANDS and m != f"workflows.{m.split('.')[-1]}"
+    ]
+    assert not shared, shared

@@ -769,3 +769,22 @@ def test_killed_with_sigkill_mid_epoch_then_resumed_equals_uninterrupted(ctx, tm
     a = json.loads((cut / "metrics.json").read_text())["results"]
     b = json.loads((full / "metrics.json").read_text())["results"]
     assert a == b
+
+
+def test_a_run_made_before_a_setting_was_added_or_removed_resumes_where_it_trains_the_same():
+    """A fingerprint of an older version: a setting it lacks (added since) at today's default, or one it
+    has that this version removed at the value this version trains as, is no difference; other values are."""
+    from dsvb_pyro.config import get_preset, to_dict
+    from dsvb_pyro.runs import fingerprint
+
+    now = {"data_hash": "h", "scenario": {}, "preset": to_dict(get_preset("smoke")), "methods": ["gru"], "seed": 0}
+    older = json.loads(json.dumps(now))
+    del older["preset"]["train"]["warm_start"]  # added since, at its default
+    older["preset"]["train"]["max_steps_per_epoch"] = 0  # removed since, at the value that trains the same
+    assert fingerprint.differences(older, now) == []
+    older["preset"]["train"]["max_steps_per_epoch"] = 5
+    older["preset"]["train"]["warm_start"] = True
+    assert fingerprint.differences(older, now) == [
+        "max_steps_per_epoch None, trained with 5",
+        "warm_start False, trained with True",
+    ]

@@ -293,3 +293,10 @@ def test_a_request_is_filled_from_the_command_line_nested_requests_too():
     req = request_from(args, FitRequest, seed=7)
     assert req.data == DataRequest(data=Path("t.csv")) and req.windows == WindowRequest(window="8s")
     assert req.method == ("gru",) and req.epochs == 2 and req.seed == 7 and req.scenario.scenario == "1"
+
+
+def test_fit_defines_at_most_30_options_hidden_ones_included():
+    """What a user needs has a flag; a research setting is `--set NAME=VALUE`, as in the grid."""
+    from dsvb_pyro.fit import build_parser
+
+    assert len(build_parser()._actions) <= 30

@@ -216,7 +216,7 @@ def test_log_likelihood_group_for_loo_and_compare(two_models_idata, cli_out, tmp
 def test_model_folders_are_found_by_label_in_fit_and_grid_layouts(tmp_path):
     """A fit run folder: the paper's DSVB first, then DSVB+, and the baselines named by their labels;
     a grid's seed folder: its sibling seeds are other runs of the same method, not baselines."""
-    from dsvb_pyro.evaluation.checkpoint import find_model_dirs
+    from dsvb_pyro.evaluation.model_folders import find_model_dirs
 
     for sub in (
         "run/dsvb+-gru",

@@ -2,7 +2,7 @@
 
 import pandas as pd
 
-from dsvb_pyro.experiments.report import build_report
+from dsvb_pyro.experiments.results_page import build_report
 
 
 def _spec(tmp_path, table: str) -> str:

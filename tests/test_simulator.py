@@ -135,7 +135,7 @@ def test_contact_force_positive_normal_and_plausible(ds, long_contact):
 
 def _bulb_track(cfg, split, T, P, seed=0):
     """Bulb centre in the finger-base frame at the output samples (re-derived from the streams)."""
-    from dsvb_pyro.data.psf_sim.simulate import _internal_grid, _stream
+    from dsvb_pyro.data.psf_sim.generate import _internal_grid, _stream
     from dsvb_pyro.data.simulator import surface_bulb_z
 
     if "_tip_" in cfg:

@@ -18,14 +18,14 @@ from .data import (
     plot_hysteresis,
     plot_recording_stretch,
 )
-from .experiment import (
+from .grid_figures import (
     TRAINING_TERMS,
     plot_force_tip_series,
     plot_training_curves,
     plot_tsne_domains,
     resultant_force_and_tip,
 )
-from .ppc import (
+from .probabilistic import (
     pick_states,
     plot_ppc_density,
     plot_ppc_timeseries,

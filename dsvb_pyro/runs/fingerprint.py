@@ -118,6 +118,8 @@ def _show(v) -> str:
 
 #: Resolved preset fields that may change on --resume: a longer (or shorter) budget continues the same run.
 MAY_CHANGE = ("train.epochs", "train.min_source_batches")
+#: Settings this version no longer has, and the value that trained as this version does.
+REMOVED = {"train.max_steps_per_epoch": 0}
 
 
 def _preset_defaults() -> dict:
@@ -143,6 +145,8 @@ def differences(trained: dict, now: dict) -> list[str]:
             continue
         if k not in pa and k in defaults and json.dumps(pb.get(k)) == json.dumps(defaults[k]):
             continue  # a setting added since the run was made, at the default it was trained with
+        if k not in pb and k in REMOVED and json.dumps(pa.get(k)) == json.dumps(REMOVED[k]):
+            continue  # a setting removed since, at the value this version trains as
         va, vb = pa.get(k), pb.get(k)
         if json.dumps(va) != json.dumps(vb):
             out.append(f"{k.split('.')[-1]} {_show(vb)}, trained with {_show(va)}")

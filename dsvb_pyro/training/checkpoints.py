@@ -91,12 +91,12 @@ def read_torch_file(path: Path, what: str) -> dict:
     return d
 
 
-def check_shapes(path: Path, saved: dict, method, what: str, fix: str) -> None:
-    """Every module of `method` is in `saved` with the same entries and shapes."""
-    if not isinstance(saved, dict) or set(saved) != set(method.modules):
+def check_shapes(path: Path, saved: dict, plan, what: str, fix: str) -> None:
+    """Every module of `plan` is in `saved` with the same entries and shapes."""
+    if not isinstance(saved, dict) or set(saved) != set(plan.modules):
         found = sorted(saved) if isinstance(saved, dict) else type(saved).__name__
-        raise DataError(f"{path}: {what} of another method (modules {found}, expected {sorted(method.modules)}); {fix}")
-    for k, mod in method.modules.items():
+        raise DataError(f"{path}: {what} of another method (modules {found}, expected {sorted(plan.modules)}); {fix}")
+    for k, mod in plan.modules.items():
         want, have = mod.state_dict(), saved[k]
         if not isinstance(have, dict):
             raise DataError(f"{path}: {what}: module {k!r} holds a {type(have).__name__}, not weights; {fix}")
@@ -117,8 +117,8 @@ def check_shapes(path: Path, saved: dict, method, what: str, fix: str) -> None:
                 )
 
 
-def check_checkpoint(path: Path, method) -> dict:
-    """Read the training checkpoint `path` once and check that ``loop.fit`` can resume `method` from it.
+def check_checkpoint(path: Path, plan) -> dict:
+    """Read the training checkpoint `path` once and check that ``loop.fit`` can resume `plan` from it.
 
     Raises :class:`DataError` with one line naming the file for an empty, truncated,
     corrupted or foreign file, missing entries, or weights of other shapes (a model
@@ -138,11 +138,11 @@ def check_checkpoint(path: Path, method) -> dict:
             f"{path}: incomplete training checkpoint: its 'state' lacks "
             f"{[k for k in STATE_KEYS if not isinstance(state, dict) or k not in state]}; {fix}"
         )
-    check_shapes(path, ck["modules"], method, "checkpoint", fix)
+    check_shapes(path, ck["modules"], plan, "checkpoint", fix)
     opts = ck["optimizers"]
-    if not isinstance(opts, dict) or set(opts) != set(method.optimizers):
+    if not isinstance(opts, dict) or set(opts) != set(plan.optimizers):
         raise DataError(
             f"{path}: checkpoint of another method: optimizers {sorted(opts) if isinstance(opts, dict) else opts!r}, "
-            f"expected {sorted(method.optimizers)}; {fix}"
+            f"expected {sorted(plan.optimizers)}; {fix}"
         )
     return ck

@@ -55,12 +55,12 @@ class FitState:
 
 
 @torch.no_grad()
-def validation_rmse(method, windows: WindowSet, batch: int = 512) -> float:
+def validation_rmse(plan, windows: WindowSet, batch: int = 512) -> float:
     """RMSE on the labelled elements of (source) validation windows, scaled units."""
     err2, count = 0.0, 0.0
     for i in range(0, len(windows), batch):
         y = torch.as_tensor(windows.y[i : i + batch])
-        pred = method.predict(y).cpu().numpy()
+        pred = plan.predict(y).cpu().numpy()
         m = windows.mask[i : i + batch]
         err2 += float((((pred - windows.x[i : i + batch]) ** 2) * m).sum())
         count += float(m.sum())
@@ -122,7 +122,7 @@ def mixes_domains(plan) -> bool:
 
 
 def fit(
-    method,
+    plan,
     windows: WindowSet,
     train_cfg: TrainConfig,
     seed: int = 0,
@@ -133,7 +133,7 @@ def fit(
     data_provenance: dict | None = None,
     log=None,
 ) -> FitState:
-    """Train the plan `method` on `windows` for `train_cfg.epochs` epochs, or more on few windows
+    """Train `plan` (a method's training plan) on `windows` for `train_cfg.epochs` epochs, or more on few windows
     (:func:`planned_epochs`).
 
     DSVB and DANN batches mix source and target windows (`target_share`); regressors get
@@ -150,7 +150,7 @@ def fit(
     """
     seed_everything(seed)
     pyro.clear_param_store()
-    mixing = mixes_domains(method)
+    mixing = mixes_domains(plan)
     share = train_cfg.target_share if mixing else 0.0
     # Regressors draw every window alike (all count as source) unless labelled target windows get a share;
     # so does every plan on windows of one domain (an adaptation on the target).
@@ -180,9 +180,9 @@ def fit(
             problem = f"was trained on other data ({'; '.join(differences)})" if differences else ""
         if problem:
             raise ConfigError(f"checkpoint {checkpoint} {problem}: delete it or train into another folder")
-        for k, mod in method.modules.items():
+        for k, mod in plan.modules.items():
             mod.load_state_dict(ck["modules"][k])
-        for k, opt in method.optimizers.items():
+        for k, opt in plan.optimizers.items():
             opt.load_state_dict(ck["optimizers"][k])
         s = ck["state"]
         state = FitState(**{**s, "history": list(s["history"])})  # fields an older checkpoint lacks: their defaults
@@ -190,22 +190,20 @@ def fit(
         if log is not None:
             log.restore(state.history)
     else:
-        for opt in method.optimizers.values():  # the stage's step size, which the schedule scales
+        for opt in plan.optimizers.values():  # the stage's step size, which the schedule scales
             for group in opt.param_groups:
                 group["initial_lr"] = group["lr"]
     wall0 = state.history[-1].get("wall_s", 0.0) if state.history else 0.0
     t0 = time.perf_counter()
     for epoch in range(state.epoch, epochs):
         if train_cfg.lr_schedule != "constant":  # from the epoch alone, so that a resumed run continues it exactly
-            for opt in method.optimizers.values():
+            for opt in plan.optimizers.values():
                 for group in opt.param_groups:
                     group["lr"] = group.setdefault("initial_lr", group["lr"]) * lr_factor(
                         train_cfg.lr_schedule, epoch, epochs
                     )
         sampler.set_epoch(epoch)
         batches = list(sampler)
-        if train_cfg.max_steps_per_epoch:
-            batches = batches[: train_cfg.max_steps_per_epoch]
         sums: dict[str, float] = {}
         counts: dict[str, int] = {}  # a term that only some steps report (adv_every) is averaged over those
         steps_before = sum(int(r.get("steps", 0)) for r in state.history)
@@ -214,34 +212,34 @@ def fit(
             if state.history and "val_rmse" in state.history[-1]
             else {}
         )
-        bar = tqdm(batches, desc=f"{method.name} epoch {epoch + 1}/{epochs}", disable=not progress, leave=False)
+        bar = tqdm(batches, desc=f"{plan.name} epoch {epoch + 1}/{epochs}", disable=not progress, leave=False)
         for i, idx in enumerate(bar):
-            method.progress = (epoch + i / max(len(batches), 1)) / epochs  # for plans with a schedule (DANN)
-            method.step = steps_before + i  # for plans that act on every k-th step (DSVB's adv_every)
-            metrics = method.train_step(_batch_tensors(windows, idx, getattr(method, "device", "cpu")))
+            plan.progress = (epoch + i / max(len(batches), 1)) / epochs  # for plans with a schedule (DANN)
+            plan.step = steps_before + i  # for plans that act on every k-th step (DSVB's adv_every)
+            metrics = plan.train_step(_batch_tensors(windows, idx, getattr(plan, "device", "cpu")))
             for k, v in metrics.items():
                 if not np.isfinite(v) and k != "bce":
                     hint = (
                         "; DSVBPlan.validate_distributions = True checks every site's arguments at each step and "
                         "names the first bad one"
-                        if not getattr(method, "validate_distributions", True)
+                        if not getattr(plan, "validate_distributions", True)
                         else ""
                     )
-                    raise FloatingPointError(f"{method.name}: non-finite {k} at epoch {epoch + 1}{hint}")
+                    raise FloatingPointError(f"{plan.name}: non-finite {k} at epoch {epoch + 1}{hint}")
                 sums[k] = sums.get(k, 0.0) + v
                 counts[k] = counts.get(k, 0) + 1
             bar.set_postfix({**{k: f"{v:.3g}" for k, v in metrics.items() if k != "loss"}, **shown_val}, refresh=False)
         record = {"epoch": epoch + 1, "steps": len(batches), **{k: v / counts[k] for k, v in sums.items()}}
         if val_windows is not None and len(val_windows):
-            record["val_rmse"] = validation_rmse(method, val_windows)
+            record["val_rmse"] = validation_rmse(plan, val_windows)
             if record["val_rmse"] < state.best_val:
                 state.best_val, state.best_epoch, state.stale = record["val_rmse"], epoch + 1, 0
-                state.best_weights = weights_now(method.modules)
+                state.best_weights = weights_now(plan.modules)
             else:
                 state.stale += 1
         if epoch >= epochs - averaged_epochs(train_cfg, epochs):
             state.n_averaged += 1
-            state.averaged = running_mean(state.averaged, method.modules, state.n_averaged)
+            state.averaged = running_mean(state.averaged, plan.modules, state.n_averaged)
         record["wall_s"] = wall0 + time.perf_counter() - t0
         state.history.append(record)
         state.epoch = epoch + 1
@@ -249,12 +247,12 @@ def fit(
             shown = ", ".join(
                 f"{k} {v:.4g}" for k, v in record.items() if k not in ("epoch", "steps", "loss", "wall_s")
             )
-            tqdm.write(f"{method.name} epoch {epoch + 1}/{epochs}: {shown}", file=sys.stderr)
+            tqdm.write(f"{plan.name} epoch {epoch + 1}/{epochs}: {shown}", file=sys.stderr)
         if checkpoint is not None:
             save_atomic(
                 {
-                    "modules": {k: m.state_dict() for k, m in method.modules.items()},
-                    "optimizers": {k: o.state_dict() for k, o in method.optimizers.items()},
+                    "modules": {k: m.state_dict() for k, m in plan.modules.items()},
+                    "optimizers": {k: o.state_dict() for k, o in plan.optimizers.items()},
                     "state": state.__dict__,
                     "rng": rng_state(),
                     "data": data_provenance or {},
@@ -266,22 +264,22 @@ def fit(
         if train_cfg.patience and state.stale >= train_cfg.patience:
             if progress:
                 tqdm.write(
-                    f"{method.name}: early stop at epoch {epoch + 1} (best validation at {state.best_epoch})",
+                    f"{plan.name}: early stop at epoch {epoch + 1} (best validation at {state.best_epoch})",
                     file=sys.stderr,
                 )
             break
     final = state.averaged if state.averaged is not None else state.best_weights
     if state.averaged is not None and state.best_weights is not None:
         # both choose: the tail average where the validation windows score it no worse than the best epoch
-        load_weights(method, state.averaged)
-        averaged_val = validation_rmse(method, val_windows)
+        load_weights(plan, state.averaged)
+        averaged_val = validation_rmse(plan, val_windows)
         if averaged_val > state.best_val:
             final = state.best_weights
     if final is not None:
-        load_weights(method, final)
+        load_weights(plan, final)
     return state
 
 
-def load_weights(method, weights: dict) -> None:
-    for k, m in method.modules.items():
+def load_weights(plan, weights: dict) -> None:
+    for k, m in plan.modules.items():
         m.load_state_dict(weights[k])

@@ -22,7 +22,7 @@ from ..data.scenarios import custom_scenario
 from ..data.schema import DataError, RobotDataset
 from ..estimator import Estimator
 from ..evaluation.calibration import calibration_line
-from ..evaluation.checkpoint import find_model, resolve_dataset
+from ..evaluation.model_folders import find_model, resolve_dataset
 from ..files.atomic import write_json
 from ..runs import fingerprint
 from ..runs.folder import MANIFEST, Writing, check

@@ -12,7 +12,7 @@ import torch
 
 from ..data.schema import DataError
 from ..estimator import Estimator
-from ..evaluation.checkpoint import find_model
+from ..evaluation.model_folders import find_model
 from ..files.atomic import atomic_write
 from ..models.onestep import OneStep
 from ..runs.outputs import refuse_inputs_as_outputs

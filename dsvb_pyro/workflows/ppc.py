@@ -12,7 +12,7 @@ from pathlib import Path
 from ..data.schema import DataError
 from ..evaluation.arviz_export import ppc_summary, to_inference_data
 from ..evaluation.calibration import RELIABILITY_LEVELS, calibration_table
-from ..evaluation.checkpoint import find_model_dirs, resolve_dataset
+from ..evaluation.model_folders import find_model_dirs, resolve_dataset
 from ..evaluation.predictive import posterior_predictive, ppc_windows, prior_predictive
 from ..files.atomic import write_json
 from ..training.device import resolve_device

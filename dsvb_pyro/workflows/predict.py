@@ -10,7 +10,7 @@ from ..data.columns import ColumnMapping
 from ..data.io import data_file, load_dataset
 from ..data.schema import DataError
 from ..estimator import Estimator
-from ..evaluation.checkpoint import find_model
+from ..evaluation.model_folders import find_model
 from ..evaluation.states import scores_against_labels, states_frame
 from ..files.atomic import atomic_write
 from ..files.locks import WriterLock

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..experiments import ExperimentError  # noqa: F401  (the command maps it to exit 3)
-from ..experiments.report import build_report
+from ..experiments.results_page import build_report
 
 
 @dataclass

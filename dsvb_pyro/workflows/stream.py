@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..data.schema import DataError
-from ..evaluation.checkpoint import find_model
+from ..evaluation.model_folders import find_model
 from ..streaming import StateEstimator
 
 MAX_LINE = 1 << 20  # bytes: a longer line is refused, never read whole into memory

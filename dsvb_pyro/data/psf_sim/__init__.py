@@ -57,9 +57,9 @@ from __future__ import annotations
 
 from .commands import oscillatory_command, random_command, surface_bulb_z
 from .dynamics import channel_step
+from .generate import simulate_psf, simulate_response, static_shape
 from .params import OUTPUT_DT_S, SIMULATOR_VERSION, PSFParams
 from .sensors import flex_adc, markers_from_angles
-from .simulate import simulate_psf, simulate_response, static_shape
 from .store import default_data_dir, ensure_simulated, read_simulation_record, write_simulation
 
 __all__ = [

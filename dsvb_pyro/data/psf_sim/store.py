@@ -15,8 +15,8 @@ import time as _time
 from pathlib import Path
 
 from ..schema import RobotDataset
+from .generate import simulate_psf
 from .params import SIMULATOR_VERSION, PSFParams
-from .simulate import simulate_psf
 
 
 def default_data_dir(train_len: int = 15000, test_len: int = 3000) -> Path:
