@@ -1,5 +1,8 @@
-"""The functions of the public API (``from dsvb_pyro import read_table, simulate_finger, convert_logs, ...``): what the
-command lines do, for a notebook or a script. Each is a thin call of the layer that does the work."""
+"""The functions of the public API: what the command lines do, for a notebook or a script.
+
+``from dsvb_pyro import read_table, simulate_finger, convert_logs, ...``. Each is a thin call of the layer
+that does the work.
+"""
 
 from __future__ import annotations
 
@@ -110,8 +113,9 @@ def convert_logs(logs, measure, state=(), rate: float | None = None, **options):
 
 
 def predict_states(estimator, data, levels=(90.0,), nan: str = "error"):
-    """A fitted model's predicted states of every recording of `data`, one row per sample
-    (``estimator.predict_table(data)``, for code that holds a model from elsewhere).
+    """Predict the states of every recording of `data` with a fitted model, one row per sample.
+
+    ``estimator.predict_table(data)``, for code that holds a model from elsewhere.
 
     Parameters
     ----------

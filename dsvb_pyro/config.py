@@ -53,6 +53,7 @@ class ModelConfig:
     min_scale: float = 1e-3  # floor on every predicted standard deviation (scaled units)
 
     def __post_init__(self):
+        """Refuse a memory cell other than gru or lstm (ConfigError)."""
         if self.rnn not in ("gru", "lstm"):
             raise ConfigError(f"rnn must be 'gru' or 'lstm', got {self.rnn!r}")
 
@@ -132,6 +133,7 @@ class TrainConfig:
     joint_lr: float = 1e-4
 
     def __post_init__(self):
+        """Refuse a setting out of its range, or two that contradict each other (ConfigError)."""
         for name in (
             "lr",
             "clip_norm",
@@ -212,6 +214,8 @@ class DataConfig:
 
 @dataclass(frozen=True)
 class Preset:
+    """A named set of hyperparameters: the model's, the training's and the simulated data's."""
+
     name: str
     model: ModelConfig = field(default_factory=ModelConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
@@ -246,7 +250,7 @@ PRESETS: dict[str, Preset] = {
 
 
 def get_preset(name: str) -> Preset:
-    """A named preset of hyperparameters.
+    """Return a named preset of hyperparameters.
 
     Parameters
     ----------
@@ -268,7 +272,7 @@ def get_preset(name: str) -> Preset:
 def with_overrides(
     preset: Preset, *, model: dict | None = None, train: dict | None = None, data: dict | None = None
 ) -> Preset:
-    """A copy of `preset` with some fields replaced (unknown field names raise)."""
+    """Return a copy of `preset` with some fields replaced (unknown field names raise)."""
     return dataclasses.replace(
         preset,
         model=dataclasses.replace(preset.model, **(model or {})),
@@ -315,10 +319,16 @@ def parse_assignments(items, defaults: dict, what: str, list_choices: bool = Tru
 
 
 def to_dict(preset: Preset) -> dict:
+    """Return `preset` as plain dicts and lists (JSON), as config.json and model files hold it."""
     return dataclasses.asdict(preset)
 
 
 def from_dict(d: dict) -> Preset:
+    """Return the Preset of :func:`to_dict`'s dict.
+
+    Old files' settings are read as they trained; settings this version no longer has are left out.
+    """
+
     def tuples(cls, values):
         kw = {}
         for f in dataclasses.fields(cls):
@@ -340,8 +350,11 @@ def from_dict(d: dict) -> Preset:
 
 
 def setting_fields() -> dict:
-    """The settings ``--set`` may change: name -> (section, default), of TrainConfig ("train") and ModelConfig
-    ("model"). `rnn` is the method's, not a setting; tuple-valued fields are the network's shape."""
+    """Return the settings ``--set`` may change: name -> (section, default).
+
+    The sections are TrainConfig ("train") and ModelConfig ("model"). `rnn` is the method's, not a
+    setting; tuple-valued fields are the network's shape.
+    """
     fields = {}
     for section, cls in (("model", ModelConfig), ("train", TrainConfig)):
         defaults = cls()
@@ -352,8 +365,11 @@ def setting_fields() -> dict:
 
 
 def parse_settings(items) -> dict:
-    """`["adv_weight=10", "decoder_memory=false"]` -> {"adv_weight": 10.0, "decoder_memory": False}, typed as
-    the fields they name (:func:`setting_fields`); a ConfigError names the item at fault."""
+    """Parse ``NAME=VALUE`` settings, each typed as the field it names (:func:`setting_fields`).
+
+    ``["adv_weight=10", "decoder_memory=false"]`` -> ``{"adv_weight": 10.0, "decoder_memory": False}``; a
+    ConfigError names the item at fault.
+    """
     defaults = {k: default for k, (_, default) in setting_fields().items()}
     return parse_assignments(items, defaults, "a training or model setting")
 

@@ -95,6 +95,7 @@ class Estimator:
 
     @property
     def rnn(self) -> str:
+        """DSVB's memory cell, or the baseline's own cell."""
         return self.spec.rnn
 
     def settings(self, preset: Preset) -> Preset:
@@ -109,16 +110,20 @@ class Estimator:
         )
 
     def label_for(self, preset: Preset) -> str:
+        """Return the label the method trains under `preset` (its own settings and `train` applied)."""
         return label_of(self.trainer, self.rnn, self.settings(preset).train)
 
     @property
     def has_posterior(self) -> bool:
+        """Whether the model is DSVB's: a state posterior, intervals, the ELBO on new data."""
         return self.trainer.has_posterior
 
     @property
     def std_scale(self) -> np.ndarray:
-        """The factor of each state's predictive std that calibrates the model's intervals (``calibrate``;
-        ones where it was not calibrated)."""
+        """The factor of each state's predictive std that calibrates the model's intervals.
+
+        Set by ``calibrate``; ones where the model was not calibrated.
+        """
         self._check_fitted()
         factors = (getattr(self, "meta", None) or {}).get("std_scale")
         return np.asarray(factors, dtype=np.float64) if factors else np.ones(len(self.state_names))
@@ -136,6 +141,7 @@ class Estimator:
             )
 
     def __repr__(self) -> str:
+        """Say the method, preset, seed, device and whether it is fitted."""
         state = "fitted" if self.plan is not None else "not fitted"
         where = f"seed={self.seed}, device={str(self.device)!r}"
         return f"Estimator({self.spec.label!r}, preset={self.preset.name!r}, {where}; {state})"
@@ -238,7 +244,7 @@ class Estimator:
         return self
 
     def predict_table(self, data: RobotDataset, levels=(90.0,), nan: str = "error"):
-        """The predicted states of every recording of `data`, one row per sample (a pandas DataFrame).
+        """Predict the states of every recording of `data`, one row per sample (a pandas DataFrame).
 
         Parameters
         ----------
@@ -261,11 +267,13 @@ class Estimator:
         return states_frame(self, data, levels=levels, nan=nan)
 
     def calibrate(self, dataset: RobotDataset, held_out: dict, level: float = 0.9) -> dict:
-        """Scale the predictive std so that the `level` intervals cover a share `level` of labelled states
-        that training did not see: `held_out` maps target configurations to (first, last) seconds of their
-        Train recordings in `dataset`. One factor per state group (``evaluation.calibration``); `predict`'s
-        table, `coverage` and the exported estimator use it from then on (``std_scale``). DSVB only.
-        Returns ``{"level", "factors", "labelled", "held_out"}``, also kept in ``meta["calibration"]``."""
+        """Scale the predictive std so that the `level` intervals cover a share `level` of unseen labels.
+
+        The labelled states are ones that training did not see: `held_out` maps target configurations to (first, last)
+        seconds of their Train recordings in `dataset`. One factor per state group (``evaluation.calibration``);
+        `predict`'s table, `coverage` and the exported estimator use it from then on (``std_scale``). DSVB only. Returns
+        ``{"level", "factors", "labelled", "held_out"}``, also kept in ``meta["calibration"]``.
+        """
         self._check_fitted()
         if not self.has_posterior:
             raise DataError(f"{self.label} gives a point estimate, no std to calibrate; use a DSVB method")
@@ -301,6 +309,21 @@ class Estimator:
         adversarial term sees the new configuration), then, where the target holds labelled seconds,
         the adaptation stage of ``dsvb+-ft`` on the target windows alone. A regressor: fine-tuned on the
         labelled target windows (which it needs). The model then holds the new scenario.
+
+        Parameters
+        ----------
+        prep : Prepared
+            The source and the new target, windowed with this model's scalers (``training.pipeline.prepare``
+            with ``scalers=est.scalers``).
+        joint_epochs : int
+            Epochs of the joint stage (DSVB).
+        out_dir, resume, progress, log_dir, on_epoch
+            As in :meth:`fit_prepared`.
+
+        Returns
+        -------
+        Estimator
+            self, adapted (``meta["adapted"]``: its epochs, seconds and labels).
         """
         self._check_fitted()
         t = dataclasses.replace(prep.preset.train, epochs=max(1, int(joint_epochs)), min_source_batches=0)
@@ -331,10 +354,12 @@ class Estimator:
         return self
 
     def label_by_posterior(self, prep: Prepared, preset: Preset) -> Prepared:
-        """Label the target seconds that this DSVB's posterior chooses under `preset`'s label settings: where it
-        is least sure of the state (``uncertain``: largest mean posterior std; ``diverse``: among those, typical
-        ones unlike each other). `prep` takes the labels too (in place), so that methods trained next on it
-        get the same ones; returned with `preset`."""
+        """Label the target seconds that this DSVB's posterior chooses under `preset`'s label settings.
+
+        The seconds are where it is least sure of the state (``uncertain``: largest mean posterior std; ``diverse``:
+        among those, typical ones unlike each other). `prep` takes the labels too (in place), so that methods trained
+        next on it get the same ones; returned with `preset`.
+        """
         t = preset.train
         scores, features = posterior_scores(self, dataclasses.replace(prep, preset=preset))
         chosen = with_target_labels(
@@ -416,7 +441,25 @@ class Estimator:
         return Prediction(loc, scale)
 
     def sample_posterior(self, y: np.ndarray, num_samples: int, seed: int = 0, whole: bool = False) -> np.ndarray:
-        """`num_samples` posterior state paths [S, T', n_x] of a recording `y` [T, n_y], physical units (DSVB only)."""
+        """Sample posterior state paths of one recording, in physical units (DSVB only).
+
+        Parameters
+        ----------
+        y : array [T, n_y]
+            Measurements of one recording, physical units.
+        num_samples : int
+            Paths to draw.
+        seed : int
+            Seed of the draws.
+        whole : bool
+            One window over the whole recording instead of stitched windows.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``[num_samples, T', n_x]``: T' = seq_len + (W - 1) * eval_stride, the span of the W stitched
+            windows (T with `whole`), as :meth:`predict` gives.
+        """
         self._check_fitted()
         if not self.has_posterior:
             raise DataError(f"{self.label} gives a point estimate, no posterior to sample; use a DSVB method")
@@ -439,26 +482,59 @@ class Estimator:
         return self.prep.dataset
 
     def evaluate(self, dataset: RobotDataset | None = None, whole: bool = False) -> dict:
-        """RMSE per domain, group and configuration on the Test split (evaluate.evaluate)."""
+        """Measure the RMSE per domain, state group and configuration on the Test split.
+
+        Parameters
+        ----------
+        dataset : RobotDataset, optional
+            The data to measure on (default: the data the estimator was fitted on; a loaded one needs it).
+        whole : bool
+            Predict each recording in one window instead of stitched windows.
+
+        Returns
+        -------
+        dict
+            ``{"source": {...}, "target": {...}, "configurations": {...}}``: ``rmse`` (scaled), and per state
+            group ``rmse_<group>`` and, where its states share a unit, ``rmse_<group>_phys`` in that unit
+            (``evaluation.point.evaluate``).
+        """
         self._check_fitted()
         data = self._data_or(dataset, "evaluate")
         t = self.preset.train
         return evaluate(self.predict_scaled, data, self.scenario, self.scalers, t.seq_len, t.eval_stride, whole=whole)
 
     def coverage(self, dataset: RobotDataset | None = None, level: float = 0.9, split: str = "Test") -> dict:
-        """Share of the labelled states inside the `level` interval of the encoder Gaussian along the
-        mean path (:meth:`predict`), per domain and state group: ``{"source": {"force": 0.93, ...}, ...}``.
-        DSVB only; the baselines give no interval."""
+        """Measure the share of the labelled states inside the `level` interval, per domain and state group.
+
+        The interval is the encoder Gaussian's along the mean path (:meth:`predict`), scaled by
+        :attr:`std_scale`. DSVB only; the baselines give no interval.
+
+        Parameters
+        ----------
+        dataset : RobotDataset, optional
+            The data to measure on (default: the data the estimator was fitted on).
+        level : float
+            Interval level in (0, 1).
+        split : {"Test", "Train"}
+            The split whose labelled states are counted.
+
+        Returns
+        -------
+        dict
+            ``{"source": {"force": 0.93, ...}, "target": {...}}``.
+        """
         self._check_fitted()
         if not self.has_posterior:
             raise DataError(f"{self.label} gives a point estimate, no interval to cover the states; use a DSVB method")
         return domain_coverage(self, self._data_or(dataset, "coverage"), level, split)
 
     def domain_gap(self, dataset: RobotDataset | None = None, seed: int = 0) -> dict:
-        """How far apart the source and target look to this model: the balanced accuracy on the Test
-        split of a small classifier that tells target windows from source ones by the model's recurrent
-        states (``evaluation.domain_gap``; 0.5: alike, 1: every window told apart). Returns
-        ``{"accuracy", "train_windows", "test_windows"}``."""
+        """Measure how far apart the source and target look to this model.
+
+        The balanced accuracy on the Test split of a small classifier that tells target windows from source ones by the
+        model's recurrent states (``evaluation.domain_gap``; 0.5: alike, 1: every window told apart). Returns
+        ``{"accuracy", "train_windows", "test_windows"}``.
+        """
         self._check_fitted()
         data = self._data_or(dataset, "domain_gap")
         t = self.preset.train
@@ -466,7 +542,18 @@ class Estimator:
 
     # ------------------------------------------------------------------ persistence
     def save(self, out_dir: Path) -> Path:
-        """`out_dir/model.pt`: weights, scalers, names, resolved settings; loadable with weights_only=True."""
+        """Save the model: weights, scalers, names and resolved settings, in one file loadable with weights_only=True.
+
+        Parameters
+        ----------
+        out_dir : path
+            The model folder (created if absent); the file is written atomically.
+
+        Returns
+        -------
+        pathlib.Path
+            ``out_dir/model.pt``.
+        """
         self._check_fitted()
         payload = {
             "format": MODEL_FORMAT,
@@ -492,7 +579,21 @@ class Estimator:
 
     @classmethod
     def load(cls, path: Path, device="cpu") -> Estimator:
-        """A saved model (`model.pt` or its folder) ready to predict on `device`, whatever device it was trained on."""
+        """Load a saved model to predict on `device`, whatever device it was trained on.
+
+        Parameters
+        ----------
+        path : path
+            A ``model.pt`` or the folder holding it.
+        device : str or torch.device
+            ``cpu``, ``cuda``, ``cuda:N`` or ``auto``.
+
+        Returns
+        -------
+        Estimator
+            Fitted: it predicts, samples, evaluates (given the data) and saves; a file that is not a model
+            of this version is a one-line DataError.
+        """
         path = Path(path)
         if path.is_dir():
             path = path / "model.pt"

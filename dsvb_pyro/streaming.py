@@ -94,7 +94,7 @@ class StateEstimator:
         measurement_names=None,
         state_groups=None,
     ):
-        """An estimator around a VRNN and its (y, x) scalers, without a checkpoint (tests, benchmarks)."""
+        """Make an estimator around a VRNN and its (y, x) scalers, without a checkpoint (tests, benchmarks)."""
         self = cls.__new__(cls)
         self._setup(vrnn, scalers, state_names, measurement_names, state_groups, particles, seed, None)
         self.loaded = None

@@ -57,6 +57,8 @@ class ColumnMapping:
     dt: float = 0.1
 
     def __post_init__(self):
+        """Refuse a mapping without measurements or states, or one that names a column twice."""
+
         def names(value, what):
             if isinstance(value, str):
                 value = (value,)
@@ -120,6 +122,7 @@ class ColumnMapping:
 
     @classmethod
     def from_dict(cls, raw: dict, source: str = "column mapping") -> ColumnMapping:
+        """Make a mapping from a TOML table's dict; `source` names it in errors."""
         raw = {k: v for k, v in raw.items() if k not in IGNORED_TABLES}
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(raw) - known)
@@ -140,6 +143,7 @@ class ColumnMapping:
         return cls(**kw)
 
     def to_dict(self) -> dict:
+        """Return the mapping as a TOML-ready dict (the inverse of :meth:`from_dict`)."""
         d = asdict(self)
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
 

@@ -44,6 +44,7 @@ class Scenario:
     number: int | None = None
 
     def __post_init__(self):
+        """Refuse an empty source or target, a configuration named twice, or domains that overlap."""
         source = _names(self.source, "source")
         target = _names(self.target, "target")
         if not source:
@@ -74,7 +75,7 @@ class Scenario:
         raise DataError(f"configuration {configuration!r} is in neither source {self.source} nor target {self.target}")
 
     def configurations_of(self, domains=("source", "target")) -> tuple[str, ...]:
-        """Configurations of the given domain(s), ``"source"``, ``"target"`` or both (in that order)."""
+        """Return the configurations of the given domain(s), ``"source"``, ``"target"`` or both (in that order)."""
         if isinstance(domains, str):
             domains = (domains,)
         out: tuple[str, ...] = ()
@@ -120,6 +121,7 @@ class Scenario:
         return self
 
     def describe(self) -> str:
+        """Say the scenario in one line: its name, source and target."""
         num = f" (scenario {self.number})" if self.number is not None else ""
         return f"{self.name}{num}: source {', '.join(self.source)} -> target {', '.join(self.target)}"
 
@@ -136,7 +138,7 @@ PAPER_SCENARIOS: dict[str, Scenario] = {
 
 
 def get_scenario(key) -> Scenario:
-    """A paper scenario by number or name.
+    """Return a paper scenario by number or name.
 
     Parameters
     ----------
@@ -165,7 +167,7 @@ def get_scenario(key) -> Scenario:
 
 
 def custom_scenario(source, target, name: str = "custom") -> Scenario:
-    """A scenario of your own robot's configurations.
+    """Make a scenario of your own robot's configurations.
 
     Parameters
     ----------

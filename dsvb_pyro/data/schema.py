@@ -60,6 +60,7 @@ class Recording:
     time: np.ndarray
 
     def __post_init__(self):
+        """Refuse arrays of the wrong shapes or types, and a mask that does not match the states."""
         y = np.asarray(self.y, dtype=np.float64)
         x = np.asarray(self.x, dtype=np.float64)
         mask = np.asarray(self.mask, dtype=bool)
@@ -92,10 +93,12 @@ class Recording:
 
     @property
     def length(self) -> int:
+        """Return the number of samples."""
         return int(self.y.shape[0])
 
     @classmethod
     def fully_labelled(cls, y, x, dt: float = 0.1, t0: float = 0.0) -> Recording:
+        """Make a recording whose every state is labelled, sampled every `dt` seconds from `t0`."""
         x = np.asarray(x, dtype=np.float64)
         return cls(y=y, x=x, mask=np.isfinite(x), time=t0 + dt * np.arange(len(x)))
 
@@ -117,6 +120,7 @@ class RobotDataset:
     meta: dict = field(default_factory=dict)
 
     def __post_init__(self):
+        """Refuse recordings whose widths do not match the names, units and groups."""
         self.measurement_names = tuple(self.measurement_names)
         self.state_names = tuple(self.state_names)
         self.measurement_units = tuple(self.measurement_units) or ("",) * len(self.measurement_names)
@@ -147,13 +151,16 @@ class RobotDataset:
 
     @property
     def n_y(self) -> int:
+        """Return the number of measurements."""
         return len(self.measurement_names)
 
     @property
     def n_x(self) -> int:
+        """Return the number of states."""
         return len(self.state_names)
 
     def get(self, configuration: str, split: str) -> Recording:
+        """Return the recording of `configuration` in `split` (Train or Test); a DataError names the choices."""
         try:
             return self.recordings[(configuration, split)]
         except KeyError:
@@ -163,6 +170,7 @@ class RobotDataset:
             ) from None
 
     def has(self, configuration: str, split: str) -> bool:
+        """Say whether the data set holds `configuration` in `split`."""
         return (configuration, split) in self.recordings
 
 
@@ -171,7 +179,7 @@ PROVENANCE_KEYS = ("simulator_version", "seed", "train_len", "test_len", "config
 
 
 def provenance(meta: dict) -> dict:
-    """The identifying part of a data set's ``meta``: empty for data that carry none (a user's table)."""
+    """Return the identifying part of a data set's ``meta``: empty for data that carry none (a user's table)."""
     return {k: meta[k] for k in PROVENANCE_KEYS if k in meta}
 
 
@@ -189,7 +197,7 @@ def provenance_differences(trained: dict, now: dict) -> list[str]:
 
 
 def psf_dataset(recordings: dict[tuple[str, str], Recording], meta: dict | None = None) -> RobotDataset:
-    """A data set in the PSF layout: 2 measurements, 22 states, their units and groups."""
+    """Make a data set in the PSF layout: 2 measurements, 22 states, their units and groups."""
     return RobotDataset(
         recordings=recordings,
         measurement_names=PSF_MEASUREMENTS,

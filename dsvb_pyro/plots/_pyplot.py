@@ -4,8 +4,10 @@ from __future__ import annotations
 
 
 def pyplot():
-    """pyplot, imported lazily so that importing :mod:`dsvb_pyro.plots` stays cheap (matplotlib falls back to Agg
-    where there is no display)."""
+    """Import pyplot lazily, so that importing :mod:`dsvb_pyro.plots` stays cheap.
+
+    matplotlib falls back to Agg where there is no display.
+    """
     import matplotlib.pyplot as plt
 
     return plt

@@ -19,7 +19,7 @@ def _state_index(dataset, name: str) -> int:
 def plot_recording_stretch(
     dataset, configuration: str, split: str = "Train", seconds: float = 60.0, ax=None, start_s: float = 0.0
 ):
-    """A stretch of one recording: pressure, flex reading, tip position and contact force.
+    """Draw a stretch of one recording: pressure, flex reading, tip position and contact force.
 
     ``ax``: None (a new figure with four stacked panels) or a sequence of four Axes.
     Returns the Figure.
@@ -176,10 +176,12 @@ DOMAIN_COLOURS = {"source": "tab:blue", "target": "tab:orange", None: "tab:grey"
 
 
 def plot_data_ranges(dataset, scenario=None, ncols: int = 4):
-    """One panel per measurement and state: its distribution in each configuration (both splits),
-    boxes from the 25th to the 75th percentile, whiskers from the 1st to the 99th; source blue,
+    """Draw one panel per measurement and state: its distribution in each configuration (both splits).
+
+    Boxes from the 25th to the 75th percentile, whiskers from the 1st to the 99th; source blue,
     target orange, other configurations grey. Where the target's boxes leave the source's,
-    a scaler fitted on the source extrapolates (or clips)."""
+    a scaler fitted on the source extrapolates (or clips).
+    """
     plt = _pyplot()
     import matplotlib
     from matplotlib.patches import Patch

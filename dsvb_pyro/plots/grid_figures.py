@@ -1,5 +1,7 @@
-"""Figures of the experiment grid (``python -m dsvb_pyro.experiment``): force and tip series, t-SNE of domains,
-training curves."""
+"""Figures of the experiment grid (``python -m dsvb_pyro.experiment``).
+
+Force and tip series, t-SNE of domains, training curves.
+"""
 
 from __future__ import annotations
 
@@ -9,8 +11,10 @@ from ._pyplot import pyplot as _pyplot
 
 
 def resultant_force_and_tip(x, names) -> tuple[np.ndarray, np.ndarray]:
-    """|F| = hypot(force_x, force_z) and the tip marker's distance from the base (markers are in the finger-base
-    frame)."""
+    """Return |F| = hypot(force_x, force_z) and the tip marker's distance from the base.
+
+    The markers are in the finger-base frame.
+    """
     names = list(names)
     x = np.asarray(x, dtype=float)
     markers = sorted({int(n.split("_")[1]) for n in names if n.startswith("marker_") and n.endswith("_x")})
@@ -23,7 +27,7 @@ def resultant_force_and_tip(x, names) -> tuple[np.ndarray, np.ndarray]:
 
 
 def plot_force_tip_series(rows: list, names, seconds: float | None = 120.0):
-    """The paper's Fig. 3: resultant contact force and tip-marker distance over time, one scenario per row.
+    """Draw the paper's Fig. 3: resultant contact force and tip-marker distance over time, one scenario per row.
 
     rows: [{"title", "time" [T], "truth" [T, n_x], "predictions": {label: [T, n_x]}}], physical units.
     """
@@ -50,7 +54,7 @@ def plot_force_tip_series(rows: list, names, seconds: float | None = 120.0):
 
 
 def plot_tsne_domains(rows: list, seed: int = 0, perplexity: float = 30.0):
-    """The paper's Fig. 4: t-SNE of ground-truth states and of DSVB posterior-mean states, coloured by domain.
+    """Draw the paper's Fig. 4: t-SNE of ground-truth states and of DSVB posterior-mean states, coloured by domain.
 
     rows: [{"title", "truth" [N, n_x], "latent" [N, n_x], "domain" [N] ("source"/"target")}], one row of panels each.
     """

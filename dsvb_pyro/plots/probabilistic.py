@@ -13,8 +13,10 @@ from ._pyplot import pyplot as _pyplot
 
 
 def pick_states(truth: np.ndarray, groups: dict, names=None) -> list[int]:
-    """One state per group to show: the one that moves most (largest std of the truth), e.g. force_z and the tip
-    marker."""
+    """Pick one state per group to show: the one that moves most (largest std of the truth).
+
+    E.g. force_z and the tip marker.
+    """
     out = []
     for _, idx in groups.items():
         idx = list(idx)
@@ -73,8 +75,9 @@ def plot_state_series(
 def plot_state_bands(
     series: dict, names, units, groups, configurations=None, seconds: float | None = 60.0, level: float = 0.9
 ):
-    """Per configuration (default: the first source and the first target), truth, DSVB mean with its 90% band,
-    baselines.
+    """Draw the truth, the DSVB mean with its 90% band and the baselines, per configuration.
+
+    The configurations default to the first source and the first target.
 
     `series` as ``evaluation.calibration.CalibrationResult.series``: {cfg: {"domain", "time", "truth", "samples" [S,
     T, n_x], ..., baseline label: [T, n_x]}}.
