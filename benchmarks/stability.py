@@ -9,7 +9,7 @@ For each method (the GRU, and the recommended DSVB+ at alpha 100) it trains
 
 * every seed of `--seeds` at `--threads` threads on the fused float path (how runs train), and
 * seed 0 twice more, changed only in its rounding: at 1 thread, and at `--threads` on the plain
-  recursion (``DSVB_FUSED=0``),
+  recursion (``DSVB_BACKEND=plain``),
 
 all in one process on the same prepared windows. The spread of a set of RMSEs is (max - min) / mean.
 It prints each run's source and target RMSE (physical units of the first state group), then for each

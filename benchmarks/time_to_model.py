@@ -10,7 +10,7 @@
 settings (e.g. ``adv_every=4``, ``disc_hidden=32``, ``batch_size=256,min_source_batches=300``) and prints
 ``lever ...: wall X.XX of dsvb+'s``: what each lever buys against DSVB+ as it is, in the same process.
 
-`--plain` trains DSVB+ once more on the plain recursion (``DSVB_FUSED=0``: the autograd loop over
+`--plain` trains DSVB+ once more on the plain recursion (``DSVB_BACKEND=plain``: the autograd loop over
 ``VRNN.step``, no fused Functions, no compiled loops) and prints ``ratio dsvb+ plain/fused wall``: what
 the fast path buys end to end.
 
@@ -96,7 +96,7 @@ def parse(argv=None) -> argparse.Namespace:
         metavar="NAME=VALUE[,...]",
         help="DSVB+ once more with these training or model settings (repeatable)",
     )
-    p.add_argument("--plain", action="store_true", help="DSVB+ once more on the plain recursion (DSVB_FUSED=0)")
+    p.add_argument("--plain", action="store_true", help="DSVB+ once more on the plain recursion (DSVB_BACKEND=plain)")
     return with_defaults(p.parse_args(argv))
 
 
@@ -136,31 +136,29 @@ def lever_settings(spec: str) -> dict:
 def train(
     label: str, train_over: dict, prep, seed: int, device: str, model_over: dict | None = None, fused: bool = True
 ) -> dict:
-    """Train `label` on `prep` and time it; `fused=False`: on the plain recursion (``DSVB_FUSED=0``)."""
+    """Train `label` on `prep` and time it; `fused=False`: on the plain recursion (``DSVB_BACKEND=plain``)."""
     import dataclasses
 
     from dsvb_pyro.config import with_overrides
     from dsvb_pyro.estimator import Estimator
-    from dsvb_pyro.models.fused import FUSED_ENV
+    from dsvb_pyro.models.backend import BACKEND_ENV
 
     if model_over:  # other networks on the same windows
         prep = dataclasses.replace(prep, preset=with_overrides(prep.preset, model=model_over))
     est = Estimator(label, preset=prep.preset, seed=seed, device=device, train=train_over)
-    before = os.environ.get(FUSED_ENV)
+    before = os.environ.get(BACKEND_ENV)
     if not fused:
-        os.environ[FUSED_ENV] = "0"
+        os.environ[BACKEND_ENV] = "plain"
     try:
         t0 = time.perf_counter()
         est.fit_prepared(prep, progress=False)
         wall = time.perf_counter() - t0
     finally:
         if before is None:
-            os.environ.pop(FUSED_ENV, None)
+            os.environ.pop(BACKEND_ENV, None)
         else:
-            os.environ[FUSED_ENV] = before
-    steps = sum(r["steps"] for r in est.fit_state.history)
-    if est.trainer in ("dsvb-ft", "gru-ft"):  # two stages: the first stage's steps are in its own history
-        steps = None
+            os.environ[BACKEND_ENV] = before
+    steps = est.meta["cost"]["steps"]  # the optimiser steps of every stage
     val = [r["val_rmse"] for r in est.fit_state.history if "val_rmse" in r]
     m = est.evaluate()
     group = next(iter(prep.dataset.state_groups))

@@ -326,7 +326,7 @@ def to_dict(preset: Preset) -> dict:
 def from_dict(d: dict) -> Preset:
     """Return the Preset of :func:`to_dict`'s dict.
 
-    Old files' settings are read as they trained; settings this version no longer has are left out.
+    Files of older versions are read as they trained; a setting this version lacks is left out.
     """
 
     def tuples(cls, values):

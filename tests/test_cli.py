@@ -21,15 +21,16 @@ def run_fit(args, cwd, timeout=300):
 
 
 @pytest.fixture(scope="module")
-def smoke_run(tmp_path_factory):
+def cli_run(tmp_path_factory):
+    """`python -m dsvb_pyro.fit --preset smoke` as a process of its own (its output and exit code)."""
     cwd = tmp_path_factory.mktemp("cli")
     out = cwd / "run"
     r = run_fit(["--preset", "smoke", "--out", str(out), "--no-progress"], cwd)
     return r, out, cwd
 
 
-def test_smoke_run_writes_models_config_and_metrics(smoke_run):
-    r, out, cwd = smoke_run
+def test_smoke_run_writes_models_config_and_metrics(cli_run):
+    r, out, cwd = cli_run
     assert r.returncode == 0, r.stderr
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["results"]) == {"dsvb-gru", "gru"}
@@ -45,8 +46,8 @@ def test_smoke_run_writes_models_config_and_metrics(smoke_run):
     assert "dsvb-gru" in r.stdout and "target" in r.stdout and "metrics.json" in r.stdout
 
 
-def test_early_stopping_flags_run(smoke_run):
-    _, _, cwd = smoke_run
+def test_early_stopping_flags_run(cli_run):
+    _, _, cwd = cli_run
     out = cwd / "es"
     r = run_fit(
         [
@@ -74,8 +75,8 @@ def test_early_stopping_flags_run(smoke_run):
     assert 1 <= run["best_epoch"] <= run["epochs_completed"] <= 6
 
 
-def test_decoder_without_memory_flag_reaches_the_saved_model(smoke_run):
-    _, _, cwd = smoke_run
+def test_decoder_without_memory_flag_reaches_the_saved_model(cli_run):
+    _, _, cwd = cli_run
     out = cwd / "nomem"
     r = run_fit(
         [
@@ -101,8 +102,8 @@ def test_decoder_without_memory_flag_reaches_the_saved_model(smoke_run):
     assert vrnn.decoder.body[0].weight.shape[1] == vrnn.cfg.x_encoding[-1]  # the decoder reads phi_x(x) only
 
 
-def test_resume_of_a_finished_run_gives_the_same_metrics(smoke_run):
-    r, out, cwd = smoke_run
+def test_resume_of_a_finished_run_gives_the_same_metrics(cli_run):
+    r, out, cwd = cli_run
     before = json.loads((out / "metrics.json").read_text())["results"]
     r2 = run_fit(["--preset", "smoke", "--out", str(out), "--no-progress", "--resume"], cwd)
     assert r2.returncode == 0, r2.stderr
@@ -121,8 +122,8 @@ def test_resume_of_a_finished_run_gives_the_same_metrics(smoke_run):
         (["--set", "patience=2"], "val_share", 3),
     ],
 )
-def test_bad_input_gives_one_clear_line(smoke_run, args, needle, code):
-    _, _, cwd = smoke_run
+def test_bad_input_gives_one_clear_line(cli_run, args, needle, code):
+    _, _, cwd = cli_run
     r = run_fit(["--preset", "smoke", "--no-progress", "--out", str(cwd / "bad"), *args], cwd)
     assert r.returncode == code
     assert "Traceback" not in r.stderr
@@ -193,10 +194,10 @@ def test_tidy_table_of_another_robot_runs_end_to_end_without_python(tmp_path):
     assert "note: target: no labelled state in the Test split (c), RMSE not defined" in r.stdout
 
 
-def test_progress_and_epoch_lines_go_to_stderr_results_to_stdout(smoke_run, capsys):
+def test_progress_and_epoch_lines_go_to_stderr_results_to_stdout(cli_run, capsys):
     from dsvb_pyro import fit
 
-    _, _, cwd = smoke_run
+    _, _, cwd = cli_run
     import os
 
     old = os.getcwd()

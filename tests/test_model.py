@@ -530,8 +530,9 @@ def _values_and_grads(net, params, fn, *grad_weights):
 
 
 def _use_native(native, monkeypatch):
-    """DSVB_NATIVE=1: the compiled step loops (skip where they cannot be built); 0: their Python twins."""
-    monkeypatch.setenv("DSVB_NATIVE", native)
+    """ "1": the compiled step loops (DSVB_BACKEND=compiled; skip where they cannot be built); "0": their Python
+    twins (DSVB_BACKEND=python)."""
+    monkeypatch.setenv("DSVB_BACKEND", "compiled" if native == "1" else "python")
     if native == "1" and native_loops_module.native_loops() is None:
         pytest.skip(f"compiled loops unavailable: {native_loops_module.native_status()['error']}")
 
@@ -580,14 +581,14 @@ def test_fused_discriminator_equals_nn_gru_values_and_gradients(native, monkeypa
 
 
 def test_fused_path_is_used_by_default_and_dsvb_fused_0_falls_back(batch, monkeypatch):
-    """DSVB_FUSED=0 forces the plain autograd recursions; both give the same SVI loss and gradients."""
+    """DSVB_BACKEND=plain forces the plain autograd recursions; both give the same SVI loss and gradients."""
     y, labels, mask, domain = batch
     torch.manual_seed(0)
     net = DSVB(N_Y, N_X, SMALL).double()
     args = [t.double() if t.is_floating_point() else t for t in (y, labels, mask, domain)]
     runs = {}
     for env in ("1", "0"):
-        monkeypatch.setenv("DSVB_FUSED", env)
+        monkeypatch.setenv("DSVB_BACKEND", "python" if env == "1" else "plain")
         out = net.vrnn.filter(args[0])
         names = {type(o.grad_fn).__name__ for o in out} | {type(o.grad_fn.next_functions[0][0]).__name__ for o in out}
         assert ("_FusedFilterBackward" in names) == (env == "1"), names
@@ -598,15 +599,15 @@ def test_fused_path_is_used_by_default_and_dsvb_fused_0_falls_back(batch, monkey
 
 
 def test_compiled_loops_fall_back_to_python_loops_when_compiling_fails(batch, monkeypatch, tmp_path):
-    """No compiler (load_inline raises): a warning, then the Python loops, same values; DSVB_NATIVE=0 skips
-    compiling."""
+    """No compiler (load_inline raises): a warning, then the Python loops, same values; DSVB_BACKEND=python
+    skips compiling."""
     import torch.utils.cpp_extension as cpp
 
     def no_compiler(*args, **kwargs):
         raise RuntimeError("no C++ compiler")
 
-    monkeypatch.setenv("DSVB_NATIVE", "1")
-    monkeypatch.setenv("DSVB_CACHE", str(tmp_path))  # an empty cache: the loops must be built
+    monkeypatch.setenv("DSVB_BACKEND", "compiled")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))  # an empty cache: the loops must be built
     monkeypatch.setattr(cpp, "load_inline", no_compiler)
     for key, value in {"tried": False, "module": None, "seconds": None, "error": None}.items():
         monkeypatch.setitem(native_loops_module._NATIVE, key, value)
@@ -624,7 +625,7 @@ def test_compiled_loops_fall_back_to_python_loops_when_compiling_fails(batch, mo
     plain = net.vrnn.filter(y, generator=torch.Generator().manual_seed(5), fused=False)
     for a, b in zip(out, plain):
         torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
-    monkeypatch.setenv("DSVB_NATIVE", "0")
+    monkeypatch.setenv("DSVB_BACKEND", "python")
     monkeypatch.setitem(native_loops_module._NATIVE, "tried", False)
     assert (
         native_loops_module.native_loops() is None and native_loops_module._NATIVE["tried"] is False
@@ -637,7 +638,7 @@ def test_two_processes_on_an_empty_cache_build_the_loops_once(monkeypatch, tmp_p
     import threading
     import time
 
-    monkeypatch.setenv("DSVB_CACHE", str(tmp_path))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     built, loaded = [], []
 
     def slow_build(name, flags, target):
@@ -757,7 +758,7 @@ def test_compiled_loops_without_openmp_build_the_serial_loops(monkeypatch):
             raise RuntimeError("unsupported option '-fopenmp'")
         return "serial module"
 
-    monkeypatch.setenv("DSVB_NATIVE", "1")
+    monkeypatch.setenv("DSVB_BACKEND", "compiled")
     monkeypatch.setattr(native_loops_module, "_load_or_build", build)
     for key, value in {"tried": False, "module": None, "seconds": None, "error": None, "parallel": False}.items():
         monkeypatch.setitem(native_loops_module._NATIVE, key, value)
@@ -789,7 +790,7 @@ def test_compiled_loops_are_built_once_and_every_later_process_loads_them(monkey
         capture_output=True,
         text=True,
         timeout=300,
-        env={**__import__("os").environ, "DSVB_NATIVE": "1"},
+        env={**__import__("os").environ, "DSVB_BACKEND": "compiled"},
     )
     assert r.stdout.split()[0] == "True", r.stderr
     assert "building" not in r.stderr and float(r.stdout.split()[1]) < 30, (r.stdout, r.stderr)
@@ -803,7 +804,7 @@ def test_the_first_build_is_announced_with_its_time(monkeypatch, tmp_path, capsy
         (Path(build_directory) / f"{name}.so").write_bytes(b"\x7fELF")
         return "built module"
 
-    monkeypatch.setenv("DSVB_CACHE", str(tmp_path))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     monkeypatch.setattr(cpp, "load_inline", compiler)
     assert native_loops_module._load_or_build("dsvb_test_loops", ("-fopenmp",)) == "built module"
     err = capsys.readouterr().err
@@ -818,7 +819,7 @@ def test_fused_path_with_two_particles_equals_the_plain_path(batch, monkeypatch)
     net = DSVB(N_Y, N_X, SMALL).double()
     runs = {}
     for env in ("1", "0"):
-        monkeypatch.setenv("DSVB_FUSED", env)
+        monkeypatch.setenv("DSVB_BACKEND", "python" if env == "1" else "plain")
         net.zero_grad()
         torch.manual_seed(5)
         loss = TraceMeanField_ELBO(num_particles=2).differentiable_loss(net.model, net.guide, y, labels, mask, domain)
@@ -843,3 +844,23 @@ def test_fused_filter_and_discriminator_equal_the_plain_ones_in_float32(batch, n
     torch.testing.assert_close(
         net.discriminator(fast[2], fused=True), net.discriminator(fast[2], fused=False), rtol=1e-5, atol=1e-6
     )
+
+
+def test_one_environment_variable_chooses_the_backend(monkeypatch):
+    """DSVB_BACKEND: compiled (unset), python or plain; anything else is refused by name; a device other than
+    the CPU runs the plain recursion."""
+    from dsvb_pyro.config import ConfigError
+    from dsvb_pyro.models.backend import current_backend
+
+    monkeypatch.delenv("DSVB_BACKEND", raising=False)
+    assert current_backend().compiled and current_backend().fused
+    monkeypatch.setenv("DSVB_BACKEND", "python")
+    assert current_backend().fused and not current_backend().compiled
+    assert native_loops_module.native_loops() is None  # the Python loops: nothing is built
+    monkeypatch.setenv("DSVB_BACKEND", "plain")
+    assert not current_backend().fused
+    monkeypatch.setenv("DSVB_BACKEND", "python")
+    assert not current_backend("meta").fused
+    monkeypatch.setenv("DSVB_BACKEND", "fast")
+    with pytest.raises(ConfigError, match="DSVB_BACKEND='fast': choose one of compiled, python, plain"):
+        current_backend()

@@ -24,6 +24,7 @@ def test_a_built_wheel_installs_and_its_commands_run_from_another_folder(tmp_pat
     env = {**os.environ, "PYTHONPATH": str(site), "PYTHONNOUSERSITE": "1"}
     code = (
         "import dsvb_pyro, dsvb_pyro.estimator, dsvb_pyro.data.psf_sim, dsvb_pyro.evaluation.scores, dsvb_pyro.plots;"
+        "import dsvb_pyro.models.native;"  # it reads the C++ of the step loops, shipped beside it
         "print(dsvb_pyro.__file__)"
     )
     where = subprocess.run([sys.executable, "-c", code], env=env, cwd=elsewhere, capture_output=True, text=True)

@@ -6,7 +6,6 @@ import json
 import numpy as np
 import pytest
 import torch
-from _smoke import smoke_data, smoke_run
 
 from dsvb_pyro import ppc
 from dsvb_pyro.data.io import load_dataset
@@ -18,8 +17,8 @@ from dsvb_pyro.evaluation.arviz_export import import_arviz
 
 # ---------------------------------------------------------------------------- on a smoke checkpoint
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory):
-    return smoke_run(tmp_path_factory)
+def run_dir(smoke_run):
+    return smoke_run
 
 
 @pytest.fixture(scope="module")
@@ -88,9 +87,9 @@ def test_cli_bad_input_exit_codes(run_dir, tmp_path, capsys):
     assert err.count("\n") == 1 and "--samples" in err
 
 
-def test_recalibration_fitted_only_on_source(run_dir, tmp_path_factory):
+def test_recalibration_fitted_only_on_source(run_dir, smoke_data_dir):
     loaded = Estimator.load(run_dir / "dsvb-gru")
-    ds = load_dataset(smoke_data(tmp_path_factory))
+    ds = load_dataset(smoke_data_dir)
     val, _ = calibration.source_validation_windows(ds, loaded)
     assert len(val) > 0 and (val.domain == 1).all()
     assert set(val.configurations) <= set(loaded.scenario.source)
@@ -136,14 +135,14 @@ def test_cli_refuses_data_that_changed_since_training(run_dir, tmp_path, capsys)
 
 
 @pytest.fixture(scope="module")
-def two_models_idata(run_dir, tmp_path_factory):
+def two_models_idata(run_dir, smoke_data_dir, tmp_path_factory):
     """InferenceData of the smoke DSVB-GRU and of a smoke DSVB-LSTM fitted on the same data, on the same test
     windows."""
     from dsvb_pyro import fit
     from dsvb_pyro.evaluation.arviz_export import to_inference_data
 
     other = tmp_path_factory.mktemp("lstm_run") / "run"
-    data = smoke_data(tmp_path_factory)
+    data = smoke_data_dir
     assert (
         fit.main(
             [
@@ -174,7 +173,7 @@ def two_models_idata(run_dir, tmp_path_factory):
     return out
 
 
-def test_log_likelihood_group_for_loo_and_compare(two_models_idata, cli_out, tmp_path_factory):
+def test_log_likelihood_group_for_loo_and_compare(two_models_idata, cli_out, smoke_data_dir):
     az = import_arviz()
     idata = two_models_idata["gru"]
     ll, obs = idata.log_likelihood["y"], idata.observed_data["y"]
@@ -189,7 +188,7 @@ def test_log_likelihood_group_for_loo_and_compare(two_models_idata, cli_out, tmp
     # pointwise values sum to the likelihood site's log density of each window (draw 0)
     from pyro import poutine
 
-    win = predictive.ppc_windows(load_dataset(smoke_data(tmp_path_factory)), loaded, "Test", 2)
+    win = predictive.ppc_windows(load_dataset(smoke_data_dir), loaded, "Test", 2)
     y, x = torch.as_tensor(win.y_scaled), torch.as_tensor(post["x"][0])
     tr = poutine.trace(poutine.condition(loaded.net.model, data={"x": x})).get_trace(y)
     site = tr.nodes["y"]["fn"].log_prob(y).detach().double().numpy()

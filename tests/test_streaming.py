@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 import torch
-from _smoke import smoke_data, smoke_run
 
 from dsvb_pyro.config import ModelConfig
 from dsvb_pyro.data.io import load_dataset
@@ -16,13 +15,13 @@ from dsvb_pyro.streaming import StateEstimator
 
 
 @pytest.fixture(scope="module")
-def loaded(tmp_path_factory):
-    return Estimator.load(smoke_run(tmp_path_factory) / "dsvb-gru")
+def loaded(smoke_run):
+    return Estimator.load(smoke_run / "dsvb-gru")
 
 
 @pytest.fixture(scope="module")
-def recording(tmp_path_factory, loaded):
-    ds = load_dataset(smoke_data(tmp_path_factory))
+def recording(smoke_data_dir, loaded):
+    ds = load_dataset(smoke_data_dir)
     return ds.get(loaded.scenario.target[0], "Test")
 
 
@@ -81,11 +80,11 @@ def test_particles_reproducible_and_spread(loaded, recording):
     assert np.abs(m1 - mp).mean() < 0.5 * spread.mean()
 
 
-def test_bad_input(loaded, tmp_path_factory):
+def test_bad_input(loaded, smoke_run):
     est = StateEstimator(model=loaded)
     with pytest.raises(DataError, match="expects 2 measurements"):
         est.step([1.0, 2.0, 3.0])
     with pytest.raises(DataError, match="NaN"):
         est.step([np.nan, 1.0])
     with pytest.raises(DataError, match="DSVB checkpoint"):
-        StateEstimator(smoke_run(tmp_path_factory) / "gru")
+        StateEstimator(smoke_run / "gru")

@@ -23,7 +23,7 @@ class Discriminator(nn.Module):
         self.head = mlp([cfg.disc_hidden, *cfg.disc_fnn, 1], final_activation=False)
 
     def forward(self, x: torch.Tensor, fused: bool | None = None) -> torch.Tensor:
-        """`fused` (default: on the CPU unless ``DSVB_FUSED=0``): the GRU as ``fused._FusedGRU``, else ``nn.GRU``."""
+        """`fused` (default: the backend's, models/backend.py): the GRU as ``fused._FusedGRU``, else ``nn.GRU``."""
         if fused is None:
             fused = fused_enabled(x.device)
         if fused:

@@ -12,7 +12,7 @@ gradient afterwards as one matrix multiply over all steps. The step loops run in
 C++ where the memory is a GRU and a compiler is available (``native.py``), in
 Python otherwise; both issue the same operations. tests/test_model.py checks the
 values and the gradients of both against the plain recursion to float tolerance.
-``DSVB_FUSED=0`` in the environment switches back to the plain code.
+Which of them runs is the backend's (backend.py: ``DSVB_BACKEND=compiled|python|plain``).
 
 This module is long because a forward and its hand-written
 backward share the layout of every buffer (which step writes what where, which
@@ -23,24 +23,20 @@ side by side.
 
 from __future__ import annotations
 
-import os
-
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from .backend import current_backend
 from .native import native_loops
 
-FUSED_ENV = "DSVB_FUSED"
 _aten = torch.ops.aten
 
 
 def fused_enabled(device: torch.device | str | None = None) -> bool:
-    """False where ``DSVB_FUSED`` is 0/false/no/off, or for tensors on another device than the CPU
-    (the fused loops are CPU kernels): the plain autograd recursions are used then."""
-    if device is not None and torch.device(device).type != "cpu":
-        return False
-    return os.environ.get(FUSED_ENV, "1").strip().lower() not in ("0", "false", "no", "off")
+    """Whether the fused Functions run for tensors on `device`: the backend is not ``plain``, and the device
+    is the CPU (the fused loops are CPU kernels); the plain autograd recursions run otherwise."""
+    return current_backend(device).fused
 
 
 class _Scratch:

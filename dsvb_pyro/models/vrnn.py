@@ -93,7 +93,7 @@ class VRNN(nn.Module):
         Returns (loc, scale, path, h), each [B, T, .]. The measurement encodings phi_y(y_n)
         do not depend on the path and are computed for all steps at once; the loop is :meth:`step`.
 
-        `fused` (default: on the CPU unless ``DSVB_FUSED=0``) runs the same function as one autograd
+        `fused` (default: the backend's, models/backend.py) runs the same function as one autograd
         Function with a hand-written backward (models/fused.py), tested against this loop to float
         tolerance; both draw the same noise.
         """

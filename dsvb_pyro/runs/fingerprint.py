@@ -118,7 +118,7 @@ def _show(v) -> str:
 
 #: Resolved preset fields that may change on --resume: a longer (or shorter) budget continues the same run.
 MAY_CHANGE = ("train.epochs", "train.min_source_batches")
-#: Settings this version no longer has, and the value that trained as this version does.
+#: Settings this version lacks that older run folders record, and the value that trains as this version does.
 REMOVED = {"train.max_steps_per_epoch": 0}
 
 
