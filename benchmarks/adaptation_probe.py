@@ -21,7 +21,6 @@ it chooses between ways of adapting.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 from pathlib import Path
 
@@ -101,7 +100,7 @@ def main(argv=None) -> dict:
     fit(
         method,
         windows,
-        dataclasses.replace(model.preset.train, epochs=args.epochs, patience=0, labelled_share=0.0),
+        model.preset.train.replace(epochs=args.epochs, patience=0, labelled_share=0.0),
         seed=0,
         progress=False,
     )

@@ -2,7 +2,12 @@
 
 `paper` holds the paper's hyperparameters (Section III-B); `fast` keeps the paper's
 network sizes but trains on strided windows for fewer epochs so that a run takes
-minutes on two CPU cores; `smoke` is tiny and exists for tests.
+minutes on two CPU cores; `smoke` is tiny and exists for tests. The training settings come in five
+groups (optimisation, windows, adversarial terms, labels, later stages) that `TrainConfig` composes.
+
+This module is long because every setting of a run is defined here with the comment that says what it
+does and the check of its range, so that a reader finds every knob (and what `--set NAME=VALUE` may name)
+in one file.
 """
 
 from __future__ import annotations
@@ -59,32 +64,20 @@ class ModelConfig:
 
 
 @dataclass(frozen=True)
-class TrainConfig:
-    """Optimisation and data-windowing settings."""
+class OptimConfig:
+    """How the optimisers step: batches, step sizes, epochs, the stopping and averaging rules."""
 
-    seq_len: int = 100  # window length L
-    stride: int = 1  # training-window stride s
     batch_size: int = 128
     lr: float = 1e-3  # Adam, VRNN and baselines
     # "constant": every epoch at the stage's step size (the paper's); "cosine": epoch e of E at
     # step size * (1 + cos(pi e / E)) / 2, from the full step size down towards 0 (every optimiser of the run)
     lr_schedule: str = "constant"
     epochs: int = 50
+    # at least this many batches of source windows (epochs x source windows / batch_size) in the main stage:
+    # on a small table an epoch is a few batches, so `epochs` alone would hardly train; every method gets the
+    # same epochs, as on the default data (training/loop.planned_epochs; 0 = exactly `epochs`)
+    min_source_batches: int = 0
     clip_norm: float = 5.0  # global gradient-norm clipping (the public code's value)
-    adv_weight: float = 1.0  # weight of the adversarial BCE factor (per time step, see docs/model.md)
-    # alpha: labels supervise the encoder mean too, -alpha * sum(mask * (q_loc - x*)^2) (0: the paper's objective)
-    posterior_label_weight: float = 0.0
-    # std of the label term: 0 = the prior's learned sigma^x_n (paper eq. (11)); > 0 = this fixed std (scaled
-    # units), so that a hard label is met with a better mean, not a wider variance (docs/model.md)
-    label_scale: float = 0.0
-    disc_lr: float = 1e-3  # the discriminator's own Adam
-    # the adversarial factor and the discriminator's step on every k-th optimiser step only, at their weight
-    # (1: every step, the paper's); the other steps are the ELBO and the label terms alone
-    adv_every: int = 1
-    # DANN-GRU: weight of the domain classifier's BCE (its reversal weight rises from 0 to this, the DANN
-    # paper's schedule over the training progress)
-    domain_weight: float = 1.0
-    target_share: float = 0.5  # share of target windows in each DSVB batch
     num_particles: int = 1  # particles N of the ELBO's Monte Carlo estimate
     val_share: float = 0.0  # held-out share of *source* training windows for early stopping
     patience: int = 0  # early-stopping patience in epochs (0 = off)
@@ -92,76 +85,20 @@ class TrainConfig:
     # weights (tail averaging, which damps where the step noise of the last epochs leaves them; 0: the last).
     # With val_share, the validation windows choose between that average and the best epoch's weights.
     average_last: float = 0.0
-    # "standard": standardised on all source Train data, never clipped (right for any data);
-    # "minmax": min-max on the same data, not clipped; "paper": min-max on the first source
-    # configuration's Train split, clipped to [0, 1], the paper's published convention
-    # (used by the Table I grid). See data/scaling.py.
-    scaling: str = "standard"
-    eval_stride: int = 1  # stride of test windows (stitched back, paper's convention)
-    # A few labelled seconds per target configuration's Train split (data/labelling.py): 0 = none (zero-shot).
-    target_label_s: float = 0.0
-    # first | random | uncertain (DSVB's posterior std after half the epochs) | diverse (uncertain, typical, spread)
-    label_select: str = "first"
-    label_segment_s: float = 10.0  # segment length of random, uncertain and diverse selection
-    # of each target configuration's labelled seconds, the last this many are held out from training and
-    # calibrate the DSVB posterior's std after it (one factor per state group, docs/ppc.md; 0: not calibrated)
-    calibration_s: float = 0.0
-    # share of every batch drawn from the target windows that hold labelled seconds (0: drawn as any window)
-    labelled_share: float = 0.0
-    # gru-ft: after pretraining on the source, this many epochs on the labelled target windows at this step size
-    finetune_epochs: int = 25
-    finetune_lr: float = 3e-4
-    # dsvb-ft: after training, this many epochs on every target window (the labelled seconds with their
-    # labels, the rest through the ELBO alone), adversarial term off, at this step size
-    # (chosen on the development data between 10 epochs at 1e-4 and 25 at 3e-4: docs/results.md)
-    adapt_epochs: int = 25
-    adapt_lr: float = 3e-4
-    # dsvb-ft: False = the first stage trains zero-shot (no target labels); the labelled seconds are chosen
-    # after it (`uncertain`: by its posterior std) and enter in the adaptation alone, as when a model trained
-    # on the source and the unlabelled target meets a short labelled recording afterwards
-    pretrain_labels: bool = True
-    # at least this many batches of source windows (epochs x source windows / batch_size) in the main stage:
-    # on a small table an epoch is a few batches, so `epochs` alone would hardly train; every method gets the
-    # same epochs, as on the default data (training/loop.planned_epochs; 0 = exactly `epochs`)
-    min_source_batches: int = 0
-    # DSVB: first a supervised stage, the posterior filter along its mean path trained as a regressor on the
-    # windows with labels (the GRU's windows and budget; training.stages.warm_start), then the objective on
-    # every window for `joint_share` of the main stage's epochs (False: the objective from the first step)
-    warm_start: bool = False
-    joint_share: float = 1.0
-    # the step size of that stage after the warm start (at `lr` it gives most of the supervised fit back)
-    joint_lr: float = 1e-4
 
     def __post_init__(self):
-        """Refuse a setting out of its range, or two that contradict each other (ConfigError)."""
-        for name in (
-            "lr",
-            "clip_norm",
-            "adv_weight",
-            "disc_lr",
-            "target_share",
-            "val_share",
-            "finetune_lr",
-            "adapt_lr",
-            "joint_share",
-            "joint_lr",
-        ):
+        """Refuse a setting out of its range (ConfigError)."""
+        for name in ("lr", "clip_norm", "val_share"):
             if not math.isfinite(getattr(self, name)):
                 raise ConfigError(f"{name} must be a finite number, got {getattr(self, name)}")
-        for name in ("lr", "disc_lr", "clip_norm", "finetune_lr", "adapt_lr", "joint_lr"):
+        for name in ("lr", "clip_norm"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be > 0, got {getattr(self, name)}")
-        if not 0.0 < self.joint_share <= 10.0:
-            raise ConfigError(f"joint_share must be in (0, 10], got {self.joint_share}")
         if not 0.0 <= self.val_share < 0.5:  # a share of the source windows held out; most must train
             raise ConfigError(f"val_share must be in [0, 0.5), got {self.val_share}")
-        for name in ("seq_len", "stride", "batch_size", "epochs", "eval_stride", "finetune_epochs", "adapt_epochs"):
+        for name in ("batch_size", "epochs"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if not 0.0 <= self.target_share < 1.0:
-            raise ConfigError(f"target_share must be in [0, 1), got {self.target_share}")
-        if self.adv_every < 1:
-            raise ConfigError(f"adv_every must be >= 1 (1: every step), got {self.adv_every}")
         if self.min_source_batches < 0:
             raise ConfigError(f"min_source_batches must be >= 0, got {self.min_source_batches}")
         if self.patience < 0:
@@ -172,16 +109,95 @@ class TrainConfig:
             raise ConfigError(
                 "patience needs val_share > 0 (--set val_share=SHARE): early stopping uses source validation only"
             )
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ConfigError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, got {self.lr_schedule!r}")
+
+
+@dataclass(frozen=True)
+class WindowConfig:
+    """What the networks see: window lengths and strides, and how the data are scaled."""
+
+    seq_len: int = 100  # window length L
+    stride: int = 1  # training-window stride s
+    eval_stride: int = 1  # stride of test windows (stitched back, paper's convention)
+    # "standard": standardised on all source Train data, never clipped (right for any data);
+    # "minmax": min-max on the same data, not clipped; "paper": min-max on the first source
+    # configuration's Train split, clipped to [0, 1], the paper's published convention
+    # (used by the Table I grid). See data/scaling.py.
+    scaling: str = "standard"
+
+    def __post_init__(self):
+        """Refuse a length below one sample, or an unknown scaling (ConfigError)."""
+        for name in ("seq_len", "stride", "eval_stride"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.scaling not in SCALINGS:
+            raise ConfigError(f"scaling must be one of {', '.join(SCALINGS)}, got {self.scaling!r}")
+
+
+@dataclass(frozen=True)
+class AdversarialConfig:
+    """The domain-adversarial terms: DSVB's discriminator and DANN's domain classifier."""
+
+    adv_weight: float = 1.0  # weight of the adversarial BCE factor (per time step, see docs/model.md)
+    disc_lr: float = 1e-3  # the discriminator's own Adam
+    # the adversarial factor and the discriminator's step on every k-th optimiser step only, at their weight
+    # (1: every step, the paper's); the other steps are the ELBO and the label terms alone
+    adv_every: int = 1
+    # DANN-GRU: weight of the domain classifier's BCE (its reversal weight rises from 0 to this, the DANN
+    # paper's schedule over the training progress)
+    domain_weight: float = 1.0
+    target_share: float = 0.5  # share of target windows in each DSVB batch
+
+    def __post_init__(self):
+        """Refuse a setting out of its range (ConfigError)."""
+        for name in ("adv_weight", "disc_lr", "target_share"):
+            if not math.isfinite(getattr(self, name)):
+                raise ConfigError(f"{name} must be a finite number, got {getattr(self, name)}")
+        if not self.disc_lr > 0:
+            raise ConfigError(f"disc_lr must be > 0, got {self.disc_lr}")
+        if not 0.0 <= self.target_share < 1.0:
+            raise ConfigError(f"target_share must be in [0, 1), got {self.target_share}")
+        if self.adv_every < 1:
+            raise ConfigError(f"adv_every must be >= 1 (1: every step), got {self.adv_every}")
+        if self.adv_weight < 0:
+            raise ConfigError(f"adv_weight must be >= 0, got {self.adv_weight}")
+        if not (math.isfinite(self.domain_weight) and self.domain_weight >= 0):
+            raise ConfigError(f"domain_weight must be finite and >= 0, got {self.domain_weight}")
+
+
+@dataclass(frozen=True)
+class LabelConfig:
+    """What the labels do: DSVB+'s supervision of the encoder, and the labelled target seconds."""
+
+    # alpha: labels supervise the encoder mean too, -alpha * sum(mask * (q_loc - x*)^2) (0: the paper's objective)
+    posterior_label_weight: float = 0.0
+    # std of the label term: 0 = the prior's learned sigma^x_n (paper eq. (11)); > 0 = this fixed std (scaled
+    # units), so that a hard label is met with a better mean, not a wider variance (docs/model.md)
+    label_scale: float = 0.0
+    # A few labelled seconds per target configuration's Train split (data/labelling.py): 0 = none (zero-shot).
+    target_label_s: float = 0.0
+    # first | random | uncertain (DSVB's posterior std after half the epochs) | diverse (uncertain, typical, spread)
+    label_select: str = "first"
+    label_segment_s: float = 10.0  # segment length of random, uncertain and diverse selection
+    # of each target configuration's labelled seconds, the last this many are held out from training and
+    # calibrate the DSVB posterior's std after it (one factor per state group, docs/ppc.md; 0: not calibrated)
+    calibration_s: float = 0.0
+    # share of every batch drawn from the target windows that hold labelled seconds (0: drawn as any window)
+    labelled_share: float = 0.0
+    # dsvb-ft: False = the first stage trains zero-shot (no target labels); the labelled seconds are chosen
+    # after it (`uncertain`: by its posterior std) and enter in the adaptation alone, as when a model trained
+    # on the source and the unlabelled target meets a short labelled recording afterwards
+    pretrain_labels: bool = True
+
+    def __post_init__(self):
+        """Refuse a setting out of its range, or held-out seconds as long as the labelled ones (ConfigError)."""
         if not (math.isfinite(self.posterior_label_weight) and self.posterior_label_weight >= 0):
             raise ConfigError(f"posterior_label_weight must be finite and >= 0, got {self.posterior_label_weight}")
         if not (math.isfinite(self.label_scale) and self.label_scale >= 0):
             raise ConfigError(
                 f"label_scale must be finite and >= 0 (0: the prior's learned std), got {self.label_scale}"
             )
-        if self.adv_weight < 0:
-            raise ConfigError(f"adv_weight must be >= 0, got {self.adv_weight}")
-        if not (math.isfinite(self.domain_weight) and self.domain_weight >= 0):
-            raise ConfigError(f"domain_weight must be finite and >= 0, got {self.domain_weight}")
         if not (math.isfinite(self.target_label_s) and self.target_label_s >= 0):
             raise ConfigError(f"target_label_s must be a finite number of seconds >= 0, got {self.target_label_s}")
         if not (math.isfinite(self.calibration_s) and self.calibration_s >= 0):
@@ -197,10 +213,133 @@ class TrainConfig:
             raise ConfigError(f"labelled_share must be in [0, 1), got {self.labelled_share}")
         if not (math.isfinite(self.label_segment_s) and self.label_segment_s > 0):
             raise ConfigError(f"label_segment_s must be positive, got {self.label_segment_s}")
-        if self.lr_schedule not in LR_SCHEDULES:
-            raise ConfigError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, got {self.lr_schedule!r}")
-        if self.scaling not in SCALINGS:
-            raise ConfigError(f"scaling must be one of {', '.join(SCALINGS)}, got {self.scaling!r}")
+
+
+@dataclass(frozen=True)
+class StageConfig:
+    """The stages after (or before) the main one: fine-tuning, adaptation, DSVB's warm start."""
+
+    # gru-ft: after pretraining on the source, this many epochs on the labelled target windows at this step size
+    finetune_epochs: int = 25
+    finetune_lr: float = 3e-4
+    # dsvb-ft: after training, this many epochs on every target window (the labelled seconds with their
+    # labels, the rest through the ELBO alone), adversarial term off, at this step size
+    # (chosen on the development data between 10 epochs at 1e-4 and 25 at 3e-4: docs/results.md)
+    adapt_epochs: int = 25
+    adapt_lr: float = 3e-4
+    # DSVB: first a supervised stage, the posterior filter along its mean path trained as a regressor on the
+    # windows with labels (the GRU's windows and budget; training.stages.warm_start), then the objective on
+    # every window for `joint_share` of the main stage's epochs (False: the objective from the first step)
+    warm_start: bool = False
+    joint_share: float = 1.0
+    # the step size of that stage after the warm start (at `lr` it gives most of the supervised fit back)
+    joint_lr: float = 1e-4
+
+    def __post_init__(self):
+        """Refuse a setting out of its range (ConfigError)."""
+        for name in ("finetune_lr", "adapt_lr", "joint_share", "joint_lr"):
+            if not math.isfinite(getattr(self, name)):
+                raise ConfigError(f"{name} must be a finite number, got {getattr(self, name)}")
+        for name in ("finetune_lr", "adapt_lr", "joint_lr"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"{name} must be > 0, got {getattr(self, name)}")
+        if not 0.0 < self.joint_share <= 10.0:
+            raise ConfigError(f"joint_share must be in (0, 10], got {self.joint_share}")
+        for name in ("finetune_epochs", "adapt_epochs"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+
+
+#: The groups of the training settings, by the name TrainConfig holds each under.
+TRAIN_GROUPS = {
+    "optim": OptimConfig,
+    "windows": WindowConfig,
+    "adversarial": AdversarialConfig,
+    "labels": LabelConfig,
+    "stages": StageConfig,
+}
+#: Each training setting's group.
+_GROUP_OF = {f.name: group for group, cls in TRAIN_GROUPS.items() for f in dataclasses.fields(cls)}
+#: The settings in the order config.json and model files list them.
+_SETTING_ORDER = (
+    "seq_len", "stride", "batch_size", "lr", "lr_schedule", "epochs", "clip_norm", "adv_weight",
+    "posterior_label_weight", "label_scale", "disc_lr", "adv_every", "domain_weight", "target_share",
+    "num_particles", "val_share", "patience", "average_last", "scaling", "eval_stride", "target_label_s",
+    "label_select", "label_segment_s", "calibration_s", "labelled_share", "finetune_epochs", "finetune_lr",
+    "adapt_epochs", "adapt_lr", "pretrain_labels", "min_source_batches", "warm_start", "joint_share", "joint_lr",
+)  # fmt: skip
+
+
+class TrainConfig:
+    """The training settings: five groups (:data:`TRAIN_GROUPS`), each a frozen dataclass.
+
+    ``TrainConfig(epochs=5, adv_weight=0)`` sets settings by name, whichever group holds them; a group may
+    also be given whole (``TrainConfig(optim=OptimConfig(lr=1e-4))``). Every setting reads by its own
+    name too (``t.lr`` is ``t.optim.lr``); :meth:`replace` is the copy with some settings changed, and
+    :meth:`as_dict` the flat dict that config.json and model files hold. Frozen, hashable and compared
+    by value, as the groups are.
+    """
+
+    __slots__ = tuple(TRAIN_GROUPS)
+
+    def __init__(self, optim=None, windows=None, adversarial=None, labels=None, stages=None, **settings):
+        given = {"optim": optim, "windows": windows, "adversarial": adversarial, "labels": labels, "stages": stages}
+        changes: dict[str, dict] = {group: {} for group in TRAIN_GROUPS}
+        for name, value in settings.items():
+            if name not in _GROUP_OF:
+                raise TypeError(f"TrainConfig has no setting {name!r}")
+            changes[_GROUP_OF[name]][name] = value
+        for group, cls in TRAIN_GROUPS.items():
+            base = given[group] if given[group] is not None else cls()
+            if not isinstance(base, cls):
+                raise TypeError(f"TrainConfig: {group} must be a {cls.__name__}, got {type(base).__name__}")
+            object.__setattr__(self, group, dataclasses.replace(base, **changes[group]) if changes[group] else base)
+
+    def __getattr__(self, name: str):
+        """Read a setting by its own name from the group that holds it."""
+        group = _GROUP_OF.get(name)
+        if group is None:
+            raise AttributeError(f"TrainConfig has no setting {name!r}")
+        return getattr(object.__getattribute__(self, group), name)
+
+    def __setattr__(self, name: str, value) -> None:
+        """Refuse: the settings are frozen (:meth:`replace` makes a changed copy)."""
+        raise dataclasses.FrozenInstanceError(f"cannot assign to field {name!r}")
+
+    def replace(self, **settings) -> TrainConfig:
+        """Return a copy with `settings` changed (unknown names raise TypeError)."""
+        return TrainConfig(**{group: getattr(self, group) for group in TRAIN_GROUPS}, **settings)
+
+    def as_dict(self) -> dict:
+        """Return every setting by name, in the order config.json and model files list them."""
+        return {name: getattr(self, name) for name in _SETTING_ORDER}
+
+    @staticmethod
+    def defaults() -> dict:
+        """Return every setting's default by name."""
+        return TrainConfig().as_dict()
+
+    def __eq__(self, other) -> bool:
+        """Compare by value."""
+        return isinstance(other, TrainConfig) and self.as_dict() == other.as_dict()
+
+    def __hash__(self) -> int:
+        """Hash by value."""
+        return hash(tuple(self.as_dict().items()))
+
+    def __repr__(self) -> str:
+        """Name the settings that differ from their defaults."""
+        defaults = TrainConfig.defaults()
+        changed = ", ".join(f"{k}={v!r}" for k, v in self.as_dict().items() if defaults[k] != v)
+        return f"TrainConfig({changed})"
+
+    def __reduce__(self):
+        """Pickle by settings (a grid hands presets to its worker processes)."""
+        return (_train_config, (self.as_dict(),))
+
+
+def _train_config(settings: dict) -> TrainConfig:
+    return TrainConfig(**settings)
 
 
 @dataclass(frozen=True)
@@ -276,7 +415,7 @@ def with_overrides(
     return dataclasses.replace(
         preset,
         model=dataclasses.replace(preset.model, **(model or {})),
-        train=dataclasses.replace(preset.train, **(train or {})),
+        train=preset.train.replace(**(train or {})),
         data=dataclasses.replace(preset.data, **(data or {})),
     )
 
@@ -320,7 +459,12 @@ def parse_assignments(items, defaults: dict, what: str, list_choices: bool = Tru
 
 def to_dict(preset: Preset) -> dict:
     """Return `preset` as plain dicts and lists (JSON), as config.json and model files hold it."""
-    return dataclasses.asdict(preset)
+    return {
+        "name": preset.name,
+        "model": dataclasses.asdict(preset.model),
+        "train": preset.train.as_dict(),
+        "data": dataclasses.asdict(preset.data),
+    }
 
 
 def from_dict(d: dict) -> Preset:
@@ -341,10 +485,11 @@ def from_dict(d: dict) -> Preset:
     if "scaler_fit" in train and "scaling" not in train:
         # Saved before `scaling` existed: scalers were always clipped, fitted on the first source or all of them.
         train["scaling"] = "paper" if train.pop("scaler_fit") == "first_source" else "minmax"
+    known = TrainConfig.defaults()
     return Preset(
         d["name"],
         model=tuples(ModelConfig, d.get("model", {})),
-        train=tuples(TrainConfig, train),
+        train=TrainConfig(**{k: v for k, v in train.items() if k in known}),
         data=tuples(DataConfig, d.get("data", {})),
     )
 
@@ -356,11 +501,11 @@ def setting_fields() -> dict:
     setting; tuple-valued fields are the network's shape.
     """
     fields = {}
-    for section, cls in (("model", ModelConfig), ("train", TrainConfig)):
-        defaults = cls()
-        for f in dataclasses.fields(cls):
-            if f.name != "rnn" and not isinstance(getattr(defaults, f.name), tuple):
-                fields[f.name] = (section, getattr(defaults, f.name))
+    model = ModelConfig()
+    for f in dataclasses.fields(ModelConfig):
+        if f.name != "rnn" and not isinstance(getattr(model, f.name), tuple):
+            fields[f.name] = ("model", getattr(model, f.name))
+    fields.update({name: ("train", default) for name, default in TrainConfig.defaults().items()})
     return fields
 
 

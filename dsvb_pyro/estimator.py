@@ -326,7 +326,7 @@ class Estimator:
             self, adapted (``meta["adapted"]``: its epochs, seconds and labels).
         """
         self._check_fitted()
-        t = dataclasses.replace(prep.preset.train, epochs=max(1, int(joint_epochs)), min_source_batches=0)
+        t = prep.preset.train.replace(epochs=max(1, int(joint_epochs)), min_source_batches=0)
         prep = dataclasses.replace(prep, preset=dataclasses.replace(prep.preset, train=t))
         ck = Path(out_dir) / "checkpoint.pt" if out_dir is not None else None
         log = EpochLog(out_dir, self.label, log_dir, on_epoch=on_epoch)

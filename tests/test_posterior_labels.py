@@ -1,8 +1,6 @@
 """Labels supervising the posterior too (`posterior_label_weight`, alpha): the term its equation says, and nothing
 where masked."""
 
-import dataclasses
-
 import pytest
 import torch
 from pyro.infer import TraceMeanField_ELBO
@@ -75,7 +73,7 @@ def test_the_setting_is_validated_and_reaches_the_model():
 
     with pytest.raises(ConfigError, match="posterior_label_weight"):
         TrainConfig(posterior_label_weight=-1.0)
-    m = DSVBPlan(N_Y, N_X, SMALL, dataclasses.replace(TrainConfig(), posterior_label_weight=2.5))
+    m = DSVBPlan(N_Y, N_X, SMALL, TrainConfig(posterior_label_weight=2.5))
     assert m.net.posterior_label_weight == 2.5
 
 
@@ -111,5 +109,5 @@ def test_the_label_scale_is_validated_and_reaches_the_model():
     for bad in (-0.1, float("nan"), float("inf")):
         with pytest.raises(ConfigError, match="label_scale"):
             TrainConfig(label_scale=bad)
-    m = DSVBPlan(N_Y, N_X, SMALL, dataclasses.replace(TrainConfig(), label_scale=0.1))
+    m = DSVBPlan(N_Y, N_X, SMALL, TrainConfig(label_scale=0.1))
     assert m.net.label_scale == 0.1

@@ -16,7 +16,6 @@ A trainer (trainers.py) names one of the three stage functions here:
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -68,15 +67,15 @@ def _actively_labelled(trainer, plan, prep: Prepared, ck: Path | None, common: d
     first = fit(
         plan,
         trainer.windows(prep),
-        dataclasses.replace(t, epochs=half, min_source_batches=t.min_source_batches // 2),
+        t.replace(epochs=half, min_source_batches=t.min_source_batches // 2),
         checkpoint=ck0,
         val_windows=prep.val_windows,
         **common,
     )
     prep = label_by_posterior()
     log.begin_stage(stage)
-    rest = dataclasses.replace(
-        t, epochs=max(1, t.epochs - half), min_source_batches=t.min_source_batches - t.min_source_batches // 2
+    rest = t.replace(
+        epochs=max(1, t.epochs - half), min_source_batches=t.min_source_batches - t.min_source_batches // 2
     )
     state = fit(plan, trainer.windows(prep), rest, checkpoint=ck, val_windows=prep.val_windows, **common)
     return state, first.epoch, prep
@@ -94,7 +93,7 @@ def pretrain_then_adapt(trainer, label: str, plan, prep: Prepared, ck: Path | No
         state = fit(
             plan,
             trainer.windows(zero_shot),
-            dataclasses.replace(t, labelled_share=0.0),
+            t.replace(labelled_share=0.0),
             checkpoint=ck_main,
             val_windows=zero_shot.val_windows,
             **common,
@@ -139,7 +138,7 @@ def warm_start(plan, prep: Prepared, ck: Path | None, common: dict) -> tuple[int
         group["lr"] = t.joint_lr
     n_source = int((prep.windows.domain == 1).sum())
     epochs = max(1, round(t.joint_share * planned_epochs(t, n_source)))
-    return first.epoch, dataclasses.replace(t, epochs=epochs, min_source_batches=0)
+    return first.epoch, t.replace(epochs=epochs, min_source_batches=0)
 
 
 def fine_tune(trainer, label: str, plan, prep: Prepared, ck: Path | None, common: dict) -> tuple[FitState, int]:
@@ -176,9 +175,7 @@ def second_stage(plan, windows, t, epochs: int, lr: float, ck: Path | None, comm
     step size `lr`, without early stopping (no labelled target data is left to validate on)."""
     for group in plan.opt.param_groups:  # a fresh start of the optimiser's step size; a resumed one keeps its own
         group["lr"] = lr
-    tune = dataclasses.replace(
-        t, epochs=epochs, min_source_batches=0, patience=0, labelled_share=0.0
-    )  # exactly `epochs`
+    tune = t.replace(epochs=epochs, min_source_batches=0, patience=0, labelled_share=0.0)  # exactly `epochs`
     return fit(plan, windows, tune, checkpoint=ck, **common)
 
 

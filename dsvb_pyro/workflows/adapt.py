@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .. import __version__
-from ..config import ACTIVE_LABEL_SELECTIONS, with_overrides
+from ..config import ACTIVE_LABEL_SELECTIONS, to_dict, with_overrides
 from ..data.labelling import with_target_labels
 from ..data.requests import load_data_file
 from ..data.scenarios import custom_scenario
@@ -200,7 +200,7 @@ def run(req: AdaptRequest, say=print) -> AdaptResult:
             {
                 "version": __version__,
                 "adapted_from": str(model_dir),
-                "preset": dataclasses.asdict(prep.preset),
+                "preset": to_dict(prep.preset),
                 "scenario": dataclasses.asdict(scenario),
                 "methods": [label],
                 "seed": est.seed,
