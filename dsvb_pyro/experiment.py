@@ -52,12 +52,23 @@ def _method(name: str) -> str:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+EXAMPLE = (
+    """examples (docs/results/README.md):
+  dsvb experiment --scenarios 1 --methods gru dsvb+ --seeds 0 1 --preset smoke --out runs/grid
+  dsvb experiment --summary-only --out runs/grid --preset smoke   # the tables again, from runs/grid/runs.csv
+
+"""
+    + EXPERIMENT_EPILOG
+)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(
         prog="python -m dsvb_pyro.experiment",
         description="Table I of the paper over scenarios x methods x seeds, in parallel local processes; "
         "resumable from the CSV.",
-        epilog=EXPERIMENT_EPILOG,
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
         "--scenarios",

@@ -21,12 +21,22 @@ from .cli.requests import request_from
 from .workflows import ppc as workflow
 from .workflows.ppc import run_ppc  # noqa: F401  (the notebooks' entry)
 
+EXAMPLE = (
+    """examples (docs/ppc.md):
+  dsvb fit --method dsvb+ gru --out runs/finger      # a run to check: DSVB+ and a GRU beside it
+  dsvb ppc --checkpoint runs/finger --out runs/finger/ppc --samples 50 --windows 4
+
+"""
+    + EPILOG
+)
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(
         prog="python -m dsvb_pyro.ppc",
         description="Posterior predictive checks and calibration of a trained DSVB model.",
-        epilog=EPILOG,
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
         "--checkpoint",

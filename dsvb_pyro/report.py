@@ -18,12 +18,21 @@ from .cli.exits import DATA, EPILOG, Parser, guarded
 from .cli.requests import request_from
 from .workflows import report as workflow
 
+EXAMPLE = (
+    """examples:
+  dsvb report --check     # docs/results.md is what docs/results/report.toml and its CSVs give (else exit 3)
+  (without --check, it writes docs/results.md again: after a grid added rows)
+
+"""
+    + EPILOG
+)
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(
         prog="python -m dsvb_pyro.report",
         description=__doc__.split("\n\n")[0].split(": ", 1)[1],
-        epilog=EPILOG,
+        epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(

@@ -226,6 +226,9 @@ def _example_commands(epilog: str) -> list[list[str]]:
         (("fit",), ["fit", "fit"]),
         (("describe",), ["describe"]),
         (("predict", "export"), ["fit", "predict", "export"]),
+        (("ppc",), ["fit", "ppc"]),
+        (("experiment",), ["experiment", "experiment"]),
+        (("report",), ["report"]),
     ],
 )
 def test_every_help_example_runs_as_written(tmp_path, modules, expect):
