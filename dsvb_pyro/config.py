@@ -258,16 +258,8 @@ TRAIN_GROUPS = {
     "labels": LabelConfig,
     "stages": StageConfig,
 }
-#: Each training setting's group.
+#: Each training setting's group, group by group.
 _GROUP_OF = {f.name: group for group, cls in TRAIN_GROUPS.items() for f in dataclasses.fields(cls)}
-#: The settings in the order config.json and model files list them.
-_SETTING_ORDER = (
-    "seq_len", "stride", "batch_size", "lr", "lr_schedule", "epochs", "clip_norm", "adv_weight",
-    "posterior_label_weight", "label_scale", "disc_lr", "adv_every", "domain_weight", "target_share",
-    "num_particles", "val_share", "patience", "average_last", "scaling", "eval_stride", "target_label_s",
-    "label_select", "label_segment_s", "calibration_s", "labelled_share", "finetune_epochs", "finetune_lr",
-    "adapt_epochs", "adapt_lr", "pretrain_labels", "min_source_batches", "warm_start", "joint_share", "joint_lr",
-)  # fmt: skip
 
 
 class TrainConfig:
@@ -311,8 +303,8 @@ class TrainConfig:
         return TrainConfig(**{group: getattr(self, group) for group in TRAIN_GROUPS}, **settings)
 
     def as_dict(self) -> dict:
-        """Return every setting by name, in the order config.json and model files list them."""
-        return {name: getattr(self, name) for name in _SETTING_ORDER}
+        """Return every setting by name, group by group (as config.json and model files list them)."""
+        return {name: getattr(self, name) for name in _GROUP_OF}
 
     @staticmethod
     def defaults() -> dict:

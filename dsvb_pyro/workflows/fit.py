@@ -40,13 +40,13 @@ from ..estimator import Estimator
 from ..evaluation.calibration import calibration_line
 from ..evaluation.point import metric_key, outside_ranges, range_warnings
 from ..files.atomic import write_json
-from ..methods import fit_label, get_spec
+from ..methods import fit_label
 from ..runs import fingerprint
 from ..runs.folder import MANIFEST, RefusedError, Writing, check
 from ..training.device import resolve_device, thread_plan
 from ..training.loop import planned_epochs, source_batches
 from ..training.pipeline import prepare
-from ..training.trainers import check_resumable, get_trainer
+from ..training.trainers import check_resumable, pretrained_label
 
 #: The files a method's subfolder of a run holds (any of them: two-stage methods write more checkpoints).
 METHOD_FILES = (
@@ -135,16 +135,11 @@ def settings_overrides(req: FitRequest) -> tuple[dict, dict]:
         for name, why in _NEED_LABELS.items():
             if name in given and given[name] != defaults[name][1]:
                 raise DataError(f"--set {name} needs --target-labels: {why}")
-    if over.get("pretrain_labels") is False and not any(_has_first_stage(m, req.rnn) for m in req.method):
+    if over.get("pretrain_labels") is False and all(
+        pretrained_label(fit_label(m, req.rnn)) is None for m in req.method
+    ):
         raise DataError("--set pretrain_labels=false changes dsvb+-ft only (its first stage): add --method dsvb+-ft")
     return over, sets["model"]
-
-
-def _has_first_stage(choice: str, rnn: str) -> bool:
-    """Whether the method's first stage is a run of its own (dsvb+-ft's), which pretrain_labels=false trains
-    zero-shot."""
-    label = fit_label(choice, rnn)
-    return get_trainer(get_spec(label).trainer).first_stage(label) is not None
 
 
 def metric_notes(results: dict, dataset, scenario, split: str = "Test") -> list[str]:
