@@ -36,10 +36,11 @@ from .data.labelling import with_target_labels
 from .data.scaling import Scalers, scaler_from_dict
 from .data.scenarios import Scenario
 from .data.schema import DataError, RobotDataset, provenance
-from .evaluation.calibration import held_out_std_factors
+from .evaluation.calibration import held_out_conformal
 from .evaluation.domain_gap import domain_gap as measure_domain_gap
 from .evaluation.point import evaluate, predict_series, predict_windows
 from .evaluation.predictive import series_posterior
+from .evaluation.scores import normal_quantile
 from .evaluation.states import domain_coverage
 from .methods import REGISTRY, MethodSpec, get_spec
 from .training.checkpoints import check_checkpoint, check_shapes, read_torch_file, save_atomic
@@ -266,13 +267,30 @@ class Estimator:
         self._check_fitted()
         return states_frame(self, data, levels=levels, nan=nan)
 
-    def calibrate(self, dataset: RobotDataset, held_out: dict, level: float = 0.9) -> dict:
-        """Scale the predictive std so that the `level` intervals cover a share `level` of unseen labels.
+    def calibrate(
+        self, dataset: RobotDataset, held_out: dict, level: float = 0.9, block_s: float | None = None
+    ) -> dict:
+        """Set the intervals by blocked split conformal on labelled seconds that training did not see.
 
-        The labelled states are ones that training did not see: `held_out` maps target configurations to (first, last)
-        seconds of their Train recordings in `dataset`. One factor per state group (``evaluation.calibration``);
-        `predict`'s table, `coverage` and the exported estimator use it from then on (``std_scale``). DSVB only. Returns
-        ``{"level", "factors", "labelled", "held_out"}``, also kept in ``meta["calibration"]``.
+        Parameters
+        ----------
+        dataset : RobotDataset
+            Holds the Train recordings that `held_out` names, with their labels.
+        held_out : dict
+            {target configuration: [(first, last) seconds of its Train recording]}.
+        level : float
+            The level whose conformal quantile sets the std factor (``std_scale``).
+        block_s : float, optional
+            Length in seconds of the blocks the held-out stretches are cut into: the conformal rank counts
+            blocks, not samples, since neighbouring samples share their errors. Default: 1 s, shorter where
+            fewer than 10 s are held out (``evaluation.calibration.auto_block_s``).
+
+        Returns
+        -------
+        dict
+            ``evaluation.calibration.held_out_conformal``'s result, also kept in ``meta["calibration"]``:
+            per group the quantile of |x - mean| / std at each kept level and the std factor q / z. `predict`'s
+            table, `coverage`, `StateEstimator` and the exported step use it from then on.
         """
         self._check_fitted()
         if not self.has_posterior:
@@ -285,13 +303,27 @@ class Estimator:
                 raise DataError(
                     f"calibrate: the data's {what} ({', '.join(have)}) are not the model's ({', '.join(want)})"
                 )
-        factors, counts = held_out_std_factors(self, dataset, held_out, level)
+        calibration = held_out_conformal(self, dataset, held_out, level, block_s)
         k = np.ones(len(self.state_names))
         for g, idx in self.state_groups.items():
-            k[list(idx)] = factors[g]
+            k[list(idx)] = calibration["factors"][g]
         self.meta["std_scale"] = k.tolist()
-        self.meta["calibration"] = {"level": level, "factors": factors, "labelled": counts, "held_out": held_out}
-        return self.meta["calibration"]
+        self.meta["calibration"] = calibration
+        return calibration
+
+    def interval_scale(self, level: float) -> np.ndarray:
+        """[n_x] the half-width of each state's central `level` interval, in units of the model's own std.
+
+        The conformal quantile where the model was calibrated at that level (``calibrate`` keeps 0.5, 0.8,
+        0.9 and 0.95), else the Gaussian's z times ``std_scale``.
+        """
+        k = self.std_scale * normal_quantile(0.5 + level / 2)
+        quantiles = ((getattr(self, "meta", None) or {}).get("calibration") or {}).get("quantiles") or {}
+        for g, idx in self.state_groups.items():
+            q = quantiles.get(g, {}).get(f"{level:g}")
+            if q is not None:
+                k[list(idx)] = q
+        return k
 
     def adapt(
         self,

@@ -76,14 +76,26 @@ def run(args) -> None:
     print(f"states: {r.out} ({r.rows} rows; columns {', '.join(r.columns[:4])}, ...)")
     units = ", ".join(f"{k} [{u}]" for k, u in list(r.units.items())[:6]) + (" ..." if len(r.units) > 6 else "")
     print(f"units: {units}")
+    if r.intervals:
+        print(f"intervals: {r.intervals}")
     for group, s in r.scores.items():
         cover = "; ".join(
-            f"{k.split('_')[1]} % interval covers {100 * v:.1f} %" for k, v in s.items() if k.startswith("coverage")
+            f"{k.split('_')[1]} % interval covers {100 * v:.1f} % (mean width {s['width_' + k.split('_')[1]]:.4g})"
+            for k, v in s.items()
+            if k.startswith("coverage")
         )
         print(
             f"labelled {group}: RMSE {s['rmse']:.4g} {s['unit']} over {s['labelled']} labels"
             + (f"; {cover}" if cover else "")
         )
+        for k, v in s.items():
+            level = float(k.split("_")[1]) if k.startswith("coverage") else None
+            if level is not None and v < level / 100 - 0.05:
+                print(
+                    f"warning: labelled {group}: the {level:g} % intervals cover {100 * v:.1f} % of the labels, "
+                    f"fewer than they claim; calibrate on labelled seconds of this robot (adapt --calibration-seconds)",
+                    file=sys.stderr,
+                )
 
 
 def main(argv=None) -> int:

@@ -14,7 +14,7 @@ from dsvb_pyro.data.scenarios import custom_scenario
 from dsvb_pyro.data.schema import DataError
 from dsvb_pyro.data.toy_arm import FREE, LOADED, columns_toml, toy_arm_frame
 from dsvb_pyro.estimator import Estimator, Prediction
-from dsvb_pyro.evaluation.calibration import held_out_std_factors
+from dsvb_pyro.evaluation.calibration import CONFORMAL, held_out_conformal
 
 
 @pytest.fixture(scope="module")
@@ -57,17 +57,26 @@ class _Noisy:
 
 def test_the_factor_is_what_makes_the_held_out_intervals_cover_90_percent(arm):
     held = {cfg: [(0.0, 40.0)] for cfg in LOADED}
-    factors, counts = held_out_std_factors(_Noisy(arm), arm, held, level=0.9)
+    cal = held_out_conformal(_Noisy(arm), arm, held, level=0.9, block_s=2.0)
     recs = [arm.get(c, "Train") for c in LOADED]
-    assert counts["tip"] == sum(2 * int((r.time - r.time[0] <= 40.0).sum()) for r in recs)
-    assert factors["tip"] == pytest.approx(2.0, rel=0.08)
+    assert cal["method"] == CONFORMAL
+    assert cal["labelled"]["tip"] == sum(2 * int((r.time - r.time[0] <= 40.0).sum()) for r in recs)
+    assert cal["blocks"]["tip"] == 20 * len(LOADED)  # 40 s in 2-s blocks, per configuration
+    assert cal["factors"]["tip"] == pytest.approx(2.0, rel=0.08)
+    # the quantile at each kept level is the normal one of the errors' std (2), the level's own
+    for level, z in (("0.5", 0.674), ("0.8", 1.282), ("0.9", 1.645)):
+        assert cal["quantiles"]["tip"][level] == pytest.approx(2 * z, rel=0.1)
+    with pytest.raises(DataError, match="too few"):
+        held_out_conformal(_Noisy(arm), arm, {LOADED[0]: [(0.0, 3.0)]}, level=0.9, block_s=1.0)
 
 
 def test_fit_calibrates_dsvb_and_predict_uses_it(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     argv = ["--preset", "smoke", "--method", "dsvb+-ft", "--target-labels", "30", "--no-progress"]
     assert fit.main([*argv, "--set", "calibration_s=10", "--out", "cal"]) == 0
-    assert "std calibrated on the held-out labelled seconds" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "intervals set by blocked split conformal on the held-out labelled seconds" in printed
+    assert "90 % intervals set by blocked split conformal" in printed and "target force" in printed
     model = tmp_path / "cal" / "dsvb+-gru-ft"
     est = Estimator.load(model)
     cal = est.meta["calibration"]

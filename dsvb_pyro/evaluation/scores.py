@@ -63,6 +63,15 @@ def gaussian_coverage(mean, std, truth, level: float = 0.9, mask=None) -> float:
     return masked_mean(np.abs(np.asarray(truth) - mean) <= z * np.asarray(std), mask)
 
 
+def interval_score(lo, hi, truth, level: float = 0.9) -> np.ndarray:
+    """The interval (Winkler) score of the central `level` interval [lo, hi] per element: its width plus
+    2 / (1 - level) times the distance by which `truth` falls outside it (Gneiting and Raftery, 2007, eq. 43).
+    Lower is better; in the units of `truth`."""
+    lo, hi, x = (np.asarray(a, dtype=np.float64) for a in (lo, hi, truth))
+    alpha = 1.0 - level
+    return (hi - lo) + (2.0 / alpha) * (np.maximum(lo - x, 0.0) + np.maximum(x - hi, 0.0))
+
+
 def crps(samples: np.ndarray, truth: np.ndarray, mask: np.ndarray | None = None) -> float:
     """Mean CRPS of an empirical predictive `samples` [S, ...] against `truth` [...]
     (``pyro.ops.stats.crps_empirical``).

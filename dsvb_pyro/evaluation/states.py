@@ -12,9 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-from scipy.stats import norm
 
-from .scores import gaussian_coverage
+from .scores import gaussian_coverage, interval_score, normal_quantile
 
 
 def interval_columns(name: str, level: float) -> tuple[str, str]:
@@ -35,6 +34,7 @@ def states_frame(est, dataset, levels=(90.0,), nan: str = "error") -> pd.DataFra
     parts = []
     split_col = dataset.meta.get("split_from", "column") == "column" and len({s for _, s in dataset.recordings}) > 1
     scale = np.asarray(est.std_scale, dtype=np.float64)
+    half = {level: est.interval_scale(level / 100.0) for level in levels} if est.has_posterior else {}
     for (cfg, split), rec in dataset.recordings.items():
         pred = est.predict(rec.y, full=True, nan=nan)
         cols = {
@@ -47,12 +47,12 @@ def states_frame(est, dataset, levels=(90.0,), nan: str = "error") -> pd.DataFra
         for j, name in enumerate(est.state_names):
             cols[f"{name}_mean"] = pred.loc[:, j]
             if pred.scale is not None:
-                sd = pred.scale[:, j] * scale[j]
-                cols[f"{name}_std"] = sd
+                cols[f"{name}_std"] = pred.scale[:, j] * scale[j]
                 for level in levels:
-                    z = norm.ppf(0.5 + level / 200.0)
+                    # the conformal quantile where the model was calibrated at this level, else z std
                     lo, hi = interval_columns(name, level)
-                    cols[lo], cols[hi] = pred.loc[:, j] - z * sd, pred.loc[:, j] + z * sd
+                    w = half[level][j] * pred.scale[:, j]
+                    cols[lo], cols[hi] = pred.loc[:, j] - w, pred.loc[:, j] + w
         parts.append(pd.DataFrame(cols))
     return pd.concat(parts, ignore_index=True)
 
@@ -79,11 +79,14 @@ def scores_against_labels(frame: pd.DataFrame, dataset, est, levels=(90.0,)) -> 
             "labelled": int(m.sum()),
         }
         if est.has_posterior:
-            sd = frame[[f"{est.state_names[i]}_std" for i in idx]].to_numpy()
+            x = np.where(m, truth[:, idx], 0.0)
             for level in levels:
-                entry[f"coverage_{level:g}"] = gaussian_coverage(
-                    loc[:, idx], sd, np.where(m, truth[:, idx], 0.0), level / 100.0, m
-                )
+                cols = [interval_columns(est.state_names[i], level) for i in idx]
+                lo = frame[[c for c, _ in cols]].to_numpy()
+                hi = frame[[c for _, c in cols]].to_numpy()
+                entry[f"coverage_{level:g}"] = float(((x >= lo) & (x <= hi))[m].mean())
+                entry[f"width_{level:g}"] = float((hi - lo)[m].mean())
+                entry[f"interval_score_{level:g}"] = float(interval_score(lo, hi, x, level / 100.0)[m].mean())
         out[g] = entry
     return out
 
@@ -93,7 +96,7 @@ def domain_coverage(est, data, level: float = 0.9, split: str = "Test") -> dict:
     path (its std times ``est.std_scale``: the calibrated one where the model was calibrated), per domain of
     its scenario and state group: ``{"source": {"force": 0.93, ...}, ...}``."""
     out = {}
-    k = np.asarray(est.std_scale, dtype=np.float64)
+    k = est.interval_scale(level) / normal_quantile(0.5 + level / 2)
     for domain, cfgs in (("source", est.scenario.source), ("target", est.scenario.target)):
         parts = []
         for cfg in cfgs:

@@ -37,7 +37,7 @@ from ..data.requests import (
 )
 from ..data.schema import DataError
 from ..estimator import Estimator
-from ..evaluation.calibration import calibration_line
+from ..evaluation.calibration import calibration_line, coverage_line
 from ..evaluation.point import metric_key, outside_ranges, range_warnings
 from ..files.atomic import write_json
 from ..methods import fit_label
@@ -305,6 +305,10 @@ def run(req: FitRequest, say=print) -> FitResult:
             )
             if model.meta.get("calibration"):
                 say(f"{model.label}: {calibration_line(model.meta['calibration'])}")
+            if model.has_posterior:
+                gap = gaps[model.label]
+                for line in coverage_line(model.label, model.meta, model.coverage(), gap and gap["accuracy"]):
+                    (warn if line.startswith("warning: ") else say)(line.removeprefix("warning: "))
         notes = metric_notes(results, dataset, scenario)
         config = {
             "version": __version__,

@@ -1,0 +1,73 @@
+"""Conformal intervals: the split-conformal quantile, its blocks, and the online scale of a stream."""
+
+import math
+
+import numpy as np
+import pytest
+
+from dsvb_pyro.data.schema import DataError
+from dsvb_pyro.evaluation.calibration import auto_block_s
+from dsvb_pyro.evaluation.conformal import OnlineScale, blocks_of, conformal_quantile
+from dsvb_pyro.evaluation.scores import interval_score
+
+
+def test_the_quantile_is_the_ceil_n_plus_1_level_th_smallest_score():
+    scores = np.arange(1.0, 21.0)  # 20 scores
+    assert conformal_quantile(scores, 0.9) == 19.0  # ceil(21 * 0.9) = 19
+    assert conformal_quantile(scores, 0.5) == 11.0  # ceil(21 * 0.5) = 11
+    # counted in 10 blocks, the rank is that of 10 draws: ceil(11 * 0.9) / 10 = 1.0, the largest score
+    assert conformal_quantile(scores, 0.9, n=10) == 20.0
+    with pytest.raises(DataError, match="too few"):
+        conformal_quantile(scores, 0.9, n=8)  # ceil(9 * 0.9) = 9 > 8: the interval would be infinite
+
+
+def test_the_quantile_of_normal_errors_is_the_normal_quantile():
+    scores = np.abs(np.random.default_rng(0).standard_normal(200_000))
+    assert conformal_quantile(scores, 0.9) == pytest.approx(1.6449, abs=0.01)
+    assert conformal_quantile(scores, 0.5) == pytest.approx(0.6745, abs=0.01)
+
+
+def test_a_new_exchangeable_score_falls_inside_with_the_promised_probability():
+    # with n = 19 scores the 0.9 quantile is the 18th smallest: a new draw falls below it with probability 18/20
+    rng = np.random.default_rng(1)
+    draws = rng.exponential(size=(40_000, 20))
+    q = np.array([conformal_quantile(d[:19], 0.9) for d in draws])
+    assert np.mean(draws[:, 19] <= q) == pytest.approx(0.9, abs=0.005)
+
+
+def test_blocks_cut_each_labelled_run_and_never_span_two():
+    t = np.arange(0, 10.0, 0.1)
+    keep = (t < 2.45) | ((t > 5.0) & (t < 5.95))
+    b = blocks_of(t, keep, 1.0)
+    assert (b[~keep] == -1).all()
+    assert sorted(set(b[keep])) == [0, 1, 2, 3]  # [0, 1), [1, 2), [2, 2.4], then the second run's one block
+    assert set(b[(t > 5.0) & (t < 5.95)]) == {3}
+    # few held-out seconds: shorter blocks, so that a 0.9 interval has the 9 blocks its rank needs
+    assert auto_block_s({"a": [(0.0, 30.0)]}) == 1.0
+    assert auto_block_s({"a": [(0.0, 2.0)], "b": [(1.0, 3.0)]}) == pytest.approx(0.4)
+
+
+def test_the_online_scale_reaches_the_target_coverage_under_a_known_miscalibration():
+    # the model says std 1; its errors have std 3: at scale 1 its 90 % intervals cover 41 %
+    rng = np.random.default_rng(2)
+    online = OnlineScale({"tip": [0, 1]}, level=0.9, gamma=0.05)
+    misses = []
+    for _ in range(3000):
+        truth = 3.0 * rng.standard_normal(2)
+        k = online.factor(2)
+        misses.append(np.abs(truth) > online.z * k)
+        online.update(np.zeros(2), np.ones(2), truth)
+    assert online.factor(2)[0] == pytest.approx(3.0, rel=0.25)
+    assert np.mean(misses[-1500:]) == pytest.approx(0.1, abs=0.02)
+    # a row without a label leaves the scale where it was
+    before = online.log_scale["tip"]
+    online.update(np.zeros(2), np.ones(2), np.full(2, np.nan))
+    assert online.log_scale["tip"] == before
+
+
+def test_the_interval_score_is_the_width_plus_the_penalty_outside():
+    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([1.0, 1.0, 1.0])
+    x = np.array([0.5, 1.5, -2.0])
+    s = interval_score(lo, hi, x, 0.9)
+    assert s == pytest.approx([1.0, 1.0 + 20 * 0.5, 1.0 + 20 * 2.0])
+    assert math.isclose(interval_score(0.0, 2.0, 1.0, 0.5), 2.0)
