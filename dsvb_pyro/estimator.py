@@ -36,8 +36,8 @@ from .data.labelling import with_target_labels
 from .data.scaling import Scalers, scaler_from_dict
 from .data.scenarios import Scenario
 from .data.schema import DataError, RobotDataset, provenance
-from .evaluation.calibration import held_out_conformal
 from .evaluation.domain_gap import domain_gap as measure_domain_gap
+from .evaluation.intervals import held_out_conformal
 from .evaluation.point import evaluate, predict_series, predict_windows
 from .evaluation.predictive import series_posterior
 from .evaluation.scores import normal_quantile
@@ -283,12 +283,12 @@ class Estimator:
         block_s : float, optional
             Length in seconds of the blocks the held-out stretches are cut into: the conformal rank counts
             blocks, not samples, since neighbouring samples share their errors. Default: 1 s, shorter where
-            fewer than 10 s are held out (``evaluation.calibration.auto_block_s``).
+            fewer than 10 s are held out (``evaluation.intervals.auto_block_s``).
 
         Returns
         -------
         dict
-            ``evaluation.calibration.held_out_conformal``'s result, also kept in ``meta["calibration"]``:
+            ``evaluation.intervals.held_out_conformal``'s result, also kept in ``meta["calibration"]``:
             per group the quantile of |x - mean| / std at each kept level and the std factor q / z. `predict`'s
             table, `coverage`, `StateEstimator` and the exported step use it from then on.
         """

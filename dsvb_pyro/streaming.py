@@ -13,6 +13,16 @@ x_n = mu_n + sigma_n eps_n and feeds it back, as ``DSVB.posterior_samples``),
 and reports their mean and std: the uncertainty then includes the spread of
 the paths, not only the last step's encoder std.
 
+A row may carry a label (``step(y_n, observed)``, ``stream --labels``). Three things follow:
+
+* the observed states take the place of the filter's x_n in its memory (as a labelled x_n would be);
+* the label's difference from the network's estimate is added to the estimates after it, halving every
+  `offset_half_life` rows: a model's errors persist over many rows (a sensor offset, a payload), so the
+  estimates after a label start from it, and drift back to the network's own as the label ages;
+* the interval scale of each state group it touches moves by the online update of
+  ``evaluation.conformal.OnlineScale`` (adaptive conformal inference), scored against the estimate
+  made before the label was seen.
+
     est = StateEstimator("runs/tip_to_surface-fast-seed0/dsvb-gru")
     for y_n in stream:            # y_n: [n_y] raw measurements
         mean, std = est.step(y_n)  # [n_x] each, physical units
@@ -26,6 +36,7 @@ import numpy as np
 import torch
 
 from .data.schema import DataError
+from .evaluation.conformal import OnlineScale
 
 
 class StateEstimator:
@@ -45,6 +56,12 @@ class StateEstimator:
         (``Estimator.calibrate``, ``fit --set calibration_s=C``), where it has one.
     model : Estimator, optional
         A fitted estimator instead of a checkpoint.
+    online_gamma : float
+        Step of the online interval scale per revealed label (``evaluation.conformal.OnlineScale``).
+    offset_half_life : float
+        Rows over which a label's correction of the estimates halves (None: no carried correction).
+    level : float
+        The coverage the online update aims the intervals at.
 
     Examples
     --------
@@ -60,6 +77,9 @@ class StateEstimator:
         recalibration: dict | None = None,
         *,
         model=None,
+        online_gamma: float = 0.05,
+        level: float = 0.9,
+        offset_half_life: float | None = 50.0,
     ):
         from .estimator import Estimator
         from .evaluation.model_folders import find_model
@@ -80,6 +100,7 @@ class StateEstimator:
             particles,
             seed,
             recalibration,
+            (online_gamma, level, offset_half_life),
         )
         self.loaded = loaded
 
@@ -93,14 +114,38 @@ class StateEstimator:
         state_names=None,
         measurement_names=None,
         state_groups=None,
+        online_gamma: float = 0.05,
+        level: float = 0.9,
+        offset_half_life: float | None = 50.0,
     ):
         """Make an estimator around a VRNN and its (y, x) scalers, without a checkpoint (tests, benchmarks)."""
         self = cls.__new__(cls)
-        self._setup(vrnn, scalers, state_names, measurement_names, state_groups, particles, seed, None)
+        self._setup(
+            vrnn,
+            scalers,
+            state_names,
+            measurement_names,
+            state_groups,
+            particles,
+            seed,
+            None,
+            (online_gamma, level, offset_half_life),
+        )
         self.loaded = None
         return self
 
-    def _setup(self, vrnn, scalers, state_names, measurement_names, state_groups, particles, seed, recalibration):
+    def _setup(
+        self,
+        vrnn,
+        scalers,
+        state_names,
+        measurement_names,
+        state_groups,
+        particles,
+        seed,
+        recalibration,
+        labels,
+    ):
         if particles is not None and int(particles) < 1:
             raise DataError(f"particles must be None or >= 1, got {particles}")
         self.vrnn = vrnn.eval()
@@ -121,6 +166,12 @@ class StateEstimator:
                 if g not in groups:
                     raise DataError(f"recalibration names state group {g!r}; groups are {list(groups)}")
                 self._std_factor[list(groups[g])] = float(k)
+        self._groups = dict(state_groups or {"states": tuple(range(self.n_x))})
+        gamma, level, half_life = labels
+        if half_life is not None and not (np.isfinite(half_life) and half_life > 0):
+            raise DataError(f"offset_half_life must be None or a positive number of rows, got {half_life}")
+        self._online_args = (float(gamma), float(level))
+        self._offset_decay = 0.0 if half_life is None else 0.5 ** (1.0 / float(half_life))
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -134,10 +185,19 @@ class StateEstimator:
             self._ey_prev = self.vrnn.phi_y(like.new_zeros(rows, self.n_y))
         self._generator = torch.Generator().manual_seed(self.seed)
         self.n_steps = 0
+        gamma, level = self._online_args
+        self.online = OnlineScale(self._groups, level=level, gamma=gamma)
+        self.offset = np.zeros(self.n_x)  # physical units: the last labels' correction, as it has decayed
 
     # ------------------------------------------------------------------ one step
-    def step_scaled(self, y_scaled: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """One filter step on a scaled measurement [n_y]: (mean, std) of x_n, scaled units, [n_x] tensors."""
+    def step_scaled(
+        self, y_scaled: torch.Tensor, x_observed: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """One filter step on a scaled measurement [n_y]: (mean, std) of x_n, scaled units, [n_x] tensors.
+
+        `x_observed` [n_x] (scaled, NaN where not observed): those states replace x_n in the memory that the
+        next step reads. The returned mean and std are the estimate before the observation.
+        """
         v = self.vrnn
         rows = self.particles or 1
         with torch.inference_mode():
@@ -153,24 +213,50 @@ class StateEstimator:
             else:
                 mean = x.mean(0)
                 std = x.std(0, unbiased=False) if rows > 1 else scale[0]
+            if x_observed is not None:
+                seen = torch.isfinite(x_observed)
+                x = torch.where(seen, torch.nan_to_num(x_observed).to(x.dtype), x)
             self._ex_prev, self._ey_prev = v.phi_x(x), ey
         self.n_steps += 1
         return mean, std
 
-    def step(self, y_n) -> tuple[np.ndarray, np.ndarray]:
-        """One raw measurement [n_y] in; state mean and std [n_x] out, physical units."""
+    def step(self, y_n, observed=None) -> tuple[np.ndarray, np.ndarray]:
+        """One raw measurement [n_y] in; state mean and std [n_x] out, physical units.
+
+        `observed` [n_x], physical units, NaN where not known: a label of this row. Its states come out as
+        the label with std 0, feed the filter's memory in place of its estimate, and move the interval scale
+        of their groups (``online``).
+        """
         y = np.asarray(y_n, dtype=np.float64).reshape(-1)
         if y.shape[0] != self.n_y:
             raise DataError(f"step expects {self.n_y} measurements {self.measurement_names}; got shape {np.shape(y_n)}")
         if not np.all(np.isfinite(y)):
             raise DataError(f"step: measurement {y.tolist()} contains NaN or inf")
         ys = self.y_scaler.transform(y[None])[0]
-        mean, std = self.step_scaled(torch.from_numpy(ys.astype(np.float32)))
-        mean = (mean.numpy().astype(np.float64) - self._x_min) / self._x_div
+        obs_scaled = None
+        if observed is not None:
+            observed = np.asarray(observed, dtype=np.float64).reshape(-1)
+            if observed.shape[0] != self.n_x:
+                raise DataError(f"step: a label has {self.n_x} states {self.state_names}; got shape {observed.shape}")
+            if np.isinf(observed).any():
+                raise DataError(f"step: label {observed.tolist()} contains inf")
+            obs_scaled = torch.from_numpy((observed * self._x_div + self._x_min).astype(np.float32))
+        mean, std = self.step_scaled(torch.from_numpy(ys.astype(np.float32)), obs_scaled)
+        raw = (mean.numpy().astype(np.float64) - self._x_min) / self._x_div
         std = std.numpy().astype(np.float64) / self._x_div * self._std_factor
-        return mean, std
+        self.offset *= self._offset_decay
+        mean = raw + self.offset
+        if observed is not None:
+            self.online.update(mean, std, observed)  # the estimate before it knew the label (its own scale applied)
+            seen = np.isfinite(observed)
+            if self._offset_decay:
+                self.offset = np.where(seen, observed - raw, self.offset)
+            mean, std = np.where(seen, observed, mean), np.where(seen, 0.0, std)
+        return mean, std * self.online.factor(self.n_x)
 
     def run(self, y_seq) -> tuple[np.ndarray, np.ndarray]:
         """`step` over a raw sequence [T, n_y] (continuing from the current memory): means, stds [T, n_x]."""
         out = [self.step(y) for y in np.asarray(y_seq)]
+        if not out:
+            return np.zeros((0, self.n_x)), np.zeros((0, self.n_x))
         return np.stack([m for m, _ in out]), np.stack([s for _, s in out])

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from dsvb_pyro.data.schema import DataError
-from dsvb_pyro.evaluation.calibration import auto_block_s
 from dsvb_pyro.evaluation.conformal import OnlineScale, blocks_of, conformal_quantile
+from dsvb_pyro.evaluation.intervals import auto_block_s
 from dsvb_pyro.evaluation.scores import interval_score
 
 

@@ -65,13 +65,14 @@ class Row:
     needles: tuple = ()
     may_write: tuple = ()  # paths (relative to tmp) the case may create or change
     theme: str = ""
+    check: object = None  # (stdout, stderr) -> None, asserting what an exit-0 case must still say or write
 
 
 ROWS: list[Row] = []
 
 
-def row(theme, id, act, expect, *needles, may_write=()):
-    ROWS.append(Row(id, act, expect, needles, may_write, theme))
+def row(theme, id, act, expect, *needles, may_write=(), check=None):
+    ROWS.append(Row(id, act, expect, needles, may_write, theme, check))
 
 
 def cli(main, argv_of):
@@ -1582,6 +1583,65 @@ row("stream", "--input that does not exist", streamed("", "--input", "/no/rows.c
 row("stream", "empty input", streamed(""), 0)
 
 
+def out_lines(n, *err_has):
+    """An exit-0 stream case writes `n` estimate lines and says each of `err_has` on stderr."""
+
+    def check(out, err):
+        assert len(out.splitlines()) == n, out
+        for text in err_has:
+            assert text in err, err
+
+    return check
+
+
+def stream_closed_stdout(c, t, capsys):
+    r = subprocess.run(
+        ["sh", "-c", f'"{sys.executable}" -m dsvb_pyro.stream --model "{c["run"] / "dsvb+-gru"}" >&-'],
+        input="0.1,0.2\n",
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=t,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+    return r.returncode, "", r.stderr
+
+
+row(
+    "stream",
+    "a comment and a blank line before a reordered header",
+    streamed("# log of run 3\n\nm,u\n0.2,0.1\n"),
+    0,
+    check=out_lines(1),
+)
+row(
+    "stream",
+    "a row with one value more than the reordered header",
+    streamed("m,u\n0.2,0.1,9\n0.2,0.1\n"),
+    0,
+    check=out_lines(1, "row 2: 3 fields, expected 2"),
+)
+row(
+    "stream",
+    "a header with more names than a row has values",
+    streamed("t,u,m\n0.2,0.1\n"),
+    0,
+    check=out_lines(0, "row 2: 2 fields, expected 3"),
+)
+row("stream", "a value written 2_5", streamed("0.2,0.1\n2_5,0.1\n"), 0, check=out_lines(1, "not a number: '2_5'"))
+row("stream", "--particles 1000000000", streamed("0.1,0.2\n", "--particles", "1000000000"), 2, "must be in [1, 10000]")
+row("stream", "a closed standard output", stream_closed_stdout, 3, "standard output is closed")
+row("stream", "--labels without a header", streamed("0.1,0.2\n", "--labels"), 3, "--labels needs a header")
+row("stream", "a header naming a column twice", streamed("u,m,u\n0.1,0.2,0.3\n"), 3, "column 'u' is named twice")
+row(
+    "stream",
+    "--labels with a header naming no state",
+    streamed("u,m\n0.1,0.2\n", "--labels"),
+    3,
+    "names none of the model's states",
+)
+
+
 # ---------------------------------------------------------------------------- adapt
 def adapting(*extra, data=lambda c, t: c["root"] / "ok.csv"):
     return cli(
@@ -1884,6 +1944,8 @@ def test_a_hostile_input_gets_its_answer_and_loses_nothing(case, files, tmp_path
         assert len(lines) == 1, err
         for n in case.needles:
             assert n in lines[0], (case.id, n, lines[0])
+    if case.check is not None:
+        case.check(out, err)
     after = _snapshot(tmp_path)
     lost = [
         p

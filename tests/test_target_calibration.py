@@ -14,7 +14,7 @@ from dsvb_pyro.data.scenarios import custom_scenario
 from dsvb_pyro.data.schema import DataError
 from dsvb_pyro.data.toy_arm import FREE, LOADED, columns_toml, toy_arm_frame
 from dsvb_pyro.estimator import Estimator, Prediction
-from dsvb_pyro.evaluation.calibration import CONFORMAL, held_out_conformal
+from dsvb_pyro.evaluation.intervals import CONFORMAL, held_out_conformal
 
 
 @pytest.fixture(scope="module")

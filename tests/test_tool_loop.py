@@ -524,7 +524,10 @@ def test_adapt_continues_a_run_on_a_new_configuration_into_a_new_folder(tmp_path
     est = Estimator.load(new)
     assert est.scenario.target == ("osc_free_30",)
     # the last 2 of the 5 labelled seconds calibrate the std, and the adaptation never saw their labels
-    assert "intervals set by blocked split conformal" in out and est.meta["calibration"]["held_out"]["osc_free_30"][0][0] >= 2.9
+    assert (
+        "intervals set by blocked split conformal" in out
+        and est.meta["calibration"]["held_out"]["osc_free_30"][0][0] >= 2.9
+    )
     assert est.meta["adapted"]["target_labels"]["segments"]["osc_free_30"][0][1] < 3.0
     assert (run / "dsvb+-gru" / "model.pt").is_file()  # the saved run is left as it was
 

@@ -129,7 +129,7 @@ class OnlineScale:
         self.misses = {g: 0 for g in self.groups}
 
     def factor(self, n_x: int) -> np.ndarray:
-        """[n_x] the multiplier of each state's std, as the labels so far have set it."""
+        """[n_x] the multiplier of each state's std, as the revealed labels have set it."""
         k = np.ones(n_x)
         for g, idx in self.groups.items():
             k[idx] = math.exp(self.log_scale[g])

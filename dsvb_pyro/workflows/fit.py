@@ -37,7 +37,7 @@ from ..data.requests import (
 )
 from ..data.schema import DataError
 from ..estimator import Estimator
-from ..evaluation.calibration import calibration_line, coverage_line
+from ..evaluation.intervals import calibration_line, coverage_line
 from ..evaluation.point import metric_key, outside_ranges, range_warnings
 from ..files.atomic import write_json
 from ..methods import fit_label

@@ -10,7 +10,7 @@ from ..data.columns import ColumnMapping
 from ..data.io import data_file, load_dataset
 from ..data.schema import DataError
 from ..estimator import Estimator
-from ..evaluation.calibration import interval_method
+from ..evaluation.intervals import interval_method
 from ..evaluation.model_folders import find_model
 from ..evaluation.states import scores_against_labels, states_frame
 from ..files.atomic import atomic_write
@@ -30,7 +30,7 @@ class PredictResult:
     units: dict
     scores: dict
     levels: tuple
-    intervals: str = ""  # what set the intervals (evaluation.calibration.interval_method)
+    intervals: str = ""  # what set the intervals (evaluation.intervals.interval_method)
 
 
 def read_recording(path: Path, est: Estimator, columns: Path | None, nan: str, trust_pickle=None):

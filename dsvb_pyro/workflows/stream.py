@@ -1,9 +1,20 @@
 """What `stream` does: measurement rows in, one line of state means and stds out per row, flushed as it goes.
 
-Rows are comma- or whitespace-separated numbers in the model's measurement order; a first line that is
-not numeric is a header, whose names then give the order. A bad row (text, the wrong number of
-values, NaN or inf, a line longer than ``MAX_LINE`` bytes) gets one line on stderr naming its row number,
-and the stream goes on: the filter's memory carries over it, as over a sample the robot never sent.
+The input grammar:
+
+* comment lines (``#``) and blank lines are skipped;
+* the first other line is a header when it is not all numbers: its names give the columns' order (the
+  model's measurements, in any order, and any others, which are read past); with ``--labels`` the
+  columns named after the model's states carry state labels;
+* fields are separated by commas, or by white space where a line has no comma;
+* a value is a plain decimal number (``-1.5``, ``2e-3``; not ``2_5`` or ``0x10``); a label may be empty or
+  ``nan`` where the row has no label;
+* a row has as many fields as the header (or, without one, as the model has measurements).
+
+A bad row (text, the wrong number of fields, NaN or inf in a measurement, a line longer than
+``MAX_LINE`` bytes) gets one line on stderr naming its row number, and the stream goes on: the filter's
+memory carries over it, as over a sample the robot never sent. A reader that leaves (``| head``) ends
+the stream quietly; an output that cannot be written is exit 3.
 """
 
 from __future__ import annotations
@@ -22,13 +33,13 @@ from ..evaluation.model_folders import find_model
 from ..streaming import StateEstimator
 
 MAX_LINE = 1 << 20  # bytes: a longer line is refused, never read whole into memory
-_SPLIT = re.compile(r"[,\s]+")
 
 
 @dataclass
 class StreamStats:
     rows: int = 0
     bad: int = 0
+    labelled: int = 0  # rows that carried a label
 
 
 def _lines(stream):
@@ -47,12 +58,17 @@ def _lines(stream):
         yield n, chunk.decode("utf-8", errors="replace").strip()
 
 
-def _numbers(text: str):
-    parts = [p for p in _SPLIT.split(text) if p]
-    try:
-        return [float(p) for p in parts], parts
-    except ValueError:
-        return None, parts
+_NUMBER = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
+MAX_PARTICLES = 10_000  # sampled paths: each holds the filter's memory, so memory grows with them
+
+
+def _fields(text: str) -> list[str]:
+    """The fields of a line: comma-separated (each stripped, empty ones kept) or, without a comma, by spaces."""
+    return [f.strip() for f in text.split(",")] if "," in text else text.split()
+
+
+def _is_number(field: str) -> bool:
+    return _NUMBER.fullmatch(field) is not None
 
 
 @dataclass
@@ -64,56 +80,116 @@ class StreamRequest:
     format: str = "csv"  # or jsonl
     header: bool = False
     particles: int | None = None
+    labels: bool = False  # read state labels from the header's state columns
 
 
-def run(req: StreamRequest, stdin=None, stdout=None, stderr=None) -> StreamStats:
-    stdin = stdin if stdin is not None else (open(req.input, "rb") if req.input else sys.stdin.buffer)
+@dataclass
+class _Layout:
+    """Where a row's values go: the measurements' fields, the labels' fields, the width a row must have."""
+
+    measurements: list
+    labels: dict  # state index -> field
+    width: int
+    named: bool  # from a header
+
+
+def _layout_from_header(parts, est, labels: bool, stderr) -> _Layout:
+    names, states = list(est.measurement_names), list(est.state_names)
+    seen = [p for i, p in enumerate(parts) if p in parts[:i]]
+    if seen:
+        raise DataError(f"header {', '.join(parts)}: column {seen[0]!r} is named twice")
+    missing = [n for n in names if n not in parts]
+    if missing:
+        raise DataError(
+            f"header {', '.join(parts)}: no column {', '.join(missing)} of the model's measurements "
+            f"({', '.join(names)})"
+        )
+    state_cols = {states.index(p): i for i, p in enumerate(parts) if p in states}
+    if state_cols and not labels:
+        print(
+            f"stream: header columns {', '.join(states[j] for j in state_cols)} are the model's states; they are "
+            "read past (give --labels to correct the estimates with them)",
+            file=stderr,
+            flush=True,
+        )
+    if labels and not state_cols:
+        raise DataError(
+            f"--labels: the header ({', '.join(parts)}) names none of the model's states ({', '.join(states)})"
+        )
+    return _Layout([parts.index(n) for n in names], state_cols if labels else {}, len(parts), True)
+
+
+def run(req: StreamRequest, stdin=None, stdout=None, stderr=None, estimator=None) -> StreamStats:
+    """Estimate the states of every row of `req.input` (or stdin) and write one line per row to stdout.
+
+    `estimator`: a :class:`StateEstimator` to use instead of loading `req.model` (tests, notebooks)."""
+    if req.particles is not None and not 1 <= req.particles <= MAX_PARTICLES:
+        raise DataError(f"--particles must be in [1, {MAX_PARTICLES}], got {req.particles}")
     stdout = stdout or sys.stdout
+    if stdout is None:  # started with its standard output closed: nothing it estimates could reach anyone
+        raise DataError("standard output is closed: nothing could be written; redirect it to a file or a pipe")
     stderr = stderr or sys.stderr
-    est = StateEstimator(find_model(req.model), particles=req.particles)
+    est = estimator or StateEstimator(find_model(req.model), particles=req.particles)
+    stdin = stdin if stdin is not None else (open(req.input, "rb") if req.input else sys.stdin.buffer)
     names = list(est.measurement_names)
-    order = list(range(len(names)))
+    layout = _Layout(list(range(len(names))), {}, len(names), False)
     out_names = [f"{s}_{k}" for s in est.state_names for k in ("mean", "std")]
     if req.header and req.format == "csv":
         print(",".join(out_names), file=stdout, flush=True)
     stats = StreamStats()
+    first = True  # no header or row read yet
+
+    def bad(row, why):
+        stats.bad += 1
+        print(f"row {row}: {why}, skipped", file=stderr, flush=True)
+
     try:
         for row, text in _lines(stdin):
             if text is None:
-                stats.bad += 1
-                print(f"row {row}: longer than {MAX_LINE} bytes, skipped", file=stderr, flush=True)
+                bad(row, f"longer than {MAX_LINE} bytes")
                 continue
             if not text or text.startswith("#"):
                 continue
-            values, parts = _numbers(text)
-            if values is None:
-                if stats.rows == 0 and stats.bad == 0 and row == 1:  # a header: its names give the order
-                    missing = [n for n in names if n not in parts]
-                    if missing:
-                        raise DataError(
-                            f"header {', '.join(parts)}: no column {', '.join(missing)} of the model's "
-                            f"measurements ({', '.join(names)})"
-                        )
-                    order = [parts.index(n) for n in names]
-                    continue
-                stats.bad += 1
-                print(f"row {row}: not numbers ({text[:60]!r}), skipped", file=stderr, flush=True)
+            parts = _fields(text)
+            if first and not all(_is_number(p) for p in parts):
+                layout, first = _layout_from_header(parts, est, req.labels, stderr), False
                 continue
-            if len(values) < len(order) or (order == list(range(len(names))) and len(values) != len(names)):
-                stats.bad += 1
-                print(
-                    f"row {row}: {len(values)} values, expected {len(names)} ({', '.join(names)}), skipped",
-                    file=stderr,
-                    flush=True,
+            if first and req.labels:
+                raise DataError(
+                    "--labels needs a header line naming the columns (the model's measurements and the states "
+                    "a row may label)"
                 )
+            first = False
+            if len(parts) != layout.width:
+                what = "the header's" if layout.named else "the model's measurements"
+                bad(row, f"{len(parts)} fields, expected {layout.width} ({what}: {', '.join(names)})")
                 continue
-            y = np.asarray([values[i] for i in order])
+            label_fields = set(layout.labels.values())
+            wrong = [
+                p
+                for i, p in enumerate(parts)
+                if i in layout.measurements and not _is_number(p) or i in label_fields and p and not _is_number(p)
+            ]
+            if wrong:
+                bad(row, f"not a number: {wrong[0][:40]!r}")
+                continue
+            y = np.asarray([float(parts[i]) for i in layout.measurements])
             if not np.all(np.isfinite(y)):
-                stats.bad += 1
-                print(f"row {row}: NaN or inf ({text[:60]!r}), skipped", file=stderr, flush=True)
+                bad(row, f"NaN or inf in a measurement ({text[:60]!r})")
                 continue
-            mean, std = est.step(y)
+            observed = None
+            if layout.labels:
+                observed = np.full(est.n_x, np.nan)
+                for j, i in layout.labels.items():
+                    observed[j] = float(parts[i]) if parts[i] else np.nan
+                if np.isinf(observed).any():
+                    bad(row, f"inf in a label ({text[:60]!r})")
+                    continue
+                if np.isnan(observed).all():
+                    observed = None
+            mean, std = est.step(y, observed)
             stats.rows += 1
+            stats.labelled += observed is not None
             if req.format == "csv":
                 line = ",".join(f"{v:.6g}" for pair in zip(mean, std) for v in pair)
             else:
