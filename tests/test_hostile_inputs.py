@@ -462,6 +462,71 @@ row(
 )
 
 
+# the lock comes before every check: the holder is named, not whatever the check would have found
+def busy_fit(*extra, prepare=None):
+    def argv(c, t):
+        if prepare:
+            prepare(c, t)
+        return [*SMOKE, *c["base"], "--method", "gru", "--epochs", "1", "--out", t / "busy", *extra]
+
+    return locked(cli(fit.main, argv), lambda c, t: t / "busy")
+
+
+row(
+    "one writer",
+    "a fit into a busy folder, with data that would not load",
+    busy_fit("--data", "/no/such/table.csv"),
+    3,
+    "busy",
+    "is being written by process",
+)
+row(
+    "one writer",
+    "fit --resume into a busy folder that holds no checkpoint yet",
+    busy_fit("--resume"),
+    3,
+    "is being written by process",
+)
+row(
+    "one writer",
+    "a fit into a busy folder that already holds a run",
+    busy_fit(prepare=lambda c, t: shutil.copytree(c["run"], t / "busy", dirs_exist_ok=True)),
+    3,
+    "is being written by process",
+    may_write=("busy",),
+)
+row(
+    "one writer",
+    "an adapt into a busy folder",
+    locked(
+        cli(
+            adapt.main,
+            lambda c, t: [
+                "--model",
+                c["run"] / "dsvb+-gru",
+                "--data",
+                t / "none.csv",
+                "--out",
+                t / "new",
+                "--no-progress",
+            ],
+        ),
+        lambda c, t: t / "new",
+    ),
+    3,
+    "is being written by process",
+)
+row(
+    "one writer",
+    "a simulate into a busy folder that holds a file of the user's",
+    locked(
+        cli(simulate.main, lambda c, t: ["--out", write(t / "sim" / "mine.txt", "notes").parent, "--train-len", "200"]),
+        lambda c, t: t / "sim",
+    ),
+    3,
+    "is being written by process",
+)
+
 # ---------------------------------------------------------------------------- values a robot cannot produce
 row(
     "absurd values",

@@ -73,6 +73,19 @@ def holds_run(folder: Path) -> list[Path]:
     return [f for f in package_files(folder) if f.name in RUN_FILES]
 
 
+def lock_run(out: Path) -> WriterLock:
+    """Take the writer's lock of the run folder `out` before the command checks it or reads its data.
+
+    Held until the command's last file is written (pass it to :class:`Writing`), so that a second writer
+    into `out` is refused at once, naming the first, and never finds the folder as the first left it
+    between its check and its writing. Use it as a context manager.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise RefusedError(f"--out {out}: is a file, not a folder; give a folder for the run")
+    return WriterLock(out, folder=True).acquire()
+
+
 def check(out: Path, will_write: list[str], resume: bool, overwrite: bool, checkpoints: list[str] = ()) -> None:
     """Refuse, before anything is read or written, what `fit` (or `adapt`) may not do with the folder `out`.
 
@@ -117,18 +130,23 @@ class Writing:
             w.record("config.json", "metrics.json")
     """
 
-    def __init__(self, out: Path, overwrite: bool = False, known: tuple[str, ...] | None = None):
+    def __init__(
+        self, out: Path, overwrite: bool = False, known: tuple[str, ...] | None = None, lock: WriterLock | None = None
+    ):
         self.out = Path(out)
         self.overwrite = overwrite
         self.known = known
-        self.lock = WriterLock(self.out, folder=True)
+        # a lock the command took before its checks (`lock_run`) is the caller's to release
+        self._own_lock = lock is None
+        self.lock = lock or WriterLock(self.out, folder=True)
         self.aside = self.out / ASIDE
         self._moved: list[str] = []
         self._committed = False
 
     def __enter__(self) -> Writing:
         self.out.mkdir(parents=True, exist_ok=True)
-        self.lock.acquire()
+        if self._own_lock:
+            self.lock.acquire()
         try:
             if self.aside.exists():  # a run that died while replacing another left it: the old run is still there
                 self._restore_leftover()
@@ -136,7 +154,8 @@ class Writing:
                 self._set_aside()
             self._files = set(self._manifest_names())
         except BaseException:
-            self.lock.release()
+            if self._own_lock:
+                self.lock.release()
             raise
         return self
 
@@ -147,7 +166,8 @@ class Writing:
             else:
                 self._restore()
         finally:
-            self.lock.release()
+            if self._own_lock:
+                self.lock.release()
 
     # ------------------------------------------------------------------ the manifest
     def _manifest_names(self) -> list[str]:

@@ -25,7 +25,7 @@ from ..evaluation.intervals import calibration_line
 from ..evaluation.model_folders import find_model, resolve_dataset
 from ..files.atomic import write_json
 from ..runs import fingerprint
-from ..runs.folder import MANIFEST, Writing, check
+from ..runs.folder import MANIFEST, Writing, check, lock_run
 from ..training.loop import planned_epochs
 from ..training.pipeline import label_target, prepare
 
@@ -116,109 +116,118 @@ def run(req: AdaptRequest, say=print) -> AdaptResult:
     will_write = ["config.json", "metrics.json", fingerprint.FILE, MANIFEST] + [
         f"{label}/{f}" for f in ("checkpoint.pt", "checkpoint_joint.pt", "model.pt", "metrics.json", "history.json")
     ]
-    check(
-        out,
-        will_write,
-        req.resume,
-        req.overwrite,
-        checkpoints=[f"{label}/checkpoint.pt", f"{label}/checkpoint_joint.pt"],
-    )
-    trust = True if req.trust_pickle else None
-    source, source_path = _source_data(est, model_dir, trust)
-    new = load_data_file(req.data, req.columns, trust)
-    targets = tuple(req.target or new.configurations)
-    unknown = [c for c in targets if c not in new.configurations]
-    if unknown:
-        raise DataError(f"--target {unknown[0]!r}: not a configuration of {req.data} ({', '.join(new.configurations)})")
-    dataset = _merge(source, est.scenario.source, new, targets)  # first: it names a clash of configurations
-    scenario = custom_scenario(est.scenario.source, targets, name=f"{est.scenario.name}-adapted")
-    t = est.preset.train
-    base = prepare(dataset, scenario, with_overrides(est.preset, train={"target_label_s": 0.0}), scalers=est.scalers)
-    prep = base
-    held_out = req.calibration_seconds or 0.0
-    if held_out and not (req.target_labels and held_out < req.target_labels):
-        raise DataError(
-            f"--calibration-seconds {held_out:g} needs --target-labels above it: the held-out seconds are a part of "
-            "the labelled ones"
+    with lock_run(out) as lock:  # before the checks: a second writer is refused before it reads data
+        check(
+            out,
+            will_write,
+            req.resume,
+            req.overwrite,
+            checkpoints=[f"{label}/checkpoint.pt", f"{label}/checkpoint_joint.pt"],
         )
-    if req.target_labels:
-        preset = with_overrides(
-            est.preset,
-            train={"target_label_s": req.target_labels, "label_select": req.label_select, "calibration_s": held_out},
-        )
-        if req.label_select in ACTIVE_LABEL_SELECTIONS:
-            prep = est.label_by_posterior(base, preset)  # the saved model's posterior chooses the seconds
-        else:
-            labelled = with_target_labels(
-                dataset, scenario, req.target_labels, req.label_select, t.label_segment_s, held_out_s=held_out
+        trust = True if req.trust_pickle else None
+        source, source_path = _source_data(est, model_dir, trust)
+        new = load_data_file(req.data, req.columns, trust)
+        targets = tuple(req.target or new.configurations)
+        unknown = [c for c in targets if c not in new.configurations]
+        if unknown:
+            raise DataError(
+                f"--target {unknown[0]!r}: not a configuration of {req.data} ({', '.join(new.configurations)})"
             )
-            prep = dataclasses.replace(label_target(base, labelled), preset=preset)
-    joint = req.epochs or max(1, round(JOINT_SHARE * planned_epochs(t, prep.windows.n_source)))
-    say(f"model: {model_dir} ({label}); source {'+'.join(scenario.source)} from {source_path}")
-    say(
-        f"target: {'+'.join(targets)} from {req.data}; {prep.windows.n_target} windows"
-        + (
-            f", {req.target_labels:g} s labelled per configuration ({req.label_select})"
-            if req.target_labels
-            else ", unlabelled"
+        dataset = _merge(source, est.scenario.source, new, targets)  # first: it names a clash of configurations
+        scenario = custom_scenario(est.scenario.source, targets, name=f"{est.scenario.name}-adapted")
+        t = est.preset.train
+        base = prepare(
+            dataset, scenario, with_overrides(est.preset, train={"target_label_s": 0.0}), scalers=est.scalers
         )
-    )
-    say(
-        f"adapting: {joint} joint epochs on source and target"
-        + (", then the target stage" if req.target_labels and est.has_posterior else "")
-    )
-    t0 = time.perf_counter()
-    with Writing(out, overwrite=req.overwrite) as folder:
-        fp = fingerprint.make(dataset, scenario, prep.preset, [label], est.rnn, est.seed)
-        fingerprint.write(out, fp)
-        folder.record(fingerprint.FILE)
-        mdir = out / label
-        est.adapt(
-            prep,
-            joint,
-            out_dir=mdir,
-            resume=req.resume,
-            progress=not req.no_progress,
-            log_dir=req.log_dir,
-            on_epoch=lambda r: (folder.record(*[p for p in mdir.iterdir() if p.is_file()]), folder.commit()),
+        prep = base
+        held_out = req.calibration_seconds or 0.0
+        if held_out and not (req.target_labels and held_out < req.target_labels):
+            raise DataError(
+                f"--calibration-seconds {held_out:g} needs --target-labels above it: the held-out seconds are a "
+                "part of the labelled ones"
+            )
+        if req.target_labels:
+            preset = with_overrides(
+                est.preset,
+                train={
+                    "target_label_s": req.target_labels,
+                    "label_select": req.label_select,
+                    "calibration_s": held_out,
+                },
+            )
+            if req.label_select in ACTIVE_LABEL_SELECTIONS:
+                prep = est.label_by_posterior(base, preset)  # the saved model's posterior chooses the seconds
+            else:
+                labelled = with_target_labels(
+                    dataset, scenario, req.target_labels, req.label_select, t.label_segment_s, held_out_s=held_out
+                )
+                prep = dataclasses.replace(label_target(base, labelled), preset=preset)
+        joint = req.epochs or max(1, round(JOINT_SHARE * planned_epochs(t, prep.windows.n_source)))
+        say(f"model: {model_dir} ({label}); source {'+'.join(scenario.source)} from {source_path}")
+        say(
+            f"target: {'+'.join(targets)} from {req.data}; {prep.windows.n_target} windows"
+            + (
+                f", {req.target_labels:g} s labelled per configuration ({req.label_select})"
+                if req.target_labels
+                else ", unlabelled"
+            )
         )
-        est.meta.update(
-            data=str(req.data),
-            source_data=source_path,
-            data_hash=fp["data_hash"],
-            adapted_from=str(model_dir),
-            columns=new.meta.get("column_mapping"),
+        say(
+            f"adapting: {joint} joint epochs on source and target"
+            + (", then the target stage" if req.target_labels and est.has_posterior else "")
         )
-        calibration = (prep.target_labels or {}).get("calibration")
-        if calibration and est.has_posterior:
-            say(calibration_line(est.calibrate(dataset, calibration)))
-        metrics = est.evaluate()
-        est.save(mdir)
-        write_json(mdir / "metrics.json", {**metrics, "cost": est.meta["cost"]})
-        write_json(
-            out / "config.json",
-            {
-                "version": __version__,
-                "adapted_from": str(model_dir),
-                "preset": to_dict(prep.preset),
-                "scenario": dataclasses.asdict(scenario),
-                "methods": [label],
-                "seed": est.seed,
-                "data": str(req.data),
-                "source_data": source_path,
-                "data_hash": fp["data_hash"],
-                "command": " ".join(["python -m dsvb_pyro.adapt", *sys.argv[1:]]),
-            },
+        t0 = time.perf_counter()
+        with Writing(out, overwrite=req.overwrite, lock=lock) as folder:
+            fp = fingerprint.make(dataset, scenario, prep.preset, [label], est.rnn, est.seed)
+            fingerprint.write(out, fp)
+            folder.record(fingerprint.FILE)
+            mdir = out / label
+            est.adapt(
+                prep,
+                joint,
+                out_dir=mdir,
+                resume=req.resume,
+                progress=not req.no_progress,
+                log_dir=req.log_dir,
+                on_epoch=lambda r: (folder.record(*[p for p in mdir.iterdir() if p.is_file()]), folder.commit()),
+            )
+            est.meta.update(
+                data=str(req.data),
+                source_data=source_path,
+                data_hash=fp["data_hash"],
+                adapted_from=str(model_dir),
+                columns=new.meta.get("column_mapping"),
+            )
+            calibration = (prep.target_labels or {}).get("calibration")
+            if calibration and est.has_posterior:
+                say(calibration_line(est.calibrate(dataset, calibration)))
+            metrics = est.evaluate()
+            est.save(mdir)
+            write_json(mdir / "metrics.json", {**metrics, "cost": est.meta["cost"]})
+            write_json(
+                out / "config.json",
+                {
+                    "version": __version__,
+                    "adapted_from": str(model_dir),
+                    "preset": to_dict(prep.preset),
+                    "scenario": dataclasses.asdict(scenario),
+                    "methods": [label],
+                    "seed": est.seed,
+                    "data": str(req.data),
+                    "source_data": source_path,
+                    "data_hash": fp["data_hash"],
+                    "command": " ".join(["python -m dsvb_pyro.adapt", *sys.argv[1:]]),
+                },
+            )
+            write_json(out / "metrics.json", {"results": {label: metrics}})
+            folder.record(*[p for p in mdir.iterdir() if p.is_file()], "config.json", "metrics.json")
+        return AdaptResult(
+            out,
+            label,
+            metrics,
+            source_path,
+            targets,
+            time.perf_counter() - t0,
+            est.meta["adapted"]["epochs"],
+            dataset.state_groups,
         )
-        write_json(out / "metrics.json", {"results": {label: metrics}})
-        folder.record(*[p for p in mdir.iterdir() if p.is_file()], "config.json", "metrics.json")
-    return AdaptResult(
-        out,
-        label,
-        metrics,
-        source_path,
-        targets,
-        time.perf_counter() - t0,
-        est.meta["adapted"]["epochs"],
-        dataset.state_groups,
-    )

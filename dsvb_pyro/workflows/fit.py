@@ -42,7 +42,7 @@ from ..evaluation.point import metric_key, outside_ranges, range_warnings
 from ..files.atomic import write_json
 from ..methods import fit_label
 from ..runs import fingerprint
-from ..runs.folder import MANIFEST, RefusedError, Writing, check
+from ..runs.folder import MANIFEST, RefusedError, Writing, check, lock_run
 from ..training.device import resolve_device, thread_plan
 from ..training.loop import planned_epochs, source_batches
 from ..training.pipeline import prepare
@@ -199,146 +199,158 @@ def run(req: FitRequest, say=print) -> FitResult:
     will_write = ["config.json", "metrics.json", fingerprint.FILE, MANIFEST] + [
         f"{lb}/{f}" for lb in labels for f in METHOD_FILES
     ]
-    check(out, will_write, req.resume, req.overwrite, checkpoints=[f"{lb}/checkpoint.pt" for lb in labels])
-    t0 = time.perf_counter()
-    progress = not req.no_progress
-    dataset, data_path = load_data(req.data, preset.data, progress=progress)
-    scenario.validate(dataset)
-    train_over.update(window_overrides(req.windows, dataset, scenario.configurations))
-    preset = with_overrides(preset, train=train_over, model=model_over)
-    for line in sampling_warnings(dataset, scenario.configurations):
-        warn(line)
-    prep = prepare(dataset, scenario, preset, warn=warn, drop_constant=req.data.drop_constant, max_abs=req.data.max_abs)
-    fp = fingerprint.make(prep.dataset, scenario, preset, labels, req.rnn, req.seed)
-    if req.resume:
-        trained = fingerprint.read(out)
-        if trained is None:
-            warn(f"{out} records no {fingerprint.FILE}: resuming on the checkpoints' own data check only")
-        else:
-            diffs = fingerprint.differences(trained, fp)
-            if diffs:
-                raise RefusedError(
-                    f"--resume: {out} was trained on other data or settings: {'; '.join(diffs)}; "
-                    "start without --resume in another --out"
-                )
-        for est, label in zip(estimators, labels):
-            check_resumable(prep, est.trainer, est.rnn, out / label)
-    dataset = prep.dataset  # without the columns --drop-constant dropped
-    with Writing(out, overwrite=req.overwrite) as folder:
-        fingerprint.write(out, fp)
-        folder.record(fingerprint.FILE)
-        scaling = describe_scaling(preset.train.scaling, scenario)
-        t = preset.train
-        try:
-            interval = dataset_interval(dataset, scenario.configurations)
-        except DataError:
-            interval = None
-        say(
-            f"data: {data_path} ({len(dataset.configurations)} configurations); scenario {scenario.name}: "
-            f"source {'+'.join(scenario.source)} -> target {'+'.join(scenario.target)}; preset {preset.name}; seed "
-            f"{req.seed}"
-        )
-        say(f"scaling: {scaling}")
-        say(f"device: {device}, {threads} torch thread{'s' if threads > 1 else ''}")
-        say(
-            f"training windows: {prep.windows.n_source} source, {prep.windows.n_target} target "
-            f"(length {_samples_and_seconds(t.seq_len, interval)}, stride {_samples_and_seconds(t.stride, interval)}; "
-            f"test windows stitched at stride {_samples_and_seconds(t.eval_stride, interval)})"
-        )
-        n_source = prep.windows.n_source
-        if planned_epochs(t, n_source) > t.epochs:
-            say(
-                f"budget: {planned_epochs(t, n_source)} epochs, not {t.epochs}: {n_source} source windows "
-                f"make {source_batches(t, n_source)} batches of {t.batch_size} per epoch, and the preset trains at "
-                "least "
-                f"{t.min_source_batches} (--epochs N for exactly N epochs)"
-            )
-        if t.target_label_s:
-            when = ""
-            if t.label_select in ACTIVE_LABEL_SELECTIONS:
-                when = (
-                    " (chosen after half the epochs)"
-                    if t.pretrain_labels
-                    else " (chosen after the zero-shot first stage of dsvb+-ft)"
-                )
-            held = (
-                f", the last {t.calibration_s:g} s of them held out from training to calibrate the intervals"
-                if t.calibration_s
-                else ""
-            )
-            say(
-                f"target labels: {t.target_label_s:g} s of each target configuration's Train split, "
-                f"{t.label_select}{when}{held}; the rest unlabelled"
-            )
-        ranges = outside_ranges(dataset, scenario, prep.scalers)
-        for line in range_warnings(ranges, clip=prep.scalers.x.clip):
+    with lock_run(out) as lock:  # before the checks: a second writer is refused before it reads data
+        check(out, will_write, req.resume, req.overwrite, checkpoints=[f"{lb}/checkpoint.pt" for lb in labels])
+        t0 = time.perf_counter()
+        progress = not req.no_progress
+        dataset, data_path = load_data(req.data, preset.data, progress=progress)
+        scenario.validate(dataset)
+        train_over.update(window_overrides(req.windows, dataset, scenario.configurations))
+        preset = with_overrides(preset, train=train_over, model=model_over)
+        for line in sampling_warnings(dataset, scenario.configurations):
             warn(line)
-        results, summary, gaps = {}, {}, {}
-        for model, label in zip(estimators, labels):
-            mdir = out / label
-            model.fit_prepared(
-                prep,
-                out_dir=mdir,
-                resume=req.resume,
-                progress=progress,
-                log_dir=req.log_dir,
-                on_epoch=lambda record, mdir=mdir: (folder.record(*_method_files(mdir)), folder.commit()),
-            )
-            # Where the data came from, so that `ppc`, `predict` and `adapt` find them again.
-            model.meta.update(
-                data=str(data_path),
-                columns=dataset.meta.get("column_mapping"),
-                data_hash=fp["data_hash"],
-                sampling_interval_s=interval,
-            )
-            metrics = model.evaluate()
-            gaps[model.label] = _domain_gap(model, warn)
-            model.save(mdir)
-            write_json(mdir / "metrics.json", {**metrics, "cost": model.meta["cost"], "domain_gap": gaps[model.label]})
-            folder.record(*_method_files(mdir))
-            results[model.label] = metrics
-            summary[model.label] = {"dir": str(mdir), **model.meta}
-            cost = model.meta["cost"]
-            say(
-                f"{model.label}: trained in {cost['train_s']:.0f} s "
-                f"({cost['steps']} steps, {model.meta['epochs_completed']} epochs)"
-            )
-            if model.meta.get("calibration"):
-                say(f"{model.label}: {calibration_line(model.meta['calibration'])}")
-            if model.has_posterior:
-                gap = gaps[model.label]
-                for line in coverage_line(model.label, model.meta, model.coverage(), gap and gap["accuracy"]):
-                    (warn if line.startswith("warning: ") else say)(line.removeprefix("warning: "))
-        notes = metric_notes(results, dataset, scenario)
-        config = {
-            "version": __version__,
-            "preset": to_dict(preset),
-            "scenario": dataclasses.asdict(scenario),
-            "seed": req.seed,
-            "methods": labels,
-            "rnn": req.rnn,
-            "data": str(data_path),
-            "data_hash": fp["data_hash"],
-            "data_meta": dataset.meta,
-            "command": " ".join(["python -m dsvb_pyro.fit", *sys.argv[1:]]),
-        }
-        write_json(out / "config.json", config)
-        write_json(
-            out / "metrics.json",
-            {"results": results, "runs": summary, "scaling": scaling, "outside_scaler_range": ranges, "notes": notes},
+        prep = prepare(
+            dataset, scenario, preset, warn=warn, drop_constant=req.data.drop_constant, max_abs=req.data.max_abs
         )
-        folder.record("config.json", "metrics.json")
-    return FitResult(
-        results,
-        summary,
-        dataset.state_groups,
-        scaling,
-        notes,
-        out,
-        time.perf_counter() - t0,
-        [s["dir"] + "/model.pt" for s in summary.values()],
-        gaps,
-    )
+        fp = fingerprint.make(prep.dataset, scenario, preset, labels, req.rnn, req.seed)
+        if req.resume:
+            trained = fingerprint.read(out)
+            if trained is None:
+                warn(f"{out} records no {fingerprint.FILE}: resuming on the checkpoints' own data check only")
+            else:
+                diffs = fingerprint.differences(trained, fp)
+                if diffs:
+                    raise RefusedError(
+                        f"--resume: {out} was trained on other data or settings: {'; '.join(diffs)}; "
+                        "start without --resume in another --out"
+                    )
+            for est, label in zip(estimators, labels):
+                check_resumable(prep, est.trainer, est.rnn, out / label)
+        dataset = prep.dataset  # without the columns --drop-constant dropped
+        with Writing(out, overwrite=req.overwrite, lock=lock) as folder:
+            fingerprint.write(out, fp)
+            folder.record(fingerprint.FILE)
+            scaling = describe_scaling(preset.train.scaling, scenario)
+            t = preset.train
+            try:
+                interval = dataset_interval(dataset, scenario.configurations)
+            except DataError:
+                interval = None
+            say(
+                f"data: {data_path} ({len(dataset.configurations)} configurations); scenario {scenario.name}: "
+                f"source {'+'.join(scenario.source)} -> target {'+'.join(scenario.target)}; preset {preset.name}; seed "
+                f"{req.seed}"
+            )
+            say(f"scaling: {scaling}")
+            say(f"device: {device}, {threads} torch thread{'s' if threads > 1 else ''}")
+            say(
+                f"training windows: {prep.windows.n_source} source, {prep.windows.n_target} target "
+                f"(length {_samples_and_seconds(t.seq_len, interval)}, "
+                f"stride {_samples_and_seconds(t.stride, interval)}; "
+                f"test windows stitched at stride {_samples_and_seconds(t.eval_stride, interval)})"
+            )
+            n_source = prep.windows.n_source
+            if planned_epochs(t, n_source) > t.epochs:
+                say(
+                    f"budget: {planned_epochs(t, n_source)} epochs, not {t.epochs}: {n_source} source windows "
+                    f"make {source_batches(t, n_source)} batches of {t.batch_size} per epoch, and the preset trains at "
+                    "least "
+                    f"{t.min_source_batches} (--epochs N for exactly N epochs)"
+                )
+            if t.target_label_s:
+                when = ""
+                if t.label_select in ACTIVE_LABEL_SELECTIONS:
+                    when = (
+                        " (chosen after half the epochs)"
+                        if t.pretrain_labels
+                        else " (chosen after the zero-shot first stage of dsvb+-ft)"
+                    )
+                held = (
+                    f", the last {t.calibration_s:g} s of them held out from training to calibrate the intervals"
+                    if t.calibration_s
+                    else ""
+                )
+                say(
+                    f"target labels: {t.target_label_s:g} s of each target configuration's Train split, "
+                    f"{t.label_select}{when}{held}; the rest unlabelled"
+                )
+            ranges = outside_ranges(dataset, scenario, prep.scalers)
+            for line in range_warnings(ranges, clip=prep.scalers.x.clip):
+                warn(line)
+            results, summary, gaps = {}, {}, {}
+            for model, label in zip(estimators, labels):
+                mdir = out / label
+                model.fit_prepared(
+                    prep,
+                    out_dir=mdir,
+                    resume=req.resume,
+                    progress=progress,
+                    log_dir=req.log_dir,
+                    on_epoch=lambda record, mdir=mdir: (folder.record(*_method_files(mdir)), folder.commit()),
+                )
+                # Where the data came from, so that `ppc`, `predict` and `adapt` find them again.
+                model.meta.update(
+                    data=str(data_path),
+                    columns=dataset.meta.get("column_mapping"),
+                    data_hash=fp["data_hash"],
+                    sampling_interval_s=interval,
+                )
+                metrics = model.evaluate()
+                gaps[model.label] = _domain_gap(model, warn)
+                model.save(mdir)
+                write_json(
+                    mdir / "metrics.json", {**metrics, "cost": model.meta["cost"], "domain_gap": gaps[model.label]}
+                )
+                folder.record(*_method_files(mdir))
+                results[model.label] = metrics
+                summary[model.label] = {"dir": str(mdir), **model.meta}
+                cost = model.meta["cost"]
+                say(
+                    f"{model.label}: trained in {cost['train_s']:.0f} s "
+                    f"({cost['steps']} steps, {model.meta['epochs_completed']} epochs)"
+                )
+                if model.meta.get("calibration"):
+                    say(f"{model.label}: {calibration_line(model.meta['calibration'])}")
+                if model.has_posterior:
+                    gap = gaps[model.label]
+                    for line in coverage_line(model.label, model.meta, model.coverage(), gap and gap["accuracy"]):
+                        (warn if line.startswith("warning: ") else say)(line.removeprefix("warning: "))
+            notes = metric_notes(results, dataset, scenario)
+            config = {
+                "version": __version__,
+                "preset": to_dict(preset),
+                "scenario": dataclasses.asdict(scenario),
+                "seed": req.seed,
+                "methods": labels,
+                "rnn": req.rnn,
+                "data": str(data_path),
+                "data_hash": fp["data_hash"],
+                "data_meta": dataset.meta,
+                "command": " ".join(["python -m dsvb_pyro.fit", *sys.argv[1:]]),
+            }
+            write_json(out / "config.json", config)
+            write_json(
+                out / "metrics.json",
+                {
+                    "results": results,
+                    "runs": summary,
+                    "scaling": scaling,
+                    "outside_scaler_range": ranges,
+                    "notes": notes,
+                },
+            )
+            folder.record("config.json", "metrics.json")
+        return FitResult(
+            results,
+            summary,
+            dataset.state_groups,
+            scaling,
+            notes,
+            out,
+            time.perf_counter() - t0,
+            [s["dir"] + "/model.pt" for s in summary.values()],
+            gaps,
+        )
 
 
 def _domain_gap(model, warn) -> dict | None:

@@ -14,7 +14,7 @@ from ..data.logs.demo import demo_specs, write_bag
 from ..data.psf_sim.store import DATA_FILES
 from ..data.schema import DataError
 from ..data.simulator import SIMULATOR_VERSION, PSFParams, simulate_psf, write_simulation
-from ..runs.folder import RefusedError, Writing
+from ..runs.folder import RefusedError, Writing, lock_run
 
 FORMATS = ("tables", "ros2", "ros2-mcap", "ros1")
 
@@ -78,46 +78,47 @@ def run(req: SimulateRequest) -> SimulateResult:
     out = Path(req.out)
     if out.exists() and not out.is_dir():
         raise RefusedError(f"--out {out}: is a file, not a folder")
-    known = DATA_FILES if fmt == "tables" else None
-    held = [p.name for p in out.iterdir() if not p.name.startswith(".")] if out.is_dir() else []
-    if held and not req.overwrite:
-        raise RefusedError(
-            f"--out {out} holds {', '.join(sorted(held)[:3])}{' ...' if len(held) > 3 else ''}: pass "
-            "--overwrite to replace simulated data there, or choose another --out"
-        )
-    if held and fmt != "tables":
-        raise RefusedError(
-            f"--out {out} is not empty: bags are written into an empty folder only (choose another --out)"
-        )
-    foreign = [n for n in held if n not in DATA_FILES]
-    if held and foreign:
-        raise RefusedError(
-            f"--out {out} holds {', '.join(sorted(foreign)[:3])}, which simulate did not write: "
-            "--overwrite replaces simulated data only; choose another --out"
-        )
-    t0 = time.perf_counter()
-    dataset = simulate_psf(seed=req.seed, train_len=req.train_len, test_len=req.test_len, params=params)
-    sim_s = time.perf_counter() - t0
-    with Writing(out, overwrite=req.overwrite, known=known) as folder:
-        if fmt == "tables":
-            paths = write_simulation(dataset, out, wall_time_s=sim_s)
-        else:
-            storage = {"ros2": "sqlite3", "ros2-mcap": "mcap", "ros1": "ros1"}[fmt]
-            paths = []
-            for i, ((cfg, split), rec) in enumerate(dataset.recordings.items()):
-                paths.append(
-                    write_bag(
-                        rec,
-                        dataset.measurement_names,
-                        out / _bag_name(cfg, split, fmt),
-                        storage=storage,
-                        seed=req.seed + i,
+    with lock_run(out) as lock:  # before the checks: a second writer is refused before it simulates
+        known = DATA_FILES if fmt == "tables" else None
+        held = [p.name for p in out.iterdir() if not p.name.startswith(".")] if out.is_dir() else []
+        if held and not req.overwrite:
+            raise RefusedError(
+                f"--out {out} holds {', '.join(sorted(held)[:3])}{' ...' if len(held) > 3 else ''}: pass "
+                "--overwrite to replace simulated data there, or choose another --out"
+            )
+        if held and fmt != "tables":
+            raise RefusedError(
+                f"--out {out} is not empty: bags are written into an empty folder only (choose another --out)"
+            )
+        foreign = [n for n in held if n not in DATA_FILES]
+        if held and foreign:
+            raise RefusedError(
+                f"--out {out} holds {', '.join(sorted(foreign)[:3])}, which simulate did not write: "
+                "--overwrite replaces simulated data only; choose another --out"
+            )
+        t0 = time.perf_counter()
+        dataset = simulate_psf(seed=req.seed, train_len=req.train_len, test_len=req.test_len, params=params)
+        sim_s = time.perf_counter() - t0
+        with Writing(out, overwrite=req.overwrite, known=known, lock=lock) as folder:
+            if fmt == "tables":
+                paths = write_simulation(dataset, out, wall_time_s=sim_s)
+            else:
+                storage = {"ros2": "sqlite3", "ros2-mcap": "mcap", "ros1": "ros1"}[fmt]
+                paths = []
+                for i, ((cfg, split), rec) in enumerate(dataset.recordings.items()):
+                    paths.append(
+                        write_bag(
+                            rec,
+                            dataset.measurement_names,
+                            out / _bag_name(cfg, split, fmt),
+                            storage=storage,
+                            seed=req.seed + i,
+                        )
                     )
-                )
-            (out / "sources.toml").write_text(_sources_toml(dataset))
-            paths.append(out / "sources.toml")
-        folder.record(*[p for p in paths if p.is_file()])
-    return SimulateResult(paths, dataset.configurations, len(dataset.recordings), sim_s, time.perf_counter() - t0)
+                (out / "sources.toml").write_text(_sources_toml(dataset))
+                paths.append(out / "sources.toml")
+            folder.record(*[p for p in paths if p.is_file()])
+        return SimulateResult(paths, dataset.configurations, len(dataset.recordings), sim_s, time.perf_counter() - t0)
 
 
 __all__ = ["FORMATS", "SIMULATOR_VERSION", "SimulateResult", "parse_params", "run"]
