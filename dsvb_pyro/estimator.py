@@ -37,11 +37,11 @@ from .data.scaling import Scalers, scaler_from_dict
 from .data.scenarios import Scenario
 from .data.schema import DataError, RobotDataset, provenance
 from .evaluation.domain_gap import domain_gap as measure_domain_gap
-from .evaluation.intervals import held_out_conformal
 from .evaluation.point import evaluate, predict_series, predict_windows
 from .evaluation.predictive import series_posterior
 from .evaluation.scores import normal_quantile
 from .evaluation.states import domain_coverage
+from .evaluation.target_intervals import held_out_conformal
 from .methods import REGISTRY, MethodSpec, get_spec
 from .training.checkpoints import check_checkpoint, check_shapes, read_torch_file, save_atomic
 from .training.device import resolve_device
@@ -283,12 +283,12 @@ class Estimator:
         block_s : float, optional
             Length in seconds of the blocks the held-out stretches are cut into: the conformal rank counts
             blocks, not samples, since neighbouring samples share their errors. Default: 1 s, shorter where
-            fewer than 10 s are held out (``evaluation.intervals.auto_block_s``).
+            fewer than 10 s are held out (``evaluation.target_intervals.auto_block_s``).
 
         Returns
         -------
         dict
-            ``evaluation.intervals.held_out_conformal``'s result, also kept in ``meta["calibration"]``:
+            ``evaluation.target_intervals.held_out_conformal``'s result, also kept in ``meta["calibration"]``:
             per group the quantile of |x - mean| / std at each kept level and the std factor q / z. `predict`'s
             table, `coverage`, `StateEstimator` and the exported step use it from then on.
         """

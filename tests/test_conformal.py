@@ -5,10 +5,11 @@ import math
 import numpy as np
 import pytest
 
+from dsvb_pyro.data.labelling import blocks_of
 from dsvb_pyro.data.schema import DataError
-from dsvb_pyro.evaluation.conformal import OnlineScale, blocks_of, conformal_quantile
-from dsvb_pyro.evaluation.intervals import auto_block_s
+from dsvb_pyro.evaluation.conformal import OnlineScale, conformal_quantile
 from dsvb_pyro.evaluation.scores import interval_score
+from dsvb_pyro.evaluation.target_intervals import auto_block_s
 
 
 def test_the_quantile_is_the_ceil_n_plus_1_level_th_smallest_score():

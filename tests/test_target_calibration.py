@@ -9,12 +9,12 @@ import pytest
 
 from dsvb_pyro import fit, predict, read_table
 from dsvb_pyro.data.io import load_dataset
-from dsvb_pyro.data.labelling import with_target_labels
+from dsvb_pyro.data.labelling import in_stretches, with_target_labels
 from dsvb_pyro.data.scenarios import custom_scenario
 from dsvb_pyro.data.schema import DataError
 from dsvb_pyro.data.toy_arm import FREE, LOADED, columns_toml, toy_arm_frame
 from dsvb_pyro.estimator import Estimator, Prediction
-from dsvb_pyro.evaluation.intervals import CONFORMAL, held_out_conformal
+from dsvb_pyro.evaluation.target_intervals import CONFORMAL, held_out_conformal
 
 
 @pytest.fixture(scope="module")
@@ -33,10 +33,15 @@ def test_the_held_out_seconds_are_the_last_of_the_labelled_ones_and_lose_their_l
         rec, full = out.get(cfg, "Train"), arm.get(cfg, "Train")
         t = full.time - full.time[0]
         train_until = t[rec.mask.any(axis=1)].max()
-        ((first, last),) = meta["calibration"][cfg]
+        calibrate, choose = meta["calibration"][cfg], meta["choice"][cfg]
+        first, last = min(a for a, _ in calibrate + choose), max(b for _, b in calibrate + choose)
         assert 19.0 < train_until < first <= 20.5 and 29.0 < last < 30.0
         assert not rec.mask[(t >= first) & (t <= last)].any()  # no held-out label reaches training
         assert np.isnan(rec.x[(t >= first) & (t <= last)]).all()
+        # the two halves: alternate 1-s blocks, disjoint, together the whole held-out stretch
+        assert len(calibrate) == len(choose) == 5 and choose[0][0] == first
+        a, b = in_stretches(t, calibrate), in_stretches(t, choose)
+        assert not (a & b).any() and ((a | b) == in_stretches(t, [(first, last)])).all()
     assert meta["calibration_s"] == 10.0
     with pytest.raises(DataError, match="held-out"):
         with_target_labels(arm, sc, 10.0, "first", held_out_s=10.0)

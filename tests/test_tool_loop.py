@@ -481,7 +481,7 @@ def test_stream_takes_a_header_skips_bad_rows_and_goes_on(arm_run):
     assert rc == 0, err
     records = [json.loads(ln) for ln in out.strip().splitlines()]
     assert [r["row"] for r in records] == [2, 6] and "tip_x_mean" in records[0]
-    assert "row 3: not numbers" in err and "row 4: 2 values, expected 3" in err and "row 5: NaN or inf" in err
+    assert "row 3: not a number: 'hello'" in err and "row 4: 2 fields, expected 3" in err and "row 5: NaN or inf" in err
     rc, out, err = _stream(arm_run, "a,b,c\n1,2,3\n")
     assert rc == 3 and "no column p1, p2, p3" in err
 

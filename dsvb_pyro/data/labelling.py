@@ -147,6 +147,27 @@ def stretches(keep: np.ndarray, t: np.ndarray) -> list[tuple[float, float]]:
     return [(round(float(t[a]), 3), round(float(t[b]), 3)) for a, b in zip(starts, stops)]
 
 
+def blocks_of(time: np.ndarray, keep: np.ndarray, block_s: float) -> np.ndarray:
+    """[T] int: the block of each sample that `keep` marks (-1 elsewhere): runs of `keep` cut every `block_s` s."""
+    keep = np.asarray(keep, dtype=bool)
+    out = np.full(len(keep), -1, dtype=np.int64)
+    starts = np.flatnonzero(keep & ~np.r_[False, keep[:-1]])
+    stops = np.flatnonzero(keep & ~np.r_[keep[1:], False])
+    block = 0
+    for a, b in zip(starts, stops):
+        t = time[a : b + 1] - time[a]
+        cut = np.floor(t / block_s).astype(np.int64)
+        out[a : b + 1] = block + cut
+        block += int(cut.max()) + 1
+    return out
+
+
+def split_alternate_blocks(keep: np.ndarray, t: np.ndarray, block_s: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Two disjoint halves of the samples `keep` marks: its even and its odd `block_s`-second blocks (blocks_of)."""
+    block = blocks_of(t, keep, block_s)
+    return keep & (block % 2 == 0), keep & (block % 2 == 1)
+
+
 def in_stretches(t: np.ndarray, spans) -> np.ndarray:
     """[T] bool: the samples of `t` [T] inside the (first, last) stretches of :func:`stretches`, whose times
     are rounded to the millisecond: a sample within half a millisecond of an end is inside."""
@@ -173,9 +194,10 @@ def with_target_labels(
     `features` (``diverse``): per target configuration, features [T, F] per Train sample whose
     segment summaries say how alike two segments are.
     `held_out_s`: of the chosen samples, the last ones in time, `held_out_s` seconds' worth, lose their
-    labels in the copy too: held out from training, to calibrate the model afterwards.
-    The chosen stretches are recorded in ``meta["target_labels"]`` (seconds from the start), the held-out
-    ones under ``"calibration"``.
+    labels in the copy too: held out from training. Their odd 1-s blocks set the model's intervals
+    afterwards (``"calibration"``), their even ones choose the model to deploy (``"choice"``): disjoint,
+    so that the choice does not bias the intervals' quantile.
+    The chosen stretches are recorded in ``meta["target_labels"]`` (seconds from the start).
     """
     scenario = get_scenario(scenario)
     if select not in SELECTIONS:
@@ -192,7 +214,7 @@ def with_target_labels(
         raise DataError(f"held-out label seconds must be in [0, {seconds:g}) of the {seconds:g} s; got {held_out_s}")
     rng = np.random.default_rng([seed, 2024])
     recordings = dict(dataset.recordings)
-    chosen, held_out = {}, {}
+    chosen, held_out, choice = {}, {}, {}
     for cfg in scenario.target:
         rec = dataset.get(cfg, "Train")
         if select == "first":
@@ -211,7 +233,10 @@ def with_target_labels(
         t = rec.time - rec.time[0]
         held = held_out_tail(keep, held_out_s / seconds)
         if held.any():
-            held_out[cfg] = stretches(held, t)
+            # disjoint halves, so that choosing the model to deploy does not bias the intervals' quantile
+            choose, calibrate = split_alternate_blocks(held, t)
+            held_out[cfg] = stretches(calibrate, t)
+            choice[cfg] = stretches(choose, t)
             keep = keep & ~held
         mask = rec.mask & keep[:, None]
         recordings[(cfg, "Train")] = replace(rec, x=np.where(mask, rec.x, np.nan), mask=mask)
@@ -224,7 +249,7 @@ def with_target_labels(
         "segments": chosen,
     }
     if held_out:
-        meta["target_labels"].update(calibration_s=float(held_out_s), calibration=held_out)
+        meta["target_labels"].update(calibration_s=float(held_out_s), calibration=held_out, choice=choice)
     return RobotDataset(
         recordings=recordings,
         measurement_names=dataset.measurement_names,

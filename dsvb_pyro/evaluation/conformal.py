@@ -64,21 +64,6 @@ def conformal_quantile(scores: np.ndarray, level: float, n: int | None = None) -
     return float(np.quantile(s, rank / n, method="inverted_cdf"))
 
 
-def blocks_of(time: np.ndarray, keep: np.ndarray, block_s: float) -> np.ndarray:
-    """[T] int: the block of each sample that `keep` marks (-1 elsewhere): runs of `keep` cut every `block_s` s."""
-    keep = np.asarray(keep, dtype=bool)
-    out = np.full(len(keep), -1, dtype=np.int64)
-    starts = np.flatnonzero(keep & ~np.r_[False, keep[:-1]])
-    stops = np.flatnonzero(keep & ~np.r_[keep[1:], False])
-    block = 0
-    for a, b in zip(starts, stops):
-        t = time[a : b + 1] - time[a]
-        cut = np.floor(t / block_s).astype(np.int64)
-        out[a : b + 1] = block + cut
-        block += int(cut.max()) + 1
-    return out
-
-
 def calibrate_groups(scores: dict, blocks: dict, levels=LEVELS) -> dict:
     """Per state group, the conformal quantile at each level: {group: {level: q}}.
 

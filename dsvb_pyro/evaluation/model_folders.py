@@ -13,6 +13,7 @@ from pathlib import Path
 
 from ..data.schema import DataError, RobotDataset, provenance_differences
 from ..methods import RUN_FOLDERS
+from .deploy import FILE as DEPLOY_FILE
 
 #: The run-folder names of point-estimate models: every one but DSVB's.
 BASELINE_FOLDERS = frozenset(name for name in RUN_FOLDERS if not name.startswith("dsvb"))
@@ -47,21 +48,45 @@ def find_model_dirs(checkpoint: Path) -> tuple[Path, dict[str, Path]]:
     return dsvb_dir, baselines
 
 
-def find_model(path: Path) -> Path:
+def _note(line: str) -> None:
+    print(f"note: {line}", file=sys.stderr, flush=True)
+
+
+def _deploy_choice(run: Path) -> str | None:
+    """The label of the run's choice to deploy (``evaluation.deploy``), None where it made none."""
+    try:
+        return json.loads((run / DEPLOY_FILE).read_text()).get("method")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def find_model(path: Path, note=None) -> Path:
     """The model folder `path` names: a ``model.pt``, the folder holding it, or a run folder holding exactly
-    one model (a folder of several names them: pass one)."""
+    one model. A run folder of several uses the run's choice to deploy where it made one, and says so
+    through `note` (default: a line on stderr); otherwise it names them: pass one."""
     path = Path(path)
     if not path.exists():
         raise DataError(f"--model {path}: no such file or folder")
     if path.is_file():
-        if path.name != "model.pt" and path.suffix != ".pt":
-            raise DataError(f"--model {path}: not a model file (a model is a folder holding model.pt)")
+        if path.name != "model.pt":
+            # the folder's model.pt is not the file named: a checkpoint or a copy would be silently swapped
+            raise DataError(
+                f"--model {path}: not a saved model (a model is a folder holding model.pt); give {path.parent} "
+                "or its model.pt"
+            )
         return path.parent
     if (path / "model.pt").is_file():
         return path
     found = sorted(p.parent for p in path.glob("*/model.pt"))
     if len(found) == 1:
         return found[0]
+    chosen = _deploy_choice(path)
+    if chosen is not None and (path / chosen / "model.pt").is_file():
+        (note or _note)(
+            f"--model {path} holds {len(found)} models; using {chosen}, the run's choice to deploy ({DEPLOY_FILE}); "
+            f"name a model folder to use another"
+        )
+        return path / chosen
     if not found:
         raise DataError(
             f"--model {path}: holds no model.pt, and no folder in it does (give a model folder, e.g. RUN/dsvb+-gru)"

@@ -21,8 +21,8 @@ from ..data.requests import load_data_file
 from ..data.scenarios import custom_scenario
 from ..data.schema import DataError, RobotDataset
 from ..estimator import Estimator
-from ..evaluation.intervals import calibration_line
 from ..evaluation.model_folders import find_model, resolve_dataset
+from ..evaluation.target_intervals import calibration_line
 from ..files.atomic import write_json
 from ..runs import fingerprint
 from ..runs.folder import MANIFEST, Writing, check, lock_run

@@ -3,8 +3,10 @@
 :func:`run` takes a :class:`FitRequest` (what `python -m dsvb_pyro.fit` asks, field by option) and returns
 a :class:`FitResult`; the lines it says on the way
 (what was read, how it is scaled, what trains) go to `say`. Everything the command line asks of the run
-folder is checked before anything is read or written (``runs.folder.check``); the folder is written under
-its lock, and an old run that ``--overwrite`` replaces stays until the new one has its first checkpoint.
+folder is checked before anything is read or written (``runs.folder.check``), under the folder's lock
+(``runs.folder.lock_run``), held to the last file; an old run that ``--overwrite`` replaces stays until
+the new one has its first checkpoint. Where several methods train, the model to deploy is chosen on the
+held-out labelled target seconds (``evaluation.deploy``).
 """
 
 from __future__ import annotations
@@ -37,8 +39,10 @@ from ..data.requests import (
 )
 from ..data.schema import DataError
 from ..estimator import Estimator
-from ..evaluation.intervals import calibration_line, coverage_line
+from ..evaluation.deploy import FILE as DEPLOY_FILE
+from ..evaluation.deploy import choose_for_run
 from ..evaluation.point import metric_key, outside_ranges, range_warnings
+from ..evaluation.target_intervals import calibration_line, coverage_line
 from ..files.atomic import write_json
 from ..methods import fit_label
 from ..runs import fingerprint
@@ -196,7 +200,7 @@ def run(req: FitRequest, say=print) -> FitResult:
             f"--method {' '.join(req.method)} names one model twice ({', '.join(labels)}): give each once"
         )
     out = req.out or Path("runs") / f"{scenario.name}-{preset.name}-seed{req.seed}"
-    will_write = ["config.json", "metrics.json", fingerprint.FILE, MANIFEST] + [
+    will_write = ["config.json", "metrics.json", DEPLOY_FILE, fingerprint.FILE, MANIFEST] + [
         f"{lb}/{f}" for lb in labels for f in METHOD_FILES
     ]
     with lock_run(out) as lock:  # before the checks: a second writer is refused before it reads data
@@ -277,7 +281,7 @@ def run(req: FitRequest, say=print) -> FitResult:
             ranges = outside_ranges(dataset, scenario, prep.scalers)
             for line in range_warnings(ranges, clip=prep.scalers.x.clip):
                 warn(line)
-            results, summary, gaps = {}, {}, {}
+            results, summary, gaps, trained = {}, {}, {}, {}
             for model, label in zip(estimators, labels):
                 mdir = out / label
                 model.fit_prepared(
@@ -315,6 +319,11 @@ def run(req: FitRequest, say=print) -> FitResult:
                     gap = gaps[model.label]
                     for line in coverage_line(model.label, model.meta, model.coverage(), gap and gap["accuracy"]):
                         (warn if line.startswith("warning: ") else say)(line.removeprefix("warning: "))
+                trained[model.label] = model
+            deploy = choose_for_run(trained, dataset, say)
+            if deploy:
+                write_json(out / DEPLOY_FILE, deploy)
+                folder.record(DEPLOY_FILE)
             notes = metric_notes(results, dataset, scenario)
             config = {
                 "version": __version__,

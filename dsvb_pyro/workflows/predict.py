@@ -10,9 +10,9 @@ from ..data.columns import ColumnMapping
 from ..data.io import data_file, load_dataset
 from ..data.schema import DataError
 from ..estimator import Estimator
-from ..evaluation.intervals import interval_method
 from ..evaluation.model_folders import find_model
 from ..evaluation.states import scores_against_labels, states_frame
+from ..evaluation.target_intervals import interval_method
 from ..files.atomic import atomic_write
 from ..files.locks import WriterLock
 from ..runs.outputs import refuse_inputs_as_outputs
@@ -30,7 +30,7 @@ class PredictResult:
     units: dict
     scores: dict
     levels: tuple
-    intervals: str = ""  # what set the intervals (evaluation.intervals.interval_method)
+    intervals: str = ""  # what set the intervals (evaluation.target_intervals.interval_method)
 
 
 def read_recording(path: Path, est: Estimator, columns: Path | None, nan: str, trust_pickle=None):

@@ -7,8 +7,8 @@ The input grammar:
   model's measurements, in any order, and any others, which are read past); with ``--labels`` the
   columns named after the model's states carry state labels;
 * fields are separated by commas, or by white space where a line has no comma;
-* a value is a plain decimal number (``-1.5``, ``2e-3``; not ``2_5`` or ``0x10``); a label may be empty or
-  ``nan`` where the row has no label;
+* a measurement is a plain decimal number (``-1.5``, ``2e-3``; not ``2_5`` or ``0x10``); a label is one
+  too, or empty or ``nan`` where the row has no label; a column the model does not read may hold anything;
 * a row has as many fields as the header (or, without one, as the model has measurements).
 
 A bad row (text, the wrong number of fields, NaN or inf in a measurement, a line longer than
@@ -160,18 +160,19 @@ def run(req: StreamRequest, stdin=None, stdout=None, stderr=None, estimator=None
                     "a row may label)"
                 )
             first = False
-            if len(parts) != layout.width:
-                what = "the header's" if layout.named else "the model's measurements"
-                bad(row, f"{len(parts)} fields, expected {layout.width} ({what}: {', '.join(names)})")
-                continue
+            # the measurements' and labels' fields must be numbers (a label may be empty); others are read past
             label_fields = set(layout.labels.values())
             wrong = [
                 p
                 for i, p in enumerate(parts)
-                if i in layout.measurements and not _is_number(p) or i in label_fields and p and not _is_number(p)
+                if (i in layout.measurements and not _is_number(p)) or (i in label_fields and p and not _is_number(p))
             ]
             if wrong:
                 bad(row, f"not a number: {wrong[0][:40]!r}")
+                continue
+            if len(parts) != layout.width:
+                what = "the header's" if layout.named else "the model's measurements"
+                bad(row, f"{len(parts)} fields, expected {layout.width} ({what}: {', '.join(names)})")
                 continue
             y = np.asarray([float(parts[i]) for i in layout.measurements])
             if not np.all(np.isfinite(y)):

@@ -12,9 +12,9 @@ import math
 
 import numpy as np
 
-from ..data.labelling import in_stretches
+from ..data.labelling import blocks_of, in_stretches
 from ..data.schema import DataError, RobotDataset
-from .conformal import LEVELS, blocks_of, calibrate_groups
+from .conformal import LEVELS, calibrate_groups
 from .scores import normal_quantile
 
 CONFORMAL = "blocked split conformal"
