@@ -20,7 +20,10 @@ BASELINE_FOLDERS = frozenset(name for name in RUN_FOLDERS if not name.startswith
 
 
 def find_model_dirs(checkpoint: Path) -> tuple[Path, dict[str, Path]]:
-    """(the DSVB model folder, {label: baseline model folder}) for a run folder or a model folder."""
+    """(the DSVB model folder, {label: baseline model folder}) for a run folder or a model folder.
+
+    In a run folder of several DSVB models: the run's choice to deploy where it is one of them, else the
+    paper's DSVB first, then DSVB+."""
     checkpoint = Path(checkpoint)
     if not checkpoint.exists():
         raise FileNotFoundError(f"checkpoint {checkpoint} does not exist")
@@ -38,7 +41,9 @@ def find_model_dirs(checkpoint: Path) -> tuple[Path, dict[str, Path]]:
                 f"{checkpoint} holds no model.pt and no dsvb-*/model.pt (give a run folder of "
                 "`python -m dsvb_pyro.fit` or its dsvb-gru folder)"
             )
-        dsvb_dir, run_dir = found[0], checkpoint
+        chosen = _deploy_choice(checkpoint)
+        dsvb_dir = checkpoint / chosen if chosen and checkpoint / chosen in found else found[0]
+        run_dir = checkpoint
     # Baselines are the sibling folders named by a method label (a grid's seed folders are not).
     baselines = {
         p.parent.name: p.parent
