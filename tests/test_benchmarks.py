@@ -304,3 +304,20 @@ def test_label_efficiency_figure_gives_a_method_one_colour_in_every_panel(tmp_pa
     names = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert sorted(n for n in names if n in colours) == ["dsvb+-gru", "gru", "gru-ft"] and len(names) == len(set(names))
     plt.close("all")
+
+
+def test_stream_labels_benchmark_scores_only_unrevealed_rows_and_appends_a_row_per_group(
+    smoke_run, smoke_data_dir, tmp_path, capsys
+):
+    bench = _benchmark("stream_labels")
+    rows = tmp_path / "rows.csv"
+    argv = ["--model", str(smoke_run / "dsvb-gru"), "--data", str(smoke_data_dir), "--every", "5"]
+    assert bench.main([*argv, "--window", "30", "--warmup", "10", "--csv", str(rows), "--name", "smoke"]) == 0
+    out = capsys.readouterr().out
+    assert "a label every 5 s (50 rows of 0.1 s)" in out and "RMSE by time since the last label" in out
+    table = pd.read_csv(rows)
+    assert list(table["group"]) == ["force", "markers"] and (table["name"] == "smoke").all()
+    assert table["coverage90"].between(0, 1).all() and (table["rmse_after_label_ratio"] > 0).all()
+    # the running share over the trailing window: NaN rows (nothing scored) count for nothing
+    share = bench.running_share(np.array([1.0, 0.0, np.nan, 1.0]), np.array([0.0, 1.0, 2.0, 3.0]), 1.5)
+    assert np.allclose(share, [1.0, 0.5, 0.0, 1.0])

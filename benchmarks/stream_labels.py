@@ -1,0 +1,169 @@
+"""Streaming with a label every few seconds: does the interval scale keep its coverage, and do labels help?
+
+    python benchmarks/stream_labels.py --model RUN/dsvb+-gru [--every 10] [--window 120] [--warmup 60]
+        [--data DATA --columns COLUMNS] [--csv rows.csv --name NAME]
+
+Streams every target recording of the model's scenario (Train, then Test, each from a fresh memory)
+through ``StateEstimator`` twice, in one process:
+
+* zero-shot: no label;
+* labelled: the true state revealed on one row every `--every` seconds (``step(y, observed)``, as
+  ``stream --labels`` does): it corrects the estimates after it and moves the interval scale online.
+
+Scored only on the rows whose label was not revealed. Per state group it prints
+
+* the running 90 % coverage over the last `--window` seconds, and the share of the time after the first
+  `--warmup` seconds (per recording) in which it lies in 0.85-0.95 (the goal: at least 0.9);
+* the overall coverage, labelled and zero-shot;
+* the RMSE in the 5 s after each label over the zero-shot RMSE of the same rows (the goal: below 1);
+* the RMSE against the time since the last label, in 2-s bins, against zero-shot on the same rows
+  (drift over a long run).
+
+With `--csv`, one row per state group is appended.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import datetime
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def stream(est, rec, every_rows: int | None):
+    """(means, stds, revealed [T] bool) of one recording streamed from a fresh memory."""
+    est.reset()
+    means, stds, revealed = [], [], np.zeros(len(rec.y), dtype=bool)
+    for t in range(len(rec.y)):
+        label = every_rows is not None and t % every_rows == every_rows - 1 and rec.mask[t].any()
+        obs = np.where(rec.mask[t], rec.x[t], np.nan) if label else None
+        mean, std = est.step(rec.y[t], obs)
+        means.append(mean)
+        stds.append(std)
+        revealed[t] = label
+    return np.array(means), np.array(stds), revealed
+
+
+def running_share(hit: np.ndarray, time: np.ndarray, window_s: float) -> np.ndarray:
+    """[T] the share of `hit` over the trailing `window_s` seconds (NaN where nothing is scored yet)."""
+    out = np.full(len(hit), np.nan)
+    valid = ~np.isnan(hit)
+    csum = np.cumsum(np.where(valid, hit, 0.0))
+    ccnt = np.cumsum(valid)
+    start = np.searchsorted(time, time - window_s, side="left")
+    for i in range(len(hit)):
+        a = start[i]
+        n = ccnt[i] - (ccnt[a - 1] if a > 0 else 0)
+        if n:
+            out[i] = (csum[i] - (csum[a - 1] if a > 0 else 0.0)) / n
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--model", type=Path, required=True, help="a DSVB model folder")
+    p.add_argument("--data", type=Path, help="default: the data the run was trained on")
+    p.add_argument("--columns", type=Path, help="the TOML column mapping of a table")
+    p.add_argument("--every", type=float, default=10.0, help="seconds between revealed labels")
+    p.add_argument("--window", type=float, default=120.0, help="seconds of the running coverage")
+    p.add_argument("--warmup", type=float, default=60.0, help="seconds of each recording not scored for the band")
+    p.add_argument("--after", type=float, default=5.0, help="seconds after a label whose error is compared")
+    p.add_argument("--gamma", type=float, default=0.05, help="step of the online interval scale")
+    p.add_argument("--csv", type=Path)
+    p.add_argument("--name", default="")
+    args = p.parse_args(argv)
+
+    import torch
+
+    from dsvb_pyro.data.requests import load_data_file
+    from dsvb_pyro.data.timing import dataset_interval
+    from dsvb_pyro.estimator import Estimator
+    from dsvb_pyro.evaluation.scores import normal_quantile
+    from dsvb_pyro.streaming import StateEstimator
+
+    torch.set_num_threads(1)
+    model = Estimator.load(args.model)
+    data = args.data or Path(model.meta["data"])
+    dataset = load_data_file(data, args.columns)
+    dt = dataset_interval(dataset, model.scenario.target)
+    every_rows = max(1, round(args.every / dt))
+    z = normal_quantile(0.95)
+    labelled = StateEstimator(model=model, online_gamma=args.gamma)
+    zero = StateEstimator(model=model)
+    groups = model.state_groups
+    pooled = {g: {k: [] for k in ("hit", "hit0", "in_band", "sq", "sq0", "after", "since")} for g in groups}
+    for cfg in model.scenario.target:
+        for split in ("Train", "Test"):
+            rec = dataset.get(cfg, split)
+            m1, s1, revealed = stream(labelled, rec, every_rows)
+            m0, s0, _ = stream(zero, rec, None)
+            t = rec.time - rec.time[0]
+            last = np.where(revealed, t, -np.inf)
+            since = t - np.maximum.accumulate(last)
+            for g, idx in groups.items():
+                idx = list(idx)
+                m = rec.mask[:, idx] & ~revealed[:, None]
+                x = np.nan_to_num(rec.x[:, idx])
+                hit = np.abs(m1[:, idx] - x) <= z * s1[:, idx]
+                hit0 = np.abs(m0[:, idx] - x) <= z * s0[:, idx]
+                row_hit = np.where(m.any(1), (hit & m).sum(1) / np.maximum(m.sum(1), 1), np.nan)
+                share = running_share(row_hit, t, args.window)
+                scored = (t >= args.warmup) & ~np.isnan(share)
+                pooled[g]["in_band"].append((share[scored] >= 0.85) & (share[scored] <= 0.95))
+                pooled[g]["hit"].append(hit[m])
+                pooled[g]["hit0"].append(hit0[m])
+                sq, sq0 = ((m1[:, idx] - x) ** 2), ((m0[:, idx] - x) ** 2)
+                pooled[g]["sq"].append(np.where(m, sq, np.nan))
+                pooled[g]["sq0"].append(np.where(m, sq0, np.nan))
+                pooled[g]["since"].append(since)
+    date = datetime.date.today().isoformat()
+    rows = []
+    print(f"model {args.model}; data {data}; a label every {args.every:g} s ({every_rows} rows of {dt:.3g} s)")
+    for g, d in pooled.items():
+        in_band = np.concatenate(d["in_band"])
+        cov, cov0 = np.concatenate(d["hit"]).mean(), np.concatenate(d["hit0"]).mean()
+        sq, sq0 = np.concatenate(d["sq"]), np.concatenate(d["sq0"])
+        since = np.concatenate(d["since"])
+        near = (since > 0) & (since <= args.after)
+        after = np.sqrt(np.nanmean(sq[near])) / np.sqrt(np.nanmean(sq0[near]))
+        print(
+            f"{g}: running {100 * 0.9:g} % coverage ({args.window:g} s) in 0.85-0.95 for {in_band.mean():.2f} of the "
+            f"time after {args.warmup:g} s; coverage {cov:.3f} (zero-shot {cov0:.3f}); RMSE in the {args.after:g} s "
+            f"after a label / zero-shot: {after:.3f}"
+        )
+        bins = np.arange(0, args.every + 2, 2.0)
+        parts = []
+        for a, b in zip(bins[:-1], bins[1:]):
+            w = (since > a) & (since <= b)
+            if np.isfinite(sq[w]).any():
+                parts.append(f"{a:g}-{b:g} s {np.sqrt(np.nanmean(sq[w])):.4g} ({np.sqrt(np.nanmean(sq0[w])):.4g})")
+        print(f"  RMSE by time since the last label (zero-shot on the same rows): {'; '.join(parts)}")
+        rows.append(
+            {
+                "name": args.name,
+                "model": str(args.model),
+                "group": g,
+                "every_s": args.every,
+                "window_s": args.window,
+                "in_band_share": round(float(in_band.mean()), 4),
+                "coverage90": round(float(cov), 4),
+                "coverage90_zero_shot": round(float(cov0), 4),
+                "rmse_after_label_ratio": round(float(after), 4),
+                "date": date,
+            }
+        )
+    if args.csv:
+        new = not args.csv.exists()
+        with args.csv.open("a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            if new:
+                w.writeheader()
+            w.writerows(rows)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
