@@ -98,18 +98,19 @@ def exported_latency(est, ys, args, reference_ms: float) -> None:
     TorchScript and as ONNX in onnxruntime: per-sample latency and the ratio to StateEstimator.step."""
     import tempfile
 
-    from dsvb_pyro.models.onestep import OneStep
+    from dsvb_pyro.models.onestep import INPUTS, OUTPUTS, OneStep
 
     ys_s, xs_s = est.y_scaler, est.x_scaler
     step = OneStep(est.vrnn, ys_s.scale_, ys_s.min_, xs_s.scale_, xs_s.min_, est._std_factor, clip_y=ys_s.clip).eval()
-    example = (torch.zeros(1, step.n_y), step.initial_state(1))
+    example = step.example_inputs(1)
+    _, _, ones, unseen = example
     with torch.no_grad():
         traced = torch.jit.trace(step, example, check_trace=False)
     state = {"s": step.initial_state(1)}
 
     def ts_step(y):
         with torch.no_grad():
-            _, _, state["s"] = traced(torch.as_tensor(y[None], dtype=torch.float32), state["s"])
+            _, _, state["s"], _ = traced(torch.as_tensor(y[None], dtype=torch.float32), state["s"], ones, unseen)
 
     ms = _timed(ts_step, ys, args.warmup)
     print(
@@ -130,8 +131,8 @@ def exported_latency(est, ys, args, reference_ms: float) -> None:
             step,
             example,
             path,
-            input_names=["y", "state"],
-            output_names=["mean", "std", "new_state"],
+            input_names=list(INPUTS),
+            output_names=list(OUTPUTS),
             dynamo=False,
             opset_version=17,
         )
@@ -141,7 +142,8 @@ def exported_latency(est, ys, args, reference_ms: float) -> None:
     box = {"s": np.zeros((1, step.state_size), np.float32)}
 
     def onnx_step(y):
-        _, _, box["s"] = session.run(None, {"y": y[None].astype(np.float32), "state": box["s"]})
+        feed = {"y": y[None].astype(np.float32), "state": box["s"], "scale": ones.numpy(), "observed": unseen.numpy()}
+        _, _, box["s"], _ = session.run(None, feed)
 
     ms = _timed(onnx_step, ys, args.warmup)
     print(

@@ -31,7 +31,7 @@ import torch
 
 from . import __version__
 from .config import Preset, from_dict, get_preset, to_dict, with_overrides
-from .data.checks import finite_measurements
+from .data.checks import finite_measurements, plausible_for_model
 from .data.labelling import with_target_labels
 from .data.scaling import Scalers, scaler_from_dict
 from .data.scenarios import Scenario
@@ -426,7 +426,9 @@ class Estimator:
                 f"measurements of shape {list(y.shape)}: expected [T, {len(self.measurement_names)}] "
                 f"or [N, T, {len(self.measurement_names)}] ({', '.join(self.measurement_names)})"
             )
-        return self.scalers.y.transform(y.reshape(-1, y.shape[-1])).reshape(y.shape).astype(np.float32)
+        scaled = self.scalers.y.transform(y.reshape(-1, y.shape[-1])).reshape(y.shape)
+        plausible_for_model(y, scaled, self.measurement_names)
+        return scaled.astype(np.float32)
 
     def predict(self, y: np.ndarray, whole: bool = False, full: bool = False, nan: str = "error") -> Prediction:
         """States of measurements in physical units.

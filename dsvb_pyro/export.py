@@ -23,7 +23,8 @@ EXAMPLE = (
     """example (docs/walkthrough.md):
   dsvb export --model runs/arm --format torchscript --out step.pt
   python -c "import json, torch; f = {'dsvb_pyro.json': ''}; m = torch.jit.load('step.pt', _extra_files=f); \\
-      S = json.loads(f['dsvb_pyro.json'])['state_size']; print(m(torch.zeros(1, 3), torch.zeros(1, S)))"
+      S = json.loads(f['dsvb_pyro.json'])['state_size']; \
+      print(m(torch.zeros(1, 3), torch.zeros(1, S), torch.ones(1, 2), torch.full((1, 2), float('nan'))))"
 
 """
     + EPILOG
@@ -52,8 +53,9 @@ def run(args) -> None:
     m = r.metadata
     print(f"model: {r.model} ({r.label})")
     print(
-        f"exported: {r.out} ({r.format}): (y [B, {len(m['measurements'])}], state [B, {m['state_size']}]) -> "
-        f"(mean [B, {len(m['states'])}], std [B, {len(m['states'])}], state [B, {m['state_size']}])"
+        f"exported: {r.out} ({r.format}): (y [B, {len(m['measurements'])}], state [B, {m['state_size']}], "
+        f"scale [B, {len(m['states'])}], observed [B, {len(m['states'])}]) -> (mean [B, {len(m['states'])}], "
+        f"std [B, {len(m['states'])}], new_state [B, {m['state_size']}], valid [B])"
     )
     print(f"inputs: {', '.join(f'{n} [{u}]' if u else n for n, u in zip(m['measurements'], m['measurement_units']))}")
 

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .data.checks import plausible_for_model
 from .data.schema import DataError
 from .evaluation.conformal import OnlineScale
 
@@ -233,6 +234,7 @@ class StateEstimator:
         if not np.all(np.isfinite(y)):
             raise DataError(f"step: measurement {y.tolist()} contains NaN or inf")
         ys = self.y_scaler.transform(y[None])[0]
+        plausible_for_model(y, ys, self.measurement_names)
         obs_scaled = None
         if observed is not None:
             observed = np.asarray(observed, dtype=np.float64).reshape(-1)

@@ -1707,6 +1707,54 @@ row(
 )
 
 
+# values a trained model cannot take: the rule training applies to its data, on every path into a model
+def predicted_on(edit):
+    def argv(c, t):
+        return [
+            "--model",
+            c["run"] / "dsvb+-gru",
+            "--data",
+            csv_with(c, t, "new.csv", edit),
+            "--columns",
+            t / "ok.toml",
+            "--out",
+            t / "s.parquet",
+        ]
+
+    return cli(predict.main, argv)
+
+
+row("absurd values", "predict on a measurement of 1e12", predicted_on(cell("u", 5, 1e12)), 3, "times the model's scale")
+row(
+    "absurd values",
+    "predict on a measurement of -1e39",
+    predicted_on(cell("m", 9, -1e39)),
+    3,
+    "times the model's scale",
+)
+row(
+    "absurd values",
+    "stream a measurement of 1e39",
+    streamed("0.1,0.2\n1e39,0.2\n0.3,0.1\n"),
+    0,
+    check=out_lines(2, "row 2: measurement u = 1e+39", "times the model's scale"),
+)
+row(
+    "absurd values",
+    "StateEstimator.step of a measurement of 1e12",
+    api(lambda c, t: __import__("dsvb_pyro").StateEstimator(c["run"] / "dsvb+-gru").step([1e12, 0.1])),
+    "DataError",
+    "times the model's scale",
+)
+row(
+    "absurd values",
+    "Estimator.predict of a measurement of 1e30",
+    api(lambda c, t: __import__("dsvb_pyro").Estimator.load(c["run"] / "gru").predict(np.array([[0.1, 1e30]] * 30))),
+    "DataError",
+    "measurement m = 1e+30",
+)
+
+
 # ---------------------------------------------------------------------------- adapt
 def adapting(*extra, data=lambda c, t: c["root"] / "ok.csv"):
     return cli(

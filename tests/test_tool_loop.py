@@ -382,16 +382,26 @@ def test_the_exported_torchscript_file_runs_1000_steps_as_the_state_estimator_do
     assert meta["sampling_interval_s"] == pytest.approx(0.0833, abs=1e-3)
     est = StateEstimator(arm_run)
     state = torch.zeros(1, meta["state_size"])
-    worst = 0.0
-    for y in _raw_rows(1000):
-        mean, std, state = step(torch.as_tensor(y[None], dtype=torch.float32), state)
-        m_ref, s_ref = est.step(y)
+    ones, worst = torch.ones(1, 2), 0.0
+    truth = pd.read_csv(ROOT / "docs/examples/arm.csv")[["tip_x", "tip_y"]].to_numpy()
+    for i, y in enumerate(_raw_rows(1000)):
+        # a label on every 100th row, on the file and on the estimator alike
+        obs = truth[i] if i % 100 == 99 else np.full(2, np.nan)
+        scale = torch.tensor(est.online.factor(2)[None], dtype=torch.float32)  # the scale the estimator keeps online
+        mean, std, state, valid = step(
+            torch.as_tensor(y[None], dtype=torch.float32), state, scale, torch.tensor(obs[None])
+        )
+        m_ref, s_ref = est.step(y, obs if i % 100 == 99 else None)
+        assert float(valid[0]) == 1.0
         worst = max(
             worst,
             float(np.abs(mean.detach().numpy()[0] - m_ref).max()),
             float(np.abs(std.detach().numpy()[0] - s_ref).max()),
         )
     assert worst < 1e-5, worst
+    # an implausible measurement: not valid, no estimate, the state carried over unchanged
+    mean, _, after, valid = step(torch.tensor([[1e30, 0.0, 0.0]]), state, ones, torch.full((1, 2), float("nan")))
+    assert float(valid[0]) == 0.0 and torch.isnan(mean).all() and torch.equal(after, state)
 
 
 def test_the_exported_onnx_file_runs_in_onnxruntime_as_the_state_estimator_does(arm_run, tmp_path, capsys):
@@ -405,9 +415,10 @@ def test_the_exported_onnx_file_runs_in_onnxruntime_as_the_state_estimator_does(
     meta = json.loads(session.get_modelmeta().custom_metadata_map["dsvb_pyro.json"])
     est = StateEstimator(arm_run)
     state = np.zeros((1, meta["state_size"]), dtype=np.float32)
-    worst = 0.0
+    ones, unseen, worst = np.ones((1, 2), np.float32), np.full((1, 2), np.nan, np.float32), 0.0
     for y in _raw_rows(1000):
-        mean, std, state = session.run(None, {"y": y[None].astype(np.float32), "state": state})
+        feed = {"y": y[None].astype(np.float32), "state": state, "scale": ones, "observed": unseen}
+        mean, std, state, _ = session.run(None, feed)
         m_ref, s_ref = est.step(y)
         worst = max(worst, float(np.abs(mean[0] - m_ref).max()), float(np.abs(std[0] - s_ref).max()))
     assert worst < 1e-5, worst

@@ -114,6 +114,21 @@ def drop_columns(dataset: RobotDataset, measurements) -> RobotDataset:
 NAN_POLICIES = ("error", "ffill")
 
 
+def plausible_for_model(y: np.ndarray, y_scaled: np.ndarray, names) -> None:
+    """Refuse measurements that a model's scaler puts further than PLAUSIBLE_SCALES of its scales from its
+    centre: the rule training applies to its own data, applied to what reaches a trained model (a unit
+    slip, a sensor fault). A shifted but plausible range (an encoder a full turn off) passes."""
+    far = np.abs(np.asarray(y_scaled, dtype=np.float64)) > PLAUSIBLE_SCALES
+    if far.any():
+        idx = tuple(int(i) for i in np.argwhere(far)[0])
+        name = names[idx[-1]] if len(names) == y.shape[-1] else "?"
+        raise DataError(
+            f"measurement {name} = {float(np.asarray(y)[idx]):.4g} at index {list(idx)} is "
+            f"{abs(float(np.asarray(y_scaled)[idx])):.3g} times the model's scale from its training centre (at most "
+            f"{PLAUSIBLE_SCALES:g}): a unit slip or a sensor fault; check the units the model was trained in"
+        )
+
+
 def finite_measurements(y: np.ndarray, nan: str, names) -> np.ndarray:
     """`y` with no NaN: refused (``nan="error"``) or each NaN the last finite value before it along time."""
     if nan not in NAN_POLICIES:

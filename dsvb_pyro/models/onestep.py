@@ -1,12 +1,22 @@
 """One step of the DSVB filter as a self-contained module, for TorchScript and ONNX: the estimator on the robot.
 
-``OneStep(y, state) -> (mean, std, new_state)``: raw measurements [B, n_y] and the filter's state
-[B, S] in, the state estimate's mean and std [B, n_x] in physical units and the next state out. The
-scalers are inside (the robot feeds raw sensor values), and the step is ``VRNN.step``, the model's one
-recursion, with the paper's test-time rule (the encoder mean fed back). The state packs, per row,
-the memory h (and the LSTM's cell c), the last scaled state estimate and the last scaled measurement;
-a new sequence starts from zeros (:meth:`initial_state`), as ``VRNN.filter`` and
-``streaming.StateEstimator`` do.
+``OneStep(y, state, scale, observed) -> (mean, std, new_state, valid)``, one signature:
+
+* inputs: raw measurements ``y`` [B, n_y]; the filter's ``state`` [B, S]; ``scale`` [B, n_x], the
+  multiplier of each state's std (ones, or an interval scale the robot keeps online); ``observed``
+  [B, n_x], a state label where the row has one and NaN elsewhere (all NaN: no label);
+* outputs: the state estimate's ``mean`` and ``std`` [B, n_x] in physical units; the ``new_state``;
+  ``valid`` [B], 1 where the measurements are finite and within ``PLAUSIBLE_SCALES`` of the scaler's
+  scales from its centre (the rule training applies), 0 elsewhere: there the mean and std are NaN and
+  the state is carried over unchanged, as over a sample the robot never sent.
+
+The scalers are inside (the robot feeds raw sensor values), and the step is ``VRNN.step``, the model's
+one recursion, with the paper's test-time rule (the encoder mean fed back). An observed state takes the
+place of the estimate in the memory, and its difference from the estimate is carried into the estimates
+after it, halving every ``offset_half_life`` rows, as ``streaming.StateEstimator`` does. The state packs,
+per row, the memory h (and the LSTM's cell c), the last scaled state fed back, the last scaled
+measurement and the carried correction; a new sequence starts from zeros (:meth:`initial_state`), as
+``VRNN.filter`` and ``streaming.StateEstimator`` do.
 """
 
 from __future__ import annotations
@@ -14,9 +24,24 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 
+from ..data.checks import PLAUSIBLE_SCALES
+
+INPUTS = ("y", "state", "scale", "observed")
+OUTPUTS = ("mean", "std", "new_state", "valid")
+
 
 class OneStep(nn.Module):
-    def __init__(self, vrnn, y_scale, y_offset, x_scale, x_offset, std_factor, clip_y: bool = False):
+    def __init__(
+        self,
+        vrnn,
+        y_scale,
+        y_offset,
+        x_scale,
+        x_offset,
+        std_factor,
+        clip_y: bool = False,
+        offset_half_life: float | None = 50.0,
+    ):
         super().__init__()
         self.vrnn = vrnn.eval()
         as_buffer = lambda v: torch.as_tensor(v, dtype=torch.float32).reshape(1, -1)  # noqa: E731
@@ -26,17 +51,30 @@ class OneStep(nn.Module):
         self.register_buffer("x_offset", as_buffer(x_offset))
         self.register_buffer("std_factor", as_buffer(std_factor))
         self.clip_y = bool(clip_y)
+        self.decay = 0.0 if offset_half_life is None else 0.5 ** (1.0 / float(offset_half_life))
         self.hidden = vrnn.memory.hidden_size
         self.lstm = vrnn.memory.kind == "lstm"
         self.n_x, self.n_y = vrnn.n_x, vrnn.n_y
-        self.state_size = self.hidden * (2 if self.lstm else 1) + self.n_x + self.n_y
+        self.state_size = self.hidden * (2 if self.lstm else 1) + 2 * self.n_x + self.n_y
 
     def initial_state(self, batch: int = 1) -> torch.Tensor:
         return torch.zeros(batch, self.state_size)
 
-    def forward(self, y: torch.Tensor, state: torch.Tensor):
-        H = self.hidden
+    def example_inputs(self, batch: int = 1) -> tuple:
+        """Inputs of a first step without a label: zeros, the initial state, scale 1, nothing observed."""
+        return (
+            torch.zeros(batch, self.n_y),
+            self.initial_state(batch),
+            torch.ones(batch, self.n_x),
+            torch.full((batch, self.n_x), float("nan")),
+        )
+
+    def forward(self, y: torch.Tensor, state: torch.Tensor, scale: torch.Tensor, observed: torch.Tensor):
+        H, n_x = self.hidden, self.n_x
+        y, state, scale, observed = (t.to(self.y_scale.dtype) for t in (y, state, scale, observed))
         y_s = y * self.y_scale + self.y_offset
+        valid = (torch.isfinite(y_s) & (y_s.abs() <= PLAUSIBLE_SCALES)).all(dim=1)
+        y_s = torch.where(valid[:, None], y_s, torch.zeros_like(y_s))
         if self.clip_y:
             y_s = y_s.clamp(0.0, 1.0)
         if self.lstm:
@@ -45,11 +83,23 @@ class OneStep(nn.Module):
         else:
             memory = state[:, :H]
             rest = state[:, H:]
-        x_prev, y_prev = rest[:, : self.n_x], rest[:, self.n_x :]
+        x_prev, y_prev, offset = rest[:, :n_x], rest[:, n_x : n_x + self.n_y], rest[:, n_x + self.n_y :]
         v = self.vrnn
-        memory, _, loc, scale, x = v.step(memory, v.phi_y(y_prev), v.phi_x(x_prev), v.phi_y(y_s), None)
+        memory, _, loc, std_s, x = v.step(memory, v.phi_y(y_prev), v.phi_x(x_prev), v.phi_y(y_s), None)
+        raw = (loc - self.x_offset) / self.x_scale
+        carried = offset * self.decay
+        seen = torch.isfinite(observed)
+        obs = torch.nan_to_num(observed)
+        x = torch.where(seen, obs * self.x_scale + self.x_offset, x)  # the label, not the estimate, feeds the memory
+        if self.decay > 0:
+            carried_next = torch.where(seen, obs - raw, carried)
+        else:
+            carried_next = carried
+        mean = torch.where(seen, obs, raw + carried)
+        std = torch.where(seen, torch.zeros_like(raw), std_s / self.x_scale * self.std_factor * scale)
         packed = torch.cat([memory[0], memory[1]], dim=1) if self.lstm else memory
-        new_state = torch.cat([packed, x, y_s], dim=1)
-        mean = (loc - self.x_offset) / self.x_scale
-        std = scale / self.x_scale * self.std_factor
-        return mean, std, new_state
+        new_state = torch.where(valid[:, None], torch.cat([packed, x, y_s, carried_next], dim=1), state)
+        nan = torch.full_like(mean, float("nan"))
+        mean = torch.where(valid[:, None], mean, nan)
+        std = torch.where(valid[:, None], std, nan)
+        return mean, std, new_state, valid.to(mean.dtype)

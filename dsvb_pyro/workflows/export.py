@@ -14,7 +14,7 @@ from ..data.schema import DataError
 from ..estimator import Estimator
 from ..evaluation.model_folders import find_model
 from ..files.atomic import atomic_write
-from ..models.onestep import OneStep
+from ..models.onestep import INPUTS, OUTPUTS, OneStep
 from ..runs.outputs import refuse_inputs_as_outputs
 
 FORMATS = ("torchscript", "onnx")
@@ -50,13 +50,22 @@ def metadata(est: Estimator, step: OneStep) -> dict:
         "state_units": list(est.state_units),
         "state_size": step.state_size,
         "sampling_interval_s": est.meta.get("sampling_interval_s"),
-        "inputs": {"y": ["batch", len(est.measurement_names)], "state": ["batch", step.state_size]},
+        "inputs": {
+            "y": ["batch", len(est.measurement_names)],
+            "state": ["batch", step.state_size],
+            "scale": ["batch", len(est.state_names)],
+            "observed": ["batch", len(est.state_names)],
+        },
         "outputs": {
             "mean": ["batch", len(est.state_names)],
             "std": ["batch", len(est.state_names)],
-            "state": ["batch", step.state_size],
+            "new_state": ["batch", step.state_size],
+            "valid": ["batch"],
         },
         "initial_state": "zeros",
+        "scale": "the multiplier of each state's std: ones, or an interval scale kept online",
+        "observed": "a state label where the row has one, NaN elsewhere",
+        "valid": "1 where the measurements are finite and plausible; 0: mean and std NaN, state carried over",
     }
 
 
@@ -66,7 +75,7 @@ def export(est: Estimator, out: Path, fmt: str) -> dict:
         raise DataError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
     step = one_step(est)
     meta = metadata(est, step)
-    example = (torch.zeros(1, step.n_y), step.initial_state(1))
+    example = step.example_inputs(1)
     out = Path(out)
     with torch.no_grad(), atomic_write(out) as tmp:
         if fmt == "torchscript":
@@ -83,15 +92,9 @@ def export(est: Estimator, out: Path, fmt: str) -> dict:
                     step,
                     example,
                     str(tmp),
-                    input_names=["y", "state"],
-                    output_names=["mean", "std", "new_state"],
-                    dynamic_axes={
-                        "y": {0: "batch"},
-                        "state": {0: "batch"},
-                        "mean": {0: "batch"},
-                        "std": {0: "batch"},
-                        "new_state": {0: "batch"},
-                    },
+                    input_names=list(INPUTS),
+                    output_names=list(OUTPUTS),
+                    dynamic_axes={name: {0: "batch"} for name in (*INPUTS, *OUTPUTS)},
                     dynamo=False,
                     opset_version=17,
                 )

@@ -188,7 +188,11 @@ def run(req: StreamRequest, stdin=None, stdout=None, stderr=None, estimator=None
                     continue
                 if np.isnan(observed).all():
                     observed = None
-            mean, std = est.step(y, observed)
+            try:
+                mean, std = est.step(y, observed)
+            except DataError as exc:  # a value the model cannot take (a unit slip, a sensor fault): a bad row
+                bad(row, str(exc))
+                continue
             stats.rows += 1
             stats.labelled += observed is not None
             if req.format == "csv":
