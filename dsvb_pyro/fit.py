@@ -40,7 +40,8 @@ from .workflows import fit as workflow
 
 EXAMPLE = (
     """examples:
-  dsvb fit                      # the simulated finger, scenario 1: the paper's DSVB-GRU and a GRU
+  dsvb fit                      # the simulated finger, scenario 1: DSVB+ and a GRU
+  dsvb fit --method dsvb gru    # the same with the paper's DSVB
   dsvb fit --data docs/examples/hsa/hsa.parquet --columns docs/examples/hsa/hsa.toml \\
       --source elongation_180 bending_a bending_180 --target elongation_210 twisting_180 lemniscate_210 \\
       --method dsvb+ gru --out runs/hsa  # a real soft robot, day 1 to day 2 (docs/examples/hsa)
@@ -63,8 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="+",
         choices=FIT_CHOICES,
         metavar="METHOD",
-        default=["dsvb", "gru"],
-        help="methods to train (default: dsvb gru), by short name or by label (dsvb+-gru, as experiment "
+        default=["dsvb+", "gru"],
+        help="methods to train (default: dsvb+ gru; the paper's DSVB: --method dsvb gru), by short name or by "
+        "label (dsvb+-gru, as experiment "
         "--methods and Estimator name them): dsvb = the paper's DSVB; dsvb+ = labels supervise its "
         "encoder mean too (alpha 100 unless --set posterior_label_weight=ALPHA); gru, lstm = regressors on the "
         "source labels; oracle = a GRU given every target label too; gru-ft = a GRU pretrained on the source and "
@@ -152,11 +154,27 @@ def show(result) -> None:
             "Test windows by the model's states; 0.5: alike, 1: every window told apart): "
             + ", ".join(f"{label} {a:.2f}" for label, a in gaps.items())
         )
+    line = conclusion(result.results)
+    if line:
+        print(line)
     print()
     print(f"wall time {result.wall_s:.0f} s")
     print(f"models: {', '.join(result.models)}")
     print(f"resolved config: {result.out / 'config.json'}")
     print(f"metrics: {result.out / 'metrics.json'}")
+
+
+def conclusion(results: dict) -> str:
+    """One line on what a DSVB+ beside a GRU of one seed lets a user conclude (nothing, alone), with the ratios."""
+    plus = next((label for label in results if label.startswith("dsvb+")), None)
+    if plus is None or "gru" not in results:
+        return ""
+    ratio = {d: results[plus][d]["rmse"] / results["gru"][d]["rmse"] for d in ("source", "target")}
+    return (
+        f"{plus} / gru error (all states, scaled): source {ratio['source']:.2f}x, target {ratio['target']:.2f}x, "
+        "one seed: it says nothing yet of which is better; python -m dsvb_pyro.experiment --methods "
+        f"{plus} gru --seeds 0 1 2 3 4 gives the ratios over 5 seeds with 95 % intervals (docs/results.md)"
+    )
 
 
 def run(args):

@@ -20,15 +20,15 @@ def _one_thread():
 
 @pytest.fixture(scope="session")
 def smoke_run(tmp_path_factory) -> Path:
-    """The run folder of `python -m dsvb_pyro.fit --preset smoke` (DSVB-GRU and the GRU) on small simulated data
-    (600 + 200 samples), trained once per test session for the tests that read a finished run."""
+    """The run folder of `python -m dsvb_pyro.fit --preset smoke --method dsvb gru` (DSVB-GRU and the GRU) on
+    small simulated data (600 + 200 samples), trained once per test session for the tests that read a finished run."""
     from dsvb_pyro import fit
 
     base = tmp_path_factory.mktemp("smoke_run")
     cwd = os.getcwd()
     os.chdir(base)  # the fit command writes the simulated data under ./data/psf_sim_600_200
     try:
-        rc = fit.main(["--preset", "smoke", "--out", str(base / "run"), "--no-progress"])
+        rc = fit.main(["--preset", "smoke", "--method", "dsvb", "gru", "--out", str(base / "run"), "--no-progress"])
     finally:
         os.chdir(cwd)
     assert rc == 0

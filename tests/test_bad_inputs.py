@@ -38,7 +38,7 @@ def ctx(tmp_path_factory):
     data = root / "psf"
     ds = ensure_simulated(data, seed=0, train_len=600, test_len=200, progress=False)
     run = root / "run"
-    assert fit.main([*SMOKE, "--data", str(data), "--out", str(run)]) == 0
+    assert fit.main([*SMOKE, "--data", str(data), "--method", "dsvb", "gru", "--out", str(run)]) == 0
     other = root / "other"  # the same data with one measurement changed
     recs = dict(ds.recordings)
     r = recs[("osc_tip_30", "Train")]

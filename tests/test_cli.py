@@ -33,8 +33,8 @@ def test_smoke_run_writes_models_config_and_metrics(cli_run):
     r, out, cwd = cli_run
     assert r.returncode == 0, r.stderr
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics["results"]) == {"dsvb-gru", "gru"}
-    for label in ("dsvb-gru", "gru"):
+    assert set(metrics["results"]) == {"dsvb+-gru", "gru"}  # the default: DSVB+ beside the GRU
+    for label in ("dsvb+-gru", "gru"):
         for domain in ("source", "target"):
             assert np.isfinite(metrics["results"][label][domain]["rmse"])
         assert (out / label / "model.pt").exists()
@@ -43,7 +43,11 @@ def test_smoke_run_writes_models_config_and_metrics(cli_run):
     assert config["data_meta"]["seed"] == 0  # provenance of the simulated data
     assert (cwd / "data" / "psf_sim_600_200" / "psf.parquet").exists()
     # the table and where things went
-    assert "dsvb-gru" in r.stdout and "target" in r.stdout and "metrics.json" in r.stdout
+    assert "dsvb+-gru" in r.stdout and "target" in r.stdout and "metrics.json" in r.stdout
+    # one line on what one seed lets the user conclude, with the ratios it rests on
+    line = next(ln for ln in r.stdout.splitlines() if ln.startswith("dsvb+-gru / gru error"))
+    ratio = metrics["results"]["dsvb+-gru"]["target"]["rmse"] / metrics["results"]["gru"]["target"]["rmse"]
+    assert f"target {ratio:.2f}x" in line and "one seed" in line and "--seeds 0 1 2 3 4" in line
 
 
 def test_early_stopping_flags_run(cli_run):
@@ -223,7 +227,7 @@ def _example_commands(epilog: str) -> list[list[str]]:
     "modules,expect",
     [
         (("convert",), ["simulate", "convert", "fit"]),
-        (("fit",), ["fit", "fit"]),
+        (("fit",), ["fit", "fit", "fit"]),
         (("describe",), ["describe"]),
         (("predict", "export"), ["fit", "predict", "export"]),
         (("ppc",), ["fit", "ppc"]),

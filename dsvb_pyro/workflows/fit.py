@@ -70,7 +70,7 @@ class FitRequest:
     data: DataRequest = field(default_factory=DataRequest)
     scenario: ScenarioRequest = field(default_factory=ScenarioRequest)
     windows: WindowRequest = field(default_factory=WindowRequest)
-    method: tuple = ("dsvb", "gru")  # short names or labels
+    method: tuple = ("dsvb+", "gru")  # short names or labels
     rnn: str = "gru"
     preset: str = "fast"
     scaling: str = "standard"
