@@ -41,7 +41,7 @@ from .workflows import fit as workflow
 EXAMPLE = (
     """examples:
   dsvb fit                      # the simulated finger, scenario 1: DSVB+ and a GRU
-  dsvb fit --method dsvb gru    # the same with the paper's DSVB
+  dsvb fit --method dsvb gru --out runs/paper   # the same with the paper's DSVB
   dsvb fit --data docs/examples/hsa/hsa.parquet --columns docs/examples/hsa/hsa.toml \\
       --source elongation_180 bending_a bending_180 --target elongation_210 twisting_180 lemniscate_210 \\
       --method dsvb+ gru --out runs/hsa  # a real soft robot, day 1 to day 2 (docs/examples/hsa)
