@@ -56,6 +56,8 @@ EXAMPLE = (
     """examples (docs/results/README.md):
   dsvb experiment --scenarios 1 --methods gru dsvb+ --seeds 0 1 --preset smoke --out runs/grid
   dsvb experiment --summary-only --out runs/grid --preset smoke   # the tables again, from runs/grid/runs.csv
+  dsvb experiment --data docs/examples/arm.csv --columns docs/examples/arm.toml --source free_12 free_23 \
+      --target load_12 --methods gru dsvb+ --seeds 0 1 --preset smoke --out runs/arm-grid   # your own table
 
 """
     + EXPERIMENT_EPILOG
@@ -151,6 +153,15 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         help="data set (file or folder, see python -m dsvb_pyro.fit); default: the preset's simulated data",
     )
+    p.add_argument("--columns", type=Path, help="the TOML column mapping of a table given as --data (see convert)")
+    p.add_argument(
+        "--source",
+        nargs="+",
+        metavar="CFG",
+        help="a grid on a table of your own: its source (labelled) configurations; with --target, instead of "
+        "--scenarios",
+    )
+    p.add_argument("--target", nargs="+", metavar="CFG", help="a grid on a table: its target configurations")
     p.add_argument(
         "--summary-only",
         action="store_true",

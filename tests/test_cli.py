@@ -231,7 +231,7 @@ def _example_commands(epilog: str) -> list[list[str]]:
         (("describe",), ["describe"]),
         (("predict", "export"), ["fit", "predict", "export"]),
         (("ppc",), ["fit", "ppc"]),
-        (("experiment",), ["experiment", "experiment"]),
+        (("experiment",), ["experiment", "experiment", "experiment"]),
         (("report",), ["report"]),
     ],
 )

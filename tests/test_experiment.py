@@ -3,6 +3,7 @@ figures."""
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -619,3 +620,29 @@ def test_gru_gets_the_seconds_the_adapted_dsvb_labels_after_pretraining(grid, tm
     assert chosen["dsvb+-gru-ft"]["select"] == select and chosen["gru"] == chosen["dsvb+-gru-ft"] == chosen["gru-ft"]
     res, _ = run(tmp_path / "empty", "gru")
     assert "holds no finished run" in res["error"] and "dsvb+-gru" in res["error"]
+
+
+def test_a_grid_on_a_table_of_ones_own_gives_paired_ratios_and_keeps_one_table_per_csv(tmp_path, capsys):
+    from dsvb_pyro.experiments.store import read_runs
+
+    root = Path(__file__).resolve().parents[1] / "docs" / "examples"
+    out = tmp_path / "grid"
+    table = ["--data", str(root / "arm.csv"), "--columns", str(root / "arm.toml")]
+    argv = [*table, "--source", "free_12", "free_23", "--target", "load_12", "--methods", "gru", "dsvb+"]
+    rest = ["--seeds", "0", "1", "--preset", "smoke", "--out", str(out), "--no-progress", "--workers", "1"]
+    assert experiment.main([*argv, *rest]) == 0
+    printed = capsys.readouterr().out
+    rows = read_runs(out / "runs.csv")
+    assert set(rows["scenario"].astype(int)) == {0} and set(rows["scenario_name"]) == {"arm"}
+    assert len(rows) == 2 * 2 * 2  # methods x seeds x domains
+    assert "dsvb+-gru / gru, target (all states, scaled):" in printed and "(2 seeds)" in printed
+    # another table into the same CSV would mix two robots' means
+    other = tmp_path / "other.csv"
+    other.write_bytes((root / "arm.csv").read_bytes())
+    assert experiment.main(["--data", str(other), *argv[2:], *rest]) == 3
+    assert "holds a grid on another table" in capsys.readouterr().err
+    # a table needs both sides, and its data
+    assert experiment.main([*table, "--source", "free_12", *rest]) == 3
+    assert "needs both --source and --target" in capsys.readouterr().err
+    assert experiment.main([*argv, "--target", "nope", *rest]) == 3
+    assert "nope" in capsys.readouterr().err

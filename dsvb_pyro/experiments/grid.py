@@ -59,8 +59,10 @@ def grid_specs(
     workers: int,
     trust_pickle: bool | None = None,
     device: str = "cpu",
+    table: dict | None = None,
 ) -> tuple[list[dict], int]:
-    """The specs of the runs not in `done` (longest first) and how many were skipped."""
+    """The specs of the runs not in `done` (longest first) and how many were skipped; `table`: the columns,
+    source and target of a grid on a table of the user's (its one scenario is run.TABLE_SCENARIO)."""
     specs, skipped = [], 0
     for sc in scenarios:
         for m in methods:
@@ -79,6 +81,7 @@ def grid_specs(
                         "workers": workers,
                         "trust_pickle": trust_pickle,
                         "device": device,
+                        "table": table,
                     }
                 )
     # Longest first, so the slow DSVB runs do not end up alone at the tail of the grid.
@@ -128,6 +131,7 @@ def run_grid(
     ray_options: dict | None = None,
     device: str = "cpu",
     threads: int | None = None,
+    table: dict | None = None,
 ) -> dict:
     """Run the missing runs of the grid; returns {"done": n, "skipped": n, "failed": [labels]}.
 
@@ -153,6 +157,7 @@ def run_grid(
             ray_options,
             device,
             threads,
+            table,
         )
 
 
@@ -171,6 +176,7 @@ def _run_grid(
     ray_options,
     device,
     threads=None,
+    table=None,
 ) -> dict:
     data_path = ensure_data(data, preset, progress=progress)
     data_file(data_path, trust_pickle)
@@ -187,6 +193,7 @@ def _run_grid(
         workers,
         trust_pickle=trust_pickle,
         device=device,
+        table=table,
     )
     result = {"done": 0, "skipped": skipped, "failed": []}
     say = tqdm.write if progress else print

@@ -20,7 +20,8 @@ import torch
 from .. import __version__
 from ..config import ACTIVE_LABEL_SELECTIONS
 from ..data.io import load_dataset
-from ..data.scenarios import get_scenario
+from ..data.requests import load_data_file
+from ..data.scenarios import custom_scenario, get_scenario
 from ..data.schema import DataError
 from ..estimator import Estimator
 from ..files.atomic import write_json
@@ -44,14 +45,27 @@ def _cpu_name() -> str:
 _PREP_CACHE: dict = {}
 
 
-def _prepared(data: str, scenario: int, preset_name: str, trust_pickle: bool | None = None):
-    """Scaled windows per (data, scenario, preset), cached in the worker (the last one only)."""
-    key = (data, scenario, preset_name)
+#: The scenario number of a grid on a table of the user's (`experiment --source ... --target ...`): the
+#: CSV names its configurations in ``scenario_name``.
+TABLE_SCENARIO = 0
+
+
+def table_scenario(table: dict):
+    """The custom scenario of a grid on a table: its source and target configurations."""
+    return custom_scenario(tuple(table["source"]), tuple(table["target"]), name=table.get("name") or "table")
+
+
+def _prepared(data: str, scenario: int, preset_name: str, trust_pickle: bool | None = None, table=None):
+    """Scaled windows per (data, scenario, preset), cached in the worker (the last one only). `table`:
+    {"columns", "source", "target"} of a grid on a table of the user's (scenario TABLE_SCENARIO)."""
+    key = (data, scenario, preset_name, repr(table))
     if key not in _PREP_CACHE:
         _PREP_CACHE.clear()
-        _PREP_CACHE[key] = prepare(
-            load_dataset(data, trust_pickle=trust_pickle), get_scenario(scenario), resolve_preset(preset_name)
-        )
+        if table:
+            dataset, sc = load_data_file(Path(data), table.get("columns"), trust_pickle), table_scenario(table)
+        else:
+            dataset, sc = load_dataset(data, trust_pickle=trust_pickle), get_scenario(scenario)
+        _PREP_CACHE[key] = prepare(dataset, sc, resolve_preset(preset_name))
     return _PREP_CACHE[key]
 
 
@@ -150,7 +164,9 @@ def run_one(spec: dict) -> dict:
         method = spec["method"]
         get_spec(method)  # an unknown label fails here, naming the choices
         # A copy: active labelling (label_select=uncertain or diverse) labels its own copy, never the worker's cache.
-        prep = dataclasses.replace(_prepared(spec["data"], spec["scenario"], spec["preset"], spec.get("trust_pickle")))
+        prep = dataclasses.replace(
+            _prepared(spec["data"], spec["scenario"], spec["preset"], spec.get("trust_pickle"), spec.get("table"))
+        )
         out = Path(spec["dir"])
         out.mkdir(parents=True, exist_ok=True)
         _reuse_pretraining(out, method, spec["preset"])

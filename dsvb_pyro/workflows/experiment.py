@@ -9,12 +9,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..data.io import load_dataset
-from ..data.requests import WindowRequest, window_overrides
+from ..data.requests import WindowRequest, load_data_file, window_overrides
 from ..data.timing import parse_length
 from ..experiments import ExperimentError
 from ..experiments.figures import make_figures
 from ..experiments.grid import default_data_path, ensure_data, run_grid
 from ..experiments.presets import parse_overrides, preset_label, resolve_preset
+from ..experiments.run import TABLE_SCENARIO, table_scenario
 from ..experiments.tables import write_summary
 from ..methods import TABLE1_METHODS
 from ..training.device import thread_plan
@@ -42,6 +43,9 @@ class ExperimentRequest:
     csv: Path | None = None  # default <out>/runs.csv
     figures: Path | None = None  # default <out>/figures
     data: Path | None = None
+    columns: Path | None = None  # the TOML column mapping of a table given as --data
+    source: tuple = ()  # a grid on a table: its source (labelled) configurations
+    target: tuple = ()  # and its target ones (then scenarios is the table's one, run.TABLE_SCENARIO)
     summary_only: bool = False
     no_figures: bool = False
     tsne_points: int = 1500
@@ -61,10 +65,71 @@ def _window_settings(req: ExperimentRequest) -> dict:
     return window_overrides(w, data)
 
 
+def _table(req: ExperimentRequest, trust) -> dict | None:
+    """The columns, source and target of a grid on a table of the user's (checked against the table), or None."""
+    if not (req.source or req.target):
+        if req.columns is not None:
+            raise ExperimentError("--columns maps a table's columns for a grid on it: give --source and --target too")
+        return None
+    if not (req.source and req.target):
+        raise ExperimentError("a grid on a table needs both --source and --target configurations")
+    if req.data is None:
+        raise ExperimentError("--source and --target name configurations of a table: give it with --data")
+    table = {
+        "columns": str(req.columns) if req.columns is not None else None,
+        "source": list(req.source),
+        "target": list(req.target),
+        "name": Path(req.data).stem,
+    }
+    scenario = table_scenario(table)
+    scenario.validate(load_data_file(Path(req.data), req.columns, trust))
+    return table
+
+
+def _one_table_per_csv(csv_path: Path, data: Path) -> None:
+    """Refuse a grid on a table into a CSV that holds a grid on another table: their rows share one scenario
+    number, and the means would mix two robots."""
+    from ..experiments.store import read_runs
+
+    df = read_runs(csv_path)
+    if df.empty:
+        return
+    other = {str(d) for d in df[df["scenario"].astype(int) == TABLE_SCENARIO]["data"]} - {str(data)}
+    if other:
+        raise ExperimentError(
+            f"{csv_path} holds a grid on another table ({', '.join(sorted(other))}): give this one its own --out"
+        )
+
+
+def paired_lines(csv_path: Path, methods, baseline: str = "gru") -> list[str]:
+    """Per method and domain, its RMSE (all states, scaled) over the baseline's, paired by seed, 95 % interval."""
+    from ..experiments.intervals import paired_ratio
+    from ..experiments.store import read_runs
+
+    df = read_runs(csv_path)
+    if df.empty or baseline not in set(df["method"]):
+        return []
+
+    def by_seed(name: str, domain: str) -> dict:
+        return {int(r.seed): float(r.rmse) for r in df[(df.method == name) & (df.domain == domain)].itertuples()}
+
+    lines = []
+    for m in methods:
+        if m == baseline:
+            continue
+        for domain in ("source", "target"):
+            r = paired_ratio(by_seed(m, domain), by_seed(baseline, domain))
+            lines.append(f"{m} / {baseline}, {domain} (all states, scaled): {r.text()} {r.verdict} ({r.n} seeds)")
+    return lines
+
+
 def run(req: ExperimentRequest) -> int:
     """Run the grid's missing runs, then write its summary tables and figures; the exit code (4: runs failed)."""
     progress = not req.no_progress
     trust = True if req.trust_pickle else None
+    table = _table(req, trust)
+    if table is not None:
+        req = dataclasses.replace(req, scenarios=(TABLE_SCENARIO,), no_figures=True)
     overrides = parse_overrides(list(req.set))
     overrides.setdefault("scaling", req.scaling)
     if req.windows.given:
@@ -78,6 +143,8 @@ def run(req: ExperimentRequest) -> int:
     resolve_preset(req.preset)
     if req.csv.exists() and not req.csv.is_file():
         raise ExperimentError(f"--csv {req.csv}: is a folder, not a CSV file")
+    if table is not None:
+        _one_table_per_csv(req.csv, req.data)
     if req.out.exists() and not req.out.is_dir():
         raise ExperimentError(f"--out {req.out}: is a file, not a folder")
     failed = []
@@ -107,12 +174,16 @@ def run(req: ExperimentRequest) -> int:
             ray_options=ray_options,
             device=req.device,
             threads=threads,
+            table=table,
         )
         failed = res["failed"]
     if not req.csv.is_file():
         raise ExperimentError(f"no runs CSV at {req.csv}: run the grid first")
     s = write_summary(req.csv)
     print(f"summary: {s['md']}, {s['tex']}")
+    if table is not None:  # the seeds-and-intervals comparison a robot's own table gets
+        for line in paired_lines(req.csv, req.methods):
+            print(line)
     if not req.no_figures:
         data = req.data if req.data is not None else default_data_path(req.preset)
         if not Path(data).exists():
