@@ -42,6 +42,7 @@ from .evaluation.predictive import series_posterior
 from .evaluation.scores import normal_quantile
 from .evaluation.states import domain_coverage
 from .evaluation.target_intervals import held_out_conformal
+from .files.checksums import verify_checksum, write_checksum
 from .methods import REGISTRY, MethodSpec, get_spec
 from .training.checkpoints import check_checkpoint, check_shapes, read_torch_file, save_atomic
 from .training.device import resolve_device
@@ -609,6 +610,7 @@ class Estimator:
         }
         path = Path(out_dir) / "model.pt"
         save_atomic(payload, path)
+        write_checksum(path)
         return path
 
     @classmethod
@@ -643,6 +645,7 @@ class Estimator:
         if fmt != MODEL_FORMAT:
             found = f"format {d['format']!r}" if "format" in d else f"no 'format' entry; keys {sorted(map(str, d))[:6]}"
             raise DataError(f"{path}: not a dsvb_pyro model file ({found}, expected format {MODEL_FORMAT!r})")
+        verify_checksum(path)  # a model of this format whose bytes were changed after it was saved
         try:
             preset = from_dict(json.loads(d["preset"]))
             sc = json.loads(d["scenario"])

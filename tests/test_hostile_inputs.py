@@ -1471,6 +1471,79 @@ row(
     "dsvb+-gru",
 )
 row("predict", "--model a folder with no model", pred(model=lambda c: c["root"]), 3, "holds no model.pt")
+
+
+def flip_bytes(path: Path) -> None:
+    """Flip a few bytes in the middle of a file (weights, not the zip's directory at its end)."""
+    raw = bytearray(path.read_bytes())
+    mid = len(raw) // 2
+    raw[mid : mid + 8] = bytes(b ^ 0xFF for b in raw[mid : mid + 8])
+    path.write_bytes(bytes(raw))
+
+
+def predicted_with(model_of):
+    return cli(
+        predict.main,
+        lambda c, t: ["--model", model_of(c, t), "--data", c["root"] / "ok.csv", "--out", t / "s.parquet"],
+    )
+
+
+row(
+    "model files",
+    "predict with flipped weight bytes in model.pt",
+    predicted_with(lambda c, t: model_copy(c, t, flip_bytes)),
+    3,
+    "model.pt",
+    "differ from the checksum saved with it",
+)
+row(
+    "model files",
+    "adapt from a model.pt whose bytes were changed",
+    cli(
+        adapt.main,
+        lambda c, t: [
+            "--model",
+            model_copy(c, t, flip_bytes),
+            "--data",
+            c["root"] / "ok.csv",
+            "--columns",
+            c["root"] / "ok.toml",
+            "--out",
+            t / "new",
+            "--no-progress",
+        ],
+    ),
+    3,
+    "differ from the checksum saved with it",
+)
+row(
+    "model files",
+    "export a model.pt whose bytes were changed",
+    cli(export.main, lambda c, t: ["--model", model_copy(c, t, flip_bytes), "--out", t / "step.pt"]),
+    3,
+    "differ from the checksum saved with it",
+)
+row(
+    "model files",
+    "Estimator.load of a model.pt whose bytes were changed",
+    api(lambda c, t: __import__("dsvb_pyro").Estimator.load(model_copy(c, t, flip_bytes))),
+    "ChecksumError",
+    "differ from the checksum saved with it",
+)
+row(
+    "model files",
+    "--model naming a checkpoint.pt beside the model",
+    predicted_with(lambda c, t: _copy(c["run"] / "dsvb+-gru", t / "m") / "checkpoint.pt"),
+    3,
+    "checkpoint.pt: not a saved model",
+)
+row(
+    "model files",
+    "a damaged checksum file",
+    predicted_with(lambda c, t: model_copy(c, t, lambda p: (p.parent / "model.pt.sha256").write_text(""))),
+    3,
+    "not a checksum file",
+)
 row(
     "predict",
     "a truncated model.pt",

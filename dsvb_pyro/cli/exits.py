@@ -59,9 +59,10 @@ def data_errors() -> tuple[type[BaseException], ...]:
     """The exceptions that are the user's data or configuration, not a bug: exit code 3."""
     from ..config import ConfigError
     from ..data.schema import DataError
+    from ..files.checksums import ChecksumError
     from ..files.locks import LockedError
 
-    return (DataError, ConfigError, RefusedError, LockedError)
+    return (DataError, ConfigError, RefusedError, LockedError, ChecksumError)
 
 
 #: What an OSError's errno means, said plainly (the path follows).

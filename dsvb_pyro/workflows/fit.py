@@ -58,6 +58,7 @@ METHOD_FILES = (
     "checkpoint_pretrain.pt",
     "checkpoint_zero_shot.pt",
     "model.pt",
+    "model.pt.sha256",
     "metrics.json",
     "history.json",
 )
