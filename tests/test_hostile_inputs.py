@@ -527,6 +527,29 @@ row(
     "is being written by process",
 )
 
+
+def relative_out_twice(*second):
+    """A fit into a relative --out (as the README's runs/robot), then a second fit with `second` from the same folder."""
+
+    def act(c, t, capsys):
+        env = {**os.environ, "OMP_NUM_THREADS": "1"}
+        base = [sys.executable, "-m", "dsvb_pyro.fit", *map(str, SMOKE), *map(str, c["base"])]
+        first = subprocess.run([*base, "--method", "gru", "--epochs", "1", "--out", "runs/robot"], cwd=t, env=env)
+        assert first.returncode == 0
+        r = subprocess.run([*base, *second], cwd=t, env=env, capture_output=True, text=True, timeout=300)
+        return r.returncode, r.stdout, r.stderr
+
+    return act
+
+
+row(
+    "one writer",
+    "fit --overwrite of a run written with a relative --out",
+    relative_out_twice("--method", "gru", "--epochs", "1", "--out", "runs/robot", "--overwrite"),
+    0,
+    may_write=("runs",),
+)
+
 # ---------------------------------------------------------------------------- values a robot cannot produce
 row(
     "absurd values",

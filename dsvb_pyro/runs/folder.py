@@ -174,10 +174,18 @@ class Writing:
         return [str(f.relative_to(self.out)) for f in package_files(self.out, self.known)]
 
     def record(self, *names) -> None:
-        """Add files (paths relative to the folder, or absolute under it) to the manifest."""
+        """Add files to the manifest: paths relative to the folder, or paths under it (absolute, or relative
+        to the working directory, as ``out / name`` is where `out` is relative). The manifest holds them
+        relative to the folder, so that it stays true wherever the command ran from."""
+        base = self.out.absolute()
         for n in names:
             p = Path(n)
-            self._files.add(str(p.relative_to(self.out)) if p.is_absolute() else str(p))
+            under = p if p.is_absolute() else Path.cwd() / p
+            try:
+                rel = under.relative_to(base)
+            except ValueError:
+                rel = p  # already a name inside the folder
+            self._files.add(str(rel))
         self._write_manifest()
 
     def _write_manifest(self) -> None:
