@@ -529,7 +529,7 @@ row(
 
 
 def relative_out_twice(*second):
-    """A fit into a relative --out (as the README's runs/robot), then a second fit with `second` from the same folder."""
+    """A fit into a relative --out (as the README's runs/robot), then a fit with `second` from the same folder."""
 
     def act(c, t, capsys):
         env = {**os.environ, "OMP_NUM_THREADS": "1"}
