@@ -47,6 +47,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--data", type=Path, required=True, help="the new configuration's recordings (any format fit reads)")
     p.add_argument("--columns", type=Path, metavar="TOML", help="their column mapping")
+    p.add_argument(
+        "--source-data",
+        type=Path,
+        metavar="PATH",
+        help="the data the model was trained on, where they are now (default: where the run recorded them)",
+    )
     p.add_argument("--target", nargs="+", metavar="CFG", help="the new configurations (default: every one in --data)")
     p.add_argument(
         "--target-labels",

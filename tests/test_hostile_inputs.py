@@ -1870,6 +1870,81 @@ def adapting(*extra, data=lambda c, t: c["root"] / "ok.csv"):
     )
 
 
+def new_configuration(c, t, name: str) -> tuple[Path, Path]:
+    """A table of one configuration `name` the run never saw (its cfg a's rows, renamed), and its columns file."""
+    frame = c["table"][c["table"]["cfg"] == "a"].assign(cfg=name)
+    frame.to_csv(t / f"{name}.csv", index=False)
+    shutil.copy(c["root"] / "ok.toml", t / "ok.toml")
+    return t / f"{name}.csv", t / "ok.toml"
+
+
+def adapted(model, table, columns, out, *extra):
+    return [
+        "--model",
+        model,
+        "--data",
+        table,
+        "--columns",
+        columns,
+        "--out",
+        out,
+        "--epochs",
+        "1",
+        "--no-progress",
+        *extra,
+    ]
+
+
+def adapt_twice(c, t, capsys):
+    """Adapt the run to configuration d, then the adapted model to configuration e."""
+    d, cols = new_configuration(c, t, "d")
+    assert adapt.main([str(a) for a in adapted(c["run"] / "dsvb+-gru", d, cols, t / "once")]) == 0
+    e, _ = new_configuration(c, t, "e")
+    return cli(adapt.main, lambda c, t: adapted(t / "once" / "dsvb+-gru", e, cols, t / "twice"))(c, t, capsys)
+
+
+def source_moved(*extra):
+    """A run trained on a copy of the table, the copy then moved away, then an adapt of that run."""
+
+    def act(c, t, capsys):
+        shutil.copy(c["root"] / "ok.csv", t / "src.csv")
+        base = ["--data", t / "src.csv", "--columns", c["root"] / "ok.toml", "--source", "a", "b", "--target", "c"]
+        assert fit.main([str(a) for a in [*SMOKE, *base, "--method", "gru", "--epochs", "1", "--out", t / "r"]]) == 0
+        (t / "src.csv").rename(t / "moved.csv")
+        d, cols = new_configuration(c, t, "d")
+        extra_args = [a(c, t) if callable(a) else a for a in extra]
+        argv = adapted(t / "r" / "gru", d, cols, t / "new", "--target-labels", "2", *extra_args)
+        return cli(adapt.main, lambda c, t: argv)(c, t, capsys)
+
+    return act
+
+
+row("adapt", "adapt a model that was itself adapted", adapt_twice, 0, may_write=("once", "twice", "d.csv", "e.csv"))
+row(
+    "adapt",
+    "adapt after the source table moved",
+    source_moved(),
+    3,
+    "src.csv",
+    "pass --source-data PATH where they are now",
+    may_write=("src.csv", "r", "d.csv"),
+)
+row(
+    "adapt",
+    "adapt with --source-data where the source table moved to",
+    source_moved("--source-data", lambda c, t: t / "moved.csv"),
+    0,
+    may_write=("src.csv", "r", "d.csv", "new"),
+)
+row(
+    "adapt",
+    "adapt with --source-data of other data",
+    source_moved("--source-data", lambda c, t: csv_with(c, t, "other.csv", cell("u", 3, 0.5))),
+    3,
+    "their hash differs",
+    may_write=("src.csv", "r", "d.csv"),
+)
+
 row("adapt", "a target that the data lack", adapting("--target", "zz"), 3, "'zz'", "not a configuration")
 row(
     "adapt",

@@ -123,13 +123,19 @@ def data_mismatch(dataset: RobotDataset, model_dir: Path) -> list[str]:
 
 
 def resolve_dataset(
-    loaded, model_dir: Path, data: Path | None = None, progress: bool = False, trust_pickle: bool | None = None
+    loaded,
+    model_dir: Path,
+    data: Path | None = None,
+    progress: bool = False,
+    trust_pickle: bool | None = None,
+    flag: str = "--data",
 ) -> tuple[RobotDataset, str]:
     """The data a checkpoint was trained on: `data` if given, else the path in its meta.
 
     A relative path is looked up from the working directory, then from the run
     folder and its parents. Simulated PSF data that are absent are simulated
     again with the preset's parameters (``ensure_simulated``, deterministic).
+    `flag`: the command's option that names these data, for the messages that say how to fix them.
     """
     from ..data.columns import ColumnMapping
     from ..data.io import load_dataset
@@ -143,7 +149,7 @@ def resolve_dataset(
         return ds, str(data)
     raw = loaded.meta.get("data")
     if not raw:
-        raise DataError(f"the checkpoint in {model_dir} does not say which data it was trained on; pass --data PATH")
+        raise DataError(f"the checkpoint in {model_dir} does not say which data it was trained on; pass {flag} PATH")
     p = Path(raw)
     candidates = [p] if p.is_absolute() else [p] + [parent / p for parent in Path(model_dir).resolve().parents]
     for c in candidates:
@@ -153,7 +159,7 @@ def resolve_dataset(
             if problems:
                 raise DataError(
                     f"the data at {c} are not those the model was trained on ({'; '.join(problems)}); "
-                    "pass --data PATH to use these (or other) data anyway"
+                    f"pass {flag} PATH to use these (or other) data anyway"
                 )
             return ds, str(c)
     simulated = (run_config(model_dir).get("data_meta") or {}).get("source") == "simulator" or p.name.startswith(
@@ -168,10 +174,10 @@ def resolve_dataset(
         if problems:
             raise DataError(
                 f"data {raw!r} not found, and simulating them again gives other data ({'; '.join(problems)}); "
-                "pass --data PATH"
+                f"pass {flag} PATH"
             )
         return ds, str(p)
     raise DataError(
-        f"data {raw!r} named by the checkpoint not found (looked in the working directory and above {model_dir}); pass "
-        "--data PATH"
+        f"data {raw!r} named by the checkpoint not found (looked in the working directory and above {model_dir}); "
+        f"pass {flag} PATH where they are now"
     )

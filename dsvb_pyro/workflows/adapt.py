@@ -45,17 +45,39 @@ class AdaptResult:
     groups: dict
 
 
-def _source_data(est: Estimator, model_dir: Path, trust_pickle) -> tuple[RobotDataset, str]:
-    """The data the run was trained on, found again where it recorded them, and checked against its fingerprint."""
-    ds, where = resolve_dataset(est, model_dir, progress=False, trust_pickle=trust_pickle)
-    fp = fingerprint.read(model_dir.parent) or fingerprint.read(model_dir)
-    recorded = est.meta.get("data_hash") or (fp or {}).get("data_hash")
+def _source_data(est: Estimator, model_dir: Path, trust_pickle, path: Path | None) -> tuple[RobotDataset, str]:
+    """The data of the model's source configurations, found where it recorded them (or at `path`, the user's
+    --source-data) and checked against the hash it recorded of them.
+
+    A model that was itself adapted holds two files' configurations: its source ones are in the data its
+    own model was trained on (``meta["source_data"]``), hashed at its adaptation (``meta["source_hash"]``).
+    """
+    adapted = est.meta.get("adapted_from")
+    if path is None and adapted:
+        path = est.meta.get("source_data")
+        path = Path(path) if path else None
+    ds, where = resolve_dataset(
+        est, model_dir, data=path, progress=False, trust_pickle=trust_pickle, flag="--source-data"
+    )
+    if adapted:
+        recorded, configurations = est.meta.get("source_hash"), est.scenario.source
+    else:
+        fp = fingerprint.read(model_dir.parent) or fingerprint.read(model_dir)
+        recorded = est.meta.get("data_hash") or (fp or {}).get("data_hash")
+        configurations = est.scenario.configurations
+    missing = [c for c in est.scenario.source if c not in ds.configurations]
+    if missing:
+        raise DataError(
+            f"the source data at {where} lack the model's source configuration {missing[0]!r}; give the data it was "
+            "trained on with --source-data"
+        )
     if recorded:
-        now = fingerprint.data_hash(ds, est.scenario.configurations)
+        now = fingerprint.data_hash(ds, configurations)
         if now != recorded:
             raise DataError(
                 f"the source data at {where} are not those {model_dir} was trained on (their hash differs: "
-                "the file was edited or replaced); put the training data back, or train a new model with fit"
+                "the file was edited or replaced); put the training data back, give them with --source-data, or "
+                "train a new model with fit"
             )
     return ds, where
 
@@ -96,6 +118,7 @@ class AdaptRequest:
     data: Path  # the new configurations' recordings
     out: Path  # the new run folder
     columns: Path | None = None
+    source_data: Path | None = None  # where the model's training data are now (default: where it recorded them)
     target: tuple | None = None  # default: every configuration of `data`
     target_labels: float | None = None
     label_select: str = "first"
@@ -125,7 +148,7 @@ def run(req: AdaptRequest, say=print) -> AdaptResult:
             checkpoints=[f"{label}/checkpoint.pt", f"{label}/checkpoint_joint.pt"],
         )
         trust = True if req.trust_pickle else None
-        source, source_path = _source_data(est, model_dir, trust)
+        source, source_path = _source_data(est, model_dir, trust, req.source_data)
         new = load_data_file(req.data, req.columns, trust)
         targets = tuple(req.target or new.configurations)
         unknown = [c for c in targets if c not in new.configurations]
@@ -194,6 +217,7 @@ def run(req: AdaptRequest, say=print) -> AdaptResult:
             est.meta.update(
                 data=str(req.data),
                 source_data=source_path,
+                source_hash=fingerprint.data_hash(source, scenario.source),
                 data_hash=fp["data_hash"],
                 adapted_from=str(model_dir),
                 columns=new.meta.get("column_mapping"),
