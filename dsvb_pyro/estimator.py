@@ -47,7 +47,7 @@ from .methods import REGISTRY, MethodSpec, get_spec
 from .training.checkpoints import check_checkpoint, check_shapes, read_torch_file, save_atomic
 from .training.device import resolve_device
 from .training.logs import EpochLog
-from .training.loop import seed_everything
+from .training.loop import expected_stage, seed_everything
 from .training.pipeline import Prepared, label_target, posterior_scores, prepare
 from .training.stages import continue_training
 from .training.trainers import Trainer, get_trainer, label_of, make_plan
@@ -244,6 +244,26 @@ class Estimator:
             if self.has_posterior and prep_m.target_labels.get("calibration"):
                 self.calibrate(prep_m.dataset, prep_m.target_labels["calibration"])
         return self
+
+    def expected_time(self, prep: Prepared) -> dict:
+        """Estimate the training time of :meth:`fit_prepared` on `prep` before it trains.
+
+        Parameters
+        ----------
+        prep : Prepared
+            The windows it would train on.
+
+        Returns
+        -------
+        dict
+            ``{"steps", "s_per_step", "seconds", "more_stages"}``: the first stage's planned optimiser steps,
+            the time of one (3 timed on a throwaway plan), their product, and whether stages follow it.
+        """
+        preset = self.settings(prep.preset)
+        ds = prep.dataset
+        plan = make_plan(self.trainer, ds.n_y, ds.n_x, preset.model, preset.train, rnn=self.rnn, device=self.device)
+        out = expected_stage(plan, self.trainer.windows(prep), preset.train)
+        return {**out, "more_stages": self.trainer.first_stage(self.label_for(prep.preset)) is not None}
 
     def predict_table(self, data: RobotDataset, levels=(90.0,), nan: str = "error"):
         """Predict the states of every recording of `data`, one row per sample (a pandas DataFrame).
@@ -675,3 +695,33 @@ class Estimator:
             raise DataError(
                 f"{path}: damaged dsvb_pyro model file ({' '.join(f'{type(exc).__name__}: {exc}'.split())[:160]})"
             ) from None
+
+
+def expected_time_line(estimators, labels, prep) -> str:
+    """Say, before training, how long each model should take (from 3 of its steps timed): `fit`'s line.
+
+    Parameters
+    ----------
+    estimators : list of Estimator
+        The unfitted estimators `fit` will train, in order.
+    labels : list of str
+        Their labels.
+    prep : Prepared
+        The windows they train on.
+
+    Returns
+    -------
+    str
+        ``expected training time: about N s (label N s (S steps of T s); ...)``.
+    """
+    parts, total, more = [], 0.0, False
+    for est, label in zip(estimators, labels):
+        e = est.expected_time(prep)
+        total += e["seconds"]
+        more |= e["more_stages"]
+        parts.append(f"{label} {e['seconds']:.0f} s ({e['steps']} steps of {e['s_per_step']:.3f} s)")
+    return (
+        f"expected training time: about {total:.0f} s ({'; '.join(parts)}; 3 steps of each timed here"
+        + ("; first stages only, the second stages come on top" if more else "")
+        + ")"
+    )

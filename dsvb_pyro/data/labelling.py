@@ -156,7 +156,7 @@ def blocks_of(time: np.ndarray, keep: np.ndarray, block_s: float) -> np.ndarray:
     block = 0
     for a, b in zip(starts, stops):
         t = time[a : b + 1] - time[a]
-        cut = np.floor(t / block_s).astype(np.int64)
+        cut = np.maximum(np.floor(t / block_s - 1e-6), 0).astype(np.int64)  # a sample on a boundary closes its block
         out[a : b + 1] = block + cut
         block += int(cut.max()) + 1
     return out

@@ -51,6 +51,6 @@ def verify_checksum(path: Path) -> None:
         raise ChecksumError(f"{side}: not a checksum file (one line: <sha256>  {Path(path).name})") from None
     if file_sha256(path) != want:
         raise ChecksumError(
-            f"{path}: its bytes differ from the checksum saved with it ({side.name}): the file was changed or "
-            "damaged after it was saved; restore it, or train it again"
+            f"{path}: its bytes differ from the checksum saved with it ({side.name}): it is edited or damaged "
+            "since it was saved; restore it, or train it again"
         )

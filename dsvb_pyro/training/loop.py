@@ -121,6 +121,54 @@ def mixes_domains(plan) -> bool:
     return bool(getattr(plan, "mixes_domains", False))
 
 
+def batches_of(plan, windows: WindowSet, train_cfg: TrainConfig, seed: int = 0):
+    """(the batch sampler, the epochs) `fit` trains `plan` on `windows` with: the batches of an epoch and
+    how many epochs the stage plans."""
+    mixing = mixes_domains(plan)
+    share = train_cfg.target_share if mixing else 0.0
+    # Regressors draw every window alike (all count as source) unless labelled target windows get a share;
+    # so does every plan on windows of one domain (an adaptation on the target).
+    one_domain = len(np.unique(windows.domain)) < 2
+    alike = one_domain or (not mixing and not train_cfg.labelled_share)
+    domain = np.ones(len(windows), dtype=np.float32) if alike else windows.domain
+    labelled = (
+        windows.mask.any(axis=(1, 2)) if train_cfg.labelled_share else None
+    )  # a pass over every label: only when used
+    sampler = DomainMixBatchSampler(
+        domain,
+        train_cfg.batch_size,
+        target_share=share,
+        seed=seed,
+        drop_last=False,
+        labelled=labelled,
+        labelled_share=train_cfg.labelled_share,
+    )
+    return sampler, planned_epochs(train_cfg, int((domain == 1).sum()))  # the windows each epoch passes over once
+
+
+def expected_stage(plan, windows: WindowSet, train_cfg: TrainConfig, timed: int = 3) -> dict:
+    """How long `fit` of `plan` on `windows` should take: `timed` optimiser steps timed (after one untimed,
+    which pays for first-call costs) on a plan of its own, times the steps the stage plans.
+
+    The plan's weights are changed by the steps: pass a throwaway one. Returns {"steps", "s_per_step",
+    "seconds"}."""
+    sampler, epochs = batches_of(plan, windows, train_cfg)
+    sampler.set_epoch(0)
+    batches = list(sampler)
+    device = getattr(plan, "device", "cpu")
+    pyro.clear_param_store()
+    plan.step, plan.progress = 0, 0.0
+    plan.train_step(_batch_tensors(windows, batches[0], device))
+    t0 = time.perf_counter()
+    for i in range(timed):
+        plan.step = i + 1
+        plan.train_step(_batch_tensors(windows, batches[(i + 1) % len(batches)], device))
+    per_step = (time.perf_counter() - t0) / timed
+    pyro.clear_param_store()
+    steps = epochs * len(batches)
+    return {"steps": steps, "s_per_step": per_step, "seconds": steps * per_step}
+
+
 def fit(
     plan,
     windows: WindowSet,
@@ -150,26 +198,7 @@ def fit(
     """
     seed_everything(seed)
     pyro.clear_param_store()
-    mixing = mixes_domains(plan)
-    share = train_cfg.target_share if mixing else 0.0
-    # Regressors draw every window alike (all count as source) unless labelled target windows get a share;
-    # so does every plan on windows of one domain (an adaptation on the target).
-    one_domain = len(np.unique(windows.domain)) < 2
-    alike = one_domain or (not mixing and not train_cfg.labelled_share)
-    domain = np.ones(len(windows), dtype=np.float32) if alike else windows.domain
-    labelled = (
-        windows.mask.any(axis=(1, 2)) if train_cfg.labelled_share else None
-    )  # a pass over every label: only when used
-    sampler = DomainMixBatchSampler(
-        domain,
-        train_cfg.batch_size,
-        target_share=share,
-        seed=seed,
-        drop_last=False,
-        labelled=labelled,
-        labelled_share=train_cfg.labelled_share,
-    )
-    epochs = planned_epochs(train_cfg, int((domain == 1).sum()))  # the windows each epoch passes over once
+    sampler, epochs = batches_of(plan, windows, train_cfg, seed)
     state = FitState()
     if resume and checkpoint is not None and Path(checkpoint).exists():
         ck = load_checkpoint(checkpoint)

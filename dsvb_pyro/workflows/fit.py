@@ -38,7 +38,7 @@ from ..data.requests import (
     window_overrides,
 )
 from ..data.schema import DataError
-from ..estimator import Estimator
+from ..estimator import Estimator, expected_time_line
 from ..evaluation.deploy import FILE as DEPLOY_FILE
 from ..evaluation.deploy import choose_for_run
 from ..evaluation.point import metric_key, outside_ranges, range_warnings
@@ -271,7 +271,8 @@ def run(req: FitRequest, say=print) -> FitResult:
                         else " (chosen after the zero-shot first stage of dsvb+-ft)"
                     )
                 held = (
-                    f", the last {t.calibration_s:g} s of them held out from training to calibrate the intervals"
+                    f", the last {t.calibration_s:g} s of them held out from training: half set the intervals, half "
+                    "choose the model to deploy"
                     if t.calibration_s
                     else ""
                 )
@@ -279,6 +280,7 @@ def run(req: FitRequest, say=print) -> FitResult:
                     f"target labels: {t.target_label_s:g} s of each target configuration's Train split, "
                     f"{t.label_select}{when}{held}; the rest unlabelled"
                 )
+            say(expected_time_line(estimators, labels, prep))
             ranges = outside_ranges(dataset, scenario, prep.scalers)
             for line in range_warnings(ranges, clip=prep.scalers.x.clip):
                 warn(line)
