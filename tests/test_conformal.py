@@ -16,8 +16,9 @@ def test_the_quantile_is_the_ceil_n_plus_1_level_th_smallest_score():
     scores = np.arange(1.0, 21.0)  # 20 scores
     assert conformal_quantile(scores, 0.9) == 19.0  # ceil(21 * 0.9) = 19
     assert conformal_quantile(scores, 0.5) == 11.0  # ceil(21 * 0.5) = 11
-    # counted in 10 blocks, the rank is that of 10 draws: ceil(11 * 0.9) / 10 = 1.0, the largest score
-    assert conformal_quantile(scores, 0.9, n=10) == 20.0
+    # counted in 10 blocks, the pooled scores' quantile at 0.9 * 11 / 10 = 0.99: the correction of 10 draws
+    assert conformal_quantile(np.arange(1.0, 101.0), 0.9, n=10) == 99.0
+    assert conformal_quantile(np.arange(1.0, 101.0), 0.9, n=50) == 92.0  # 0.9 * 51 / 50 = 0.918
     with pytest.raises(DataError, match="too few"):
         conformal_quantile(scores, 0.9, n=8)  # ceil(9 * 0.9) = 9 > 8: the interval would be infinite
 

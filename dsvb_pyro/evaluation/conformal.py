@@ -5,9 +5,10 @@ normalised error |x - mean| / std along the model's mean path. Split conformal t
 the ceil((n + 1) level)-th smallest score of n held-out ones; the interval mean +- q std then covers a
 new exchangeable state with probability at least `level`. Samples of a robot's recording are not
 exchangeable (neighbours share their errors), so the held-out seconds are cut into blocks of
-`block_s` seconds and n counts blocks, not samples: the rank correction is that of n_blocks
-exchangeable draws, over the pooled scores (blocked split conformal). With fewer blocks than
-level / (1 - level) the quantile is infinite, and :func:`conformal_quantile` refuses.
+`block_s` seconds and n counts blocks, not samples: the quantile is that of the pooled scores at
+level (n + 1) / n, the correction of n exchangeable draws (blocked split conformal; the average share
+of a new block's states inside is then about level). With fewer blocks than level / (1 - level) the
+quantile is refused as the unblocked one would be infinite.
 
 Online (:class:`OnlineScale`): each revealed label moves the log of a group's interval scale by
 gamma (miss - (1 - level)), the quantile-tracking update of adaptive conformal inference (Gibbs and
@@ -45,13 +46,14 @@ def conformal_quantile(scores: np.ndarray, level: float, n: int | None = None) -
     Returns
     -------
     float
-        The smallest score whose empirical distribution function reaches ceil((n + 1) level) / n: with one
-        unit per score, the ceil((n + 1) level)-th smallest.
+        With one unit per score, the ceil((n + 1) level)-th smallest; with `n` blocks, the smallest score
+        whose pooled empirical distribution function reaches level (n + 1) / n.
     """
     s = np.asarray(scores, dtype=np.float64).ravel()
     s = s[np.isfinite(s)]
     if not 0 < level < 1:
         raise DataError(f"conformal level must be in (0, 1), got {level}")
+    blocks = n is not None
     n = s.size if n is None else int(n)
     if s.size == 0 or n < 1:
         raise DataError("conformal quantile: no held-out labelled state to calibrate on")
@@ -61,7 +63,11 @@ def conformal_quantile(scores: np.ndarray, level: float, n: int | None = None) -
             f"conformal quantile at {level:g}: {n} held-out block(s) are too few (at least "
             f"{math.ceil(level / (1 - level))} are needed); hold out more labelled seconds"
         )
-    return float(np.quantile(s, rank / n, method="inverted_cdf"))
+    # one unit per score: the rank's order statistic. Blocks of several scores: the pooled scores' quantile at
+    # level (n + 1) / n, the same correction without rounding it to a whole block (which, with few blocks,
+    # would give the largest score of them all)
+    share = level * (n + 1) / n if blocks else rank / n
+    return float(np.quantile(s, min(share, 1.0), method="inverted_cdf"))
 
 
 def calibrate_groups(scores: dict, blocks: dict, levels=LEVELS) -> dict:

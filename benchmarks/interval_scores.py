@@ -1,0 +1,162 @@
+"""Interval scores of DSVB models with labelled target seconds: conformal against the model's own std.
+
+    python benchmarks/interval_scores.py --models RUN/.../dsvb+-gru-ft/seed0 [more model folders]
+        [--data DATA --columns COLUMNS] [--csv rows.csv --name NAME]
+
+For each model folder (a DSVB model trained with held-out labelled seconds, ``calibration_s > 0``) it
+sets the intervals again with this version's calibration (``Estimator.calibrate`` on the held-out
+seconds its ``meta["target_labels"]["calibration"]`` names: no retraining), then scores, on the labelled
+target Test states, per state group:
+
+* the coverage of the central 50 %, 80 % and 90 % intervals (the wanted shares: the levels);
+* their mean width, in the group's unit;
+* the 90 % interval (Winkler) score, in the group's unit (lower is better);
+
+for the conformal intervals and for the model's own std (uncalibrated). With `--csv`, one row per model,
+group and kind is appended.
+
+``--scores`` also compares, at 90 % and on the same held-out seconds, three conformal scores: the
+package's normalised error |x - mean| / std, the absolute error |x - mean| (intervals of one width per
+state), and |x - mean| / (std + the median held-out std of the state); it prints the coverage and the
+mean width each gives on the labelled target Test states.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import datetime
+import sys
+from pathlib import Path
+
+LEVELS = (50.0, 80.0, 90.0)
+
+
+def scores(est, dataset) -> dict:
+    """{group: {coverage_L, width_L, interval_score_90}} on the labelled target Test states."""
+    from dsvb_pyro.data.schema import RobotDataset
+    from dsvb_pyro.evaluation.states import scores_against_labels, states_frame
+
+    recs = {k: v for k, v in dataset.recordings.items() if k[0] in est.scenario.target and k[1] == "Test"}
+    sub = RobotDataset(
+        recs,
+        dataset.measurement_names,
+        dataset.state_names,
+        dataset.measurement_units,
+        dataset.state_units,
+        dataset.state_groups,
+        dataset.meta,
+    )
+    frame = states_frame(est, sub, levels=LEVELS)
+    return scores_against_labels(frame, sub, est, LEVELS)
+
+
+def compare_scores(est, dataset, level: float = 0.9) -> list[str]:
+    """Coverage and mean width on the target Test states of three conformal scores on the held-out seconds."""
+    import numpy as np
+
+    from dsvb_pyro.data.labelling import in_stretches
+
+    held = est.meta["target_labels"]["calibration"]
+    err, std = {g: [] for g in est.state_groups}, {g: [] for g in est.state_groups}
+    for cfg, spans in held.items():
+        rec = dataset.get(cfg, "Train")
+        keep = in_stretches(rec.time - rec.time[0], spans)
+        pred = est.predict(rec.y, full=True)
+        for g, idx in est.state_groups.items():
+            m = rec.mask[:, list(idx)] & keep[:, None]
+            err[g].append(np.abs(np.nan_to_num(rec.x[:, list(idx)]) - pred.loc[:, list(idx)])[m])
+            std[g].append(pred.scale[:, list(idx)][m])
+    n = sum(len(spans) for spans in held.values())  # the held-out stretches: about one block each
+    lines = []
+    for g, idx in est.state_groups.items():
+        e, s_ = np.concatenate(err[g]), np.concatenate(std[g])
+        floor = float(np.median(s_))
+        variants = {
+            "normalised": (e / s_, lambda sc, q: q * sc),
+            "absolute": (e, lambda sc, q: np.full_like(sc, q)),
+            "normalised + median std": (e / (s_ + floor), lambda sc, q, floor=floor: q * (sc + floor)),
+        }
+        for name, (score, half_of) in variants.items():
+            q = float(np.quantile(score, min(1.0, level * (n + 1) / n), method="inverted_cdf"))
+            hits, widths = [], []
+            for cfg in est.scenario.target:
+                rec = dataset.get(cfg, "Test")
+                pred = est.predict(rec.y, full=True)
+                m = rec.mask[:, list(idx)]
+                half = half_of(pred.scale[:, list(idx)], q)
+                hits.append((np.abs(np.nan_to_num(rec.x[:, list(idx)]) - pred.loc[:, list(idx)]) <= half)[m])
+                widths.append((2 * half)[m])
+            cover, width = np.concatenate(hits).mean(), np.concatenate(widths).mean()
+            lines.append(f"{g} {name}: coverage {cover:.3f}, mean width {width:.4g}")
+    return lines
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--models", type=Path, nargs="+", required=True)
+    p.add_argument("--data", type=Path, help="default: the data each model was trained on")
+    p.add_argument("--columns", type=Path, help="the TOML column mapping of a table")
+    p.add_argument("--csv", type=Path)
+    p.add_argument("--name", default="")
+    p.add_argument("--scores", action="store_true", help="also compare three conformal scores at 90 %%")
+    args = p.parse_args(argv)
+
+    import torch
+
+    from dsvb_pyro.data.requests import load_data_file
+    from dsvb_pyro.estimator import Estimator
+
+    torch.set_num_threads(1)
+    rows, date = [], datetime.date.today().isoformat()
+    for folder in args.models:
+        est = Estimator.load(folder)
+        held = (est.meta.get("target_labels") or {}).get("calibration")
+        if not held:
+            print(f"{folder}: no held-out labelled seconds (calibration_s 0): skipped", file=sys.stderr)
+            continue
+        dataset = load_data_file(args.data or Path(est.meta["data"]), args.columns)
+        own = copy.copy(est)
+        own.meta = {k: v for k, v in est.meta.items() if k not in ("std_scale", "calibration")}
+        cal = est.calibrate(dataset, held)
+        if args.scores:
+            for line in compare_scores(est, dataset):
+                print(f"{folder} {line}")
+        for kind, model in (("conformal", est), ("own std", own)):
+            for g, s in scores(model, dataset).items():
+                cover = ", ".join(f"{lv:g} % {s[f'coverage_{lv:g}']:.3f}" for lv in LEVELS)
+                print(
+                    f"{folder} {g} {kind}: coverage {cover}; width 90 % {s['width_90']:.4g} {s['unit']}; "
+                    f"interval score 90 % {s['interval_score_90']:.4g}"
+                    + (
+                        f" (std factor {cal['factors'][g]:.2f}, {cal['blocks'][g]} blocks)"
+                        if kind == "conformal"
+                        else ""
+                    )
+                )
+                rows.append(
+                    {
+                        "name": args.name,
+                        "model": str(folder),
+                        "group": g,
+                        "intervals": kind,
+                        **{f"coverage{lv:g}": round(s[f"coverage_{lv:g}"], 4) for lv in LEVELS},
+                        **{f"width{lv:g}": round(s[f"width_{lv:g}"], 5) for lv in LEVELS},
+                        "interval_score90": round(s["interval_score_90"], 5),
+                        "unit": s["unit"],
+                        "date": date,
+                    }
+                )
+    if args.csv and rows:
+        new = not args.csv.exists()
+        with args.csv.open("a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            if new:
+                w.writeheader()
+            w.writerows(rows)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
