@@ -432,7 +432,7 @@ def _damaged(ctx, tmp_path, name: str, damage) -> Path:
 
 @pytest.mark.parametrize("setup, code, needles", _fit_rows())
 def test_fit_bad_input(ctx, tmp_path, capsys, setup, code, needles):
-    argv = [*SMOKE, *setup(ctx, tmp_path)]
+    argv = [*SMOKE, "--method", "dsvb", "gru", *setup(ctx, tmp_path)]  # the run ctx trained (a row may name others)
     before = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*.pt")}
     rc, _, err = call(fit.main, argv, capsys)
     assert rc == code, err
@@ -476,7 +476,8 @@ def test_overwrite_replaces_a_finished_run(ctx, tmp_path, capsys):
 
 def test_resume_refuses_nothing_when_only_epochs_grow(ctx, tmp_path, capsys):
     out = _copy_run(ctx, tmp_path)
-    rc, _, err = call(fit.main, [*SMOKE, "--data", ctx["data"], "--out", out, "--resume", "--epochs", "3"], capsys)
+    argv = [*SMOKE, "--method", "dsvb", "gru", "--data", ctx["data"], "--out", out, "--resume", "--epochs", "3"]
+    rc, _, err = call(fit.main, argv, capsys)
     assert rc == 0, err
     m = json.loads((out / "metrics.json").read_text())
     assert all(r["epochs_completed"] == 3 for r in m["runs"].values())
@@ -526,6 +527,9 @@ def _other_shapes(p: Path) -> None:
 def test_ppc_bad_model_file(ctx, tmp_path, capsys, damage, needles):
     run = _copy_run(ctx, tmp_path)
     damage(run / "dsvb-gru" / "model.pt")
+    # the checks of what the file holds, as a file without a checksum meets them (with one: the checksum's
+    # refusal, tests/test_hostile_inputs.py "model files")
+    (run / "dsvb-gru" / "model.pt.sha256").unlink(missing_ok=True)
     rc, _, err = call(
         ppc.main,
         ["--checkpoint", run, "--out", tmp_path / "o", "--data", ctx["data"], "--samples", "2", "--no-figures"],
