@@ -25,10 +25,12 @@ from __future__ import annotations
 
 import argparse
 import copy
-import csv
 import datetime
 import sys
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from paired_seeds import append_row  # noqa: E402
 
 LEVELS = (50.0, 80.0, 90.0)
 
@@ -149,12 +151,8 @@ def main(argv=None) -> int:
                     }
                 )
     if args.csv and rows:
-        new = not args.csv.exists()
-        with args.csv.open("a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            if new:
-                w.writeheader()
-            w.writerows(rows)
+        for row in rows:
+            append_row(args.csv, row, list(rows[0]))
     return 0
 
 

@@ -25,12 +25,13 @@ With `--csv`, one row per state group is appended.
 from __future__ import annotations
 
 import argparse
-import csv
 import datetime
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 import numpy as np
+from paired_seeds import append_row  # noqa: E402
 
 
 def stream(est, rec, every_rows: int | None):
@@ -156,12 +157,8 @@ def main(argv=None) -> int:
             }
         )
     if args.csv:
-        new = not args.csv.exists()
-        with args.csv.open("a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            if new:
-                w.writeheader()
-            w.writerows(rows)
+        for row in rows:
+            append_row(args.csv, row, list(rows[0]))
     return 0
 
 

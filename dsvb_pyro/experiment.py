@@ -38,7 +38,13 @@ import sys
 from pathlib import Path
 
 from .cli.exits import EXPERIMENT_EPILOG, Parser, float_range, guarded, int_range, positive_int, seed_type
-from .cli.options import add_threads_option, add_trust_option, add_window_options, device_arg
+from .cli.options import (
+    add_custom_scenario_options,
+    add_threads_option,
+    add_trust_option,
+    add_window_options,
+    device_arg,
+)
 from .cli.requests import request_from
 from .methods import ALIASES, LABELS, TABLE1_METHODS, resolve_label
 from .workflows import experiment as workflow
@@ -154,14 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="data set (file or folder, see python -m dsvb_pyro.fit); default: the preset's simulated data",
     )
     p.add_argument("--columns", type=Path, help="the TOML column mapping of a table given as --data (see convert)")
-    p.add_argument(
-        "--source",
-        nargs="+",
-        metavar="CFG",
-        help="a grid on a table of your own: its source (labelled) configurations; with --target, instead of "
-        "--scenarios",
-    )
-    p.add_argument("--target", nargs="+", metavar="CFG", help="a grid on a table: its target configurations")
+    add_custom_scenario_options(p)  # a grid on a table of your own, instead of --scenarios
     p.add_argument(
         "--summary-only",
         action="store_true",

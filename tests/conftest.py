@@ -85,3 +85,15 @@ def smoke_grid(tmp_path_factory) -> dict:
     paths["argv"] = argv
     paths["rc"] = experiment.main(argv)
     return paths
+
+
+@pytest.fixture(scope="session")
+def toy_arm_table(tmp_path_factory):
+    """The arm-like toy table (``data.toy_arm``, 600 samples per trial, seed 0) read with its column mapping."""
+    from dsvb_pyro import read_table
+    from dsvb_pyro.data.toy_arm import columns_toml, toy_arm_frame
+
+    d = tmp_path_factory.mktemp("arm")
+    toy_arm_frame(n_samples=600, seed=0).to_csv(d / "arm.csv", index=False)
+    (d / "arm.toml").write_text(columns_toml())
+    return read_table(d / "arm.csv", d / "arm.toml")

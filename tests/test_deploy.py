@@ -5,19 +5,16 @@ import json
 import numpy as np
 import pytest
 
-from dsvb_pyro import fit, predict, read_table
-from dsvb_pyro.data.toy_arm import LOADED, columns_toml, toy_arm_frame
+from dsvb_pyro import fit, predict
+from dsvb_pyro.data.toy_arm import LOADED
 from dsvb_pyro.estimator import Prediction
 from dsvb_pyro.evaluation.deploy import FILE, choose_deploy, deploy_lines
 from dsvb_pyro.evaluation.model_folders import find_model
 
 
 @pytest.fixture(scope="module")
-def arm(tmp_path_factory):
-    d = tmp_path_factory.mktemp("arm")
-    toy_arm_frame(n_samples=600, seed=0).to_csv(d / "arm.csv", index=False)
-    (d / "arm.toml").write_text(columns_toml())
-    return read_table(d / "arm.csv", d / "arm.toml")
+def arm(toy_arm_table):
+    return toy_arm_table
 
 
 class _Off:

@@ -7,22 +7,19 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dsvb_pyro import fit, predict, read_table
+from dsvb_pyro import fit, predict
 from dsvb_pyro.data.io import load_dataset
 from dsvb_pyro.data.labelling import in_stretches, with_target_labels
 from dsvb_pyro.data.scenarios import custom_scenario
 from dsvb_pyro.data.schema import DataError
-from dsvb_pyro.data.toy_arm import FREE, LOADED, columns_toml, toy_arm_frame
+from dsvb_pyro.data.toy_arm import FREE, LOADED
 from dsvb_pyro.estimator import Estimator, Prediction
 from dsvb_pyro.evaluation.target_intervals import CONFORMAL, held_out_conformal
 
 
 @pytest.fixture(scope="module")
-def arm(tmp_path_factory):
-    d = tmp_path_factory.mktemp("arm")
-    toy_arm_frame(n_samples=600, seed=0).to_csv(d / "arm.csv", index=False)
-    (d / "arm.toml").write_text(columns_toml())
-    return read_table(d / "arm.csv", d / "arm.toml")
+def arm(toy_arm_table):
+    return toy_arm_table
 
 
 def test_the_held_out_seconds_are_the_last_of_the_labelled_ones_and_lose_their_labels(arm):

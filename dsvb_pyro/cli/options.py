@@ -71,6 +71,11 @@ def add_scenario_options(p: argparse.ArgumentParser, default: str | None = "1") 
         help="paper scenario: 1-4 or tip_to_surface, surface_to_tip, osc_to_rand, rand_to_osc"
         + (f" (default {default})" if default else ""),
     )
+    add_custom_scenario_options(p)
+
+
+def add_custom_scenario_options(p: argparse.ArgumentParser) -> None:
+    """--source and --target: the configurations of a custom scenario (a table's own)."""
     p.add_argument("--source", nargs="+", metavar="CFG", help="source (labelled) configurations of a custom scenario")
     p.add_argument("--target", nargs="+", metavar="CFG", help="target (unlabelled) configurations of a custom scenario")
 
