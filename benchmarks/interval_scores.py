@@ -58,22 +58,17 @@ def compare_scores(est, dataset, level: float = 0.9) -> list[str]:
     """Coverage and mean width on the target Test states of three conformal scores on the held-out seconds."""
     import numpy as np
 
-    from dsvb_pyro.data.labelling import in_stretches
+    from dsvb_pyro.evaluation.conformal import conformal_quantile
+    from dsvb_pyro.evaluation.target_intervals import auto_block_s, held_out_residuals
 
     held = est.meta["target_labels"]["calibration"]
-    err, std = {g: [] for g in est.state_groups}, {g: [] for g in est.state_groups}
-    for cfg, spans in held.items():
-        rec = dataset.get(cfg, "Train")
-        keep = in_stretches(rec.time - rec.time[0], spans)
-        pred = est.predict(rec.y, full=True)
-        for g, idx in est.state_groups.items():
-            m = rec.mask[:, list(idx)] & keep[:, None]
-            err[g].append(np.abs(np.nan_to_num(rec.x[:, list(idx)]) - pred.loc[:, list(idx)])[m])
-            std[g].append(pred.scale[:, list(idx)][m])
-    n = sum(len(spans) for spans in held.values())  # the held-out stretches: about one block each
+    residuals = held_out_residuals(est, dataset, held, auto_block_s(held))
+    recs = [dataset.get(cfg, "Test") for cfg in est.scenario.target]
+    tests = [(rec, est.predict(rec.y, full=True)) for rec in recs]  # once, for every score and group
     lines = []
-    for g, idx in est.state_groups.items():
-        e, s_ = np.concatenate(err[g]), np.concatenate(std[g])
+    for g, (err, s_, block) in residuals.items():
+        idx = list(est.state_groups[g])
+        e, n = np.abs(err), len(np.unique(block))  # n: the blocks, as the package's calibration counts them
         floor = float(np.median(s_))
         variants = {
             "normalised": (e / s_, lambda sc, q: q * sc),
@@ -81,14 +76,12 @@ def compare_scores(est, dataset, level: float = 0.9) -> list[str]:
             "normalised + median std": (e / (s_ + floor), lambda sc, q, floor=floor: q * (sc + floor)),
         }
         for name, (score, half_of) in variants.items():
-            q = float(np.quantile(score, min(1.0, level * (n + 1) / n), method="inverted_cdf"))
+            q = conformal_quantile(score, level, n)
             hits, widths = [], []
-            for cfg in est.scenario.target:
-                rec = dataset.get(cfg, "Test")
-                pred = est.predict(rec.y, full=True)
-                m = rec.mask[:, list(idx)]
-                half = half_of(pred.scale[:, list(idx)], q)
-                hits.append((np.abs(np.nan_to_num(rec.x[:, list(idx)]) - pred.loc[:, list(idx)]) <= half)[m])
+            for rec, pred in tests:
+                m = rec.mask[:, idx]
+                half = half_of(pred.scale[:, idx], q)
+                hits.append((np.abs(np.nan_to_num(rec.x[:, idx]) - pred.loc[:, idx]) <= half)[m])
                 widths.append((2 * half)[m])
             cover, width = np.concatenate(hits).mean(), np.concatenate(widths).mean()
             lines.append(f"{g} {name}: coverage {cover:.3f}, mean width {width:.4g}")

@@ -11,31 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..data.labelling import blocks_of, in_stretches
 from ..data.schema import DataError
+from .target_intervals import held_out_residuals
 
 FILE = "deploy.json"  # in the run folder: the choice, read by the commands given the run folder
 BOOTSTRAP = 1000
-
-
-def _squared_errors(est, dataset, spans: dict, block_s: float) -> dict:
-    """{group: (squared errors [N], block of each [N])} of `est` on the labelled states inside `spans`."""
-    out = {g: ([], []) for g in est.state_groups}
-    offset = 0
-    for cfg, stretch in spans.items():
-        rec = dataset.get(cfg, "Train")
-        t = rec.time - rec.time[0]
-        block = blocks_of(t, in_stretches(t, stretch), block_s)
-        pred = est.predict(rec.y, full=True)
-        err = (pred.loc - np.nan_to_num(rec.x)) ** 2
-        for g, idx in est.state_groups.items():
-            idx = list(idx)
-            m = rec.mask[:, idx] & (block >= 0)[:, None]
-            rows = np.nonzero(m)[0]
-            out[g][0].append(err[:, idx][m])
-            out[g][1].append(block[rows] + offset)
-        offset += int(block.max()) + 1 if (block >= 0).any() else 0
-    return {g: (np.concatenate(e), np.concatenate(b)) for g, (e, b) in out.items() if e and sum(map(len, e))}
 
 
 def choose_deploy(models: dict, dataset, spans: dict, block_s: float = 1.0, seed: int = 0) -> dict:
@@ -63,7 +43,10 @@ def choose_deploy(models: dict, dataset, spans: dict, block_s: float = 1.0, seed
     """
     if not models:
         raise DataError("choose_deploy: no model to choose from")
-    errors = {label: _squared_errors(est, dataset, spans, block_s) for label, est in models.items()}
+    errors = {
+        label: {g: (err**2, block) for g, (err, _, block) in held_out_residuals(est, dataset, spans, block_s).items()}
+        for label, est in models.items()
+    }
     groups = sorted(set.intersection(*(set(e) for e in errors.values())))
     if not groups:
         raise DataError("choose_deploy: no labelled state in the held-out seconds to choose on")

@@ -29,6 +29,31 @@ def auto_block_s(held_out: dict) -> float:
     return BLOCK_S if total <= 0 else min(BLOCK_S, total / MIN_BLOCKS)
 
 
+def held_out_residuals(est, dataset: RobotDataset, spans: dict, block_s: float) -> dict:
+    """Per state group, the errors of `est`'s mean path on the labelled states inside `spans`
+    ({configuration: [(first, last) seconds of its Train recording]}): {group: (x - mean [N], std [N],
+    block [N])}, the blocks of `block_s` seconds numbered across the configurations. A group with no
+    labelled state there is left out."""
+    out = {g: ([], [], []) for g in est.state_groups}
+    first_block = 0
+    for cfg, stretch in spans.items():
+        rec = dataset.get(cfg, "Train")
+        t = rec.time - rec.time[0]
+        block = blocks_of(t, in_stretches(t, stretch), block_s)
+        pred = est.predict(rec.y, full=True)
+        err = np.nan_to_num(rec.x) - pred.loc
+        for g, idx in est.state_groups.items():
+            idx = list(idx)
+            m = rec.mask[:, idx] & (block >= 0)[:, None]
+            out[g][0].append(err[:, idx][m])
+            out[g][1].append(pred.scale[:, idx][m] if pred.scale is not None else np.full(int(m.sum()), np.nan))
+            out[g][2].append(block[np.nonzero(m)[0]] + first_block)
+        first_block += int(block.max()) + 1 if (block >= 0).any() else 0
+    return {
+        g: tuple(np.concatenate(parts) for parts in (e, sd, b)) for g, (e, sd, b) in out.items() if sum(map(len, e))
+    }
+
+
 def held_out_conformal(
     est, dataset: RobotDataset, held_out: dict, level: float = 0.9, block_s: float | None = None, levels=LEVELS
 ) -> dict:
@@ -61,28 +86,16 @@ def held_out_conformal(
     if not (math.isfinite(block_s) and block_s > 0):
         raise DataError(f"conformal block length must be a positive number of seconds, got {block_s}")
     levels = tuple(sorted({*levels, level}))
-    scores = {g: [] for g in est.state_groups}
-    n_blocks = dict.fromkeys(est.state_groups, 0)
-    for cfg, spans in held_out.items():
-        rec = dataset.get(cfg, "Train")
-        pred = est.predict(rec.y, full=True)
-        t = rec.time - rec.time[0]
-        block = blocks_of(t, in_stretches(t, spans), block_s)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            score = np.abs(np.nan_to_num(rec.x) - pred.loc) / pred.scale
-        for g, idx in est.state_groups.items():
-            idx = list(idx)
-            m = rec.mask[:, idx] & (block >= 0)[:, None]
-            scores[g].append(score[:, idx][m])
-            n_blocks[g] += len(np.unique(block[m.any(axis=1)]))
-    if not any(p.size for parts in scores.values() for p in parts):
+    residuals = held_out_residuals(est, dataset, held_out, block_s)
+    if not residuals:
         raise DataError(
             f"calibration: no labelled state in the held-out seconds ({', '.join(held_out) or 'none given'}): "
             "nothing to calibrate on"
         )
-    pooled = {g: np.concatenate(parts) if parts else np.zeros(0) for g, parts in scores.items()}
-    labelled = {g: int(v.size) for g, v in pooled.items()}
-    kept = {g: v for g, v in pooled.items() if v.size}
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kept = {g: np.abs(err) / std for g, (err, std, _) in residuals.items()}
+    n_blocks = {g: len(np.unique(residuals[g][2])) if g in residuals else 0 for g in est.state_groups}
+    labelled = {g: int(kept[g].size) if g in kept else 0 for g in est.state_groups}
     quantiles = calibrate_groups(kept, n_blocks, levels)
     z = normal_quantile((1 + level) / 2)
     factors = {}
@@ -149,9 +162,7 @@ def coverage_line(label: str, meta: dict, coverage: dict, gap: float | None, lev
         f"{label}: {100 * level:g} % intervals set by {interval_method(meta)}; on the labelled Test states they cover "
         + (", ".join(parts) if parts else "nothing (no labelled Test state)")
     ]
-    target_checked = bool((meta or {}).get("calibration")) or any(
-        np.isfinite(v) for v in coverage.get("target", {}).values()
-    )
+    target_checked = any(np.isfinite(v) for v in coverage.get("target", {}).values())
     if gap is not None and gap >= GAP_DIFFERS and not (meta or {}).get("calibration"):
         lines.append(
             f"warning: {label}: the domain-gap line ({gap:.2f}) says the target differs from the source, and no "
