@@ -69,8 +69,8 @@ def main() -> None:
         sc = get_scenario(number)
         prep = prepare(ds, sc, preset)
         for seed in a.seeds:
-            gru = Estimator("gru", seed=seed).fit_prepared(prep, progress=False).evaluate()
-            oracle = Estimator("oracle-gru", seed=seed).fit_prepared(prep, progress=False).evaluate()
+            gru = Estimator("gru", seed=seed).fit(prep, progress=False).evaluate()
+            oracle = Estimator("oracle-gru", seed=seed).fit(prep, progress=False).evaluate()
             row = {
                 "scenario": number,
                 "seed": seed,

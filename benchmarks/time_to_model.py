@@ -151,7 +151,7 @@ def train(
         os.environ[BACKEND_ENV] = "plain"
     try:
         t0 = time.perf_counter()
-        est.fit_prepared(prep, progress=False)
+        est.fit(prep, progress=False)
         wall = time.perf_counter() - t0
     finally:
         if before is None:

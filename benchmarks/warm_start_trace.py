@@ -68,7 +68,7 @@ def main(argv=None) -> None:
     stages.fit = traced
     t0 = time.perf_counter()
     try:
-        est.fit_prepared(prep, progress=False, on_epoch=on_epoch)
+        est.fit(prep, progress=False, on_epoch=on_epoch)
     finally:
         stages.fit = fit
 

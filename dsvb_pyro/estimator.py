@@ -32,7 +32,6 @@ import torch
 from . import __version__
 from .config import Preset, from_dict, get_preset, to_dict, with_overrides
 from .data.checks import finite_measurements, plausible_for_model
-from .data.labelling import with_target_labels
 from .data.scaling import Scalers, scaler_from_dict
 from .data.scenarios import Scenario
 from .data.schema import DataError, RobotDataset, provenance
@@ -44,11 +43,12 @@ from .evaluation.states import domain_coverage
 from .evaluation.target_intervals import held_out_conformal
 from .files.checksums import verify_checksum, write_checksum
 from .methods import REGISTRY, MethodSpec, get_spec
+from .runs.run_folder import RunFolder
 from .training.checkpoints import check_checkpoint, check_shapes, read_torch_file, save_atomic
 from .training.device import resolve_device
 from .training.logs import EpochLog
 from .training.loop import expected_stage, seed_everything
-from .training.pipeline import Prepared, label_target, posterior_scores, prepare
+from .training.pipeline import Prepared, label_by_posterior, prepare
 from .training.stages import continue_training
 from .training.trainers import Trainer, get_trainer, label_of, make_plan
 
@@ -151,58 +151,96 @@ class Estimator:
     # ------------------------------------------------------------------ training
     def fit(
         self,
-        dataset: RobotDataset,
-        scenario: Scenario,
-        out_dir: Path | None = None,
+        data: RobotDataset | Prepared,
+        scenario: Scenario | None = None,
+        run: RunFolder | Path | str | None = None,
         resume: bool = False,
+        overwrite: bool = False,
         progress: bool = True,
         log_dir: Path | None = None,
+        on_epoch=None,
     ) -> Estimator:
-        """Scale and window `dataset` for `scenario`, then train.
+        """Train on `data` for `scenario`; with `run`, record the run in a run folder.
+
+        Every fit of the package comes here: `fit`, `adapt` and the experiment grid hand in their run folder.
 
         Parameters
         ----------
-        dataset : RobotDataset
-            The recordings (``read_table``, ``simulate``).
-        scenario : Scenario
+        data : RobotDataset or Prepared
+            The recordings (``read_table``, ``simulate``), scaled and windowed here; or windows prepared once
+            for several methods (``training.pipeline.prepare``), which then carry the scenario.
+        scenario : Scenario, optional
             Which configurations are the labelled source and which the target (``get_scenario``,
-            ``custom_scenario``).
-        out_dir : path, optional
-            Folder for the checkpoint of every epoch and ``history.json``; with `resume`, training
-            continues from its checkpoint.
+            ``custom_scenario``); needed with a RobotDataset.
+        run : RunFolder or path, optional
+            Where the run is recorded (``runs.run_folder.RunFolder``): the checkpoint of every epoch,
+            ``history.json``, then ``model.pt`` and ``metrics.json`` (the evaluation), the fingerprint of the
+            data and the manifest of every file written. A path is a folder for this model alone (refused
+            where it holds a run, unless `resume` or `overwrite`). None: nothing is written.
         resume : bool
-            Continue from the checkpoint in `out_dir`.
+            Continue from the checkpoint in the `run` path (a RunFolder says it itself).
+        overwrite : bool
+            Replace the run the `run` path holds (its files are deleted once the new run has its first
+            checkpoint).
         progress : bool
             Progress bars and one line per epoch on stderr.
         log_dir : path, optional
             Also write every epoch's numbers as TensorBoard scalars under ``log_dir/<label>``.
+        on_epoch : callable, optional
+            Called with each epoch's record (its losses, steps, seconds) at the epoch's end.
 
         Returns
         -------
         Estimator
             self, fitted.
-        """
-        return self.fit_prepared(
-            prepare(dataset, scenario, self.settings(self.preset)), out_dir, resume, progress, log_dir
-        )
 
-    def fit_prepared(
+        Notes
+        -----
+        With ``label_select="uncertain"`` (or ``"diverse"``) DSVB trains half its epochs zero-shot, labels
+        the target seconds it chooses by its posterior and trains on; prepared `data` then hold those labels,
+        so that methods trained after it on them get the same ones.
+        """
+        if isinstance(data, Prepared):
+            if scenario is not None and scenario != data.scenario:
+                raise DataError("fit: prepared windows carry their scenario; give no other")
+            prep = data
+        else:
+            if scenario is None:
+                raise DataError("fit: give the scenario (get_scenario(n) or custom_scenario(source, target))")
+            prep = prepare(data, scenario, self.settings(self.preset))
+        if run is None:
+            return self._train(prep, None, False, progress, log_dir, on_epoch)
+        label = self.label_for(prep.preset)
+        if isinstance(run, RunFolder):
+            recorded = run.on_epoch(label)
+
+            def each_epoch(record) -> None:
+                recorded(record)
+                if on_epoch is not None:
+                    on_epoch(record)
+
+            self._train(prep, run.model_dir(label), run.resume, progress, log_dir, each_epoch)
+            run.save_model(self)
+            return self
+        with RunFolder(run, resume=resume, overwrite=overwrite, one_model=True) as folder:
+            folder.check([label])
+            folder.start(prep, [label], self.rnn, self.seed, estimators=[self])
+            return self.fit(prep, run=folder, progress=progress, log_dir=log_dir, on_epoch=on_epoch)
+
+    def _train(
         self,
         prep: Prepared,
-        out_dir: Path | None = None,
-        resume: bool = False,
-        progress: bool = True,
-        log_dir: Path | None = None,
+        out_dir: Path | None,
+        resume: bool,
+        progress: bool,
+        log_dir: Path | None,
         on_epoch=None,
     ) -> Estimator:
-        """Train on windows prepared once for several methods (the CLI and the grid share them).
+        """Train on `prep`.
 
-        With `out_dir`, every epoch is checkpointed there (``checkpoint.pt``), logged in its
-        ``history.json`` (and as TensorBoard scalars under `log_dir`), and `resume`
-        continues from it; `on_epoch` is called with each epoch's record once it is checkpointed.
-        With ``label_select="uncertain"`` (or ``"diverse"``) DSVB trains half
-        its epochs zero-shot, labels the target seconds it chooses by its posterior and trains on; `prep`
-        then holds those labels, so that methods trained after it on `prep` get the same ones.
+        With `out_dir`, every epoch is checkpointed there (``checkpoint.pt``), logged in
+        its ``history.json`` (and as TensorBoard scalars under `log_dir`), and `resume` continues from it;
+        `on_epoch` is called with each epoch's record once it is checkpointed.
         """
         seed_everything(self.seed)  # the same seed gives every method the same initial weights where shapes allow
         preset = self.settings(prep.preset)
@@ -217,10 +255,11 @@ class Estimator:
         common = dict(seed=self.seed, resume=resume, progress=progress, data_provenance=provenance(ds.meta), log=log)
         self.preset, self.scenario, self.scalers, self.plan, self.prep = preset, prep.scenario, prep.scalers, m, prep_m
         self._names_from(ds)
-        state, epochs_before, prep_m = self.trainer.stages(
-            self.trainer, self.label, m, prep_m, ck, common, lambda: self.label_by_posterior(prep, preset)
-        )
+        state, epochs_before, prep_m = self.trainer.stages(self.trainer, self.label, m, prep_m, ck, common)
         log.close()
+        if prep.target_labels is None and prep_m.target_labels is not None:
+            # the seconds its posterior chose go back into the shared windows: methods trained next get them
+            prep.__dict__.update(dataclasses.replace(prep_m, preset=prep.preset).__dict__)
         self.prep, self.fit_state, self.history = prep_m, state, log.records
         train_s = time.perf_counter() - t0
         steps = sum(int(r.get("steps", 0)) for r in log.records)
@@ -246,7 +285,7 @@ class Estimator:
         return self
 
     def expected_time(self, prep: Prepared) -> dict:
-        """Estimate the training time of :meth:`fit_prepared` on `prep` before it trains.
+        """Estimate the training time of :meth:`fit` on `prep` before it trains.
 
         Parameters
         ----------
@@ -350,18 +389,18 @@ class Estimator:
         self,
         prep: Prepared,
         joint_epochs: int,
-        out_dir: Path | None = None,
-        resume: bool = False,
+        run: RunFolder | None = None,
         progress: bool = True,
         log_dir: Path | None = None,
-        on_epoch=None,
     ) -> Estimator:
         """Continue this fitted model on `prep` (its source and a new target, scaled with this model's scalers).
 
         DSVB: `joint_epochs` epochs of its own objective on the source and the new target windows (the
         adversarial term sees the new configuration), then, where the target holds labelled seconds,
         the adaptation stage of ``dsvb+-ft`` on the target windows alone. A regressor: fine-tuned on the
-        labelled target windows (which it needs). The model then holds the new scenario.
+        labelled target windows (which it needs). The model then holds the new scenario. Where the target
+        holds seconds held out from training (``calibration_s``), a DSVB model's intervals are set on them
+        (:meth:`calibrate`).
 
         Parameters
         ----------
@@ -370,8 +409,12 @@ class Estimator:
             with ``scalers=est.scalers``).
         joint_epochs : int
             Epochs of the joint stage (DSVB).
-        out_dir, resume, progress, log_dir, on_epoch
-            As in :meth:`fit_prepared`.
+        run : RunFolder, optional
+            The started run folder to record the adaptation in (``runs.run_folder.RunFolder``): checkpoints,
+            history, ``model.pt`` and ``metrics.json``, in its folder for this model's label; with its
+            `resume`, the adaptation continues from its checkpoint.
+        progress, log_dir
+            As in :meth:`fit`.
 
         Returns
         -------
@@ -381,10 +424,15 @@ class Estimator:
         self._check_fitted()
         t = prep.preset.train.replace(epochs=max(1, int(joint_epochs)), min_source_batches=0)
         prep = dataclasses.replace(prep, preset=dataclasses.replace(prep.preset, train=t))
-        ck = Path(out_dir) / "checkpoint.pt" if out_dir is not None else None
-        log = EpochLog(out_dir, self.label, log_dir, on_epoch=on_epoch)
+        out_dir = run.model_dir(self.label) if run is not None else None
+        ck = out_dir / "checkpoint.pt" if out_dir is not None else None
+        log = EpochLog(out_dir, self.label, log_dir, on_epoch=run and run.on_epoch(self.label))
         common = dict(
-            seed=self.seed, resume=resume, progress=progress, data_provenance=provenance(prep.dataset.meta), log=log
+            seed=self.seed,
+            resume=bool(run and run.resume),
+            progress=progress,
+            data_provenance=provenance(prep.dataset.meta),
+            log=log,
         )
         t0 = time.perf_counter()
         state, before = continue_training(self.plan, prep, self.has_posterior, self.label, ck, common)
@@ -404,30 +452,24 @@ class Estimator:
                 "device": str(self.device),
             },
         }
+        calibration = (prep.target_labels or {}).get("calibration")
+        if calibration and self.has_posterior:
+            self.calibrate(prep.dataset, calibration)
+        if run is not None:
+            run.save_model(self)
         return self
 
     def label_by_posterior(self, prep: Prepared, preset: Preset) -> Prepared:
         """Label the target seconds that this DSVB's posterior chooses under `preset`'s label settings.
 
-        The seconds are where it is least sure of the state (``uncertain``: largest mean posterior std; ``diverse``:
-        among those, typical ones unlike each other). `prep` takes the labels too (in place), so that methods trained
-        next on it get the same ones; returned with `preset`.
+        The seconds are where it is least sure of the state (``training.pipeline.label_by_posterior``). `prep`
+        takes the labels too (in place), so that methods trained next on it get the same ones; returned with
+        `preset`.
         """
-        t = preset.train
-        scores, features = posterior_scores(self, dataclasses.replace(prep, preset=preset))
-        chosen = with_target_labels(
-            prep.dataset,
-            prep.scenario,
-            t.target_label_s,
-            t.label_select,
-            t.label_segment_s,
-            scores=scores,
-            features=features,
-            held_out_s=t.calibration_s,
-        )
-        labelled = label_target(prep, chosen)
-        prep.__dict__.update(labelled.__dict__)
-        return dataclasses.replace(labelled, preset=preset)
+        self._check_fitted()
+        labelled = label_by_posterior(self.plan, dataclasses.replace(prep, preset=preset))
+        prep.__dict__.update(dataclasses.replace(labelled, preset=prep.preset).__dict__)
+        return labelled
 
     def _names_from(self, ds: RobotDataset) -> None:
         self.measurement_names, self.measurement_units = tuple(ds.measurement_names), tuple(ds.measurement_units)

@@ -29,7 +29,7 @@ def test_a_model_saved_with_one_device_string_loads_with_another(tmp_path):
     prep = prepare(simulate_psf(seed=0, train_len=300, test_len=100), get_scenario(1), get_preset("smoke"))
     y = torch.as_tensor(prep.windows.y[:3])
     for method in ("dsvb-gru", "gru"):
-        m = Estimator(method, seed=0, device="cpu").fit_prepared(prep, progress=False)
+        m = Estimator(method, seed=0, device="cpu").fit(prep, progress=False)
         m.save(tmp_path / method)
         loaded = Estimator.load(tmp_path / method, device="auto")
         assert next(loaded.net.parameters()).device == resolve_device("auto")

@@ -115,3 +115,73 @@ def test_no_code_outside_the_registries_tells_trainers_apart_by_name(tmp_path):
     # ... and the check finds one where there is one
     (tmp_path / "stages.py").write_text('def f(trainer):\n    return trainer in ("dsvb", "dsvb-ft")\n')
     assert _trainer_name_comparisons(tmp_path) == ["stages.py:2: trainer in ('dsvb', 'dsvb-ft')"]
+
+
+# ---------------------------------------------------------------------------- one fit path
+def test_a_fit_into_a_run_folder_records_what_the_commands_record(tmp_path):
+    """``Estimator.fit(run=path)`` writes the records a `fit` run folder holds for each model: the model
+    with its checksum, its evaluation and cost, its checkpoint and history, the fingerprint and a manifest
+    of every file; the folder is refused to a second fit that neither resumes nor overwrites it."""
+    import json
+
+    from dsvb_pyro.evaluation.model_folders import find_model
+    from dsvb_pyro.runs.folder import RefusedError
+
+    ds = ensure_simulated(tmp_path / "psf", seed=0, train_len=600, test_len=200, progress=False)
+    run = tmp_path / "gru"
+    est = Estimator("gru", preset="smoke", train={"epochs": 2}).fit(ds, get_scenario(1), run=run, progress=False)
+    files = set(json.loads((run / "manifest.json").read_text())["files"])
+    expected = {"checkpoint.pt", "history.json", "model.pt", "model.pt.sha256", "metrics.json", "fingerprint.json"}
+    assert files == expected and all((run / f).is_file() for f in files)
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["target"] == est.evaluate()["target"] and metrics["cost"]["steps"] > 0
+    assert json.loads((run / "fingerprint.json").read_text())["methods"] == ["gru"]
+    assert est.meta["data_hash"] == json.loads((run / "fingerprint.json").read_text())["data_hash"]
+    assert find_model(run) == run and Estimator.load(run).label == "gru"
+    with pytest.raises(RefusedError, match="holds a run"):
+        Estimator("gru", preset="smoke").fit(ds, get_scenario(1), run=run, progress=False)
+    resumed = Estimator("gru", preset="smoke", train={"epochs": 2}).fit(
+        ds, get_scenario(1), run=run, resume=True, progress=False
+    )
+    np.testing.assert_allclose(
+        resumed.predict(ds.get("osc_rand_30", "Test").y).loc, est.predict(ds.get("osc_rand_30", "Test").y).loc
+    )
+
+
+#: The calls that train: only `Estimator.fit` and `Estimator.adapt` make them (estimator.py), and only the
+#: run folder writes a run's records (runs/).
+_TRAINING_CALLS = {"stages", "continue_training", "_train"}
+_RUN_RECORD_CALLS = {("fingerprint", "write"), ("fingerprint", "make")}
+
+
+def _fit_paths(package: Path) -> list[str]:
+    found = []
+    for path in package.rglob("*.py"):
+        rel = path.relative_to(package).as_posix()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.Call):
+                continue
+            f = node.func
+            name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", None)
+            owner = getattr(f.value, "id", None) if isinstance(f, ast.Attribute) else None
+            if name in _TRAINING_CALLS and rel != "estimator.py" and not rel.startswith("training/"):
+                found.append(f"{rel}:{node.lineno}: {ast.unparse(node.func)}")
+            if (owner, name) in _RUN_RECORD_CALLS and not rel.startswith("runs/"):
+                found.append(f"{rel}:{node.lineno}: {ast.unparse(node.func)}")
+    return found
+
+
+def test_every_fit_trains_through_the_estimator_and_records_through_the_run_folder(tmp_path):
+    assert _fit_paths(PACKAGE) == []
+    # ... and the check finds a fit of its own, and records written beside the run folder
+    (tmp_path / "grid.py").write_text(
+        "def f(est, prep, out):\n"
+        "    est._train(prep, out, True, False, None)\n"
+        "    fingerprint.write(out, {})\n"
+        "    continue_training(est.plan, prep)\n"
+    )
+    assert _fit_paths(tmp_path) == [
+        "grid.py:2: est._train",
+        "grid.py:3: fingerprint.write",
+        "grid.py:4: continue_training",
+    ]

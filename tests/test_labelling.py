@@ -189,7 +189,6 @@ def test_labelled_seconds_reach_the_training_windows_and_nothing_else(smoke_data
 
 
 def test_uncertain_labels_follow_the_posterior_std_after_half_the_epochs(smoke_data, monkeypatch, tmp_path):
-    import dsvb_pyro.estimator as estimator
     import dsvb_pyro.training.pipeline as pipeline
     from dsvb_pyro.estimator import Estimator
 
@@ -209,15 +208,15 @@ def test_uncertain_labels_follow_the_posterior_std_after_half_the_epochs(smoke_d
         out["osc_rand_30"][100:150] += 10.0
         return out, features
 
-    monkeypatch.setattr(estimator, "posterior_scores", scores)
+    monkeypatch.setattr(pipeline, "posterior_scores", scores)
     with pytest.raises(DataError, match="train dsvb before gru"):
-        Estimator("gru").fit_prepared(prep, progress=False)
-    model = Estimator("dsvb-gru").fit_prepared(prep, progress=False, out_dir=tmp_path)
+        Estimator("gru").fit(prep, progress=False)
+    model = Estimator("dsvb-gru").fit(prep, progress=False, run=tmp_path)
     assert model.meta["epochs_completed"] == 2 and (tmp_path / "checkpoint_zero_shot.pt").exists()
     # a minimum of batches stretches both halves alike, and the epochs completed count both
     fresh = pipeline.prepare(smoke_data, get_scenario(1), prep.preset)
     per_epoch = source_batches(prep.preset.train, fresh.windows.n_source)
-    stretched = Estimator("dsvb-gru", train={"min_source_batches": 4 * per_epoch}).fit_prepared(fresh, progress=False)
+    stretched = Estimator("dsvb-gru", train={"min_source_batches": 4 * per_epoch}).fit(fresh, progress=False)
     assert stretched.meta["epochs_completed"] == 4 and len(stretched.fit_state.history) == 2
     assert prep.target_labels["segments"]["osc_rand_30"] == [(10.0, 14.9)]
     want = int(np.argmax([seen["rand_rand_60"][a : a + 50].mean() if a else -np.inf for a in range(0, 400, 50)]))
@@ -230,7 +229,7 @@ def test_uncertain_labels_follow_the_posterior_std_after_half_the_epochs(smoke_d
     )  # the diverse selection's features: posterior mean state, scaled measurements
     assert feats["rand_rand_60"].shape == (rec.length, smoke_data.n_x + smoke_data.n_y)
     np.testing.assert_allclose(feats["rand_rand_60"][:, smoke_data.n_x :], prep.scalers.y.transform(rec.y), rtol=1e-6)
-    gru = Estimator("gru").fit_prepared(prep, progress=False)  # now with the same labels
+    gru = Estimator("gru").fit(prep, progress=False)  # now with the same labels
     assert gru.meta["target_labels"] == model.meta["target_labels"]
 
 
@@ -244,12 +243,12 @@ def test_gru_ft_pretrains_on_the_source_alone_then_fine_tunes_on_the_labelled_ta
     from dsvb_pyro.training.pipeline import prepare
 
     with pytest.raises(DataError, match="gru-ft fine-tunes on labelled target seconds"):
-        Estimator("gru-ft").fit_prepared(prepare(smoke_data, get_scenario(1), _preset()), progress=False)
+        Estimator("gru-ft").fit(prepare(smoke_data, get_scenario(1), _preset()), progress=False)
     prep = prepare(smoke_data, get_scenario(1), _preset(target_label_s=6.0, finetune_epochs=3, finetune_lr=5e-3))
-    ft = Estimator("gru-ft", seed=2).fit_prepared(prep, out_dir=tmp_path, progress=False)
+    ft = Estimator("gru-ft", seed=2).fit(prep, run=tmp_path, progress=False)
     assert ft.meta["epochs_completed"] == 2 + 3 and len(ft.fit_state.history) == 3
     pre = load_checkpoint(tmp_path / "checkpoint_pretrain.pt")
-    source_only = Estimator("gru", seed=2).fit_prepared(prepare(smoke_data, get_scenario(1), _preset()), progress=False)
+    source_only = Estimator("gru", seed=2).fit(prepare(smoke_data, get_scenario(1), _preset()), progress=False)
     assert all(torch.equal(v, pre["modules"]["net"][k]) for k, v in source_only.net.state_dict().items())
     assert load_checkpoint(tmp_path / "checkpoint.pt")["optimizers"]["opt"]["param_groups"][0]["lr"] == 5e-3
     # it learned from the target labels: its error there is below the source-only GRU's
@@ -290,11 +289,11 @@ def test_labelled_share_brings_the_labelled_target_windows_into_every_batch(smok
     full = prep.preset.train.batch_size
     for label in ("dsvb-gru", "gru"):
         shares.clear()
-        Estimator(label).fit_prepared(prep, progress=False)
+        Estimator(label).fit(prep, progress=False)
         full_batches = [n for n, size in shares if size == full]  # an epoch's last batch may be short
         assert len(full_batches) >= 2 and min(full_batches) >= round(0.25 * full)
     shares.clear()
-    Estimator("gru-ft").fit_prepared(prep, progress=False)
+    Estimator("gru-ft").fit(prep, progress=False)
     assert shares[-1][0] == shares[-1][1]  # the second stage: labelled target windows only
     capsys.readouterr()
     assert fit_cli.main(["--data", str(smoke_data.meta.get("path", "unused")), "--set", "labelled_share=0.25"]) == 3
@@ -326,13 +325,13 @@ def test_dsvb_ft_trains_as_dsvb_then_adapts_on_every_target_window(smoke_data, t
         return wrapped
 
     monkeypatch.setattr(dsvb_plan.DSVBPlan, "train_step", spy(dsvb_plan.DSVBPlan.train_step))
-    ft = Estimator("dsvb+-gru-ft", seed=1).fit_prepared(prep, out_dir=tmp_path / "ft", progress=False)
+    ft = Estimator("dsvb+-gru-ft", seed=1).fit(prep, run=tmp_path / "ft", progress=False)
     monkeypatch.undo()
     assert ft.label == "dsvb+-gru-ft" and ft.has_posterior and ft.meta["epochs_completed"] == 2 + 4
     adapting = [s for s in seen if not s[0]]
     assert adapting and all(src == 0 for _, src, _ in adapting)  # target windows only
     assert sum(n for _, _, n in adapting) == 4 * len(target)  # every target window once per epoch
-    plain = Estimator("dsvb+-gru", seed=1).fit_prepared(prep, out_dir=tmp_path / "plain", progress=False)
+    plain = Estimator("dsvb+-gru", seed=1).fit(prep, run=tmp_path / "plain", progress=False)
     pre = load_checkpoint(tmp_path / "ft" / "checkpoint_pretrain.pt")
     assert all(torch.equal(v, pre["modules"]["net"][k]) for k, v in plain.net.state_dict().items())
     # no discriminator step while adapting: its weights are the pretrained ones
@@ -351,7 +350,7 @@ def test_dsvb_ft_trains_as_dsvb_then_adapts_on_every_target_window(smoke_data, t
             )
 
     assert target_loss(ft) < target_loss(plain)
-    zero = Estimator("dsvb+-gru-ft", seed=1).fit_prepared(
+    zero = Estimator("dsvb+-gru-ft", seed=1).fit(
         prepare(smoke_data, get_scenario(1), _preset(adapt_epochs=1)), progress=False
     )
     assert zero.meta["epochs_completed"] == 3 and "target_labels" not in zero.meta
@@ -364,7 +363,7 @@ def test_labels_after_pretraining_enter_in_the_adaptation_alone(smoke_data, tmp_
     the adaptation only."""
     import torch
 
-    import dsvb_pyro.estimator as estimator
+    import dsvb_pyro.training.pipeline as pipeline
     from dsvb_pyro.estimator import Estimator
     from dsvb_pyro.training import dsvb_plan, regressor_plan  # noqa: F401
     from dsvb_pyro.training.loop import load_checkpoint
@@ -372,10 +371,8 @@ def test_labels_after_pretraining_enter_in_the_adaptation_alone(smoke_data, tmp_
 
     over = dict(target_label_s=5.0, label_select=select, label_segment_s=5.0, adapt_epochs=2)
     prep = prepare(smoke_data, get_scenario(1), _preset(pretrain_labels=False, **over))
-    zero_shot = Estimator("dsvb+-gru", seed=3).fit_prepared(
-        prepare(smoke_data, get_scenario(1), _preset()), progress=False
-    )
-    scored, real = [], estimator.posterior_scores
+    zero_shot = Estimator("dsvb+-gru", seed=3).fit(prepare(smoke_data, get_scenario(1), _preset()), progress=False)
+    scored, real = [], pipeline.posterior_scores
 
     def scores(model, p):  # which weights chose the labels
         scored.append({k: v.clone() for k, v in model.net.state_dict().items()})
@@ -390,9 +387,9 @@ def test_labels_after_pretraining_enter_in_the_adaptation_alone(smoke_data, tmp_
 
         return wrapped
 
-    monkeypatch.setattr(estimator, "posterior_scores", scores)
+    monkeypatch.setattr(pipeline, "posterior_scores", scores)
     monkeypatch.setattr(dsvb_plan.DSVBPlan, "train_step", spy(dsvb_plan.DSVBPlan.train_step))
-    ft = Estimator("dsvb+-gru-ft", seed=3).fit_prepared(prep, out_dir=tmp_path, progress=False)
+    ft = Estimator("dsvb+-gru-ft", seed=3).fit(prep, run=tmp_path, progress=False)
     monkeypatch.undo()
     pre = load_checkpoint(tmp_path / "checkpoint_pretrain.pt")["modules"]["net"]
     assert all(torch.equal(v, pre[k]) for k, v in zero_shot.net.state_dict().items())

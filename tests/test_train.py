@@ -43,16 +43,16 @@ def _interrupted(monkeypatch, cls, after_steps: int, run) -> None:
 
 
 def test_same_seed_same_result_and_other_seed_differs(smoke):
-    a = _params(Estimator("dsvb-gru", seed=3).fit_prepared(smoke, progress=False))
-    b = _params(Estimator("dsvb-gru", seed=3).fit_prepared(smoke, progress=False))
-    c = _params(Estimator("dsvb-gru", seed=4).fit_prepared(smoke, progress=False))
+    a = _params(Estimator("dsvb-gru", seed=3).fit(smoke, progress=False))
+    b = _params(Estimator("dsvb-gru", seed=3).fit(smoke, progress=False))
+    c = _params(Estimator("dsvb-gru", seed=4).fit(smoke, progress=False))
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert any(not torch.equal(a[k], c[k]) for k in a)
 
 
 @pytest.mark.parametrize("method", ["dsvb-gru", "gru"])
 def test_killed_mid_epoch_and_resumed_equals_uninterrupted(smoke, tmp_path, method, monkeypatch):
-    full = Estimator(method, seed=1).fit_prepared(smoke, out_dir=tmp_path / "full", progress=False)
+    full = Estimator(method, seed=1).fit(smoke, run=tmp_path / "full", progress=False)
     n_batches = full.fit_state.history[0]["steps"]
     cls = DSVBPlan if method.startswith("dsvb") else RegressorPlan
     # killed in the second epoch, after the first epoch's checkpoint was written
@@ -60,11 +60,11 @@ def test_killed_mid_epoch_and_resumed_equals_uninterrupted(smoke, tmp_path, meth
         monkeypatch,
         cls,
         n_batches,
-        lambda: Estimator(method, seed=1).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False),
+        lambda: Estimator(method, seed=1).fit(smoke, run=tmp_path / "cut", progress=False),
     )
     ck = load_checkpoint(tmp_path / "cut" / "checkpoint.pt")
     assert ck["state"]["epoch"] == 1
-    resumed = Estimator(method, seed=1).fit_prepared(smoke, out_dir=tmp_path / "cut", resume=True, progress=False)
+    resumed = Estimator(method, seed=1).fit(smoke, run=tmp_path / "cut", resume=True, progress=False)
     a, b = _params(full), _params(resumed)
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert [h["loss"] for h in full.fit_state.history] == [h["loss"] for h in resumed.fit_state.history]
@@ -75,20 +75,22 @@ def test_resume_on_other_data_is_refused(smoke, tmp_path):
     it."""
     from dsvb_pyro.config import ConfigError
 
-    Estimator("gru", seed=0).fit_prepared(smoke, out_dir=tmp_path, progress=False)
+    run = tmp_path / "run"
+    Estimator("gru", seed=0).fit(smoke, run=run, progress=False)
     assert (
-        load_checkpoint(tmp_path / "checkpoint.pt")["data"]["simulator_version"]
-        == smoke.dataset.meta["simulator_version"]
+        load_checkpoint(run / "checkpoint.pt")["data"]["simulator_version"] == smoke.dataset.meta["simulator_version"]
     )
-    Estimator("gru", seed=0).fit_prepared(smoke, out_dir=tmp_path, resume=True, progress=False)  # same data: resumes
+    Estimator("gru", seed=0).fit(smoke, run=run, resume=True, progress=False)  # same data: resumes
     other = ensure_simulated(tmp_path / "other", seed=1, train_len=600, test_len=200, progress=False)
     prep = prepare(other, smoke.scenario, smoke.preset)
+    # the run folder's fingerprint refuses other data first (tests/test_cli.py); without it, the checkpoint does
+    (run / "fingerprint.json").unlink()
     with pytest.raises(ConfigError, match=r"trained on other data \(seed 1, trained on 0\)"):
-        Estimator("gru", seed=0).fit_prepared(prep, out_dir=tmp_path, resume=True, progress=False)
+        Estimator("gru", seed=0).fit(prep, run=run, resume=True, progress=False)
 
 
 def test_checkpoint_is_written_atomically_and_loads_weights_only(smoke, tmp_path):
-    Estimator("dsvb-gru", seed=0).fit_prepared(smoke, out_dir=tmp_path, progress=False)
+    Estimator("dsvb-gru", seed=0).fit(smoke, run=tmp_path, progress=False)
     assert (tmp_path / "checkpoint.pt").exists()
     assert not list(tmp_path.glob("*.tmp"))
     ck = load_checkpoint(tmp_path / "checkpoint.pt")  # torch.load(weights_only=True) inside
@@ -96,7 +98,7 @@ def test_checkpoint_is_written_atomically_and_loads_weights_only(smoke, tmp_path
 
 
 def test_finite_losses_and_gradients_over_a_smoke_run(smoke):
-    m = Estimator("dsvb-gru", seed=0).fit_prepared(smoke, progress=False)
+    m = Estimator("dsvb-gru", seed=0).fit(smoke, progress=False)
     for record in m.fit_state.history:
         assert all(np.isfinite(v) for v in record.values())
     for p in m.net.vrnn.parameters():
@@ -133,7 +135,7 @@ def test_early_stopping_uses_source_validation_only(smoke, tmp_path):
     preset = with_overrides(smoke.preset, train={"val_share": 0.2, "patience": 1, "epochs": 6, "stride": 5})
     prep = prepare(smoke.dataset, smoke.scenario, preset)
     assert prep.val_windows is not None and (prep.val_windows.domain == 1).all()
-    m = Estimator("gru", seed=0).fit_prepared(prep, progress=False)
+    m = Estimator("gru", seed=0).fit(prep, progress=False)
     vals = [h["val_rmse"] for h in m.fit_state.history]
     assert m.fit_state.best_epoch == int(np.argmin(vals)) + 1
     assert len(vals) <= 6
@@ -158,7 +160,7 @@ def test_baseline_and_oracle_windows(smoke):
 
 
 def test_save_load_round_trip_predicts_the_same(smoke, tmp_path):
-    m = Estimator("dsvb-gru", seed=0).fit_prepared(smoke, progress=False)
+    m = Estimator("dsvb-gru", seed=0).fit(smoke, progress=False)
     m.save(tmp_path)
     loaded = Estimator.load(tmp_path)
     y = torch.as_tensor(smoke.windows.y[:4])
@@ -177,7 +179,7 @@ def test_lstm_variants_train(smoke):
 
     prep = prepare(smoke.dataset, smoke.scenario, with_overrides(smoke.preset, train={"epochs": 8, "stride": 2}))
     for method, module in (("dsvb-lstm", lambda m: m.net.vrnn.memory.rnn), ("lstm", lambda m: m.net.rnn)):
-        m = Estimator(method, seed=0).fit_prepared(prep, progress=False)
+        m = Estimator(method, seed=0).fit(prep, progress=False)
         assert isinstance(module(m.plan), torch.nn.LSTM)
         losses = [h["loss"] for h in m.fit_state.history]
         assert len(losses) == 8 and losses[-1] < losses[0]
@@ -263,8 +265,8 @@ def test_estimator_predicts_in_physical_units_and_samples_only_a_posterior(smoke
     from dsvb_pyro.data.schema import DataError
     from dsvb_pyro.evaluation.point import predict_series
 
-    dsvb = Estimator("dsvb-gru", seed=0).fit_prepared(smoke, progress=False)
-    gru = Estimator("gru", seed=0).fit_prepared(smoke, progress=False)
+    dsvb = Estimator("dsvb-gru", seed=0).fit(smoke, progress=False)
+    gru = Estimator("gru", seed=0).fit(smoke, progress=False)
     rec = smoke.dataset.get(smoke.scenario.target[0], "Test")
     t, (ys, xs) = smoke.preset.train, smoke.scalers
     for est in (dsvb, gru):
@@ -314,7 +316,7 @@ def test_lr_schedule_sets_every_optimisers_step_size_per_epoch(smoke, schedule, 
 
     seen = _step_sizes_seen(DSVBPlan, monkeypatch)
     est = Estimator("dsvb-gru", seed=0, train={"epochs": 3, "lr_schedule": schedule, "lr": 2e-3, "disc_lr": 1e-3})
-    est.fit_prepared(smoke, progress=False)
+    est.fit(smoke, progress=False)
     steps = [h["steps"] for h in est.fit_state.history]
     expected = [
         {"opt": 2e-3 * lr_factor(schedule, e, 3), "disc_opt": 1e-3 * lr_factor(schedule, e, 3)}
@@ -329,19 +331,15 @@ def test_lr_schedule_sets_every_optimisers_step_size_per_epoch(smoke, schedule, 
 
 def test_lr_schedule_resumed_mid_run_equals_uninterrupted(smoke, tmp_path, monkeypatch):
     train = {"epochs": 3, "lr_schedule": "cosine"}
-    full = Estimator("dsvb-gru", seed=1, train=train).fit_prepared(smoke, out_dir=tmp_path / "full", progress=False)
+    full = Estimator("dsvb-gru", seed=1, train=train).fit(smoke, run=tmp_path / "full", progress=False)
     n_batches = full.fit_state.history[0]["steps"]
     _interrupted(
         monkeypatch,
         DSVBPlan,
         2 * n_batches,  # killed in the third epoch
-        lambda: Estimator("dsvb-gru", seed=1, train=train).fit_prepared(
-            smoke, out_dir=tmp_path / "cut", progress=False
-        ),
+        lambda: Estimator("dsvb-gru", seed=1, train=train).fit(smoke, run=tmp_path / "cut", progress=False),
     )
-    resumed = Estimator("dsvb-gru", seed=1, train=train).fit_prepared(
-        smoke, out_dir=tmp_path / "cut", resume=True, progress=False
-    )
+    resumed = Estimator("dsvb-gru", seed=1, train=train).fit(smoke, run=tmp_path / "cut", resume=True, progress=False)
     a, b = _params(full), _params(resumed)
     assert all(torch.equal(a[k], b[k]) for k in a)
 
@@ -387,7 +385,7 @@ def test_min_source_batches_gives_every_method_the_same_epochs_and_resumes_exact
     from dsvb_pyro.training.loop import planned_epochs
 
     train = {"epochs": 1, "min_source_batches": 5}
-    full = Estimator(method, seed=2, train=train).fit_prepared(smoke, out_dir=tmp_path / "full", progress=False)
+    full = Estimator(method, seed=2, train=train).fit(smoke, run=tmp_path / "full", progress=False)
     n_source = smoke.windows.n_source
     epochs = planned_epochs(full.preset.train, n_source)
     assert (
@@ -400,11 +398,9 @@ def test_min_source_batches_gives_every_method_the_same_epochs_and_resumes_exact
         monkeypatch,
         cls,
         per_epoch,  # killed in the second epoch
-        lambda: Estimator(method, seed=2, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False),
+        lambda: Estimator(method, seed=2, train=train).fit(smoke, run=tmp_path / "cut", progress=False),
     )
-    resumed = Estimator(method, seed=2, train=train).fit_prepared(
-        smoke, out_dir=tmp_path / "cut", resume=True, progress=False
-    )
+    resumed = Estimator(method, seed=2, train=train).fit(smoke, run=tmp_path / "cut", resume=True, progress=False)
     a, b = _params(full), _params(resumed)
     assert all(torch.equal(a[k], b[k]) for k in a)
 
@@ -414,7 +410,7 @@ def test_a_second_stage_trains_exactly_its_own_epochs(smoke):
     est = Estimator(
         "gru-ft", seed=0, train={"epochs": 1, "min_source_batches": 4, "target_label_s": 20.0, "finetune_epochs": 1}
     )
-    est.fit_prepared(prepare(smoke.dataset, smoke.scenario, est.settings(smoke.preset)), progress=False)
+    est.fit(prepare(smoke.dataset, smoke.scenario, est.settings(smoke.preset)), progress=False)
     assert len(est.fit_state.history) == 1  # the fine-tuning stage alone is the last fit_state
 
 
@@ -455,19 +451,17 @@ def test_average_last_ends_at_the_mean_of_the_last_epochs_weights(smoke, share, 
 def test_average_last_resumed_mid_run_equals_uninterrupted(smoke, tmp_path, monkeypatch):
     """The running mean is in the checkpoint: a run killed inside the averaged epochs ends at the same weights."""
     train = {"epochs": 4, "average_last": 0.5}
-    full = Estimator("gru", seed=1, train=train).fit_prepared(smoke, out_dir=tmp_path / "full", progress=False)
-    plain = Estimator("gru", seed=1, train={"epochs": 4}).fit_prepared(smoke, progress=False)
+    full = Estimator("gru", seed=1, train=train).fit(smoke, run=tmp_path / "full", progress=False)
+    plain = Estimator("gru", seed=1, train={"epochs": 4}).fit(smoke, progress=False)
     n_batches = full.fit_state.history[0]["steps"]
     _interrupted(
         monkeypatch,
         RegressorPlan,
         3 * n_batches + 1,  # in the fourth epoch, after the third (averaged) one's checkpoint
-        lambda: Estimator("gru", seed=1, train=train).fit_prepared(smoke, out_dir=tmp_path / "cut", progress=False),
+        lambda: Estimator("gru", seed=1, train=train).fit(smoke, run=tmp_path / "cut", progress=False),
     )
     assert load_checkpoint(tmp_path / "cut" / "checkpoint.pt")["state"]["n_averaged"] == 1
-    resumed = Estimator("gru", seed=1, train=train).fit_prepared(
-        smoke, out_dir=tmp_path / "cut", resume=True, progress=False
-    )
+    resumed = Estimator("gru", seed=1, train=train).fit(smoke, run=tmp_path / "cut", resume=True, progress=False)
     a, b, c = _params(full), _params(resumed), _params(plain)
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert any(not torch.equal(a[k], c[k]) for k in a)  # the average is not the last weights
@@ -479,7 +473,7 @@ def test_average_last_with_validation_ends_at_the_better_of_the_average_and_the_
 
     est = Estimator(method, seed=0, train={"epochs": 4, "val_share": 0.25, "average_last": 0.5})
     prep = prepare(smoke.dataset, smoke.scenario, est.settings(smoke.preset))
-    est.fit_prepared(prep, progress=False)
+    est.fit(prep, progress=False)
     st, val = est.fit_state, prep.val_windows
     assert st.averaged is not None and st.best_weights is not None and st.n_averaged == 2
     final = validation_rmse(est.plan, val)
@@ -503,7 +497,7 @@ def test_predict_table_is_one_row_per_sample_in_physical_units_and_needs_a_fitte
 
     with pytest.raises(NotFittedError, match="not fitted"):
         Estimator("dsvb+").predict_table(smoke.dataset)
-    est = Estimator("dsvb+", seed=0).fit_prepared(smoke, progress=False)
+    est = Estimator("dsvb+", seed=0).fit(smoke, progress=False)
     table = est.predict_table(smoke.dataset, levels=(50.0, 90.0))
     rec = smoke.dataset.get("osc_tip_30", "Test")
     rows = table[(table["configuration"] == "osc_tip_30") & (table["split"] == "Test")]

@@ -65,7 +65,7 @@ def test_warm_start_trains_the_gru_budget_then_a_share_of_the_epochs_at_joint_lr
         return step(self, b)
 
     monkeypatch.setattr(DSVBPlan, "train_step", spy)
-    est.fit_prepared(prep, progress=False)
+    est.fit(prep, progress=False)
     stages = [r["stage"] for r in est.history]
     t = prep.preset.train
     n_source = int((prep.windows.domain == 1).sum())
@@ -82,7 +82,7 @@ def test_warm_start_trains_the_gru_budget_then_a_share_of_the_epochs_at_joint_lr
 def test_a_warm_started_run_killed_in_its_joint_stage_resumes_to_the_same_weights(smoke, tmp_path, monkeypatch):
     full = Estimator("dsvb+-gru", seed=1, train=WARM)
     prep = prepare(smoke.dataset, smoke.scenario, full.settings(smoke.preset))
-    full.fit_prepared(prep, out_dir=tmp_path / "full", progress=False)
+    full.fit(prep, run=tmp_path / "full", progress=False)
     warm_steps = sum(r["steps"] for r in full.history if r["stage"] == "warm-start")
     step, calls = DSVBPlan.train_step, []
 
@@ -94,11 +94,11 @@ def test_a_warm_started_run_killed_in_its_joint_stage_resumes_to_the_same_weight
 
     monkeypatch.setattr(DSVBPlan, "train_step", killed)
     with pytest.raises(KeyboardInterrupt):
-        Estimator("dsvb+-gru", seed=1, train=WARM).fit_prepared(prep, out_dir=tmp_path / "cut", progress=False)
+        Estimator("dsvb+-gru", seed=1, train=WARM).fit(prep, run=tmp_path / "cut", progress=False)
     monkeypatch.setattr(DSVBPlan, "train_step", step)
     assert (tmp_path / "cut" / "checkpoint_warm.pt").exists()
     resumed = Estimator("dsvb+-gru", seed=1, train=WARM)
-    resumed.fit_prepared(prep, out_dir=tmp_path / "cut", resume=True, progress=False)
+    resumed.fit(prep, run=tmp_path / "cut", resume=True, progress=False)
     a, b = full.plan.net.state_dict(), resumed.plan.net.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
 

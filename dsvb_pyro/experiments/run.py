@@ -24,8 +24,8 @@ from ..data.requests import load_data_file
 from ..data.scenarios import custom_scenario, get_scenario
 from ..data.schema import DataError
 from ..estimator import Estimator
-from ..files.atomic import write_json
 from ..methods import get_spec
+from ..runs.run_folder import RunFolder
 from ..training.pipeline import prepare
 from ..training.trainers import get_trainer, pretrained_label
 from .presets import resolve_preset, train_overrides
@@ -178,14 +178,17 @@ def run_one(spec: dict) -> dict:
             device=spec.get("device", "cpu"),
             train=train_overrides(spec["preset"]),
         )
-        model.fit_prepared(prep, out_dir=out, resume=True, progress=False)
+        # the grid knows which cells are done (its CSV) and that they share the data: each cell resumes
+        # from its checkpoint where it has one
+        with RunFolder(out, resume=True, one_model=True, warn=lambda line: None) as run:
+            label = model.label_for(prep.preset)
+            run.start(
+                prep, [label], model.rnn, spec["seed"], provenance={"data": spec["data"], "experiment_method": method}
+            )
+            model.fit(prep, run=run, progress=False)
+        metrics = run.results[model.label]
         device = model.device
-        model.meta.update(data=spec["data"], experiment_method=method)
-        metrics = model.evaluate()
         coverage = model.coverage() if model.has_posterior else {}
-        model.save(out)
-        labelled = {"target_labels": model.meta["target_labels"]} if "target_labels" in model.meta else {}
-        write_json(out / "metrics.json", {**metrics, **labelled})  # which target seconds were labelled, if any
         wall = time.perf_counter() - t0
         common = {
             "scenario": spec["scenario"],

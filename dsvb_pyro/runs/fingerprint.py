@@ -22,9 +22,17 @@ from ..methods import RUN_FOLDERS
 
 FILE = "fingerprint.json"
 FORMAT = "dsvb_pyro.fingerprint/1"
-#: Files whose presence means a folder holds a finished or partial run (the first stage of a two-stage
-#: method, gru-ft or dsvb+-gru-ft, and active labelling's zero-shot half checkpoint on their own).
-RUN_FILES = ("checkpoint.pt", "checkpoint_pretrain.pt", "checkpoint_zero_shot.pt", "model.pt", "metrics.json", FILE)
+#: The checkpoints a model's folder may hold: the last epoch's, and those of the stages of two-stage
+#: methods (pretraining, the zero-shot half of active labelling, the warm start, an adaptation's joint stage).
+CHECKPOINTS = (
+    "checkpoint.pt",
+    "checkpoint_pretrain.pt",
+    "checkpoint_zero_shot.pt",
+    "checkpoint_warm.pt",
+    "checkpoint_joint.pt",
+)
+#: Files whose presence means a folder holds a finished or partial run (a stage's checkpoint on its own too).
+RUN_FILES = (*CHECKPOINTS, "model.pt", "metrics.json", FILE)
 
 
 def data_hash(dataset, configurations) -> str:

@@ -114,7 +114,7 @@ def label_target(prep: Prepared, labelled: RobotDataset) -> Prepared:
     )
 
 
-def posterior_scores(model, prep: Prepared) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+def posterior_scores(plan, prep: Prepared) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """Per target configuration, from one pass of the DSVB posterior over its Train recording (windows stitched
     as at test time): the posterior's standard deviation per sample (mean over states, scaled units: where the
     model is least sure of the state), and features per sample that say what the robot is doing there (the
@@ -127,7 +127,7 @@ def posterior_scores(model, prep: Prepared) -> tuple[dict[str, np.ndarray], dict
     scores, features = {}, {}
 
     def loc_and_scale(y):
-        post = model.net.posterior_mean(y)
+        post = plan.net.posterior_mean(y)
         return torch.cat([post["loc"], post["scale"]], dim=-1)
 
     for cfg in prep.scenario.target:
@@ -141,6 +141,25 @@ def posterior_scores(model, prep: Prepared) -> tuple[dict[str, np.ndarray], dict
         scores[cfg][: max(0, t.seq_len - t.eval_stride)] = np.nan
         features[cfg] = np.concatenate([loc, y_s], axis=1)
     return scores, features
+
+
+def label_by_posterior(plan, prep: Prepared) -> Prepared:
+    """`prep` with the target seconds labelled that the DSVB posterior of `plan` chooses under its preset's
+    label settings: where it is least sure of the state (``uncertain``: largest mean posterior std;
+    ``diverse``: among those, typical ones unlike each other)."""
+    t = prep.preset.train
+    scores, features = posterior_scores(plan, prep)
+    chosen = with_target_labels(
+        prep.dataset,
+        prep.scenario,
+        t.target_label_s,
+        t.label_select,
+        t.label_segment_s,
+        scores=scores,
+        features=features,
+        held_out_s=t.calibration_s,
+    )
+    return label_target(prep, chosen)
 
 
 def check_window_fits(dataset: RobotDataset, scenario: Scenario, seq_len: int) -> None:

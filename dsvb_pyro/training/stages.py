@@ -23,7 +23,7 @@ import numpy as np
 from ..config import ACTIVE_LABEL_SELECTIONS, TrainConfig
 from ..data.schema import DataError
 from .loop import FitState, fit, planned_epochs
-from .pipeline import Prepared, fine_tune_windows, labelled_windows, unlabelled_target
+from .pipeline import Prepared, fine_tune_windows, label_by_posterior, labelled_windows, unlabelled_target
 
 
 def _labels_by_posterior(prep: Prepared) -> bool:
@@ -40,15 +40,15 @@ def _refuse_active_labelling(trainer, prep: Prepared) -> None:
     )
 
 
-def one_stage(trainer, label: str, plan, prep: Prepared, ck: Path | None, common: dict, label_by_posterior):
+def one_stage(trainer, label: str, plan, prep: Prepared, ck: Path | None, common: dict):
     """Train `plan` on ``trainer.windows(prep)``; returns (the last stage's state, the epochs of the stages
-    before it, `prep` as trained: with the labels active labelling chose). `label_by_posterior()` labels
-    the seconds the trained posterior picks (active labelling)."""
+    before it, `prep` as trained: with the labels active labelling chose, where the trained posterior
+    picked them (``pipeline.label_by_posterior``)."""
     t = prep.preset.train
     if _labels_by_posterior(prep) and not trainer.sees_every_target_label:
         if not trainer.has_posterior:
             _refuse_active_labelling(trainer, prep)
-        return _actively_labelled(trainer, plan, prep, ck, common, label_by_posterior)
+        return _actively_labelled(trainer, plan, prep, ck, common)
     epochs_before, main = 0, t
     if trainer.has_posterior and t.warm_start:
         epochs_before, main = warm_start(plan, prep, ck, common)
@@ -56,7 +56,7 @@ def one_stage(trainer, label: str, plan, prep: Prepared, ck: Path | None, common
     return state, epochs_before, prep
 
 
-def _actively_labelled(trainer, plan, prep: Prepared, ck: Path | None, common: dict, label_by_posterior):
+def _actively_labelled(trainer, plan, prep: Prepared, ck: Path | None, common: dict):
     """Half the epochs zero-shot, then label the seconds the posterior picks and train on."""
     t = prep.preset.train
     log = common["log"]
@@ -72,7 +72,7 @@ def _actively_labelled(trainer, plan, prep: Prepared, ck: Path | None, common: d
         val_windows=prep.val_windows,
         **common,
     )
-    prep = label_by_posterior()
+    prep = label_by_posterior(plan, prep)
     log.begin_stage(stage)
     rest = t.replace(
         epochs=max(1, t.epochs - half), min_source_batches=t.min_source_batches - t.min_source_batches // 2
@@ -81,7 +81,7 @@ def _actively_labelled(trainer, plan, prep: Prepared, ck: Path | None, common: d
     return state, first.epoch, prep
 
 
-def pretrain_then_adapt(trainer, label: str, plan, prep: Prepared, ck: Path | None, common: dict, label_by_posterior):
+def pretrain_then_adapt(trainer, label: str, plan, prep: Prepared, ck: Path | None, common: dict):
     """DSVB trained into its pretraining checkpoint (:func:`one_stage`; zero-shot where the labels come after
     pretraining), then adapted on the target (:func:`adapt_on_target`). Returns as :func:`one_stage`."""
     t = prep.preset.train
@@ -100,16 +100,14 @@ def pretrain_then_adapt(trainer, label: str, plan, prep: Prepared, ck: Path | No
         )
         epochs_before = 0
         if _labels_by_posterior(prep):
-            prep = label_by_posterior()
+            prep = label_by_posterior(plan, prep)
     else:
-        state, epochs_before, prep = one_stage(trainer, label, plan, prep, ck_main, common, label_by_posterior)
+        state, epochs_before, prep = one_stage(trainer, label, plan, prep, ck_main, common)
     epochs_before += state.epoch
     return adapt_on_target(plan, prep, ck, common), epochs_before, prep
 
 
-def pretrain_then_fine_tune(
-    trainer, label: str, plan, prep: Prepared, ck: Path | None, common: dict, label_by_posterior
-):
+def pretrain_then_fine_tune(trainer, label: str, plan, prep: Prepared, ck: Path | None, common: dict):
     """Pretrain on ``trainer.windows(prep)``, then fine-tune on the labelled target windows (:func:`fine_tune`).
     Returns as :func:`one_stage`."""
     if _labels_by_posterior(prep):

@@ -52,7 +52,7 @@ class Trainer:
     windows : callable
         ``windows(prepared)`` -> the windows of its first (or only) stage.
     stages : callable
-        ``stages(trainer, label, plan, prepared, checkpoint, common, label_by_posterior)`` -> (the last
+        ``stages(trainer, label, plan, prepared, checkpoint, common)`` -> (the last
         stage's state, the epochs of the stages before it, the data as trained); stages.py.
     label : callable
         ``label(rnn, train)`` -> the label of the model it trains with memory cell `rnn` and settings

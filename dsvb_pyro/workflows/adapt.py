@@ -14,8 +14,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .. import __version__
-from ..config import ACTIVE_LABEL_SELECTIONS, to_dict, with_overrides
+from ..config import ACTIVE_LABEL_SELECTIONS, with_overrides
 from ..data.labelling import with_target_labels
 from ..data.requests import load_data_file
 from ..data.scenarios import custom_scenario
@@ -23,9 +22,8 @@ from ..data.schema import DataError, RobotDataset
 from ..estimator import Estimator
 from ..evaluation.model_folders import find_model, resolve_dataset
 from ..evaluation.target_intervals import calibration_line
-from ..files.atomic import write_json
 from ..runs import fingerprint
-from ..runs.folder import MANIFEST, Writing, check, lock_run
+from ..runs.run_folder import RunFolder
 from ..training.loop import planned_epochs
 from ..training.pipeline import label_target, prepare
 
@@ -136,17 +134,8 @@ def run(req: AdaptRequest, say=print) -> AdaptResult:
     est = Estimator.load(model_dir)
     out = Path(req.out)
     label = est.label
-    will_write = ["config.json", "metrics.json", fingerprint.FILE, MANIFEST] + [
-        f"{label}/{f}" for f in ("checkpoint.pt", "checkpoint_joint.pt", "model.pt", "metrics.json", "history.json")
-    ]
-    with lock_run(out) as lock:  # before the checks: a second writer is refused before it reads data
-        check(
-            out,
-            will_write,
-            req.resume,
-            req.overwrite,
-            checkpoints=[f"{label}/checkpoint.pt", f"{label}/checkpoint_joint.pt"],
-        )
+    with RunFolder(out, resume=req.resume, overwrite=req.overwrite) as run:
+        run.check([label])  # before any data is read
         trust = True if req.trust_pickle else None
         source, source_path = _source_data(est, model_dir, trust, req.source_data)
         new = load_data_file(req.data, req.columns, trust)
@@ -200,51 +189,25 @@ def run(req: AdaptRequest, say=print) -> AdaptResult:
             + (", then the target stage" if req.target_labels and est.has_posterior else "")
         )
         t0 = time.perf_counter()
-        with Writing(out, overwrite=req.overwrite, lock=lock) as folder:
-            fp = fingerprint.make(dataset, scenario, prep.preset, [label], est.rnn, est.seed)
-            fingerprint.write(out, fp)
-            folder.record(fingerprint.FILE)
-            mdir = out / label
-            est.adapt(
-                prep,
-                joint,
-                out_dir=mdir,
-                resume=req.resume,
-                progress=not req.no_progress,
-                log_dir=req.log_dir,
-                on_epoch=lambda r: (folder.record(*[p for p in mdir.iterdir() if p.is_file()]), folder.commit()),
-            )
-            est.meta.update(
-                data=str(req.data),
-                source_data=source_path,
-                source_hash=fingerprint.data_hash(source, scenario.source),
-                data_hash=fp["data_hash"],
-                adapted_from=str(model_dir),
-                columns=new.meta.get("column_mapping"),
-            )
-            calibration = (prep.target_labels or {}).get("calibration")
-            if calibration and est.has_posterior:
-                say(calibration_line(est.calibrate(dataset, calibration)))
-            metrics = est.evaluate()
-            est.save(mdir)
-            write_json(mdir / "metrics.json", {**metrics, "cost": est.meta["cost"]})
-            write_json(
-                out / "config.json",
-                {
-                    "version": __version__,
-                    "adapted_from": str(model_dir),
-                    "preset": to_dict(prep.preset),
-                    "scenario": dataclasses.asdict(scenario),
-                    "methods": [label],
-                    "seed": est.seed,
-                    "data": str(req.data),
-                    "source_data": source_path,
-                    "data_hash": fp["data_hash"],
-                    "command": " ".join(["python -m dsvb_pyro.adapt", *sys.argv[1:]]),
-                },
-            )
-            write_json(out / "metrics.json", {"results": {label: metrics}})
-            folder.record(*[p for p in mdir.iterdir() if p.is_file()], "config.json", "metrics.json")
+        provenance = {
+            "data": str(req.data),
+            "source_data": source_path,
+            "source_hash": fingerprint.data_hash(source, scenario.source),
+            "adapted_from": str(model_dir),
+            "columns": new.meta.get("column_mapping"),
+        }
+        run.start(prep, [label], est.rnn, est.seed, provenance=provenance)
+        est.adapt(prep, joint, run=run, progress=not req.no_progress, log_dir=req.log_dir)
+        if est.meta.get("calibration"):
+            say(calibration_line(est.meta["calibration"]))
+        run.finish(
+            config={
+                "adapted_from": str(model_dir),
+                "source_data": source_path,
+                "command": " ".join(["python -m dsvb_pyro.adapt", *sys.argv[1:]]),
+            }
+        )
+        metrics = run.results[label]
         return AdaptResult(
             out,
             label,

@@ -2,30 +2,27 @@
 
 :func:`run` takes a :class:`FitRequest` (what `python -m dsvb_pyro.fit` asks, field by option) and returns
 a :class:`FitResult`; the lines it says on the way
-(what was read, how it is scaled, what trains) go to `say`. Everything the command line asks of the run
-folder is checked before anything is read or written (``runs.folder.check``), under the folder's lock
-(``runs.folder.lock_run``), held to the last file; an old run that ``--overwrite`` replaces stays until
-the new one has its first checkpoint. Where several methods train, the model to deploy is chosen on the
-held-out labelled target seconds (``evaluation.deploy``).
+(what was read, how it is scaled, what trains) go to `say`. The run is written through its run folder
+(``runs.run_folder.RunFolder``): everything the command line asks of the folder is checked before anything
+is read or written, under the folder's lock, held to the last file; an old run that ``--overwrite``
+replaces stays until the new one has its first checkpoint. Where several methods train, the model to
+deploy is chosen on the held-out labelled target seconds (``evaluation.deploy``).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .. import __version__
 from ..config import (
     ACTIVE_LABEL_SELECTIONS,
     get_preset,
     parse_settings,
     setting_fields,
     split_settings,
-    to_dict,
     with_overrides,
 )
 from ..data.requests import (
@@ -43,25 +40,13 @@ from ..evaluation.deploy import FILE as DEPLOY_FILE
 from ..evaluation.deploy import choose_for_run
 from ..evaluation.point import metric_key, outside_ranges, range_warnings
 from ..evaluation.target_intervals import calibration_line, coverage_line
-from ..files.atomic import write_json
 from ..methods import fit_label
-from ..runs import fingerprint
-from ..runs.folder import MANIFEST, RefusedError, Writing, check, lock_run
+from ..runs.folder import RefusedError
+from ..runs.run_folder import RunFolder
 from ..training.device import resolve_device, thread_plan
 from ..training.loop import planned_epochs, source_batches
 from ..training.pipeline import prepare
-from ..training.trainers import check_resumable, pretrained_label
-
-#: The files a method's subfolder of a run holds (any of them: two-stage methods write more checkpoints).
-METHOD_FILES = (
-    "checkpoint.pt",
-    "checkpoint_pretrain.pt",
-    "checkpoint_zero_shot.pt",
-    "model.pt",
-    "model.pt.sha256",
-    "metrics.json",
-    "history.json",
-)
+from ..training.trainers import pretrained_label
 
 
 @dataclass
@@ -201,11 +186,8 @@ def run(req: FitRequest, say=print) -> FitResult:
             f"--method {' '.join(req.method)} names one model twice ({', '.join(labels)}): give each once"
         )
     out = req.out or Path("runs") / f"{scenario.name}-{preset.name}-seed{req.seed}"
-    will_write = ["config.json", "metrics.json", DEPLOY_FILE, fingerprint.FILE, MANIFEST] + [
-        f"{lb}/{f}" for lb in labels for f in METHOD_FILES
-    ]
-    with lock_run(out) as lock:  # before the checks: a second writer is refused before it reads data
-        check(out, will_write, req.resume, req.overwrite, checkpoints=[f"{lb}/checkpoint.pt" for lb in labels])
+    with RunFolder(out, resume=req.resume, overwrite=req.overwrite, measure_gap=True, warn=warn) as run:
+        run.check(labels, also=(DEPLOY_FILE,))  # before any data is read
         t0 = time.perf_counter()
         progress = not req.no_progress
         dataset, data_path = load_data(req.data, preset.data, progress=progress)
@@ -217,166 +199,97 @@ def run(req: FitRequest, say=print) -> FitResult:
         prep = prepare(
             dataset, scenario, preset, warn=warn, drop_constant=req.data.drop_constant, max_abs=req.data.max_abs
         )
-        fp = fingerprint.make(prep.dataset, scenario, preset, labels, req.rnn, req.seed)
-        if req.resume:
-            trained = fingerprint.read(out)
-            if trained is None:
-                warn(f"{out} records no {fingerprint.FILE}: resuming on the checkpoints' own data check only")
-            else:
-                diffs = fingerprint.differences(trained, fp)
-                if diffs:
-                    raise RefusedError(
-                        f"--resume: {out} was trained on other data or settings: {'; '.join(diffs)}; "
-                        "start without --resume in another --out"
-                    )
-            for est, label in zip(estimators, labels):
-                check_resumable(prep, est.trainer, est.rnn, out / label)
         dataset = prep.dataset  # without the columns --drop-constant dropped
-        with Writing(out, overwrite=req.overwrite, lock=lock) as folder:
-            fingerprint.write(out, fp)
-            folder.record(fingerprint.FILE)
-            scaling = describe_scaling(preset.train.scaling, scenario)
-            t = preset.train
-            try:
-                interval = dataset_interval(dataset, scenario.configurations)
-            except DataError:
-                interval = None
-            say(
-                f"data: {data_path} ({len(dataset.configurations)} configurations); scenario {scenario.name}: "
-                f"source {'+'.join(scenario.source)} -> target {'+'.join(scenario.target)}; preset {preset.name}; seed "
-                f"{req.seed}"
-            )
-            say(f"scaling: {scaling}")
-            say(f"device: {device}, {threads} torch thread{'s' if threads > 1 else ''}")
-            say(
-                f"training windows: {prep.windows.n_source} source, {prep.windows.n_target} target "
-                f"(length {_samples_and_seconds(t.seq_len, interval)}, "
-                f"stride {_samples_and_seconds(t.stride, interval)}; "
-                f"test windows stitched at stride {_samples_and_seconds(t.eval_stride, interval)})"
-            )
-            n_source = prep.windows.n_source
-            if planned_epochs(t, n_source) > t.epochs:
-                say(
-                    f"budget: {planned_epochs(t, n_source)} epochs, not {t.epochs}: {n_source} source windows "
-                    f"make {source_batches(t, n_source)} batches of {t.batch_size} per epoch, and the preset trains at "
-                    "least "
-                    f"{t.min_source_batches} (--epochs N for exactly N epochs)"
-                )
-            if t.target_label_s:
-                when = ""
-                if t.label_select in ACTIVE_LABEL_SELECTIONS:
-                    when = (
-                        " (chosen after half the epochs)"
-                        if t.pretrain_labels
-                        else " (chosen after the zero-shot first stage of dsvb+-ft)"
-                    )
-                held = (
-                    f", the last {t.calibration_s:g} s of them held out from training: half set the intervals, half "
-                    "choose the model to deploy"
-                    if t.calibration_s
-                    else ""
-                )
-                say(
-                    f"target labels: {t.target_label_s:g} s of each target configuration's Train split, "
-                    f"{t.label_select}{when}{held}; the rest unlabelled"
-                )
-            say(expected_time_line(estimators, labels, prep))
-            ranges = outside_ranges(dataset, scenario, prep.scalers)
-            for line in range_warnings(ranges, clip=prep.scalers.x.clip):
-                warn(line)
-            results, summary, gaps, trained = {}, {}, {}, {}
-            for model, label in zip(estimators, labels):
-                mdir = out / label
-                model.fit_prepared(
-                    prep,
-                    out_dir=mdir,
-                    resume=req.resume,
-                    progress=progress,
-                    log_dir=req.log_dir,
-                    on_epoch=lambda record, mdir=mdir: (folder.record(*_method_files(mdir)), folder.commit()),
-                )
-                # Where the data came from, so that `ppc`, `predict` and `adapt` find them again.
-                model.meta.update(
-                    data=str(data_path),
-                    columns=dataset.meta.get("column_mapping"),
-                    data_hash=fp["data_hash"],
-                    sampling_interval_s=interval,
-                )
-                metrics = model.evaluate()
-                gaps[model.label] = _domain_gap(model, warn)
-                model.save(mdir)
-                write_json(
-                    mdir / "metrics.json", {**metrics, "cost": model.meta["cost"], "domain_gap": gaps[model.label]}
-                )
-                folder.record(*_method_files(mdir))
-                results[model.label] = metrics
-                summary[model.label] = {"dir": str(mdir), **model.meta}
-                cost = model.meta["cost"]
-                say(
-                    f"{model.label}: trained in {cost['train_s']:.0f} s "
-                    f"({cost['steps']} steps, {model.meta['epochs_completed']} epochs)"
-                )
-                if model.meta.get("calibration"):
-                    say(f"{model.label}: {calibration_line(model.meta['calibration'])}")
-                if model.has_posterior:
-                    gap = gaps[model.label]
-                    for line in coverage_line(model.label, model.meta, model.coverage(), gap and gap["accuracy"]):
-                        (warn if line.startswith("warning: ") else say)(line.removeprefix("warning: "))
-                trained[model.label] = model
-            deploy = choose_for_run(trained, dataset, say)
-            if deploy:
-                write_json(out / DEPLOY_FILE, deploy)
-                folder.record(DEPLOY_FILE)
-            notes = metric_notes(results, dataset, scenario)
-            config = {
-                "version": __version__,
-                "preset": to_dict(preset),
-                "scenario": dataclasses.asdict(scenario),
-                "seed": req.seed,
-                "methods": labels,
-                "rnn": req.rnn,
-                "data": str(data_path),
-                "data_hash": fp["data_hash"],
-                "data_meta": dataset.meta,
-                "command": " ".join(["python -m dsvb_pyro.fit", *sys.argv[1:]]),
-            }
-            write_json(out / "config.json", config)
-            write_json(
-                out / "metrics.json",
-                {
-                    "results": results,
-                    "runs": summary,
-                    "scaling": scaling,
-                    "outside_scaler_range": ranges,
-                    "notes": notes,
-                },
-            )
-            folder.record("config.json", "metrics.json")
-        return FitResult(
-            results,
-            summary,
-            dataset.state_groups,
-            scaling,
-            notes,
-            out,
-            time.perf_counter() - t0,
-            [s["dir"] + "/model.pt" for s in summary.values()],
-            gaps,
+        try:
+            interval = dataset_interval(dataset, scenario.configurations)
+        except DataError:
+            interval = None
+        # Where the data came from, so that `ppc`, `predict` and `adapt` find them again.
+        provenance = {
+            "data": str(data_path),
+            "columns": dataset.meta.get("column_mapping"),
+            "sampling_interval_s": interval,
+        }
+        run.start(prep, labels, req.rnn, req.seed, provenance=provenance, estimators=estimators)
+        scaling = describe_scaling(preset.train.scaling, scenario)
+        t = preset.train
+        say(
+            f"data: {data_path} ({len(dataset.configurations)} configurations); scenario {scenario.name}: "
+            f"source {'+'.join(scenario.source)} -> target {'+'.join(scenario.target)}; preset {preset.name}; seed "
+            f"{req.seed}"
         )
-
-
-def _domain_gap(model, warn) -> dict | None:
-    """The model's domain gap (``Estimator.domain_gap``), None with a warning where the data have too little
-    of a split to measure it."""
-    try:
-        return model.domain_gap()
-    except DataError as exc:
-        warn(f"{model.label}: domain gap not measured: {exc}")
-        return None
-
-
-def _method_files(mdir: Path) -> list[Path]:
-    return [mdir / f for f in METHOD_FILES if (mdir / f).is_file()]
+        say(f"scaling: {scaling}")
+        say(f"device: {device}, {threads} torch thread{'s' if threads > 1 else ''}")
+        say(
+            f"training windows: {prep.windows.n_source} source, {prep.windows.n_target} target "
+            f"(length {_samples_and_seconds(t.seq_len, interval)}, "
+            f"stride {_samples_and_seconds(t.stride, interval)}; "
+            f"test windows stitched at stride {_samples_and_seconds(t.eval_stride, interval)})"
+        )
+        n_source = prep.windows.n_source
+        if planned_epochs(t, n_source) > t.epochs:
+            say(
+                f"budget: {planned_epochs(t, n_source)} epochs, not {t.epochs}: {n_source} source windows "
+                f"make {source_batches(t, n_source)} batches of {t.batch_size} per epoch, and the preset trains at "
+                "least "
+                f"{t.min_source_batches} (--epochs N for exactly N epochs)"
+            )
+        if t.target_label_s:
+            when = ""
+            if t.label_select in ACTIVE_LABEL_SELECTIONS:
+                when = (
+                    " (chosen after half the epochs)"
+                    if t.pretrain_labels
+                    else " (chosen after the zero-shot first stage of dsvb+-ft)"
+                )
+            held = (
+                f", the last {t.calibration_s:g} s of them held out from training: half set the intervals, half "
+                "choose the model to deploy"
+                if t.calibration_s
+                else ""
+            )
+            say(
+                f"target labels: {t.target_label_s:g} s of each target configuration's Train split, "
+                f"{t.label_select}{when}{held}; the rest unlabelled"
+            )
+        say(expected_time_line(estimators, labels, prep))
+        ranges = outside_ranges(dataset, scenario, prep.scalers)
+        for line in range_warnings(ranges, clip=prep.scalers.x.clip):
+            warn(line)
+        trained = {}
+        for model in estimators:
+            model.fit(prep, run=run, progress=progress, log_dir=req.log_dir)
+            cost = model.meta["cost"]
+            say(
+                f"{model.label}: trained in {cost['train_s']:.0f} s "
+                f"({cost['steps']} steps, {model.meta['epochs_completed']} epochs)"
+            )
+            if model.meta.get("calibration"):
+                say(f"{model.label}: {calibration_line(model.meta['calibration'])}")
+            if model.has_posterior:
+                gap = run.gaps[model.label]
+                for line in coverage_line(model.label, model.meta, model.coverage(), gap and gap["accuracy"]):
+                    (warn if line.startswith("warning: ") else say)(line.removeprefix("warning: "))
+            trained[model.label] = model
+        deploy = choose_for_run(trained, dataset, say)
+        if deploy:
+            run.write(DEPLOY_FILE, deploy)
+        notes = metric_notes(run.results, dataset, scenario)
+        run.finish(
+            config={"command": " ".join(["python -m dsvb_pyro.fit", *sys.argv[1:]])},
+            metrics={"scaling": scaling, "outside_scaler_range": ranges, "notes": notes},
+        )
+    return FitResult(
+        run.results,
+        run.summary,
+        dataset.state_groups,
+        scaling,
+        notes,
+        out,
+        time.perf_counter() - t0,
+        [s["dir"] + "/model.pt" for s in run.summary.values()],
+        run.gaps,
+    )
 
 
 def table(results: dict, groups) -> str:
