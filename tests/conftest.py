@@ -97,3 +97,12 @@ def toy_arm_table(tmp_path_factory):
     toy_arm_frame(n_samples=600, seed=0).to_csv(d / "arm.csv", index=False)
     (d / "arm.toml").write_text(columns_toml())
     return read_table(d / "arm.csv", d / "arm.toml")
+
+
+@pytest.fixture(scope="session")
+def hostile_files(tmp_path_factory) -> dict:
+    """What the hostile-input tables act on (tests/hostile.py): tiny simulated data, a finished DSVB+ and GRU run
+    on a tidy table, a bag, and HDF5 logs made on demand; built once per test session for every table."""
+    from hostile import add_log_files, build_context
+
+    return add_log_files(build_context(tmp_path_factory.mktemp("hostile")))

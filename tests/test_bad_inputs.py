@@ -528,7 +528,7 @@ def test_ppc_bad_model_file(ctx, tmp_path, capsys, damage, needles):
     run = _copy_run(ctx, tmp_path)
     damage(run / "dsvb-gru" / "model.pt")
     # the checks of what the file holds, as a file without a checksum meets them (with one: the checksum's
-    # refusal, tests/test_hostile_inputs.py "model files")
+    # refusal, tests/test_hostile_predict.py "model files")
     (run / "dsvb-gru" / "model.pt.sha256").unlink(missing_ok=True)
     rc, _, err = call(
         ppc.main,

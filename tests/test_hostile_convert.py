@@ -1,0 +1,438 @@
+"""The hostile-input table of `convert`: each row a case, the answer it must get, and nothing lost
+(tests/hostile.py has the row and its check; docs/reliability.md lists the rows by theme)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+
+import numpy as np
+import pytest
+from hostile import Table, bag_convert, check_row, cli, h5_log, locked, mat_with_text_and_scalar, write
+
+from dsvb_pyro import convert
+
+ROWS = Table()
+row = ROWS.row
+
+row(
+    "data loss",
+    "convert over a table that exists",
+    cli(
+        convert.main,
+        lambda c, t: [c["bag"], "--out", write(t / "x.parquet", "mine"), "--measure", "/sensors/flex:data"],
+    ),
+    3,
+    "exists",
+    "--overwrite",
+)
+row(
+    "one writer",
+    "convert onto a table another convert is writing",
+    locked(
+        cli(convert.main, lambda c, t: [c["bag"], "--out", t / "x.parquet", "--measure", "/sensors/flex:data"]),
+        lambda c, t: t / "x.parquet",
+        folder=False,
+    ),
+    3,
+    "x.parquet",
+    "is being written by process",
+)
+row(
+    "file system",
+    "a log given as a symlink loop",
+    cli(
+        convert.main,
+        lambda c, t: [
+            (os.symlink(t / "l.bag", t / "l.bag"), t / "l.bag")[1],
+            "--out",
+            t / "x.parquet",
+            "--measure",
+            "/a:b",
+        ],
+    ),
+    3,
+    "symbolic link",
+    may_write=("l.bag",),
+)
+row(
+    "convert",
+    "a MATLAB text field asked for as a column",
+    cli(convert.main, lambda c, t: [mat_with_text_and_scalar(t), "--out", t / "x.parquet", "--measure", "run:note"]),
+    3,
+    "lab.mat",
+    "field 'note' holds text, not numbers",
+)
+row(
+    "convert",
+    "an HDF5 compound dataset asked for as a column",
+    cli(
+        convert.main,
+        lambda c, t: [
+            h5_log(t, "c.h5", np.arange(10) * 0.1, s=np.array([(1, 2.0)] * 10, dtype=[("a", "i4"), ("b", "f8")])),
+            "--out",
+            t / "x.parquet",
+            "--measure",
+            "/valve:s",
+        ],
+    ),
+    3,
+    "c.h5",
+    "holds records (a compound type), not numbers",
+)
+row(
+    "convert",
+    "an HDF5 clock in milliseconds read as seconds",
+    cli(
+        convert.main,
+        lambda c, t: [
+            h5_log(t, "ms.h5", np.arange(50) * 10.0, p=np.zeros(50)),
+            "--out",
+            t / "x.parquet",
+            "--measure",
+            "/valve:p",
+        ],
+    ),
+    3,
+    "ms.h5",
+    "steps by 10 in the median",
+    "--time-unit ms",
+)
+row(
+    "convert",
+    "--out beside another table's columns file",
+    cli(
+        convert.main,
+        lambda c, t: [
+            c["bag"],
+            "--out",
+            write(t / "o" / "x.toml", "# mine").with_suffix(".csv"),
+            "--measure",
+            "/sensors/flex:data",
+        ],
+    ),
+    3,
+    "x.toml exists",
+    "--overwrite",
+    may_write=("o",),
+)
+row(
+    "convert",
+    "--out whose TOML is the --columns file it reads",
+    cli(
+        convert.main,
+        lambda c, t: [
+            c["bag"],
+            "--columns",
+            write(t / "robot.toml", '[sources]\nmeasure = ["/sensors/flex:data"]\n'),
+            "--out",
+            t / "robot.parquet",
+            "--overwrite",
+        ],
+    ),
+    3,
+    "robot.toml is the --columns file this conversion reads",
+    may_write=("robot.toml",),
+)
+row(
+    "convert",
+    "--out that is the log being converted",
+    cli(
+        convert.main,
+        lambda c, t: [mat_with_text_and_scalar(t), "--out", t / "lab.mat", "--measure", "run:u", "--overwrite"],
+    ),
+    3,
+    "is one of the logs being converted",
+    may_write=("lab.mat",),
+)
+row("convert", "no log given", cli(convert.main, lambda c, t: ["--out", t / "x.parquet"]), 2, "logs")
+row("convert", "no --out", cli(convert.main, lambda c, t: [c["bag"], "--measure", "/sensors/flex:data"]), 2, "--out")
+row("convert", "no --measure", bag_convert(), 3, "at least one --measure")
+row(
+    "convert",
+    "a log that does not exist",
+    cli(convert.main, lambda c, t: [t / "no.bag", "--out", t / "x.parquet", "--measure", "/a:b"]),
+    3,
+    "no.bag",
+    "does not exist",
+)
+row(
+    "convert",
+    "an empty file",
+    cli(convert.main, lambda c, t: [write(t / "e.mcap", b""), "--out", t / "x.parquet", "--measure", "/a:b"]),
+    3,
+    "e.mcap",
+    "empty",
+)
+row(
+    "convert",
+    "a log of an unknown format",
+    cli(convert.main, lambda c, t: [write(t / "log.txt", "x"), "--out", t / "x.parquet", "--measure", "/a:b"]),
+    3,
+    "unknown log format",
+)
+row(
+    "convert",
+    "a folder that is not a bag",
+    cli(
+        convert.main, lambda c, t: [write(t / "f" / "a.txt", "x").parent, "--out", t / "x.parquet", "--measure", "/a:b"]
+    ),
+    3,
+    "not a ROS 2 bag",
+)
+row(
+    "convert",
+    "an unknown topic",
+    bag_convert("--measure", "/valve:data"),
+    3,
+    "no topic '/valve'",
+    "/sensors/flex (std_msgs/msg/Float64, 300 messages)",
+)
+row(
+    "convert",
+    "an unknown field",
+    bag_convert("--measure", "/sensors/pressure:presure"),
+    3,
+    "no 'presure'",
+    "fluid_pressure",
+)
+row(
+    "convert",
+    "an array field without an index",
+    bag_convert("--measure", "/sensors/flex:data", "--state", "/mocap/state:data"),
+    3,
+    "holds 22 values",
+    "data[0:22]",
+)
+row(
+    "convert",
+    "an index past the array's end",
+    bag_convert("--measure", "/sensors/flex:data", "--state", "/mocap/state:data[30]"),
+    3,
+    "index [30]",
+    "22 elements",
+)
+row("convert", "a text field", bag_convert("--measure", "/sensors/pressure:header.frame_id"), 3, "holds text")
+row(
+    "convert",
+    "a message field that is not a number",
+    bag_convert("--measure", "/sensors/pressure:header"),
+    3,
+    "is a message",
+    "stamp",
+)
+row("convert", "a spec without a field", bag_convert("--measure", "/sensors/flex"), 3, "expected TOPIC:FIELD")
+row("convert", "a spec with a bad field", bag_convert("--measure", "/sensors/flex:data[x]"), 3, "not a name")
+row(
+    "convert",
+    "names that do not match the columns",
+    bag_convert("--measure", "/sensors/flex:data=a,b"),
+    3,
+    "2 names for 1 columns",
+)
+row(
+    "convert",
+    "one column name twice",
+    bag_convert("--measure", "/sensors/flex:data=p", "--measure", "/sensors/pressure:fluid_pressure=p"),
+    3,
+    "'p' is named twice",
+)
+row(
+    "convert",
+    "a bag with no messages on a topic",
+    cli(convert.main, lambda c, t: [c["h5_empty"](t), "--out", t / "x.parquet", "--measure", "/e:v"]),
+    3,
+    "no samples",
+)
+row(
+    "convert",
+    "a garbage ROS 1 bag",
+    cli(
+        convert.main,
+        lambda c, t: [
+            write(t / "g.bag", b"#ROSBAG V2.0\n" + b"\x01" * 64),
+            "--out",
+            t / "x.parquet",
+            "--measure",
+            "/a:b",
+        ],
+    ),
+    3,
+    "g.bag",
+    "not a readable ROS bag",
+)
+row(
+    "convert",
+    "a garbage MCAP file",
+    cli(
+        convert.main,
+        lambda c, t: [
+            write(t / "g.mcap", b"\x89MCAP0\r\n" + b"\x00" * 64),
+            "--out",
+            t / "x.parquet",
+            "--measure",
+            "/a:b",
+        ],
+    ),
+    3,
+    "g.mcap",
+)
+row(
+    "convert",
+    "a garbage HDF5 file",
+    cli(
+        convert.main, lambda c, t: [write(t / "g.h5", b"not hdf5" * 20), "--out", t / "x.parquet", "--measure", "/a:b"]
+    ),
+    3,
+    "g.h5",
+    "not a readable HDF5",
+)
+row(
+    "convert",
+    "a garbage MATLAB file",
+    cli(
+        convert.main,
+        lambda c, t: [write(t / "g.mat", b"not matlab" * 20), "--out", t / "x.parquet", "--measure", "a:b"],
+    ),
+    3,
+    "g.mat",
+    "not a readable MATLAB",
+)
+row(
+    "convert",
+    "a clock that runs backwards",
+    cli(convert.main, lambda c, t: [c["h5_back"](t), "--out", t / "x.parquet", "--measure", "/a:v"]),
+    3,
+    "runs backwards",
+    "message 3",
+)
+row(
+    "convert",
+    "a repeated time stamp",
+    cli(convert.main, lambda c, t: [c["h5_repeat"](t), "--out", t / "x.parquet", "--measure", "/a:v"]),
+    3,
+    "repeats a time stamp",
+)
+row(
+    "convert",
+    "a group without a time field",
+    cli(convert.main, lambda c, t: [c["h5_notime"](t), "--out", t / "x.parquet", "--measure", "/a:v"]),
+    3,
+    "no time field",
+    "its fields are: v",
+)
+row(
+    "convert",
+    "a measurement gap",
+    bag_convert("--measure", "/sensors/flex:data", "--rate", "20", "--max-gap", "0.05"),
+    3,
+    "measurement gap longer than 0.05 s",
+    "--gaps flag",
+)
+row("convert", "--rate 0", bag_convert("--measure", "/sensors/flex:data", "--rate", "0"), 2, "--rate")
+row(
+    "convert",
+    "--rate and --clock",
+    bag_convert("--measure", "/sensors/flex:data", "--rate", "5", "--clock", "/sensors/flex"),
+    3,
+    "--rate HZ or --clock TOPIC, not both",
+)
+row(
+    "convert",
+    "a --clock topic the log lacks",
+    bag_convert("--measure", "/sensors/flex:data", "--clock", "/nope"),
+    3,
+    "'/nope'",
+)
+row(
+    "convert",
+    "two ways of naming the configuration",
+    bag_convert("--measure", "/sensors/flex:data", "--configuration", "a", "--configuration-pattern", "(b)"),
+    3,
+    "name the configuration one way",
+)
+row(
+    "convert",
+    "a configuration pattern that is not a regular expression",
+    bag_convert("--measure", "/sensors/flex:data", "--configuration-pattern", "(["),
+    3,
+    "not a regular expression",
+)
+row(
+    "convert",
+    "a configuration pattern that does not match",
+    bag_convert("--measure", "/sensors/flex:data", "--configuration-pattern", "gripper_(\\w)"),
+    3,
+    "does not match",
+)
+row(
+    "convert",
+    "two logs of the same trial name",
+    cli(
+        convert.main,
+        lambda c, t: [
+            c["bag"],
+            shutil.copytree(c["bag"], t / "x" / c["bag"].name),
+            "--out",
+            t / "x.parquet",
+            "--measure",
+            "/sensors/flex:data",
+        ],
+    ),
+    3,
+    "same trial name",
+)
+row(
+    "convert",
+    "a columns TOML without [sources]",
+    cli(convert.main, lambda c, t: [c["bag"], "--out", t / "x.parquet", "--columns", c["root"] / "ok.toml"]),
+    3,
+    "no [sources]",
+)
+row(
+    "convert",
+    "a [sources] rate of the wrong type",
+    cli(
+        convert.main,
+        lambda c, t: [
+            c["bag"],
+            "--out",
+            t / "x.parquet",
+            "--columns",
+            write(t / "s.toml", '[sources]\nmeasure = ["/sensors/flex:data"]\nrate = "fast"\n'),
+        ],
+    ),
+    3,
+    "rate must be a number",
+)
+row(
+    "convert",
+    "--out is a folder",
+    cli(
+        convert.main,
+        lambda c, t: [
+            c["bag"],
+            "--out",
+            (t / "dir").mkdir() or t / "dir",
+            "--measure",
+            "/sensors/flex:data",
+            "--overwrite",
+        ],
+    ),
+    3,
+    "is a folder",
+)
+row(
+    "convert",
+    "--out without a table suffix",
+    cli(convert.main, lambda c, t: [c["bag"], "--out", t / "x.txt", "--measure", "/sensors/flex:data"]),
+    3,
+    ".parquet",
+)
+
+
+@pytest.mark.parametrize("case", ROWS, ids=[r.id for r in ROWS])
+def test_a_hostile_input_to_convert_gets_its_answer_and_loses_nothing(
+    case, hostile_files, tmp_path, capsys, monkeypatch
+):
+    check_row(case, hostile_files, tmp_path, capsys, monkeypatch)
