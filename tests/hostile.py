@@ -33,21 +33,29 @@ ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ["--preset", "smoke", "--no-progress"]
 
 
+def write_toy_table(root: Path, samples: int, random_phase: bool, test_share: float | None = None) -> pd.DataFrame:
+    """A tidy table of another robot, ``root/ok.csv`` with its mapping ``root/ok.toml``: configurations a, b
+    and c, measurements u and m, states s1 and s2, `samples` rows each at 20 Hz (seed 0); returned."""
+    rng = np.random.default_rng(0)
+    frames = []
+    for cfg in ("a", "b", "c"):
+        t = np.arange(samples) * 0.05
+        u = np.sin(t + (rng.normal() if random_phase else 0.0)) + 0.1 * rng.normal(size=t.size)
+        frames.append(pd.DataFrame({"cfg": cfg, "t": t, "u": u, "m": u**2, "s1": np.cumsum(u) * 0.01, "s2": 2 * u}))
+    table = pd.concat(frames, ignore_index=True)
+    table.to_csv(root / "ok.csv", index=False)
+    share = f"test_share = {test_share:g}\n" if test_share is not None else ""
+    (root / "ok.toml").write_text(
+        'measurements = ["u", "m"]\nstates = ["s1", "s2"]\nconfiguration = "cfg"\ntime = "t"\nsplit = ""\n' + share
+    )
+    return table
+
+
 def build_context(root: Path) -> dict:
     """Tiny simulated data, a finished DSVB+ and GRU run on a tidy table, a bag, an HDF5 file."""
     data = root / "psf"
     ds = ensure_simulated(data, seed=0, train_len=300, test_len=100, progress=False)
-    rng = np.random.default_rng(0)
-    frames = []
-    for cfg in ("a", "b", "c"):
-        t = np.arange(160) * 0.05
-        u = np.sin(t + rng.normal()) + 0.1 * rng.normal(size=t.size)
-        frames.append(pd.DataFrame({"cfg": cfg, "t": t, "u": u, "m": u**2, "s1": np.cumsum(u) * 0.01, "s2": 2 * u}))
-    table = pd.concat(frames, ignore_index=True)
-    table.to_csv(root / "ok.csv", index=False)
-    (root / "ok.toml").write_text(
-        'measurements = ["u", "m"]\nstates = ["s1", "s2"]\nconfiguration = "cfg"\ntime = "t"\nsplit = ""\n'
-    )
+    table = write_toy_table(root, samples=160, random_phase=True)
     run = root / "run"
     base = ["--data", root / "ok.csv", "--columns", root / "ok.toml", "--source", "a", "b", "--target", "c"]
     assert fit.main([str(a) for a in [*SMOKE, *base, "--method", "dsvb+", "gru", "--epochs", "1", "--out", run]]) == 0

@@ -6,6 +6,8 @@ import ast
 import sys
 from pathlib import Path
 
+from package_modules import package_modules
+
 PACKAGE = Path(__file__).resolve().parents[1] / "dsvb_pyro"
 
 # Layers from the bottom; a module may import its own layer and the ones below (docs/architecture.md).
@@ -42,14 +44,7 @@ LONG = 400
 
 
 def _modules(package: Path | None = None) -> dict[str, Path]:
-    package = package or PACKAGE
-    mods = {}
-    for p in package.rglob("*.py"):
-        parts = list(p.relative_to(package).with_suffix("").parts)
-        if parts[-1] == "__init__":
-            parts = parts[:-1]
-        mods[".".join(parts)] = p
-    return mods
+    return package_modules(package or PACKAGE)
 
 
 def _imports(mods: dict[str, Path]) -> dict[str, set[str]]:

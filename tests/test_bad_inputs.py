@@ -18,9 +18,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pytest
 import torch
+from hostile import write_toy_table
 
 from dsvb_pyro import describe, experiment, fit, ppc
 from dsvb_pyro.data.psf_pickle import write_psf_pickle
@@ -52,19 +52,7 @@ def ctx(tmp_path_factory):
     only_pkl = root / "only_pickle"
     only_pkl.mkdir()
     shutil.copy(pkl, only_pkl / "new_soro_all.pkl")
-    # a tidy CSV of another robot: 3 configurations, 2 measurements, 2 states
-    rng = np.random.default_rng(0)
-    frames = []
-    for cfg in ("a", "b", "c"):
-        t = np.arange(120) * 0.05
-        u = np.sin(t) + 0.1 * rng.normal(size=t.size)
-        frames.append(pd.DataFrame({"cfg": cfg, "t": t, "u": u, "m": u**2, "s1": np.cumsum(u) * 0.01, "s2": 2 * u}))
-    table = pd.concat(frames, ignore_index=True)
-    table.to_csv(root / "ok.csv", index=False)
-    (root / "ok.toml").write_text(
-        'measurements = ["u", "m"]\nstates = ["s1", "s2"]\nconfiguration = "cfg"\ntime = "t"\nsplit = ""\ntest_share = '
-        "0.25\n"
-    )
+    table = write_toy_table(root, samples=120, random_phase=False, test_share=0.25)  # another robot's table
     return {"root": root, "data": data, "run": run, "other": other, "pkl": pkl, "only_pkl": only_pkl, "table": table}
 
 

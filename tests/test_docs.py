@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from package_modules import package_modules
+
 ROOT = Path(__file__).resolve().parents[1]
 
 #: Chronology and goal talk: a document says what the product is and what it measured, not its history.
@@ -100,14 +102,7 @@ _FILE_SUFFIXES |= {"mat", "yaml", "ipynb", "svg", "pdf", "tex", "log", "cpp", "n
 
 
 def _package_modules(package: Path) -> dict[tuple, Path]:
-    mods = {}
-    for p in package.rglob("*.py"):
-        parts = list(p.relative_to(package).with_suffix("").parts)
-        if parts[-1] == "__init__":
-            parts = parts[:-1]
-        if parts:
-            mods[tuple(parts)] = p
-    return mods
+    return {tuple(name.split(".")): p for name, p in package_modules(package).items() if name}
 
 
 def _top_level_names(path: Path) -> dict[str, set]:

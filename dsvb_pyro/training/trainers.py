@@ -95,18 +95,11 @@ def _dsvb_plan(n_y, n_x, model_cfg: ModelConfig, train_cfg: TrainConfig, rnn: st
     return DSVBPlan(n_y, n_x, dataclasses.replace(model_cfg, rnn=rnn), train_cfg, device=device)
 
 
-def _regressor_plan(kind: str, name: str):
+def _named_plan(cls, name: str, **kw):
+    """The factory of `cls` plans named `name` (a checkpoint says which trainer wrote it); `kw`: e.g. the cell."""
+
     def plan(n_y, n_x, model_cfg: ModelConfig, train_cfg: TrainConfig, rnn: str, device):
-        p = RegressorPlan(n_y, n_x, model_cfg, train_cfg, kind=kind, device=device)
-        p.name = name
-        return p
-
-    return plan
-
-
-def _dann_plan(name: str):
-    def plan(n_y, n_x, model_cfg: ModelConfig, train_cfg: TrainConfig, rnn: str, device):
-        p = DANNPlan(n_y, n_x, model_cfg, train_cfg, device=device)
+        p = cls(n_y, n_x, model_cfg, train_cfg, device=device, **kw)
         p.name = name
         return p
 
@@ -124,21 +117,27 @@ _BUILT_IN = (
         has_posterior=True,
         first_stage=lambda label: label.removesuffix("-ft"),
     ),
-    Trainer("gru", _regressor_plan("gru", "gru"), labelled_windows, one_stage, _fixed_label("gru")),
-    Trainer("lstm", _regressor_plan("lstm", "lstm"), labelled_windows, one_stage, _fixed_label("lstm")),
+    Trainer("gru", _named_plan(RegressorPlan, "gru", kind="gru"), labelled_windows, one_stage, _fixed_label("gru")),
+    Trainer("lstm", _named_plan(RegressorPlan, "lstm", kind="lstm"), labelled_windows, one_stage, _fixed_label("lstm")),
     Trainer(
         "oracle",
-        _regressor_plan("gru", "oracle"),
+        _named_plan(RegressorPlan, "oracle", kind="gru"),
         oracle_windows,
         one_stage,
         _fixed_label("oracle-gru"),
         sees_every_target_label=True,
     ),
     Trainer(
-        "gru-ft", _regressor_plan("gru", "gru-ft"), source_windows, pretrain_then_fine_tune, _fixed_label("gru-ft")
+        "gru-ft",
+        _named_plan(RegressorPlan, "gru-ft", kind="gru"),
+        source_windows,
+        pretrain_then_fine_tune,
+        _fixed_label("gru-ft"),
     ),
-    Trainer("dann", _dann_plan("dann"), every_window, one_stage, _fixed_label("dann-gru")),
-    Trainer("dann-ft", _dann_plan("dann-ft"), every_window, pretrain_then_fine_tune, _fixed_label("dann-gru-ft")),
+    Trainer("dann", _named_plan(DANNPlan, "dann"), every_window, one_stage, _fixed_label("dann-gru")),
+    Trainer(
+        "dann-ft", _named_plan(DANNPlan, "dann-ft"), every_window, pretrain_then_fine_tune, _fixed_label("dann-gru-ft")
+    ),
 )
 #: The trainers by name.
 TRAINERS: dict[str, Trainer] = {t.name: t for t in _BUILT_IN}
