@@ -30,10 +30,11 @@ import numpy as np
 import torch
 
 from . import __version__
-from .config import Preset, from_dict, get_preset, to_dict, with_overrides
+from .config import ACTIVE_LABEL_SELECTIONS, Preset, from_dict, get_preset, to_dict, with_overrides
 from .data.checks import finite_measurements, plausible_for_model
+from .data.labelling import with_target_labels
 from .data.scaling import Scalers, scaler_from_dict
-from .data.scenarios import Scenario
+from .data.scenarios import Scenario, custom_scenario
 from .data.schema import DataError, RobotDataset, provenance
 from .evaluation.domain_gap import domain_gap as measure_domain_gap
 from .evaluation.point import evaluate, predict_series, predict_windows
@@ -47,12 +48,14 @@ from .runs.run_folder import RunFolder
 from .training.checkpoints import check_checkpoint, check_shapes, read_torch_file, save_atomic
 from .training.device import resolve_device
 from .training.logs import EpochLog
-from .training.loop import expected_stage, seed_everything
-from .training.pipeline import Prepared, label_by_posterior, prepare
+from .training.loop import expected_stage, planned_epochs, seed_everything
+from .training.pipeline import Prepared, label_by_posterior, label_target, merge_for_adaptation, prepare
 from .training.stages import continue_training
 from .training.trainers import Trainer, get_trainer, label_of, make_plan
 
 MODEL_FORMAT = "dsvb_pyro.model/1"
+#: Share of the model's main-stage epochs that the joint stage of an adaptation trains by default.
+JOINT_SHARE = 0.2
 
 
 @dataclass
@@ -304,27 +307,90 @@ class Estimator:
         out = expected_stage(plan, self.trainer.windows(prep), preset.train)
         return {**out, "more_stages": self.trainer.first_stage(self.label_for(prep.preset)) is not None}
 
-    def predict_table(self, data: RobotDataset, levels=(90.0,), nan: str = "error"):
+    def read_recordings(self, data, columns=None, nan: str = "error", trust_pickle: bool | None = None) -> RobotDataset:
+        """Read recordings of the model's measurements (states optional) from a table, a file or a folder.
+
+        Parameters
+        ----------
+        data : pandas.DataFrame, str or Path
+            A tidy table as a DataFrame, or a ``.csv``/``.parquet`` table, a pickle or a data folder.
+        columns : ColumnMapping, str or Path, optional
+            The table's column mapping (a TOML file); default: the mapping the model was trained with, else
+            the table's own (a Parquet file of the package) or the simulated finger's layout.
+        nan : {"error", "ffill"}
+            What a NaN measurement gets: refused, or the last finite value before it.
+        trust_pickle : bool, optional
+            Open a pickle (it runs the code it holds).
+
+        Returns
+        -------
+        RobotDataset
+            The recordings, refused where their measurements are not the model's.
+        """
+        import pandas as pd
+
+        from .data.columns import ColumnMapping
+        from .data.io import data_file, load_dataset
+        from .data.tidy import CSV_SUFFIXES, PARQUET_SUFFIXES, tidy_dataset
+
+        frame = isinstance(data, pd.DataFrame)
+        if not frame:
+            data_file(data, trust_pickle)  # a missing file or an untrusted pickle first
+        if columns is not None:
+            mapping = columns if isinstance(columns, ColumnMapping) else ColumnMapping.from_toml(columns)
+        elif (getattr(self, "meta", None) or {}).get("columns"):
+            mapping = ColumnMapping.from_dict(self.meta["columns"])
+        else:
+            mapping = None
+        if mapping is not None and (frame or Path(data).suffix.lower() in (*PARQUET_SUFFIXES, *CSV_SUFFIXES)):
+            if tuple(mapping.measurements) != tuple(self.measurement_names):
+                raise DataError(
+                    f"{columns or 'the run'}: measurements {list(mapping.measurements)}, but the model reads "
+                    f"{list(self.measurement_names)}"
+                )
+            if mapping.split is None:
+                mapping = dataclasses.replace(mapping, test_share=0.0)  # a recording to predict is not split
+        if frame:
+            ds, name = tidy_dataset(data, mapping, require_states=False, nan=nan), "the DataFrame"
+        else:
+            ds = load_dataset(data, mapping, trust_pickle=trust_pickle, require_states=False, nan=nan)
+            name = str(data)
+        if tuple(ds.measurement_names) != tuple(self.measurement_names):
+            raise DataError(
+                f"{name}: measurements {list(ds.measurement_names)}, but the model reads {list(self.measurement_names)}"
+            )
+        return ds
+
+    def predict_table(self, data, levels=(90.0,), nan: str = "error", columns=None):
         """Predict the states of every recording of `data`, one row per sample (a pandas DataFrame).
 
         Parameters
         ----------
-        data : RobotDataset
-            Recordings with the model's measurements (states optional).
+        data : RobotDataset, pandas.DataFrame, str or Path
+            Recordings with the model's measurements (states optional): a data set, or a table or file that
+            :meth:`read_recordings` reads.
         levels : sequence of float
             Interval levels in percent.
         nan : {"error", "ffill"}
             What a NaN measurement gets: refused, or the last finite value before it.
+        columns : ColumnMapping, str or Path, optional
+            The column mapping of a table `data` (default: the one the model was trained with).
 
         Returns
         -------
         pandas.DataFrame
             ``time``, ``trial``, ``configuration`` and, per state, ``<name>_mean``, ``<name>_std``,
             ``<name>_lo_<L>``, ``<name>_hi_<L>`` in physical units (the mean only for a point estimate).
+
+        Examples
+        --------
+        >>> est.predict_table("robot.csv")  # doctest: +SKIP
         """
         from .evaluation.states import states_frame
 
         self._check_fitted()
+        if not isinstance(data, RobotDataset):
+            data = self.read_recordings(data, columns=columns, nan=nan)
         return states_frame(self, data, levels=levels, nan=nan)
 
     def calibrate(
@@ -385,15 +451,91 @@ class Estimator:
                 k[list(idx)] = q
         return k
 
+    def adaptation_windows(
+        self,
+        data: RobotDataset,
+        source: RobotDataset | None = None,
+        target=None,
+        target_labels: float | None = None,
+        label_select: str = "first",
+        calibration_s: float = 0.0,
+    ) -> Prepared:
+        """Return the windows an adaptation of this model to the new recordings `data` trains on.
+
+        Parameters
+        ----------
+        data : RobotDataset
+            The new configurations' recordings, with the model's measurements and states (labels optional).
+        source : RobotDataset, optional
+            The data the model was trained on (their source configurations are used); default: those this
+            estimator was fitted on (a loaded one has none: give them).
+        target : sequence of str, optional
+            The configurations of `data` to adapt to (default: all).
+        target_labels : float, optional
+            Labelled seconds of each target configuration's Train split (default: none, unlabelled).
+        label_select : {"first", "spread", "uncertain", "diverse"}
+            Which seconds are labelled (``uncertain`` and ``diverse``: where this model's posterior is least
+            sure).
+        calibration_s : float
+            The last seconds of the labelled ones, held out from training to set the intervals.
+
+        Returns
+        -------
+        Prepared
+            The model's source and the new target, scaled with this model's scalers (its units stay).
+        """
+        self._check_fitted()
+        if source is None:
+            if self.prep is None:
+                raise DataError("adapt: a loaded model keeps no data; give source=, the data it was trained on")
+            source = self.prep.dataset
+        targets = tuple(target or data.configurations)
+        unknown = [c for c in targets if c not in data.configurations]
+        if unknown:
+            raise DataError(
+                f"adapt: target {unknown[0]!r} is not a configuration of the data ({', '.join(data.configurations)})"
+            )
+        missing = [c for c in self.scenario.source if c not in source.configurations]
+        if missing:
+            raise DataError(f"adapt: the source data lack the model's source configuration {missing[0]!r}")
+        if calibration_s and not (target_labels and calibration_s < target_labels):
+            raise DataError(
+                f"adapt: calibration_s={calibration_s:g} needs target_labels above it (the held-out seconds are a "
+                "part of the labelled ones)"
+            )
+        dataset = merge_for_adaptation(source, self.scenario.source, data, targets)
+        scenario = custom_scenario(self.scenario.source, targets, name=f"{self.scenario.name}-adapted")
+        base = prepare(
+            dataset, scenario, with_overrides(self.preset, train={"target_label_s": 0.0}), scalers=self.scalers
+        )
+        if not target_labels:
+            return base
+        preset = with_overrides(
+            self.preset,
+            train={"target_label_s": target_labels, "label_select": label_select, "calibration_s": calibration_s},
+        )
+        if label_select in ACTIVE_LABEL_SELECTIONS:
+            return self.label_by_posterior(base, preset)  # this model's posterior chooses the seconds
+        t = preset.train
+        labelled = with_target_labels(
+            dataset, scenario, target_labels, label_select, t.label_segment_s, held_out_s=calibration_s
+        )
+        return dataclasses.replace(label_target(base, labelled), preset=preset)
+
+    def default_joint_epochs(self, prep: Prepared) -> int:
+        """Return the joint stage's epochs of an adaptation on `prep`: ``JOINT_SHARE`` of the model's main stage."""
+        return max(1, round(JOINT_SHARE * planned_epochs(self.preset.train, prep.windows.n_source)))
+
     def adapt(
         self,
-        prep: Prepared,
-        joint_epochs: int,
+        data: RobotDataset | Prepared,
+        joint_epochs: int | None = None,
         run: RunFolder | None = None,
         progress: bool = True,
         log_dir: Path | None = None,
+        **windows,
     ) -> Estimator:
-        """Continue this fitted model on `prep` (its source and a new target, scaled with this model's scalers).
+        """Continue this fitted model on new recordings (its source and a new target, scaled with its scalers).
 
         DSVB: `joint_epochs` epochs of its own objective on the source and the new target windows (the
         adversarial term sees the new configuration), then, where the target holds labelled seconds,
@@ -402,25 +544,38 @@ class Estimator:
         holds seconds held out from training (``calibration_s``), a DSVB model's intervals are set on them
         (:meth:`calibrate`).
 
+            est.adapt(new_recordings, source=training_data, target_labels=30)
+
         Parameters
         ----------
-        prep : Prepared
-            The source and the new target, windowed with this model's scalers (``training.pipeline.prepare``
-            with ``scalers=est.scalers``).
-        joint_epochs : int
-            Epochs of the joint stage (DSVB).
+        data : RobotDataset or Prepared
+            The new configurations' recordings (windowed by :meth:`adaptation_windows` with the keywords
+            `windows`), or the windows :meth:`adaptation_windows` made.
+        joint_epochs : int, optional
+            Epochs of the joint stage (DSVB; default: :meth:`default_joint_epochs`).
         run : RunFolder, optional
             The started run folder to record the adaptation in (``runs.run_folder.RunFolder``): checkpoints,
             history, ``model.pt`` and ``metrics.json``, in its folder for this model's label; with its
             `resume`, the adaptation continues from its checkpoint.
         progress, log_dir
             As in :meth:`fit`.
+        **windows
+            ``source``, ``target``, ``target_labels``, ``label_select``, ``calibration_s`` of
+            :meth:`adaptation_windows`, where `data` are recordings.
 
         Returns
         -------
         Estimator
             self, adapted (``meta["adapted"]``: its epochs, seconds and labels).
         """
+        if isinstance(data, Prepared):
+            if windows:
+                raise DataError(f"adapt: prepared windows carry their labels; give no {', '.join(windows)}")
+            prep = data
+        else:
+            prep = self.adaptation_windows(data, **windows)
+        if joint_epochs is None:
+            joint_epochs = self.default_joint_epochs(prep)
         self._check_fitted()
         t = prep.preset.train.replace(epochs=max(1, int(joint_epochs)), min_source_batches=0)
         prep = dataclasses.replace(prep, preset=dataclasses.replace(prep.preset, train=t))

@@ -185,3 +185,51 @@ def test_every_fit_trains_through_the_estimator_and_records_through_the_run_fold
         "grid.py:3: fingerprint.write",
         "grid.py:4: continue_training",
     ]
+
+
+# ---------------------------------------------------------------------------- adapting through the API
+def test_adapt_takes_new_recordings_and_labels_their_first_seconds(tmp_path):
+    """``Estimator.adapt(recordings, target_labels=...)``: a fitted model continues on a configuration it was
+    not trained on, with the given seconds labelled; a loaded model is asked for its source data."""
+    import dataclasses
+
+    from dsvb_pyro.data.scenarios import custom_scenario
+    from dsvb_pyro.data.schema import DataError
+    from dsvb_pyro.data.windows import TARGET
+
+    ds = ensure_simulated(tmp_path / "psf", seed=0, train_len=600, test_len=200, progress=False)
+    est = Estimator("gru", preset="smoke", train={"epochs": 1}).fit(
+        ds, custom_scenario(("osc_tip_30",), ("rand_tip_30",)), progress=False
+    )
+    new = dataclasses.replace(ds, recordings={k: v for k, v in ds.recordings.items() if k[0] == "osc_rand_30"})
+    est.save(tmp_path / "gru")
+    with pytest.raises(DataError, match="give source="):
+        Estimator.load(tmp_path / "gru").adapt(new, target_labels=3.0)
+    before = est.evaluate(ds)
+    est.adapt(new, target_labels=3.0, joint_epochs=1, progress=False)
+    assert est.scenario.source == ("osc_tip_30",) and est.scenario.target == ("osc_rand_30",)
+    assert est.meta["adapted"]["target_labels"]["seconds"] == 3.0
+    w = est.prep.windows
+    labelled_target = w.mask[w.domain == TARGET].any(axis=(1, 2))
+    assert 0 < labelled_target.sum() < len(labelled_target)  # the first 3 s, not every window
+    after = est.evaluate(ds)
+    assert set(after["configurations"]) == {"osc_tip_30", "osc_rand_30"} != set(before["configurations"])
+
+
+def test_predict_table_reads_a_dataframe_or_a_file_as_it_reads_the_data_set(tmp_path):
+    import pandas as pd
+
+    from dsvb_pyro.data.schema import DataError
+    from dsvb_pyro.data.tidy_writer import write_tidy
+
+    ds = ensure_simulated(tmp_path / "psf", seed=0, train_len=600, test_len=200, progress=False)
+    est = Estimator("gru", preset="smoke", train={"epochs": 1}).fit(ds, get_scenario(1), progress=False)
+    write_tidy(ds, tmp_path / "d.csv")
+    want = est.predict_table(ds)
+    for data in (tmp_path / "d.csv", str(tmp_path / "d.csv"), pd.read_csv(tmp_path / "d.csv")):
+        got = est.predict_table(data)
+        assert list(got.columns) == list(want.columns) and len(got) == len(want)
+        np.testing.assert_allclose(got.filter(like="_mean").to_numpy(), want.filter(like="_mean").to_numpy(), rtol=1e-5)
+    other = pd.read_csv(tmp_path / "d.csv").drop(columns=[ds.measurement_names[0]])
+    with pytest.raises(DataError, match=f"measurement column {ds.measurement_names[0]!r} missing"):
+        est.predict_table(other)

@@ -218,6 +218,32 @@ def read_tidy(
         frame, stored = _read_parquet(path)
     else:
         frame = _read_csv(path)
+    return tidy_dataset(
+        frame,
+        mapping,
+        require_states=require_states,
+        nan=nan,
+        name=str(path),
+        stored=stored,
+        file_format="parquet" if suffix in PARQUET_SUFFIXES else "csv",
+    )
+
+
+def tidy_dataset(
+    frame: pd.DataFrame,
+    mapping: ColumnMapping | None = None,
+    require_states: bool = True,
+    nan: str = "error",
+    name: str = "the DataFrame",
+    stored: dict | None = None,
+    file_format: str = "dataframe",
+) -> RobotDataset:
+    """Return the :class:`RobotDataset` of a tidy table held as a DataFrame (the rules of :func:`read_tidy`).
+
+    `name` stands for the table in error messages; `stored`: what a Parquet file of the package records
+    beside its table (names, units, groups); `file_format`: recorded in the data set's meta.
+    """
+    path = name  # the messages' name of the table
     stored = stored or {}
     if mapping is None:
         if stored.get("columns"):
@@ -337,7 +363,7 @@ def read_tidy(
     meta.update(
         {
             "source": str(path),
-            "format": "parquet" if suffix in PARQUET_SUFFIXES else "csv",
+            "format": file_format,
             "column_mapping": mapping.to_dict(),
             "split_from": "column" if splits is not None else f"chronological (test_share={mapping.test_share})",
         }

@@ -162,6 +162,36 @@ def label_by_posterior(plan, prep: Prepared) -> Prepared:
     return label_target(prep, chosen)
 
 
+def merge_for_adaptation(source: RobotDataset, source_cfgs, new: RobotDataset, target_cfgs) -> RobotDataset:
+    """The source configurations of `source` and the target configurations of `new` in one data set, refused
+    where the two do not measure and estimate the same names, or where a target is a source configuration."""
+    if tuple(new.measurement_names) != tuple(source.measurement_names) or tuple(new.state_names) != tuple(
+        source.state_names
+    ):
+        raise DataError(
+            f"the new recordings have measurements {list(new.measurement_names)} and states "
+            f"{list(new.state_names)[:4]}...; the model was trained on {list(source.measurement_names)} and "
+            f"{list(source.state_names)[:4]}..."
+        )
+    clash = sorted(set(source_cfgs) & set(target_cfgs))
+    if clash:
+        raise DataError(
+            f"configuration {clash[0]!r} is a source configuration of the run; adapt to configurations it was not "
+            "trained on as source"
+        )
+    recs = {k: v for k, v in source.recordings.items() if k[0] in source_cfgs}
+    recs.update({k: v for k, v in new.recordings.items() if k[0] in target_cfgs})
+    return RobotDataset(
+        recs,
+        source.measurement_names,
+        source.state_names,
+        source.measurement_units,
+        source.state_units,
+        source.state_groups,
+        {**new.meta, "adapted_from_data": source.meta.get("source", "")},
+    )
+
+
 def check_window_fits(dataset: RobotDataset, scenario: Scenario, seq_len: int) -> None:
     """Refuse, before anything trains, a window longer than a split of a configuration of the scenario."""
     for cfg in scenario.configurations:

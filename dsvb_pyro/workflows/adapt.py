@@ -8,27 +8,18 @@ the saved weights (``Estimator.adapt``).
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..config import ACTIVE_LABEL_SELECTIONS, with_overrides
-from ..data.labelling import with_target_labels
 from ..data.requests import load_data_file
-from ..data.scenarios import custom_scenario
 from ..data.schema import DataError, RobotDataset
-from ..estimator import Estimator
+from ..estimator import JOINT_SHARE, Estimator  # noqa: F401  (the command names the default)
 from ..evaluation.model_folders import find_model, resolve_dataset
 from ..evaluation.target_intervals import calibration_line
 from ..runs import fingerprint
 from ..runs.run_folder import RunFolder
-from ..training.loop import planned_epochs
-from ..training.pipeline import label_target, prepare
-
-#: Share of the preset's main-stage epochs that the joint stage of an adaptation trains by default.
-JOINT_SHARE = 0.2
 
 
 @dataclass
@@ -80,34 +71,6 @@ def _source_data(est: Estimator, model_dir: Path, trust_pickle, path: Path | Non
     return ds, where
 
 
-def _merge(source: RobotDataset, source_cfgs, new: RobotDataset, target_cfgs) -> RobotDataset:
-    if tuple(new.measurement_names) != tuple(source.measurement_names) or tuple(new.state_names) != tuple(
-        source.state_names
-    ):
-        raise DataError(
-            f"the new recordings have measurements {list(new.measurement_names)} and states "
-            f"{list(new.state_names)[:4]}...; the model was trained on {list(source.measurement_names)} and "
-            f"{list(source.state_names)[:4]}..."
-        )
-    clash = sorted(set(source_cfgs) & set(target_cfgs))
-    if clash:
-        raise DataError(
-            f"configuration {clash[0]!r} is a source configuration of the run; adapt to configurations it was not "
-            "trained on as source"
-        )
-    recs = {k: v for k, v in source.recordings.items() if k[0] in source_cfgs}
-    recs.update({k: v for k, v in new.recordings.items() if k[0] in target_cfgs})
-    return RobotDataset(
-        recs,
-        source.measurement_names,
-        source.state_names,
-        source.measurement_units,
-        source.state_units,
-        source.state_groups,
-        {**new.meta, "adapted_from_data": source.meta.get("source", "")},
-    )
-
-
 @dataclass
 class AdaptRequest:
     """Which model to adapt to which new recordings: the options of `python -m dsvb_pyro.adapt`, one field each."""
@@ -145,36 +108,22 @@ def run(req: AdaptRequest, say=print) -> AdaptResult:
             raise DataError(
                 f"--target {unknown[0]!r}: not a configuration of {req.data} ({', '.join(new.configurations)})"
             )
-        dataset = _merge(source, est.scenario.source, new, targets)  # first: it names a clash of configurations
-        scenario = custom_scenario(est.scenario.source, targets, name=f"{est.scenario.name}-adapted")
-        t = est.preset.train
-        base = prepare(
-            dataset, scenario, with_overrides(est.preset, train={"target_label_s": 0.0}), scalers=est.scalers
-        )
-        prep = base
         held_out = req.calibration_seconds or 0.0
         if held_out and not (req.target_labels and held_out < req.target_labels):
             raise DataError(
                 f"--calibration-seconds {held_out:g} needs --target-labels above it: the held-out seconds are a "
                 "part of the labelled ones"
             )
-        if req.target_labels:
-            preset = with_overrides(
-                est.preset,
-                train={
-                    "target_label_s": req.target_labels,
-                    "label_select": req.label_select,
-                    "calibration_s": held_out,
-                },
-            )
-            if req.label_select in ACTIVE_LABEL_SELECTIONS:
-                prep = est.label_by_posterior(base, preset)  # the saved model's posterior chooses the seconds
-            else:
-                labelled = with_target_labels(
-                    dataset, scenario, req.target_labels, req.label_select, t.label_segment_s, held_out_s=held_out
-                )
-                prep = dataclasses.replace(label_target(base, labelled), preset=preset)
-        joint = req.epochs or max(1, round(JOINT_SHARE * planned_epochs(t, prep.windows.n_source)))
+        prep = est.adaptation_windows(
+            new,
+            source=source,
+            target=targets,
+            target_labels=req.target_labels,
+            label_select=req.label_select,
+            calibration_s=held_out,
+        )
+        scenario, dataset = prep.scenario, prep.dataset
+        joint = req.epochs or est.default_joint_epochs(prep)
         say(f"model: {model_dir} ({label}); source {'+'.join(scenario.source)} from {source_path}")
         say(
             f"target: {'+'.join(targets)} from {req.data}; {prep.windows.n_target} windows"

@@ -3,11 +3,9 @@ recording holds labels, score them)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
-from ..data.columns import ColumnMapping
-from ..data.io import data_file, load_dataset
 from ..data.schema import DataError
 from ..estimator import Estimator
 from ..evaluation.model_folders import find_model
@@ -31,30 +29,6 @@ class PredictResult:
     scores: dict
     levels: tuple
     intervals: str = ""  # what set the intervals (evaluation.target_intervals.interval_method)
-
-
-def read_recording(path: Path, est: Estimator, columns: Path | None, nan: str, trust_pickle=None):
-    """The recording(s) at `path` with the model's measurements (states optional): a tidy table read with
-    `columns` (a TOML), else with the mapping recorded in the run, else with the table's own."""
-    data_file(path, trust_pickle)
-    mapping = None
-    if columns is not None:
-        mapping = ColumnMapping.from_toml(columns)
-    elif est.meta.get("columns"):
-        mapping = ColumnMapping.from_dict(est.meta["columns"])
-    if mapping is not None and Path(path).suffix.lower() in SUFFIXES:
-        if tuple(mapping.measurements) != tuple(est.measurement_names):
-            raise DataError(
-                f"{columns or 'the run'}: measurements {list(mapping.measurements)}, but the model reads "
-                f"{list(est.measurement_names)}"
-            )
-        mapping = replace(mapping, test_share=0.0) if mapping.split is None else mapping
-    ds = load_dataset(path, mapping, trust_pickle=trust_pickle, require_states=False, nan=nan)
-    if tuple(ds.measurement_names) != tuple(est.measurement_names):
-        raise DataError(
-            f"{path}: measurements {list(ds.measurement_names)}, but the model reads {list(est.measurement_names)}"
-        )
-    return ds
 
 
 @dataclass
@@ -82,7 +56,7 @@ def run(req: PredictRequest) -> PredictResult:
         [out], {req.data: "the --data file", req.columns: "the --columns file", model_dir / "model.pt": "the model"}
     )
     est = Estimator.load(model_dir)
-    ds = read_recording(req.data, est, req.columns, req.nan, trust_pickle=True if req.trust_pickle else None)
+    ds = est.read_recordings(req.data, req.columns, req.nan, trust_pickle=True if req.trust_pickle else None)
     levels = tuple(sorted(set(req.level)))
     frame = states_frame(est, ds, levels=levels, nan=req.nan)
     scores = scores_against_labels(frame, ds, est, levels)
