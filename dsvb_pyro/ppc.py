@@ -1,4 +1,4 @@
-"""The posterior predictive check of a trained DSVB run: ``python -m dsvb_pyro.ppc --checkpoint DIR --out DIR``.
+"""The posterior predictive check of a trained DSVB run: ``python -m dsvb_pyro.ppc --model DIR --out DIR``.
 
 :func:`run_ppc` draws the posterior and prior predictive on test windows, saves
 them as an ArviZ netCDF (``ppc.nc``), and writes the PPC summary, the calibration
@@ -24,7 +24,7 @@ from .workflows.ppc import run_ppc  # noqa: F401  (the notebooks' entry)
 EXAMPLE = (
     """examples (docs/ppc.md):
   dsvb fit --method dsvb+ gru --out runs/finger      # a run to check: DSVB+ and a GRU beside it
-  dsvb ppc --checkpoint runs/finger --out runs/finger/ppc --samples 50 --windows 4
+  dsvb ppc --model runs/finger --out runs/finger/ppc --samples 50 --windows 4
 
 """
     + EPILOG
@@ -39,16 +39,18 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
+        "--model",
         "--checkpoint",
+        dest="model",
         type=Path,
         required=True,
-        help="a run folder of `python -m dsvb_pyro.fit` or its dsvb-gru/dsvb-lstm model folder",
+        help="a run folder of `python -m dsvb_pyro.fit` or one of its DSVB model folders (--checkpoint: the same)",
     )
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument(
         "--data",
         type=Path,
-        help="data set (default: the one the checkpoint names; simulated PSF data are re-simulated if absent)",
+        help="data set (default: the one the model was trained on; simulated PSF data are re-simulated if absent)",
     )
     p.add_argument("--samples", type=int_range(2), default=100, help="posterior / predictive draws, >= 2 (default 100)")
     p.add_argument(

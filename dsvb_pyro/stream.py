@@ -51,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--format", choices=("csv", "jsonl"), default="csv", help="csv (default) or jsonl (one JSON object per line)"
     )
-    p.add_argument("--header", action="store_true", help="csv: a first line of column names")
+    p.add_argument("--header", action="store_true", help="write a first output line of column names (csv output)")
     p.add_argument(
         "--particles",
         type=int_range(1, workflow.MAX_PARTICLES),

@@ -234,3 +234,11 @@ def test_model_folders_are_found_by_label_in_fit_and_grid_layouts(tmp_path):
     assert find_model_dirs(tmp_path / "run")[0].name == "dsvb-gru"
     dsvb, baselines = find_model_dirs(tmp_path / "grid" / "dsvb+-gru" / "seed0")
     assert dsvb.name == "seed0" and baselines == {}
+
+
+def test_ppc_takes_the_model_as_the_other_commands_do():
+    """`--model` as in predict, stream, adapt and export; `--checkpoint` stays its other name."""
+    from pathlib import Path
+
+    assert ppc.build_parser().parse_args(["--model", "x", "--out", "y"]).model == Path("x")
+    assert ppc.build_parser().parse_args(["--checkpoint", "x", "--out", "y"]).model == Path("x")

@@ -178,7 +178,7 @@ def run_ppc(
 class PPCRequest:
     """Which run to check: the options of `python -m dsvb_pyro.ppc`, one field each."""
 
-    checkpoint: Path  # a run folder, a model folder or its checkpoint
+    model: Path  # a run folder, a model folder or its model.pt
     out: Path  # the output folder
     data: Path | None = None  # default: the data the run was trained on
     samples: int = 100
@@ -196,7 +196,7 @@ def run(req: PPCRequest) -> dict:
     if req.out.exists() and not req.out.is_dir():
         raise DataError(f"--out {req.out}: is a file, not a folder")
     return run_ppc(
-        req.checkpoint,
+        req.model,
         req.out,
         req.data,
         req.samples,
