@@ -325,6 +325,39 @@ def bag_convert(*extra):
     return cli(convert.main, lambda c, t: [c["bag"], "--out", t / "x.parquet", *extra])
 
 
+def tf_bag(path: Path, n: int = 40) -> Path:
+    """A ROS 2 bag as a motion-capture rig writes one: `/tf` messages of two transforms each (the tip, then the
+    base), and a text topic beside them."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    T = store.types
+    tf_type, text_type = "tf2_msgs/msg/TFMessage", "std_msgs/msg/String"
+    with Writer(path, version=8) as w:
+        tf, text = (
+            w.add_connection("/tf", tf_type, typestore=store),
+            w.add_connection("/note", text_type, typestore=store),
+        )
+        for i in range(n):
+            t = 1_700_000_000 + 0.05 * i
+            stamp = T["builtin_interfaces/msg/Time"](sec=int(t), nanosec=int(round((t % 1) * 1e9)))
+            transforms = [
+                T["geometry_msgs/msg/TransformStamped"](
+                    header=T["std_msgs/msg/Header"](stamp=stamp, frame_id="world"),
+                    child_frame_id=child,
+                    transform=T["geometry_msgs/msg/Transform"](
+                        translation=T["geometry_msgs/msg/Vector3"](x=float(k + 1) * i, y=0.5 * k, z=-1.0),
+                        rotation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+                    ),
+                )
+                for k, child in enumerate(("tip", "base"))
+            ]
+            w.write(tf, int(t * 1e9), store.serialize_cdr(T[tf_type](transforms=transforms), tf_type))
+            w.write(text, int(t * 1e9), store.serialize_cdr(T[text_type](data=f"trial {i}"), text_type))
+    return path
+
+
 def mat_with_text_and_scalar(t):
     import scipy.io
 

@@ -8,7 +8,7 @@ import shutil
 
 import numpy as np
 import pytest
-from hostile import Table, bag_convert, check_row, cli, h5_log, locked, mat_with_text_and_scalar, write
+from hostile import Table, bag_convert, check_row, cli, h5_log, locked, mat_with_text_and_scalar, tf_bag, write
 
 from dsvb_pyro import convert
 
@@ -428,6 +428,49 @@ row(
     cli(convert.main, lambda c, t: [c["bag"], "--out", t / "x.txt", "--measure", "/sensors/flex:data"]),
     3,
     ".parquet",
+)
+
+row(
+    "convert",
+    "an element of an array of messages (/tf transforms[1])",
+    cli(
+        convert.main,
+        lambda c, t: [
+            tf_bag(t / "tf"),
+            "--out",
+            t / "x.parquet",
+            "--measure",
+            "/tf:transforms[1].transform.translation.x=x",
+        ],
+    ),
+    0,
+    may_write=("tf", "x.parquet", "x.toml"),
+)
+row(
+    "convert",
+    "a field that holds an array of messages asked for as a number",
+    cli(convert.main, lambda c, t: [tf_bag(t / "tf"), "--out", t / "x.parquet", "--measure", "/tf:transforms=x"]),
+    3,
+    "holds 2 messages",
+    "transforms[0].header",
+    may_write=("tf",),
+)
+row(
+    "convert",
+    "a slice of messages inside a field's path",
+    cli(
+        convert.main,
+        lambda c, t: [
+            tf_bag(t / "tf"),
+            "--out",
+            t / "x.parquet",
+            "--measure",
+            "/tf:transforms[0:2].transform.translation.x",
+        ],
+    ),
+    3,
+    "only possible in the last part",
+    may_write=("tf",),
 )
 
 

@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from hostile import tf_bag
 
 from dsvb_pyro import adapt, convert, export, fit, predict
 from dsvb_pyro.data.logs.demo import demo_specs, write_bag
@@ -663,3 +664,40 @@ def test_dsvb_dispatches_to_every_command(capsys):
         assert e.value.code == 0
         text = capsys.readouterr().out
         assert "exit codes" in text, c
+
+
+def test_an_indexed_array_of_messages_reads_one_element_and_text_is_named(tmp_path):
+    """`/tf:transforms[1].transform.translation.x` reads the second transform of every message; a text field,
+    an array of messages asked as numbers and a slice inside the path each give one line naming them."""
+    from dsvb_pyro.data.logs.readers import open_log
+    from dsvb_pyro.data.logs.sources import parse_field
+    from dsvb_pyro.data.schema import DataError
+
+    reader = open_log(tf_bag(tmp_path / "tf"))
+    try:
+        t, values, labels = reader.read(
+            "/tf",
+            (
+                parse_field("transforms[1].transform.translation.x", "test"),
+                parse_field("transforms[0].transform.translation.y", "test"),
+            ),
+        )
+        assert len(t) == 40 and labels == [
+            "transforms[1].transform.translation.x",
+            "transforms[0].transform.translation.y",
+        ]
+        np.testing.assert_allclose(values[:, 0], 2.0 * np.arange(40))
+        np.testing.assert_allclose(values[:, 1], 0.0)
+        for field, needle in (
+            ("data", "holds text"),
+            ("transforms", "holds 2 messages"),
+        ):
+            topic = "/note" if field == "data" else "/tf"
+            with pytest.raises(DataError, match=needle):
+                reader.read(topic, (parse_field(field, "test"),))
+        with pytest.raises(DataError, match=r"only possible in the last part"):
+            reader.read("/tf", (parse_field("transforms[0:2].transform.translation.x", "test"),))
+        with pytest.raises(DataError, match=r"index \[5\] of an array of 2"):
+            reader.read("/tf", (parse_field("transforms[5].transform.translation.x", "test"),))
+    finally:
+        reader.close()

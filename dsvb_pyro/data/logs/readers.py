@@ -3,8 +3,9 @@
 :func:`open_log` picks the reader by what the path is:
 
 * ROS 1 ``.bag`` files, ROS 2 bag folders (sqlite3 ``.db3`` or MCAP storage) and bare ``.mcap``
-  files, through ``rosbags`` (pure Python, no ROS install); a topic is a ROS topic, its time the
-  message header's stamp where it has one (else the log time), its fields the message's attributes.
+  files, through ``rosbags`` (pure Python, no ROS install; ``data.logs.ros_reader``); a topic is a ROS
+  topic, its time the message header's stamp where it has one (else the log time), its fields the
+  message's attributes, an element of an array of messages by an index.
 * HDF5 files (``.h5``, ``.hdf5``), through ``h5py``: a topic is a group holding a time dataset
   (``time``, ``t``, ``timestamp`` or ``stamp``, in seconds) and datasets of one row per time stamp.
 * MATLAB ``.mat`` files, through ``scipy.io`` (v7.3 files through ``h5py``): a topic is a struct with a
@@ -45,7 +46,7 @@ def _listing(topics: dict[str, TopicInfo]) -> str:
     )
 
 
-def _index_of(ix: str, n: int, where: str) -> list[int]:
+def element_indices(ix: str, n: int, where: str) -> list[int]:
     """The element indices an index text (``2``, ``0:3``, ``1:``) selects of an array of length `n`."""
     if ":" in ix:
         a, b = ix.split(":", 1)
@@ -86,117 +87,6 @@ class LogReader:
         if topics[topic].count == 0:
             raise DataError(f"{self.path}: topic {topic!r} ({topics[topic].type}) holds no messages")
         return topics[topic]
-
-
-# ---------------------------------------------------------------------------- ROS (rosbags)
-def _ros_fields(msg) -> list[str]:
-    return [n for n in getattr(msg, "__dataclass_fields__", {}) if n != "__msgtype__"]
-
-
-def _ros_value(msg, path: FieldPath, where: str):
-    """The value (a scalar or a 1-D array) at `path` in one message; the columns an index selects."""
-    cur = msg
-    for depth, (name, ix) in enumerate(path.parts):
-        if not hasattr(cur, name) or name.startswith("_"):
-            shown = ".".join(n for n, _ in path.parts[:depth]) or "the message"
-            raise DataError(
-                f"{where}: field {path.text!r}: {shown} has no {name!r}; its fields are: "
-                f"{', '.join(_ros_fields(cur)) or '(none: a plain value)'}"
-            )
-        cur = getattr(cur, name)
-        if ix is not None:
-            arr = np.asarray(cur, dtype=np.float64).reshape(-1) if not hasattr(cur, "__dataclass_fields__") else None
-            if arr is None:
-                raise DataError(f"{where}: field {path.text!r}: {name!r} is a message, not an array to index")
-            if depth == len(path.parts) - 1:
-                return arr, _index_of(ix, len(arr), f"{where}: field {path.text!r}")
-            cur = list(cur)[_index_of(ix, len(arr), f"{where}: field {path.text!r}")[0]]
-    if hasattr(cur, "__dataclass_fields__"):
-        raise DataError(
-            f"{where}: field {path.text!r} is a message ({getattr(cur, '__msgtype__', 'message')}), not a number; "
-            f"its fields are: {', '.join(_ros_fields(cur))}"
-        )
-    if isinstance(cur, (str, bytes)):
-        raise DataError(f"{where}: field {path.text!r} holds text ({cur!r}), not a number")
-    arr = np.asarray(cur, dtype=np.float64).reshape(-1)
-    return arr, None
-
-
-class RosReader(LogReader):
-    def __init__(self, path: Path):
-        super().__init__(path)
-        from rosbags.highlevel import AnyReader
-        from rosbags.typesys import Stores, get_typestore
-
-        try:  # a .bag file is ROS 1; a folder, an .mcap or a .db3 file ROS 2
-            self._reader = AnyReader([self.path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
-            self._reader.open()
-        except Exception as exc:  # noqa: BLE001 - rosbags raises its own errors for unreadable bags
-            self.close()
-            raise DataError(
-                f"{self.path}: not a readable ROS bag or MCAP file ({type(exc).__name__}: "
-                f"{' '.join(str(exc).split())[:160]})"
-            ) from None
-
-    def topics(self) -> dict[str, TopicInfo]:
-        return {name: TopicInfo(t.msgtype or "?", int(t.msgcount)) for name, t in self._reader.topics.items()}
-
-    def read(self, topic, fields, time="auto"):
-        info = self._topic(topic)
-        where = f"{self.path}, topic {topic!r} ({info.type})"
-        conns = [c for c in self._reader.connections if c.topic == topic]
-        times, rows, labels = [], [], None
-        for conn, stamp, raw in self._reader.messages(connections=conns):
-            try:
-                msg = self._reader.deserialize(raw, conn.msgtype)
-            except Exception as exc:  # noqa: BLE001
-                raise DataError(f"{where}: a message cannot be decoded ({type(exc).__name__}: {exc})") from None
-            header = getattr(msg, "header", None)
-            t = stamp * 1e-9
-            if time in ("auto", "header") and header is not None and hasattr(header, "stamp"):
-                ht = header.stamp.sec + header.stamp.nanosec * 1e-9
-                if ht > 0 or time == "header":
-                    t = ht
-            elif time == "header":
-                raise DataError(f"{where}: --time header, but its messages have no header stamp; use --time log")
-            row, lab = [], []
-            for path in fields:
-                arr, idx = _ros_value(msg, path, where)
-                if idx is None and arr.size != 1:
-                    if path.is_slice or arr.size == 0:
-                        raise DataError(
-                            f"{where}: field {path.text!r} holds {arr.size} values; index it, e.g. "
-                            f"{path.text}[0:{arr.size}]"
-                        )
-                    raise DataError(
-                        f"{where}: field {path.text!r} holds {arr.size} values, not one; index it, "
-                        f"e.g. {path.text}[0] or {path.text}[0:{arr.size}]"
-                    )
-                sel = idx if idx is not None else [0]
-                row.extend(arr[sel])
-                lab.extend([path.text] if idx is None else [f"{path.text.rsplit('[', 1)[0]}[{i}]" for i in sel])
-            if labels is None:
-                labels = lab
-            elif len(lab) != len(labels):
-                raise DataError(
-                    f"{where}: message {len(rows)} gives {len(lab)} values for {', '.join(p.text for p in fields)}, "
-                    f"the first gave {len(labels)}; arrays of changing length need a fixed index"
-                )
-            times.append(t)
-            rows.append(row)
-        return (
-            np.asarray(times, dtype=np.float64),
-            np.asarray(rows, dtype=np.float64).reshape(len(rows), -1),
-            labels or [],
-        )
-
-    def close(self):
-        reader = getattr(self, "_reader", None)
-        if reader is not None:
-            try:
-                reader.close()
-            except Exception:  # noqa: BLE001 - closing a reader that failed to open
-                pass
 
 
 # ---------------------------------------------------------------------------- HDF5 and MATLAB
@@ -255,7 +145,7 @@ class _TreeReader(LogReader):
             a = a.reshape(len(a), -1) if a.ndim > 1 else a.reshape(-1, 1)
             if a.shape[0] != t.size:
                 raise DataError(f"{where}: field {name!r} has {a.shape[0]} rows for {t.size} time stamps")
-            sel = _index_of(ix, a.shape[1], f"{where}: field {path.text!r}") if ix is not None else None
+            sel = element_indices(ix, a.shape[1], f"{where}: field {path.text!r}") if ix is not None else None
             if sel is None and a.shape[1] != 1:
                 raise DataError(
                     f"{where}: field {name!r} holds {a.shape[1]} values per row; index it, e.g. {name}[0:{a.shape[1]}]"
@@ -370,6 +260,8 @@ def open_log(path) -> LogReader:
         raise DataError(f"log {str(path)!r} is a symbolic link that leads nowhere (broken, or a loop)")
     if not path.exists():
         raise DataError(f"log {str(path)!r} does not exist")
+    from .ros_reader import RosReader  # it builds on this module's LogReader
+
     if path.is_dir():
         if (path / "metadata.yaml").is_file() or any(path.glob("*.db3")) or any(path.glob("*.mcap")):
             return RosReader(path)

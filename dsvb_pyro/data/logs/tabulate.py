@@ -25,7 +25,8 @@ import pandas as pd
 from ..columns import ColumnMapping
 from ..schema import DataError
 from .clock import check_stream, default_max_gap, gap_spans, output_clock, resample
-from .readers import RosReader, open_log
+from .readers import open_log
+from .ros_reader import RosReader
 from .sources import TIME_UNITS, Sources, Spec, column_name, parse_field
 
 
@@ -68,8 +69,6 @@ def _configuration(path: Path, reader, sources: Sources) -> str:
 
 def _first_text(reader, topic: str, field: str, path: Path) -> str:
     """The first message's value at `field` of `topic`, as text (a configuration's name)."""
-    from .readers import RosReader
-
     if not isinstance(reader, RosReader):
         raise DataError(
             f"{path}: --configuration-topic reads a ROS message; name the configuration with "
