@@ -102,6 +102,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="TOPIC:FIELD",
         help="the configuration: the value of this topic's first message",
     )
+    p.add_argument(
+        "--split-pattern",
+        metavar="REGEX",
+        help="each log's split: the first group of REGEX on its name reads train or test, e.g. '_(train|test)$'; "
+        "the rest of the name is its configuration (default: the last test_share of each configuration is Test)",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace --out (and its .toml) if it exists")
     p.add_argument("--version", action="version", version=f"dsvb_pyro {__version__}")
     return p

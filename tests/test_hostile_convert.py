@@ -473,6 +473,29 @@ row(
     may_write=("tf",),
 )
 
+row(
+    "convert",
+    "a split pattern that does not match a log's name",
+    bag_convert("--measure", "/sensors/flex:data", "--split-pattern", "_(train|test)$"),
+    3,
+    "does not match the trial name 'bag'",
+)
+row(
+    "convert",
+    "a split pattern whose group reads neither train nor test",
+    bag_convert("--measure", "/sensors/flex:data", "--split-pattern", "(ba)g"),
+    3,
+    "gives 'ba'",
+    "train or test",
+)
+row(
+    "convert",
+    "a split pattern that is not a regular expression",
+    bag_convert("--measure", "/sensors/flex:data", "--split-pattern", "_(train"),
+    3,
+    "not a regular expression",
+)
+
 
 @pytest.mark.parametrize("case", ROWS, ids=[r.id for r in ROWS])
 def test_a_hostile_input_to_convert_gets_its_answer_and_loses_nothing(

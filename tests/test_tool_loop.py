@@ -701,3 +701,31 @@ def test_an_indexed_array_of_messages_reads_one_element_and_text_is_named(tmp_pa
             reader.read("/tf", (parse_field("transforms[5].transform.translation.x", "test"),))
     finally:
         reader.close()
+
+
+def test_a_split_pattern_keeps_the_train_and_test_logs_of_one_configuration_together(sim, tmp_path, capsys):
+    """Logs named `<configuration>_train` and `<configuration>_test` (`--split-pattern '_(train|test)$'`) become
+    one configuration each, with its Train and Test recordings, as fit reads them; a log the pattern does not
+    match, or matches with neither word, is refused naming it."""
+    from dsvb_pyro import read_table
+
+    bags = []
+    for cfg in ("osc_tip_30", "rand_tip_30"):
+        for split in ("Train", "Test"):
+            bags.append(write_bag(sim.get(cfg, split), sim.measurement_names, tmp_path / f"{cfg}_{split.lower()}"))
+    out = tmp_path / "t.parquet"
+    argv = [*bags, "--out", out, "--clock", "/sensors/flex", *_specs(sim), "--split-pattern", "_(train|test)$"]
+    rc, stdout, err = call(convert.main, argv, capsys)
+    assert rc == 0, err
+    assert "trial column" not in err  # one trial per configuration and split: no note about shared configurations
+    ds = read_table(out, out.with_suffix(".toml"))
+    assert set(ds.configurations) == {"osc_tip_30", "rand_tip_30"}
+    for cfg in ds.configurations:
+        for split in ("Train", "Test"):
+            got, rec = ds.get(cfg, split), sim.get(cfg, split)
+            assert abs(got.length - rec.length) <= 2  # the shared span of the out-of-phase topics
+            np.testing.assert_allclose(got.y[:, 0], rec.y[1 : 1 + got.length, 0], atol=1e-9)
+    rc, _, err = call(convert.main, [*argv[:-1], "_(train|valid)$", "--overwrite"], capsys)
+    assert rc == 3 and "does not match the trial name 'osc_tip_30_test'" in err
+    rc, _, err = call(convert.main, [*argv[:-1], "_(tip)_", "--overwrite"], capsys)
+    assert rc == 3 and "its first group must read train or test" in err

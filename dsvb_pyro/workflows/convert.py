@@ -33,6 +33,7 @@ class ConvertRequest:
     configuration: str | None = None
     configuration_pattern: str | None = None
     configuration_topic: str | None = None
+    split_pattern: str | None = None
     overwrite: bool = False
 
 

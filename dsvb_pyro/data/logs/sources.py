@@ -141,6 +141,7 @@ class Sources:
     configuration: str | None = None  # one configuration for every file
     configuration_pattern: str | None = None  # a regular expression on the file name; its first group
     configuration_topic: str | None = None  # TOPIC:FIELD of a message naming the configuration
+    split_pattern: str | None = None  # a regular expression on the trial name whose first group is train or test
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -171,6 +172,11 @@ class Sources:
                 raise DataError(
                     f"--configuration-pattern {self.configuration_pattern!r}: not a regular expression ({exc})"
                 ) from None
+        if self.split_pattern:
+            try:
+                re.compile(self.split_pattern)
+            except re.error as exc:
+                raise DataError(f"--split-pattern {self.split_pattern!r}: not a regular expression ({exc})") from None
 
     @property
     def measurements(self) -> tuple[Spec, ...]:
@@ -197,6 +203,7 @@ class Sources:
             "configuration",
             "configuration_pattern",
             "configuration_topic",
+            "split_pattern",
         ):
             if getattr(self, k) is not None:
                 d[k] = getattr(self, k)
@@ -215,6 +222,7 @@ OPTION_KEYS = (
     "configuration",
     "configuration_pattern",
     "configuration_topic",
+    "split_pattern",
 )
 _NUMBER_KEYS = ("rate", "max_gap")
 _TABLE_KEYS = {"measure", "state", *OPTION_KEYS}

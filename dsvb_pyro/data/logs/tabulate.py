@@ -7,9 +7,12 @@ missing label) and, with ``gaps="flag"``, ``measurement_gap`` (1 in a measuremen
 
 The configuration of a trial is ``Sources.configuration``, or the first group of
 ``configuration_pattern`` matched on the file name, or the value of ``configuration_topic``'s first
-message, or else the trial's name (its file name without suffix). ``fit`` reads one recording per
-configuration: where a configuration has several trials, the columns TOML names the ``trial`` column as
-the configuration (each trial its own recording), and a note says so.
+message, or else the trial's name (its file name without suffix). With ``split_pattern`` a trial's
+name also says whether it is Train or Test (``osc_30_train``), the rest of the name being its
+configuration: the two trials of one configuration stay one configuration, in a ``split`` column.
+``fit`` reads one recording per configuration and split: where a configuration has several trials of
+one split, the columns TOML names the ``trial`` column as the configuration (each trial its own
+recording), and a note says so.
 """
 
 from __future__ import annotations
@@ -46,6 +49,27 @@ def trial_name(path: Path) -> str:
     return name
 
 
+def _split(path: Path, sources: Sources) -> tuple[str | None, str]:
+    """(the trial's split, Train or Test, or None without a split pattern; its name without the split's part)."""
+    name = trial_name(path)
+    if not sources.split_pattern:
+        return None, name
+    m = re.search(sources.split_pattern, name)
+    if m is None:
+        raise DataError(f"{path}: --split-pattern {sources.split_pattern!r} does not match the trial name {name!r}")
+    value = (m.group(1) if m.groups() else m.group(0)) or ""
+    split = {"train": "Train", "test": "Test"}.get(value.strip().lower())
+    if split is None:
+        raise DataError(
+            f"{path}: --split-pattern {sources.split_pattern!r} gives {value!r} for {name!r}; its first group must "
+            "read train or test"
+        )
+    rest = (name[: m.start()] + name[m.end() :]).strip("_-. ")
+    if not rest:
+        raise DataError(f"{path}: --split-pattern {sources.split_pattern!r} leaves nothing of {name!r} to name it")
+    return split, rest
+
+
 def _configuration(path: Path, reader, sources: Sources) -> str:
     if sources.configuration:
         return sources.configuration
@@ -64,7 +88,7 @@ def _configuration(path: Path, reader, sources: Sources) -> str:
                 f"--configuration-topic {sources.configuration_topic!r}: expected TOPIC:FIELD, e.g. /config:data"
             )
         return _first_text(reader, topic, field, path)
-    return trial_name(path)
+    return _split(path, sources)[1]  # the trial's name, less its split's part
 
 
 def _first_text(reader, topic: str, field: str, path: Path) -> str:
@@ -121,6 +145,7 @@ def _in_seconds(t: np.ndarray, reader, sources: Sources, where: str) -> np.ndarr
 
 def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list, list[str], str]:
     """One trial: its rows, the measurement and state (column, unit) lists, notes, its configuration."""
+    split = _split(path, sources)[0]  # before the log is opened: a name that does not match is refused at once
     reader = open_log(path)
     try:
         streams = {}
@@ -185,6 +210,8 @@ def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list
                 raise DataError(f"column {n!r} is named twice; give each spec its own names (=NAME,...)")
             cols[n] = res[:, j]
     frame = pd.DataFrame({"trial": trial_name(path), "configuration": configuration, "time": out - out[0], **cols})
+    if split is not None:
+        frame.insert(2, "split", split)
     if sources.gaps == "flag":
         frame["measurement_gap"] = flagged.astype(np.int8)
     return frame, meas, states, notes, configuration
@@ -199,7 +226,7 @@ def convert_logs(paths, sources: Sources) -> Converted:
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise DataError(f"two logs make the same trial name {dup[0]!r}: rename one (a trial is named after its file)")
-    frames, notes, trials, layout = [], [], {}, None
+    frames, notes, trials, splits, layout = [], [], {}, {}, None
     for p in paths:
         frame, meas, states, n, cfg = _convert_one(p, sources)
         if layout is None:
@@ -212,11 +239,12 @@ def convert_logs(paths, sources: Sources) -> Converted:
         frames.append(frame)
         notes += n
         trials[trial_name(p)] = cfg
+        splits[trial_name(p)] = _split(p, sources)[0]
     meas, states = layout
     per_cfg = {}
     for trial, cfg in trials.items():
-        per_cfg.setdefault(cfg, []).append(trial)
-    shared = {c: ts for c, ts in per_cfg.items() if len(ts) > 1}
+        per_cfg.setdefault((cfg, splits[trial]), []).append(trial)
+    shared = {c: ts for (c, _), ts in per_cfg.items() if len(ts) > 1}
     config_col = "configuration"
     if shared:
         config_col = "trial"
@@ -232,7 +260,7 @@ def convert_logs(paths, sources: Sources) -> Converted:
         measurements=tuple(c for c, _ in meas),
         states=tuple(c for c, _, _ in states) or ("state",),
         configuration=config_col,
-        split=None,
+        split="split" if sources.split_pattern else None,
         time="time",
         measurement_units=tuple(u for _, u in meas),
         state_units=tuple(u for _, u, _ in states) or ("",),
@@ -280,7 +308,9 @@ def columns_toml(mapping: ColumnMapping, sources: Sources) -> str:
         f"measurements = {_toml_value(mapping.measurements)}",
         f"states = {_toml_value(mapping.states)}",
         f"configuration = {_toml_value(mapping.configuration)}",
-        'split = ""  # none: the last test_share of each configuration is Test',
+        f"split = {_toml_value(mapping.split)}  # the Train or Test of each row"
+        if mapping.split
+        else 'split = ""  # none: the last test_share of each configuration is Test',
         f"test_share = {mapping.test_share!r}",
         f"time = {_toml_value(mapping.time)}",
         f"measurement_units = {_toml_value(mapping.measurement_units)}",
