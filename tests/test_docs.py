@@ -190,3 +190,57 @@ def test_the_reference_check_finds_a_name_that_points_nowhere(tmp_path):
         "estimator.py: loop.planned_epochs",
         "estimator.py: training/plans.make_plan",
     ]
+
+
+# ---------------------------------------------------------------------------- the README's numbers
+#: A paired ratio with its interval as the package prints it (``experiments.intervals.Ratio.text``).
+_RATIO = re.compile(r"\d+\.\d+x \[\d+\.\d+, \d+\.\d+\]")
+#: The benchmarks' CSVs of paired runs: a method and the GRU, paired by seed within the rows that agree on
+#: every setting but these.
+_PAIRED_CSVS = ("stability_runs.csv", "small_gap_runs.csv", "hsa_runs.csv")
+_PER_RUN = {"method", "seed", "source", "target", "unit", "wall", "steps", "threads", "date", "epochs", "domain_gap"}
+
+
+def _recomputed_ratios() -> set[str]:
+    """Every method/GRU ratio of the benchmarks' CSVs, source and target, recomputed from their rows."""
+    import csv
+
+    from dsvb_pyro.experiments.intervals import paired_ratio
+
+    out = set()
+    for name in _PAIRED_CSVS:
+        with open(ROOT / "docs" / "results" / name, newline="") as f:
+            rows = list(csv.DictReader(f))
+        groups: dict = {}
+        for r in rows:
+            key = tuple((k, v) for k, v in r.items() if k not in _PER_RUN)
+            groups.setdefault(key, {}).setdefault(r["method"], {})[int(r["seed"])] = r
+        for by in groups.values():
+            gru = by.get("gru", {})
+            for method, runs in by.items():
+                for domain in ("source", "target"):
+                    if method != "gru" and gru:
+                        ratio = paired_ratio(
+                            {s: float(v[domain]) for s, v in runs.items()},
+                            {s: float(v[domain]) for s, v in gru.items()},
+                        )
+                        out.add(ratio.text())
+    return out
+
+
+def test_every_ratio_the_readme_quotes_is_recomputed_from_the_committed_runs():
+    """Each ``R x [lo, hi]`` of the README is one that the report computes from the grid's CSVs (docs/results.md,
+    held to them by ``report --check``) or that the benchmarks' CSVs give again here."""
+    quoted = set(_RATIO.findall((ROOT / "README.md").read_text()))
+    known = set(_RATIO.findall((ROOT / "docs" / "results.md").read_text())) | _recomputed_ratios()
+    assert len(quoted) >= 10, quoted
+    assert quoted <= known, sorted(quoted - known)
+    assert "9.99x [9.98, 9.99]" not in known  # a number typed by hand would fail
+
+
+def test_the_readmes_table_cells_are_short():
+    text = (ROOT / "README.md").read_text()
+    table = text[text.index("| you have | run |") :].split("\n\n", 1)[0]
+    for line in table.splitlines()[2:]:
+        for cell in line.strip().strip("|").split("|"):
+            assert len(cell.split()) <= 40, cell
