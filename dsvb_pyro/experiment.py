@@ -5,10 +5,10 @@
         [--figures <out>/figures] [--summary-only] [--data PATH]
         [--scaling paper|standard|minmax] [--window N|Ns] [--stride N|Ns] [--eval-stride N|Ns]
 
-The grid reproduces the paper, so its scaling defaults to the paper's convention
-(min-max on the first source configuration's Train split, clipped), recorded in
-the CSV's preset column as ``fast+scaling=paper``; ``--scaling standard`` runs it
-with the default of ``python -m dsvb_pyro.fit``. Window settings given in seconds
+The grid scales as ``python -m dsvb_pyro.fit`` does (standardised on all source
+Train data), recorded in the CSV's preset column as ``fast+scaling=standard``;
+``--scaling paper`` (min-max on the first source configuration's Train split,
+clipped) is the paper's convention, the one of its Table I. Window settings given in seconds
 are converted with the data's sampling interval and recorded in samples.
 
 Every (scenario, method, seed) is one run in a local worker process (one torch
@@ -108,10 +108,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--scaling",
         choices=("paper", "standard", "minmax"),
-        default="paper",
-        help="scaling convention (default paper: the first source configuration, clipped, as in the paper's "
-        "Table I; standard or minmax: fitted on all source Train data, not clipped); recorded in the preset column as "
-        "+scaling=...",
+        default="standard",
+        help="scaling convention (default standard, as in fit: standardised on all source Train data, not clipped; "
+        "paper: min-max on the first source configuration, clipped, as in the paper's Table I; minmax: min-max on "
+        "all source Train data); recorded in the preset column as +scaling=...",
     )
     add_window_options(p)
     p.add_argument(

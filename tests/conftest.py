@@ -68,6 +68,8 @@ def smoke_grid(tmp_path_factory) -> dict:
         "0",
         "--preset",
         "smoke",
+        "--scaling",
+        "paper",  # the paper's Table I setting, whose figures the grid draws
         "--workers",
         "1",
         "--csv",

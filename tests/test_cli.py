@@ -308,3 +308,13 @@ def test_fit_defines_at_most_30_options_hidden_ones_included():
     from dsvb_pyro.fit import build_parser
 
     assert len(build_parser()._actions) <= 30
+
+
+def test_fit_and_experiment_scale_alike_unless_told():
+    """One default scaling: a grid's rows are the runs fit would train (the paper's scaling is --scaling paper)."""
+    from dsvb_pyro import experiment, fit
+    from dsvb_pyro.workflows.experiment import ExperimentRequest
+    from dsvb_pyro.workflows.fit import FitRequest
+
+    assert FitRequest().scaling == ExperimentRequest().scaling == "standard"
+    assert fit.build_parser().parse_args([]).scaling == experiment.build_parser().parse_args([]).scaling

@@ -301,13 +301,15 @@ def test_summary_is_named_after_its_csv(tmp_path):
 
 
 def test_grid_scaling_and_windows_name_the_preset_column(tmp_path):
-    """The grid scales as the paper does unless told otherwise, and windows in seconds are recorded in samples."""
+    """The grid scales as fit does unless told otherwise (--scaling paper: the paper's), and windows in seconds are
+    recorded in samples."""
     from dsvb_pyro.cli.requests import request_from
     from dsvb_pyro.experiment import build_parser
     from dsvb_pyro.workflows.experiment import ExperimentRequest, _window_settings
 
     args = build_parser().parse_args([])
-    assert args.scaling == "paper"
+    assert args.scaling == "standard"
+    assert build_parser().parse_args(["--scaling", "paper"]).scaling == "paper"
     assert resolve_preset("fast+scaling=paper").train.scaling == "paper"
     assert resolve_preset("fast").train.scaling == "standard"  # the preset alone: fit's default
     args = build_parser().parse_args(["--window", "50", "--stride", "5", "--eval-stride", "2"])

@@ -62,5 +62,5 @@ def check_overrides(label: str, methods) -> None:
 
 
 def figure_tag(preset: str) -> str:
-    """A preset label as it appears in figure names: without the grid's default ``scaling=paper``."""
+    """A preset label as it appears in figure names: without ``scaling=paper``, the setting of the paper's figures."""
     return "+".join(part for part in preset.split("+") if part != "scaling=paper")

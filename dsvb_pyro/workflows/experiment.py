@@ -30,7 +30,7 @@ class ExperimentRequest:
     seeds: tuple = (0, 1, 2, 3, 4)
     preset: str = "fast"
     set: tuple = ()  # NAME=VALUE settings on top of the preset
-    scaling: str = "paper"
+    scaling: str = "standard"
     windows: WindowRequest = field(default_factory=WindowRequest)
     workers: int = 1
     threads: int | None = None
