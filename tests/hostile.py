@@ -358,6 +358,33 @@ def tf_bag(path: Path, n: int = 40) -> Path:
     return path
 
 
+def bag_promising_messages(t: Path) -> Path:
+    """A ROS 2 bag whose metadata lists 7 messages on /a that its storage does not hold (/b holds 5)."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    out, kind = t / "promise", "std_msgs/msg/Float64"
+    with Writer(out, version=8) as w:
+        w.add_connection("/a", kind, typestore=store)
+        b = w.add_connection("/b", kind, typestore=store)
+        for i in range(5):
+            w.write(b, 10**9 + i, store.serialize_cdr(store.types[kind](data=float(i)), kind))
+    meta = out / "metadata.yaml"
+    meta.write_text(meta.read_text().replace("  - message_count: 0\n", "  - message_count: 7\n"))
+    return out
+
+
+def corrupted_ros1_bag(c, t: Path) -> Path:
+    """A ROS 1 bag of the context's data with 64 bytes zeroed at 30 % of the file (inside a chunk)."""
+    bag = write_bag(c["ds"].get("osc_tip_30", "Train"), c["ds"].measurement_names, t / "cut.bag", storage="ros1")
+    data = bytearray(bag.read_bytes())
+    k = int(0.3 * len(data))
+    data[k : k + 64] = bytes(64)
+    bag.write_bytes(bytes(data))
+    return bag
+
+
 def mat_with_text_and_scalar(t):
     import scipy.io
 

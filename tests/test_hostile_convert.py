@@ -8,7 +8,19 @@ import shutil
 
 import numpy as np
 import pytest
-from hostile import Table, bag_convert, check_row, cli, h5_log, locked, mat_with_text_and_scalar, tf_bag, write
+from hostile import (
+    Table,
+    bag_convert,
+    bag_promising_messages,
+    check_row,
+    cli,
+    corrupted_ros1_bag,
+    h5_log,
+    locked,
+    mat_with_text_and_scalar,
+    tf_bag,
+    write,
+)
 
 from dsvb_pyro import convert
 
@@ -494,6 +506,37 @@ row(
     bag_convert("--measure", "/sensors/flex:data", "--split-pattern", "_(train"),
     3,
     "not a regular expression",
+)
+
+row(
+    "convert",
+    "a ROS 2 bag whose metadata lists messages its storage does not hold",
+    cli(convert.main, lambda c, t: [bag_promising_messages(t), "--out", t / "x.parquet", "--measure", "/a:data"]),
+    3,
+    "lists 7 messages, but its storage yields none",
+    may_write=("promise",),
+)
+row(
+    "convert",
+    "a ROS 1 bag with a corrupted chunk",
+    cli(
+        convert.main,
+        lambda c, t: [
+            corrupted_ros1_bag(c, t),
+            "--out",
+            t / "x.parquet",
+            "--measure",
+            "/sensors/flex:data",
+            "--measure",
+            "/sensors/pressure:fluid_pressure",
+            "--state",
+            "/mocap/state:data[0:2]=a,b",
+        ],
+    ),
+    3,
+    "cut.bag",
+    "cannot be read past message",
+    may_write=("cut.bag",),
 )
 
 

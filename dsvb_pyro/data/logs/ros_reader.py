@@ -141,6 +141,14 @@ class RosReader(LogReader):
                 )
             times.append(t)
             rows.append(row)
+        if not rows:
+            qos = {getattr(c.ext, "offered_qos_profiles", "") or "" for c in conns if getattr(c, "ext", None)}
+            raise DataError(
+                f"{where}: the bag's metadata lists {info.count} messages, but its storage yields none of them "
+                "(a storage file missing or cut short, or messages recorded under another topic or type"
+                + ("; QoS " + "; ".join(sorted(q for q in qos if q))[:120] if any(qos) else "")
+                + ")"
+            )
         return (
             np.asarray(times, dtype=np.float64),
             np.asarray(rows, dtype=np.float64).reshape(len(rows), -1),
