@@ -729,3 +729,27 @@ def test_a_split_pattern_keeps_the_train_and_test_logs_of_one_configuration_toge
     assert rc == 3 and "does not match the trial name 'osc_tip_30_test'" in err
     rc, _, err = call(convert.main, [*argv[:-1], "_(tip)_", "--overwrite"], capsys)
     assert rc == 3 and "its first group must read train or test" in err
+
+
+@pytest.mark.parametrize("interpolation", ["linear", "nearest"])
+def test_downsampling_filters_what_the_output_rate_cannot_carry(tmp_path, capsys, interpolation):
+    """A 100 Hz topic holding a slow 1 Hz motion and a 47 Hz vibration, converted at 10 Hz: the vibration would
+    fold into a 3 Hz motion of full amplitude; low-passed first, the table holds the slow motion (and at the
+    topic's own rate, every sample as it was)."""
+    from hostile import h5_log
+
+    t = np.arange(2000) * 0.01
+    slow = np.sin(2 * np.pi * 1.0 * t)
+    log = h5_log(tmp_path, "fast.h5", t, p=slow + np.sin(2 * np.pi * 47.0 * t + 0.3))
+    for rate, out in (("10", tmp_path / "10.csv"), ("100", tmp_path / "100.csv")):
+        argv = [log, "--out", out, "--measure", "/valve:p=p", "--rate", rate, "--interpolation", interpolation]
+        rc, _, err = call(convert.main, argv, capsys)
+        assert rc == 0, err
+    ten = pd.read_csv(tmp_path / "10.csv")
+    want = np.sin(2 * np.pi * 1.0 * ten["time"].to_numpy())
+    inner = slice(10, -10)  # the filter's edges aside
+    assert np.sqrt(np.mean((ten["p"].to_numpy()[inner] - want[inner]) ** 2)) < 0.05
+    naive = slow[::10] + np.sin(2 * np.pi * 47.0 * t[::10] + 0.3)  # point-wise sampling: the alias
+    assert np.sqrt(np.mean((naive - slow[::10]) ** 2)) > 0.5
+    hundred = pd.read_csv(tmp_path / "100.csv")
+    np.testing.assert_allclose(hundred["p"], (slow + np.sin(2 * np.pi * 47.0 * t + 0.3))[: len(hundred)], atol=1e-9)

@@ -4,7 +4,8 @@
   that re-sorting would hide), naming the file, the topic and the first such message.
 * :func:`output_clock` is ``--rate HZ`` over the span where every measurement stream has samples, or
   the stamps of one named topic inside that span.
-* :func:`resample` puts one stream on the clock, linearly or to the nearest sample. A stream's *gap*
+* :func:`resample` puts one stream on the clock, linearly or to the nearest sample, low-passed first
+  where the clock is coarser than the stream (:func:`antialiased`). A stream's *gap*
   is a stretch between two of its samples longer than ``max_gap`` (by default 5 times its median
   interval). Measurements must not have gaps: they are refused, or with ``gaps="flag"`` kept and their
   rows flagged. A state inside a gap is missing (NaN): a masked label site, never a made-up value.
@@ -71,10 +72,45 @@ def _gap_mask(t: np.ndarray, out: np.ndarray, max_gap: float) -> np.ndarray:
     return ~exact & (outside | (span > max_gap))
 
 
+#: A stream is low-passed before it is resampled where the output's step is this many times its own or more.
+DOWNSAMPLING = 1.5
+#: The low-pass corner as a share of the output's Nyquist rate, and the Butterworth filter's order.
+CORNER_SHARE, FILTER_ORDER = 0.8, 4
+
+
+def antialiased(t: np.ndarray, values: np.ndarray, out_step: float) -> tuple[np.ndarray, np.ndarray]:
+    """The stream (`t`, `values` [N, k]) ready to be sampled every `out_step` seconds without aliasing.
+
+    Where the output samples the stream more coarsely than it was recorded (`out_step` at least
+    ``DOWNSAMPLING`` times the stream's median step), what the output cannot carry would fold into it as
+    slow, made-up motion. The stream is then put on a uniform grid at its own median step (irregular
+    stamps too), filtered forward and backward (zero phase) by a Butterworth low-pass at ``CORNER_SHARE`` of
+    the output's Nyquist rate, and returned on that grid; otherwise (or for a short or non-finite stream)
+    unchanged.
+    """
+    from scipy.signal import butter, sosfiltfilt
+
+    step = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    if not step > 0 or out_step < DOWNSAMPLING * step or values.shape[1] == 0 or not np.isfinite(values).all():
+        return t, values
+    grid = t[0] + step * np.arange(int(np.floor((t[-1] - t[0]) / step + 1e-9)) + 1)
+    sos = butter(FILTER_ORDER, CORNER_SHARE * 0.5 / out_step, fs=1.0 / step, output="sos")
+    if grid.size <= 3 * (2 * len(sos) + 1):  # too short for the filter's edge padding
+        return t, values
+    on_grid = np.stack([np.interp(grid, t, values[:, j]) for j in range(values.shape[1])], axis=1)
+    return grid, sosfiltfilt(sos, on_grid, axis=0)
+
+
 def resample(
     t: np.ndarray, values: np.ndarray, out: np.ndarray, method: str, max_gap: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """`values` [N, k] at stamps `t` on the clock `out`: (resampled [M, k], in_gap [M] bool)."""
+    """`values` [N, k] at stamps `t` on the clock `out`: (resampled [M, k], in_gap [M] bool).
+
+    A stream recorded faster than the output is low-passed first (:func:`antialiased`); the gaps are those
+    of its own stamps."""
+    in_gap = _gap_mask(t, out, max_gap)
+    if out.size > 1:
+        t, values = antialiased(t, values, float(np.median(np.diff(out))))
     if method == "linear":
         res = np.stack([np.interp(out, t, values[:, j]) for j in range(values.shape[1])], axis=1)
     else:
@@ -82,7 +118,7 @@ def resample(
         if t.size > 1:
             idx = np.where(np.abs(out - t[idx - 1]) <= np.abs(t[idx] - out), idx - 1, idx)
         res = values[idx]
-    return res, _gap_mask(t, out, max_gap)
+    return res, in_gap
 
 
 def gap_spans(out: np.ndarray, in_gap: np.ndarray) -> list[tuple[float, float]]:
