@@ -222,3 +222,33 @@ def test_dataset_interval_is_the_median_over_train():
 
     ds = RobotDataset({("a", "Train"): rec, ("a", "Test"): rec}, ("y",), ("x",))
     assert dataset_interval(ds) == pytest.approx(0.05)
+
+
+@pytest.mark.parametrize("offset, turns", [(2 * np.pi, 1), (-8.0, None), (0.0, "none")])
+def test_a_measurement_moved_by_a_constant_on_the_target_is_named(offset, turns, capsys, tmp_path):
+    """A target measurement that is the source's plus a constant (a turn of an encoder, a re-zeroed sensor) is
+    said in one line, with its size and, where it is whole turns of 2 pi, how many; an unmoved one is not."""
+    import dataclasses
+
+    from dsvb_pyro.data.simulator import ensure_simulated
+    from dsvb_pyro.data.summary import shifted_measurements
+    from dsvb_pyro.workflows.describe import report
+
+    ds = ensure_simulated(tmp_path / "psf", seed=0, train_len=600, test_len=200, progress=False)
+    recs = dict(ds.recordings)
+    for split in ("Train", "Test"):  # the same session again, its flex sensor `offset` off
+        r = recs[("osc_tip_30", split)]
+        y = r.y.copy()
+        y[:, 0] += offset
+        recs[("osc_tip_30_again", split)] = dataclasses.replace(r, y=y)
+    moved = dataclasses.replace(ds, recordings=recs)
+    scenario = custom_scenario(("osc_tip_30",), ("osc_tip_30_again",))
+    shifts = shifted_measurements(moved, scenario)
+    name = ds.measurement_names[0]
+    lines = [ln for ln in report(moved, "psf", scenario).splitlines() if ln.startswith("offset:")]
+    if turns == "none":
+        assert shifts == [] and lines == []
+        return
+    assert [s["name"] for s in shifts] == [name] and shifts[0]["turns"] == turns
+    assert shifts[0]["offset"] == pytest.approx(offset, abs=1e-9)
+    assert len(lines) == 1 and name in lines[0] and ("a turn further" in lines[0]) == (turns == 1)

@@ -64,3 +64,14 @@ def test_fit_trains_and_scores_the_day_split(tmp_path):
             # millimetres: finite, and below the platform's travel (tens of mm) even for a two-epoch model
             assert 0 < rmse < 100, (label, domain, rmse)
     assert "all (mm)" in r.stdout
+
+
+def test_describe_names_the_turn_motor_3_is_off_by_on_day_2():
+    """Of the eight measurements, only motor 3's angle moved as a whole between the days: by about one turn."""
+    from dsvb_pyro.data.scenarios import custom_scenario
+    from dsvb_pyro.data.summary import shifted_measurements
+
+    ds = load_dataset(HSA / "hsa.parquet", ColumnMapping.from_toml(HSA / "hsa.toml"))
+    shifts = shifted_measurements(ds, custom_scenario(tuple(DAY1), tuple(DAY2)))
+    assert [(s["name"], s["turns"]) for s in shifts] == [("motor3_angle", 1)]
+    assert 6.0 < shifts[0]["offset"] < 7.5

@@ -7,6 +7,8 @@ Plain pandas tables, one function each, for ``python -m dsvb_pyro.describe`` and
 * :func:`range_table`: per measurement and state, min and max in each configuration.
 * :func:`outside_table`: for a scenario, the share of each target measurement and labelled
   state outside the source range, against what each scaling is fitted on.
+* :func:`shifted_measurements`: the target measurements that look like the source's moved by a
+  near-constant offset (an encoder a turn off, a re-zeroed sensor).
 """
 
 from __future__ import annotations
@@ -106,3 +108,47 @@ def outside_table(dataset: RobotDataset, scenario: Scenario) -> pd.DataFrame:
     index = [("measurement", _with_unit(n, u)) for n, u in zip(dataset.measurement_names, dataset.measurement_units)]
     index += [("state", _with_unit(n, u)) for n, u in zip(dataset.state_names, dataset.state_units)]
     return pd.DataFrame(cols, index=pd.MultiIndex.from_tuples(index, names=("kind", "name")))
+
+
+#: The quantiles (percent) whose differences between target and source say whether a measurement moved
+#: as a whole; a shift counts where it is ``SHIFT_OVER_SPREAD`` times the spread of those differences and
+#: larger than the source's middle half.
+SHIFT_QUANTILES = (5, 25, 50, 75, 95)
+SHIFT_OVER_SPREAD = 2.0
+
+
+def shifted_measurements(dataset: RobotDataset, scenario: Scenario) -> list[dict]:
+    """The target measurements whose values look like the source Train values moved by a near-constant offset.
+
+    For each measurement, the 5, 25, 50, 75 and 95 % quantiles of the target's Train values minus the
+    source Train's: where they all differ by about the same amount (their median at least
+    ``SHIFT_OVER_SPREAD`` times their spread) and by more than the source's interquartile range, the
+    measurement is listed with ``name``, ``unit``, ``offset`` (the median difference), ``low``/``high`` (the
+    smallest and largest difference), ``iqr`` (the source's) and ``turns`` (the offset in whole turns of 2 pi
+    where it is within 0.15 of one, else None: an angle counted a turn further).
+    """
+    out = []
+    for j, (name, unit) in enumerate(zip(dataset.measurement_names, dataset.measurement_units)):
+        src = np.concatenate([dataset.get(c, "Train").y[:, j] for c in scenario.source])
+        tgt = np.concatenate([dataset.get(c, "Train").y[:, j] for c in scenario.target])
+        src, tgt = src[np.isfinite(src)], tgt[np.isfinite(tgt)]
+        if src.size < 2 or tgt.size < 2:
+            continue
+        d = np.percentile(tgt, SHIFT_QUANTILES) - np.percentile(src, SHIFT_QUANTILES)
+        iqr = float(np.subtract(*np.percentile(src, (75, 25))))
+        offset, spread = float(np.median(d)), float(d.max() - d.min())
+        if abs(offset) > SHIFT_OVER_SPREAD * spread and abs(offset) > iqr:
+            turns = offset / (2 * np.pi)
+            whole = round(turns)
+            out.append(
+                {
+                    "name": name,
+                    "unit": unit,
+                    "offset": offset,
+                    "low": float(d.min()),
+                    "high": float(d.max()),
+                    "iqr": iqr,
+                    "turns": int(whole) if whole != 0 and abs(turns - whole) <= 0.15 else None,
+                }
+            )
+    return out

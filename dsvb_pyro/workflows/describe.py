@@ -36,7 +36,7 @@ def _fmt(frame, percent=False) -> str:
 
 
 def report(dataset, data_path, scenario=None) -> str:
-    from ..data.summary import coverage_table, outside_table, range_table, sampling_table
+    from ..data.summary import coverage_table, outside_table, range_table, sampling_table, shifted_measurements
 
     names = lambda ns, us: ", ".join(f"{n} [{u}]" if u else n for n, u in zip(ns, us))  # noqa: E731
     lines = [
@@ -65,7 +65,24 @@ def report(dataset, data_path, scenario=None) -> str:
             "share of the target's values (Train and Test; states where labelled) outside the source Train range",
             _fmt(outside_table(dataset, scenario), percent=True),
         ]
+        lines += [_shift_line(s) for s in shifted_measurements(dataset, scenario)]
     return "\n".join(lines)
+
+
+def _shift_line(shift: dict) -> str:
+    unit = f" {shift['unit']}" if shift["unit"] else ""
+    turns = shift["turns"]
+    hint = (
+        f"; {turns:+d} turn{'s' if abs(turns) > 1 else ''} of 2 pi is {turns * 2 * 3.141592653589793:+.4g}: an angle "
+        "counted a turn further?"
+        if turns
+        else "; a sensor re-zeroed between the sessions?"
+    )
+    return (
+        f"offset: {shift['name']}: the target's values look like the source's moved by {shift['offset']:+.4g}{unit} "
+        f"(their 5-95 % quantiles differ by {shift['low']:+.4g} to {shift['high']:+.4g}; the source's middle half "
+        f"spans {shift['iqr']:.4g}){hint} A model trained on the source reads the target as values it never saw"
+    )
 
 
 def run(req: DescribeRequest) -> DescribeResult:
