@@ -91,6 +91,24 @@ def build_parser() -> argparse.ArgumentParser:
         help="HDF5 and MATLAB files: the unit their time fields count (default s; a median step above 0.5 is "
         "then refused as unlikely seconds)",
     )
+    p.add_argument(
+        "--time-column",
+        metavar="FIELD",
+        help="HDF5 and MATLAB files: the field that holds each topic's time (a name, or a table's column, e.g. "
+        "data[0]; default: a field named time, t, timestamp, stamp or times)",
+    )
+    p.add_argument(
+        "--transpose",
+        action="store_true",
+        default=None,
+        help="HDF5 and MATLAB files: the fields hold one row per signal (k x N), not one row per sample",
+    )
+    p.add_argument(
+        "--sample-time",
+        type=float,
+        metavar="S",
+        help="HDF5 and MATLAB topics without a time field: a sample every S seconds, from 0",
+    )
     p.add_argument("--configuration", help="the configuration of every log (default: each log's name)")
     p.add_argument(
         "--configuration-pattern",

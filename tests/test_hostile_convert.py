@@ -539,6 +539,51 @@ row(
     may_write=("cut.bag",),
 )
 
+row(
+    "convert",
+    "a sample time of 0",
+    cli(
+        convert.main,
+        lambda c, t: [
+            h5_log(t, "v.h5", np.arange(10) * 0.1, p=np.zeros(10)),
+            "--out",
+            t / "x.parquet",
+            "--measure",
+            "/valve:p",
+            "--sample-time",
+            "0",
+        ],
+    ),
+    3,
+    "--sample-time must be a positive number",
+)
+row(
+    "convert",
+    "a time column that names no field",
+    cli(
+        convert.main,
+        lambda c, t: [
+            h5_log(t, "v.h5", np.arange(10) * 0.1, p=np.zeros(10)),
+            "--out",
+            t / "x.parquet",
+            "--measure",
+            "/valve:p",
+            "--time-column",
+            "clock",
+        ],
+    ),
+    3,
+    "--time-column 'clock': no such numeric field",
+    "p, time",
+)
+row(
+    "convert",
+    "a time column given for a bag",
+    bag_convert("--measure", "/sensors/flex:data", "--time-column", "data"),
+    3,
+    "lay out HDF5 and MATLAB files",
+)
+
 
 @pytest.mark.parametrize("case", ROWS, ids=[r.id for r in ROWS])
 def test_a_hostile_input_to_convert_gets_its_answer_and_loses_nothing(

@@ -753,3 +753,47 @@ def test_downsampling_filters_what_the_output_rate_cannot_carry(tmp_path, capsys
     assert np.sqrt(np.mean((naive - slow[::10]) ** 2)) > 0.5
     hundred = pd.read_csv(tmp_path / "100.csv")
     np.testing.assert_allclose(hundred["p"], (slow + np.sin(2 * np.pi * 47.0 * t + 0.3))[: len(hundred)], atol=1e-9)
+
+
+def test_tables_and_signals_as_rows_convert_as_labs_write_them(tmp_path, capsys):
+    """Three layouts: an HDF5 table whose columns an attribute names (its time column named otherwise), a MATLAB
+    matrix whose first column is the time, and MATLAB signals stored as rows with a sample time instead of a
+    time vector. Each converts back to the values written (at the recordings' own rate, no resampling)."""
+    import h5py
+    import scipy.io
+
+    n = 200
+    t = np.arange(n) * 0.01
+    u = np.stack([np.sin(t), np.cos(t), t**2], axis=1)
+    x = np.stack([np.sin(2 * t), 0.5 * t], axis=1)
+    with h5py.File(tmp_path / "table.h5", "w") as f:
+        d = f.create_dataset("log/table", data=np.column_stack([t, u, x]))
+        d.attrs["columns"] = ["clock", "u1", "u2", "u3", "x1", "x2"]
+    scipy.io.savemat(tmp_path / "matrix.mat", {"data": np.column_stack([t, u, x])})
+    scipy.io.savemat(tmp_path / "rows.mat", {"u": u.T, "x": x.T})  # 3 x N and 2 x N, no time vector
+    cases = {
+        "table.h5": [
+            "--time-column",
+            "clock",
+            "--measure",
+            "/log/table:u1,u2,u3=a,b,c",
+            "--state",
+            "/log/table:x1,x2=p,q",
+        ],
+        "matrix.mat": ["--time-column", "data[0]", "--measure", "/:data[1:4]=a,b,c", "--state", "/:data[4:6]=p,q"],
+        "rows.mat": ["--transpose", "--sample-time", "0.01", "--measure", "/:u[0:3]=a,b,c", "--state", "/:x[0:2]=p,q"],
+    }
+    for name, specs in cases.items():
+        out = tmp_path / f"{name}.csv"
+        rc, _, err = call(convert.main, [tmp_path / name, "--out", out, *specs], capsys)
+        assert rc == 0, (name, err)
+        frame = pd.read_csv(out)
+        np.testing.assert_allclose(frame[["a", "b", "c"]].to_numpy(), u[: len(frame)], atol=1e-9, err_msg=name)
+        np.testing.assert_allclose(frame[["p", "q"]].to_numpy(), x[: len(frame)], atol=1e-9, err_msg=name)
+        np.testing.assert_allclose(frame["time"], t[: len(frame)], atol=1e-9, err_msg=name)
+        assert len(frame) >= n - 1
+    # without the layout's options, each says what to give
+    rc, _, err = call(
+        convert.main, [tmp_path / "rows.mat", "--out", tmp_path / "r.csv", "--measure", "/:u[0:3]"], capsys
+    )
+    assert rc == 3 and "--time-column FIELD" in err and "--sample-time S" in err

@@ -30,6 +30,9 @@ class ConvertRequest:
     gaps: str | None = None
     time: str | None = None
     time_unit: str | None = None
+    time_column: str | None = None
+    transpose: bool | None = None
+    sample_time: float | None = None
     configuration: str | None = None
     configuration_pattern: str | None = None
     configuration_topic: str | None = None

@@ -7,7 +7,10 @@
   topic, its time the message header's stamp where it has one (else the log time), its fields the
   message's attributes, an element of an array of messages by an index.
 * HDF5 files (``.h5``, ``.hdf5``), through ``h5py``: a topic is a group holding a time dataset
-  (``time``, ``t``, ``timestamp`` or ``stamp``, in seconds) and datasets of one row per time stamp.
+  (``time``, ``t``, ``timestamp`` or ``stamp``, in seconds) and datasets of one row per time stamp, or
+  a table (a 2-D dataset whose columns an attribute names, ``COLUMN_ATTRIBUTES``), its columns its fields.
+  A :class:`TreeLayout` says where else the time is (a field of another name, a table's column, a
+  sample time) and whether the fields hold one row per signal.
 * MATLAB ``.mat`` files, through ``scipy.io`` (v7.3 files through ``h5py``): a topic is a struct with a
   time field and fields of one row per time stamp, each element of a struct array (``trials[0]``,
   ``trials[1]``, ...: one trial each), or the file's top level. Text, struct and cell fields are listed
@@ -32,6 +35,17 @@ TIME_NAMES = ("time", "t", "timestamp", "stamp", "times")
 ROS_SUFFIXES = (".bag", ".mcap", ".db3")
 HDF5_SUFFIXES = (".h5", ".hdf5", ".hdf")
 MAT_SUFFIXES = (".mat",)
+
+
+@dataclass(frozen=True)
+class TreeLayout:
+    """How the topics of an HDF5 or MATLAB file are laid out, where they differ from a time field and rows of
+    samples: the field that holds the time (`time_column`: a name, or a table's column ``data[0]``), fields
+    stored one row per signal (`transpose`: k x N), a sample time in seconds where no time field exists."""
+
+    time_column: FieldPath | None = None
+    transpose: bool = False
+    sample_time: float | None = None
 
 
 @dataclass(frozen=True)
@@ -72,9 +86,11 @@ class LogReader:
         raise NotImplementedError
 
     def read(
-        self, topic: str, fields: tuple[FieldPath, ...], time: str = "auto"
+        self, topic: str, fields: tuple[FieldPath, ...], time: str = "auto", layout: TreeLayout | None = None
     ) -> tuple[np.ndarray, np.ndarray, list[str]]:
-        """(times [N] in seconds, values [N, k] float64, one label per column "field" or "field[i]")."""
+        """(times [N] in seconds, values [N, k] float64, one label per column "field" or "field[i]").
+
+        `time`: where a ROS message's stamp comes from; `layout`: how an HDF5 or MATLAB topic is laid out."""
         raise NotImplementedError
 
     def close(self) -> None:
@@ -107,7 +123,28 @@ class _TreeReader(LogReader):
             out[name] = TopicInfo(kind, int(np.size(fields[tname])) if tname else 0)
         return out
 
-    def read(self, topic, fields, time="auto"):
+    def _time(self, group: dict, fields, layout: TreeLayout, where: str) -> tuple[np.ndarray, str | None]:
+        """A topic's time stamps and the name of the field they are (None where they are not a field)."""
+        if layout.time_column is not None:
+            return _column_time(group, layout.time_column, where)
+        tname = _time_name(group)
+        if tname is not None:
+            return np.asarray(group[tname], dtype=np.float64).reshape(-1), tname
+        if layout.sample_time is not None:
+            asked = [p.parts[0][0] for p in fields if p.parts[0][0] in group]
+            numbers = [k for k in (*asked, *sorted(group)) if _kind_of(group[k]) == "numbers"]
+            if not numbers:
+                raise DataError(f"{where}: no numeric field to count samples in; its fields are: {', '.join(group)}")
+            return np.arange(len(np.asarray(group[numbers[0]]))) * layout.sample_time, None
+        texts = [k for k in TIME_NAMES if k in group]
+        why = f" (its {texts[0]!r} holds {_kind_of(group[texts[0]])}, not numbers)" if texts else ""
+        raise DataError(
+            f"{where}: no time field ({', '.join(TIME_NAMES)}){why}; its fields are: {', '.join(sorted(group))}; "
+            "give --time-column FIELD (or data[0], a column of a table), or --sample-time S"
+        )
+
+    def read(self, topic, fields, time="auto", layout=None):
+        layout = layout or TreeLayout()
         tree = self._topics_tree()
         topics = self.topics()
         if topic not in tree:
@@ -115,15 +152,10 @@ class _TreeReader(LogReader):
                 f"{self.path}: no topic {topic!r}; the topics (groups with a time field) are: {_listing(topics)}"
             )
         group = tree[topic]
-        tname = _time_name(group)
+        if layout.transpose:  # one row per signal: the samples are the columns
+            group = {k: (v.T if _kind_of(v) == "numbers" and np.ndim(v) == 2 else v) for k, v in group.items()}
         where = f"{self.path}, topic {topic!r}"
-        if tname is None:
-            texts = [k for k in TIME_NAMES if k in group]
-            why = f" (its {texts[0]!r} holds {_kind_of(group[texts[0]])}, not numbers)" if texts else ""
-            raise DataError(
-                f"{where}: no time field ({', '.join(TIME_NAMES)}){why}; its fields are: {', '.join(sorted(group))}"
-            )
-        t = np.asarray(group[tname], dtype=np.float64).reshape(-1)
+        t, tname = self._time(group, fields, layout, where)
         if t.size == 0:
             raise DataError(f"{where} holds no samples")
         cols, labels = [np.zeros((t.size, 0))], []
@@ -156,6 +188,27 @@ class _TreeReader(LogReader):
         return t, np.concatenate(cols, axis=1), labels
 
 
+def _column_time(group: dict, column: FieldPath, where: str) -> tuple[np.ndarray, str | None]:
+    """The time stamps `column` names in `group` (a field, or a column of a 2-D field); the field's name
+    where the whole field is the time (so that it is not read as a value)."""
+    name, ix = column.parts[0]
+    if len(column.parts) != 1 or name not in group or _kind_of(group[name]) != "numbers":
+        numbers = sorted(k for k, v in group.items() if _kind_of(v) == "numbers")
+        raise DataError(
+            f"{where}: --time-column {column.text!r}: no such numeric field; its fields are: {', '.join(numbers)}"
+        )
+    a = np.asarray(group[name], dtype=np.float64)
+    if ix is None:
+        if a.ndim > 1 and a.shape[1] != 1:
+            raise DataError(f"{where}: --time-column {name!r} holds {a.shape[1]} columns; name one, e.g. {name}[0]")
+        return a.reshape(-1), name
+    a = a.reshape(len(a), -1)
+    sel = element_indices(ix, a.shape[1], f"{where}: --time-column {column.text!r}")
+    if len(sel) != 1:
+        raise DataError(f"{where}: --time-column {column.text!r}: name one column, e.g. {name}[{sel[0]}]")
+    return a[:, sel[0]], None
+
+
 def _kind_of(a) -> str:
     """What an array of a file holds, in words: ``numbers``, ``text``, ``structs``, ``cells`` or its dtype."""
     a = np.asarray(a) if not hasattr(a, "dtype") else a
@@ -178,6 +231,24 @@ def _kind_of(a) -> str:
 def _time_name(fields: dict) -> str | None:
     """The first field named as a time field (TIME_NAMES) that holds numbers."""
     return next((k for k in TIME_NAMES if k in fields and _kind_of(fields[k]) == "numbers"), None)
+
+
+#: The attributes that name the columns of a 2-D HDF5 dataset (a table exported with its header).
+COLUMN_ATTRIBUTES = ("columns", "column_names", "names", "header", "labels", "fields")
+
+
+def _column_names(dataset) -> list[str] | None:
+    """The column names of a 2-D numeric dataset, from the first attribute of ``COLUMN_ATTRIBUTES`` that holds
+    one distinct name per column; None for any other dataset."""
+    if dataset.ndim != 2 or dataset.dtype.kind not in "biuf":
+        return None
+    for key in COLUMN_ATTRIBUTES:
+        if key in dataset.attrs:
+            raw = np.asarray(dataset.attrs[key]).reshape(-1)
+            names = [v.decode() if isinstance(v, bytes) else str(v) for v in raw]
+            if len(names) == dataset.shape[1] and len(set(names)) == len(names):
+                return names
+    return None
 
 
 class HDF5Reader(_TreeReader):
@@ -203,6 +274,10 @@ class HDF5Reader(_TreeReader):
                     arrays = {k: v for k, v in obj.items() if isinstance(v, h5py.Dataset)}
                     if arrays:
                         tree["/" + name if name else "/"] = arrays
+                elif isinstance(obj, h5py.Dataset) and not self.matlab:
+                    names = _column_names(obj)
+                    if names:  # a table whose columns are named in an attribute: a topic of its own
+                        tree["/" + name] = {n: obj[:, i] for i, n in enumerate(names)}
 
             visit("", self._file)
             self._file.visititems(visit)

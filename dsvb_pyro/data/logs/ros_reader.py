@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..schema import DataError
-from .readers import LogReader, TopicInfo, element_indices
+from .readers import LogReader, TopicInfo, TreeLayout, element_indices
 from .sources import FieldPath
 
 
@@ -98,7 +98,12 @@ class RosReader(LogReader):
     def topics(self) -> dict[str, TopicInfo]:
         return {name: TopicInfo(t.msgtype or "?", int(t.msgcount)) for name, t in self._reader.topics.items()}
 
-    def read(self, topic, fields, time="auto"):
+    def read(self, topic, fields, time="auto", layout=None):
+        if layout is not None and layout != TreeLayout():
+            raise DataError(
+                f"{self.path}: --time-column, --transpose and --sample-time lay out HDF5 and MATLAB files; a bag's "
+                "messages carry their own stamps"
+            )
         info = self._topic(topic)
         where = f"{self.path}, topic {topic!r} ({info.type})"
         conns = [c for c in self._reader.connections if c.topic == topic]

@@ -17,6 +17,7 @@ The unit, if given, is every column's of the spec; a state spec's columns form o
 
 from __future__ import annotations
 
+import math
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -138,6 +139,11 @@ class Sources:
     # HDF5 and MATLAB: the unit of the files' time fields (TIME_UNITS); None: seconds, and a median step
     # implausible for seconds is refused (a clock in milliseconds)
     time_unit: str | None = None
+    # HDF5 and MATLAB layouts: the field holding each topic's time stamps (a name, or a table's column
+    # ``data[0]``); fields stored with one row per signal (k x N); a sample time where no time field exists
+    time_column: str | None = None
+    transpose: bool = False
+    sample_time: float | None = None
     configuration: str | None = None  # one configuration for every file
     configuration_pattern: str | None = None  # a regular expression on the file name; its first group
     configuration_topic: str | None = None  # TOPIC:FIELD of a message naming the configuration
@@ -162,6 +168,10 @@ class Sources:
             raise DataError(f"time must be one of {', '.join(TIME_SOURCES)}, got {self.time!r}")
         if self.time_unit is not None and self.time_unit not in TIME_UNITS:
             raise DataError(f"time_unit must be one of {', '.join(TIME_UNITS)}, got {self.time_unit!r}")
+        if self.sample_time is not None and not (self.sample_time > 0 and math.isfinite(self.sample_time)):
+            raise DataError(f"--sample-time must be a positive number of seconds, got {self.sample_time}")
+        if self.time_column is not None:
+            parse_field(self.time_column, f"--time-column {self.time_column}")
         given = [k for k in ("configuration", "configuration_pattern", "configuration_topic") if getattr(self, k)]
         if len(given) > 1:
             raise DataError(f"name the configuration one way: {', '.join(given)} are all given")
@@ -177,6 +187,14 @@ class Sources:
                 re.compile(self.split_pattern)
             except re.error as exc:
                 raise DataError(f"--split-pattern {self.split_pattern!r}: not a regular expression ({exc})") from None
+
+    @property
+    def layout(self):
+        """How the HDF5 and MATLAB files are laid out (``readers.TreeLayout``); the default for none given."""
+        from .readers import TreeLayout
+
+        column = parse_field(self.time_column, f"--time-column {self.time_column}") if self.time_column else None
+        return TreeLayout(column, self.transpose, self.sample_time)
 
     @property
     def measurements(self) -> tuple[Spec, ...]:
@@ -195,11 +213,15 @@ class Sources:
             "gaps": self.gaps,
             "time": self.time,
         }
+        if self.transpose:
+            d["transpose"] = True
         for k in (
             "rate",
             "clock",
             "max_gap",
             "time_unit",
+            "time_column",
+            "sample_time",
             "configuration",
             "configuration_pattern",
             "configuration_topic",
@@ -219,12 +241,16 @@ OPTION_KEYS = (
     "gaps",
     "time",
     "time_unit",
+    "time_column",
+    "transpose",
+    "sample_time",
     "configuration",
     "configuration_pattern",
     "configuration_topic",
     "split_pattern",
 )
-_NUMBER_KEYS = ("rate", "max_gap")
+_NUMBER_KEYS = ("rate", "max_gap", "sample_time")
+_BOOL_KEYS = ("transpose",)
 _TABLE_KEYS = {"measure", "state", *OPTION_KEYS}
 
 
@@ -252,7 +278,11 @@ def sources_from_toml(path: Path) -> Sources:
         v = table.get(key)
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
             raise DataError(f"{path}: [sources] {key} must be a number, got {v!r} ({type(v).__name__})")
-    for key in (k for k in OPTION_KEYS if k not in _NUMBER_KEYS):
+    for key in _BOOL_KEYS:
+        v = table.get(key)
+        if v is not None and not isinstance(v, bool):
+            raise DataError(f"{path}: [sources] {key} must be true or false, got {v!r} ({type(v).__name__})")
+    for key in (k for k in OPTION_KEYS if k not in _NUMBER_KEYS and k not in _BOOL_KEYS):
         v = table.get(key)
         if v is not None and not isinstance(v, str):
             raise DataError(f"{path}: [sources] {key} must be a string, got {v!r} ({type(v).__name__})")

@@ -134,6 +134,8 @@ def _in_seconds(t: np.ndarray, reader, sources: Sources, where: str) -> np.ndarr
         return t
     if sources.time_unit is not None:
         return t * TIME_UNITS[sources.time_unit]
+    if sources.sample_time is not None and sources.time_column is None:
+        return t  # counted by the sample time, in seconds
     step = float(np.median(np.diff(t))) if t.size > 1 else 0.0
     if step > MAX_SECONDS_STEP:
         raise DataError(
@@ -150,7 +152,7 @@ def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list
     try:
         streams = {}
         for spec in sources.specs:
-            t, values, labels = reader.read(spec.topic, spec.fields, time=sources.time)
+            t, values, labels = reader.read(spec.topic, spec.fields, time=sources.time, layout=sources.layout)
             t = _in_seconds(t, reader, sources, f"{path}, topic {spec.topic!r}")
             check_stream(t, f"{path}, topic {spec.topic!r}")
             streams[spec.text] = (t, values, labels)
@@ -161,7 +163,8 @@ def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list
                 clock = streams[named[0]][0]
             else:
                 where = f"{path}, topic {sources.clock!r}"
-                clock = _in_seconds(reader.read(sources.clock, (), time=sources.time)[0], reader, sources, where)
+                clock = reader.read(sources.clock, (), time=sources.time, layout=sources.layout)[0]
+                clock = _in_seconds(clock, reader, sources, where)
                 check_stream(clock, where)
         configuration = _configuration(path, reader, sources)
     finally:
