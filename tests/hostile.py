@@ -404,6 +404,21 @@ def h5_log(t, name, time, **fields):
     return t / name
 
 
+def h5_convert(*extra):
+    """convert of a small HDF5 log (group /valve: time and p) with `extra` options."""
+    return cli(
+        convert.main,
+        lambda c, t: [
+            h5_log(t, "v.h5", np.arange(10) * 0.1, p=np.zeros(10)),
+            "--out",
+            t / "x.parquet",
+            "--measure",
+            "/valve:p",
+            *extra,
+        ],
+    )
+
+
 def pred(*extra, model=lambda c: c["run"] / "dsvb+-gru"):
     return cli(
         predict.main,

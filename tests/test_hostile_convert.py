@@ -15,6 +15,7 @@ from hostile import (
     check_row,
     cli,
     corrupted_ros1_bag,
+    h5_convert,
     h5_log,
     locked,
     mat_with_text_and_scalar,
@@ -542,36 +543,14 @@ row(
 row(
     "convert",
     "a sample time of 0",
-    cli(
-        convert.main,
-        lambda c, t: [
-            h5_log(t, "v.h5", np.arange(10) * 0.1, p=np.zeros(10)),
-            "--out",
-            t / "x.parquet",
-            "--measure",
-            "/valve:p",
-            "--sample-time",
-            "0",
-        ],
-    ),
+    h5_convert("--sample-time", "0"),
     3,
     "--sample-time must be a positive number",
 )
 row(
     "convert",
     "a time column that names no field",
-    cli(
-        convert.main,
-        lambda c, t: [
-            h5_log(t, "v.h5", np.arange(10) * 0.1, p=np.zeros(10)),
-            "--out",
-            t / "x.parquet",
-            "--measure",
-            "/valve:p",
-            "--time-column",
-            "clock",
-        ],
-    ),
+    h5_convert("--time-column", "clock"),
     3,
     "--time-column 'clock': no such numeric field",
     "p, time",
