@@ -23,86 +23,19 @@ what is there: the topics with their types and counts, or a message's fields.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..schema import DataError
+from .log_reader import LogReader, TopicInfo, TreeLayout, element_indices, listing
+from .ros_reader import RosReader
 from .sources import FieldPath
 
 TIME_NAMES = ("time", "t", "timestamp", "stamp", "times")
 ROS_SUFFIXES = (".bag", ".mcap", ".db3")
 HDF5_SUFFIXES = (".h5", ".hdf5", ".hdf")
 MAT_SUFFIXES = (".mat",)
-
-
-@dataclass(frozen=True)
-class TreeLayout:
-    """How the topics of an HDF5 or MATLAB file are laid out, where they differ from a time field and rows of
-    samples: the field that holds the time (`time_column`: a name, or a table's column ``data[0]``), fields
-    stored one row per signal (`transpose`: k x N), a sample time in seconds where no time field exists."""
-
-    time_column: FieldPath | None = None
-    transpose: bool = False
-    sample_time: float | None = None
-
-
-@dataclass(frozen=True)
-class TopicInfo:
-    type: str
-    count: int
-
-
-def _listing(topics: dict[str, TopicInfo]) -> str:
-    return (
-        "; ".join(f"{name} ({info.type}, {info.count} messages)" for name, info in sorted(topics.items())) or "(none)"
-    )
-
-
-def element_indices(ix: str, n: int, where: str) -> list[int]:
-    """The element indices an index text (``2``, ``0:3``, ``1:``) selects of an array of length `n`."""
-    if ":" in ix:
-        a, b = ix.split(":", 1)
-        start = int(a) if a else 0
-        stop = int(b) if b else n
-        out = list(range(n))[slice(start, stop)]
-        if not out or (b and stop > n):
-            raise DataError(f"{where}: slice [{ix}] of an array of {n} elements")
-        return out
-    i = int(ix)
-    if not -n <= i < n:
-        raise DataError(f"{where}: index [{ix}] of an array of {n} elements")
-    return [i % n]
-
-
-class LogReader:
-    """Topics of one log file or folder (see the module docstring)."""
-
-    def __init__(self, path: Path):
-        self.path = Path(path)
-
-    def topics(self) -> dict[str, TopicInfo]:
-        raise NotImplementedError
-
-    def read(
-        self, topic: str, fields: tuple[FieldPath, ...], time: str = "auto", layout: TreeLayout | None = None
-    ) -> tuple[np.ndarray, np.ndarray, list[str]]:
-        """(times [N] in seconds, values [N, k] float64, one label per column "field" or "field[i]").
-
-        `time`: where a ROS message's stamp comes from; `layout`: how an HDF5 or MATLAB topic is laid out."""
-        raise NotImplementedError
-
-    def close(self) -> None:
-        pass
-
-    def _topic(self, topic: str) -> TopicInfo:
-        topics = self.topics()
-        if topic not in topics:
-            raise DataError(f"{self.path}: no topic {topic!r}; the topics are: {_listing(topics)}")
-        if topics[topic].count == 0:
-            raise DataError(f"{self.path}: topic {topic!r} ({topics[topic].type}) holds no messages")
-        return topics[topic]
 
 
 # ---------------------------------------------------------------------------- HDF5 and MATLAB
@@ -149,7 +82,7 @@ class _TreeReader(LogReader):
         topics = self.topics()
         if topic not in tree:
             raise DataError(
-                f"{self.path}: no topic {topic!r}; the topics (groups with a time field) are: {_listing(topics)}"
+                f"{self.path}: no topic {topic!r}; the topics (groups with a time field) are: {listing(topics)}"
             )
         group = tree[topic]
         if layout.transpose:  # one row per signal: the samples are the columns
@@ -335,8 +268,6 @@ def open_log(path) -> LogReader:
         raise DataError(f"log {str(path)!r} is a symbolic link that leads nowhere (broken, or a loop)")
     if not path.exists():
         raise DataError(f"log {str(path)!r} does not exist")
-    from .ros_reader import RosReader  # it builds on this module's LogReader
-
     if path.is_dir():
         if (path / "metadata.yaml").is_file() or any(path.glob("*.db3")) or any(path.glob("*.mcap")):
             return RosReader(path)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..schema import DataError
-from .readers import LogReader, TopicInfo, TreeLayout, element_indices
+from .log_reader import LogReader, TopicInfo, TreeLayout, element_indices
 from .sources import FieldPath
 
 

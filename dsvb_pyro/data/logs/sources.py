@@ -189,14 +189,6 @@ class Sources:
                 raise DataError(f"--split-pattern {self.split_pattern!r}: not a regular expression ({exc})") from None
 
     @property
-    def layout(self):
-        """How the HDF5 and MATLAB files are laid out (``readers.TreeLayout``); the default for none given."""
-        from .readers import TreeLayout
-
-        column = parse_field(self.time_column, f"--time-column {self.time_column}") if self.time_column else None
-        return TreeLayout(column, self.transpose, self.sample_time)
-
-    @property
     def measurements(self) -> tuple[Spec, ...]:
         return tuple(s for s in self.specs if s.role == "measurement")
 

@@ -28,6 +28,7 @@ import pandas as pd
 from ..columns import ColumnMapping
 from ..schema import DataError
 from .clock import check_stream, default_max_gap, gap_spans, output_clock, resample
+from .log_reader import TreeLayout
 from .readers import open_log
 from .ros_reader import RosReader
 from .sources import TIME_UNITS, Sources, Spec, column_name, parse_field
@@ -145,6 +146,12 @@ def _in_seconds(t: np.ndarray, reader, sources: Sources, where: str) -> np.ndarr
     return t
 
 
+def _layout(sources: Sources) -> TreeLayout:
+    """How the HDF5 and MATLAB files are laid out, from the sources' options (the default where none is given)."""
+    column = parse_field(sources.time_column, f"--time-column {sources.time_column}") if sources.time_column else None
+    return TreeLayout(column, sources.transpose, sources.sample_time)
+
+
 def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list, list[str], str]:
     """One trial: its rows, the measurement and state (column, unit) lists, notes, its configuration."""
     split = _split(path, sources)[0]  # before the log is opened: a name that does not match is refused at once
@@ -152,7 +159,7 @@ def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list
     try:
         streams = {}
         for spec in sources.specs:
-            t, values, labels = reader.read(spec.topic, spec.fields, time=sources.time, layout=sources.layout)
+            t, values, labels = reader.read(spec.topic, spec.fields, time=sources.time, layout=_layout(sources))
             t = _in_seconds(t, reader, sources, f"{path}, topic {spec.topic!r}")
             check_stream(t, f"{path}, topic {spec.topic!r}")
             streams[spec.text] = (t, values, labels)
@@ -163,7 +170,7 @@ def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list
                 clock = streams[named[0]][0]
             else:
                 where = f"{path}, topic {sources.clock!r}"
-                clock = reader.read(sources.clock, (), time=sources.time, layout=sources.layout)[0]
+                clock = reader.read(sources.clock, (), time=sources.time, layout=_layout(sources))[0]
                 clock = _in_seconds(clock, reader, sources, where)
                 check_stream(clock, where)
         configuration = _configuration(path, reader, sources)
