@@ -4,8 +4,10 @@
     pred = est.predict(dataset.get("f3", "Test").y)   # physical units: pred.loc, pred.scale [T', n_x]
     draws = est.sample_posterior(y, 100)               # DSVB only: [100, T', n_x]
     est.save("runs/x/dsvb-gru");  est = Estimator.load("runs/x/dsvb-gru")
+    est.fit(dataset, scenario, run="runs/y")          # trained into a run folder (runs.run_folder.RunFolder)
 
-The CLIs, the experiment grid and the notebooks all train and load through this class; the
+The CLIs, the experiment grid and the notebooks all train and load through this class (:meth:`fit` is
+the one way to train); the
 baselines sit behind the same interface (their `scale` is None: a point estimate). The method
 is a label of the registry (methods.py). After :meth:`fit` or :meth:`load` the estimator holds
 what it learned and what it needs to predict: `plan` (the trained networks and optimisers,
