@@ -30,9 +30,10 @@ from .. import __version__
 from ..config import to_dict
 from ..data.schema import DataError
 from ..files.atomic import write_json
+from ..training.trainers import check_resumable
 from . import fingerprint
 from .fingerprint import CHECKPOINTS
-from .folder import MANIFEST, Writing, check, lock_run
+from .folder import MANIFEST, RefusedError, Writing, check, lock_run
 
 #: The files a model's folder holds.
 MODEL_FILES = (*CHECKPOINTS, "model.pt", "model.pt.sha256", "metrics.json", "history.json")
@@ -128,17 +129,11 @@ class RunFolder:
         from its checkpoint, and the fingerprint is written; `provenance` (where the data came from:
         ``data``, ``columns``, ...) goes into every saved model's meta, with the data hash. Returns the
         fingerprint."""
-        from ..training.trainers import check_resumable
-        from .folder import RefusedError
-
         fp = fingerprint.make(prep.dataset, prep.scenario, prep.preset, list(labels), rnn, seed)
         if self.resume:
             trained = fingerprint.read(self.out)
             if trained is None:
-                if any((self.model_dir(lb) / "checkpoint.pt").is_file() for lb in labels):
-                    self.warn(
-                        f"{self.out} records no {fingerprint.FILE}: resuming on the checkpoints' own data check only"
-                    )
+                self.warn(f"{self.out} records no {fingerprint.FILE}: resuming on the checkpoints' own data check only")
             else:
                 diffs = fingerprint.differences(trained, fp)
                 if diffs:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -73,7 +74,7 @@ def _shift_line(shift: dict) -> str:
     unit = f" {shift['unit']}" if shift["unit"] else ""
     turns = shift["turns"]
     hint = (
-        f"; {turns:+d} turn{'s' if abs(turns) > 1 else ''} of 2 pi is {turns * 2 * 3.141592653589793:+.4g}: an angle "
+        f"; {turns:+d} turn{'s' if abs(turns) > 1 else ''} of 2 pi is {turns * 2 * math.pi:+.4g}: an angle "
         "counted a turn further?"
         if turns
         else "; a sensor re-zeroed between the sessions?"

@@ -152,14 +152,15 @@ def _layout(sources: Sources) -> TreeLayout:
     return TreeLayout(column, sources.transpose, sources.sample_time)
 
 
-def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list, list[str], str]:
-    """One trial: its rows, the measurement and state (column, unit) lists, notes, its configuration."""
+def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list, list[str], str, str | None]:
+    """One trial: its rows, the measurement and state (column, unit) lists, notes, its configuration, its split."""
     split = _split(path, sources)[0]  # before the log is opened: a name that does not match is refused at once
+    layout = _layout(sources)
     reader = open_log(path)
     try:
         streams = {}
         for spec in sources.specs:
-            t, values, labels = reader.read(spec.topic, spec.fields, time=sources.time, layout=_layout(sources))
+            t, values, labels = reader.read(spec.topic, spec.fields, time=sources.time, layout=layout)
             t = _in_seconds(t, reader, sources, f"{path}, topic {spec.topic!r}")
             check_stream(t, f"{path}, topic {spec.topic!r}")
             streams[spec.text] = (t, values, labels)
@@ -170,7 +171,7 @@ def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list
                 clock = streams[named[0]][0]
             else:
                 where = f"{path}, topic {sources.clock!r}"
-                clock = reader.read(sources.clock, (), time=sources.time, layout=_layout(sources))[0]
+                clock = reader.read(sources.clock, (), time=sources.time, layout=layout)[0]
                 clock = _in_seconds(clock, reader, sources, where)
                 check_stream(clock, where)
         configuration = _configuration(path, reader, sources)
@@ -224,7 +225,7 @@ def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list
         frame.insert(2, "split", split)
     if sources.gaps == "flag":
         frame["measurement_gap"] = flagged.astype(np.int8)
-    return frame, meas, states, notes, configuration
+    return frame, meas, states, notes, configuration, split
 
 
 def convert_logs(paths, sources: Sources) -> Converted:
@@ -238,7 +239,7 @@ def convert_logs(paths, sources: Sources) -> Converted:
         raise DataError(f"two logs make the same trial name {dup[0]!r}: rename one (a trial is named after its file)")
     frames, notes, trials, splits, layout = [], [], {}, {}, None
     for p in paths:
-        frame, meas, states, n, cfg = _convert_one(p, sources)
+        frame, meas, states, n, cfg, split = _convert_one(p, sources)
         if layout is None:
             layout = (meas, states)
         elif (meas, states) != layout:
@@ -249,7 +250,7 @@ def convert_logs(paths, sources: Sources) -> Converted:
         frames.append(frame)
         notes += n
         trials[trial_name(p)] = cfg
-        splits[trial_name(p)] = _split(p, sources)[0]
+        splits[trial_name(p)] = split
     meas, states = layout
     per_cfg = {}
     for trial, cfg in trials.items():
