@@ -7,6 +7,7 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
+from fresh_env import new_user_env
 
 
 def run_fit(args, cwd, timeout=300):
@@ -16,7 +17,7 @@ def run_fit(args, cwd, timeout=300):
         capture_output=True,
         text=True,
         timeout=timeout,
-        env={"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin", "HOME": str(cwd)},
+        env=new_user_env(cwd),
     )
 
 
@@ -235,7 +236,7 @@ def _example_commands(epilog: str) -> list[list[str]]:
         (("report",), ["report"]),
     ],
 )
-def test_every_help_example_runs_as_written(tmp_path, modules, expect):
+def test_every_help_example_runs_as_written(tmp_path, modules, expect, monkeypatch, capsys):
     """Each command's --help example, run line by line in an empty folder that sees the repository's docs/
     (fit on the smoke preset)."""
     import importlib
@@ -244,13 +245,15 @@ def test_every_help_example_runs_as_written(tmp_path, modules, expect):
     (tmp_path / "docs").symlink_to(Path(__file__).resolve().parents[1] / "docs")
     commands = [c for m in modules for c in _example_commands(importlib.import_module(f"dsvb_pyro.{m}").EXAMPLE)]
     assert [c[0] for c in commands] == expect
-    for argv in commands:
+    from dsvb_pyro.cli import dispatch
+
+    for argv in commands:  # in this process, as the `dsvb` entry point runs them (a process each: mostly imports)
         if argv[0] == "fit":
             argv = [*argv, "--preset", "smoke", "--no-progress"]
-        r = subprocess.run(
-            [sys.executable, "-m", "dsvb_pyro", *argv], cwd=tmp_path, capture_output=True, text=True, timeout=600
-        )
-        assert r.returncode == 0, (argv, r.stderr)
+        monkeypatch.chdir(tmp_path)
+        capsys.readouterr()
+        rc = dispatch.main(argv)
+        assert rc == 0, (argv, capsys.readouterr().err[-3000:])
 
 
 _REQUESTS = {

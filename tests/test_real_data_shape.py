@@ -12,6 +12,7 @@ import sys
 import pandas as pd
 import pytest
 from _plain_gru import plain_gru_rmse
+from fresh_env import new_user_env
 
 from dsvb_pyro.data.columns import ColumnMapping
 from dsvb_pyro.data.toy_arm import COLUMNS, FREE, LOADED, columns_toml, toy_arm_frame
@@ -58,7 +59,7 @@ def fit(d, out, *extra):
         capture_output=True,
         text=True,
         timeout=600,
-        env={"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin", "HOME": str(d)},
+        env=new_user_env(d),
     )
     assert r.returncode == 0, r.stderr
     return r, json.loads((d / out / "metrics.json").read_text())["results"]

@@ -26,7 +26,25 @@ def _commands() -> list[str]:
     return out
 
 
-def test_the_walkthrough_runs_as_written(tmp_path):
+def _in_process(cmd: str, cwd: Path, capsys) -> tuple[int, str, str]:
+    """`dsvb ...` run as the `dsvb` entry point runs it, in this process (a process each would spend most of
+    the page's time importing torch), in `cwd`; its exit code, stdout and stderr."""
+    import shlex
+
+    from dsvb_pyro.cli import dispatch
+
+    old = os.getcwd()
+    os.chdir(cwd)
+    try:
+        capsys.readouterr()
+        rc = dispatch.main(shlex.split(cmd)[1:])
+    finally:
+        os.chdir(old)
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_the_walkthrough_runs_as_written(tmp_path, capsys):
     pytest.importorskip("onnxruntime", reason="the deploy extra (pip install 'dsvb_pyro[deploy]')")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     # the rows the stream step reads: the first 40 samples of the new configuration, flex and pressure
@@ -51,11 +69,15 @@ def test_the_walkthrough_runs_as_written(tmp_path):
                 "f[['flex', 'pressure']].head(40).to_csv('rows.csv', header=False, index=False)"
             )
             subprocess.run([sys.executable, "-c", code], cwd=tmp_path, check=True, env=env)
-        argv = cmd.replace("dsvb ", f"{sys.executable} -m dsvb_pyro ", 1)
-        r = subprocess.run(argv, shell=True, cwd=tmp_path, capture_output=True, text=True, env=env, timeout=600)
-        assert r.returncode == 0, (cmd, r.stdout[-2000:], r.stderr[-3000:])
-        assert "Traceback" not in r.stderr, r.stderr
-        outputs.append(r.stdout)
+        if "<" in cmd:  # a shell's redirection: the command in a shell, as the page shows it
+            argv = cmd.replace("dsvb ", f"{sys.executable} -m dsvb_pyro ", 1)
+            r = subprocess.run(argv, shell=True, cwd=tmp_path, capture_output=True, text=True, env=env, timeout=600)
+            rc, out, err = r.returncode, r.stdout, r.stderr
+        else:
+            rc, out, err = _in_process(cmd, tmp_path, capsys)
+        assert rc == 0, (cmd, out[-2000:], err[-3000:])
+        assert "Traceback" not in err, err
+        outputs.append(out)
     by_command = dict(zip(commands, outputs))
     doc = DOC.read_text()
     for cmd, out in by_command.items():  # lines of the page's output that are the same on every CPU
