@@ -327,7 +327,8 @@ class Estimator:
         Returns
         -------
         RobotDataset
-            The recordings, refused where their measurements are not the model's.
+            The recordings, refused where their measurements are not the model's, converted into the model's
+            units where they declare others (``meta["converted_units"]`` says which; ``data.units``).
         """
         import pandas as pd
 
@@ -361,7 +362,15 @@ class Estimator:
             raise DataError(
                 f"{name}: measurements {list(ds.measurement_names)}, but the model reads {list(self.measurement_names)}"
             )
-        return ds
+        return self._in_model_units(ds, name)
+
+    def _in_model_units(self, ds: RobotDataset, name: str = "the data") -> RobotDataset:
+        """`ds` converted into the units this model was trained in (``meta["converted_units"]`` says what)."""
+        from .data.units import in_units
+
+        if (tuple(ds.measurement_names), tuple(ds.state_names)) != (self.measurement_names, self.state_names):
+            return ds  # other columns: the callers' name checks say which
+        return in_units(ds, self.measurement_units, self.state_units, name)[0]
 
     def predict_table(self, data, levels=(90.0,), nan: str = "error", columns=None):
         """Predict the states of every recording of `data`, one row per sample (a pandas DataFrame).
@@ -393,6 +402,8 @@ class Estimator:
         self._check_fitted()
         if not isinstance(data, RobotDataset):
             data = self.read_recordings(data, columns=columns, nan=nan)
+        else:
+            data = self._in_model_units(data)
         return states_frame(self, data, levels=levels, nan=nan)
 
     def calibrate(
@@ -505,6 +516,7 @@ class Estimator:
                 f"adapt: calibration_s={calibration_s:g} needs target_labels above it (the held-out seconds are a "
                 "part of the labelled ones)"
             )
+        data = self._in_model_units(data, "the new recordings")
         dataset = merge_for_adaptation(source, self.scenario.source, data, targets)
         scenario = custom_scenario(self.scenario.source, targets, name=f"{self.scenario.name}-adapted")
         base = prepare(
@@ -885,7 +897,6 @@ class Estimator:
             est.state_units = tuple(d["state_units"])
             est.state_groups = {k: tuple(v) for k, v in json.loads(d["state_groups"]).items()}
             est.meta = json.loads(d["meta"])
-            return est
         except DataError:
             raise
         except KeyError as exc:
@@ -894,6 +905,32 @@ class Estimator:
             raise DataError(
                 f"{path}: damaged dsvb_pyro model file ({' '.join(f'{type(exc).__name__}: {exc}'.split())[:160]})"
             ) from None
+        _check_against_run(path, est)
+        return est
+
+
+def _check_against_run(path: Path, est: Estimator) -> None:
+    """Refuse a model.pt that is not the one its run folder trained.
+
+    The run's fingerprint (in the model's folder, or the run folder above it) records the data, seed and
+    methods it trained with.
+    """
+    from .runs import fingerprint
+
+    for folder in (path.parent, path.parent.parent):
+        try:
+            fp = fingerprint.read(folder)
+        except DataError:
+            fp = None  # an unreadable fingerprint: --resume names it; the model itself is verified
+        if fp is None:
+            continue
+        problem = fingerprint.model_mismatch(fp, est.meta, est.label, path.parent.name)
+        if problem:
+            raise DataError(
+                f"{path}: not the model the run in {folder} trained ({problem}): a model file copied in from another "
+                "run; put the run's own model back, or load this one from a folder of its own"
+            )
+        return
 
 
 def expected_time_line(estimators, labels, prep) -> str:

@@ -76,6 +76,8 @@ def run(args) -> None:
     print(f"states: {r.out} ({r.rows} rows; columns {', '.join(r.columns[:4])}, ...)")
     units = ", ".join(f"{k} [{u}]" for k, u in list(r.units.items())[:6]) + (" ..." if len(r.units) > 6 else "")
     print(f"units: {units}")
+    if r.converted:
+        print(f"converted into the model's units: {'; '.join(r.converted)}")
     if r.intervals:
         print(f"intervals: {r.intervals}")
     for group, s in r.scores.items():

@@ -11,6 +11,8 @@ file per command (tests/test_hostile_*.py); docs/reliability.md lists them by th
 from __future__ import annotations
 
 import hashlib
+import io
+import json
 import os
 import shutil
 import subprocess
@@ -46,9 +48,21 @@ def write_toy_table(root: Path, samples: int, random_phase: bool, test_share: fl
     table.to_csv(root / "ok.csv", index=False)
     share = f"test_share = {test_share:g}\n" if test_share is not None else ""
     (root / "ok.toml").write_text(
-        'measurements = ["u", "m"]\nstates = ["s1", "s2"]\nconfiguration = "cfg"\ntime = "t"\nsplit = ""\n' + share
+        'measurements = ["u", "m"]\nstates = ["s1", "s2"]\nconfiguration = "cfg"\ntime = "t"\nsplit = ""\n'
+        + UNITS_TOML
+        + share
     )
     return table
+
+
+#: The units the toy table declares (and its models are trained in).
+UNITS_TOML = 'measurement_units = ["kPa", "V"]\nstate_units = ["cm", "cm"]\n'
+
+
+def columns_with(t: Path, units: str = UNITS_TOML, extra: str = "", name: str = "cols.toml") -> Path:
+    """The toy table's columns file with other unit lines (and `extra` keys), written to ``t/name``."""
+    base = 'measurements = ["u", "m"]\nstates = ["s1", "s2"]\nconfiguration = "cfg"\ntime = "t"\nsplit = ""\n'
+    return write(t / name, base + units + extra)
 
 
 def build_context(root: Path) -> dict:
@@ -443,6 +457,51 @@ def model_copy(c, t, edit) -> Path:
     return d
 
 
+def swapped_run(c, t, edit=None) -> Path:
+    """A copy of the run whose dsvb+-gru folder holds the GRU's model (`edit` None), or whose fingerprint
+    `edit` changes (a model of another run's seed or data, as a copy between runs leaves it)."""
+    run = copy_run(c, t)
+    if edit is None:
+        shutil.rmtree(run / "dsvb+-gru")
+        shutil.copytree(run / "gru", run / "dsvb+-gru")
+    else:
+        fp = json.loads((run / "fingerprint.json").read_text())
+        edit(fp)
+        (run / "fingerprint.json").write_text(json.dumps(fp))
+    return run / "dsvb+-gru"
+
+
+def killed_replacement(c, t) -> Path:
+    """A copy of the run as a `fit --overwrite` killed (SIGKILL) before its first checkpoint leaves it: the old
+    run's files set aside in .previous-run/, the new run's fingerprint in their place."""
+    from dsvb_pyro.runs.folder import Writing
+
+    run = copy_run(c, t)
+    w = Writing(run, overwrite=True).__enter__()  # never left: the process died
+    (run / "fingerprint.json").write_text(json.dumps({"format": "dsvb_pyro.fingerprint/1", "seed": 3}))
+    w.record("fingerprint.json")
+    w.lock.release()  # the OS releases a killed process's lock
+    return run
+
+
+def after_killed_replacement(main, *extra):
+    """`main` into a run whose replacement was killed before its first checkpoint; the old run must be back,
+    byte for byte, whatever the command then answers."""
+
+    def act(c, t, capsys):
+        old = (c["run"] / "dsvb+-gru" / "model.pt").read_bytes()
+        run = killed_replacement(c, t)
+        rc, out, err = cli(main, lambda c, t: [*c["base"], *SMOKE, "--method", "dsvb+", "gru", "--out", run, *extra])(
+            c, t, capsys
+        )
+        assert (run / "dsvb+-gru" / "model.pt").read_bytes() == old
+        assert not (run / ".previous-run").exists()
+        assert "the old run is back as it was" in err, err
+        return rc, out, err
+
+    return act
+
+
 def flip_bytes(path: Path) -> None:
     """Flip a few bytes in the middle of a file (weights, not the zip's directory at its end)."""
     raw = bytearray(path.read_bytes())
@@ -459,7 +518,24 @@ def predicted_with(model_of):
 
 
 def streamed(stdin, *extra, model=lambda c: c["run"] / "dsvb+-gru"):
-    return proc(lambda c, t: ["-m", "dsvb_pyro.stream", "--model", model(c), *extra], stdin=stdin)
+    """`stream` on the rows `stdin`, in this process, its standard input those rows (a process each would
+    spend its time importing torch; the cases of a closed output or a signal take a process: `proc`)."""
+
+    def act(c, t, capsys):
+        from dsvb_pyro import stream
+
+        old = sys.stdin
+        sys.stdin = io.TextIOWrapper(io.BytesIO(stdin.encode()))
+        try:
+            rc = stream.main([str(a) for a in ["--model", model(c), *extra]])
+        except SystemExit as e:
+            rc = e.code
+        finally:
+            sys.stdin = old
+        out, err = capsys.readouterr()
+        return rc, out, err
+
+    return act
 
 
 def out_lines(n, *err_has):

@@ -517,3 +517,43 @@ def test_sequence_shorter_than_window():
     sc = fit_scalers(ds, 1)
     with pytest.raises(DataError, match=r"osc_tip_30 \(Test\).*shorter than the window length 20"):
         build_windows(ds, 1, sc, split="Test", length=20)
+
+
+def test_units_convert_within_a_quantity_and_never_across():
+    from dsvb_pyro.data.units import conversion_factor, parse_unit
+
+    assert conversion_factor("Pa", "kPa") == pytest.approx(1e-3)
+    assert conversion_factor("psi", "kPa") == pytest.approx(6.894757293168361)
+    assert conversion_factor("mm", "cm") == pytest.approx(0.1)
+    assert conversion_factor("deg", "rad") == pytest.approx(np.pi / 180)
+    assert conversion_factor("ms", "s") == pytest.approx(1e-3) and conversion_factor("h", "min") == 60.0
+    assert conversion_factor("mN", "N") == pytest.approx(1e-3) and conversion_factor("hPa", "Pa") == 100.0
+    assert conversion_factor("kPa", "kPa") == 1.0 and conversion_factor("", "kPa") == 1.0  # undeclared: the model's
+    assert conversion_factor("mm", "kPa") is None  # a length is no pressure
+    assert conversion_factor("ADC counts", "kPa") is None and parse_unit("ADC counts") is None
+
+
+def test_a_table_in_other_units_reaches_a_model_in_its_own(tmp_path):
+    from dsvb_pyro.data.units import in_units
+
+    ds = read_tidy(_write_units_table(tmp_path), _units_mapping(["Pa", "V"], ["mm"]))
+    converted, said = in_units(ds, ("kPa", "V"), ("cm",), "t.csv")
+    rec, new = ds.get("a", "Train"), converted.get("a", "Train")
+    np.testing.assert_allclose(new.y[:, 0], rec.y[:, 0] / 1000)
+    np.testing.assert_allclose(new.y[:, 1], rec.y[:, 1])
+    np.testing.assert_allclose(new.x[:, 0], rec.x[:, 0] / 10)
+    assert converted.measurement_units == ("kPa", "V") and converted.state_units == ("cm",)
+    assert said == ["measurement p from Pa to kPa (x 0.001)", "state s from mm to cm (x 0.1)"]
+    with pytest.raises(DataError, match="measurement 'p' is declared in 'Pa', but the model was trained in 'mm'"):
+        in_units(ds, ("mm", "V"), ("cm",), "t.csv")
+
+
+def _units_mapping(mu, su):
+    return ColumnMapping(measurements=("p", "v"), states=("s",), measurement_units=mu, state_units=su, split=None)
+
+
+def _write_units_table(tmp_path):
+    t = np.arange(20) * 0.1
+    frame = pd.DataFrame({"configuration": "a", "time": t, "p": 1000 + t, "v": t, "s": 10 * t})
+    frame.to_csv(tmp_path / "t.csv", index=False)
+    return tmp_path / "t.csv"

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hostile import Table, api, check_row, estimator_class, flip_bytes, model_copy
+from hostile import Table, api, check_row, estimator_class, flip_bytes, model_copy, swapped_run
 
 ROWS = Table()
 row = ROWS.row
@@ -187,6 +187,13 @@ row(
     api(lambda c, t: __import__("dsvb_pyro").get_scenario(9)),
     "DataError",
     "unknown scenario",
+)
+row(
+    "model files",
+    "Estimator.load of a model swapped in from another method's folder",
+    api(lambda c, t: __import__("dsvb_pyro").Estimator.load(swapped_run(c, t))),
+    "DataError",
+    "a gru model in the run's dsvb+-gru folder",
 )
 
 

@@ -563,6 +563,41 @@ row(
     "lay out HDF5 and MATLAB files",
 )
 
+row(
+    "convert",
+    "an HDF5 field of a 3 x 3 array per time stamp, not indexed",
+    cli(
+        convert.main,
+        lambda c, t: [
+            h5_log(t, "r.h5", np.arange(10) * 0.1, R=np.zeros((10, 3, 3))),
+            "--out",
+            t / "x.parquet",
+            "--measure",
+            "/valve:R",
+        ],
+    ),
+    3,
+    "holds 9 values per row (a 3 x 3 array per row, indexed in row-major order)",
+    "R[0:9]",
+)
+row(
+    "convert",
+    "an HDF5 field of a 3 x 3 array per time stamp, indexed past its 9 elements",
+    cli(
+        convert.main,
+        lambda c, t: [
+            h5_log(t, "r.h5", np.arange(10) * 0.1, R=np.zeros((10, 3, 3))),
+            "--out",
+            t / "x.parquet",
+            "--measure",
+            "/valve:R[7:12]",
+        ],
+    ),
+    3,
+    "array per row, indexed in row-major order",
+    "of an array of 9 elements",
+)
+
 
 @pytest.mark.parametrize("case", ROWS, ids=[r.id for r in ROWS])
 def test_a_hostile_input_to_convert_gets_its_answer_and_loses_nothing(

@@ -6,7 +6,7 @@ from __future__ import annotations
 import errno
 
 import pytest
-from hostile import Table, check_row, cli, copy_path, flip_bytes, model_copy, oserror_during, write
+from hostile import Table, check_row, cli, copy_path, flip_bytes, model_copy, oserror_during, swapped_run, write
 
 from dsvb_pyro import export
 
@@ -96,6 +96,13 @@ row(
     ),
     3,
     "truncated",
+)
+row(
+    "model files",
+    "export a model whose run folder records another seed",
+    cli(export.main, lambda c, t: ["--model", swapped_run(c, t, lambda fp: fp.update(seed=7)), "--out", t / "m.onnx"]),
+    3,
+    "not the model the run",
 )
 
 

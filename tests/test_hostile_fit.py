@@ -13,6 +13,7 @@ from hostile import (
     FIT_GRU,
     SMOKE,
     Table,
+    after_killed_replacement,
     busy_fit,
     cell,
     check_row,
@@ -358,6 +359,15 @@ row(
     cli(fit.main, lambda c, t: [*SMOKE, "--set", "advweight=1", "--out", t / "r"]),
     2,
     "argument --set: advweight: not a training or model setting (did you mean 'adv_weight'?)",
+)
+row(
+    "signals",
+    "fit into a run whose replacement was killed before its first checkpoint",
+    after_killed_replacement(fit.main),
+    3,
+    "holds a run",
+    "--overwrite",
+    may_write=("run",),
 )
 row(
     "signals",

@@ -16,11 +16,14 @@ from hostile import (
     copy_path,
     csv_with,
     flip_bytes,
+    killed_replacement,
+    locked,
     model_copy,
     oserror_during,
     pred,
     predicted_on,
     predicted_with,
+    swapped_run,
     write,
 )
 
@@ -139,6 +142,54 @@ row(
     predicted_with(lambda c, t: copy_path(c["run"] / "dsvb+-gru", t / "m") / "checkpoint.pt"),
     3,
     "checkpoint.pt: not a saved model",
+)
+row(
+    "model files",
+    "predict with the GRU's model copied into DSVB+'s folder of its run",
+    predicted_with(lambda c, t: swapped_run(c, t)),
+    3,
+    "not the model the run",
+    "a gru model in the run's dsvb+-gru folder",
+)
+row(
+    "model files",
+    "predict with a model whose run folder records another seed",
+    predicted_with(lambda c, t: swapped_run(c, t, lambda fp: fp.update(seed=7))),
+    3,
+    "not the model the run",
+    "seed 0, the run's 7",
+)
+row(
+    "model files",
+    "predict with a model whose run folder records other data",
+    predicted_with(lambda c, t: swapped_run(c, t, lambda fp: fp.update(data_hash="0" * 64))),
+    3,
+    "not the model the run",
+    "the run's 000000000000",
+)
+row(
+    "model files",
+    "predict with a model whose run's fingerprint is unreadable",
+    predicted_with(lambda c, t: (swapped_run(c, t, lambda fp: None), write(t / "run" / "fingerprint.json", "{"))[0]),
+    0,
+    may_write=("s.parquet",),
+)
+row(
+    "model files",
+    "predict from a run whose replacement was killed before its first checkpoint",
+    predicted_with(lambda c, t: killed_replacement(c, t) / "dsvb+-gru"),
+    3,
+    "stopped before its first checkpoint",
+    ".previous-run",
+    "the next fit or adapt",
+)
+row(
+    "model files",
+    "predict from a run folder another process is writing, no model.pt yet",
+    locked(predicted_with(lambda c, t: t / "w"), lambda c, t: t / "w"),
+    3,
+    "no model.pt yet",
+    "is being written by process",
 )
 row(
     "model files",

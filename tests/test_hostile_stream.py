@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import pytest
-from hostile import Table, check_row, out_lines, stream_closed_stdout, streamed
+from hostile import Table, check_row, out_lines, proc, stream_closed_stdout, streamed, swapped_run
 
 ROWS = Table()
 row = ROWS.row
@@ -62,6 +62,16 @@ row(
     streamed("0.1,0.2\n1e39,0.2\n0.3,0.1\n"),
     0,
     check=out_lines(2, "row 2: measurement u = 1e+39", "times the model's scale"),
+)
+row(
+    "model files",
+    "stream a model whose run folder records other data",
+    proc(
+        lambda c, t: ["-m", "dsvb_pyro.stream", "--model", swapped_run(c, t, lambda fp: fp.update(data_hash="0" * 64))],
+        stdin="0.1,0.2\n",
+    ),
+    3,
+    "not the model the run",
 )
 
 

@@ -9,7 +9,7 @@ import shutil
 import pytest
 from hostile import ROOT, Table, check_row, cli, locked, write
 
-from dsvb_pyro import describe, experiment, report, simulate
+from dsvb_pyro import describe, experiment, ppc, report, simulate
 from dsvb_pyro.cli import dispatch
 
 ROWS = Table()
@@ -116,6 +116,46 @@ row(
     3,
     "f.png exists",
     "--overwrite",
+)
+row(
+    "data loss",
+    "ppc --out a folder holding the user's calibration.md",
+    cli(ppc.main, lambda c, t: ["--model", c["run"], "--out", write(t / "o" / "calibration.md", "mine").parent]),
+    3,
+    "holds calibration.md",
+    "--overwrite",
+)
+row(
+    "data loss",
+    "ppc --out a folder holding a figure of the name ppc draws",
+    cli(
+        ppc.main,
+        lambda c, t: ["--model", c["run"], "--out", write(t / "o" / "figures" / "reliability.png", "x").parents[1]],
+    ),
+    3,
+    "holds figures/reliability.png",
+    "--overwrite",
+)
+row(
+    "data loss",
+    "ppc --overwrite into a folder with the user's notes: only ppc's files are written",
+    cli(
+        ppc.main,
+        lambda c, t: [
+            "--model",
+            c["run"],
+            "--out",
+            write(t / "o" / "notes.md", "mine").parent,
+            "--overwrite",
+            "--samples",
+            "4",
+            "--windows",
+            "1",
+            "--no-figures",
+            "--no-progress",
+        ],
+    ),
+    0,
 )
 row(
     "flags",

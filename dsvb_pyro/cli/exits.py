@@ -16,7 +16,8 @@ code   meaning
 =====  ===========================================================================
 
 Every error other than 1 is one line on stderr, ``error: ...``, naming the file,
-column, flag or value at fault.
+column, flag or value at fault; data that are read but look wrong (``DataWarning``) give one
+``warning: ...`` line each.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import os
 import signal
 import sys
 import traceback
+import warnings
 
 from ..runs.folder import RefusedError  # noqa: F401  (the commands raise it; exit code 3)
 
@@ -63,6 +65,18 @@ def data_errors() -> tuple[type[BaseException], ...]:
     from ..files.locks import LockedError
 
     return (DataError, ConfigError, RefusedError, LockedError, ChecksumError)
+
+
+def _what_now(exc: KeyboardInterrupt, interrupted: str) -> str:
+    """The interruption line's advice: the command's own, unless what was interrupted set one (a run stopped
+    before its first checkpoint has nothing to resume)."""
+    return f"interrupted: {exc.args[0]}" if exc.args and isinstance(exc.args[0], str) else interrupted
+
+
+def _data_warning() -> type[Warning]:
+    from ..data.schema import DataWarning
+
+    return DataWarning
 
 
 #: What an OSError's errno means, said plainly (the path follows).
@@ -118,7 +132,15 @@ def guarded(body, interrupted: str = "interrupted", extra_errors: tuple = ()) ->
     except ValueError:  # not the main thread (a notebook's worker): leave the default
         pass
     try:
-        rc = body()
+        with warnings.catch_warnings():
+            warnings.simplefilter("always", _data_warning())
+            shown = warnings.showwarning
+            warnings.showwarning = lambda message, category, *a, **k: (
+                print(f"warning: {one_line(message)}", file=sys.stderr, flush=True)
+                if issubclass(category, _data_warning())
+                else shown(message, category, *a, **k)
+            )
+            rc = body()
         return OK if rc is None else rc
     except data_errors() + tuple(extra_errors) as e:
         print(f"error: {one_line(e)}", file=sys.stderr, flush=True)
@@ -126,11 +148,12 @@ def guarded(body, interrupted: str = "interrupted", extra_errors: tuple = ()) ->
     except OSError as e:
         print(f"error: {os_error_line(e)}", file=sys.stderr, flush=True)
         return DATA
-    except Terminated:
-        print(f"\nterminated (SIGTERM): {interrupted.removeprefix('interrupted: ')}", file=sys.stderr, flush=True)
+    except Terminated as e:
+        line = _what_now(e, interrupted)
+        print(f"\nterminated (SIGTERM): {line.removeprefix('interrupted: ')}", file=sys.stderr, flush=True)
         return TERMINATED
-    except KeyboardInterrupt:
-        print(f"\n{interrupted}", file=sys.stderr, flush=True)
+    except KeyboardInterrupt as e:
+        print(f"\n{_what_now(e, interrupted)}", file=sys.stderr, flush=True)
         return INTERRUPTED
     except Exception as e:  # noqa: BLE001 - a bug: say so, with the traceback, and exit 1
         traceback.print_exc(file=sys.stderr)

@@ -24,6 +24,7 @@ from .schema import (
     PSF_STATES,
     DataError,
 )
+from .units import parse_unit
 
 
 @dataclass(frozen=True)
@@ -35,8 +36,12 @@ class ColumnMapping:
     split: column with ``Train`` / ``Test``; ``None`` (or a default ``"split"``
         column absent from the file): chronological split, the last
         ``test_share`` of each configuration's samples is ``Test``.
-    time: column with sample times in seconds; ``None`` (or a default ``"time"``
-        column absent from the file): ``dt * arange(n)``.
+    time: column with sample times; ``None`` (or a default ``"time"``
+        column absent from the file): ``dt * arange(n)``. A date-time column is read as
+        seconds from its first stamp.
+    time_unit: the unit of a numeric time column (``"s"``, ``"ms"``, ``"us"``, ``"ns"``,
+        ``"min"``, ...); ``None``: seconds, and a column stepping by 1000 or more per sample
+        (integer nanoseconds, say) is refused until its unit is declared.
     mask_suffix: if set, each state has an explicit 0/1 column
         ``<state><mask_suffix>`` (1 = labelled); NaN states are unlabelled anyway.
     state_groups: group name -> state names (e.g. ``{"force": ("fx", "fz")}``);
@@ -49,6 +54,7 @@ class ColumnMapping:
     configuration: str = "configuration"
     split: str | None = "split"
     time: str | None = "time"
+    time_unit: str | None = None
     mask_suffix: str | None = None
     test_share: float = 0.2
     state_groups: dict[str, tuple[str, ...]] | None = None
@@ -99,6 +105,10 @@ class ColumnMapping:
             raise DataError(f"column mapping: test_share must be in [0, 1); got {self.test_share}")
         if not float(self.dt) > 0:
             raise DataError(f"column mapping: dt must be positive; got {self.dt}")
+        if self.time_unit is not None and (parse_unit(self.time_unit) or ("",))[0] != "time":
+            raise DataError(
+                f"column mapping: time_unit {self.time_unit!r} is not a unit of time; give one of s, ms, us, ns, min, h"
+            )
 
     @classmethod
     def from_toml(cls, path) -> ColumnMapping:
@@ -134,7 +144,7 @@ class ColumnMapping:
         for key, value in raw.items():
             _check_type(key, value, source)
         kw = dict(raw)
-        for key in ("split", "time", "mask_suffix"):
+        for key in ("split", "time", "time_unit", "mask_suffix"):
             if kw.get(key, None) == "":
                 kw[key] = None
         for key in ("measurements", "states", "measurement_units", "state_units"):
@@ -159,6 +169,7 @@ _KINDS = {
     "configuration": "a column name",
     "split": 'a column name, or ""',
     "time": 'a column name, or ""',
+    "time_unit": 'a unit of time (s, ms, us, ns), or ""',
     "mask_suffix": 'a suffix, or ""',
     "test_share": "a number",
     "dt": "a number",

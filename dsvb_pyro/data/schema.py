@@ -46,6 +46,13 @@ class DataError(ValueError):
     """Bad input data: the message names the column, shape or value at fault."""
 
 
+class DataWarning(UserWarning):
+    """Data that are read, but look wrong (a gap in a recording, an implausible sampling interval).
+
+    The message names the configuration; the commands print it as one ``warning:`` line.
+    """
+
+
 @dataclass(frozen=True)
 class Recording:
     """One configuration's recording of one split.

@@ -34,6 +34,7 @@ import csv
 import io as _io
 import json
 import os
+import warnings
 from dataclasses import fields
 from pathlib import Path
 
@@ -41,7 +42,8 @@ import numpy as np
 import pandas as pd
 
 from .columns import PSF_COLUMNS, ColumnMapping
-from .schema import SPLITS, DataError, Recording, RobotDataset
+from .schema import SPLITS, DataError, DataWarning, Recording, RobotDataset
+from .timing import time_column_seconds, time_problems
 
 PARQUET_SUFFIXES = (".parquet", ".pq")
 CSV_SUFFIXES = (".csv",)
@@ -314,7 +316,9 @@ def tidy_dataset(
         mask = marked
     time = None
     if time_col is not None:
-        time = _numeric(frame, time_col, path)
+        time = time_column_seconds(
+            frame[time_col], time_col, mapping.time_unit, path, lambda: _numeric(frame, time_col, path)
+        )
         if not np.all(np.isfinite(time)):
             row = int(np.flatnonzero(~np.isfinite(time))[0])
             raise DataError(f"{str(path)!r}: time column {time_col!r} holds {time[row]} at row {row}")
@@ -368,7 +372,7 @@ def tidy_dataset(
             "split_from": "column" if splits is not None else f"chronological (test_share={mapping.test_share})",
         }
     )
-    return RobotDataset(
+    dataset = RobotDataset(
         recordings=recordings,
         measurement_names=mapping.measurements,
         state_names=mapping.states,
@@ -377,3 +381,6 @@ def tidy_dataset(
         state_groups=groups,
         meta=meta,
     )
+    for line in time_problems(dataset):
+        warnings.warn(f"{str(path)!r}, {line}", DataWarning, stacklevel=2)
+    return dataset

@@ -65,6 +65,26 @@ def _deploy_choice(run: Path) -> str | None:
         return None
 
 
+def _refuse_unfinished(path: Path) -> None:
+    """Say why a run folder (or a model folder in one) holds no model yet: a writer at work on it, or a
+    replacement of its run that was killed, its old run set aside."""
+    from ..files.atomic import ASIDE
+    from ..files.locks import writer_of
+
+    for folder in (path, path.parent):
+        who = writer_of(folder)
+        if who:
+            raise DataError(
+                f"--model {path}: no model.pt yet: {folder} is being written by {who}; wait for it to finish"
+            )
+        if (folder / ASIDE).is_dir():
+            raise DataError(
+                f"--model {path}: no model.pt: a replacement of the run in {folder} was stopped before its first "
+                f"checkpoint, and its old run is set aside in {folder / ASIDE}; the next fit or adapt into {folder} "
+                f"puts it back (fit --out {folder} --resume continues the old run)"
+            )
+
+
 def find_model(path: Path, note=None) -> Path:
     """The model folder `path` names: a ``model.pt``, the folder holding it, or a run folder holding exactly
     one model. A run folder of several uses the run's choice to deploy where it made one, and says so
@@ -93,6 +113,7 @@ def find_model(path: Path, note=None) -> Path:
         )
         return path / chosen
     if not found:
+        _refuse_unfinished(path)
         raise DataError(
             f"--model {path}: holds no model.pt, and no folder in it does (give a model folder, e.g. RUN/dsvb+-gru)"
         )

@@ -9,6 +9,10 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+#: Where a folder's old files wait while a command replaces them (``--overwrite``), until the new ones stand
+#: (runs/folder.Writing): found there, they are a replacement that was stopped, and are put back.
+ASIDE = ".previous-run"
+
 
 @contextmanager
 def atomic_write(path) -> Iterator[Path]:

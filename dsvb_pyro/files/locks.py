@@ -89,3 +89,22 @@ class WriterLock:
 
     def __exit__(self, *exc) -> None:
         self.release()
+
+
+def writer_of(folder: Path) -> str | None:
+    """Who is writing `folder` now (the holder of its lock, as a phrase), or None where no process holds it.
+
+    Only a folder that holds a lock file is probed (a reader leaves no file where there was none)."""
+    path = Path(folder) / LOCK_NAME
+    if not path.is_file():
+        return None
+    probe = FileLock(str(path), timeout=0)
+    try:
+        probe.acquire()
+    except Timeout:
+        info = WriterLock(Path(folder)).holder()
+        return _holder_text(info) if info else "another process"
+    except OSError:
+        return None  # a read-only folder: nobody writes it
+    probe.release()
+    return None

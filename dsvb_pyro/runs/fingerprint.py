@@ -164,6 +164,22 @@ def differences(trained: dict, now: dict) -> list[str]:
     return out
 
 
+def model_mismatch(fp: dict, meta: dict, label: str, folder_name: str = "") -> str | None:
+    """How a saved model (its `meta` and `label`) differs from the run whose fingerprint `fp` its folder (named
+    `folder_name`) holds, or None: a model.pt copied in from another run, or from another method's folder of
+    the same run, is trained on other data, with another seed or method."""
+    out = []
+    if folder_name in (fp.get("methods") or ()) and folder_name != label:
+        out.append(f"a {label} model in the run's {folder_name} folder")
+    if meta.get("data_hash") and fp.get("data_hash") and meta["data_hash"] != fp["data_hash"]:
+        out.append(f"data {meta['data_hash'][:12]}, the run's {fp['data_hash'][:12]}")
+    if "seed" in meta and "seed" in fp and int(meta["seed"]) != int(fp["seed"]):
+        out.append(f"seed {meta['seed']}, the run's {fp['seed']}")
+    if fp.get("methods") and label not in fp["methods"]:
+        out.append(f"method {label}, the run's {_show(fp['methods'])}")
+    return "; ".join(out) or None
+
+
 #: The method subfolders of a run folder (methods.RUN_FOLDERS).
 METHOD_DIRS = RUN_FOLDERS
 

@@ -17,15 +17,15 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import sys
 from pathlib import Path
 
-from ..files.atomic import write_json
+from ..files.atomic import ASIDE, write_json
 from ..files.locks import LOCK_NAME, WriterLock
 from .fingerprint import FILE as FINGERPRINT
 from .fingerprint import METHOD_DIRS, RUN_FILES
 
 MANIFEST = "manifest.json"
-ASIDE = ".previous-run"
 
 
 class RefusedError(ValueError):
@@ -86,6 +86,29 @@ def lock_run(out: Path) -> WriterLock:
     return WriterLock(out, folder=True).acquire()
 
 
+def restore_interrupted(out: Path, known: tuple[str, ...] | None = None, note=None) -> bool:
+    """Put back the old run a replacement left set aside when it was stopped before its first checkpoint (a
+    SIGKILL, a power cut): the files the stopped run wrote go, the old run's return. Call it holding the
+    folder's lock. Returns whether there was one; `note` gets a line saying so (default: stderr)."""
+    out = Path(out)
+    aside = out / ASIDE
+    if not aside.is_dir():
+        return False
+    kept = {str(p.relative_to(aside)) for p in aside.rglob("*") if p.is_file()}
+    for f in package_files(out, known):  # the stopped run's files, by the manifest it was writing
+        if str(f.relative_to(out)) not in kept:
+            f.unlink(missing_ok=True)
+    for rel in sorted(kept):
+        dest = out / rel
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(aside / rel, dest)
+    shutil.rmtree(aside, ignore_errors=True)
+    (note or (lambda line: print(f"note: {line}", file=sys.stderr, flush=True)))(
+        f"{out}: a replacement of its run was stopped before its first checkpoint; the old run is back as it was"
+    )
+    return True
+
+
 def check(out: Path, will_write: list[str], resume: bool, overwrite: bool, checkpoints: list[str] = ()) -> None:
     """Refuse, before anything is read or written, what `fit` (or `adapt`) may not do with the folder `out`.
 
@@ -97,6 +120,7 @@ def check(out: Path, will_write: list[str], resume: bool, overwrite: bool, check
         raise RefusedError(f"--out {out}: is a file, not a folder; give a folder for the run")
     if resume and overwrite:
         raise RefusedError("--resume and --overwrite contradict each other: choose one")
+    restore_interrupted(out)  # the caller holds the lock (lock_run): the folder is as its last run left it
     if resume:
         if not any((out / c).is_file() for c in checkpoints):
             raise RefusedError(
@@ -148,8 +172,8 @@ class Writing:
         if self._own_lock:
             self.lock.acquire()
         try:
-            if self.aside.exists():  # a run that died while replacing another left it: the old run is still there
-                self._restore_leftover()
+            restore_interrupted(self.out, self.known)  # a replacement that died before its first checkpoint
+            self._before = {str(f.relative_to(self.out)) for f in package_files(self.out, self.known)}
             if self.overwrite:
                 self._set_aside()
             self._files = set(self._manifest_names())
@@ -214,23 +238,31 @@ class Writing:
         self._write_manifest()
 
     def _restore(self) -> None:
-        """The new run failed before its first checkpoint: its files go, the old run's come back."""
-        if not self._moved:
-            self._write_manifest()
-            return
+        """The new run failed before its first checkpoint: the files it wrote go (a rerun starts clean, not
+        from a run without a checkpoint), the old run's come back; the files the folder held when the command
+        began (a run it resumed) stay."""
+        keep = set(self._moved) | self._before
         for f in package_files(self.out, self.known):
-            if f.name not in (LOCK_NAME,) and str(f.relative_to(self.out)) not in self._moved:
+            if f.name != LOCK_NAME and str(f.relative_to(self.out)) not in keep:
                 f.unlink(missing_ok=True)
         for rel in self._moved:
             os.replace(self.aside / rel, self.out / rel)
-        shutil.rmtree(self.aside, ignore_errors=True)
+        if self._moved:
+            shutil.rmtree(self.aside, ignore_errors=True)
+        self._write_manifest()
 
-    def _restore_leftover(self) -> None:
-        for src in sorted(p for p in self.aside.rglob("*") if p.is_file()):
-            dest = self.out / src.relative_to(self.aside)
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(src, dest)
-        shutil.rmtree(self.aside, ignore_errors=True)
+    def interrupted_line(self) -> str | None:
+        """What to do after a run stopped before its first checkpoint, where ``--resume`` would be wrong."""
+        if self._committed:
+            return None
+        if self._moved:
+            return (
+                "the new run had written no checkpoint, and the run it was replacing is back as it was; rerun "
+                "with --overwrite to replace it"
+            )
+        if not self._before:
+            return "no epoch had finished, so there is nothing to resume; rerun the same command to start again"
+        return None
 
 
 __all__ = ["FINGERPRINT", "MANIFEST", "RefusedError", "Writing", "check", "holds_run", "package_files"]

@@ -100,6 +100,9 @@ class RunFolder:
         try:
             if self._writing is not None:
                 self._writing.__exit__(exc_type, exc, tb)
+                line = self._writing.interrupted_line()
+                if line and isinstance(exc, KeyboardInterrupt) and not exc.args:
+                    exc.args = (line,)  # the command's interruption line says this, not "rerun with --resume"
         finally:
             self._writing = None
             self._lock.release()

@@ -133,6 +133,8 @@ def run(req: AdaptRequest, say=print) -> AdaptResult:
                 else ", unlabelled"
             )
         )
+        if dataset.meta.get("converted_units"):
+            say(f"converted into the model's units: {'; '.join(dataset.meta['converted_units'])}")
         say(
             f"adapting: {joint} joint epochs on source and target"
             + (", then the target stage" if req.target_labels and est.has_posterior else "")

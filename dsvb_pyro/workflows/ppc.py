@@ -15,6 +15,7 @@ from ..evaluation.calibration import RELIABILITY_LEVELS, calibration_table
 from ..evaluation.model_folders import find_model_dirs, resolve_dataset
 from ..evaluation.predictive import posterior_predictive, ppc_windows, prior_predictive
 from ..files.atomic import write_json
+from ..files.locks import WriterLock
 from ..training.device import resolve_device
 
 
@@ -189,12 +190,46 @@ class PPCRequest:
     device: str = "auto"
     no_figures: bool = False
     no_progress: bool = False
+    overwrite: bool = False  # replace the files ppc writes where --out holds them
     trust_pickle: bool = False
 
 
+#: What `ppc` writes into its --out folder (FIGURES under figures/): nothing else there is touched.
+OUTPUTS = (
+    "ppc.nc",
+    "ppc_summary.csv",
+    "ppc_summary.md",
+    "calibration.csv",
+    "calibration.md",
+    "recalibration.json",
+    "ppc.json",
+)
+FIGURES = ("ppc_kde.png", "ppc_timeseries.png", "reliability.png", "state_bands.png")
+
+
+def refuse_to_replace(out: Path, overwrite: bool, figures: bool = True) -> None:
+    """Refuse an --out folder that holds a file of the name ppc writes, unless `overwrite`: a user's own
+    ``calibration.md`` is never written over without leave."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise DataError(f"--out {out}: is a file, not a folder")
+    names = [*OUTPUTS, *(f"figures/{f}" for f in (FIGURES if figures else ()))]
+    there = [n for n in names if (out / n).exists()]
+    if there and not overwrite:
+        more = f" (and {len(there) - 1} more of ppc's files)" if len(there) > 1 else ""
+        raise DataError(
+            f"--out {out} holds {there[0]}{more}: pass --overwrite to replace what ppc writes there, or choose "
+            "another folder"
+        )
+
+
 def run(req: PPCRequest) -> dict:
-    if req.out.exists() and not req.out.is_dir():
-        raise DataError(f"--out {req.out}: is a file, not a folder")
+    refuse_to_replace(req.out, req.overwrite, figures=not req.no_figures)
+    with WriterLock(Path(req.out), folder=True):
+        return _run(req)
+
+
+def _run(req: PPCRequest) -> dict:
     return run_ppc(
         req.model,
         req.out,

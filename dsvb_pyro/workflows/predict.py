@@ -29,6 +29,7 @@ class PredictResult:
     scores: dict
     levels: tuple
     intervals: str = ""  # what set the intervals (evaluation.target_intervals.interval_method)
+    converted: tuple = ()  # the columns read in other units than the model's, and how they were converted
 
 
 @dataclass
@@ -91,4 +92,5 @@ def run(req: PredictRequest) -> PredictResult:
         scores,
         levels,
         interval_method(est.meta) if est.has_posterior else "",
+        tuple(ds.meta.get("converted_units", ())),
     )

@@ -107,13 +107,17 @@ class _TreeReader(LogReader):
             if kind != "numbers":
                 raise DataError(f"{where}: field {name!r} holds {kind}, not numbers; convert reads numeric fields only")
             a = np.asarray(group[name], dtype=np.float64)
+            # an array per time stamp (a 3 x 3 rotation) is indexed in its row-major order, and said so
+            per_row = f" (a {' x '.join(map(str, a.shape[1:]))} array per row, indexed in row-major order)"
+            per_row = per_row if a.ndim > 2 else ""
             a = a.reshape(len(a), -1) if a.ndim > 1 else a.reshape(-1, 1)
             if a.shape[0] != t.size:
                 raise DataError(f"{where}: field {name!r} has {a.shape[0]} rows for {t.size} time stamps")
-            sel = element_indices(ix, a.shape[1], f"{where}: field {path.text!r}") if ix is not None else None
+            sel = element_indices(ix, a.shape[1], f"{where}: field {path.text!r}{per_row}") if ix is not None else None
             if sel is None and a.shape[1] != 1:
                 raise DataError(
-                    f"{where}: field {name!r} holds {a.shape[1]} values per row; index it, e.g. {name}[0:{a.shape[1]}]"
+                    f"{where}: field {name!r} holds {a.shape[1]} values per row{per_row}; index it, e.g. "
+                    f"{name}[0:{a.shape[1]}]"
                 )
             sel = sel if sel is not None else [0]
             cols.append(a[:, sel])

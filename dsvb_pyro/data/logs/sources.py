@@ -24,9 +24,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..schema import DataError
+from ..units import conversion_factor
 
 #: The units a file's time field may count (convert --time-unit), in seconds.
-TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
+TIME_UNITS = {u: conversion_factor(u, "s") for u in ("s", "ms", "us", "ns")}
 INTERPOLATIONS = ("linear", "nearest")
 GAP_POLICIES = ("refuse", "flag")
 TIME_SOURCES = ("auto", "header", "log")
