@@ -8,10 +8,11 @@
     python benchmarks/paired_seeds.py --name s1 --csv rows.csv --scenario 1
 
 For each seed it trains each method of `--methods` (gru, oracle-gru, dsvb, dsvb+: the recommended DSVB+
-at alpha 100) one after the other on the same prepared windows, and appends each run as a row to
-`--csv` under `--name` (the split) and the preset with its `--set` settings; a run whose row is there
-already is not run again, so a grid stopped anywhere continues where it stopped. From all the rows of
-that name and preset it prints, for every method beside the GRU,
+at alpha 100; with labelled target seconds also gru-ft and dsvb+-ft) one after the other on the same
+prepared windows, and appends each run as a row to `--csv` under `--name` (the split) and the preset with
+its `--set` settings; a run whose row is there already is not run again, so a grid stopped anywhere
+continues where it stopped. From all the rows of that name and preset it prints, for every method beside
+the GRU,
 
     METHOD/gru source R [lo, hi] (verdict, N seeds), target R [lo, hi] (verdict, N seeds)
 
@@ -34,7 +35,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from stability import preset_label, spread  # noqa: E402
 from time_to_model import DSVB_PLUS, _cpu, parser, prepare_run, train, with_defaults  # noqa: E402
 
-METHODS = {"gru": ("gru", {}), "oracle-gru": ("oracle-gru", {}), "dsvb": ("dsvb-gru", {}), "dsvb+": DSVB_PLUS}
+METHODS = {
+    "gru": ("gru", {}),
+    "oracle-gru": ("oracle-gru", {}),
+    "dsvb": ("dsvb-gru", {}),
+    "dsvb+": DSVB_PLUS,
+    # with --set target_label_s=S: fine-tuned on the labelled target seconds after the source stage
+    "gru-ft": ("gru-ft", {}),
+    "dsvb+-ft": ("dsvb+-gru-ft", {}),
+}
 FIELDS = ["name", "preset", "method", "seed", "source", "target", "unit", "wall", "steps", "threads", "date"]
 
 
