@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import re
 
-import torch
-
 from ..data.schema import DataError
 
 _SPEC = re.compile(r"^(auto|cpu|cuda(:\d+)?)$")
@@ -25,8 +23,11 @@ def device_arg(text: str) -> str:
     return str(text).strip()
 
 
-def resolve_device(text: str | torch.device = "auto") -> torch.device:
-    """The torch.device `text` names; a CUDA device that is not there is a one-line DataError."""
+def resolve_device(text="auto"):
+    """The torch.device `text` (a spelling or a torch.device) names; a CUDA device that is not there is a
+    one-line DataError."""
+    import torch  # here, not at the top: the commands' option parsing (device_arg) needs no torch
+
     if isinstance(text, torch.device):
         text = str(text)
     text = str(text).strip()
