@@ -578,7 +578,7 @@ def predicted_on(edit):
     return cli(predict.main, argv)
 
 
-def adapting(*extra, data=lambda c, t: c["root"] / "ok.csv"):
+def adapting(*extra, data=lambda c, t: c["root"] / "ok.csv", columns=lambda c, t: c["root"] / "ok.toml"):
     return cli(
         adapt.main,
         lambda c, t: [
@@ -587,7 +587,7 @@ def adapting(*extra, data=lambda c, t: c["root"] / "ok.csv"):
             "--data",
             data(c, t),
             "--columns",
-            c["root"] / "ok.toml",
+            columns(c, t),
             "--out",
             t / "new",
             "--no-progress",

@@ -563,19 +563,25 @@ row(
     "lay out HDF5 and MATLAB files",
 )
 
-row(
-    "convert",
-    "an HDF5 field of a 3 x 3 array per time stamp, not indexed",
-    cli(
+
+def rotation_convert(measure: str):
+    """convert of an HDF5 log whose group /valve holds a 3 x 3 array R per time stamp, measuring `measure`."""
+    return cli(
         convert.main,
         lambda c, t: [
             h5_log(t, "r.h5", np.arange(10) * 0.1, R=np.zeros((10, 3, 3))),
             "--out",
             t / "x.parquet",
             "--measure",
-            "/valve:R",
+            measure,
         ],
-    ),
+    )
+
+
+row(
+    "convert",
+    "an HDF5 field of a 3 x 3 array per time stamp, not indexed",
+    rotation_convert("/valve:R"),
     3,
     "holds 9 values per row (a 3 x 3 array per row, indexed in row-major order)",
     "R[0:9]",
@@ -583,16 +589,7 @@ row(
 row(
     "convert",
     "an HDF5 field of a 3 x 3 array per time stamp, indexed past its 9 elements",
-    cli(
-        convert.main,
-        lambda c, t: [
-            h5_log(t, "r.h5", np.arange(10) * 0.1, R=np.zeros((10, 3, 3))),
-            "--out",
-            t / "x.parquet",
-            "--measure",
-            "/valve:R[7:12]",
-        ],
-    ),
+    rotation_convert("/valve:R[7:12]"),
     3,
     "array per row, indexed in row-major order",
     "of an array of 9 elements",

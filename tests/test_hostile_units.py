@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-from hostile import Table, api, check_row, cli, columns_with, csv_with, pred, write
+from hostile import Table, adapting, api, check_row, cli, columns_with, csv_with, pred, write
 
-from dsvb_pyro import adapt, describe, fit, predict
+from dsvb_pyro import describe, fit, predict
 
 ROWS = Table()
 row = ROWS.row
@@ -117,23 +117,13 @@ row(
 row(
     "units",
     "adapt with a measurement declared in Pa",
-    cli(
-        adapt.main,
-        lambda c, t: [
-            "--model",
-            c["run"] / "dsvb+-gru",
-            "--data",
-            csv_with(c, t, "pa.csv", scaled("u", 1000.0)),
-            "--columns",
-            columns_with(t, PA),
-            "--target",
-            "c",
-            "--epochs",
-            "1",
-            "--out",
-            t / "new",
-            "--no-progress",
-        ],
+    adapting(
+        "--target",
+        "c",
+        "--epochs",
+        "1",
+        data=lambda c, t: csv_with(c, t, "pa.csv", scaled("u", 1000.0)),
+        columns=lambda c, t: columns_with(t, PA),
     ),
     0,
     may_write=("new",),

@@ -132,12 +132,13 @@ def guarded(body, interrupted: str = "interrupted", extra_errors: tuple = ()) ->
     except ValueError:  # not the main thread (a notebook's worker): leave the default
         pass
     try:
+        data_warning = _data_warning()
         with warnings.catch_warnings():
-            warnings.simplefilter("always", _data_warning())
+            warnings.simplefilter("always", data_warning)
             shown = warnings.showwarning
             warnings.showwarning = lambda message, category, *a, **k: (
                 print(f"warning: {one_line(message)}", file=sys.stderr, flush=True)
-                if issubclass(category, _data_warning())
+                if issubclass(category, data_warning)
                 else shown(message, category, *a, **k)
             )
             rc = body()
