@@ -125,14 +125,26 @@ class WindowConfig:
     # configuration's Train split, clipped to [0, 1], the paper's published convention
     # (used by the Table I grid). See data/scaling.py.
     scaling: str = "standard"
+    # measurement angles (names, comma-separated) each moved by whole turns to within half a turn of its source
+    # Train median before scaling, in the model and wherever it reads data: an encoder counted a turn further in
+    # another session reads as the same angle (data/scaling.angle_wraps; "": none)
+    wrap: str = ""
+
+    @property
+    def wrapped_columns(self) -> tuple[str, ...]:
+        """The names of `wrap`, in order."""
+        return tuple(n.strip() for n in self.wrap.split(",") if n.strip())
 
     def __post_init__(self):
-        """Refuse a length below one sample, or an unknown scaling (ConfigError)."""
+        """Refuse a length below one sample, an unknown scaling, or a column wrapped twice (ConfigError)."""
         for name in ("seq_len", "stride", "eval_stride"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.scaling not in SCALINGS:
             raise ConfigError(f"scaling must be one of {', '.join(SCALINGS)}, got {self.scaling!r}")
+        names = self.wrapped_columns
+        if len(set(names)) != len(names):
+            raise ConfigError(f"wrap names a column twice: {self.wrap!r}")
 
 
 @dataclass(frozen=True)

@@ -53,6 +53,9 @@ def test_a_setting_out_of_range_is_refused_by_its_group_with_its_name():
         TrainConfig(target_label_s=10.0, calibration_s=10.0)
     with pytest.raises(ConfigError, match="patience needs val_share"):
         with_overrides(get_preset("smoke"), train={"patience": 2})
+    with pytest.raises(ConfigError, match="wrap names a column twice"):
+        TrainConfig(wrap="motor3_angle, motor3_angle")
+    assert TrainConfig(wrap=" a, b ,").windows.wrapped_columns == ("a", "b")
 
 
 def test_presets_travel_as_the_flat_dict_of_config_json_and_by_pickle():

@@ -355,6 +355,20 @@ row(
 )
 row(
     "flags",
+    "wrap on a measurement that is not an angle",
+    cli(fit.main, lambda c, t: [*SMOKE, "--set", "wrap=pressure", "--out", t / "r"]),
+    3,
+    "wrap 'pressure': its unit 'kPa' is not an angle",
+)
+row(
+    "flags",
+    "wrap on a name that is no column",
+    cli(fit.main, lambda c, t: [*SMOKE, "--set", "wrap=angle", "--out", t / "r"]),
+    3,
+    "wrap 'angle': not a column; the measurements are flex, pressure",
+)
+row(
+    "flags",
     "an unknown setting",
     cli(fit.main, lambda c, t: [*SMOKE, "--set", "advweight=1", "--out", t / "r"]),
     2,

@@ -326,3 +326,58 @@ def test_sampler_gives_labelled_target_windows_their_share():
         DomainMixBatchSampler(domain, 20, labelled=labelled, labelled_share=1.0)
     with pytest.raises(DataError, match="leave no source window"):
         DomainMixBatchSampler(domain, 4, target_share=0.5, labelled=labelled, labelled_share=0.9)
+
+
+# ------------------------------------------------------------------------------------ angle wraps
+
+
+def _angles(units=("rad", "kPa")) -> RobotDataset:
+    """Two configurations: an angle and a pressure, the target's angle counted one turn further."""
+    rng = np.random.default_rng(5)
+    turn = 2 * np.pi if units[0] == "rad" else 360.0
+    recs = {}
+    for k, cfg in enumerate(("day1", "day2")):
+        for split in ("Train", "Test"):
+            angle = rng.uniform(0.0, 0.4, 80) * turn + k * turn
+            y = np.stack([angle, rng.normal(size=80)], axis=1)
+            x = rng.normal(size=(80, 1))
+            recs[(cfg, split)] = Recording(y=y, x=x, mask=np.isfinite(x), time=0.1 * np.arange(80))
+    return RobotDataset(recs, ("theta", "p"), ("tip",), measurement_units=units, state_units=("mm",))
+
+
+@pytest.mark.parametrize("units", [("rad", "kPa"), ("deg", "kPa"), ("", "kPa")])
+def test_a_wrapped_angle_reads_the_same_a_turn_further_and_the_scaler_keeps_the_wrap(units):
+    ds = _angles(units)
+    turn = 360.0 if units[0] == "deg" else 2 * np.pi
+    sc = custom_scenario(("day1",), ("day2",))
+    y_scaler, _ = fit_scalers(ds, sc, wrap=("theta",))
+    source, target = ds.get("day1", "Train").y, ds.get("day2", "Train").y
+    np.testing.assert_allclose(y_scaler.wrap_period_, [turn, 0.0])
+    assert y_scaler.wrap_centre_[0] == pytest.approx(np.median(source[:, 0]))
+    # the target's angle, a turn further, is scaled as the same angle a turn back; the pressure is left alone
+    back = target - [turn, 0.0]
+    np.testing.assert_allclose(y_scaler.transform(target), y_scaler.transform(back), atol=1e-9)
+    moved = target + [0.0, 1.0]
+    assert not np.allclose(y_scaler.transform(moved)[:, 1], y_scaler.transform(target)[:, 1])
+    # fitted on the wrapped values: the source is standardised as without the wrap (nothing of it moves)
+    np.testing.assert_allclose(y_scaler.transform(source).mean(0), 0.0, atol=1e-9)
+    assert y_scaler.outside_share(target)[0] < 0.2  # without the wrap: all of it
+    assert fit_scalers(ds, sc)[0].outside_share(target)[0] == 1.0
+    again = scaler_from_dict(y_scaler.to_dict())  # the model file's round trip keeps the wrap
+    np.testing.assert_allclose(again.transform(target), y_scaler.transform(target))
+    assert scaler_from_dict(fit_scalers(ds, sc)[0].to_dict()).wrap_period_ is None
+
+
+@pytest.mark.parametrize(
+    "wrap, units, words",
+    [
+        (("p",), ("rad", "kPa"), ("'p'", "'kPa'", "not an angle")),
+        (("tip",), ("rad", "kPa"), ("'tip'", "a state", "theta, p")),
+        (("thta",), ("rad", "kPa"), ("'thta'", "not a column", "theta, p")),
+    ],
+)
+def test_a_wrap_of_anything_but_a_measured_angle_is_refused_naming_the_column(wrap, units, words):
+    with pytest.raises(DataError) as err:
+        fit_scalers(_angles(units), custom_scenario(("day1",), ("day2",)), wrap=wrap)
+    for word in words:
+        assert word in str(err.value)

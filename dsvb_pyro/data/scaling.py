@@ -10,10 +10,15 @@
   the *first source configuration*, clipped to [0, 1].
 * :func:`describe_scaling`: the phrase that names a scaling in tables and logs.
 * :func:`scale_recording`: a whole recording scaled, unlabelled states filled.
+* :func:`angle_wraps` / :func:`wrap_angles`: measurement angles brought to within half a turn of their
+  source median before scaling (``wrap``), so that an encoder counted a turn further in another session
+  reads as the same angle; the measurement scaler holds them, so every consumer of its ``transform``
+  (windows, ``predict``, ``stream``, the export) applies them.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -22,6 +27,56 @@ import numpy as np
 from ..config import SCALINGS
 from .scenarios import get_scenario
 from .schema import DataError, Recording, RobotDataset
+from .units import parse_unit
+
+
+def wrap_angles(X, centre, period) -> np.ndarray:
+    """Each column with a period above 0 moved by whole periods to within half a period of its centre.
+
+    Parameters
+    ----------
+    X : array [..., n]
+        Values, one column per feature.
+    centre, period : array [n]
+        The centre and the period of each column (period 0: the column as it is).
+
+    Returns
+    -------
+    array [..., n]
+        ``X - period * round((X - centre) / period)`` where the period is above 0, ``X`` elsewhere.
+    """
+    X = np.asarray(X, dtype=np.float64)
+    period = np.asarray(period, dtype=np.float64)
+    on = period > 0
+    if not on.any():
+        return X
+    safe = np.where(on, period, 1.0)
+    return np.where(on, X - safe * np.round((X - centre) / safe), X)
+
+
+def angle_wraps(dataset: RobotDataset, names, configurations) -> tuple[np.ndarray, np.ndarray]:
+    """(centre, period) per measurement column: the columns `names` wrapped at one turn in their own unit
+    (2 pi rad, 360 deg; radians where no unit is declared) around their median over the Train split of
+    `configurations`; period 0 for the others. A DataError names a column that is not a measurement, or
+    whose unit is not an angle."""
+    n_y = dataset.n_y
+    centre, period = np.zeros(n_y), np.zeros(n_y)
+    for name in names:
+        if name not in dataset.measurement_names:
+            where = "a state: only measurements are wrapped" if name in dataset.state_names else "not a column"
+            raise DataError(f"wrap {name!r}: {where}; the measurements are {', '.join(dataset.measurement_names)}")
+        j = dataset.measurement_names.index(name)
+        unit = str(dataset.measurement_units[j]).strip()
+        parsed = parse_unit(unit) if unit else ("angle", 1.0)
+        if parsed is None or parsed[0] != "angle":
+            raise DataError(
+                f"wrap {name!r}: its unit {unit!r} is not an angle (rad, deg, mrad, ...); a wrap moves values by "
+                "whole turns, which only an angle has"
+            )
+        values = np.concatenate([dataset.get(c, "Train").y[:, j] for c in configurations])
+        centre[j] = float(np.nanmedian(values))
+        period[j] = 2 * math.pi / parsed[1]
+    return centre, period
 
 
 class MinMaxScaler:
@@ -65,9 +120,36 @@ class MinMaxScaler:
         dtype = X.dtype if np.issubdtype(X.dtype, np.floating) else np.float64
         return X.astype(np.float64, copy=False), dtype
 
+    #: Per feature, the centre and period of :func:`wrap_angles` applied before scaling (period 0: none).
+    wrap_centre_: np.ndarray | None = None
+    wrap_period_: np.ndarray | None = None
+
+    def set_wrap(self, centre, period) -> MinMaxScaler:
+        """Wrap the features of a period above 0 around `centre` before every :meth:`transform`."""
+        period = np.asarray(period, dtype=np.float64)
+        if period.any():
+            self.wrap_centre_, self.wrap_period_ = np.asarray(centre, dtype=np.float64), period
+        return self
+
+    def wrapped(self, X) -> np.ndarray:
+        """`X` with the scaler's wraps applied (the values :meth:`transform` scales; `X` where none)."""
+        if self.wrap_period_ is None:
+            return X
+        return wrap_angles(X, self.wrap_centre_, self.wrap_period_)
+
+    def _wrap_dict(self) -> dict:
+        if self.wrap_period_ is None:
+            return {}
+        return {"wrap_centre": self.wrap_centre_.tolist(), "wrap_period": self.wrap_period_.tolist()}
+
+    def _restore_wrap(self, d: dict):
+        if "wrap_period" in d:
+            self.set_wrap(d["wrap_centre"], d["wrap_period"])
+        return self
+
     def transform(self, X) -> np.ndarray:
         X, dtype = self._check(X)
-        out = X * self.scale_ + self.min_
+        out = self.wrapped(X) * self.scale_ + self.min_
         if self.clip:
             out = np.clip(out, *self.feature_range)
         return out.astype(dtype, copy=False)
@@ -91,7 +173,7 @@ class MinMaxScaler:
         outside ``feature_range`` (extrapolation). NaN for a feature with no value.
         """
         X, _ = self._check(X)
-        X = X.reshape(-1, X.shape[-1])
+        X = self.wrapped(X.reshape(-1, X.shape[-1]))
         ok = np.isfinite(X) if mask is None else (np.asarray(mask, bool).reshape(X.shape) & np.isfinite(X))
         tol = 1e-9 * np.maximum(np.abs(self.data_range_), 1.0)
         out = (X < self.data_min_ - tol) | (X > self.data_max_ + tol)
@@ -103,7 +185,7 @@ class MinMaxScaler:
         """Plain lists, for JSON or a checkpoint; :meth:`from_dict` restores the fitted scaler."""
         d = {"feature_range": list(self.feature_range), "clip": self.clip}
         if hasattr(self, "scale_"):
-            d.update({"data_min": self.data_min_.tolist(), "data_max": self.data_max_.tolist()})
+            d.update({"data_min": self.data_min_.tolist(), "data_max": self.data_max_.tolist(), **self._wrap_dict()})
         return d
 
     @classmethod
@@ -111,7 +193,7 @@ class MinMaxScaler:
         s = cls(d["feature_range"], d["clip"])
         if "data_min" in d:
             s.fit(np.stack([np.asarray(d["data_min"], float), np.asarray(d["data_max"], float)]))
-        return s
+        return s._restore_wrap(d)
 
     def __repr__(self):
         return f"MinMaxScaler(feature_range={self.feature_range}, clip={self.clip})"
@@ -149,6 +231,7 @@ class StandardScaler(MinMaxScaler):
                     "std": self.std_.tolist(),
                     "data_min": self.data_min_.tolist(),
                     "data_max": self.data_max_.tolist(),
+                    **self._wrap_dict(),
                 }
             )
         return d
@@ -162,7 +245,7 @@ class StandardScaler(MinMaxScaler):
             s.mean_, s.std_ = np.asarray(d["mean"], float), np.asarray(d["std"], float)
             s.scale_ = 1.0 / np.where(s.std_ < 10 * np.finfo(np.float64).eps, 1.0, s.std_)
             s.min_ = -s.mean_ * s.scale_
-        return s
+        return s._restore_wrap(d)
 
     def __repr__(self):
         return "StandardScaler()"
@@ -180,7 +263,7 @@ class Scalers(NamedTuple):
     x: MinMaxScaler
 
 
-def fit_scalers(dataset: RobotDataset, scenario, scaling: str = "standard") -> Scalers:
+def fit_scalers(dataset: RobotDataset, scenario, scaling: str = "standard", wrap=()) -> Scalers:
     """Fit ``(y_scaler, x_scaler)`` on the source ``Train`` data of a scenario.
 
     ``scaling="standard"`` (the default): standardisation on all source
@@ -209,8 +292,36 @@ def fit_scalers(dataset: RobotDataset, scenario, scaling: str = "standard") -> S
             else ""
         )
         raise DataError(f"Train split of {list(configs)}: {exc}: these states have no label{hint}") from None
-    y_scaler = new().fit(y, names=dataset.measurement_names)
+    centre, period = angle_wraps(dataset, wrap, configs)
+    y_scaler = new().fit(wrap_angles(y, centre, period), names=dataset.measurement_names).set_wrap(centre, period)
     return Scalers(y_scaler, x_scaler)
+
+
+def wrap_lines(dataset: RobotDataset, scenario, y_scaler) -> list[str]:
+    """One line per wrapped measurement: its centre and half-turn, and the share of the source's and the
+    target's values (Train and Test) that the wrap moves by whole turns."""
+    if y_scaler.wrap_period_ is None:
+        return []
+    scenario = get_scenario(scenario)
+
+    def moved(configs, j):
+        values = np.concatenate(
+            [dataset.get(c, split).y[:, j] for c in configs for split in ("Train", "Test") if dataset.has(c, split)]
+        )
+        values = values[np.isfinite(values)]
+        shift = np.abs(wrap_angles(values, y_scaler.wrap_centre_[j], y_scaler.wrap_period_[j]) - values)
+        return float(np.mean(shift > 1e-9 * y_scaler.wrap_period_[j])) if values.size else float("nan")
+
+    lines = []
+    for j in np.flatnonzero(y_scaler.wrap_period_ > 0):
+        unit = str(dataset.measurement_units[j]).strip() or "rad"
+        lines.append(
+            f"wrap: {dataset.measurement_names[j]} to within {y_scaler.wrap_period_[j] / 2:.4g} {unit} of "
+            f"{y_scaler.wrap_centre_[j]:.4g} {unit} (its source Train median): moves "
+            f"{moved(scenario.source, j):.0%} of the source's values and {moved(scenario.target, j):.0%} of the "
+            "target's by whole turns"
+        )
+    return lines
 
 
 def describe_scaling(scaling: str, scenario) -> str:

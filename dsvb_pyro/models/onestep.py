@@ -10,13 +10,14 @@
   scales from its centre (the rule training applies), 0 elsewhere: there the mean and std are NaN and
   the state is carried over unchanged, as over a sample the robot never sent.
 
-The scalers are inside (the robot feeds raw sensor values), and the step is ``VRNN.step``, the model's
-one recursion, with the paper's test-time rule (the encoder mean fed back). An observed state takes the
-place of the estimate in the memory, and its difference from the estimate is carried into the estimates
-after it, halving every ``offset_half_life`` rows, as ``streaming.StateEstimator`` does. The state packs,
-per row, the memory h (and the LSTM's cell c), the last scaled state fed back, the last scaled
-measurement and the carried correction; a new sequence starts from zeros (:meth:`initial_state`), as
-``VRNN.filter`` and ``streaming.StateEstimator`` do.
+The scalers are inside (the robot feeds raw sensor values), with the measurement angles the model wraps
+(``wrap_centre``, ``wrap_period``: moved by whole turns to within half a turn of their centre first), and
+the step is ``VRNN.step``, the model's one recursion, with the paper's test-time rule (the encoder mean fed
+back). An observed state takes the place of the estimate in the memory, and its difference from the estimate
+is carried into the estimates after it, halving every ``offset_half_life`` rows, as
+``streaming.StateEstimator`` does. The state packs, per row, the memory h (and the LSTM's cell c), the last
+scaled state fed back, the last scaled measurement and the carried correction; a new sequence starts from
+zeros (:meth:`initial_state`), as ``VRNN.filter`` and ``streaming.StateEstimator`` do.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ class OneStep(nn.Module):
         std_factor,
         clip_y: bool = False,
         offset_half_life: float | None = 50.0,
+        wrap: tuple | None = None,
     ):
         super().__init__()
         self.vrnn = vrnn.eval()
@@ -50,6 +52,9 @@ class OneStep(nn.Module):
         self.register_buffer("x_scale", as_buffer(x_scale))
         self.register_buffer("x_offset", as_buffer(x_offset))
         self.register_buffer("std_factor", as_buffer(std_factor))
+        centre, period = wrap if wrap is not None else ([0.0] * len(y_scale), [0.0] * len(y_scale))
+        self.register_buffer("wrap_centre", as_buffer(centre))
+        self.register_buffer("wrap_period", as_buffer(period))
         self.clip_y = bool(clip_y)
         self.decay = 0.0 if offset_half_life is None else 0.5 ** (1.0 / float(offset_half_life))
         self.hidden = vrnn.memory.hidden_size
@@ -72,6 +77,9 @@ class OneStep(nn.Module):
     def forward(self, y: torch.Tensor, state: torch.Tensor, scale: torch.Tensor, observed: torch.Tensor):
         H, n_x = self.hidden, self.n_x
         y, state, scale, observed = (t.to(self.y_scale.dtype) for t in (y, state, scale, observed))
+        on = self.wrap_period > 0
+        period = torch.where(on, self.wrap_period, torch.ones_like(self.wrap_period))
+        y = torch.where(on, y - period * torch.round((y - self.wrap_centre) / period), y)
         y_s = y * self.y_scale + self.y_offset
         valid = (torch.isfinite(y_s) & (y_s.abs() <= PLAUSIBLE_SCALES)).all(dim=1)
         y_s = torch.where(valid[:, None], y_s, torch.zeros_like(y_s))

@@ -72,7 +72,11 @@ def prepare(
             )
     t = preset.train
     check_window_fits(dataset, scenario, t.seq_len)
-    scalers = scalers if scalers is not None else fit_scalers(dataset, scenario, scaling=t.scaling)
+    scalers = (
+        scalers
+        if scalers is not None
+        else fit_scalers(dataset, scenario, scaling=t.scaling, wrap=t.windows.wrapped_columns)
+    )
     prep = Prepared(dataset, scenario, preset, scalers, None, None)
     if t.target_label_s > 0 and t.label_select not in ACTIVE_LABEL_SELECTIONS:  # active ones: chosen by a trained model
         return label_target(

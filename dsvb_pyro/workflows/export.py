@@ -37,7 +37,10 @@ def one_step(est: Estimator) -> OneStep:
             "baseline: export a dsvb or dsvb+ model"
         )
     ys, xs = est.scalers
-    return OneStep(est.net.vrnn.cpu(), ys.scale_, ys.min_, xs.scale_, xs.min_, est.std_scale, clip_y=ys.clip).eval()
+    wrap = (ys.wrap_centre_, ys.wrap_period_) if ys.wrap_period_ is not None else None
+    return OneStep(
+        est.net.vrnn.cpu(), ys.scale_, ys.min_, xs.scale_, xs.min_, est.std_scale, clip_y=ys.clip, wrap=wrap
+    ).eval()
 
 
 def metadata(est: Estimator, step: OneStep) -> dict:
@@ -66,6 +69,11 @@ def metadata(est: Estimator, step: OneStep) -> dict:
         "scale": "the multiplier of each state's std: ones, or an interval scale kept online",
         "observed": "a state label where the row has one, NaN elsewhere",
         "valid": "1 where the measurements are finite and plausible; 0: mean and std NaN, state carried over",
+        "wrap": {  # the angles moved by whole turns to within half a turn of their centre, inside the step
+            name: {"centre": float(c), "period": float(p)}
+            for name, c, p in zip(est.measurement_names, step.wrap_centre[0].tolist(), step.wrap_period[0].tolist())
+            if p > 0
+        },
     }
 
 

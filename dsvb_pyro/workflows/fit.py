@@ -162,7 +162,7 @@ def _samples_and_seconds(n: int, interval: float | None) -> str:
 
 def run(req: FitRequest, say=print) -> FitResult:
     """Train, evaluate and save every method of the request `req`."""
-    from ..data.scaling import describe_scaling
+    from ..data.scaling import describe_scaling, wrap_lines
     from ..data.timing import dataset_interval
 
     device = resolve_device(req.device)
@@ -219,6 +219,8 @@ def run(req: FitRequest, say=print) -> FitResult:
             f"{req.seed}"
         )
         say(f"scaling: {scaling}")
+        for line in wrap_lines(dataset, scenario, prep.scalers.y):
+            say(line)
         say(f"device: {device}, {threads} torch thread{'s' if threads > 1 else ''}")
         say(
             f"training windows: {prep.windows.n_source} source, {prep.windows.n_target} target "
