@@ -37,21 +37,9 @@ LEVELS = (50.0, 80.0, 90.0)
 
 def scores(est, dataset) -> dict:
     """{group: {coverage_L, width_L, interval_score_90}} on the labelled target Test states."""
-    from dsvb_pyro.data.schema import RobotDataset
-    from dsvb_pyro.evaluation.states import scores_against_labels, states_frame
+    from dsvb_pyro.evaluation.states import split_scores
 
-    recs = {k: v for k, v in dataset.recordings.items() if k[0] in est.scenario.target and k[1] == "Test"}
-    sub = RobotDataset(
-        recs,
-        dataset.measurement_names,
-        dataset.state_names,
-        dataset.measurement_units,
-        dataset.state_units,
-        dataset.state_groups,
-        dataset.meta,
-    )
-    frame = states_frame(est, sub, levels=LEVELS)
-    return scores_against_labels(frame, sub, est, LEVELS)
+    return split_scores(est, dataset, est.scenario.target, levels=LEVELS)
 
 
 def compare_scores(est, dataset, level: float = 0.9) -> list[str]:

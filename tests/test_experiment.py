@@ -515,6 +515,19 @@ def test_coverage_column_is_the_share_inside_the_encoder_interval(grid):
     df = pd.read_csv(grid["csv"])
     row = df[(df.method == "dsvb-gru") & (df.domain == "target")].iloc[0]
     assert row.coverage90_force == pytest.approx(by_hand, abs=1e-6)
+    # the 50 % and 80 % intervals cover less than the 90 % one; the width and the interval score are the
+    # 90 % interval's, in newtons: the width z * 2 std, the score the width plus 2 / 0.1 times each miss
+    assert row.coverage50_force < row.coverage80_force < row.coverage90_force + 1e-9
+    x = np.concatenate([data.get(c, "Test").x for c in model.scenario.target])[:, idx]
+    preds = [model.predict(data.get(c, "Test").y) for c in model.scenario.target]
+    loc = np.concatenate([p.loc for p in preds])[:, idx]
+    half = 1.6448536 * np.concatenate([p.scale for p in preds])[:, idx]
+    m = masks[:, idx]
+    lo, hi = loc - half, loc + half
+    score = (hi - lo) + 20.0 * np.clip(lo - x, 0, None) + 20.0 * np.clip(x - hi, 0, None)
+    assert row.width90_force == pytest.approx((hi - lo)[m].mean(), rel=1e-4)
+    assert row.interval_score90_force == pytest.approx(score[m].mean(), rel=1e-4)
+    assert np.isnan(df[(df.method == "gru") & (df.domain == "target")].iloc[0].width90_force)
     assert model.coverage(data, level=0.99)["target"]["force"] >= by_hand  # a wider interval covers no less
     with pytest.raises(DataError, match="point estimate"):
         Estimator.load(run_dir(grid["out"], "smoke+scaling=paper", 1, "gru", 0)).coverage(data)

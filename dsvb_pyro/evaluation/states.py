@@ -110,3 +110,23 @@ def domain_coverage(est, data, level: float = 0.9, split: str = "Test") -> dict:
             for g, idx in est.state_groups.items()
         }
     return out
+
+
+def split_scores(est, dataset, configurations, split: str = "Test", levels=(50.0, 80.0, 90.0)) -> dict:
+    """:func:`scores_against_labels` on the `split` recordings of `configurations` alone: per state group the
+    RMSE, and for a model with a posterior the coverage, mean width and interval score of each level."""
+    from ..data.schema import RobotDataset
+
+    recs = {k: v for k, v in dataset.recordings.items() if k[0] in configurations and k[1] == split}
+    if not recs:
+        return {}
+    sub = RobotDataset(
+        recs,
+        dataset.measurement_names,
+        dataset.state_names,
+        dataset.measurement_units,
+        dataset.state_units,
+        dataset.state_groups,
+        dataset.meta,
+    )
+    return scores_against_labels(states_frame(est, sub, levels=levels), sub, est, levels)

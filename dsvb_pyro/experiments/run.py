@@ -24,6 +24,7 @@ from ..data.requests import load_data_file
 from ..data.scenarios import custom_scenario, get_scenario
 from ..data.schema import DataError
 from ..estimator import Estimator
+from ..evaluation.states import split_scores
 from ..methods import get_spec
 from ..runs.run_folder import RunFolder
 from ..training.pipeline import prepare
@@ -223,6 +224,17 @@ def run_one(spec: dict) -> dict:
                 for g, share in coverage.get(domain, {}).items()
                 if f"coverage90_{g}" in COVERAGE
             }
+            if model.has_posterior:
+                configs = prep.scenario.source if domain == "source" else prep.scenario.target
+                for g, entry in split_scores(model, prep.dataset, configs).items():
+                    for what, key in (
+                        ("coverage50", "coverage_50"),
+                        ("coverage80", "coverage_80"),
+                        ("width90", "width_90"),
+                        ("interval_score90", "interval_score_90"),
+                    ):
+                        if f"{what}_{g}" in COVERAGE and key in entry:
+                            covered[f"{what}_{g}"] = round(entry[key], 6)
             rows.append({**common, "domain": domain, "samples": samples, **{k: m.get(k) for k in METRICS}, **covered})
         return {"rows": rows, "wall_s": wall}
     except Exception:  # noqa: BLE001 - the parent reports it and the grid goes on

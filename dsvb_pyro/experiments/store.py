@@ -16,9 +16,15 @@ from . import ExperimentError
 from .presets import resolve_preset
 
 METRICS = ("rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys")
-#: Share of the Test states inside the 90 % interval of the encoder Gaussian (methods with a posterior; empty
-#: otherwise).
-COVERAGE = ("coverage90_force", "coverage90_markers")
+#: Of the labelled Test states of each state group, for methods with a posterior (empty otherwise): the share
+#: inside the central 50, 80 and 90 % intervals of the encoder Gaussian (calibrated where the run was), the
+#: mean width of the 90 % interval and its interval (Winkler) score, both in the group's physical unit.
+INTERVAL_GROUPS = ("force", "markers")
+COVERAGE = tuple(
+    f"{what}_{g}"
+    for g in INTERVAL_GROUPS
+    for what in ("coverage90", "coverage50", "coverage80", "width90", "interval_score90")
+)
 #: The labelled-target settings of a run, spelled out beside the preset label that also names them.
 LABEL_COLUMNS = ("target_label_s", "label_select", "labelled_share")
 COLUMNS = (
