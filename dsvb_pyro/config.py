@@ -447,6 +447,15 @@ def parse_assignments(items, defaults: dict, what: str, list_choices: bool = Tru
             choices = f"; choose from {', '.join(sorted(defaults))}" if list_choices else ""
             raise ConfigError(f"--set {k}: not {what}{hint}{choices}")
         kind = type(defaults[k])
+        if kind is tuple:  # layer widths: "128" or "128x64"
+            try:
+                widths = tuple(int(w) for w in v.lower().split("x"))
+            except ValueError:
+                raise ConfigError(f"--set {k}={v}: expected layer widths such as 128 or 128x64") from None
+            if not widths or min(widths) < 1:
+                raise ConfigError(f"--set {k}={v}: every layer width must be >= 1")
+            out[k] = widths
+            continue
         if kind is bool:
             if v.lower() not in ("1", "true", "yes", "0", "false", "no"):
                 raise ConfigError(f"--set {k}={v}: expected true or false")
@@ -502,12 +511,12 @@ def setting_fields() -> dict:
     """Return the settings ``--set`` may change: name -> (section, default).
 
     The sections are TrainConfig ("train") and ModelConfig ("model"). `rnn` is the method's, not a
-    setting; tuple-valued fields are the network's shape.
+    setting; a tuple-valued field is a network's layer widths (``encoder=128x64``).
     """
     fields = {}
     model = ModelConfig()
     for f in dataclasses.fields(ModelConfig):
-        if f.name != "rnn" and not isinstance(getattr(model, f.name), tuple):
+        if f.name != "rnn":
             fields[f.name] = ("model", getattr(model, f.name))
     fields.update({name: ("train", default) for name, default in TrainConfig.defaults().items()})
     return fields

@@ -73,3 +73,16 @@ def test_set_names_every_training_setting_and_each_model_setting():
     fields = setting_fields()
     assert {k for k, (section, _) in fields.items() if section == "train"} == set(TrainConfig.defaults())
     assert parse_settings(["joint_lr=0.001", "decoder_memory=false"]) == {"joint_lr": 0.001, "decoder_memory": False}
+
+
+def test_set_takes_layer_widths_and_a_grid_label_spells_them_back():
+    from dsvb_pyro.experiments.presets import preset_label, resolve_preset
+
+    over = parse_settings(["y_encoding=128", "encoder=128x64"])
+    assert over == {"y_encoding": (128,), "encoder": (128, 64)}
+    label = preset_label("fast", over)
+    assert label == "fast+encoder=128x64+y_encoding=128"
+    assert resolve_preset(label).model.y_encoding == (128,) and resolve_preset(label).model.encoder == (128, 64)
+    for bad in ("y_encoding=12a", "y_encoding=0", "encoder=128x"):
+        with pytest.raises(ConfigError, match="layer width"):
+            parse_settings([bad])

@@ -13,7 +13,8 @@ from . import ExperimentError
 
 def preset_label(name: str, overrides: dict | None = None) -> str:
     """The `preset` column of a run: the preset's name, then `+field=value` per training override (sorted)."""
-    return "+".join([name, *(f"{k}={v}" for k, v in sorted((overrides or {}).items()))])
+    spell = lambda v: "x".join(map(str, v)) if isinstance(v, tuple) else str(v)  # noqa: E731 - widths as --set takes them
+    return "+".join([name, *(f"{k}={spell(v)}" for k, v in sorted((overrides or {}).items()))])
 
 
 def parse_overrides(items) -> dict:
