@@ -321,3 +321,14 @@ def test_stream_labels_benchmark_scores_only_unrevealed_rows_and_appends_a_row_p
     # the running share over the trailing window: NaN rows (nothing scored) count for nothing
     share = bench.running_share(np.array([1.0, 0.0, np.nan, 1.0]), np.array([0.0, 1.0, 2.0, 3.0]), 1.5)
     assert np.allclose(share, [1.0, 0.5, 0.0, 1.0])
+
+
+def test_filter_capacity_trains_the_gru_and_each_filter_variant_in_one_loop(capsys):
+    """benchmarks/filter_capacity.py: one line for the GRU and one per filter variant, each with its training
+    RMSE, the variant named as it was given."""
+    fc = _benchmark("filter_capacity")
+    fc.main(["--preset", "smoke", "--threads", "1", "--steps", "3", "--variant", "y_encoding=64"])
+    out = capsys.readouterr().out
+    assert re.search(r"gru: training rmse \(scaled\) \d+\.\d{4}", out), out
+    assert re.search(r"filter as configured: training rmse \(scaled\) \d+\.\d{4} .*ratio filter/gru", out), out
+    assert re.search(r"filter y_encoding=64: training rmse \(scaled\) \d+\.\d{4}", out), out
