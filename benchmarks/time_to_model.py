@@ -73,7 +73,7 @@ def parser(description: str = __doc__.split("\n")[0]) -> argparse.ArgumentParser
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--device", default="cpu")
     p.add_argument(
-        "--set", action="append", default=[], metavar="NAME=VALUE", help="a training setting for both methods"
+        "--set", action="append", default=[], metavar="NAME=VALUE", help="a training or model setting for every method"
     )
     return p
 
@@ -101,7 +101,7 @@ def parse(argv=None) -> argparse.Namespace:
 
 
 def prepare_run(a):
-    from dsvb_pyro.config import get_preset, parse_assignments, to_dict, with_overrides
+    from dsvb_pyro.config import get_preset, parse_settings, split_settings, with_overrides
     from dsvb_pyro.data.columns import ColumnMapping
     from dsvb_pyro.data.io import load_dataset
     from dsvb_pyro.data.requests import WindowRequest, window_overrides
@@ -119,11 +119,9 @@ def prepare_run(a):
         mapping = ColumnMapping.from_toml(a.columns) if a.columns else None
         dataset = load_dataset(a.data, mapping)
         scenario, where = custom_scenario(a.source, a.target), f"{a.data}: {'+'.join(a.source)} -> {'+'.join(a.target)}"
-    over = {
-        **window_overrides(WindowRequest(a.window, a.stride), dataset, scenario.configurations),
-        **parse_assignments(a.set, to_dict(preset)["train"], "a training setting"),
-    }
-    return prepare(dataset, scenario, with_overrides(preset, train=over)), where
+    sets = split_settings(parse_settings(a.set))  # training and model settings alike
+    over = {**window_overrides(WindowRequest(a.window, a.stride), dataset, scenario.configurations), **sets["train"]}
+    return prepare(dataset, scenario, with_overrides(preset, train=over, model=sets["model"])), where
 
 
 def lever_settings(spec: str) -> dict:
