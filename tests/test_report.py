@@ -35,3 +35,34 @@ def test_a_table_of_another_metric_shows_that_column(tmp_path):
     assert "target force coverage90" in md
     new = next(line for line in md.splitlines() if line.startswith("| 1 | new"))
     assert "| 0.9 ± 0.1 |" in new
+
+
+def test_a_benchmarks_paired_runs_are_a_table_per_split_paired_by_seed_across_presets(tmp_path):
+    """A CSV of one row per run (source and target in it, the split in `name`): each split is a scenario of
+    the table, a row may pair with a baseline of another preset, and a split without a row is left out."""
+    rows = []
+    for seed in range(3):
+        for name, preset, method, source, target in (
+            ("day", "fast", "gru", 1.0, 4.0),
+            ("day", "fast+w", "m", 2.0, 1.0 + seed),
+            ("motion", "fast", "gru", 5.0, 5.0),
+        ):
+            rows.append(
+                {"name": name, "preset": preset, "method": method, "seed": seed, "source": source, "target": target}
+            )
+    pd.DataFrame(rows).to_csv(tmp_path / "paired.csv", index=False)
+    spec = tmp_path / "report.toml"
+    spec.write_text(
+        '[[section]]\ntitle = "s"\n\n  [[section.table]]\n  scenarios = ["day", "motion"]\n'
+        '  units = { platform = "mm" }\n'
+        '  rows = [\n    { label = "GRU", csv = "paired.csv", method = "gru", preset = "fast", group = "platform", '
+        "baseline = true },\n"
+        '    { label = "M", csv = "paired.csv", method = "m", preset = "fast+w", group = "platform" },\n  ]\n'
+    )  # fmt: skip
+    md = build_report(spec)
+    assert "| scenario | method | seeds | source platform (mm) | target platform (mm) |" in md
+    m = next(line for line in md.splitlines() if line.startswith("| day | M"))
+    assert "| 2 ± 0 | 2 ± 1 |" in m and "2.00x [2.00, 2.00] worse" in m
+    target = (1.0 * 2.0 * 3.0) ** (1 / 3) / 4.0  # the geometric mean of the paired ratios
+    assert f"{target:.2f}x" in m and "level" in m  # three seeds this spread: an interval across 1
+    assert "| motion | GRU |" in md and "| motion | M" not in md

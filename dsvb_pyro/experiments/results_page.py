@@ -10,6 +10,11 @@ group's RMSE in physical units, per domain, and each row's ratio to the baseline
 alpha (experiments/store.py reads the alpha of rows written before it had a column). A table's ``metric``
 (optional) shows another per-group column of the CSVs instead of the RMSE, e.g. ``coverage90`` (the share of
 the labelled states inside the 90 % intervals), ratios included where a row is the baseline.
+
+A row may also name a CSV of the benchmarks' paired runs (``benchmarks/paired_seeds.py``, ``stability.py``,
+``small_gap.py``: one row per run with ``source`` and ``target`` RMSE of the first state group, in ``unit``):
+its table's ``scenarios`` are then the values of its ``name`` column (the split: ``hsa-day``), or, where it
+has none, the one label the table gives; the row's ``group`` (default ``states``) names the state group.
 """
 
 from __future__ import annotations
@@ -51,10 +56,15 @@ class _Runs:
             if not path.is_file():
                 raise ExperimentError(f"report: {path} does not exist")
             head = pd.read_csv(path, nrows=0).columns
-            self._frames[csv] = read_runs(path) if "preset" in head else pd.read_csv(path)
+            if "domain" not in head:  # a benchmark's paired runs: one row per run, both domains in it
+                self._frames[csv] = pd.read_csv(path)
+            else:
+                self._frames[csv] = read_runs(path) if "preset" in head else pd.read_csv(path)
         df = self._frames[csv]
+        if "domain" not in df.columns:
+            df = _per_domain(df, row.get("group", "states"))
         where = {**{k: row[k] for k in ("method", "preset") if k in row}, **row.get("where", {})}
-        sel = df["scenario"].astype(str) == str(scenario)
+        sel = df["scenario"].astype(str) == str(scenario) if "scenario" in df.columns else df["seed"].notna()
         for k, v in where.items():
             if k not in df.columns:
                 raise ExperimentError(f"report row {row['label']!r}: {csv} has no column {k!r}")
@@ -62,6 +72,17 @@ class _Runs:
         if "alpha" in row:
             sel &= df["alpha"].astype(float) == float(row["alpha"])
         return df[sel]
+
+
+def _per_domain(df: pd.DataFrame, group: str) -> pd.DataFrame:
+    """A benchmark's paired runs (``source`` and ``target`` in one row) as the grid's rows: one per domain, the
+    RMSE as ``rmse_<group>_phys``, the split's ``name`` as the scenario."""
+    parts = []
+    for domain in DOMAINS:
+        part = df.drop(columns=[d for d in DOMAINS if d != domain]).rename(columns={domain: f"rmse_{group}_phys"})
+        parts.append(part.assign(domain=domain))
+    out = pd.concat(parts, ignore_index=True)
+    return out.rename(columns={"name": "scenario"}) if "name" in out.columns else out
 
 
 def _groups(df: pd.DataFrame) -> list[str]:
