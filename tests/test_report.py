@@ -66,3 +66,19 @@ def test_a_benchmarks_paired_runs_are_a_table_per_split_paired_by_seed_across_pr
     target = (1.0 * 2.0 * 3.0) ** (1 / 3) / 4.0  # the geometric mean of the paired ratios
     assert f"{target:.2f}x" in m and "level" in m  # three seeds this spread: an interval across 1
     assert "| motion | GRU |" in md and "| motion | M" not in md
+
+
+def test_a_tables_forest_holds_each_ratio_but_the_baselines_and_the_report_draws_it(tmp_path):
+    from dsvb_pyro.experiments.results_page import forest_entries
+    from dsvb_pyro.workflows.report import ReportRequest, run
+
+    _spec(tmp_path, '  forest = "figures/forest.png"\n')
+    entries = forest_entries(tmp_path / "report.toml")
+    assert list(entries) == ["figures/forest.png"]
+    (label, ratio), *rest = entries["figures/forest.png"]
+    assert not rest and label == "scenario 1 force, target: new" and ratio.text() == "2.00x [2.00, 2.00]"
+    run(ReportRequest(spec=tmp_path / "report.toml", out=tmp_path / "results.md"))
+    assert (tmp_path / "figures" / "forest.png").read_bytes()[:4] == b"\x89PNG"
+    (tmp_path / "figures" / "forest.png").unlink()
+    run(ReportRequest(spec=tmp_path / "report.toml", out=tmp_path / "results.md", check=True))
+    assert not (tmp_path / "figures" / "forest.png").exists()  # a check writes nothing

@@ -15,6 +15,10 @@ A row may also name a CSV of the benchmarks' paired runs (``benchmarks/paired_se
 ``small_gap.py``: one row per run with ``source`` and ``target`` RMSE of the first state group, in ``unit``):
 its table's ``scenarios`` are then the values of its ``name`` column (the split: ``hsa-day``), or, where it
 has none, the one label the table gives; the row's ``group`` (default ``states``) names the state group.
+
+A table's ``forest`` (optional: a figure path beside the report, ``figures/forest_x.png``) draws its ratios
+to the baseline as a forest plot (:func:`forest_entries`; the `report` command writes it); the tables that
+name one path share its figure, which a section's ``figures`` shows.
 """
 
 from __future__ import annotations
@@ -152,6 +156,48 @@ def _table(runs: _Runs, table: dict, scenarios) -> list[str]:
     lines.append("|" + "|".join("---" if i < 2 else "---:" for i in range(len(header))) + "|")
     lines += ["| " + " | ".join(c) + " |" for c in body]
     return lines
+
+
+def _ratios(runs: _Runs, table: dict, scenarios):
+    """(scenario, domain, group, row label, Ratio) for every row but the baseline, in the table's order."""
+    rows = table["rows"]
+    base = next((r for r in rows if r.get("baseline")), None)
+    if base is None:
+        return
+    metric = table.get("metric", "rmse")
+    column = (lambda g: f"rmse_{g}_phys") if metric == "rmse" else (lambda g: f"{metric}_{g}")
+    for sc in scenarios:
+        base_df = runs.rows(base, sc)
+        for r in rows:
+            df = runs.rows(r, sc)
+            if r is base or df.empty or r.get("forest") is False:
+                continue
+            for d in table.get("domains", list(DOMAINS)):
+                for g in table.get("groups") or _groups(df):
+                    yield (
+                        sc,
+                        d,
+                        g,
+                        r["label"],
+                        paired_ratio(_by_seed(df, d, column(g)), _by_seed(base_df, d, column(g))),
+                    )
+
+
+def forest_entries(spec_path: Path) -> dict[str, list]:
+    """{figure path (relative to the report): [(label, Ratio), ...]} for every table with a ``forest``: one entry
+    per row (but the baseline and a row with ``forest = false``), scenario, domain and state group, labelled
+    ``scenario group, domain: row``."""
+    spec_path = Path(spec_path)
+    runs = _Runs(spec_path.parent)
+    out: dict[str, list] = {}
+    for section in _load(spec_path).get("section", []):
+        for table in section.get("table", []):
+            if table.get("forest"):
+                entries = out.setdefault(table["forest"], [])
+                for sc, d, g, label, ratio in _ratios(runs, table, table.get("scenarios", [1, 2, 3, 4])):
+                    where = f"scenario {sc}" if isinstance(sc, int) else str(sc)
+                    entries.append((f"{where} {g}, {d}: {label}", ratio))
+    return out
 
 
 def build_report(spec_path: Path) -> str:

@@ -21,6 +21,7 @@ from .data import (
 from .grid_figures import (
     TRAINING_TERMS,
     plot_force_tip_series,
+    plot_forest,
     plot_training_curves,
     plot_tsne_domains,
     resultant_force_and_tip,
@@ -44,6 +45,7 @@ __all__ = [
     "plot_recording_stretch",
     "TRAINING_TERMS",
     "plot_force_tip_series",
+    "plot_forest",
     "plot_training_curves",
     "plot_tsne_domains",
     "resultant_force_and_tip",

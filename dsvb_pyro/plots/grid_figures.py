@@ -132,3 +132,33 @@ def plot_training_curves(histories: dict):
         ax.set_xlabel("epoch")
     fig.tight_layout()
     return fig
+
+
+#: The colour of a paired ratio's verdict in a forest plot.
+VERDICT_COLOURS = {"better": "tab:green", "worse": "tab:red", "level": "0.45", "n/a": "0.7"}
+
+
+def plot_forest(entries: list, title: str = ""):
+    """Draw a forest plot: one line per paired ratio, its geometric mean and 95 % interval on a log axis.
+
+    entries: ``[(label, Ratio), ...]`` (experiments.intervals.Ratio), drawn top to bottom in that order and
+    coloured by verdict (better: the interval below 1; worse: above; level: across it).
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.5, 0.32 * len(entries) + 1.1))
+    for i, (_, r) in enumerate(entries):
+        y = len(entries) - 1 - i
+        colour = VERDICT_COLOURS.get(r.verdict, "0.7")
+        if np.isfinite(r.lo) and np.isfinite(r.hi):
+            ax.plot([r.lo, r.hi], [y, y], color=colour, lw=2)
+        ax.plot([r.ratio], [y], "o", color=colour, ms=5)
+    ax.axvline(1.0, color="0.3", lw=0.8, ls="--")
+    ax.set_xscale("log")
+    ax.set_yticks(range(len(entries)))
+    ax.set_yticklabels([label for label, _ in reversed(entries)], fontsize=8)
+    ax.set_xlabel("error ratio to the baseline (paired by seed, 95 % interval; below 1: lower error)", fontsize=8)
+    if title:
+        ax.set_title(title, fontsize=9)
+    ax.tick_params(axis="x", labelsize=8)
+    fig.tight_layout()
+    return fig
