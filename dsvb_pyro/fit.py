@@ -108,8 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="a training or model setting over the preset's and the method's own (repeatable; every field of "
         "TrainConfig and ModelConfig, docs/model.md), e.g. posterior_label_weight=3 (DSVB+'s alpha), adv_weight=0, "
         "val_share=0.2 and patience=5 (early stopping on held-out source windows), average_last=0.5, "
-        "wrap=motor3_angle (angles moved by whole turns to within half a turn of their source median, in the model "
-        "and wherever it reads data: an encoder counted a turn further in another session reads the same), "
+        "wrap=motor3_angle (angles moved by whole turns to within half a turn of their centre on the source, in "
+        "the model and wherever it reads data: an encoder counted a turn further in another session reads the "
+        "same), "
         "lr_schedule=cosine, decoder_memory=false, domain_weight=1 (DANN); with --target-labels: "
         "label_select=first|random|uncertain|diverse, label_segment_s=10, pretrain_labels=false (dsvb+-ft "
         "chooses its seconds after a zero-shot first stage), labelled_share=0.25, calibration_s=10",

@@ -332,11 +332,11 @@ def test_sampler_gives_labelled_target_windows_their_share():
 
 
 def _angles(units=("rad", "kPa")) -> RobotDataset:
-    """Two configurations: an angle and a pressure, the target's angle counted one turn further."""
+    """Three configurations: an angle and a pressure, each day's angle counted one turn further."""
     rng = np.random.default_rng(5)
-    turn = 2 * np.pi if units[0] == "rad" else 360.0
+    turn = 360.0 if units[0] == "deg" else 2 * np.pi
     recs = {}
-    for k, cfg in enumerate(("day1", "day2")):
+    for k, cfg in enumerate(("day1", "day2", "day3")):
         for split in ("Train", "Test"):
             angle = rng.uniform(0.0, 0.4, 80) * turn + k * turn
             y = np.stack([angle, rng.normal(size=80)], axis=1)
@@ -353,7 +353,9 @@ def test_a_wrapped_angle_reads_the_same_a_turn_further_and_the_scaler_keeps_the_
     y_scaler, _ = fit_scalers(ds, sc, wrap=("theta",))
     source, target = ds.get("day1", "Train").y, ds.get("day2", "Train").y
     np.testing.assert_allclose(y_scaler.wrap_period_, [turn, 0.0])
-    assert y_scaler.wrap_centre_[0] == pytest.approx(np.median(source[:, 0]))
+    phase = source[:, 0] * 2 * np.pi / turn  # the circular mean of the source's angles
+    mean = np.arctan2(np.sin(phase).mean(), np.cos(phase).mean()) * turn / (2 * np.pi)
+    assert y_scaler.wrap_centre_[0] == pytest.approx(mean)
     # the target's angle, a turn further, is scaled as the same angle a turn back; the pressure is left alone
     back = target - [turn, 0.0]
     np.testing.assert_allclose(y_scaler.transform(target), y_scaler.transform(back), atol=1e-9)
@@ -381,3 +383,15 @@ def test_a_wrap_of_anything_but_a_measured_angle_is_refused_naming_the_column(wr
         fit_scalers(_angles(units), custom_scenario(("day1",), ("day2",)), wrap=wrap)
     for word in words:
         assert word in str(err.value)
+
+
+def test_a_source_whose_sessions_read_a_turn_apart_is_wrapped_into_one():
+    """Both days in the source, the second a turn further: the centre is the days' common angle, not the
+    median between them, so each day's angles come out as the first day's."""
+    ds = _angles()
+    both = custom_scenario(("day1", "day2"), ("day3",))
+    y_scaler, _ = fit_scalers(ds, both, wrap=("theta",))
+    day2 = ds.get("day2", "Train").y
+    assert 0.0 <= y_scaler.wrap_centre_[0] <= 0.4 * 2 * np.pi  # the first day's range, where the most sit
+    np.testing.assert_allclose(y_scaler.transform(day2), y_scaler.transform(day2 - [2 * np.pi, 0.0]), atol=1e-9)
+    assert y_scaler.wrapped(day2)[:, 0].max() < 0.4 * 2 * np.pi + 1e-9

@@ -11,9 +11,9 @@
 * :func:`describe_scaling`: the phrase that names a scaling in tables and logs.
 * :func:`scale_recording`: a whole recording scaled, unlabelled states filled.
 * :func:`angle_wraps` / :func:`wrap_angles`: measurement angles brought to within half a turn of their
-  source median before scaling (``wrap``), so that an encoder counted a turn further in another session
-  reads as the same angle; the measurement scaler holds them, so every consumer of its ``transform``
-  (windows, ``predict``, ``stream``, the export) applies them.
+  centre on the source Train data before scaling (``wrap``), so that an encoder counted a turn further in
+  another session reads as the same angle; the measurement scaler holds them, so every consumer of its
+  ``transform`` (windows, ``predict``, ``stream``, the export) applies them.
 """
 
 from __future__ import annotations
@@ -55,10 +55,10 @@ def wrap_angles(X, centre, period) -> np.ndarray:
 
 
 def angle_wraps(dataset: RobotDataset, names, configurations) -> tuple[np.ndarray, np.ndarray]:
-    """(centre, period) per measurement column: the columns `names` wrapped at one turn in their own unit
-    (2 pi rad, 360 deg; radians where no unit is declared) around their median over the Train split of
-    `configurations`; period 0 for the others. A DataError names a column that is not a measurement, or
-    whose unit is not an angle."""
+    """(centre, period) per measurement column: the columns `names` wrapped at one turn in their own unit (2 pi rad,
+    360 deg; radians where no unit is declared) around their circular mean over the Train split of
+    `configurations`, at the turn that moves the fewest of those values; period 0 for the others. A DataError
+    names a column that is not a measurement, or whose unit is not an angle."""
     n_y = dataset.n_y
     centre, period = np.zeros(n_y), np.zeros(n_y)
     for name in names:
@@ -74,9 +74,23 @@ def angle_wraps(dataset: RobotDataset, names, configurations) -> tuple[np.ndarra
                 "whole turns, which only an angle has"
             )
         values = np.concatenate([dataset.get(c, "Train").y[:, j] for c in configurations])
-        centre[j] = float(np.nanmedian(values))
         period[j] = 2 * math.pi / parsed[1]
+        centre[j] = _wrap_centre(values[np.isfinite(values)], period[j])
     return centre, period
+
+
+def _wrap_centre(values: np.ndarray, period: float) -> float:
+    """The centre of a wrap: the circular mean of `values` (one mode however many turns apart its sessions
+    read), taken at the turn that moves the fewest of them (the nearest to zero turns on a tie)."""
+    if not values.size:
+        return 0.0
+    phase = values * (2 * math.pi / period)
+    mean = math.atan2(float(np.mean(np.sin(phase))), float(np.mean(np.cos(phase)))) * period / (2 * math.pi)
+    median_turns = round((float(np.median(values)) - mean) / period)
+    candidates = [mean + period * k for k in range(median_turns - 2, median_turns + 3)]
+    moved = [int(np.count_nonzero(np.abs(values - c) > period / 2)) for c in candidates]
+    best = min(range(len(candidates)), key=lambda i: (moved[i], abs(candidates[i])))
+    return float(candidates[best])
 
 
 class MinMaxScaler:
@@ -317,7 +331,7 @@ def wrap_lines(dataset: RobotDataset, scenario, y_scaler) -> list[str]:
         unit = str(dataset.measurement_units[j]).strip() or "rad"
         lines.append(
             f"wrap: {dataset.measurement_names[j]} to within {y_scaler.wrap_period_[j] / 2:.4g} {unit} of "
-            f"{y_scaler.wrap_centre_[j]:.4g} {unit} (its source Train median): moves "
+            f"{y_scaler.wrap_centre_[j]:.4g} {unit} (its source Train circular mean): moves "
             f"{moved(scenario.source, j):.0%} of the source's values and {moved(scenario.target, j):.0%} of the "
             "target's by whole turns"
         )

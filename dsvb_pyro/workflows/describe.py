@@ -83,7 +83,11 @@ def _shift_line(shift: dict) -> str:
         f"offset: {shift['name']}: the target's values look like the source's moved by {shift['offset']:+.4g}{unit} "
         f"(their 5-95 % quantiles differ by {shift['low']:+.4g} to {shift['high']:+.4g}; the source's middle half "
         f"spans {shift['iqr']:.4g}){hint} A model trained on the source reads the target as values it never saw"
-        + (f"; fit --set wrap={shift['name']} reads the angle within half a turn of its source median" if turns else "")
+        + (
+            f"; fit --set wrap={shift['name']} reads the angle within half a turn of its centre on the source"
+            if turns
+            else ""
+        )
     )
 
 
