@@ -4,7 +4,8 @@
         --measure '/valve/pressure:data[0:3]=p1,p2,p3@kPa' \\
         --state '/mocap/tip:pose.position.x,pose.position.y=tip_x,tip_y@m' --rate 20
 
-ROS 1 bags, ROS 2 bag folders (sqlite3 or MCAP), MCAP files, HDF5 and MATLAB files; one log is one trial.
+ROS 1 bags, ROS 2 bag folders (sqlite3 or MCAP), MCAP files, HDF5 and MATLAB files, and folders of
+per-sensor CSV files (each file a topic with its own time column); one log is one trial.
 Writes the table and, beside it, its columns TOML (with a [sources] table that records the mapping), ready
 for `describe` and `fit`. `--list` shows each log's topics, types and message counts.
 """
@@ -32,6 +33,15 @@ EXAMPLE = (
 )
 
 
+def _lag_item(text: str) -> str:
+    """A `--lag` item, checked as argparse checks a type (a usage error, exit 2)."""
+    try:
+        workflow.parse_lags([text])
+    except workflow.DataError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix(f"--lag {text!r}: ")) from None
+    return text
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(
         prog="python -m dsvb_pyro.convert",
@@ -39,7 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("logs", nargs="+", type=Path, help="log files or ROS 2 bag folders, one per trial")
+    p.add_argument(
+        "logs", nargs="+", type=Path, help="log files, ROS 2 bag folders or folders of CSV files, one per trial"
+    )
     p.add_argument("--out", type=Path, help="the table to write (.parquet, or .csv); its columns TOML goes beside it")
     p.add_argument("--list", action="store_true", help="list each log's topics, types and message counts, and stop")
     p.add_argument(
@@ -88,13 +100,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--time-unit",
         choices=("s", "ms", "us", "ns"),
-        help="HDF5 and MATLAB files: the unit their time fields count (default s; a median step above 0.5 is "
+        help="HDF5, MATLAB and CSV files: the unit their time fields count (default s; a median step above 0.5 is "
         "then refused as unlikely seconds)",
     )
     p.add_argument(
         "--time-column",
         metavar="FIELD",
-        help="HDF5 and MATLAB files: the field that holds each topic's time (a name, or a table's column, e.g. "
+        help="HDF5, MATLAB and CSV files: the field that holds each topic's time (a name, or a table's column, e.g. "
         "data[0]; default: a field named time, t, timestamp, stamp or times)",
     )
     p.add_argument(
@@ -125,6 +137,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="REGEX",
         help="each log's split: the first group of REGEX on its name reads train or test, e.g. '_(train|test)$'; "
         "the rest of the name is its configuration (default: the last test_share of each configuration is Test)",
+    )
+    p.add_argument(
+        "--lag",
+        action="append",
+        type=_lag_item,
+        metavar="TOPIC=SECONDS",
+        help="a sensor whose time stamps run SECONDS late (a fixed delay between the clocks): its stamps are moved "
+        "back by SECONDS before the topics meet on one clock (repeatable), e.g. mocap=0.04",
     )
     p.add_argument("--overwrite", action="store_true", help="replace --out (and its .toml) if it exists")
     p.add_argument("--version", action="version", version=f"dsvb_pyro {__version__}")

@@ -191,7 +191,8 @@ row(
         convert.main, lambda c, t: [write(t / "f" / "a.txt", "x").parent, "--out", t / "x.parquet", "--measure", "/a:b"]
     ),
     3,
-    "not a ROS 2 bag",
+    "neither a ROS 2 bag",
+    "nor a folder of per-sensor CSV files",
 )
 row(
     "convert",
@@ -593,6 +594,65 @@ row(
     3,
     "array per row, indexed in row-major order",
     "of an array of 9 elements",
+)
+
+
+def sensor_folder(t, with_time: bool = True):
+    """A folder of two per-sensor CSV files (motors at 50 Hz, motion capture at 100 Hz); `with_time=False`: the
+    capture's file has no time column."""
+    import pandas as pd
+
+    folder = t / "trial"
+    folder.mkdir(exist_ok=True)
+    tm, tc = np.arange(50) * 0.02, np.arange(100) * 0.01
+    pd.DataFrame({"time": tm, "angle": np.sin(tm)}).to_csv(folder / "motors.csv", index=False)
+    capture = {"t": tc, "x": np.cos(tc)} if with_time else {"frame": np.arange(100), "x": np.cos(tc)}
+    pd.DataFrame(capture).to_csv(folder / "mocap.csv", index=False)
+    return folder
+
+
+def sensor_convert(*extra, with_time: bool = True):
+    return cli(
+        convert.main,
+        lambda c, t: [
+            sensor_folder(t, with_time),
+            "--out",
+            t / "x.parquet",
+            "--measure",
+            "motors:angle",
+            "--state",
+            "mocap:x",
+            *extra,
+        ],
+    )
+
+
+row(
+    "convert",
+    "a per-sensor CSV file without a time column",
+    sensor_convert(with_time=False),
+    3,
+    "topic 'mocap'",
+    "no time field",
+    "--time-column",
+    may_write=("trial",),
+)
+row(
+    "convert",
+    "a lag of a topic nothing reads",
+    sensor_convert("--lag", "imu=0.01"),
+    3,
+    "--lag names 'imu', which no --measure, --state or --clock reads",
+    "mocap, motors",
+    may_write=("trial",),
+)
+row(
+    "convert",
+    "a lag without its seconds",
+    sensor_convert("--lag", "mocap"),
+    2,
+    "argument --lag: expected TOPIC=SECONDS",
+    may_write=("trial",),
 )
 
 

@@ -229,6 +229,44 @@ def test_hdf5_text_and_compound_datasets_are_listed_and_refused_by_name(tmp_path
     one_line(err, "log.h5", "/valve", "field 'status' holds records (a compound type), not numbers")
 
 
+def test_a_folder_of_per_sensor_csv_files_with_a_lag_converts_onto_one_clock(tmp_path, capsys):
+    """A lab's export: one CSV per sensor, each with its own clock (motors at 50 Hz from 0 s, motion capture at
+    100 Hz whose stamps run 0.04 s late, a text column beside them). Every file is a topic; `--lag` moves the
+    late sensor's stamps back, so its values meet the motors' at the right times; the TOML redoes it."""
+    trial = tmp_path / "trial_1"
+    trial.mkdir()
+    tm = np.arange(250) * 0.02
+    pd.DataFrame({"time": tm, "angle": np.sin(tm), "status": "ok"}).to_csv(trial / "motors.csv", index=False)
+    tc = np.arange(500) * 0.01
+    # the capture sees the tip at time t and stamps it t + 0.04
+    pd.DataFrame({"t": tc + 0.04, "x": 2 * np.sin(tc), "y": np.cos(tc)}).to_csv(trial / "mocap.csv", index=False)
+    rc, listing, err = call(convert.main, [trial, "--list"], capsys)
+    assert rc == 0, err
+    assert "mocap  group  500 messages" in listing and "motors  group; not numbers: status (text)  250" in listing
+    out = tmp_path / "lab.parquet"
+    argv = [trial, "--out", out, "--clock", "motors", "--measure", "motors:angle=angle@rad"]
+    argv += ["--state", "mocap:x,y=x,y@cm"]
+    rc, _, err = call(convert.main, [*argv, "--lag", "mocap=0.04"], capsys)
+    assert rc == 0, err
+    frame = pd.read_parquet(out)
+    np.testing.assert_allclose(frame["angle"], np.sin(tm), atol=1e-12)
+    inside = frame["x"].notna()
+    assert inside.mean() > 0.95  # the capture covers the motors' clock but for its last stamp
+    np.testing.assert_allclose(frame.loc[inside, "x"], 2 * np.sin(frame.time[inside]), atol=2e-4)  # interpolation
+    assert 'lag = { "mocap" = 0.04 }' in out.with_suffix(".toml").read_text()  # the recorded conversion redoes it
+    rc, _, err = call(
+        convert.main, [trial, "--out", tmp_path / "again.parquet", "--columns", out.with_suffix(".toml")], capsys
+    )
+    assert rc == 0, err
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "again.parquet"), frame)
+    # without the lag the capture is 0.04 s late: an error far above the interpolation's
+    rc, _, err = call(convert.main, [*argv, "--overwrite"], capsys)
+    assert rc == 0, err
+    late = pd.read_parquet(out)
+    ok = late["x"].notna()
+    assert np.abs(late.loc[ok, "x"] - 2 * np.sin(late.time[ok])).max() > 0.05
+
+
 def test_a_clock_in_milliseconds_is_refused_as_seconds_and_read_with_its_unit(tmp_path, capsys):
     import h5py
 

@@ -37,6 +37,7 @@ class ConvertRequest:
     configuration_pattern: str | None = None
     configuration_topic: str | None = None
     split_pattern: str | None = None
+    lag: tuple | None = None  # TOPIC=SECONDS items: a sensor's stamps run that late
     overwrite: bool = False
 
 
@@ -64,6 +65,10 @@ def sources_from(req: ConvertRequest) -> Sources:
             "give the topics once: --measure/--state on the command line, or the [sources] table of --columns"
         )
     kw = {}
+    if req.lag:
+        kw["lag"] = parse_lags(req.lag)
+    elif base is not None and base.lag:
+        kw["lag"] = dict(base.lag)
     for key in OPTION_KEYS:
         v = getattr(req, key, None)
         if v is not None:
@@ -71,6 +76,21 @@ def sources_from(req: ConvertRequest) -> Sources:
         elif base is not None and getattr(base, key) is not None:
             kw[key] = getattr(base, key)
     return Sources(tuple(specs), **kw)
+
+
+def parse_lags(items) -> dict[str, float]:
+    """``["mocap=0.04", "/motor/state=-0.01"]`` -> {topic: seconds}; a DataError names the item at fault."""
+    out = {}
+    for item in items:
+        topic, sep, seconds = str(item).rpartition("=")
+        try:
+            value = float(seconds)
+        except ValueError:
+            value = None
+        if not sep or not topic or value is None:
+            raise DataError(f"--lag {item!r}: expected TOPIC=SECONDS, e.g. mocap=0.04")
+        out[topic] = value
+    return out
 
 
 def list_topics(paths) -> str:

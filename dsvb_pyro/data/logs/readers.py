@@ -15,6 +15,9 @@
   time field and fields of one row per time stamp, each element of a struct array (``trials[0]``,
   ``trials[1]``, ...: one trial each), or the file's top level. Text, struct and cell fields are listed
   as such and refused by name where a column is asked of them.
+* A folder of per-sensor CSV files (a motion-capture export, a motor log), through pandas: a topic is one
+  file, named by its stem (``mocap.csv`` is ``mocap``), with its own clock (a time column, as in HDF5),
+  its fields its columns. The whole folder is one trial; a fixed lag per sensor is ``--lag TOPIC=SECONDS``.
 
 Every reader gives :meth:`topics` (name -> type and message count) and :meth:`read` (a topic's time
 stamps and the values of some of its fields, [N, k]). Errors name the file and the topic, and list
@@ -261,6 +264,28 @@ class MatReader(_TreeReader):
         return tree
 
 
+class CsvFolderReader(_TreeReader):
+    """A folder of CSV files, one sensor each: every file is a topic (its stem), every column a field."""
+
+    def __init__(self, path: Path):
+        super().__init__(path)
+        self._tree: dict | None = None
+
+    def _topics_tree(self):
+        if self._tree is None:
+            import pandas as pd
+
+            tree = {}
+            for f in sorted(self.path.glob("*.csv")):
+                try:
+                    frame = pd.read_csv(f)
+                except (ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:
+                    raise DataError(f"{f}: not a readable CSV file ({type(exc).__name__}: {exc})") from None
+                tree[f.stem] = {str(c): frame[c].to_numpy() for c in frame.columns}
+            self._tree = tree
+        return self._tree
+
+
 def _struct_fields(v) -> dict[str, np.ndarray]:
     return {f: np.asarray(getattr(v, f)) for f in v._fieldnames}
 
@@ -275,7 +300,12 @@ def open_log(path) -> LogReader:
     if path.is_dir():
         if (path / "metadata.yaml").is_file() or any(path.glob("*.db3")) or any(path.glob("*.mcap")):
             return RosReader(path)
-        raise DataError(f"folder {str(path)!r} is not a ROS 2 bag (no metadata.yaml, .db3 or .mcap file in it)")
+        if any(path.glob("*.csv")):
+            return CsvFolderReader(path)
+        raise DataError(
+            f"folder {str(path)!r} is neither a ROS 2 bag (no metadata.yaml, .db3 or .mcap file in it) nor a "
+            "folder of per-sensor CSV files (no .csv file in it)"
+        )
     suffix = path.suffix.lower()
     if path.stat().st_size == 0:
         raise DataError(f"log {str(path)!r} is empty (0 bytes)")

@@ -149,6 +149,8 @@ class Sources:
     configuration_pattern: str | None = None  # a regular expression on the file name; its first group
     configuration_topic: str | None = None  # TOPIC:FIELD of a message naming the configuration
     split_pattern: str | None = None  # a regular expression on the trial name whose first group is train or test
+    # topic -> seconds its time stamps run late (a sensor's fixed lag): subtracted from its stamps on reading
+    lag: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -183,6 +185,16 @@ class Sources:
                 raise DataError(
                     f"--configuration-pattern {self.configuration_pattern!r}: not a regular expression ({exc})"
                 ) from None
+        for topic, seconds in self.lag.items():
+            if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not math.isfinite(seconds):
+                raise DataError(f"lag of topic {topic!r} must be a finite number of seconds, got {seconds!r}")
+        asked = {s.topic for s in self.specs} | ({self.clock} if self.clock else set())
+        unknown = sorted(set(self.lag) - asked)
+        if unknown:
+            raise DataError(
+                f"--lag names {', '.join(map(repr, unknown))}, which no --measure, --state or --clock reads; "
+                f"the topics read are: {', '.join(sorted(asked))}"
+            )
         if self.split_pattern:
             try:
                 re.compile(self.split_pattern)
@@ -208,6 +220,8 @@ class Sources:
         }
         if self.transpose:
             d["transpose"] = True
+        if self.lag:
+            d["lag"] = {k: float(v) for k, v in self.lag.items()}
         for k in (
             "rate",
             "clock",
@@ -244,7 +258,7 @@ OPTION_KEYS = (
 )
 _NUMBER_KEYS = ("rate", "max_gap", "sample_time")
 _BOOL_KEYS = ("transpose",)
-_TABLE_KEYS = {"measure", "state", *OPTION_KEYS}
+_TABLE_KEYS = {"measure", "state", "lag", *OPTION_KEYS}
 
 
 def sources_from_toml(path: Path) -> Sources:
@@ -286,4 +300,7 @@ def sources_from_toml(path: Path) -> Sources:
     for k in _NUMBER_KEYS:
         if k in kw:
             kw[k] = float(kw[k])
-    return Sources(tuple(specs), **kw)
+    lag = table.get("lag", {})
+    if not isinstance(lag, dict):
+        raise DataError(f"{path}: [sources] lag must be a table of TOPIC = SECONDS, got {lag!r}")
+    return Sources(tuple(specs), lag=dict(lag), **kw)

@@ -130,7 +130,7 @@ MAX_SECONDS_STEP = 0.5
 
 
 def _in_seconds(t: np.ndarray, reader, sources: Sources, where: str) -> np.ndarray:
-    """A file's time stamps in seconds: ROS stamps are; HDF5 and MATLAB time fields count `time_unit`."""
+    """A file's time stamps in seconds: ROS stamps are; HDF5, MATLAB and CSV time fields count `time_unit`."""
     if isinstance(reader, RosReader):
         return t
     if sources.time_unit is not None:
@@ -161,7 +161,7 @@ def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list
         streams = {}
         for spec in sources.specs:
             t, values, labels = reader.read(spec.topic, spec.fields, time=sources.time, layout=layout)
-            t = _in_seconds(t, reader, sources, f"{path}, topic {spec.topic!r}")
+            t = _in_seconds(t, reader, sources, f"{path}, topic {spec.topic!r}") - sources.lag.get(spec.topic, 0.0)
             check_stream(t, f"{path}, topic {spec.topic!r}")
             streams[spec.text] = (t, values, labels)
         clock = None
@@ -172,7 +172,7 @@ def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list
             else:
                 where = f"{path}, topic {sources.clock!r}"
                 clock = reader.read(sources.clock, (), time=sources.time, layout=layout)[0]
-                clock = _in_seconds(clock, reader, sources, where)
+                clock = _in_seconds(clock, reader, sources, where) - sources.lag.get(sources.clock, 0.0)
                 check_stream(clock, where)
         configuration = _configuration(path, reader, sources)
     finally:
@@ -309,6 +309,8 @@ def _toml_value(v) -> str:
         return "true" if v else "false"
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):  # an inline table; keys quoted (a topic such as /mocap/tip is no bare key)
+        return "{ " + ", ".join(f"{_toml_value(str(k))} = {_toml_value(x)}" for k, x in v.items()) + " }"
     return repr(v)
 
 
