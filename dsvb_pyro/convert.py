@@ -139,6 +139,13 @@ def build_parser() -> argparse.ArgumentParser:
         "the rest of the name is its configuration (default: the last test_share of each configuration is Test)",
     )
     p.add_argument(
+        "--msg-dir",
+        type=Path,
+        metavar="FOLDER",
+        help="ROS bags: a folder of .msg files (PACKAGE/msg/NAME.msg) defining the lab's own message types, where "
+        "a bag carries no definition of them (ROS 2 bags before Iron)",
+    )
+    p.add_argument(
         "--lag",
         action="append",
         type=_lag_item,
@@ -157,7 +164,7 @@ def _shown(names) -> str:
 
 def run(args) -> None:
     if args.list:
-        print(workflow.list_topics(args.logs))
+        print(workflow.list_topics(args.logs, args.msg_dir))
         return
     r = workflow.run(request_from(args, workflow.ConvertRequest))
     for note in r.notes:

@@ -372,6 +372,38 @@ def tf_bag(path: Path, n: int = 40) -> Path:
     return path
 
 
+TIP_MSG = "# a tip position from the lab's capture\nstd_msgs/Header header\nfloat64 x\nfloat64 y\n"
+
+
+def custom_message_bag(t: Path, n: int = 20) -> tuple[Path, Path]:
+    """(a ROS 2 bag of the lab's own message type lab_msgs/msg/Tip on /tip, the folder of its .msg file): a
+    bag as ROS 2 before Iron records one, without the definitions of its messages."""
+    import sqlite3
+
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    msgs = t / "msgs"
+    (msgs / "lab_msgs" / "msg").mkdir(parents=True, exist_ok=True)
+    (msgs / "lab_msgs" / "msg" / "Tip.msg").write_text(TIP_MSG)
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    store.register(get_types_from_msg(TIP_MSG, "lab_msgs/msg/Tip"))
+    T, out = store.types, t / "lab_bag"
+    with Writer(out, version=8) as w:
+        conn = w.add_connection("/tip", "lab_msgs/msg/Tip", typestore=store)
+        for i in range(n):
+            sec, nsec = 1000 + i // 10, (i % 10) * 100_000_000
+            header = T["std_msgs/msg/Header"](
+                stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec), frame_id="a"
+            )
+            msg = T["lab_msgs/msg/Tip"](header=header, x=float(i), y=2.0 * i)
+            w.write(conn, sec * 10**9 + nsec, store.serialize_cdr(msg, "lab_msgs/msg/Tip"))
+    for db in out.glob("*.db3"):  # the definitions the writer kept, gone
+        with sqlite3.connect(db) as con:
+            con.execute("DELETE FROM message_definitions")
+    return out, msgs
+
+
 def bag_promising_messages(t: Path) -> Path:
     """A ROS 2 bag whose metadata lists 7 messages on /a that its storage does not hold (/b holds 5)."""
     from rosbags.rosbag2 import Writer

@@ -15,6 +15,7 @@ from hostile import (
     check_row,
     cli,
     corrupted_ros1_bag,
+    custom_message_bag,
     h5_convert,
     h5_log,
     locked,
@@ -653,6 +654,47 @@ row(
     2,
     "argument --lag: expected TOPIC=SECONDS",
     may_write=("trial",),
+)
+
+row(
+    "convert",
+    "a bag of a lab's own message type without its definition",
+    cli(convert.main, lambda c, t: [custom_message_bag(t)[0], "--out", t / "x.parquet", "--measure", "/tip:x"]),
+    3,
+    "no definition of message type 'lab_msgs/msg/Tip'",
+    "--msg-dir FOLDER holding lab_msgs/msg/Tip.msg",
+    may_write=("lab_bag", "msgs"),
+)
+row(
+    "convert",
+    "--msg-dir that is not a folder",
+    cli(
+        convert.main,
+        lambda c, t: [c["bag"], "--out", t / "x.parquet", "--measure", "/sensors/flex:data", "--msg-dir", t / "none"],
+    ),
+    3,
+    "--msg-dir",
+    "is not a folder of .msg files",
+)
+row(
+    "convert",
+    "a .msg file outside a package folder",
+    cli(
+        convert.main,
+        lambda c, t: [
+            c["bag"],
+            "--out",
+            t / "x.parquet",
+            "--measure",
+            "/sensors/flex:data",
+            "--msg-dir",
+            write(t / "m" / "Tip.msg", "float64 x\n").parent,
+        ],
+    ),
+    3,
+    "Tip.msg: a message definition names its package by its folder",
+    "PACKAGE/msg/Tip.msg",
+    may_write=("m",),
 )
 
 

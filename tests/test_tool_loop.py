@@ -267,6 +267,26 @@ def test_a_folder_of_per_sensor_csv_files_with_a_lag_converts_onto_one_clock(tmp
     assert np.abs(late.loc[ok, "x"] - 2 * np.sin(late.time[ok])).max() > 0.05
 
 
+def test_a_bag_of_the_labs_own_messages_converts_with_their_definitions(tmp_path, capsys):
+    """A ROS 2 bag without the definitions of its messages (ROS 2 before Iron) and a custom type: refused in one
+    line that names the type and --msg-dir; with the folder of its .msg files, its values come out."""
+    from hostile import custom_message_bag
+
+    bag, msgs = custom_message_bag(tmp_path)
+    out = tmp_path / "lab.parquet"
+    argv = [bag, "--out", out, "--measure", "/tip:x", "--state", "/tip:y"]
+    rc, _, err = call(convert.main, argv, capsys)
+    assert rc == 3
+    one_line(err, "'lab_msgs/msg/Tip'", "--msg-dir FOLDER holding lab_msgs/msg/Tip.msg")
+    rc, _, err = call(convert.main, [*argv, "--msg-dir", msgs], capsys)
+    assert rc == 0, err
+    frame = pd.read_parquet(out)
+    np.testing.assert_allclose(frame["tip_x"], np.arange(20.0))
+    np.testing.assert_allclose(frame["tip_y"], 2 * np.arange(20.0))
+    np.testing.assert_allclose(frame["time"], 0.1 * np.arange(20), atol=1e-9)
+    assert f'msg_dir = "{msgs}"' in out.with_suffix(".toml").read_text()  # the recorded conversion redoes it
+
+
 def test_a_clock_in_milliseconds_is_refused_as_seconds_and_read_with_its_unit(tmp_path, capsys):
     import h5py
 

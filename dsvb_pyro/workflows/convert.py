@@ -37,6 +37,7 @@ class ConvertRequest:
     configuration_pattern: str | None = None
     configuration_topic: str | None = None
     split_pattern: str | None = None
+    msg_dir: Path | None = None  # a folder of .msg files: the lab's own ROS message types
     lag: tuple | None = None  # TOPIC=SECONDS items: a sensor's stamps run that late
     overwrite: bool = False
 
@@ -93,11 +94,11 @@ def parse_lags(items) -> dict[str, float]:
     return out
 
 
-def list_topics(paths) -> str:
+def list_topics(paths, msg_dir=None) -> str:
     """Each log's topics, types and message counts (``convert --list``)."""
     lines = []
     for p in paths:
-        reader = open_log(p)
+        reader = open_log(p, msg_dir)
         try:
             lines.append(f"{p}:")
             for name, info in sorted(reader.topics().items()):

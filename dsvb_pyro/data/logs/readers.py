@@ -290,8 +290,9 @@ def _struct_fields(v) -> dict[str, np.ndarray]:
     return {f: np.asarray(getattr(v, f)) for f in v._fieldnames}
 
 
-def open_log(path) -> LogReader:
-    """The reader of a log file or folder (see the module docstring); DataError naming it otherwise."""
+def open_log(path, msg_dir=None) -> LogReader:
+    """The reader of a log file or folder (see the module docstring); DataError naming it otherwise. `msg_dir`: a
+    folder of ``.msg`` files defining a lab's own ROS messages (``ros_reader.message_types``)."""
     path = Path(path)
     if path.is_symlink() and not path.exists():
         raise DataError(f"log {str(path)!r} is a symbolic link that leads nowhere (broken, or a loop)")
@@ -299,7 +300,7 @@ def open_log(path) -> LogReader:
         raise DataError(f"log {str(path)!r} does not exist")
     if path.is_dir():
         if (path / "metadata.yaml").is_file() or any(path.glob("*.db3")) or any(path.glob("*.mcap")):
-            return RosReader(path)
+            return RosReader(path, msg_dir)
         if any(path.glob("*.csv")):
             return CsvFolderReader(path)
         raise DataError(
@@ -310,7 +311,7 @@ def open_log(path) -> LogReader:
     if path.stat().st_size == 0:
         raise DataError(f"log {str(path)!r} is empty (0 bytes)")
     if suffix in ROS_SUFFIXES:
-        return RosReader(path)
+        return RosReader(path, msg_dir)
     if suffix in HDF5_SUFFIXES:
         return HDF5Reader(path)
     if suffix in MAT_SUFFIXES:

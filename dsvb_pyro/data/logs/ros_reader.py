@@ -79,14 +79,45 @@ def _ros_value(msg, path: FieldPath, where: str):
     return _numbers(cur, path, where), None
 
 
+def message_types(msg_dir: Path) -> dict:
+    """The message definitions of every ``.msg`` file under `msg_dir`, for a typestore: ``lab_msgs/msg/Tip.msg``
+    (or ``lab_msgs/Tip.msg``) defines ``lab_msgs/msg/Tip``. A DataError names a file that does not parse."""
+    from rosbags.typesys import get_types_from_msg
+
+    msg_dir = Path(msg_dir)
+    if not msg_dir.is_dir():
+        raise DataError(f"--msg-dir {str(msg_dir)!r} is not a folder of .msg files")
+    types = {}
+    files = sorted(msg_dir.rglob("*.msg"))
+    if not files:
+        raise DataError(f"--msg-dir {str(msg_dir)!r} holds no .msg file (looked in its subfolders too)")
+    for f in files:
+        parts = f.relative_to(msg_dir).with_suffix("").parts
+        package = parts[-3] if len(parts) >= 3 and parts[-2] == "msg" else (parts[-2] if len(parts) >= 2 else None)
+        if package is None:
+            raise DataError(
+                f"{f}: a message definition names its package by its folder: put it at PACKAGE/msg/{f.name} "
+                "under --msg-dir"
+            )
+        try:
+            types.update(get_types_from_msg(f.read_text(), f"{package}/msg/{f.stem}"))
+        except Exception as exc:  # noqa: BLE001 - rosbags' parser raises its own errors
+            raise DataError(f"{f}: not a message definition rosbags can read ({type(exc).__name__}: {exc})") from None
+    return types
+
+
 class RosReader(LogReader):
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, msg_dir: Path | None = None):
         super().__init__(path)
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
 
+        store = get_typestore(Stores.ROS2_HUMBLE)
+        if msg_dir is not None:  # a lab's own messages, where the bag carries no definition of them
+            store.register(message_types(msg_dir))
+        self._msg_dir = msg_dir
         try:  # a .bag file is ROS 1; a folder, an .mcap or a .db3 file ROS 2
-            self._reader = AnyReader([self.path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+            self._reader = AnyReader([self.path], default_typestore=store)
             self._reader.open()
         except Exception as exc:  # noqa: BLE001 - rosbags raises its own errors for unreadable bags
             self.close()
@@ -111,6 +142,12 @@ class RosReader(LogReader):
         for conn, stamp, raw in self._messages(conns, where):
             try:
                 msg = self._reader.deserialize(raw, conn.msgtype)
+            except KeyError as exc:  # a type neither the bag defines nor the typestore knows
+                given = f" (--msg-dir {self._msg_dir} defines no such message)" if self._msg_dir else ""
+                raise DataError(
+                    f"{where}: the bag holds no definition of message type {exc.args[0]!r}, and it is not a standard "
+                    f"ROS 2 type{given}; give --msg-dir FOLDER holding {exc.args[0]}.msg (PACKAGE/msg/NAME.msg)"
+                ) from None
             except Exception as exc:  # noqa: BLE001
                 raise DataError(f"{where}: a message cannot be decoded ({type(exc).__name__}: {exc})") from None
             header = getattr(msg, "header", None)

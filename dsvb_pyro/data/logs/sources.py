@@ -149,6 +149,7 @@ class Sources:
     configuration_pattern: str | None = None  # a regular expression on the file name; its first group
     configuration_topic: str | None = None  # TOPIC:FIELD of a message naming the configuration
     split_pattern: str | None = None  # a regular expression on the trial name whose first group is train or test
+    msg_dir: str | None = None  # ROS: a folder of .msg files defining the lab's own message types
     # topic -> seconds its time stamps run late (a sensor's fixed lag): subtracted from its stamps on reading
     lag: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
@@ -233,9 +234,10 @@ class Sources:
             "configuration_pattern",
             "configuration_topic",
             "split_pattern",
+            "msg_dir",
         ):
             if getattr(self, k) is not None:
-                d[k] = getattr(self, k)
+                d[k] = str(getattr(self, k)) if k == "msg_dir" else getattr(self, k)
         return d
 
 
@@ -255,6 +257,7 @@ OPTION_KEYS = (
     "configuration_pattern",
     "configuration_topic",
     "split_pattern",
+    "msg_dir",
 )
 _NUMBER_KEYS = ("rate", "max_gap", "sample_time")
 _BOOL_KEYS = ("transpose",)

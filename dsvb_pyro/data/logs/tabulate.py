@@ -156,7 +156,7 @@ def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list
     """One trial: its rows, the measurement and state (column, unit) lists, notes, its configuration, its split."""
     split = _split(path, sources)[0]  # before the log is opened: a name that does not match is refused at once
     layout = _layout(sources)
-    reader = open_log(path)
+    reader = open_log(path, sources.msg_dir)
     try:
         streams = {}
         for spec in sources.specs:
