@@ -287,6 +287,34 @@ def test_a_bag_of_the_labs_own_messages_converts_with_their_definitions(tmp_path
     assert f'msg_dir = "{msgs}"' in out.with_suffix(".toml").read_text()  # the recorded conversion redoes it
 
 
+def test_an_hdf5_files_unrelated_image_stack_stays_on_disk_while_listing_and_converting(tmp_path, capsys):
+    """A 64 MB camera dataset beside the signals: `--list` and the conversion of the signals read neither it
+    nor any field they are not asked for (the peak of Python's allocations stays far below its size)."""
+    import tracemalloc
+
+    import h5py
+
+    t = np.arange(200) * 0.01
+    with h5py.File(tmp_path / "log.h5", "w") as f:
+        g = f.create_group("valve")
+        g["time"], g["p"], g["tip"] = t, np.sin(t), np.cos(t)
+        f.create_dataset("camera/frames", data=np.ones((200, 200, 200), dtype=np.float64))  # 64 MB
+        f["camera/time"] = t
+    tracemalloc.start()
+    try:
+        rc, listing, err = call(convert.main, [tmp_path / "log.h5", "--list"], capsys)
+        assert rc == 0, err
+        out = tmp_path / "log.parquet"
+        rc, _, err = call(convert.main, [tmp_path / "log.h5", "--out", out, "--measure", "/valve:p"], capsys)
+        assert rc == 0, err
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert "/camera  group  200 messages" in listing
+    np.testing.assert_allclose(pd.read_parquet(out)["valve_p"], np.sin(t))
+    assert peak < 16e6, peak  # the frames are 64e6 bytes
+
+
 def test_a_clock_in_milliseconds_is_refused_as_seconds_and_read_with_its_unit(tmp_path, capsys):
     import h5py
 

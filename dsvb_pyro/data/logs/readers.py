@@ -191,6 +191,31 @@ def _column_names(dataset) -> list[str] | None:
     return None
 
 
+class _LazyArray:
+    """An HDF5 dataset (or one column of it) read only when its values are asked for (``np.asarray``): listing
+    a file, or reading some of its fields, leaves the others (an image stack beside the signals) on disk."""
+
+    def __init__(self, dataset, transpose: bool = False, column: int | None = None):
+        self._ds, self._transpose, self._column = dataset, transpose, column
+        self.dtype = dataset.dtype
+        shape = tuple(dataset.shape) if column is None else (dataset.shape[0],)
+        self.shape = shape[::-1] if transpose else shape
+        self.ndim, self.size = len(self.shape), int(np.prod(self.shape)) if self.shape else 1
+
+    @property
+    def T(self):
+        return _LazyArray(self._ds, not self._transpose, self._column)
+
+    def __len__(self) -> int:
+        return self.shape[0] if self.shape else 1
+
+    def __array__(self, dtype=None, copy=None):
+        a = self._ds[()] if self._column is None else self._ds[:, self._column]
+        a = np.asarray(a)
+        a = a.T if self._transpose else a
+        return a.astype(dtype) if dtype is not None else a
+
+
 class HDF5Reader(_TreeReader):
     def __init__(self, path: Path, matlab: bool = False):
         super().__init__(path)
@@ -217,15 +242,16 @@ class HDF5Reader(_TreeReader):
                 elif isinstance(obj, h5py.Dataset) and not self.matlab:
                     names = _column_names(obj)
                     if names:  # a table whose columns are named in an attribute: a topic of its own
-                        tree["/" + name] = {n: obj[:, i] for i, n in enumerate(names)}
+                        tree["/" + name] = {n: _LazyArray(obj, column=i) for i, n in enumerate(names)}
 
             visit("", self._file)
             self._file.visititems(visit)
+            lazy = lambda v: v if isinstance(v, _LazyArray) else _LazyArray(v)  # noqa: E731
             if self.matlab:  # MATLAB stores arrays column-major: an N x k array reads as k x N
-                tree = {t: {k: np.asarray(v).T for k, v in g.items() if not k.startswith("#")} for t, g in tree.items()}
+                tree = {t: {k: lazy(v).T for k, v in g.items() if not k.startswith("#")} for t, g in tree.items()}
                 tree = {t.lstrip("/") or "/": g for t, g in tree.items()}
             else:
-                tree = {t: {k: np.asarray(v) for k, v in g.items()} for t, g in tree.items()}
+                tree = {t: {k: lazy(v) for k, v in g.items()} for t, g in tree.items()}
             self._cache = tree
         return self._cache
 
