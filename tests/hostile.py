@@ -404,6 +404,47 @@ def custom_message_bag(t: Path, n: int = 20) -> tuple[Path, Path]:
     return out, msgs
 
 
+_ADD_EVENT = """service_msgs/ServiceEventInfo info
+example_interfaces/AddTwoInts_Request[<=1] request
+example_interfaces/AddTwoInts_Response[<=1] response
+================================================================================
+MSG: service_msgs/ServiceEventInfo
+uint8 event_type
+builtin_interfaces/Time stamp
+char[16] client_gid
+int64 sequence_number
+================================================================================
+MSG: example_interfaces/AddTwoInts_Request
+int64 a
+int64 b
+================================================================================
+MSG: example_interfaces/AddTwoInts_Response
+int64 sum
+"""
+
+
+def service_event_mcap(t: Path, n: int = 10) -> Path:
+    """A ROS 2 MCAP bag as Jazzy records one with service introspection on: a topic /flex of n Float64 values
+    0..n-1 at 10 Hz, and the events of a service /add_two_ints beside it."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    out, kind = t / "svc_bag", "std_msgs/msg/Float64"
+    with Writer(out, version=8, storage_plugin=StoragePlugin.MCAP) as w:
+        flex = w.add_connection("/flex", kind, typestore=store)
+        for i in range(n):
+            w.write(flex, 10**9 + i * 10**8, store.serialize_cdr(store.types[kind](data=float(i)), kind))
+        event = w.add_connection(
+            "/add_two_ints/_service_event",
+            "example_interfaces/srv/AddTwoInts_Event",
+            msgdef=_ADD_EVENT,
+            rihs01="RIHS01_" + "0" * 64,
+        )
+        w.write(event, 10**9, b"\x00\x01\x00\x00" + b"\x00" * 60)
+    return out
+
+
 def bag_promising_messages(t: Path) -> Path:
     """A ROS 2 bag whose metadata lists 7 messages on /a that its storage does not hold (/b holds 5)."""
     from rosbags.rosbag2 import Writer

@@ -20,6 +20,7 @@ from hostile import (
     h5_log,
     locked,
     mat_with_text_and_scalar,
+    service_event_mcap,
     tf_bag,
     write,
 )
@@ -695,6 +696,18 @@ row(
     "Tip.msg: a message definition names its package by its folder",
     "PACKAGE/msg/Tip.msg",
     may_write=("m",),
+)
+
+row(
+    "convert",
+    "a service's events asked for as a topic",
+    cli(
+        convert.main,
+        lambda c, t: [service_event_mcap(t), "--out", t / "x.parquet", "--measure", "/add_two_ints/_service_event:a"],
+    ),
+    3,
+    "topic '/add_two_ints/_service_event' (example_interfaces/srv/AddTwoInts_Event): a service's events",
+    may_write=("svc_bag",),
 )
 
 

@@ -315,6 +315,23 @@ def test_an_hdf5_files_unrelated_image_stack_stays_on_disk_while_listing_and_con
     assert peak < 16e6, peak  # the frames are 64e6 bytes
 
 
+def test_a_bags_service_events_are_skipped_with_a_note_and_its_topics_convert(tmp_path, capsys):
+    from hostile import service_event_mcap
+
+    bag = service_event_mcap(tmp_path)
+    rc, listing, err = call(convert.main, [bag, "--list"], capsys)
+    assert rc == 0, err
+    assert "/flex  std_msgs/msg/Float64  10 messages" in listing
+    assert "skipped the service events of /add_two_ints/_service_event (example_interfaces/srv/AddTwoInts_Event)" in (
+        listing
+    )
+    out = tmp_path / "t.parquet"
+    rc, _, err = call(convert.main, [bag, "--out", out, "--measure", "/flex:data=flex"], capsys)
+    assert rc == 0, err
+    assert "note: svc_bag: skipped the service events of /add_two_ints/_service_event" in err
+    np.testing.assert_allclose(pd.read_parquet(out)["flex"], np.arange(10.0))
+
+
 def test_a_clock_in_milliseconds_is_refused_as_seconds_and_read_with_its_unit(tmp_path, capsys):
     import h5py
 

@@ -103,6 +103,7 @@ def list_topics(paths, msg_dir=None) -> str:
             lines.append(f"{p}:")
             for name, info in sorted(reader.topics().items()):
                 lines.append(f"  {name}  {info.type}  {info.count} messages")
+            lines += [f"  note: {note}" for note in reader.notes]
         finally:
             reader.close()
     return "\n".join(lines)

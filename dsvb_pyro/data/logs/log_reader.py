@@ -61,6 +61,11 @@ class LogReader:
     def __init__(self, path: Path):
         self.path = Path(path)
 
+    @property
+    def notes(self) -> list[str]:
+        """What the reader left out of the log, one line each (a bag's service events)."""
+        return []
+
     def topics(self) -> dict[str, TopicInfo]:
         raise NotImplementedError
 

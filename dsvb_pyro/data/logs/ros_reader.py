@@ -106,6 +106,12 @@ def message_types(msg_dir: Path) -> dict:
     return types
 
 
+def _service_event(connection) -> bool:
+    """A ROS 2 service's introspection topic (``/add/_service_event`` of type ``pkg/srv/Add_Event``)."""
+    parts = str(connection.msgtype).split("/")
+    return (len(parts) == 3 and parts[1] == "srv") or str(connection.topic).endswith("/_service_event")
+
+
 class RosReader(LogReader):
     def __init__(self, path: Path, msg_dir: Path | None = None):
         super().__init__(path)
@@ -116,8 +122,11 @@ class RosReader(LogReader):
         if msg_dir is not None:  # a lab's own messages, where the bag carries no definition of them
             store.register(message_types(msg_dir))
         self._msg_dir = msg_dir
+        self.skipped: list = []  # the service-event connections, left out
         try:  # a .bag file is ROS 1; a folder, an .mcap or a .db3 file ROS 2
             self._reader = AnyReader([self.path], default_typestore=store)
+            for sub in self._reader.readers:
+                sub.open = self._without_service_events(sub)
             self._reader.open()
         except Exception as exc:  # noqa: BLE001 - rosbags raises its own errors for unreadable bags
             self.close()
@@ -125,6 +134,26 @@ class RosReader(LogReader):
                 f"{self.path}: not a readable ROS bag or MCAP file ({type(exc).__name__}: "
                 f"{' '.join(str(exc).split())[:160]})"
             ) from None
+
+    def _without_service_events(self, sub):
+        """`sub`'s open, then its service-event connections set aside: their types (``pkg/srv/Name_Event``) are no
+        messages a typestore reads, and would refuse the whole file, its ordinary topics included."""
+        opened = sub.open
+
+        def open_then_skip():
+            opened()
+            conns = sub.connections  # the reader's own list (a property of some readers): changed in place
+            self.skipped += [c for c in conns if _service_event(c)]
+            conns[:] = [c for c in conns if not _service_event(c)]
+
+        return open_then_skip
+
+    @property
+    def notes(self) -> list[str]:
+        if not self.skipped:
+            return []
+        names = sorted({f"{c.topic} ({c.msgtype})" for c in self.skipped})
+        return [f"{self.path.name}: skipped the service events of {', '.join(names)}: convert reads message topics"]
 
     def topics(self) -> dict[str, TopicInfo]:
         return {name: TopicInfo(t.msgtype or "?", int(t.msgcount)) for name, t in self._reader.topics.items()}
@@ -134,6 +163,12 @@ class RosReader(LogReader):
             raise DataError(
                 f"{self.path}: --time-column, --transpose and --sample-time lay out HDF5 and MATLAB files; a bag's "
                 "messages carry their own stamps"
+            )
+        events = {c.topic: c.msgtype for c in self.skipped}
+        if topic in events:
+            raise DataError(
+                f"{self.path}, topic {topic!r} ({events[topic]}): a service's events, which convert does not read; "
+                "record the values on a message topic"
             )
         info = self._topic(topic)
         where = f"{self.path}, topic {topic!r} ({info.type})"

@@ -175,6 +175,7 @@ def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list
                 clock = _in_seconds(clock, reader, sources, where) - sources.lag.get(sources.clock, 0.0)
                 check_stream(clock, where)
         configuration = _configuration(path, reader, sources)
+        skipped = reader.notes
     finally:
         reader.close()
     meas_t = {s.topic: streams[s.text][0] for s in sources.measurements}
@@ -183,7 +184,7 @@ def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list
         fastest = min(meas_t, key=lambda k: float(np.median(np.diff(meas_t[k]))) if meas_t[k].size > 1 else np.inf)
         clock = meas_t[fastest]
     out = output_clock(meas_t, sources.rate, clock, str(path))
-    cols, meas, states, notes, noted = {}, [], [], [], set()
+    cols, meas, states, notes, noted = {}, [], [], list(skipped), set()
     flagged = np.zeros(out.size, dtype=bool)
     for spec in sources.specs:
         t, values, labels = streams[spec.text]
