@@ -139,6 +139,13 @@ def build_parser() -> argparse.ArgumentParser:
         "the rest of the name is its configuration (default: the last test_share of each configuration is Test)",
     )
     p.add_argument(
+        "--each",
+        metavar="NAME",
+        help="MATLAB and HDF5 files: every element of the struct array NAME is a trial of its own (its topics "
+        "NAME[0], NAME[1], ...); the specs and --clock name the topic NAME, e.g. --each trials --measure "
+        "'trials:u[0:3]=p1,p2,p3'",
+    )
+    p.add_argument(
         "--msg-dir",
         type=Path,
         metavar="FOLDER",

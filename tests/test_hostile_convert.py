@@ -710,6 +710,17 @@ row(
     may_write=("svc_bag",),
 )
 
+row(
+    "convert",
+    "--each naming no struct array of the file",
+    cli(
+        convert.main,
+        lambda c, t: [mat_with_text_and_scalar(t), "--out", t / "x.parquet", "--each", "runs", "--measure", "runs:u"],
+    ),
+    3,
+    "--each 'runs': no struct array of that name",
+    "the topics are:",
+)
 
 @pytest.mark.parametrize("case", ROWS, ids=[r.id for r in ROWS])
 def test_a_hostile_input_to_convert_gets_its_answer_and_loses_nothing(

@@ -209,6 +209,38 @@ def test_a_matlab_struct_array_of_trials_with_text_scalars_and_cells_lists_and_c
     one_line(err, "lab.mat", "trials[1]", "field 'note' holds text, not numbers")
 
 
+def test_each_element_of_a_matlab_struct_array_is_a_trial_of_its_own(tmp_path, capsys):
+    """`--each trials`: one .mat file of three trials becomes three trials, each with its own values, named
+    after the file and the element; the columns TOML records it, and converts the file again to the same."""
+    import scipy.io
+
+    t = np.arange(40) * 0.05
+    trials = np.empty((1, 3), dtype=object)
+    for i in range(3):
+        trials[0, i] = {"t": t, "u": np.stack([np.sin(t + i), t * i], axis=1), "y": np.cos(t + i)}
+    scipy.io.savemat(tmp_path / "lab.mat", {"trials": trials, "Ts": 0.05})
+    out = tmp_path / "lab.parquet"
+    argv = [tmp_path / "lab.mat", "--out", out, "--each", "trials", "--measure", "trials:u[0:2]=a,b"]
+    rc, stdout, err = call(convert.main, [*argv, "--state", "trials:y=tip@cm"], capsys)
+    assert rc == 0, err
+    assert "converted 3 trials (lab_trials0, lab_trials1, lab_trials2)" in stdout
+    frame = pd.read_parquet(out)
+    for i in range(3):
+        one = frame[frame["trial"] == f"lab_trials{i}"]
+        np.testing.assert_allclose(one["a"], np.sin(t + i), atol=1e-12)
+        np.testing.assert_allclose(one["tip"], np.cos(t + i), atol=1e-12)
+    assert 'each = "trials"' in out.with_suffix(".toml").read_text()
+    again = tmp_path / "again.parquet"
+    rc, _, err = call(
+        convert.main, [tmp_path / "lab.mat", "--out", again, "--columns", out.with_suffix(".toml")], capsys
+    )
+    assert rc == 0, err
+    pd.testing.assert_frame_equal(pd.read_parquet(again), frame)
+    rc, _, err = call(convert.main, [*argv[:3], "--each", "runs", "--measure", "runs:u[0]", "--overwrite"], capsys)
+    assert rc == 3
+    one_line(err, "--each 'runs': no struct array of that name", "trials[0], trials[1], trials[2]")
+
+
 def test_hdf5_text_and_compound_datasets_are_listed_and_refused_by_name(tmp_path, capsys):
     import h5py
 

@@ -38,6 +38,7 @@ class ConvertRequest:
     configuration_topic: str | None = None
     split_pattern: str | None = None
     msg_dir: Path | None = None  # a folder of .msg files: the lab's own ROS message types
+    each: str | None = None  # a struct array of trials: every element a trial
     lag: tuple | None = None  # TOPIC=SECONDS items: a sensor's stamps run that late
     overwrite: bool = False
 

@@ -150,6 +150,9 @@ class Sources:
     configuration_topic: str | None = None  # TOPIC:FIELD of a message naming the configuration
     split_pattern: str | None = None  # a regular expression on the trial name whose first group is train or test
     msg_dir: str | None = None  # ROS: a folder of .msg files defining the lab's own message types
+    # MATLAB and HDF5: a struct array of trials whose every element is a trial of its own (its topics
+    # `each[i]`); the specs and the clock name it `each`
+    each: str | None = None
     # topic -> seconds its time stamps run late (a sensor's fixed lag): subtracted from its stamps on reading
     lag: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
@@ -235,6 +238,7 @@ class Sources:
             "configuration_topic",
             "split_pattern",
             "msg_dir",
+            "each",
         ):
             if getattr(self, k) is not None:
                 d[k] = str(getattr(self, k)) if k == "msg_dir" else getattr(self, k)
@@ -258,6 +262,7 @@ OPTION_KEYS = (
     "configuration_topic",
     "split_pattern",
     "msg_dir",
+    "each",
 )
 _NUMBER_KEYS = ("rate", "max_gap", "sample_time")
 _BOOL_KEYS = ("transpose",)

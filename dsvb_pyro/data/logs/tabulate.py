@@ -50,9 +50,9 @@ def trial_name(path: Path) -> str:
     return name
 
 
-def _split(path: Path, sources: Sources) -> tuple[str | None, str]:
+def _split(path: Path, sources: Sources, name: str | None = None) -> tuple[str | None, str]:
     """(the trial's split, Train or Test, or None without a split pattern; its name without the split's part)."""
-    name = trial_name(path)
+    name = name or trial_name(path)
     if not sources.split_pattern:
         return None, name
     m = re.search(sources.split_pattern, name)
@@ -71,7 +71,7 @@ def _split(path: Path, sources: Sources) -> tuple[str | None, str]:
     return split, rest
 
 
-def _configuration(path: Path, reader, sources: Sources) -> str:
+def _configuration(path: Path, reader, sources: Sources, name: str | None = None) -> str:
     if sources.configuration:
         return sources.configuration
     if sources.configuration_pattern:
@@ -89,7 +89,7 @@ def _configuration(path: Path, reader, sources: Sources) -> str:
                 f"--configuration-topic {sources.configuration_topic!r}: expected TOPIC:FIELD, e.g. /config:data"
             )
         return _first_text(reader, topic, field, path)
-    return _split(path, sources)[1]  # the trial's name, less its split's part
+    return _split(path, sources, name)[1]  # the trial's name, less its split's part
 
 
 def _first_text(reader, topic: str, field: str, path: Path) -> str:
@@ -152,15 +152,22 @@ def _layout(sources: Sources) -> TreeLayout:
     return TreeLayout(column, sources.transpose, sources.sample_time)
 
 
-def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list, list[str], str, str | None]:
-    """One trial: its rows, the measurement and state (column, unit) lists, notes, its configuration, its split."""
-    split = _split(path, sources)[0]  # before the log is opened: a name that does not match is refused at once
+def _convert_one(
+    path: Path, sources: Sources, name: str | None = None, element: int | None = None
+) -> tuple[pd.DataFrame, list, list, list[str], str, str | None]:
+    """One trial: its rows, the measurement and state (column, unit) lists, notes, its configuration, its split.
+
+    `element`: with ``sources.each``, the element of that struct array this trial is (its topic ``each[i]``
+    read wherever a spec or the clock names ``each``); `name`: the trial's name."""
+    name = name or trial_name(path)
+    split = _split(path, sources, name)[0]  # before the log is opened: a name that does not match is refused at once
+    topic_of = (lambda t: f"{t}[{element}]" if t == sources.each else t) if element is not None else (lambda t: t)
     layout = _layout(sources)
     reader = open_log(path, sources.msg_dir)
     try:
         streams = {}
         for spec in sources.specs:
-            t, values, labels = reader.read(spec.topic, spec.fields, time=sources.time, layout=layout)
+            t, values, labels = reader.read(topic_of(spec.topic), spec.fields, time=sources.time, layout=layout)
             t = _in_seconds(t, reader, sources, f"{path}, topic {spec.topic!r}") - sources.lag.get(spec.topic, 0.0)
             check_stream(t, f"{path}, topic {spec.topic!r}")
             streams[spec.text] = (t, values, labels)
@@ -171,10 +178,10 @@ def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list
                 clock = streams[named[0]][0]
             else:
                 where = f"{path}, topic {sources.clock!r}"
-                clock = reader.read(sources.clock, (), time=sources.time, layout=layout)[0]
+                clock = reader.read(topic_of(sources.clock), (), time=sources.time, layout=layout)[0]
                 clock = _in_seconds(clock, reader, sources, where) - sources.lag.get(sources.clock, 0.0)
                 check_stream(clock, where)
-        configuration = _configuration(path, reader, sources)
+        configuration = _configuration(path, reader, sources, name)
         skipped = reader.notes
     finally:
         reader.close()
@@ -221,7 +228,7 @@ def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list
             if n in cols:
                 raise DataError(f"column {n!r} is named twice; give each spec its own names (=NAME,...)")
             cols[n] = res[:, j]
-    frame = pd.DataFrame({"trial": trial_name(path), "configuration": configuration, "time": out - out[0], **cols})
+    frame = pd.DataFrame({"trial": name, "configuration": configuration, "time": out - out[0], **cols})
     if split is not None:
         frame.insert(2, "split", split)
     if sources.gaps == "flag":
@@ -229,18 +236,39 @@ def _convert_one(path: Path, sources: Sources) -> tuple[pd.DataFrame, list, list
     return frame, meas, states, notes, configuration, split
 
 
+def _trials_of(path: Path, sources: Sources) -> list[tuple[Path, str, int | None]]:
+    """The trials a log holds: itself, or with ``sources.each`` every element of that struct array of trials
+    (``trials[0]``, ``trials[1]``, ...: trial ``<file>_<each><i>``)."""
+    if not sources.each:
+        return [(path, trial_name(path), None)]
+    reader = open_log(path, sources.msg_dir)
+    try:
+        topics = reader.topics()
+    finally:
+        reader.close()
+    pattern = re.compile(rf"^{re.escape(sources.each)}\[(\d+)\]$")
+    found = sorted(int(m.group(1)) for m in (pattern.match(t) for t in topics) if m)
+    if not found:
+        raise DataError(
+            f"{path}: --each {sources.each!r}: no struct array of that name (its elements would be topics "
+            f"{sources.each}[0], {sources.each}[1], ...); the topics are: {', '.join(sorted(topics))}"
+        )
+    return [(path, f"{trial_name(path)}_{sources.each}{i}", i) for i in found]
+
+
 def convert_logs(paths, sources: Sources) -> Converted:
     """Each of `paths` (files or bag folders) is one trial; returns the tidy rows and their column mapping."""
     paths = [Path(p) for p in paths]
     if not paths:
         raise DataError("convert needs at least one log file or bag folder")
-    names = [trial_name(p) for p in paths]
+    units = [unit for p in paths for unit in _trials_of(p, sources)]  # (path, trial name, element)
+    names = [name for _, name, _ in units]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise DataError(f"two logs make the same trial name {dup[0]!r}: rename one (a trial is named after its file)")
     frames, notes, trials, splits, layout = [], [], {}, {}, None
-    for p in paths:
-        frame, meas, states, n, cfg, split = _convert_one(p, sources)
+    for p, name, element in units:
+        frame, meas, states, n, cfg, split = _convert_one(p, sources, name, element)
         if layout is None:
             layout = (meas, states)
         elif (meas, states) != layout:
@@ -250,8 +278,8 @@ def convert_logs(paths, sources: Sources) -> Converted:
             )
         frames.append(frame)
         notes += n
-        trials[trial_name(p)] = cfg
-        splits[trial_name(p)] = split
+        trials[name] = cfg
+        splits[name] = split
     meas, states = layout
     per_cfg = {}
     for trial, cfg in trials.items():
