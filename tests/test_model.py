@@ -864,3 +864,31 @@ def test_one_environment_variable_chooses_the_backend(monkeypatch):
     monkeypatch.setenv("DSVB_BACKEND", "fast")
     with pytest.raises(ConfigError, match="DSVB_BACKEND='fast': choose one of compiled, python, plain"):
         current_backend()
+
+
+def test_a_build_in_the_background_is_waited_for_by_the_first_caller_not_run_twice(monkeypatch):
+    """fit starts the compiled loops' build on a thread while it reads the data: a call in the main thread
+    during that build waits for the same module (it does not fall back to the Python loops, nor build again)."""
+    import threading
+    import time
+
+    monkeypatch.setenv("DSVB_BACKEND", "compiled")
+    monkeypatch.setattr(
+        native_loops_module,
+        "_NATIVE",
+        {"tried": False, "module": None, "seconds": None, "error": None, "parallel": False},
+    )
+    builds, started = [], threading.Event()
+
+    def slow_build(name, flags):
+        builds.append(name)
+        started.set()
+        time.sleep(0.3)
+        return f"module {name}"
+
+    monkeypatch.setattr(native_loops_module, "_load_or_build", slow_build)
+    thread = native_loops_module.build_in_background()
+    assert thread is not None and started.wait(5)
+    assert native_loops_module.native_loops() == "module dsvb_fused_loops"  # waited for, not None
+    thread.join(5)
+    assert builds == ["dsvb_fused_loops"] and native_loops_module.build_in_background() is None

@@ -21,6 +21,7 @@ import os
 import shutil
 import sys
 import tempfile
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -28,6 +29,7 @@ from pathlib import Path
 from .backend import current_backend
 
 _NATIVE: dict = {"tried": False, "module": None, "seconds": None, "error": None, "parallel": False}
+_LOCK = threading.Lock()  # a second caller waits for the first one's build instead of running the Python loops
 
 
 def native_loops():
@@ -40,6 +42,23 @@ def native_loops():
     """
     if not current_backend().compiled:
         return None
+    with _LOCK:
+        _first_use()
+    return _NATIVE["module"]
+
+
+def build_in_background() -> threading.Thread | None:
+    """Start :func:`native_loops` on a thread of its own, so that a first build (a compiler's minute) runs
+    while the data are simulated or read; the first call in the main thread then waits for it. None where the
+    loops are loaded already or not wanted."""
+    if _NATIVE["tried"] or not current_backend().compiled:
+        return None
+    thread = threading.Thread(target=native_loops, name="dsvb-build", daemon=True)
+    thread.start()
+    return thread
+
+
+def _first_use() -> None:
     if not _NATIVE["tried"]:
         _NATIVE["tried"] = True
         t0 = time.perf_counter()
@@ -54,10 +73,9 @@ def native_loops():
             warnings.warn(
                 "dsvb_pyro: the compiled step loops are unavailable, using the Python loops "
                 f"({_NATIVE['error'][:300]})",
-                stacklevel=2,
+                stacklevel=4,  # the caller of native_loops
             )
         _NATIVE["seconds"] = time.perf_counter() - t0
-    return _NATIVE["module"]
 
 
 def cache_dir() -> Path:

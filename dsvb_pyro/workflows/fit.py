@@ -188,6 +188,10 @@ def run(req: FitRequest, say=print) -> FitResult:
     out = req.out or Path("runs") / f"{scenario.name}-{preset.name}-seed{req.seed}"
     with RunFolder(out, resume=req.resume, overwrite=req.overwrite, measure_gap=True, warn=warn) as run:
         run.check(labels, also=(DEPLOY_FILE,))  # before any data is read
+        if device.type == "cpu" and any(e.has_posterior for e in estimators):
+            from ..models.native import build_in_background
+
+            build_in_background()  # a first build of DSVB's compiled loops runs while the data are read
         t0 = time.perf_counter()
         progress = not req.no_progress
         dataset, data_path = load_data(req.data, preset.data, progress=progress)
