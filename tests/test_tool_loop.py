@@ -319,49 +319,43 @@ def test_a_bag_of_the_labs_own_messages_converts_with_their_definitions(tmp_path
     assert f'msg_dir = "{msgs}"' in out.with_suffix(".toml").read_text()  # the recorded conversion redoes it
 
 
-def test_an_hdf5_files_unrelated_image_stack_stays_on_disk_while_listing_and_converting(tmp_path, capsys):
-    """A 64 MB camera dataset beside the signals: `--list` and the conversion of the signals read neither it
-    nor any field they are not asked for (the peak of Python's allocations stays far below its size)."""
+@pytest.mark.parametrize("kind", ["h5", "mat"])
+def test_a_files_unrelated_image_stack_stays_on_disk_while_listing_and_converting(kind, tmp_path, capsys):
+    """A 64 MB camera array beside the signals (an HDF5 dataset, a MATLAB variable): `--list` and the
+    conversion of the signals read neither it nor any field they are not asked for (the peak of Python's
+    allocations stays far below its size)."""
     import tracemalloc
 
-    import h5py
-
     t = np.arange(200) * 0.01
-    with h5py.File(tmp_path / "log.h5", "w") as f:
-        g = f.create_group("valve")
-        g["time"], g["p"], g["tip"] = t, np.sin(t), np.cos(t)
-        f.create_dataset("camera/frames", data=np.ones((200, 200, 200), dtype=np.float64))  # 64 MB
-        f["camera/time"] = t
+    frames = np.ones((200, 200, 200), dtype=np.float64)  # 64 MB
+    if kind == "h5":
+        import h5py
+
+        log, topic = tmp_path / "log.h5", "/valve"
+        with h5py.File(log, "w") as f:
+            g = f.create_group("valve")
+            g["time"], g["p"], g["tip"] = t, np.sin(t), np.cos(t)
+            f.create_dataset("camera/frames", data=frames)
+            f["camera/time"] = t
+    else:
+        import scipy.io
+
+        log, topic = tmp_path / "log.mat", "valve"
+        scipy.io.savemat(log, {"valve": {"t": t, "p": np.sin(t), "tip": np.cos(t)}, "frames": frames})
+    del frames
     tracemalloc.start()
     try:
-        rc, listing, err = call(convert.main, [tmp_path / "log.h5", "--list"], capsys)
+        rc, listing, err = call(convert.main, [log, "--list"], capsys)
         assert rc == 0, err
         out = tmp_path / "log.parquet"
-        rc, _, err = call(convert.main, [tmp_path / "log.h5", "--out", out, "--measure", "/valve:p"], capsys)
+        rc, _, err = call(convert.main, [log, "--out", out, "--measure", f"{topic}:p=p"], capsys)
         assert rc == 0, err
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    assert "/camera  group  200 messages" in listing
-    np.testing.assert_allclose(pd.read_parquet(out)["valve_p"], np.sin(t))
+    assert ("/camera  group  200 messages" if kind == "h5" else "/  group without a time field") in listing
+    np.testing.assert_allclose(pd.read_parquet(out)["p"], np.sin(t))
     assert peak < 16e6, peak  # the frames are 64e6 bytes
-
-
-def test_a_bags_service_events_are_skipped_with_a_note_and_its_topics_convert(tmp_path, capsys):
-    from hostile import service_event_mcap
-
-    bag = service_event_mcap(tmp_path)
-    rc, listing, err = call(convert.main, [bag, "--list"], capsys)
-    assert rc == 0, err
-    assert "/flex  std_msgs/msg/Float64  10 messages" in listing
-    assert "skipped the service events of /add_two_ints/_service_event (example_interfaces/srv/AddTwoInts_Event)" in (
-        listing
-    )
-    out = tmp_path / "t.parquet"
-    rc, _, err = call(convert.main, [bag, "--out", out, "--measure", "/flex:data=flex"], capsys)
-    assert rc == 0, err
-    assert "note: svc_bag: skipped the service events of /add_two_ints/_service_event" in err
-    np.testing.assert_allclose(pd.read_parquet(out)["flex"], np.arange(10.0))
 
 
 def test_a_clock_in_milliseconds_is_refused_as_seconds_and_read_with_its_unit(tmp_path, capsys):

@@ -261,13 +261,55 @@ class HDF5Reader(_TreeReader):
             f.close()
 
 
+#: MATLAB classes (``scipy.io.whosmat``) -> the dtype of the array they load as.
+_MAT_DTYPES = {
+    "double": np.float64,
+    "single": np.float32,
+    "logical": np.bool_,
+    "char": np.str_,
+    **{
+        f"{kind}{bits}": np.dtype(f"{kind[0] if kind == 'int' else 'u'}{bits // 8}")
+        for kind in ("int", "uint")
+        for bits in (8, 16, 32, 64)
+    },
+}
+
+
+class _LazyMatVariable:
+    """A MATLAB file's top-level array, loaded only when its values are asked for (``np.asarray``)."""
+
+    def __init__(self, path: Path, name: str, shape: tuple, dtype):
+        self._path, self._name = path, name
+        self.dtype = np.dtype(dtype)
+        self.shape = tuple(d for d in shape if d != 1)  # as loadmat's squeeze_me gives it
+        self.ndim, self.size = len(self.shape), int(np.prod(shape))
+
+    def __len__(self) -> int:
+        return self.shape[0] if self.shape else 1
+
+    def __array__(self, dtype=None, copy=None):
+        import scipy.io
+
+        a = np.asarray(scipy.io.loadmat(self._path, squeeze_me=True, variable_names=[self._name])[self._name])
+        return a.astype(dtype) if dtype is not None else a
+
+
 class MatReader(_TreeReader):
+    """A MATLAB (v5) file: its structs and struct arrays loaded (a topic each), its other arrays listed from
+    ``scipy.io.whosmat`` and loaded one by one when a field asks for them."""
+
     def __init__(self, path: Path):
         super().__init__(path)
         import scipy.io
 
         try:
-            self._data = scipy.io.loadmat(self.path, squeeze_me=True, struct_as_record=False)
+            self._variables = scipy.io.whosmat(self.path)
+            structs = [name for name, _, cls in self._variables if cls not in _MAT_DTYPES]
+            self._data = (
+                scipy.io.loadmat(self.path, squeeze_me=True, struct_as_record=False, variable_names=structs)
+                if structs
+                else {}
+            )
         except Exception as exc:  # noqa: BLE001
             raise DataError(
                 f"{self.path}: not a readable MATLAB file ({type(exc).__name__}: {' '.join(str(exc).split())[:160]})"
@@ -275,16 +317,20 @@ class MatReader(_TreeReader):
 
     def _topics_tree(self):
         tree, top = {}, {}
-        for k, v in self._data.items():
-            if k.startswith("__"):
+        for name, shape, cls in self._variables:
+            if cls in _MAT_DTYPES:
+                top[name] = _LazyMatVariable(self.path, name, shape, _MAT_DTYPES[cls])
+                continue
+            v = self._data.get(name)
+            if v is None:
                 continue
             if hasattr(v, "_fieldnames"):
-                tree[k] = _struct_fields(v)
+                tree[name] = _struct_fields(v)
             elif _kind_of(v) == "structs":  # a struct array, e.g. one element per trial: a topic each, k[i]
                 for i, item in enumerate(np.asarray(v).reshape(-1)):
-                    tree[f"{k}[{i}]"] = _struct_fields(item)
+                    tree[f"{name}[{i}]"] = _struct_fields(item)
             else:
-                top[k] = np.asarray(v)
+                top[name] = np.asarray(v)
         if top:
             tree["/"] = top
         return tree
