@@ -278,11 +278,16 @@ _MAT_DTYPES = {
 class _LazyMatVariable:
     """A MATLAB file's top-level array, loaded only when its values are asked for (``np.asarray``)."""
 
-    def __init__(self, path: Path, name: str, shape: tuple, dtype):
-        self._path, self._name = path, name
+    def __init__(self, path: Path, name: str, shape: tuple, dtype, transpose: bool = False):
+        self._path, self._name, self._whos_shape, self._transpose = path, name, tuple(shape), transpose
         self.dtype = np.dtype(dtype)
-        self.shape = tuple(d for d in shape if d != 1)  # as loadmat's squeeze_me gives it
+        squeezed = tuple(d for d in shape if d != 1)  # as loadmat's squeeze_me gives it
+        self.shape = squeezed[::-1] if transpose else squeezed
         self.ndim, self.size = len(self.shape), int(np.prod(shape))
+
+    @property
+    def T(self):
+        return _LazyMatVariable(self._path, self._name, self._whos_shape, self.dtype, not self._transpose)
 
     def __len__(self) -> int:
         return self.shape[0] if self.shape else 1
@@ -291,6 +296,7 @@ class _LazyMatVariable:
         import scipy.io
 
         a = np.asarray(scipy.io.loadmat(self._path, squeeze_me=True, variable_names=[self._name])[self._name])
+        a = a.T if self._transpose else a
         return a.astype(dtype) if dtype is not None else a
 
 
