@@ -722,6 +722,7 @@ row(
     "the topics are:",
 )
 
+
 @pytest.mark.parametrize("case", ROWS, ids=[r.id for r in ROWS])
 def test_a_hostile_input_to_convert_gets_its_answer_and_loses_nothing(
     case, hostile_files, tmp_path, capsys, monkeypatch

@@ -145,7 +145,7 @@ def plot_forest(entries: list, title: str = ""):
     coloured by verdict (better: the interval below 1; worse: above; level: across it).
     """
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7.5, 0.32 * len(entries) + 1.1))
+    fig, ax = plt.subplots(figsize=(8.0, 0.26 * len(entries) + 1.2))
     for i, (_, r) in enumerate(entries):
         y = len(entries) - 1 - i
         colour = VERDICT_COLOURS.get(r.verdict, "0.7")
@@ -154,9 +154,15 @@ def plot_forest(entries: list, title: str = ""):
         ax.plot([r.ratio], [y], "o", color=colour, ms=5)
     ax.axvline(1.0, color="0.3", lw=0.8, ls="--")
     ax.set_xscale("log")
+    values = [v for _, r in entries for v in (r.lo, r.ratio, r.hi) if np.isfinite(v) and v > 0]
+    lo, hi = (min(values), max(values)) if values else (0.5, 2.0)
+    ticks = [t for t in (0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 5.0) if lo / 1.2 <= t <= hi * 1.2]
+    ax.set_xticks(ticks)
+    ax.set_xticklabels([f"{t:g}" for t in ticks])
+    ax.xaxis.set_minor_formatter(plt.NullFormatter())
     ax.set_yticks(range(len(entries)))
     ax.set_yticklabels([label for label, _ in reversed(entries)], fontsize=8)
-    ax.set_xlabel("error ratio to the baseline (paired by seed, 95 % interval; below 1: lower error)", fontsize=8)
+    ax.set_xlabel("error ratio to the baseline, paired by seed, 95 % interval (below 1: lower error)", fontsize=8)
     if title:
         ax.set_title(title, fontsize=9)
     ax.tick_params(axis="x", labelsize=8)

@@ -80,8 +80,9 @@ def _ros_value(msg, path: FieldPath, where: str):
 
 
 def message_types(msg_dir: Path) -> dict:
-    """The message definitions of every ``.msg`` file under `msg_dir`, for a typestore: ``lab_msgs/msg/Tip.msg``
-    (or ``lab_msgs/Tip.msg``) defines ``lab_msgs/msg/Tip``. A DataError names a file that does not parse."""
+    """The message definitions of every ``.msg`` file under `msg_dir`, for a typestore: a file ``Tip.msg`` in the
+    folder ``lab_msgs/msg`` (or ``lab_msgs``) defines the type ``lab_msgs/msg/Tip``. A DataError names a file
+    that does not parse."""
     from rosbags.typesys import get_types_from_msg
 
     msg_dir = Path(msg_dir)
