@@ -22,6 +22,9 @@
 Every reader gives :meth:`topics` (name -> type and message count) and :meth:`read` (a topic's time
 stamps and the values of some of its fields, [N, k]). Errors name the file and the topic, and list
 what is there: the topics with their types and counts, or a message's fields.
+
+This module is long because the file formats' readers (but the ROS one) share the tree reader and its
+checks here, so that what a field holds and how a time is found read the same for each format.
 """
 
 from __future__ import annotations
