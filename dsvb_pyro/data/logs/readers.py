@@ -23,8 +23,8 @@ Every reader gives :meth:`topics` (name -> type and message count) and :meth:`re
 stamps and the values of some of its fields, [N, k]). Errors name the file and the topic, and list
 what is there: the topics with their types and counts, or a message's fields.
 
-This module is long because the file formats' readers (but the ROS one) share the tree reader and its
-checks here, so that what a field holds and how a time is found read the same for each format.
+This module is long because the HDF5, MATLAB and CSV readers share the tree reader and its checks here,
+so that what a field holds and how its time is found read the same in every format.
 """
 
 from __future__ import annotations
