@@ -109,6 +109,13 @@ def _cell(values: dict[int, float], digits: int) -> str:
     return f"{mean:.{digits}g} ± {sd:.2g}"
 
 
+def _metric_column(table: dict):
+    """group -> the CSV column a table shows: ``rmse_<group>_phys`` (physical units), or for a ``metric`` such
+    as ``coverage90`` (a share per state group) the grid's ``coverage90_<group>``."""
+    metric = table.get("metric", "rmse")
+    return (lambda g: f"rmse_{g}_phys") if metric == "rmse" else (lambda g: f"{metric}_{g}")
+
+
 def _table(runs: _Runs, table: dict, scenarios) -> list[str]:
     rows = table["rows"]
     base = next((r for r in rows if r.get("baseline")), None)
@@ -116,9 +123,8 @@ def _table(runs: _Runs, table: dict, scenarios) -> list[str]:
     units = table.get("units", {})
     digits = int(table.get("digits", 3))
     domains = table.get("domains", list(DOMAINS))
-    # "rmse" (physical units), or a share per state group such as "coverage90" (the grid's coverage90_<group>)
     metric = table.get("metric", "rmse")
-    column = (lambda g: f"rmse_{g}_phys") if metric == "rmse" else (lambda g: f"{metric}_{g}")
+    column = _metric_column(table)
     what = "" if metric == "rmse" else f" {metric}"
     lines = []
     if table.get("caption"):
@@ -164,8 +170,7 @@ def _ratios(runs: _Runs, table: dict, scenarios):
     base = next((r for r in rows if r.get("baseline")), None)
     if base is None:
         return
-    metric = table.get("metric", "rmse")
-    column = (lambda g: f"rmse_{g}_phys") if metric == "rmse" else (lambda g: f"{metric}_{g}")
+    column = _metric_column(table)
     for sc in scenarios:
         base_df = runs.rows(base, sc)
         for r in rows:
