@@ -153,17 +153,19 @@ def _layout(sources: Sources) -> TreeLayout:
 
 
 def _convert_one(
-    path: Path, sources: Sources, name: str | None = None, element: int | None = None
+    path: Path, sources: Sources, name: str | None = None, element: int | None = None, reader=None
 ) -> tuple[pd.DataFrame, list, list, list[str], str, str | None]:
     """One trial: its rows, the measurement and state (column, unit) lists, notes, its configuration, its split.
 
     `element`: with ``sources.each``, the element of that struct array this trial is (its topic ``each[i]``
-    read wherever a spec or the clock names ``each``); `name`: the trial's name."""
+    read wherever a spec or the clock names ``each``); `name`: the trial's name; `reader`: the log, open already
+    (the caller closes it), where several trials come from one file."""
     name = name or trial_name(path)
     split = _split(path, sources, name)[0]  # before the log is opened: a name that does not match is refused at once
     topic_of = (lambda t: f"{t}[{element}]" if t == sources.each else t) if element is not None else (lambda t: t)
     layout = _layout(sources)
-    reader = open_log(path, sources.msg_dir)
+    own = reader is None
+    reader = open_log(path, sources.msg_dir) if own else reader
     try:
         streams = {}
         for spec in sources.specs:
@@ -184,7 +186,8 @@ def _convert_one(
         configuration = _configuration(path, reader, sources, name)
         skipped = reader.notes
     finally:
-        reader.close()
+        if own:
+            reader.close()
     meas_t = {s.topic: streams[s.text][0] for s in sources.measurements}
     if sources.rate is None and clock is None:
         # default clock: the fastest measurement topic's own stamps
@@ -267,19 +270,29 @@ def convert_logs(paths, sources: Sources) -> Converted:
     if dup:
         raise DataError(f"two logs make the same trial name {dup[0]!r}: rename one (a trial is named after its file)")
     frames, notes, trials, splits, layout = [], [], {}, {}, None
-    for p, name, element in units:
-        frame, meas, states, n, cfg, split = _convert_one(p, sources, name, element)
-        if layout is None:
-            layout = (meas, states)
-        elif (meas, states) != layout:
-            raise DataError(
-                f"{p}: its columns ({', '.join(c[0] for c in meas + states)}) differ from the first log's "
-                f"({', '.join(c[0] for c in layout[0] + layout[1])})"
-            )
-        frames.append(frame)
-        notes += n
-        trials[name] = cfg
-        splits[name] = split
+    shared = None  # (path, reader): a file of several trials (--each) is opened once for all of them
+    try:
+        for p, name, element in units:
+            if element is not None and (shared is None or shared[0] != p):
+                if shared is not None:
+                    shared[1].close()
+                shared = (p, open_log(p, sources.msg_dir))
+            reader = shared[1] if element is not None else None
+            frame, meas, states, n, cfg, split = _convert_one(p, sources, name, element, reader)
+            if layout is None:
+                layout = (meas, states)
+            elif (meas, states) != layout:
+                raise DataError(
+                    f"{p}: its columns ({', '.join(c[0] for c in meas + states)}) differ from the first log's "
+                    f"({', '.join(c[0] for c in layout[0] + layout[1])})"
+                )
+            frames.append(frame)
+            notes += n
+            trials[name] = cfg
+            splits[name] = split
+    finally:
+        if shared is not None:
+            shared[1].close()
     meas, states = layout
     per_cfg = {}
     for trial, cfg in trials.items():
