@@ -189,6 +189,8 @@ class Sources:
                 raise DataError(
                     f"--configuration-pattern {self.configuration_pattern!r}: not a regular expression ({exc})"
                 ) from None
+        if self.msg_dir is not None:  # a path given as one (the command line's), kept as the TOML writes it
+            object.__setattr__(self, "msg_dir", str(self.msg_dir))
         for topic, seconds in self.lag.items():
             if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not math.isfinite(seconds):
                 raise DataError(f"lag of topic {topic!r} must be a finite number of seconds, got {seconds!r}")
@@ -241,7 +243,7 @@ class Sources:
             "each",
         ):
             if getattr(self, k) is not None:
-                d[k] = str(getattr(self, k)) if k == "msg_dir" else getattr(self, k)
+                d[k] = getattr(self, k)
         return d
 
 
