@@ -1,9 +1,10 @@
 """Streaming with a label every few seconds: does the interval scale keep its coverage, and do labels help?
 
     python benchmarks/stream_labels.py --model RUN/dsvb+-gru [--every 10] [--window 120] [--warmup 60]
-        [--data DATA --columns COLUMNS] [--csv rows.csv --name NAME]
+        [--keep-scale] [--data DATA --columns COLUMNS] [--csv rows.csv --drift-csv bins.csv --name NAME]
 
-Streams every target recording of the model's scenario (Train, then Test, each from a fresh memory)
+Streams every target recording of the model's scenario (Train, then Test, each from a fresh memory; with
+`--keep-scale` the interval scale the labels set is carried from one recording to the next)
 through ``StateEstimator`` twice, in one process:
 
 * zero-shot: no label;
@@ -13,13 +14,15 @@ through ``StateEstimator`` twice, in one process:
 Scored only on the rows whose label was not revealed. Per state group it prints
 
 * the running 90 % coverage over the last `--window` seconds, and the share of the time after the first
-  `--warmup` seconds (per recording) in which it lies in 0.85-0.95 (the goal: at least 0.9);
+  `--warmup` seconds (per recording) in which it lies in 0.85-0.95 (the goal: at least 0.9); beside it the
+  same share in hindsight, for the labelled stream's intervals times the one factor per recording that
+  makes them cover 90 % of it: what the best scale constant over a recording could reach;
 * the overall coverage, labelled and zero-shot;
 * the RMSE in the 5 s after each label over the zero-shot RMSE of the same rows (the goal: below 1);
-* the RMSE against the time since the last label, in 2-s bins, against zero-shot on the same rows
-  (drift over a long run).
+* the RMSE and the 90 % coverage against the time since the last label, in 2-s bins, against zero-shot
+  on the same rows (drift over a long run).
 
-With `--csv`, one row per state group is appended.
+With `--csv`, one row per state group is appended; with `--drift-csv`, one row per state group and bin.
 """
 
 from __future__ import annotations
@@ -34,9 +37,9 @@ import numpy as np
 from paired_seeds import append_row  # noqa: E402
 
 
-def stream(est, rec, every_rows: int | None):
+def stream(est, rec, every_rows: int | None, keep_scale: bool = False):
     """(means, stds, revealed [T] bool) of one recording streamed from a fresh memory."""
-    est.reset()
+    est.reset(keep_scale=keep_scale)
     means, stds, revealed = [], [], np.zeros(len(rec.y), dtype=bool)
     for t in range(len(rec.y)):
         label = every_rows is not None and t % every_rows == every_rows - 1 and rec.mask[t].any()
@@ -73,7 +76,10 @@ def main(argv=None) -> int:
     p.add_argument("--warmup", type=float, default=60.0, help="seconds of each recording not scored for the band")
     p.add_argument("--after", type=float, default=5.0, help="seconds after a label whose error is compared")
     p.add_argument("--gamma", type=float, default=0.05, help="step of the online interval scale")
+    p.add_argument("--keep-scale", action="store_true", help="carry the interval scale from recording to recording")
+    p.add_argument("--bin", type=float, default=2.0, help="seconds per bin of the time since the last label")
     p.add_argument("--csv", type=Path)
+    p.add_argument("--drift-csv", type=Path)
     p.add_argument("--name", default="")
     args = p.parse_args(argv)
 
@@ -95,11 +101,12 @@ def main(argv=None) -> int:
     labelled = StateEstimator(model=model, online_gamma=args.gamma)
     zero = StateEstimator(model=model)
     groups = model.state_groups
-    pooled = {g: {k: [] for k in ("hit", "hit0", "in_band", "sq", "sq0", "after", "since")} for g in groups}
+    keys = ("hit", "hit0", "in_band", "in_band_best", "sq", "sq0", "row_hit", "row_hit0", "since")
+    pooled = {g: {k: [] for k in keys} for g in groups}
     for cfg in model.scenario.target:
         for split in ("Train", "Test"):
             rec = dataset.get(cfg, split)
-            m1, s1, revealed = stream(labelled, rec, every_rows)
+            m1, s1, revealed = stream(labelled, rec, every_rows, args.keep_scale)
             m0, s0, _ = stream(zero, rec, None)
             t = rec.time - rec.time[0]
             last = np.where(revealed, t, -np.inf)
@@ -108,39 +115,65 @@ def main(argv=None) -> int:
                 idx = list(idx)
                 m = rec.mask[:, idx] & ~revealed[:, None]
                 x = np.nan_to_num(rec.x[:, idx])
-                hit = np.abs(m1[:, idx] - x) <= z * s1[:, idx]
-                hit0 = np.abs(m0[:, idx] - x) <= z * s0[:, idx]
-                row_hit = np.where(m.any(1), (hit & m).sum(1) / np.maximum(m.sum(1), 1), np.nan)
-                share = running_share(row_hit, t, args.window)
-                scored = (t >= args.warmup) & ~np.isnan(share)
-                pooled[g]["in_band"].append((share[scored] >= 0.85) & (share[scored] <= 0.95))
+                score = np.abs(m1[:, idx] - x) / (z * s1[:, idx])
+                hit, hit0 = score <= 1.0, np.abs(m0[:, idx] - x) <= z * s0[:, idx]
+                best = np.quantile(score[m], 0.9) if m.any() else 1.0  # the one factor, in hindsight
+                for key, h in (("in_band", hit), ("in_band_best", score <= best)):
+                    row = np.where(m.any(1), (h & m).sum(1) / np.maximum(m.sum(1), 1), np.nan)
+                    share = running_share(row, t, args.window)
+                    scored = (t >= args.warmup) & ~np.isnan(share)
+                    pooled[g][key].append((share[scored] >= 0.85) & (share[scored] <= 0.95))
                 pooled[g]["hit"].append(hit[m])
                 pooled[g]["hit0"].append(hit0[m])
+                pooled[g]["row_hit"].append(np.where(m, hit, np.nan))
+                pooled[g]["row_hit0"].append(np.where(m, hit0, np.nan))
                 sq, sq0 = ((m1[:, idx] - x) ** 2), ((m0[:, idx] - x) ** 2)
                 pooled[g]["sq"].append(np.where(m, sq, np.nan))
                 pooled[g]["sq0"].append(np.where(m, sq0, np.nan))
                 pooled[g]["since"].append(since)
     date = datetime.date.today().isoformat()
-    rows = []
-    print(f"model {args.model}; data {data}; a label every {args.every:g} s ({every_rows} rows of {dt:.3g} s)")
+    rows, drift = [], []
+    print(
+        f"model {args.model}; data {data}; a label every {args.every:g} s ({every_rows} rows of {dt:.3g} s)"
+        + ("; the scale carried across recordings" if args.keep_scale else "")
+    )
     for g, d in pooled.items():
-        in_band = np.concatenate(d["in_band"])
+        in_band, best = np.concatenate(d["in_band"]), np.concatenate(d["in_band_best"])
         cov, cov0 = np.concatenate(d["hit"]).mean(), np.concatenate(d["hit0"]).mean()
         sq, sq0 = np.concatenate(d["sq"]), np.concatenate(d["sq0"])
+        row_hit, row_hit0 = np.concatenate(d["row_hit"]), np.concatenate(d["row_hit0"])
         since = np.concatenate(d["since"])
         near = (since > 0) & (since <= args.after)
         after = np.sqrt(np.nanmean(sq[near])) / np.sqrt(np.nanmean(sq0[near]))
         print(
             f"{g}: running {100 * 0.9:g} % coverage ({args.window:g} s) in 0.85-0.95 for {in_band.mean():.2f} of the "
-            f"time after {args.warmup:g} s; coverage {cov:.3f} (zero-shot {cov0:.3f}); RMSE in the {args.after:g} s "
-            f"after a label / zero-shot: {after:.3f}"
+            f"time after {args.warmup:g} s (the best constant scale per recording, in hindsight: {best.mean():.2f}); "
+            f"coverage {cov:.3f} (zero-shot {cov0:.3f}); RMSE in the {args.after:g} s after a label / zero-shot: "
+            f"{after:.3f}"
         )
-        bins = np.arange(0, args.every + 2, 2.0)
+        bins = np.arange(0, args.every + args.bin, args.bin)
         parts = []
         for a, b in zip(bins[:-1], bins[1:]):
             w = (since > a) & (since <= b)
-            if np.isfinite(sq[w]).any():
-                parts.append(f"{a:g}-{b:g} s {np.sqrt(np.nanmean(sq[w])):.4g} ({np.sqrt(np.nanmean(sq0[w])):.4g})")
+            if not np.isfinite(sq[w]).any():
+                continue
+            rmse, rmse0 = np.sqrt(np.nanmean(sq[w])), np.sqrt(np.nanmean(sq0[w]))
+            parts.append(f"{a:g}-{b:g} s {rmse:.4g} ({rmse0:.4g})")
+            drift.append(
+                {
+                    "name": args.name,
+                    "group": g,
+                    "since_from_s": round(float(a), 3),
+                    "since_to_s": round(float(b), 3),
+                    "rmse": round(float(rmse), 5),
+                    "rmse_zero_shot": round(float(rmse0), 5),
+                    "coverage90": round(float(np.nanmean(row_hit[w])), 4),
+                    "coverage90_zero_shot": round(float(np.nanmean(row_hit0[w])), 4),
+                    "unit": model.state_units[list(groups[g])[0]],
+                    "keep_scale": args.keep_scale,
+                    "date": date,
+                }
+            )
         print(f"  RMSE by time since the last label (zero-shot on the same rows): {'; '.join(parts)}")
         rows.append(
             {
@@ -149,7 +182,9 @@ def main(argv=None) -> int:
                 "group": g,
                 "every_s": args.every,
                 "window_s": args.window,
+                "keep_scale": args.keep_scale,
                 "in_band_share": round(float(in_band.mean()), 4),
+                "in_band_share_hindsight": round(float(best.mean()), 4),
                 "coverage90": round(float(cov), 4),
                 "coverage90_zero_shot": round(float(cov0), 4),
                 "rmse_after_label_ratio": round(float(after), 4),
@@ -159,6 +194,9 @@ def main(argv=None) -> int:
     if args.csv:
         for row in rows:
             append_row(args.csv, row, list(rows[0]))
+    if args.drift_csv:
+        for row in drift:
+            append_row(args.drift_csv, row, list(drift[0]))
     return 0
 
 

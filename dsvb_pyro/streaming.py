@@ -19,9 +19,10 @@ A row may carry a label (``step(y_n, observed)``, ``stream --labels``). Three th
 * the label's difference from the network's estimate is added to the estimates after it, halving every
   `offset_half_life` rows: a model's errors persist over many rows (a sensor offset, a payload), so the
   estimates after a label start from it, and drift back to the network's own as the label ages;
-* the interval scale of each state group it touches moves by the online update of
-  ``evaluation.conformal.OnlineScale`` (adaptive conformal inference), scored against the estimate
-  made before the label was seen.
+* the interval scale of each state group it touches is set again by ``evaluation.conformal.OnlineScale``
+  (the conformal quantile of the last labels' scores, adaptive conformal inference, and a profile of the
+  time since the last label, as narrow as the carried correction makes the error), scored against the
+  estimate made before the label was seen.
 
     est = StateEstimator("runs/tip_to_surface-fast-seed0/dsvb-gru")
     for y_n in stream:            # y_n: [n_y] raw measurements
@@ -176,8 +177,10 @@ class StateEstimator:
         self.reset()
 
     # ------------------------------------------------------------------ state
-    def reset(self) -> None:
-        """Start a new sequence: memory h_0 = 0, x_{-1} = 0, y_{-1} = 0 (as the whole-sequence filter)."""
+    def reset(self, keep_scale: bool = False) -> None:
+        """Start a new sequence: memory h_0 = 0, x_{-1} = 0, y_{-1} = 0 (as the whole-sequence filter), no carried
+        correction. `keep_scale`: keep the interval scale that the labels of the past sequences set (it describes the model on
+        this robot, not the sequence); by default it starts from the model's own intervals again."""
         rows = self.particles or 1
         like = next(self.vrnn.parameters())
         with torch.inference_mode():
@@ -187,7 +190,10 @@ class StateEstimator:
         self._generator = torch.Generator().manual_seed(self.seed)
         self.n_steps = 0
         gamma, level = self._online_args
-        self.online = OnlineScale(self._groups, level=level, gamma=gamma)
+        if keep_scale and getattr(self, "online", None) is not None:
+            self.online.new_sequence()
+        else:
+            self.online = OnlineScale(self._groups, level=level, gamma=gamma, decay=self._offset_decay)
         self.offset = np.zeros(self.n_x)  # physical units: the last labels' correction, as it has decayed
 
     # ------------------------------------------------------------------ one step
@@ -248,13 +254,14 @@ class StateEstimator:
         std = std.numpy().astype(np.float64) / self._x_div * self._std_factor
         self.offset *= self._offset_decay
         mean = raw + self.offset
+        k = self.online.factor(self.n_x)  # this row's interval scale, before its own label is seen
+        self.online.update(mean, std, observed, raw)
         if observed is not None:
-            self.online.update(mean, std, observed)  # the estimate before it knew the label (its own scale applied)
             seen = np.isfinite(observed)
             if self._offset_decay:
                 self.offset = np.where(seen, observed - raw, self.offset)
             mean, std = np.where(seen, observed, mean), np.where(seen, 0.0, std)
-        return mean, std * self.online.factor(self.n_x)
+        return mean, std * k
 
     def run(self, y_seq) -> tuple[np.ndarray, np.ndarray]:
         """`step` over a raw sequence [T, n_y] (continuing from the current memory): means, stds [T, n_x]."""

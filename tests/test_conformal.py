@@ -67,6 +67,68 @@ def test_the_online_scale_reaches_the_target_coverage_under_a_known_miscalibrati
     assert online.log_scale["tip"] == before
 
 
+def test_the_online_scale_puts_a_far_too_narrow_interval_right_within_a_few_labels():
+    # std 20 times too small (the zero-shot intervals of a shifted target): a step of gamma alone would need
+    # about 70 labels per state; the windowed quantile of the labels' scores needs a few
+    rng = np.random.default_rng(3)
+    online = OnlineScale({"tip": [0, 1]}, level=0.9, gamma=0.05)
+    for _ in range(12):
+        online.update(np.zeros(2), np.ones(2), 20.0 * rng.standard_normal(2))
+    assert 15.0 < online.factor(2)[0] < 60.0
+    hits = []
+    for _ in range(2000):
+        truth = 20.0 * rng.standard_normal(2)
+        hits.append(np.abs(truth) <= online.z * online.factor(2))
+        online.update(np.zeros(2), np.ones(2), truth)
+    assert np.mean(hits) == pytest.approx(0.9, abs=0.03)
+
+
+def _persistent_stream(rho_row: float, decay: float, rows: int = 20000, every: int = 50, seed: int = 4):
+    """A state whose error is an AR(1) of correlation `rho_row` per row (std 1), streamed with a label every
+    `every` rows and its correction carried at `decay` per row, as StateEstimator carries it: per row (time since
+    the last label, error, the interval's half-width)."""
+    rng = np.random.default_rng(seed)
+    online = OnlineScale({"s": [0]}, level=0.9, gamma=0.05, decay=decay)
+    b, offset, out = 0.0, 0.0, []
+    for t in range(rows):
+        b = rho_row * b + np.sqrt(1 - rho_row**2) * rng.standard_normal()
+        offset *= decay
+        raw, truth = 0.0, b  # the network's estimate is 0; its error is b
+        mean = raw + offset
+        half = online.z * online.factor(1)[0]
+        label = t % every == every - 1
+        out.append((online.since[0] + 1, truth - mean, half))
+        online.update(np.array([mean]), np.ones(1), np.array([truth]) if label else None, np.array([raw]))
+        if label:
+            offset = truth - raw
+    return online, np.array(out)
+
+
+def test_the_online_scale_narrows_the_interval_after_a_label_where_the_error_persists():
+    decay = 0.5 ** (1 / 50)
+    online, rows = _persistent_stream(rho_row=0.999, decay=decay)
+    rho, gap = online.correlation("s")
+    assert gap == 50 and rho == pytest.approx(0.999**50, abs=0.05)  # estimated from the labels alone
+    since, err, half = rows[len(rows) // 2 :].T
+    scored = since < 50  # the labelled rows themselves are output as the label
+    early, late = scored & (since <= 10), scored & (since >= 40)
+    assert half[early].mean() < 0.75 * half[late].mean()  # just after a label the carried correction is near right
+    # and the narrower intervals still cover in each stretch (just after a label they stay on the safe side: the
+    # correlation is known at the gap between labels alone, and is taken as no higher at shorter lags)
+    assert np.mean(np.abs(err[late]) <= half[late]) == pytest.approx(0.9, abs=0.05)
+    assert np.mean(np.abs(err[early]) <= half[early]) >= 0.9
+
+
+def test_the_online_scale_keeps_the_interval_where_the_error_does_not_persist():
+    # errors independent from row to row: a label says nothing of the next row, and the profile must not shrink
+    online, rows = _persistent_stream(rho_row=0.0, decay=0.5 ** (1 / 50))
+    assert online.correlation("s")[0] < 0.1
+    since, err, half = rows[len(rows) // 2 :].T
+    scored = since < 50
+    early = scored & (since <= 10)
+    assert np.mean(np.abs(err[early]) <= half[early]) >= 0.85
+
+
 def test_the_interval_score_is_the_width_plus_the_penalty_outside():
     lo, hi = np.array([0.0, 0.0, 0.0]), np.array([1.0, 1.0, 1.0])
     x = np.array([0.5, 1.5, -2.0])

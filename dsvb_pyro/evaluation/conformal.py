@@ -10,10 +10,12 @@ level (n + 1) / n, the correction of n exchangeable draws (blocked split conform
 of a new block's states inside is then about level). With fewer blocks than level / (1 - level) the
 quantile is refused as the unblocked one would be infinite.
 
-Online (:class:`OnlineScale`): each revealed label moves the log of a group's interval scale by
-gamma (miss - (1 - level)), the quantile-tracking update of adaptive conformal inference (Gibbs and
-Candès, 2021; Angelopoulos, Candès and Tibshirani, 2023). It moves only when a label arrives, so a long
-gap between labels leaves the scale where it was; its long-run miss rate is 1 - level for any sequence.
+Online (:class:`OnlineScale`): the revealed labels set a group's interval scale as they arrive, by the
+conformal quantile of the last labels' scores, corrected by adaptive conformal inference (each label moves
+its log by gamma (miss - (1 - level)); Gibbs and Candès, 2021; Angelopoulos, Candès and Tibshirani,
+2023), and shaped by the time since a state's last label (the correction a label carries makes the error
+small just after it). It moves only when a label arrives, so a long gap between labels leaves the scale
+where it was.
 
 MAPIE and crepes were weighed and not used: both wrap scikit-learn regressors and would pull
 scikit-learn in for what here is one order statistic, and neither cuts time series into blocks for the
@@ -91,7 +93,25 @@ def calibrate_groups(scores: dict, blocks: dict, levels=LEVELS) -> dict:
 
 
 class OnlineScale:
-    """A per-group interval scale that learns from labels as they arrive (adaptive conformal inference).
+    """A per-group interval scale that learns from labels as they arrive while streaming.
+
+    The multiplier of a state's std is ``q * exp(theta) * profile(tau)``, per state group:
+
+    * ``q``, windowed conformal: the quantile at `level` of the normalised scores |x - mean| / (z std
+      profile) of the last `window` labels (each label one block, with the blocked correction of
+      :func:`conformal_quantile`; 1 before any label), so a scale far off is put right by the first labels;
+    * ``theta``, adaptive conformal inference (Gibbs and Candès, 2021): each labelled state moves it by
+      gamma (miss - (1 - level)), so the long-run miss rate is 1 - level whatever the scores do;
+    * ``profile(tau)``, the time since the state's last label (tau rows): a label's correction is carried
+      into the estimates after it, decaying by `decay` per row, so the error just after a label is that of
+      the estimate's error then minus most of it again. With the network's error b (x minus its estimate
+      without the correction) correlated rho(tau) over tau rows, the error's variance is that of b times
+      1 + d^2 - 2 d rho (d = decay^tau). rho is estimated from the labels themselves (b at a label against
+      b at the one before; rho(tau) = rho(gap)^(tau / gap)); before two labels it is taken as d (the
+      decay's own assumption: profile sqrt(1 - d^2)). The profile is kept above `floor`, and is 1 before a
+      state's first label and without a carried correction (decay 0).
+
+    The scale moves only when a label arrives, so a long gap leaves q and theta where they were.
 
     Parameters
     ----------
@@ -100,43 +120,138 @@ class OnlineScale:
     level : float
         The coverage the intervals aim at.
     gamma : float
-        Step of the log scale per label.
+        Step of theta (the log scale) per labelled state.
     z : float
         The half-width of the interval in stds at scale 1 (the calibrated quantile, or the Gaussian's).
+    decay : float
+        Per-row decay of the carried correction (0: none; the profile is then 1).
+    window : int
+        Labels whose scores set the windowed quantile.
+    floor : float
+        The smallest profile.
     """
 
-    def __init__(self, groups: dict, level: float = 0.9, gamma: float = 0.05, z: float | None = None):
+    def __init__(
+        self,
+        groups: dict,
+        level: float = 0.9,
+        gamma: float = 0.05,
+        z: float | None = None,
+        decay: float = 0.0,
+        window: int = 100,
+        floor: float = 0.1,
+    ):
+        from collections import deque
+
         from scipy.stats import norm
 
         if not 0 < level < 1:
             raise DataError(f"online interval level must be in (0, 1), got {level}")
         if not (math.isfinite(gamma) and gamma > 0):
             raise DataError(f"online interval step gamma must be > 0, got {gamma}")
+        if not 0 <= decay < 1:
+            raise DataError(f"online interval: the carried correction's decay per row must be in [0, 1), got {decay}")
+        if int(window) < 1:
+            raise DataError(f"online interval window must be at least 1 label, got {window}")
         self.groups = {g: list(idx) for g, idx in groups.items()}
-        self.level, self.gamma = float(level), float(gamma)
+        self.level, self.gamma, self.decay, self.floor = float(level), float(gamma), float(decay), float(floor)
         self.z = float(norm.ppf(0.5 + level / 2)) if z is None else float(z)
         self.log_scale = {g: 0.0 for g in self.groups}
         self.labels = {g: 0 for g in self.groups}
         self.misses = {g: 0 for g in self.groups}
+        self.scores = {g: deque(maxlen=int(window)) for g in self.groups}  # one array per label
+        self.pairs = {g: deque(maxlen=int(window)) for g in self.groups}  # (b before, b now, gap rows) per label
+        n_x = 1 + max((max(idx) for idx in self.groups.values() if idx), default=0)
+        self.since = np.full(n_x, np.inf)  # rows since each state's last label (inf: none yet)
+        self.last_error = np.full(n_x, np.nan)  # b at each state's last label, in its stds
+        self._cached: dict = {}  # group -> windowed quantile, dropped when a label arrives
+        self._rho: dict = {}  # group -> correlation(), likewise
+
+    def new_sequence(self) -> None:
+        """A new sequence starts: no state has a label in it yet (the profile is 1 again, no pair spans the two);
+        the scores, the pairs and theta are kept."""
+        self.since[:] = np.inf
+        self.last_error[:] = np.nan
+
+    def _quantile(self, g) -> float:
+        """The windowed conformal quantile of group `g`'s scores (1 before any label; their largest while too few
+        labels give a rank). Cached: it changes only with a label."""
+        if g in self._cached:
+            return self._cached[g]
+        self._cached[g] = self._windowed(g)
+        return self._cached[g]
+
+    def _windowed(self, g) -> float:
+        if not self.scores[g]:
+            return 1.0
+        pooled, n = np.concatenate(self.scores[g]), len(self.scores[g])
+        if math.ceil((n + 1) * self.level) > n:
+            return float(np.max(pooled))
+        return conformal_quantile(pooled, self.level, n)
+
+    def correlation(self, g) -> tuple[float, float] | None:
+        """(rho, gap): the correlation of the network's normalised error from one label of group `g` to the next,
+        and their mean gap in rows (over the window's pairs of labels); None before a state's second label."""
+        if not self.pairs[g]:
+            return None
+        before = np.concatenate([p[0] for p in self.pairs[g]])
+        now = np.concatenate([p[1] for p in self.pairs[g]])
+        gap = float(np.mean(np.concatenate([p[2] for p in self.pairs[g]])))
+        sxx = float(np.sum(before**2))
+        rho = float(np.clip(np.sum(before * now) / sxx, 0.0, 1.0)) if sxx > 0 else 0.0
+        return rho, gap
+
+    def profile(self, g, idx, since: np.ndarray | None = None) -> np.ndarray:
+        """The profile of group `g`'s states `idx` at `since` rows after their last label (default: the next row)."""
+        if self.decay == 0:
+            return np.ones(len(idx))
+        tau = self.since[idx] + 1 if since is None else np.asarray(since, dtype=np.float64)
+        labelled = np.isfinite(tau)
+        tau = np.where(labelled, tau, 0.0)
+        d = np.where(labelled, self.decay**tau, 0.0)
+        if g not in self._rho:
+            self._rho[g] = self.correlation(g)
+        est = self._rho[g]
+        if est is None:
+            return np.ones(len(idx))
+        rho = est[0] ** np.maximum(tau / est[1], 1.0)
+        return np.where(labelled, np.sqrt(np.maximum(1 + d**2 - 2 * d * rho, self.floor**2)), 1.0)
 
     def factor(self, n_x: int) -> np.ndarray:
-        """[n_x] the multiplier of each state's std, as the revealed labels have set it."""
+        """[n_x] the multiplier of each state's std for the next row, as the revealed labels have set it."""
         k = np.ones(n_x)
         for g, idx in self.groups.items():
-            k[idx] = math.exp(self.log_scale[g])
+            if idx:
+                k[idx] = self._quantile(g) * math.exp(self.log_scale[g]) * self.profile(g, idx)
         return k
 
-    def update(self, mean: np.ndarray, std: np.ndarray, observed: np.ndarray) -> None:
-        """One revealed state (NaN where not observed) against the estimate that did not know it."""
+    def update(self, mean: np.ndarray, std: np.ndarray, observed, raw: np.ndarray | None = None) -> None:
+        """One row passes: `observed` its revealed states (NaN where not observed; None: no label), scored against
+        the estimate `mean` [n_x] that did not know them, with the model's `std` [n_x] (before this scale);
+        `raw` is that estimate without the carried correction (default: `mean`)."""
+        mean, std = np.asarray(mean, dtype=np.float64), np.asarray(std, dtype=np.float64)
+        raw = mean if raw is None else np.asarray(raw, dtype=np.float64)
+        obs = np.full(len(self.since), np.nan) if observed is None else np.asarray(observed, dtype=np.float64)
         for g, idx in self.groups.items():
-            obs = np.asarray(observed, dtype=np.float64)[idx]
-            seen = np.isfinite(obs)
+            idx = np.asarray(idx, dtype=int)
+            seen = np.isfinite(obs[idx])
             if not seen.any():
                 continue
-            half = self.z * math.exp(self.log_scale[g]) * np.asarray(std, dtype=np.float64)[idx][seen]
-            miss = np.abs(obs[seen] - np.asarray(mean, dtype=np.float64)[idx][seen]) > half
-            # one step per state of the group seen at this row
-            for m in miss:
+            s = idx[seen]
+            err = np.abs(obs[s] - mean[s])
+            unit = self.z * std[s] * self.profile(g, s)
+            miss = err > unit * self._quantile(g) * math.exp(self.log_scale[g])
+            b = (obs[s] - raw[s]) / std[s]
+            prev = np.isfinite(self.last_error[s])
+            if prev.any():
+                self.pairs[g].append((self.last_error[s][prev], b[prev], (self.since[s] + 1)[prev]))
+            self.scores[g].append(err / unit)
+            self._cached.pop(g, None)
+            self._rho.pop(g, None)
+            self.last_error[s] = b
+            for m in miss:  # one step per state of the group seen at this row
                 self.log_scale[g] += self.gamma * (float(m) - (1 - self.level))
                 self.labels[g] += 1
                 self.misses[g] += int(m)
+        seen_all = np.isfinite(obs)
+        self.since = np.where(seen_all, 0.0, self.since + 1)
