@@ -15,6 +15,11 @@ target Test states, per state group:
 for the conformal intervals and for the model's own std (uncalibrated). With `--csv`, one row per model,
 group and kind is appended.
 
+``--against`` names a point model for each DSVB model (``gru-ft`` trained with the same held-out seconds):
+split-conformal intervals on its absolute residuals on the DSVB model's held-out seconds (one half-width
+per state group and level, blocked as the package's calibration blocks them) are scored the same way, and
+the DSVB model's mean 90 % width is printed against theirs.
+
 ``--scores`` also compares, at 90 % and on the same held-out seconds, three conformal scores: the
 package's normalised error |x - mean| / std, the absolute error |x - mean| (intervals of one width per
 state), and |x - mean| / (std + the median held-out std of the state); it prints the coverage and the
@@ -40,6 +45,41 @@ def scores(est, dataset) -> dict:
     from dsvb_pyro.evaluation.states import split_scores
 
     return split_scores(est, dataset, est.scenario.target, levels=LEVELS)
+
+
+def point_conformal_scores(est, point, dataset) -> dict:
+    """{group: {coverage_L, width_L, interval_score_90}} on the labelled target Test states of `point`'s mean
+    with split-conformal half-widths from its absolute residuals on `est`'s held-out seconds."""
+    import numpy as np
+
+    from dsvb_pyro.evaluation.conformal import conformal_quantile
+    from dsvb_pyro.evaluation.scores import interval_score
+    from dsvb_pyro.evaluation.target_intervals import auto_block_s, held_out_residuals
+
+    held = est.meta["target_labels"]["calibration"]
+    mine = (point.meta.get("target_labels") or {}).get("calibration")
+    if mine != held:
+        print(f"warning: the point model held out {mine}, the DSVB model {held}; using the DSVB model's", file=sys.stderr)
+    residuals = held_out_residuals(point, dataset, held, auto_block_s(held))
+    tests = [(rec, point.predict(rec.y)) for rec in (dataset.get(c, "Test") for c in est.scenario.target)]
+    out = {}
+    for g, (err, _, block) in residuals.items():
+        idx, n = list(point.state_groups[g]), len(np.unique(block))
+        entry = {"unit": point.state_units[idx[0]]}
+        for lv in LEVELS:
+            q = conformal_quantile(np.abs(err), lv / 100.0, n)
+            hits, widths, iscore = [], [], []
+            for rec, pred in tests:
+                m = rec.mask[:, idx]
+                x, loc = np.nan_to_num(rec.x[:, idx]), pred.loc[:, idx]
+                hits.append((np.abs(x - loc) <= q)[m])
+                widths.append(np.full(int(m.sum()), 2 * q))
+                iscore.append(interval_score(loc - q, loc + q, x, lv / 100.0)[m])
+            entry[f"coverage_{lv:g}"] = float(np.concatenate(hits).mean())
+            entry[f"width_{lv:g}"] = float(np.concatenate(widths).mean())
+            entry[f"interval_score_{lv:g}"] = float(np.concatenate(iscore).mean())
+        out[g] = entry
+    return out
 
 
 def compare_scores(est, dataset, level: float = 0.9) -> list[str]:
@@ -84,7 +124,10 @@ def main(argv=None) -> int:
     p.add_argument("--csv", type=Path)
     p.add_argument("--name", default="")
     p.add_argument("--scores", action="store_true", help="also compare three conformal scores at 90 %%")
+    p.add_argument("--against", type=Path, nargs="+", help="a point model folder (gru-ft) per DSVB model")
     args = p.parse_args(argv)
+    if args.against and len(args.against) != len(args.models):
+        p.error(f"--against names {len(args.against)} model(s) for {len(args.models)} --models")
 
     import torch
 
@@ -93,7 +136,7 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(1)
     rows, date = [], datetime.date.today().isoformat()
-    for folder in args.models:
+    for i, folder in enumerate(args.models):
         est = Estimator.load(folder)
         held = (est.meta.get("target_labels") or {}).get("calibration")
         if not held:
@@ -106,8 +149,17 @@ def main(argv=None) -> int:
         if args.scores:
             for line in compare_scores(est, dataset):
                 print(f"{folder} {line}")
-        for kind, model in (("conformal", est), ("own std", own)):
-            for g, s in scores(model, dataset).items():
+        kinds = [("conformal", scores(est, dataset)), ("own std", scores(own, dataset))]
+        if args.against:
+            point = Estimator.load(args.against[i])
+            kinds.append((f"{point.label} conformal", point_conformal_scores(est, point, dataset)))
+            for g, s in kinds[-1][1].items():
+                print(
+                    f"{folder} {g}: mean 90 % width {kinds[0][1][g]['width_90']:.4g} against {s['width_90']:.4g} "
+                    f"{s['unit']} of {point.label}'s conformal intervals ({kinds[0][1][g]['width_90'] / s['width_90']:.2f}x)"
+                )
+        for kind, by_group in kinds:
+            for g, s in by_group.items():
                 cover = ", ".join(f"{lv:g} % {s[f'coverage_{lv:g}']:.3f}" for lv in LEVELS)
                 print(
                     f"{folder} {g} {kind}: coverage {cover}; width 90 % {s['width_90']:.4g} {s['unit']}; "
@@ -121,6 +173,7 @@ def main(argv=None) -> int:
                 rows.append(
                     {
                         "name": args.name,
+                        "scenario": est.scenario.number if est.scenario.number is not None else est.scenario.name,
                         "model": str(folder),
                         "group": g,
                         "intervals": kind,
