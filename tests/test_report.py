@@ -82,3 +82,25 @@ def test_a_tables_forest_holds_each_ratio_but_the_baselines_and_the_report_draws
     (tmp_path / "figures" / "forest.png").unlink()
     run(ReportRequest(spec=tmp_path / "report.toml", out=tmp_path / "results.md", check=True))
     assert not (tmp_path / "figures" / "forest.png").exists()  # a check writes nothing
+
+
+def test_a_listing_table_shows_its_csvs_rows_in_the_columns_it_names(tmp_path):
+    import pandas as pd
+
+    import pytest
+
+    from dsvb_pyro.experiments import ExperimentError
+
+    pd.DataFrame(
+        {"name": ["a", "b", "a"], "group": ["force", "force", "markers"], "share": [0.61234, 0.5, float("nan")]}
+    ).to_csv(tmp_path / "cases.csv", index=False)
+    spec = tmp_path / "report.toml"
+    spec.write_text(
+        '[[section]]\ntitle = "s"\n\n  [[section.table]]\n  listing = "cases.csv"\n  caption = "c"\n'
+        '  where = { name = "a" }\n  columns = { group = "state group", share = "in the band" }\n'
+    )  # fmt: skip
+    md = build_report(spec)
+    assert "| state group | in the band |\n|---|---:|\n| force | 0.612 |\n| markers | - |" in md and "*c*" in md
+    spec.write_text(spec.read_text().replace('share = "in', 'shares = "in'))
+    with pytest.raises(ExperimentError, match="no column 'shares'"):
+        build_report(spec)

@@ -16,6 +16,10 @@ A row may also name a CSV of the benchmarks' paired runs (``benchmarks/paired_se
 its table's ``scenarios`` are then the values of its ``name`` column (the split: ``hsa-day``), or, where it
 has none, the one label the table gives; the row's ``group`` (default ``states``) names the state group.
 
+A table with ``listing`` (a CSV beside the report) shows that CSV's rows as they are: its ``columns``
+({column: header}, in order), the rows its ``where`` keeps, numbers to ``digits`` significant digits. It
+is for measurements that are not runs over seeds (a benchmark's one row per case).
+
 A table's ``forest`` (optional: a figure path beside the report, ``figures/forest_x.png``) draws its ratios
 to the baseline as a forest plot (:func:`forest_entries`; the `report` command writes it); the tables that
 name one path share its figure, which a section's ``figures`` shows.
@@ -164,6 +168,34 @@ def _table(runs: _Runs, table: dict, scenarios) -> list[str]:
     return lines
 
 
+def _listing(folder: Path, table: dict) -> list[str]:
+    """The rows of the CSV a ``listing`` table names, in its columns, as a markdown table."""
+    path = folder / table["listing"]
+    if not path.is_file():
+        raise ExperimentError(f"report: {path} does not exist")
+    df = pd.read_csv(path)
+    columns = table.get("columns") or {c: c for c in df.columns}
+    missing = [c for c in [*columns, *table.get("where", {})] if c not in df.columns]
+    if missing:
+        raise ExperimentError(f"report listing {table['listing']}: no column {missing[0]!r}; it has {list(df.columns)}")
+    for k, v in table.get("where", {}).items():
+        df = df[(df[k].astype(float) == float(v)) if isinstance(v, (int, float)) else (df[k].astype(str) == str(v))]
+    if df.empty:
+        raise ExperimentError(f"report listing {table['listing']}: no rows match {table.get('where', {})}")
+    digits = int(table.get("digits", 3))
+
+    def cell(v) -> str:
+        if isinstance(v, float):
+            return "-" if math.isnan(v) else f"{v:.{digits}g}"
+        return str(v)
+
+    lines = [f"*{table['caption']}*", ""] if table.get("caption") else []
+    lines.append("| " + " | ".join(columns.values()) + " |")
+    lines.append("|" + "|".join("---:" if pd.api.types.is_numeric_dtype(df[c]) else "---" for c in columns) + "|")
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in df[list(columns)].itertuples(index=False)]
+    return lines
+
+
 def _ratios(runs: _Runs, table: dict, scenarios):
     """(scenario, domain, group, row label, Ratio) for every row but the baseline, in the table's order."""
     rows = table["rows"]
@@ -226,7 +258,10 @@ def build_report(spec_path: Path) -> str:
         if section.get("commands"):
             out += ["```bash", *[c.strip() for c in section["commands"]], "```", ""]
         for table in section.get("table", []):
-            out += _table(runs, table, table.get("scenarios", [1, 2, 3, 4])) + [""]
+            if "listing" in table:
+                out += _listing(spec_path.parent, table) + [""]
+            else:
+                out += _table(runs, table, table.get("scenarios", [1, 2, 3, 4])) + [""]
         if section.get("after"):
             out += [section["after"].strip(), ""]
         for fig in section.get("figures", []):
