@@ -56,6 +56,10 @@ class ModelConfig:
     disc_fnn: tuple[int, ...] = (128,)  # then FNN {128, 1}
     baseline_fnn: tuple[int, ...] = (128,)  # baselines: RNN(128) then FNN {128} to the states
     min_scale: float = 1e-3  # floor on every predicted standard deviation (scaled units)
+    # The posterior's memory reads the encoder mean x^_{n-1}, not the drawn x_{n-1}: q(x_1:T | y) is then a
+    # Gaussian per step around the mean path, the path the test-time rule runs, and training does not feed the
+    # memory noise the size of the posterior std (docs/model.md, "Option: the memory along the mean path").
+    feed_mean: bool = False
 
     def __post_init__(self):
         """Refuse a memory cell other than gru or lstm (ConfigError)."""

@@ -178,9 +178,12 @@ class StateEstimator:
 
     # ------------------------------------------------------------------ state
     def reset(self, keep_scale: bool = False) -> None:
-        """Start a new sequence: memory h_0 = 0, x_{-1} = 0, y_{-1} = 0 (as the whole-sequence filter), no carried
-        correction. `keep_scale`: keep the interval scale that the labels of the past sequences set (it describes the model on
-        this robot, not the sequence); by default it starts from the model's own intervals again."""
+        """Start a new sequence: memory h_0 = 0, x_{-1} = 0, y_{-1} = 0 (as the whole-sequence filter).
+
+        No correction is carried into it. `keep_scale`: keep the interval scale that the labels of the past
+        sequences set (it describes the model on this robot, not the sequence); by default it starts from the
+        model's own intervals again.
+        """
         rows = self.particles or 1
         like = next(self.vrnn.parameters())
         with torch.inference_mode():
@@ -220,6 +223,8 @@ class StateEstimator:
             else:
                 mean = x.mean(0)
                 std = x.std(0, unbiased=False) if rows > 1 else scale[0]
+            if v.cfg.feed_mean:
+                x = loc  # the memory reads the mean path, as in training
             if x_observed is not None:
                 seen = torch.isfinite(x_observed)
                 x = torch.where(seen, torch.nan_to_num(x_observed).to(x.dtype), x)

@@ -137,13 +137,14 @@ def test_vrnn_step_leaves_discriminator_gradients_untouched(batch):
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in net.vrnn.phi_x.parameters())
 
 
-@pytest.mark.parametrize("decoder_memory", [True, False])
-def test_trace_mean_field_elbo_is_the_paper_objective(batch, decoder_memory):
+@pytest.mark.parametrize("decoder_memory, feed_mean", [(True, False), (False, False), (True, True)])
+def test_trace_mean_field_elbo_is_the_paper_objective(batch, decoder_memory, feed_mean):
     """TraceMeanField_ELBO on (model, guide) equals eq. (4) written out by hand with eq. (9)."""
     torch.set_default_dtype(torch.float64)
     try:
         torch.manual_seed(0)
-        net = DSVB(N_Y, N_X, dataclasses.replace(SMALL, decoder_memory=decoder_memory), adv_weight=0.7)
+        cfg = dataclasses.replace(SMALL, decoder_memory=decoder_memory, feed_mean=feed_mean)
+        net = DSVB(N_Y, N_X, cfg, adv_weight=0.7)
         y, labels, mask, domain = (t.double() if t.is_floating_point() else t for t in batch)
         torch.manual_seed(11)
         loss = TraceMeanField_ELBO().differentiable_loss(net.model, net.guide, y, labels, mask, domain)
@@ -163,6 +164,20 @@ def test_trace_mean_field_elbo_is_the_paper_objective(batch, decoder_memory):
         assert torch.allclose(reference_loss(net, y, labels, mask, domain), expected, rtol=1e-9)
     finally:
         torch.set_default_dtype(torch.float32)
+
+
+def test_with_feed_mean_the_posterior_memory_runs_along_the_mean_path(batch):
+    y = batch[0]
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, dataclasses.replace(SMALL, feed_mean=True))
+    loc, sd, path, h = net.vrnn.filter(y, sample=True)
+    loc0, sd0, path0, h0 = net.vrnn.filter(y, sample=False)
+    assert torch.allclose(h, h0) and torch.allclose(loc, loc0) and torch.allclose(sd, sd0) and torch.equal(path0, loc0)
+    assert not torch.allclose(path, loc)  # x is still drawn, around the mean path
+    # without it, the drawn path feeds the memory and moves it
+    plain = DSVB(N_Y, N_X, SMALL)
+    plain.load_state_dict(net.state_dict())
+    assert not torch.allclose(plain.vrnn.filter(y, sample=True)[3], h0)
 
 
 @pytest.mark.parametrize("validate", [False, True])

@@ -89,7 +89,8 @@ class VRNN(nn.Module):
         """Run the posterior q(x_n | y_<=n, x_<n) (paper eqs. (6), (7c)) step by step along y [B, T, n_y].
 
         Each x_n is drawn by reparameterisation (`sample=True`) or set to the encoder
-        mean (`sample=False`: the paper's test-time rule) and fed back into the memory.
+        mean (`sample=False`: the paper's test-time rule) and fed back into the memory (with
+        ``ModelConfig.feed_mean`` the memory reads the mean either way).
         Returns (loc, scale, path, h), each [B, T, .]. The measurement encodings phi_y(y_n)
         do not depend on the path and are computed for all steps at once; the loop is :meth:`step`.
 
@@ -97,6 +98,12 @@ class VRNN(nn.Module):
         Function with a hand-written backward (models/fused.py), tested against this loop to float
         tolerance; both draw the same noise.
         """
+        if sample and self.cfg.feed_mean:
+            # the memory along the mean path: that path is deterministic given y, and x_n = loc_n + sd_n eps_n is
+            # drawn around it (reparameterised), fed to no later step
+            loc, scale, _, h = self.filter(y, sample=False, fused=fused)
+            eps = torch.randn(loc.shape, dtype=loc.dtype, device=loc.device, generator=generator)
+            return loc, scale, loc + scale * eps, h
         if fused is None:
             fused = fused_enabled(y.device)
         if fused:
