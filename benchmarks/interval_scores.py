@@ -59,7 +59,7 @@ def point_conformal_scores(est, point, dataset) -> dict:
     held = est.meta["target_labels"]["calibration"]
     mine = (point.meta.get("target_labels") or {}).get("calibration")
     if mine != held:
-        print(f"warning: the point model held out {mine}, the DSVB model {held}; using the DSVB model's", file=sys.stderr)
+        print(f"warning: the point model held out {mine}, the DSVB model {held}; using the DSVB's", file=sys.stderr)
     residuals = held_out_residuals(point, dataset, held, auto_block_s(held))
     tests = [(rec, point.predict(rec.y)) for rec in (dataset.get(c, "Test") for c in est.scenario.target)]
     out = {}
@@ -154,9 +154,10 @@ def main(argv=None) -> int:
             point = Estimator.load(args.against[i])
             kinds.append((f"{point.label} conformal", point_conformal_scores(est, point, dataset)))
             for g, s in kinds[-1][1].items():
+                mine = kinds[0][1][g]["width_90"]
                 print(
-                    f"{folder} {g}: mean 90 % width {kinds[0][1][g]['width_90']:.4g} against {s['width_90']:.4g} "
-                    f"{s['unit']} of {point.label}'s conformal intervals ({kinds[0][1][g]['width_90'] / s['width_90']:.2f}x)"
+                    f"{folder} {g}: mean 90 % width {mine:.4g} against {s['width_90']:.4g} {s['unit']} of "
+                    f"{point.label}'s conformal intervals ({mine / s['width_90']:.2f}x)"
                 )
         for kind, by_group in kinds:
             for g, s in by_group.items():

@@ -312,12 +312,19 @@ def test_stream_labels_benchmark_scores_only_unrevealed_rows_and_appends_a_row_p
     bench = _benchmark("stream_labels")
     rows = tmp_path / "rows.csv"
     argv = ["--model", str(smoke_run / "dsvb-gru"), "--data", str(smoke_data_dir), "--every", "5"]
-    assert bench.main([*argv, "--window", "30", "--warmup", "10", "--csv", str(rows), "--name", "smoke"]) == 0
+    drift = tmp_path / "drift.csv"
+    options = ["--window", "30", "--warmup", "10", "--csv", str(rows), "--drift-csv", str(drift), "--name", "smoke"]
+    assert bench.main([*argv, *options]) == 0
     out = capsys.readouterr().out
     assert "a label every 5 s (50 rows of 0.1 s)" in out and "RMSE by time since the last label" in out
     table = pd.read_csv(rows)
     assert list(table["group"]) == ["force", "markers"] and (table["name"] == "smoke").all()
     assert table["coverage90"].between(0, 1).all() and (table["rmse_after_label_ratio"] > 0).all()
+    assert table["in_band_share_hindsight"].between(0, 1).all()
+    # the drift rows: per group, 2-s bins of the time since the last label up to the 5 s between labels
+    bins = pd.read_csv(drift)
+    assert list(bins[bins["group"] == "force"]["since_from_s"]) == [0.0, 2.0, 4.0]
+    assert (bins["rmse"] > 0).all() and bins["coverage90"].between(0, 1).all() and set(bins["unit"]) == {"N", "mm"}
     # the running share over the trailing window: NaN rows (nothing scored) count for nothing
     share = bench.running_share(np.array([1.0, 0.0, np.nan, 1.0]), np.array([0.0, 1.0, 2.0, 3.0]), 1.5)
     assert np.allclose(share, [1.0, 0.5, 0.0, 1.0])

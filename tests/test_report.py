@@ -86,7 +86,6 @@ def test_a_tables_forest_holds_each_ratio_but_the_baselines_and_the_report_draws
 
 def test_a_listing_table_shows_its_csvs_rows_in_the_columns_it_names(tmp_path):
     import pandas as pd
-
     import pytest
 
     from dsvb_pyro.experiments import ExperimentError
