@@ -164,8 +164,7 @@ class OnlineScale:
         n_x = 1 + max((max(idx) for idx in self.groups.values() if idx), default=0)
         self.since = np.full(n_x, np.inf)  # rows since each state's last label (inf: none yet)
         self.last_error = np.full(n_x, np.nan)  # b at each state's last label, in its stds
-        self._cached: dict = {}  # group -> windowed quantile, dropped when a label arrives
-        self._rho: dict = {}  # group -> correlation(), likewise
+        self._cached = None  # _per_state(), dropped when a label arrives
 
     def new_sequence(self) -> None:
         """A new sequence starts: no state has a label in it yet (the profile is 1 again, no pair spans the two);
@@ -175,13 +174,7 @@ class OnlineScale:
 
     def _quantile(self, g) -> float:
         """The windowed conformal quantile of group `g`'s scores (1 before any label; their largest while too few
-        labels give a rank). Cached: it changes only with a label."""
-        if g in self._cached:
-            return self._cached[g]
-        self._cached[g] = self._windowed(g)
-        return self._cached[g]
-
-    def _windowed(self, g) -> float:
+        labels give a rank)."""
         if not self.scores[g]:
             return 1.0
         pooled, n = np.concatenate(self.scores[g]), len(self.scores[g])
@@ -201,57 +194,72 @@ class OnlineScale:
         rho = float(np.clip(np.sum(before * now) / sxx, 0.0, 1.0)) if sxx > 0 else 0.0
         return rho, gap
 
+    def _per_state(self) -> tuple:
+        """(q exp(theta), rho, gap) of each state's group, [n_x] each (rho NaN before it is estimated); set again
+        only after a label (every row reads them)."""
+        if self._cached is None:
+            n = len(self.since)
+            base, rho, gap = np.ones(n), np.full(n, np.nan), np.ones(n)
+            for g, idx in self.groups.items():
+                base[idx] = self._quantile(g) * math.exp(self.log_scale[g])
+                est = self.correlation(g)
+                if est is not None:
+                    rho[idx], gap[idx] = est
+            self._cached = (base, rho, gap)
+        return self._cached
+
+    def _profile(self, idx, tau: np.ndarray) -> np.ndarray:
+        if self.decay == 0:
+            return np.ones(len(tau))
+        _, rho, gap = self._per_state()
+        rho, gap = rho[idx], gap[idx]
+        known = np.isfinite(tau) & np.isfinite(rho)  # a label of the sequence, and a correlation to go by
+        tau = np.where(known, tau, 0.0)
+        d = self.decay**tau
+        rho = np.where(known, rho, 0.0) ** np.maximum(tau / gap, 1.0)
+        return np.where(known, np.sqrt(np.maximum(1 + d**2 - 2 * d * rho, self.floor**2)), 1.0)
+
     def profile(self, g, idx, since: np.ndarray | None = None) -> np.ndarray:
         """The profile of group `g`'s states `idx` at `since` rows after their last label (default: the next row)."""
-        if self.decay == 0:
-            return np.ones(len(idx))
+        idx = np.asarray(idx, dtype=int)
+        if set(idx.tolist()) - set(self.groups[g]):
+            raise DataError(f"online interval: states {idx.tolist()} are not all in group {g!r}")
         tau = self.since[idx] + 1 if since is None else np.asarray(since, dtype=np.float64)
-        labelled = np.isfinite(tau)
-        tau = np.where(labelled, tau, 0.0)
-        d = np.where(labelled, self.decay**tau, 0.0)
-        if g not in self._rho:
-            self._rho[g] = self.correlation(g)
-        est = self._rho[g]
-        if est is None:
-            return np.ones(len(idx))
-        rho = est[0] ** np.maximum(tau / est[1], 1.0)
-        return np.where(labelled, np.sqrt(np.maximum(1 + d**2 - 2 * d * rho, self.floor**2)), 1.0)
+        return self._profile(idx, tau)
 
     def factor(self, n_x: int) -> np.ndarray:
         """[n_x] the multiplier of each state's std for the next row, as the revealed labels have set it."""
-        k = np.ones(n_x)
-        for g, idx in self.groups.items():
-            if idx:
-                k[idx] = self._quantile(g) * math.exp(self.log_scale[g]) * self.profile(g, idx)
-        return k
+        base = self._per_state()[0]
+        return (base * self._profile(slice(None), self.since + 1))[:n_x]
 
     def update(self, mean: np.ndarray, std: np.ndarray, observed, raw: np.ndarray | None = None) -> None:
         """One row passes: `observed` its revealed states (NaN where not observed; None: no label), scored against
         the estimate `mean` [n_x] that did not know them, with the model's `std` [n_x] (before this scale);
         `raw` is that estimate without the carried correction (default: `mean`)."""
+        obs = None if observed is None else np.asarray(observed, dtype=np.float64)
+        if obs is None or not np.isfinite(obs).any():
+            self.since += 1
+            return
         mean, std = np.asarray(mean, dtype=np.float64), np.asarray(std, dtype=np.float64)
         raw = mean if raw is None else np.asarray(raw, dtype=np.float64)
-        obs = np.full(len(self.since), np.nan) if observed is None else np.asarray(observed, dtype=np.float64)
+        base = self._per_state()[0]
         for g, idx in self.groups.items():
             idx = np.asarray(idx, dtype=int)
-            seen = np.isfinite(obs[idx])
-            if not seen.any():
+            s = idx[np.isfinite(obs[idx])]
+            if not len(s):
                 continue
-            s = idx[seen]
             err = np.abs(obs[s] - mean[s])
             unit = self.z * std[s] * self.profile(g, s)
-            miss = err > unit * self._quantile(g) * math.exp(self.log_scale[g])
+            miss = err > unit * base[s]
             b = (obs[s] - raw[s]) / std[s]
             prev = np.isfinite(self.last_error[s])
             if prev.any():
                 self.pairs[g].append((self.last_error[s][prev], b[prev], (self.since[s] + 1)[prev]))
             self.scores[g].append(err / unit)
-            self._cached.pop(g, None)
-            self._rho.pop(g, None)
             self.last_error[s] = b
             for m in miss:  # one step per state of the group seen at this row
                 self.log_scale[g] += self.gamma * (float(m) - (1 - self.level))
                 self.labels[g] += 1
                 self.misses[g] += int(m)
-        seen_all = np.isfinite(obs)
-        self.since = np.where(seen_all, 0.0, self.since + 1)
+        self._cached = None
+        self.since = np.where(np.isfinite(obs), 0.0, self.since + 1)
