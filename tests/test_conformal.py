@@ -135,3 +135,12 @@ def test_the_interval_score_is_the_width_plus_the_penalty_outside():
     s = interval_score(lo, hi, x, 0.9)
     assert s == pytest.approx([1.0, 1.0 + 20 * 0.5, 1.0 + 20 * 2.0])
     assert math.isclose(interval_score(0.0, 2.0, 1.0, 0.5), 2.0)
+
+
+def test_a_new_sequence_keeps_the_learned_scale_and_forgets_the_time_since_the_label():
+    online, _ = _persistent_stream(rho_row=0.999, decay=0.5 ** (1 / 50), rows=2000)
+    online.update(np.zeros(1), np.ones(1), np.array([0.3]), np.zeros(1))  # a label on the last row
+    just_after, base = online.factor(1)[0], online._per_state()[0][0]
+    assert just_after < 0.5 * base  # the profile narrows the row after a label
+    online.new_sequence()
+    assert online.factor(1)[0] == pytest.approx(base)  # no label in the new sequence yet: profile 1
