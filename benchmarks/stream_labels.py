@@ -70,7 +70,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--model", type=Path, required=True, help="a DSVB model folder")
     p.add_argument("--data", type=Path, help="default: the data the run was trained on")
-    p.add_argument("--columns", type=Path, help="the TOML column mapping of a table")
+    p.add_argument("--columns", type=Path, help="the TOML column mapping of --data; default: the model's")
     p.add_argument("--every", type=float, default=10.0, help="seconds between revealed labels")
     p.add_argument("--window", type=float, default=120.0, help="seconds of the running coverage")
     p.add_argument("--warmup", type=float, default=60.0, help="seconds of each recording not scored for the band")
@@ -88,13 +88,17 @@ def main(argv=None) -> int:
     from dsvb_pyro.data.requests import load_data_file
     from dsvb_pyro.data.timing import dataset_interval
     from dsvb_pyro.estimator import Estimator
+    from dsvb_pyro.evaluation.model_folders import resolve_dataset
     from dsvb_pyro.evaluation.scores import normal_quantile
     from dsvb_pyro.streaming import StateEstimator
 
     torch.set_num_threads(1)
     model = Estimator.load(args.model)
-    data = args.data or Path(model.meta["data"])
-    dataset = load_data_file(data, args.columns)
+    if args.columns is not None:
+        data = args.data or Path(model.meta["data"])
+        dataset = load_data_file(data, args.columns)
+    else:  # the data and the column mapping the model was trained with
+        dataset, data = resolve_dataset(model, args.model, args.data)
     dt = dataset_interval(dataset, model.scenario.target)
     every_rows = max(1, round(args.every / dt))
     z = normal_quantile(0.95)
