@@ -33,7 +33,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from stability import preset_label, spread  # noqa: E402
-from time_to_model import DSVB_PLUS, _cpu, parser, prepare_run, train, with_defaults  # noqa: E402
+from time_to_model import DSVB_PLUS, _cpu, method_settings, parser, prepare_run, train, with_defaults  # noqa: E402
 
 METHODS = {
     "gru": ("gru", {}),
@@ -141,7 +141,8 @@ def main(argv=None) -> None:
         f"data: {where} ({a.name}); preset {preset}",
         flush=True,
     )
-    train_missing(prep, METHODS, a.methods, a.seeds, {"name": a.name, "preset": preset}, rows, a.csv, device=a.device)
+    methods = {name: (label, method_settings(over, a)) for name, (label, over) in METHODS.items() if name in a.methods}
+    train_missing(prep, methods, a.methods, a.seeds, {"name": a.name, "preset": preset}, rows, a.csv, device=a.device)
     for line in summary(rows, a.name, preset):
         print(line)
 

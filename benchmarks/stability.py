@@ -34,7 +34,7 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from time_to_model import DSVB_PLUS, _cpu, parser, prepare_run, train, with_defaults  # noqa: E402
+from time_to_model import DSVB_PLUS, _cpu, method_settings, parser, prepare_run, train, with_defaults  # noqa: E402
 
 METHODS = (("gru", "gru", {}), ("dsvb+", *DSVB_PLUS))
 
@@ -95,6 +95,7 @@ def main(argv=None) -> None:
     )
     spreads = {}
     for label, method, over in (m for m in METHODS if m[0] in a.methods):
+        over = method_settings(over, a)
         by_seed = [run_one(label, method, over, prep, s, threads, True, a) for s in seeds]
         base = next(r for r in by_seed if r["seed"] == 0)
         rounding = [base]

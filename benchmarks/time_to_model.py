@@ -78,6 +78,17 @@ def parser(description: str = __doc__.split("\n")[0]) -> argparse.ArgumentParser
     return p
 
 
+def method_settings(over: dict, a: argparse.Namespace) -> dict:
+    """A method's own training settings (dsvb+'s alpha) less those the command's `--set` gives: the user's win,
+    as they do in `experiment`."""
+    from dsvb_pyro.config import parse_settings, split_settings
+
+    given = split_settings(parse_settings(a.set))["train"]
+    for k in sorted(set(over) & set(given)):
+        print(f"note: --set {k}={given[k]} replaces the method's {k}={over[k]}", flush=True)
+    return {k: v for k, v in over.items() if k not in given}
+
+
 def with_defaults(a: argparse.Namespace) -> argparse.Namespace:
     """The arm-like table's data and windows where neither a table nor a scenario is named."""
     if a.scenario is None and a.data is None:
@@ -211,12 +222,13 @@ def main(argv=None) -> None:
     )
     gru = train("gru", {}, prep, a.seed, a.device)
     show(gru)
-    plus = train(DSVB_PLUS[0], DSVB_PLUS[1], prep, a.seed, a.device)
+    plus_over = method_settings(DSVB_PLUS[1], a)
+    plus = train(DSVB_PLUS[0], plus_over, prep, a.seed, a.device)
     plus["label"] = "dsvb+"
     show(plus)
     for spec in a.lever:
         over = lever_settings(spec)
-        lever = train(DSVB_PLUS[0], {**DSVB_PLUS[1], **over["train"]}, prep, a.seed, a.device, over["model"])
+        lever = train(DSVB_PLUS[0], {**plus_over, **over["train"]}, prep, a.seed, a.device, over["model"])
         lever["label"] = "dsvb+ " + spec
         show(lever)
         print(
@@ -226,7 +238,7 @@ def main(argv=None) -> None:
             flush=True,
         )
     if a.plain:
-        plain = train(DSVB_PLUS[0], DSVB_PLUS[1], prep, a.seed, a.device, fused=False)
+        plain = train(DSVB_PLUS[0], plus_over, prep, a.seed, a.device, fused=False)
         plain["label"] = "dsvb+ plain"
         show(plain)
         print(f"ratio dsvb+ plain/fused wall: {plain['wall'] / plus['wall']:.2f}")

@@ -339,3 +339,13 @@ def test_filter_capacity_trains_the_gru_and_each_filter_variant_in_one_loop(caps
     assert re.search(r"gru: training rmse \(scaled\) \d+\.\d{4}", out), out
     assert re.search(r"filter as configured: training rmse \(scaled\) \d+\.\d{4} .*ratio filter/gru", out), out
     assert re.search(r"filter y_encoding=64: training rmse \(scaled\) \d+\.\d{4}", out), out
+
+
+def test_a_benchmarks_set_replaces_the_methods_own_setting(capsys):
+    import argparse
+
+    ttm = _benchmark("time_to_model")
+    own = {"posterior_label_weight": 100.0}
+    assert ttm.method_settings(own, argparse.Namespace(set=[])) == own
+    assert ttm.method_settings(own, argparse.Namespace(set=["posterior_label_weight=1000", "feed_mean=true"])) == {}
+    assert "replaces the method's posterior_label_weight=100.0" in capsys.readouterr().out
