@@ -79,14 +79,15 @@ def parser(description: str = __doc__.split("\n")[0]) -> argparse.ArgumentParser
 
 
 def method_settings(over: dict, a: argparse.Namespace) -> dict:
-    """A method's own training settings (dsvb+'s alpha) less those the command's `--set` gives: the user's win,
-    as they do in `experiment`."""
+    """A method's own training settings (dsvb+'s alpha) with the command's `--set` training settings over them:
+    the user's win, as they do in `experiment` (a method's own settings override the preset's, so the user's
+    must come in with them)."""
     from dsvb_pyro.config import parse_settings, split_settings
 
     given = split_settings(parse_settings(a.set))["train"]
     for k in sorted(set(over) & set(given)):
         print(f"note: --set {k}={given[k]} replaces the method's {k}={over[k]}", flush=True)
-    return {k: v for k, v in over.items() if k not in given}
+    return {**over, **given}
 
 
 def with_defaults(a: argparse.Namespace) -> argparse.Namespace:

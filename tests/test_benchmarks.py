@@ -347,5 +347,14 @@ def test_a_benchmarks_set_replaces_the_methods_own_setting(capsys):
     ttm = _benchmark("time_to_model")
     own = {"posterior_label_weight": 100.0}
     assert ttm.method_settings(own, argparse.Namespace(set=[])) == own
-    assert ttm.method_settings(own, argparse.Namespace(set=["posterior_label_weight=1000", "feed_mean=true"])) == {}
+    given = argparse.Namespace(set=["posterior_label_weight=1000", "feed_mean=true"])
+    assert ttm.method_settings(own, given) == {"posterior_label_weight": 1000.0}  # feed_mean: a model setting
+    # and the estimator trains with the user's value, not the method's
+    from dsvb_pyro.config import get_preset, with_overrides
+    from dsvb_pyro.estimator import Estimator
+
+    est = Estimator("dsvb+-gru", preset=with_overrides(get_preset("smoke"), train={"posterior_label_weight": 1000.0}))
+    assert est.settings(est.preset).train.posterior_label_weight == 100.0  # the method's own wins over the preset
+    est = Estimator("dsvb+-gru", preset=est.preset, train=ttm.method_settings(own, given))
+    assert est.settings(est.preset).train.posterior_label_weight == 1000.0
     assert "replaces the method's posterior_label_weight=100.0" in capsys.readouterr().out
