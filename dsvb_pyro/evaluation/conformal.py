@@ -106,10 +106,12 @@ class OnlineScale:
       into the estimates after it, decaying by `decay` per row, so the error just after a label is that of
       the estimate's error then minus most of it again. With the network's error b (x minus its estimate
       without the correction) correlated rho(tau) over tau rows, the error's variance is that of b times
-      1 + d^2 - 2 d rho (d = decay^tau). rho is estimated from the labels themselves (b at a label against
-      b at the one before; rho(tau) = rho(gap)^(tau / gap)); before two labels it is taken as d (the
-      decay's own assumption: profile sqrt(1 - d^2)). The profile is kept above `floor`, and is 1 before a
-      state's first label and without a carried correction (decay 0).
+      1 + d^2 - 2 d rho (d = decay^tau). rho is estimated from the labels themselves (the regression of b
+      at a label on b at the one before, over the window) at the gap between labels, and taken as no
+      higher at shorter lags (rho(tau) = rho(gap)^max(tau / gap, 1)), which keeps the intervals just after
+      a label on the safe side. The profile is kept above `floor`, and is 1 until two labels of the state's
+      group have estimated rho, before the state's first label of a sequence, and without a carried
+      correction (decay 0).
 
     The scale moves only when a label arrives, so a long gap leaves q and theta where they were.
 

@@ -76,10 +76,17 @@ class _Runs:
         for k, v in where.items():
             if k not in df.columns:
                 raise ExperimentError(f"report row {row['label']!r}: {csv} has no column {k!r}")
-            sel &= (df[k].astype(float) == float(v)) if isinstance(v, (int, float)) else (df[k].astype(str) == str(v))
+            sel &= _matches(df, k, v)
         if "alpha" in row:
             sel &= df["alpha"].astype(float) == float(row["alpha"])
         return df[sel]
+
+
+def _matches(df: pd.DataFrame, column: str, value) -> pd.Series:
+    """The rows whose `column` is `value` (numbers compared as numbers, anything else as text)."""
+    if isinstance(value, (int, float)):
+        return df[column].astype(float) == float(value)
+    return df[column].astype(str) == str(value)
 
 
 def _per_domain(df: pd.DataFrame, group: str) -> pd.DataFrame:
@@ -179,7 +186,7 @@ def _listing(folder: Path, table: dict) -> list[str]:
     if missing:
         raise ExperimentError(f"report listing {table['listing']}: no column {missing[0]!r}; it has {list(df.columns)}")
     for k, v in table.get("where", {}).items():
-        df = df[(df[k].astype(float) == float(v)) if isinstance(v, (int, float)) else (df[k].astype(str) == str(v))]
+        df = df[_matches(df, k, v)]
     if df.empty:
         raise ExperimentError(f"report listing {table['listing']}: no rows match {table.get('where', {})}")
     digits = int(table.get("digits", 3))
