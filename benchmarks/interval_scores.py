@@ -47,13 +47,31 @@ def scores(est, dataset) -> dict:
     return split_scores(est, dataset, est.scenario.target, levels=LEVELS)
 
 
+def score_halves(tests, idx, half_of, level: float) -> tuple[float, float, float]:
+    """(coverage, mean width, mean interval score) on the labelled states `idx` of `tests` [(recording,
+    prediction)] of the intervals mean +- half_of(mean, std) (both and the half-widths [T, len(idx)]; std None
+    for a point model) at `level`."""
+    import numpy as np
+
+    from dsvb_pyro.evaluation.scores import interval_score
+
+    hits, widths, iscore = [], [], []
+    for rec, pred in tests:
+        m = rec.mask[:, idx]
+        x, loc = np.nan_to_num(rec.x[:, idx]), pred.loc[:, idx]
+        half = half_of(loc, None if pred.scale is None else pred.scale[:, idx])
+        hits.append((np.abs(x - loc) <= half)[m])
+        widths.append((2 * half)[m])
+        iscore.append(interval_score(loc - half, loc + half, x, level)[m])
+    return tuple(float(np.concatenate(v).mean()) for v in (hits, widths, iscore))
+
+
 def point_conformal_scores(est, point, dataset) -> dict:
     """{group: {coverage_L, width_L, interval_score_90}} on the labelled target Test states of `point`'s mean
     with split-conformal half-widths from its absolute residuals on `est`'s held-out seconds."""
     import numpy as np
 
     from dsvb_pyro.evaluation.conformal import conformal_quantile
-    from dsvb_pyro.evaluation.scores import interval_score
     from dsvb_pyro.evaluation.target_intervals import auto_block_s, held_out_residuals
 
     held = est.meta["target_labels"]["calibration"]
@@ -68,16 +86,8 @@ def point_conformal_scores(est, point, dataset) -> dict:
         entry = {"unit": point.state_units[idx[0]]}
         for lv in LEVELS:
             q = conformal_quantile(np.abs(err), lv / 100.0, n)
-            hits, widths, iscore = [], [], []
-            for rec, pred in tests:
-                m = rec.mask[:, idx]
-                x, loc = np.nan_to_num(rec.x[:, idx]), pred.loc[:, idx]
-                hits.append((np.abs(x - loc) <= q)[m])
-                widths.append(np.full(int(m.sum()), 2 * q))
-                iscore.append(interval_score(loc - q, loc + q, x, lv / 100.0)[m])
-            entry[f"coverage_{lv:g}"] = float(np.concatenate(hits).mean())
-            entry[f"width_{lv:g}"] = float(np.concatenate(widths).mean())
-            entry[f"interval_score_{lv:g}"] = float(np.concatenate(iscore).mean())
+            cover, width, iscore = score_halves(tests, idx, lambda loc, _, q=q: np.full_like(loc, q), lv / 100.0)
+            entry[f"coverage_{lv:g}"], entry[f"width_{lv:g}"], entry[f"interval_score_{lv:g}"] = cover, width, iscore
         out[g] = entry
     return out
 
@@ -105,13 +115,7 @@ def compare_scores(est, dataset, level: float = 0.9) -> list[str]:
         }
         for name, (score, half_of) in variants.items():
             q = conformal_quantile(score, level, n)
-            hits, widths = [], []
-            for rec, pred in tests:
-                m = rec.mask[:, idx]
-                half = half_of(pred.scale[:, idx], q)
-                hits.append((np.abs(np.nan_to_num(rec.x[:, idx]) - pred.loc[:, idx]) <= half)[m])
-                widths.append((2 * half)[m])
-            cover, width = np.concatenate(hits).mean(), np.concatenate(widths).mean()
+            cover, width, _ = score_halves(tests, idx, lambda _, sc, q=q, f=half_of: f(sc, q), level)
             lines.append(f"{g} {name}: coverage {cover:.3f}, mean width {width:.4g}")
     return lines
 
