@@ -211,6 +211,7 @@ class OnlineScale:
         return self._cached
 
     def _profile(self, idx, tau: np.ndarray) -> np.ndarray:
+        """The profile of states `idx` at `tau` rows after their last label."""
         if self.decay == 0:
             return np.ones(len(tau))
         _, rho, gap = self._per_state()
@@ -220,14 +221,6 @@ class OnlineScale:
         d = self.decay**tau
         rho = np.where(known, rho, 0.0) ** np.maximum(tau / gap, 1.0)
         return np.where(known, np.sqrt(np.maximum(1 + d**2 - 2 * d * rho, self.floor**2)), 1.0)
-
-    def profile(self, g, idx, since: np.ndarray | None = None) -> np.ndarray:
-        """The profile of group `g`'s states `idx` at `since` rows after their last label (default: the next row)."""
-        idx = np.asarray(idx, dtype=int)
-        if set(idx.tolist()) - set(self.groups[g]):
-            raise DataError(f"online interval: states {idx.tolist()} are not all in group {g!r}")
-        tau = self.since[idx] + 1 if since is None else np.asarray(since, dtype=np.float64)
-        return self._profile(idx, tau)
 
     def factor(self, n_x: int) -> np.ndarray:
         """[n_x] the multiplier of each state's std for the next row, as the revealed labels have set it."""
@@ -251,7 +244,7 @@ class OnlineScale:
             if not len(s):
                 continue
             err = np.abs(obs[s] - mean[s])
-            unit = self.z * std[s] * self.profile(g, s)
+            unit = self.z * std[s] * self._profile(s, self.since[s] + 1)
             miss = err > unit * base[s]
             b = (obs[s] - raw[s]) / std[s]
             prev = np.isfinite(self.last_error[s])
