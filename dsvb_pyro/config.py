@@ -191,6 +191,9 @@ class LabelConfig:
     # std of the label term: 0 = the prior's learned sigma^x_n (paper eq. (11)); > 0 = this fixed std (scaled
     # units), so that a hard label is met with a better mean, not a wider variance (docs/model.md)
     label_scale: float = 0.0
+    # beta: the weight of the KL term where a state is labelled (1: the paper's sELBO). Below 1 the labels, not
+    # the prior that does not see y_n, set the encoder mean there (docs/model.md)
+    label_kl_weight: float = 1.0
     # A few labelled seconds per target configuration's Train split (data/labelling.py): 0 = none (zero-shot).
     target_label_s: float = 0.0
     # first | random | uncertain (DSVB's posterior std after half the epochs) | diverse (uncertain, typical, spread)
@@ -214,6 +217,8 @@ class LabelConfig:
             raise ConfigError(
                 f"label_scale must be finite and >= 0 (0: the prior's learned std), got {self.label_scale}"
             )
+        if not (math.isfinite(self.label_kl_weight) and 0.0 <= self.label_kl_weight <= 1.0):
+            raise ConfigError(f"label_kl_weight must be in [0, 1] (1: the paper's KL), got {self.label_kl_weight}")
         if not (math.isfinite(self.target_label_s) and self.target_label_s >= 0):
             raise ConfigError(f"target_label_s must be a finite number of seconds >= 0, got {self.target_label_s}")
         if not (math.isfinite(self.calibration_s) and self.calibration_s >= 0):

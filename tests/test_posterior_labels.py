@@ -111,3 +111,34 @@ def test_the_label_scale_is_validated_and_reaches_the_model():
             TrainConfig(label_scale=bad)
     m = DSVBPlan(N_Y, N_X, SMALL, TrainConfig(label_scale=0.1))
     assert m.net.label_scale == 0.1
+
+
+def test_the_labelled_kl_weight_scales_the_kl_where_labelled_alone(float64):
+    """label_kl_weight beta: the loss changes by (beta - 1) times the analytic KL of the labelled elements, by
+    nothing where no label exists; the plain-torch reference agrees, and the setting is validated."""
+    from torch.distributions import Normal
+    from torch.distributions.kl import kl_divergence
+
+    from dsvb_pyro.config import ConfigError
+    from dsvb_pyro.training.dsvb_plan import DSVBPlan
+
+    y, labels, mask, domain = batch()
+    torch.manual_seed(0)
+    net = DSVB(N_Y, N_X, SMALL, adv_weight=0.5, posterior_label_weight=3.0)
+    full = loss_of(net, y, labels, mask, domain)
+    net.label_kl_weight = 0.25
+    weighted = loss_of(net, y, labels, mask, domain)
+    torch.manual_seed(11)  # the same posterior path
+    q_loc, q_scale, _, h = net.vrnn.filter(y)
+    kl = kl_divergence(Normal(q_loc, q_scale), Normal(*net.vrnn.prior_along(h)))
+    assert torch.allclose(weighted - full, -0.75 * torch.where(mask, kl, 0.0).sum(), rtol=1e-8)
+    torch.manual_seed(11)
+    assert torch.allclose(reference_loss(net, y, labels, mask, domain), weighted, rtol=1e-8)
+    none = torch.zeros(B, T, N_X, dtype=torch.bool)
+    at_quarter = loss_of(net, y, labels, none, domain)
+    net.label_kl_weight = 1.0
+    assert torch.allclose(at_quarter, loss_of(net, y, labels, none, domain))
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ConfigError, match="label_kl_weight"):
+            TrainConfig(label_kl_weight=bad)
+    assert DSVBPlan(N_Y, N_X, SMALL, TrainConfig(label_kl_weight=0.1)).net.label_kl_weight == 0.1

@@ -62,6 +62,7 @@ class DSVB(nn.Module):
         adv_weight: float = 1.0,
         posterior_label_weight: float = 0.0,
         label_scale: float = 0.0,
+        label_kl_weight: float = 1.0,
     ):
         super().__init__()
         self.cfg = cfg
@@ -74,6 +75,9 @@ class DSVB(nn.Module):
         # The label term's std: 0 = the prior's own sigma^x_n (the paper's); > 0 = fixed, so that the term is a
         # squared error on the prior mean and cannot be eased by widening the prior (docs/model.md).
         self.label_scale = float(label_scale)
+        # beta: the KL term's weight where a state is labelled (1: the paper's). The KL pulls the encoder mean toward
+        # the prior's, which does not see y_n, against the labels' pull (docs/model.md).
+        self.label_kl_weight = float(label_kl_weight)
         # What the guide computed along the path it drew, for the model to reuse instead of running the
         # memory again (see PathMemo); nothing else passes between them but sample sites and arguments.
         self.memo = PathMemo()
@@ -118,9 +122,16 @@ class DSVB(nn.Module):
                 filled = torch.where(mask, labels, torch.zeros_like(labels))
                 label_dist = dist.Normal(x_loc, self._label_sd(x_scale)).mask(mask).to_event(2)
                 pyro.sample("labels", label_dist, obs=filled)
+                # the encoder's means and stds along x: the guide's, or computed from h (the same values)
+                q_loc, q_scale = (
+                    (along["posterior_loc"], along["posterior_scale"]) if along else self.vrnn.posterior_along(y, h)
+                )
+                if self.label_kl_weight < 1:
+                    # TraceMeanField_ELBO takes the whole KL of site x; this gives back 1 - beta of it where labelled
+                    kl = _kl_normal_normal(dist.Normal(q_loc, q_scale), dist.Normal(x_loc, x_scale))
+                    relief = torch.where(mask, kl, torch.zeros_like(kl)).sum((-2, -1))
+                    pyro.factor("labelled_kl", (1.0 - self.label_kl_weight) * relief)
                 if self.posterior_label_weight > 0:
-                    # the encoder means along x: the guide's, or computed from h (the same values)
-                    q_loc = along["posterior_loc"] if along else self.vrnn.posterior_along(y, h)[0]
                     sq = torch.where(mask, (q_loc - filled) ** 2, torch.zeros_like(q_loc)).sum((-2, -1))
                     pyro.factor("posterior_labels", -self.posterior_label_weight * sq)
             if domain is not None and self.adv_weight > 0:
@@ -167,7 +178,7 @@ class DSVB(nn.Module):
         with pyro.plate("windows", B), poutine.scale(scale=scale):
             loc, sd, path, h = self.vrnn.filter(y, sample=True)
             x = pyro.sample("x", PathNormal(loc, sd, path))
-        self.memo.put("x", x, memory=h, posterior_loc=loc)
+        self.memo.put("x", x, memory=h, posterior_loc=loc, posterior_scale=sd)
         return x
 
     # -------------------------------------------------------------- inference
@@ -199,12 +210,10 @@ def reference_loss(dsvb: DSVB, y, labels=None, mask=None, domain=None, scale: fl
     x_loc, x_scale = vrnn.prior_along(h)
     y_loc, y_scale = vrnn.likelihood_along(path, h)
     objective = torch.distributions.Normal(y_loc, y_scale).log_prob(y).sum()
-    objective = (
-        objective
-        - _kl_normal_normal(
-            torch.distributions.Normal(q_loc, q_scale), torch.distributions.Normal(x_loc, x_scale)
-        ).sum()
-    )
+    kl = _kl_normal_normal(torch.distributions.Normal(q_loc, q_scale), torch.distributions.Normal(x_loc, x_scale))
+    if labels is not None and mask is not None:
+        kl = torch.where(mask, dsvb.label_kl_weight * kl, kl)  # beta where labelled
+    objective = objective - kl.sum()
     if labels is not None and mask is not None:
         filled = torch.where(mask, labels, torch.zeros_like(labels))
         lp = torch.distributions.Normal(x_loc, dsvb._label_sd(x_scale)).log_prob(filled)

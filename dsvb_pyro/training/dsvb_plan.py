@@ -51,6 +51,7 @@ class DSVBPlan:
             adv_weight=train_cfg.adv_weight,
             posterior_label_weight=train_cfg.posterior_label_weight,
             label_scale=train_cfg.label_scale,
+            label_kl_weight=train_cfg.label_kl_weight,
         ).to(self.device)
         self.elbo = MeanFieldELBO(num_particles=train_cfg.num_particles)
         self.opt = torch.optim.Adam(self.net.vrnn.parameters(), lr=train_cfg.lr)
@@ -84,6 +85,7 @@ class DSVBPlan:
         terms = self._terms()
         loglik, label_nll, post = terms["loglik"], terms.get("label_nll", 0.0), terms.get("posterior_label", 0.0)
         post_metric = {"posterior_label": post} if self.net.posterior_label_weight > 0 else {}
+        # kl: the KL as the loss weights it (with label_kl_weight < 1 its labelled_kl factor is in the loss)
         if domain is None:
             kl = float(loss.detach()) + loglik - label_nll - post  # loss = -(loglik - kl - label_nll - post) * scale
             return {"loss": float(loss.detach()), "elbo": loglik - kl, "kl": kl, "nll_label": label_nll, **post_metric}
