@@ -8,7 +8,8 @@ drawn with one seed, the gradient-norm clip of 5, the squared error on the label
 steps (600: the GRU's budget in `fast`). The GRU is the baseline (``RecurrentRegressor``); the filter is
 ``VRNN.filter`` along its mean path (the test-time rule), as the model's settings give it, then once per
 `--variant` with those model settings changed. Each prints its RMSE on the training windows (scaled
-units): a network that cannot fit the labels it is trained on cannot fit the source, whatever the
+units) and on the source and target Test splits (physical units of the first state group, as `fit`
+scores): a network that cannot fit the labels it is trained on cannot fit the source, whatever the
 objective around it. No ELBO, no adversary: the filter's capacity alone.
 """
 
@@ -48,6 +49,18 @@ def fit_rmse(net, predict, y, x, mask, steps: int, seed: int) -> tuple[float, fl
     return float((sq / mask.sum()).sqrt()), time.perf_counter() - t0
 
 
+def test_rmse(predict, prep) -> tuple[float, float, str]:
+    """(source, target) RMSE on the Test split in the first state group's physical units, as `fit` scores."""
+    from dsvb_pyro.evaluation.point import evaluate
+
+    t = prep.preset.train
+    with torch.no_grad():
+        m = evaluate(predict, prep.dataset, prep.scenario, prep.scalers, t.seq_len, t.eval_stride)
+    group = next(k[5:-5] for k in m["source"] if k.startswith("rmse_") and k.endswith("_phys"))
+    unit = m["source"].get(f"unit_{group}", "")
+    return m["source"][f"rmse_{group}_phys"], m["target"][f"rmse_{group}_phys"], unit
+
+
 def main(argv=None) -> None:
     p = parser(__doc__.split("\n")[0])
     p.add_argument("--variant", action="append", default=[], metavar="NAME=VALUE[,...]")
@@ -67,15 +80,25 @@ def main(argv=None) -> None:
     print(f"data: {where}; {len(y)} source windows; {a.steps} steps, seed {a.seed}", flush=True)
     gru = RecurrentRegressor(y.shape[-1], x.shape[-1], cfg)
     rmse, wall = fit_rmse(gru, gru, y, x, mask, a.steps, a.seed)
-    print(f"gru: training rmse (scaled) {rmse:.4f} ({wall:.0f} s)", flush=True)
+    gru.eval()
+    src_t, tgt_t, unit = test_rmse(gru, prep)
+    print(
+        f"gru: training rmse (scaled) {rmse:.4f} ({wall:.0f} s); "
+        f"Test rmse source {src_t:.4f} {unit}, target {tgt_t:.4f} {unit}",
+        flush=True,
+    )
     for spec in ["", *a.variant]:
         items = [item for item in spec.split(",") if item.strip()]
         over = split_settings(parse_settings(items))["model"]
         vrnn = VRNN(y.shape[-1], x.shape[-1], dataclasses.replace(cfg, **over))
-        rmse_v, wall = fit_rmse(vrnn, lambda b, v=vrnn: v.filter(b, sample=False)[0], y, x, mask, a.steps, a.seed)
+        mean_path = lambda b, v=vrnn: v.filter(b, sample=False)[0]  # noqa: E731
+        rmse_v, wall = fit_rmse(vrnn, mean_path, y, x, mask, a.steps, a.seed)
+        src_v, tgt_v, _ = test_rmse(mean_path, prep)
         print(
             f"filter {spec or 'as configured'}: training rmse (scaled) {rmse_v:.4f} ({wall:.0f} s); "
-            f"ratio filter/gru {rmse_v / rmse:.2f}",
+            f"ratio filter/gru {rmse_v / rmse:.2f}; "
+            f"Test rmse source {src_v:.4f} {unit} ({src_v / src_t:.2f}x the gru's), "
+            f"target {tgt_v:.4f} {unit} ({tgt_v / tgt_t:.2f}x)",
             flush=True,
         )
 

@@ -339,6 +339,22 @@ def test_filter_capacity_trains_the_gru_and_each_filter_variant_in_one_loop(caps
     assert re.search(r"gru: training rmse \(scaled\) \d+\.\d{4}", out), out
     assert re.search(r"filter as configured: training rmse \(scaled\) \d+\.\d{4} .*ratio filter/gru", out), out
     assert re.search(r"filter y_encoding=64: training rmse \(scaled\) \d+\.\d{4}", out), out
+    assert re.search(r"gru: .*Test rmse source \d+\.\d{4} cm, target \d+\.\d{4} cm", out), out
+    assert re.search(r"filter as configured: .*Test rmse source \d+\.\d{4} cm \(\d+\.\d{2}x the gru's\)", out), out
+
+
+def test_objective_terms_reads_each_terms_pull_on_a_trained_filter(smoke_run, smoke_data_dir, capsys):
+    """benchmarks/objective_terms.py on the smoke run's DSVB: the source line with both means' errors, the target
+    line without them, and a positive gradient norm of each term in each part of the filter."""
+    ot = _benchmark("objective_terms")
+    argv = ["--model", str(smoke_run / "dsvb-gru"), "--data", str(smoke_data_dir), "--preset", "smoke"]
+    ot.main([*argv, "--source", "osc_tip_30", "rand_tip_30", "--target", "osc_rand_30", "rand_rand_60"])
+    out = capsys.readouterr().out
+    assert re.search(r"source \(\d+ windows\): rmse \(scaled\) encoder mean \d\.\d{4}, prior mean \d\.\d{4}", out), out
+    assert re.search(r"target \(\d+ windows\): median std encoder", out), out
+    norms = re.findall(r"(decoder|kl|prior label): encoder (\S+), phi_y (\S+), memory (\S+)", out)
+    assert [n[0] for n in norms] == ["decoder", "kl", "prior label", "decoder", "kl"], out
+    assert all(float(v) > 0 for n in norms for v in n[1:]), out
 
 
 def test_a_benchmarks_set_replaces_the_methods_own_setting(capsys):
