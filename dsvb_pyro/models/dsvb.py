@@ -122,10 +122,11 @@ class DSVB(nn.Module):
                 filled = torch.where(mask, labels, torch.zeros_like(labels))
                 label_dist = dist.Normal(x_loc, self._label_sd(x_scale)).mask(mask).to_event(2)
                 pyro.sample("labels", label_dist, obs=filled)
-                # the encoder's means and stds along x: the guide's, or computed from h (the same values)
-                q_loc, q_scale = (
-                    (along["posterior_loc"], along["posterior_scale"]) if along else self.vrnn.posterior_along(y, h)
-                )
+                if self.label_kl_weight < 1 or self.posterior_label_weight > 0:
+                    # the encoder's means and stds along x: the guide's, or computed from h (the same values)
+                    q_loc, q_scale = (
+                        (along["posterior_loc"], along["posterior_scale"]) if along else self.vrnn.posterior_along(y, h)
+                    )
                 if self.label_kl_weight < 1:
                     # TraceMeanField_ELBO takes the whole KL of site x; this gives back 1 - beta of it where labelled
                     kl = _kl_normal_normal(dist.Normal(q_loc, q_scale), dist.Normal(x_loc, x_scale))
