@@ -23,7 +23,7 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from time_to_model import parser, prepare_run, with_defaults  # noqa: E402
+from time_to_model import first_group_rmse, parser, prepare_run, with_defaults  # noqa: E402
 
 
 def fit_rmse(net, predict, y, x, mask, steps: int, seed: int) -> tuple[float, float]:
@@ -56,9 +56,7 @@ def test_rmse(predict, prep) -> tuple[float, float, str]:
     t = prep.preset.train
     with torch.no_grad():
         m = evaluate(predict, prep.dataset, prep.scenario, prep.scalers, t.seq_len, t.eval_stride)
-    group = next(k[5:-5] for k in m["source"] if k.startswith("rmse_") and k.endswith("_phys"))
-    unit = m["source"].get(f"unit_{group}", "")
-    return m["source"][f"rmse_{group}_phys"], m["target"][f"rmse_{group}_phys"], unit
+    return first_group_rmse(m, prep)
 
 
 def main(argv=None) -> None:

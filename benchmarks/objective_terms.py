@@ -30,6 +30,8 @@ import torch  # noqa: E402
 from torch.distributions import Normal  # noqa: E402
 from torch.distributions.kl import kl_divergence  # noqa: E402
 
+from dsvb_pyro.evaluation.point import rmse  # noqa: E402
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from time_to_model import parser, prepare_run, with_defaults  # noqa: E402
 
@@ -58,11 +60,12 @@ def term_pulls(net, y, x, mask) -> tuple[dict, dict]:
             params = list(getattr(vr, part).parameters())
             grads = torch.autograd.grad(term, params, retain_graph=True, allow_unused=True)
             pulls[name][part] = sum(float((g**2).sum()) for g in grads if g is not None) ** 0.5
-    with torch.no_grad():
-        m = mask.float()
-        err = lambda mean: float((((mean - x) ** 2 * m).sum() / m.sum().clamp_min(1)).sqrt())  # noqa: E731
-        summary = {"rmse_encoder": err(loc), "rmse_prior": err(p_loc), "sd_encoder": float(sd.median())}
-        summary["sd_prior"] = float(p_sd.median())
+    summary = {
+        "rmse_encoder": rmse(loc.detach(), x, mask),
+        "rmse_prior": rmse(p_loc.detach(), x, mask),
+        "sd_encoder": float(sd.detach().median()),
+        "sd_prior": float(p_sd.detach().median()),
+    }
     return summary, pulls
 
 

@@ -143,6 +143,14 @@ def lever_settings(spec: str) -> dict:
     return split_overrides(parse_overrides([item for item in spec.split(",") if item.strip()]))
 
 
+def first_group_rmse(m: dict, prep) -> tuple[float, float, str]:
+    """(source, target) RMSE of an evaluation `m` (``evaluation.point.evaluate``) in the first state group's
+    physical units, and that unit; the scaled RMSE of all states where the group's states share no unit."""
+    group = next(iter(prep.dataset.state_groups))
+    key = f"rmse_{group}_phys" if f"rmse_{group}_phys" in m["target"] else "rmse"
+    return m["source"][key], m["target"][key], m["target"].get(f"unit_{group}", "scaled")
+
+
 def train(
     label: str, train_over: dict, prep, seed: int, device: str, model_over: dict | None = None, fused: bool = True
 ) -> dict:
@@ -170,10 +178,7 @@ def train(
             os.environ[BACKEND_ENV] = before
     steps = est.meta["cost"]["steps"]  # the optimiser steps of every stage
     val = [r["val_rmse"] for r in est.fit_state.history if "val_rmse" in r]
-    m = est.evaluate()
-    group = next(iter(prep.dataset.state_groups))
-    key = f"rmse_{group}_phys" if f"rmse_{group}_phys" in m["target"] else "rmse"
-    unit = m["target"].get(f"unit_{group}", "scaled")
+    source, target, unit = first_group_rmse(est.evaluate(), prep)
     return {
         "label": label,
         "wall": wall,
@@ -181,8 +186,8 @@ def train(
         "epochs": est.meta["epochs_completed"],
         "best_epoch": est.meta["best_epoch"],
         "val": min(val) if val else None,
-        "source": m["source"][key],
-        "target": m["target"][key],
+        "source": source,
+        "target": target,
         "unit": unit,
         "domain_gap": est.domain_gap()["accuracy"],  # after the clock: not part of the training time
     }
