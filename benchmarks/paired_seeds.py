@@ -8,7 +8,7 @@
     python benchmarks/paired_seeds.py --name s1 --csv rows.csv --scenario 1
 
 For each seed it trains each method of `--methods` (gru, oracle-gru, dsvb, dsvb+: the recommended DSVB+
-at alpha 100; with labelled target seconds also gru-ft and dsvb+-ft) one after the other on the same
+at alpha 100; with labelled target seconds also gru-ft, dann-gru-ft and dsvb+-ft) one after the other on the same
 prepared windows, and appends each run as a row to `--csv` under `--name` (the split) and the preset with
 its `--set` settings; a run whose row is there already is not run again, so a grid stopped anywhere
 continues where it stopped. From all the rows of that name and preset it prints, for every method beside
@@ -42,6 +42,7 @@ METHODS = {
     "dsvb+": DSVB_PLUS,
     # with --set target_label_s=S: fine-tuned on the labelled target seconds after the source stage
     "gru-ft": ("gru-ft", {}),
+    "dann-gru-ft": ("dann-gru-ft", {}),
     "dsvb+-ft": ("dsvb+-gru-ft", {}),
 }
 FIELDS = ["name", "preset", "method", "seed", "source", "target", "unit", "wall", "steps", "threads", "date"]
