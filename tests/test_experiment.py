@@ -651,6 +651,10 @@ def test_a_grid_on_a_table_of_ones_own_gives_paired_ratios_and_keeps_one_table_p
     assert set(rows["scenario"].astype(int)) == {0} and set(rows["scenario_name"]) == {"arm"}
     assert len(rows) == 2 * 2 * 2  # methods x seeds x domains
     assert "dsvb+-gru / gru, target (all states, scaled):" in printed and "(2 seeds)" in printed
+    # its summary is the table's: no Table I of the paper, no simulator state group left empty
+    summary = (out / "runs_summary.md").read_text()
+    assert summary.startswith("# Measured runs") and "### Scaled RMSE (all states)" in summary
+    assert "Table I" not in summary and "force states" not in summary and "marker states" not in summary
     # another table into the same CSV would mix two robots' means
     other = tmp_path / "other.csv"
     other.write_bytes((root / "arm.csv").read_bytes())
