@@ -62,7 +62,7 @@ def grid_specs(
     table: dict | None = None,
 ) -> tuple[list[dict], int]:
     """The specs of the runs not in `done` (longest first) and how many were skipped; `table`: the columns,
-    source and target of a grid on a table of the user's (its one scenario is run.TABLE_SCENARIO)."""
+    source and target of a grid on a table of the user's (its one scenario is store.TABLE_SCENARIO)."""
     specs, skipped = [], 0
     for sc in scenarios:
         for m in methods:

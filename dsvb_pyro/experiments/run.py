@@ -46,11 +46,6 @@ def _cpu_name() -> str:
 _PREP_CACHE: dict = {}
 
 
-#: The scenario number of a grid on a table of the user's (`experiment --source ... --target ...`): the
-#: CSV names its configurations in ``scenario_name``.
-TABLE_SCENARIO = 0
-
-
 def table_scenario(table: dict):
     """The custom scenario of a grid on a table: its source and target configurations."""
     return custom_scenario(tuple(table["source"]), tuple(table["target"]), name=table.get("name") or "table")
@@ -58,7 +53,7 @@ def table_scenario(table: dict):
 
 def _prepared(data: str, scenario: int, preset_name: str, trust_pickle: bool | None = None, table=None):
     """Scaled windows per (data, scenario, preset), cached in the worker (the last one only). `table`:
-    {"columns", "source", "target"} of a grid on a table of the user's (scenario TABLE_SCENARIO)."""
+    {"columns", "source", "target"} of a grid on a table of the user's (scenario store.TABLE_SCENARIO)."""
     key = (data, scenario, preset_name, repr(table))
     if key not in _PREP_CACHE:
         _PREP_CACHE.clear()

@@ -16,6 +16,9 @@ from . import ExperimentError
 from .presets import resolve_preset
 
 METRICS = ("rmse", "rmse_force", "rmse_markers", "rmse_force_phys", "rmse_markers_phys")
+#: The scenario number of a grid on a table of the user's (`experiment --source ... --target ...`): the
+#: CSV names its configurations in ``scenario_name``; the simulator's scenarios are 1-4.
+TABLE_SCENARIO = 0
 #: Of the labelled Test states of each state group, for methods with a posterior (empty otherwise): the share
 #: inside the central 50, 80 and 90 % intervals of the encoder Gaussian (calibrated where the run was), the
 #: mean width of the 90 % interval and its interval (Winkler) score, both in the group's physical unit.

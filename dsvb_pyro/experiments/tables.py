@@ -13,7 +13,7 @@ import pandas as pd
 
 from ..methods import DISPLAY_ORDER as METHOD_ORDER
 from .paper import PAPER_TABLE1
-from .store import KEY, METRICS, read_runs
+from .store import KEY, METRICS, TABLE_SCENARIO, read_runs
 
 
 def summarize(df):
@@ -152,9 +152,8 @@ def write_summary(csv_path: Path, md_path: Path | None = None, tex_path: Path | 
     tex_path = Path(tex_path) if tex_path else stem.with_suffix(".tex")
     df = read_runs(csv_path)
     long = summarize(df)
-    # the paper's Table I, its goals and its state groups belong to the simulator's scenarios, not to a robot's table
-    # (a table's grid is scenario 0, named after the table; the simulator's are 1-4)
-    simulated = bool((df["scenario"].astype(int) > 0).any()) if len(df) else True
+    # the paper's Table I and its goals belong to the simulator's scenarios, not to a grid on a robot's table
+    simulated = bool((df["scenario"].astype(int) != TABLE_SCENARIO).any()) if len(df) else True
     md = [
         "# Table I, measured" if simulated else "# Measured runs",
         "",
@@ -184,10 +183,8 @@ def write_summary(csv_path: Path, md_path: Path | None = None, tex_path: Path | 
         ]
         md += ["### Scaled RMSE (all states)", "", t1.to_markdown(), ""]
         for metric, title in (("rmse_force", "force states"), ("rmse_markers", "marker states")):
-            in_preset = (
-                long.loc[long["preset"] == preset, f"{metric}_mean"] if f"{metric}_mean" in long.columns else None
-            )
-            if in_preset is not None and in_preset.notna().any():
+            col = f"{metric}_mean"  # a group the runs of this preset have no state of is left out
+            if col in long.columns and long.loc[long["preset"] == preset, col].notna().any():
                 md += [f"### Scaled RMSE ({title})", "", paper_table(long, preset, metric).to_markdown(), ""]
         md += ["### Ratios", "", rt.to_markdown(floatfmt=".3f"), ""]
         goals = goal_lines(long, preset) if simulated else []

@@ -15,7 +15,8 @@ from ..experiments import ExperimentError
 from ..experiments.figures import make_figures
 from ..experiments.grid import default_data_path, ensure_data, run_grid
 from ..experiments.presets import parse_overrides, preset_label, resolve_preset
-from ..experiments.run import TABLE_SCENARIO, table_scenario
+from ..experiments.run import table_scenario
+from ..experiments.store import TABLE_SCENARIO
 from ..experiments.tables import write_summary
 from ..methods import TABLE1_METHODS
 from ..training.device import thread_plan
@@ -45,7 +46,7 @@ class ExperimentRequest:
     data: Path | None = None
     columns: Path | None = None  # the TOML column mapping of a table given as --data
     source: tuple = ()  # a grid on a table: its source (labelled) configurations
-    target: tuple = ()  # and its target ones (then scenarios is the table's one, run.TABLE_SCENARIO)
+    target: tuple = ()  # and its target ones (then scenarios is the table's one, store.TABLE_SCENARIO)
     summary_only: bool = False
     no_figures: bool = False
     tsne_points: int = 1500
