@@ -11,11 +11,18 @@ steps (600: the GRU's budget in `fast`). The GRU is the baseline (``RecurrentReg
 units) and on the source and target Test splits (physical units of the first state group, as `fit`
 scores): a network that cannot fit the labels it is trained on cannot fit the source, whatever the
 objective around it. No ELBO, no adversary: the filter's capacity alone.
+
+Four keys of a `--variant` change the training or the recursion, not the model's settings:
+`feedback_noise=S` trains along a path whose fed-back state is the mean plus Gaussian noise of std S
+(scaled units), `weight_decay=W` steps with AdamW, and two diagnostics that are not DSVB:
+`feedback=none` holds phi_x's weights at 0 (the memory reads no state), `memory=current` has the memory
+read y_n in place of y_{n-1}, as the GRU does.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import sys
 import time
 from pathlib import Path
@@ -26,27 +33,67 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from time_to_model import first_group_rmse, parser, prepare_run, with_defaults  # noqa: E402
 
 
-def fit_rmse(net, predict, y, x, mask, steps: int, seed: int) -> tuple[float, float]:
-    """(RMSE on the training windows after `steps` Adam steps, seconds)."""
+def fit_rmse(
+    net, predict, y, x, mask, steps: int, seed: int, train_predict=None, weight_decay: float = 0.0, after_step=None
+) -> tuple[float, float]:
+    """(RMSE on the training windows after `steps` Adam steps, seconds).
+
+    `train_predict` (default `predict`) is the path trained on; `weight_decay` makes the step AdamW's;
+    `after_step(net)` runs after the initialisation and after every step (a constraint on the weights)."""
     torch.manual_seed(seed)
     for m in net.modules():
         if hasattr(m, "reset_parameters"):
             m.reset_parameters()
-    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    train_predict = train_predict or predict
+    after_step = after_step or (lambda _net: None)
+    after_step(net)
+    opt = (
+        torch.optim.AdamW(net.parameters(), lr=1e-3, weight_decay=weight_decay)
+        if weight_decay
+        else torch.optim.Adam(net.parameters(), lr=1e-3)
+    )
     g = torch.Generator().manual_seed(seed)
     t0 = time.perf_counter()
     for _ in range(steps):
         idx = torch.randint(len(y), (128,), generator=g)
-        loss = (((predict(y[idx]) - x[idx]) ** 2) * mask[idx]).sum() / mask[idx].sum()
+        loss = (((train_predict(y[idx]) - x[idx]) ** 2) * mask[idx]).sum() / mask[idx].sum()
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), 5.0)
         opt.step()
+        after_step(net)
     with torch.no_grad():
         sq = sum(
             (((predict(y[i : i + 256]) - x[i : i + 256]) ** 2) * mask[i : i + 256]).sum() for i in range(0, len(y), 256)
         )
     return float((sq / mask.sum()).sqrt()), time.perf_counter() - t0
+
+
+def plain_path(vrnn, y: torch.Tensor, noise: float, generator: torch.Generator, memory_current: bool) -> torch.Tensor:
+    """The filter's means along the plain recursion, with two departures for the screen: the fed-back state
+    is the mean plus fixed Gaussian noise of std `noise` (scaled units), and with `memory_current` the
+    memory reads phi_y(y_n) in place of phi_y(y_{n-1}) (eq. (8) changed: a diagnostic, not DSVB)."""
+    B, T, _ = y.shape
+    ey = vrnn.phi_y(y).unbind(1)
+    ey_prev = ey if memory_current else vrnn.phi_y(vrnn.shift(y)).unbind(1)
+    state = vrnn.memory.initial_state(B, y)
+    ex_prev = vrnn.phi_x(y.new_zeros(B, vrnn.n_x))
+    locs = []
+    for n in range(T):
+        state, _, loc, _, _ = vrnn.step(state, ey_prev[n], ex_prev, ey[n], None)
+        fed = loc + noise * torch.randn(loc.shape, generator=generator) if noise else loc
+        ex_prev = vrnn.phi_x(fed)
+        locs.append(loc)
+    return torch.stack(locs, dim=1)
+
+
+def no_feedback(vrnn) -> None:
+    """phi_x's first weights held at 0: the memory reads no state, only the measurements (a diagnostic)."""
+    with torch.no_grad():
+        vrnn.phi_x[0].weight.zero_()
+
+
+BENCH_KEYS = ("feedback_noise", "weight_decay", "feedback", "memory")
 
 
 def test_rmse(predict, prep) -> tuple[float, float, str]:
@@ -87,10 +134,34 @@ def main(argv=None) -> None:
     )
     for spec in ["", *a.variant]:
         items = [item for item in spec.split(",") if item.strip()]
+        bench = dict(item.split("=", 1) for item in items if item.split("=", 1)[0] in BENCH_KEYS)
+        items = [item for item in items if item.split("=", 1)[0] not in BENCH_KEYS]
         over = split_settings(parse_settings(items))["model"]
         vrnn = VRNN(y.shape[-1], x.shape[-1], dataclasses.replace(cfg, **over))
-        mean_path = lambda b, v=vrnn: v.filter(b, sample=False)[0]  # noqa: E731
-        rmse_v, wall = fit_rmse(vrnn, mean_path, y, x, mask, a.steps, a.seed)
+        noise = float(bench.get("feedback_noise", 0))
+        current = bench.get("memory") == "current"
+        g_noise = torch.Generator().manual_seed(a.seed)
+        if current:
+            mean_path = functools.partial(plain_path, vrnn, noise=0.0, generator=g_noise, memory_current=True)
+        else:
+            mean_path = lambda b, v=vrnn: v.filter(b, sample=False)[0]  # noqa: E731
+        train_path = (
+            functools.partial(plain_path, vrnn, noise=noise, generator=g_noise, memory_current=current)
+            if noise
+            else None
+        )
+        rmse_v, wall = fit_rmse(
+            vrnn,
+            mean_path,
+            y,
+            x,
+            mask,
+            a.steps,
+            a.seed,
+            train_predict=train_path,
+            weight_decay=float(bench.get("weight_decay", 0)),
+            after_step=no_feedback if bench.get("feedback") == "none" else None,
+        )
         src_v, tgt_v, _ = test_rmse(mean_path, prep)
         print(
             f"filter {spec or 'as configured'}: training rmse (scaled) {rmse_v:.4f} ({wall:.0f} s); "

@@ -343,6 +343,31 @@ def test_filter_capacity_trains_the_gru_and_each_filter_variant_in_one_loop(caps
     assert re.search(r"filter as configured: .*Test rmse source \d+\.\d{4} cm \(\d+\.\d{2}x the gru's\)", out), out
 
 
+def test_filter_capacity_screen_paths_are_the_models_recursion_until_changed(capsys):
+    """The screen's plain path without noise is VRNN.filter's mean path; the memory reading y_n changes it; the
+    training keys are taken from a variant, not passed to the model's settings."""
+    import torch
+
+    from dsvb_pyro.config import get_preset
+    from dsvb_pyro.models.vrnn import VRNN
+
+    fc = _benchmark("filter_capacity")
+    torch.manual_seed(0)
+    vrnn = VRNN(3, 2, get_preset("smoke").model)
+    y = torch.randn(4, 7, 3)
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        mean = vrnn.filter(y, sample=False, fused=False)[0]
+        assert torch.allclose(fc.plain_path(vrnn, y, 0.0, g, False), mean, atol=1e-6)
+        assert not torch.allclose(fc.plain_path(vrnn, y, 0.0, g, True), mean, atol=1e-4)
+        assert not torch.allclose(fc.plain_path(vrnn, y, 0.5, g, False), mean, atol=1e-4)
+        fc.no_feedback(vrnn)
+        assert torch.allclose(fc.plain_path(vrnn, y, 0.0, g, False), fc.plain_path(vrnn, y, 5.0, g, False))
+    spec = "y_encoding=64,feedback=none,weight_decay=0.01,feedback_noise=0.1,memory=current"
+    fc.main(["--preset", "smoke", "--threads", "1", "--steps", "2", "--variant", spec])
+    assert re.search(rf"filter {spec}: training rmse \(scaled\) \d+\.\d{{4}}", capsys.readouterr().out)
+
+
 def test_objective_terms_reads_each_terms_pull_on_a_trained_filter(smoke_run, smoke_data_dir, capsys):
     """benchmarks/objective_terms.py on the smoke run's DSVB: the source line with both means' errors, the target
     line without them, and a positive gradient norm of each term in each part of the filter."""
