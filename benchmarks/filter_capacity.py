@@ -96,6 +96,17 @@ def no_feedback(vrnn) -> None:
 BENCH_KEYS = ("feedback_noise", "weight_decay", "feedback", "memory")
 
 
+def split_variant(spec: str) -> tuple[dict[str, str], list[str]]:
+    """A `--variant` as (the screen's own keys, the model settings NAME=VALUE); a bad value of a screen key
+    is refused, naming it."""
+    items = [item for item in spec.split(",") if item.strip()]
+    bench = dict(item.split("=", 1) for item in items if item.split("=", 1)[0] in BENCH_KEYS)
+    for key, allowed in (("feedback", "none"), ("memory", "current")):
+        if bench.get(key, allowed) != allowed:
+            raise SystemExit(f"error: --variant {spec!r}: {key}={bench[key]} (the one value is {key}={allowed})")
+    return bench, [item for item in items if item.split("=", 1)[0] not in BENCH_KEYS]
+
+
 def test_rmse(predict, prep) -> tuple[float, float, str]:
     """(source, target) RMSE on the Test split in the first state group's physical units, as `fit` scores."""
     from dsvb_pyro.evaluation.point import evaluate
@@ -116,6 +127,8 @@ def main(argv=None) -> None:
     from dsvb_pyro.models.baselines import RecurrentRegressor
     from dsvb_pyro.models.vrnn import VRNN
 
+    for spec in a.variant:
+        split_variant(spec)  # refused before any training
     prep, where = prepare_run(a)
     w = prep.windows
     src = torch.as_tensor(w.domain == 1)
@@ -133,9 +146,7 @@ def main(argv=None) -> None:
         flush=True,
     )
     for spec in ["", *a.variant]:
-        items = [item for item in spec.split(",") if item.strip()]
-        bench = dict(item.split("=", 1) for item in items if item.split("=", 1)[0] in BENCH_KEYS)
-        items = [item for item in items if item.split("=", 1)[0] not in BENCH_KEYS]
+        bench, items = split_variant(spec)
         over = split_settings(parse_settings(items))["model"]
         vrnn = VRNN(y.shape[-1], x.shape[-1], dataclasses.replace(cfg, **over))
         noise = float(bench.get("feedback_noise", 0))

@@ -366,6 +366,8 @@ def test_filter_capacity_screen_paths_are_the_models_recursion_until_changed(cap
     spec = "y_encoding=64,feedback=none,weight_decay=0.01,feedback_noise=0.1,memory=current"
     fc.main(["--preset", "smoke", "--threads", "1", "--steps", "2", "--variant", spec])
     assert re.search(rf"filter {spec}: training rmse \(scaled\) \d+\.\d{{4}}", capsys.readouterr().out)
+    with pytest.raises(SystemExit, match="memory=previous"):
+        fc.main(["--preset", "smoke", "--threads", "1", "--steps", "1", "--variant", "memory=previous"])
 
 
 def test_objective_terms_reads_each_terms_pull_on_a_trained_filter(smoke_run, smoke_data_dir, capsys):
