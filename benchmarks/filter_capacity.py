@@ -127,8 +127,7 @@ def main(argv=None) -> None:
     from dsvb_pyro.models.baselines import RecurrentRegressor
     from dsvb_pyro.models.vrnn import VRNN
 
-    for spec in a.variant:
-        split_variant(spec)  # refused before any training
+    variants = [(spec, *split_variant(spec)) for spec in ["", *a.variant]]  # a bad one refused before any training
     prep, where = prepare_run(a)
     w = prep.windows
     src = torch.as_tensor(w.domain == 1)
@@ -145,8 +144,7 @@ def main(argv=None) -> None:
         f"Test rmse source {src_t:.4f} {unit}, target {tgt_t:.4f} {unit}",
         flush=True,
     )
-    for spec in ["", *a.variant]:
-        bench, items = split_variant(spec)
+    for spec, bench, items in variants:
         over = split_settings(parse_settings(items))["model"]
         vrnn = VRNN(y.shape[-1], x.shape[-1], dataclasses.replace(cfg, **over))
         noise = float(bench.get("feedback_noise", 0))
