@@ -12,11 +12,13 @@ units) and on the source and target Test splits (physical units of the first sta
 scores): a network that cannot fit the labels it is trained on cannot fit the source, whatever the
 objective around it. No ELBO, no adversary: the filter's capacity alone.
 
-Four keys of a `--variant` change the training or the recursion, not the model's settings:
+Six keys of a `--variant` change the training or the recursion, not the model's settings:
 `feedback_noise=S` trains along a path whose fed-back state is the mean plus Gaussian noise of std S
-(scaled units), `weight_decay=W` steps with AdamW, and two diagnostics that are not DSVB:
+(scaled units), `weight_decay=W` steps with AdamW, and four diagnostics that are not DSVB:
 `feedback=none` holds phi_x's weights at 0 (the memory reads no state), `memory=current` has the memory
-read y_n in place of y_{n-1}, as the GRU does.
+read y_n in place of y_{n-1}, as the GRU does, `encoding=linear` makes phi_y one linear layer to its last
+width (no ReLU between the measurements and the memory, as in the GRU), `direct=none` holds the encoder's
+weights on phi_y(y_n) at 0 (the state read from the memory h_n alone, as the GRU's head reads its state).
 """
 
 from __future__ import annotations
@@ -93,7 +95,21 @@ def no_feedback(vrnn) -> None:
         vrnn.phi_x[0].weight.zero_()
 
 
-BENCH_KEYS = ("feedback_noise", "weight_decay", "feedback", "memory")
+def no_direct_path(vrnn) -> None:
+    """The encoder's first weights on phi_y(y_n) held at 0 (its input is [phi_y(y_n), h_n]): the state is read
+    from the memory alone (a diagnostic)."""
+    with torch.no_grad():
+        vrnn.encoder.body[0].weight[:, : vrnn.cfg.y_encoding[-1]].zero_()
+
+
+def constraints(bench: dict[str, str]):
+    """The weight constraints a variant's screen keys ask for, as one `after_step(net)` (None: none)."""
+    steps = [f for key, f in (("feedback", no_feedback), ("direct", no_direct_path)) if key in bench]
+    return (lambda net: [f(net) for f in steps]) if steps else None
+
+
+BENCH_KEYS = ("feedback_noise", "weight_decay", "feedback", "memory", "encoding", "direct")
+SCREEN_VALUES = (("feedback", "none"), ("memory", "current"), ("encoding", "linear"), ("direct", "none"))
 
 
 def split_variant(spec: str) -> tuple[dict[str, str], list[str]]:
@@ -101,7 +117,7 @@ def split_variant(spec: str) -> tuple[dict[str, str], list[str]]:
     is refused, naming it."""
     items = [item for item in spec.split(",") if item.strip()]
     bench = dict(item.split("=", 1) for item in items if item.split("=", 1)[0] in BENCH_KEYS)
-    for key, allowed in (("feedback", "none"), ("memory", "current")):
+    for key, allowed in SCREEN_VALUES:
         if bench.get(key, allowed) != allowed:
             raise SystemExit(f"error: --variant {spec!r}: {key}={bench[key]} (the one value is {key}={allowed})")
     return bench, [item for item in items if item.split("=", 1)[0] not in BENCH_KEYS]
@@ -147,6 +163,8 @@ def main(argv=None) -> None:
     for spec, bench, items in variants:
         over = split_settings(parse_settings(items))["model"]
         vrnn = VRNN(y.shape[-1], x.shape[-1], dataclasses.replace(cfg, **over))
+        if bench.get("encoding") == "linear":
+            vrnn.phi_y = torch.nn.Linear(y.shape[-1], vrnn.cfg.y_encoding[-1])
         noise = float(bench.get("feedback_noise", 0))
         current = bench.get("memory") == "current"
         g_noise = torch.Generator().manual_seed(a.seed)
@@ -169,7 +187,7 @@ def main(argv=None) -> None:
             a.seed,
             train_predict=train_path,
             weight_decay=float(bench.get("weight_decay", 0)),
-            after_step=no_feedback if bench.get("feedback") == "none" else None,
+            after_step=constraints(bench),
         )
         src_v, tgt_v, _ = test_rmse(mean_path, prep)
         print(

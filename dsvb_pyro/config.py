@@ -44,6 +44,9 @@ class ModelConfig:
     rnn: str = "gru"  # "gru" or "lstm": the VRNN memory
     hidden: int = 128  # RNN hidden state h_n
     y_encoding: tuple[int, ...] = (22,)  # measurement encoding phi_y
+    # phi_y's layers without the ReLU after them: the memory and the encoder read a linear map of the
+    # measurements, as the GRU baseline reads the measurements (docs/model.md, "Option: a linear phi_y")
+    linear_y_encoding: bool = False
     x_encoding: tuple[int, ...] = (32,)  # state encoding phi_x
     prior: tuple[int, ...] = (128,)  # f_prior(h_n)
     encoder: tuple[int, ...] = (128, 128)  # f_enc(phi_y(y_n), h_n)

@@ -363,9 +363,21 @@ def test_filter_capacity_screen_paths_are_the_models_recursion_until_changed(cap
         assert not torch.allclose(fc.plain_path(vrnn, y, 0.5, g, False), mean, atol=1e-4)
         fc.no_feedback(vrnn)
         assert torch.allclose(fc.plain_path(vrnn, y, 0.0, g, False), fc.plain_path(vrnn, y, 5.0, g, False))
+        # without a direct path the encoder reads h_n alone: y_n changes the state only from the next step on
+        fc.constraints({"direct": "none"})(vrnn)
+        changed = y.clone()
+        changed[:, -1] += 1.0
+        before, after = vrnn.filter(y, sample=False, fused=False)[0], vrnn.filter(changed, sample=False, fused=False)[0]
+        assert torch.allclose(before, after, atol=1e-6)
+    assert fc.constraints({}) is None
     spec = "y_encoding=64,feedback=none,weight_decay=0.01,feedback_noise=0.1,memory=current"
     fc.main(["--preset", "smoke", "--threads", "1", "--steps", "2", "--variant", spec])
     assert re.search(rf"filter {spec}: training rmse \(scaled\) \d+\.\d{{4}}", capsys.readouterr().out)
+    spec = "y_encoding=64,encoding=linear,direct=none"
+    fc.main(["--preset", "smoke", "--threads", "1", "--steps", "2", "--variant", spec])
+    assert re.search(rf"filter {spec}: training rmse \(scaled\) \d+\.\d{{4}}", capsys.readouterr().out)
+    with pytest.raises(SystemExit, match="encoding=relu"):
+        fc.main(["--preset", "smoke", "--threads", "1", "--steps", "1", "--variant", "encoding=relu"])
     with pytest.raises(SystemExit, match="memory=previous"):
         fc.main(["--preset", "smoke", "--threads", "1", "--steps", "1", "--variant", "memory=previous"])
 

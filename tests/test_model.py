@@ -580,6 +580,28 @@ def test_fused_filter_equals_the_plain_filter_values_and_gradients(
     assert any(p.abs().sum() > 0 for p in g_fused)
 
 
+def test_linear_y_encoding_is_affine_in_the_measurements_and_keeps_the_layout(batch, monkeypatch):
+    """`linear_y_encoding`: phi_y without its ReLU, an affine map of y (negative values pass, which the ReLU
+    cuts), under the same parameter names, so that the fused path and saved models see the same layout; the
+    fused filter equals the plain one with it."""
+    _use_native("1", monkeypatch)
+    torch.manual_seed(0)
+    relu = DSVB(N_Y, N_X, SMALL).double()
+    linear = DSVB(N_Y, N_X, dataclasses.replace(SMALL, linear_y_encoding=True)).double()
+    linear.load_state_dict(relu.state_dict())  # the same names and shapes
+    y1, y2 = torch.randn(2, 7, N_Y, dtype=torch.float64).unbind(0)
+    phi, zero = linear.vrnn.phi_y, torch.zeros(N_Y, dtype=torch.float64)
+    with torch.no_grad():
+        torch.testing.assert_close(phi(y1 + y2) - phi(zero), phi(y1) + phi(y2) - 2 * phi(zero))
+        assert (phi(y1) < 0).any() and not (relu.vrnn.phi_y(y1) < 0).any()
+        y = batch[0].double()
+        for sample in (True, False):
+            fused, plain = (
+                linear.vrnn.filter(y, sample, torch.Generator().manual_seed(5), fused=f)[0] for f in (True, False)
+            )
+            torch.testing.assert_close(fused, plain, rtol=1e-10, atol=1e-12)
+
+
 @pytest.mark.parametrize("native", ["1", "0"])
 def test_fused_discriminator_equals_nn_gru_values_and_gradients(native, monkeypatch):
     _use_native(native, monkeypatch)
