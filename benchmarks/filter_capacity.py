@@ -12,13 +12,13 @@ units) and on the source and target Test splits (physical units of the first sta
 scores): a network that cannot fit the labels it is trained on cannot fit the source, whatever the
 objective around it. No ELBO, no adversary: the filter's capacity alone.
 
-Six keys of a `--variant` change the training or the recursion, not the model's settings:
+Five keys of a `--variant` change the training or the recursion, not the model's settings:
 `feedback_noise=S` trains along a path whose fed-back state is the mean plus Gaussian noise of std S
-(scaled units), `weight_decay=W` steps with AdamW, and four diagnostics that are not DSVB:
+(scaled units), `weight_decay=W` steps with AdamW, and three diagnostics that are not DSVB:
 `feedback=none` holds phi_x's weights at 0 (the memory reads no state), `memory=current` has the memory
-read y_n in place of y_{n-1}, as the GRU does, `encoding=linear` makes phi_y one linear layer to its last
-width (no ReLU between the measurements and the memory, as in the GRU), `direct=none` holds the encoder's
-weights on phi_y(y_n) at 0 (the state read from the memory h_n alone, as the GRU's head reads its state).
+read y_n in place of y_{n-1}, as the GRU does, `direct=none` holds the encoder's weights on phi_y(y_n) at
+0 (the state read from the memory h_n alone, as the GRU's head reads its state). `encoding=linear` is the
+model setting `linear_y_encoding=true` (no ReLU between the measurements and the memory, as in the GRU).
 """
 
 from __future__ import annotations
@@ -120,7 +120,8 @@ def split_variant(spec: str) -> tuple[dict[str, str], list[str]]:
     for key, allowed in SCREEN_VALUES:
         if bench.get(key, allowed) != allowed:
             raise SystemExit(f"error: --variant {spec!r}: {key}={bench[key]} (the one value is {key}={allowed})")
-    return bench, [item for item in items if item.split("=", 1)[0] not in BENCH_KEYS]
+    settings = [item for item in items if item.split("=", 1)[0] not in BENCH_KEYS]
+    return bench, settings + (["linear_y_encoding=true"] if "encoding" in bench else [])
 
 
 def test_rmse(predict, prep) -> tuple[float, float, str]:
@@ -163,8 +164,6 @@ def main(argv=None) -> None:
     for spec, bench, items in variants:
         over = split_settings(parse_settings(items))["model"]
         vrnn = VRNN(y.shape[-1], x.shape[-1], dataclasses.replace(cfg, **over))
-        if bench.get("encoding") == "linear":
-            vrnn.phi_y = torch.nn.Linear(y.shape[-1], vrnn.cfg.y_encoding[-1])
         noise = float(bench.get("feedback_noise", 0))
         current = bench.get("memory") == "current"
         g_noise = torch.Generator().manual_seed(a.seed)

@@ -10,12 +10,13 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 
-def mlp(sizes: list[int], final_activation: bool = True) -> nn.Sequential:
-    """Linear layers with ReLU between them (and after the last one if `final_activation`)."""
+def mlp(sizes: list[int], final_activation: bool = True, relu: bool = True) -> nn.Sequential:
+    """Linear layers with ReLU between them (and after the last one if `final_activation`); with `relu=False`,
+    the linear layers alone."""
     layers: list[nn.Module] = []
     for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
         layers.append(nn.Linear(a, b))
-        if final_activation or i < len(sizes) - 2:
+        if relu and (final_activation or i < len(sizes) - 2):
             layers.append(nn.ReLU())
     return nn.Sequential(*layers)
 

@@ -24,12 +24,7 @@ class VRNN(nn.Module):
     def __init__(self, n_y: int, n_x: int, cfg: ModelConfig):
         super().__init__()
         self.n_y, self.n_x, self.cfg = n_y, n_x, cfg
-        sizes = [n_y, *cfg.y_encoding]
-        self.phi_y = (  # measurement encoding phi_y
-            nn.Sequential(*(nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:])))
-            if cfg.linear_y_encoding
-            else mlp(sizes)
-        )
+        self.phi_y = mlp([n_y, *cfg.y_encoding], relu=not cfg.linear_y_encoding)  # measurement encoding phi_y
         self.phi_x = mlp([n_x, *cfg.x_encoding])  # state encoding phi_x
         dy, dx = cfg.y_encoding[-1], cfg.x_encoding[-1]
         self.memory = Memory(cfg.rnn, dy + dx, cfg.hidden)  # eq. (8)
