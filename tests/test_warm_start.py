@@ -54,6 +54,29 @@ def test_the_supervised_step_fits_the_mean_path_and_leaves_the_discriminator_alo
     assert plan.mixes_domains
 
 
+def test_the_prior_term_of_the_supervised_step_leaves_the_filters_update_alone(smoke):
+    """The prior learns on the detached path beside the regression; clipped apart, its gradient cannot
+    shrink the filter's. A clip norm small enough to bind makes one global norm fail this."""
+    ds = smoke.dataset
+    b = _batch(training_windows(smoke, "gru"))
+    train = smoke.preset.train.replace(clip_norm=1e-3)
+
+    def one_step(nll):
+        torch.manual_seed(0)
+        plan = DSVBPlan(ds.n_y, ds.n_x, smoke.preset.model, train)
+        plan.supervised, plan.supervised_nll = True, nll
+        plan.train_step(b)
+        return plan.net.vrnn
+
+    with_prior, without = one_step((0.0, 1.0, 0.0)), one_step((0.0, 0.0, 0.0))
+    prior = {n for n, _ in with_prior.named_parameters() if n.startswith("prior.")}
+    assert prior
+    rest = {n: p for n, p in without.named_parameters() if n not in prior}
+    assert all(torch.equal(p, rest[n]) for n, p in with_prior.named_parameters() if n in rest)
+    moved = dict(without.named_parameters())
+    assert any(not torch.equal(p, moved[n]) for n, p in with_prior.named_parameters() if n in prior)
+
+
 def test_warm_start_trains_the_gru_budget_then_a_share_of_the_epochs_at_joint_lr(smoke, monkeypatch):
     est = Estimator("dsvb+-gru", seed=0, train=WARM)
     prep = prepare(smoke.dataset, smoke.scenario, est.settings(smoke.preset))
@@ -122,9 +145,23 @@ def test_the_trace_benchmark_scores_the_model_after_each_stage(capsys, monkeypat
     spec = importlib.util.spec_from_file_location("warm_start_trace", folder / "warm_start_trace.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    mod.main(["--preset", "smoke", "--threads", "1", "--nll", "1/1/0", "--joint-share", "0.5"])
+    mod.main(
+        [
+            "--preset",
+            "smoke",
+            "--threads",
+            "1",
+            "--nll",
+            "1/1/0",
+            "--joint-share",
+            "0.5",
+            "--set",
+            "posterior_label_weight=10",
+        ]
+    )
     out = capsys.readouterr().out
     assert "nll weights (1.0, 1.0, 0.0)" in out
+    assert "'posterior_label_weight': 10.0" in out  # a --set alpha is kept, not the recommended 100
     for stage in ("after warm start", "after joint"):
         m = re.search(stage + r", \d+ epochs \(\d+ s\): source (\S+) cm, target (\S+) cm", out)
         assert m and all(float(v) > 0 for v in m.groups()), out

@@ -140,7 +140,11 @@ class DSVBPlan:
         loss = mse + (we * enc_nll + wp * prior_nll + wd * y_nll) / self.net.vrnn.n_x
         self.opt.zero_grad()
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(vrnn.parameters(), self.cfg.clip_norm)
+        # The prior learns on the detached path: clipped apart, its large early gradients cannot shrink the
+        # filter's (one global norm held the arm table's filter at 0.24 cm against 0.19 cm; docs/benchmarks.md)
+        prior = set(vrnn.prior.parameters())
+        torch.nn.utils.clip_grad_norm_([p for p in vrnn.parameters() if p not in prior], self.cfg.clip_norm)
+        torch.nn.utils.clip_grad_norm_(list(prior), self.cfg.clip_norm)
         self.opt.step()
         return {"loss": float(loss.detach()), "mse": float(mse.detach()), "y_nll": float(y_nll.detach())}
 
