@@ -145,20 +145,7 @@ def test_the_trace_benchmark_scores_the_model_after_each_stage(capsys, monkeypat
     spec = importlib.util.spec_from_file_location("warm_start_trace", folder / "warm_start_trace.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    mod.main(
-        [
-            "--preset",
-            "smoke",
-            "--threads",
-            "1",
-            "--nll",
-            "1/1/0",
-            "--joint-share",
-            "0.5",
-            "--set",
-            "posterior_label_weight=10",
-        ]
-    )
+    mod.main("--preset smoke --threads 1 --nll 1/1/0 --joint-share 0.5 --set posterior_label_weight=10".split())
     out = capsys.readouterr().out
     assert "nll weights (1.0, 1.0, 0.0)" in out
     assert "'posterior_label_weight': 10.0" in out  # a --set alpha is kept, not the recommended 100
