@@ -17,7 +17,7 @@ import sys
 import time
 
 import torch
-from time_to_model import parser, prepare_run, with_defaults
+from time_to_model import DSVB_PLUS, method_settings, parser, prepare_run, with_defaults
 
 
 def main(argv=None) -> None:
@@ -30,7 +30,6 @@ def main(argv=None) -> None:
     if a.threads:
         torch.set_num_threads(a.threads)
     import dsvb_pyro.training.stages as stages
-    from dsvb_pyro.config import parse_settings, split_settings
     from dsvb_pyro.estimator import Estimator
     from dsvb_pyro.training.dsvb_plan import DSVBPlan
 
@@ -38,10 +37,8 @@ def main(argv=None) -> None:
         DSVBPlan.supervised_nll = tuple(float(v) for v in a.nll.split("/"))
     prep, where = prepare_run(a)
     group = next(iter(prep.dataset.state_groups))
-    # the recommended alpha unless --set names another; the warm start and its share always
-    given = split_settings(parse_settings(a.set))["train"]
-    over = {"posterior_label_weight": given.get("posterior_label_weight", 100.0)}
-    over.update(warm_start=True, joint_share=a.joint_share)
+    # the recommended DSVB+'s settings under the command's --set; the warm start and its share always
+    over = {**method_settings(DSVB_PLUS[1], a), "warm_start": True, "joint_share": a.joint_share}
     if a.joint_lr is not None:
         over["joint_lr"] = a.joint_lr
     est = Estimator("dsvb+-gru", preset=prep.preset, seed=a.seed, device=a.device, train=over)

@@ -55,6 +55,9 @@ class DSVBPlan:
         ).to(self.device)
         self.elbo = MeanFieldELBO(num_particles=train_cfg.num_particles)
         self.opt = torch.optim.Adam(self.net.vrnn.parameters(), lr=train_cfg.lr)
+        prior = set(self.net.vrnn.prior.parameters())  # the warm start clips the prior and the rest apart
+        rest = [p for p in self.net.vrnn.parameters() if p not in prior]
+        self._supervised_clip_groups = (rest, list(self.net.vrnn.prior.parameters()))
         self.disc_opt = torch.optim.Adam(self.net.discriminator.parameters(), lr=train_cfg.disc_lr)
         self.step = 0  # optimiser steps before the next one in the stage (loop.fit sets it)
         self.modules = {"net": self.net}
@@ -142,9 +145,8 @@ class DSVBPlan:
         loss.backward()
         # The prior learns on the detached path: clipped apart, its large early gradients cannot shrink the
         # filter's (one global norm held the arm table's filter at 0.24 cm against 0.19 cm; docs/benchmarks.md)
-        prior = set(vrnn.prior.parameters())
-        torch.nn.utils.clip_grad_norm_([p for p in vrnn.parameters() if p not in prior], self.cfg.clip_norm)
-        torch.nn.utils.clip_grad_norm_(list(prior), self.cfg.clip_norm)
+        for group in self._supervised_clip_groups:
+            torch.nn.utils.clip_grad_norm_(group, self.cfg.clip_norm)
         self.opt.step()
         return {"loss": float(loss.detach()), "mse": float(mse.detach()), "y_nll": float(y_nll.detach())}
 
