@@ -2,7 +2,7 @@
 
     python benchmarks/stability.py                         # docs/examples/arm.csv (the arm-like table)
     python benchmarks/stability.py --scenario 1            # the simulated finger, scenario 1
-        [--seeds 0 1 2 3 4] [--threads 2] [--preset fast] [--set NAME=VALUE ...] [--csv rows.csv]
+        [--seeds 0 1 2 3 4] [--seeds-only] [--threads 2] [--preset fast] [--set NAME=VALUE ...] [--csv rows.csv]
         [--data T.csv --columns T.toml --source a b --target c --window 8s --stride 1s]
 
 For each method (the GRU, and the recommended DSVB+ at alpha 100) it trains
@@ -11,7 +11,8 @@ For each method (the GRU, and the recommended DSVB+ at alpha 100) it trains
 * seed 0 twice more, changed only in its rounding: at 1 thread, and at `--threads` on the plain
   recursion (``DSVB_BACKEND=plain``),
 
-all in one process on the same prepared windows. The spread of a set of RMSEs is (max - min) / mean.
+all in one process on the same prepared windows (`--seeds-only`: the seeds of `--seeds` alone, e.g. more
+seeds beside the rows a CSV holds). The spread of a set of RMSEs is (max - min) / mean.
 It prints each run's source and target RMSE (physical units of the first state group), then for each
 domain the spread over seeds and over rounding of each method, and ends with
 
@@ -73,6 +74,7 @@ def main(argv=None) -> None:
     p = parser(__doc__.split("\n")[0])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     p.add_argument("--csv", type=Path, help="append every run as a row here")
+    p.add_argument("--seeds-only", action="store_true", help="train these seeds alone: no seed 0, no rounding runs")
     p.add_argument(
         "--methods",
         nargs="+",
@@ -81,7 +83,7 @@ def main(argv=None) -> None:
         help="train these only (default both; the ratio line needs both)",
     )
     a = with_defaults(p.parse_args(argv))
-    seeds = a.seeds if 0 in a.seeds else [0, *a.seeds]
+    seeds = a.seeds if 0 in a.seeds or a.seeds_only else [0, *a.seeds]
     threads = a.threads or torch.get_num_threads()
     from dsvb_pyro.models.native import native_loops
 
@@ -89,14 +91,17 @@ def main(argv=None) -> None:
     prep, where = prepare_run(a)
     print(
         f"machine: {_cpu()}, {os.cpu_count()} cores, torch {torch.__version__}; data: {where}; preset "
-        f"{preset_label(a)}; seeds {' '.join(map(str, seeds))} at {threads} threads, seed 0 also at 1 thread "
-        "and on the plain path",
+        f"{preset_label(a)}; seeds {' '.join(map(str, seeds))} at {threads} threads"
+        + ("" if a.seeds_only else ", seed 0 also at 1 thread and on the plain path"),
         flush=True,
     )
     spreads = {}
     for label, method, over in (m for m in METHODS if m[0] in a.methods):
         over = method_settings(over, a)
         by_seed = [run_one(label, method, over, prep, s, threads, True, a) for s in seeds]
+        if a.seeds_only:
+            print(f"{label} target: spread over {len(by_seed)} seeds {spread([r['target'] for r in by_seed]):.3f}")
+            continue
         base = next(r for r in by_seed if r["seed"] == 0)
         rounding = [base]
         if threads != 1:
@@ -110,7 +115,7 @@ def main(argv=None) -> None:
                 f"{len(rounding)} roundings of seed 0 {spreads[label, 'rounding', domain]:.3f}",
                 flush=True,
             )
-    if len(a.methods) < len(METHODS):
+    if len(a.methods) < len(METHODS) or a.seeds_only:
         return
     ratio = {
         (kind, d): spreads["dsvb+", kind, d] / max(spreads["gru", "seeds", d], 1e-12)

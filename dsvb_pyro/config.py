@@ -258,9 +258,15 @@ class StageConfig:
     joint_share: float = 1.0
     # the step size of that stage after the warm start (at `lr` it gives most of the supervised fit back)
     joint_lr: float = 1e-4
+    # that stage's pull back to the warm start: this weight times the squared distance of the filter's
+    # parameters (phi_y, phi_x, memory, encoder) from their values after the warm start, summed, beside the
+    # loss per window-step (0: none); it holds the supervised fit the ELBO's terms would give back
+    anchor_weight: float = 0.0
 
     def __post_init__(self):
         """Refuse a setting out of its range (ConfigError)."""
+        if not (math.isfinite(self.anchor_weight) and self.anchor_weight >= 0):
+            raise ConfigError(f"anchor_weight must be finite and >= 0 (0: no anchor), got {self.anchor_weight}")
         for name in ("finetune_lr", "adapt_lr", "joint_share", "joint_lr"):
             if not math.isfinite(getattr(self, name)):
                 raise ConfigError(f"{name} must be a finite number, got {getattr(self, name)}")

@@ -214,6 +214,12 @@ def test_time_to_model_lever_and_stability_benchmarks_run_on_the_smoke_preset(tm
     st.main(["--preset", "smoke", "--threads", "1", "--seeds", "0", "--methods", "gru", "--csv", str(alone)])
     out = capsys.readouterr().out
     assert list(pd.read_csv(alone)["method"]) == ["gru", "gru"] and "spread dsvb+/gru" not in out
+    more = tmp_path / "more.csv"  # more seeds beside a CSV's rows: those seeds alone, no seed 0, no rounding
+    st.main(
+        ["--preset", "smoke", "--threads", "1", "--seeds", "2", "--seeds-only", "--methods", "gru", "--csv", str(more)]
+    )
+    out = capsys.readouterr().out
+    assert list(pd.read_csv(more)["seed"]) == [2] and "over 1 seeds" in out and "rounding" not in out
 
 
 def test_small_gap_benchmark_appends_a_row_per_run_resumes_and_sums_up_the_rows(tmp_path, capsys):

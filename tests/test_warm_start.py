@@ -126,7 +126,63 @@ def test_a_warm_started_run_killed_in_its_joint_stage_resumes_to_the_same_weight
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
-@pytest.mark.parametrize("field,value", [("joint_share", 0.0), ("joint_share", float("nan")), ("joint_lr", 0.0)])
+def _filter_distance(plan, anchored):
+    vrnn = plan.net.vrnn
+    now = [p for part in (vrnn.phi_y, vrnn.phi_x, vrnn.memory, vrnn.encoder) for p in part.parameters()]
+    with torch.no_grad():
+        return float(sum(((p - a) ** 2).sum() for p, a in zip(now, anchored, strict=True)))
+
+
+def test_the_anchor_holds_the_filter_near_its_warm_start_values_and_leaves_the_prior_free(smoke):
+    """Joint steps with a strong anchor end nearer the anchored filter than the same steps without it; the
+    prior and the decoder (not anchored) move either way; the loss it reports is the objective's alone."""
+    ds = smoke.dataset
+    b = _batch(smoke.windows, n=32)
+    train = smoke.preset.train.replace(lr=3e-3)
+
+    def joint_steps(weight):
+        torch.manual_seed(0)
+        plan = DSVBPlan(ds.n_y, ds.n_x, smoke.preset.model, train)
+        if weight:
+            plan.anchor_filter(weight)
+        anchored = [v.clone() for _, _, vs in [plan.anchor] for v in vs] if weight else None
+        start = {n: p.detach().clone() for n, p in plan.net.vrnn.named_parameters()}
+        out = [plan.train_step(b) for _ in range(30)]
+        return plan, anchored, start, out
+
+    free, _, start, out_free = joint_steps(0.0)
+    held, anchored, start_held, out_held = joint_steps(1e4)
+    assert "anchor" not in out_free[-1] and out_held[-1]["anchor"] >= 0
+    free_values = [start[n] for n, _ in free.net.vrnn.named_parameters() if not n.startswith(("prior.", "decoder."))]
+    assert _filter_distance(held, anchored) < 0.2 * _filter_distance(free, free_values)
+    for name, p in held.net.vrnn.named_parameters():
+        if name.startswith(("prior.", "decoder.")):
+            assert not torch.equal(p, start_held[name]), name
+    # the first step's loss is the ELBO's, not the penalty's (zero there: the parameters start at the anchor)
+    assert out_held[0]["loss"] == pytest.approx(out_free[0]["loss"])
+
+
+def test_a_warm_start_with_an_anchor_pulls_in_the_joint_stage_only(smoke, monkeypatch):
+    est = Estimator("dsvb+-gru", seed=0, train={**WARM, "anchor_weight": 10.0})
+    prep = prepare(smoke.dataset, smoke.scenario, est.settings(smoke.preset))
+    seen = []  # (supervised, anchored) of every step
+    step = DSVBPlan.train_step
+
+    def spy(self, b):
+        seen.append((self.supervised, self.anchor is not None))
+        return step(self, b)
+
+    monkeypatch.setattr(DSVBPlan, "train_step", spy)
+    est.fit(prep, progress=False)
+    assert {a for s, a in seen if s} == {False} and {a for s, a in seen if not s} == {True}
+    assert est.plan.anchor is None  # released after the stage: an adaptation after it moves freely
+    assert "anchor" in est.history[-1]
+
+
+@pytest.mark.parametrize(
+    "field,value",
+    [("joint_share", 0.0), ("joint_share", float("nan")), ("joint_lr", 0.0), ("anchor_weight", -1.0)],
+)
 def test_bad_warm_start_settings_are_refused_by_name(field, value):
     with pytest.raises(ConfigError, match=field):
         TrainConfig(**{field: value})

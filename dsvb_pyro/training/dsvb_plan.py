@@ -60,6 +60,7 @@ class DSVBPlan:
         self._supervised_clip_groups = (rest, list(self.net.vrnn.prior.parameters()))
         self.disc_opt = torch.optim.Adam(self.net.discriminator.parameters(), lr=train_cfg.disc_lr)
         self.step = 0  # optimiser steps before the next one in the stage (loop.fit sets it)
+        self.anchor: tuple[float, list, list] | None = None  # (weight, parameters, their anchored values)
         self.modules = {"net": self.net}
         self.optimizers = {"opt": self.opt, "disc_opt": self.disc_opt}
 
@@ -82,16 +83,25 @@ class DSVBPlan:
                 self.net.model, self.net.guide, b["y"], b["x"], b["mask"], domain, scale=scale, adversary=adversary
             )
         self.opt.zero_grad()
-        loss.backward()
+        anchor = self._anchor_penalty()
+        (loss if anchor is None else loss + anchor).backward()
         torch.nn.utils.clip_grad_norm_(self.net.vrnn.parameters(), self.cfg.clip_norm)
         self.opt.step()
+        anchor_metric = {} if anchor is None else {"anchor": float(anchor.detach())}
         terms = self._terms()
         loglik, label_nll, post = terms["loglik"], terms.get("label_nll", 0.0), terms.get("posterior_label", 0.0)
         post_metric = {"posterior_label": post} if self.net.posterior_label_weight > 0 else {}
         # kl: the KL as the loss weights it (with label_kl_weight < 1 its labelled_kl factor is in the loss)
         if domain is None:
             kl = float(loss.detach()) + loglik - label_nll - post  # loss = -(loglik - kl - label_nll - post) * scale
-            return {"loss": float(loss.detach()), "elbo": loglik - kl, "kl": kl, "nll_label": label_nll, **post_metric}
+            return {
+                "loss": float(loss.detach()),
+                "elbo": loglik - kl,
+                "kl": kl,
+                "nll_label": label_nll,
+                **post_metric,
+                **anchor_metric,
+            }
         self.disc_opt.zero_grad()
         if reuse:
             # d(VRNN loss)/dw = -adv_weight * scale * d(sum of BCE)/dw; the discriminator's loss is sum of BCE / (B T).
@@ -119,6 +129,7 @@ class DSVBPlan:
             "kl": kl,
             "nll_label": label_nll,
             **post_metric,
+            **anchor_metric,
             "bce": float(disc_loss.detach()),
             "disc_acc": float(acc),
         }
@@ -149,6 +160,22 @@ class DSVBPlan:
             torch.nn.utils.clip_grad_norm_(group, self.cfg.clip_norm)
         self.opt.step()
         return {"loss": float(loss.detach()), "mse": float(mse.detach()), "y_nll": float(y_nll.detach())}
+
+    def anchor_filter(self, weight: float) -> None:
+        """Pull the filter's parameters (phi_y, phi_x, memory, encoder: what the warm start trained) back to
+        their values now, by `weight` times their squared distance, in every step until :meth:`release_anchor`."""
+        vrnn = self.net.vrnn
+        params = [p for part in (vrnn.phi_y, vrnn.phi_x, vrnn.memory, vrnn.encoder) for p in part.parameters()]
+        self.anchor = (float(weight), params, [p.detach().clone() for p in params])
+
+    def release_anchor(self) -> None:
+        self.anchor = None
+
+    def _anchor_penalty(self) -> torch.Tensor | None:
+        if self.anchor is None:
+            return None
+        weight, params, values = self.anchor
+        return weight * sum(((p - v) ** 2).sum() for p, v in zip(params, values, strict=True))
 
     @property
     def mixes_domains(self) -> bool:

@@ -52,7 +52,11 @@ def one_stage(trainer, label: str, plan, prep: Prepared, ck: Path | None, common
     epochs_before, main = 0, t
     if trainer.has_posterior and t.warm_start:
         epochs_before, main = warm_start(plan, prep, ck, common)
-    state = fit(plan, trainer.windows(prep), main, checkpoint=ck, val_windows=prep.val_windows, **common)
+    try:
+        state = fit(plan, trainer.windows(prep), main, checkpoint=ck, val_windows=prep.val_windows, **common)
+    finally:
+        if trainer.has_posterior:
+            plan.release_anchor()  # an adaptation after it moves freely
     return state, epochs_before, prep
 
 
@@ -121,7 +125,7 @@ def warm_start(plan, prep: Prepared, ck: Path | None, common: dict) -> tuple[int
     trained as a regressor on the windows with labels, for the GRU's budget on the GRU's windows, and the
     prior along that path (``DSVBPlan.supervised_step`` and its ``supervised_nll``). Returns (its epochs, the
     settings of the stage after it: `joint_share` of the main stage's epochs of the full objective, at
-    step size `joint_lr`)."""
+    step size `joint_lr`, pulled back to the warm start's filter by `anchor_weight`)."""
     t = prep.preset.train
     stage = common["log"].stage
     common["log"].begin_stage("warm-start")
@@ -134,6 +138,8 @@ def warm_start(plan, prep: Prepared, ck: Path | None, common: dict) -> tuple[int
     common["log"].begin_stage(stage)
     for group in plan.opt.param_groups:  # a resumed stage restores its optimiser's own
         group["lr"] = t.joint_lr
+    if t.anchor_weight > 0:  # the warm start's values, also when its finished checkpoint was loaded
+        plan.anchor_filter(t.anchor_weight)
     n_source = int((prep.windows.domain == 1).sum())
     epochs = max(1, round(t.joint_share * planned_epochs(t, n_source)))
     return first.epoch, t.replace(epochs=epochs, min_source_batches=0)
