@@ -30,6 +30,15 @@ def test_a_table_gives_mean_and_std_over_seeds_and_the_paired_ratio(tmp_path):
     assert "| 4 ± 2 |" in new and "2.00x [2.00, 2.00] worse" in new
 
 
+def test_a_rows_where_may_list_values_to_keep_any_of(tmp_path):
+    """`where = { seed = [0, 2] }` keeps the rows of either value: the mean over those seeds alone."""
+    _spec(tmp_path, "")
+    spec = tmp_path / "report.toml"
+    spec.write_text(spec.read_text().replace('where = { method = "new" }', 'where = { method = "new", seed = [0, 2] }'))
+    new = next(line for line in build_report(spec).splitlines() if line.startswith("| 1 | new"))
+    assert new.startswith("| 1 | new | 2 | 4 ± 2.8 |"), new
+
+
 def test_a_table_of_another_metric_shows_that_column(tmp_path):
     md = _spec(tmp_path, '  metric = "coverage90"\n')
     assert "target force coverage90" in md

@@ -83,7 +83,10 @@ class _Runs:
 
 
 def _matches(df: pd.DataFrame, column: str, value) -> pd.Series:
-    """The rows whose `column` is `value` (numbers compared as numbers, anything else as text)."""
+    """The rows whose `column` is `value` (numbers compared as numbers, anything else as text), or any of a
+    list's values (``threads = [1, 2]``: runs that give the same digits at either count)."""
+    if isinstance(value, list):
+        return pd.concat([_matches(df, column, v) for v in value], axis=1).any(axis=1)
     if isinstance(value, (int, float)):
         return df[column].astype(float) == float(value)
     return df[column].astype(str) == str(value)
