@@ -127,8 +127,7 @@ def test_a_warm_started_run_killed_in_its_joint_stage_resumes_to_the_same_weight
 
 
 def _filter_distance(plan, anchored):
-    vrnn = plan.net.vrnn
-    now = [p for part in (vrnn.phi_y, vrnn.phi_x, vrnn.memory, vrnn.encoder) for p in part.parameters()]
+    now = plan.net.vrnn.filter_parameters()
     with torch.no_grad():
         return float(sum(((p - a) ** 2).sum() for p, a in zip(now, anchored, strict=True)))
 
@@ -145,7 +144,7 @@ def test_the_anchor_holds_the_filter_near_its_warm_start_values_and_leaves_the_p
         plan = DSVBPlan(ds.n_y, ds.n_x, smoke.preset.model, train)
         if weight:
             plan.anchor_filter(weight)
-        anchored = [v.clone() for _, _, vs in [plan.anchor] for v in vs] if weight else None
+        anchored = [v.clone() for v in plan.anchor[2]] if weight else None
         start = {n: p.detach().clone() for n, p in plan.net.vrnn.named_parameters()}
         out = [plan.train_step(b) for _ in range(30)]
         return plan, anchored, start, out

@@ -34,6 +34,11 @@ class VRNN(nn.Module):
             dx + (cfg.hidden if cfg.decoder_memory else 0), cfg.decoder, n_y, cfg.min_scale
         )  # eq. (7a)
 
+    def filter_parameters(self) -> list[nn.Parameter]:
+        """The parameters of the posterior filter (:meth:`filter`): phi_y, phi_x, the memory and the encoder;
+        the prior and the decoder are the model's alone."""
+        return [p for part in (self.phi_y, self.phi_x, self.memory, self.encoder) for p in part.parameters()]
+
     @staticmethod
     def shift(seq: torch.Tensor) -> torch.Tensor:
         """[z_{-1}=0, z_0, ..., z_{T-2}]: the previous step's value at each step."""

@@ -164,8 +164,7 @@ class DSVBPlan:
     def anchor_filter(self, weight: float) -> None:
         """Pull the filter's parameters (phi_y, phi_x, memory, encoder: what the warm start trained) back to
         their values now, by `weight` times their squared distance, in every step until :meth:`release_anchor`."""
-        vrnn = self.net.vrnn
-        params = [p for part in (vrnn.phi_y, vrnn.phi_x, vrnn.memory, vrnn.encoder) for p in part.parameters()]
+        params = self.net.vrnn.filter_parameters()
         self.anchor = (float(weight), params, [p.detach().clone() for p in params])
 
     def release_anchor(self) -> None:
