@@ -25,6 +25,7 @@ from ..data.scenarios import custom_scenario, get_scenario
 from ..data.schema import DataError
 from ..estimator import Estimator
 from ..evaluation.states import split_scores
+from ..files.atomic import atomic_write
 from ..methods import get_spec
 from ..runs.run_folder import RunFolder
 from ..training.pipeline import prepare
@@ -146,8 +147,8 @@ def _reuse_pretraining(out: Path, method: str, preset: str) -> None:
     if sibling is None or mine.exists():
         return
     if (sibling / "model.pt").is_file() and (sibling / "checkpoint.pt").is_file():
-        shutil.copyfile(sibling / "checkpoint.pt", mine.with_name(mine.name + ".tmp"))
-        os.replace(mine.with_name(mine.name + ".tmp"), mine)
+        with atomic_write(mine) as tmp:
+            shutil.copyfile(sibling / "checkpoint.pt", tmp)
 
 
 def run_one(spec: dict) -> dict:

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from ..files.atomic import atomic_write
 from . import ExperimentError
 from .presets import resolve_preset
 
@@ -200,7 +201,6 @@ def _widen(p: Path, header: list[str]) -> list[str]:
     df = read_runs(p)
     fields = header + [c for c in COLUMNS if c not in header]
     df = df.reindex(columns=fields)
-    tmp = p.with_name(p.name + ".tmp")
-    df.to_csv(tmp, index=False)
-    os.replace(tmp, p)
+    with atomic_write(p) as tmp:
+        df.to_csv(tmp, index=False)
     return fields
