@@ -50,9 +50,9 @@ from .runs.run_folder import RunFolder
 from .training.checkpoints import check_checkpoint, check_shapes, read_torch_file, save_atomic
 from .training.device import resolve_device
 from .training.logs import EpochLog
-from .training.loop import expected_stage, planned_epochs, seed_everything
+from .training.loop import planned_epochs, seed_everything
 from .training.pipeline import Prepared, label_by_posterior, label_target, merge_for_adaptation, prepare
-from .training.stages import continue_training
+from .training.stages import continue_training, expected_first_stage
 from .training.trainers import Trainer, get_trainer, label_of, make_plan
 
 MODEL_FORMAT = "dsvb_pyro.model/1"
@@ -300,13 +300,15 @@ class Estimator:
         Returns
         -------
         dict
-            ``{"steps", "s_per_step", "seconds", "more_stages"}``: the first stage's planned optimiser steps,
-            the time of one (3 timed on a throwaway plan), their product, and whether stages follow it.
+            ``{"steps", "s_per_step", "seconds", "more_stages"}``: the first stage's planned optimiser steps
+            (with a warm start, its supervised steps and the joint stage's), the mean time of one (3 of each
+            kind timed on a throwaway plan), their product, and whether stages follow it.
         """
         preset = self.settings(prep.preset)
         ds = prep.dataset
         plan = make_plan(self.trainer, ds.n_y, ds.n_x, preset.model, preset.train, rnn=self.rnn, device=self.device)
-        out = expected_stage(plan, self.trainer.windows(prep), preset.train)
+        prep_m = dataclasses.replace(prep, preset=preset) if preset != prep.preset else prep  # as _train has it
+        out = expected_first_stage(self.trainer, plan, prep_m)
         return {**out, "more_stages": self.trainer.first_stage(self.label_for(prep.preset)) is not None}
 
     def read_recordings(self, data, columns=None, nan: str = "error", trust_pickle: bool | None = None) -> RobotDataset:

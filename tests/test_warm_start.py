@@ -102,6 +102,29 @@ def test_warm_start_trains_the_gru_budget_then_a_share_of_the_epochs_at_joint_lr
     assert est.meta["epochs_completed"] == len(est.history)
 
 
+@pytest.mark.parametrize("train", [WARM, {"epochs": 4}], ids=["warm start", "one stage"])
+def test_the_expected_time_plans_the_steps_fit_takes_and_times_both_kinds_of_step(smoke, monkeypatch, train):
+    """`fit` prints its expected time before it trains: with a warm start, the supervised steps on the
+    labelled windows and the joint stage's steps, not the main stage's steps of the full objective."""
+    est = Estimator("dsvb+-gru", seed=0, train=train)
+    prep = prepare(smoke.dataset, smoke.scenario, est.settings(smoke.preset))
+    kinds = []
+    step = DSVBPlan.train_step
+
+    def spy(self, b):
+        kinds.append(self.supervised)
+        return step(self, b)
+
+    monkeypatch.setattr(DSVBPlan, "train_step", spy)
+    expected = est.expected_time(prep)
+    timed = set(kinds)
+    monkeypatch.setattr(DSVBPlan, "train_step", step)
+    est.fit(prep, progress=False)
+    assert expected["steps"] == est.meta["cost"]["steps"]
+    assert timed == ({True, False} if train.get("warm_start") else {False})
+    assert expected["seconds"] == pytest.approx(expected["steps"] * expected["s_per_step"])
+
+
 def test_a_warm_started_run_killed_in_its_joint_stage_resumes_to_the_same_weights(smoke, tmp_path, monkeypatch):
     full = Estimator("dsvb+-gru", seed=1, train=WARM)
     prep = prepare(smoke.dataset, smoke.scenario, full.settings(smoke.preset))

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..config import ACTIVE_LABEL_SELECTIONS, TrainConfig
 from ..data.schema import DataError
-from .loop import FitState, fit, planned_epochs
+from .loop import FitState, expected_stage, fit, planned_epochs
 from .pipeline import Prepared, fine_tune_windows, label_by_posterior, labelled_windows, unlabelled_target
 
 
@@ -140,9 +140,33 @@ def warm_start(plan, prep: Prepared, ck: Path | None, common: dict) -> tuple[int
         group["lr"] = t.joint_lr
     if t.anchor_weight > 0:  # the warm start's values, also when its finished checkpoint was loaded
         plan.anchor_filter(t.anchor_weight)
+    return first.epoch, joint_stage(prep)
+
+
+def joint_stage(prep: Prepared) -> TrainConfig:
+    """The settings of the stage after the warm start: `joint_share` of the main stage's epochs, without the
+    main stage's floor of source batches."""
+    t = prep.preset.train
     n_source = int((prep.windows.domain == 1).sum())
     epochs = max(1, round(t.joint_share * planned_epochs(t, n_source)))
-    return first.epoch, t.replace(epochs=epochs, min_source_batches=0)
+    return t.replace(epochs=epochs, min_source_batches=0)
+
+
+def expected_first_stage(trainer, plan, prep: Prepared) -> dict:
+    """How long :func:`one_stage` should take (loop.expected_stage on a throwaway `plan`): with a warm start,
+    its supervised steps on the labelled windows plus the joint stage's steps of the full objective, each
+    timed as it runs. Returns {"steps", "s_per_step" (their mean), "seconds"}."""
+    t = prep.preset.train
+    if not (trainer.has_posterior and t.warm_start) or _labels_by_posterior(prep):
+        return expected_stage(plan, trainer.windows(prep), t)
+    plan.supervised = True
+    try:
+        warm = expected_stage(plan, labelled_windows(prep), t)
+    finally:
+        plan.supervised = False
+    joint = expected_stage(plan, trainer.windows(prep), joint_stage(prep))
+    steps, seconds = warm["steps"] + joint["steps"], warm["seconds"] + joint["seconds"]
+    return {"steps": steps, "s_per_step": seconds / steps, "seconds": seconds}
 
 
 def fine_tune(trainer, label: str, plan, prep: Prepared, ck: Path | None, common: dict) -> tuple[FitState, int]:
