@@ -248,8 +248,8 @@ class Estimator:
         `on_epoch` is called with each epoch's record once it is checkpointed.
         """
         seed_everything(self.seed)  # the same seed gives every method the same initial weights where shapes allow
-        preset = self.settings(prep.preset)
-        prep_m = dataclasses.replace(prep, preset=preset) if preset != prep.preset else prep
+        prep_m = self._with_own_settings(prep)
+        preset = prep_m.preset
         ds, t = prep.dataset, preset.train
         m = make_plan(self.trainer, ds.n_y, ds.n_x, preset.model, t, rnn=self.rnn, device=self.device)
         ck = Path(out_dir) / "checkpoint.pt" if out_dir is not None else None
@@ -289,6 +289,11 @@ class Estimator:
                 self.calibrate(prep_m.dataset, prep_m.target_labels["calibration"])
         return self
 
+    def _with_own_settings(self, prep: Prepared) -> Prepared:
+        """`prep` under this model's settings (:meth:`settings`: the method's and the user's on its preset)."""
+        preset = self.settings(prep.preset)
+        return dataclasses.replace(prep, preset=preset) if preset != prep.preset else prep
+
     def expected_time(self, prep: Prepared) -> dict:
         """Estimate the training time of :meth:`fit` on `prep` before it trains.
 
@@ -304,10 +309,9 @@ class Estimator:
             (with a warm start, its supervised steps and the joint stage's), the mean time of one (3 of each
             kind timed on a throwaway plan), their product, and whether stages follow it.
         """
-        preset = self.settings(prep.preset)
-        ds = prep.dataset
+        prep_m = self._with_own_settings(prep)
+        preset, ds = prep_m.preset, prep.dataset
         plan = make_plan(self.trainer, ds.n_y, ds.n_x, preset.model, preset.train, rnn=self.rnn, device=self.device)
-        prep_m = dataclasses.replace(prep, preset=preset) if preset != prep.preset else prep  # as _train has it
         out = expected_first_stage(self.trainer, plan, prep_m)
         return {**out, "more_stages": self.trainer.first_stage(self.label_for(prep.preset)) is not None}
 

@@ -50,7 +50,7 @@ def one_stage(trainer, label: str, plan, prep: Prepared, ck: Path | None, common
             _refuse_active_labelling(trainer, prep)
         return _actively_labelled(trainer, plan, prep, ck, common)
     epochs_before, main = 0, t
-    if trainer.has_posterior and t.warm_start:
+    if warm_starts(trainer, prep):
         epochs_before, main = warm_start(plan, prep, ck, common)
     try:
         state = fit(plan, trainer.windows(prep), main, checkpoint=ck, val_windows=prep.val_windows, **common)
@@ -58,6 +58,13 @@ def one_stage(trainer, label: str, plan, prep: Prepared, ck: Path | None, common
         if trainer.has_posterior:
             plan.release_anchor()  # an adaptation after it moves freely
     return state, epochs_before, prep
+
+
+def warm_starts(trainer, prep: Prepared) -> bool:
+    """Whether :func:`one_stage` begins with the warm start: DSVB asked for it, and not actively labelled
+    (whose first half is zero-shot)."""
+    active = _labels_by_posterior(prep) and not trainer.sees_every_target_label
+    return trainer.has_posterior and prep.preset.train.warm_start and not active
 
 
 def _actively_labelled(trainer, plan, prep: Prepared, ck: Path | None, common: dict):
@@ -157,7 +164,7 @@ def expected_first_stage(trainer, plan, prep: Prepared) -> dict:
     its supervised steps on the labelled windows plus the joint stage's steps of the full objective, each
     timed as it runs. Returns {"steps", "s_per_step" (their mean), "seconds"}."""
     t = prep.preset.train
-    if not (trainer.has_posterior and t.warm_start) or _labels_by_posterior(prep):
+    if not warm_starts(trainer, prep):
         return expected_stage(plan, trainer.windows(prep), t)
     plan.supervised = True
     try:
