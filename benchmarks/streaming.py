@@ -101,7 +101,10 @@ def exported_latency(est, ys, args, reference_ms: float) -> None:
     from dsvb_pyro.models.onestep import INPUTS, OUTPUTS, OneStep
 
     ys_s, xs_s = est.y_scaler, est.x_scaler
-    step = OneStep(est.vrnn, ys_s.scale_, ys_s.min_, xs_s.scale_, xs_s.min_, est._std_factor, clip_y=ys_s.clip).eval()
+    groups = list(est._groups.values())
+    step = OneStep(
+        est.vrnn, ys_s.scale_, ys_s.min_, xs_s.scale_, xs_s.min_, est._std_factor, clip_y=ys_s.clip, groups=groups
+    ).eval()
     example = step.example_inputs(1)
     _, _, ones, unseen = example
     with torch.no_grad():

@@ -17,8 +17,9 @@ A row may carry a label (``step(y_n, observed)``, ``stream --labels``). Three th
 
 * the observed states take the place of the filter's x_n in its memory (as a labelled x_n would be);
 * the label's difference from the network's estimate is added to the estimates after it, halving every
-  `offset_half_life` rows: a model's errors persist over many rows (a sensor offset, a payload), so the
-  estimates after a label start from it, and drift back to the network's own as the label ages;
+  `offset_half_life` rows, or kept longer where the labels show the error to last longer
+  (``OnlineScale.carry``: a sensor offset that lasts minutes is kept for minutes): the estimates after a
+  label start from it, and drift back to the network's own as the label ages;
 * the interval scale of each state group it touches is set again by ``evaluation.conformal.OnlineScale``
   (the conformal quantile of the last labels' scores, adaptive conformal inference, and a profile of the
   time since the last label, as narrow as the carried correction makes the error), scored against the
@@ -61,9 +62,15 @@ class StateEstimator:
     online_gamma : float
         Step of the online interval scale per revealed label (``evaluation.conformal.OnlineScale``).
     offset_half_life : float
-        Rows over which a label's correction of the estimates halves (None: no carried correction).
+        Rows over which a label's correction of the estimates halves, at the shortest (None: no carried
+        correction).
     level : float
         The coverage the online update aims the intervals at.
+    online_window : int
+        Revealed labels whose scores set the online scale's windowed quantile.
+    learn_carry : bool
+        Whether a label's correction is kept longer where the labels show the error to last longer (the
+        default, as the exported step does) or halves every `offset_half_life` rows throughout.
 
     Examples
     --------
@@ -82,6 +89,8 @@ class StateEstimator:
         online_gamma: float = 0.05,
         level: float = 0.9,
         offset_half_life: float | None = 50.0,
+        online_window: int = 100,
+        learn_carry: bool = True,
     ):
         from .estimator import Estimator
         from .evaluation.model_folders import find_model
@@ -102,7 +111,7 @@ class StateEstimator:
             particles,
             seed,
             recalibration,
-            (online_gamma, level, offset_half_life),
+            (online_gamma, level, offset_half_life, online_window, learn_carry),
         )
         self.loaded = loaded
 
@@ -119,6 +128,8 @@ class StateEstimator:
         online_gamma: float = 0.05,
         level: float = 0.9,
         offset_half_life: float | None = 50.0,
+        online_window: int = 100,
+        learn_carry: bool = True,
     ):
         """Make an estimator around a VRNN and its (y, x) scalers, without a checkpoint (tests, benchmarks)."""
         self = cls.__new__(cls)
@@ -131,7 +142,7 @@ class StateEstimator:
             particles,
             seed,
             None,
-            (online_gamma, level, offset_half_life),
+            (online_gamma, level, offset_half_life, online_window, learn_carry),
         )
         self.loaded = None
         return self
@@ -169,10 +180,10 @@ class StateEstimator:
                     raise DataError(f"recalibration names state group {g!r}; groups are {list(groups)}")
                 self._std_factor[list(groups[g])] = float(k)
         self._groups = dict(state_groups or {"states": tuple(range(self.n_x))})
-        gamma, level, half_life = labels
+        gamma, level, half_life, window, learn_carry = labels
         if half_life is not None and not (np.isfinite(half_life) and half_life > 0):
             raise DataError(f"offset_half_life must be None or a positive number of rows, got {half_life}")
-        self._online_args = (float(gamma), float(level))
+        self._online_args = (float(gamma), float(level), int(window), bool(learn_carry))
         self._offset_decay = 0.0 if half_life is None else 0.5 ** (1.0 / float(half_life))
         self.reset()
 
@@ -192,11 +203,13 @@ class StateEstimator:
             self._ey_prev = self.vrnn.phi_y(like.new_zeros(rows, self.n_y))
         self._generator = torch.Generator().manual_seed(self.seed)
         self.n_steps = 0
-        gamma, level = self._online_args
+        gamma, level, window, learn_carry = self._online_args
         if keep_scale and getattr(self, "online", None) is not None:
             self.online.new_sequence()
         else:
-            self.online = OnlineScale(self._groups, level=level, gamma=gamma, decay=self._offset_decay)
+            self.online = OnlineScale(
+                self._groups, level=level, gamma=gamma, decay=self._offset_decay, window=window, learn_carry=learn_carry
+            )
         self.offset = np.zeros(self.n_x)  # physical units: the last labels' correction, as it has decayed
 
     # ------------------------------------------------------------------ one step
@@ -257,7 +270,7 @@ class StateEstimator:
         mean, std = self.step_scaled(torch.from_numpy(ys.astype(np.float32)), obs_scaled)
         raw = (mean.numpy().astype(np.float64) - self._x_min) / self._x_div
         std = std.numpy().astype(np.float64) / self._x_div * self._std_factor
-        self.offset *= self._offset_decay
+        self.offset *= self.online.carry(self.n_x)  # the share the labels' own correlation says to keep
         mean = raw + self.offset
         k = self.online.factor(self.n_x)  # this row's interval scale, before its own label is seen
         self.online.update(mean, std, observed, raw)

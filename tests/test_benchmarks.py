@@ -326,7 +326,10 @@ def test_stream_labels_benchmark_scores_only_unrevealed_rows_and_appends_a_row_p
     table = pd.read_csv(rows)
     assert list(table["group"]) == ["force", "markers"] and (table["name"] == "smoke").all()
     assert table["coverage90"].between(0, 1).all() and (table["rmse_after_label_ratio"] > 0).all()
-    assert table["in_band_share_hindsight"].between(0, 1).all()
+    assert (
+        table["in_band_share_hindsight"].between(0, 1).all() and table["in_band_share_calibrated"].between(0, 1).all()
+    )
+    assert (table["correlation_time_s"] >= 0).all() and (table["label_window"] == 100).all()
     # the drift rows: per group, 2-s bins of the time since the last label up to the 5 s between labels
     bins = pd.read_csv(drift)
     assert list(bins[bins["group"] == "force"]["since_from_s"]) == [0.0, 2.0, 4.0]
@@ -334,6 +337,31 @@ def test_stream_labels_benchmark_scores_only_unrevealed_rows_and_appends_a_row_p
     # the running share over the trailing window: NaN rows (nothing scored) count for nothing
     share = bench.running_share(np.array([1.0, 0.0, np.nan, 1.0]), np.array([0.0, 1.0, 2.0, 3.0]), 1.5)
     assert np.allclose(share, [1.0, 0.5, 0.0, 1.0])
+
+
+def test_the_calibrated_surrogate_covers_90_percent_and_keeps_the_errors_correlation_in_time():
+    """stream_labels.calibrated_surrogate: unit variance, so |r| <= z on 90 % of rows; the errors' autocorrelation
+    (and so correlation_time) kept; an error whose size swings in time made stationary."""
+    bench = _benchmark("stream_labels")
+    rng = np.random.default_rng(1)
+    T, dt, rho = 20000, 0.1, 0.95
+    slow = np.zeros((T, 2))
+    for t in range(1, T):  # AR(1): autocorrelation rho^lag, 1/e after -1/ln(rho) rows
+        slow[t] = rho * slow[t - 1] + rng.normal(size=2)
+    swing = slow * np.where(np.arange(T) % 4000 < 2000, 0.2, 3.0)[:, None]  # the error's size jumps in time
+    tau = -dt / np.log(rho)
+    for resid in (slow, swing):
+        r = bench.calibrated_surrogate(resid, rng)
+        assert r.shape == resid.shape and np.allclose(r.std(0), 1.0)
+        assert abs((np.abs(r) <= 1.6449).mean() - 0.9) < 0.02
+    r = bench.calibrated_surrogate(slow, rng)
+    assert abs(bench.correlation_time(r, dt) - tau) < 0.3 * tau
+    assert abs(bench.correlation_time(slow, dt) - tau) < 0.3 * tau
+    assert bench.correlation_time(rng.normal(size=(T, 2)), dt) <= dt
+    # the swing's coverage over a window far from 0.9, the surrogate's near it
+    window = slice(0, 2000)
+    assert (np.abs(swing[window] / swing.std(0)) <= 1.6449).mean() > 0.99
+    assert abs((np.abs(bench.calibrated_surrogate(swing, rng)[window]) <= 1.6449).mean() - 0.9) < 0.1
 
 
 def test_filter_capacity_trains_the_gru_and_each_filter_variant_in_one_loop(capsys):

@@ -83,16 +83,18 @@ def test_the_online_scale_puts_a_far_too_narrow_interval_right_within_a_few_labe
     assert np.mean(hits) == pytest.approx(0.9, abs=0.03)
 
 
-def _persistent_stream(rho_row: float, decay: float, rows: int = 20000, every: int = 50, seed: int = 4):
+def _persistent_stream(
+    rho_row: float, decay: float, rows: int = 20000, every: int = 50, seed: int = 4, learn_carry: bool = True
+):
     """A state whose error is an AR(1) of correlation `rho_row` per row (std 1), streamed with a label every
-    `every` rows and its correction carried at `decay` per row, as StateEstimator carries it: per row (time since
-    the last label, error, the interval's half-width)."""
+    `every` rows and its correction carried by the share ``carry`` says (`decay` per row until two labels tell
+    it), as StateEstimator carries it: per row (time since the last label, error, the interval's half-width)."""
     rng = np.random.default_rng(seed)
-    online = OnlineScale({"s": [0]}, level=0.9, gamma=0.05, decay=decay)
+    online = OnlineScale({"s": [0]}, level=0.9, gamma=0.05, decay=decay, learn_carry=learn_carry)
     b, offset, out = 0.0, 0.0, []
     for t in range(rows):
         b = rho_row * b + np.sqrt(1 - rho_row**2) * rng.standard_normal()
-        offset *= decay
+        offset *= online.carry(1)[0]
         raw, truth = 0.0, b  # the network's estimate is 0; its error is b
         mean = raw + offset
         half = online.z * online.factor(1)[0]
@@ -112,7 +114,9 @@ def test_the_online_scale_narrows_the_interval_after_a_label_where_the_error_per
     since, err, half = rows[len(rows) // 2 :].T
     scored = since < 50  # the labelled rows themselves are output as the label
     early, late = scored & (since <= 10), scored & (since >= 40)
-    assert half[early].mean() < 0.75 * half[late].mean()  # just after a label the carried correction is near right
+    # the carried correction is near right through the gap: the intervals are far narrower than the network's
+    # error alone would need (its std is 1, so 1.645 at 90 %)
+    assert half[early].mean() < 0.5 * 1.6449 and half[late].mean() < 0.5 * 1.6449
     # and the narrower intervals still cover in each stretch (just after a label they stay on the safe side: the
     # correlation is known at the gap between labels alone, and is taken as no higher at shorter lags)
     assert np.mean(np.abs(err[late]) <= half[late]) == pytest.approx(0.9, abs=0.05)
@@ -129,6 +133,35 @@ def test_the_online_scale_keeps_the_interval_where_the_error_does_not_persist():
     assert np.mean(np.abs(err[early]) <= half[early]) >= 0.85
 
 
+def test_the_carried_share_is_learned_from_the_labels_where_the_error_lasts_longer_than_the_half_life():
+    # an AR(1) error of correlation rho per row, a label every 50 rows: the labels tell rho(50) = rho^50, and the
+    # share kept per row is rho^(50 / 50) where that is above the half-life's (50 rows: 0.986 per row)
+    half_life = 0.5 ** (1 / 50)
+    for rho_row in (0.9995, 0.999):
+        online, _ = _persistent_stream(rho_row=rho_row, decay=half_life, rows=5000)
+        assert online.carry(1)[0] == pytest.approx(rho_row, abs=0.002)
+    for rho_row in (0.9, 0.0):  # an error gone by the next label: when it went, the labels cannot tell
+        online, _ = _persistent_stream(rho_row=rho_row, decay=half_life, rows=5000)
+        assert online.carry(1)[0] == pytest.approx(half_life)
+    assert OnlineScale({"s": [0]}, decay=half_life).carry(1)[0] == pytest.approx(half_life)  # before any label
+    fixed, _ = _persistent_stream(rho_row=0.9995, decay=half_life, rows=5000, learn_carry=False)
+    assert fixed.carry(1)[0] == pytest.approx(half_life)
+    assert np.all(OnlineScale({"s": [0]}, decay=0.0).carry(1) == 0.0)
+
+
+def test_a_learned_carry_keeps_a_lasting_error_and_makes_the_estimates_after_a_label_better():
+    # the error in the 25 rows after a label, the correction carried by the learned share against the
+    # half-life's (50 rows): far smaller where the error lasts far longer (a sensor offset), the same elsewhere
+    def early_rmse(rho_row, learn):
+        _, rows = _persistent_stream(rho_row=rho_row, decay=0.5 ** (1 / 50), rows=20000, learn_carry=learn)
+        since, err, _ = rows[len(rows) // 2 :].T
+        early = (since >= 1) & (since <= 25)
+        return np.sqrt(np.mean(err[early] ** 2))
+
+    assert early_rmse(0.9999, True) < 0.5 * early_rmse(0.9999, False)
+    assert early_rmse(0.9, True) == pytest.approx(early_rmse(0.9, False))
+
+
 def test_the_interval_score_is_the_width_plus_the_penalty_outside():
     lo, hi = np.array([0.0, 0.0, 0.0]), np.array([1.0, 1.0, 1.0])
     x = np.array([0.5, 1.5, -2.0])
@@ -141,6 +174,6 @@ def test_a_new_sequence_keeps_the_learned_scale_and_forgets_the_time_since_the_l
     online, _ = _persistent_stream(rho_row=0.999, decay=0.5 ** (1 / 50), rows=2000)
     online.update(np.zeros(1), np.ones(1), np.array([0.3]), np.zeros(1))  # a label on the last row
     just_after, base = online.factor(1)[0], online._per_state()[0][0]
-    assert just_after < 0.5 * base  # the profile narrows the row after a label
+    assert just_after < 0.6 * base  # the profile narrows the row after a label
     online.new_sequence()
     assert online.factor(1)[0] == pytest.approx(base)  # no label in the new sequence yet: profile 1

@@ -145,6 +145,15 @@ def test_a_stream_with_a_shifted_scale_recovers_its_coverage(loaded, smoke_data_
     assert before < 0.5 and 0.8 <= after <= 0.98, (before, after)
 
 
+def test_the_online_window_is_the_number_of_labels_the_scale_remembers(loaded, recording):
+    est = StateEstimator(model=loaded, online_window=3)
+    for t in range(10):
+        est.step(recording.y[t], recording.x[t])
+    assert all(len(scores) == 3 for scores in est.online.scores.values())
+    with pytest.raises(DataError, match="window must be at least 1 label"):
+        StateEstimator(model=loaded, online_window=0)
+
+
 def _stream(loaded, text: str, **req):
     import io
 

@@ -515,20 +515,21 @@ def test_the_exported_torchscript_file_runs_1000_steps_as_the_state_estimator_do
     ones, worst = torch.ones(1, 2), 0.0
     truth = pd.read_csv(ROOT / "docs/examples/arm.csv")[["tip_x", "tip_y"]].to_numpy()
     for i, y in enumerate(_raw_rows(1000)):
-        # a label on every 100th row, on the file and on the estimator alike
-        obs = truth[i] if i % 100 == 99 else np.full(2, np.nan)
+        # a label on every 25th row, on the file and on the estimator alike
+        obs = truth[i] if i % 25 == 24 else np.full(2, np.nan)
         scale = torch.tensor(est.online.factor(2)[None], dtype=torch.float32)  # the scale the estimator keeps online
         mean, std, state, valid = step(
             torch.as_tensor(y[None], dtype=torch.float32), state, scale, torch.tensor(obs[None])
         )
-        m_ref, s_ref = est.step(y, obs if i % 100 == 99 else None)
+        m_ref, s_ref = est.step(y, obs if i % 25 == 24 else None)
         assert float(valid[0]) == 1.0
-        worst = max(
+        worst = max(  # float32 against float64, relative to the values' size (cm)
             worst,
-            float(np.abs(mean.detach().numpy()[0] - m_ref).max()),
-            float(np.abs(std.detach().numpy()[0] - s_ref).max()),
+            float((np.abs(mean.detach().numpy()[0] - m_ref) / (1 + np.abs(m_ref))).max()),
+            float((np.abs(std.detach().numpy()[0] - s_ref) / (1 + np.abs(s_ref))).max()),
         )
     assert worst < 1e-5, worst
+    assert est.online.carry(2)[0] > 0.5 ** (1 / 50)  # the labels showed the error to last: a carry learned alike
     # an implausible measurement: not valid, no estimate, the state carried over unchanged
     mean, _, after, valid = step(torch.tensor([[1e30, 0.0, 0.0]]), state, ones, torch.full((1, 2), float("nan")))
     assert float(valid[0]) == 0.0 and torch.isnan(mean).all() and torch.equal(after, state)

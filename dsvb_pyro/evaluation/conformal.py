@@ -29,6 +29,7 @@ import math
 import numpy as np
 
 from ..data.schema import DataError
+from ..models.onestep import MAX_RHO  # the exported step carries a label by the same rule
 
 LEVELS = (0.5, 0.8, 0.9, 0.95)  # the levels a calibration keeps a quantile for
 
@@ -103,15 +104,25 @@ class OnlineScale:
     * ``theta``, adaptive conformal inference (Gibbs and Candès, 2021): each labelled state moves it by
       gamma (miss - (1 - level)), so the long-run miss rate is 1 - level whatever the scores do;
     * ``profile(tau)``, the time since the state's last label (tau rows): a label's correction is carried
-      into the estimates after it, decaying by `decay` per row, so the error just after a label is that of
-      the estimate's error then minus most of it again. With the network's error b (x minus its estimate
-      without the correction) correlated rho(tau) over tau rows, the error's variance is that of b times
-      1 + d^2 - 2 d rho (d = decay^tau). rho is estimated from the labels themselves (the regression of b
-      at a label on b at the one before, over the window) at the gap between labels, and taken as no
-      higher at shorter lags (rho(tau) = rho(gap)^max(tau / gap, 1)), which keeps the intervals just after
-      a label on the safe side. The profile is kept above `floor`, and is 1 until two labels of the state's
-      group have estimated rho, before the state's first label of a sequence, and without a carried
-      correction (decay 0).
+      into the estimates after it, so the error just after a label is that of the estimate's error then
+      minus most of it again. With the network's error b (x minus its estimate without the correction, in
+      its stds) correlated rho(tau) over tau rows and the carried share d(tau), the error's variance is that
+      of b times 1 + d^2 - 2 d rho. rho is estimated from the labels themselves (the regression of b at a
+      label on b at the one before, pooled over the group's states and every pair of labels since
+      ``reset``) at the gap between labels, and taken as no higher at shorter lags (rho(tau) =
+      rho(gap)^max(tau / gap, 1)), which keeps the intervals just after a label on the safe side. The
+      profile is kept above `floor`, and is 1 until two labels of the state's group have estimated rho,
+      before the state's first label of a sequence, and without a carried correction (decay 0).
+
+    The carried share follows the same sums (:meth:`carry`): ``r^(1 / gap)`` per row, the best linear
+    forecast of b from the last label's b if b is an AR(1) whose correlation over the gap is r, where that
+    keeps more than `decay` does. r is the lower end of rho's 95 % interval over n pairs of labelled rows,
+    ``tanh(atanh(rho) - 2 / sqrt(n - 3))`` (Fisher's z; none below 4 pairs): a correction is kept longer
+    only where the labels show beyond doubt that the error lasts (a sensor offset, for minutes). They
+    cannot show an error to end sooner than `decay` says, for they see it once a gap: an error gone by the
+    next label may have gone within a row or just before the label, so there the share stays `decay`.
+    ``models.onestep.OneStep`` keeps the same sums in its state, so the exported step carries a label as
+    ``streaming.StateEstimator`` does.
 
     The scale moves only when a label arrives, so a long gap leaves q and theta where they were.
 
@@ -126,11 +137,14 @@ class OnlineScale:
     z : float
         The half-width of the interval in stds at scale 1 (the calibrated quantile, or the Gaussian's).
     decay : float
-        Per-row decay of the carried correction (0: none; the profile is then 1).
+        Per-row share of the carried correction kept at the least, and before the labels have told the
+        error's correlation (0: no carried correction at all; the profile is then 1).
     window : int
         Labels whose scores set the windowed quantile.
     floor : float
         The smallest profile.
+    learn_carry : bool
+        Whether the carried share follows the labels' correlation (:meth:`carry`) or stays `decay`.
     """
 
     def __init__(
@@ -142,6 +156,7 @@ class OnlineScale:
         decay: float = 0.0,
         window: int = 100,
         floor: float = 0.1,
+        learn_carry: bool = True,
     ):
         from collections import deque
 
@@ -157,20 +172,22 @@ class OnlineScale:
             raise DataError(f"online interval window must be at least 1 label, got {window}")
         self.groups = {g: list(idx) for g, idx in groups.items()}
         self.level, self.gamma, self.decay, self.floor = float(level), float(gamma), float(decay), float(floor)
+        self.learn_carry = bool(learn_carry)
         self.z = float(norm.ppf(0.5 + level / 2)) if z is None else float(z)
         self.log_scale = {g: 0.0 for g in self.groups}
         self.labels = {g: 0 for g in self.groups}
         self.misses = {g: 0 for g in self.groups}
         self.scores = {g: deque(maxlen=int(window)) for g in self.groups}  # one array per label
-        self.pairs = {g: deque(maxlen=int(window)) for g in self.groups}  # (b before, b now, gap rows) per label
         n_x = 1 + max((max(idx) for idx in self.groups.values() if idx), default=0)
+        # per state, over the pairs of consecutive labels: sum of b_before b_now, of b_before^2, of the gaps, pairs
+        self.pair_sums = np.zeros((4, n_x))
         self.since = np.full(n_x, np.inf)  # rows since each state's last label (inf: none yet)
         self.last_error = np.full(n_x, np.nan)  # b at each state's last label, in its stds
         self._cached = None  # _per_state(), dropped when a label arrives
 
     def new_sequence(self) -> None:
         """A new sequence starts: no state has a label in it yet (the profile is 1 again, no pair spans the two);
-        the scores, the pairs and theta are kept."""
+        the scores, the sums of the pairs and theta are kept."""
         self.since[:] = np.inf
         self.last_error[:] = np.nan
 
@@ -186,15 +203,30 @@ class OnlineScale:
 
     def correlation(self, g) -> tuple[float, float] | None:
         """(rho, gap): the correlation of the network's normalised error from one label of group `g` to the next,
-        and their mean gap in rows (over the window's pairs of labels); None before a state's second label."""
-        if not self.pairs[g]:
+        and their mean gap in rows (over every pair of labels since ``reset``); None before a state's second label."""
+        sxy, sxx, gaps, pairs = self.pair_sums[:, self.groups[g]].sum(1)
+        if pairs == 0:
             return None
-        before = np.concatenate([p[0] for p in self.pairs[g]])
-        now = np.concatenate([p[1] for p in self.pairs[g]])
-        gap = float(np.mean(np.concatenate([p[2] for p in self.pairs[g]])))
-        sxx = float(np.sum(before**2))
-        rho = float(np.clip(np.sum(before * now) / sxx, 0.0, 1.0)) if sxx > 0 else 0.0
-        return rho, gap
+        return (float(np.clip(sxy / sxx, 0.0, 1.0)) if sxx > 0 else 0.0), float(gaps / pairs)
+
+    def carry(self, n_x: int) -> np.ndarray:
+        """[n_x] the share of a label's correction each state keeps from one row to the next: r^(1 / gap) of its
+        group (r: the lower end of rho's 95 % interval) where that is more than `decay`, `decay` otherwise (and
+        always, with ``learn_carry=False``; 0 everywhere without a carried correction)."""
+        out = np.full(n_x, self.decay)
+        if self.decay == 0 or not self.learn_carry:
+            return out
+        for idx in self.groups.values():
+            sxy, sxx, gaps, pairs = self.pair_sums[:, idx].sum(1)
+            if pairs == 0 or sxx == 0:
+                continue
+            rho, labels = min(max(sxy / sxx, 0.0), MAX_RHO), pairs / len(idx)
+            if labels <= 3:
+                continue
+            sure = math.tanh(math.atanh(rho) - 2.0 / math.sqrt(labels - 3))  # what the labels show beyond doubt
+            if sure > 0:
+                out[[i for i in idx if i < n_x]] = max(sure ** (pairs / gaps), self.decay)
+        return out
 
     def _per_state(self) -> tuple:
         """(q exp(theta), rho, gap) of each state's group, [n_x] each (rho NaN before it is estimated); set again
@@ -218,7 +250,7 @@ class OnlineScale:
         rho, gap = rho[idx], gap[idx]
         known = np.isfinite(tau) & np.isfinite(rho)  # a label of the sequence, and a correlation to go by
         tau = np.where(known, tau, 0.0)
-        d = self.decay**tau
+        d = self.carry(len(self.since))[idx] ** tau  # the share of the label's correction still carried
         rho = np.where(known, rho, 0.0) ** np.maximum(tau / gap, 1.0)
         return np.where(known, np.sqrt(np.maximum(1 + d**2 - 2 * d * rho, self.floor**2)), 1.0)
 
@@ -249,7 +281,9 @@ class OnlineScale:
             b = (obs[s] - raw[s]) / std[s]
             prev = np.isfinite(self.last_error[s])
             if prev.any():
-                self.pairs[g].append((self.last_error[s][prev], b[prev], (self.since[s] + 1)[prev]))
+                before, now = self.last_error[s][prev], b[prev]
+                gaps = (self.since[s] + 1)[prev]
+                self.pair_sums[:, s[prev]] += np.stack([before * now, before**2, gaps, np.ones_like(gaps)])
             self.scores[g].append(err / unit)
             self.last_error[s] = b
             for m in miss:  # one step per state of the group seen at this row

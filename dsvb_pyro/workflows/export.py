@@ -39,7 +39,15 @@ def one_step(est: Estimator) -> OneStep:
     ys, xs = est.scalers
     wrap = (ys.wrap_centre_, ys.wrap_period_) if ys.wrap_period_ is not None else None
     return OneStep(
-        est.net.vrnn.cpu(), ys.scale_, ys.min_, xs.scale_, xs.min_, est.std_scale, clip_y=ys.clip, wrap=wrap
+        est.net.vrnn.cpu(),
+        ys.scale_,
+        ys.min_,
+        xs.scale_,
+        xs.min_,
+        est.std_scale,
+        clip_y=ys.clip,
+        wrap=wrap,
+        groups=list(est.state_groups.values()) or None,  # pooled as StateEstimator pools: by group, or all as one
     ).eval()
 
 
