@@ -137,7 +137,7 @@ def predict_states(estimator, data, levels=(90.0,), nan: str = "error"):
     return estimator.predict_table(data, levels=levels, nan=nan)
 
 
-def export_estimator(estimator, out, format: str = "torchscript") -> dict:
+def export_estimator(estimator, out, format: str = "torchscript", carry_half_life: float = 50.0) -> dict:
     """Write a fitted DSVB's one-step estimator (scalers inside) as TorchScript or ONNX.
 
     Parameters
@@ -148,6 +148,9 @@ def export_estimator(estimator, out, format: str = "torchscript") -> dict:
         The file to write.
     format : {"torchscript", "onnx"}
         ONNX needs the ``deploy`` extra (onnx, onnxruntime).
+    carry_half_life : float
+        Rows over which a label's correction of the estimates after it halves, at the shortest (longer where
+        the labels show the error to last; ``StateEstimator``'s ``offset_half_life``).
 
     Returns
     -------
@@ -156,7 +159,7 @@ def export_estimator(estimator, out, format: str = "torchscript") -> dict:
     """
     from .workflows.export import export
 
-    return export(estimator, Path(out), format)
+    return export(estimator, Path(out), format, carry_half_life)
 
 
 def run_ppc(run, out, num_samples: int = 100, windows: int = 8, seed: int = 0, data=None, figures: bool = True):

@@ -40,6 +40,7 @@ import torch
 from .data.checks import plausible_for_model
 from .data.schema import DataError
 from .evaluation.conformal import OnlineScale
+from .models.onestep import CARRY_HALF_LIFE
 
 
 class StateEstimator:
@@ -88,7 +89,7 @@ class StateEstimator:
         model=None,
         online_gamma: float = 0.05,
         level: float = 0.9,
-        offset_half_life: float | None = 50.0,
+        offset_half_life: float | None = CARRY_HALF_LIFE,
         online_window: int = 100,
         learn_carry: bool = True,
     ):
@@ -127,7 +128,7 @@ class StateEstimator:
         state_groups=None,
         online_gamma: float = 0.05,
         level: float = 0.9,
-        offset_half_life: float | None = 50.0,
+        offset_half_life: float | None = CARRY_HALF_LIFE,
         online_window: int = 100,
         learn_carry: bool = True,
     ):

@@ -46,6 +46,7 @@ row(
 )
 row("stream", "a value written 2_5", streamed("0.2,0.1\n2_5,0.1\n"), 0, check=out_lines(1, "not a number: '2_5'"))
 row("stream", "--particles 1000000000", streamed("0.1,0.2\n", "--particles", "1000000000"), 2, "must be in [1, 10000]")
+row("stream", "--carry-half-life 0", streamed("0.1,0.2\n", "--carry-half-life", "0"), 2, "must be in (0, inf]")
 row("stream", "a closed standard output", stream_closed_stdout, 3, "standard output is closed")
 row("stream", "--labels without a header", streamed("0.1,0.2\n", "--labels"), 3, "--labels needs a header")
 row("stream", "a header naming a column twice", streamed("u,m,u\n0.1,0.2,0.3\n"), 3, "column 'u' is named twice")

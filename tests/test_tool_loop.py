@@ -540,19 +540,30 @@ def test_the_exported_onnx_file_runs_in_onnxruntime_as_the_state_estimator_does(
     from dsvb_pyro import StateEstimator
 
     out = tmp_path / "step.onnx"
-    rc, _, err = call(export.main, ["--model", arm_run, "--format", "onnx", "--out", out], capsys)
+    argv = ["--model", arm_run, "--format", "onnx", "--out", out, "--carry-half-life", "10"]
+    rc, _, err = call(export.main, argv, capsys)
     assert rc == 0, err
     session = ort.InferenceSession(str(out))
     meta = json.loads(session.get_modelmeta().custom_metadata_map["dsvb_pyro.json"])
-    est = StateEstimator(arm_run)
+    assert meta["carry_half_life_rows"] == 10.0
+    est = StateEstimator(arm_run, offset_half_life=10)
     state = np.zeros((1, meta["state_size"]), dtype=np.float32)
-    ones, unseen, worst = np.ones((1, 2), np.float32), np.full((1, 2), np.nan, np.float32), 0.0
-    for y in _raw_rows(1000):
-        feed = {"y": y[None].astype(np.float32), "state": state, "scale": ones, "observed": unseen}
+    truth = pd.read_csv(ROOT / "docs/examples/arm.csv")[["tip_x", "tip_y"]].to_numpy()
+    worst = 0.0
+    for i, y in enumerate(_raw_rows(1000)):
+        label = i % 25 == 24  # labels, and the carry they teach, on the file and on the estimator alike
+        obs = (truth[i] if label else np.full(2, np.nan)).astype(np.float32)
+        scale = est.online.factor(2)[None].astype(np.float32)
+        feed = {"y": y[None].astype(np.float32), "state": state, "scale": scale, "observed": obs[None]}
         mean, std, state, _ = session.run(None, feed)
-        m_ref, s_ref = est.step(y)
-        worst = max(worst, float(np.abs(mean[0] - m_ref).max()), float(np.abs(std[0] - s_ref).max()))
+        m_ref, s_ref = est.step(y, truth[i] if label else None)
+        worst = max(  # float32 against float64, relative to the values' size (cm)
+            worst,
+            float((np.abs(mean[0] - m_ref) / (1 + np.abs(m_ref))).max()),
+            float((np.abs(std[0] - s_ref) / (1 + np.abs(s_ref))).max()),
+        )
     assert worst < 1e-5, worst
+    assert est.online.carry(2)[0] > 0.5 ** (1 / 10)  # the labels showed the error to last longer than 10 rows
 
 
 def test_export_refuses_a_point_estimate_and_an_existing_file(arm_run, tmp_path, capsys):

@@ -33,6 +33,7 @@ from ..data.checks import PLAUSIBLE_SCALES
 
 INPUTS = ("y", "state", "scale", "observed")
 OUTPUTS = ("mean", "std", "new_state", "valid")
+CARRY_HALF_LIFE = 50.0  # rows over which a label's correction halves, at the shortest (StateEstimator's too)
 MAX_RHO = 0.999  # the largest correlation the labels may show (Fisher's z of 1 is infinite); OnlineScale's too
 CARRY_SLOTS = 7  # per state: last b, labelled, rows since, sum b_before b_now, sum b_before^2, sum of gaps, pairs
 
@@ -47,7 +48,7 @@ class OneStep(nn.Module):
         x_offset,
         std_factor,
         clip_y: bool = False,
-        offset_half_life: float | None = 50.0,
+        offset_half_life: float | None = CARRY_HALF_LIFE,
         wrap: tuple | None = None,
         groups=None,
     ):
@@ -63,6 +64,7 @@ class OneStep(nn.Module):
         self.register_buffer("wrap_centre", as_buffer(centre))
         self.register_buffer("wrap_period", as_buffer(period))
         self.clip_y = bool(clip_y)
+        self.offset_half_life = None if offset_half_life is None else float(offset_half_life)
         self.decay = 0.0 if offset_half_life is None else 0.5 ** (1.0 / float(offset_half_life))
         self.hidden = vrnn.memory.hidden_size
         self.lstm = vrnn.memory.kind == "lstm"

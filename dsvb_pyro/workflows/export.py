@@ -14,7 +14,7 @@ from ..data.schema import DataError
 from ..estimator import Estimator
 from ..evaluation.model_folders import find_model
 from ..files.atomic import atomic_write
-from ..models.onestep import INPUTS, OUTPUTS, OneStep
+from ..models.onestep import CARRY_HALF_LIFE, INPUTS, OUTPUTS, OneStep
 from ..runs.outputs import refuse_inputs_as_outputs
 
 FORMATS = ("torchscript", "onnx")
@@ -30,7 +30,7 @@ class ExportResult:
     metadata: dict
 
 
-def one_step(est: Estimator) -> OneStep:
+def one_step(est: Estimator, carry_half_life: float = CARRY_HALF_LIFE) -> OneStep:
     if not est.has_posterior:
         raise DataError(
             f"export needs a DSVB model (a state posterior to filter with); {est.label} is a point-estimate "
@@ -48,6 +48,7 @@ def one_step(est: Estimator) -> OneStep:
         clip_y=ys.clip,
         wrap=wrap,
         groups=list(est.state_groups.values()) or None,  # pooled as StateEstimator pools: by group, or all as one
+        offset_half_life=carry_half_life,
     ).eval()
 
 
@@ -61,6 +62,7 @@ def metadata(est: Estimator, step: OneStep) -> dict:
         "state_units": list(est.state_units),
         "state_size": step.state_size,
         "sampling_interval_s": est.meta.get("sampling_interval_s"),
+        "carry_half_life_rows": step.offset_half_life,
         "inputs": {
             "y": ["batch", len(est.measurement_names)],
             "state": ["batch", step.state_size],
@@ -85,11 +87,11 @@ def metadata(est: Estimator, step: OneStep) -> dict:
     }
 
 
-def export(est: Estimator, out: Path, fmt: str) -> dict:
+def export(est: Estimator, out: Path, fmt: str, carry_half_life: float = CARRY_HALF_LIFE) -> dict:
     """Write `est`'s one-step estimator to `out` in `fmt`; returns its metadata."""
     if fmt not in FORMATS:
         raise DataError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
-    step = one_step(est)
+    step = one_step(est, carry_half_life)
     meta = metadata(est, step)
     example = step.example_inputs(1)
     out = Path(out)
@@ -129,6 +131,7 @@ class ExportRequest:
     out: Path  # the exported file
     format: str = "torchscript"  # or onnx
     overwrite: bool = False
+    carry_half_life: float = CARRY_HALF_LIFE  # rows over which a label's correction halves, at the shortest
 
 
 def run(req: ExportRequest) -> ExportResult:
@@ -140,5 +143,5 @@ def run(req: ExportRequest) -> ExportResult:
     model_dir = find_model(req.model)
     refuse_inputs_as_outputs([out], {model_dir / "model.pt": "the model being exported"})
     est = Estimator.load(model_dir)
-    meta = export(est, out, req.format)
+    meta = export(est, out, req.format, req.carry_half_life)
     return ExportResult(out, req.format, model_dir, est.label, meta)

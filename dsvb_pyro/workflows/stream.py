@@ -30,6 +30,7 @@ import numpy as np
 
 from ..data.schema import DataError
 from ..evaluation.model_folders import find_model
+from ..models.onestep import CARRY_HALF_LIFE
 from ..streaming import StateEstimator
 
 MAX_LINE = 1 << 20  # bytes: a longer line is refused, never read whole into memory
@@ -81,6 +82,7 @@ class StreamRequest:
     header: bool = False
     particles: int | None = None
     labels: bool = False  # read state labels from the header's state columns
+    carry_half_life: float = CARRY_HALF_LIFE  # rows over which a label's correction halves, at the shortest
 
 
 @dataclass
@@ -129,7 +131,9 @@ def run(req: StreamRequest, stdin=None, stdout=None, stderr=None, estimator=None
     if stdout is None:  # started with its standard output closed: nothing it estimates could reach anyone
         raise DataError("standard output is closed: nothing could be written; redirect it to a file or a pipe")
     stderr = stderr or sys.stderr
-    est = estimator or StateEstimator(find_model(req.model), particles=req.particles)
+    est = estimator or StateEstimator(
+        find_model(req.model), particles=req.particles, offset_half_life=req.carry_half_life
+    )
     stdin = stdin if stdin is not None else (open(req.input, "rb") if req.input else sys.stdin.buffer)
     names = list(est.measurement_names)
     layout = _Layout(list(range(len(names))), {}, len(names), False)
