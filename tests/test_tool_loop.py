@@ -545,7 +545,7 @@ def test_the_exported_onnx_file_runs_in_onnxruntime_as_the_state_estimator_does(
     assert rc == 0, err
     session = ort.InferenceSession(str(out))
     meta = json.loads(session.get_modelmeta().custom_metadata_map["dsvb_pyro.json"])
-    assert meta["carry_half_life_rows"] == 10.0
+    assert meta["carry_half_life_rows"] == 10.0 and meta["state_groups"] == {"tip": [0, 1]}
     est = StateEstimator(arm_run, offset_half_life=10)
     state = np.zeros((1, meta["state_size"]), dtype=np.float32)
     truth = pd.read_csv(ROOT / "docs/examples/arm.csv")[["tip_x", "tip_y"]].to_numpy()

@@ -63,6 +63,7 @@ def metadata(est: Estimator, step: OneStep) -> dict:
         "state_size": step.state_size,
         "sampling_interval_s": est.meta.get("sampling_interval_s"),
         "carry_half_life_rows": step.offset_half_life,
+        "state_groups": {g: list(idx) for g, idx in est.state_groups.items()},  # the carry is learned per group
         "inputs": {
             "y": ["batch", len(est.measurement_names)],
             "state": ["batch", step.state_size],
