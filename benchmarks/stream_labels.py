@@ -5,7 +5,7 @@
         [--data DATA --columns COLUMNS] [--csv rows.csv --drift-csv bins.csv --name NAME]
 
 Streams every target recording of the model's scenario (Train, then Test, each from a fresh memory; with
-`--keep-scale` the interval scale the labels set is carried from one recording to the next)
+`--keep-scale` the interval scale and the carried share the labels set go on from one recording to the next)
 through ``StateEstimator`` twice, in one process:
 
 * zero-shot: no label;
