@@ -203,3 +203,20 @@ def test_stream_labels_read_the_header_state_columns(loaded, recording):
     # without --labels, state columns are read past, and the stream says so
     stats, out, err = _stream(loaded, text)
     assert stats.labelled == 0 and "give --labels" in err
+
+
+def test_every_default_of_the_carry_half_life_is_the_one_constant():
+    import inspect
+
+    from dsvb_pyro.api import export_estimator
+    from dsvb_pyro.models.onestep import CARRY_HALF_LIFE, OneStep
+    from dsvb_pyro.workflows.export import ExportRequest
+    from dsvb_pyro.workflows.stream import StreamRequest
+
+    def default(f, name):
+        return inspect.signature(f).parameters[name].default
+
+    # the public export function keeps a literal so that `import dsvb_pyro` needs no torch: held to it here
+    assert default(export_estimator, "carry_half_life") == CARRY_HALF_LIFE
+    assert default(StateEstimator, "offset_half_life") == default(OneStep, "offset_half_life") == CARRY_HALF_LIFE
+    assert ExportRequest.carry_half_life == StreamRequest.carry_half_life == CARRY_HALF_LIFE
