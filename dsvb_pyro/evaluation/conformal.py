@@ -213,44 +213,44 @@ class OnlineScale:
         """[n_x] the share of a label's correction each state keeps from one row to the next: r^(1 / gap) of its
         group (r: the lower end of rho's 95 % interval) where that is more than `decay`, `decay` otherwise (and
         always, with ``learn_carry=False``; 0 everywhere without a carried correction)."""
-        out = np.full(n_x, self.decay)
+        return self._per_state()[3][:n_x]
+
+    def _share(self, idx) -> float:
+        """:meth:`carry` of the states `idx` of one group."""
         if self.decay == 0 or not self.learn_carry:
-            return out
-        for idx in self.groups.values():
-            sxy, sxx, gaps, pairs = self.pair_sums[:, idx].sum(1)
-            if pairs == 0 or sxx == 0:
-                continue
-            rho, labels = min(max(sxy / sxx, 0.0), MAX_RHO), pairs / len(idx)
-            if labels <= 3:
-                continue
-            sure = math.tanh(math.atanh(rho) - 2.0 / math.sqrt(labels - 3))  # what the labels show beyond doubt
-            if sure > 0:
-                out[[i for i in idx if i < n_x]] = max(sure ** (pairs / gaps), self.decay)
-        return out
+            return self.decay
+        sxy, sxx, gaps, pairs = self.pair_sums[:, idx].sum(1)
+        labels = pairs / len(idx)
+        if sxx == 0 or labels <= 3:
+            return self.decay
+        rho = min(max(sxy / sxx, 0.0), MAX_RHO)
+        sure = math.tanh(math.atanh(rho) - 2.0 / math.sqrt(labels - 3))  # what the labels show beyond doubt
+        return max(sure ** (pairs / gaps), self.decay) if sure > 0 else self.decay
 
     def _per_state(self) -> tuple:
-        """(q exp(theta), rho, gap) of each state's group, [n_x] each (rho NaN before it is estimated); set again
-        only after a label (every row reads them)."""
+        """(q exp(theta), rho, gap, carried share) of each state's group, [n_x] each (rho NaN before it is
+        estimated); set again only after a label (every row reads them)."""
         if self._cached is None:
             n = len(self.since)
-            base, rho, gap = np.ones(n), np.full(n, np.nan), np.ones(n)
+            base, rho, gap, share = np.ones(n), np.full(n, np.nan), np.ones(n), np.full(n, self.decay)
             for g, idx in self.groups.items():
                 base[idx] = self._quantile(g) * math.exp(self.log_scale[g])
                 est = self.correlation(g)
                 if est is not None:
                     rho[idx], gap[idx] = est
-            self._cached = (base, rho, gap)
+                share[idx] = self._share(idx)
+            self._cached = (base, rho, gap, share)
         return self._cached
 
     def _profile(self, idx, tau: np.ndarray) -> np.ndarray:
         """The profile of states `idx` at `tau` rows after their last label."""
         if self.decay == 0:
             return np.ones(len(tau))
-        _, rho, gap = self._per_state()
+        _, rho, gap, share = self._per_state()
         rho, gap = rho[idx], gap[idx]
         known = np.isfinite(tau) & np.isfinite(rho)  # a label of the sequence, and a correlation to go by
         tau = np.where(known, tau, 0.0)
-        d = self.carry(len(self.since))[idx] ** tau  # the share of the label's correction still carried
+        d = share[idx] ** tau  # the share of the label's correction still carried
         rho = np.where(known, rho, 0.0) ** np.maximum(tau / gap, 1.0)
         return np.where(known, np.sqrt(np.maximum(1 + d**2 - 2 * d * rho, self.floor**2)), 1.0)
 
