@@ -142,6 +142,7 @@ def main(argv=None) -> int:
     every_rows = max(1, round(args.every / dt))
     z = normal_quantile(0.95)
     half_life = args.offset_half_life or None
+    carry = "fixed" if args.fixed_carry else "learned"  # the rows' name for the rule
     labelled = StateEstimator(
         model=model,
         online_gamma=args.gamma,
@@ -243,7 +244,7 @@ def main(argv=None) -> int:
                     "coverage90_zero_shot": round(float(np.nanmean(row_hit0[w])), 4),
                     "unit": model.state_units[list(groups[g])[0]],
                     "keep_scale": args.keep_scale,
-                    "carry": "fixed" if args.fixed_carry else "learned",
+                    "carry": carry,
                     "date": date,
                 }
             )
@@ -259,7 +260,7 @@ def main(argv=None) -> int:
                 "gamma": args.gamma,
                 "label_window": args.label_window,
                 "offset_half_life": args.offset_half_life,
-                "carry": "fixed" if args.fixed_carry else "learned",
+                "carry": carry,
                 "in_band_share": round(float(in_band.mean()), 4),
                 "in_band_share_hindsight": round(float(best.mean()), 4),
                 "in_band_share_calibrated": round(float(calibrated.mean()), 4),

@@ -15,7 +15,8 @@ import sys
 from pathlib import Path
 
 from . import __version__
-from .cli.exits import EPILOG, Parser, float_range, guarded
+from .cli.exits import EPILOG, Parser, guarded
+from .cli.options import add_carry_option
 from .cli.requests import request_from
 from .workflows import export as workflow
 
@@ -44,15 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=workflow.FORMATS, default="torchscript", help="torchscript (default) or onnx")
     p.add_argument("--out", type=Path, required=True, help="the file to write (step.pt, step.onnx)")
     p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
-    p.add_argument(
-        "--carry-half-life",
-        type=float_range(0, None, lo_open=True),
-        default=workflow.CARRY_HALF_LIFE,
-        metavar="ROWS",
-        help="rows over which a label's correction of the estimates after it halves, at the shortest: longer "
-        "where the labels show the error to last (default %(default)g; 10 for a robot whose errors pass within "
-        "a second, docs/ppc.md)",
-    )
+    add_carry_option(p, workflow.CARRY_HALF_LIFE)
     p.add_argument("--version", action="version", version=f"dsvb_pyro {__version__}")
     return p
 

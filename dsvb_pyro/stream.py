@@ -17,7 +17,8 @@ import sys
 from pathlib import Path
 
 from . import __version__
-from .cli.exits import EPILOG, Parser, float_range, guarded, int_range
+from .cli.exits import EPILOG, Parser, guarded, int_range
+from .cli.options import add_carry_option
 from .cli.requests import request_from
 from .workflows import stream as workflow
 
@@ -63,15 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the header's columns named after the model's states are labels where a row has them "
         "(empty or nan elsewhere): they correct the estimates after them and set the interval scale online",
     )
-    p.add_argument(
-        "--carry-half-life",
-        type=float_range(0, None, lo_open=True),
-        default=workflow.CARRY_HALF_LIFE,
-        metavar="ROWS",
-        help="rows over which a label's correction of the estimates after it halves, at the shortest: longer "
-        "where the labels show the error to last (default %(default)g; 10 for a robot whose errors pass within "
-        "a second, docs/ppc.md)",
-    )
+    add_carry_option(p, workflow.CARRY_HALF_LIFE)
     p.add_argument("--version", action="version", version=f"dsvb_pyro {__version__}")
     return p
 

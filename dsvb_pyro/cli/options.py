@@ -1,4 +1,5 @@
-"""Command-line options shared by `fit`, `describe` and `experiment`: which data, which scenario, which windows.
+"""Command-line options shared by `fit`, `describe` and `experiment`: which data, which scenario, which windows;
+and by `stream` and `export`: how long a label's correction is carried.
 
 One place defines ``--data/--columns/--measurements/--states``, ``--source/--target/--scenario``
 and ``--window/--stride/--eval-stride`` and their types, so that every command names a table the same
@@ -12,6 +13,7 @@ from pathlib import Path
 
 from ..data.schema import DataError
 from ..training.device import device_arg  # noqa: F401  (the commands' --device type)
+from .exits import float_range
 
 
 def add_data_options(p: argparse.ArgumentParser) -> None:
@@ -143,3 +145,16 @@ def setting_arg(text: str) -> str:
     except ConfigError as exc:
         raise argparse.ArgumentTypeError(str(exc).removeprefix("--set ")) from None
     return text
+
+
+def add_carry_option(p: argparse.ArgumentParser, default: float) -> None:
+    """``--carry-half-life``, as `stream` and `export` (the exported step) carry a label's correction."""
+    p.add_argument(
+        "--carry-half-life",
+        type=float_range(0, None, lo_open=True),
+        default=default,
+        metavar="ROWS",
+        help="rows over which a label's correction of the estimates after it halves, at the shortest: longer "
+        "where the labels show the error to last (default %(default)g; 10 for a robot whose errors pass within "
+        "a second, docs/ppc.md)",
+    )
